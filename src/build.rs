@@ -1,0 +1,337 @@
+//! The factory: list the sources, cut the frame list into shards, make every shard's
+//! samples in parallel (rayon) and write them to the store. Shards are independent, so a
+//! build can be split over machines (`--part I/N` takes shards g with g % N == I), resumed
+//! (finished shards are skipped), and run with any number of threads to the same bytes.
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::sync::Mutex;
+use std::time::Instant;
+
+use indicatif::{ProgressBar, ProgressStyle};
+use rayon::prelude::*;
+use serde_json::{json, Value};
+
+use crate::config::BuildConfig;
+use crate::frame::Frame;
+use crate::sample::{make_samples, FrameSamples};
+use crate::sources::{FrameRef, Source};
+use crate::store::{Layout, ShardData, StoreError, StoreReader, StoreWriter, FORMAT, FORMAT_VERSION, STATUS_OK, STATUS_SKIPPED};
+
+#[derive(Clone, Debug)]
+pub struct BuildOptions {
+    pub out: PathBuf,
+    /// Worker threads (None: all cores).
+    pub threads: Option<usize>,
+    /// (I, N): this process builds shards g with g % N == I.
+    pub part: (u64, u64),
+    /// Fail on the first bad frame instead of skipping it.
+    pub strict: bool,
+    pub progress: bool,
+}
+
+impl BuildOptions {
+    pub fn new(out: impl Into<PathBuf>) -> Self {
+        Self { out: out.into(), threads: None, part: (0, 1), strict: false, progress: false }
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum BuildError {
+    #[error(transparent)]
+    Source(#[from] crate::sources::SourceError),
+    #[error(transparent)]
+    Store(#[from] StoreError),
+    #[error("bad frame (--strict): {0}")]
+    Strict(String),
+    #[error("{0}")]
+    Other(String),
+}
+
+/// What a build did (this process only; `pcmf inspect` reports the whole store).
+#[derive(Clone, Debug, Default, serde::Serialize)]
+pub struct BuildSummary {
+    pub frames_total: u64,
+    pub shards_total: u64,
+    pub shards_in_part: u64,
+    pub shards_already_done: u64,
+    pub shards_written: u64,
+    pub frames_read: u64,
+    pub frames_skipped: u64,
+    /// Skip reason (without the file) -> frames.
+    pub skip_reasons: BTreeMap<String, u64>,
+    /// First few skipped frames, full one-line errors.
+    pub skip_examples: Vec<String>,
+    pub samples_written: BTreeMap<String, u64>,
+    pub points_written: u64,
+    pub points_dropped: u64,
+    pub seconds: f64,
+    pub store_complete: bool,
+}
+
+impl BuildSummary {
+    pub fn frames_per_second(&self) -> f64 {
+        (self.frames_read + self.frames_skipped) as f64 / self.seconds.max(1e-9)
+    }
+}
+
+impl std::fmt::Display for BuildSummary {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        writeln!(f, "shards: {} in store, {} in this part, {} already done, {} written", self.shards_total, self.shards_in_part, self.shards_already_done, self.shards_written)?;
+        writeln!(f, "frames: {} listed, {} read, {} skipped", self.frames_total, self.frames_read, self.frames_skipped)?;
+        for (reason, n) in &self.skip_reasons {
+            writeln!(f, "  skipped {n:>6} x {reason}")?;
+        }
+        for e in &self.skip_examples {
+            writeln!(f, "  e.g. {e}")?;
+        }
+        let samples: Vec<String> = self.samples_written.iter().map(|(t, n)| format!("{n} {t}")).collect();
+        writeln!(f, "samples written: {}", if samples.is_empty() { "none".into() } else { samples.join(", ") })?;
+        writeln!(f, "points written: {}, dropped (non-positive depth): {}", self.points_written, self.points_dropped)?;
+        write!(f, "time: {:.1} s, {:.1} frames/s{}", self.seconds, self.frames_per_second(), if self.store_complete { ", store complete" } else { "" })
+    }
+}
+
+/// One listed frame of the whole build.
+#[derive(Clone, Debug)]
+pub struct Listed {
+    pub source: u16,
+    pub frame: FrameRef,
+}
+
+/// Opens and lists every source of the config, in order.
+pub fn list_sources(cfg: &BuildConfig, progress: bool) -> Result<(Vec<Box<dyn Source>>, Vec<Listed>), BuildError> {
+    if cfg.sources.is_empty() {
+        return Err(BuildError::Other("no sources: add [[sources]] to the config or pass --source KIND:PATH".into()));
+    }
+    if cfg.sources.len() > u16::MAX as usize {
+        return Err(BuildError::Other("too many sources".into()));
+    }
+    let spinner = if progress { ProgressBar::new_spinner() } else { ProgressBar::hidden() };
+    let mut sources = Vec::new();
+    let mut listed = Vec::new();
+    for (i, sc) in cfg.sources.iter().enumerate() {
+        let s = sc.open();
+        spinner.set_message(format!("listing {}", s.name()));
+        spinner.tick();
+        let frames = s.list()?;
+        listed.extend(frames.into_iter().map(|frame| Listed { source: i as u16, frame }));
+        sources.push(s);
+    }
+    spinner.finish_and_clear();
+    Ok((sources, listed))
+}
+
+/// Lists the config's sources and builds the store.
+pub fn build(cfg: &BuildConfig, opts: &BuildOptions) -> Result<BuildSummary, BuildError> {
+    let (sources, listed) = list_sources(cfg, opts.progress)?;
+    build_listed(cfg, &sources, &listed, opts)
+}
+
+fn layout_of(cfg: &BuildConfig, n_frames: u64) -> Layout {
+    Layout {
+        n_frames,
+        frames_per_shard: cfg.frames_per_shard as u64,
+        per_frame: [cfg.shift.per_frame() as u64, cfg.focal.per_frame() as u64],
+        max_points: cfg.max_voxels as u64,
+        points_per_chunk: cfg.store.points_per_chunk as u64,
+        zstd_level: cfg.store.zstd_level,
+    }
+}
+
+fn root_attributes(cfg: &BuildConfig, sources: &[Box<dyn Source>], listed: &[Listed], layout: &Layout) -> serde_json::Map<String, Value> {
+    let mut per_source = vec![0u64; sources.len()];
+    for l in listed {
+        per_source[l.source as usize] += 1;
+    }
+    let srcs: Vec<Value> = cfg
+        .sources
+        .iter()
+        .zip(sources)
+        .zip(&per_source)
+        .map(|((sc, s), n)| json!({"name": s.name(), "config": sc, "frames": n}))
+        .collect();
+    let mut config = serde_json::to_value(cfg).expect("config serialises");
+    config.as_object_mut().expect("object").remove("sources");
+    let tasks: serde_json::Map<String, Value> = layout
+        .tasks()
+        .into_iter()
+        .map(|t| (t.name().to_string(), json!({"samples_per_frame": layout.k(t), "n_samples": layout.n_samples(t)})))
+        .collect();
+    let (sub, cap) = layout.point_chunking();
+    let mut m = serde_json::Map::new();
+    m.insert("format".into(), json!(FORMAT));
+    m.insert("format_version".into(), json!(FORMAT_VERSION));
+    m.insert("tool".into(), json!(format!("pcm-factory {}", env!("CARGO_PKG_VERSION"))));
+    m.insert("config".into(), config);
+    m.insert("sources".into(), Value::Array(srcs));
+    m.insert("n_frames".into(), json!(layout.n_frames));
+    m.insert("frames_per_shard".into(), json!(layout.frames_per_shard));
+    m.insert("n_shards".into(), json!(layout.n_shards()));
+    m.insert("tasks".into(), Value::Object(tasks));
+    m.insert("points_capacity".into(), json!(cap));
+    m.insert("points_per_chunk".into(), json!(sub));
+    m.insert("point_units".into(), json!("normalised depth; xyz = (origin + points) * voxel_size"));
+    m
+}
+
+/// Outcome of one frame.
+enum FrameOutcome {
+    Ok(Box<(Frame, FrameSamples)>),
+    Skipped { reason: String, line: String },
+}
+
+fn process(sources: &[Box<dyn Source>], cfg: &BuildConfig, l: &Listed) -> FrameOutcome {
+    let src = &sources[l.source as usize];
+    let frame = match src.read(&l.frame, false) {
+        Ok(f) => f,
+        Err(e) => return FrameOutcome::Skipped { reason: e.reason.clone(), line: e.to_string() },
+    };
+    match make_samples(&frame, cfg) {
+        Ok(s) => FrameOutcome::Ok(Box::new((frame, s))),
+        Err(e) => {
+            let at = if l.frame.path.as_os_str().is_empty() { format!("{}/{}", src.name(), l.frame.id) } else { l.frame.path.display().to_string() };
+            FrameOutcome::Skipped { reason: e.to_string(), line: format!("{e}: {at}") }
+        }
+    }
+}
+
+/// Builds the store from an explicit frame list (the benchmark repeats one frame).
+pub fn build_listed(cfg: &BuildConfig, sources: &[Box<dyn Source>], listed: &[Listed], opts: &BuildOptions) -> Result<BuildSummary, BuildError> {
+    let t0 = Instant::now();
+    let (part, parts) = opts.part;
+    if parts == 0 || part >= parts {
+        return Err(BuildError::Other(format!("--part {part}/{parts}: want I/N with 0 <= I < N")));
+    }
+    let layout = layout_of(cfg, listed.len() as u64);
+    let writer = StoreWriter::create_or_open(&opts.out, layout.clone(), root_attributes(cfg, sources, listed, &layout))?;
+    let mine: Vec<u64> = (0..layout.n_shards()).filter(|g| g % parts == part).collect();
+    let mut todo = Vec::new();
+    for &g in &mine {
+        if !writer.is_done(g)? {
+            todo.push(g);
+        }
+    }
+    let frames_todo: u64 = todo.iter().map(|&g| layout.shard_frames(g).count() as u64).sum();
+    let bar = if opts.progress { ProgressBar::new(frames_todo) } else { ProgressBar::hidden() };
+    bar.set_style(
+        ProgressStyle::with_template("{spinner} [{elapsed_precise}] {bar:40} {pos}/{len} frames {per_sec} ETA {eta} {msg}")
+            .expect("template")
+            .progress_chars("=> "),
+    );
+    let summary = Mutex::new(BuildSummary {
+        frames_total: layout.n_frames,
+        shards_total: layout.n_shards(),
+        shards_in_part: mine.len() as u64,
+        shards_already_done: (mine.len() - todo.len()) as u64,
+        ..Default::default()
+    });
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(opts.threads.unwrap_or(0))
+        .build()
+        .map_err(|e| BuildError::Other(format!("thread pool: {e}")))?;
+    pool.install(|| {
+        todo.par_iter().try_for_each(|&g| -> Result<(), BuildError> {
+            let range = layout.shard_frames(g);
+            let outcomes: Vec<FrameOutcome> = listed[range.start as usize..range.end as usize]
+                .par_iter()
+                .map(|l| {
+                    let o = process(sources, cfg, l);
+                    bar.inc(1);
+                    o
+                })
+                .collect();
+            if opts.strict {
+                if let Some(FrameOutcome::Skipped { line, .. }) = outcomes.iter().find(|o| matches!(o, FrameOutcome::Skipped { .. })) {
+                    return Err(BuildError::Strict(line.clone()));
+                }
+            }
+            let data = assemble(&layout, range.start, &listed[range.start as usize..range.end as usize], &outcomes);
+            writer.write_shard(g, &data)?;
+            let mut s = summary.lock().expect("summary lock");
+            s.shards_written += 1;
+            for o in &outcomes {
+                match o {
+                    FrameOutcome::Ok(b) => {
+                        s.frames_read += 1;
+                        for smp in &b.1.samples {
+                            *s.samples_written.entry(smp.task.name().to_string()).or_default() += 1;
+                            s.points_written += smp.cloud.len() as u64;
+                            s.points_dropped += smp.dropped as u64;
+                        }
+                    }
+                    FrameOutcome::Skipped { reason, line } => {
+                        s.frames_skipped += 1;
+                        *s.skip_reasons.entry(reason.clone()).or_default() += 1;
+                        if s.skip_examples.len() < 5 {
+                            s.skip_examples.push(line.clone());
+                        }
+                    }
+                }
+            }
+            Ok(())
+        })
+    })?;
+    bar.finish_and_clear();
+    let mut summary = summary.into_inner().expect("summary lock");
+    // The store is complete when every shard (of every part) is done; then the root gets
+    // its counts, computed from the store itself so a resumed build writes the same.
+    let all_done = (0..layout.n_shards()).try_fold(true, |acc, g| writer.is_done(g).map(|d| acc && d))?;
+    if all_done {
+        let counts = crate::inspect::counts(&StoreReader::open(&opts.out)?)?;
+        let mut extra = serde_json::Map::new();
+        extra.insert("counts".into(), counts);
+        writer.update_root_attributes(extra)?;
+    }
+    summary.store_complete = all_done;
+    summary.seconds = t0.elapsed().as_secs_f64();
+    Ok(summary)
+}
+
+/// Lays one shard's outcomes out in store order.
+fn assemble(layout: &Layout, first_frame: u64, listed: &[Listed], outcomes: &[FrameOutcome]) -> ShardData {
+    let mut d = ShardData::empty(layout);
+    let (_, cap) = layout.point_chunking();
+    let cap = cap as usize;
+    for (j, (l, o)) in listed.iter().zip(outcomes).enumerate() {
+        d.source[j] = l.source;
+        d.id[j] = l.frame.id.clone();
+        match o {
+            FrameOutcome::Skipped { line, .. } => {
+                d.status[j] = STATUS_SKIPPED;
+                d.error[j] = line.clone();
+            }
+            FrameOutcome::Ok(b) => {
+                let (frame, fs) = (&b.0, &b.1);
+                d.status[j] = STATUS_OK;
+                d.size[2 * j] = frame.width as u16;
+                d.size[2 * j + 1] = frame.height as u16;
+                let k = frame.intrinsics;
+                d.intrinsics[4 * j..4 * j + 4].copy_from_slice(&[k.fx as f32, k.fy as f32, k.cx as f32, k.cy as f32]);
+                d.norm[2 * j..2 * j + 2].copy_from_slice(&[fs.norm.offset as f32, fs.norm.scale as f32]);
+                d.valid_pixels[j] = fs.valid_pixels as u32;
+                for smp in &fs.samples {
+                    let kt = layout.k(smp.task) as usize;
+                    let t = &mut d.tasks.iter_mut().find(|(t, _)| *t == smp.task).expect("task present").1;
+                    let s = j * kt + smp.index;
+                    let n = smp.cloud.len();
+                    for a in 0..3 {
+                        let base = (s * 3 + a) * cap;
+                        t.points[base..base + n].copy_from_slice(&smp.cloud.coords[a]);
+                    }
+                    t.count[s] = n as u32;
+                    t.before_cap[s] = smp.cloud.before_cap as u32;
+                    t.dropped[s] = smp.dropped;
+                    t.origin[3 * s..3 * s + 3].copy_from_slice(&smp.cloud.origin);
+                    t.voxel_size[s] = smp.cloud.voxel_size;
+                    t.target[s] = smp.target;
+                    t.frame[s] = (first_frame + j as u64) as u32;
+                    let k = smp.intrinsics;
+                    t.intrinsics[4 * s..4 * s + 4].copy_from_slice(&[k.fx as f32, k.fy as f32, k.cx as f32, k.cy as f32]);
+                    t.norm_scale[s] = fs.norm.scale as f32;
+                }
+            }
+        }
+    }
+    d
+}

@@ -1,0 +1,155 @@
+//! Subcommands of `pcmf`, each a thin wrapper over the library.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use clap::{Parser, Subcommand};
+
+use pcm_factory::build::{build, build_listed, BuildOptions, Listed};
+use pcm_factory::config::BuildConfig;
+use pcm_factory::inspect;
+use pcm_factory::sources::{taskonomy::TaskonomyConfig, FrameRef, Source, SourceConfig};
+use pcm_factory::store::StoreReader;
+
+#[derive(Parser)]
+#[command(name = "pcmf", version, about = "Training data for the point cloud module (PCM) of single-image 3D shape recovery")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Build a sample store from RGB-D sources.
+    Build {
+        /// Build config (TOML); every key not given keeps its default.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Output store folder (default: out/<config name>.zarr).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Worker threads (default: all cores).
+        #[arg(long)]
+        threads: Option<usize>,
+        /// Build only part I of N (shards g with g % N == I), e.g. 0/4.
+        #[arg(long, value_name = "I/N")]
+        part: Option<String>,
+        /// Extra source, KIND:PATH (taskonomy:DIR, kenburns:DIR, boxrooms:COUNT); repeatable.
+        #[arg(long = "source", value_name = "KIND:PATH")]
+        sources: Vec<String>,
+        /// Fail on the first bad frame instead of skipping it.
+        #[arg(long)]
+        strict: bool,
+        /// No progress bar.
+        #[arg(long)]
+        quiet: bool,
+    },
+    /// Summarise a store: counts, targets, points per sample, bytes, config.
+    Inspect {
+        store: PathBuf,
+        /// Print JSON instead of text.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Benchmark the factory on one Taskonomy frame: decode-only and whole-path ms/frame.
+    Bench {
+        /// Folder with the Taskonomy frame.
+        #[arg(long, default_value = "../shared/data/real/taskonomy")]
+        taskonomy: PathBuf,
+        /// Frames per measurement (the one frame, repeated with distinct ids).
+        #[arg(long, default_value_t = 256)]
+        frames: usize,
+        /// Thread counts to measure.
+        #[arg(long, value_delimiter = ',', default_value = "1,2")]
+        threads: Vec<usize>,
+    },
+}
+
+pub fn run() -> Result<()> {
+    match Cli::parse().command {
+        Command::Build { config, out, threads, part, sources, strict, quiet } => {
+            let mut cfg = match &config {
+                Some(p) => BuildConfig::from_file(p)?,
+                None => BuildConfig::defaults(),
+            };
+            for s in &sources {
+                cfg.sources.push(SourceConfig::parse_cli(s)?);
+            }
+            let out = out.unwrap_or_else(|| {
+                let stem = config.as_ref().and_then(|p| p.file_stem()).map_or("store".into(), |s| s.to_string_lossy().to_string());
+                PathBuf::from("out").join(format!("{stem}.zarr"))
+            });
+            let mut opts = BuildOptions::new(&out);
+            opts.threads = threads;
+            opts.strict = strict;
+            opts.progress = !quiet;
+            if let Some(p) = part {
+                opts.part = parse_part(&p)?;
+            }
+            let summary = build(&cfg, &opts)?;
+            println!("{summary}");
+            println!("store: {}", out.display());
+            Ok(())
+        }
+        Command::Inspect { store, json } => {
+            let r = StoreReader::open(&store)?;
+            let rep = inspect::report(&r)?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&rep)?);
+            } else {
+                println!("{rep}");
+            }
+            Ok(())
+        }
+        Command::Bench { taskonomy, frames, threads } => bench(taskonomy, frames, &threads),
+    }
+}
+
+fn parse_part(s: &str) -> Result<(u64, u64)> {
+    let (i, n) = s.split_once('/').context("--part wants I/N, e.g. 0/4")?;
+    let (i, n): (u64, u64) = (i.trim().parse().context("--part I")?, n.trim().parse().context("--part N")?);
+    if n == 0 || i >= n {
+        bail!("--part {i}/{n}: want 0 <= I < N");
+    }
+    Ok((i, n))
+}
+
+fn bench(dir: PathBuf, frames: usize, threads: &[usize]) -> Result<()> {
+    let cfg_src = TaskonomyConfig { path: dir.clone(), ..toml::from_str(&format!("path = {:?}", dir.display().to_string()))? };
+    let mut cfg = BuildConfig::defaults();
+    cfg.sources = vec![SourceConfig::Taskonomy(cfg_src.clone())];
+    let source: Box<dyn Source> = cfg.sources[0].open();
+    let first = source.list()?.into_iter().next().with_context(|| format!("no Taskonomy frame in {}", dir.display()))?;
+    println!("frame: {} ({} frames per measurement, both tasks, default config)", first.path.display(), frames);
+    // Decode only: read + validate, one thread.
+    let t = Instant::now();
+    for _ in 0..frames.min(64) {
+        std::hint::black_box(source.read(&first, false)?);
+    }
+    let decode_ms = t.elapsed().as_secs_f64() * 1e3 / frames.min(64) as f64;
+    println!("decode only:            {decode_ms:7.2} ms/frame (1 thread)");
+    let listed: Vec<Listed> = (0..frames)
+        .map(|i| Listed { source: 0, frame: FrameRef { id: format!("{}#{i:06}", first.id), path: first.path.clone() } })
+        .collect();
+    let sources = vec![source];
+    let mut base = None;
+    for &n in threads {
+        let out = std::env::temp_dir().join(format!("pcmf-bench-{}-{n}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&out);
+        let mut opts = BuildOptions::new(&out);
+        opts.threads = Some(n);
+        let s = build_listed(&cfg, &sources, &listed, &opts)?;
+        let ms = s.seconds * 1e3 / frames as f64;
+        let bytes = StoreReader::open(&out)?.total_bytes();
+        let _ = std::fs::remove_dir_all(&out);
+        let speedup = base.map_or(1.0, |b: f64| b / ms);
+        base.get_or_insert(ms);
+        println!(
+            "whole path, {n:>2} thread(s): {ms:7.2} ms/frame, {:7.2} ms/frame per core, {speedup:.2}x vs first, {:.0} bytes/frame",
+            ms * n as f64,
+            bytes as f64 / frames as f64
+        );
+    }
+    Ok(())
+}

@@ -1,0 +1,162 @@
+//! Build configuration (TOML). Every key has a default, written once in [`DEFAULTS`]; a
+//! user's file is merged over it (tables merge, everything else replaces), so a config
+//! names only what it changes. `configs/reference.toml` lists every key.
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use crate::sample::{Normalisation, TaskConfig};
+use crate::sources::SourceConfig;
+
+/// The documented defaults (the paper's values where the paper gives one).
+pub const DEFAULTS: &str = r#"
+# Dataset seed: every random draw derives from (seed, source, frame id, task, sample).
+seed = 0
+# Frames per shard: the unit of parallel work, of resuming and of --part splitting.
+frames_per_shard = 64
+# Voxels kept per sample at most (the reference keeps 100,000), chosen at random.
+max_voxels = 100000
+# Frames with a smaller fraction of valid depth pixels are skipped.
+min_valid_fraction = 0.05
+
+[normalisation]
+# reference: (d - min + offset) / p98(d - min + offset), as the reference's inference does;
+# minmax: (d - min) / (max - min) (the paper's [0, 1]); max: d / max; median: d / median.
+mode = "reference"
+offset = 0.5
+
+[shift]
+enabled = true
+samples_per_frame = 1
+# uniform or log-uniform (log-uniform needs a positive range).
+distribution = "uniform"
+range = [-0.25, 0.8]
+voxel_size = 0.01
+
+[focal]
+enabled = true
+samples_per_frame = 1
+distribution = "uniform"
+range = [0.6, 1.25]
+voxel_size = 0.005
+
+[store]
+# zstd level of the point chunks (1 fast .. 19 small).
+zstd_level = 3
+# Points per inner chunk: the read granularity within a shard.
+points_per_chunk = 16384
+"#;
+
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct BuildConfig {
+    pub seed: u64,
+    pub frames_per_shard: usize,
+    pub max_voxels: usize,
+    pub min_valid_fraction: f64,
+    pub normalisation: Normalisation,
+    pub shift: TaskConfig,
+    pub focal: TaskConfig,
+    pub store: StoreConfig,
+    #[serde(default)]
+    pub sources: Vec<SourceConfig>,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct StoreConfig {
+    pub zstd_level: i32,
+    pub points_per_chunk: usize,
+}
+
+#[derive(Debug, thiserror::Error)]
+#[error("{reason}: {path}")]
+pub struct ConfigError {
+    pub reason: String,
+    pub path: String,
+}
+
+impl BuildConfig {
+    /// Parses TOML text merged over the defaults; `origin` names the file in errors.
+    pub fn from_toml(text: &str, origin: &str) -> Result<Self, ConfigError> {
+        let err = |reason: String| ConfigError { reason, path: origin.to_string() };
+        let mut base: toml::Table = DEFAULTS.parse().expect("built-in defaults parse");
+        let user: toml::Table = text.parse().map_err(|e: toml::de::Error| err(format!("bad TOML ({})", e.message().trim())))?;
+        merge(&mut base, user);
+        let cfg: BuildConfig = toml::Value::Table(base)
+            .try_into()
+            .map_err(|e: toml::de::Error| err(format!("bad config ({})", e.message().trim())))?;
+        cfg.validate().map_err(err)?;
+        Ok(cfg)
+    }
+
+    pub fn from_file(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
+            reason: format!("cannot read config ({})", e.kind()),
+            path: path.display().to_string(),
+        })?;
+        Self::from_toml(&text, &path.display().to_string())
+    }
+
+    pub fn defaults() -> Self {
+        Self::from_toml("", "<defaults>").expect("defaults are valid")
+    }
+
+    fn validate(&self) -> Result<(), String> {
+        if self.frames_per_shard == 0 || self.max_voxels == 0 || self.store.points_per_chunk == 0 {
+            return Err("frames_per_shard, max_voxels and store.points_per_chunk must be positive".into());
+        }
+        if !(0.0..=1.0).contains(&self.min_valid_fraction) {
+            return Err(format!("min_valid_fraction {} is not in [0, 1]", self.min_valid_fraction));
+        }
+        if !self.shift.enabled && !self.focal.enabled {
+            return Err("both tasks are disabled".into());
+        }
+        self.shift.validate("shift")?;
+        self.focal.validate("focal")?;
+        if self.focal.enabled && self.focal.range[0] <= 0.0 {
+            return Err(format!("focal.range {:?} must be positive (it scales the focal length)", self.focal.range));
+        }
+        if !(-7..=22).contains(&self.store.zstd_level) {
+            return Err(format!("store.zstd_level {} is not in -7..=22", self.store.zstd_level));
+        }
+        Ok(())
+    }
+}
+
+fn merge(base: &mut toml::Table, over: toml::Table) {
+    for (k, v) in over {
+        match (base.get_mut(&k), v) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge(b, o),
+            (_, v) => {
+                base.insert(k, v);
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_are_the_papers() {
+        let c = BuildConfig::defaults();
+        assert_eq!(c.shift.range, [-0.25, 0.8]);
+        assert_eq!(c.focal.range, [0.6, 1.25]);
+        assert_eq!((c.shift.voxel_size, c.focal.voxel_size), (0.01, 0.005));
+        assert_eq!(c.max_voxels, 100_000);
+    }
+
+    #[test]
+    fn partial_tables_keep_other_defaults_and_typos_are_errors() {
+        let c = BuildConfig::from_toml("[shift]\nrange = [0.0, 0.5]\n", "x.toml").unwrap();
+        assert_eq!(c.shift.range, [0.0, 0.5]);
+        assert_eq!(c.shift.voxel_size, 0.01);
+        let e = BuildConfig::from_toml("[shift]\nrnage = [0.0, 0.5]\n", "x.toml").unwrap_err().to_string();
+        assert!(e.contains("rnage") && e.ends_with("x.toml"), "{e}");
+        let e = BuildConfig::from_toml("[focal]\nrange = [-1.0, 0.5]\n", "y.toml").unwrap_err().to_string();
+        assert!(e.contains("focal.range"), "{e}");
+    }
+}

@@ -1,0 +1,96 @@
+//! A ground-truth RGB-D frame: metric planar depth with a validity mask and its intrinsics.
+//! Every source reader produces this; the sample maker consumes it.
+
+use std::path::{Path, PathBuf};
+
+use crate::camera::Intrinsics;
+
+/// One RGB-D frame as the factory sees it.
+#[derive(Clone, Debug)]
+pub struct Frame {
+    /// Source name (its kind, e.g. `taskonomy`) and the frame's id within the source.
+    pub source: String,
+    pub id: String,
+    pub width: usize,
+    pub height: usize,
+    /// Row-major planar z-depth in metres; 0 where `valid` is false.
+    pub depth_m: Vec<f32>,
+    pub valid: Vec<bool>,
+    pub intrinsics: Intrinsics,
+    /// 8-bit RGB, row-major, when the reader was asked for it.
+    pub rgb: Option<Vec<[u8; 3]>>,
+}
+
+/// A frame that cannot be used, with the file to blame. Displays as one line:
+/// `reason: path`.
+#[derive(Debug, Clone, thiserror::Error)]
+#[error("{reason}: {}", path.display())]
+pub struct FrameError {
+    pub reason: String,
+    pub path: PathBuf,
+}
+
+impl FrameError {
+    pub fn new(path: impl AsRef<Path>, reason: impl Into<String>) -> Self {
+        Self { reason: reason.into(), path: path.as_ref().to_path_buf() }
+    }
+}
+
+impl Frame {
+    /// Builds a frame from raw metric depth: pixels that are not finite-positive or lie
+    /// outside (near, far) are invalid. NaN or infinite values are an error (they are not a
+    /// "no data" code in any supported format); so is a frame without a valid pixel.
+    #[allow(clippy::too_many_arguments)]
+    pub fn from_depth(
+        source: &str,
+        id: &str,
+        width: usize,
+        height: usize,
+        mut depth_m: Vec<f32>,
+        intrinsics: Intrinsics,
+        near_m: f32,
+        far_m: f32,
+        path: &Path,
+    ) -> Result<Self, FrameError> {
+        if depth_m.len() != width * height {
+            return Err(FrameError::new(
+                path,
+                format!("depth has {} values, expected {width}x{height}", depth_m.len()),
+            ));
+        }
+        if !intrinsics.is_finite_positive() {
+            return Err(FrameError::new(path, format!("bad intrinsics {intrinsics:?}")));
+        }
+        let non_finite = depth_m.iter().filter(|d| !d.is_finite()).count();
+        if non_finite > 0 {
+            return Err(FrameError::new(path, format!("depth has {non_finite} NaN/inf values")));
+        }
+        let mut valid = Vec::with_capacity(depth_m.len());
+        let mut n_valid = 0usize;
+        for d in depth_m.iter_mut() {
+            let ok = *d > near_m && *d > 0.0 && *d < far_m;
+            if !ok {
+                *d = 0.0;
+            }
+            n_valid += ok as usize;
+            valid.push(ok);
+        }
+        if n_valid == 0 {
+            return Err(FrameError::new(path, "depth has no valid pixel"));
+        }
+        Ok(Self {
+            source: source.to_string(),
+            id: id.to_string(),
+            width,
+            height,
+            depth_m,
+            valid,
+            intrinsics,
+            rgb: None,
+        })
+    }
+
+    pub fn valid_count(&self) -> usize {
+        self.valid.iter().filter(|&&v| v).count()
+    }
+}

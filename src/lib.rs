@@ -1,0 +1,18 @@
+//! pcm-factory: training data for, and training of, the point cloud module (PCM) of
+//! single-image 3D scene shape recovery (Yin et al., CVPR 2021).
+//!
+//! Data flow, one module per stage: [`sources`] list and decode RGB-D data into
+//! [`frame::Frame`]s; [`sample`] perturbs, unprojects and voxelises ([`voxel`]) them into
+//! training samples; [`store`] writes those to a sharded zarr v3 store; [`build`] runs the
+//! whole pipeline in parallel, resumably; [`inspect`] summarises a store.
+
+pub mod build;
+pub mod camera;
+pub mod config;
+pub mod frame;
+pub mod inspect;
+pub mod sample;
+pub mod seed;
+pub mod sources;
+pub mod store;
+pub mod voxel;

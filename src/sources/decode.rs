@@ -1,0 +1,112 @@
+//! Decoders shared by the readers: 16-bit depth PNG, single-channel EXR depth, JSON metadata.
+//! Each takes the file's bytes (so fuzz targets can call them) and the path for errors.
+
+use std::io::Cursor;
+use std::path::Path;
+
+use crate::frame::FrameError;
+
+/// A decoded single-channel image, row-major.
+pub struct Plane<T> {
+    pub width: usize,
+    pub height: usize,
+    pub data: Vec<T>,
+}
+
+pub fn read_file(path: &Path) -> Result<Vec<u8>, FrameError> {
+    std::fs::read(path).map_err(|e| FrameError::new(path, format!("cannot read ({})", e.kind())))
+}
+
+/// A 16-bit single-channel PNG (depth). 8-bit or colour PNGs are rejected by name.
+pub fn depth_png16(bytes: &[u8], path: &Path) -> Result<Plane<u16>, FrameError> {
+    let img = image::load_from_memory_with_format(bytes, image::ImageFormat::Png)
+        .map_err(|e| FrameError::new(path, format!("bad depth PNG ({e})")))?;
+    let (width, height) = (img.width() as usize, img.height() as usize);
+    match img {
+        image::DynamicImage::ImageLuma16(buf) => Ok(Plane { width, height, data: buf.into_raw() }),
+        other => Err(FrameError::new(
+            path,
+            format!("bad depth PNG ({}, expected 16-bit single channel)", describe(&other)),
+        )),
+    }
+}
+
+fn describe(img: &image::DynamicImage) -> String {
+    let c = img.color();
+    format!("{}-bit, {} channel(s)", c.bits_per_pixel() / c.channel_count() as u16, c.channel_count())
+}
+
+/// Depth from an EXR: the channel named `Y`, or the only channel of a one-channel image,
+/// as f32 (half floats are widened).
+pub fn depth_exr(bytes: &[u8], path: &Path) -> Result<Plane<f32>, FrameError> {
+    use exr::prelude::*;
+    let image = read()
+        .no_deep_data()
+        .largest_resolution_level()
+        .all_channels()
+        .first_valid_layer()
+        .all_attributes()
+        .from_buffered(Cursor::new(bytes))
+        .map_err(|e| FrameError::new(path, format!("bad depth EXR ({e})")))?;
+    let layer = image.layer_data;
+    let channels = &layer.channel_data.list;
+    let channel = channels
+        .iter()
+        .find(|c| c.name.to_string() == "Y")
+        .or(if channels.len() == 1 { channels.first() } else { None })
+        .ok_or_else(|| {
+            let names: Vec<String> = channels.iter().map(|c| c.name.to_string()).collect();
+            FrameError::new(path, format!("depth EXR has no channel Y (channels: {})", names.join(",")))
+        })?;
+    let (width, height) = (layer.size.x(), layer.size.y());
+    let data: Vec<f32> = channel.sample_data.values_as_f32().collect();
+    if data.len() != width * height {
+        return Err(FrameError::new(path, "depth EXR channel size disagrees with its data window"));
+    }
+    Ok(Plane { width, height, data })
+}
+
+/// Writes a one-channel (`Y`) float32 EXR, ZIP-compressed, as the renderer's depth output.
+pub fn write_depth_exr(path: &Path, width: usize, height: usize, depth: &[f32]) -> Result<(), String> {
+    use exr::prelude::*;
+    let channel = AnyChannel::new("Y", FlatSamples::F32(depth.to_vec()));
+    let layer = Layer::new(
+        Vec2(width, height),
+        LayerAttributes::default(),
+        Encoding::SMALL_LOSSLESS,
+        AnyChannels::sort(SmallVec::from_vec(vec![channel])),
+    );
+    Image::from_layer(layer).write().to_file(path).map_err(|e| format!("{e}: {}", path.display()))
+}
+
+/// Parses a JSON metadata file.
+pub fn json(bytes: &[u8], path: &Path) -> Result<serde_json::Value, FrameError> {
+    serde_json::from_slice(bytes).map_err(|e| FrameError::new(path, format!("bad JSON ({e})")))
+}
+
+/// A required positive finite number from a JSON object.
+pub fn json_number(v: &serde_json::Value, key: &str, path: &Path) -> Result<f64, FrameError> {
+    match v.get(key).and_then(|x| x.as_f64()) {
+        Some(x) if x.is_finite() && x > 0.0 => Ok(x),
+        Some(x) => Err(FrameError::new(path, format!("'{key}' is {x}, expected a positive number"))),
+        None => Err(FrameError::new(path, format!("missing number '{key}'"))),
+    }
+}
+
+/// Width and height of an image file from its header only (no decode).
+pub fn image_size(path: &Path) -> Result<(usize, usize), FrameError> {
+    image::image_dimensions(path)
+        .map(|(w, h)| (w as usize, h as usize))
+        .map_err(|e| FrameError::new(path, format!("bad image ({e})")))
+}
+
+/// Decodes an 8-bit colour image (PNG or JPEG) to RGB.
+pub fn rgb8(path: &Path) -> Result<Plane<[u8; 3]>, FrameError> {
+    let bytes = read_file(path)?;
+    let img = image::load_from_memory(&bytes)
+        .map_err(|e| FrameError::new(path, format!("bad colour image ({e})")))?
+        .into_rgb8();
+    let (width, height) = (img.width() as usize, img.height() as usize);
+    let data = img.pixels().map(|p| p.0).collect();
+    Ok(Plane { width, height, data })
+}

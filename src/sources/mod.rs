@@ -1,0 +1,114 @@
+//! RGB-D sources: one reader per on-disk format, all producing [`Frame`]s.
+//!
+//! A source lists its frames cheaply (file names only, sorted, so every run sees the same
+//! order) and decodes one frame on demand, so a build streams through any number of frames.
+
+pub mod boxrooms;
+pub mod decode;
+pub mod kenburns;
+pub mod taskonomy;
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::frame::{Frame, FrameError};
+
+/// One frame of a source, as listed (nothing decoded yet).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct FrameRef {
+    /// Stable id within the source (relative path stem), used for seeds and reports.
+    pub id: String,
+    /// The frame's main file (its depth map); empty for generated sources.
+    pub path: PathBuf,
+}
+
+/// What a source can do. Readers are `Sync`: the build calls `read` from many threads.
+pub trait Source: Send + Sync {
+    /// The source's name in reports and in the store (its kind unless configured).
+    fn name(&self) -> &str;
+    /// All frames, sorted by id.
+    fn list(&self) -> Result<Vec<FrameRef>, SourceError>;
+    /// Decodes one frame; `with_rgb` also loads its colour image.
+    fn read(&self, frame: &FrameRef, with_rgb: bool) -> Result<Frame, FrameError>;
+}
+
+/// A source that cannot be listed at all (as opposed to one bad frame).
+#[derive(Debug, thiserror::Error)]
+pub enum SourceError {
+    #[error("source folder does not exist: {}", .0.display())]
+    Missing(PathBuf),
+    #[error("cannot list ({reason}): {}", path.display())]
+    Io { path: PathBuf, reason: String },
+    #[error("{0}")]
+    Config(String),
+}
+
+/// A source as written in a build config (`[[sources]]` tables) or on the command line
+/// (`--source KIND:PATH`, every other key at its default).
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(tag = "kind", rename_all = "lowercase")]
+pub enum SourceConfig {
+    Taskonomy(taskonomy::TaskonomyConfig),
+    Kenburns(kenburns::KenBurnsConfig),
+    Boxrooms(boxrooms::BoxRoomsConfig),
+}
+
+impl SourceConfig {
+    /// Parses `KIND:PATH` (for `boxrooms`, PATH is the frame count).
+    pub fn parse_cli(spec: &str) -> Result<Self, SourceError> {
+        let (kind, path) = spec.split_once(':').ok_or_else(|| {
+            SourceError::Config(format!("--source wants KIND:PATH, got '{spec}'"))
+        })?;
+        let mut table = toml::Table::new();
+        table.insert("kind".into(), kind.into());
+        if kind == "boxrooms" {
+            let count: i64 = path.parse().map_err(|_| {
+                SourceError::Config(format!("--source boxrooms:N wants a frame count, got '{path}'"))
+            })?;
+            table.insert("count".into(), count.into());
+        } else {
+            table.insert("path".into(), path.into());
+        }
+        toml::Value::Table(table)
+            .try_into()
+            .map_err(|e: toml::de::Error| SourceError::Config(format!("--source {spec}: {}", e.message())))
+    }
+
+    /// Opens the reader this config describes.
+    pub fn open(&self) -> Box<dyn Source> {
+        match self {
+            SourceConfig::Taskonomy(c) => Box::new(taskonomy::Taskonomy::new(c.clone())),
+            SourceConfig::Kenburns(c) => Box::new(kenburns::KenBurns::new(c.clone())),
+            SourceConfig::Boxrooms(c) => Box::new(boxrooms::BoxRooms::new(c.clone())),
+        }
+    }
+}
+
+/// Files under `root` (recursively, following no links) whose name satisfies `keep`,
+/// sorted by path.
+pub(crate) fn walk_sorted(
+    root: &Path,
+    keep: impl Fn(&str) -> bool,
+) -> Result<Vec<PathBuf>, SourceError> {
+    if !root.is_dir() {
+        return Err(SourceError::Missing(root.to_path_buf()));
+    }
+    let mut out = Vec::new();
+    for entry in walkdir::WalkDir::new(root).sort_by_file_name() {
+        let entry = entry.map_err(|e| SourceError::Io { path: root.to_path_buf(), reason: e.to_string() })?;
+        if entry.file_type().is_file() && entry.file_name().to_str().is_some_and(&keep) {
+            out.push(entry.into_path());
+        }
+    }
+    Ok(out)
+}
+
+/// `path` relative to `root` with '/' separators, for ids.
+pub(crate) fn relative_id(root: &Path, path: &Path) -> String {
+    let rel = path.strip_prefix(root).unwrap_or(path);
+    rel.components()
+        .map(|c| c.as_os_str().to_string_lossy())
+        .collect::<Vec<_>>()
+        .join("/")
+}

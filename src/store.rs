@@ -1,0 +1,483 @@
+//! The sample store: a zarr v3 hierarchy written with zarrs (schema in `docs/store.md`).
+//!
+//! Every array is chunked along its first axis by shard (a run of `frames_per_shard`
+//! frames), so shard g of every array is one file, written by one writer. The point arrays
+//! use the sharding codec (inner chunks of `points_per_chunk` points, zstd) for per-sample
+//! random access. A shard is staged in memory, each file is written to a temporary name and
+//! renamed into place, and `shards/done[g]` is set last: a reader (or a resumed build) never
+//! takes a half-written shard for a finished one.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use serde_json::{json, Value};
+use zarrs::array::{data_type, Array, ArrayBuilder, ArraySubset};
+use zarrs::array::codec::ZstdCodec;
+use zarrs::filesystem::FilesystemStore;
+use zarrs::group::{Group, GroupBuilder};
+use zarrs::storage::store::MemoryStore;
+use zarrs::storage::{ListableStorageTraits, ReadableStorageTraits};
+
+use crate::sample::Task;
+
+/// Written in the root attributes; a reader refuses other formats and versions.
+pub const FORMAT: &str = "pcm-factory-samples";
+pub const FORMAT_VERSION: u64 = 1;
+
+#[derive(Debug, thiserror::Error)]
+#[error("{reason}: {}", path.display())]
+pub struct StoreError {
+    pub reason: String,
+    pub path: PathBuf,
+}
+
+fn serr(path: &Path, reason: impl std::fmt::Display) -> StoreError {
+    StoreError { reason: reason.to_string(), path: path.to_path_buf() }
+}
+
+/// The shape of a store: how many frames, shards and samples, and the point capacity.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Layout {
+    pub n_frames: u64,
+    pub frames_per_shard: u64,
+    /// Samples per frame for [shift, focal] (0 = task absent).
+    pub per_frame: [u64; 2],
+    /// Points kept per sample at most (the voxel cap).
+    pub max_points: u64,
+    pub points_per_chunk: u64,
+    pub zstd_level: i32,
+}
+
+impl Layout {
+    pub fn n_shards(&self) -> u64 {
+        self.n_frames.div_ceil(self.frames_per_shard).max(1)
+    }
+
+    pub fn tasks(&self) -> Vec<Task> {
+        Task::ALL.into_iter().filter(|t| self.k(*t) > 0).collect()
+    }
+
+    pub fn k(&self, task: Task) -> u64 {
+        self.per_frame[task as usize]
+    }
+
+    pub fn n_samples(&self, task: Task) -> u64 {
+        self.n_frames * self.k(task)
+    }
+
+    /// Inner chunk length and the padded point axis (a multiple of it, >= max_points).
+    pub fn point_chunking(&self) -> (u64, u64) {
+        let n_chunks = self.max_points.div_ceil(self.points_per_chunk).max(1);
+        let sub = self.max_points.div_ceil(n_chunks);
+        (sub, sub * n_chunks)
+    }
+
+    /// Frames of shard g as a range of frame indices.
+    pub fn shard_frames(&self, g: u64) -> std::ops::Range<u64> {
+        let start = g * self.frames_per_shard;
+        start..(start + self.frames_per_shard).min(self.n_frames)
+    }
+
+    fn zstd(&self) -> Vec<Arc<dyn zarrs::array::BytesToBytesCodecTraits>> {
+        vec![Arc::new(ZstdCodec::new(self.zstd_level.into(), false))]
+    }
+
+    /// Every array of the store: path, builder, and the number of trailing axes.
+    fn arrays(&self) -> Vec<(String, ArrayBuilder)> {
+        let s = self.frames_per_shard;
+        let nf = self.n_frames.max(1);
+        let mut out = Vec::new();
+        let mut add = |path: String, shape: Vec<u64>, chunk: Vec<u64>, dt, fill: Value, names: Vec<&str>| {
+            let fill: zarrs::array::FillValueMetadata = serde_json::from_value(fill).expect("fill value");
+            let mut b = ArrayBuilder::new(shape, chunk, dt, fill);
+            b.bytes_to_bytes_codecs(self.zstd()).dimension_names(Some(names));
+            out.push((path, b));
+        };
+        add("/frames/source".into(), vec![nf], vec![s], data_type::uint16(), json!(0), vec!["frame"]);
+        add("/frames/status".into(), vec![nf], vec![s], data_type::uint8(), json!(0), vec!["frame"]);
+        add("/frames/size".into(), vec![nf, 2], vec![s, 2], data_type::uint16(), json!(0), vec!["frame", "wh"]);
+        add("/frames/intrinsics".into(), vec![nf, 4], vec![s, 4], data_type::float32(), json!(0.0), vec!["frame", "fx_fy_cx_cy"]);
+        add("/frames/norm".into(), vec![nf, 2], vec![s, 2], data_type::float32(), json!(0.0), vec!["frame", "offset_scale"]);
+        add("/frames/valid_pixels".into(), vec![nf], vec![s], data_type::uint32(), json!(0), vec!["frame"]);
+        for path in ["/frames/id", "/frames/error"] {
+            // vlen-utf8 (the string default) needs no bytes-to-bytes codec to be read
+            // everywhere; zstd is still applied.
+            add(path.into(), vec![nf], vec![s], data_type::string(), json!(""), vec!["frame"]);
+        }
+        add("/shards/done".into(), vec![self.n_shards()], vec![1], data_type::uint8(), json!(0), vec!["shard"]);
+        let (sub, cap) = self.point_chunking();
+        let mut sharded = Vec::new();
+        for task in self.tasks() {
+            let t = task.name();
+            let (n, c) = (self.n_samples(task).max(1), s * self.k(task));
+            let mut b = ArrayBuilder::new(vec![n, 3, cap], vec![c, 3, cap], data_type::uint16(), 0u16);
+            b.subchunk_shape(vec![1, 3, sub]).bytes_to_bytes_codecs(self.zstd()).dimension_names(Some(["sample", "xyz", "point"]));
+            sharded.push((format!("/{t}/points"), b));
+            add(format!("/{t}/count"), vec![n], vec![c], data_type::uint32(), json!(0), vec!["sample"]);
+            add(format!("/{t}/before_cap"), vec![n], vec![c], data_type::uint32(), json!(0), vec!["sample"]);
+            add(format!("/{t}/dropped"), vec![n], vec![c], data_type::uint32(), json!(0), vec!["sample"]);
+            add(format!("/{t}/origin"), vec![n, 3], vec![c, 3], data_type::int32(), json!(0), vec!["sample", "xyz"]);
+            add(format!("/{t}/voxel_size"), vec![n], vec![c], data_type::float32(), json!(0.0), vec!["sample"]);
+            add(format!("/{t}/target"), vec![n], vec![c], data_type::float32(), json!(0.0), vec!["sample"]);
+            add(format!("/{t}/frame"), vec![n], vec![c], data_type::uint32(), json!(u32::MAX), vec!["sample"]);
+            add(format!("/{t}/intrinsics"), vec![n, 4], vec![c, 4], data_type::float32(), json!(0.0), vec!["sample", "fx_fy_cx_cy"]);
+            add(format!("/{t}/norm_scale"), vec![n], vec![c], data_type::float32(), json!(0.0), vec!["sample"]);
+        }
+        out.extend(sharded);
+        out
+    }
+}
+
+/// One shard's content, in the arrays' order (all vectors cover the full shard; slots of
+/// frames that were skipped keep fill values).
+#[derive(Clone, Debug, Default)]
+pub struct ShardData {
+    pub source: Vec<u16>,
+    pub status: Vec<u8>,
+    pub size: Vec<u16>,
+    pub intrinsics: Vec<f32>,
+    pub norm: Vec<f32>,
+    pub valid_pixels: Vec<u32>,
+    pub id: Vec<String>,
+    pub error: Vec<String>,
+    pub tasks: Vec<(Task, TaskShard)>,
+}
+
+#[derive(Clone, Debug, Default)]
+pub struct TaskShard {
+    /// [samples, 3, capacity], dense.
+    pub points: Vec<u16>,
+    pub count: Vec<u32>,
+    pub before_cap: Vec<u32>,
+    pub dropped: Vec<u32>,
+    pub origin: Vec<i32>,
+    pub voxel_size: Vec<f32>,
+    pub target: Vec<f32>,
+    pub frame: Vec<u32>,
+    pub intrinsics: Vec<f32>,
+    pub norm_scale: Vec<f32>,
+}
+
+/// Frame status codes in `frames/status`.
+pub const STATUS_PENDING: u8 = 0;
+pub const STATUS_OK: u8 = 1;
+pub const STATUS_SKIPPED: u8 = 2;
+
+impl ShardData {
+    /// An empty shard of `n` frame slots (fill values everywhere).
+    pub fn empty(layout: &Layout) -> Self {
+        let s = layout.frames_per_shard as usize;
+        let (_, cap) = layout.point_chunking();
+        let tasks = layout
+            .tasks()
+            .into_iter()
+            .map(|t| {
+                let c = s * layout.k(t) as usize;
+                (t, TaskShard {
+                    points: vec![0; c * 3 * cap as usize],
+                    count: vec![0; c],
+                    before_cap: vec![0; c],
+                    dropped: vec![0; c],
+                    origin: vec![0; c * 3],
+                    voxel_size: vec![0.0; c],
+                    target: vec![0.0; c],
+                    frame: vec![u32::MAX; c],
+                    intrinsics: vec![0.0; c * 4],
+                    norm_scale: vec![0.0; c],
+                })
+            })
+            .collect();
+        Self {
+            source: vec![0; s],
+            status: vec![STATUS_PENDING; s],
+            size: vec![0; 2 * s],
+            intrinsics: vec![0.0; 4 * s],
+            norm: vec![0.0; 2 * s],
+            valid_pixels: vec![0; s],
+            id: vec![String::new(); s],
+            error: vec![String::new(); s],
+            tasks,
+        }
+    }
+}
+
+/// Writes a store. Cheap to share between threads.
+pub struct StoreWriter {
+    root: PathBuf,
+    layout: Layout,
+    fs: Arc<FilesystemStore>,
+}
+
+impl StoreWriter {
+    /// Creates the store, or opens an existing one built with the same `attrs` (config,
+    /// sources, layout) to resume it. Another build's store is an error, never overwritten.
+    pub fn create_or_open(root: &Path, layout: Layout, attrs: serde_json::Map<String, Value>) -> Result<Self, StoreError> {
+        std::fs::create_dir_all(root).map_err(|e| serr(root, format!("cannot create store ({})", e.kind())))?;
+        let fs = Arc::new(FilesystemStore::new(root).map_err(|e| serr(root, e))?);
+        let writer = Self { root: root.to_path_buf(), layout, fs };
+        if root.join("zarr.json").is_file() {
+            let existing = Group::open(writer.fs.clone(), "/").map_err(|e| serr(root, format!("not a readable store ({e})")))?;
+            let old = existing.attributes();
+            for key in ["format", "format_version", "config", "sources", "n_frames"] {
+                if old.get(key) != attrs.get(key) {
+                    return Err(serr(root, format!("store exists with a different '{key}' (another build?); choose a new --out")));
+                }
+            }
+            return Ok(writer);
+        }
+        if std::fs::read_dir(root).map(|mut d| d.next().is_some()).unwrap_or(false) {
+            return Err(serr(root, "output folder exists and is not a store; choose a new --out"));
+        }
+        let mem = Arc::new(MemoryStore::new());
+        let mut root_group = GroupBuilder::new().build(mem.clone(), "/").map_err(|e| serr(root, e))?;
+        *root_group.attributes_mut() = attrs;
+        let mut groups = vec!["/frames".to_string(), "/shards".to_string()];
+        groups.extend(writer.layout.tasks().iter().map(|t| format!("/{}", t.name())));
+        for g in groups {
+            GroupBuilder::new().build(mem.clone(), &g).map_err(|e| serr(root, e))?.store_metadata().map_err(|e| serr(root, e))?;
+        }
+        for (path, b) in writer.layout.arrays() {
+            b.build(mem.clone(), &path).map_err(|e| serr(root, e))?.store_metadata().map_err(|e| serr(root, e))?;
+        }
+        // The root metadata goes last: its presence marks a complete skeleton.
+        writer.commit(&mem, |k| k != "zarr.json")?;
+        root_group.store_metadata().map_err(|e| serr(root, e))?;
+        writer.commit(&mem, |k| k == "zarr.json")?;
+        Ok(writer)
+    }
+
+    pub fn layout(&self) -> &Layout {
+        &self.layout
+    }
+
+    /// Whether shard g was completely written (by this or an earlier run or part).
+    pub fn is_done(&self, g: u64) -> Result<bool, StoreError> {
+        let key = self.root.join(format!("shards/done/c/{g}"));
+        if !key.is_file() {
+            return Ok(false);
+        }
+        let arr = Array::open(self.fs.clone(), "/shards/done").map_err(|e| serr(&self.root, e))?;
+        // A marker that cannot be decoded counts as not done: the shard is rewritten.
+        Ok(arr.retrieve_chunk::<Vec<u8>>(&[g]).map(|v| v.first() == Some(&1)).unwrap_or(false))
+    }
+
+    /// Encodes and writes shard g, then marks it done.
+    pub fn write_shard(&self, g: u64, d: &ShardData) -> Result<(), StoreError> {
+        let mem = Arc::new(MemoryStore::new());
+        let root = &self.root;
+        let arrays: std::collections::HashMap<String, Array<MemoryStore>> = self
+            .layout
+            .arrays()
+            .into_iter()
+            .map(|(p, b)| b.build(mem.clone(), &p).map(|a| (p, a)).map_err(|e| serr(root, e)))
+            .collect::<Result<_, _>>()?;
+        let put = |path: &str, data: &dyn PutData| -> Result<(), StoreError> {
+            let a = &arrays[path];
+            let mut idx = vec![0u64; a.dimensionality()];
+            idx[0] = g;
+            data.put(a, &idx).map_err(|e| serr(root, format!("{path}: {e}")))
+        };
+        put("/frames/source", &d.source)?;
+        put("/frames/status", &d.status)?;
+        put("/frames/size", &d.size)?;
+        put("/frames/intrinsics", &d.intrinsics)?;
+        put("/frames/norm", &d.norm)?;
+        put("/frames/valid_pixels", &d.valid_pixels)?;
+        put("/frames/id", &d.id)?;
+        put("/frames/error", &d.error)?;
+        for (task, t) in &d.tasks {
+            let n = task.name();
+            put(&format!("/{n}/points"), &t.points)?;
+            put(&format!("/{n}/count"), &t.count)?;
+            put(&format!("/{n}/before_cap"), &t.before_cap)?;
+            put(&format!("/{n}/dropped"), &t.dropped)?;
+            put(&format!("/{n}/origin"), &t.origin)?;
+            put(&format!("/{n}/voxel_size"), &t.voxel_size)?;
+            put(&format!("/{n}/target"), &t.target)?;
+            put(&format!("/{n}/frame"), &t.frame)?;
+            put(&format!("/{n}/intrinsics"), &t.intrinsics)?;
+            put(&format!("/{n}/norm_scale"), &t.norm_scale)?;
+        }
+        self.commit(&mem, |_| true)?;
+        // The marker is written only once everything else is in place.
+        let done = Arc::new(MemoryStore::new());
+        let arr = self.layout.arrays().into_iter().find(|(p, _)| p == "/shards/done").expect("done array").1;
+        arr.build(done.clone(), "/shards/done").map_err(|e| serr(root, e))?.store_chunk(&[g], &[1u8][..]).map_err(|e| serr(root, e))?;
+        self.commit(&done, |_| true)
+    }
+
+    /// Copies every chunk/metadata key of `mem` that `keep` accepts to disk, each by
+    /// write-to-temporary then rename (atomic on POSIX file systems).
+    fn commit(&self, mem: &MemoryStore, keep: impl Fn(&str) -> bool) -> Result<(), StoreError> {
+        let keys = mem.list().map_err(|e| serr(&self.root, e))?;
+        for key in keys {
+            if !keep(key.as_str()) {
+                continue;
+            }
+            let bytes = mem.get(&key).map_err(|e| serr(&self.root, e))?.unwrap_or_default();
+            let dest = self.root.join(key.as_str());
+            write_atomic(&dest, &bytes)?;
+        }
+        Ok(())
+    }
+
+    /// Rewrites the root attributes with `extra` merged in (e.g. final counts).
+    pub fn update_root_attributes(&self, extra: serde_json::Map<String, Value>) -> Result<(), StoreError> {
+        let mem = Arc::new(MemoryStore::new());
+        let existing = Group::open(self.fs.clone(), "/").map_err(|e| serr(&self.root, e))?;
+        let mut attrs = existing.attributes().clone();
+        attrs.extend(extra);
+        let mut g = GroupBuilder::new().build(mem.clone(), "/").map_err(|e| serr(&self.root, e))?;
+        *g.attributes_mut() = attrs;
+        g.store_metadata().map_err(|e| serr(&self.root, e))?;
+        self.commit(&mem, |k| k == "zarr.json")
+    }
+}
+
+/// A column of shard data that can be stored as one chunk (erases the element type).
+trait PutData {
+    fn put(&self, array: &Array<MemoryStore>, idx: &[u64]) -> Result<(), zarrs::array::ArrayError>;
+}
+
+impl<T: zarrs::array::Element> PutData for Vec<T> {
+    fn put(&self, array: &Array<MemoryStore>, idx: &[u64]) -> Result<(), zarrs::array::ArrayError> {
+        array.store_chunk(idx, &self[..])
+    }
+}
+
+/// Writes `bytes` to `dest` through a temporary file in the same folder and a rename.
+pub fn write_atomic(dest: &Path, bytes: &[u8]) -> Result<(), StoreError> {
+    let dir = dest.parent().unwrap_or(Path::new("."));
+    std::fs::create_dir_all(dir).map_err(|e| serr(dir, format!("cannot create folder ({})", e.kind())))?;
+    let tmp = dir.join(format!(
+        ".{}.tmp-{}-{:?}",
+        dest.file_name().and_then(|n| n.to_str()).unwrap_or("x"),
+        std::process::id(),
+        std::thread::current().id()
+    ));
+    std::fs::write(&tmp, bytes).map_err(|e| serr(&tmp, format!("cannot write ({})", e.kind())))?;
+    std::fs::rename(&tmp, dest).map_err(|e| serr(dest, format!("cannot rename into place ({})", e.kind())))
+}
+
+/// One stored sample, decoded.
+#[derive(Clone, Debug, PartialEq)]
+pub struct StoredSample {
+    pub target: f32,
+    pub frame: u32,
+    pub voxel_size: f32,
+    pub origin: [i32; 3],
+    pub intrinsics: [f32; 4],
+    pub norm_scale: f32,
+    pub before_cap: u32,
+    pub dropped: u32,
+    /// Points (voxel centres) in normalised-depth units, [3][n].
+    pub xyz: [Vec<f32>; 3],
+}
+
+/// Reads a store written by [`StoreWriter`].
+pub struct StoreReader {
+    root: PathBuf,
+    fs: Arc<FilesystemStore>,
+    attrs: serde_json::Map<String, Value>,
+}
+
+impl StoreReader {
+    pub fn open(root: &Path) -> Result<Self, StoreError> {
+        if !root.join("zarr.json").is_file() {
+            return Err(serr(root, "not a store (no zarr.json)"));
+        }
+        let fs = Arc::new(FilesystemStore::new(root).map_err(|e| serr(root, e))?);
+        let g = Group::open(fs.clone(), "/").map_err(|e| serr(root, format!("not a readable store ({e})")))?;
+        let attrs = g.attributes().clone();
+        if attrs.get("format").and_then(|v| v.as_str()) != Some(FORMAT) {
+            return Err(serr(root, format!("not a {FORMAT} store")));
+        }
+        let version = attrs.get("format_version").and_then(|v| v.as_u64());
+        if version != Some(FORMAT_VERSION) {
+            return Err(serr(root, format!("store format version {version:?}, this tool reads {FORMAT_VERSION}")));
+        }
+        Ok(Self { root: root.to_path_buf(), fs, attrs })
+    }
+
+    pub fn root(&self) -> &Path {
+        &self.root
+    }
+
+    pub fn attributes(&self) -> &serde_json::Map<String, Value> {
+        &self.attrs
+    }
+
+    pub fn has_task(&self, task: Task) -> bool {
+        self.root.join(task.name()).join("zarr.json").is_file()
+    }
+
+    fn array(&self, path: &str) -> Result<Array<FilesystemStore>, StoreError> {
+        Array::open(self.fs.clone(), path).map_err(|e| serr(&self.root, format!("{path}: {e}")))
+    }
+
+    /// A whole 1-D or 2-D per-frame/per-sample array, flattened.
+    pub fn read_all<T: zarrs::array::ElementOwned>(&self, path: &str) -> Result<Vec<T>, StoreError> {
+        let a = self.array(path)?;
+        a.retrieve_array_subset::<Vec<T>>(&a.subset_all()).map_err(|e| serr(&self.root, format!("{path}: {e}")))
+    }
+
+    fn read_range<T: zarrs::array::ElementOwned>(&self, path: &str, i: u64, trailing: &[u64]) -> Result<Vec<T>, StoreError> {
+        let a = self.array(path)?;
+        let mut ranges = vec![i..i + 1];
+        ranges.extend(trailing.iter().map(|&n| 0..n));
+        a.retrieve_array_subset::<Vec<T>>(&ArraySubset::new_with_ranges(&ranges))
+            .map_err(|e| serr(&self.root, format!("{path}: {e}")))
+    }
+
+    /// Sample i of a task, or None for an empty slot (skipped frame or unbuilt shard).
+    pub fn sample(&self, task: Task, i: u64) -> Result<Option<StoredSample>, StoreError> {
+        let t = task.name();
+        let count = self.read_range::<u32>(&format!("/{t}/count"), i, &[])?[0] as u64;
+        if count == 0 {
+            return Ok(None);
+        }
+        let pts = self.read_range::<u16>(&format!("/{t}/points"), i, &[3, count])?;
+        let one_f = |name: &str| self.read_range::<f32>(&format!("/{t}/{name}"), i, &[]).map(|v| v[0]);
+        let one_u = |name: &str| self.read_range::<u32>(&format!("/{t}/{name}"), i, &[]).map(|v| v[0]);
+        let o = self.read_range::<i32>(&format!("/{t}/origin"), i, &[3])?;
+        let k = self.read_range::<f32>(&format!("/{t}/intrinsics"), i, &[4])?;
+        let vs = one_f("voxel_size")?;
+        let n = count as usize;
+        let xyz = std::array::from_fn(|a| pts[a * n..(a + 1) * n].iter().map(|&c| (o[a] as f32 + c as f32) * vs).collect());
+        Ok(Some(StoredSample {
+            target: one_f("target")?,
+            frame: one_u("frame")?,
+            voxel_size: vs,
+            origin: [o[0], o[1], o[2]],
+            intrinsics: [k[0], k[1], k[2], k[3]],
+            norm_scale: one_f("norm_scale")?,
+            before_cap: one_u("before_cap")?,
+            dropped: one_u("dropped")?,
+            xyz,
+        }))
+    }
+
+    /// Bytes on disk under a task's group (all its arrays).
+    pub fn task_bytes(&self, task: Task) -> u64 {
+        dir_bytes(&self.root.join(task.name()))
+    }
+
+    pub fn total_bytes(&self) -> u64 {
+        dir_bytes(&self.root)
+    }
+
+    /// Keys in the store (for tests and tools).
+    pub fn keys(&self) -> Vec<String> {
+        self.fs.list().map(|k| k.iter().map(|k| k.as_str().to_string()).collect()).unwrap_or_default()
+    }
+}
+
+fn dir_bytes(dir: &Path) -> u64 {
+    walkdir::WalkDir::new(dir)
+        .into_iter()
+        .filter_map(Result::ok)
+        .filter(|e| e.file_type().is_file())
+        .filter_map(|e| e.metadata().ok())
+        .map(|m| m.len())
+        .sum()
+}
