@@ -9,7 +9,7 @@ use clap::{Parser, Subcommand};
 use pcm_factory::build::{build, build_listed, BuildOptions, Listed};
 use pcm_factory::config::BuildConfig;
 use pcm_factory::inspect;
-use pcm_factory::sources::{taskonomy::TaskonomyConfig, FrameRef, Source, SourceConfig};
+use pcm_factory::sources::{FrameRef, Source, SourceConfig};
 use pcm_factory::store::StoreReader;
 
 #[derive(Parser)]
@@ -63,6 +63,9 @@ enum Command {
         /// Thread counts to measure.
         #[arg(long, value_delimiter = ',', default_value = "1,2")]
         threads: Vec<usize>,
+        /// Build config to measure (its sources are ignored; default: the defaults).
+        #[arg(long)]
+        config: Option<PathBuf>,
     },
 }
 
@@ -95,14 +98,25 @@ pub fn run() -> Result<()> {
         Command::Inspect { store, json } => {
             let r = StoreReader::open(&store)?;
             let rep = inspect::report(&r)?;
-            if json {
-                println!("{}", serde_json::to_string_pretty(&rep)?);
-            } else {
-                println!("{rep}");
-            }
-            Ok(())
+            let text = if json { serde_json::to_string_pretty(&rep)? } else { rep.to_string() };
+            print_out(&text)
         }
-        Command::Bench { taskonomy, frames, threads } => bench(taskonomy, frames, &threads),
+        Command::Bench { taskonomy, frames, threads, config } => {
+            let cfg = match &config {
+                Some(p) => BuildConfig::from_file(p)?,
+                None => BuildConfig::defaults(),
+            };
+            bench(cfg, taskonomy, frames, &threads)
+        }
+    }
+}
+
+/// Prints to stdout; a closed pipe (`| head`) ends the output quietly instead of panicking.
+fn print_out(text: &str) -> Result<()> {
+    use std::io::Write;
+    match writeln!(std::io::stdout(), "{text}") {
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(()),
+        r => Ok(r?),
     }
 }
 
@@ -115,13 +129,14 @@ fn parse_part(s: &str) -> Result<(u64, u64)> {
     Ok((i, n))
 }
 
-fn bench(dir: PathBuf, frames: usize, threads: &[usize]) -> Result<()> {
-    let cfg_src = TaskonomyConfig { path: dir.clone(), ..toml::from_str(&format!("path = {:?}", dir.display().to_string()))? };
-    let mut cfg = BuildConfig::defaults();
-    cfg.sources = vec![SourceConfig::Taskonomy(cfg_src.clone())];
+fn bench(mut cfg: BuildConfig, dir: PathBuf, frames: usize, threads: &[usize]) -> Result<()> {
+    let SourceConfig::Taskonomy(src_cfg) = SourceConfig::parse_cli(&format!("taskonomy:{}", dir.display()))? else {
+        unreachable!("parsed as taskonomy")
+    };
+    cfg.sources = vec![SourceConfig::Taskonomy(src_cfg)];
     let source: Box<dyn Source> = cfg.sources[0].open();
     let first = source.list()?.into_iter().next().with_context(|| format!("no Taskonomy frame in {}", dir.display()))?;
-    println!("frame: {} ({} frames per measurement, both tasks, default config)", first.path.display(), frames);
+    println!("frame: {} ({} frames per measurement)", first.path.display(), frames);
     // Decode only: read + validate, one thread.
     let t = Instant::now();
     for _ in 0..frames.min(64) {

@@ -61,19 +61,19 @@ impl Frame {
         if !intrinsics.is_finite_positive() {
             return Err(FrameError::new(path, format!("bad intrinsics {intrinsics:?}")));
         }
-        let non_finite = depth_m.iter().filter(|d| !d.is_finite()).count();
-        if non_finite > 0 {
-            return Err(FrameError::new(path, format!("depth has {non_finite} NaN/inf values")));
-        }
-        let mut valid = Vec::with_capacity(depth_m.len());
-        let mut n_valid = 0usize;
-        for d in depth_m.iter_mut() {
-            let ok = *d > near_m && *d > 0.0 && *d < far_m;
-            if !ok {
+        // One pass: count non-finite values, mark and zero the invalid pixels.
+        let mut valid = vec![false; depth_m.len()];
+        let (mut n_valid, mut non_finite) = (0usize, 0usize);
+        for (d, ok) in depth_m.iter_mut().zip(valid.iter_mut()) {
+            non_finite += !d.is_finite() as usize;
+            *ok = *d > near_m && *d > 0.0 && *d < far_m;
+            n_valid += *ok as usize;
+            if !*ok {
                 *d = 0.0;
             }
-            n_valid += ok as usize;
-            valid.push(ok);
+        }
+        if non_finite > 0 {
+            return Err(FrameError::new(path, format!("depth has {non_finite} NaN/inf values")));
         }
         if n_valid == 0 {
             return Err(FrameError::new(path, "depth has no valid pixel"));

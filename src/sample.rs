@@ -12,7 +12,8 @@ use serde::{Deserialize, Serialize};
 use crate::camera::Intrinsics;
 use crate::config::BuildConfig;
 use crate::frame::Frame;
-use crate::voxel::{KeyCollector, VoxelCloud, VoxelError};
+use crate::voxel::{voxelise_image, Grid, ImageCloud, VoxelCloud, VoxelError};
+
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -108,24 +109,73 @@ pub struct NormParams {
     pub scale: f64,
 }
 
-/// Linear-interpolated percentile (numpy's default), `q` in [0, 1]; reorders `values`.
-pub fn percentile(values: &mut [f32], q: f64) -> f64 {
+/// Minimum and maximum of finite values, in eight independent lanes so the loop vectorises
+/// (a plain fold is one long dependency chain).
+fn min_max(v: &[f32]) -> (f32, f32) {
+    let (mut lo, mut hi) = ([f32::INFINITY; 8], [f32::NEG_INFINITY; 8]);
+    let chunks = v.chunks_exact(8);
+    let rest = chunks.remainder();
+    for c in chunks {
+        for i in 0..8 {
+            lo[i] = if c[i] < lo[i] { c[i] } else { lo[i] };
+            hi[i] = if c[i] > hi[i] { c[i] } else { hi[i] };
+        }
+    }
+    let lo = lo.iter().chain(rest).copied().fold(f32::INFINITY, f32::min);
+    let hi = hi.iter().chain(rest).copied().fold(f32::NEG_INFINITY, f32::max);
+    (lo, hi)
+}
+
+/// An integer whose order is the float's total order (cheaper to compare than floats).
+#[inline]
+fn ordered_bits(x: f32) -> i32 {
+    let b = x.to_bits() as i32;
+    b ^ (((b >> 31) as u32) >> 1) as i32
+}
+
+/// Linear-interpolated percentile (numpy's default) of positive values, `q` in [0, 1].
+pub fn percentile(values: &[f32], q: f64) -> f64 {
     let pos = q * (values.len() - 1) as f64;
     let lo = pos.floor() as usize;
     let frac = pos - lo as f64;
-    let (_, &mut a, rest) = values.select_nth_unstable_by(lo, |x, y| x.total_cmp(y));
-    if frac == 0.0 || rest.is_empty() {
+    let (a, b) = select_rank_pair(values, lo);
+    if frac == 0.0 {
         return a as f64;
     }
-    let b = rest.iter().copied().fold(f32::INFINITY, f32::min);
     a as f64 + frac * (b as f64 - a as f64)
 }
 
+/// The elements of rank k and k + 1 (0-based, ascending; k + 1 clamped to the last). A
+/// histogram of the top 16 bits of each value's ordered bit pattern finds the buckets
+/// holding those ranks in one pass; only those buckets are then selected exactly (far
+/// cheaper than a quickselect on floats).
+fn select_rank_pair(values: &[f32], k: usize) -> (f32, f32) {
+    let key = |x: f32| (ordered_bits(x) as u32) ^ 0x8000_0000;
+    let mut hist = vec![0u32; 1 << 16];
+    for &v in values {
+        hist[(key(v) >> 16) as usize] += 1;
+    }
+    let k1 = (k + 1).min(values.len() - 1);
+    let find = |rank: usize| {
+        let mut below = 0usize;
+        for (i, &c) in hist.iter().enumerate() {
+            if below + c as usize > rank {
+                return (i as u32, below);
+            }
+            below += c as usize;
+        }
+        unreachable!("rank {rank} < len")
+    };
+    let ((b0, below0), (b1, _)) = (find(k), find(k1));
+    let mut inside: Vec<f32> = values.iter().copied().filter(|&v| (b0..=b1).contains(&(key(v) >> 16))).collect();
+    let (_, &mut a, rest) = inside.select_nth_unstable_by_key(k - below0, |x| ordered_bits(*x));
+    let b = if k1 == k { a } else { rest.iter().copied().min_by_key(|x| ordered_bits(*x)).unwrap_or(a) };
+    (a, b)
+}
+
 impl Normalisation {
-    /// Parameters for the valid depths of one frame (`valid` is reordered).
-    pub fn params(&self, valid: &mut [f32]) -> NormParams {
-        let min = valid.iter().copied().fold(f32::INFINITY, f32::min) as f64;
-        let max = valid.iter().copied().fold(f32::NEG_INFINITY, f32::max) as f64;
+    /// Parameters for the valid depths of one frame, given their min and max.
+    pub fn params(&self, valid: &[f32], min: f64, max: f64) -> NormParams {
         match self.mode {
             NormMode::Reference => {
                 let offset = min - self.offset;
@@ -177,34 +227,35 @@ pub enum SampleError {
 /// id, task, sample index), so they do not depend on which thread runs or in what order.
 pub fn make_samples(frame: &Frame, cfg: &BuildConfig) -> Result<FrameSamples, SampleError> {
     let (w, h) = (frame.width, frame.height);
-    // Valid pixels in row order (the order keeps neighbours adjacent for the key collector).
-    let mut pix: Vec<(u16, u16)> = Vec::new();
-    let mut depth: Vec<f32> = Vec::new();
-    for v in 0..h {
-        for u in 0..w {
-            let i = v * w + u;
-            if frame.valid[i] {
-                pix.push((u as u16, v as u16));
-                depth.push(frame.depth_m[i]);
-            }
-        }
+    // Valid depths, compacted branch-free.
+    // (Frame guarantees depth > 0 exactly where valid, which vectorises better than the mask.)
+    let mut valid_depth: Vec<f32> = vec![0.0; w * h];
+    let mut n_valid = 0usize;
+    for &d in &frame.depth_m {
+        valid_depth[n_valid] = d;
+        n_valid += (d > 0.0) as usize;
     }
-    let frac = pix.len() as f64 / (w * h).max(1) as f64;
-    if pix.is_empty() || frac < cfg.min_valid_fraction {
+    valid_depth.truncate(n_valid);
+    let frac = n_valid as f64 / (w * h).max(1) as f64;
+    if n_valid == 0 || frac < cfg.min_valid_fraction {
         return Err(SampleError::TooFewValid(100.0 * frac));
     }
-    let norm = {
-        let mut scratch = depth.clone();
-        cfg.normalisation.params(&mut scratch)
-    };
+    let (d_min, d_max) = min_max(&valid_depth);
+    let norm = cfg.normalisation.params(&valid_depth, d_min as f64, d_max as f64);
     if !(norm.scale > 0.0 && norm.scale.is_finite()) {
         return Err(SampleError::Flat);
     }
+    // Normalised depth over the whole image; invalid pixels are -inf, so one `z > 0` test
+    // both skips them and finds the points a shift pushes behind the camera.
     let inv_scale = (1.0 / norm.scale) as f32;
     let offset = norm.offset as f32;
-    for d in depth.iter_mut() {
-        *d = (*d - offset) * inv_scale;
-    }
+    let dn: Vec<f32> = frame
+        .depth_m
+        .iter()
+        .map(|&d| if d > 0.0 { (d - offset) * inv_scale } else { f32::NEG_INFINITY })
+        .collect();
+    let (dn_min, dn_max) = ((d_min - offset) * inv_scale, (d_max - offset) * inv_scale);
+    let n_invalid = (w * h - n_valid) as u32;
 
     let mut samples = Vec::new();
     for task in Task::ALL {
@@ -223,26 +274,27 @@ pub fn make_samples(frame: &Frame, cfg: &BuildConfig) -> Result<FrameSamples, Sa
                 Task::Focal => (0.0, frame.intrinsics.with_focal_scaled(target)),
             };
             let vs = tc.voxel_size;
+            let inv_vs = 1.0 / vs;
             // Per-column and per-row factors in voxel units: x / vs = a[u] * z.
             let a: Vec<f32> = (0..w).map(|u| ((u as f64 - k.cx) / (k.fx * vs as f64)) as f32).collect();
             let b: Vec<f32> = (0..h).map(|v| ((v as f64 - k.cy) / (k.fy * vs as f64)) as f32).collect();
-            let inv_vs = 1.0 / vs;
-            let mut keys = KeyCollector::with_capacity(pix.len() / 2);
-            let mut dropped = 0u32;
             let voxel_err = |err| SampleError::Voxel { task: task.name(), index, err };
-            for (&(u, v), &dn) in pix.iter().zip(&depth) {
-                let z = dn + shift;
-                if z <= 0.0 {
-                    dropped += 1;
-                    continue;
-                }
-                keys.push_scaled(a[u as usize] * z, b[v as usize] * z, z * inv_vs).map_err(voxel_err)?;
-            }
-            let cloud = keys.finish(vs, cfg.max_voxels, &mut rng).map_err(voxel_err)?;
+            // Bounds of every kept point (a and b are monotonic, z > 0).
+            let (z_lo, z_hi) = ((dn_min + shift).max(0.0), (dn_max + shift).max(0.0));
+            let span = |f0: f32, f1: f32| {
+                let c = [f0 * z_lo, f0 * z_hi, f1 * z_lo, f1 * z_hi];
+                (c.iter().copied().fold(f32::INFINITY, f32::min), c.iter().copied().fold(f32::NEG_INFINITY, f32::max))
+            };
+            let (x0, x1) = span(a[0], a[w - 1]);
+            let (y0, y1) = span(b[0], b[h - 1]);
+            let grid = Grid::new([x0, y0, z_lo * inv_vs], [x1, y1, z_hi * inv_vs]).map_err(voxel_err)?;
+            let img = ImageCloud { depth: &dn, shift, a: &a, b: &b, inv_voxel: inv_vs };
+            let (cloud, non_positive) = voxelise_image(&grid, &img, vs, cfg.max_voxels, &mut rng).map_err(voxel_err)?;
+            let dropped = (non_positive - n_invalid as u64) as u32;
             samples.push(Sample { task, index, target: target as f32, intrinsics: k, cloud, dropped });
         }
     }
-    Ok(FrameSamples { norm, valid_pixels: pix.len(), samples })
+    Ok(FrameSamples { norm, valid_pixels: n_valid, samples })
 }
 
 #[cfg(test)]
@@ -259,20 +311,33 @@ mod tests {
 
     #[test]
     fn percentile_matches_numpy_linear() {
-        let mut v: Vec<f32> = (1..=10).map(|x| x as f32).collect();
-        // np.percentile(range(1, 11), 98) = 9.82; 50 -> 5.5
-        assert!((percentile(&mut v, 0.98) - 9.82).abs() < 1e-5);
-        assert!((percentile(&mut v, 0.5) - 5.5).abs() < 1e-6);
+        let v: Vec<f32> = (1..=10).rev().map(|x| x as f32).collect();
+        // np.percentile(range(1, 11), 98) = 9.82; 50 -> 5.5; 0 and 100 -> the ends.
+        assert!((percentile(&v, 0.98) - 9.82).abs() < 1e-5);
+        assert!((percentile(&v, 0.5) - 5.5).abs() < 1e-6);
+        assert_eq!((percentile(&v, 0.0), percentile(&v, 1.0)), (1.0, 10.0));
+        // Against a sort, on values spread over many histogram buckets and within one.
+        let mut rng = crate::seed::rng(3, &[]);
+        for spread in [1e-4f32, 1.0, 50.0] {
+            let mut v: Vec<f32> = (0..10_001).map(|_| 1.0 + spread * rand::RngExt::random_range(&mut rng, 0.0f32..1.0)).collect();
+            let p = percentile(&v, 0.98);
+            v.sort_by(f32::total_cmp);
+            let (lo, hi) = (v[9800] as f64, v[9801] as f64);
+            assert!((p - lo).abs() < 1e-9 || (p - hi).abs() < 1e-9 || (lo..=hi).contains(&p), "{p} {lo} {hi}");
+        }
     }
 
     #[test]
     fn normalisation_modes() {
         let mut v = vec![2.0f32, 4.0, 6.0];
-        let n = Normalisation { mode: NormMode::Minmax, offset: 0.5 }.params(&mut v);
+        let v = &mut v;
+        let n = Normalisation { mode: NormMode::Minmax, offset: 0.5 }.params(v, 2.0, 6.0);
         assert_eq!((n.offset, n.scale), (2.0, 4.0));
-        let n = Normalisation { mode: NormMode::Max, offset: 0.5 }.params(&mut v);
+        let n = Normalisation { mode: NormMode::Max, offset: 0.5 }.params(v, 2.0, 6.0);
         assert_eq!((n.offset, n.scale), (0.0, 6.0));
-        let n = Normalisation { mode: NormMode::Reference, offset: 0.5 }.params(&mut v);
+        let n = Normalisation { mode: NormMode::Median, offset: 0.5 }.params(v, 2.0, 6.0);
+        assert_eq!((n.offset, n.scale), (0.0, 4.0));
+        let n = Normalisation { mode: NormMode::Reference, offset: 0.5 }.params(v, 2.0, 6.0);
         // (d - 2 + 0.5) / p98(d - 2 + 0.5): p98 of [2,4,6] = 5.92, so scale = 5.92 - 1.5.
         assert!((n.offset - 1.5).abs() < 1e-9 && (n.scale - (5.92 - 1.5)).abs() < 1e-5);
     }

@@ -12,7 +12,7 @@ use std::sync::Arc;
 
 use serde_json::{json, Value};
 use zarrs::array::{data_type, Array, ArrayBuilder, ArraySubset};
-use zarrs::array::codec::ZstdCodec;
+use zarrs::array::codec::{ShardingCodecOptions, SubchunkWriteOrder, ZstdCodec};
 use zarrs::filesystem::FilesystemStore;
 use zarrs::group::{Group, GroupBuilder};
 use zarrs::storage::store::MemoryStore;
@@ -111,7 +111,13 @@ impl Layout {
             let t = task.name();
             let (n, c) = (self.n_samples(task).max(1), s * self.k(task));
             let mut b = ArrayBuilder::new(vec![n, 3, cap], vec![c, 3, cap], data_type::uint16(), 0u16);
-            b.subchunk_shape(vec![1, 3, sub]).bytes_to_bytes_codecs(self.zstd()).dimension_names(Some(["sample", "xyz", "point"]));
+            // Subchunks in C order: zarrs' default (unordered) lays them out in the order
+            // parallel encoding finishes, which would break byte-identical stores.
+            let order = ShardingCodecOptions::default().with_subchunk_write_order(SubchunkWriteOrder::C);
+            b.subchunk_shape(vec![1, 3, sub])
+                .bytes_to_bytes_codecs(self.zstd())
+                .codec_specific_options(zarrs::array::CodecSpecificOptions::default().with_option(order))
+                .dimension_names(Some(["sample", "xyz", "point"]));
             sharded.push((format!("/{t}/points"), b));
             add(format!("/{t}/count"), vec![n], vec![c], data_type::uint32(), json!(0), vec!["sample"]);
             add(format!("/{t}/before_cap"), vec![n], vec![c], data_type::uint32(), json!(0), vec!["sample"]);
@@ -215,6 +221,7 @@ impl StoreWriter {
         std::fs::create_dir_all(root).map_err(|e| serr(root, format!("cannot create store ({})", e.kind())))?;
         let fs = Arc::new(FilesystemStore::new(root).map_err(|e| serr(root, e))?);
         let writer = Self { root: root.to_path_buf(), layout, fs };
+        remove_stale_temporaries(root);
         if root.join("zarr.json").is_file() {
             let existing = Group::open(writer.fs.clone(), "/").map_err(|e| serr(root, format!("not a readable store ({e})")))?;
             let old = existing.attributes();
@@ -342,6 +349,16 @@ trait PutData {
 impl<T: zarrs::array::Element> PutData for Vec<T> {
     fn put(&self, array: &Array<MemoryStore>, idx: &[u64]) -> Result<(), zarrs::array::ArrayError> {
         array.store_chunk(idx, &self[..])
+    }
+}
+
+/// Removes temporary files a killed writer left behind (they are never read).
+fn remove_stale_temporaries(root: &Path) {
+    for e in walkdir::WalkDir::new(root).into_iter().filter_map(Result::ok) {
+        let name = e.file_name().to_string_lossy();
+        if e.file_type().is_file() && name.starts_with('.') && name.contains(".tmp-") {
+            let _ = std::fs::remove_file(e.path());
+        }
     }
 }
 

@@ -5,7 +5,7 @@
 use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
 
-/// Largest |voxel index| supported on each axis (21-bit packing of the sort key).
+/// Largest |voxel index| supported on each axis.
 pub const MAX_INDEX: i64 = (1 << 20) - 1;
 
 /// A voxelised cloud: integer voxel indices relative to `origin`, component-major.
@@ -46,108 +46,235 @@ pub enum VoxelError {
     OutOfRange(i64),
 }
 
+const MAGIC: f32 = 12_582_912.0; // 1.5 * 2^23
+
 /// Rounds half to even for |x| < 2^22 (adding and removing 1.5 * 2^23 leaves the rounded
 /// value; far cheaper than a libm call).
 #[inline]
 pub fn round_even(x: f32) -> f32 {
-    const MAGIC: f32 = 12_582_912.0;
     (x + MAGIC) - MAGIC
 }
 
-/// Packs biased voxel indices into one sortable key, z most significant.
+/// The same rounding straight to an integer: after adding 1.5 * 2^23 the rounded value sits
+/// in the low mantissa bits, so no float-to-int conversion is needed.
 #[inline]
-pub fn pack(ix: i64, iy: i64, iz: i64) -> u64 {
-    let b = |i: i64| (i + MAX_INDEX + 1) as u64;
-    (b(iz) << 42) | (b(iy) << 21) | b(ix)
+fn round_even_i32(x: f32) -> i32 {
+    (x + MAGIC).to_bits() as i32 - MAGIC.to_bits() as i32
 }
 
-#[inline]
-pub fn unpack(key: u64) -> [i64; 3] {
-    let m = (1u64 << 21) - 1;
-    let u = |k: u64| (k & m) as i64 - MAX_INDEX - 1;
-    [u(key), u(key >> 21), u(key >> 42)]
+/// An integer voxel key: u32 when the grid fits in 31 bits (the usual case, half the
+/// memory traffic and sort passes), else u64.
+pub trait Key: Copy + Eq + radsort::Key + Default + std::ops::Shl<u32, Output = Self> + std::ops::BitOr<Output = Self> {
+    const SENTINEL: Self;
+    const BITS: u32;
+    fn from_u32(v: u32) -> Self;
+    fn from_u64(v: u64) -> Self;
+    fn to_u64(self) -> u64;
 }
 
-/// Collects voxel keys; consecutive duplicates (neighbouring pixels in one voxel, the
-/// common case) are dropped on insert, so the sort sees far fewer keys.
-pub struct KeyCollector {
-    keys: Vec<u64>,
-    last: u64,
-}
-
-impl KeyCollector {
-    pub fn with_capacity(n: usize) -> Self {
-        Self { keys: Vec::with_capacity(n), last: u64::MAX }
+impl Key for u32 {
+    const SENTINEL: Self = u32::MAX;
+    const BITS: u32 = 32;
+    fn from_u32(v: u32) -> Self {
+        v
     }
-
-    /// Adds the voxel of a point given in voxel units (already divided by the voxel size).
-    #[inline]
-    pub fn push_scaled(&mut self, x: f32, y: f32, z: f32) -> Result<(), VoxelError> {
-        let lim = MAX_INDEX as f32;
-        if !(x.abs() <= lim && y.abs() <= lim && z.abs() <= lim) {
-            let worst = x.abs().max(y.abs()).max(z.abs());
-            return Err(VoxelError::OutOfRange(if worst.is_finite() { worst as i64 } else { i64::MAX }));
-        }
-        let key = pack(round_even(x) as i64, round_even(y) as i64, round_even(z) as i64);
-        if key != self.last {
-            self.keys.push(key);
-            self.last = key;
-        }
-        Ok(())
+    fn from_u64(v: u64) -> Self {
+        v as u32
     }
+    fn to_u64(self) -> u64 {
+        self as u64
+    }
+}
 
-    /// Unique voxels, sorted; at most `cap` of them, chosen uniformly without replacement.
-    pub fn finish(mut self, voxel_size: f32, cap: usize, rng: &mut ChaCha8Rng) -> Result<VoxelCloud, VoxelError> {
-        radsort::sort(&mut self.keys);
-        self.keys.dedup();
-        let mut keys = self.keys;
-        if keys.is_empty() {
-            return Err(VoxelError::Empty);
-        }
-        let before_cap = keys.len();
-        if keys.len() > cap {
-            // Partial Fisher-Yates: the first `cap` slots become a uniform random subset.
-            for i in 0..cap {
-                let j = rng.random_range(i..keys.len());
-                keys.swap(i, j);
-            }
-            keys.truncate(cap);
-            radsort::sort(&mut keys);
-        }
-        let mut lo = [i64::MAX; 3];
-        let mut hi = [i64::MIN; 3];
-        for &k in &keys {
-            let p = unpack(k);
-            for a in 0..3 {
-                lo[a] = lo[a].min(p[a]);
-                hi[a] = hi[a].max(p[a]);
-            }
-        }
+impl Key for u64 {
+    const SENTINEL: Self = u64::MAX;
+    const BITS: u32 = 64;
+    fn from_u32(v: u32) -> Self {
+        v as u64
+    }
+    fn from_u64(v: u64) -> Self {
+        v
+    }
+    fn to_u64(self) -> u64 {
+        self
+    }
+}
+
+/// A voxel grid covering a known extent: keys pack (z, y, x) relative to its low corner
+/// with as few bits as the extent needs, so they sort in (z, y, x) order and the radix sort
+/// skips constant high bytes.
+#[derive(Clone, Copy, Debug)]
+pub struct Grid {
+    lo: [i32; 3],
+    shift_y: u32,
+    shift_z: u32,
+    bits: u32,
+}
+
+impl Grid {
+    /// `lo` and `hi` bound every point that will be keyed, in voxel units (a margin of two
+    /// voxels is added for rounding).
+    pub fn new(lo: [f32; 3], hi: [f32; 3]) -> Result<Self, VoxelError> {
+        let mut lo_i = [0i32; 3];
+        let mut bits = [0u32; 3];
         for a in 0..3 {
-            if hi[a] - lo[a] > u16::MAX as i64 {
-                return Err(VoxelError::TooWide(hi[a] - lo[a] + 1));
+            let (l, h) = (lo[a].floor() as f64 - 2.0, hi[a].ceil() as f64 + 2.0);
+            if !(l.is_finite() && h.is_finite()) || l.abs() > MAX_INDEX as f64 || h.abs() > MAX_INDEX as f64 {
+                let worst = if l.is_finite() && h.is_finite() { l.abs().max(h.abs()) as i64 } else { i64::MAX };
+                return Err(VoxelError::OutOfRange(worst));
             }
+            lo_i[a] = l as i32;
+            bits[a] = 64 - ((h - l) as u64 + 1).leading_zeros();
         }
-        let mut coords: [Vec<u16>; 3] = std::array::from_fn(|_| Vec::with_capacity(keys.len()));
-        for &k in &keys {
-            let p = unpack(k);
-            for a in 0..3 {
-                coords[a].push((p[a] - lo[a]) as u16);
-            }
+        let total: u32 = bits.iter().sum();
+        if total > 63 {
+            return Err(VoxelError::TooWide(1 << bits.iter().max().copied().unwrap_or(0)));
         }
-        Ok(VoxelCloud { voxel_size, origin: std::array::from_fn(|a| lo[a] as i32), coords, before_cap })
+        Ok(Self { lo: lo_i, shift_y: bits[0], shift_z: bits[0] + bits[1], bits: total })
+    }
+
+    /// The key of a point in voxel units inside the grid (garbage, never UB, outside it).
+    #[inline(always)]
+    fn key<K: Key>(&self, x: f32, y: f32, z: f32) -> K {
+        // Computed in K's width so the u32 case vectorises.
+        let rel = |v: f32, lo: i32| K::from_u32(round_even_i32(v).wrapping_sub(lo) as u32);
+        (rel(z, self.lo[2]) << self.shift_z) | (rel(y, self.lo[1]) << self.shift_y) | rel(x, self.lo[0])
+    }
+
+    #[inline]
+    fn unpack(&self, key: u64) -> [i64; 3] {
+        let mx = (1u64 << self.shift_y) - 1;
+        let my = (1u64 << (self.shift_z - self.shift_y)) - 1;
+        [
+            (key & mx) as i64 + self.lo[0] as i64,
+            ((key >> self.shift_y) & my) as i64 + self.lo[1] as i64,
+            (key >> self.shift_z) as i64 + self.lo[2] as i64,
+        ]
+    }
+
+    fn fits<K: Key>(&self) -> bool {
+        self.bits < K::BITS
     }
 }
 
-/// Voxelises an explicit point list (tests, tools); the factory's hot path feeds a
-/// [`KeyCollector`] directly.
-pub fn voxelise(points: &[[f32; 3]], voxel_size: f32, cap: usize, rng: &mut ChaCha8Rng) -> Result<VoxelCloud, VoxelError> {
-    let mut c = KeyCollector::with_capacity(points.len());
-    let inv = 1.0 / voxel_size;
-    for p in points {
-        c.push_scaled(p[0] * inv, p[1] * inv, p[2] * inv)?;
+/// An image-shaped cloud: planar depth per pixel (not positive = no point) and per-column /
+/// per-row factors, in voxel units: point = (a[u] z, b[v] z, z / voxel_size).
+pub struct ImageCloud<'a> {
+    pub depth: &'a [f32],
+    pub shift: f32,
+    pub a: &'a [f32],
+    pub b: &'a [f32],
+    pub inv_voxel: f32,
+}
+
+/// Voxelises an image-shaped cloud. Returns the cloud and the number of pixels whose
+/// shifted depth was not positive (invalid pixels included).
+pub fn voxelise_image(grid: &Grid, img: &ImageCloud, voxel_size: f32, cap: usize, rng: &mut ChaCha8Rng) -> Result<(VoxelCloud, u64), VoxelError> {
+    if grid.fits::<u32>() {
+        voxelise_image_with::<u32>(grid, img, voxel_size, cap, rng)
+    } else {
+        voxelise_image_with::<u64>(grid, img, voxel_size, cap, rng)
     }
-    c.finish(voxel_size, cap, rng)
+}
+
+fn voxelise_image_with<K: Key>(grid: &Grid, img: &ImageCloud, voxel_size: f32, cap: usize, rng: &mut ChaCha8Rng) -> Result<(VoxelCloud, u64), VoxelError> {
+    let w = img.a.len();
+    let mut keys = vec![K::default(); img.depth.len()];
+    let mut n = 0usize;
+    let mut row_keys = vec![K::SENTINEL; w];
+    let mut up = vec![K::SENTINEL; w];
+    let mut non_positive = 0u64;
+    for (row, &bv) in img.depth.chunks_exact(w).zip(img.b) {
+        // Branch-free key computation (vectorises); pixels without a point get the sentinel.
+        let mut np = 0u32;
+        for ((k, &d), &au) in row_keys.iter_mut().zip(row).zip(img.a) {
+            let z = d + img.shift;
+            let pos = z > 0.0;
+            np += !pos as u32;
+            let key = grid.key::<K>(au * z, bv * z, z * img.inv_voxel);
+            *k = if pos { key } else { K::SENTINEL };
+        }
+        non_positive += np as u64;
+        // Drop keys equal to the left or upper neighbour's (same voxel), branch-free.
+        let mut prev = K::SENTINEL;
+        let dst = &mut keys[n..n + w];
+        let mut j = 0usize;
+        for (&k, &u) in row_keys.iter().zip(&up) {
+            // SAFETY: j counts kept keys of this row, so j <= the column index < w = dst.len().
+            unsafe { *dst.get_unchecked_mut(j) = k };
+            j += (k != prev && k != u && k != K::SENTINEL) as usize;
+            prev = k;
+        }
+        n += j;
+        std::mem::swap(&mut row_keys, &mut up);
+    }
+    keys.truncate(n);
+    Ok((finish(grid, keys, voxel_size, cap, rng)?, non_positive))
+}
+
+/// Unique voxels, sorted by (z, y, x); at most `cap` of them, chosen uniformly without
+/// replacement.
+fn finish<K: Key>(grid: &Grid, mut keys: Vec<K>, voxel_size: f32, cap: usize, rng: &mut ChaCha8Rng) -> Result<VoxelCloud, VoxelError> {
+    radsort::sort(&mut keys);
+    keys.dedup();
+    if keys.is_empty() {
+        return Err(VoxelError::Empty);
+    }
+    let before_cap = keys.len();
+    if keys.len() > cap {
+        // Partial Fisher-Yates: the first `cap` slots become a uniform random subset.
+        for i in 0..cap {
+            let j = rng.random_range(i..keys.len());
+            keys.swap(i, j);
+        }
+        keys.truncate(cap);
+        radsort::sort(&mut keys);
+    }
+    let mut lo = [i64::MAX; 3];
+    let mut hi = [i64::MIN; 3];
+    for &k in &keys {
+        let p = grid.unpack(k.to_u64());
+        for a in 0..3 {
+            lo[a] = lo[a].min(p[a]);
+            hi[a] = hi[a].max(p[a]);
+        }
+    }
+    for a in 0..3 {
+        if hi[a] - lo[a] > u16::MAX as i64 {
+            return Err(VoxelError::TooWide(hi[a] - lo[a] + 1));
+        }
+    }
+    let mut coords: [Vec<u16>; 3] = std::array::from_fn(|_| Vec::with_capacity(keys.len()));
+    for &k in &keys {
+        let p = grid.unpack(k.to_u64());
+        for a in 0..3 {
+            coords[a].push((p[a] - lo[a]) as u16);
+        }
+    }
+    Ok(VoxelCloud { voxel_size, origin: std::array::from_fn(|a| lo[a] as i32), coords, before_cap })
+}
+
+/// Voxelises an explicit point list (tests, tools, other layouts).
+pub fn voxelise(points: &[[f32; 3]], voxel_size: f32, cap: usize, rng: &mut ChaCha8Rng) -> Result<VoxelCloud, VoxelError> {
+    if points.is_empty() {
+        return Err(VoxelError::Empty);
+    }
+    let inv = 1.0 / voxel_size;
+    let mut lo = [f32::INFINITY; 3];
+    let mut hi = [f32::NEG_INFINITY; 3];
+    for p in points {
+        for a in 0..3 {
+            let v = p[a] * inv;
+            if !v.is_finite() {
+                return Err(VoxelError::OutOfRange(i64::MAX));
+            }
+            lo[a] = lo[a].min(v);
+            hi[a] = hi[a].max(v);
+        }
+    }
+    let grid = Grid::new(lo, hi)?;
+    let keys: Vec<u64> = points.iter().map(|p| grid.key::<u64>(p[0] * inv, p[1] * inv, p[2] * inv)).collect();
+    finish(&grid, keys, voxel_size, cap, rng)
 }
 
 #[cfg(test)]
@@ -160,14 +287,6 @@ mod tests {
         for x in [-2.5f32, -1.5, -0.5, 0.5, 1.5, 2.5, 3.49, -3.51, 1234.5, 0.0, 7.0] {
             assert_eq!(round_even(x), x.round_ties_even(), "{x}");
         }
-    }
-
-    #[test]
-    fn pack_round_trip_and_order() {
-        for p in [[0, 0, 0], [-5, 7, 1_000_000], [MAX_INDEX, -MAX_INDEX, 3]] {
-            assert_eq!(unpack(pack(p[0], p[1], p[2])), p);
-        }
-        assert!(pack(9, 9, 0) < pack(0, 0, 1), "z is the most significant");
     }
 
     #[test]

@@ -134,7 +134,7 @@ impl Source for KenBurns {
         let mut f = Frame::from_depth(
             &self.cfg.name, &frame.id, w, h, depth, k, 0.0, (far_raw * unit) as f32, path,
         )?;
-        if with_rgb {
+        if with_rgb && image_path.is_file() {
             f.rgb = Some(load_rgb(&image_path, w, h)?);
         }
         Ok(f)

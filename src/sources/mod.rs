@@ -29,7 +29,7 @@ pub trait Source: Send + Sync {
     fn name(&self) -> &str;
     /// All frames, sorted by id.
     fn list(&self) -> Result<Vec<FrameRef>, SourceError>;
-    /// Decodes one frame; `with_rgb` also loads its colour image.
+    /// Decodes one frame; `with_rgb` also loads its colour image when it has one.
     fn read(&self, frame: &FrameRef, with_rgb: bool) -> Result<Frame, FrameError>;
 }
 

@@ -129,8 +129,9 @@ impl Source for Taskonomy {
         let mut f = Frame::from_depth(
             &self.cfg.name, &frame.id, w, h, depth, k, self.cfg.near_m as f32, self.cfg.far_m as f32, path,
         )?;
-        if with_rgb {
-            f.rgb = Some(super::kenburns::load_rgb(&sibling(path, domain, "rgb", "png"), w, h)?);
+        let rgb_path = sibling(path, domain, "rgb", "png");
+        if with_rgb && rgb_path.is_file() {
+            f.rgb = Some(super::kenburns::load_rgb(&rgb_path, w, h)?);
         }
         Ok(f)
     }

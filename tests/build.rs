@@ -1,0 +1,258 @@
+//! The factory end to end: round trips, determinism, parts, resume after SIGKILL, bad
+//! frames, compactness, and the Python reader.
+
+mod common;
+
+use std::path::Path;
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+use pcm_factory::build::{build, BuildOptions};
+use pcm_factory::config::BuildConfig;
+use pcm_factory::inspect;
+use pcm_factory::sample::{make_samples, Task};
+use pcm_factory::sources::SourceConfig;
+use pcm_factory::store::StoreReader;
+
+fn build_to(cfg: &BuildConfig, out: &Path, threads: usize, part: (u64, u64)) -> pcm_factory::build::BuildSummary {
+    let mut o = BuildOptions::new(out);
+    o.threads = Some(threads);
+    o.part = part;
+    build(cfg, &o).unwrap()
+}
+
+#[test]
+fn stored_samples_equal_the_sample_maker_output() {
+    let cfg = common::boxroom_config(20, 8);
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("s.zarr");
+    let s = build_to(&cfg, &out, 2, (0, 1));
+    assert_eq!((s.frames_read, s.frames_skipped, s.shards_written), (20, 0, 3));
+    assert!(s.store_complete);
+    let r = StoreReader::open(&out).unwrap();
+    let source = cfg.sources[0].open();
+    let frames = source.list().unwrap();
+    for i in [0usize, 7, 19] {
+        let frame = source.read(&frames[i], false).unwrap();
+        let made = make_samples(&frame, &cfg).unwrap();
+        for m in &made.samples {
+            let st = r.sample(m.task, i as u64).unwrap().unwrap();
+            assert_eq!(st.target, m.target);
+            assert_eq!(st.frame, i as u32);
+            assert_eq!(st.xyz[0].len(), m.cloud.len());
+            assert_eq!((st.before_cap as usize, st.dropped), (m.cloud.before_cap, m.dropped));
+            assert_eq!(st.intrinsics[0], m.intrinsics.fx as f32);
+            for j in [0, m.cloud.len() / 2, m.cloud.len() - 1] {
+                let p = m.cloud.point(j);
+                for a in 0..3 {
+                    assert!((st.xyz[a][j] - p[a]).abs() < 1e-6);
+                }
+            }
+        }
+    }
+    let ids: Vec<String> = r.read_all("/frames/id").unwrap();
+    assert_eq!(ids[7], "room-000007");
+    // The root attributes record the config, sources and final counts.
+    let a = r.attributes();
+    assert_eq!(a["config"]["shift"]["range"], serde_json::json!([-0.25, 0.8]));
+    assert_eq!(a["sources"][0]["frames"], 20);
+    assert_eq!(a["counts"]["frames_ok"], 20);
+    assert_eq!(a["counts"]["tasks"]["focal"]["samples"], 20);
+}
+
+#[test]
+fn store_bytes_do_not_depend_on_thread_count_and_parts_make_the_same_store() {
+    let cfg = common::boxroom_config(30, 4);
+    let tmp = tempfile::tempdir().unwrap();
+    let (one, two, parts) = (tmp.path().join("1"), tmp.path().join("2"), tmp.path().join("p"));
+    build_to(&cfg, &one, 1, (0, 1));
+    build_to(&cfg, &two, 2, (0, 1));
+    common::assert_same_files(&one, &two);
+    // Two parts into one folder (as two array-job tasks on a shared file system).
+    let first = build_to(&cfg, &parts, 2, (1, 2));
+    assert!(!first.store_complete);
+    assert_eq!(first.shards_written, 4); // shards 1, 3, 5, 7 of 8
+    let partial = inspect::report(&StoreReader::open(&parts).unwrap()).unwrap();
+    assert_eq!((partial.frames_ok, partial.frames_pending), (14, 16));
+    let second = build_to(&cfg, &parts, 1, (0, 2));
+    assert!(second.store_complete);
+    common::assert_same_files(&one, &parts);
+    // Another seed is another store.
+    let mut other = cfg.clone();
+    other.seed = 1;
+    let three = tmp.path().join("3");
+    build_to(&other, &three, 2, (0, 1));
+    assert_ne!(common::files(&one)["shift/target/c/0"], common::files(&three)["shift/target/c/0"]);
+}
+
+#[test]
+fn a_store_of_another_build_is_not_overwritten() {
+    let cfg = common::boxroom_config(4, 4);
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("s");
+    build_to(&cfg, &out, 1, (0, 1));
+    let mut other = cfg.clone();
+    other.shift.range = [0.0, 0.5];
+    let mut o = BuildOptions::new(&out);
+    o.threads = Some(1);
+    let e = build(&other, &o).unwrap_err().to_string();
+    assert!(e.contains("different 'config'") && e.ends_with(out.to_str().unwrap()), "{e}");
+    // Rerunning the same build is a no-op that finds every shard done.
+    let again = build_to(&cfg, &out, 1, (0, 1));
+    assert_eq!((again.shards_already_done, again.shards_written), (1, 0));
+}
+
+fn done_shards(store: &Path) -> Vec<String> {
+    let mut v: Vec<String> = std::fs::read_dir(store.join("shards/done/c"))
+        .map(|d| d.filter_map(Result::ok).map(|e| e.file_name().to_string_lossy().to_string()).filter(|n| !n.starts_with('.')).collect())
+        .unwrap_or_default();
+    v.sort();
+    v
+}
+
+#[test]
+fn a_build_killed_with_sigkill_resumes_to_the_same_store() {
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg_path = tmp.path().join("c.toml");
+    std::fs::write(
+        &cfg_path,
+        "frames_per_shard = 4\n[[sources]]\nkind = \"boxrooms\"\ncount = 400\nwidth = 160\nheight = 120\n",
+    )
+    .unwrap();
+    let pcmf = env!("CARGO_BIN_EXE_pcmf");
+    let run = |out: &Path| {
+        let mut c = Command::new(pcmf);
+        c.args(["build", "--quiet", "--threads", "2", "--config"]).arg(&cfg_path).arg("--out").arg(out);
+        c
+    };
+    let reference = tmp.path().join("ref");
+    assert!(run(&reference).status().unwrap().success());
+
+    let out = tmp.path().join("killed");
+    let mut child = run(&out).spawn().unwrap();
+    let t0 = Instant::now();
+    while done_shards(&out).len() < 10 {
+        assert!(t0.elapsed() < Duration::from_secs(120), "build made no progress");
+        assert!(child.try_wait().unwrap().is_none(), "build finished before it could be killed; make it bigger");
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    child.kill().unwrap(); // SIGKILL
+    child.wait().unwrap();
+    let done = done_shards(&out);
+    assert!(done.len() < 100, "killed too late to test anything: {} shards done", done.len());
+    // Every shard marked done is complete and identical to the reference build's.
+    let (got, want) = (common::files(&out), common::files(&reference));
+    for g in &done {
+        for (k, v) in &want {
+            let parts: Vec<&str> = k.split('/').collect();
+            // Chunk keys are <group>/<array>/c/<shard>[/0...]: the shard index follows "c".
+            if let Some(i) = parts.iter().position(|p| *p == "c") {
+                if parts[i + 1] == g && !k.starts_with("shards/") {
+                    assert_eq!(got.get(k), Some(v), "{k} of done shard {g}");
+                }
+            }
+        }
+    }
+    let stamp = |k: &str| std::fs::metadata(out.join(k)).unwrap().modified().unwrap();
+    let before = stamp(&format!("shift/points/c/{}/0/0", done[0]));
+    assert!(run(&out).status().unwrap().success());
+    assert_eq!(stamp(&format!("shift/points/c/{}/0/0", done[0])), before, "a finished shard was redone");
+    common::assert_same_files(&reference, &out);
+}
+
+#[test]
+fn bad_frames_are_skipped_and_counted_or_fail_the_build_with_strict() {
+    let tmp = tempfile::tempdir().unwrap();
+    let src = tmp.path().join("tk");
+    let real = common::real().join("taskonomy");
+    let info = real.join("point_202_view_5_domain_point_info.json");
+    let depth = real.join("point_202_view_5_domain_depth_zbuffer.png");
+    for p in ["point_1_view_0", "point_2_view_0", "point_3_view_0"] {
+        common::copy(&info, &src.join(format!("{p}_domain_point_info.json")));
+        common::copy(&depth, &src.join(format!("{p}_domain_depth_zbuffer.png")));
+    }
+    let bytes = std::fs::read(&depth).unwrap();
+    std::fs::write(src.join("point_2_view_0_domain_depth_zbuffer.png"), &bytes[..1000]).unwrap();
+    std::fs::write(src.join("point_3_view_0_domain_point_info.json"), "{").unwrap();
+    let mut cfg = BuildConfig::defaults();
+    cfg.sources.push(SourceConfig::parse_cli(&format!("taskonomy:{}", src.display())).unwrap());
+    let out = tmp.path().join("s");
+    let s = build_to(&cfg, &out, 2, (0, 1));
+    assert_eq!((s.frames_read, s.frames_skipped), (1, 2));
+    assert_eq!(s.skip_reasons.len(), 2, "{:?}", s.skip_reasons);
+    assert!(s.skip_reasons.keys().any(|r| r.starts_with("bad depth PNG")));
+    assert!(s.skip_reasons.keys().any(|r| r.starts_with("bad JSON")));
+    let r = StoreReader::open(&out).unwrap();
+    assert!(r.sample(Task::Shift, 0).unwrap().is_some());
+    assert!(r.sample(Task::Shift, 1).unwrap().is_none() && r.sample(Task::Focal, 2).unwrap().is_none());
+    let errors: Vec<String> = r.read_all("/frames/error").unwrap();
+    assert!(errors[1].starts_with("bad depth PNG") && errors[1].ends_with("point_2_view_0_domain_depth_zbuffer.png"), "{}", errors[1]);
+    assert_eq!(r.read_all::<u8>("/frames/status").unwrap(), vec![1, 2, 2]);
+
+    let mut o = BuildOptions::new(tmp.path().join("strict"));
+    o.strict = true;
+    let e = build(&cfg, &o).unwrap_err().to_string();
+    assert!(e.starts_with("bad frame (--strict): bad depth PNG") || e.starts_with("bad frame (--strict): bad JSON"), "{e}");
+}
+
+#[test]
+fn real_frames_store_compactly() {
+    let tmp = tempfile::tempdir().unwrap();
+    let mut cfg = BuildConfig::defaults();
+    cfg.shift.samples_per_frame = 2;
+    for s in ["taskonomy:", "kenburns:"] {
+        let dir = if s.starts_with('t') { "taskonomy" } else { "kenburns" };
+        cfg.sources.push(SourceConfig::parse_cli(&format!("{s}{}", common::real().join(dir).display())).unwrap());
+    }
+    let out = tmp.path().join("s");
+    let s = build_to(&cfg, &out, 2, (0, 1));
+    assert_eq!((s.frames_read, s.frames_skipped), (5, 0));
+    let rep = inspect::report(&StoreReader::open(&out).unwrap()).unwrap();
+    for t in &rep.tasks {
+        // Target: at most 40 % of the raw float32 xyz size.
+        assert!(t.fraction_of_raw_xyz < 0.4, "{}: {}", t.task, t.fraction_of_raw_xyz);
+        assert!(t.points_min > 1000);
+    }
+    assert_eq!(rep.tasks[0].samples, 10);
+    let text = rep.to_string();
+    assert!(text.contains("[shift] 10 samples of 10 slots") && text.contains("% of raw float32 xyz"), "{text}");
+}
+
+#[test]
+fn python_reader_reads_what_the_factory_wrote() {
+    let python = match std::env::var("PCMF_PYTHON") {
+        Ok(p) => p,
+        Err(_) => {
+            let default = std::path::PathBuf::from(std::env::var("HOME").unwrap_or_default()).join(".cache/pcm-factory/py-venv/bin/python");
+            if !default.is_file() {
+                assert!(std::env::var("CI").is_err(), "CI must run tools/test.sh, which installs the Python venv");
+                eprintln!("SKIPPED: no Python venv; run tools/test.sh (or tools/setup-python.sh)");
+                return;
+            }
+            default.display().to_string()
+        }
+    };
+    let cfg = common::boxroom_config(10, 4);
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("s.zarr");
+    build_to(&cfg, &out, 2, (0, 1));
+    let r = StoreReader::open(&out).unwrap();
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tools/read_store.py");
+    for (task, i) in [(Task::Shift, 0u64), (Task::Focal, 9)] {
+        let o = Command::new(&python).arg(&script).arg(&out).args(["--task", task.name(), "--sample", &i.to_string()]).output().unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        let s = r.sample(task, i).unwrap().unwrap();
+        assert_eq!(v["count"], s.xyz[0].len());
+        assert_eq!(v["target"].as_f64().unwrap() as f32, s.target);
+        assert_eq!(v["frame_id"], format!("room-{i:06}"));
+        assert_eq!(v["shard_done"], true);
+        let n = s.xyz[0].len();
+        for a in 0..3 {
+            let sum: f64 = s.xyz[a].iter().map(|&x| x as f64).sum();
+            assert!((v["xyz_sum"][a].as_f64().unwrap() - sum).abs() < 1e-6 * sum.abs().max(1.0));
+            assert_eq!(v["xyz_first"][a].as_f64().unwrap() as f32, s.xyz[a][0]);
+            assert_eq!(v["xyz_last"][a].as_f64().unwrap() as f32, s.xyz[a][n - 1]);
+        }
+    }
+}

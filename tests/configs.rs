@@ -1,0 +1,72 @@
+//! Every config under configs/ parses, and configs/reference.toml shows every key.
+
+use std::collections::BTreeSet;
+use std::path::Path;
+
+use pcm_factory::config::{BuildConfig, DEFAULTS};
+
+fn key_paths(prefix: &str, t: &toml::Table, out: &mut BTreeSet<String>) {
+    for (k, v) in t {
+        let p = if prefix.is_empty() { k.clone() } else { format!("{prefix}.{k}") };
+        match v {
+            toml::Value::Table(sub) => key_paths(&p, sub, out),
+            toml::Value::Array(items) if items.iter().all(|i| i.is_table()) && !items.is_empty() => {
+                for i in items {
+                    let t = i.as_table().unwrap();
+                    let kind = t.get("kind").and_then(|k| k.as_str()).unwrap_or("?");
+                    key_paths(&format!("{p}[{kind}]"), t, out);
+                }
+            }
+            _ => {
+                out.insert(p);
+            }
+        }
+    }
+}
+
+#[test]
+fn every_config_parses() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs");
+    let mut n = 0;
+    for e in std::fs::read_dir(&dir).unwrap() {
+        let p = e.unwrap().path();
+        if p.extension().is_some_and(|x| x == "toml") {
+            BuildConfig::from_file(&p).unwrap_or_else(|e| panic!("{e}"));
+            n += 1;
+        }
+    }
+    assert!(n >= 3);
+}
+
+#[test]
+fn reference_config_lists_every_key_at_its_default() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/reference.toml");
+    let reference: toml::Table = std::fs::read_to_string(&path).unwrap().parse().unwrap();
+    let mut have = BTreeSet::new();
+    key_paths("", &reference, &mut have);
+    let mut want = BTreeSet::new();
+    key_paths("", &DEFAULTS.parse().unwrap(), &mut want);
+    // Every source kind with all of its keys, as serialised from its defaults.
+    let cfg = BuildConfig::from_file(&path).unwrap();
+    for s in &cfg.sources {
+        let t = toml::Table::try_from(s).unwrap();
+        let kind = t["kind"].as_str().unwrap().to_string();
+        key_paths(&format!("sources[{kind}]"), &t, &mut want);
+    }
+    let missing: Vec<_> = want.difference(&have).collect();
+    assert!(missing.is_empty(), "configs/reference.toml lacks {missing:?}");
+    // And the values are the defaults (sources aside).
+    let mut no_sources = cfg.clone();
+    no_sources.sources.clear();
+    assert_eq!(no_sources, BuildConfig::defaults());
+    for s in &cfg.sources {
+        let kind = toml::Table::try_from(s).unwrap()["kind"].as_str().unwrap().to_string();
+        let defaults = if kind == "boxrooms" {
+            pcm_factory::sources::SourceConfig::parse_cli("boxrooms:200").unwrap()
+        } else {
+            let path = toml::Table::try_from(s).unwrap()["path"].as_str().unwrap().to_string();
+            pcm_factory::sources::SourceConfig::parse_cli(&format!("{kind}:{path}")).unwrap()
+        };
+        assert_eq!(s, &defaults, "{kind} example is not at its defaults");
+    }
+}
