@@ -10,7 +10,10 @@ use pcm_factory::build::{build, build_listed, BuildOptions, Listed};
 use pcm_factory::config::BuildConfig;
 use pcm_factory::inspect;
 use pcm_factory::sources::{FrameRef, Source, SourceConfig};
+use pcm_factory::render::{render_frame, write_frame, Scene};
 use pcm_factory::store::StoreReader;
+use indicatif::{ProgressBar, ProgressStyle};
+use rayon::prelude::*;
 
 #[derive(Parser)]
 #[command(name = "pcmf", version, about = "Training data for the point cloud module (PCM) of single-image 3D shape recovery")]
@@ -44,6 +47,30 @@ enum Command {
         /// No progress bar.
         #[arg(long)]
         quiet: bool,
+    },
+    /// Render frames of a scene file to RGB-D in the 3D Ken Burns layout.
+    Render {
+        /// Scene file (scenes/*.toml).
+        #[arg(long)]
+        scene: PathBuf,
+        #[arg(long, default_value_t = 10)]
+        count: usize,
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// First frame index (to extend an earlier render).
+        #[arg(long, default_value_t = 0)]
+        start: usize,
+        #[arg(long)]
+        threads: Option<usize>,
+        #[arg(long)]
+        quiet: bool,
+    },
+    /// Benchmark the ray caster: rays per second on a 50,000-triangle mesh at 512x512, 60 deg.
+    BenchRender {
+        #[arg(long, value_delimiter = ',', default_value = "1,2")]
+        threads: Vec<usize>,
     },
     /// Summarise a store: counts, targets, points per sample, bytes, config.
     Inspect {
@@ -101,6 +128,27 @@ pub fn run() -> Result<()> {
             let text = if json { serde_json::to_string_pretty(&rep)? } else { rep.to_string() };
             print_out(&text)
         }
+        Command::Render { scene, count, out, seed, start, threads, quiet } => {
+            let scene = Scene::load(&scene)?;
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads.unwrap_or(0)).build()?;
+            std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
+            let bar = if quiet { ProgressBar::hidden() } else { ProgressBar::new(count as u64) };
+            bar.set_style(ProgressStyle::with_template("{spinner} [{elapsed_precise}] {bar:40} {pos}/{len} frames {per_sec} ETA {eta}")?.progress_chars("=> "));
+            let t0 = std::time::Instant::now();
+            let (normals, ids) = (scene.file.render.write_normals, scene.file.render.write_ids);
+            pool.install(|| {
+                (start..start + count).into_par_iter().try_for_each(|i| -> Result<()> {
+                    let f = render_frame(&scene, seed, i, false)?;
+                    write_frame(&out, &f, normals, ids).map_err(anyhow::Error::msg)?;
+                    bar.inc(1);
+                    Ok(())
+                })
+            })?;
+            bar.finish_and_clear();
+            let secs = t0.elapsed().as_secs_f64();
+            print_out(&format!("rendered {count} frames of {} to {} in {secs:.1} s ({:.2} frames/s)", scene.name, out.display(), count as f64 / secs))
+        }
+        Command::BenchRender { threads } => bench_render(&threads),
         Command::Bench { taskonomy, frames, threads, config } => {
             let cfg = match &config {
                 Some(p) => BuildConfig::from_file(p)?,
@@ -164,6 +212,22 @@ fn bench(mut cfg: BuildConfig, dir: PathBuf, frames: usize, threads: &[usize]) -
             "whole path, {n:>2} thread(s): {ms:7.2} ms/frame, {:7.2} ms/frame per core, {speedup:.2}x vs first, {:.0} bytes/frame",
             ms * n as f64,
             bytes as f64 / frames as f64
+        );
+    }
+    Ok(())
+}
+
+fn bench_render(threads: &[usize]) -> Result<()> {
+    let b = pcm_factory::render::bench::MeshBench::new(50_000);
+    println!("mesh: {} triangles; 512x512 rays, 60 deg FOV, every ray hits", b.triangles());
+    for &n in threads {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(n).build()?;
+        let base = pool.install(|| b.rays_per_second(pcm_factory::render::bench::Method::PlainLoop));
+        let depth = pool.install(|| b.rays_per_second(pcm_factory::render::bench::Method::DepthTiled));
+        let normal = pool.install(|| b.rays_per_second(pcm_factory::render::bench::Method::NormalTiled));
+        println!(
+            "{n:>2} thread(s): plain loop (TriMesh::cast_local_ray_and_get_normal) {:5.2} M rays/s | depth-only (cast_local_ray) tiled {:5.2} M rays/s | with normals, 8x8 tiles {:5.2} M rays/s ({:.2}x the plain loop)",
+            base / 1e6, depth / 1e6, normal / 1e6, normal / base
         );
     }
     Ok(())

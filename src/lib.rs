@@ -11,6 +11,7 @@ pub mod camera;
 pub mod config;
 pub mod frame;
 pub mod inspect;
+pub mod render;
 pub mod sample;
 pub mod seed;
 pub mod sources;

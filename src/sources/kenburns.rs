@@ -1,5 +1,6 @@
 //! 3D Ken Burns layout (also this project's renders): `<NNNNN>-<view>-image.png`,
 //! `<NNNNN>-<view>-depth.exr` (channel `Y`, planar z) and `<NNNNN>-meta.json` with `fltFov`
+//! (renders of this project have no view: `<NNNNN>-image.png`, `<NNNNN>-depth.exr`)
 //! (horizontal = vertical FOV). Depth sits beside the images or in a sibling
 //! `<folder>-depth/`. Renders of this project add `fx, fy, cx, cy`, `depth_unit_m` and
 //! `depth_far` to the meta; those win over the config's defaults for the real dataset.
@@ -49,11 +50,15 @@ impl KenBurns {
     }
 }
 
-/// Splits `00001-tl-depth.exr` into ("00001", "tl").
-fn parse_depth_name(name: &str) -> Option<(&str, &str)> {
+/// Splits `00001-tl-depth.exr` into ("00001", "tl-"), and this project's `00001-depth.exr`
+/// into ("00001", ""): the view (a letters-only part) is optional.
+fn parse_depth_name(name: &str) -> Option<(&str, String)> {
     let stem = name.strip_suffix("-depth.exr")?;
-    let (sample, view) = stem.rsplit_once('-')?;
-    Some((sample, view))
+    match stem.rsplit_once('-') {
+        Some((sample, view)) if !view.is_empty() && view.chars().all(|c| c.is_ascii_alphabetic()) => Some((sample, format!("{view}-"))),
+        _ if !stem.is_empty() => Some((stem, String::new())),
+        _ => None,
+    }
 }
 
 /// The folder holding the images and meta of a depth file.
@@ -123,7 +128,7 @@ impl Source for KenBurns {
         };
         let unit = meta.get("depth_unit_m").and_then(|x| x.as_f64()).unwrap_or(self.cfg.depth_scale);
         let far_raw = meta.get("depth_far").and_then(|x| x.as_f64()).unwrap_or(self.cfg.far_raw);
-        let image_path = dir.join(format!("{sample}-{view}-image.png"));
+        let image_path = dir.join(format!("{sample}-{view}image.png"));
         if image_path.is_file() {
             let (iw, ih) = decode::image_size(&image_path)?;
             if (iw, ih) != (w, h) {

@@ -6,6 +6,7 @@
 pub mod boxrooms;
 pub mod decode;
 pub mod kenburns;
+pub mod scene;
 pub mod taskonomy;
 
 use std::path::{Path, PathBuf};
@@ -52,10 +53,13 @@ pub enum SourceConfig {
     Taskonomy(taskonomy::TaskonomyConfig),
     Kenburns(kenburns::KenBurnsConfig),
     Boxrooms(boxrooms::BoxRoomsConfig),
+    /// A scene file rendered in memory.
+    Scene(scene::SceneSourceConfig),
 }
 
 impl SourceConfig {
-    /// Parses `KIND:PATH` (for `boxrooms`, PATH is the frame count).
+    /// Parses `KIND:PATH` (for `boxrooms`, PATH is the frame count; for `scene`, a scene
+    /// file with an optional `#COUNT`, e.g. `scene:scenes/indoor-room.toml#500`).
     pub fn parse_cli(spec: &str) -> Result<Self, SourceError> {
         let (kind, path) = spec.split_once(':').ok_or_else(|| {
             SourceError::Config(format!("--source wants KIND:PATH, got '{spec}'"))
@@ -66,6 +70,11 @@ impl SourceConfig {
             let count: i64 = path.parse().map_err(|_| {
                 SourceError::Config(format!("--source boxrooms:N wants a frame count, got '{path}'"))
             })?;
+            table.insert("count".into(), count.into());
+        } else if kind == "scene" {
+            let (file, count) = path.split_once('#').unwrap_or((path, "100"));
+            let count: i64 = count.parse().map_err(|_| SourceError::Config(format!("--source scene:FILE#N wants a frame count, got '{count}'")))?;
+            table.insert("path".into(), file.into());
             table.insert("count".into(), count.into());
         } else {
             table.insert("path".into(), path.into());
@@ -81,6 +90,7 @@ impl SourceConfig {
             SourceConfig::Taskonomy(c) => Box::new(taskonomy::Taskonomy::new(c.clone())),
             SourceConfig::Kenburns(c) => Box::new(kenburns::KenBurns::new(c.clone())),
             SourceConfig::Boxrooms(c) => Box::new(boxrooms::BoxRooms::new(c.clone())),
+            SourceConfig::Scene(c) => Box::new(scene::SceneSource::new(c.clone())),
         }
     }
 }

@@ -1,0 +1,105 @@
+//! The ray-casting benchmark: a 512x512, 60-degree view filled by a displaced grid mesh of
+//! about 50,000 triangles, cast several ways on the current rayon pool.
+
+use std::time::Instant;
+
+use parry3d::math::Vector;
+use parry3d::query::{Ray, RayCast};
+use parry3d::shape::TriMesh;
+use rayon::prelude::*;
+
+use super::camera::Camera;
+
+#[derive(Clone, Copy, Debug)]
+pub enum Method {
+    /// One `cast_local_ray_and_get_normal` per pixel in row order (the baseline).
+    PlainLoop,
+    /// Depth-only casts in 8x8 tiles (coherent rays share BVH paths in cache).
+    DepthTiled,
+    /// Casts with normals in 8x8 tiles.
+    NormalTiled,
+}
+
+pub struct MeshBench {
+    mesh: TriMesh,
+    camera: Camera,
+}
+
+impl MeshBench {
+    /// A grid of about `triangles` triangles, 3 m square, 2 m ahead, with bumps.
+    pub fn new(triangles: usize) -> Self {
+        let side = ((triangles as f64 / 2.0).sqrt().ceil() as usize).max(2);
+        let n = side + 1;
+        let mut vertices = Vec::with_capacity(n * n);
+        for j in 0..n {
+            for i in 0..n {
+                let (x, y) = (i as f32 / side as f32 * 3.0 - 1.5, j as f32 / side as f32 * 3.0 - 1.5);
+                let z = 2.0 + 0.15 * (x * 7.0).sin() * (y * 5.0).cos() + 0.05 * (x * 31.0 + y * 17.0).sin();
+                vertices.push(Vector::new(x, y, z));
+            }
+        }
+        let mut idx = Vec::with_capacity(2 * side * side);
+        for j in 0..side {
+            for i in 0..side {
+                let a = (j * n + i) as u32;
+                let (b, c, d) = (a + 1, a + n as u32, a + n as u32 + 1);
+                idx.push([a, b, d]);
+                idx.push([a, d, c]);
+            }
+        }
+        let mesh = TriMesh::new(vertices, idx).expect("valid grid");
+        // Looking along +z from the origin (yaw 0).
+        let camera = Camera::new(Vector::ZERO, 0.0, 0.0, 0.0, 60.0, 512, 512);
+        Self { mesh, camera }
+    }
+
+    pub fn triangles(&self) -> usize {
+        self.mesh.indices().len()
+    }
+
+    fn cast(&self, method: Method, ray: &Ray) -> bool {
+        match method {
+            Method::PlainLoop | Method::NormalTiled => self.mesh.cast_local_ray_and_get_normal(ray, f32::MAX, true).is_some(),
+            Method::DepthTiled => self.mesh.cast_local_ray(ray, f32::MAX, true).is_some(),
+        }
+    }
+
+    /// Casts one frame; returns the number of hits.
+    pub fn frame(&self, method: Method) -> usize {
+        let (w, h) = (self.camera.width, self.camera.height);
+        match method {
+            Method::PlainLoop => (0..h)
+                .into_par_iter()
+                .map(|v| (0..w).filter(|&u| self.cast(method, &self.camera.ray(u as f32, v as f32))).count())
+                .sum(),
+            _ => {
+                let tiles: Vec<(usize, usize)> = (0..h).step_by(8).flat_map(|v| (0..w).step_by(8).map(move |u| (u, v))).collect();
+                tiles
+                    .par_iter()
+                    .map(|&(u0, v0)| {
+                        let mut hits = 0;
+                        for v in v0..(v0 + 8).min(h) {
+                            for u in u0..(u0 + 8).min(w) {
+                                hits += self.cast(method, &self.camera.ray(u as f32, v as f32)) as usize;
+                            }
+                        }
+                        hits
+                    })
+                    .sum()
+            }
+        }
+    }
+
+    /// Rays per second over a few frames (after one warm-up frame).
+    pub fn rays_per_second(&self, method: Method) -> f64 {
+        let rays = self.camera.width * self.camera.height;
+        assert_eq!(self.frame(method), rays, "every ray should hit the mesh");
+        let frames = 4;
+        let t = Instant::now();
+        for _ in 0..frames {
+            std::hint::black_box(self.frame(method));
+        }
+        (frames * rays) as f64 / t.elapsed().as_secs_f64()
+    }
+}
+

@@ -1,0 +1,169 @@
+//! Camera sampling: an eye in the scene's free space, yaw/pitch/roll and FOV from ranges,
+//! and rejection of degenerate views (mostly sky, mostly one surface, too close), judged on
+//! a small probe render, so the PCM's known failure cases are a setting, not an accident.
+
+use parry3d::math::{Mat3, Vector};
+use parry3d::query::Ray;
+use rand::RngExt;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use super::scene::SceneInstance;
+use crate::camera::Intrinsics;
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CameraParams {
+    /// Eye height above the floor, metres.
+    pub height_m: [f32; 2],
+    pub yaw_deg: [f32; 2],
+    /// Positive looks up. (With look targets, yaw and pitch are offsets from the target.)
+    pub pitch_deg: [f32; 2],
+    pub roll_deg: [f32; 2],
+    /// Horizontal FOV (the Ken Burns `fltFov` convention), degrees; square pixels.
+    pub fov_deg: [f32; 2],
+    pub width: usize,
+    pub height: usize,
+    /// Reject views with more sky (misses) than this fraction.
+    pub max_sky_fraction: f32,
+    /// Reject views where one object covers more than this fraction (mostly a wall).
+    pub max_single_surface_fraction: f32,
+    /// Reject views with any surface nearer than this (metres).
+    pub min_depth_m: f32,
+    /// Keep the eye at least this far from every surface.
+    pub clearance_m: f32,
+    pub max_tries: usize,
+}
+
+impl Default for CameraParams {
+    fn default() -> Self {
+        Self {
+            height_m: [1.0, 1.8],
+            yaw_deg: [0.0, 360.0],
+            pitch_deg: [-20.0, 15.0],
+            roll_deg: [-5.0, 5.0],
+            fov_deg: [35.0, 100.0],
+            width: 512,
+            height: 512,
+            max_sky_fraction: 0.6,
+            max_single_surface_fraction: 0.7,
+            min_depth_m: 0.2,
+            clearance_m: 0.25,
+            max_tries: 200,
+        }
+    }
+}
+
+impl CameraParams {
+    pub fn validate(&self) -> Result<(), String> {
+        if !(self.fov_deg[0] > 0.0 && self.fov_deg[1] < 180.0 && self.fov_deg[0] <= self.fov_deg[1]) {
+            return Err(format!("camera.fov_deg {:?} must lie in (0, 180)", self.fov_deg));
+        }
+        if self.width == 0 || self.height == 0 || self.width > 16384 || self.height > 16384 {
+            return Err(format!("camera size {}x{} out of range", self.width, self.height));
+        }
+        if self.max_tries == 0 {
+            return Err("camera.max_tries must be positive".into());
+        }
+        Ok(())
+    }
+}
+
+/// A sampled camera.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Camera {
+    pub eye: Vector,
+    /// Columns: camera x (right), y (down), z (forward) in world coordinates.
+    pub world_from_camera: Mat3,
+    pub intrinsics: Intrinsics,
+    pub width: usize,
+    pub height: usize,
+    pub fov_deg: f32,
+}
+
+impl Camera {
+    /// Looking along `yaw` (about world up, 0 = +z), `pitch` up, `roll` about the view axis.
+    pub fn new(eye: Vector, yaw_deg: f32, pitch_deg: f32, roll_deg: f32, fov_deg: f32, width: usize, height: usize) -> Self {
+        // Base: camera z = world +z, camera y (down) = world -y, camera x = y x z = world -x.
+        let base = Mat3::from_cols(Vector::new(-1.0, 0.0, 0.0), Vector::new(0.0, -1.0, 0.0), Vector::new(0.0, 0.0, 1.0));
+        let r = Mat3::from_rotation_y(yaw_deg.to_radians()) * Mat3::from_rotation_x(-pitch_deg.to_radians()) * Mat3::from_rotation_z(roll_deg.to_radians());
+        let intrinsics = Intrinsics::from_fov(fov_deg as f64, width, width, height);
+        Self { eye, world_from_camera: r * base, intrinsics, width, height, fov_deg }
+    }
+
+    /// The ray through pixel (u, v); its direction has camera-z component 1, so the ray
+    /// parameter of a hit is its planar depth.
+    #[inline]
+    pub fn ray(&self, u: f32, v: f32) -> Ray {
+        let k = &self.intrinsics;
+        let d = Vector::new(((u as f64 - k.cx) / k.fx) as f32, ((v as f64 - k.cy) / k.fy) as f32, 1.0);
+        Ray::new(self.eye, self.world_from_camera * d)
+    }
+
+    /// The same view at another resolution (same FOV).
+    pub fn resized(&self, width: usize, height: usize) -> Self {
+        Self { intrinsics: Intrinsics::from_fov(self.fov_deg as f64, width, width, height), width, height, ..self.clone() }
+    }
+}
+
+fn r(rng: &mut ChaCha8Rng, range: [f32; 2]) -> f32 {
+    if range[0] >= range[1] { range[0] } else { rng.random_range(range[0]..range[1]) }
+}
+
+/// Why a view was rejected (counted for the error message).
+#[derive(Default, Debug)]
+struct Rejections {
+    clearance: usize,
+    sky: usize,
+    single: usize,
+    near: usize,
+}
+
+/// Draws cameras until one passes the checks.
+pub fn sample_camera(inst: &SceneInstance, p: &CameraParams, far_m: f32, rng: &mut ChaCha8Rng) -> Result<Camera, String> {
+    let (lo, hi) = inst.camera_region;
+    let mut why = Rejections::default();
+    for _ in 0..p.max_tries {
+        let eye = Vector::new(r(rng, [lo.x, hi.x]), inst.floor_y + r(rng, p.height_m), r(rng, [lo.z, hi.z]));
+        let (mut yaw, mut pitch) = (r(rng, p.yaw_deg), r(rng, p.pitch_deg));
+        if !inst.look_targets.is_empty() {
+            let d = inst.look_targets[rng.random_range(0..inst.look_targets.len())] - eye;
+            yaw += d.x.atan2(d.z).to_degrees();
+            pitch += d.y.atan2((d.x * d.x + d.z * d.z).sqrt()).to_degrees();
+        }
+        let cam = Camera::new(eye, yaw, pitch, r(rng, p.roll_deg), r(rng, p.fov_deg), p.width, p.height);
+        if inst.world.is_near_or_inside(eye, p.clearance_m) {
+            why.clearance += 1;
+            continue;
+        }
+        let probe = cam.resized(24, (24 * p.height / p.width).max(8));
+        let (mut sky, mut near) = (0usize, false);
+        let mut counts = std::collections::HashMap::new();
+        for v in 0..probe.height {
+            for u in 0..probe.width {
+                match inst.world.cast_depth(&probe.ray(u as f32, v as f32), far_m) {
+                    Some((id, t)) => {
+                        *counts.entry(id).or_insert(0usize) += 1;
+                        near |= t < p.min_depth_m;
+                    }
+                    None => sky += 1,
+                }
+            }
+        }
+        let total = (probe.width * probe.height) as f32;
+        let largest = counts.values().copied().max().unwrap_or(0) as f32;
+        if sky as f32 / total > p.max_sky_fraction {
+            why.sky += 1;
+        } else if largest / total > p.max_single_surface_fraction {
+            why.single += 1;
+        } else if near {
+            why.near += 1;
+        } else {
+            return Ok(cam);
+        }
+    }
+    Err(format!(
+        "no acceptable camera in {} tries (rejected: {} too close to a surface, {} mostly sky, {} mostly one surface, {} nearer than min_depth_m)",
+        p.max_tries, why.clearance, why.sky, why.single, why.near
+    ))
+}

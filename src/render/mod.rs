@@ -1,0 +1,174 @@
+//! The synthetic data generator: scene files -> RGB-D frames in the 3D Ken Burns layout.
+//!
+//! [`scene`] turns a scene file into a member of its family, [`camera`] samples a view,
+//! [`world`] casts rays (parry3d shapes in a BVH), [`shade`] colours hits, and
+//! [`write_frame`] writes `<n>-image.png`, `<n>-depth.exr`, `<n>-meta.json`.
+
+pub mod bench;
+pub mod camera;
+pub mod mesh;
+pub mod scene;
+pub mod shade;
+pub mod world;
+
+use std::path::Path;
+
+use parry3d::math::Vector;
+use rand::RngExt;
+use rayon::prelude::*;
+use serde_json::json;
+
+pub use camera::{Camera, CameraParams};
+pub use scene::{Scene, SceneError, SceneInstance};
+use shade::Lighting;
+
+/// One rendered frame.
+#[derive(Clone, Debug)]
+pub struct Rendered {
+    pub camera: Camera,
+    /// Planar z-depth in metres, row-major; `far_m` where the ray hit nothing.
+    pub depth: Vec<f32>,
+    pub far_m: f32,
+    /// World-frame unit normals (zero for misses).
+    pub normal: Vec<[f32; 3]>,
+    /// Object index per pixel, u32::MAX for misses.
+    pub ids: Vec<u32>,
+    pub rgb: Vec<[u8; 3]>,
+    /// Scene name, seed and index: what determines the frame.
+    pub scene: String,
+    pub seed: u64,
+    pub index: usize,
+}
+
+/// Renders member `index` of a scene family for `seed`. `parallel` splits the rows over
+/// rayon threads (for single large frames; batch renders parallelise over frames instead).
+pub fn render_frame(scene: &Scene, seed: u64, index: usize, parallel: bool) -> Result<Rendered, SceneError> {
+    let idx = (index as u64).to_le_bytes();
+    let mut rng = crate::seed::rng(seed, &[b"scene", scene.name.as_bytes(), &idx]);
+    let inst = scene.instance(&mut rng);
+    let p = &scene.file.render;
+    let camera = camera::sample_camera(&inst, &scene.file.camera, p.far_m, &mut rng)
+        .map_err(|reason| SceneError { reason: format!("frame {index}: {reason}"), path: scene.path.clone() })?;
+    let lights = (0..p.lights.clamp(1, 2))
+        .map(|i| {
+            let (az, el) = (rng.random_range(0.0..std::f32::consts::TAU), rng.random_range(0.5f32..1.3));
+            (Vector::new(az.cos() * el.cos(), el.sin(), az.sin() * el.cos()), if i == 0 { 0.8 } else { 0.35 })
+        })
+        .collect();
+    let lighting = Lighting { lights, ambient: p.ambient };
+    Ok(render_view(&inst, &camera, &lighting, p.far_m, p.samples_per_pixel.max(1), parallel, &scene.name, seed, index))
+}
+
+#[allow(clippy::too_many_arguments)]
+pub fn render_view(inst: &SceneInstance, cam: &Camera, lighting: &Lighting, far_m: f32, spp: usize, parallel: bool, scene: &str, seed: u64, index: usize) -> Rendered {
+    let (w, h) = (cam.width, cam.height);
+    let row = |v: usize| -> Vec<(f32, [f32; 3], u32, [u8; 3])> {
+        (0..w)
+            .map(|u| {
+                let ray = cam.ray(u as f32, v as f32);
+                let centre = inst.world.cast(&ray, far_m);
+                let (depth, normal, id) = match centre {
+                    Some(hit) => (hit.t, hit.normal.to_array(), hit.object),
+                    None => (far_m, [0.0; 3], u32::MAX),
+                };
+                let mut c = [0.0f32; 3];
+                for s in 0..spp {
+                    let (ju, jv) = if s == 0 { (0.0, 0.0) } else { jitter(u, v, s) };
+                    let hit = if s == 0 { centre } else { inst.world.cast(&cam.ray(u as f32 + ju, v as f32 + jv), far_m) };
+                    let col = match hit {
+                        Some(hit) => {
+                            let p = cam.eye + cam.ray(u as f32 + ju, v as f32 + jv).dir * hit.t;
+                            let m = &inst.materials[inst.world.objects[hit.object as usize].material as usize];
+                            lighting.shade(m.albedo_at(p), hit.normal)
+                        }
+                        None => Lighting::sky(ray.dir),
+                    };
+                    for k in 0..3 {
+                        c[k] += col[k] / spp as f32;
+                    }
+                }
+                (depth, normal, id, shade::to_srgb8(c))
+            })
+            .collect()
+    };
+    let rows: Vec<Vec<(f32, [f32; 3], u32, [u8; 3])>> = if parallel { (0..h).into_par_iter().map(row).collect() } else { (0..h).map(row).collect() };
+    let mut out = Rendered {
+        camera: cam.clone(),
+        depth: Vec::with_capacity(w * h),
+        far_m,
+        normal: Vec::with_capacity(w * h),
+        ids: Vec::with_capacity(w * h),
+        rgb: Vec::with_capacity(w * h),
+        scene: scene.to_string(),
+        seed,
+        index,
+    };
+    for (d, n, id, c) in rows.into_iter().flatten() {
+        out.depth.push(d);
+        out.normal.push(n);
+        out.ids.push(id);
+        out.rgb.push(c);
+    }
+    out
+}
+
+/// Sub-pixel offsets in [-0.5, 0.5) from a hash of (u, v, sample): deterministic jitter.
+fn jitter(u: usize, v: usize, s: usize) -> (f32, f32) {
+    let mut x = (u as u64) << 40 ^ (v as u64) << 20 ^ s as u64;
+    x = x.wrapping_mul(0x9e37_79b9_7f4a_7c15);
+    x ^= x >> 29;
+    x = x.wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    let a = (x >> 40) as f32 / (1u64 << 24) as f32 - 0.5;
+    let b = ((x >> 16) & 0xff_ffff) as f32 / (1u64 << 24) as f32 - 0.5;
+    (a, b)
+}
+
+impl Rendered {
+    /// The Ken Burns-style meta JSON (plus what the renderer knows).
+    pub fn meta(&self) -> serde_json::Value {
+        let k = &self.camera.intrinsics;
+        let r = self.camera.world_from_camera;
+        let e = self.camera.eye;
+        let m = [
+            [r.x_axis.x, r.y_axis.x, r.z_axis.x, e.x],
+            [r.x_axis.y, r.y_axis.y, r.z_axis.y, e.y],
+            [r.x_axis.z, r.y_axis.z, r.z_axis.z, e.z],
+            [0.0, 0.0, 0.0, 1.0],
+        ];
+        json!({
+            "intSample": self.index,
+            "fltFov": self.camera.fov_deg,
+            "fx": k.fx, "fy": k.fy, "cx": k.cx, "cy": k.cy,
+            "width": self.camera.width, "height": self.camera.height,
+            "depth_unit_m": 1.0,
+            "depth_far": self.far_m,
+            "depth_kind": "planar z",
+            "world_from_camera": m,
+            "camera_axes": "x right, y down, z forward; world y up",
+            "scene": self.scene,
+            "seed": self.seed,
+            "index": self.index,
+        })
+    }
+}
+
+/// Writes `<n>-image.png`, `<n>-depth.exr`, `<n>-meta.json` (and optionally normals and
+/// ids) into `dir`, `n` being the zero-padded index.
+pub fn write_frame(dir: &Path, f: &Rendered, normals: bool, ids: bool) -> Result<(), String> {
+    let (w, h) = (f.camera.width as u32, f.camera.height as u32);
+    let stem = dir.join(format!("{:05}", f.index));
+    let name = |s: &str| stem.with_file_name(format!("{:05}-{s}", f.index));
+    let rgb: Vec<u8> = f.rgb.iter().flatten().copied().collect();
+    image::save_buffer(name("image.png"), &rgb, w, h, image::ColorType::Rgb8).map_err(|e| format!("{e}: {}", name("image.png").display()))?;
+    crate::sources::decode::write_depth_exr(&name("depth.exr"), w as usize, h as usize, &f.depth)?;
+    if normals {
+        let n: Vec<u8> = f.normal.iter().flat_map(|n| n.map(|c| ((c * 0.5 + 0.5) * 255.0).round() as u8)).collect();
+        image::save_buffer(name("normal.png"), &n, w, h, image::ColorType::Rgb8).map_err(|e| e.to_string())?;
+    }
+    if ids {
+        let img = image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_raw(w, h, f.ids.iter().map(|&i| i.min(65535) as u16).collect()).expect("size");
+        img.save(name("id.png")).map_err(|e| e.to_string())?;
+    }
+    let meta = serde_json::to_vec_pretty(&f.meta()).expect("json");
+    std::fs::write(name("meta.json"), meta).map_err(|e| format!("{e}: {}", name("meta.json").display()))
+}

@@ -1,0 +1,71 @@
+//! Rendered scenes as a source: `kind = "scene"` renders frames of a scene file in memory
+//! (nothing is written), so a build can train on synthetic data without image files.
+
+use std::path::PathBuf;
+use std::sync::OnceLock;
+
+use serde::{Deserialize, Serialize};
+
+use super::{FrameRef, Source, SourceError};
+use crate::frame::{Frame, FrameError};
+use crate::render::{render_frame, Scene};
+
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct SceneSourceConfig {
+    /// Scene file (scenes/*.toml).
+    pub path: PathBuf,
+    #[serde(default = "default_count")]
+    pub count: usize,
+    /// Render seed: (scene file, seed, index) determines each frame.
+    #[serde(default)]
+    pub seed: u64,
+    /// Name in reports and the store (default: the scene file's stem).
+    #[serde(default)]
+    pub name: Option<String>,
+}
+
+fn default_count() -> usize {
+    100
+}
+
+pub struct SceneSource {
+    cfg: SceneSourceConfig,
+    name: String,
+    scene: OnceLock<Result<Scene, String>>,
+}
+
+impl SceneSource {
+    pub fn new(cfg: SceneSourceConfig) -> Self {
+        let stem = cfg.path.file_stem().map_or("scene".into(), |s| s.to_string_lossy().to_string());
+        let name = cfg.name.clone().unwrap_or(stem);
+        Self { cfg, name, scene: OnceLock::new() }
+    }
+
+    fn scene(&self) -> Result<&Scene, String> {
+        self.scene.get_or_init(|| Scene::load(&self.cfg.path).map_err(|e| e.to_string())).as_ref().map_err(Clone::clone)
+    }
+}
+
+impl Source for SceneSource {
+    fn name(&self) -> &str {
+        &self.name
+    }
+
+    fn list(&self) -> Result<Vec<FrameRef>, SourceError> {
+        self.scene().map_err(SourceError::Config)?;
+        Ok((0..self.cfg.count).map(|i| FrameRef { id: format!("{i:05}"), path: self.cfg.path.clone() }).collect())
+    }
+
+    fn read(&self, frame: &FrameRef, with_rgb: bool) -> Result<Frame, FrameError> {
+        let scene = self.scene().map_err(|e| FrameError::new(&self.cfg.path, e))?;
+        let index: usize = frame.id.parse().map_err(|_| FrameError::new(&self.cfg.path, format!("bad frame id '{}'", frame.id)))?;
+        let r = render_frame(scene, self.cfg.seed, index, false).map_err(|e| FrameError::new(&e.path, e.reason))?;
+        let (w, h) = (r.camera.width, r.camera.height);
+        let mut f = Frame::from_depth(&self.name, &frame.id, w, h, r.depth, r.camera.intrinsics, 0.0, r.far_m, &self.cfg.path)?;
+        if with_rgb {
+            f.rgb = Some(r.rgb);
+        }
+        Ok(f)
+    }
+}
