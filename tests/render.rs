@@ -1,0 +1,247 @@
+//! The renderer against analytic geometry, and a round trip render -> files -> reader ->
+//! unprojection back onto the scene's surfaces.
+
+mod common;
+
+use std::path::Path;
+
+use parry3d::math::{Pose, Rot3, Vector};
+use parry3d::shape::SharedShape;
+use pcm_factory::render::shade::{Lighting, Material, Pattern};
+use pcm_factory::render::world::{Object, World};
+use pcm_factory::render::{render_frame, render_view, write_frame, Camera, Scene, SceneInstance};
+use pcm_factory::sources::{Source, SourceConfig};
+
+fn instance(objects: Vec<Object>) -> SceneInstance {
+    SceneInstance {
+        world: World::new(objects),
+        materials: vec![Material::new([0.5; 3], Pattern::Solid)],
+        camera_region: (Vector::ZERO, Vector::ZERO),
+        floor_y: 0.0,
+        has_sky: true,
+        look_targets: vec![],
+    }
+}
+
+fn slab(centre: Vector, half: Vector, rot: Rot3) -> Object {
+    Object { shape: SharedShape::cuboid(half.x, half.y, half.z), world_from_object: Pose::from_parts(centre, rot), material: 0 }
+}
+
+fn lighting() -> Lighting {
+    Lighting { lights: vec![(Vector::Y, 0.8)], ambient: 0.3 }
+}
+
+#[test]
+fn tilted_plane_at_known_distance_has_analytic_planar_depth() {
+    for (dist, tilt_deg) in [(2.0f32, 0.0f32), (3.5, 30.0), (5.0, -50.0)] {
+        let rot = Rot3::from_rotation_x(tilt_deg.to_radians());
+        let half_thick = 0.01;
+        // The slab's front face passes through (0, 0, dist) with normal rot * (0, 0, -1).
+        let centre = Vector::new(0.0, 0.0, dist) + rot * Vector::new(0.0, 0.0, half_thick);
+        let inst = instance(vec![slab(centre, Vector::new(100.0, 100.0, half_thick), rot)]);
+        let cam = Camera::new(Vector::ZERO, 0.0, 0.0, 0.0, 70.0, 96, 64);
+        let r = render_view(&inst, &cam, &lighting(), 1000.0, 1, false, "plane", 0, 0);
+        let n = rot * Vector::new(0.0, 0.0, -1.0);
+        let k = cam.intrinsics;
+        for v in 0..cam.height {
+            for u in 0..cam.width {
+                // Ray direction with camera-z = 1: t is the planar depth.
+                let d = cam.world_from_camera * Vector::new(((u as f64 - k.cx) / k.fx) as f32, ((v as f64 - k.cy) / k.fy) as f32, 1.0);
+                let want = n.dot(Vector::new(0.0, 0.0, dist)) / n.dot(d);
+                let got = r.depth[v * cam.width + u];
+                assert!((got - want).abs() < 1e-4 * want, "tilt {tilt_deg} ({u},{v}): {got} vs {want}");
+            }
+        }
+        // Normals face the camera.
+        let c = r.normal[(cam.height / 2) * cam.width + cam.width / 2];
+        assert!((Vector::from(c) - n).length() < 1e-4, "{c:?} vs {n:?}");
+    }
+}
+
+#[test]
+fn box_room_seen_from_its_centre() {
+    // A 4 m cube room of 0.1 m slabs; camera at the centre, turned arbitrarily.
+    let (s, t) = (4.0f32, 0.1f32);
+    let mut objects = Vec::new();
+    for axis in 0..3 {
+        for side in [-1.0f32, 1.0] {
+            let mut c = Vector::splat(s / 2.0);
+            c[axis] = if side < 0.0 { -t / 2.0 } else { s + t / 2.0 };
+            let mut half = Vector::splat(s / 2.0 + t);
+            half[axis] = t / 2.0;
+            objects.push(slab(c, half, Rot3::IDENTITY));
+        }
+    }
+    let inst = instance(objects);
+    let eye = Vector::splat(s / 2.0);
+    let cam = Camera::new(eye, 33.0, 12.0, -7.0, 90.0, 80, 80);
+    let r = render_view(&inst, &cam, &lighting(), 1000.0, 1, true, "room", 0, 0);
+    let k = cam.intrinsics;
+    for v in 0..cam.height {
+        for u in 0..cam.width {
+            let d = cam.world_from_camera * Vector::new(((u as f64 - k.cx) / k.fx) as f32, ((v as f64 - k.cy) / k.fy) as f32, 1.0);
+            // Exit of the interior box [0, s]^3 along the ray.
+            let want = (0..3).map(|a| if d[a] > 0.0 { (s - eye[a]) / d[a] } else { -eye[a] / d[a] }).fold(f32::INFINITY, f32::min);
+            let got = r.depth[v * cam.width + u];
+            assert!((got - want).abs() < 1e-4 * want, "({u},{v}): {got} vs {want}");
+        }
+    }
+    // Looking straight at a wall from 2 m: the centre pixel's depth is 2.
+    let straight = Camera::new(eye, 0.0, 0.0, 0.0, 60.0, 63, 63);
+    let r = render_view(&inst, &straight, &lighting(), 1000.0, 1, false, "room", 0, 0);
+    assert!((r.depth[31 * 63 + 31] - 2.0).abs() < 1e-5);
+}
+
+#[test]
+fn fov_and_focal_agree_and_points_project_back() {
+    let scene = Scene::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/indoor-room.toml")).unwrap();
+    let f = render_frame(&scene, 3, 1, true).unwrap();
+    let meta = f.meta();
+    let fov = meta["fltFov"].as_f64().unwrap();
+    let fx = meta["fx"].as_f64().unwrap();
+    assert!((fx - 0.5 * 512.0 / (fov.to_radians() / 2.0).tan()).abs() < 1e-6 * fx);
+    assert_eq!(meta["fx"], meta["fy"]);
+    assert!((35.0..=100.0).contains(&fov));
+    // A pixel's hit point, expressed in the camera frame, projects back onto that pixel.
+    let cam = &f.camera;
+    for (u, v) in [(10usize, 20usize), (256, 256), (500, 400)] {
+        let z = f.depth[v * 512 + u];
+        let p_world = cam.ray(u as f32, v as f32).dir * z + cam.eye;
+        let p_cam = cam.world_from_camera.transpose() * (p_world - cam.eye);
+        assert!((p_cam.z - z).abs() < 1e-4 * z, "planar depth");
+        let uv = cam.intrinsics.project([p_cam.x as f64, p_cam.y as f64, p_cam.z as f64]);
+        assert!((uv[0] - u as f64).abs() < 1e-2 && (uv[1] - v as f64).abs() < 1e-2, "{uv:?} vs ({u},{v})");
+    }
+}
+
+#[test]
+fn render_is_reproducible_from_file_seed_and_index() {
+    let scene = Scene::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/street.toml")).unwrap();
+    let a = render_frame(&scene, 7, 2, true).unwrap();
+    let b = render_frame(&scene, 7, 2, false).unwrap();
+    assert_eq!(a.depth, b.depth);
+    assert_eq!(a.rgb, b.rgb);
+    assert_ne!(render_frame(&scene, 7, 3, true).unwrap().depth, a.depth);
+    assert_ne!(render_frame(&scene, 8, 2, true).unwrap().depth, a.depth);
+    // Streets have sky: misses carry the far value.
+    assert!(a.depth.iter().any(|&d| d == a.far_m));
+}
+
+#[test]
+fn round_trip_render_files_reader_unprojection_lands_on_the_surfaces() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes");
+    let tmp = tempfile::tempdir().unwrap();
+    for name in ["indoor-room", "street", "corridor-stairs", "cornell-box"] {
+        let scene = Scene::load(&dir.join(format!("{name}.toml"))).unwrap();
+        let out = tmp.path().join(name);
+        std::fs::create_dir_all(&out).unwrap();
+        let f = render_frame(&scene, 0, 0, true).unwrap();
+        write_frame(&out, &f, true, true).unwrap();
+        assert!(out.join("00000-normal.png").is_file() && out.join("00000-id.png").is_file());
+        // Read back with the Ken Burns reader.
+        let src = SourceConfig::parse_cli(&format!("kenburns:{}", out.display())).unwrap().open();
+        let frames = src.list().unwrap();
+        assert_eq!(frames.len(), 1);
+        let frame = src.read(&frames[0], true).unwrap();
+        assert_eq!(frame.rgb.as_ref().unwrap()[1000], f.rgb[1000]);
+        assert_eq!(frame.intrinsics, f.camera.intrinsics);
+        let misses = f.depth.iter().filter(|&&d| d >= f.far_m).count();
+        assert_eq!(frame.valid.iter().filter(|&&ok| !ok).count(), misses, "{name}: sky is no data");
+        // Unproject every valid pixel into the world: it lies on a surface of the scene.
+        let mut rng = pcm_factory::seed::rng(0, &[b"scene", name.as_bytes(), &0u64.to_le_bytes()]);
+        let inst = scene.instance(&mut rng);
+        let cam = &f.camera;
+        let mut worst = 0.0f32;
+        for i in (0..frame.depth_m.len()).step_by(37).filter(|&i| frame.valid[i]) {
+            let (u, v) = ((i % frame.width) as f64, (i / frame.width) as f64);
+            let p = frame.intrinsics.unproject(u, v, frame.depth_m[i] as f64);
+            let p_world = cam.world_from_camera * Vector::new(p[0] as f32, p[1] as f32, p[2] as f32) + cam.eye;
+            worst = worst.max(inst.world.distance_to_surface(p_world) / (frame.depth_m[i]));
+        }
+        assert!(worst < 1e-4, "{name}: a point lies {worst} x depth off the surfaces");
+    }
+}
+
+#[test]
+fn a_scene_source_builds_a_store_without_writing_images() {
+    let tmp = tempfile::tempdir().unwrap();
+    let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/plaza.toml");
+    let mut cfg = pcm_factory::config::BuildConfig::defaults();
+    cfg.sources.push(SourceConfig::parse_cli(&format!("scene:{}#6", scene.display())).unwrap());
+    let mut o = pcm_factory::build::BuildOptions::new(tmp.path().join("s"));
+    o.threads = Some(2);
+    let s = pcm_factory::build::build(&cfg, &o).unwrap();
+    assert_eq!((s.frames_read, s.frames_skipped), (6, 0));
+    let names: Vec<String> = walkdir::WalkDir::new(tmp.path()).into_iter().filter_map(Result::ok).map(|e| e.file_name().to_string_lossy().to_string()).collect();
+    assert!(!names.iter().any(|n| n.ends_with(".png") || n.ends_with(".exr")));
+}
+
+#[test]
+fn bad_scene_files_give_one_line_errors_naming_the_file() {
+    let tmp = tempfile::tempdir().unwrap();
+    let write = |name: &str, text: &str| {
+        let p = tmp.path().join(name);
+        std::fs::write(&p, text).unwrap();
+        p
+    };
+    let cases = [
+        (write("typo.toml", "generator = \"room\"\n[room]\nwidht_m = [1.0, 2.0]\n"), "widht_m", "typo.toml"),
+        (write("gen.toml", "generator = \"castle\"\n"), "castle", "gen.toml"),
+        (write("fov.toml", "generator = \"room\"\n[camera]\nfov_deg = [10.0, 200.0]\n"), "fov_deg", "fov.toml"),
+        (write("mesh.toml", "generator = \"meshes\"\n[[meshes.items]]\npath = \"nope.obj\"\n"), "bad OBJ", "nope.obj"),
+    ];
+    for (path, reason, file) in cases {
+        let e = Scene::load(&path).err().unwrap().to_string();
+        assert!(e.contains(reason) && e.ends_with(file) && !e.contains('\n'), "{e}");
+    }
+    // A camera that can never be placed: the error says why views were rejected.
+    let p = write("tight.toml", "generator = \"room\"\n[camera]\nmax_tries = 5\nclearance_m = 50.0\n");
+    let e = render_frame(&Scene::load(&p).unwrap(), 0, 0, false).err().unwrap().to_string();
+    assert!(e.contains("no acceptable camera in 5 tries") && e.contains("5 too close") && e.ends_with("tight.toml"), "{e}");
+}
+
+#[test]
+fn meshes_load_from_obj_and_ply() {
+    use pcm_factory::render::mesh::Mesh;
+    let cornell = Mesh::load(&common::real().join("meshes/cornell_box/CornellBox-Original.obj")).unwrap();
+    // 18 quads, triangulated.
+    assert_eq!(cornell.triangles.len(), 36);
+    // Re-centred on the floor; about 2 x 2 x 2 units.
+    let lo = cornell.vertices.iter().copied().fold(Vector::splat(f32::INFINITY), Vector::min);
+    let hi = cornell.vertices.iter().copied().fold(Vector::splat(f32::NEG_INFINITY), Vector::max);
+    assert_eq!(lo.y, 0.0);
+    assert!((lo.x + hi.x).abs() < 1e-6 && (lo.z + hi.z).abs() < 1e-6);
+    assert!(((hi - lo) - Vector::splat(2.0)).abs().max_element() < 0.1, "{:?}", hi - lo);
+    let tmp = tempfile::tempdir().unwrap();
+    let ply = tmp.path().join("t.ply");
+    std::fs::write(
+        &ply,
+        "ply\nformat ascii 1.0\nelement vertex 4\nproperty float x\nproperty float y\nproperty float z\n\
+         element face 2\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n1 0 0\n1 1 0\n0 1 0\n3 0 1 2\n4 0 1 2 3\n",
+    )
+    .unwrap();
+    let m = Mesh::load(&ply).unwrap();
+    assert_eq!(m.triangles.len(), 3);
+    std::fs::write(&ply, "ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\nproperty float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n3 0 1 2\n").unwrap();
+    let e = Mesh::load(&ply).unwrap_err().to_string();
+    assert!(e.contains("indexes past 1 vertices") && e.ends_with("t.ply"), "{e}");
+}
+
+#[test]
+fn every_scene_file_loads_and_renders() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes");
+    let mut n = 0;
+    for e in std::fs::read_dir(&dir).unwrap() {
+        let p = e.unwrap().path();
+        if p.extension().is_some_and(|x| x == "toml") {
+            let text = std::fs::read_to_string(&p).unwrap();
+            assert!(text.starts_with('#'), "{}: start with a comment saying what the scene is for", p.display());
+            let scene = Scene::load(&p).unwrap_or_else(|e| panic!("{e}"));
+            let f = render_frame(&scene, 0, 0, true).unwrap_or_else(|e| panic!("{e}"));
+            let valid = f.depth.iter().filter(|&&d| d < f.far_m).count();
+            assert!(valid > f.depth.len() / 3, "{}: mostly empty view", p.display());
+            n += 1;
+        }
+    }
+    assert!(n >= 5);
+}
