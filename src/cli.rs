@@ -193,7 +193,7 @@ fn bench(mut cfg: BuildConfig, dir: PathBuf, frames: usize, threads: &[usize]) -
     let decode_ms = t.elapsed().as_secs_f64() * 1e3 / frames.min(64) as f64;
     println!("decode only:            {decode_ms:7.2} ms/frame (1 thread)");
     let listed: Vec<Listed> = (0..frames)
-        .map(|i| Listed { source: 0, frame: FrameRef { id: format!("{}#{i:06}", first.id), path: first.path.clone() } })
+        .map(|i| Listed { source: 0, frame: FrameRef { id: format!("{}#{i:06}", first.id), path: first.path.clone(), offset: first.offset } })
         .collect();
     let sources = vec![source];
     let mut base = None;

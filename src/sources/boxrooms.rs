@@ -216,7 +216,7 @@ impl Source for BoxRooms {
         }
         let digits = self.cfg.count.max(1).to_string().len().max(6);
         Ok((0..self.cfg.count)
-            .map(|i| FrameRef { id: format!("room-{i:0digits$}"), path: PathBuf::new() })
+            .map(|i| FrameRef { id: format!("room-{i:0digits$}"), path: PathBuf::new(), offset: 0 })
             .collect())
     }
 

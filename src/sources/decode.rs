@@ -110,3 +110,39 @@ pub fn rgb8(path: &Path) -> Result<Plane<[u8; 3]>, FrameError> {
     let data = img.pixels().map(|p| p.0).collect();
     Ok(Plane { width, height, data })
 }
+
+/// A whitespace-separated numeric matrix with exactly `rows` rows of `cols` numbers (blank
+/// lines ignored), e.g. ScanNet's 4x4 `intrinsic_depth.txt` or 7-Scenes' 3x3 intrinsics.
+pub fn matrix(text: &str, rows: usize, cols: usize, path: &Path) -> Result<Vec<Vec<f64>>, FrameError> {
+    let mut m = Vec::new();
+    for (i, line) in text.lines().filter(|l| !l.trim().is_empty()).enumerate() {
+        let row: Result<Vec<f64>, _> = line.split_whitespace().map(str::parse::<f64>).collect();
+        let row = row.map_err(|_| FrameError::new(path, format!("bad number in matrix row {}", i + 1)))?;
+        if row.len() != cols {
+            return Err(FrameError::new(path, format!("matrix row {} has {} numbers, expected {cols}", i + 1, row.len())));
+        }
+        if row.iter().any(|x| !x.is_finite()) {
+            return Err(FrameError::new(path, format!("matrix row {} has a non-finite number", i + 1)));
+        }
+        m.push(row);
+    }
+    if m.len() != rows {
+        return Err(FrameError::new(path, format!("matrix has {} rows, expected {rows}", m.len())));
+    }
+    Ok(m)
+}
+
+/// Pinhole intrinsics from the top-left 3x3 of a camera matrix.
+pub fn intrinsics_from_matrix(m: &[Vec<f64>], path: &Path) -> Result<crate::camera::Intrinsics, FrameError> {
+    let k = crate::camera::Intrinsics { fx: m[0][0], fy: m[1][1], cx: m[0][2], cy: m[1][2] };
+    if !k.is_finite_positive() || m[0][1] != 0.0 || m[1][0] != 0.0 {
+        return Err(FrameError::new(path, format!("not a pinhole camera matrix (fx {}, fy {}, skew {})", k.fx, k.fy, m[0][1])));
+    }
+    Ok(k)
+}
+
+/// Depth in metres from a 16-bit PNG: `raw * scale`, `invalid` codes -> 0 (no data).
+pub fn png16_to_metres(png: &Plane<u16>, scale: f64, invalid: &[u16]) -> Vec<f32> {
+    let s = scale as f32;
+    png.data.iter().map(|&r| if invalid.contains(&r) { 0.0 } else { r as f32 * s }).collect()
+}

@@ -94,7 +94,7 @@ impl Source for KenBurns {
             .map(|path| {
                 let id = super::relative_id(root, &path);
                 let id = id.strip_suffix("-depth.exr").unwrap_or(&id).to_string();
-                FrameRef { id, path }
+                FrameRef { id, path, offset: 0 }
             })
             .collect();
         frames.sort_by(|a, b| a.id.cmp(&b.id));

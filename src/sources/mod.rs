@@ -4,10 +4,13 @@
 //! order) and decodes one frame on demand, so a build streams through any number of frames.
 
 pub mod boxrooms;
+pub mod custom;
 pub mod decode;
 pub mod kenburns;
+pub mod scannet;
 pub mod scene;
 pub mod taskonomy;
+pub mod threedmatch;
 
 use std::path::{Path, PathBuf};
 
@@ -20,8 +23,11 @@ use crate::frame::{Frame, FrameError};
 pub struct FrameRef {
     /// Stable id within the source (relative path stem), used for seeds and reports.
     pub id: String,
-    /// The frame's main file (its depth map); empty for generated sources.
+    /// The frame's main file (its depth map, or the container holding it); empty for
+    /// generated sources.
     pub path: PathBuf,
+    /// Byte offset of the frame inside a container file (ScanNet .sens); 0 otherwise.
+    pub offset: u64,
 }
 
 /// What a source can do. Readers are `Sync`: the build calls `read` from many threads.
@@ -55,6 +61,13 @@ pub enum SourceConfig {
     Boxrooms(boxrooms::BoxRoomsConfig),
     /// A scene file rendered in memory.
     Scene(scene::SceneSourceConfig),
+    /// ScanNet: a SensReader export folder, a .sens file, or a folder of either.
+    Scannet(scannet::ScanNetConfig),
+    /// 3DMatch / 7-Scenes / SUN3D `frame-XXXXXX.*` layout.
+    #[serde(rename = "3dmatch")]
+    ThreeDMatch(threedmatch::ThreeDMatchConfig),
+    /// A layout described in the config (globs, scale, intrinsics).
+    Custom(custom::CustomConfig),
 }
 
 impl SourceConfig {
@@ -91,6 +104,9 @@ impl SourceConfig {
             SourceConfig::Kenburns(c) => Box::new(kenburns::KenBurns::new(c.clone())),
             SourceConfig::Boxrooms(c) => Box::new(boxrooms::BoxRooms::new(c.clone())),
             SourceConfig::Scene(c) => Box::new(scene::SceneSource::new(c.clone())),
+            SourceConfig::Scannet(c) => Box::new(scannet::ScanNet::new(c.clone())),
+            SourceConfig::ThreeDMatch(c) => Box::new(threedmatch::ThreeDMatch::new(c.clone())),
+            SourceConfig::Custom(c) => Box::new(custom::Custom::new(c.clone())),
         }
     }
 }

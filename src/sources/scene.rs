@@ -54,7 +54,7 @@ impl Source for SceneSource {
 
     fn list(&self) -> Result<Vec<FrameRef>, SourceError> {
         self.scene().map_err(SourceError::Config)?;
-        Ok((0..self.cfg.count).map(|i| FrameRef { id: format!("{i:05}"), path: self.cfg.path.clone() }).collect())
+        Ok((0..self.cfg.count).map(|i| FrameRef { id: format!("{i:05}"), path: self.cfg.path.clone(), offset: 0 }).collect())
     }
 
     fn read(&self, frame: &FrameRef, with_rgb: bool) -> Result<Frame, FrameError> {

@@ -95,7 +95,7 @@ impl Source for Taskonomy {
             }
             let id = super::relative_id(root, &path);
             let id = id.rsplit_once("_domain_").map_or(id.clone(), |(a, _)| a.to_string());
-            frames.push(FrameRef { id, path });
+            frames.push(FrameRef { id, path, offset: 0 });
         }
         frames.sort_by(|a, b| a.id.cmp(&b.id));
         Ok(frames)
