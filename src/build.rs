@@ -97,9 +97,12 @@ impl std::fmt::Display for BuildSummary {
 pub struct Listed {
     pub source: u16,
     pub frame: FrameRef,
+    /// In the held-out (validation) split.
+    pub held_out: bool,
 }
 
-/// Opens and lists every source of the config, in order.
+/// Opens and lists every source of the config, in order, and applies the selection
+/// (list, step, fraction, cap), the mix and the held-out split.
 pub fn list_sources(cfg: &BuildConfig, progress: bool) -> Result<(Vec<Box<dyn Source>>, Vec<Listed>), BuildError> {
     if cfg.sources.is_empty() {
         return Err(BuildError::Other("no sources: add [[sources]] to the config or pass --source KIND:PATH".into()));
@@ -108,17 +111,34 @@ pub fn list_sources(cfg: &BuildConfig, progress: bool) -> Result<(Vec<Box<dyn So
         return Err(BuildError::Other("too many sources".into()));
     }
     let spinner = if progress { ProgressBar::new_spinner() } else { ProgressBar::hidden() };
+    spinner.enable_steady_tick(std::time::Duration::from_millis(120));
     let mut sources = Vec::new();
-    let mut listed = Vec::new();
-    for (i, sc) in cfg.sources.iter().enumerate() {
-        let s = sc.open();
-        spinner.set_message(format!("listing {}", s.name()));
-        spinner.tick();
+    let mut per_source = Vec::new();
+    for entry in &cfg.sources {
+        let s = entry.open();
+        spinner.set_message(format!("listing {} ...", s.name()));
         let frames = s.list()?;
-        listed.extend(frames.into_iter().map(|frame| Listed { source: i as u16, frame }));
+        let listed = frames.len();
+        let frames = crate::select::select(frames, &entry.select, cfg.seed, s.name()).map_err(BuildError::Other)?;
+        spinner.println(format!("{}: {listed} frames listed, {} selected", s.name(), frames.len()));
+        per_source.push(frames);
         sources.push(s);
     }
+    if cfg.mix_frames > 0 {
+        let names: Vec<String> = sources.iter().map(|s| s.name().to_string()).collect();
+        let weights: Vec<f64> = cfg.sources.iter().map(|e| e.select.weight).collect();
+        per_source = crate::select::mix(per_source, &weights, cfg.mix_frames, cfg.seed, &names);
+    }
     spinner.finish_and_clear();
+    let mut listed = Vec::new();
+    for (i, frames) in per_source.into_iter().enumerate() {
+        let name = sources[i].name().to_string();
+        listed.extend(frames.into_iter().map(|frame| Listed {
+            source: i as u16,
+            held_out: crate::select::is_held_out(cfg.seed, &name, &frame.id, cfg.split.held_out_fraction),
+            frame,
+        }));
+    }
     Ok((sources, listed))
 }
 
@@ -166,6 +186,7 @@ fn root_attributes(cfg: &BuildConfig, sources: &[Box<dyn Source>], listed: &[Lis
     m.insert("config".into(), config);
     m.insert("sources".into(), Value::Array(srcs));
     m.insert("n_frames".into(), json!(layout.n_frames));
+    m.insert("n_frames_held_out".into(), json!(listed.iter().filter(|l| l.held_out).count()));
     m.insert("frames_per_shard".into(), json!(layout.frames_per_shard));
     m.insert("n_shards".into(), json!(layout.n_shards()));
     m.insert("tasks".into(), Value::Object(tasks));
@@ -296,6 +317,7 @@ fn assemble(layout: &Layout, first_frame: u64, listed: &[Listed], outcomes: &[Fr
     for (j, (l, o)) in listed.iter().zip(outcomes).enumerate() {
         d.source[j] = l.source;
         d.id[j] = l.frame.id.clone();
+        d.split[j] = l.held_out as u8;
         match o {
             FrameOutcome::Skipped { line, .. } => {
                 d.status[j] = STATUS_SKIPPED;

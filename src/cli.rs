@@ -104,7 +104,7 @@ pub fn run() -> Result<()> {
                 None => BuildConfig::defaults(),
             };
             for s in &sources {
-                cfg.sources.push(SourceConfig::parse_cli(s)?);
+                cfg.sources.push(SourceConfig::parse_cli(s)?.into());
             }
             let out = out.unwrap_or_else(|| {
                 let stem = config.as_ref().and_then(|p| p.file_stem()).map_or("store".into(), |s| s.to_string_lossy().to_string());
@@ -181,7 +181,7 @@ fn bench(mut cfg: BuildConfig, dir: PathBuf, frames: usize, threads: &[usize]) -
     let SourceConfig::Taskonomy(src_cfg) = SourceConfig::parse_cli(&format!("taskonomy:{}", dir.display()))? else {
         unreachable!("parsed as taskonomy")
     };
-    cfg.sources = vec![SourceConfig::Taskonomy(src_cfg)];
+    cfg.sources = vec![SourceConfig::Taskonomy(src_cfg).into()];
     let source: Box<dyn Source> = cfg.sources[0].open();
     let first = source.list()?.into_iter().next().with_context(|| format!("no Taskonomy frame in {}", dir.display()))?;
     println!("frame: {} ({} frames per measurement)", first.path.display(), frames);
@@ -193,7 +193,7 @@ fn bench(mut cfg: BuildConfig, dir: PathBuf, frames: usize, threads: &[usize]) -
     let decode_ms = t.elapsed().as_secs_f64() * 1e3 / frames.min(64) as f64;
     println!("decode only:            {decode_ms:7.2} ms/frame (1 thread)");
     let listed: Vec<Listed> = (0..frames)
-        .map(|i| Listed { source: 0, frame: FrameRef { id: format!("{}#{i:06}", first.id), path: first.path.clone(), offset: first.offset } })
+        .map(|i| Listed { source: 0, held_out: false, frame: FrameRef { id: format!("{}#{i:06}", first.id), path: first.path.clone(), offset: first.offset } })
         .collect();
     let sources = vec![source];
     let mut base = None;

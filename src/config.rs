@@ -7,7 +7,7 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 
 use crate::sample::{Normalisation, TaskConfig};
-use crate::sources::SourceConfig;
+use crate::select::SourceEntry;
 
 /// The documented defaults (the paper's values where the paper gives one).
 pub const DEFAULTS: &str = r#"
@@ -19,6 +19,13 @@ frames_per_shard = 64
 max_voxels = 100000
 # Frames with a smaller fraction of valid depth pixels are skipped.
 min_valid_fraction = 0.05
+# Total frames of a mixed build, shared between sources by their `weight` (small sources
+# are repeated with new perturbations); 0 = every selected frame of every source.
+mix_frames = 0
+
+[split]
+# Fraction of scenes (not frames) held out for validation, marked in frames/split.
+held_out_fraction = 0.0
 
 [normalisation]
 # reference: (d - min + offset) / p98(d - min + offset), as the reference's inference does;
@@ -55,12 +62,20 @@ pub struct BuildConfig {
     pub frames_per_shard: usize,
     pub max_voxels: usize,
     pub min_valid_fraction: f64,
+    pub mix_frames: usize,
+    pub split: SplitConfig,
     pub normalisation: Normalisation,
     pub shift: TaskConfig,
     pub focal: TaskConfig,
     pub store: StoreConfig,
     #[serde(default)]
-    pub sources: Vec<SourceConfig>,
+    pub sources: Vec<SourceEntry>,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct SplitConfig {
+    pub held_out_fraction: f64,
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
@@ -109,6 +124,12 @@ impl BuildConfig {
         }
         if !(0.0..=1.0).contains(&self.min_valid_fraction) {
             return Err(format!("min_valid_fraction {} is not in [0, 1]", self.min_valid_fraction));
+        }
+        if !(0.0..1.0).contains(&self.split.held_out_fraction) {
+            return Err(format!("split.held_out_fraction {} is not in [0, 1)", self.split.held_out_fraction));
+        }
+        for s in &self.sources {
+            s.select.validate(s.config.open().name())?;
         }
         if !self.shift.enabled && !self.focal.enabled {
             return Err("both tasks are disabled".into());

@@ -14,6 +14,7 @@ pub mod inspect;
 pub mod render;
 pub mod sample;
 pub mod seed;
+pub mod select;
 pub mod sources;
 pub mod store;
 pub mod voxel;

@@ -99,6 +99,7 @@ impl Layout {
         add("/frames/intrinsics".into(), vec![nf, 4], vec![s, 4], data_type::float32(), json!(0.0), vec!["frame", "fx_fy_cx_cy"]);
         add("/frames/norm".into(), vec![nf, 2], vec![s, 2], data_type::float32(), json!(0.0), vec!["frame", "offset_scale"]);
         add("/frames/valid_pixels".into(), vec![nf], vec![s], data_type::uint32(), json!(0), vec!["frame"]);
+        add("/frames/split".into(), vec![nf], vec![s], data_type::uint8(), json!(0), vec!["frame"]);
         for path in ["/frames/id", "/frames/error"] {
             // vlen-utf8 (the string default) needs no bytes-to-bytes codec to be read
             // everywhere; zstd is still applied.
@@ -144,6 +145,8 @@ pub struct ShardData {
     pub intrinsics: Vec<f32>,
     pub norm: Vec<f32>,
     pub valid_pixels: Vec<u32>,
+    /// 0 train, 1 held out (validation).
+    pub split: Vec<u8>,
     pub id: Vec<String>,
     pub error: Vec<String>,
     pub tasks: Vec<(Task, TaskShard)>,
@@ -200,6 +203,7 @@ impl ShardData {
             intrinsics: vec![0.0; 4 * s],
             norm: vec![0.0; 2 * s],
             valid_pixels: vec![0; s],
+            split: vec![0; s],
             id: vec![String::new(); s],
             error: vec![String::new(); s],
             tasks,
@@ -290,6 +294,7 @@ impl StoreWriter {
         put("/frames/intrinsics", &d.intrinsics)?;
         put("/frames/norm", &d.norm)?;
         put("/frames/valid_pixels", &d.valid_pixels)?;
+        put("/frames/split", &d.split)?;
         put("/frames/id", &d.id)?;
         put("/frames/error", &d.error)?;
         for (task, t) in &d.tasks {

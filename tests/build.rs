@@ -175,7 +175,7 @@ fn bad_frames_are_skipped_and_counted_or_fail_the_build_with_strict() {
     std::fs::write(src.join("point_2_view_0_domain_depth_zbuffer.png"), &bytes[..1000]).unwrap();
     std::fs::write(src.join("point_3_view_0_domain_point_info.json"), "{").unwrap();
     let mut cfg = BuildConfig::defaults();
-    cfg.sources.push(SourceConfig::parse_cli(&format!("taskonomy:{}", src.display())).unwrap());
+    cfg.sources.push(SourceConfig::parse_cli(&format!("taskonomy:{}", src.display())).unwrap().into());
     let out = tmp.path().join("s");
     let s = build_to(&cfg, &out, 2, (0, 1));
     assert_eq!((s.frames_read, s.frames_skipped), (1, 2));
@@ -202,7 +202,7 @@ fn real_frames_store_compactly() {
     cfg.shift.samples_per_frame = 2;
     for s in ["taskonomy:", "kenburns:"] {
         let dir = if s.starts_with('t') { "taskonomy" } else { "kenburns" };
-        cfg.sources.push(SourceConfig::parse_cli(&format!("{s}{}", common::real().join(dir).display())).unwrap());
+        cfg.sources.push(SourceConfig::parse_cli(&format!("{s}{}", common::real().join(dir).display())).unwrap().into());
     }
     let out = tmp.path().join("s");
     let s = build_to(&cfg, &out, 2, (0, 1));
@@ -255,4 +255,42 @@ fn python_reader_reads_what_the_factory_wrote() {
             assert_eq!(v["xyz_last"][a].as_f64().unwrap() as f32, s.xyz[a][n - 1]);
         }
     }
+}
+
+#[test]
+fn selection_mix_and_held_out_split_reach_the_store() {
+    let tmp = tempfile::tempdir().unwrap();
+    let list = tmp.path().join("keep.txt");
+    std::fs::write(&list, (0..30).map(|i| format!("room-{i:06}\n")).collect::<String>()).unwrap();
+    let cfg = BuildConfig::from_toml(
+        &format!(
+            "frames_per_shard = 8\nmix_frames = 20\nmax_voxels = 2000\n[split]\nheld_out_fraction = 0.3\n\
+             [[sources]]\nkind = \"boxrooms\"\nname = \"a\"\ncount = 100\nwidth = 48\nheight = 32\nstep = 2\nlist = {:?}\nweight = 3.0\n\
+             [[sources]]\nkind = \"boxrooms\"\nname = \"b\"\nseed = 9\ncount = 3\nwidth = 48\nheight = 32\nweight = 1.0\n",
+            list.display().to_string()
+        ),
+        "t",
+    )
+    .unwrap();
+    let out = tmp.path().join("s");
+    let s = build_to(&cfg, &out, 2, (0, 1));
+    assert_eq!(s.frames_read, 20, "{s}");
+    let r = StoreReader::open(&out).unwrap();
+    let ids: Vec<String> = r.read_all("/frames/id").unwrap();
+    let src: Vec<u16> = r.read_all("/frames/source").unwrap();
+    // Source a: ids 0..30 from the list, every second one (15 left), all 15 used.
+    let a: Vec<&String> = ids.iter().zip(&src).filter(|(_, &s)| s == 0).map(|(i, _)| i).collect();
+    assert_eq!(a.len(), 15);
+    assert!(a.iter().all(|id| id[5..].parse::<u32>().unwrap() % 2 == 0 && id[5..].parse::<u32>().unwrap() < 30));
+    // Source b: 3 frames repeated to its share of 5, repeats with their own ids.
+    let b: Vec<&String> = ids.iter().zip(&src).filter(|(_, &s)| s == 1).map(|(i, _)| i).collect();
+    assert_eq!(b.len(), 5);
+    assert!(b.iter().any(|id| id.contains("#r1")));
+    // The split follows the scene rule and is recorded per frame.
+    let split: Vec<u8> = r.read_all("/frames/split").unwrap();
+    for (i, id) in ids.iter().enumerate() {
+        let name = if src[i] == 0 { "a" } else { "b" };
+        assert_eq!(split[i] == 1, pcm_factory::select::is_held_out(0, name, id, 0.3), "{id}");
+    }
+    assert_eq!(r.attributes()["n_frames_held_out"], split.iter().filter(|&&x| x == 1).count());
 }

@@ -49,9 +49,13 @@ fn reference_config_lists_every_key_at_its_default() {
     // Every source kind with all of its keys, as serialised from its defaults.
     let cfg = BuildConfig::from_file(&path).unwrap();
     for s in &cfg.sources {
-        let t = toml::Table::try_from(s).unwrap();
+        let t = toml::Table::try_from(&s.config).unwrap();
         let kind = t["kind"].as_str().unwrap().to_string();
         key_paths(&format!("sources[{kind}]"), &t, &mut want);
+    }
+    // The selection keys appear in at least one source example.
+    for k in ["step", "list", "max_frames", "fraction", "weight"] {
+        assert!(have.iter().any(|p| p.starts_with("sources[") && p.ends_with(&format!("].{k}"))), "no source example shows '{k}'");
     }
     let missing: Vec<_> = want.difference(&have).collect();
     assert!(missing.is_empty(), "configs/reference.toml lacks {missing:?}");
@@ -60,13 +64,16 @@ fn reference_config_lists_every_key_at_its_default() {
     no_sources.sources.clear();
     assert_eq!(no_sources, BuildConfig::defaults());
     for s in &cfg.sources {
-        let kind = toml::Table::try_from(s).unwrap()["kind"].as_str().unwrap().to_string();
+        let kind = toml::Table::try_from(&s.config).unwrap()["kind"].as_str().unwrap().to_string();
+        if kind == "custom" {
+            continue; // has required keys without defaults (depth_glob)
+        }
         let defaults = if kind == "boxrooms" {
             pcm_factory::sources::SourceConfig::parse_cli("boxrooms:200").unwrap()
         } else {
-            let path = toml::Table::try_from(s).unwrap()["path"].as_str().unwrap().to_string();
+            let path = toml::Table::try_from(&s.config).unwrap()["path"].as_str().unwrap().to_string();
             pcm_factory::sources::SourceConfig::parse_cli(&format!("{kind}:{path}")).unwrap()
         };
-        assert_eq!(s, &defaults, "{kind} example is not at its defaults");
+        assert_eq!(&s.config, &defaults, "{kind} example is not at its defaults");
     }
 }

@@ -167,7 +167,7 @@ fn a_scene_source_builds_a_store_without_writing_images() {
     let tmp = tempfile::tempdir().unwrap();
     let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/plaza.toml");
     let mut cfg = pcm_factory::config::BuildConfig::defaults();
-    cfg.sources.push(SourceConfig::parse_cli(&format!("scene:{}#6", scene.display())).unwrap());
+    cfg.sources.push(SourceConfig::parse_cli(&format!("scene:{}#6", scene.display())).unwrap().into());
     let mut o = pcm_factory::build::BuildOptions::new(tmp.path().join("s"));
     o.threads = Some(2);
     let s = pcm_factory::build::build(&cfg, &o).unwrap();

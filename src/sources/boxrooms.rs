@@ -221,8 +221,12 @@ impl Source for BoxRooms {
     }
 
     fn read(&self, frame: &FrameRef, _with_rgb: bool) -> Result<Frame, FrameError> {
+        // Repeats in a mix carry a "#r<k>" suffix: same room, other perturbations.
         let index: usize = frame
             .id
+            .split('#')
+            .next()
+            .unwrap_or_default()
             .strip_prefix("room-")
             .and_then(|s| s.parse().ok())
             .ok_or_else(|| FrameError::new(&frame.path, format!("not a boxrooms frame id '{}'", frame.id)))?;

@@ -1,0 +1,247 @@
+//! Which frames of each source a build uses: a frame step, an optional list of ids, a cap
+//! or fraction, a weight in a mixed build, and a held-out split by scene. Every choice is a
+//! function of (dataset seed, source name, frame id), so it is reproducible and does not
+//! depend on listing order or thread timing.
+
+use std::collections::HashSet;
+use std::path::PathBuf;
+
+use serde::{Deserialize, Serialize};
+
+use crate::sources::{FrameRef, SourceConfig};
+
+/// Per-source selection keys, written in the same `[[sources]]` table as the source.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Selection {
+    /// Keep every `step`-th listed frame (ScanNet's consecutive frames are near-duplicates).
+    #[serde(default = "one")]
+    pub step: usize,
+    /// A text file of frame ids to use, one per line (e.g. a train split); others are dropped.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub list: Option<PathBuf>,
+    /// Use at most this many frames (a reproducible random subset).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_frames: Option<usize>,
+    /// Use this fraction of the frames (a reproducible random subset).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fraction: Option<f64>,
+    /// Share of the source in a mixed build (`mix_frames` at the top of the config).
+    #[serde(default = "unit")]
+    pub weight: f64,
+}
+
+fn one() -> usize {
+    1
+}
+fn unit() -> f64 {
+    1.0
+}
+
+impl Default for Selection {
+    fn default() -> Self {
+        Self { step: 1, list: None, max_frames: None, fraction: None, weight: 1.0 }
+    }
+}
+
+const SELECTION_KEYS: [&str; 5] = ["step", "list", "max_frames", "fraction", "weight"];
+
+/// A `[[sources]]` table: the source and how to select its frames.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SourceEntry {
+    pub config: SourceConfig,
+    pub select: Selection,
+}
+
+impl From<SourceConfig> for SourceEntry {
+    fn from(config: SourceConfig) -> Self {
+        Self { config, select: Selection::default() }
+    }
+}
+
+impl std::ops::Deref for SourceEntry {
+    type Target = SourceConfig;
+    fn deref(&self) -> &SourceConfig {
+        &self.config
+    }
+}
+
+impl<'de> Deserialize<'de> for SourceEntry {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        use serde::de::Error;
+        let mut table = toml::Table::deserialize(d)?;
+        let mut sel = toml::Table::new();
+        for k in SELECTION_KEYS {
+            if let Some(v) = table.remove(k) {
+                sel.insert(k.into(), v);
+            }
+        }
+        let config = SourceConfig::deserialize(toml::Value::Table(table)).map_err(D::Error::custom)?;
+        let select = Selection::deserialize(toml::Value::Table(sel)).map_err(D::Error::custom)?;
+        Ok(Self { config, select })
+    }
+}
+
+impl Serialize for SourceEntry {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        use serde::ser::Error;
+        let mut m = match serde_json::to_value(&self.config).map_err(S::Error::custom)? {
+            serde_json::Value::Object(m) => m,
+            _ => return Err(S::Error::custom("source config is not a table")),
+        };
+        if let serde_json::Value::Object(sel) = serde_json::to_value(&self.select).map_err(S::Error::custom)? {
+            m.extend(sel);
+        }
+        m.serialize(s)
+    }
+}
+
+impl Selection {
+    pub fn validate(&self, source: &str) -> Result<(), String> {
+        if self.step == 0 {
+            return Err(format!("source '{source}': step must be at least 1"));
+        }
+        if let Some(f) = self.fraction {
+            if !(f > 0.0 && f <= 1.0) {
+                return Err(format!("source '{source}': fraction {f} is not in (0, 1]"));
+            }
+        }
+        if !(self.weight >= 0.0 && self.weight.is_finite()) {
+            return Err(format!("source '{source}': weight {} must be a non-negative number", self.weight));
+        }
+        Ok(())
+    }
+}
+
+/// A stable pseudo-random rank of a frame (for subsets).
+fn rank(seed: u64, source: &str, id: &str, what: &[u8]) -> u64 {
+    crate::seed::derive(seed, &[what, source.as_bytes(), id.as_bytes()])
+}
+
+/// Keeps the `k` frames of lowest rank, in their listed order.
+fn subset(frames: Vec<FrameRef>, k: usize, seed: u64, source: &str) -> Vec<FrameRef> {
+    if k >= frames.len() {
+        return frames;
+    }
+    let mut order: Vec<(u64, usize)> = frames.iter().enumerate().map(|(i, f)| (rank(seed, source, &f.id, b"subset"), i)).collect();
+    order.sort_unstable();
+    let mut keep: Vec<usize> = order[..k].iter().map(|&(_, i)| i).collect();
+    keep.sort_unstable();
+    let mut frames: Vec<Option<FrameRef>> = frames.into_iter().map(Some).collect();
+    keep.into_iter().map(|i| frames[i].take().expect("each index once")).collect()
+}
+
+/// Applies list, step, fraction and cap to one source's listed frames.
+pub fn select(frames: Vec<FrameRef>, sel: &Selection, seed: u64, source: &str) -> Result<Vec<FrameRef>, String> {
+    let mut frames = frames;
+    if let Some(list) = &sel.list {
+        let text = std::fs::read_to_string(list).map_err(|e| format!("cannot read frame list ({}): {}", e.kind(), list.display()))?;
+        let wanted: HashSet<&str> = text.lines().map(str::trim).filter(|l| !l.is_empty() && !l.starts_with('#')).collect();
+        frames.retain(|f| wanted.contains(f.id.as_str()));
+    }
+    if sel.step > 1 {
+        frames = frames.into_iter().step_by(sel.step).collect();
+    }
+    if let Some(f) = sel.fraction {
+        let k = (frames.len() as f64 * f).round() as usize;
+        frames = subset(frames, k, seed, source);
+    }
+    if let Some(k) = sel.max_frames {
+        frames = subset(frames, k, seed, source);
+    }
+    Ok(frames)
+}
+
+/// Frames each source contributes to a mix of `total` frames by weight. A source with
+/// fewer frames than its share is repeated; repeats get ids `<id>#r<k>`, so their
+/// perturbations differ.
+pub fn mix(per_source: Vec<Vec<FrameRef>>, weights: &[f64], total: usize, seed: u64, names: &[String]) -> Vec<Vec<FrameRef>> {
+    let sum: f64 = weights.iter().sum();
+    per_source
+        .into_iter()
+        .enumerate()
+        .map(|(i, frames)| {
+            let want = if sum > 0.0 { (total as f64 * weights[i] / sum).round() as usize } else { 0 };
+            if frames.is_empty() || want <= frames.len() {
+                return subset(frames, want, seed, &names[i]);
+            }
+            let mut out = Vec::with_capacity(want);
+            let mut round = 0;
+            while out.len() < want {
+                let take = (want - out.len()).min(frames.len());
+                let picked = subset(frames.clone(), take, seed.wrapping_add(round), &names[i]);
+                out.extend(picked.into_iter().map(|mut f| {
+                    if round > 0 {
+                        f.id = format!("{}#r{round}", f.id);
+                    }
+                    f
+                }));
+                round += 1;
+            }
+            out
+        })
+        .collect()
+}
+
+/// The scene a frame belongs to, for splitting: its id's folder (Taskonomy building,
+/// ScanNet scene, Ken Burns scene folder), or the id itself when it has no folder
+/// (generated sources, where every frame is its own scene).
+pub fn scene_of(id: &str) -> &str {
+    let id = id.split_once('#').map_or(id, |(a, _)| a);
+    id.rsplit_once('/').map_or(id, |(dir, _)| dir)
+}
+
+/// Whether a frame is held out for validation: scenes, not frames, are split, so
+/// near-duplicate frames of one scene never straddle the split.
+pub fn is_held_out(seed: u64, source: &str, id: &str, fraction: f64) -> bool {
+    if fraction <= 0.0 {
+        return false;
+    }
+    let r = rank(seed, source, scene_of(id), b"split");
+    (r as f64 / u64::MAX as f64) < fraction
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn frames(n: usize) -> Vec<FrameRef> {
+        (0..n).map(|i| FrameRef { id: format!("scene{}/{i}", i / 10), path: PathBuf::new(), offset: 0 }).collect()
+    }
+
+    #[test]
+    fn step_fraction_and_cap_are_reproducible_ordered_subsets() {
+        let sel = Selection { step: 2, fraction: Some(0.5), ..Default::default() };
+        let a = select(frames(100), &sel, 1, "s").unwrap();
+        assert_eq!(a.len(), 25);
+        assert_eq!(a, select(frames(100), &sel, 1, "s").unwrap());
+        assert_ne!(a, select(frames(100), &sel, 2, "s").unwrap());
+        let idx: Vec<usize> = a.iter().map(|f| f.id.rsplit('/').next().unwrap().parse().unwrap()).collect();
+        assert!(idx.windows(2).all(|w| w[0] < w[1]) && idx.iter().all(|i| i % 2 == 0));
+        let capped = select(frames(100), &Selection { max_frames: Some(7), ..Default::default() }, 1, "s").unwrap();
+        assert_eq!(capped.len(), 7);
+    }
+
+    #[test]
+    fn mix_follows_weights_and_repeats_small_sources() {
+        let names = vec!["a".to_string(), "b".to_string()];
+        let m = mix(vec![frames(100), frames(10)], &[3.0, 1.0], 40, 0, &names);
+        assert_eq!((m[0].len(), m[1].len()), (30, 10));
+        let m = mix(vec![frames(100), frames(4)], &[1.0, 1.0], 20, 0, &names);
+        assert_eq!(m[1].len(), 10);
+        let ids: HashSet<&str> = m[1].iter().map(|f| f.id.as_str()).collect();
+        assert_eq!(ids.len(), 10, "repeats have distinct ids");
+    }
+
+    #[test]
+    fn split_is_by_scene() {
+        let held: Vec<bool> = frames(1000).iter().map(|f| is_held_out(5, "s", &f.id, 0.3)).collect();
+        for scene in held.chunks(10) {
+            assert!(scene.iter().all(|&h| h == scene[0]), "a scene straddles the split");
+        }
+        let n = held.chunks(10).filter(|s| s[0]).count();
+        assert!((15..=45).contains(&n), "{n} of 100 scenes held out");
+        assert_eq!(scene_of("room-000001"), "room-000001");
+        assert_eq!(scene_of("bldg/point_1_view_2#r1"), "bldg");
+    }
+}
