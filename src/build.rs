@@ -116,8 +116,21 @@ pub fn list_sources(cfg: &BuildConfig, progress: bool) -> Result<(Vec<Box<dyn So
     let mut per_source = Vec::new();
     for entry in &cfg.sources {
         let s = entry.open();
-        spinner.set_message(format!("listing {} ...", s.name()));
-        let frames = s.list()?;
+        // A watcher shows the files seen so far while a big folder is walked.
+        let done = std::sync::atomic::AtomicBool::new(false);
+        let frames = std::thread::scope(|scope| {
+            scope.spawn(|| {
+                let start = crate::sources::FILES_SEEN.load(std::sync::atomic::Ordering::Relaxed);
+                while !done.load(std::sync::atomic::Ordering::Relaxed) {
+                    let n = crate::sources::FILES_SEEN.load(std::sync::atomic::Ordering::Relaxed) - start;
+                    spinner.set_message(format!("listing {}: {n} files seen", s.name()));
+                    std::thread::sleep(std::time::Duration::from_millis(100));
+                }
+            });
+            let r = s.list();
+            done.store(true, std::sync::atomic::Ordering::Relaxed);
+            r
+        })?;
         let listed = frames.len();
         let frames = crate::select::select(frames, &entry.select, cfg.seed, s.name()).map_err(BuildError::Other)?;
         spinner.println(format!("{}: {listed} frames listed, {} selected", s.name(), frames.len()));

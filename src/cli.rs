@@ -44,6 +44,9 @@ enum Command {
         /// Fail on the first bad frame instead of skipping it.
         #[arg(long)]
         strict: bool,
+        /// List and select the frames, print the counts, build nothing.
+        #[arg(long)]
+        dry_run: bool,
         /// No progress bar.
         #[arg(long)]
         quiet: bool,
@@ -98,7 +101,7 @@ enum Command {
 
 pub fn run() -> Result<()> {
     match Cli::parse().command {
-        Command::Build { config, out, threads, part, sources, strict, quiet } => {
+        Command::Build { config, out, threads, part, sources, strict, quiet, dry_run } => {
             let mut cfg = match &config {
                 Some(p) => BuildConfig::from_file(p)?,
                 None => BuildConfig::defaults(),
@@ -116,6 +119,16 @@ pub fn run() -> Result<()> {
             opts.progress = !quiet;
             if let Some(p) = part {
                 opts.part = parse_part(&p)?;
+            }
+            if dry_run {
+                let t0 = std::time::Instant::now();
+                let (srcs, listed) = pcm_factory::build::list_sources(&cfg, !quiet)?;
+                for (i, s) in srcs.iter().enumerate() {
+                    let mine = listed.iter().filter(|l| l.source as usize == i);
+                    let (n, held) = mine.fold((0, 0), |(n, h), l| (n + 1, h + l.held_out as usize));
+                    println!("{}: {n} frames ({held} held out)", s.name());
+                }
+                return print_out(&format!("{} frames in {:.2} s (nothing built)", listed.len(), t0.elapsed().as_secs_f64()));
             }
             let summary = build(&cfg, &opts)?;
             println!("{summary}");

@@ -220,3 +220,26 @@ fn missing_source_folder_is_a_clear_error() {
     let e = SourceConfig::parse_cli("nosuch:/x").unwrap_err().to_string();
     assert!(e.contains("nosuch"), "{e}");
 }
+
+/// Regression inputs found by `cargo fuzz` (fuzz/): each must give an error, not a crash.
+#[test]
+fn fuzz_found_inputs_are_errors() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fuzz-regressions");
+    let mut n = 0;
+    for e in std::fs::read_dir(&dir).unwrap() {
+        let p = e.unwrap().path();
+        let bytes = std::fs::read(&p).unwrap();
+        let name = p.file_name().unwrap().to_string_lossy().to_string();
+        let r = if name.starts_with("exr-") {
+            pcm_factory::sources::decode::depth_exr(&bytes, &p).map(|_| ())
+        } else if name.starts_with("png-") {
+            pcm_factory::sources::decode::depth_png16(&bytes, &p).map(|_| ())
+        } else {
+            continue;
+        };
+        let e = r.expect_err(&name).to_string();
+        assert!(e.ends_with(&name) && !e.contains('\n'), "{e}");
+        n += 1;
+    }
+    assert!(n >= 1);
+}

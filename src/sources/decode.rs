@@ -17,6 +17,10 @@ pub fn read_file(path: &Path) -> Result<Vec<u8>, FrameError> {
     std::fs::read(path).map_err(|e| FrameError::new(path, format!("cannot read ({})", e.kind())))
 }
 
+/// Largest image side and sample count a depth decoder accepts (16K x 16K, 4 channels).
+const MAX_SIDE: usize = 16384;
+const MAX_SAMPLES: u64 = 4 * 16384 * 16384;
+
 /// A 16-bit single-channel PNG (depth). 8-bit or colour PNGs are rejected by name.
 pub fn depth_png16(bytes: &[u8], path: &Path) -> Result<Plane<u16>, FrameError> {
     let img = image::load_from_memory_with_format(bytes, image::ImageFormat::Png)
@@ -40,6 +44,17 @@ fn describe(img: &image::DynamicImage) -> String {
 /// as f32 (half floats are widened).
 pub fn depth_exr(bytes: &[u8], path: &Path) -> Result<Plane<f32>, FrameError> {
     use exr::prelude::*;
+    // Check the header's sizes first: a corrupt header can declare a data window of
+    // gigapixels, which the decoder would try to allocate (found by fuzzing).
+    let meta = exr::meta::MetaData::read_from_buffered(Cursor::new(bytes), false)
+        .map_err(|e| FrameError::new(path, format!("bad depth EXR ({e})")))?;
+    for h in &meta.headers {
+        let (w, hh) = (h.layer_size.x(), h.layer_size.y());
+        let samples = (w as u64) * (hh as u64) * h.channels.list.len().max(1) as u64;
+        if w > MAX_SIDE || hh > MAX_SIDE || samples > MAX_SAMPLES {
+            return Err(FrameError::new(path, format!("bad depth EXR (data window {w}x{hh} with {} channels is too large)", h.channels.list.len())));
+        }
+    }
     let image = read()
         .no_deep_data()
         .largest_resolution_level()

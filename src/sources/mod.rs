@@ -111,8 +111,11 @@ impl SourceConfig {
     }
 }
 
+/// Files seen by listings so far in this process (for progress displays while listing).
+pub static FILES_SEEN: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+
 /// Files under `root` (recursively, following no links) whose name satisfies `keep`,
-/// sorted by path.
+/// sorted by path. Only names are read, never contents.
 pub(crate) fn walk_sorted(
     root: &Path,
     keep: impl Fn(&str) -> bool,
@@ -123,6 +126,7 @@ pub(crate) fn walk_sorted(
     let mut out = Vec::new();
     for entry in walkdir::WalkDir::new(root).sort_by_file_name() {
         let entry = entry.map_err(|e| SourceError::Io { path: root.to_path_buf(), reason: e.to_string() })?;
+        FILES_SEEN.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         if entry.file_type().is_file() && entry.file_name().to_str().is_some_and(&keep) {
             out.push(entry.into_path());
         }

@@ -129,8 +129,12 @@ impl SensHeader {
 pub fn list_sens(path: &Path) -> Result<(SensHeader, Vec<u64>), FrameError> {
     let f = File::open(path).map_err(|e| FrameError::new(path, format!("cannot read ({})", e.kind())))?;
     let len = f.metadata().map(|m| m.len()).unwrap_or(0);
-    let mut r = BufReader::new(f);
-    let h = SensHeader::read(&mut r, path)?;
+    list_sens_from(&mut BufReader::new(f), len, path)
+}
+
+/// [`list_sens`] over any seekable reader of `len` bytes (fuzzing, tests).
+pub fn list_sens_from(r: &mut (impl Read + Seek), len: u64, path: &Path) -> Result<(SensHeader, Vec<u64>), FrameError> {
+    let h = SensHeader::read(r, path)?;
     let mut offsets = Vec::with_capacity(h.n_frames.min(1 << 20) as usize);
     let mut at = h.frames_start;
     for i in 0..h.n_frames {
@@ -139,11 +143,11 @@ pub fn list_sens(path: &Path) -> Result<(SensHeader, Vec<u64>), FrameError> {
             return Err(short("is missing (file ends)"));
         }
         r.seek(SeekFrom::Start(at + 16 * 4 + 2 * 8)).map_err(|_| short("cannot be reached"))?;
-        let (cs, ds) = (u64_le(&mut r).map_err(|_| short("is cut"))?, u64_le(&mut r).map_err(|_| short("is cut"))?);
+        let (cs, ds) = (u64_le(r).map_err(|_| short("is cut"))?, u64_le(r).map_err(|_| short("is cut"))?);
         if ds == 0 || ds > h.max_depth_bytes() || cs > 64 << 20 {
             return Err(short(&format!("has implausible sizes (colour {cs}, depth {ds} bytes)")));
         }
-        if at + FRAME_HEADER + cs + ds > len {
+        if at.saturating_add(FRAME_HEADER).saturating_add(cs).saturating_add(ds) > len {
             return Err(short("is cut short (file ends)"));
         }
         offsets.push(at);
