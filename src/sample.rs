@@ -226,10 +226,28 @@ pub enum SampleError {
 /// Makes all samples of one frame. Draws come from seeds of (dataset seed, source, frame
 /// id, task, sample index), so they do not depend on which thread runs or in what order.
 pub fn make_samples(frame: &Frame, cfg: &BuildConfig) -> Result<FrameSamples, SampleError> {
+    SCRATCH.with(|s| make_samples_in(frame, cfg, &mut s.borrow_mut()))
+}
+
+/// Per-thread buffers reused from frame to frame.
+#[derive(Default)]
+struct Scratch {
+    valid_depth: Vec<f32>,
+    dn: Vec<f32>,
+    keys: crate::voxel::KeyBuffers,
+}
+
+thread_local! {
+    static SCRATCH: std::cell::RefCell<Scratch> = std::cell::RefCell::new(Scratch::default());
+}
+
+fn make_samples_in(frame: &Frame, cfg: &BuildConfig, scratch: &mut Scratch) -> Result<FrameSamples, SampleError> {
     let (w, h) = (frame.width, frame.height);
+    let Scratch { valid_depth, dn, keys } = scratch;
     // Valid depths, compacted branch-free.
     // (Frame guarantees depth > 0 exactly where valid, which vectorises better than the mask.)
-    let mut valid_depth: Vec<f32> = vec![0.0; w * h];
+    valid_depth.clear();
+    valid_depth.resize(w * h, 0.0);
     let mut n_valid = 0usize;
     for &d in &frame.depth_m {
         valid_depth[n_valid] = d;
@@ -240,8 +258,8 @@ pub fn make_samples(frame: &Frame, cfg: &BuildConfig) -> Result<FrameSamples, Sa
     if n_valid == 0 || frac < cfg.min_valid_fraction {
         return Err(SampleError::TooFewValid(100.0 * frac));
     }
-    let (d_min, d_max) = min_max(&valid_depth);
-    let norm = cfg.normalisation.params(&valid_depth, d_min as f64, d_max as f64);
+    let (d_min, d_max) = min_max(valid_depth);
+    let norm = cfg.normalisation.params(valid_depth, d_min as f64, d_max as f64);
     if !(norm.scale > 0.0 && norm.scale.is_finite()) {
         return Err(SampleError::Flat);
     }
@@ -249,11 +267,8 @@ pub fn make_samples(frame: &Frame, cfg: &BuildConfig) -> Result<FrameSamples, Sa
     // both skips them and finds the points a shift pushes behind the camera.
     let inv_scale = (1.0 / norm.scale) as f32;
     let offset = norm.offset as f32;
-    let dn: Vec<f32> = frame
-        .depth_m
-        .iter()
-        .map(|&d| if d > 0.0 { (d - offset) * inv_scale } else { f32::NEG_INFINITY })
-        .collect();
+    dn.clear();
+    dn.extend(frame.depth_m.iter().map(|&d| if d > 0.0 { (d - offset) * inv_scale } else { f32::NEG_INFINITY }));
     let (dn_min, dn_max) = ((d_min - offset) * inv_scale, (d_max - offset) * inv_scale);
     let n_invalid = (w * h - n_valid) as u32;
 
@@ -288,8 +303,8 @@ pub fn make_samples(frame: &Frame, cfg: &BuildConfig) -> Result<FrameSamples, Sa
             let (x0, x1) = span(a[0], a[w - 1]);
             let (y0, y1) = span(b[0], b[h - 1]);
             let grid = Grid::new([x0, y0, z_lo * inv_vs], [x1, y1, z_hi * inv_vs]).map_err(voxel_err)?;
-            let img = ImageCloud { depth: &dn, shift, a: &a, b: &b, inv_voxel: inv_vs };
-            let (cloud, non_positive) = voxelise_image(&grid, &img, vs, cfg.max_voxels, &mut rng).map_err(voxel_err)?;
+            let img = ImageCloud { depth: dn, shift, a: &a, b: &b, inv_voxel: inv_vs };
+            let (cloud, non_positive) = voxelise_image(&grid, &img, vs, cfg.max_voxels, &mut rng, keys).map_err(voxel_err)?;
             let dropped = (non_positive - n_invalid as u64) as u32;
             samples.push(Sample { task, index, target: target as f32, intrinsics: k, cloud, dropped });
         }

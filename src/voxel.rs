@@ -167,19 +167,28 @@ pub struct ImageCloud<'a> {
     pub inv_voxel: f32,
 }
 
+/// Key buffers kept between frames (a fresh megabyte-sized buffer per sample costs page
+/// faults on every frame).
+#[derive(Default)]
+pub struct KeyBuffers {
+    k32: Vec<u32>,
+    k64: Vec<u64>,
+}
+
 /// Voxelises an image-shaped cloud. Returns the cloud and the number of pixels whose
 /// shifted depth was not positive (invalid pixels included).
-pub fn voxelise_image(grid: &Grid, img: &ImageCloud, voxel_size: f32, cap: usize, rng: &mut ChaCha8Rng) -> Result<(VoxelCloud, u64), VoxelError> {
+pub fn voxelise_image(grid: &Grid, img: &ImageCloud, voxel_size: f32, cap: usize, rng: &mut ChaCha8Rng, buffers: &mut KeyBuffers) -> Result<(VoxelCloud, u64), VoxelError> {
     if grid.fits::<u32>() {
-        voxelise_image_with::<u32>(grid, img, voxel_size, cap, rng)
+        voxelise_image_with::<u32>(grid, img, voxel_size, cap, rng, &mut buffers.k32)
     } else {
-        voxelise_image_with::<u64>(grid, img, voxel_size, cap, rng)
+        voxelise_image_with::<u64>(grid, img, voxel_size, cap, rng, &mut buffers.k64)
     }
 }
 
-fn voxelise_image_with<K: Key>(grid: &Grid, img: &ImageCloud, voxel_size: f32, cap: usize, rng: &mut ChaCha8Rng) -> Result<(VoxelCloud, u64), VoxelError> {
+fn voxelise_image_with<K: Key>(grid: &Grid, img: &ImageCloud, voxel_size: f32, cap: usize, rng: &mut ChaCha8Rng, keys: &mut Vec<K>) -> Result<(VoxelCloud, u64), VoxelError> {
     let w = img.a.len();
-    let mut keys = vec![K::default(); img.depth.len()];
+    keys.clear();
+    keys.resize(img.depth.len(), K::default());
     let mut n = 0usize;
     let mut row_keys = vec![K::SENTINEL; w];
     let mut up = vec![K::SENTINEL; w];
@@ -214,8 +223,8 @@ fn voxelise_image_with<K: Key>(grid: &Grid, img: &ImageCloud, voxel_size: f32, c
 
 /// Unique voxels, sorted by (z, y, x); at most `cap` of them, chosen uniformly without
 /// replacement.
-fn finish<K: Key>(grid: &Grid, mut keys: Vec<K>, voxel_size: f32, cap: usize, rng: &mut ChaCha8Rng) -> Result<VoxelCloud, VoxelError> {
-    radsort::sort(&mut keys);
+fn finish<K: Key>(grid: &Grid, keys: &mut Vec<K>, voxel_size: f32, cap: usize, rng: &mut ChaCha8Rng) -> Result<VoxelCloud, VoxelError> {
+    radsort::sort(keys);
     keys.dedup();
     if keys.is_empty() {
         return Err(VoxelError::Empty);
@@ -228,11 +237,11 @@ fn finish<K: Key>(grid: &Grid, mut keys: Vec<K>, voxel_size: f32, cap: usize, rn
             keys.swap(i, j);
         }
         keys.truncate(cap);
-        radsort::sort(&mut keys);
+        radsort::sort(keys);
     }
     let mut lo = [i64::MAX; 3];
     let mut hi = [i64::MIN; 3];
-    for &k in &keys {
+    for &k in keys.iter() {
         let p = grid.unpack(k.to_u64());
         for a in 0..3 {
             lo[a] = lo[a].min(p[a]);
@@ -245,7 +254,7 @@ fn finish<K: Key>(grid: &Grid, mut keys: Vec<K>, voxel_size: f32, cap: usize, rn
         }
     }
     let mut coords: [Vec<u16>; 3] = std::array::from_fn(|_| Vec::with_capacity(keys.len()));
-    for &k in &keys {
+    for &k in keys.iter() {
         let p = grid.unpack(k.to_u64());
         for a in 0..3 {
             coords[a].push((p[a] - lo[a]) as u16);
@@ -273,8 +282,8 @@ pub fn voxelise(points: &[[f32; 3]], voxel_size: f32, cap: usize, rng: &mut ChaC
         }
     }
     let grid = Grid::new(lo, hi)?;
-    let keys: Vec<u64> = points.iter().map(|p| grid.key::<u64>(p[0] * inv, p[1] * inv, p[2] * inv)).collect();
-    finish(&grid, keys, voxel_size, cap, rng)
+    let mut keys: Vec<u64> = points.iter().map(|p| grid.key::<u64>(p[0] * inv, p[1] * inv, p[2] * inv)).collect();
+    finish(&grid, &mut keys, voxel_size, cap, rng)
 }
 
 #[cfg(test)]
