@@ -238,9 +238,10 @@ fn bench_render(threads: &[usize]) -> Result<()> {
         let base = pool.install(|| b.rays_per_second(pcm_factory::render::bench::Method::PlainLoop));
         let depth = pool.install(|| b.rays_per_second(pcm_factory::render::bench::Method::DepthTiled));
         let normal = pool.install(|| b.rays_per_second(pcm_factory::render::bench::Method::NormalTiled));
+        let fast = pool.install(|| b.rays_per_second(pcm_factory::render::bench::Method::MeshBvhTiled));
         println!(
-            "{n:>2} thread(s): plain loop (TriMesh::cast_local_ray_and_get_normal) {:5.2} M rays/s | depth-only (cast_local_ray) tiled {:5.2} M rays/s | with normals, 8x8 tiles {:5.2} M rays/s ({:.2}x the plain loop)",
-            base / 1e6, depth / 1e6, normal / 1e6, normal / base
+            "{n:>2} thread(s): parry plain loop (TriMesh::cast_local_ray_and_get_normal) {:5.2} M rays/s | parry depth-only tiled {:5.2} | parry with normals tiled {:5.2} | MeshBvh (obvhs CWBVH) tiled {:5.2} M rays/s ({:.2}x the plain loop)",
+            base / 1e6, depth / 1e6, normal / 1e6, fast / 1e6, fast / base
         );
     }
     Ok(())

@@ -245,3 +245,30 @@ fn every_scene_file_loads_and_renders() {
     }
     assert!(n >= 5);
 }
+
+#[test]
+fn mesh_bvh_agrees_with_parry_on_a_mesh() {
+    use parry3d::query::RayCast;
+    use pcm_factory::render::mesh::Mesh;
+    use pcm_factory::render::world::MeshBvh;
+    let cornell = Mesh::load(&common::real().join("meshes/cornell_box/CornellBox-Original.obj")).unwrap();
+    let fast = MeshBvh::new(&cornell.vertices, &cornell.triangles);
+    let parry = cornell.scaled_shape(1.0);
+    let cam = Camera::new(Vector::new(0.0, 1.0, -3.5), 0.0, 0.0, 0.0, 70.0, 64, 64);
+    let (mut hits, mut both) = (0, 0);
+    for v in 0..64 {
+        for u in 0..64 {
+            let ray = cam.ray(u as f32, v as f32);
+            let a = fast.cast(ray.origin, ray.dir, f32::INFINITY).map(|h| h.1);
+            let b = parry.cast_local_ray(&ray, f32::MAX, false);
+            hits += a.is_some() as usize;
+            if let (Some(a), Some(b)) = (a, b) {
+                assert!((a - b).abs() < 1e-4 * b, "({u},{v}): {a} vs {b}");
+                both += 1;
+            } else {
+                assert_eq!(a.is_some(), b.is_some(), "({u},{v})");
+            }
+        }
+    }
+    assert!(hits > 1000 && both == hits, "{hits} {both}");
+}

@@ -9,6 +9,7 @@ use parry3d::shape::TriMesh;
 use rayon::prelude::*;
 
 use super::camera::Camera;
+use super::world::MeshBvh;
 
 #[derive(Clone, Copy, Debug)]
 pub enum Method {
@@ -18,10 +19,13 @@ pub enum Method {
     DepthTiled,
     /// Casts with normals in 8x8 tiles.
     NormalTiled,
+    /// Depth-only casts in 8x8 tiles through [`MeshBvh`] (obvhs CWBVH).
+    MeshBvhTiled,
 }
 
 pub struct MeshBench {
     mesh: TriMesh,
+    fast: MeshBvh,
     camera: Camera,
 }
 
@@ -47,10 +51,11 @@ impl MeshBench {
                 idx.push([a, d, c]);
             }
         }
+        let fast = MeshBvh::new(&vertices, &idx);
         let mesh = TriMesh::new(vertices, idx).expect("valid grid");
         // Looking along +z from the origin (yaw 0).
         let camera = Camera::new(Vector::ZERO, 0.0, 0.0, 0.0, 60.0, 512, 512);
-        Self { mesh, camera }
+        Self { mesh, fast, camera }
     }
 
     pub fn triangles(&self) -> usize {
@@ -61,6 +66,7 @@ impl MeshBench {
         match method {
             Method::PlainLoop | Method::NormalTiled => self.mesh.cast_local_ray_and_get_normal(ray, f32::MAX, true).is_some(),
             Method::DepthTiled => self.mesh.cast_local_ray(ray, f32::MAX, true).is_some(),
+            Method::MeshBvhTiled => self.fast.cast(ray.origin, ray.dir, f32::INFINITY).is_some(),
         }
     }
 
