@@ -89,8 +89,4 @@ impl Frame {
             rgb: None,
         })
     }
-
-    pub fn valid_count(&self) -> usize {
-        self.valid.iter().filter(|&&v| v).count()
-    }
 }

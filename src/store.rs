@@ -487,11 +487,6 @@ impl StoreReader {
     pub fn total_bytes(&self) -> u64 {
         dir_bytes(&self.root)
     }
-
-    /// Keys in the store (for tests and tools).
-    pub fn keys(&self) -> Vec<String> {
-        self.fs.list().map(|k| k.iter().map(|k| k.as_str().to_string()).collect()).unwrap_or_default()
-    }
 }
 
 fn dir_bytes(dir: &Path) -> u64 {

@@ -18,7 +18,6 @@ fn instance(objects: Vec<Object>) -> SceneInstance {
         materials: vec![Material::new([0.5; 3], Pattern::Solid)],
         camera_region: (Vector::ZERO, Vector::ZERO),
         floor_y: 0.0,
-        has_sky: true,
         look_targets: vec![],
     }
 }

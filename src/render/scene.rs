@@ -184,8 +184,6 @@ pub struct SceneInstance {
     pub camera_region: (Vector, Vector),
     /// Floor height under the camera region (camera height is measured from it).
     pub floor_y: f32,
-    /// Whether rays can miss everything (open sky).
-    pub has_sky: bool,
     /// Points the camera should look at (placed meshes); when present the camera's yaw
     /// and pitch ranges are offsets from the direction to a random one of them.
     pub look_targets: Vec<Vector>,
@@ -223,7 +221,6 @@ impl Scene {
                 if f.meshes.base == "ground" {
                     ground(&mut b, 60.0, rng);
                     b.region = (Vector::new(-8.0, 0.0, -8.0), Vector::new(8.0, 0.0, 8.0));
-                    b.has_sky = true;
                 } else {
                     room(&mut b, &RoomParams { furniture: [0, 0], ..f.room.clone() }, false, rng);
                 }
@@ -235,7 +232,6 @@ impl Scene {
             materials: b.materials,
             camera_region: b.region,
             floor_y: 0.0,
-            has_sky: b.has_sky,
             look_targets: b.targets,
         }
     }
@@ -247,7 +243,6 @@ struct Builder {
     objects: Vec<Object>,
     materials: Vec<Material>,
     region: (Vector, Vector),
-    has_sky: bool,
     targets: Vec<Vector>,
 }
 
@@ -474,7 +469,6 @@ fn car(b: &mut Builder, at: Pose, rng: &mut ChaCha8Rng) {
 
 fn street(b: &mut Builder, p: &StreetParams, rng: &mut ChaCha8Rng) {
     ground(b, 400.0, rng);
-    b.has_sky = true;
     let road = r(rng, p.road_width_m);
     let asphalt = b.material(Material::new([0.2, 0.2, 0.22], Pattern::Stripes { period_m: 3.0 }));
     let plaza = p.layout == "plaza";
