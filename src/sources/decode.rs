@@ -161,3 +161,23 @@ pub fn png16_to_metres(png: &Plane<u16>, scale: f64, invalid: &[u16]) -> Vec<f32
     let s = scale as f32;
     png.data.iter().map(|&r| if invalid.contains(&r) { 0.0 } else { r as f32 * s }).collect()
 }
+
+/// Intrinsics files parsed once per path: many frames share one file (a ScanNet scene, a
+/// 3DMatch sequence). Errors are not cached, so every frame reports its own.
+#[derive(Default)]
+pub struct IntrinsicsCache {
+    parsed: std::sync::Mutex<std::collections::HashMap<std::path::PathBuf, crate::camera::Intrinsics>>,
+}
+
+impl IntrinsicsCache {
+    /// The camera matrix (`n` x `n` numbers, top-left 3x3 used) in the text file at `path`.
+    pub fn matrix_file(&self, path: &Path, n: usize) -> Result<crate::camera::Intrinsics, FrameError> {
+        if let Some(k) = self.parsed.lock().expect("lock").get(path) {
+            return Ok(*k);
+        }
+        let text = String::from_utf8(read_file(path)?).map_err(|_| FrameError::new(path, "not text"))?;
+        let k = intrinsics_from_matrix(&matrix(&text, n, n, path)?, path)?;
+        self.parsed.lock().expect("lock").insert(path.to_path_buf(), k);
+        Ok(k)
+    }
+}

@@ -201,11 +201,12 @@ pub fn decode_sens_depth(bytes: &[u8], compression: i32, n: usize) -> Result<Vec
 pub struct ScanNet {
     cfg: ScanNetConfig,
     headers: Mutex<HashMap<PathBuf, Arc<SensHeader>>>,
+    intrinsics: decode::IntrinsicsCache,
 }
 
 impl ScanNet {
     pub fn new(cfg: ScanNetConfig) -> Self {
-        Self { cfg, headers: Mutex::new(HashMap::new()) }
+        Self { cfg, headers: Mutex::new(HashMap::new()), intrinsics: decode::IntrinsicsCache::default() }
     }
 
     fn header(&self, path: &Path) -> Result<Arc<SensHeader>, FrameError> {
@@ -221,9 +222,7 @@ impl ScanNet {
     fn read_export(&self, frame: &FrameRef, with_rgb: bool) -> Result<Frame, FrameError> {
         let path = &frame.path;
         let scene = path.parent().and_then(Path::parent).unwrap_or(Path::new("."));
-        let kpath = scene.join("intrinsic/intrinsic_depth.txt");
-        let text = String::from_utf8(decode::read_file(&kpath)?).map_err(|_| FrameError::new(&kpath, "not text"))?;
-        let k = decode::intrinsics_from_matrix(&decode::matrix(&text, 4, 4, &kpath)?, &kpath)?;
+        let k = self.intrinsics.matrix_file(&scene.join("intrinsic/intrinsic_depth.txt"), 4)?;
         let png = decode::depth_png16(&decode::read_file(path)?, path)?;
         let (w, h) = (png.width, png.height);
         let depth = decode::png16_to_metres(&png, 1.0 / self.cfg.depth_shift, &[0]);

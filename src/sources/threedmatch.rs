@@ -38,11 +38,12 @@ fn default_far() -> f64 {
 
 pub struct ThreeDMatch {
     cfg: ThreeDMatchConfig,
+    intrinsics: decode::IntrinsicsCache,
 }
 
 impl ThreeDMatch {
     pub fn new(cfg: ThreeDMatchConfig) -> Self {
-        Self { cfg }
+        Self { cfg, intrinsics: decode::IntrinsicsCache::default() }
     }
 
     /// `camera-intrinsics.txt` in the frame's folder or the nearest folder above it
@@ -85,8 +86,7 @@ impl Source for ThreeDMatch {
     fn read(&self, frame: &FrameRef, with_rgb: bool) -> Result<Frame, FrameError> {
         let path = &frame.path;
         let kpath = self.intrinsics_file(path).ok_or_else(|| FrameError::new(path, "no camera-intrinsics.txt beside or above the frame"))?;
-        let text = String::from_utf8(decode::read_file(&kpath)?).map_err(|_| FrameError::new(&kpath, "not text"))?;
-        let k = decode::intrinsics_from_matrix(&decode::matrix(&text, 3, 3, &kpath)?, &kpath)?;
+        let k = self.intrinsics.matrix_file(&kpath, 3)?;
         let png = decode::depth_png16(&decode::read_file(path)?, path)?;
         let (w, h) = (png.width, png.height);
         let depth = decode::png16_to_metres(&png, self.cfg.depth_scale, &[0, u16::MAX]);
