@@ -82,6 +82,36 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Train the shift or the focal network on a store (needs the `train` feature).
+    #[cfg(feature = "train")]
+    Train {
+        #[arg(long, value_parser = ["shift", "focal"])]
+        task: String,
+        #[arg(long)]
+        store: PathBuf,
+        /// Built-in preset: tiny (2 CPU cores, minutes) or paper (about 5.3 M parameters).
+        #[arg(long, conflicts_with = "config")]
+        preset: Option<String>,
+        /// Training config (TOML) merged over its preset; configs/train/reference.toml lists every key.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Overrides optim.epochs.
+        #[arg(long)]
+        epochs: Option<u64>,
+        #[arg(long)]
+        out: PathBuf,
+        /// Continue the run in --out from its last checkpoint.
+        #[arg(long)]
+        resume: bool,
+        /// auto (CUDA when present), cpu, cuda, cuda:N.
+        #[arg(long, default_value = "auto")]
+        device: String,
+        /// Compute threads (default: all cores).
+        #[arg(long)]
+        threads: Option<usize>,
+        #[arg(long)]
+        quiet: bool,
+    },
     /// Benchmark the factory on one Taskonomy frame: decode-only and whole-path ms/frame.
     Bench {
         /// Folder with the Taskonomy frame.
@@ -133,6 +163,30 @@ pub fn run() -> Result<()> {
             let summary = build(&cfg, &opts)?;
             println!("{summary}");
             println!("store: {}", out.display());
+            Ok(())
+        }
+        #[cfg(feature = "train")]
+        Command::Train { task, store, preset, config, epochs, out, resume, device, threads, quiet } => {
+            use pcm_factory::train::{self, TrainConfig, TrainOptions};
+            let mut cfg = match (&preset, &config) {
+                (_, Some(path)) => TrainConfig::from_file(path)?,
+                (p, None) => TrainConfig::preset(p.as_deref().unwrap_or("tiny"))?,
+            };
+            if let Some(e) = epochs {
+                cfg.optim.epochs = e;
+            }
+            if let Some(t) = threads {
+                tch::set_num_threads(t as i32);
+            }
+            let task = if task == "shift" { pcm_factory::sample::Task::Shift } else { pcm_factory::sample::Task::Focal };
+            let opts = TrainOptions { task, store, config: cfg, out, resume, device: train::parse_device(&device)?, quiet };
+            let s = train::train(&opts)?;
+            let b = &s.best;
+            println!(
+                "best epoch {}: held-out L1 {:.4}, mean predictor {:.4}, ratio {:.3}; {} epochs, {} parameters",
+                b.epoch, b.val_l1, b.val_baseline, b.val_ratio, s.metrics.len(), s.parameters
+            );
+            println!("checkpoint: {}", s.out.join("best.json").display());
             Ok(())
         }
         Command::Inspect { store, json } => {

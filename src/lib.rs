@@ -4,17 +4,25 @@
 //! Data flow, one module per stage: [`sources`] list and decode RGB-D data into
 //! [`frame::Frame`]s; [`sample`] perturbs, unprojects and voxelises ([`voxel`]) them into
 //! training samples; [`store`] writes those to a sharded zarr v3 store; [`build`] runs the
-//! whole pipeline in parallel, resumably; [`inspect`] summarises a store.
+//! whole pipeline in parallel, resumably; [`inspect`] summarises a store. [`loader`] reads a
+//! store back as training batches; with the `train` feature (libtorch), [`pvcnn`] is the
+//! network and [`train`] fits it.
 
 pub mod build;
 pub mod camera;
 pub mod config;
 pub mod frame;
 pub mod inspect;
+pub mod loader;
+#[cfg(feature = "train")]
+pub mod pvcnn;
+pub mod plot;
 pub mod render;
 pub mod sample;
 pub mod seed;
 pub mod select;
 pub mod sources;
 pub mod store;
+#[cfg(feature = "train")]
+pub mod train;
 pub mod voxel;

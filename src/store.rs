@@ -498,3 +498,72 @@ fn dir_bytes(dir: &Path) -> u64 {
         .map(|m| m.len())
         .sum()
 }
+
+/// Everything a trainer needs of one task of a store: the per-sample table in memory (small)
+/// and the point array kept open for per-sample reads (large, read on demand).
+pub struct TaskSamples {
+    pub task: Task,
+    /// Points per sample (0 = empty slot: a skipped frame or an unbuilt shard).
+    pub count: Vec<u32>,
+    pub target: Vec<f32>,
+    pub frame: Vec<u32>,
+    /// 1 when the sample's frame is held out for validation.
+    pub held_out: Vec<bool>,
+    origin: Vec<i32>,
+    voxel_size: Vec<f32>,
+    points: Array<FilesystemStore>,
+    root: PathBuf,
+}
+
+impl StoreReader {
+    /// Opens one task for training; errors name the store when the task is absent.
+    pub fn task_samples(&self, task: Task) -> Result<TaskSamples, StoreError> {
+        if !self.has_task(task) {
+            let have: Vec<_> = Task::ALL.into_iter().filter(|t| self.has_task(*t)).map(|t| t.name()).collect();
+            return Err(serr(&self.root, format!("store has no {} samples (it has: {})", task.name(), have.join(", "))));
+        }
+        let t = task.name();
+        let frame: Vec<u32> = self.read_all(&format!("/{t}/frame"))?;
+        let split: Vec<u8> = self.read_all("/frames/split")?;
+        let held_out = frame.iter().map(|&f| split.get(f as usize).copied().unwrap_or(0) == 1).collect();
+        Ok(TaskSamples {
+            task,
+            count: self.read_all(&format!("/{t}/count"))?,
+            target: self.read_all(&format!("/{t}/target"))?,
+            frame,
+            held_out,
+            origin: self.read_all(&format!("/{t}/origin"))?,
+            voxel_size: self.read_all(&format!("/{t}/voxel_size"))?,
+            points: self.array(&format!("/{t}/points"))?,
+            root: self.root.clone(),
+        })
+    }
+}
+
+impl TaskSamples {
+    pub fn len(&self) -> usize {
+        self.count.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.count.is_empty()
+    }
+
+    /// Sample ids with points, in the training (false) or held-out (true) split.
+    pub fn ids(&self, held_out: bool) -> Vec<u64> {
+        (0..self.len()).filter(|&i| self.count[i] > 0 && self.held_out[i] == held_out).map(|i| i as u64).collect()
+    }
+
+    /// Sample i's points (voxel centres, normalised-depth units) as [3][count].
+    pub fn xyz(&self, i: u64) -> Result<[Vec<f32>; 3], StoreError> {
+        let n = self.count[i as usize] as u64;
+        let subset = ArraySubset::new_with_ranges(&[i..i + 1, 0..3, 0..n]);
+        let pts: Vec<u16> = self
+            .points
+            .retrieve_array_subset::<Vec<u16>>(&subset)
+            .map_err(|e| serr(&self.root, format!("{}/points sample {i}: {e}", self.task.name())))?;
+        let (o, vs) = (&self.origin[i as usize * 3..i as usize * 3 + 3], self.voxel_size[i as usize]);
+        let n = n as usize;
+        Ok(std::array::from_fn(|a| pts[a * n..(a + 1) * n].iter().map(|&c| (o[a] as f32 + c as f32) * vs).collect()))
+    }
+}

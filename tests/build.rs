@@ -220,18 +220,7 @@ fn real_frames_store_compactly() {
 
 #[test]
 fn python_reader_reads_what_the_factory_wrote() {
-    let python = match std::env::var("PCMF_PYTHON") {
-        Ok(p) => p,
-        Err(_) => {
-            let default = std::path::PathBuf::from(std::env::var("HOME").unwrap_or_default()).join(".cache/pcm-factory/py-venv/bin/python");
-            if !default.is_file() {
-                assert!(std::env::var("CI").is_err(), "CI must run tools/test.sh, which installs the Python venv");
-                eprintln!("SKIPPED: no Python venv; run tools/test.sh (or tools/setup-python.sh)");
-                return;
-            }
-            default.display().to_string()
-        }
-    };
+    let python = common::python();
     let cfg = common::boxroom_config(10, 4);
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("s.zarr");

@@ -43,3 +43,13 @@ pub fn copy(from: &Path, to: &Path) {
     std::fs::create_dir_all(to.parent().unwrap()).unwrap();
     std::fs::copy(from, to).unwrap();
 }
+
+/// The project's Python (tools/setup-python.sh's venv): zarr-python and torch.
+pub fn python() -> String {
+    if let Ok(p) = std::env::var("PCMF_PYTHON") {
+        return p;
+    }
+    let default = PathBuf::from(std::env::var("HOME").unwrap_or_default()).join(".cache/pcm-factory/py-venv/bin/python");
+    assert!(default.is_file(), "no Python venv: run tools/test.sh (or tools/setup-python.sh) first");
+    default.display().to_string()
+}

@@ -1,0 +1,182 @@
+//! Training batches from a sample store: each epoch draws a fresh random subset of N points
+//! per sample, shuffles samples across shards, and prepares batches on background threads
+//! so the trainer never waits on reading and decoding.
+//!
+//! Every random choice derives from (seed, epoch, batch index), and worker w prepares the
+//! batches i with i % workers == w and hands them over in order, so a batch's contents never
+//! depend on thread timing: the same seed gives the same batches, on any thread count.
+
+use std::sync::mpsc::{sync_channel, Receiver};
+use std::sync::Arc;
+
+use rand::seq::SliceRandom;
+use rand::RngExt;
+
+use crate::seed;
+use crate::store::{StoreError, TaskSamples};
+
+/// One batch, laid out as the network wants it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Batch {
+    /// Position of the batch in its epoch.
+    pub index: usize,
+    /// Sample ids in the store.
+    pub samples: Vec<u64>,
+    /// Points, [B, 3, N] row-major (x row, y row, z row per sample).
+    pub xyz: Vec<f32>,
+    /// Targets, [B].
+    pub target: Vec<f32>,
+    pub points: usize,
+}
+
+/// Cuts an epoch's sample ids into batches: shuffled with (seed, epoch) for training, in
+/// store order for evaluation. `drop_last` drops a final partial batch (batch norm needs
+/// more than one sample, and equal batches keep steps comparable).
+pub fn epoch_batches(ids: &[u64], batch_size: usize, seed: u64, epoch: u64, shuffle: bool, drop_last: bool) -> Vec<Vec<u64>> {
+    let mut ids = ids.to_vec();
+    if shuffle {
+        ids.shuffle(&mut seed::rng(seed, &[b"epoch-order", &epoch.to_le_bytes()]));
+    }
+    let mut out: Vec<Vec<u64>> = ids.chunks(batch_size.max(1)).map(|c| c.to_vec()).collect();
+    if drop_last && out.last().is_some_and(|b| b.len() < batch_size) {
+        out.pop();
+    }
+    out
+}
+
+/// Writes n points of a cloud ([3][count]) into out ([3][n], x row then y then z): a random
+/// subset without replacement when the cloud has at least n points; otherwise every point
+/// once and the rest drawn with replacement, in random order.
+pub fn draw_points(xyz: &[Vec<f32>; 3], n: usize, rng: &mut impl RngExt, out: &mut [f32]) {
+    let count = xyz[0].len();
+    assert!(count > 0 && out.len() == 3 * n);
+    let picks: Vec<usize> = if count >= n {
+        rand::seq::index::sample(rng, count, n).into_vec()
+    } else {
+        let mut p: Vec<usize> = (0..count).chain((count..n).map(|_| rng.random_range(0..count))).collect();
+        p.shuffle(rng);
+        p
+    };
+    for a in 0..3 {
+        let (row, src) = (&mut out[a * n..(a + 1) * n], &xyz[a]);
+        for (o, &i) in row.iter_mut().zip(&picks) {
+            *o = src[i];
+        }
+    }
+}
+
+/// Reads and samples one batch (the work a loader thread does).
+pub fn make_batch(samples: &TaskSamples, ids: &[u64], index: usize, points: usize, seed: u64, epoch: u64) -> Result<Batch, StoreError> {
+    let mut rng = seed::rng(seed, &[b"points", &epoch.to_le_bytes(), &(index as u64).to_le_bytes()]);
+    let mut xyz = vec![0f32; ids.len() * 3 * points];
+    for (k, &id) in ids.iter().enumerate() {
+        let cloud = samples.xyz(id)?;
+        draw_points(&cloud, points, &mut rng, &mut xyz[k * 3 * points..(k + 1) * 3 * points]);
+    }
+    Ok(Batch {
+        index,
+        samples: ids.to_vec(),
+        xyz,
+        target: ids.iter().map(|&i| samples.target[i as usize]).collect(),
+        points,
+    })
+}
+
+/// Batches of one epoch, prepared ahead on `workers` threads, `depth` batches each at most.
+pub struct Prefetcher {
+    receivers: Vec<Receiver<Result<Batch, StoreError>>>,
+    next: usize,
+    total: usize,
+}
+
+impl Prefetcher {
+    pub fn start(samples: Arc<TaskSamples>, batches: Vec<Vec<u64>>, points: usize, seed: u64, epoch: u64, workers: usize, depth: usize) -> Self {
+        let workers = workers.clamp(1, batches.len().max(1));
+        let total = batches.len();
+        let batches = Arc::new(batches);
+        let receivers = (0..workers)
+            .map(|w| {
+                let (tx, rx) = sync_channel(depth.max(1));
+                let (samples, batches) = (samples.clone(), batches.clone());
+                std::thread::spawn(move || {
+                    for i in (w..batches.len()).step_by(workers) {
+                        let b = make_batch(&samples, &batches[i], i, points, seed, epoch);
+                        let failed = b.is_err();
+                        // The receiver is gone when the trainer stopped early: just stop.
+                        if tx.send(b).is_err() || failed {
+                            return;
+                        }
+                    }
+                });
+                rx
+            })
+            .collect();
+        Self { receivers, next: 0, total }
+    }
+
+    pub fn len(&self) -> usize {
+        self.total
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.total == 0
+    }
+}
+
+impl Iterator for Prefetcher {
+    type Item = Result<Batch, StoreError>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        if self.next >= self.total {
+            return None;
+        }
+        let rx = &self.receivers[self.next % self.receivers.len()];
+        self.next += 1;
+        Some(rx.recv().expect("loader thread ended early"))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn draws_distinct_points_or_every_point_then_repeats() {
+        let cloud: [Vec<f32>; 3] = std::array::from_fn(|a| (0..10).map(|i| (i * 3 + a) as f32).collect());
+        let mut rng = seed::rng(1, &[]);
+        let mut out = vec![0f32; 3 * 6];
+        draw_points(&cloud, 6, &mut rng, &mut out);
+        let mut xs: Vec<i32> = out[..6].iter().map(|&x| x as i32).collect();
+        // Rows stay aligned: y = x + 1, z = x + 2 for every drawn point.
+        for k in 0..6 {
+            assert_eq!(out[6 + k], out[k] + 1.0);
+            assert_eq!(out[12 + k], out[k] + 2.0);
+        }
+        xs.sort();
+        xs.dedup();
+        assert_eq!(xs.len(), 6, "no repeats when the cloud is large enough");
+
+        let mut out = vec![0f32; 3 * 25];
+        draw_points(&cloud, 25, &mut rng, &mut out);
+        let mut xs: Vec<i32> = out[..25].iter().map(|&x| x as i32).collect();
+        xs.sort();
+        xs.dedup();
+        assert_eq!(xs.len(), 10, "every point at least once");
+    }
+
+    #[test]
+    fn batches_cover_each_id_once_and_shuffle_per_epoch() {
+        let ids: Vec<u64> = (0..103).collect();
+        let e0 = epoch_batches(&ids, 10, 7, 0, true, false);
+        let e1 = epoch_batches(&ids, 10, 7, 1, true, false);
+        assert_eq!(e0.len(), 11);
+        let mut all: Vec<u64> = e0.concat();
+        all.sort();
+        assert_eq!(all, ids);
+        assert_ne!(e0, e1);
+        assert_eq!(e0, epoch_batches(&ids, 10, 7, 0, true, false));
+        let dropped = epoch_batches(&ids, 10, 7, 0, true, true);
+        assert_eq!(dropped.len(), 10);
+        assert_eq!(epoch_batches(&ids, 10, 7, 0, false, false)[0], (0..10).collect::<Vec<_>>());
+    }
+}

@@ -1,0 +1,138 @@
+//! PNG line plots (plotters) for results people would rather see than read: loss and
+//! validation curves, error curves. The font is compiled in (no system fonts needed).
+
+use std::path::Path;
+use std::sync::Once;
+
+use plotters::prelude::*;
+
+/// One named line of (x, y) points.
+pub struct Series {
+    pub name: String,
+    pub points: Vec<(f64, f64)>,
+}
+
+impl Series {
+    pub fn new(name: impl Into<String>, points: Vec<(f64, f64)>) -> Self {
+        Self { name: name.into(), points }
+    }
+}
+
+pub struct LinePlot<'a> {
+    pub title: &'a str,
+    pub x_label: &'a str,
+    pub y_label: &'a str,
+    pub series: Vec<Series>,
+    /// Logarithmic y axis (losses).
+    pub log_y: bool,
+}
+
+/// Short tick labels: 0.3 rather than 0.30000000000000004.
+fn format_tick(v: f64) -> String {
+    let s = if v != 0.0 && (v.abs() < 1e-3 || v.abs() >= 1e5) { format!("{v:.1e}") } else { format!("{v:.4}") };
+    if s.contains('.') && !s.contains('e') { s.trim_end_matches('0').trim_end_matches('.').to_string() } else { s }
+}
+
+fn register_font() {
+    static ONCE: Once = Once::new();
+    ONCE.call_once(|| {
+        // A compiled-in, valid TTF: registration cannot fail.
+        let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, epaint_default_fonts::UBUNTU_LIGHT);
+    });
+}
+
+const COLOURS: [RGBColor; 6] = [
+    RGBColor(31, 119, 180),
+    RGBColor(255, 127, 14),
+    RGBColor(44, 160, 44),
+    RGBColor(214, 39, 40),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+];
+
+impl LinePlot<'_> {
+    /// Writes the plot as an 900x560 PNG (to a temporary name, then renamed into place).
+    pub fn write_png(&self, path: &Path) -> anyhow::Result<()> {
+        register_font();
+        let pts = self.series.iter().flat_map(|s| s.points.iter()).filter(|p| p.0.is_finite() && p.1.is_finite() && (!self.log_y || p.1 > 0.0));
+        let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+        for &(x, y) in pts {
+            (x0, x1, y0, y1) = (x0.min(x), x1.max(x), y0.min(y), y1.max(y));
+        }
+        if x0 > x1 {
+            (x0, x1, y0, y1) = (0.0, 1.0, 0.1, 1.0);
+        }
+        if x1 - x0 < 1e-12 {
+            x1 = x0 + 1.0;
+        }
+        if y1 - y0 < 1e-12 {
+            (y0, y1) = (y0 - 0.5 * y0.abs().max(1e-3), y1 + 0.5 * y1.abs().max(1e-3));
+        }
+        let tmp = path.with_extension("tmp.png");
+        {
+            let root = BitMapBackend::new(&tmp, (900, 560)).into_drawing_area();
+            root.fill(&WHITE)?;
+            let mut b = ChartBuilder::on(&root);
+            b.caption(self.title, ("sans-serif", 24)).margin(16).x_label_area_size(44).y_label_area_size(80);
+            macro_rules! draw {
+                ($chart:expr) => {{
+                    let mut chart = $chart;
+                    chart
+                        .configure_mesh()
+                        .x_desc(self.x_label)
+                        .y_desc(self.y_label)
+                        .y_label_formatter(&|v| format_tick(*v))
+                        .x_label_formatter(&|v| format_tick(*v))
+                        .light_line_style(WHITE.mix(0.0))
+                        .label_style(("sans-serif", 15))
+                        .draw()?;
+                    for (k, s) in self.series.iter().enumerate() {
+                        let c = COLOURS[k % COLOURS.len()];
+                        let line: Vec<(f64, f64)> = s.points.iter().copied().filter(|p| p.1.is_finite() && (!self.log_y || p.1 > 0.0)).collect();
+                        chart
+                            .draw_series(LineSeries::new(line.clone(), c.stroke_width(2)))?
+                            .label(s.name.as_str())
+                            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
+                        chart.draw_series(line.iter().map(|&p| Circle::new(p, 3, c.filled())))?;
+                    }
+                    chart.configure_series_labels().background_style(WHITE.mix(0.85)).border_style(BLACK).label_font(("sans-serif", 15)).draw()?;
+                }};
+            }
+            if self.log_y {
+                draw!(b.build_cartesian_2d(x0..x1, (y0 * 0.9..y1 * 1.1).log_scale())?);
+            } else {
+                let pad = 0.05 * (y1 - y0);
+                draw!(b.build_cartesian_2d(x0..x1, y0 - pad..y1 + pad)?);
+            }
+            root.present()?;
+        }
+        std::fs::rename(&tmp, path)?;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn writes_a_png_with_lines_and_text() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("curve.png");
+        LinePlot {
+            title: "loss",
+            x_label: "epoch",
+            y_label: "L1",
+            series: vec![Series::new("train", (1..=10).map(|e| (e as f64, 1.0 / e as f64)).collect()), Series::new("val", vec![(1.0, 0.9), (10.0, 0.2)])],
+            log_y: true,
+        }
+        .write_png(&path)
+        .unwrap();
+        let img = image::open(&path).unwrap().to_rgb8();
+        assert_eq!(img.dimensions(), (900, 560));
+        // Both line colours and dark text pixels are present.
+        let has = |c: [u8; 3]| img.pixels().any(|p| p.0 == c);
+        assert!(has([31, 119, 180]) && has([255, 127, 14]));
+        assert!(img.pixels().filter(|p| p.0.iter().all(|&v| v < 60)).count() > 500);
+    }
+}

@@ -1,0 +1,160 @@
+//! Point <-> voxel transfers of PVConv with plain libtorch ops (contract: spec/pvcnn.md), so
+//! the same code runs on CPU and CUDA without the reference's CUDA-only extensions.
+
+use tch::{Kind, Tensor};
+
+/// Keeps the normalisation finite for a cloud of identical points (radius 0).
+pub const NORM_EPS: f64 = 1e-8;
+
+/// Where each point falls in an r^3 grid. Coordinates never change through the network, so
+/// this is computed once per resolution per batch and shared by every PVConv at that
+/// resolution (the reference recomputes it in each layer).
+pub struct VoxelIndex {
+    pub resolution: i64,
+    /// [B, 3, N] unrounded grid coordinates c in [0, r - 1].
+    pub coords: Tensor,
+    /// [B, N] flat voxel of each point, x * r^2 + y * r + z (Int64).
+    pub flat: Tensor,
+    /// [B, 1, r^3] points per voxel, at least 1 (the divisor of the average).
+    pub count: Tensor,
+    /// [B, 1, 1, N, 3] the points as grid_sampler_3d wants them: in [-1, 1], last axis (z, y, x).
+    pub sample_grid: Tensor,
+}
+
+impl VoxelIndex {
+    /// xyz: [B, 3, N] point coordinates.
+    pub fn new(xyz: &Tensor, resolution: i64) -> Self {
+        assert!(resolution >= 2, "voxel resolution {resolution} must be at least 2");
+        let _no_grad = tch::no_grad_guard();
+        let (b, _, n) = xyz.size3().expect("xyz is [B, 3, N]");
+        let r = resolution;
+        // Centre, then fit the bounding sphere in [0, 1]^3.
+        let p = xyz - xyz.mean_dim(2, true, Kind::Float);
+        let radius = (&p * &p).sum_dim_intlist(1, true, Kind::Float).sqrt().amax(2, true); // [B, 1, 1]
+        let u = p / (radius * 2.0 + NORM_EPS) + 0.5;
+        let coords = (u * r as f64).clamp(0.0, (r - 1) as f64);
+        let v = coords.round().to_kind(Kind::Int64); // half to even, as the reference kernel
+        let flat = v.select(1, 0) * (r * r) + v.select(1, 1) * r + v.select(1, 2); // [B, N]
+        let ones = Tensor::ones([b, 1, n], (Kind::Float, xyz.device()));
+        let count = Tensor::zeros([b, 1, r * r * r], (Kind::Float, xyz.device()))
+            .scatter_add(2, &flat.unsqueeze(1), &ones)
+            .clamp_min(1.0);
+        let sample_grid = (&coords * (2.0 / (r - 1) as f64) - 1.0)
+            .flip([1]) // (x, y, z) -> (z, y, x): grid_sample's last axis is (W, H, D)
+            .permute([0, 2, 1])
+            .reshape([b, 1, 1, n, 3]);
+        Self { resolution, coords, flat, count, sample_grid }
+    }
+}
+
+/// Average voxelisation: features [B, C, N] -> voxels [B, C, r, r, r], each voxel the mean of
+/// its points' features, empty voxels 0.
+pub fn avg_voxelize(features: &Tensor, idx: &VoxelIndex) -> Tensor {
+    let (b, c, n) = features.size3().expect("features are [B, C, N]");
+    let r = idx.resolution;
+    let index = idx.flat.unsqueeze(1).expand([b, c, n], false);
+    let sums = Tensor::zeros([b, c, r * r * r], (features.kind(), features.device())).scatter_add(2, &index, features);
+    (sums / &idx.count).view([b, c, r, r, r])
+}
+
+/// Trilinear devoxelisation: voxels [B, C, r, r, r] -> features [B, C, N] at the unrounded
+/// grid coordinates (the +1 corner clamped to r - 1: border padding).
+pub fn trilinear_devoxelize(voxels: &Tensor, idx: &VoxelIndex) -> Tensor {
+    let (b, c) = (voxels.size()[0], voxels.size()[1]);
+    let n = idx.flat.size()[1];
+    Tensor::grid_sampler_3d(voxels, &idx.sample_grid, 0, 1, true).view([b, c, n])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cloud(b: i64, n: i64, seed: i64) -> Tensor {
+        tch::manual_seed(seed);
+        Tensor::rand([b, 3, n], (Kind::Float, tch::Device::Cpu)) * 3.0 - 1.0
+    }
+
+    /// The grid coordinates as the spec writes them, one point at a time.
+    fn naive_coords(x: &[Vec<f32>; 3], r: i64) -> Vec<[f64; 3]> {
+        let n = x[0].len();
+        let mean: Vec<f64> = (0..3).map(|a| x[a].iter().map(|&v| v as f64).sum::<f64>() / n as f64).collect();
+        let rad = (0..n)
+            .map(|i| (0..3).map(|a| (x[a][i] as f64 - mean[a]).powi(2)).sum::<f64>().sqrt())
+            .fold(0.0, f64::max);
+        (0..n)
+            .map(|i| std::array::from_fn(|a| (((x[a][i] as f64 - mean[a]) / (2.0 * rad + NORM_EPS) + 0.5) * r as f64).clamp(0.0, (r - 1) as f64)))
+            .collect()
+    }
+
+    fn rows(t: &Tensor, b: i64) -> [Vec<f32>; 3] {
+        std::array::from_fn(|a| Vec::<f32>::try_from(t.get(b).get(a as i64)).unwrap())
+    }
+
+    #[test]
+    fn voxelisation_matches_a_naive_loop() {
+        let (b, n, c, r) = (2, 300, 4, 6);
+        let xyz = cloud(b, n, 1);
+        let feats = Tensor::randn([b, c, n], (Kind::Float, tch::Device::Cpu));
+        let idx = VoxelIndex::new(&xyz, r);
+        let vox = avg_voxelize(&feats, &idx);
+        assert_eq!(vox.size(), [b, c, r, r, r]);
+        for bi in 0..b {
+            let coords = naive_coords(&rows(&xyz, bi), r);
+            let mut sum = vec![0f64; (c * r * r * r) as usize];
+            let mut cnt = vec![0f64; (r * r * r) as usize];
+            for (i, cc) in coords.iter().enumerate() {
+                let v = cc.map(|x| x.round_ties_even() as i64);
+                let flat = (v[0] * r * r + v[1] * r + v[2]) as usize;
+                cnt[flat] += 1.0;
+                for ch in 0..c {
+                    sum[ch as usize * (r * r * r) as usize + flat] += feats.double_value(&[bi, ch, i as i64]);
+                }
+            }
+            let got = Vec::<f32>::try_from(vox.get(bi).flatten(0, -1)).unwrap();
+            for (k, g) in got.iter().enumerate() {
+                let want = sum[k] / cnt[k % (r * r * r) as usize].max(1.0);
+                assert!((*g as f64 - want).abs() < 1e-5, "voxel {k}: {g} vs {want}");
+            }
+        }
+    }
+
+    #[test]
+    fn devoxelisation_matches_trilinear_by_hand() {
+        let (b, n, c, r) = (2, 200, 3, 5);
+        let xyz = cloud(b, n, 2);
+        let vox = Tensor::randn([b, c, r, r, r], (Kind::Float, tch::Device::Cpu));
+        let idx = VoxelIndex::new(&xyz, r);
+        let out = trilinear_devoxelize(&vox, &idx);
+        for bi in 0..b {
+            for (i, cc) in naive_coords(&rows(&xyz, bi), r).iter().enumerate() {
+                let lo = cc.map(|x| x.floor() as i64);
+                for ch in 0..c {
+                    let mut want = 0.0;
+                    for corner in 0..8 {
+                        let mut w = 1.0;
+                        let mut at = [0i64; 3];
+                        for a in 0..3 {
+                            let up = (corner >> a) & 1 == 1;
+                            let f = cc[a] - lo[a] as f64;
+                            w *= if up { f } else { 1.0 - f };
+                            at[a] = if up { (lo[a] + 1).min(r - 1) } else { lo[a] };
+                        }
+                        want += w * vox.double_value(&[bi, ch, at[0], at[1], at[2]]);
+                    }
+                    let got = out.double_value(&[bi, ch, i as i64]);
+                    assert!((got - want).abs() < 1e-5, "point {i} channel {ch}: {got} vs {want}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn identical_points_stay_finite() {
+        let xyz = Tensor::ones([1, 3, 16], (Kind::Float, tch::Device::Cpu));
+        let idx = VoxelIndex::new(&xyz, 4);
+        let v = avg_voxelize(&xyz, &idx);
+        let d = trilinear_devoxelize(&v, &idx);
+        assert!(bool::try_from(d.isfinite().all()).unwrap());
+        assert!((d.double_value(&[0, 0, 0]) - 1.0).abs() < 1e-6);
+    }
+}

@@ -1,0 +1,210 @@
+//! Training configuration (TOML). A file names a `preset` (`tiny` or `paper`) and only the
+//! keys it changes; every key and its default is in `configs/train/reference.toml`.
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use crate::config::ConfigError;
+use crate::pvcnn::ModelConfig;
+
+/// The `tiny` preset, with every key: trains on 2 CPU cores in minutes.
+pub const TINY: &str = r#"
+preset = "tiny"
+# Seeds the weights' initialisation, the batch order and the point draws.
+seed = 0
+
+[model]
+# (out_channels, num_blocks, voxel_resolution) per stage; resolution 0 = point-only MLP.
+blocks = [[64, 1, 32], [128, 2, 16], [256, 1, 8], [1024, 1, 0]]
+# Channel and voxel-resolution multipliers (the reference's width / resolution multipliers).
+width = 0.25
+resolution_multiplier = 0.5
+squeeze_excitation = false
+# Global pooling before the head: max, or max-mean (both, concatenated).
+pool = "max-mean"
+# Hidden sizes of the MLP head (Linear -> BatchNorm1d -> ReLU), then Linear to one scalar.
+head = [128, 64]
+
+[data]
+# Points drawn per sample and epoch (with replacement when a sample has fewer).
+points = 2048
+batch_size = 16
+# Background threads that read and draw batches, and how many batches each prepares ahead.
+loader_threads = 1
+prefetch_batches = 4
+
+[optim]
+epochs = 40
+# SGD with momentum and weight decay (the paper: batch 40, lr 0.24, decay 0.1).
+lr = 0.05
+momentum = 0.9
+weight_decay = 0.0001
+# constant, step (lr * gamma every step_epochs) or cosine (from lr to lr * gamma).
+schedule = "cosine"
+gamma = 0.01
+step_epochs = 10
+# Linear warm-up from lr / 10 over the first epochs.
+warmup_epochs = 1
+
+[checkpoints]
+# Per-epoch checkpoints kept besides the best one (by validation error).
+keep_last = 2
+"#;
+
+/// Merged over [`TINY`]: the paper-sized network (about 5.3 M parameters) and the paper's
+/// optimiser settings.
+pub const PAPER: &str = r#"
+preset = "paper"
+[model]
+blocks = [[64, 1, 32], [128, 2, 16], [256, 1, 8], [1024, 1, 0]]
+width = 1.0
+resolution_multiplier = 1.0
+pool = "max"
+head = [512, 256]
+[data]
+points = 20000
+batch_size = 40
+loader_threads = 4
+[optim]
+epochs = 50
+lr = 0.24
+schedule = "step"
+gamma = 0.1
+step_epochs = 20
+warmup_epochs = 2
+"#;
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainConfig {
+    pub preset: String,
+    pub seed: u64,
+    pub model: ModelConfig,
+    pub data: DataConfig,
+    pub optim: OptimConfig,
+    pub checkpoints: CheckpointConfig,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DataConfig {
+    pub points: usize,
+    pub batch_size: usize,
+    pub loader_threads: usize,
+    pub prefetch_batches: usize,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OptimConfig {
+    pub epochs: u64,
+    pub lr: f64,
+    pub momentum: f64,
+    pub weight_decay: f64,
+    pub schedule: String,
+    pub gamma: f64,
+    pub step_epochs: u64,
+    pub warmup_epochs: u64,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CheckpointConfig {
+    pub keep_last: usize,
+}
+
+impl TrainConfig {
+    pub fn preset(name: &str) -> Result<Self, ConfigError> {
+        Self::from_toml(&format!("preset = {name:?}"), &format!("<preset {name}>"))
+    }
+
+    /// Parses TOML merged over its preset; `origin` names the file in errors.
+    pub fn from_toml(text: &str, origin: &str) -> Result<Self, ConfigError> {
+        let err = |reason: String| ConfigError { reason, path: origin.to_string() };
+        let user: toml::Table = text.parse().map_err(|e: toml::de::Error| err(format!("bad TOML ({})", e.message().trim())))?;
+        let mut base: toml::Table = TINY.parse().expect("built-in preset parses");
+        match user.get("preset").and_then(|p| p.as_str()).unwrap_or("tiny") {
+            "tiny" => {}
+            "paper" => crate::config::merge(&mut base, PAPER.parse().expect("built-in preset parses")),
+            other => return Err(err(format!("unknown preset '{other}' (tiny or paper)"))),
+        }
+        crate::config::merge(&mut base, user);
+        let cfg: TrainConfig = toml::Value::Table(base).try_into().map_err(|e: toml::de::Error| err(format!("bad config ({})", e.message().trim())))?;
+        cfg.validate().map_err(err)?;
+        Ok(cfg)
+    }
+
+    pub fn from_file(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|e| ConfigError { reason: format!("cannot read config ({})", e.kind()), path: path.display().to_string() })?;
+        Self::from_toml(&text, &path.display().to_string())
+    }
+
+    fn validate(&self) -> Result<(), String> {
+        self.model.validate()?;
+        let d = &self.data;
+        if d.points == 0 || d.batch_size < 2 || d.loader_threads == 0 {
+            return Err("data.points and data.loader_threads must be positive and data.batch_size at least 2 (batch norm)".into());
+        }
+        let o = &self.optim;
+        if o.epochs == 0 || !(o.lr > 0.0) || !(0.0..1.0).contains(&o.momentum) || o.weight_decay < 0.0 {
+            return Err("optim: epochs and lr must be positive, momentum in [0, 1), weight_decay >= 0".into());
+        }
+        if !["constant", "step", "cosine"].contains(&o.schedule.as_str()) {
+            return Err(format!("optim.schedule '{}' is not constant, step or cosine", o.schedule));
+        }
+        if o.schedule == "step" && o.step_epochs == 0 {
+            return Err("optim.step_epochs must be positive for the step schedule".into());
+        }
+        Ok(())
+    }
+
+    /// Learning rate for a step, `t` = epochs done as a fraction (epoch + batch / batches).
+    pub fn lr_at(&self, t: f64) -> f64 {
+        let o = &self.optim;
+        let base = match o.schedule.as_str() {
+            "step" => o.lr * o.gamma.powi((t / o.step_epochs as f64).floor() as i32),
+            "cosine" => {
+                let end = o.lr * o.gamma;
+                end + 0.5 * (o.lr - end) * (1.0 + (std::f64::consts::PI * (t / o.epochs as f64).min(1.0)).cos())
+            }
+            _ => o.lr,
+        };
+        if t < o.warmup_epochs as f64 {
+            base * (0.1 + 0.9 * t / o.warmup_epochs as f64)
+        } else {
+            base
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn presets_and_overrides() {
+        let tiny = TrainConfig::preset("tiny").unwrap();
+        assert_eq!(tiny.model.width, 0.25);
+        let paper = TrainConfig::preset("paper").unwrap();
+        assert_eq!((paper.data.batch_size, paper.optim.lr, paper.optim.gamma), (40, 0.24, 0.1));
+        let c = TrainConfig::from_toml("preset = \"paper\"\n[data]\npoints = 4096", "x.toml").unwrap();
+        assert_eq!((c.data.points, c.data.batch_size), (4096, 40));
+        let e = TrainConfig::from_toml("[optim]\nlr_typo = 1", "x.toml").unwrap_err().to_string();
+        assert!(e.contains("lr_typo") && e.ends_with("x.toml"), "{e}");
+        assert!(TrainConfig::from_toml("preset = \"huge\"", "x.toml").is_err());
+    }
+
+    #[test]
+    fn schedules() {
+        let mut c = TrainConfig::preset("paper").unwrap();
+        c.optim.warmup_epochs = 0;
+        assert_eq!(c.lr_at(0.0), 0.24);
+        assert!((c.lr_at(20.0) - 0.024).abs() < 1e-12);
+        c.optim.schedule = "cosine".into();
+        assert!((c.lr_at(50.0) - 0.024).abs() < 1e-12);
+        assert!((c.lr_at(25.0) - 0.132).abs() < 1e-12);
+        c.optim.warmup_epochs = 2;
+        assert!((c.lr_at(0.0) - c.lr_at(2.0) * 0.1).abs() < 0.01);
+    }
+}

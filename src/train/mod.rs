@@ -1,0 +1,307 @@
+//! `pcmf train`: fits one task's network (shift or focal, separately as the paper found
+//! better) on a store's training split and validates on its held-out split every epoch.
+//!
+//! Output folder:
+//! - `checkpoints/epoch-NNNN.{json,safetensors,optim.safetensors}`: the last `keep_last` epochs;
+//! - `best.{json,safetensors}`: the epoch with the lowest validation error;
+//! - `last.json`: a copy of the newest epoch's JSON (where `--resume` continues);
+//! - `metrics.jsonl` (one line per epoch) and `curves.png` (loss and validation curves).
+
+pub mod checkpoint;
+pub mod config;
+pub mod sgd;
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use indicatif::{ProgressBar, ProgressStyle};
+use tch::{nn, Device, Kind, Tensor};
+
+use crate::loader::{epoch_batches, make_batch, Batch, Prefetcher};
+use crate::plot::{LinePlot, Series};
+use crate::pvcnn::{parameter_count, Pvcnn};
+use crate::sample::Task;
+use crate::store::{StoreReader, TaskSamples};
+use checkpoint::{CheckpointMeta, EpochMetrics, StoreInfo};
+pub use config::TrainConfig;
+use sgd::Sgd;
+
+pub struct TrainOptions {
+    pub task: Task,
+    pub store: PathBuf,
+    pub config: TrainConfig,
+    pub out: PathBuf,
+    pub resume: bool,
+    pub device: Device,
+    pub quiet: bool,
+}
+
+#[derive(Debug)]
+pub struct TrainSummary {
+    pub parameters: i64,
+    pub metrics: Vec<EpochMetrics>,
+    pub best: EpochMetrics,
+    pub out: PathBuf,
+}
+
+/// The epoch tag of validation draws: the same point subsets every epoch, so validation
+/// errors of different epochs compare the network, not the draw.
+const VALIDATION_EPOCH: u64 = u64::MAX;
+
+/// The device a `--device` flag names: auto (CUDA when present), cpu, cuda or cuda:N.
+pub fn parse_device(s: &str) -> Result<Device> {
+    Ok(match s {
+        "auto" => Device::cuda_if_available(),
+        "cpu" => Device::Cpu,
+        "cuda" => Device::Cuda(0),
+        s if s.starts_with("cuda:") => Device::Cuda(s[5..].parse().with_context(|| format!("bad device '{s}'"))?),
+        s => bail!("unknown device '{s}' (auto, cpu, cuda, cuda:N)"),
+    })
+}
+
+/// A batch as tensors on a device: xyz [B, 3, N], target [B].
+pub fn batch_tensors(b: &Batch, device: Device) -> (Tensor, Tensor) {
+    let n = b.samples.len() as i64;
+    let xyz = Tensor::from_slice(&b.xyz).view([n, 3, b.points as i64]).to_device(device);
+    (xyz, Tensor::from_slice(&b.target).to_device(device))
+}
+
+/// Predictions for samples (in eval mode), with the point draws of `epoch_tag`.
+pub fn predict(model: &Pvcnn, samples: &TaskSamples, ids: &[u64], points: usize, batch_size: usize, seed: u64, device: Device) -> Result<Vec<f32>> {
+    let _no_grad = tch::no_grad_guard();
+    let mut out = Vec::with_capacity(ids.len());
+    for (i, chunk) in ids.chunks(batch_size.max(1)).enumerate() {
+        let b = make_batch(samples, chunk, i, points, seed, VALIDATION_EPOCH)?;
+        let (xyz, _) = batch_tensors(&b, device);
+        out.extend(Vec::<f32>::try_from(model.forward_t(&xyz, false).to_device(Device::Cpu))?);
+    }
+    Ok(out)
+}
+
+fn mean_abs(a: &[f32], b: impl Fn(usize) -> f64) -> f64 {
+    a.iter().enumerate().map(|(i, &x)| (x as f64 - b(i)).abs()).sum::<f64>() / a.len().max(1) as f64
+}
+
+/// Opens a store for one task and splits it, with clear errors for the wrong kind of store.
+pub fn open_task(store: &Path, task: Task) -> Result<(Arc<TaskSamples>, Vec<u64>, Vec<u64>, serde_json::Value)> {
+    let reader = StoreReader::open(store)?;
+    let samples = reader.task_samples(task)?;
+    let (train, val) = (samples.ids(false), samples.ids(true));
+    if train.is_empty() {
+        bail!("store has no {} training samples: {}", task.name(), store.display());
+    }
+    if val.is_empty() {
+        bail!("store has no held-out {} samples (build it with [split] held_out_fraction > 0): {}", task.name(), store.display());
+    }
+    let build_config = reader.attributes().get("config").cloned().unwrap_or_default();
+    Ok((Arc::new(samples), train, val, build_config))
+}
+
+pub fn train(opts: &TrainOptions) -> Result<TrainSummary> {
+    train_until(opts, u64::MAX)
+}
+
+/// [`train`], stopping once `stop_after` epochs are done (as an interrupted run would; the
+/// schedule still follows the planned `optim.epochs`).
+pub fn train_until(opts: &TrainOptions, stop_after: u64) -> Result<TrainSummary> {
+    let cfg = &opts.config;
+    let (samples, train_ids, val_ids, build_config) = open_task(&opts.store, opts.task)?;
+    let target_mean = train_ids.iter().map(|&i| samples.target[i as usize] as f64).sum::<f64>() / train_ids.len() as f64;
+    let val_targets: Vec<f32> = val_ids.iter().map(|&i| samples.target[i as usize]).collect();
+    let val_baseline = mean_abs(&val_targets, |_| target_mean);
+    let store_info = StoreInfo {
+        path: opts.store.display().to_string(),
+        build_config,
+        train_samples: train_ids.len(),
+        val_samples: val_ids.len(),
+        target_mean,
+    };
+
+    let ckpt_dir = opts.out.join("checkpoints");
+    let last_json = opts.out.join("last.json");
+    if last_json.exists() && !opts.resume {
+        bail!("a training run is already here (use --resume to continue it, or another --out): {}", opts.out.display());
+    }
+    std::fs::create_dir_all(&ckpt_dir).with_context(|| format!("cannot create output folder: {}", ckpt_dir.display()))?;
+
+    tch::manual_seed(cfg.seed as i64);
+    let mut vs = nn::VarStore::new(opts.device);
+    let model = Pvcnn::new(&vs.root(), opts.task, &cfg.model).map_err(anyhow::Error::msg)?;
+    let parameters = parameter_count(&vs);
+    let mut sgd = Sgd::new(&vs, cfg.optim.momentum, cfg.optim.weight_decay);
+    let mut metrics: Vec<EpochMetrics> = Vec::new();
+
+    if opts.resume && last_json.exists() {
+        let meta = CheckpointMeta::read(&last_json)?;
+        let mut saved = meta.train.clone();
+        saved.optim.epochs = cfg.optim.epochs; // extending a run is allowed; nothing else may change
+        if meta.task != opts.task.name() || saved != *cfg || meta.store.build_config != store_info.build_config {
+            bail!("cannot resume: the task, the training config or the store differ from the run's: {}", last_json.display());
+        }
+        checkpoint::load_weights(&mut vs, &ckpt_dir.join(&meta.weights))?;
+        let optim = meta.optimizer.as_deref().context("checkpoint has no optimizer state")?;
+        sgd.load(&ckpt_dir.join(optim)).map_err(|e| anyhow::anyhow!("{e}: {}", ckpt_dir.join(optim).display()))?;
+        metrics = read_metrics(&opts.out.join("metrics.jsonl"))?.into_iter().filter(|m| m.epoch <= meta.metrics.epoch).collect();
+    }
+    if !opts.quiet {
+        eprintln!(
+            "{} network: {} parameters; {} training / {} held-out samples; device {:?}",
+            opts.task.name(),
+            parameters,
+            train_ids.len(),
+            val_ids.len(),
+            opts.device
+        );
+    }
+
+    let start_epoch = metrics.last().map_or(0, |m| m.epoch);
+    for epoch in start_epoch..cfg.optim.epochs.min(stop_after) {
+        let t0 = Instant::now();
+        let batches = epoch_batches(&train_ids, cfg.data.batch_size, cfg.seed, epoch, true, true);
+        if batches.is_empty() {
+            bail!("fewer training samples ({}) than one batch ({})", train_ids.len(), cfg.data.batch_size);
+        }
+        let n_batches = batches.len();
+        let pb = progress(opts.quiet, n_batches as u64, &format!("{} epoch {}/{}", opts.task.name(), epoch + 1, cfg.optim.epochs));
+        let loader = Prefetcher::start(samples.clone(), batches, cfg.data.points, cfg.seed, epoch, cfg.data.loader_threads, cfg.data.prefetch_batches);
+        let (mut loss_sum, mut seen, mut lr) = (0.0, 0usize, 0.0);
+        for (i, batch) in loader.enumerate() {
+            let batch = batch?;
+            lr = cfg.lr_at(epoch as f64 + i as f64 / n_batches as f64);
+            let (xyz, target) = batch_tensors(&batch, opts.device);
+            let loss = (model.forward_t(&xyz, true) - target).abs().mean(Kind::Float);
+            sgd.zero_grad();
+            loss.backward();
+            sgd.step(lr);
+            let l = loss.double_value(&[]);
+            if !l.is_finite() {
+                bail!("training diverged at epoch {} batch {i} (loss {l}); lower optim.lr", epoch + 1);
+            }
+            loss_sum += l * batch.samples.len() as f64;
+            seen += batch.samples.len();
+            pb.inc(1);
+            pb.set_message(format!("loss {:.4}  {:.1} samples/s", loss_sum / seen as f64, seen as f64 / t0.elapsed().as_secs_f64()));
+        }
+        pb.finish_and_clear();
+        let train_seconds = t0.elapsed().as_secs_f64();
+        let pred = predict(&model, &samples, &val_ids, cfg.data.points, cfg.data.batch_size, cfg.seed, opts.device)?;
+        let val_l1 = mean_abs(&pred, |i| val_targets[i] as f64);
+        let m = EpochMetrics {
+            epoch: epoch + 1,
+            train_loss: loss_sum / seen as f64,
+            val_l1,
+            val_baseline,
+            val_ratio: val_l1 / val_baseline.max(1e-12),
+            lr,
+            seconds: t0.elapsed().as_secs_f64(),
+            samples_per_s: seen as f64 / train_seconds,
+        };
+        if !opts.quiet {
+            eprintln!(
+                "{} epoch {:>3}: train L1 {:.4}  val L1 {:.4}  (mean predictor {:.4}, ratio {:.3})  {:.0} samples/s  {:.1} s",
+                opts.task.name(),
+                m.epoch,
+                m.train_loss,
+                m.val_l1,
+                m.val_baseline,
+                m.val_ratio,
+                m.samples_per_s,
+                m.seconds
+            );
+        }
+        metrics.push(m.clone());
+        save_epoch(opts, &vs, &sgd, &model, parameters, &store_info, &metrics)?;
+    }
+    let best = best_of(&metrics).clone();
+    Ok(TrainSummary { parameters, metrics, best, out: opts.out.clone() })
+}
+
+fn best_of(metrics: &[EpochMetrics]) -> &EpochMetrics {
+    // The earliest of equal errors, so the choice is stable.
+    metrics.iter().fold(&metrics[0], |b, m| if m.val_l1 < b.val_l1 { m } else { b })
+}
+
+fn save_epoch(opts: &TrainOptions, vs: &nn::VarStore, sgd: &Sgd, model: &Pvcnn, parameters: i64, store: &StoreInfo, metrics: &[EpochMetrics]) -> Result<()> {
+    let m = metrics.last().expect("an epoch just ended");
+    let dir = opts.out.join("checkpoints");
+    let stem = format!("epoch-{:04}", m.epoch);
+    let meta = CheckpointMeta {
+        format: checkpoint::FORMAT.into(),
+        format_version: checkpoint::FORMAT_VERSION,
+        task: opts.task.name().into(),
+        model: model.config.clone(),
+        parameters,
+        train: opts.config.clone(),
+        store: store.clone(),
+        metrics: m.clone(),
+        weights: format!("{stem}.safetensors"),
+        optimizer: Some(format!("{stem}.optim.safetensors")),
+    };
+    checkpoint::save_weights(vs, &dir.join(&meta.weights))?;
+    let optim = dir.join(meta.optimizer.as_ref().unwrap());
+    let tmp = optim.with_extension("tmp.safetensors");
+    sgd.save(&tmp).with_context(|| format!("cannot write optimizer state: {}", tmp.display()))?;
+    std::fs::rename(&tmp, &optim)?;
+    checkpoint::write_json(&dir.join(format!("{stem}.json")), &meta)?;
+
+    if best_of(metrics).epoch == m.epoch {
+        let best = CheckpointMeta { weights: "best.safetensors".into(), optimizer: None, ..meta.clone() };
+        std::fs::copy(dir.join(&meta.weights), opts.out.join("best.tmp.safetensors"))?;
+        std::fs::rename(opts.out.join("best.tmp.safetensors"), opts.out.join("best.safetensors"))?;
+        checkpoint::write_json(&opts.out.join("best.json"), &best)?;
+    }
+    let last = CheckpointMeta { weights: meta.weights.clone(), ..meta };
+    checkpoint::write_json(&opts.out.join("last.json"), &last)?;
+
+    // Metrics and curves are rewritten whole, so a resumed run never duplicates a line.
+    let lines: String = metrics.iter().map(|m| serde_json::to_string(m).unwrap() + "\n").collect();
+    crate::store::write_atomic(&opts.out.join("metrics.jsonl"), lines.as_bytes())?;
+    plot_curves(&opts.out.join("curves.png"), opts.task, metrics)?;
+
+    // Older epochs beyond keep_last go (the best is kept under best.*).
+    let keep_from = m.epoch.saturating_sub(opts.config.checkpoints.keep_last.max(1) as u64);
+    for e in 1..=keep_from {
+        for ext in ["json", "safetensors", "optim.safetensors"] {
+            let _ = std::fs::remove_file(dir.join(format!("epoch-{e:04}.{ext}")));
+        }
+    }
+    Ok(())
+}
+
+// The checkpoint JSON beside the weights says where the weights are relative to; a copy in
+// last.json refers into checkpoints/.
+pub fn read_metrics(path: &Path) -> Result<Vec<EpochMetrics>> {
+    let Ok(text) = std::fs::read_to_string(path) else { return Ok(Vec::new()) };
+    text.lines()
+        .filter(|l| !l.trim().is_empty())
+        .map(|l| serde_json::from_str(l).map_err(|e| anyhow::anyhow!("bad metrics line ({e}): {}", path.display())))
+        .collect()
+}
+
+pub fn plot_curves(path: &Path, task: Task, metrics: &[EpochMetrics]) -> Result<()> {
+    let pts = |f: fn(&EpochMetrics) -> f64| metrics.iter().map(|m| (m.epoch as f64, f(m))).collect();
+    LinePlot {
+        title: &format!("{} network: L1 per epoch", task.name()),
+        x_label: "epoch",
+        y_label: "mean |prediction - target|",
+        series: vec![
+            Series::new("train loss", pts(|m| m.train_loss)),
+            Series::new("validation", pts(|m| m.val_l1)),
+            Series::new("mean predictor (validation)", pts(|m| m.val_baseline)),
+        ],
+        log_y: true,
+    }
+    .write_png(path)
+}
+
+fn progress(quiet: bool, n: u64, prefix: &str) -> ProgressBar {
+    if quiet {
+        return ProgressBar::hidden();
+    }
+    let pb = ProgressBar::new(n);
+    pb.set_style(ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} batches, {msg} (eta {eta})").unwrap().progress_chars("=> "));
+    pb.set_prefix(prefix.to_string());
+    pb
+}

@@ -1,0 +1,240 @@
+//! The trainer: gradients, overfitting, checkpoints, determinism, resume, bad input, and the
+//! Python module giving the same predictions.
+#![cfg(feature = "train")]
+
+mod common;
+
+use std::path::{Path, PathBuf};
+
+use pcm_factory::build::{build, BuildOptions};
+use pcm_factory::loader::make_batch;
+use pcm_factory::pvcnn::Pvcnn;
+use pcm_factory::sample::Task;
+use pcm_factory::train::checkpoint::{self, CheckpointMeta};
+use pcm_factory::train::sgd::Sgd;
+use pcm_factory::train::{batch_tensors, open_task, predict, read_metrics, train, TrainConfig, TrainOptions};
+use tch::{nn, Device, Kind, Tensor};
+
+/// A network small enough to train in seconds on 2 cores.
+const SMALL: &str = r#"
+[model]
+blocks = [[16, 1, 8], [32, 1, 4], [64, 1, 0]]
+width = 1.0
+resolution_multiplier = 1.0
+pool = "max-mean"
+head = [32]
+[data]
+points = 256
+batch_size = 8
+loader_threads = 2
+[optim]
+epochs = 2
+lr = 0.02
+warmup_epochs = 0
+"#;
+
+fn small() -> TrainConfig {
+    TrainConfig::from_toml(SMALL, "test").unwrap()
+}
+
+/// A box-room store with a held-out split (built once per test binary).
+fn store() -> PathBuf {
+    static ONCE: std::sync::OnceLock<(tempfile::TempDir, PathBuf)> = std::sync::OnceLock::new();
+    ONCE.get_or_init(|| {
+        let mut cfg = common::boxroom_config(60, 16);
+        cfg.split.held_out_fraction = 0.25;
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("s.zarr");
+        build(&cfg, &BuildOptions::new(&out)).unwrap();
+        (dir, out)
+    })
+    .1
+    .clone()
+}
+
+fn opts(task: Task, out: &Path, cfg: TrainConfig) -> TrainOptions {
+    TrainOptions { task, store: store(), config: cfg, out: out.to_path_buf(), resume: false, device: Device::Cpu, quiet: true }
+}
+
+#[test]
+fn gradients_reach_every_parameter() {
+    for task in [Task::Shift, Task::Focal] {
+        tch::manual_seed(3);
+        let vs = nn::VarStore::new(Device::Cpu);
+        let mut cfg = small().model;
+        cfg.squeeze_excitation = true;
+        let model = Pvcnn::new(&vs.root(), task, &cfg).unwrap();
+        let xyz = Tensor::rand([4, 3, 200], (Kind::Float, Device::Cpu)) + 0.5;
+        let loss = (model.forward_t(&xyz, true) - 0.3).abs().mean(Kind::Float);
+        loss.backward();
+        let vars = vs.trainable_variables();
+        assert!(vars.len() > 20);
+        for (name, t) in vs.variables() {
+            if !t.requires_grad() {
+                continue;
+            }
+            let g = t.grad();
+            assert!(g.defined(), "{task:?}: no gradient for {name}");
+            assert!(g.abs().sum(Kind::Float).double_value(&[]) > 0.0, "{task:?}: zero gradient for {name}");
+        }
+    }
+}
+
+#[test]
+fn a_small_network_overfits_32_samples() {
+    let (samples, train_ids, _, _) = open_task(&store(), Task::Shift).unwrap();
+    let ids = &train_ids[..32];
+    // The same points every step: only the network can lower the loss.
+    let batch = make_batch(&samples, ids, 0, 256, 0, 0).unwrap();
+    let (xyz, target) = batch_tensors(&batch, Device::Cpu);
+    let mean = target.mean(Kind::Float);
+    let baseline = (&target - &mean).abs().mean(Kind::Float).double_value(&[]);
+    tch::manual_seed(0);
+    let vs = nn::VarStore::new(Device::Cpu);
+    let model = Pvcnn::new(&vs.root(), Task::Shift, &small().model).unwrap();
+    let mut sgd = Sgd::new(&vs, 0.9, 0.0);
+    // L1 gradients do not shrink near the optimum: decay the rate to settle.
+    for i in 0..200 {
+        let loss = (model.forward_t(&xyz, true) - &target).abs().mean(Kind::Float);
+        sgd.zero_grad();
+        loss.backward();
+        sgd.step(0.02 * (1.0 - i as f64 / 200.0));
+    }
+    let fit = {
+        let _g = tch::no_grad_guard();
+        (model.forward_t(&xyz, false) - &target).abs().mean(Kind::Float).double_value(&[])
+    };
+    eprintln!("overfit: L1 {fit:.4}, mean predictor {baseline:.4}");
+    assert!(fit < 0.1 * baseline, "after 200 steps: L1 {fit:.4} vs mean predictor {baseline:.4}");
+}
+
+#[test]
+fn checkpoints_reload_to_the_same_predictions_and_metrics() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run = tmp.path().join("run");
+    let summary = train(&opts(Task::Focal, &run, small())).unwrap();
+    assert_eq!(summary.metrics.len(), 2);
+    assert!(run.join("curves.png").is_file() && run.join("metrics.jsonl").is_file());
+    let loaded = checkpoint::load(&run, Device::Cpu).unwrap();
+    assert_eq!(loaded.meta.metrics, summary.best);
+    assert_eq!(loaded.meta.task, "focal");
+    // Recomputing the held-out error with the reloaded network gives the recorded figure.
+    let (samples, _, val, _) = open_task(&store(), Task::Focal).unwrap();
+    let pred = predict(&loaded.model, &samples, &val, 256, 8, 0, Device::Cpu).unwrap();
+    let l1 = pred.iter().zip(&val).map(|(p, &i)| (*p as f64 - samples.target[i as usize] as f64).abs()).sum::<f64>() / val.len() as f64;
+    assert!((l1 - summary.best.val_l1).abs() < 1e-6, "{l1} vs {}", summary.best.val_l1);
+    // The JSON carries the model, the training config and the store's build config.
+    let meta: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(run.join("best.json")).unwrap()).unwrap();
+    assert_eq!(meta["train"]["data"]["points"], 256);
+    assert_eq!(meta["store"]["build_config"]["split"]["held_out_fraction"], 0.25);
+    assert!(meta["parameters"].as_i64().unwrap() > 10_000);
+
+    // A checkpoint of another architecture is refused with a clear error.
+    let mut other = small().model;
+    other.head = vec![16];
+    let mut vs = nn::VarStore::new(Device::Cpu);
+    Pvcnn::new(&vs.root(), Task::Focal, &other).unwrap();
+    let e = checkpoint::load_weights(&mut vs, &run.join("best.safetensors")).unwrap_err().to_string();
+    assert!(e.contains("another architecture") && e.contains("best.safetensors"), "{e}");
+    // And a shift checkpoint is not a focal one: the input width differs.
+    let mut vs = nn::VarStore::new(Device::Cpu);
+    Pvcnn::new(&vs.root(), Task::Shift, &small().model).unwrap();
+    assert!(checkpoint::load_weights(&mut vs, &run.join("best.safetensors")).unwrap_err().to_string().contains("another architecture"));
+}
+
+fn files_of(dir: &Path) -> Vec<(String, Vec<u8>)> {
+    let mut v: Vec<_> = walkdir::WalkDir::new(dir)
+        .into_iter()
+        .map(|e| e.unwrap())
+        .filter(|e| e.file_type().is_file() && e.path().extension().is_some_and(|x| x == "safetensors"))
+        .map(|e| (e.path().strip_prefix(dir).unwrap().display().to_string(), std::fs::read(e.path()).unwrap()))
+        .collect();
+    v.sort();
+    v
+}
+
+fn without_timing(m: &[pcm_factory::train::checkpoint::EpochMetrics]) -> Vec<(u64, f64, f64, f64)> {
+    m.iter().map(|m| (m.epoch, m.train_loss, m.val_l1, m.lr)).collect()
+}
+
+#[test]
+fn training_is_deterministic_and_resume_continues_exactly() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (a, b, c) = (tmp.path().join("a"), tmp.path().join("b"), tmp.path().join("c"));
+    train(&opts(Task::Shift, &a, small())).unwrap();
+    train(&opts(Task::Shift, &b, small())).unwrap();
+    assert_eq!(files_of(&a), files_of(&b), "same seed, same weights");
+    assert_eq!(without_timing(&read_metrics(&a.join("metrics.jsonl")).unwrap()), without_timing(&read_metrics(&b.join("metrics.jsonl")).unwrap()));
+
+    // Planned for two epochs, interrupted after one, resumed: the same weights, optimizer
+    // state and metrics as the uninterrupted run.
+    pcm_factory::train::train_until(&opts(Task::Shift, &c, small()), 1).unwrap();
+    assert_eq!(CheckpointMeta::read(&c.join("last.json")).unwrap().metrics.epoch, 1);
+    assert!(train(&opts(Task::Shift, &c, small())).unwrap_err().to_string().contains("--resume"));
+    let resumed = TrainOptions { resume: true, ..opts(Task::Shift, &c, small()) };
+    train(&resumed).unwrap();
+    assert_eq!(files_of(&a), files_of(&c), "resumed run == uninterrupted run");
+    assert_eq!(without_timing(&read_metrics(&a.join("metrics.jsonl")).unwrap()), without_timing(&read_metrics(&c.join("metrics.jsonl")).unwrap()));
+    let last = CheckpointMeta::read(&c.join("last.json")).unwrap();
+    assert_eq!(last.metrics.epoch, 2);
+}
+
+#[test]
+fn bad_inputs_give_clear_errors() {
+    let tmp = tempfile::tempdir().unwrap();
+    // A focal-only store given to the shift trainer.
+    let mut cfg = common::boxroom_config(12, 8);
+    cfg.shift.enabled = false;
+    cfg.split.held_out_fraction = 0.25;
+    let focal_only = tmp.path().join("focal.zarr");
+    build(&cfg, &BuildOptions::new(&focal_only)).unwrap();
+    let o = TrainOptions { store: focal_only.clone(), ..opts(Task::Shift, &tmp.path().join("r1"), small()) };
+    let e = train(&o).unwrap_err().to_string();
+    assert!(e.contains("no shift samples") && e.contains("focal.zarr"), "{e}");
+
+    // No held-out split.
+    let no_split = tmp.path().join("nosplit.zarr");
+    build(&common::boxroom_config(12, 8), &BuildOptions::new(&no_split)).unwrap();
+    let o = TrainOptions { store: no_split, ..opts(Task::Shift, &tmp.path().join("r2"), small()) };
+    let e = train(&o).unwrap_err().to_string();
+    assert!(e.contains("no held-out shift samples") && e.contains("nosplit.zarr"), "{e}");
+
+    // A store of another format version.
+    let zarr_json = focal_only.join("zarr.json");
+    let text = std::fs::read_to_string(&zarr_json).unwrap();
+    let mut v: serde_json::Value = serde_json::from_str(&text).unwrap();
+    v["attributes"]["format_version"] = 99.into();
+    std::fs::write(&zarr_json, v.to_string()).unwrap();
+    let o = TrainOptions { store: focal_only, ..opts(Task::Focal, &tmp.path().join("r3"), small()) };
+    let e = train(&o).unwrap_err().to_string();
+    assert!(e.contains("format version") && e.contains("focal.zarr"), "{e}");
+}
+
+#[test]
+fn python_module_gives_the_same_predictions() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run = tmp.path().join("run");
+    let mut cfg = small();
+    cfg.optim.epochs = 1;
+    cfg.model.squeeze_excitation = true;
+    train(&opts(Task::Focal, &run, cfg)).unwrap();
+    let loaded = checkpoint::load(&run, Device::Cpu).unwrap();
+    let (samples, _, val, _) = open_task(&store(), Task::Focal).unwrap();
+    let batch = make_batch(&samples, &val[..8.min(val.len())], 0, 256, 5, 5).unwrap();
+    let (xyz, _) = batch_tensors(&batch, Device::Cpu);
+    let pred = tch::no_grad(|| loaded.model.forward_t(&xyz, false));
+    let file = tmp.path().join("batch.safetensors");
+    Tensor::write_safetensors(&[("xyz", &xyz), ("pred", &pred)], &file).unwrap();
+    let out = std::process::Command::new(common::python())
+        .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("tools/pvcnn.py"))
+        .args(["check", run.join("best.json").to_str().unwrap(), file.to_str().unwrap()])
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{stdout}{}", String::from_utf8_lossy(&out.stderr));
+    let diff: f64 = stdout.trim().strip_prefix("max_abs_diff ").unwrap().parse().unwrap();
+    assert!(diff <= 1e-4, "Python vs Rust: {diff}");
+    // Not trivially equal: predictions vary across the batch.
+    let p = Vec::<f32>::try_from(pred).unwrap();
+    assert!(p.iter().any(|&v| (v - p[0]).abs() > 1e-4));
+}
