@@ -112,6 +112,27 @@ enum Command {
         #[arg(long)]
         quiet: bool,
     },
+    /// Benchmark a training step here and with the PyTorch module (tools/pvcnn.py), same run.
+    #[cfg(feature = "train")]
+    BenchTrain {
+        /// Blocks as OUT,N,RES (RES 0 = point-only); default: the S3DIS block list.
+        #[arg(long, num_args = 1.., default_values = ["64,1,32", "64,2,16", "128,1,16", "1024,1,0"])]
+        blocks: Vec<String>,
+        /// Width multipliers to measure (one line each).
+        #[arg(long, value_delimiter = ',', default_value = "0.25")]
+        width: Vec<f64>,
+        #[arg(long, value_delimiter = ',', default_value = "4096")]
+        points: Vec<i64>,
+        #[arg(long, default_value_t = 8)]
+        batch: i64,
+        #[arg(long, default_value_t = 3)]
+        steps: usize,
+        /// Python with torch (default: the project venv).
+        #[arg(long)]
+        python: Option<PathBuf>,
+        #[arg(long, default_value = "cpu")]
+        device: String,
+    },
     /// Benchmark the factory on one Taskonomy frame: decode-only and whole-path ms/frame.
     Bench {
         /// Folder with the Taskonomy frame.
@@ -168,6 +189,7 @@ pub fn run() -> Result<()> {
         #[cfg(feature = "train")]
         Command::Train { task, store, preset, config, epochs, out, resume, device, threads, quiet } => {
             use pcm_factory::train::{self, TrainConfig, TrainOptions};
+            train::keep_freed_memory();
             let mut cfg = match (&preset, &config) {
                 (_, Some(path)) => TrainConfig::from_file(path)?,
                 (p, None) => TrainConfig::preset(p.as_deref().unwrap_or("tiny"))?,
@@ -187,6 +209,38 @@ pub fn run() -> Result<()> {
                 b.epoch, b.val_l1, b.val_baseline, b.val_ratio, s.metrics.len(), s.parameters
             );
             println!("checkpoint: {}", s.out.join("best.json").display());
+            Ok(())
+        }
+        #[cfg(feature = "train")]
+        Command::BenchTrain { blocks, width, points, batch, steps, python, device } => {
+            use pcm_factory::train::bench::{python_step_seconds, rust_step_seconds, BenchSpec};
+            pcm_factory::train::keep_freed_memory();
+            let blocks = blocks
+                .iter()
+                .map(|b| {
+                    let v: Vec<i64> = b.split(',').map(|x| x.trim().parse()).collect::<Result<_, _>>().with_context(|| format!("bad block '{b}'"))?;
+                    anyhow::ensure!(v.len() == 3, "bad block '{b}' (OUT,N,RES)");
+                    Ok([v[0], v[1], v[2]])
+                })
+                .collect::<Result<Vec<_>>>()?;
+            let device = pcm_factory::train::parse_device(&device)?;
+            let python = python.unwrap_or_else(|| PathBuf::from(std::env::var("HOME").unwrap_or_default()).join(".cache/pcm-factory/py-venv/bin/python"));
+            let threads = tch::get_num_threads() as usize;
+            println!("blocks {blocks:?}, batch {batch}, {threads} threads, device {device:?}; median of {steps} SGD steps");
+            for &w in &width {
+                for &n in &points {
+                    let spec = BenchSpec { blocks: blocks.clone(), width: w, points: n, batch, steps, warmup: 1 };
+                    let (rust, params) = rust_step_seconds(&spec, device);
+                    let py = if device == tch::Device::Cpu { python_step_seconds(&python, &spec, threads) } else { Err(anyhow::anyhow!("CPU only")) };
+                    match py {
+                        Ok((py, py_params)) => println!(
+                            "width {w:<5} points {n:<6} params {params:>9}: pcmf {rust:.3} s/step, PyTorch {py:.3} s/step ({py_params} params): {:.2}x",
+                            rust / py
+                        ),
+                        Err(e) => println!("width {w:<5} points {n:<6} params {params:>9}: pcmf {rust:.3} s/step, PyTorch: {e}"),
+                    }
+                }
+            }
             Ok(())
         }
         Command::Inspect { store, json } => {

@@ -14,9 +14,11 @@ fn batch_norm_config(eps: f64) -> nn::BatchNormConfig {
     nn::BatchNormConfig { eps, ws_init: nn::Init::Const(1.0), ..Default::default() }
 }
 
-/// LeakyReLU with slope 0.1 (tch's leaky_relu has a fixed 0.01).
+/// LeakyReLU with slope 0.1. tch's leaky_relu has a fixed 0.01, and x.maximum(0.1 x) costs
+/// 1.7x a whole training step (its backward is eq + where + masked_fill); PReLU with a
+/// constant weight is the same function with one fused kernel each way.
 fn leaky_relu_01(x: &Tensor) -> Tensor {
-    x.maximum(&(x * 0.1))
+    x.prelu(&Tensor::from_slice(&[0.1f32]).to_device(x.device()))
 }
 
 /// Conv1d(k = 1) -> BatchNorm1d -> ReLU: [B, C_in, N] -> [B, C_out, N].
