@@ -112,6 +112,64 @@ enum Command {
         #[arg(long)]
         quiet: bool,
     },
+    /// Recover the focal length and depth shift of depth maps with trained networks; write JSON and a PLY cloud.
+    #[cfg(feature = "train")]
+    Infer {
+        /// Depth or disparity maps (16-bit PNG, EXR, .npy), folders of them, or .txt lists.
+        #[arg(long = "depth", required = true, num_args = 1..)]
+        depth: Vec<PathBuf>,
+        /// The maps hold inverse depth (disparity), as most monocular depth models output.
+        #[arg(long)]
+        disparity: bool,
+        /// Multiplies the stored values (e.g. 0.001 for millimetre PNGs).
+        #[arg(long, default_value_t = 1.0)]
+        scale: f64,
+        /// Colour image for the cloud (one input), or a folder of images named like the inputs.
+        #[arg(long)]
+        rgb: Option<PathBuf>,
+        /// Initial vertical field of view in degrees (the reference's 60).
+        #[arg(long, default_value_t = 60.0, conflicts_with = "focal")]
+        fov: f64,
+        /// Initial focal length in pixels instead of a FOV.
+        #[arg(long)]
+        focal: Option<f64>,
+        #[arg(long)]
+        shift_model: PathBuf,
+        #[arg(long)]
+        focal_model: PathBuf,
+        /// One input: the PLY to write (JSON beside). Several: a folder. Default: beside each input.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        #[arg(long, default_value = "auto")]
+        device: String,
+        #[arg(long)]
+        quiet: bool,
+    },
+    /// Evaluate trained networks: shift recovery (AbsRel), focal recovery, initial-FOV robustness.
+    #[cfg(feature = "train")]
+    Eval {
+        /// A store: its held-out frames, re-read from its recorded sources.
+        #[arg(long, conflicts_with = "sources")]
+        store: Option<PathBuf>,
+        /// Frames of any source instead, KIND:PATH; repeatable.
+        #[arg(long = "source", value_name = "KIND:PATH")]
+        sources: Vec<String>,
+        #[arg(long)]
+        shift_model: PathBuf,
+        #[arg(long)]
+        focal_model: PathBuf,
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long)]
+        max_frames: Option<usize>,
+        /// Seed of the test perturbations.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        #[arg(long, default_value = "auto")]
+        device: String,
+        #[arg(long)]
+        quiet: bool,
+    },
     /// Benchmark a training step here and with the PyTorch module (tools/pvcnn.py), same run.
     #[cfg(feature = "train")]
     BenchTrain {
@@ -209,6 +267,74 @@ pub fn run() -> Result<()> {
                 b.epoch, b.val_l1, b.val_baseline, b.val_ratio, s.metrics.len(), s.parameters
             );
             println!("checkpoint: {}", s.out.join("best.json").display());
+            Ok(())
+        }
+        #[cfg(feature = "train")]
+        Command::Infer { depth, disparity, scale, rgb, fov, focal, shift_model, focal_model, out, device, quiet } => {
+            use pcm_factory::infer::{expand_inputs, infer_paths, InferOptions, MapKind, Pcm};
+            pcm_factory::train::keep_freed_memory();
+            let pcm = Pcm::load(&shift_model, &focal_model, pcm_factory::train::parse_device(&device)?)?;
+            let inputs = expand_inputs(&depth)?;
+            let kind = if disparity { MapKind::Disparity } else { MapKind::Depth };
+            let opts = InferOptions { kind, scale, fov_deg: fov, focal_px: focal, rgb, out, progress: !quiet };
+            let results = infer_paths(&pcm, &inputs, &opts);
+            let mut failed = 0;
+            for r in &results {
+                match r {
+                    Ok(o) => {
+                        let r = &o.recovery;
+                        println!(
+                            "{}: shift {:.4} (normalised; {:.4} in input units), focal {:.1} px, FOV {:.1} deg vertical / {:.1} horizontal -> {}",
+                            o.input.display(), r.shift, r.shift_input_units, r.focal_px, r.fov_vertical_deg, r.fov_horizontal_deg, o.ply.display()
+                        );
+                        if inputs.len() == 1 {
+                            print_out(&std::fs::read_to_string(&o.json)?)?;
+                        }
+                    }
+                    Err(e) => {
+                        failed += 1;
+                        eprintln!("error: {e:#}");
+                    }
+                }
+            }
+            if failed > 0 {
+                bail!("{failed} of {} inputs failed", results.len());
+            }
+            Ok(())
+        }
+        #[cfg(feature = "train")]
+        Command::Eval { store, sources, shift_model, focal_model, out, max_frames, seed, device, quiet } => {
+            use pcm_factory::eval::{evaluate, frame_readers, store_build_config, EvalOptions};
+            pcm_factory::train::keep_freed_memory();
+            let pcm = pcm_factory::infer::Pcm::load(&shift_model, &focal_model, pcm_factory::train::parse_device(&device)?)?;
+            let readers = match &store {
+                Some(s) => frame_readers(&store_build_config(s)?, true, max_frames)?,
+                None => {
+                    let mut cfg = BuildConfig::defaults();
+                    for s in &sources {
+                        cfg.sources.push(SourceConfig::parse_cli(s)?.into());
+                    }
+                    frame_readers(&cfg, false, max_frames)?
+                }
+            };
+            let shift = pcm_factory::train::checkpoint::CheckpointMeta::read(&pcm_factory::train::checkpoint::resolve(&shift_model))?;
+            let focal = pcm_factory::train::checkpoint::CheckpointMeta::read(&pcm_factory::train::checkpoint::resolve(&focal_model))?;
+            let range = |m: &pcm_factory::train::checkpoint::CheckpointMeta, t: &str, d: [f64; 2]| {
+                m.store.build_config[t]["range"].as_array().and_then(|a| Some([a.first()?.as_f64()?, a.get(1)?.as_f64()?])).unwrap_or(d)
+            };
+            let opts = EvalOptions {
+                out: out.clone(),
+                seed,
+                shift_range: range(&shift, "shift", [-0.25, 0.8]),
+                focal_range: range(&focal, "focal", [0.6, 1.25]),
+                initial_fovs: (0..=10).map(|i| 20.0 + 5.0 * i as f64).collect(),
+                bins: 5,
+                progress: !quiet,
+            };
+            let report = evaluate(&pcm, readers, &opts)?;
+            report.write(&out)?;
+            print_out(&report.markdown())?;
+            println!("report: {}", out.join("report.md").display());
             Ok(())
         }
         #[cfg(feature = "train")]

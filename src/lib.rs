@@ -11,7 +11,11 @@
 pub mod build;
 pub mod camera;
 pub mod config;
+#[cfg(feature = "train")]
+pub mod eval;
 pub mod frame;
+#[cfg(feature = "train")]
+pub mod infer;
 pub mod inspect;
 pub mod loader;
 #[cfg(feature = "train")]

@@ -244,33 +244,8 @@ thread_local! {
 fn make_samples_in(frame: &Frame, cfg: &BuildConfig, scratch: &mut Scratch) -> Result<FrameSamples, SampleError> {
     let (w, h) = (frame.width, frame.height);
     let Scratch { valid_depth, dn, keys } = scratch;
-    // Valid depths, compacted branch-free.
-    // (Frame guarantees depth > 0 exactly where valid, which vectorises better than the mask.)
-    valid_depth.clear();
-    valid_depth.resize(w * h, 0.0);
-    let mut n_valid = 0usize;
-    for &d in &frame.depth_m {
-        valid_depth[n_valid] = d;
-        n_valid += (d > 0.0) as usize;
-    }
-    valid_depth.truncate(n_valid);
-    let frac = n_valid as f64 / (w * h).max(1) as f64;
-    if n_valid == 0 || frac < cfg.min_valid_fraction {
-        return Err(SampleError::TooFewValid(100.0 * frac));
-    }
-    let (d_min, d_max) = min_max(valid_depth);
-    let norm = cfg.normalisation.params(valid_depth, d_min as f64, d_max as f64);
-    if !(norm.scale > 0.0 && norm.scale.is_finite()) {
-        return Err(SampleError::Flat);
-    }
-    // Normalised depth over the whole image; invalid pixels are -inf, so one `z > 0` test
-    // both skips them and finds the points a shift pushes behind the camera.
-    let inv_scale = (1.0 / norm.scale) as f32;
-    let offset = norm.offset as f32;
-    dn.clear();
-    dn.extend(frame.depth_m.iter().map(|&d| if d > 0.0 { (d - offset) * inv_scale } else { f32::NEG_INFINITY }));
-    let (dn_min, dn_max) = ((d_min - offset) * inv_scale, (d_max - offset) * inv_scale);
-    let n_invalid = (w * h - n_valid) as u32;
+    let nd = normalise_into(&frame.depth_m, &cfg.normalisation, cfg.min_valid_fraction, valid_depth, dn)?;
+    let n_invalid = (w * h - nd.valid_pixels) as u32;
 
     let mut samples = Vec::new();
     for task in Task::ALL {
@@ -288,28 +263,76 @@ fn make_samples_in(frame: &Frame, cfg: &BuildConfig, scratch: &mut Scratch) -> R
                 Task::Shift => (target as f32, frame.intrinsics),
                 Task::Focal => (0.0, frame.intrinsics.with_focal_scaled(target)),
             };
-            let vs = tc.voxel_size;
-            let inv_vs = 1.0 / vs;
-            // Per-column and per-row factors in voxel units: x / vs = a[u] * z.
-            let a: Vec<f32> = (0..w).map(|u| ((u as f64 - k.cx) / (k.fx * vs as f64)) as f32).collect();
-            let b: Vec<f32> = (0..h).map(|v| ((v as f64 - k.cy) / (k.fy * vs as f64)) as f32).collect();
             let voxel_err = |err| SampleError::Voxel { task: task.name(), index, err };
-            // Bounds of every kept point (a and b are monotonic, z > 0).
-            let (z_lo, z_hi) = ((dn_min + shift).max(0.0), (dn_max + shift).max(0.0));
-            let span = |f0: f32, f1: f32| {
-                let c = [f0 * z_lo, f0 * z_hi, f1 * z_lo, f1 * z_hi];
-                (c.iter().copied().fold(f32::INFINITY, f32::min), c.iter().copied().fold(f32::NEG_INFINITY, f32::max))
-            };
-            let (x0, x1) = span(a[0], a[w - 1]);
-            let (y0, y1) = span(b[0], b[h - 1]);
-            let grid = Grid::new([x0, y0, z_lo * inv_vs], [x1, y1, z_hi * inv_vs]).map_err(voxel_err)?;
-            let img = ImageCloud { depth: dn, shift, a: &a, b: &b, inv_voxel: inv_vs };
-            let (cloud, non_positive) = voxelise_image(&grid, &img, vs, cfg.max_voxels, &mut rng, keys).map_err(voxel_err)?;
+            let (cloud, non_positive) = cloud_of(dn, (nd.min, nd.max), w, h, shift, &k, tc.voxel_size, cfg.max_voxels, &mut rng, keys).map_err(voxel_err)?;
             let dropped = (non_positive - n_invalid as u64) as u32;
             samples.push(Sample { task, index, target: target as f32, intrinsics: k, cloud, dropped });
         }
     }
-    Ok(FrameSamples { norm, valid_pixels: n_valid, samples })
+    Ok(FrameSamples { norm: nd.norm, valid_pixels: nd.valid_pixels, samples })
+}
+
+/// A depth map normalised for the networks.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct NormalisedRange {
+    pub norm: NormParams,
+    /// Smallest and largest normalised depth of the valid pixels.
+    pub min: f32,
+    pub max: f32,
+    pub valid_pixels: usize,
+}
+
+/// Normalises a depth map (metres or any unit; not positive = invalid) into `dn`, with
+/// invalid pixels as -inf so that one `z > 0` test both skips them and finds the points a
+/// shift pushes behind the camera. `valid_depth` is scratch.
+pub fn normalise_into(depth: &[f32], normalisation: &Normalisation, min_valid_fraction: f64, valid_depth: &mut Vec<f32>, dn: &mut Vec<f32>) -> Result<NormalisedRange, SampleError> {
+    // Valid depths, compacted branch-free.
+    // (Frame guarantees depth > 0 exactly where valid, which vectorises better than the mask.)
+    valid_depth.clear();
+    valid_depth.resize(depth.len(), 0.0);
+    let mut n_valid = 0usize;
+    for &d in depth {
+        valid_depth[n_valid] = d;
+        n_valid += (d > 0.0) as usize;
+    }
+    valid_depth.truncate(n_valid);
+    let frac = n_valid as f64 / depth.len().max(1) as f64;
+    if n_valid == 0 || frac < min_valid_fraction {
+        return Err(SampleError::TooFewValid(100.0 * frac));
+    }
+    let (d_min, d_max) = min_max(valid_depth);
+    let norm = normalisation.params(valid_depth, d_min as f64, d_max as f64);
+    if !(norm.scale > 0.0 && norm.scale.is_finite()) {
+        return Err(SampleError::Flat);
+    }
+    let inv_scale = (1.0 / norm.scale) as f32;
+    let offset = norm.offset as f32;
+    dn.clear();
+    dn.extend(depth.iter().map(|&d| if d > 0.0 { (d - offset) * inv_scale } else { f32::NEG_INFINITY }));
+    Ok(NormalisedRange { norm, min: (d_min - offset) * inv_scale, max: (d_max - offset) * inv_scale, valid_pixels: n_valid })
+}
+
+/// Unprojects a normalised depth map (shifted by `shift`) with intrinsics `k` and voxelises
+/// it: at most `cap` voxels, one point per voxel. `dn_range` bounds the valid depths.
+/// Returns the cloud and the pixels without a point (invalid or not positive once shifted).
+#[allow(clippy::too_many_arguments)]
+pub fn cloud_of(dn: &[f32], dn_range: (f32, f32), w: usize, h: usize, shift: f32, k: &Intrinsics, voxel_size: f32, cap: usize, rng: &mut rand_chacha::ChaCha8Rng, keys: &mut crate::voxel::KeyBuffers) -> Result<(VoxelCloud, u64), VoxelError> {
+    let vs = voxel_size;
+    let inv_vs = 1.0 / vs;
+    // Per-column and per-row factors in voxel units: x / vs = a[u] * z.
+    let a: Vec<f32> = (0..w).map(|u| ((u as f64 - k.cx) / (k.fx * vs as f64)) as f32).collect();
+    let b: Vec<f32> = (0..h).map(|v| ((v as f64 - k.cy) / (k.fy * vs as f64)) as f32).collect();
+    // Bounds of every kept point (a and b are monotonic, z > 0).
+    let (z_lo, z_hi) = ((dn_range.0 + shift).max(0.0), (dn_range.1 + shift).max(0.0));
+    let span = |f0: f32, f1: f32| {
+        let c = [f0 * z_lo, f0 * z_hi, f1 * z_lo, f1 * z_hi];
+        (c.iter().copied().fold(f32::INFINITY, f32::min), c.iter().copied().fold(f32::NEG_INFINITY, f32::max))
+    };
+    let (x0, x1) = span(a[0], a[w - 1]);
+    let (y0, y1) = span(b[0], b[h - 1]);
+    let grid = Grid::new([x0, y0, z_lo * inv_vs], [x1, y1, z_hi * inv_vs])?;
+    let img = ImageCloud { depth: dn, shift, a: &a, b: &b, inv_voxel: inv_vs };
+    voxelise_image(&grid, &img, vs, cap, rng, keys)
 }
 
 #[cfg(test)]

@@ -24,18 +24,21 @@ fn key_paths(prefix: &str, t: &toml::Table, out: &mut BTreeSet<String>) {
     }
 }
 
+/// The .toml files of a folder under configs/ (not its subfolders).
+fn tomls(sub: &str) -> Vec<std::path::PathBuf> {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs").join(sub);
+    let mut v: Vec<_> = std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().path()).filter(|p| p.extension().is_some_and(|x| x == "toml")).collect();
+    v.sort();
+    v
+}
+
 #[test]
 fn every_config_parses() {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs");
-    let mut n = 0;
-    for e in std::fs::read_dir(&dir).unwrap() {
-        let p = e.unwrap().path();
-        if p.extension().is_some_and(|x| x == "toml") {
-            BuildConfig::from_file(&p).unwrap_or_else(|e| panic!("{e}"));
-            n += 1;
-        }
+    let files = tomls("");
+    for p in &files {
+        BuildConfig::from_file(p).unwrap_or_else(|e| panic!("{e}"));
     }
-    assert!(n >= 3);
+    assert!(files.len() >= 3);
 }
 
 #[test]
@@ -76,4 +79,24 @@ fn reference_config_lists_every_key_at_its_default() {
         };
         assert_eq!(&s.config, &defaults, "{kind} example is not at its defaults");
     }
+}
+
+#[cfg(feature = "train")]
+#[test]
+fn training_configs_parse_and_the_reference_lists_every_key() {
+    use pcm_factory::train::config::{TrainConfig, TINY};
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/train");
+    let files = tomls("train");
+    for p in &files {
+        TrainConfig::from_file(p).unwrap_or_else(|e| panic!("{e}"));
+    }
+    assert!(files.len() >= 2);
+    let reference: toml::Table = std::fs::read_to_string(dir.join("reference.toml")).unwrap().parse().unwrap();
+    let (mut have, mut want) = (BTreeSet::new(), BTreeSet::new());
+    key_paths("", &reference, &mut have);
+    key_paths("", &TINY.parse().unwrap(), &mut want);
+    assert_eq!(have, want);
+    // At its defaults: the reference file is the tiny preset.
+    assert_eq!(TrainConfig::from_file(&dir.join("reference.toml")).unwrap(), TrainConfig::preset("tiny").unwrap());
+    assert_eq!(TrainConfig::from_file(&dir.join("paper.toml")).unwrap(), TrainConfig::preset("paper").unwrap());
 }

@@ -1,0 +1,414 @@
+//! Using the trained PCM: read a depth (or inverse-depth) map, recover its focal length and
+//! depth shift with the two networks in the reference's order (focal, shift, focal), and
+//! write the corrected point cloud.
+//!
+//! The clouds the networks see are made exactly as the factory makes training samples
+//! ([`crate::sample::normalise_into`], [`crate::sample::cloud_of`]) with the normalisation,
+//! voxel sizes and voxel cap recorded in the checkpoints, so inference matches training.
+
+use std::io::Write;
+use std::path::Path;
+use std::sync::Mutex;
+
+use anyhow::{bail, Context, Result};
+use serde::Serialize;
+use tch::{Device, Tensor};
+
+use crate::camera::{fov_from_focal, Intrinsics};
+use crate::config::BuildConfig;
+use crate::frame::FrameError;
+use crate::loader::draw_points;
+use crate::sample::{cloud_of, normalise_into, Normalisation, Task};
+use crate::sources::decode::{self, Plane};
+use crate::train::checkpoint::{self, Loaded};
+
+/// What the values of an input map are.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum MapKind {
+    /// Depth (any unit; the shift and the scale are what the PCM recovers).
+    Depth,
+    /// Inverse depth, as most monocular depth models output; turned into depth as 1 / v.
+    Disparity,
+}
+
+/// Reads a depth or disparity map: 16-bit PNG, EXR (channel Y or the first), or .npy
+/// (2-D, float32/float64/uint16/uint8). Values are multiplied by `scale`; values that are
+/// not finite and positive after that are invalid (0 in the result).
+pub fn read_map(path: &Path, kind: MapKind, scale: f64) -> Result<Plane<f32>, FrameError> {
+    let ext = path.extension().and_then(|e| e.to_str()).map(|e| e.to_ascii_lowercase()).unwrap_or_default();
+    let bytes = decode::read_file(path)?;
+    let raw: Plane<f32> = match ext.as_str() {
+        "png" => {
+            let p = decode::depth_png16(&bytes, path)?;
+            Plane { width: p.width, height: p.height, data: p.data.iter().map(|&v| v as f32).collect() }
+        }
+        "exr" => decode::depth_exr(&bytes, path)?,
+        "npy" => read_npy(&bytes, path)?,
+        _ => return Err(FrameError::new(path, "unknown map format (expected .png, .exr or .npy)")),
+    };
+    let data = raw
+        .data
+        .iter()
+        .map(|&v| {
+            let v = v as f64 * scale;
+            let d = match kind {
+                MapKind::Depth => v,
+                MapKind::Disparity => 1.0 / v,
+            };
+            if v > 0.0 && d.is_finite() && d > 0.0 {
+                d as f32
+            } else {
+                0.0
+            }
+        })
+        .collect();
+    Ok(Plane { width: raw.width, height: raw.height, data })
+}
+
+fn read_npy(bytes: &[u8], path: &Path) -> Result<Plane<f32>, FrameError> {
+    let bad = |r: String| FrameError::new(path, r);
+    let npy = npyz::NpyFile::new(bytes).map_err(|e| bad(format!("bad .npy ({e})")))?;
+    let shape: Vec<u64> = npy.shape().to_vec();
+    let (h, w) = match shape.as_slice() {
+        [h, w] | [h, w, 1] | [1, h, w] => (*h as usize, *w as usize),
+        s => return Err(bad(format!(".npy has shape {s:?}, expected (H, W)"))),
+    };
+    if npy.order() != npyz::Order::C {
+        return Err(bad(".npy is in Fortran order; save it C-contiguous".into()));
+    }
+    let descr = npy.dtype().descr();
+    let data: Vec<f32> = match descr.trim_start_matches(['<', '|', '=']) {
+        "f4" => npy.into_vec::<f32>().map_err(|e| bad(format!("bad .npy data ({e})")))?,
+        "f8" => npy.into_vec::<f64>().map_err(|e| bad(format!("bad .npy data ({e})")))?.into_iter().map(|v| v as f32).collect(),
+        "u2" => npy.into_vec::<u16>().map_err(|e| bad(format!("bad .npy data ({e})")))?.into_iter().map(|v| v as f32).collect(),
+        "u1" => npy.into_vec::<u8>().map_err(|e| bad(format!("bad .npy data ({e})")))?.into_iter().map(|v| v as f32).collect(),
+        d => return Err(bad(format!(".npy dtype {d} is not float32, float64, uint16 or uint8"))),
+    };
+    if data.len() != w * h {
+        return Err(bad(format!(".npy holds {} values, its shape says {w}x{h}", data.len())));
+    }
+    Ok(Plane { width: w, height: h, data })
+}
+
+/// The two trained networks and the sample settings they were trained with.
+pub struct Pcm {
+    shift: Mutex<Loaded>,
+    focal: Mutex<Loaded>,
+    device: Device,
+    pub normalisation: Normalisation,
+    shift_voxel: f32,
+    focal_voxel: f32,
+    max_voxels: usize,
+    shift_points: usize,
+    focal_points: usize,
+    /// The shift range the shift network was trained on; its output is clamped to it.
+    pub shift_range: [f64; 2],
+}
+
+/// One network pass of a recovery.
+#[derive(Clone, Debug, Serialize)]
+pub struct Step {
+    pub network: &'static str,
+    /// The raw output: the focal ratio a (focal) or the shift D (shift, before clamping).
+    pub output: f64,
+    pub focal_px: f64,
+    pub shift: f64,
+    /// Points the network saw (voxels, before drawing its fixed number of points).
+    pub voxels: usize,
+}
+
+/// What the PCM recovered for one map.
+#[derive(Clone, Debug, Serialize)]
+pub struct Recovery {
+    pub width: usize,
+    pub height: usize,
+    pub initial_focal_px: f64,
+    pub initial_fov_deg: f64,
+    pub steps: Vec<Step>,
+    /// The recovered shift in normalised-depth units (subtracted: d = d_n - shift).
+    pub shift: f64,
+    /// The same shift in the input's depth units.
+    pub shift_input_units: f64,
+    pub focal_px: f64,
+    pub fov_vertical_deg: f64,
+    pub fov_horizontal_deg: f64,
+    /// d_n = (d - offset) / scale.
+    pub norm_offset: f64,
+    pub norm_scale: f64,
+    /// Pixels pushed to non-positive depth by the shift (dropped, never set to 0).
+    pub dropped_pixels: usize,
+}
+
+/// Everything about one map needed to make clouds from it.
+pub struct Prepared {
+    pub width: usize,
+    pub height: usize,
+    /// Normalised depth, -inf where invalid.
+    pub dn: Vec<f32>,
+    pub range: (f32, f32),
+    pub norm: crate::sample::NormParams,
+}
+
+fn build_config_of(l: &Loaded, path: &Path) -> Result<BuildConfig> {
+    let mut v = l.meta.store.build_config.clone();
+    if let Some(o) = v.as_object_mut() {
+        o.remove("sources");
+    }
+    let text = toml::to_string(&v).with_context(|| format!("checkpoint's build config is not TOML-shaped: {}", path.display()))?;
+    BuildConfig::from_toml(&text, &path.display().to_string()).map_err(anyhow::Error::from)
+}
+
+impl Pcm {
+    pub fn load(shift_ckpt: &Path, focal_ckpt: &Path, device: Device) -> Result<Self> {
+        let shift = checkpoint::load(shift_ckpt, device)?;
+        let focal = checkpoint::load(focal_ckpt, device)?;
+        if shift.meta.task != "shift" {
+            bail!("--shift-model is a {} network: {}", shift.meta.task, shift_ckpt.display());
+        }
+        if focal.meta.task != "focal" {
+            bail!("--focal-model is a {} network: {}", focal.meta.task, focal_ckpt.display());
+        }
+        let (sc, fc) = (build_config_of(&shift, shift_ckpt)?, build_config_of(&focal, focal_ckpt)?);
+        if sc.normalisation != fc.normalisation {
+            bail!(
+                "the networks were trained on differently normalised depth ({:?} vs {:?}): {} and {}",
+                sc.normalisation,
+                fc.normalisation,
+                shift_ckpt.display(),
+                focal_ckpt.display()
+            );
+        }
+        Ok(Self {
+            shift_points: shift.meta.train.data.points,
+            focal_points: focal.meta.train.data.points,
+            shift: Mutex::new(shift),
+            focal: Mutex::new(focal),
+            device,
+            normalisation: sc.normalisation,
+            shift_voxel: sc.shift.voxel_size,
+            focal_voxel: fc.focal.voxel_size,
+            max_voxels: sc.max_voxels.max(fc.max_voxels),
+            shift_range: [sc.shift.range[0], sc.shift.range[1]],
+        })
+    }
+
+    /// Normalises a depth map as the training data was.
+    pub fn prepare(&self, depth: &Plane<f32>, path: &Path) -> Result<Prepared, FrameError> {
+        let (mut valid, mut dn) = (Vec::new(), Vec::new());
+        let nd = normalise_into(&depth.data, &self.normalisation, 0.0, &mut valid, &mut dn).map_err(|e| FrameError::new(path, e.to_string()))?;
+        Ok(Prepared { width: depth.width, height: depth.height, dn, range: (nd.min, nd.max), norm: nd.norm })
+    }
+
+    /// One network's output for the cloud of `p` shifted by `shift` and seen with `k`.
+    pub fn predict(&self, task: Task, p: &Prepared, shift: f32, k: &Intrinsics) -> Result<(f64, usize)> {
+        let (voxel, points, net) = match task {
+            Task::Shift => (self.shift_voxel, self.shift_points, &self.shift),
+            Task::Focal => (self.focal_voxel, self.focal_points, &self.focal),
+        };
+        // Fixed seeds: the same map always gives the same answer.
+        let mut rng = crate::seed::rng(0, &[b"infer", task.name().as_bytes()]);
+        let mut keys = crate::voxel::KeyBuffers::default();
+        let (cloud, _) = cloud_of(&p.dn, p.range, p.width, p.height, shift, k, voxel, self.max_voxels, &mut rng, &mut keys)
+            .map_err(|e| anyhow::anyhow!("cannot make the {} cloud ({e})", task.name()))?;
+        if cloud.is_empty() {
+            bail!("no points left for the {} network", task.name());
+        }
+        let xyz: [Vec<f32>; 3] = std::array::from_fn(|a| (0..cloud.len()).map(|i| cloud.point(i)[a]).collect());
+        let mut drawn = vec![0f32; 3 * points];
+        draw_points(&xyz, points, &mut rng, &mut drawn);
+        let t = Tensor::from_slice(&drawn).view([1, 3, points as i64]).to_device(self.device);
+        let net = net.lock().expect("network lock");
+        let out = tch::no_grad(|| net.model.forward_t(&t, false)).double_value(&[0]);
+        Ok((out, cloud.len()))
+    }
+
+    /// Focal, shift, focal (the reference's order), from the initial intrinsics `k0`.
+    pub fn recover(&self, p: &Prepared, k0: &Intrinsics) -> Result<Recovery> {
+        let scale_k = |k: &Intrinsics, a: f64| Intrinsics { fx: k.fx / a, fy: k.fy / a, ..*k };
+        let mut steps = Vec::new();
+        // 1. focal: the output is f_input / f_true, so it divides.
+        let (a1, n1) = self.predict(Task::Focal, p, 0.0, k0)?;
+        let k1 = scale_k(k0, a1.max(1e-3));
+        steps.push(Step { network: "focal", output: a1, focal_px: k1.fy, shift: 0.0, voxels: n1 });
+        // 2. shift, subtracted; clamped to the range the network was trained on.
+        let (d, n2) = self.predict(Task::Shift, p, 0.0, &k1)?;
+        let shift = d.clamp(self.shift_range[0], self.shift_range[1]);
+        steps.push(Step { network: "shift", output: d, focal_px: k1.fy, shift, voxels: n2 });
+        // 3. focal again, on the shifted depth (a new array: no pixel is pushed to 0 in place).
+        let (a2, n3) = self.predict(Task::Focal, p, -shift as f32, &k1)?;
+        let k2 = scale_k(&k1, a2.max(1e-3));
+        steps.push(Step { network: "focal", output: a2, focal_px: k2.fy, shift, voxels: n3 });
+        let dropped = p.dn.iter().filter(|&&z| z.is_finite() && z - (shift as f32) <= 0.0).count();
+        Ok(Recovery {
+            width: p.width,
+            height: p.height,
+            initial_focal_px: k0.fy,
+            initial_fov_deg: fov_from_focal(k0.fy, p.height),
+            steps,
+            shift,
+            shift_input_units: shift * p.norm.scale,
+            focal_px: k2.fy,
+            fov_vertical_deg: fov_from_focal(k2.fy, p.height),
+            fov_horizontal_deg: fov_from_focal(k2.fx, p.width),
+            norm_offset: p.norm.offset,
+            norm_scale: p.norm.scale,
+            dropped_pixels: dropped,
+        })
+    }
+}
+
+/// The corrected cloud: depth (d_n - shift) * scale, unprojected with the recovered focal;
+/// pixels without positive corrected depth are left out.
+pub fn corrected_points(p: &Prepared, r: &Recovery, k0: &Intrinsics) -> Vec<([f32; 3], usize)> {
+    let k = Intrinsics { fx: r.steps[2].focal_px * k0.fx / k0.fy, fy: r.focal_px, ..*k0 };
+    let mut out = Vec::new();
+    for v in 0..p.height {
+        for u in 0..p.width {
+            let i = v * p.width + u;
+            let z = (p.dn[i] as f64 - r.shift) * p.norm.scale;
+            if z.is_finite() && z > 0.0 {
+                let q = k.unproject(u as f64, v as f64, z);
+                out.push(([q[0] as f32, q[1] as f32, q[2] as f32], i));
+            }
+        }
+    }
+    out
+}
+
+/// Writes a binary little-endian PLY (x, y, z float; red, green, blue uchar when colours
+/// are given), through a temporary name.
+pub fn write_ply(path: &Path, points: &[([f32; 3], usize)], rgb: Option<&[[u8; 3]]>) -> Result<()> {
+    let tmp = path.with_extension("tmp.ply");
+    {
+        let f = std::fs::File::create(&tmp).with_context(|| format!("cannot create {}", tmp.display()))?;
+        let mut w = std::io::BufWriter::new(f);
+        write!(w, "ply\nformat binary_little_endian 1.0\ncomment pcm-factory: PCM-corrected point cloud\nelement vertex {}\n", points.len())?;
+        write!(w, "property float x\nproperty float y\nproperty float z\n")?;
+        if rgb.is_some() {
+            write!(w, "property uchar red\nproperty uchar green\nproperty uchar blue\n")?;
+        }
+        write!(w, "end_header\n")?;
+        for (p, i) in points {
+            // Camera frame (x right, y down, z forward) to the viewers' y-up: flip y and z.
+            for c in [p[0], -p[1], -p[2]] {
+                w.write_all(&c.to_le_bytes())?;
+            }
+            if let Some(rgb) = rgb {
+                w.write_all(&rgb[*i])?;
+            }
+        }
+        w.flush()?;
+    }
+    std::fs::rename(&tmp, path).with_context(|| format!("cannot rename into place: {}", path.display()))
+}
+
+/// How `pcmf infer` reads its inputs and where it writes.
+pub struct InferOptions {
+    pub kind: MapKind,
+    /// Multiplies the stored values (e.g. 0.001 for millimetre PNGs; any scale works).
+    pub scale: f64,
+    /// Initial vertical FOV in degrees (the reference's 60 by default) or focal in pixels.
+    pub fov_deg: f64,
+    pub focal_px: Option<f64>,
+    /// Colour image (one input) or a folder of colour images named like the inputs.
+    pub rgb: Option<std::path::PathBuf>,
+    /// One input: the PLY path (the JSON goes beside it). Several: a folder.
+    pub out: Option<std::path::PathBuf>,
+    pub progress: bool,
+}
+
+/// Expands the inputs: files as given, folders to their .png/.exr/.npy files (sorted), and
+/// .txt files to the paths they list (one per line, relative to the list).
+pub fn expand_inputs(inputs: &[std::path::PathBuf]) -> Result<Vec<std::path::PathBuf>> {
+    let mut out = Vec::new();
+    for p in inputs {
+        if p.is_dir() {
+            let mut v: Vec<_> = std::fs::read_dir(p)
+                .with_context(|| format!("cannot list {}", p.display()))?
+                .filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|f| f.extension().and_then(|e| e.to_str()).is_some_and(|e| ["png", "exr", "npy"].contains(&e.to_ascii_lowercase().as_str())))
+                .filter(|f| !f.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.contains("-image.")))
+                .collect();
+            v.sort();
+            out.extend(v);
+        } else if p.extension().is_some_and(|e| e == "txt") {
+            let text = std::fs::read_to_string(p).with_context(|| format!("cannot read list {}", p.display()))?;
+            let base = p.parent().unwrap_or(Path::new("."));
+            out.extend(text.lines().map(str::trim).filter(|l| !l.is_empty() && !l.starts_with('#')).map(|l| base.join(l)));
+        } else {
+            out.push(p.clone());
+        }
+    }
+    if out.is_empty() {
+        bail!("no input maps found");
+    }
+    Ok(out)
+}
+
+/// One input's result: where its JSON and PLY went.
+pub struct InferOutput {
+    pub input: std::path::PathBuf,
+    pub json: std::path::PathBuf,
+    pub ply: std::path::PathBuf,
+    pub recovery: Recovery,
+}
+
+fn colour_for(input: &Path, rgb: Option<&Path>, single: bool) -> Option<std::path::PathBuf> {
+    let rgb = rgb?;
+    if single && rgb.is_file() {
+        return Some(rgb.to_path_buf());
+    }
+    let stem = input.file_stem()?.to_str()?;
+    let stem = stem.strip_suffix("-depth").unwrap_or(stem);
+    ["png", "jpg", "jpeg"].iter().flat_map(|e| [rgb.join(format!("{stem}.{e}")), rgb.join(format!("{stem}-image.{e}"))]).find(|p| p.is_file())
+}
+
+/// Runs the PCM on every input (in parallel; the networks one pass at a time) and writes
+/// `<stem>.json` and `<stem>.ply` for each. A bad input fails alone, with its reason.
+pub fn infer_paths(pcm: &Pcm, inputs: &[std::path::PathBuf], opts: &InferOptions) -> Vec<Result<InferOutput>> {
+    use rayon::prelude::*;
+    let single = inputs.len() == 1;
+    let pb = if opts.progress && !single { indicatif::ProgressBar::new(inputs.len() as u64) } else { indicatif::ProgressBar::hidden() };
+    pb.set_style(indicatif::ProgressStyle::with_template("infer [{bar:30}] {pos}/{len} maps ({per_sec}, eta {eta})").unwrap().progress_chars("=> "));
+    let results = inputs
+        .par_iter()
+        .map(|input| {
+            let r = (|| -> Result<InferOutput> {
+                let depth = read_map(input, opts.kind, opts.scale)?;
+                let p = pcm.prepare(&depth, input)?;
+                let f0 = opts.focal_px.unwrap_or_else(|| crate::camera::focal_from_fov(opts.fov_deg, depth.height));
+                let k0 = Intrinsics::centred(f0, f0, depth.width, depth.height);
+                let recovery = pcm.recover(&p, &k0).map_err(|e| anyhow::anyhow!("{e}: {}", input.display()))?;
+                let ply = match &opts.out {
+                    Some(o) if single && o.extension().is_some_and(|e| e == "ply") => o.clone(),
+                    Some(dir) => dir.join(format!("{}.ply", input.file_stem().and_then(|s| s.to_str()).unwrap_or("cloud"))),
+                    None => input.with_extension("pcm.ply"),
+                };
+                if let Some(d) = ply.parent() {
+                    std::fs::create_dir_all(d).with_context(|| format!("cannot create {}", d.display()))?;
+                }
+                let colours = match colour_for(input, opts.rgb.as_deref(), single) {
+                    Some(c) => {
+                        let img = decode::rgb8(&c)?;
+                        if (img.width, img.height) != (depth.width, depth.height) {
+                            bail!("colour image is {}x{}, the depth map {}x{}: {}", img.width, img.height, depth.width, depth.height, c.display());
+                        }
+                        Some(img.data)
+                    }
+                    None => None,
+                };
+                let points = corrected_points(&p, &recovery, &k0);
+                write_ply(&ply, &points, colours.as_deref())?;
+                let json = ply.with_extension("json");
+                let doc = serde_json::json!({"input": input.display().to_string(), "ply": ply.display().to_string(), "kind": opts.kind, "recovery": recovery});
+                crate::store::write_atomic(&json, (serde_json::to_string_pretty(&doc)? + "\n").as_bytes())?;
+                Ok(InferOutput { input: input.clone(), json, ply, recovery })
+            })();
+            pb.inc(1);
+            r
+        })
+        .collect();
+    pb.finish_and_clear();
+    results
+}
