@@ -170,6 +170,37 @@ enum Command {
         #[arg(long)]
         quiet: bool,
     },
+    /// Augmentation-range study: build, train and evaluate each variant; compare them.
+    #[cfg(feature = "train")]
+    Study {
+        /// Study file (configs/study-<name>.toml).
+        #[arg(long)]
+        config: PathBuf,
+        /// Output folder (default: out/<study file name>).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        #[arg(long, default_value = "auto")]
+        device: String,
+        #[arg(long)]
+        quiet: bool,
+    },
+    /// End to end on the built-in scenes: render + build, train both networks (tiny), evaluate.
+    #[cfg(feature = "train")]
+    Demo {
+        #[arg(long, default_value = "configs/default.toml")]
+        config: PathBuf,
+        #[arg(long, default_value = "out/demo")]
+        out: PathBuf,
+        #[arg(long, default_value_t = 10)]
+        shift_epochs: u64,
+        #[arg(long, default_value_t = 14)]
+        focal_epochs: u64,
+        /// Held-out frames evaluated (all when absent).
+        #[arg(long)]
+        max_eval_frames: Option<usize>,
+        #[arg(long, default_value = "auto")]
+        device: String,
+    },
     /// Benchmark a training step here and with the PyTorch module (tools/pvcnn.py), same run.
     #[cfg(feature = "train")]
     BenchTrain {
@@ -335,6 +366,28 @@ pub fn run() -> Result<()> {
             report.write(&out)?;
             print_out(&report.markdown())?;
             println!("report: {}", out.join("report.md").display());
+            Ok(())
+        }
+        #[cfg(feature = "train")]
+        Command::Study { config, out, device, quiet } => {
+            use pcm_factory::study::{comparison_markdown, run, StudyConfig};
+            pcm_factory::train::keep_freed_memory();
+            let study = StudyConfig::from_file(&config)?;
+            let out = out.unwrap_or_else(|| PathBuf::from("out").join(config.file_stem().unwrap_or_default()));
+            let results = run(&study, &out, pcm_factory::train::parse_device(&device)?, !quiet)?;
+            print_out(&comparison_markdown(&study, &results))?;
+            println!("comparison: {} (plots beside it)", out.join("comparison.md").display());
+            Ok(())
+        }
+        #[cfg(feature = "train")]
+        Command::Demo { config, out, shift_epochs, focal_epochs, max_eval_frames, device } => {
+            use pcm_factory::study::{demo, DemoOptions};
+            pcm_factory::train::keep_freed_memory();
+            let t0 = Instant::now();
+            let o = DemoOptions { config, out: out.clone(), shift_epochs, focal_epochs, max_eval_frames, device: pcm_factory::train::parse_device(&device)? };
+            let report = demo(&o)?;
+            print_out(&report.markdown())?;
+            println!("total {:.1} min; report, plots and checkpoints under {}", t0.elapsed().as_secs_f64() / 60.0, out.display());
             Ok(())
         }
         #[cfg(feature = "train")]

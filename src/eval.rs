@@ -16,7 +16,7 @@ use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use rand::RngExt;
 use rayon::prelude::*;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::build::list_sources;
 use crate::camera::{focal_from_fov, fov_from_focal, Intrinsics};
@@ -41,7 +41,7 @@ pub struct EvalOptions {
 }
 
 /// One frame's results.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct FrameResult {
     pub source: String,
     pub id: String,
@@ -57,7 +57,7 @@ pub struct FrameResult {
     pub sweep_rel_error: Vec<f64>,
 }
 
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct Bin {
     pub lo: f64,
     pub hi: f64,
@@ -69,7 +69,7 @@ pub struct Bin {
     pub fov_error_deg: f64,
 }
 
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct Report {
     pub frames: usize,
     pub skipped: usize,
@@ -149,7 +149,8 @@ pub fn eval_frame(pcm: &Pcm, frame: &Frame, opts: &EvalOptions) -> Result<FrameR
 
     // Focal: the network sees d_n unprojected with a* f*; f = a* f* / a.
     let (a, _) = pcm.predict(Task::Focal, &p, 0.0, &k.with_focal_scaled(true_scale))?;
-    let f_hat = k.fy * true_scale / a.max(1e-3);
+    let clamp_a = |a: f64| a.clamp(pcm.focal_range[0], pcm.focal_range[1]);
+    let f_hat = k.fy * true_scale / clamp_a(a);
     let rel = |f: f64| (f - k.fy).abs() / k.fy;
     let fov_true = fov_from_focal(k.fy, frame.height);
     let mut sweep = Vec::with_capacity(opts.initial_fovs.len());
@@ -157,7 +158,7 @@ pub fn eval_frame(pcm: &Pcm, frame: &Frame, opts: &EvalOptions) -> Result<FrameR
         let f0 = focal_from_fov(fov0, frame.height);
         let k0 = Intrinsics { fx: f0 * k.fx / k.fy, fy: f0, ..k };
         let (a0, _) = pcm.predict(Task::Focal, &p, 0.0, &k0)?;
-        sweep.push(rel(f0 / a0.max(1e-3)));
+        sweep.push(rel(f0 / clamp_a(a0)));
     }
     Ok(FrameResult {
         source: frame.source.clone(),

@@ -78,7 +78,7 @@ fn read_npy(bytes: &[u8], path: &Path) -> Result<Plane<f32>, FrameError> {
         return Err(bad(".npy is in Fortran order; save it C-contiguous".into()));
     }
     let descr = npy.dtype().descr();
-    let data: Vec<f32> = match descr.trim_start_matches(['<', '|', '=']) {
+    let data: Vec<f32> = match descr.trim_matches('\'').trim_start_matches(['<', '|', '=']) {
         "f4" => npy.into_vec::<f32>().map_err(|e| bad(format!("bad .npy data ({e})")))?,
         "f8" => npy.into_vec::<f64>().map_err(|e| bad(format!("bad .npy data ({e})")))?.into_iter().map(|v| v as f32).collect(),
         "u2" => npy.into_vec::<u16>().map_err(|e| bad(format!("bad .npy data ({e})")))?.into_iter().map(|v| v as f32).collect(),
@@ -102,16 +102,21 @@ pub struct Pcm {
     max_voxels: usize,
     shift_points: usize,
     focal_points: usize,
-    /// The shift range the shift network was trained on; its output is clamped to it.
+    /// The ranges the networks were trained on; their outputs are clamped to them (a
+    /// network says nothing reliable outside its training range, and a focal ratio <= 0
+    /// from a poorly trained network would be meaningless).
     pub shift_range: [f64; 2],
+    pub focal_range: [f64; 2],
 }
 
 /// One network pass of a recovery.
 #[derive(Clone, Debug, Serialize)]
 pub struct Step {
     pub network: &'static str,
-    /// The raw output: the focal ratio a (focal) or the shift D (shift, before clamping).
+    /// The raw output: the focal ratio a (focal) or the shift D (shift).
     pub output: f64,
+    /// The output as used: clamped to the range the network was trained on.
+    pub used: f64,
     pub focal_px: f64,
     pub shift: f64,
     /// Points the network saw (voxels, before drawing its fixed number of points).
@@ -190,6 +195,7 @@ impl Pcm {
             focal_voxel: fc.focal.voxel_size,
             max_voxels: sc.max_voxels.max(fc.max_voxels),
             shift_range: [sc.shift.range[0], sc.shift.range[1]],
+            focal_range: [fc.focal.range[0], fc.focal.range[1]],
         })
     }
 
@@ -220,6 +226,9 @@ impl Pcm {
         let t = Tensor::from_slice(&drawn).view([1, 3, points as i64]).to_device(self.device);
         let net = net.lock().expect("network lock");
         let out = tch::no_grad(|| net.model.forward_t(&t, false)).double_value(&[0]);
+        if !out.is_finite() {
+            bail!("the {} network's output is not finite ({out})", task.name());
+        }
         Ok((out, cloud.len()))
     }
 
@@ -229,16 +238,18 @@ impl Pcm {
         let mut steps = Vec::new();
         // 1. focal: the output is f_input / f_true, so it divides.
         let (a1, n1) = self.predict(Task::Focal, p, 0.0, k0)?;
-        let k1 = scale_k(k0, a1.max(1e-3));
-        steps.push(Step { network: "focal", output: a1, focal_px: k1.fy, shift: 0.0, voxels: n1 });
+        let a1_used = a1.clamp(self.focal_range[0], self.focal_range[1]);
+        let k1 = scale_k(k0, a1_used);
+        steps.push(Step { network: "focal", output: a1, used: a1_used, focal_px: k1.fy, shift: 0.0, voxels: n1 });
         // 2. shift, subtracted; clamped to the range the network was trained on.
         let (d, n2) = self.predict(Task::Shift, p, 0.0, &k1)?;
         let shift = d.clamp(self.shift_range[0], self.shift_range[1]);
-        steps.push(Step { network: "shift", output: d, focal_px: k1.fy, shift, voxels: n2 });
+        steps.push(Step { network: "shift", output: d, used: shift, focal_px: k1.fy, shift, voxels: n2 });
         // 3. focal again, on the shifted depth (a new array: no pixel is pushed to 0 in place).
         let (a2, n3) = self.predict(Task::Focal, p, -shift as f32, &k1)?;
-        let k2 = scale_k(&k1, a2.max(1e-3));
-        steps.push(Step { network: "focal", output: a2, focal_px: k2.fy, shift, voxels: n3 });
+        let a2_used = a2.clamp(self.focal_range[0], self.focal_range[1]);
+        let k2 = scale_k(&k1, a2_used);
+        steps.push(Step { network: "focal", output: a2, used: a2_used, focal_px: k2.fy, shift, voxels: n3 });
         let dropped = p.dn.iter().filter(|&&z| z.is_finite() && z - (shift as f32) <= 0.0).count();
         Ok(Recovery {
             width: p.width,

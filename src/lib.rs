@@ -28,5 +28,7 @@ pub mod select;
 pub mod sources;
 pub mod store;
 #[cfg(feature = "train")]
+pub mod study;
+#[cfg(feature = "train")]
 pub mod train;
 pub mod voxel;

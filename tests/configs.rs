@@ -35,10 +35,18 @@ fn tomls(sub: &str) -> Vec<std::path::PathBuf> {
 #[test]
 fn every_config_parses() {
     let files = tomls("");
-    for p in &files {
+    let is_study = |p: &std::path::PathBuf| p.file_name().unwrap().to_str().unwrap().starts_with("study-");
+    for p in files.iter().filter(|p| !is_study(p)) {
         BuildConfig::from_file(p).unwrap_or_else(|e| panic!("{e}"));
     }
     assert!(files.len() >= 3);
+    #[cfg(feature = "train")]
+    for p in files.iter().filter(|p| is_study(p)) {
+        let s = pcm_factory::study::StudyConfig::from_file(p).unwrap_or_else(|e| panic!("{e}"));
+        for v in &s.variants {
+            s.variant_configs(v).unwrap_or_else(|e| panic!("{e}"));
+        }
+    }
 }
 
 #[test]

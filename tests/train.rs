@@ -4,7 +4,7 @@
 
 mod common;
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use pcm_factory::build::{build, BuildOptions};
 use pcm_factory::loader::make_batch;
@@ -15,42 +15,7 @@ use pcm_factory::train::sgd::Sgd;
 use pcm_factory::train::{batch_tensors, open_task, predict, read_metrics, train, TrainConfig, TrainOptions};
 use tch::{nn, Device, Kind, Tensor};
 
-/// A network small enough to train in seconds on 2 cores.
-const SMALL: &str = r#"
-[model]
-blocks = [[16, 1, 8], [32, 1, 4], [64, 1, 0]]
-width = 1.0
-resolution_multiplier = 1.0
-pool = "max-mean"
-head = [32]
-[data]
-points = 256
-batch_size = 8
-loader_threads = 2
-[optim]
-epochs = 2
-lr = 0.02
-warmup_epochs = 0
-"#;
-
-fn small() -> TrainConfig {
-    TrainConfig::from_toml(SMALL, "test").unwrap()
-}
-
-/// A box-room store with a held-out split (built once per test binary).
-fn store() -> PathBuf {
-    static ONCE: std::sync::OnceLock<(tempfile::TempDir, PathBuf)> = std::sync::OnceLock::new();
-    ONCE.get_or_init(|| {
-        let mut cfg = common::boxroom_config(60, 16);
-        cfg.split.held_out_fraction = 0.25;
-        let dir = tempfile::tempdir().unwrap();
-        let out = dir.path().join("s.zarr");
-        build(&cfg, &BuildOptions::new(&out)).unwrap();
-        (dir, out)
-    })
-    .1
-    .clone()
-}
+use common::{small, store};
 
 fn opts(task: Task, out: &Path, cfg: TrainConfig) -> TrainOptions {
     TrainOptions { task, store: store(), config: cfg, out: out.to_path_buf(), resume: false, device: Device::Cpu, quiet: true }

@@ -23,6 +23,7 @@ import torch
 import torch.nn as nn
 
 NORM_EPS = 1e-8  # src/pvcnn/voxel_ops.rs NORM_EPS
+MIN_Z = 1e-3  # src/pvcnn/model.rs MIN_Z
 
 
 def voxel_index(xyz, r):
@@ -121,7 +122,7 @@ def in_channels(task):
 def input_features(task, xyz):
     if task == "shift":
         return xyz
-    return torch.cat([xyz, xyz[:, :2] / xyz[:, 2:3]], dim=1)
+    return torch.cat([xyz, xyz[:, :2] / xyz[:, 2:3].clamp_min(MIN_Z)], dim=1)
 
 
 class Pvcnn(nn.Module):

@@ -37,12 +37,17 @@ pub fn in_channels(task: Task) -> i64 {
     }
 }
 
+/// Smallest depth the focal network divides by (normalised-depth units).
+pub const MIN_Z: f64 = 1e-3;
+
 /// The features a task's network sees: xyz [B, 3, N] -> [B, C, N].
 pub fn input_features(task: Task, xyz: &Tensor) -> Tensor {
     match task {
         Task::Shift => xyz.shallow_clone(),
         Task::Focal => {
-            let z = xyz.narrow(1, 2, 1);
+            // Voxel centres can sit at z = 0 (a point within half a voxel of the camera,
+            // e.g. after a large shift): keep the ratios finite.
+            let z = xyz.narrow(1, 2, 1).clamp_min(MIN_Z);
             Tensor::cat(&[xyz.shallow_clone(), xyz.narrow(1, 0, 2) / z], 1)
         }
     }

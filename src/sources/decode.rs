@@ -7,6 +7,7 @@ use std::path::Path;
 use crate::frame::FrameError;
 
 /// A decoded single-channel image, row-major.
+#[derive(Clone, Debug, PartialEq)]
 pub struct Plane<T> {
     pub width: usize,
     pub height: usize,

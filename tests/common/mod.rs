@@ -53,3 +53,44 @@ pub fn python() -> String {
     assert!(default.is_file(), "no Python venv: run tools/test.sh (or tools/setup-python.sh) first");
     default.display().to_string()
 }
+
+/// A network small enough to train in seconds on 2 cores.
+#[cfg(feature = "train")]
+pub const SMALL: &str = r#"
+[model]
+blocks = [[16, 1, 8], [32, 1, 4], [64, 1, 0]]
+width = 1.0
+resolution_multiplier = 1.0
+pool = "max-mean"
+head = [32]
+[data]
+points = 256
+batch_size = 8
+loader_threads = 2
+[optim]
+epochs = 2
+lr = 0.02
+warmup_epochs = 0
+"#;
+
+#[cfg(feature = "train")]
+pub fn small() -> pcm_factory::train::TrainConfig {
+    pcm_factory::train::TrainConfig::from_toml(SMALL, "test").unwrap()
+}
+
+/// A box-room store with a held-out split (built once per test binary).
+#[cfg(feature = "train")]
+pub fn store() -> PathBuf {
+    static ONCE: std::sync::OnceLock<(tempfile::TempDir, PathBuf)> = std::sync::OnceLock::new();
+    ONCE.get_or_init(|| {
+        let mut cfg = boxroom_config(60, 16);
+        cfg.split.held_out_fraction = 0.25;
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("s.zarr");
+        pcm_factory::build::build(&cfg, &pcm_factory::build::BuildOptions::new(&out)).unwrap();
+        (dir, out)
+    })
+    .1
+    .clone()
+}
+

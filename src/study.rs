@@ -1,0 +1,292 @@
+//! `pcmf study`: augmentation-range studies. A study lists variants (changes to the build
+//! config: shift and focal ranges and distributions, normalisation, voxel sizes; and to the
+//! training config: preset, points per sample, ...). For each variant it builds (or reuses)
+//! the store, trains both networks and evaluates them on one fixed held-out set: the
+//! held-out frames of the base config, with test perturbations from fixed ranges. Finished
+//! steps are kept, so an interrupted study picks up where it stopped.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context, Result};
+use serde::Deserialize;
+
+use crate::build::{build, BuildOptions};
+use crate::config::BuildConfig;
+use crate::eval::{evaluate, frame_readers, EvalOptions, Report};
+use crate::infer::Pcm;
+use crate::plot::{LinePlot, Series};
+use crate::sample::Task;
+use crate::train::checkpoint::CheckpointMeta;
+use crate::train::{train, TrainConfig, TrainOptions};
+
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StudyConfig {
+    pub name: String,
+    /// Build config every variant starts from (relative to the study file).
+    pub base: PathBuf,
+    /// Training preset for every variant (a variant's `[variants.train]` merges over it).
+    #[serde(default = "default_preset")]
+    pub preset: String,
+    /// Epochs of each network (overrides the preset's).
+    pub epochs: Option<u64>,
+    #[serde(default)]
+    pub eval: StudyEval,
+    pub variants: Vec<Variant>,
+}
+
+fn default_preset() -> String {
+    "tiny".into()
+}
+
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StudyEval {
+    /// Held-out frames of the base config evaluated (all when absent).
+    pub max_frames: Option<usize>,
+    pub seed: u64,
+    /// Test perturbations, the same for every variant (default: the paper's ranges).
+    pub shift_range: [f64; 2],
+    pub focal_range: [f64; 2],
+}
+
+impl Default for StudyEval {
+    fn default() -> Self {
+        Self { max_frames: None, seed: 0, shift_range: [-0.25, 0.8], focal_range: [0.6, 1.25] }
+    }
+}
+
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Variant {
+    pub name: String,
+    /// Build-config keys merged over the base (tables merge).
+    #[serde(default)]
+    pub build: toml::Table,
+    /// Training-config keys merged over the preset.
+    #[serde(default)]
+    pub train: toml::Table,
+}
+
+impl StudyConfig {
+    pub fn from_file(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).with_context(|| format!("cannot read study: {}", path.display()))?;
+        let mut s: StudyConfig = toml::from_str(&text).map_err(|e| anyhow::anyhow!("bad study ({}): {}", e.message().trim(), path.display()))?;
+        s.base = path.parent().unwrap_or(Path::new(".")).join(&s.base);
+        if s.variants.is_empty() {
+            bail!("study has no [[variants]]: {}", path.display());
+        }
+        for v in &s.variants {
+            if v.name.is_empty() || v.name.contains(['/', '\\']) {
+                bail!("variant name '{}' must be a plain folder name: {}", v.name, path.display());
+            }
+            for k in ["sources", "split", "seed", "mix_frames"] {
+                if v.build.contains_key(k) {
+                    bail!("variant '{}' changes '{k}': the held-out set must be the same for every variant: {}", v.name, path.display());
+                }
+            }
+        }
+        Ok(s)
+    }
+
+    /// A variant's build and training configs.
+    pub fn variant_configs(&self, v: &Variant) -> Result<(BuildConfig, TrainConfig)> {
+        let base_text = std::fs::read_to_string(&self.base).with_context(|| format!("cannot read base config: {}", self.base.display()))?;
+        let mut t: toml::Table = base_text.parse().map_err(|e: toml::de::Error| anyhow::anyhow!("bad TOML ({}): {}", e.message().trim(), self.base.display()))?;
+        crate::config::merge(&mut t, v.build.clone());
+        let origin = format!("{} (variant {})", self.base.display(), v.name);
+        // Source paths in the base are relative to where the study runs (as for `pcmf build`).
+        let b = BuildConfig::from_toml(&toml::to_string(&t)?, &origin)?;
+        let mut tt: toml::Table = toml::Table::new();
+        tt.insert("preset".into(), self.preset.clone().into());
+        crate::config::merge(&mut tt, v.train.clone());
+        let mut tc = TrainConfig::from_toml(&toml::to_string(&tt)?, &format!("study {} variant {}", self.name, v.name))?;
+        if let Some(e) = self.epochs {
+            tc.optim.epochs = e;
+        }
+        Ok((b, tc))
+    }
+}
+
+/// One variant's evaluation, for the comparison table.
+pub struct VariantResult {
+    pub name: String,
+    pub report: Report,
+    pub shift_ratio: f64,
+    pub focal_ratio: f64,
+}
+
+fn trained(dir: &Path, epochs: u64) -> bool {
+    CheckpointMeta::read(&dir.join("last.json")).is_ok_and(|m| m.metrics.epoch >= epochs)
+}
+
+/// Runs (or finishes) a study into `out`; returns the per-variant results.
+pub fn run(study: &StudyConfig, out: &Path, device: tch::Device, progress: bool) -> Result<Vec<VariantResult>> {
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    let base = BuildConfig::from_file(&study.base)?;
+    let mut results = Vec::new();
+    for v in &study.variants {
+        let (bc, tc) = study.variant_configs(v)?;
+        let dir = out.join(&v.name);
+        let store = dir.join("store.zarr");
+        if progress {
+            eprintln!("variant {}: store {}", v.name, store.display());
+        }
+        // A finished store is kept as is (build resumes and skips done shards).
+        let mut bo = BuildOptions::new(&store);
+        bo.progress = progress;
+        build(&bc, &bo)?;
+        for task in [Task::Shift, Task::Focal] {
+            let tdir = dir.join(task.name());
+            if !trained(&tdir, tc.optim.epochs) {
+                train(&TrainOptions { task, store: store.clone(), config: tc.clone(), out: tdir, resume: true, device, quiet: !progress })?;
+            }
+        }
+        let report_path = dir.join("eval/report.json");
+        let pcm = Pcm::load(&dir.join("shift"), &dir.join("focal"), device)?;
+        let report = match load_report(&report_path) {
+            Ok(r) => r,
+            Err(_) => {
+                let readers = frame_readers(&base, true, study.eval.max_frames)?;
+                let opts = EvalOptions {
+                    out: dir.join("eval"),
+                    seed: study.eval.seed,
+                    shift_range: study.eval.shift_range,
+                    focal_range: study.eval.focal_range,
+                    initial_fovs: (0..=10).map(|i| 20.0 + 5.0 * i as f64).collect(),
+                    bins: 5,
+                    progress,
+                };
+                let r = evaluate(&pcm, readers, &opts)?;
+                r.write(&dir.join("eval"))?;
+                r
+            }
+        };
+        let ratio = |task: &str| CheckpointMeta::read(&dir.join(task).join("best.json")).map(|m| m.metrics.val_ratio).unwrap_or(f64::NAN);
+        results.push(VariantResult { name: v.name.clone(), report, shift_ratio: ratio("shift"), focal_ratio: ratio("focal") });
+    }
+    write_comparison(study, out, &results)?;
+    Ok(results)
+}
+
+fn load_report(path: &Path) -> Result<Report> {
+    let text = std::fs::read_to_string(path)?;
+    serde_json::from_str(&text).map_err(|e| anyhow::anyhow!("bad report ({e}): {}", path.display()))
+}
+
+/// The comparison table (markdown) and plots.
+pub fn comparison_markdown(study: &StudyConfig, results: &[VariantResult]) -> String {
+    let mut s = String::new();
+    let e = &study.eval;
+    let frames = results.first().map_or(0, |r| r.report.frames);
+    let _ = writeln!(
+        s,
+        "## Study {}: {} held-out frames, test shift ~ U({}, {}), test focal scale ~ U({}, {})\n",
+        study.name, frames, e.shift_range[0], e.shift_range[1], e.focal_range[0], e.focal_range[1]
+    );
+    let _ = writeln!(s, "| variant | AbsRel without | AbsRel with shift | shift L1 | focal error (mean / median) | FOV error (deg) | val ratio shift / focal |");
+    let _ = writeln!(s, "|---|---|---|---|---|---|---|");
+    for r in results {
+        let p = &r.report;
+        let _ = writeln!(
+            s,
+            "| {} | {:.2} % | {:.2} % | {:.4} | {:.2} % / {:.2} % | {:.2} | {:.3} / {:.3} |",
+            r.name,
+            100.0 * p.absrel_without,
+            100.0 * p.absrel_with,
+            p.shift_l1,
+            100.0 * p.focal_rel_error_mean,
+            100.0 * p.focal_rel_error_median,
+            p.fov_error_deg_mean,
+            r.shift_ratio,
+            r.focal_ratio
+        );
+    }
+    s
+}
+
+fn write_comparison(study: &StudyConfig, out: &Path, results: &[VariantResult]) -> Result<()> {
+    crate::store::write_atomic(&out.join("comparison.md"), comparison_markdown(study, results).as_bytes())?;
+    let centre = |lo: f64, hi: f64| 0.5 * (lo + hi);
+    LinePlot {
+        title: &format!("study {}: AbsRel with the recovered shift, by true shift", study.name),
+        x_label: "true shift D*",
+        y_label: "AbsRel (%)",
+        series: results.iter().map(|r| Series::new(&r.name, r.report.shift_bins.iter().map(|b| (centre(b.lo, b.hi), 100.0 * b.absrel_with)).collect())).collect(),
+        log_y: false,
+    }
+    .write_png(&out.join("shift-absrel.png"))?;
+    LinePlot {
+        title: &format!("study {}: focal error by true focal scale", study.name),
+        x_label: "true scale a*",
+        y_label: "relative focal error (%)",
+        series: results.iter().map(|r| Series::new(&r.name, r.report.focal_bins.iter().map(|b| (centre(b.lo, b.hi), 100.0 * b.focal_rel_error)).collect())).collect(),
+        log_y: false,
+    }
+    .write_png(&out.join("focal-error.png"))?;
+    LinePlot {
+        title: &format!("study {}: focal error from a fixed initial FOV", study.name),
+        x_label: "initial vertical FOV (degrees)",
+        y_label: "median relative focal error (%)",
+        series: results
+            .iter()
+            .map(|r| Series::new(&r.name, r.report.initial_fovs.iter().zip(&r.report.sweep_rel_error_median).map(|(f, e)| (*f, 100.0 * e)).collect()))
+            .collect(),
+        log_y: false,
+    }
+    .write_png(&out.join("focal-initial-fov.png"))?;
+    Ok(())
+}
+
+/// Settings of the end-to-end demo (`pcmf demo`).
+pub struct DemoOptions {
+    pub config: PathBuf,
+    pub out: PathBuf,
+    pub shift_epochs: u64,
+    pub focal_epochs: u64,
+    pub max_eval_frames: Option<usize>,
+    pub device: tch::Device,
+}
+
+/// Render + build (the config's sources), train both networks with the tiny preset,
+/// evaluate them on the store's held-out frames; every step is kept and reused on a rerun.
+pub fn demo(o: &DemoOptions) -> Result<Report> {
+    let t0 = std::time::Instant::now();
+    let cfg = BuildConfig::from_file(&o.config)?;
+    if cfg.split.held_out_fraction <= 0.0 {
+        bail!("the demo needs held-out frames ([split] held_out_fraction > 0): {}", o.config.display());
+    }
+    let store = o.out.join("store.zarr");
+    eprintln!("[1/4] rendering and building {} ...", store.display());
+    let mut bo = BuildOptions::new(&store);
+    bo.progress = true;
+    let s = build(&cfg, &bo)?;
+    eprintln!("      {} frames, {:.0} s", s.frames_total, t0.elapsed().as_secs_f64());
+    for (step, task, epochs) in [(2, Task::Shift, o.shift_epochs), (3, Task::Focal, o.focal_epochs)] {
+        let dir = o.out.join(task.name());
+        eprintln!("[{step}/4] training the {} network (tiny preset, {epochs} epochs) into {} ...", task.name(), dir.display());
+        let mut tc = TrainConfig::preset("tiny")?;
+        tc.optim.epochs = epochs;
+        if !trained(&dir, epochs) {
+            train(&TrainOptions { task, store: store.clone(), config: tc, out: dir.clone(), resume: true, device: o.device, quiet: false })?;
+        }
+        eprintln!("      done at {:.0} s", t0.elapsed().as_secs_f64());
+    }
+    eprintln!("[4/4] evaluating on the held-out renders ...");
+    let pcm = Pcm::load(&o.out.join("shift"), &o.out.join("focal"), o.device)?;
+    let readers = frame_readers(&cfg, true, o.max_eval_frames)?;
+    let opts = EvalOptions {
+        out: o.out.join("eval"),
+        seed: 0,
+        shift_range: [cfg.shift.range[0], cfg.shift.range[1]],
+        focal_range: [cfg.focal.range[0], cfg.focal.range[1]],
+        initial_fovs: (0..=10).map(|i| 20.0 + 5.0 * i as f64).collect(),
+        bins: 5,
+        progress: true,
+    };
+    let report = evaluate(&pcm, readers, &opts)?;
+    report.write(&opts.out)?;
+    eprintln!("      done at {:.0} s", t0.elapsed().as_secs_f64());
+    Ok(report)
+}

@@ -1,0 +1,206 @@
+//! Inference and evaluation with trained networks: input formats, the focal-shift-focal
+//! chain, the corrected cloud as PLY, and the evaluation report.
+#![cfg(feature = "train")]
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+use pcm_factory::eval::{absrel_scale_aligned, evaluate, frame_readers, store_build_config, EvalOptions};
+use pcm_factory::frame::Frame;
+use pcm_factory::infer::{corrected_points, infer_paths, read_map, InferOptions, MapKind, Pcm};
+use pcm_factory::sample::Task;
+use pcm_factory::sources::{decode, SourceConfig};
+use pcm_factory::train::{train, TrainOptions};
+use tch::Device;
+
+/// A trained shift and focal pair (1 epoch each on the box-room store), once per binary.
+fn models() -> (PathBuf, PathBuf) {
+    static ONCE: OnceLock<(tempfile::TempDir, PathBuf, PathBuf)> = OnceLock::new();
+    let (_, s, f) = ONCE.get_or_init(|| {
+        let dir = tempfile::tempdir().unwrap();
+        let mut cfg = common::small();
+        cfg.optim.epochs = 1;
+        let run = |task: Task, name: &str| {
+            let out = dir.path().join(name);
+            train(&TrainOptions { task, store: common::store(), config: cfg.clone(), out: out.clone(), resume: false, device: Device::Cpu, quiet: true }).unwrap();
+            out
+        };
+        let (s, f) = (run(Task::Shift, "shift"), run(Task::Focal, "focal"));
+        (dir, s, f)
+    });
+    (s.clone(), f.clone())
+}
+
+fn boxroom_frame(i: usize) -> Frame {
+    let src = SourceConfig::parse_cli("boxrooms:8").unwrap().open();
+    let refs = src.list().unwrap();
+    src.read(&refs[i], true).unwrap()
+}
+
+#[test]
+fn maps_read_from_png_exr_and_npy_as_depth_or_disparity() {
+    let tmp = tempfile::tempdir().unwrap();
+    // 16-bit PNG, millimetres: 0 is invalid.
+    let png = tmp.path().join("d.png");
+    image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_raw(3, 2, vec![1000, 2000, 0, 4000, 500, 250]).unwrap().save(&png).unwrap();
+    let m = read_map(&png, MapKind::Depth, 0.001).unwrap();
+    assert_eq!((m.width, m.height), (3, 2));
+    assert_eq!(m.data, vec![1.0, 2.0, 0.0, 4.0, 0.5, 0.25]);
+    let m = read_map(&png, MapKind::Disparity, 0.001).unwrap();
+    assert_eq!(m.data, vec![1.0, 0.5, 0.0, 0.25, 2.0, 4.0]);
+    // EXR (float32, NaN and negative invalid).
+    let exr = tmp.path().join("d.exr");
+    decode::write_depth_exr(&exr, 2, 2, &[1.5, f32::NAN, -1.0, 3.0]).unwrap();
+    assert_eq!(read_map(&exr, MapKind::Depth, 2.0).unwrap().data, vec![3.0, 0.0, 0.0, 6.0]);
+    // .npy written by numpy: float32 and float64, (H, W) and (H, W, 1).
+    let py = tmp.path().join("w.py");
+    std::fs::write(
+        &py,
+        "import numpy as np, sys\nd = sys.argv[1]\n\
+         np.save(d + '/a.npy', np.array([[2.0, 4.0], [0.0, 8.0]], dtype=np.float32))\n\
+         np.save(d + '/b.npy', np.array([[2.0, 4.0], [0.0, 8.0]], dtype=np.float64)[:, :, None])\n\
+         np.save(d + '/c.npy', np.zeros((2, 2, 3), dtype=np.float32))\n",
+    )
+    .unwrap();
+    let st = std::process::Command::new(common::python()).arg(&py).arg(tmp.path()).status().unwrap();
+    assert!(st.success());
+    for f in ["a.npy", "b.npy"] {
+        let m = read_map(&tmp.path().join(f), MapKind::Disparity, 1.0).unwrap();
+        assert_eq!((m.width, m.height, m.data.clone()), (2, 2, vec![0.5, 0.25, 0.0, 0.125]), "{f}");
+    }
+    let e = read_map(&tmp.path().join("c.npy"), MapKind::Depth, 1.0).unwrap_err().to_string();
+    assert!(e.contains("shape") && e.contains("c.npy"), "{e}");
+    let bad = tmp.path().join("x.npy");
+    std::fs::write(&bad, b"not numpy").unwrap();
+    assert!(read_map(&bad, MapKind::Depth, 1.0).unwrap_err().to_string().contains("x.npy"));
+}
+
+#[test]
+fn inference_chains_focal_shift_focal_and_writes_a_consistent_cloud() {
+    let (shift, focal) = models();
+    let pcm = Pcm::load(&shift, &focal, Device::Cpu).unwrap();
+    let tmp = tempfile::tempdir().unwrap();
+    let frame = boxroom_frame(2);
+    let depth = tmp.path().join("room-depth.exr");
+    decode::write_depth_exr(&depth, frame.width, frame.height, &frame.depth_m).unwrap();
+    let rgb = tmp.path().join("room.png");
+    image::RgbImage::from_fn(frame.width as u32, frame.height as u32, |u, v| image::Rgb([u as u8, v as u8, 7])).save(&rgb).unwrap();
+    let out = tmp.path().join("out/cloud.ply");
+    let opts = InferOptions { kind: MapKind::Depth, scale: 1.0, fov_deg: 60.0, focal_px: None, rgb: Some(rgb), out: Some(out.clone()), progress: false };
+    let res = infer_paths(&pcm, &[depth.clone()], &opts);
+    let o = res.into_iter().next().unwrap().unwrap();
+    let r = &o.recovery;
+    // The chain: f1 = f0 / a1, f2 = f1 / a2, with f0 from a 60 degree vertical FOV.
+    let f0 = 0.5 * frame.height as f64 / 30f64.to_radians().tan();
+    assert!((r.initial_focal_px - f0).abs() < 1e-9);
+    for s in [&r.steps[0], &r.steps[2]] {
+        assert_eq!(s.used, s.output.clamp(pcm.focal_range[0], pcm.focal_range[1]));
+    }
+    assert!((r.steps[0].focal_px - f0 / r.steps[0].used).abs() < 1e-6);
+    assert!((r.focal_px - f0 / (r.steps[0].used * r.steps[2].used)).abs() < 1e-6);
+    assert!(r.shift >= pcm.shift_range[0] && r.shift <= pcm.shift_range[1]);
+    assert_eq!(r.shift, r.steps[1].output.clamp(pcm.shift_range[0], pcm.shift_range[1]));
+    // The same input gives the same answer.
+    let again = infer_paths(&pcm, &[depth], &opts).into_iter().next().unwrap().unwrap();
+    assert_eq!(again.recovery.focal_px, r.focal_px);
+
+    // The PLY opens with a PLY parser: one coloured vertex per valid pixel left by the shift.
+    let mut f = std::fs::File::open(&o.ply).unwrap();
+    let ply = ply_rs_bw::parser::Parser::<ply_rs_bw::ply::DefaultElement>::new().read_ply(&mut f).unwrap();
+    let verts = &ply.payload["vertex"];
+    let valid = frame.depth_m.iter().filter(|&&d| d > 0.0).count();
+    assert_eq!(verts.len(), valid - r.dropped_pixels);
+    assert!(ply.header.elements["vertex"].properties.contains_key("red"));
+    // The first vertex is the first pixel (row-major) whose corrected depth is positive.
+    let plane = decode::Plane { width: frame.width, height: frame.height, data: frame.depth_m.clone() };
+    let p = pcm.prepare(&plane, Path::new("x")).unwrap();
+    let i0 = p.dn.iter().position(|&z| z.is_finite() && z as f64 - r.shift > 0.0).unwrap();
+    let (u0, v0) = ((i0 % frame.width) as f64, (i0 / frame.width) as f64);
+    assert_eq!((verts[0]["red"].clone(), verts[0]["green"].clone()), (ply_rs_bw::ply::Property::UChar(u0 as u8), ply_rs_bw::ply::Property::UChar(v0 as u8)));
+    // Every vertex lies on its pixel's ray under the recovered focal: x/z = (u - cx)/f.
+    let json: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&o.json).unwrap()).unwrap();
+    assert_eq!(json["recovery"]["focal_px"].as_f64().unwrap(), r.focal_px);
+    let get = |v: &ply_rs_bw::ply::DefaultElement, k: &str| match v[k] {
+        ply_rs_bw::ply::Property::Float(x) => x as f64,
+        _ => panic!("{k} is not a float"),
+    };
+    let cx = (frame.width as f64 - 1.0) / 2.0;
+    let first = &verts[0];
+    let (x, y, z) = (get(first, "x"), -get(first, "y"), -get(first, "z"));
+    assert!((x / z - (u0 - cx) / r.focal_px).abs() < 1e-5, "{} vs {}", x / z, (u0 - cx) / r.focal_px);
+    let cy = (frame.height as f64 - 1.0) / 2.0;
+    assert!((y / z - (v0 - cy) / r.focal_px).abs() < 1e-5, "{} vs {}", y / z, (v0 - cy) / r.focal_px);
+    // Its depth is the shift-corrected normalised depth, back in input units.
+    assert!((z - (p.dn[i0] as f64 - r.shift) * p.norm.scale).abs() < 1e-4 * z.max(1.0));
+}
+
+#[test]
+fn pixels_pushed_behind_the_camera_are_left_out_not_zeroed() {
+    // The reference edits depth in place, so pixels pushed to <= 0 become 0 (infinite
+    // disparity). Here they are dropped from the cloud and counted.
+    let (shift, focal) = models();
+    let pcm = Pcm::load(&shift, &focal, Device::Cpu).unwrap();
+    let plane = decode::Plane { width: 4, height: 1, data: vec![1.0, 2.0, 3.0, 4.0] };
+    let p = pcm.prepare(&plane, Path::new("mem")).unwrap();
+    let k = pcm_factory::camera::Intrinsics::centred(2.0, 2.0, 4, 1);
+    let mut r = pcm.recover(&p, &k).unwrap_or_else(|e| panic!("{e}"));
+    r.shift = p.dn[1] as f64; // pixel 0 and 1 end at <= 0
+    let pts = corrected_points(&p, &r, &k);
+    assert_eq!(pts.iter().map(|(_, i)| *i).collect::<Vec<_>>(), vec![2, 3]);
+    assert!(pts.iter().all(|(q, _)| q[2] > 0.0));
+}
+
+#[test]
+fn absrel_after_scale_alignment() {
+    let gt = [1.0, 2.0, 4.0];
+    assert!(absrel_scale_aligned(&[0.5, 1.0, 2.0], &gt) < 1e-12, "scale is free");
+    // pred = gt + 1: s = <p,g>/<p,p> = (2 + 6 + 20) / (4 + 9 + 25) = 28/38.
+    let s = 28.0 / 38.0;
+    let want = ((s * 2.0 - 1.0f64).abs() / 1.0 + (s * 3.0 - 2.0f64).abs() / 2.0 + (s * 5.0 - 4.0f64).abs() / 4.0) / 3.0;
+    assert!((absrel_scale_aligned(&[2.0, 3.0, 5.0], &gt) - want).abs() < 1e-12);
+}
+
+#[test]
+fn evaluation_on_a_stores_held_out_frames() {
+    let (shift, focal) = models();
+    let pcm = Pcm::load(&shift, &focal, Device::Cpu).unwrap();
+    let cfg = store_build_config(&common::store()).unwrap();
+    let readers = frame_readers(&cfg, true, None).unwrap();
+    let n = readers.len();
+    let (_, _, val, _) = pcm_factory::train::open_task(&common::store(), Task::Shift).unwrap();
+    assert_eq!(n, val.len(), "the store's held-out frames, re-read from its sources");
+    let tmp = tempfile::tempdir().unwrap();
+    let opts = EvalOptions {
+        out: tmp.path().to_path_buf(),
+        seed: 1,
+        shift_range: [-0.25, 0.8],
+        focal_range: [0.6, 1.25],
+        initial_fovs: vec![20.0, 45.0, 70.0],
+        bins: 4,
+        progress: false,
+    };
+    let rep = evaluate(&pcm, readers, &opts).unwrap();
+    assert_eq!(rep.frames, n);
+    assert_eq!(rep.shift_bins.iter().map(|b| b.n).sum::<usize>(), n);
+    assert_eq!(rep.focal_bins.iter().map(|b| b.n).sum::<usize>(), n);
+    // The floor (true shift) recomputed by hand for the first frame.
+    let first = &rep.per_frame[0];
+    let frame = frame_readers(&cfg, true, Some(1)).unwrap()[0]().unwrap();
+    let p = pcm.prepare(&decode::Plane { width: frame.width, height: frame.height, data: frame.depth_m.clone() }, Path::new("x")).unwrap();
+    let (mut pred, mut gt) = (Vec::new(), Vec::new());
+    for (z, d) in p.dn.iter().zip(&frame.depth_m) {
+        if *d > 0.0 {
+            pred.push(*z as f64);
+            gt.push(*d as f64);
+        }
+    }
+    assert!((absrel_scale_aligned(&pred, &gt) - first.absrel_true_shift).abs() < 1e-12);
+    assert!(first.true_shift >= -0.25 && first.true_shift <= 0.8 && first.true_scale >= 0.6 && first.true_scale <= 1.25);
+    rep.write(tmp.path()).unwrap();
+    for f in ["report.json", "report.md", "shift-absrel.png", "focal-error.png", "focal-initial-fov.png"] {
+        assert!(tmp.path().join(f).is_file(), "{f}");
+    }
+    assert!(std::fs::read_to_string(tmp.path().join("report.md")).unwrap().contains("| with the recovered shift |"));
+}
