@@ -65,13 +65,47 @@ pub fn draw_points(xyz: &[Vec<f32>; 3], n: usize, rng: &mut impl RngExt, out: &m
     }
 }
 
+/// Training-time augmentations that keep both targets unchanged: a camera roll (rotation
+/// about the optical axis) and a left-right mirror change neither the depth shift nor the
+/// focal length, but give the networks views they have not seen.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Augment {
+    /// Roll drawn from U(-roll_deg, roll_deg).
+    pub roll_deg: f64,
+    /// Mirror x with probability 1/2.
+    pub mirror: bool,
+}
+
+impl Augment {
+    pub const NONE: Augment = Augment { roll_deg: 0.0, mirror: false };
+
+    /// Applies a drawn roll and mirror to one sample's points ([3][n]) in place.
+    pub fn apply(&self, rng: &mut impl RngExt, xyz: &mut [f32]) {
+        if self.roll_deg <= 0.0 && !self.mirror {
+            return;
+        }
+        let n = xyz.len() / 3;
+        let t = if self.roll_deg > 0.0 { rng.random_range(-self.roll_deg..=self.roll_deg).to_radians() } else { 0.0 };
+        let flip = if self.mirror && rng.random_bool(0.5) { -1.0f32 } else { 1.0 };
+        let (s, c) = (t.sin() as f32, t.cos() as f32);
+        let (xs, rest) = xyz.split_at_mut(n);
+        for (x, y) in xs.iter_mut().zip(&mut rest[..n]) {
+            let (x0, y0) = (*x, *y);
+            *x = flip * (c * x0 - s * y0);
+            *y = s * x0 + c * y0;
+        }
+    }
+}
+
 /// Reads and samples one batch (the work a loader thread does).
-pub fn make_batch(samples: &TaskSamples, ids: &[u64], index: usize, points: usize, seed: u64, epoch: u64) -> Result<Batch, StoreError> {
+pub fn make_batch(samples: &TaskSamples, ids: &[u64], index: usize, points: usize, seed: u64, epoch: u64, augment: &Augment) -> Result<Batch, StoreError> {
     let mut rng = seed::rng(seed, &[b"points", &epoch.to_le_bytes(), &(index as u64).to_le_bytes()]);
     let mut xyz = vec![0f32; ids.len() * 3 * points];
     for (k, &id) in ids.iter().enumerate() {
         let cloud = samples.xyz(id)?;
-        draw_points(&cloud, points, &mut rng, &mut xyz[k * 3 * points..(k + 1) * 3 * points]);
+        let out = &mut xyz[k * 3 * points..(k + 1) * 3 * points];
+        draw_points(&cloud, points, &mut rng, out);
+        augment.apply(&mut rng, out);
     }
     Ok(Batch {
         index,
@@ -90,7 +124,8 @@ pub struct Prefetcher {
 }
 
 impl Prefetcher {
-    pub fn start(samples: Arc<TaskSamples>, batches: Vec<Vec<u64>>, points: usize, seed: u64, epoch: u64, workers: usize, depth: usize) -> Self {
+    #[allow(clippy::too_many_arguments)]
+    pub fn start(samples: Arc<TaskSamples>, batches: Vec<Vec<u64>>, points: usize, seed: u64, epoch: u64, augment: Augment, workers: usize, depth: usize) -> Self {
         let workers = workers.clamp(1, batches.len().max(1));
         let total = batches.len();
         let batches = Arc::new(batches);
@@ -100,7 +135,7 @@ impl Prefetcher {
                 let (samples, batches) = (samples.clone(), batches.clone());
                 std::thread::spawn(move || {
                     for i in (w..batches.len()).step_by(workers) {
-                        let b = make_batch(&samples, &batches[i], i, points, seed, epoch);
+                        let b = make_batch(&samples, &batches[i], i, points, seed, epoch, &augment);
                         let failed = b.is_err();
                         // The receiver is gone when the trainer stopped early: just stop.
                         if tx.send(b).is_err() || failed {
@@ -162,6 +197,27 @@ mod tests {
         xs.sort();
         xs.dedup();
         assert_eq!(xs.len(), 10, "every point at least once");
+    }
+
+    #[test]
+    fn augmentation_is_a_rigid_roll_or_mirror_about_the_optical_axis() {
+        let pts: Vec<f32> = vec![1.0, 0.0, 2.0, /* y */ 0.0, 1.0, 3.0, /* z */ 5.0, 6.0, 7.0];
+        let mut rng = seed::rng(2, &[]);
+        for _ in 0..20 {
+            let mut p = pts.clone();
+            Augment { roll_deg: 30.0, mirror: true }.apply(&mut rng, &mut p);
+            assert_eq!(&p[6..], &pts[6..], "depth untouched");
+            for i in 0..3 {
+                let r0 = (pts[i].powi(2) + pts[3 + i].powi(2)).sqrt();
+                assert!(((p[i].powi(2) + p[3 + i].powi(2)).sqrt() - r0).abs() < 1e-5, "distance from the axis kept");
+            }
+            // Angles between points are kept up to sign (mirror): |cross| and dot of 0 and 1.
+            let dot = |a: &[f32]| a[0] * a[1] + a[3] * a[4];
+            assert!((dot(&p) - dot(&pts)).abs() < 1e-5);
+        }
+        let mut p = pts.clone();
+        Augment::NONE.apply(&mut rng, &mut p);
+        assert_eq!(p, pts);
     }
 
     #[test]

@@ -7,7 +7,7 @@ mod common;
 use std::path::Path;
 
 use pcm_factory::build::{build, BuildOptions};
-use pcm_factory::loader::make_batch;
+use pcm_factory::loader::{make_batch, Augment};
 use pcm_factory::pvcnn::Pvcnn;
 use pcm_factory::sample::Task;
 use pcm_factory::train::checkpoint::{self, CheckpointMeta};
@@ -50,7 +50,7 @@ fn a_small_network_overfits_32_samples() {
     let (samples, train_ids, _, _) = open_task(&store(), Task::Shift).unwrap();
     let ids = &train_ids[..32];
     // The same points every step: only the network can lower the loss.
-    let batch = make_batch(&samples, ids, 0, 256, 0, 0).unwrap();
+    let batch = make_batch(&samples, ids, 0, 256, 0, 0, &Augment::NONE).unwrap();
     let (xyz, target) = batch_tensors(&batch, Device::Cpu);
     let mean = target.mean(Kind::Float);
     let baseline = (&target - &mean).abs().mean(Kind::Float).double_value(&[]);
@@ -185,7 +185,7 @@ fn python_module_gives_the_same_predictions() {
     train(&opts(Task::Focal, &run, cfg)).unwrap();
     let loaded = checkpoint::load(&run, Device::Cpu).unwrap();
     let (samples, _, val, _) = open_task(&store(), Task::Focal).unwrap();
-    let batch = make_batch(&samples, &val[..8.min(val.len())], 0, 256, 5, 5).unwrap();
+    let batch = make_batch(&samples, &val[..8.min(val.len())], 0, 256, 5, 5, &Augment::NONE).unwrap();
     let (xyz, _) = batch_tensors(&batch, Device::Cpu);
     let pred = tch::no_grad(|| loaded.model.forward_t(&xyz, false));
     let file = tmp.path().join("batch.safetensors");

@@ -33,6 +33,10 @@ batch_size = 16
 # Background threads that read and draw batches, and how many batches each prepares ahead.
 loader_threads = 1
 prefetch_batches = 4
+# Training-time augmentation that keeps both targets: camera roll from U(-deg, deg) about the
+# optical axis, and a left-right mirror with probability 1/2.
+augment_roll_deg = 15.0
+augment_mirror = true
 
 [optim]
 epochs = 40
@@ -93,6 +97,17 @@ pub struct DataConfig {
     pub batch_size: usize,
     pub loader_threads: usize,
     pub prefetch_batches: usize,
+    // Defaults keep checkpoints written before these keys existed readable (no augmentation).
+    #[serde(default)]
+    pub augment_roll_deg: f64,
+    #[serde(default)]
+    pub augment_mirror: bool,
+}
+
+impl DataConfig {
+    pub fn augment(&self) -> crate::loader::Augment {
+        crate::loader::Augment { roll_deg: self.augment_roll_deg, mirror: self.augment_mirror }
+    }
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -20,7 +20,7 @@ use anyhow::{bail, Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use tch::{nn, Device, Kind, Tensor};
 
-use crate::loader::{epoch_batches, make_batch, Batch, Prefetcher};
+use crate::loader::{epoch_batches, make_batch, Augment, Batch, Prefetcher};
 use crate::plot::{LinePlot, Series};
 use crate::pvcnn::{parameter_count, Pvcnn};
 use crate::sample::Task;
@@ -89,7 +89,7 @@ pub fn predict(model: &Pvcnn, samples: &TaskSamples, ids: &[u64], points: usize,
     let _no_grad = tch::no_grad_guard();
     let mut out = Vec::with_capacity(ids.len());
     for (i, chunk) in ids.chunks(batch_size.max(1)).enumerate() {
-        let b = make_batch(samples, chunk, i, points, seed, VALIDATION_EPOCH)?;
+        let b = make_batch(samples, chunk, i, points, seed, VALIDATION_EPOCH, &Augment::NONE)?;
         let (xyz, _) = batch_tensors(&b, device);
         out.extend(Vec::<f32>::try_from(model.forward_t(&xyz, false).to_device(Device::Cpu))?);
     }
@@ -181,7 +181,7 @@ pub fn train_until(opts: &TrainOptions, stop_after: u64) -> Result<TrainSummary>
         }
         let n_batches = batches.len();
         let pb = progress(opts.quiet, n_batches as u64, &format!("{} epoch {}/{}", opts.task.name(), epoch + 1, cfg.optim.epochs));
-        let loader = Prefetcher::start(samples.clone(), batches, cfg.data.points, cfg.seed, epoch, cfg.data.loader_threads, cfg.data.prefetch_batches);
+        let loader = Prefetcher::start(samples.clone(), batches, cfg.data.points, cfg.seed, epoch, cfg.data.augment(), cfg.data.loader_threads, cfg.data.prefetch_batches);
         let (mut loss_sum, mut seen, mut lr) = (0.0, 0usize, 0.0);
         for (i, batch) in loader.enumerate() {
             let batch = batch?;
