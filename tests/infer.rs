@@ -204,3 +204,51 @@ fn evaluation_on_a_stores_held_out_frames() {
     }
     assert!(std::fs::read_to_string(tmp.path().join("report.md")).unwrap().contains("| with the recovered shift |"));
 }
+
+#[test]
+fn a_study_compares_its_variants_and_resumes_without_redoing_them() {
+    let tmp = tempfile::tempdir().unwrap();
+    let base = tmp.path().join("base.toml");
+    std::fs::write(
+        &base,
+        "frames_per_shard = 16\nmax_voxels = 3000\n[store]\npoints_per_chunk = 1024\n[split]\nheld_out_fraction = 0.25\n\
+         [[sources]]\nkind = \"boxrooms\"\ncount = 40\nwidth = 64\nheight = 48\n",
+    )
+    .unwrap();
+    let study_file = tmp.path().join("study-x.toml");
+    let small = common::SMALL.replace("[model]", "[variants.train.model]").replace("[data]", "[variants.train.data]").replace("[optim]", "[variants.train.optim]");
+    let variant = |name: &str, extra: &str| format!("[[variants]]\nname = \"{name}\"\n{extra}\n{small}\n");
+    std::fs::write(
+        &study_file,
+        format!(
+            "name = \"x\"\nbase = \"base.toml\"\nepochs = 1\n[eval]\nmax_frames = 6\nseed = 0\nshift_range = [-0.25, 0.8]\nfocal_range = [0.6, 1.25]\n{}{}",
+            variant("paper", ""),
+            variant("narrow", "[variants.build.shift]\nrange = [0.0, 0.5]\n[variants.build.focal]\nrange = [0.8, 1.1]")
+        ),
+    )
+    .unwrap();
+    let study = pcm_factory::study::StudyConfig::from_file(&study_file).unwrap();
+    let (b, _) = study.variant_configs(&study.variants[1]).unwrap();
+    assert_eq!((b.shift.range, b.focal.range), ([0.0, 0.5], [0.8, 1.1]));
+    let out = tmp.path().join("out");
+    let results = pcm_factory::study::run(&study, &out, Device::Cpu, false).unwrap();
+    assert_eq!(results.len(), 2);
+    assert!(results.iter().all(|r| r.report.frames == 6 && r.report.absrel_with.is_finite()));
+    // The narrow variant's store really has the narrow ranges.
+    let t: Vec<f32> = pcm_factory::store::StoreReader::open(&out.join("narrow/store.zarr")).unwrap().read_all("/shift/target").unwrap();
+    assert!(t.iter().all(|&d| (0.0..=0.5).contains(&d)));
+    let md = std::fs::read_to_string(out.join("comparison.md")).unwrap();
+    assert!(md.contains("| paper |") && md.contains("| narrow |"));
+    assert!(out.join("focal-initial-fov.png").is_file());
+    // A rerun redoes nothing: the checkpoints stay as they were.
+    let stamp = |p: &Path| std::fs::metadata(p).unwrap().modified().unwrap();
+    let w = out.join("narrow/focal/best.safetensors");
+    let before = stamp(&w);
+    let again = pcm_factory::study::run(&study, &out, Device::Cpu, false).unwrap();
+    assert_eq!(stamp(&w), before);
+    assert_eq!(again[1].report.absrel_with, results[1].report.absrel_with);
+    // A variant may not change the held-out set.
+    std::fs::write(&study_file, format!("name = \"x\"\nbase = \"base.toml\"\n[[variants]]\nname = \"bad\"\n[variants.build]\nseed = 3\n")).unwrap();
+    let e = pcm_factory::study::StudyConfig::from_file(&study_file).unwrap_err().to_string();
+    assert!(e.contains("seed") && e.contains("study-x.toml"), "{e}");
+}
