@@ -191,9 +191,9 @@ enum Command {
         config: PathBuf,
         #[arg(long, default_value = "out/demo")]
         out: PathBuf,
-        #[arg(long, default_value_t = 10)]
+        #[arg(long, default_value_t = 8)]
         shift_epochs: u64,
-        #[arg(long, default_value_t = 14)]
+        #[arg(long, default_value_t = 11)]
         focal_epochs: u64,
         /// Held-out frames evaluated (all when absent).
         #[arg(long)]

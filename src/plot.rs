@@ -98,7 +98,8 @@ impl LinePlot<'_> {
                     chart.configure_series_labels().background_style(WHITE.mix(0.85)).border_style(BLACK).label_font(("sans-serif", 15)).draw()?;
                 }};
             }
-            if self.log_y {
+            // Within a decade a log axis gets no labelled ticks: plot linearly then.
+            if self.log_y && y1 / y0 > 8.0 {
                 draw!(b.build_cartesian_2d(x0..x1, (y0 * 0.9..y1 * 1.1).log_scale())?);
             } else {
                 let pad = 0.05 * (y1 - y0);
