@@ -348,20 +348,8 @@ pub fn run() -> Result<()> {
                     frame_readers(&cfg, false, max_frames)?
                 }
             };
-            let shift = pcm_factory::train::checkpoint::CheckpointMeta::read(&pcm_factory::train::checkpoint::resolve(&shift_model))?;
-            let focal = pcm_factory::train::checkpoint::CheckpointMeta::read(&pcm_factory::train::checkpoint::resolve(&focal_model))?;
-            let range = |m: &pcm_factory::train::checkpoint::CheckpointMeta, t: &str, d: [f64; 2]| {
-                m.store.build_config[t]["range"].as_array().and_then(|a| Some([a.first()?.as_f64()?, a.get(1)?.as_f64()?])).unwrap_or(d)
-            };
-            let opts = EvalOptions {
-                out: out.clone(),
-                seed,
-                shift_range: range(&shift, "shift", [-0.25, 0.8]),
-                focal_range: range(&focal, "focal", [0.6, 1.25]),
-                initial_fovs: (0..=10).map(|i| 20.0 + 5.0 * i as f64).collect(),
-                bins: 5,
-                progress: !quiet,
-            };
+            // Test perturbations from the ranges the networks were trained on (their checkpoints say).
+            let opts = EvalOptions::new(out.clone(), seed, pcm.shift_range, pcm.focal_range, !quiet);
             let report = evaluate(&pcm, readers, &opts)?;
             report.write(&out)?;
             print_out(&report.markdown())?;

@@ -40,6 +40,13 @@ pub struct EvalOptions {
     pub progress: bool,
 }
 
+impl EvalOptions {
+    /// The standard evaluation: initial FOVs 20, 25, .., 70 degrees, five bins.
+    pub fn new(out: PathBuf, seed: u64, shift_range: [f64; 2], focal_range: [f64; 2], progress: bool) -> Self {
+        Self { out, seed, shift_range, focal_range, initial_fovs: (0..=10).map(|i| 20.0 + 5.0 * i as f64).collect(), bins: 5, progress }
+    }
+}
+
 /// One frame's results.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct FrameResult {

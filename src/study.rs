@@ -149,15 +149,7 @@ pub fn run(study: &StudyConfig, out: &Path, device: tch::Device, progress: bool)
             Ok(r) => r,
             Err(_) => {
                 let readers = frame_readers(&base, true, study.eval.max_frames)?;
-                let opts = EvalOptions {
-                    out: dir.join("eval"),
-                    seed: study.eval.seed,
-                    shift_range: study.eval.shift_range,
-                    focal_range: study.eval.focal_range,
-                    initial_fovs: (0..=10).map(|i| 20.0 + 5.0 * i as f64).collect(),
-                    bins: 5,
-                    progress,
-                };
+                let opts = EvalOptions::new(dir.join("eval"), study.eval.seed, study.eval.shift_range, study.eval.focal_range, progress);
                 let r = evaluate(&pcm, readers, &opts)?;
                 r.write(&dir.join("eval"))?;
                 r
@@ -276,15 +268,7 @@ pub fn demo(o: &DemoOptions) -> Result<Report> {
     eprintln!("[4/4] evaluating on the held-out renders ...");
     let pcm = Pcm::load(&o.out.join("shift"), &o.out.join("focal"), o.device)?;
     let readers = frame_readers(&cfg, true, o.max_eval_frames)?;
-    let opts = EvalOptions {
-        out: o.out.join("eval"),
-        seed: 0,
-        shift_range: [cfg.shift.range[0], cfg.shift.range[1]],
-        focal_range: [cfg.focal.range[0], cfg.focal.range[1]],
-        initial_fovs: (0..=10).map(|i| 20.0 + 5.0 * i as f64).collect(),
-        bins: 5,
-        progress: true,
-    };
+    let opts = EvalOptions::new(o.out.join("eval"), 0, cfg.shift.range, cfg.focal.range, true);
     let report = evaluate(&pcm, readers, &opts)?;
     report.write(&opts.out)?;
     eprintln!("      done at {:.0} s", t0.elapsed().as_secs_f64());
