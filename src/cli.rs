@@ -6,10 +6,10 @@ use std::time::Instant;
 use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand};
 
-use pcm_factory::build::{build, build_listed, BuildOptions, Listed};
+use pcm_factory::build::{build, BuildOptions};
 use pcm_factory::config::BuildConfig;
 use pcm_factory::inspect;
-use pcm_factory::sources::{FrameRef, Source, SourceConfig};
+use pcm_factory::sources::SourceConfig;
 use pcm_factory::render::{render_frame, write_frame, Scene};
 use pcm_factory::store::StoreReader;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -236,6 +236,9 @@ enum Command {
         /// Build config to measure (its sources are ignored; default: the defaults).
         #[arg(long)]
         config: Option<PathBuf>,
+        /// Measurements of each figure; the best is reported (a shared machine is noisy).
+        #[arg(long, default_value_t = 3)]
+        repeat: usize,
     },
 }
 
@@ -437,12 +440,14 @@ pub fn run() -> Result<()> {
             print_out(&format!("rendered {count} frames of {} to {} in {secs:.1} s ({:.2} frames/s)", scene.name, out.display(), count as f64 / secs))
         }
         Command::BenchRender { threads } => bench_render(&threads),
-        Command::Bench { taskonomy, frames, threads, config } => {
+        Command::Bench { taskonomy, frames, threads, config, repeat } => {
             let cfg = match &config {
                 Some(p) => BuildConfig::from_file(p)?,
                 None => BuildConfig::defaults(),
             };
-            bench(cfg, taskonomy, frames, &threads)
+            let b = pcm_factory::build::bench::FactoryBench::run(cfg, &taskonomy, frames, &threads, repeat)?;
+            print!("{}", b.report(repeat));
+            Ok(())
         }
     }
 }
@@ -463,46 +468,6 @@ fn parse_part(s: &str) -> Result<(u64, u64)> {
         bail!("--part {i}/{n}: want 0 <= I < N");
     }
     Ok((i, n))
-}
-
-fn bench(mut cfg: BuildConfig, dir: PathBuf, frames: usize, threads: &[usize]) -> Result<()> {
-    let SourceConfig::Taskonomy(src_cfg) = SourceConfig::parse_cli(&format!("taskonomy:{}", dir.display()))? else {
-        unreachable!("parsed as taskonomy")
-    };
-    cfg.sources = vec![SourceConfig::Taskonomy(src_cfg).into()];
-    let source: Box<dyn Source> = cfg.sources[0].open();
-    let first = source.list()?.into_iter().next().with_context(|| format!("no Taskonomy frame in {}", dir.display()))?;
-    println!("frame: {} ({} frames per measurement)", first.path.display(), frames);
-    // Decode only: read + validate, one thread.
-    let t = Instant::now();
-    for _ in 0..frames.min(64) {
-        std::hint::black_box(source.read(&first, false)?);
-    }
-    let decode_ms = t.elapsed().as_secs_f64() * 1e3 / frames.min(64) as f64;
-    println!("decode only:            {decode_ms:7.2} ms/frame (1 thread)");
-    let listed: Vec<Listed> = (0..frames)
-        .map(|i| Listed { source: 0, held_out: false, frame: FrameRef { id: format!("{}#{i:06}", first.id), path: first.path.clone(), offset: first.offset } })
-        .collect();
-    let sources = vec![source];
-    let mut base = None;
-    for &n in threads {
-        let out = std::env::temp_dir().join(format!("pcmf-bench-{}-{n}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&out);
-        let mut opts = BuildOptions::new(&out);
-        opts.threads = Some(n);
-        let s = build_listed(&cfg, &sources, &listed, &opts)?;
-        let ms = s.seconds * 1e3 / frames as f64;
-        let bytes = StoreReader::open(&out)?.total_bytes();
-        let _ = std::fs::remove_dir_all(&out);
-        let speedup = base.map_or(1.0, |b: f64| b / ms);
-        base.get_or_insert(ms);
-        println!(
-            "whole path, {n:>2} thread(s): {ms:7.2} ms/frame, {:7.2} ms/frame per core, {speedup:.2}x vs first, {:.0} bytes/frame",
-            ms * n as f64,
-            bytes as f64 / frames as f64
-        );
-    }
-    Ok(())
 }
 
 fn bench_render(threads: &[usize]) -> Result<()> {

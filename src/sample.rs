@@ -109,81 +109,113 @@ pub struct NormParams {
     pub scale: f64,
 }
 
-/// Minimum and maximum of finite values, in eight independent lanes so the loop vectorises
-/// (a plain fold is one long dependency chain).
-fn min_max(v: &[f32]) -> (f32, f32) {
-    let (mut lo, mut hi) = ([f32::INFINITY; 8], [f32::NEG_INFINITY; 8]);
+/// Count, smallest and largest of the positive values of a map (not positive or NaN = no
+/// data), in eight independent lanes so the loop vectorises (a plain fold is one long
+/// dependency chain).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PositiveStats {
+    pub n: usize,
+    pub min: f32,
+    pub max: f32,
+}
+
+pub fn positive_stats(v: &[f32]) -> PositiveStats {
+    let (mut lo, mut hi, mut n) = ([f32::INFINITY; 8], [0f32; 8], [0u32; 8]);
     let chunks = v.chunks_exact(8);
     let rest = chunks.remainder();
     for c in chunks {
         for i in 0..8 {
-            lo[i] = if c[i] < lo[i] { c[i] } else { lo[i] };
+            let pos = c[i] > 0.0;
+            lo[i] = if pos && c[i] < lo[i] { c[i] } else { lo[i] };
             hi[i] = if c[i] > hi[i] { c[i] } else { hi[i] };
+            n[i] += pos as u32;
         }
     }
-    let lo = lo.iter().chain(rest).copied().fold(f32::INFINITY, f32::min);
-    let hi = hi.iter().chain(rest).copied().fold(f32::NEG_INFINITY, f32::max);
-    (lo, hi)
+    let mut st = PositiveStats { n: n.iter().map(|&c| c as usize).sum(), min: lo.iter().copied().fold(f32::INFINITY, f32::min), max: hi.iter().copied().fold(0.0, f32::max) };
+    for &x in rest.iter().filter(|&&x| x > 0.0) {
+        st = PositiveStats { n: st.n + 1, min: st.min.min(x), max: st.max.max(x) };
+    }
+    st
 }
 
-/// An integer whose order is the float's total order (cheaper to compare than floats).
-#[inline]
-fn ordered_bits(x: f32) -> i32 {
-    let b = x.to_bits() as i32;
-    b ^ (((b >> 31) as u32) >> 1) as i32
-}
-
-/// Linear-interpolated percentile (numpy's default) of positive values, `q` in [0, 1].
+/// Linear-interpolated percentile (numpy's default) of the positive values of `values`,
+/// `q` in [0, 1]; NaN when there are none.
 pub fn percentile(values: &[f32], q: f64) -> f64 {
-    let pos = q * (values.len() - 1) as f64;
+    percentile_in(values, &positive_stats(values), q, &mut Vec::new())
+}
+
+/// [`percentile`] given the values' stats, with a scratch buffer.
+fn percentile_in(values: &[f32], st: &PositiveStats, q: f64, buf: &mut Vec<f32>) -> f64 {
+    if st.n == 0 {
+        return f64::NAN;
+    }
+    let pos = q * (st.n - 1) as f64;
     let lo = pos.floor() as usize;
     let frac = pos - lo as f64;
-    let (a, b) = select_rank_pair(values, lo);
+    let (a, b) = select_rank_pair(values, st, lo, buf);
     if frac == 0.0 {
         return a as f64;
     }
     a as f64 + frac * (b as f64 - a as f64)
 }
 
-/// The elements of rank k and k + 1 (0-based, ascending; k + 1 clamped to the last). A
-/// histogram of the top 16 bits of each value's ordered bit pattern finds the buckets
-/// holding those ranks in one pass; only those buckets are then selected exactly (far
-/// cheaper than a quickselect on floats).
-fn select_rank_pair(values: &[f32], k: usize) -> (f32, f32) {
-    let key = |x: f32| (ordered_bits(x) as u32) ^ 0x8000_0000;
-    let mut hist = vec![0u32; 1 << 16];
-    for &v in values {
-        hist[(key(v) >> 16) as usize] += 1;
+/// The positive elements of rank k and k + 1 (0-based, ascending; k + 1 clamped to the
+/// last). Positive floats order as their bit patterns, so a 2,048-bin histogram of the bits
+/// between min and max finds the bins holding those ranks in one pass over the map, without
+/// compacting it; only the values in those bins are then selected exactly.
+fn select_rank_pair(values: &[f32], st: &PositiveStats, k: usize, buf: &mut Vec<f32>) -> (f32, f32) {
+    const BINS: usize = 2048;
+    let base = st.min.to_bits();
+    let range = st.max.to_bits() - base;
+    let shift = (32 - range.leading_zeros()).saturating_sub(BINS.trailing_zeros());
+    // Not positive -> the extra bin BINS; chosen without a branch.
+    let bin = |x: f32| if x > 0.0 { ((x.to_bits().wrapping_sub(base) >> shift) as usize).min(BINS - 1) } else { BINS };
+    // Four histograms: neighbouring pixels often share a bin, and one counter would make
+    // every increment wait for the previous one.
+    let mut hist = vec![[0u32; BINS + 1]; 4];
+    let chunks = values.chunks_exact(4);
+    let rest = chunks.remainder();
+    for c in chunks {
+        for (h, &x) in hist.iter_mut().zip(c) {
+            h[bin(x)] += 1;
+        }
     }
-    let k1 = (k + 1).min(values.len() - 1);
+    for &x in rest {
+        hist[0][bin(x)] += 1;
+    }
+    let k1 = (k + 1).min(st.n - 1);
     let find = |rank: usize| {
         let mut below = 0usize;
-        for (i, &c) in hist.iter().enumerate() {
-            if below + c as usize > rank {
-                return (i as u32, below);
+        for i in 0..BINS {
+            let c: usize = hist.iter().map(|h| h[i] as usize).sum();
+            if below + c > rank {
+                return (i, below);
             }
-            below += c as usize;
+            below += c;
         }
-        unreachable!("rank {rank} < len")
+        unreachable!("rank {rank} < n")
     };
     let ((b0, below0), (b1, _)) = (find(k), find(k1));
-    let mut inside: Vec<f32> = values.iter().copied().filter(|&v| (b0..=b1).contains(&(key(v) >> 16))).collect();
-    let (_, &mut a, rest) = inside.select_nth_unstable_by_key(k - below0, |x| ordered_bits(*x));
-    let b = if k1 == k { a } else { rest.iter().copied().min_by_key(|x| ordered_bits(*x)).unwrap_or(a) };
+    buf.clear();
+    buf.extend(values.iter().copied().filter(|&x| (b0..=b1).contains(&bin(x))));
+    let (_, &mut a, rest) = buf.select_nth_unstable_by_key(k - below0, |x| x.to_bits());
+    let b = if k1 == k { a } else { rest.iter().copied().min_by_key(|x| x.to_bits()).unwrap_or(a) };
     (a, b)
 }
 
 impl Normalisation {
-    /// Parameters for the valid depths of one frame, given their min and max.
-    pub fn params(&self, valid: &[f32], min: f64, max: f64) -> NormParams {
+    /// Parameters for the positive depths of one map (others are no data), given their
+    /// stats; `buf` is scratch.
+    pub fn params(&self, depth: &[f32], st: &PositiveStats, buf: &mut Vec<f32>) -> NormParams {
+        let (min, max) = (st.min as f64, st.max as f64);
         match self.mode {
             NormMode::Reference => {
                 let offset = min - self.offset;
-                NormParams { offset, scale: percentile(valid, 0.98) - offset }
+                NormParams { offset, scale: percentile_in(depth, st, 0.98, buf) - offset }
             }
             NormMode::Minmax => NormParams { offset: min, scale: max - min },
             NormMode::Max => NormParams { offset: 0.0, scale: max },
-            NormMode::Median => NormParams { offset: 0.0, scale: percentile(valid, 0.5) },
+            NormMode::Median => NormParams { offset: 0.0, scale: percentile_in(depth, st, 0.5, buf) },
         }
     }
 }
@@ -284,24 +316,14 @@ pub struct NormalisedRange {
 
 /// Normalises a depth map (metres or any unit; not positive = invalid) into `dn`, with
 /// invalid pixels as -inf so that one `z > 0` test both skips them and finds the points a
-/// shift pushes behind the camera. `valid_depth` is scratch.
-pub fn normalise_into(depth: &[f32], normalisation: &Normalisation, min_valid_fraction: f64, valid_depth: &mut Vec<f32>, dn: &mut Vec<f32>) -> Result<NormalisedRange, SampleError> {
-    // Valid depths, compacted branch-free.
-    // (Frame guarantees depth > 0 exactly where valid, which vectorises better than the mask.)
-    valid_depth.clear();
-    valid_depth.resize(depth.len(), 0.0);
-    let mut n_valid = 0usize;
-    for &d in depth {
-        valid_depth[n_valid] = d;
-        n_valid += (d > 0.0) as usize;
-    }
-    valid_depth.truncate(n_valid);
-    let frac = n_valid as f64 / depth.len().max(1) as f64;
-    if n_valid == 0 || frac < min_valid_fraction {
+/// shift pushes behind the camera. `scratch` is reused between calls.
+pub fn normalise_into(depth: &[f32], normalisation: &Normalisation, min_valid_fraction: f64, scratch: &mut Vec<f32>, dn: &mut Vec<f32>) -> Result<NormalisedRange, SampleError> {
+    let st = positive_stats(depth);
+    let frac = st.n as f64 / depth.len().max(1) as f64;
+    if st.n == 0 || frac < min_valid_fraction {
         return Err(SampleError::TooFewValid(100.0 * frac));
     }
-    let (d_min, d_max) = min_max(valid_depth);
-    let norm = normalisation.params(valid_depth, d_min as f64, d_max as f64);
+    let norm = normalisation.params(depth, &st, scratch);
     if !(norm.scale > 0.0 && norm.scale.is_finite()) {
         return Err(SampleError::Flat);
     }
@@ -309,7 +331,7 @@ pub fn normalise_into(depth: &[f32], normalisation: &Normalisation, min_valid_fr
     let offset = norm.offset as f32;
     dn.clear();
     dn.extend(depth.iter().map(|&d| if d > 0.0 { (d - offset) * inv_scale } else { f32::NEG_INFINITY }));
-    Ok(NormalisedRange { norm, min: (d_min - offset) * inv_scale, max: (d_max - offset) * inv_scale, valid_pixels: n_valid })
+    Ok(NormalisedRange { norm, min: (st.min - offset) * inv_scale, max: (st.max - offset) * inv_scale, valid_pixels: st.n })
 }
 
 /// Unprojects a normalised depth map (shifted by `shift`) with intrinsics `k` and voxelises
@@ -354,28 +376,39 @@ mod tests {
         assert!((percentile(&v, 0.98) - 9.82).abs() < 1e-5);
         assert!((percentile(&v, 0.5) - 5.5).abs() < 1e-6);
         assert_eq!((percentile(&v, 0.0), percentile(&v, 1.0)), (1.0, 10.0));
-        // Against a sort, on values spread over many histogram buckets and within one.
+        // Against a sort (numpy's formula), on values spread over many histogram bins and
+        // within one, with no-data values mixed in.
         let mut rng = crate::seed::rng(3, &[]);
-        for spread in [1e-4f32, 1.0, 50.0] {
+        for spread in [1e-4f32, 1.0, 50.0, 1e6] {
             let mut v: Vec<f32> = (0..10_001).map(|_| 1.0 + spread * rand::RngExt::random_range(&mut rng, 0.0f32..1.0)).collect();
-            let p = percentile(&v, 0.98);
+            let mut with_gaps = v.clone();
+            for i in (0..with_gaps.len()).step_by(7) {
+                with_gaps.insert(i, if i % 2 == 0 { 0.0 } else { -3.0 });
+            }
             v.sort_by(f32::total_cmp);
-            let (lo, hi) = (v[9800] as f64, v[9801] as f64);
-            assert!((p - lo).abs() < 1e-9 || (p - hi).abs() < 1e-9 || (lo..=hi).contains(&p), "{p} {lo} {hi}");
+            for q in [0.98, 0.5, 0.0, 1.0, 0.123] {
+                let pos = q * (v.len() - 1) as f64;
+                let (i, frac) = (pos.floor() as usize, pos - pos.floor());
+                let want = if frac == 0.0 { v[i] as f64 } else { v[i] as f64 + frac * (v[i + 1] as f64 - v[i] as f64) };
+                assert_eq!(percentile(&with_gaps, q), want, "spread {spread} q {q}");
+            }
         }
     }
 
     #[test]
     fn normalisation_modes() {
-        let mut v = vec![2.0f32, 4.0, 6.0];
-        let v = &mut v;
-        let n = Normalisation { mode: NormMode::Minmax, offset: 0.5 }.params(v, 2.0, 6.0);
+        // No-data values (0, negative, NaN) are ignored.
+        let v = [0.0f32, 2.0, -1.0, 4.0, f32::NAN, 6.0];
+        let st = positive_stats(&v);
+        assert_eq!(st, PositiveStats { n: 3, min: 2.0, max: 6.0 });
+        let buf = &mut Vec::new();
+        let n = Normalisation { mode: NormMode::Minmax, offset: 0.5 }.params(&v, &st, buf);
         assert_eq!((n.offset, n.scale), (2.0, 4.0));
-        let n = Normalisation { mode: NormMode::Max, offset: 0.5 }.params(v, 2.0, 6.0);
+        let n = Normalisation { mode: NormMode::Max, offset: 0.5 }.params(&v, &st, buf);
         assert_eq!((n.offset, n.scale), (0.0, 6.0));
-        let n = Normalisation { mode: NormMode::Median, offset: 0.5 }.params(v, 2.0, 6.0);
+        let n = Normalisation { mode: NormMode::Median, offset: 0.5 }.params(&v, &st, buf);
         assert_eq!((n.offset, n.scale), (0.0, 4.0));
-        let n = Normalisation { mode: NormMode::Reference, offset: 0.5 }.params(v, 2.0, 6.0);
+        let n = Normalisation { mode: NormMode::Reference, offset: 0.5 }.params(&v, &st, buf);
         // (d - 2 + 0.5) / p98(d - 2 + 0.5): p98 of [2,4,6] = 5.92, so scale = 5.92 - 1.5.
         assert!((n.offset - 1.5).abs() < 1e-9 && (n.scale - (5.92 - 1.5)).abs() < 1e-5);
     }

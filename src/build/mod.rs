@@ -3,6 +3,8 @@
 //! build can be split over machines (`--part I/N` takes shards g with g % N == I), resumed
 //! (finished shards are skipped), and run with any number of threads to the same bytes.
 
+pub mod bench;
+
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::sync::Mutex;
@@ -325,8 +327,6 @@ pub fn build_listed(cfg: &BuildConfig, sources: &[Box<dyn Source>], listed: &[Li
 /// Lays one shard's outcomes out in store order.
 fn assemble(layout: &Layout, first_frame: u64, listed: &[Listed], outcomes: &[FrameOutcome]) -> ShardData {
     let mut d = ShardData::empty(layout);
-    let (_, cap) = layout.point_chunking();
-    let cap = cap as usize;
     for (j, (l, o)) in listed.iter().zip(outcomes).enumerate() {
         d.source[j] = l.source;
         d.id[j] = l.frame.id.clone();
@@ -349,12 +349,8 @@ fn assemble(layout: &Layout, first_frame: u64, listed: &[Listed], outcomes: &[Fr
                     let kt = layout.k(smp.task) as usize;
                     let t = &mut d.tasks.iter_mut().find(|(t, _)| *t == smp.task).expect("task present").1;
                     let s = j * kt + smp.index;
-                    let n = smp.cloud.len();
-                    for a in 0..3 {
-                        let base = (s * 3 + a) * cap;
-                        t.points[base..base + n].copy_from_slice(&smp.cloud.coords[a]);
-                    }
-                    t.count[s] = n as u32;
+                    t.points[s] = Some(smp.cloud.coords.clone());
+                    t.count[s] = smp.cloud.len() as u32;
                     t.before_cap[s] = smp.cloud.before_cap as u32;
                     t.dropped[s] = smp.dropped;
                     t.origin[3 * s..3 * s + 3].copy_from_slice(&smp.cloud.origin);

@@ -20,6 +20,8 @@ use zarrs::storage::{ListableStorageTraits, ReadableStorageTraits};
 
 use crate::sample::Task;
 
+pub mod points;
+
 /// Written in the root attributes; a reader refuses other formats and versions.
 pub const FORMAT: &str = "pcm-factory-samples";
 pub const FORMAT_VERSION: u64 = 1;
@@ -154,8 +156,8 @@ pub struct ShardData {
 
 #[derive(Clone, Debug, Default)]
 pub struct TaskShard {
-    /// [samples, 3, capacity], dense.
-    pub points: Vec<u16>,
+    /// Each sample's voxel indices `[x, y, z]` (None: an empty slot).
+    pub points: Vec<Option<[Vec<u16>; 3]>>,
     pub count: Vec<u32>,
     pub before_cap: Vec<u32>,
     pub dropped: Vec<u32>,
@@ -176,14 +178,13 @@ impl ShardData {
     /// An empty shard of `n` frame slots (fill values everywhere).
     pub fn empty(layout: &Layout) -> Self {
         let s = layout.frames_per_shard as usize;
-        let (_, cap) = layout.point_chunking();
         let tasks = layout
             .tasks()
             .into_iter()
             .map(|t| {
                 let c = s * layout.k(t) as usize;
                 (t, TaskShard {
-                    points: vec![0; c * 3 * cap as usize],
+                    points: vec![None; c],
                     count: vec![0; c],
                     before_cap: vec![0; c],
                     dropped: vec![0; c],
@@ -299,7 +300,15 @@ impl StoreWriter {
         put("/frames/error", &d.error)?;
         for (task, t) in &d.tasks {
             let n = task.name();
-            put(&format!("/{n}/points"), &t.points)?;
+            let a = &arrays[&format!("/{n}/points")];
+            let (sub, cap) = self.layout.point_chunking();
+            let clouds: Vec<Option<&[Vec<u16>; 3]>> = t.points.iter().map(Option::as_ref).collect();
+            let shard = points::encode_shard(&clouds, sub as usize, (cap / sub) as usize, self.layout.zstd_level)
+                .map_err(|e| serr(root, format!("/{n}/points: zstd: {e}")))?;
+            if let Some(bytes) = shard {
+                // SAFETY: encode_shard writes the array's own codec chain (tested against zarrs).
+                unsafe { a.store_encoded_chunk(&[g, 0, 0], zarrs::storage::Bytes::from(bytes)) }.map_err(|e| serr(root, format!("/{n}/points: {e}")))?;
+            }
             put(&format!("/{n}/count"), &t.count)?;
             put(&format!("/{n}/before_cap"), &t.before_cap)?;
             put(&format!("/{n}/dropped"), &t.dropped)?;
