@@ -62,15 +62,16 @@ impl Frame {
             return Err(FrameError::new(path, format!("bad intrinsics {intrinsics:?}")));
         }
         // One pass: count non-finite values, mark and zero the invalid pixels.
+        // Selects, not branches, so the loop vectorises.
         let mut valid = vec![false; depth_m.len()];
-        let (mut n_valid, mut non_finite) = (0usize, 0usize);
+        let (mut n_valid, mut non_finite) = (0u32, 0u32);
         for (d, ok) in depth_m.iter_mut().zip(valid.iter_mut()) {
-            non_finite += !d.is_finite() as usize;
-            *ok = *d > near_m && *d > 0.0 && *d < far_m;
-            n_valid += *ok as usize;
-            if !*ok {
-                *d = 0.0;
-            }
+            let x = *d;
+            non_finite += (x.to_bits() & 0x7f80_0000 == 0x7f80_0000) as u32;
+            let good = x > near_m && x > 0.0 && x < far_m;
+            *ok = good;
+            n_valid += good as u32;
+            *d = if good { x } else { 0.0 };
         }
         if non_finite > 0 {
             return Err(FrameError::new(path, format!("depth has {non_finite} NaN/inf values")));

@@ -120,13 +120,28 @@ pub struct PositiveStats {
 }
 
 pub fn positive_stats(v: &[f32]) -> PositiveStats {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        #[target_feature(enable = "avx2")]
+        unsafe fn avx2(v: &[f32]) -> PositiveStats {
+            positive_stats_lanes(v)
+        }
+        // SAFETY: the CPU has AVX2.
+        return unsafe { avx2(v) };
+    }
+    positive_stats_lanes(v)
+}
+
+#[inline(always)]
+fn positive_stats_lanes(v: &[f32]) -> PositiveStats {
     let (mut lo, mut hi, mut n) = ([f32::INFINITY; 8], [0f32; 8], [0u32; 8]);
     let chunks = v.chunks_exact(8);
     let rest = chunks.remainder();
     for c in chunks {
         for i in 0..8 {
             let pos = c[i] > 0.0;
-            lo[i] = if pos && c[i] < lo[i] { c[i] } else { lo[i] };
+            let v = if pos { c[i] } else { f32::INFINITY };
+            lo[i] = if v < lo[i] { v } else { lo[i] };
             hi[i] = if c[i] > hi[i] { c[i] } else { hi[i] };
             n[i] += pos as u32;
         }
@@ -164,6 +179,78 @@ fn percentile_in(values: &[f32], st: &PositiveStats, q: f64, buf: &mut Vec<f32>)
 /// between min and max finds the bins holding those ranks in one pass over the map, without
 /// compacting it; only the values in those bins are then selected exactly.
 fn select_rank_pair(values: &[f32], st: &PositiveStats, k: usize, buf: &mut Vec<f32>) -> (f32, f32) {
+    let k1 = (k + 1).min(st.n - 1);
+    if let Some(pair) = select_from_sampled_bounds(values, st, k, k1, buf) {
+        return pair;
+    }
+    select_by_histogram(values, st, k, k1, buf)
+}
+
+/// The elements of rank k and k1 (k1 = k or k + 1) of `buf`.
+fn select_pair_in(buf: &mut [f32], k: usize, k1: usize) -> (f32, f32) {
+    let (_, &mut a, rest) = buf.select_nth_unstable_by_key(k, |x| x.to_bits());
+    let b = if k1 == k { a } else { rest.iter().copied().min_by_key(|x| x.to_bits()).unwrap_or(a) };
+    (a, b)
+}
+
+/// The fast path: bounds around rank k from a strided sample of about 8,000 values, then
+/// one pass that counts the values below the bounds and collects those between them
+/// (a few percent). `None` when the ranks fall outside (then the histogram decides).
+fn select_from_sampled_bounds(values: &[f32], st: &PositiveStats, k: usize, k1: usize, buf: &mut Vec<f32>) -> Option<(f32, f32)> {
+    let stride = (values.len() / 8192).max(1);
+    let mut sample: Vec<u32> = values.iter().step_by(stride).filter(|&&x| x > 0.0).map(|x| x.to_bits()).collect();
+    let m = sample.len();
+    if m < 256 {
+        return None;
+    }
+    let q = (k as f64 + 0.5) / st.n as f64;
+    // Five standard deviations of a sample quantile's rank, and a little more.
+    let margin = (5.0 * (m as f64 * q * (1.0 - q)).sqrt()) as usize + 4;
+    let i = (q * m as f64) as usize;
+    let lo = if i > margin { f32::from_bits(*sample.select_nth_unstable(i - margin).1) } else { 0.0 };
+    let hi = if i + margin < m { f32::from_bits(*sample.select_nth_unstable(i + margin).1) } else { f32::INFINITY };
+    let (below, inside) = count_below_inside(values, lo, hi);
+    if k < below || k1 >= below + inside {
+        return None;
+    }
+    // The few values inside, with a branch (they come in runs of neighbouring pixels).
+    buf.clear();
+    buf.extend(values.iter().copied().filter(|&x| x > 0.0 && x >= lo && x <= hi));
+    Some(select_pair_in(buf, k - below, k1 - below))
+}
+
+/// How many positive values lie below `lo`, and how many in [lo, hi] (vectorised).
+fn count_below_inside(values: &[f32], lo: f32, hi: f32) -> (usize, usize) {
+    #[inline(always)]
+    fn lanes(values: &[f32], lo: f32, hi: f32) -> (usize, usize) {
+        let (mut below, mut inside) = ([0u32; 8], [0u32; 8]);
+        let chunks = values.chunks_exact(8);
+        let rest = chunks.remainder();
+        for c in chunks {
+            for i in 0..8 {
+                let pos = c[i] > 0.0;
+                below[i] += (pos & (c[i] < lo)) as u32;
+                inside[i] += (pos & (c[i] >= lo) & (c[i] <= hi)) as u32;
+            }
+        }
+        let sum = |l: [u32; 8]| l.iter().map(|&c| c as usize).sum::<usize>();
+        let (b, i) = (sum(below), sum(inside));
+        (b + rest.iter().filter(|&&x| x > 0.0 && x < lo).count(), i + rest.iter().filter(|&&x| x > 0.0 && x >= lo && x <= hi).count())
+    }
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        #[target_feature(enable = "avx2")]
+        unsafe fn avx2(values: &[f32], lo: f32, hi: f32) -> (usize, usize) {
+            lanes(values, lo, hi)
+        }
+        // SAFETY: the CPU has AVX2.
+        return unsafe { avx2(values, lo, hi) };
+    }
+    lanes(values, lo, hi)
+}
+
+/// The general path: a 2,048-bin histogram of the bits between min and max.
+fn select_by_histogram(values: &[f32], st: &PositiveStats, k: usize, k1: usize, buf: &mut Vec<f32>) -> (f32, f32) {
     const BINS: usize = 2048;
     let base = st.min.to_bits();
     let range = st.max.to_bits() - base;
@@ -183,7 +270,6 @@ fn select_rank_pair(values: &[f32], st: &PositiveStats, k: usize, buf: &mut Vec<
     for &x in rest {
         hist[0][bin(x)] += 1;
     }
-    let k1 = (k + 1).min(st.n - 1);
     let find = |rank: usize| {
         let mut below = 0usize;
         for i in 0..BINS {
@@ -198,9 +284,7 @@ fn select_rank_pair(values: &[f32], st: &PositiveStats, k: usize, buf: &mut Vec<
     let ((b0, below0), (b1, _)) = (find(k), find(k1));
     buf.clear();
     buf.extend(values.iter().copied().filter(|&x| (b0..=b1).contains(&bin(x))));
-    let (_, &mut a, rest) = buf.select_nth_unstable_by_key(k - below0, |x| x.to_bits());
-    let b = if k1 == k { a } else { rest.iter().copied().min_by_key(|x| x.to_bits()).unwrap_or(a) };
-    (a, b)
+    select_pair_in(buf, k - below0, k1 - below0)
 }
 
 impl Normalisation {
@@ -391,6 +475,26 @@ mod tests {
                 let (i, frac) = (pos.floor() as usize, pos - pos.floor());
                 let want = if frac == 0.0 { v[i] as f64 } else { v[i] as f64 + frac * (v[i + 1] as f64 - v[i] as f64) };
                 assert_eq!(percentile(&with_gaps, q), want, "spread {spread} q {q}");
+            }
+        }
+    }
+
+    #[test]
+    fn percentile_is_exact_when_a_strided_sample_misleads() {
+        // 200,000 values: a strided sample sees only every 24th, which here are all 1.0
+        // (so its bounds miss the true ranks and the histogram path must answer), and a
+        // plain random map (the sampled bounds answer).
+        let mut rng = crate::seed::rng(4, &[]);
+        let random: Vec<f32> = (0..200_000).map(|_| rand::RngExt::random_range(&mut rng, 0.5f32..20.0)).collect();
+        let periodic: Vec<f32> = random.iter().enumerate().map(|(i, &x)| if i % 24 == 0 { 1.0 } else { x }).collect();
+        for v in [random, periodic] {
+            let mut sorted = v.clone();
+            sorted.sort_by(f32::total_cmp);
+            for q in [0.98, 0.5, 0.02] {
+                let pos = q * (sorted.len() - 1) as f64;
+                let (i, frac) = (pos.floor() as usize, pos - pos.floor());
+                let want = sorted[i] as f64 + frac * (sorted[i + 1] as f64 - sorted[i] as f64);
+                assert_eq!(percentile(&v, q), want, "q {q}");
             }
         }
     }

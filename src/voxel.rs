@@ -141,17 +141,6 @@ impl Grid {
         (rel(z, self.lo[2]) << self.shift_z) | (rel(y, self.lo[1]) << self.shift_y) | rel(x, self.lo[0])
     }
 
-    #[inline]
-    fn unpack(&self, key: u64) -> [i64; 3] {
-        let mx = (1u64 << self.shift_y) - 1;
-        let my = (1u64 << (self.shift_z - self.shift_y)) - 1;
-        [
-            (key & mx) as i64 + self.lo[0] as i64,
-            ((key >> self.shift_y) & my) as i64 + self.lo[1] as i64,
-            (key >> self.shift_z) as i64 + self.lo[2] as i64,
-        ]
-    }
-
     fn fits<K: Key>(&self) -> bool {
         self.bits < K::BITS
     }
@@ -186,12 +175,40 @@ pub fn voxelise_image(grid: &Grid, img: &ImageCloud, voxel_size: f32, cap: usize
 }
 
 fn voxelise_image_with<K: Key>(grid: &Grid, img: &ImageCloud, voxel_size: f32, cap: usize, rng: &mut ChaCha8Rng, keys: &mut Vec<K>) -> Result<(VoxelCloud, u64), VoxelError> {
+    // Grown, never cleared: every slot below the returned count is written before use.
+    if keys.len() < img.depth.len() {
+        keys.resize(img.depth.len(), K::default());
+    }
+    #[cfg(target_arch = "x86_64")]
+    let (n, non_positive) = if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2 (checked just above).
+        unsafe { image_keys_avx2(grid, img, keys) }
+    } else {
+        image_keys(grid, img, keys)
+    };
+    #[cfg(not(target_arch = "x86_64"))]
+    let (n, non_positive) = image_keys(grid, img, keys);
+    Ok((finish(grid, &mut keys[..n], voxel_size, cap, rng)?, non_positive))
+}
+
+/// [`image_keys`] compiled for AVX2 (eight lanes instead of SSE2's four); the same
+/// operations in the same order, so the same keys.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn image_keys_avx2<K: Key>(grid: &Grid, img: &ImageCloud, keys: &mut [K]) -> (usize, u64) {
+    image_keys(grid, img, keys)
+}
+
+/// Writes the keys of the image's points to `keys`, dropping each that equals its left or
+/// upper neighbour's (same voxel: most of them, at usual voxel sizes), and returns how many
+/// were written and how many pixels had no point.
+#[inline(always)]
+fn image_keys<K: Key>(grid: &Grid, img: &ImageCloud, keys: &mut [K]) -> (usize, u64) {
     let w = img.a.len();
-    keys.clear();
-    keys.resize(img.depth.len(), K::default());
     let mut n = 0usize;
     let mut row_keys = vec![K::SENTINEL; w];
     let mut up = vec![K::SENTINEL; w];
+    let mut keep = vec![0u8; w];
     let mut non_positive = 0u64;
     for (row, &bv) in img.depth.chunks_exact(w).zip(img.b) {
         // Branch-free key computation (vectorises); pixels without a point get the sentinel.
@@ -204,28 +221,39 @@ fn voxelise_image_with<K: Key>(grid: &Grid, img: &ImageCloud, voxel_size: f32, c
             *k = if pos { key } else { K::SENTINEL };
         }
         non_positive += np as u64;
-        // Drop keys equal to the left or upper neighbour's (same voxel), branch-free.
-        let mut prev = K::SENTINEL;
+        // Which keys differ from the left and the upper neighbour (vectorises too).
+        keep[0] = (row_keys[0] != up[0] && row_keys[0] != K::SENTINEL) as u8;
+        for (((m, &k), &left), &u) in keep[1..].iter_mut().zip(&row_keys[1..]).zip(&row_keys[..w - 1]).zip(&up[1..]) {
+            *m = (k != left && k != u && k != K::SENTINEL) as u8;
+        }
+        // Compaction, branch-free: every key is stored, the cursor moves past kept ones.
         let dst = &mut keys[n..n + w];
         let mut j = 0usize;
-        for (&k, &u) in row_keys.iter().zip(&up) {
+        for (&k, &m) in row_keys.iter().zip(&keep) {
             // SAFETY: j counts kept keys of this row, so j <= the column index < w = dst.len().
             unsafe { *dst.get_unchecked_mut(j) = k };
-            j += (k != prev && k != u && k != K::SENTINEL) as usize;
-            prev = k;
+            j += m as usize;
         }
         n += j;
         std::mem::swap(&mut row_keys, &mut up);
     }
-    keys.truncate(n);
-    Ok((finish(grid, keys, voxel_size, cap, rng)?, non_positive))
+    (n, non_positive)
 }
 
 /// Unique voxels, sorted by (z, y, x); at most `cap` of them, chosen uniformly without
 /// replacement.
-fn finish<K: Key>(grid: &Grid, keys: &mut Vec<K>, voxel_size: f32, cap: usize, rng: &mut ChaCha8Rng) -> Result<VoxelCloud, VoxelError> {
+fn finish<K: Key>(grid: &Grid, keys: &mut [K], voxel_size: f32, cap: usize, rng: &mut ChaCha8Rng) -> Result<VoxelCloud, VoxelError> {
     radsort::sort(keys);
-    keys.dedup();
+    // Dedup in place, branch-free (a slice: the caller's buffer keeps its length).
+    let mut n = 0usize;
+    let mut last = K::SENTINEL;
+    for i in 0..keys.len() {
+        let k = keys[i];
+        keys[n] = k;
+        n += (n == 0 || k != last) as usize;
+        last = k;
+    }
+    let mut keys = &mut keys[..n];
     if keys.is_empty() {
         return Err(VoxelError::Empty);
     }
@@ -236,31 +264,35 @@ fn finish<K: Key>(grid: &Grid, keys: &mut Vec<K>, voxel_size: f32, cap: usize, r
             let j = rng.random_range(i..keys.len());
             keys.swap(i, j);
         }
-        keys.truncate(cap);
+        keys = &mut keys[..cap];
         radsort::sort(keys);
     }
-    let mut lo = [i64::MAX; 3];
-    let mut hi = [i64::MIN; 3];
-    for &k in keys.iter() {
-        let p = grid.unpack(k.to_u64());
-        for a in 0..3 {
-            lo[a] = lo[a].min(p[a]);
-            hi[a] = hi[a].max(p[a]);
+    let keys = &*keys;
+    // Each axis's field of the key (its index relative to the grid's low corner): the
+    // smallest and largest, then the coordinates relative to the smallest.
+    let (mx, my) = ((1u64 << grid.shift_y) - 1, (1u64 << (grid.shift_z - grid.shift_y)) - 1);
+    let field = |k: K, a: usize| -> u64 {
+        let k = k.to_u64();
+        match a {
+            0 => k & mx,
+            1 => (k >> grid.shift_y) & my,
+            _ => k >> grid.shift_z,
         }
-    }
+    };
+    let mut lo = [u64::MAX; 3];
+    let mut hi = [0u64; 3];
     for a in 0..3 {
-        if hi[a] - lo[a] > u16::MAX as i64 {
-            return Err(VoxelError::TooWide(hi[a] - lo[a] + 1));
+        for &k in keys {
+            let f = field(k, a);
+            lo[a] = lo[a].min(f);
+            hi[a] = hi[a].max(f);
+        }
+        if hi[a] - lo[a] > u16::MAX as u64 {
+            return Err(VoxelError::TooWide((hi[a] - lo[a] + 1) as i64));
         }
     }
-    let mut coords: [Vec<u16>; 3] = std::array::from_fn(|_| Vec::with_capacity(keys.len()));
-    for &k in keys.iter() {
-        let p = grid.unpack(k.to_u64());
-        for a in 0..3 {
-            coords[a].push((p[a] - lo[a]) as u16);
-        }
-    }
-    Ok(VoxelCloud { voxel_size, origin: std::array::from_fn(|a| lo[a] as i32), coords, before_cap })
+    let coords: [Vec<u16>; 3] = std::array::from_fn(|a| keys.iter().map(|&k| (field(k, a) - lo[a]) as u16).collect());
+    Ok(VoxelCloud { voxel_size, origin: std::array::from_fn(|a| grid.lo[a] + lo[a] as i32), coords, before_cap })
 }
 
 /// Voxelises an explicit point list (tests, tools, other layouts).
