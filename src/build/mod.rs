@@ -15,7 +15,6 @@ use rayon::prelude::*;
 use serde_json::{json, Value};
 
 use crate::config::BuildConfig;
-use crate::frame::Frame;
 use crate::sample::{make_samples, FrameSamples};
 use crate::sources::{FrameRef, Source};
 use crate::store::{Layout, ShardData, StoreError, StoreReader, StoreWriter, FORMAT, FORMAT_VERSION, STATUS_OK, STATUS_SKIPPED};
@@ -213,8 +212,17 @@ fn root_attributes(cfg: &BuildConfig, sources: &[Box<dyn Source>], listed: &[Lis
 
 /// Outcome of one frame.
 enum FrameOutcome {
-    Ok(Box<(Frame, FrameSamples)>),
+    Ok(Box<(FrameInfo, FrameSamples)>),
     Skipped { reason: String, line: String },
+}
+
+/// What a shard keeps of a frame once its samples are made: the depth itself (a megabyte and
+/// more) is dropped at once, so its buffer is reused by the next frame instead of 64 of them
+/// living, freshly page-faulted, until the shard is written.
+struct FrameInfo {
+    width: usize,
+    height: usize,
+    intrinsics: crate::camera::Intrinsics,
 }
 
 fn process(sources: &[Box<dyn Source>], cfg: &BuildConfig, l: &Listed) -> FrameOutcome {
@@ -224,7 +232,7 @@ fn process(sources: &[Box<dyn Source>], cfg: &BuildConfig, l: &Listed) -> FrameO
         Err(e) => return FrameOutcome::Skipped { reason: e.reason.clone(), line: e.to_string() },
     };
     match make_samples(&frame, cfg) {
-        Ok(s) => FrameOutcome::Ok(Box::new((frame, s))),
+        Ok(s) => FrameOutcome::Ok(Box::new((FrameInfo { width: frame.width, height: frame.height, intrinsics: frame.intrinsics }, s))),
         Err(e) => {
             let at = if l.frame.path.as_os_str().is_empty() { format!("{}/{}", src.name(), l.frame.id) } else { l.frame.path.display().to_string() };
             FrameOutcome::Skipped { reason: e.to_string(), line: format!("{e}: {at}") }
