@@ -10,7 +10,7 @@ use parry3d::shape::SharedShape;
 use pcm_factory::render::shade::{Lighting, Material, Pattern};
 use pcm_factory::render::world::{Object, World};
 use pcm_factory::render::{render_frame, render_view, write_frame, Camera, Scene, SceneInstance};
-use pcm_factory::sources::{Source, SourceConfig};
+use pcm_factory::sources::SourceConfig;
 
 fn instance(objects: Vec<Object>) -> SceneInstance {
     SceneInstance {
@@ -247,7 +247,6 @@ fn every_scene_file_loads_and_renders() {
 
 #[test]
 fn mesh_bvh_agrees_with_parry_on_a_mesh() {
-    use parry3d::query::RayCast;
     use pcm_factory::render::mesh::Mesh;
     use pcm_factory::render::world::MeshBvh;
     let cornell = Mesh::load(&common::real().join("meshes/cornell_box/CornellBox-Original.obj")).unwrap();
