@@ -270,20 +270,14 @@ fn finish<K: Key>(grid: &Grid, keys: &mut [K], voxel_size: f32, cap: usize, rng:
     let keys = &*keys;
     // Each axis's field of the key (its index relative to the grid's low corner): the
     // smallest and largest, then the coordinates relative to the smallest.
-    let (mx, my) = ((1u64 << grid.shift_y) - 1, (1u64 << (grid.shift_z - grid.shift_y)) - 1);
-    let field = |k: K, a: usize| -> u64 {
-        let k = k.to_u64();
-        match a {
-            0 => k & mx,
-            1 => (k >> grid.shift_y) & my,
-            _ => k >> grid.shift_z,
-        }
-    };
+    // (shift, mask) of each axis's field, chosen once per axis rather than per key.
+    let fields = [(0, (1u64 << grid.shift_y) - 1), (grid.shift_y, (1u64 << (grid.shift_z - grid.shift_y)) - 1), (grid.shift_z, u64::MAX)];
     let mut lo = [u64::MAX; 3];
     let mut hi = [0u64; 3];
     for a in 0..3 {
+        let (sh, mask) = fields[a];
         for &k in keys {
-            let f = field(k, a);
+            let f = (k.to_u64() >> sh) & mask;
             lo[a] = lo[a].min(f);
             hi[a] = hi[a].max(f);
         }
@@ -291,7 +285,10 @@ fn finish<K: Key>(grid: &Grid, keys: &mut [K], voxel_size: f32, cap: usize, rng:
             return Err(VoxelError::TooWide((hi[a] - lo[a] + 1) as i64));
         }
     }
-    let coords: [Vec<u16>; 3] = std::array::from_fn(|a| keys.iter().map(|&k| (field(k, a) - lo[a]) as u16).collect());
+    let coords: [Vec<u16>; 3] = std::array::from_fn(|a| {
+        let (sh, mask, l) = (fields[a].0, fields[a].1, lo[a]);
+        keys.iter().map(|&k| (((k.to_u64() >> sh) & mask) - l) as u16).collect()
+    });
     Ok(VoxelCloud { voxel_size, origin: std::array::from_fn(|a| grid.lo[a] + lo[a] as i32), coords, before_cap })
 }
 

@@ -121,8 +121,11 @@ impl Source for Taskonomy {
         // FOV is the full FOV of the square image.
         let k = Intrinsics::from_fov(fov_rad.to_degrees(), w, w, h);
         let scale = self.cfg.depth_scale as f32;
-        let mut depth: Vec<f32> =
-            png.data.iter().map(|&r| if r == u16::MAX { 0.0 } else { r as f32 * scale }).collect();
+        // A plain loop over a sized buffer vectorises; the collect of a map did not.
+        let mut depth = vec![0f32; png.data.len()];
+        for (d, &r) in depth.iter_mut().zip(&png.data) {
+            *d = if r == u16::MAX { 0.0 } else { r as f32 * scale };
+        }
         if domain == EUCLIDEAN {
             ray_length_to_z(&mut depth, w, &k);
         }
