@@ -25,6 +25,7 @@ pub mod render;
 pub mod sample;
 pub mod seed;
 pub mod select;
+pub mod simd;
 pub mod sources;
 pub mod store;
 #[cfg(feature = "train")]

@@ -120,16 +120,7 @@ pub struct PositiveStats {
 }
 
 pub fn positive_stats(v: &[f32]) -> PositiveStats {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
-        #[target_feature(enable = "avx2")]
-        unsafe fn avx2(v: &[f32]) -> PositiveStats {
-            positive_stats_lanes(v)
-        }
-        // SAFETY: the CPU has AVX2.
-        return unsafe { avx2(v) };
-    }
-    positive_stats_lanes(v)
+    crate::simd::with_avx2(#[inline(always)] || positive_stats_lanes(v))
 }
 
 #[inline(always)]
@@ -237,16 +228,7 @@ fn count_below_inside(values: &[f32], lo: f32, hi: f32) -> (usize, usize) {
         let (b, i) = (sum(below), sum(inside));
         (b + rest.iter().filter(|&&x| x > 0.0 && x < lo).count(), i + rest.iter().filter(|&&x| x > 0.0 && x >= lo && x <= hi).count())
     }
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
-        #[target_feature(enable = "avx2")]
-        unsafe fn avx2(values: &[f32], lo: f32, hi: f32) -> (usize, usize) {
-            lanes(values, lo, hi)
-        }
-        // SAFETY: the CPU has AVX2.
-        return unsafe { avx2(values, lo, hi) };
-    }
-    lanes(values, lo, hi)
+    crate::simd::with_avx2(#[inline(always)] || lanes(values, lo, hi))
 }
 
 /// The general path: a 2,048-bin histogram of the bits between min and max.

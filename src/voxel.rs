@@ -179,24 +179,8 @@ fn voxelise_image_with<K: Key>(grid: &Grid, img: &ImageCloud, voxel_size: f32, c
     if keys.len() < img.depth.len() {
         keys.resize(img.depth.len(), K::default());
     }
-    #[cfg(target_arch = "x86_64")]
-    let (n, non_positive) = if std::arch::is_x86_feature_detected!("avx2") {
-        // SAFETY: the CPU has AVX2 (checked just above).
-        unsafe { image_keys_avx2(grid, img, keys) }
-    } else {
-        image_keys(grid, img, keys)
-    };
-    #[cfg(not(target_arch = "x86_64"))]
-    let (n, non_positive) = image_keys(grid, img, keys);
+    let (n, non_positive) = crate::simd::with_avx2(#[inline(always)] || image_keys(grid, img, keys));
     Ok((finish(grid, &mut keys[..n], voxel_size, cap, rng)?, non_positive))
-}
-
-/// [`image_keys`] compiled for AVX2 (eight lanes instead of SSE2's four); the same
-/// operations in the same order, so the same keys.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn image_keys_avx2<K: Key>(grid: &Grid, img: &ImageCloud, keys: &mut [K]) -> (usize, u64) {
-    image_keys(grid, img, keys)
 }
 
 /// Writes the keys of the image's points to `keys`, dropping each that equals its left or
