@@ -12,6 +12,7 @@ use std::sync::Arc;
 use rand::seq::SliceRandom;
 use rand::RngExt;
 
+use crate::sample::TaskConfig;
 use crate::seed;
 use crate::store::{StoreError, TaskSamples};
 
@@ -74,10 +75,13 @@ pub struct Augment {
     pub roll_deg: f64,
     /// Mirror x with probability 1/2.
     pub mirror: bool,
+    /// Focal samples only: a fresh focal scale per sample and epoch, drawn from the store's
+    /// focal distribution (see [`Augment::redraw_focal`]).
+    pub focal_redraw: Option<TaskConfig>,
 }
 
 impl Augment {
-    pub const NONE: Augment = Augment { roll_deg: 0.0, mirror: false };
+    pub const NONE: Augment = Augment { roll_deg: 0.0, mirror: false, focal_redraw: None };
 
     /// Applies a drawn roll and mirror to one sample's points ([3][n]) in place.
     pub fn apply(&self, rng: &mut impl RngExt, xyz: &mut [f32]) {
@@ -97,23 +101,37 @@ impl Augment {
     }
 }
 
+impl Augment {
+    /// Re-targets a focal sample: its cloud was unprojected with focal a* f (x and y are the
+    /// true ones divided by a*), so scaling x and y by a* / t gives the cloud unprojected with
+    /// t f, whose target is t. Each epoch then shows every view with a new focal error instead
+    /// of the one drawn at build time (the voxel grid becomes slightly anisotropic, far below
+    /// what the network's coarse voxels resolve). Returns the new target.
+    pub fn redraw_focal(&self, rng: &mut impl RngExt, target: f32, xyz: &mut [f32]) -> f32 {
+        let Some(task) = &self.focal_redraw else { return target };
+        let t = task.draw(rng) as f32;
+        let s = target / t;
+        let n = xyz.len() / 3;
+        for v in &mut xyz[..2 * n] {
+            *v *= s;
+        }
+        t
+    }
+}
+
 /// Reads and samples one batch (the work a loader thread does).
 pub fn make_batch(samples: &TaskSamples, ids: &[u64], index: usize, points: usize, seed: u64, epoch: u64, augment: &Augment) -> Result<Batch, StoreError> {
     let mut rng = seed::rng(seed, &[b"points", &epoch.to_le_bytes(), &(index as u64).to_le_bytes()]);
     let mut xyz = vec![0f32; ids.len() * 3 * points];
+    let mut target = Vec::with_capacity(ids.len());
     for (k, &id) in ids.iter().enumerate() {
         let cloud = samples.xyz(id)?;
         let out = &mut xyz[k * 3 * points..(k + 1) * 3 * points];
         draw_points(&cloud, points, &mut rng, out);
         augment.apply(&mut rng, out);
+        target.push(augment.redraw_focal(&mut rng, samples.target[id as usize], out));
     }
-    Ok(Batch {
-        index,
-        samples: ids.to_vec(),
-        xyz,
-        target: ids.iter().map(|&i| samples.target[i as usize]).collect(),
-        points,
-    })
+    Ok(Batch { index, samples: ids.to_vec(), xyz, target, points })
 }
 
 /// Batches of one epoch, prepared ahead on `workers` threads, `depth` batches each at most.
@@ -205,7 +223,7 @@ mod tests {
         let mut rng = seed::rng(2, &[]);
         for _ in 0..20 {
             let mut p = pts.clone();
-            Augment { roll_deg: 30.0, mirror: true }.apply(&mut rng, &mut p);
+            Augment { roll_deg: 30.0, mirror: true, focal_redraw: None }.apply(&mut rng, &mut p);
             assert_eq!(&p[6..], &pts[6..], "depth untouched");
             for i in 0..3 {
                 let r0 = (pts[i].powi(2) + pts[3 + i].powi(2)).sqrt();
@@ -217,6 +235,33 @@ mod tests {
         }
         let mut p = pts.clone();
         Augment::NONE.apply(&mut rng, &mut p);
+        assert_eq!(p, pts);
+    }
+
+    #[test]
+    fn focal_redraw_rescales_x_and_y_to_the_new_target() {
+        use crate::sample::Distribution;
+        // A cloud unprojected with focal 0.8 f: x_true = 0.8 x, y_true = 0.8 y.
+        let pts: Vec<f32> = vec![1.0, -2.0, /* y */ 0.5, 3.0, /* z */ 4.0, 5.0];
+        let task = TaskConfig { enabled: true, samples_per_frame: 1, distribution: Distribution::Uniform, range: [0.6, 1.25], voxel_size: 0.005 };
+        let aug = Augment { focal_redraw: Some(task), ..Augment::NONE };
+        let mut rng = seed::rng(3, &[]);
+        let mut seen = Vec::new();
+        for _ in 0..50 {
+            let mut p = pts.clone();
+            let t = aug.redraw_focal(&mut rng, 0.8, &mut p);
+            assert!((0.6..1.25).contains(&t), "{t}");
+            assert_eq!(&p[4..], &pts[4..], "depth untouched");
+            // Unprojected with focal t f: x * t is the true x again.
+            for i in 0..4 {
+                assert!((p[i] * t - pts[i] * 0.8).abs() < 1e-5, "{} vs {}", p[i] * t, pts[i] * 0.8);
+            }
+            seen.push(t);
+        }
+        seen.sort_by(f32::total_cmp);
+        assert!(seen[0] < 0.7 && seen[49] > 1.15, "draws cover the range: {:?}", (seen[0], seen[49]));
+        let mut p = pts.clone();
+        assert_eq!(Augment::NONE.redraw_focal(&mut rng, 0.8, &mut p), 0.8);
         assert_eq!(p, pts);
     }
 

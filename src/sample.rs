@@ -40,7 +40,7 @@ pub enum Distribution {
     LogUniform,
 }
 
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TaskConfig {
     pub enabled: bool,
@@ -204,13 +204,30 @@ fn select_from_sampled_bounds(values: &[f32], st: &PositiveStats, k: usize, k1: 
     if k < below || k1 >= below + inside {
         return None;
     }
-    // The few values inside, with a branch (they come in runs of neighbouring pixels).
-    buf.clear();
-    buf.extend(values.iter().copied().filter(|&x| x > 0.0 && x >= lo && x <= hi));
+    gather_inside(values, lo, hi, buf);
     Some(select_pair_in(buf, k - below, k1 - below))
 }
 
 /// How many positive values lie below `lo`, and how many in [lo, hi] (vectorised).
+/// The few values inside [lo, hi] (positive ones), in order: blocks of 16 without one are
+/// skipped after a vectorised test (most blocks; the inside ones come in runs of pixels).
+fn gather_inside(values: &[f32], lo: f32, hi: f32, buf: &mut Vec<f32>) {
+    #[inline(always)]
+    fn run(values: &[f32], lo: f32, hi: f32, buf: &mut Vec<f32>) {
+        let inside = |x: f32| x > 0.0 && x >= lo && x <= hi;
+        buf.clear();
+        let chunks = values.chunks_exact(16);
+        let rest = chunks.remainder();
+        for c in chunks {
+            if c.iter().fold(false, |any, &x| any | inside(x)) {
+                buf.extend(c.iter().copied().filter(|&x| inside(x)));
+            }
+        }
+        buf.extend(rest.iter().copied().filter(|&x| inside(x)));
+    }
+    crate::simd::with_avx2(#[inline(always)] || run(values, lo, hi, buf))
+}
+
 fn count_below_inside(values: &[f32], lo: f32, hi: f32) -> (usize, usize) {
     #[inline(always)]
     fn lanes(values: &[f32], lo: f32, hi: f32) -> (usize, usize) {

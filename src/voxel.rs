@@ -70,11 +70,93 @@ pub trait Key: Copy + Eq + radsort::Key + Default + std::ops::Shl<u32, Output = 
     fn from_u32(v: u32) -> Self;
     fn from_u64(v: u64) -> Self;
     fn to_u64(self) -> u64;
+
+    /// Writes the keys of one image row that differ from their left and upper neighbour
+    /// and from the sentinel to `dst`, in order, and returns how many. `keep` is scratch
+    /// of the row's length.
+    #[inline(always)]
+    fn compact_row(row: &[Self], up: &[Self], keep: &mut [u8], dst: &mut [Self]) -> usize {
+        compact_row_scalar(row, up, keep, dst)
+    }
+}
+
+/// Moves the distinct values of a sorted slice to its front, branch-free (a slice: the
+/// caller's buffer keeps its length); returns how many.
+#[inline(always)]
+fn dedup_in_place<K: Key>(keys: &mut [K]) -> usize {
+    let mut n = 0usize;
+    let mut last = K::SENTINEL;
+    for i in 0..keys.len() {
+        let k = keys[i];
+        keys[n] = k;
+        n += (n == 0 || k != last) as usize;
+        last = k;
+    }
+    n
+}
+
+/// [`Key::compact_row`] without special instructions: a vectorisable keep mask, then a
+/// branch-free compaction (every key is stored, the cursor moves past kept ones).
+#[inline(always)]
+fn compact_row_scalar<K: Key>(row: &[K], up: &[K], keep: &mut [u8], dst: &mut [K]) -> usize {
+    let w = row.len();
+    keep[0] = (row[0] != up[0] && row[0] != K::SENTINEL) as u8;
+    for (((m, &k), &left), &u) in keep[1..].iter_mut().zip(&row[1..]).zip(&row[..w - 1]).zip(&up[1..]) {
+        *m = (k != left && k != u && k != K::SENTINEL) as u8;
+    }
+    let dst = &mut dst[..w];
+    let mut j = 0usize;
+    for (&k, &m) in row.iter().zip(&keep[..w]) {
+        // SAFETY: j counts kept keys of this row, so j <= the column index < w = dst.len().
+        unsafe { *dst.get_unchecked_mut(j) = k };
+        j += m as usize;
+    }
+    j
+}
+
+/// The same for u32 keys with AVX-512: 16 keys per step, the keep mask straight from three
+/// compares and the kept keys stored with one compress instruction. Same keys, same order.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn compact_row_avx512(row: &[u32], up: &[u32], dst: &mut [u32]) -> usize {
+    use std::arch::x86_64::*;
+    let w = row.len();
+    assert!(up.len() == w && dst.len() >= w && w > 0);
+    let sentinel = _mm512_set1_epi32(-1);
+    let mut j = (row[0] != up[0] && row[0] != u32::MAX) as usize;
+    dst[0] = row[0];
+    let mut i = 1usize;
+    while i + 16 <= w {
+        // SAFETY: i - 1 >= 0 and i + 16 <= w bound every load; the compress store writes
+        // popcount(m) <= 16 keys at j, and j <= i (kept keys never outrun the column).
+        let k = _mm512_loadu_si512(row.as_ptr().add(i) as *const _);
+        let left = _mm512_loadu_si512(row.as_ptr().add(i - 1) as *const _);
+        let u = _mm512_loadu_si512(up.as_ptr().add(i) as *const _);
+        let m = _mm512_cmpneq_epu32_mask(k, left) & _mm512_cmpneq_epu32_mask(k, u) & _mm512_cmpneq_epu32_mask(k, sentinel);
+        _mm512_mask_compressstoreu_epi32(dst.as_mut_ptr().add(j) as *mut _, m, k);
+        j += m.count_ones() as usize;
+        i += 16;
+    }
+    for i in i..w {
+        let k = row[i];
+        dst[j] = k;
+        j += (k != row[i - 1] && k != up[i] && k != u32::MAX) as usize;
+    }
+    j
 }
 
 impl Key for u32 {
     const SENTINEL: Self = u32::MAX;
     const BITS: u32 = 32;
+    #[inline(always)]
+    fn compact_row(row: &[Self], up: &[Self], keep: &mut [u8], dst: &mut [Self]) -> usize {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU has AVX-512F (checked just above).
+            return unsafe { compact_row_avx512(row, up, dst) };
+        }
+        compact_row_scalar(row, up, keep, dst)
+    }
     fn from_u32(v: u32) -> Self {
         v
     }
@@ -162,25 +244,33 @@ pub struct ImageCloud<'a> {
 pub struct KeyBuffers {
     k32: Vec<u32>,
     k64: Vec<u64>,
+    scratch: Scratch,
+}
+
+/// Scratch of [`finish`]: the cap's indices and marks.
+#[derive(Default)]
+struct Scratch {
+    picks: Vec<u32>,
+    chosen: Vec<bool>,
 }
 
 /// Voxelises an image-shaped cloud. Returns the cloud and the number of pixels whose
 /// shifted depth was not positive (invalid pixels included).
 pub fn voxelise_image(grid: &Grid, img: &ImageCloud, voxel_size: f32, cap: usize, rng: &mut ChaCha8Rng, buffers: &mut KeyBuffers) -> Result<(VoxelCloud, u64), VoxelError> {
     if grid.fits::<u32>() {
-        voxelise_image_with::<u32>(grid, img, voxel_size, cap, rng, &mut buffers.k32)
+        voxelise_image_with::<u32>(grid, img, voxel_size, cap, rng, &mut buffers.k32, &mut buffers.scratch)
     } else {
-        voxelise_image_with::<u64>(grid, img, voxel_size, cap, rng, &mut buffers.k64)
+        voxelise_image_with::<u64>(grid, img, voxel_size, cap, rng, &mut buffers.k64, &mut buffers.scratch)
     }
 }
 
-fn voxelise_image_with<K: Key>(grid: &Grid, img: &ImageCloud, voxel_size: f32, cap: usize, rng: &mut ChaCha8Rng, keys: &mut Vec<K>) -> Result<(VoxelCloud, u64), VoxelError> {
+fn voxelise_image_with<K: Key>(grid: &Grid, img: &ImageCloud, voxel_size: f32, cap: usize, rng: &mut ChaCha8Rng, keys: &mut Vec<K>, scratch: &mut Scratch) -> Result<(VoxelCloud, u64), VoxelError> {
     // Grown, never cleared: every slot below the returned count is written before use.
     if keys.len() < img.depth.len() {
         keys.resize(img.depth.len(), K::default());
     }
     let (n, non_positive) = crate::simd::with_avx2(#[inline(always)] || image_keys(grid, img, keys));
-    Ok((finish(grid, &mut keys[..n], voxel_size, cap, rng)?, non_positive))
+    Ok((finish(grid, &mut keys[..n], voxel_size, cap, rng, scratch)?, non_positive))
 }
 
 /// Writes the keys of the image's points to `keys`, dropping each that equals its left or
@@ -205,20 +295,7 @@ fn image_keys<K: Key>(grid: &Grid, img: &ImageCloud, keys: &mut [K]) -> (usize, 
             *k = if pos { key } else { K::SENTINEL };
         }
         non_positive += np as u64;
-        // Which keys differ from the left and the upper neighbour (vectorises too).
-        keep[0] = (row_keys[0] != up[0] && row_keys[0] != K::SENTINEL) as u8;
-        for (((m, &k), &left), &u) in keep[1..].iter_mut().zip(&row_keys[1..]).zip(&row_keys[..w - 1]).zip(&up[1..]) {
-            *m = (k != left && k != u && k != K::SENTINEL) as u8;
-        }
-        // Compaction, branch-free: every key is stored, the cursor moves past kept ones.
-        let dst = &mut keys[n..n + w];
-        let mut j = 0usize;
-        for (&k, &m) in row_keys.iter().zip(&keep) {
-            // SAFETY: j counts kept keys of this row, so j <= the column index < w = dst.len().
-            unsafe { *dst.get_unchecked_mut(j) = k };
-            j += m as usize;
-        }
-        n += j;
+        n += K::compact_row(&row_keys, &up, &mut keep, &mut keys[n..n + w]);
         std::mem::swap(&mut row_keys, &mut up);
     }
     (n, non_positive)
@@ -226,53 +303,62 @@ fn image_keys<K: Key>(grid: &Grid, img: &ImageCloud, keys: &mut [K]) -> (usize, 
 
 /// Unique voxels, sorted by (z, y, x); at most `cap` of them, chosen uniformly without
 /// replacement.
-fn finish<K: Key>(grid: &Grid, keys: &mut [K], voxel_size: f32, cap: usize, rng: &mut ChaCha8Rng) -> Result<VoxelCloud, VoxelError> {
+fn finish<K: Key>(grid: &Grid, keys: &mut [K], voxel_size: f32, cap: usize, rng: &mut ChaCha8Rng, scratch: &mut Scratch) -> Result<VoxelCloud, VoxelError> {
     radsort::sort(keys);
-    // Dedup in place, branch-free (a slice: the caller's buffer keeps its length).
-    let mut n = 0usize;
-    let mut last = K::SENTINEL;
-    for i in 0..keys.len() {
-        let k = keys[i];
-        keys[n] = k;
-        n += (n == 0 || k != last) as usize;
-        last = k;
-    }
+    let n = dedup_in_place(keys);
     let mut keys = &mut keys[..n];
     if keys.is_empty() {
         return Err(VoxelError::Empty);
     }
     let before_cap = keys.len();
     if keys.len() > cap {
-        // Partial Fisher-Yates: the first `cap` slots become a uniform random subset.
+        // Partial Fisher-Yates over the indices: the first `cap` slots become a uniform
+        // random subset. Keeping the marked keys in place keeps them sorted (no second sort).
+        let (n, picks, chosen) = (keys.len(), &mut scratch.picks, &mut scratch.chosen);
+        picks.clear();
+        picks.extend(0..n as u32);
         for i in 0..cap {
-            let j = rng.random_range(i..keys.len());
-            keys.swap(i, j);
+            let j = rng.random_range(i..n);
+            picks.swap(i, j);
+        }
+        chosen.clear();
+        chosen.resize(n, false);
+        for &p in &picks[..cap] {
+            chosen[p as usize] = true;
+        }
+        let mut m = 0usize;
+        for i in 0..n {
+            keys[m] = keys[i];
+            m += chosen[i] as usize;
         }
         keys = &mut keys[..cap];
-        radsort::sort(keys);
     }
     let keys = &*keys;
-    // Each axis's field of the key (its index relative to the grid's low corner): the
-    // smallest and largest, then the coordinates relative to the smallest.
-    // (shift, mask) of each axis's field, chosen once per axis rather than per key.
+    // (shift, mask) of each axis's field of the key (its index relative to the grid's low
+    // corner). The keys are sorted by z, so z's range is the first and last key's; x and y
+    // take one pass for both.
     let fields = [(0, (1u64 << grid.shift_y) - 1), (grid.shift_y, (1u64 << (grid.shift_z - grid.shift_y)) - 1), (grid.shift_z, u64::MAX)];
-    let mut lo = [u64::MAX; 3];
-    let mut hi = [0u64; 3];
+    let field = |k: K, a: usize| (k.to_u64() >> fields[a].0) & fields[a].1;
+    let (mut lo, mut hi) = ([u64::MAX; 3], [0u64; 3]);
+    for &k in keys {
+        let (x, y) = (field(k, 0), field(k, 1));
+        (lo[0], hi[0]) = (lo[0].min(x), hi[0].max(x));
+        (lo[1], hi[1]) = (lo[1].min(y), hi[1].max(y));
+    }
+    (lo[2], hi[2]) = (field(keys[0], 2), field(keys[keys.len() - 1], 2));
     for a in 0..3 {
-        let (sh, mask) = fields[a];
-        for &k in keys {
-            let f = (k.to_u64() >> sh) & mask;
-            lo[a] = lo[a].min(f);
-            hi[a] = hi[a].max(f);
-        }
         if hi[a] - lo[a] > u16::MAX as u64 {
             return Err(VoxelError::TooWide((hi[a] - lo[a] + 1) as i64));
         }
     }
-    let coords: [Vec<u16>; 3] = std::array::from_fn(|a| {
-        let (sh, mask, l) = (fields[a].0, fields[a].1, lo[a]);
-        keys.iter().map(|&k| (((k.to_u64() >> sh) & mask) - l) as u16).collect()
-    });
+    // The three coordinate rows in one pass.
+    let mut coords: [Vec<u16>; 3] = std::array::from_fn(|_| vec![0u16; keys.len()]);
+    let [cx, cy, cz] = &mut coords;
+    for (((&k, x), y), z) in keys.iter().zip(cx.iter_mut()).zip(cy.iter_mut()).zip(cz.iter_mut()) {
+        *x = (field(k, 0) - lo[0]) as u16;
+        *y = (field(k, 1) - lo[1]) as u16;
+        *z = (field(k, 2) - lo[2]) as u16;
+    }
     Ok(VoxelCloud { voxel_size, origin: std::array::from_fn(|a| grid.lo[a] + lo[a] as i32), coords, before_cap })
 }
 
@@ -296,13 +382,31 @@ pub fn voxelise(points: &[[f32; 3]], voxel_size: f32, cap: usize, rng: &mut ChaC
     }
     let grid = Grid::new(lo, hi)?;
     let mut keys: Vec<u64> = points.iter().map(|p| grid.key::<u64>(p[0] * inv, p[1] * inv, p[2] * inv)).collect();
-    finish(&grid, &mut keys, voxel_size, cap, rng)
+    finish(&grid, &mut keys, voxel_size, cap, rng, &mut Scratch::default())
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use std::collections::BTreeSet;
+
+    #[test]
+    fn row_compaction_is_the_same_with_and_without_avx512() {
+        let mut rng = crate::seed::rng(12, &[]);
+        for w in [1usize, 2, 15, 16, 17, 33, 512] {
+            for _ in 0..20 {
+                // Runs of equal keys, some sentinels, an upper row sharing some keys.
+                let row: Vec<u32> = (0..w).map(|i| if rng.random_bool(0.1) { u32::MAX } else { (i as u32 / rng.random_range(1..4)) % 9 }).collect();
+                let up: Vec<u32> = (0..w).map(|i| if rng.random_bool(0.5) { row[i] } else { rng.random_range(0..9) }).collect();
+                let (mut a, mut b, mut keep) = (vec![0u32; w], vec![0u32; w], vec![0u8; w]);
+                let na = compact_row_scalar(&row, &up, &mut keep, &mut a);
+                let nb = <u32 as Key>::compact_row(&row, &up, &mut keep, &mut b);
+                assert_eq!(&a[..na], &b[..nb], "w {w}");
+                let want: Vec<u32> = (0..w).filter(|&i| row[i] != u32::MAX && row[i] != up[i] && (i == 0 || row[i] != row[i - 1])).map(|i| row[i]).collect();
+                assert_eq!(&a[..na], &want[..]);
+            }
+        }
+    }
 
     #[test]
     fn round_even_matches_ties_to_even() {

@@ -37,6 +37,9 @@ prefetch_batches = 4
 # optical axis, and a left-right mirror with probability 1/2.
 augment_roll_deg = 15.0
 augment_mirror = true
+# Focal network only: draw a fresh focal scale for every sample and epoch from the store's
+# [focal] distribution and rescale the cloud's x and y to it (every view, a new focal error).
+augment_focal_redraw = false
 
 [optim]
 epochs = 40
@@ -102,11 +105,15 @@ pub struct DataConfig {
     pub augment_roll_deg: f64,
     #[serde(default)]
     pub augment_mirror: bool,
+    #[serde(default)]
+    pub augment_focal_redraw: bool,
 }
 
 impl DataConfig {
-    pub fn augment(&self) -> crate::loader::Augment {
-        crate::loader::Augment { roll_deg: self.augment_roll_deg, mirror: self.augment_mirror }
+    /// The augmentations for a task; `focal` is the store's [focal] build config, which
+    /// `augment_focal_redraw` draws from.
+    pub fn augment(&self, focal: Option<crate::sample::TaskConfig>) -> crate::loader::Augment {
+        crate::loader::Augment { roll_deg: self.augment_roll_deg, mirror: self.augment_mirror, focal_redraw: if self.augment_focal_redraw { focal } else { None } }
     }
 }
 

@@ -115,6 +115,19 @@ pub fn open_task(store: &Path, task: Task) -> Result<(Arc<TaskSamples>, Vec<u64>
     Ok((Arc::new(samples), train, val, build_config))
 }
 
+/// The focal distribution `augment_focal_redraw` draws from: the store's own [focal] config.
+fn focal_redraw(cfg: &TrainConfig, task: Task, build_config: &serde_json::Value, store: &Path) -> Result<Option<crate::sample::TaskConfig>> {
+    if !cfg.data.augment_focal_redraw {
+        return Ok(None);
+    }
+    if task != Task::Focal {
+        bail!("data.augment_focal_redraw applies to the focal network only (this run trains {})", task.name());
+    }
+    let focal = build_config.get("focal").cloned().with_context(|| format!("store config has no [focal] section: {}", store.display()))?;
+    let focal: crate::sample::TaskConfig = serde_json::from_value(focal).with_context(|| format!("store's [focal] config is malformed: {}", store.display()))?;
+    Ok(Some(focal))
+}
+
 pub fn train(opts: &TrainOptions) -> Result<TrainSummary> {
     train_until(opts, u64::MAX)
 }
@@ -172,6 +185,7 @@ pub fn train_until(opts: &TrainOptions, stop_after: u64) -> Result<TrainSummary>
         );
     }
 
+    let augment = cfg.data.augment(focal_redraw(cfg, opts.task, &store_info.build_config, &opts.store)?);
     let start_epoch = metrics.last().map_or(0, |m| m.epoch);
     for epoch in start_epoch..cfg.optim.epochs.min(stop_after) {
         let t0 = Instant::now();
@@ -181,7 +195,7 @@ pub fn train_until(opts: &TrainOptions, stop_after: u64) -> Result<TrainSummary>
         }
         let n_batches = batches.len();
         let pb = progress(opts.quiet, n_batches as u64, &format!("{} epoch {}/{}", opts.task.name(), epoch + 1, cfg.optim.epochs));
-        let loader = Prefetcher::start(samples.clone(), batches, cfg.data.points, cfg.seed, epoch, cfg.data.augment(), cfg.data.loader_threads, cfg.data.prefetch_batches);
+        let loader = Prefetcher::start(samples.clone(), batches, cfg.data.points, cfg.seed, epoch, augment, cfg.data.loader_threads, cfg.data.prefetch_batches);
         let (mut loss_sum, mut seen, mut lr) = (0.0, 0usize, 0.0);
         for (i, batch) in loader.enumerate() {
             let batch = batch?;
