@@ -103,9 +103,8 @@ enum Command {
         /// Continue the run in --out from its last checkpoint.
         #[arg(long)]
         resume: bool,
-        /// auto (CUDA when present), cpu, cuda, cuda:N.
-        #[arg(long, default_value = "auto")]
-        device: String,
+        #[command(flatten)]
+        device: DeviceArg,
         /// Compute threads (default: all cores).
         #[arg(long)]
         threads: Option<usize>,
@@ -140,8 +139,8 @@ enum Command {
         /// One input: the PLY to write (JSON beside). Several: a folder. Default: beside each input.
         #[arg(long)]
         out: Option<PathBuf>,
-        #[arg(long, default_value = "auto")]
-        device: String,
+        #[command(flatten)]
+        device: DeviceArg,
         #[arg(long)]
         quiet: bool,
     },
@@ -165,8 +164,8 @@ enum Command {
         /// Seed of the test perturbations.
         #[arg(long, default_value_t = 0)]
         seed: u64,
-        #[arg(long, default_value = "auto")]
-        device: String,
+        #[command(flatten)]
+        device: DeviceArg,
         #[arg(long)]
         quiet: bool,
     },
@@ -179,8 +178,8 @@ enum Command {
         /// Output folder (default: out/<study file name>).
         #[arg(long)]
         out: Option<PathBuf>,
-        #[arg(long, default_value = "auto")]
-        device: String,
+        #[command(flatten)]
+        device: DeviceArg,
         #[arg(long)]
         quiet: bool,
     },
@@ -198,8 +197,8 @@ enum Command {
         /// Held-out frames evaluated (all when absent).
         #[arg(long)]
         max_eval_frames: Option<usize>,
-        #[arg(long, default_value = "auto")]
-        device: String,
+        #[command(flatten)]
+        device: DeviceArg,
     },
     /// Benchmark a training step here and with the PyTorch module (tools/pvcnn.py), same run.
     #[cfg(feature = "train")]
@@ -240,6 +239,22 @@ enum Command {
         #[arg(long, default_value_t = 3)]
         repeat: usize,
     },
+}
+
+/// `--device` of the commands that run the networks.
+#[cfg(feature = "train")]
+#[derive(clap::Args)]
+struct DeviceArg {
+    /// auto (CUDA when present), cpu, cuda, cuda:N.
+    #[arg(long, default_value = "auto")]
+    device: String,
+}
+
+#[cfg(feature = "train")]
+impl DeviceArg {
+    fn parse(&self) -> Result<tch::Device> {
+        pcm_factory::train::parse_device(&self.device)
+    }
 }
 
 pub fn run() -> Result<()> {
@@ -293,7 +308,7 @@ pub fn run() -> Result<()> {
                 tch::set_num_threads(t as i32);
             }
             let task = if task == "shift" { pcm_factory::sample::Task::Shift } else { pcm_factory::sample::Task::Focal };
-            let opts = TrainOptions { task, store, config: cfg, out, resume, device: train::parse_device(&device)?, quiet };
+            let opts = TrainOptions { task, store, config: cfg, out, resume, device: device.parse()?, quiet };
             let s = train::train(&opts)?;
             let b = &s.best;
             println!(
@@ -307,7 +322,7 @@ pub fn run() -> Result<()> {
         Command::Infer { depth, disparity, scale, rgb, fov, focal, shift_model, focal_model, out, device, quiet } => {
             use pcm_factory::infer::{expand_inputs, infer_paths, InferOptions, MapKind, Pcm};
             pcm_factory::train::keep_freed_memory();
-            let pcm = Pcm::load(&shift_model, &focal_model, pcm_factory::train::parse_device(&device)?)?;
+            let pcm = Pcm::load(&shift_model, &focal_model, device.parse()?)?;
             let inputs = expand_inputs(&depth)?;
             let kind = if disparity { MapKind::Disparity } else { MapKind::Depth };
             let opts = InferOptions { kind, scale, fov_deg: fov, focal_px: focal, rgb, out, progress: !quiet };
@@ -340,7 +355,7 @@ pub fn run() -> Result<()> {
         Command::Eval { store, sources, shift_model, focal_model, out, max_frames, seed, device, quiet } => {
             use pcm_factory::eval::{evaluate, frame_readers, store_build_config, EvalOptions};
             pcm_factory::train::keep_freed_memory();
-            let pcm = pcm_factory::infer::Pcm::load(&shift_model, &focal_model, pcm_factory::train::parse_device(&device)?)?;
+            let pcm = pcm_factory::infer::Pcm::load(&shift_model, &focal_model, device.parse()?)?;
             let readers = match &store {
                 Some(s) => frame_readers(&store_build_config(s)?, true, max_frames)?,
                 None => {
@@ -365,7 +380,7 @@ pub fn run() -> Result<()> {
             pcm_factory::train::keep_freed_memory();
             let study = StudyConfig::from_file(&config)?;
             let out = out.unwrap_or_else(|| PathBuf::from("out").join(config.file_stem().unwrap_or_default()));
-            let results = run(&study, &out, pcm_factory::train::parse_device(&device)?, !quiet)?;
+            let results = run(&study, &out, device.parse()?, !quiet)?;
             print_out(&comparison_markdown(&study, &results))?;
             println!("comparison: {} (plots beside it)", out.join("comparison.md").display());
             Ok(())
@@ -375,7 +390,7 @@ pub fn run() -> Result<()> {
             use pcm_factory::study::{demo, DemoOptions};
             pcm_factory::train::keep_freed_memory();
             let t0 = Instant::now();
-            let o = DemoOptions { config, out: out.clone(), shift_epochs, focal_epochs, max_eval_frames, device: pcm_factory::train::parse_device(&device)? };
+            let o = DemoOptions { config, out: out.clone(), shift_epochs, focal_epochs, max_eval_frames, device: device.parse()? };
             let report = demo(&o)?;
             print_out(&report.markdown())?;
             println!("total {:.1} min; report, plots and checkpoints under {}", t0.elapsed().as_secs_f64() / 60.0, out.display());
@@ -394,7 +409,7 @@ pub fn run() -> Result<()> {
                 })
                 .collect::<Result<Vec<_>>>()?;
             let device = pcm_factory::train::parse_device(&device)?;
-            let python = python.unwrap_or_else(|| PathBuf::from(std::env::var("HOME").unwrap_or_default()).join(".cache/pcm-factory/py-venv/bin/python"));
+            let python = python.unwrap_or_else(pcm_factory::venv_python);
             let threads = tch::get_num_threads() as usize;
             println!("blocks {blocks:?}, batch {batch}, {threads} threads, device {device:?}; median of {steps} SGD steps");
             for &w in &width {

@@ -220,7 +220,7 @@ impl Pcm {
         if cloud.is_empty() {
             bail!("no points left for the {} network", task.name());
         }
-        let xyz: [Vec<f32>; 3] = std::array::from_fn(|a| (0..cloud.len()).map(|i| cloud.point(i)[a]).collect());
+        let xyz = cloud.xyz();
         let mut drawn = vec![0f32; 3 * points];
         draw_points(&xyz, points, &mut rng, &mut drawn);
         let t = Tensor::from_slice(&drawn).view([1, 3, points as i64]).to_device(self.device);

@@ -33,3 +33,13 @@ pub mod study;
 #[cfg(feature = "train")]
 pub mod train;
 pub mod voxel;
+
+/// The Python of the project's venv (`tools/setup-python.sh`: zarr-python and torch):
+/// `$PCMF_PY_VENV/bin/python`, by default under `$HOME/.cache/pcm-factory/py-venv`.
+pub fn venv_python() -> std::path::PathBuf {
+    let venv = match std::env::var_os("PCMF_PY_VENV") {
+        Some(v) => std::path::PathBuf::from(v),
+        None => std::path::PathBuf::from(std::env::var_os("HOME").unwrap_or_default()).join(".cache/pcm-factory/py-venv"),
+    };
+    venv.join("bin/python")
+}

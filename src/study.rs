@@ -201,33 +201,29 @@ pub fn comparison_markdown(study: &StudyConfig, results: &[VariantResult]) -> St
 fn write_comparison(study: &StudyConfig, out: &Path, results: &[VariantResult]) -> Result<()> {
     crate::store::write_atomic(&out.join("comparison.md"), comparison_markdown(study, results).as_bytes())?;
     let centre = |lo: f64, hi: f64| 0.5 * (lo + hi);
-    LinePlot {
-        title: &format!("study {}: AbsRel with the recovered shift, by true shift", study.name),
-        x_label: "true shift D*",
-        y_label: "AbsRel (%)",
-        series: results.iter().map(|r| Series::new(&r.name, r.report.shift_bins.iter().map(|b| (centre(b.lo, b.hi), 100.0 * b.absrel_with)).collect())).collect(),
-        log_y: false,
+    // One curve per variant on each plot: (file, title, x label, y label, the variant's points).
+    type Curve = fn(&VariantResult, &dyn Fn(f64, f64) -> f64) -> Vec<(f64, f64)>;
+    let plots: [(&str, &str, &str, &str, Curve); 3] = [
+        ("shift-absrel.png", "AbsRel with the recovered shift, by true shift", "true shift D*", "AbsRel (%)", |r, c| {
+            r.report.shift_bins.iter().map(|b| (c(b.lo, b.hi), 100.0 * b.absrel_with)).collect()
+        }),
+        ("focal-error.png", "focal error by true focal scale", "true scale a*", "relative focal error (%)", |r, c| {
+            r.report.focal_bins.iter().map(|b| (c(b.lo, b.hi), 100.0 * b.focal_rel_error)).collect()
+        }),
+        ("focal-initial-fov.png", "focal error from a fixed initial FOV", "initial vertical FOV (degrees)", "median relative focal error (%)", |r, _| {
+            r.report.initial_fovs.iter().zip(&r.report.sweep_rel_error_median).map(|(f, e)| (*f, 100.0 * e)).collect()
+        }),
+    ];
+    for (file, title, x_label, y_label, curve) in plots {
+        LinePlot {
+            title: &format!("study {}: {title}", study.name),
+            x_label,
+            y_label,
+            series: results.iter().map(|r| Series::new(&r.name, curve(r, &centre))).collect(),
+            log_y: false,
+        }
+        .write_png(&out.join(file))?;
     }
-    .write_png(&out.join("shift-absrel.png"))?;
-    LinePlot {
-        title: &format!("study {}: focal error by true focal scale", study.name),
-        x_label: "true scale a*",
-        y_label: "relative focal error (%)",
-        series: results.iter().map(|r| Series::new(&r.name, r.report.focal_bins.iter().map(|b| (centre(b.lo, b.hi), 100.0 * b.focal_rel_error)).collect())).collect(),
-        log_y: false,
-    }
-    .write_png(&out.join("focal-error.png"))?;
-    LinePlot {
-        title: &format!("study {}: focal error from a fixed initial FOV", study.name),
-        x_label: "initial vertical FOV (degrees)",
-        y_label: "median relative focal error (%)",
-        series: results
-            .iter()
-            .map(|r| Series::new(&r.name, r.report.initial_fovs.iter().zip(&r.report.sweep_rel_error_median).map(|(f, e)| (*f, 100.0 * e)).collect()))
-            .collect(),
-        log_y: false,
-    }
-    .write_png(&out.join("focal-initial-fov.png"))?;
     Ok(())
 }
 

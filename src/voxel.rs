@@ -33,6 +33,12 @@ impl VoxelCloud {
     pub fn point(&self, i: usize) -> [f32; 3] {
         std::array::from_fn(|a| (self.origin[a] as f32 + self.coords[a][i] as f32) * self.voxel_size)
     }
+
+    /// Every point's coordinates, axis by axis ([x, y, z], cloud units); the same values as
+    /// [`VoxelCloud::point`].
+    pub fn xyz(&self) -> [Vec<f32>; 3] {
+        std::array::from_fn(|a| self.coords[a].iter().map(|&c| (self.origin[a] as f32 + c as f32) * self.voxel_size).collect())
+    }
 }
 
 /// Why a cloud cannot be voxelised.
@@ -438,6 +444,7 @@ mod tests {
         assert_eq!(got, naive.into_iter().collect::<Vec<_>>(), "sorted by (z, y, x)");
         // Every point lies within half a voxel of its voxel centre.
         let p = cloud.point(0);
+        assert_eq!(cloud.xyz().map(|v| v[0]), p);
         assert!(p[2] >= 0.1 - vs / 2.0 - 1e-6);
     }
 

@@ -71,6 +71,23 @@ pub struct BuildSummary {
 }
 
 impl BuildSummary {
+    /// Adds one shard's counts (frames, samples, points, skips; the first 5 examples kept).
+    fn add(&mut self, o: BuildSummary) {
+        self.shards_written += o.shards_written;
+        self.frames_read += o.frames_read;
+        self.frames_skipped += o.frames_skipped;
+        for (r, n) in o.skip_reasons {
+            *self.skip_reasons.entry(r).or_default() += n;
+        }
+        let room = 5usize.saturating_sub(self.skip_examples.len());
+        self.skip_examples.extend(o.skip_examples.into_iter().take(room));
+        for (t, n) in o.samples_written {
+            *self.samples_written.entry(t).or_default() += n;
+        }
+        self.points_written += o.points_written;
+        self.points_dropped += o.points_dropped;
+    }
+
     pub fn frames_per_second(&self) -> f64 {
         (self.frames_read + self.frames_skipped) as f64 / self.seconds.max(1e-9)
     }
@@ -290,10 +307,10 @@ pub fn build_listed(cfg: &BuildConfig, sources: &[Box<dyn Source>], listed: &[Li
                     return Err(BuildError::Strict(line.clone()));
                 }
             }
-            let data = assemble(&layout, range.start, &listed[range.start as usize..range.end as usize], &outcomes);
-            writer.write_shard(g, &data)?;
-            let mut s = summary.lock().expect("summary lock");
-            s.shards_written += 1;
+            // Counted before the shard is written (assembling moves the clouds out), and
+            // the shard counted as written only once it is.
+            let mut counted = BuildSummary { shards_written: 1, ..Default::default() };
+            let s = &mut counted;
             for o in &outcomes {
                 match o {
                     FrameOutcome::Ok(b) => {
@@ -307,12 +324,14 @@ pub fn build_listed(cfg: &BuildConfig, sources: &[Box<dyn Source>], listed: &[Li
                     FrameOutcome::Skipped { reason, line } => {
                         s.frames_skipped += 1;
                         *s.skip_reasons.entry(reason.clone()).or_default() += 1;
-                        if s.skip_examples.len() < 5 {
-                            s.skip_examples.push(line.clone());
-                        }
+                        s.skip_examples.push(line.clone());
                     }
                 }
             }
+            let data = assemble(&layout, range.start, &listed[range.start as usize..range.end as usize], outcomes);
+            writer.write_shard(g, &data)?;
+            let mut s = summary.lock().expect("summary lock");
+            s.add(counted);
             Ok(())
         })
     })?;
@@ -333,7 +352,7 @@ pub fn build_listed(cfg: &BuildConfig, sources: &[Box<dyn Source>], listed: &[Li
 }
 
 /// Lays one shard's outcomes out in store order.
-fn assemble(layout: &Layout, first_frame: u64, listed: &[Listed], outcomes: &[FrameOutcome]) -> ShardData {
+fn assemble(layout: &Layout, first_frame: u64, listed: &[Listed], outcomes: Vec<FrameOutcome>) -> ShardData {
     let mut d = ShardData::empty(layout);
     for (j, (l, o)) in listed.iter().zip(outcomes).enumerate() {
         d.source[j] = l.source;
@@ -342,10 +361,10 @@ fn assemble(layout: &Layout, first_frame: u64, listed: &[Listed], outcomes: &[Fr
         match o {
             FrameOutcome::Skipped { line, .. } => {
                 d.status[j] = STATUS_SKIPPED;
-                d.error[j] = line.clone();
+                d.error[j] = line;
             }
             FrameOutcome::Ok(b) => {
-                let (frame, fs) = (&b.0, &b.1);
+                let (frame, fs) = *b;
                 d.status[j] = STATUS_OK;
                 d.size[2 * j] = frame.width as u16;
                 d.size[2 * j + 1] = frame.height as u16;
@@ -353,11 +372,10 @@ fn assemble(layout: &Layout, first_frame: u64, listed: &[Listed], outcomes: &[Fr
                 d.intrinsics[4 * j..4 * j + 4].copy_from_slice(&[k.fx as f32, k.fy as f32, k.cx as f32, k.cy as f32]);
                 d.norm[2 * j..2 * j + 2].copy_from_slice(&[fs.norm.offset as f32, fs.norm.scale as f32]);
                 d.valid_pixels[j] = fs.valid_pixels as u32;
-                for smp in &fs.samples {
+                for smp in fs.samples {
                     let kt = layout.k(smp.task) as usize;
                     let t = &mut d.tasks.iter_mut().find(|(t, _)| *t == smp.task).expect("task present").1;
                     let s = j * kt + smp.index;
-                    t.points[s] = Some(smp.cloud.coords.clone());
                     t.count[s] = smp.cloud.len() as u32;
                     t.before_cap[s] = smp.cloud.before_cap as u32;
                     t.dropped[s] = smp.dropped;
@@ -368,6 +386,7 @@ fn assemble(layout: &Layout, first_frame: u64, listed: &[Listed], outcomes: &[Fr
                     let k = smp.intrinsics;
                     t.intrinsics[4 * s..4 * s + 4].copy_from_slice(&[k.fx as f32, k.fy as f32, k.cx as f32, k.cy as f32]);
                     t.norm_scale[s] = fs.norm.scale as f32;
+                    t.points[s] = Some(smp.cloud.coords);
                 }
             }
         }

@@ -49,7 +49,7 @@ pub fn python() -> String {
     if let Ok(p) = std::env::var("PCMF_PYTHON") {
         return p;
     }
-    let default = PathBuf::from(std::env::var("HOME").unwrap_or_default()).join(".cache/pcm-factory/py-venv/bin/python");
+    let default = pcm_factory::venv_python();
     assert!(default.is_file(), "no Python venv: run tools/test.sh (or tools/setup-python.sh) first");
     default.display().to_string()
 }
