@@ -140,6 +140,8 @@ enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
         #[command(flatten)]
+        views: ViewsArg,
+        #[command(flatten)]
         device: DeviceArg,
         #[arg(long)]
         quiet: bool,
@@ -165,9 +167,27 @@ enum Command {
         #[arg(long, default_value_t = 0)]
         seed: u64,
         #[command(flatten)]
+        views: ViewsArg,
+        #[command(flatten)]
         device: DeviceArg,
         #[arg(long)]
         quiet: bool,
+    },
+    /// Score a trained network on a store's held-out samples (the trainer's validation, or averaged over views).
+    #[cfg(feature = "train")]
+    Validate {
+        /// A run folder (its best checkpoint) or a checkpoint JSON.
+        #[arg(long)]
+        model: PathBuf,
+        #[arg(long)]
+        store: PathBuf,
+        /// Points per view (default: the checkpoint's training setting).
+        #[arg(long)]
+        points: Option<usize>,
+        #[command(flatten)]
+        views: ViewsArg,
+        #[command(flatten)]
+        device: DeviceArg,
     },
     /// Augmentation-range study: build, train and evaluate each variant; compare them.
     #[cfg(feature = "train")]
@@ -239,6 +259,15 @@ enum Command {
         #[arg(long, default_value_t = 3)]
         repeat: usize,
     },
+}
+
+/// `--views` of the commands that run trained networks.
+#[cfg(feature = "train")]
+#[derive(clap::Args)]
+struct ViewsArg {
+    /// Views averaged per prediction: each draws its own points, odd ones mirrored (1: a single draw, as in training).
+    #[arg(long = "views", default_value_t = 1)]
+    n: usize,
 }
 
 /// `--device` of the commands that run the networks.
@@ -319,10 +348,11 @@ pub fn run() -> Result<()> {
             Ok(())
         }
         #[cfg(feature = "train")]
-        Command::Infer { depth, disparity, scale, rgb, fov, focal, shift_model, focal_model, out, device, quiet } => {
+        Command::Infer { depth, disparity, scale, rgb, fov, focal, shift_model, focal_model, out, views, device, quiet } => {
             use pcm_factory::infer::{expand_inputs, infer_paths, InferOptions, MapKind, Pcm};
             pcm_factory::train::keep_freed_memory();
-            let pcm = Pcm::load(&shift_model, &focal_model, device.parse()?)?;
+            let mut pcm = Pcm::load(&shift_model, &focal_model, device.parse()?)?;
+            pcm.views = views.n;
             let inputs = expand_inputs(&depth)?;
             let kind = if disparity { MapKind::Disparity } else { MapKind::Depth };
             let opts = InferOptions { kind, scale, fov_deg: fov, focal_px: focal, rgb, out, progress: !quiet };
@@ -352,10 +382,11 @@ pub fn run() -> Result<()> {
             Ok(())
         }
         #[cfg(feature = "train")]
-        Command::Eval { store, sources, shift_model, focal_model, out, max_frames, seed, device, quiet } => {
+        Command::Eval { store, sources, shift_model, focal_model, out, max_frames, seed, views, device, quiet } => {
             use pcm_factory::eval::{evaluate, frame_readers, store_build_config, EvalOptions};
             pcm_factory::train::keep_freed_memory();
-            let pcm = pcm_factory::infer::Pcm::load(&shift_model, &focal_model, device.parse()?)?;
+            let mut pcm = pcm_factory::infer::Pcm::load(&shift_model, &focal_model, device.parse()?)?;
+            pcm.views = views.n;
             let readers = match &store {
                 Some(s) => frame_readers(&store_build_config(s)?, true, max_frames)?,
                 None => {
@@ -375,6 +406,14 @@ pub fn run() -> Result<()> {
             Ok(())
         }
         #[cfg(feature = "train")]
+        #[cfg(feature = "train")]
+        Command::Validate { model, store, points, views, device } => {
+            let v = pcm_factory::train::validate(&model, &store, views.n, points, device.parse()?)?;
+            print_out(&format!(
+                "{} network on {} held-out samples ({} view(s) of {} points): L1 {:.4}, mean predictor {:.4}, ratio {:.4}",
+                v.task, v.samples, v.views, v.points, v.l1, v.baseline, v.ratio
+            ))
+        }
         Command::Study { config, out, device, quiet } => {
             use pcm_factory::study::{comparison_markdown, run, StudyConfig};
             pcm_factory::train::keep_freed_memory();

@@ -107,6 +107,9 @@ pub struct Pcm {
     /// from a poorly trained network would be meaningless).
     pub shift_range: [f64; 2],
     pub focal_range: [f64; 2],
+    /// Views averaged per prediction (test-time augmentation): view v draws its own points
+    /// and is mirrored when v is odd. 1 (the default) is a single draw, as in training.
+    pub views: usize,
 }
 
 /// One network pass of a recovery.
@@ -196,6 +199,7 @@ impl Pcm {
             max_voxels: sc.max_voxels.max(fc.max_voxels),
             shift_range: [sc.shift.range[0], sc.shift.range[1]],
             focal_range: [fc.focal.range[0], fc.focal.range[1]],
+            views: 1,
         })
     }
 
@@ -221,11 +225,17 @@ impl Pcm {
             bail!("no points left for the {} network", task.name());
         }
         let xyz = cloud.xyz();
-        let mut drawn = vec![0f32; 3 * points];
-        draw_points(&xyz, points, &mut rng, &mut drawn);
-        let t = Tensor::from_slice(&drawn).view([1, 3, points as i64]).to_device(self.device);
+        let views = self.views.max(1);
+        let mut drawn = vec![0f32; views * 3 * points];
+        for (v, view) in drawn.chunks_exact_mut(3 * points).enumerate() {
+            draw_points(&xyz, points, &mut rng, view);
+            if v % 2 == 1 {
+                crate::loader::mirror_x(view);
+            }
+        }
+        let t = Tensor::from_slice(&drawn).view([views as i64, 3, points as i64]).to_device(self.device);
         let net = net.lock().expect("network lock");
-        let out = tch::no_grad(|| net.model.forward_t(&t, false)).double_value(&[0]);
+        let out = tch::no_grad(|| net.model.forward_t(&t, false)).mean(tch::Kind::Double).double_value(&[]);
         if !out.is_finite() {
             bail!("the {} network's output is not finite ({out})", task.name());
         }

@@ -101,6 +101,15 @@ impl Augment {
     }
 }
 
+/// Mirrors a sample's points ([3][n]) left-right in place: neither target changes, so a
+/// mirrored copy is a second view of the same sample (test-time averaging uses it).
+pub fn mirror_x(xyz: &mut [f32]) {
+    let n = xyz.len() / 3;
+    for x in &mut xyz[..n] {
+        *x = -*x;
+    }
+}
+
 impl Augment {
     /// Re-targets a focal sample: its cloud was unprojected with focal a* f (x and y are the
     /// true ones divided by a*), so scaling x and y by a* / t gives the cloud unprojected with

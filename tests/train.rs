@@ -12,7 +12,7 @@ use pcm_factory::pvcnn::Pvcnn;
 use pcm_factory::sample::Task;
 use pcm_factory::train::checkpoint::{self, CheckpointMeta};
 use pcm_factory::train::sgd::Sgd;
-use pcm_factory::train::{batch_tensors, open_task, predict, read_metrics, train, TrainConfig, TrainOptions};
+use pcm_factory::train::{batch_tensors, open_task, predict, read_metrics, train, validate, TrainConfig, TrainOptions};
 use tch::{nn, Device, Kind, Tensor};
 
 use common::{small, store};
@@ -85,9 +85,20 @@ fn checkpoints_reload_to_the_same_predictions_and_metrics() {
     assert_eq!(loaded.meta.task, "focal");
     // Recomputing the held-out error with the reloaded network gives the recorded figure.
     let (samples, _, val, _) = open_task(&store(), Task::Focal).unwrap();
-    let pred = predict(&loaded.model, &samples, &val, 256, 8, 0, Device::Cpu).unwrap();
-    let l1 = pred.iter().zip(&val).map(|(p, &i)| (*p as f64 - samples.target[i as usize] as f64).abs()).sum::<f64>() / val.len() as f64;
+    let pred = predict(&loaded.model, &samples, &val, 256, 8, 0, 1, Device::Cpu).unwrap();
+    let l1_of = |pred: &[f32]| pred.iter().zip(&val).map(|(p, &i)| (*p as f64 - samples.target[i as usize] as f64).abs()).sum::<f64>() / val.len() as f64;
+    let l1 = l1_of(&pred);
     assert!((l1 - summary.best.val_l1).abs() < 1e-6, "{l1} vs {}", summary.best.val_l1);
+    // `pcmf validate` with one view is the trainer's own validation figure.
+    let v = validate(&run, &store(), 1, None, Device::Cpu).unwrap();
+    assert!((v.l1 - summary.best.val_l1).abs() < 1e-6 && (v.ratio - summary.best.val_ratio).abs() < 1e-6, "{v:?}");
+    // Two views: the mean of that draw and a second, mirrored one, so the prediction moves
+    // by half the second view's difference, and differs from one view.
+    let two = predict(&loaded.model, &samples, &val, 256, 8, 0, 2, Device::Cpu).unwrap();
+    assert_ne!(two, pred);
+    let second: Vec<f32> = two.iter().zip(&pred).map(|(t, p)| 2.0 * t - p).collect();
+    assert!(second.iter().all(|x| x.is_finite()));
+    assert!((validate(&run, &store(), 2, None, Device::Cpu).unwrap().l1 - l1_of(&two)).abs() < 1e-6);
     // The JSON carries the model, the training config and the store's build config.
     let meta: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(run.join("best.json")).unwrap()).unwrap();
     assert_eq!(meta["train"]["data"]["points"], 256);
@@ -163,6 +174,12 @@ fn bad_inputs_give_clear_errors() {
     let o = TrainOptions { store: no_split, ..opts(Task::Shift, &tmp.path().join("r2"), small()) };
     let e = train(&o).unwrap_err().to_string();
     assert!(e.contains("no held-out shift samples") && e.contains("nosplit.zarr"), "{e}");
+
+    // Focal re-drawing asked of the shift network.
+    let mut c = small();
+    c.data.augment_focal_redraw = true;
+    let e = train(&opts(Task::Shift, &tmp.path().join("r4"), c)).unwrap_err().to_string();
+    assert!(e.contains("augment_focal_redraw") && e.contains("focal network only"), "{e}");
 
     // A store of another format version.
     let zarr_json = focal_only.join("zarr.json");

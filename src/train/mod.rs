@@ -20,7 +20,7 @@ use anyhow::{bail, Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use tch::{nn, Device, Kind, Tensor};
 
-use crate::loader::{epoch_batches, make_batch, Augment, Batch, Prefetcher};
+use crate::loader::{epoch_batches, make_batch, mirror_x, Augment, Batch, Prefetcher};
 use crate::plot::{LinePlot, Series};
 use crate::pvcnn::{parameter_count, Pvcnn};
 use crate::sample::Task;
@@ -84,16 +84,57 @@ pub fn batch_tensors(b: &Batch, device: Device) -> (Tensor, Tensor) {
     (xyz, Tensor::from_slice(&b.target).to_device(device))
 }
 
-/// Predictions for samples (in eval mode), with the point draws of `epoch_tag`.
-pub fn predict(model: &Pvcnn, samples: &TaskSamples, ids: &[u64], points: usize, batch_size: usize, seed: u64, device: Device) -> Result<Vec<f32>> {
+/// Predictions for samples (in eval mode), the mean over `views` views of each: view v
+/// draws its own points (seeded by v) and is mirrored when v is odd. One view is what the
+/// trainer validates with.
+#[allow(clippy::too_many_arguments)]
+pub fn predict(model: &Pvcnn, samples: &TaskSamples, ids: &[u64], points: usize, batch_size: usize, seed: u64, views: usize, device: Device) -> Result<Vec<f32>> {
     let _no_grad = tch::no_grad_guard();
+    let views = views.max(1);
     let mut out = Vec::with_capacity(ids.len());
     for (i, chunk) in ids.chunks(batch_size.max(1)).enumerate() {
-        let b = make_batch(samples, chunk, i, points, seed, VALIDATION_EPOCH, &Augment::NONE)?;
-        let (xyz, _) = batch_tensors(&b, device);
-        out.extend(Vec::<f32>::try_from(model.forward_t(&xyz, false).to_device(Device::Cpu))?);
+        let mut sum = vec![0f64; chunk.len()];
+        for v in 0..views {
+            let mut b = make_batch(samples, chunk, i, points, seed, VALIDATION_EPOCH - v as u64, &Augment::NONE)?;
+            if v % 2 == 1 {
+                b.xyz.chunks_exact_mut(3 * points).for_each(mirror_x);
+            }
+            let (xyz, _) = batch_tensors(&b, device);
+            let pred = Vec::<f32>::try_from(model.forward_t(&xyz, false).to_device(Device::Cpu))?;
+            sum.iter_mut().zip(pred).for_each(|(s, p)| *s += p as f64);
+        }
+        out.extend(sum.into_iter().map(|s| (s / views as f64) as f32));
     }
     Ok(out)
+}
+
+/// A checkpoint's error on a store's held-out samples of its task.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct Validation {
+    pub task: String,
+    pub samples: usize,
+    pub views: usize,
+    pub points: usize,
+    pub l1: f64,
+    /// The error of always predicting the mean training target.
+    pub baseline: f64,
+    pub ratio: f64,
+}
+
+/// Scores a checkpoint (a run folder or its JSON) on `store`'s held-out split, as the
+/// trainer's validation does (`views` = 1, the checkpoint's points) or averaged over views.
+pub fn validate(checkpoint: &Path, store: &Path, views: usize, points: Option<usize>, device: Device) -> Result<Validation> {
+    let loaded = checkpoint::load(checkpoint, device)?;
+    let task = loaded.meta.task()?;
+    let (samples, train_ids, val_ids, _) = open_task(store, task)?;
+    let target_mean = train_ids.iter().map(|&i| samples.target[i as usize] as f64).sum::<f64>() / train_ids.len() as f64;
+    let targets: Vec<f32> = val_ids.iter().map(|&i| samples.target[i as usize]).collect();
+    let t = &loaded.meta.train;
+    let points = points.unwrap_or(t.data.points);
+    let pred = predict(&loaded.model, &samples, &val_ids, points, t.data.batch_size, t.seed, views, device)?;
+    let l1 = mean_abs(&pred, |i| targets[i] as f64);
+    let baseline = mean_abs(&targets, |_| target_mean);
+    Ok(Validation { task: task.name().into(), samples: val_ids.len(), views: views.max(1), points, l1, baseline, ratio: l1 / baseline })
 }
 
 fn mean_abs(a: &[f32], b: impl Fn(usize) -> f64) -> f64 {
@@ -216,7 +257,7 @@ pub fn train_until(opts: &TrainOptions, stop_after: u64) -> Result<TrainSummary>
         }
         pb.finish_and_clear();
         let train_seconds = t0.elapsed().as_secs_f64();
-        let pred = predict(&model, &samples, &val_ids, cfg.data.points, cfg.data.batch_size, cfg.seed, opts.device)?;
+        let pred = predict(&model, &samples, &val_ids, cfg.data.points, cfg.data.batch_size, cfg.seed, 1, opts.device)?;
         let val_l1 = mean_abs(&pred, |i| val_targets[i] as f64);
         let m = EpochMetrics {
             epoch: epoch + 1,
