@@ -103,8 +103,16 @@ fn inference_chains_focal_shift_focal_and_writes_a_consistent_cloud() {
     assert!(r.shift >= pcm.shift_range[0] && r.shift <= pcm.shift_range[1]);
     assert_eq!(r.shift, r.steps[1].output.clamp(pcm.shift_range[0], pcm.shift_range[1]));
     // The same input gives the same answer.
-    let again = infer_paths(&pcm, &[depth], &opts).into_iter().next().unwrap().unwrap();
+    let again = infer_paths(&pcm, &[depth.clone()], &opts).into_iter().next().unwrap().unwrap();
     assert_eq!(again.recovery.focal_px, r.focal_px);
+    // Test-time views: two views (a second draw, mirrored) give another answer, still the chain.
+    let mut two = Pcm::load(&shift, &focal, Device::Cpu).unwrap();
+    two.views = 2;
+    let o2 = infer_paths(&two, &[depth], &InferOptions { out: Some(tmp.path().join("out2/cloud.ply")), rgb: None, ..opts }).into_iter().next().unwrap().unwrap();
+    let r2 = &o2.recovery;
+    assert_ne!(r2.steps[0].output, r.steps[0].output);
+    assert!(r2.steps.iter().all(|s| s.output.is_finite()));
+    assert!((r2.focal_px - f0 / (r2.steps[0].used * r2.steps[2].used)).abs() < 1e-6);
 
     // The PLY opens with a PLY parser: one coloured vertex per valid pixel left by the shift.
     let mut f = std::fs::File::open(&o.ply).unwrap();
