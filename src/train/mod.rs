@@ -108,6 +108,15 @@ pub fn predict(model: &Pvcnn, samples: &TaskSamples, ids: &[u64], points: usize,
     Ok(out)
 }
 
+/// The mean training target, the held-out targets and the held-out error of always
+/// predicting that mean (the baseline every ratio divides by).
+fn held_out_targets(samples: &TaskSamples, train_ids: &[u64], val_ids: &[u64]) -> (f64, Vec<f32>, f64) {
+    let target_mean = train_ids.iter().map(|&i| samples.target[i as usize] as f64).sum::<f64>() / train_ids.len() as f64;
+    let targets: Vec<f32> = val_ids.iter().map(|&i| samples.target[i as usize]).collect();
+    let baseline = mean_abs(&targets, |_| target_mean);
+    (target_mean, targets, baseline)
+}
+
 /// A checkpoint's error on a store's held-out samples of its task.
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct Validation {
@@ -127,13 +136,11 @@ pub fn validate(checkpoint: &Path, store: &Path, views: usize, points: Option<us
     let loaded = checkpoint::load(checkpoint, device)?;
     let task = loaded.meta.task()?;
     let (samples, train_ids, val_ids, _) = open_task(store, task)?;
-    let target_mean = train_ids.iter().map(|&i| samples.target[i as usize] as f64).sum::<f64>() / train_ids.len() as f64;
-    let targets: Vec<f32> = val_ids.iter().map(|&i| samples.target[i as usize]).collect();
+    let (_, targets, baseline) = held_out_targets(&samples, &train_ids, &val_ids);
     let t = &loaded.meta.train;
     let points = points.unwrap_or(t.data.points);
     let pred = predict(&loaded.model, &samples, &val_ids, points, t.data.batch_size, t.seed, views, device)?;
     let l1 = mean_abs(&pred, |i| targets[i] as f64);
-    let baseline = mean_abs(&targets, |_| target_mean);
     Ok(Validation { task: task.name().into(), samples: val_ids.len(), views: views.max(1), points, l1, baseline, ratio: l1 / baseline })
 }
 
@@ -178,9 +185,7 @@ pub fn train(opts: &TrainOptions) -> Result<TrainSummary> {
 pub fn train_until(opts: &TrainOptions, stop_after: u64) -> Result<TrainSummary> {
     let cfg = &opts.config;
     let (samples, train_ids, val_ids, build_config) = open_task(&opts.store, opts.task)?;
-    let target_mean = train_ids.iter().map(|&i| samples.target[i as usize] as f64).sum::<f64>() / train_ids.len() as f64;
-    let val_targets: Vec<f32> = val_ids.iter().map(|&i| samples.target[i as usize]).collect();
-    let val_baseline = mean_abs(&val_targets, |_| target_mean);
+    let (target_mean, val_targets, val_baseline) = held_out_targets(&samples, &train_ids, &val_ids);
     let store_info = StoreInfo {
         path: opts.store.display().to_string(),
         build_config,
