@@ -156,6 +156,37 @@ fn training_is_deterministic_and_resume_continues_exactly() {
 }
 
 #[test]
+fn moving_average_is_validated_saved_and_resumed_exactly() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (plain, a, c) = (tmp.path().join("plain"), tmp.path().join("a"), tmp.path().join("c"));
+    let mut cfg = small();
+    cfg.optim.ema_decay = 0.9;
+    train(&opts(Task::Focal, &plain, small())).unwrap();
+    let summary = train(&opts(Task::Focal, &a, cfg.clone())).unwrap();
+    // The average does not steer training: the raw SGD weights are the plain run's, bit for
+    // bit, while the checkpoint's (averaged) weights and their held-out error differ.
+    let ckpt = |run: &Path, f: &str| std::fs::read(run.join("checkpoints").join(f)).unwrap();
+    assert_eq!(ckpt(&a, "epoch-0002.train.safetensors"), ckpt(&plain, "epoch-0002.safetensors"));
+    assert_ne!(ckpt(&a, "epoch-0002.safetensors"), ckpt(&plain, "epoch-0002.safetensors"));
+    let plain_metrics = read_metrics(&plain.join("metrics.jsonl")).unwrap();
+    assert_eq!(summary.metrics.iter().map(|m| m.train_loss).collect::<Vec<_>>(), plain_metrics.iter().map(|m| m.train_loss).collect::<Vec<_>>());
+    assert!(summary.metrics.iter().zip(&plain_metrics).all(|(e, p)| e.val_l1 != p.val_l1));
+    // The recorded figure is the averaged network's: `pcmf validate` (which loads the
+    // checkpoint's weights) recomputes it.
+    let v = validate(&a, &store(), 1, None, Device::Cpu).unwrap();
+    assert!((v.l1 - summary.best.val_l1).abs() < 1e-6, "{v:?} vs {:?}", summary.best);
+    let last = CheckpointMeta::read(&a.join("last.json")).unwrap();
+    assert_eq!(last.training_weights.as_deref(), Some("epoch-0002.train.safetensors"));
+    assert_eq!(CheckpointMeta::read(&a.join("best.json")).unwrap().training_weights, None);
+    // Interrupted after one epoch and resumed: the raw weights, the average and the
+    // optimizer state continue exactly.
+    pcm_factory::train::train_until(&opts(Task::Focal, &c, cfg.clone()), 1).unwrap();
+    train(&TrainOptions { resume: true, ..opts(Task::Focal, &c, cfg) }).unwrap();
+    assert_eq!(files_of(&a), files_of(&c), "resumed run == uninterrupted run");
+    assert_eq!(without_timing(&read_metrics(&a.join("metrics.jsonl")).unwrap()), without_timing(&read_metrics(&c.join("metrics.jsonl")).unwrap()));
+}
+
+#[test]
 fn bad_inputs_give_clear_errors() {
     let tmp = tempfile::tempdir().unwrap();
     // A focal-only store given to the shift trainer.

@@ -56,6 +56,10 @@ pub struct CheckpointMeta {
     pub weights: String,
     /// The optimizer state file (momentum buffers), beside this JSON; absent for exports.
     pub optimizer: Option<String>,
+    /// The raw SGD weights, beside this JSON, when `weights` are their moving average
+    /// (`optim.ema_decay` > 0); `--resume` continues from them.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub training_weights: Option<String>,
 }
 
 impl CheckpointMeta {

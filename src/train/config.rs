@@ -53,6 +53,9 @@ gamma = 0.01
 step_epochs = 10
 # Linear warm-up from lr / 10 over the first epochs.
 warmup_epochs = 1
+# Validate and checkpoint an exponential moving average of the weights and batch-norm
+# statistics (decay per SGD step, e.g. 0.998: about the last 500 steps); 0 = the raw weights.
+ema_decay = 0.0
 
 [checkpoints]
 # Per-epoch checkpoints kept besides the best one (by validation error).
@@ -128,6 +131,9 @@ pub struct OptimConfig {
     pub gamma: f64,
     pub step_epochs: u64,
     pub warmup_epochs: u64,
+    // Default keeps checkpoints written before this key existed readable (no averaging).
+    #[serde(default)]
+    pub ema_decay: f64,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -171,6 +177,9 @@ impl TrainConfig {
         let o = &self.optim;
         if o.epochs == 0 || !(o.lr > 0.0) || !(0.0..1.0).contains(&o.momentum) || o.weight_decay < 0.0 {
             return Err("optim: epochs and lr must be positive, momentum in [0, 1), weight_decay >= 0".into());
+        }
+        if !(0.0..1.0).contains(&o.ema_decay) {
+            return Err(format!("optim.ema_decay {} must lie in [0, 1) (0 = no averaging)", o.ema_decay));
         }
         if !["constant", "step", "cosine"].contains(&o.schedule.as_str()) {
             return Err(format!("optim.schedule '{}' is not constant, step or cosine", o.schedule));

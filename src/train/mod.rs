@@ -2,7 +2,9 @@
 //! better) on a store's training split and validates on its held-out split every epoch.
 //!
 //! Output folder:
-//! - `checkpoints/epoch-NNNN.{json,safetensors,optim.safetensors}`: the last `keep_last` epochs;
+//! - `checkpoints/epoch-NNNN.{json,safetensors,optim.safetensors}`: the last `keep_last` epochs
+//!   (with `optim.ema_decay` > 0 the weights are the moving average and the raw SGD weights
+//!   are `epoch-NNNN.train.safetensors`);
 //! - `best.{json,safetensors}`: the epoch with the lowest validation error;
 //! - `last.json`: a copy of the newest epoch's JSON (where `--resume` continues);
 //! - `metrics.jsonl` (one line per epoch) and `curves.png` (loss and validation curves).
@@ -10,6 +12,7 @@
 pub mod bench;
 pub mod checkpoint;
 pub mod config;
+pub mod ema;
 pub mod sgd;
 
 use std::path::{Path, PathBuf};
@@ -27,6 +30,7 @@ use crate::sample::Task;
 use crate::store::{StoreReader, TaskSamples};
 use checkpoint::{CheckpointMeta, EpochMetrics, StoreInfo};
 pub use config::TrainConfig;
+use ema::Ema;
 use sgd::Sgd;
 
 pub struct TrainOptions {
@@ -207,6 +211,7 @@ pub fn train_until(opts: &TrainOptions, stop_after: u64) -> Result<TrainSummary>
     let parameters = parameter_count(&vs);
     let mut sgd = Sgd::new(&vs, cfg.optim.momentum, cfg.optim.weight_decay);
     let mut metrics: Vec<EpochMetrics> = Vec::new();
+    let mut ema = None;
 
     if opts.resume && last_json.exists() {
         let meta = CheckpointMeta::read(&last_json)?;
@@ -215,7 +220,12 @@ pub fn train_until(opts: &TrainOptions, stop_after: u64) -> Result<TrainSummary>
         if meta.task != opts.task.name() || saved != *cfg || meta.store.build_config != store_info.build_config {
             bail!("cannot resume: the task, the training config or the store differ from the run's: {}", last_json.display());
         }
-        checkpoint::load_weights(&mut vs, &ckpt_dir.join(&meta.weights))?;
+        checkpoint::load_weights(&mut vs, &ckpt_dir.join(meta.training_weights.as_ref().unwrap_or(&meta.weights)))?;
+        if cfg.optim.ema_decay > 0.0 {
+            let mut e = Ema::new(&vs, cfg.optim.ema_decay);
+            e.load(&ckpt_dir.join(&meta.weights)).map_err(anyhow::Error::msg)?;
+            ema = Some(e);
+        }
         let optim = meta.optimizer.as_deref().context("checkpoint has no optimizer state")?;
         sgd.load(&ckpt_dir.join(optim)).map_err(|e| anyhow::anyhow!("{e}: {}", ckpt_dir.join(optim).display()))?;
         metrics = read_metrics(&opts.out.join("metrics.jsonl"))?.into_iter().filter(|m| m.epoch <= meta.metrics.epoch).collect();
@@ -231,6 +241,9 @@ pub fn train_until(opts: &TrainOptions, stop_after: u64) -> Result<TrainSummary>
         );
     }
 
+    if ema.is_none() && cfg.optim.ema_decay > 0.0 {
+        ema = Some(Ema::new(&vs, cfg.optim.ema_decay));
+    }
     let augment = cfg.data.augment(focal_redraw(cfg, opts.task, &store_info.build_config, &opts.store)?);
     let start_epoch = metrics.last().map_or(0, |m| m.epoch);
     for epoch in start_epoch..cfg.optim.epochs.min(stop_after) {
@@ -251,6 +264,9 @@ pub fn train_until(opts: &TrainOptions, stop_after: u64) -> Result<TrainSummary>
             sgd.zero_grad();
             loss.backward();
             sgd.step(lr);
+            if let Some(ema) = &mut ema {
+                ema.update(epoch * n_batches as u64 + i as u64);
+            }
             let l = loss.double_value(&[]);
             if !l.is_finite() {
                 bail!("training diverged at epoch {} batch {i} (loss {l}); lower optim.lr", epoch + 1);
@@ -262,6 +278,17 @@ pub fn train_until(opts: &TrainOptions, stop_after: u64) -> Result<TrainSummary>
         }
         pb.finish_and_clear();
         let train_seconds = t0.elapsed().as_secs_f64();
+        // With averaging, the raw weights are saved for --resume, and the averaged ones are
+        // validated and saved as the epoch's weights.
+        let raw_weights = match &mut ema {
+            Some(ema) => {
+                let name = format!("epoch-{:04}.train.safetensors", epoch + 1);
+                checkpoint::save_weights(&vs, &ckpt_dir.join(&name))?;
+                ema.swap();
+                Some(name)
+            }
+            None => None,
+        };
         let pred = predict(&model, &samples, &val_ids, cfg.data.points, cfg.data.batch_size, cfg.seed, 1, opts.device)?;
         let val_l1 = mean_abs(&pred, |i| val_targets[i] as f64);
         let m = EpochMetrics {
@@ -288,7 +315,10 @@ pub fn train_until(opts: &TrainOptions, stop_after: u64) -> Result<TrainSummary>
             );
         }
         metrics.push(m.clone());
-        save_epoch(opts, &vs, &sgd, &model, parameters, &store_info, &metrics)?;
+        save_epoch(opts, &vs, &sgd, &model, parameters, &store_info, &metrics, raw_weights)?;
+        if let Some(ema) = &mut ema {
+            ema.swap();
+        }
     }
     let best = best_of(&metrics).clone();
     Ok(TrainSummary { parameters, metrics, best, out: opts.out.clone() })
@@ -299,7 +329,8 @@ fn best_of(metrics: &[EpochMetrics]) -> &EpochMetrics {
     metrics.iter().fold(&metrics[0], |b, m| if m.val_l1 < b.val_l1 { m } else { b })
 }
 
-fn save_epoch(opts: &TrainOptions, vs: &nn::VarStore, sgd: &Sgd, model: &Pvcnn, parameters: i64, store: &StoreInfo, metrics: &[EpochMetrics]) -> Result<()> {
+#[allow(clippy::too_many_arguments)]
+fn save_epoch(opts: &TrainOptions, vs: &nn::VarStore, sgd: &Sgd, model: &Pvcnn, parameters: i64, store: &StoreInfo, metrics: &[EpochMetrics], training_weights: Option<String>) -> Result<()> {
     let m = metrics.last().expect("an epoch just ended");
     let dir = opts.out.join("checkpoints");
     let stem = format!("epoch-{:04}", m.epoch);
@@ -314,6 +345,7 @@ fn save_epoch(opts: &TrainOptions, vs: &nn::VarStore, sgd: &Sgd, model: &Pvcnn, 
         metrics: m.clone(),
         weights: format!("{stem}.safetensors"),
         optimizer: Some(format!("{stem}.optim.safetensors")),
+        training_weights,
     };
     checkpoint::save_weights(vs, &dir.join(&meta.weights))?;
     let optim = dir.join(meta.optimizer.as_ref().unwrap());
@@ -323,7 +355,7 @@ fn save_epoch(opts: &TrainOptions, vs: &nn::VarStore, sgd: &Sgd, model: &Pvcnn, 
     checkpoint::write_json(&dir.join(format!("{stem}.json")), &meta)?;
 
     if best_of(metrics).epoch == m.epoch {
-        let best = CheckpointMeta { weights: "best.safetensors".into(), optimizer: None, ..meta.clone() };
+        let best = CheckpointMeta { weights: "best.safetensors".into(), optimizer: None, training_weights: None, ..meta.clone() };
         std::fs::copy(dir.join(&meta.weights), opts.out.join("best.tmp.safetensors"))?;
         std::fs::rename(opts.out.join("best.tmp.safetensors"), opts.out.join("best.safetensors"))?;
         checkpoint::write_json(&opts.out.join("best.json"), &best)?;
@@ -339,7 +371,7 @@ fn save_epoch(opts: &TrainOptions, vs: &nn::VarStore, sgd: &Sgd, model: &Pvcnn, 
     // Older epochs beyond keep_last go (the best is kept under best.*).
     let keep_from = m.epoch.saturating_sub(opts.config.checkpoints.keep_last.max(1) as u64);
     for e in 1..=keep_from {
-        for ext in ["json", "safetensors", "optim.safetensors"] {
+        for ext in ["json", "safetensors", "optim.safetensors", "train.safetensors"] {
             let _ = std::fs::remove_file(dir.join(format!("epoch-{e:04}.{ext}")));
         }
     }
