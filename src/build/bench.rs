@@ -17,6 +17,10 @@ pub struct FactoryBench {
     pub frame: String,
     pub frames: usize,
     pub decode_ms: f64,
+    /// The depth PNG alone: the fast path (libdeflate, wavefront Paeth) and the general
+    /// decoder (image/png), in the same rounds.
+    pub png_fast_ms: f64,
+    pub png_general_ms: f64,
     pub samples_ms: f64,
     /// (threads, wall ms per frame) for each thread count.
     pub whole_ms: Vec<(usize, f64)>,
@@ -40,6 +44,8 @@ impl FactoryBench {
         let sources = vec![source];
         let small = frames.min(64);
         let (mut decode_ms, mut samples_ms) = (f64::INFINITY, f64::INFINITY);
+        let (mut png_fast_ms, mut png_general_ms) = (f64::INFINITY, f64::INFINITY);
+        let png = crate::sources::decode::read_file(&first.path).map_err(|e| other(&e))?;
         let mut whole_ms: Vec<(usize, f64)> = threads.iter().map(|&n| (n, f64::INFINITY)).collect();
         let mut bytes_per_frame = 0.0;
         for _ in 0..repeat.max(1) {
@@ -49,6 +55,16 @@ impl FactoryBench {
                 std::hint::black_box(sources[0].read(&first, false).map_err(|e| other(&e))?);
             }
             decode_ms = decode_ms.min(t.elapsed().as_secs_f64() * 1e3 / small as f64);
+            let t = Instant::now();
+            for _ in 0..small {
+                std::hint::black_box(crate::sources::decode::depth_png16(&png, &first.path).map_err(|e| other(&e))?);
+            }
+            png_fast_ms = png_fast_ms.min(t.elapsed().as_secs_f64() * 1e3 / small as f64);
+            let t = Instant::now();
+            for _ in 0..small {
+                std::hint::black_box(crate::sources::decode::depth_png16_general(&png, &first.path).map_err(|e| other(&e))?);
+            }
+            png_general_ms = png_general_ms.min(t.elapsed().as_secs_f64() * 1e3 / small as f64);
             // The sample maker only (normalise, both tasks' clouds), one thread.
             let t = Instant::now();
             for _ in 0..small {
@@ -66,13 +82,14 @@ impl FactoryBench {
                 let _ = std::fs::remove_dir_all(&out);
             }
         }
-        Ok(Self { frame: first.path.display().to_string(), frames, decode_ms, samples_ms, whole_ms, bytes_per_frame })
+        Ok(Self { frame: first.path.display().to_string(), frames, decode_ms, png_fast_ms, png_general_ms, samples_ms, whole_ms, bytes_per_frame })
     }
 
     /// The report `pcmf bench` prints.
     pub fn report(&self, repeat: usize) -> String {
         let mut s = format!("frame: {} ({} frames per measurement, best of {repeat})\n", self.frame, self.frames);
         s += &format!("decode only:            {:7.2} ms/frame (1 thread)\n", self.decode_ms);
+        s += &format!("  depth PNG alone:      {:7.2} ms/frame (general decoder, image/png: {:.2} ms)\n", self.png_fast_ms, self.png_general_ms);
         s += &format!("samples only:           {:7.2} ms/frame (1 thread: normalise, both clouds)\n", self.samples_ms);
         if let Some(&(1, whole)) = self.whole_ms.first() {
             s += &format!("store writing (rest):   {:7.2} ms/frame (1 thread: whole path - decode - samples)\n", whole - self.decode_ms - self.samples_ms);

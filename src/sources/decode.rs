@@ -23,7 +23,17 @@ const MAX_SIDE: usize = 16384;
 const MAX_SAMPLES: u64 = 4 * 16384 * 16384;
 
 /// A 16-bit single-channel PNG (depth). 8-bit or colour PNGs are rejected by name.
+/// Non-interlaced files take the fast path of [`super::png16`]; anything it leaves (and
+/// every error) goes through the general decoder.
 pub fn depth_png16(bytes: &[u8], path: &Path) -> Result<Plane<u16>, FrameError> {
+    if let Some(plane) = super::png16::decode_gray16(bytes) {
+        return Ok(plane);
+    }
+    depth_png16_general(bytes, path)
+}
+
+/// [`depth_png16`] through the general decoder (image/png) only.
+pub fn depth_png16_general(bytes: &[u8], path: &Path) -> Result<Plane<u16>, FrameError> {
     let img = image::load_from_memory_with_format(bytes, image::ImageFormat::Png)
         .map_err(|e| FrameError::new(path, format!("bad depth PNG ({e})")))?;
     let (width, height) = (img.width() as usize, img.height() as usize);

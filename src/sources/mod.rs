@@ -7,6 +7,7 @@ pub mod boxrooms;
 pub mod custom;
 pub mod decode;
 pub mod kenburns;
+pub mod png16;
 pub mod scannet;
 pub mod scene;
 pub mod taskonomy;

@@ -1,0 +1,347 @@
+//! A fast path for the depth files of most datasets: 16-bit greyscale, non-interlaced PNG
+//! (Taskonomy, ScanNet, 7-Scenes, 3DMatch, users' own maps).
+//!
+//! Why: a profile of the factory put the general decoder (image/png) at 45 % of a frame, a
+//! third in fdeflate's inflate and a third in the Paeth unfilter, which for 2 bytes per
+//! pixel runs one pixel at a time on a chain that waits for the pixel on its left. Here
+//! libdeflate inflates the whole stream (about twice as fast on these files), and runs of
+//! Paeth rows are unfiltered [`ROWS`] rows at once, each row one pixel behind the one above
+//! (a wavefront): the rows' chains are independent, so the CPU overlaps them.
+//!
+//! Anything else (another colour type or depth, interlacing, a bad CRC, a corrupt stream)
+//! gives `None`, and the caller decodes with the general decoder, which also words the
+//! errors. The output equals the general decoder's, value for value (tested).
+
+use std::cell::RefCell;
+
+use super::decode::Plane;
+
+/// Paeth rows unfiltered together.
+const ROWS: usize = 4;
+
+/// Largest side accepted here (the general decoder's limits apply beyond it).
+const MAX_SIDE: u32 = 16384;
+
+const SIGNATURE: &[u8; 8] = b"\x89PNG\r\n\x1a\n";
+
+thread_local! {
+    // A libdeflate context per thread (it holds its tables; cheap to reuse).
+    static INFLATER: RefCell<Option<libdeflater::Decompressor>> = const { RefCell::new(None) };
+}
+
+/// Decodes a 16-bit greyscale non-interlaced PNG, or `None` for anything else.
+pub fn decode_gray16(bytes: &[u8]) -> Option<Plane<u16>> {
+    let (width, height, idat) = parse(bytes)?;
+    let (w, h) = (width as usize, height as usize);
+    let stride = 1 + 2 * w;
+    let mut raw = vec![0u8; h.checked_mul(stride)?];
+    let n = INFLATER.with(|cell| {
+        let mut slot = cell.borrow_mut();
+        let d = slot.get_or_insert_with(libdeflater::Decompressor::new);
+        d.zlib_decompress(&idat, &mut raw).ok()
+    })?;
+    if n != raw.len() {
+        return None;
+    }
+    unfilter(&mut raw, w, h)?;
+    let mut data = vec![0u16; w * h];
+    for (dst, row) in data.chunks_exact_mut(w).zip(raw.chunks_exact(stride)) {
+        for (d, px) in dst.iter_mut().zip(row[1..].chunks_exact(2)) {
+            *d = u16::from_be_bytes([px[0], px[1]]);
+        }
+    }
+    Some(Plane { width: w, height: h, data })
+}
+
+/// Checks the signature, the header and every chunk's CRC; returns the size and the image
+/// data (the IDAT chunks' contents, joined).
+fn parse(bytes: &[u8]) -> Option<(u32, u32, std::borrow::Cow<'_, [u8]>)> {
+    let mut rest = bytes.strip_prefix(SIGNATURE)?;
+    let mut size = None;
+    let mut idat: Vec<&[u8]> = Vec::new();
+    loop {
+        let len = u32::from_be_bytes(rest.get(..4)?.try_into().ok()?) as usize;
+        let chunk = rest.get(4..8 + len)?; // type and data
+        let crc = u32::from_be_bytes(rest.get(8 + len..12 + len)?.try_into().ok()?);
+        if crc32fast::hash(chunk) != crc {
+            return None;
+        }
+        let (kind, data) = chunk.split_at(4);
+        rest = &rest[12 + len..];
+        match kind {
+            b"IHDR" if size.is_none() => {
+                // width, height, bit depth 16, colour type 0 (grey), compression, filter and
+                // interlace methods 0.
+                if data.len() != 13 || data[8..] != [16, 0, 0, 0, 0] {
+                    return None;
+                }
+                let w = u32::from_be_bytes(data[0..4].try_into().ok()?);
+                let h = u32::from_be_bytes(data[4..8].try_into().ok()?);
+                if w == 0 || h == 0 || w > MAX_SIDE || h > MAX_SIDE {
+                    return None;
+                }
+                size = Some((w, h));
+            }
+            _ if size.is_none() => return None, // IHDR must come first
+            b"IDAT" => idat.push(data),
+            b"IEND" => break,
+            // Other critical chunks (upper-case first letter) are not for greyscale images.
+            _ if kind[0] & 0x20 == 0 => return None,
+            _ => {} // ancillary chunks (pHYs, text, ...) say nothing about the values
+        }
+    }
+    let (w, h) = size?;
+    let data = match idat.as_slice() {
+        [] => return None,
+        [one] => std::borrow::Cow::Borrowed(*one),
+        many => std::borrow::Cow::Owned(many.concat()),
+    };
+    Some((w, h, data))
+}
+
+/// Unfilters the inflated rows (filter byte, then 2 w bytes) in place; `None` for an
+/// unknown filter type.
+fn unfilter(raw: &mut [u8], w: usize, h: usize) -> Option<()> {
+    let stride = 1 + 2 * w;
+    let zero = vec![0u8; 2 * w];
+    let mut r = 0;
+    while r < h {
+        let (done, todo) = raw.split_at_mut(r * stride);
+        let prev: &[u8] = if r == 0 { &zero } else { &done[(r - 1) * stride + 1..] };
+        let run = todo.chunks_exact(stride).take(ROWS).take_while(|row| row[0] == 4).count();
+        if run == ROWS {
+            paeth_4_rows(prev, &mut todo[..ROWS * stride], w);
+            r += ROWS;
+            continue;
+        }
+        let (filter, row) = todo[..stride].split_first_mut().expect("stride >= 1");
+        match *filter {
+            0 => {}
+            1 => {
+                for i in 2..row.len() {
+                    row[i] = row[i].wrapping_add(row[i - 2]);
+                }
+            }
+            2 => row.iter_mut().zip(prev).for_each(|(x, &b)| *x = x.wrapping_add(b)),
+            3 => {
+                for i in 0..row.len() {
+                    let a = if i >= 2 { row[i - 2] as u16 } else { 0 };
+                    row[i] = row[i].wrapping_add(((a + prev[i] as u16) / 2) as u8);
+                }
+            }
+            4 => paeth_rows::<1>(prev, &mut todo[..stride], w),
+            _ => return None,
+        }
+        r += 1;
+    }
+    Some(())
+}
+
+/// The Paeth predictor (stb_image's branch-free form of the PNG specification's).
+#[inline(always)]
+fn paeth(a: i16, b: i16, c: i16) -> i16 {
+    let thresh = c * 3 - (a + b);
+    let (lo, hi) = (a.min(b), a.max(b));
+    let t0 = if hi <= thresh { lo } else { c };
+    if thresh <= lo { hi } else { t0 }
+}
+
+/// Unfilters 4 consecutive Paeth rows below `prev`, as [`paeth_rows`] but with the 4 rows'
+/// bytes in the 8 lanes of one SSE2 vector (row k in lanes 2k, 2k + 1). Row k's pixel above
+/// at step i is row k - 1's result of step i - 1, so the whole state stays in registers: b
+/// is the last result shifted up one row (row 0's from `prev`), c the last b, a the last
+/// result; only each row's filtered byte pair is loaded and its result stored.
+fn paeth_4_rows(prev: &[u8], rows: &mut [u8], w: usize) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        paeth_4_rows_sse2(prev, rows, w)
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    paeth_rows::<4>(prev, rows, w)
+}
+
+#[cfg(target_arch = "x86_64")]
+fn paeth_4_rows_sse2(prev: &[u8], rows: &mut [u8], w: usize) {
+    use std::arch::x86_64::*;
+    let stride = 1 + 2 * w;
+    assert!(prev.len() >= 2 * w && rows.len() == 4 * stride);
+    let base = rows.as_mut_ptr();
+    // SAFETY: SSE2 is part of x86_64. Every load and store is of row k's pixel j with
+    // k < 4 and j < w (checked per lane), so it lies inside `rows` (4 strides), and row 0's
+    // pixel above is prev[2 j..2 j + 2] (prev.len() >= 2 w, asserted).
+    unsafe {
+        let zero = _mm_setzero_si128();
+        let low_bytes = _mm_set1_epi16(0xff);
+        let (mut r, mut last_b) = (zero, zero);
+        for i in 0..w + 3 {
+            // This step's filtered bytes: row k's pixel i - k, as 16-bit word k.
+            let mut x = zero;
+            macro_rules! load {
+                ($k:literal) => {
+                    let j = i.wrapping_sub($k);
+                    if j < w {
+                        let v = std::ptr::read_unaligned(base.add($k * stride + 1 + 2 * j) as *const u16);
+                        x = _mm_insert_epi16::<$k>(x, v as i32);
+                    }
+                };
+            }
+            load!(0);
+            load!(1);
+            load!(2);
+            load!(3);
+            let x = _mm_unpacklo_epi8(x, zero);
+            let top = if i < w { std::ptr::read_unaligned(prev.as_ptr().add(2 * i) as *const u16) } else { 0 };
+            let top = _mm_unpacklo_epi8(_mm_cvtsi32_si128(top as i32), zero);
+            let mut b = _mm_or_si128(_mm_slli_si128::<4>(r), top);
+            let (a, c) = (r, last_b);
+            // paeth(a, b, c), stb_image's form, on 8 lanes.
+            let thresh = _mm_sub_epi16(_mm_add_epi16(_mm_add_epi16(c, c), c), _mm_add_epi16(a, b));
+            let (lo, hi) = (_mm_min_epi16(a, b), _mm_max_epi16(a, b));
+            let hi_above = _mm_cmpgt_epi16(hi, thresh);
+            let t0 = _mm_or_si128(_mm_and_si128(hi_above, c), _mm_andnot_si128(hi_above, lo));
+            let thresh_above = _mm_cmpgt_epi16(thresh, lo);
+            let pred = _mm_or_si128(_mm_and_si128(thresh_above, t0), _mm_andnot_si128(thresh_above, hi));
+            r = _mm_and_si128(_mm_add_epi16(x, pred), low_bytes);
+            if i < 3 {
+                // Rows below i have not started: their left and upper-left pixels are 0.
+                let started = _mm_cmplt_epi16(_mm_set_epi16(3, 3, 2, 2, 1, 1, 0, 0), _mm_set1_epi16(i as i16 + 1));
+                r = _mm_and_si128(r, started);
+                b = _mm_and_si128(b, started);
+            }
+            last_b = b;
+            let out = _mm_packus_epi16(r, r);
+            macro_rules! store {
+                ($k:literal) => {
+                    let j = i.wrapping_sub($k);
+                    if j < w {
+                        std::ptr::write_unaligned(base.add($k * stride + 1 + 2 * j) as *mut u16, _mm_extract_epi16::<$k>(out) as u16);
+                    }
+                };
+            }
+            store!(0);
+            store!(1);
+            store!(2);
+            store!(3);
+        }
+    }
+}
+
+/// Unfilters `K` consecutive Paeth rows (each a filter byte and 2 w bytes) below `prev`.
+/// Step i does pixel i - k of row k, for every k: row k's pixel j needs row k - 1's
+/// pixels j and j - 1 (done at steps before i) and its own pixel j - 1 (done at step i - 1),
+/// and the K rows' dependency chains run side by side.
+#[inline(always)]
+fn paeth_rows<const K: usize>(prev: &[u8], rows: &mut [u8], w: usize) {
+    let stride = 1 + 2 * w;
+    assert!(prev.len() >= 2 * w && rows.len() == K * stride);
+    // Left (a) and upper-left (c) neighbours of each row's next pixel, per byte.
+    let mut a = [[0i16; 2]; K];
+    let mut c = [[0i16; 2]; K];
+    for i in 0..w + K - 1 {
+        for k in 0..K {
+            let j = i.wrapping_sub(k);
+            if j >= w {
+                continue;
+            }
+            let x = k * stride + 1 + 2 * j;
+            // SAFETY: j < w, so x + 1 < (k + 1) * stride <= rows.len(), and the row above's
+            // bytes lie at x - stride (k > 0) or at 2 j in prev (len >= 2 w), checked above.
+            unsafe {
+                let (b0, b1) = if k == 0 {
+                    (*prev.get_unchecked(2 * j) as i16, *prev.get_unchecked(2 * j + 1) as i16)
+                } else {
+                    (*rows.get_unchecked(x - stride) as i16, *rows.get_unchecked(x + 1 - stride) as i16)
+                };
+                let p = rows.as_mut_ptr().add(x);
+                let v0 = (*p).wrapping_add(paeth(a[k][0], b0, c[k][0]) as u8);
+                let v1 = (*p.add(1)).wrapping_add(paeth(a[k][1], b1, c[k][1]) as u8);
+                *p = v0;
+                *p.add(1) = v1;
+                a[k] = [v0 as i16, v1 as i16];
+                c[k] = [b0, b1];
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use image::codecs::png::{CompressionType, FilterType, PngEncoder};
+    use image::ImageEncoder;
+
+    fn encode(w: u32, h: u32, values: &[u16], filter: FilterType) -> Vec<u8> {
+        let bytes: Vec<u8> = values.iter().flat_map(|v| v.to_ne_bytes()).collect();
+        let mut out = Vec::new();
+        PngEncoder::new_with_quality(&mut out, CompressionType::Fast, filter).write_image(&bytes, w, h, image::ExtendedColorType::L16).unwrap();
+        out
+    }
+
+    fn general(bytes: &[u8]) -> Vec<u16> {
+        image::load_from_memory_with_format(bytes, image::ImageFormat::Png).unwrap().into_luma16().into_raw()
+    }
+
+    #[test]
+    fn same_values_as_the_general_decoder_for_every_filter() {
+        let mut rng = crate::seed::rng(11, &[]);
+        for (w, h) in [(1, 1), (1, 9), (7, 1), (5, 4), (33, 17), (64, 11)] {
+            // Smooth ramps (Paeth's home ground), random noise and runs of no data.
+            let values: Vec<u16> = (0..w * h)
+                .map(|i| match rand::RngExt::random_range(&mut rng, 0..6u32) {
+                    0 => u16::MAX,
+                    1 => rand::RngExt::random(&mut rng),
+                    _ => (1000 + 37 * (i % w) + 91 * (i / w)) as u16,
+                })
+                .collect();
+            for filter in [FilterType::NoFilter, FilterType::Sub, FilterType::Up, FilterType::Avg, FilterType::Paeth, FilterType::Adaptive] {
+                let png = encode(w, h, &values, filter);
+                let fast = decode_gray16(&png).unwrap_or_else(|| panic!("{w}x{h} {filter:?}: not taken"));
+                assert_eq!((fast.width, fast.height), (w as usize, h as usize));
+                assert_eq!(fast.data, values, "{w}x{h} {filter:?}");
+                assert_eq!(fast.data, general(&png));
+            }
+        }
+    }
+
+    #[test]
+    fn real_depth_files_decode_as_with_the_general_decoder() {
+        let real = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/real");
+        let mut n = 0;
+        for e in walkdir::WalkDir::new(&real).into_iter().filter_map(Result::ok) {
+            let p = e.path();
+            if p.extension().is_none_or(|x| x != "png") {
+                continue;
+            }
+            let bytes = std::fs::read(p).unwrap();
+            let img = image::load_from_memory_with_format(&bytes, image::ImageFormat::Png).unwrap();
+            if let image::DynamicImage::ImageLuma16(buf) = img {
+                let fast = decode_gray16(&bytes).unwrap_or_else(|| panic!("fast path not taken: {}", p.display()));
+                assert_eq!(fast.data, buf.into_raw(), "{}", p.display());
+                n += 1;
+            } else {
+                assert!(decode_gray16(&bytes).is_none(), "{}", p.display());
+            }
+        }
+        assert!(n >= 12, "only {n} 16-bit PNGs under {}", real.display());
+    }
+
+    #[test]
+    fn other_files_are_left_to_the_general_decoder() {
+        let png = encode(6, 5, &[500; 30], FilterType::Paeth);
+        assert!(decode_gray16(&png).is_some());
+        // 8-bit, colour, a flipped data byte (CRC), truncation, no IEND, not a PNG.
+        let mut eight = Vec::new();
+        PngEncoder::new(&mut eight).write_image(&[7u8; 30], 6, 5, image::ExtendedColorType::L8).unwrap();
+        assert!(decode_gray16(&eight).is_none());
+        let mut rgb = Vec::new();
+        PngEncoder::new(&mut rgb).write_image(&[7u8; 90], 6, 5, image::ExtendedColorType::Rgb8).unwrap();
+        assert!(decode_gray16(&rgb).is_none());
+        let mut flipped = png.clone();
+        let at = flipped.len() - 20;
+        flipped[at] ^= 1;
+        assert!(decode_gray16(&flipped).is_none());
+        assert!(decode_gray16(&png[..png.len() - 30]).is_none());
+        assert!(decode_gray16(&png[..png.len() - 12]).is_none());
+        assert!(decode_gray16(b"not a png at all").is_none());
+    }
+}
