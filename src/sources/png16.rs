@@ -16,7 +16,9 @@ use std::cell::RefCell;
 
 use super::decode::Plane;
 
-/// Paeth rows unfiltered together.
+/// Paeth rows unfiltered together (a multiple of 4: one SSE2 vector per 4 rows). More
+/// rows measured no faster here: the step is bound by the per-pixel inserts and extracts,
+/// not by the dependency chain.
 const ROWS: usize = 4;
 
 /// Largest side accepted here (the general decoder's limits apply beyond it).
@@ -110,7 +112,7 @@ fn unfilter(raw: &mut [u8], w: usize, h: usize) -> Option<()> {
         let prev: &[u8] = if r == 0 { &zero } else { &done[(r - 1) * stride + 1..] };
         let run = todo.chunks_exact(stride).take(ROWS).take_while(|row| row[0] == 4).count();
         if run == ROWS {
-            paeth_4_rows(prev, &mut todo[..ROWS * stride], w);
+            paeth_wavefront(prev, &mut todo[..ROWS * stride], w);
             r += ROWS;
             continue;
         }
@@ -146,42 +148,81 @@ fn paeth(a: i16, b: i16, c: i16) -> i16 {
     if thresh <= lo { hi } else { t0 }
 }
 
-/// Unfilters 4 consecutive Paeth rows below `prev`, as [`paeth_rows`] but with the 4 rows'
-/// bytes in the 8 lanes of one SSE2 vector (row k in lanes 2k, 2k + 1). Row k's pixel above
-/// at step i is row k - 1's result of step i - 1, so the whole state stays in registers: b
-/// is the last result shifted up one row (row 0's from `prev`), c the last b, a the last
-/// result; only each row's filtered byte pair is loaded and its result stored.
-fn paeth_4_rows(prev: &[u8], rows: &mut [u8], w: usize) {
+/// Unfilters [`ROWS`] consecutive Paeth rows below `prev`, as [`paeth_rows`] but with each 4
+/// rows' bytes in the 8 lanes of an SSE2 vector (row k in lanes 2k, 2k + 1). Row k's pixel
+/// above at step i is row k - 1's result of step i - 1, so the whole state stays in
+/// registers: b is the last result shifted up one row (row 0's from `prev`), c the last b,
+/// a the last result; only each row's filtered byte pair is loaded and its result stored.
+fn paeth_wavefront(prev: &[u8], rows: &mut [u8], w: usize) {
     #[cfg(target_arch = "x86_64")]
     {
-        paeth_4_rows_sse2(prev, rows, w)
+        paeth_rows_sse2::<{ ROWS / 4 }>(prev, rows, w)
     }
     #[cfg(not(target_arch = "x86_64"))]
-    paeth_rows::<4>(prev, rows, w)
+    paeth_rows::<ROWS>(prev, rows, w)
 }
 
 #[cfg(target_arch = "x86_64")]
-fn paeth_4_rows_sse2(prev: &[u8], rows: &mut [u8], w: usize) {
+fn paeth_rows_sse2<const V: usize>(prev: &[u8], rows: &mut [u8], w: usize) {
     use std::arch::x86_64::*;
+    let k = 4 * V;
     let stride = 1 + 2 * w;
-    assert!(prev.len() >= 2 * w && rows.len() == 4 * stride);
-    let base = rows.as_mut_ptr();
-    // SAFETY: SSE2 is part of x86_64. Every load and store is of row k's pixel j with
-    // k < 4 and j < w (checked per lane), so it lies inside `rows` (4 strides), and row 0's
-    // pixel above is prev[2 j..2 j + 2] (prev.len() >= 2 w, asserted).
+    assert!(prev.len() >= 2 * w && rows.len() == k * stride);
+    // SAFETY: SSE2 is part of x86_64.
+    let zero = unsafe { _mm_setzero_si128() };
+    let mut state = Wavefront::<V> { base: rows.as_mut_ptr(), prev: prev.as_ptr(), stride, w, r: [zero; V], last_b: [zero; V] };
+    // SAFETY: see `Wavefront::step`; the steps where some row lies outside 0..w (the first
+    // and last k - 1) check each row, the others need not.
     unsafe {
+        for i in 0..k - 1 {
+            state.step::<true>(i);
+        }
+        for i in k - 1..w {
+            state.step::<false>(i);
+        }
+        for i in w.max(k - 1)..w + k - 1 {
+            state.step::<true>(i);
+        }
+    }
+}
+
+/// The registers of [`paeth_rows_sse2`]: the last step's results (row 4 v + l in 16-bit
+/// lanes 2 l, 2 l + 1 of vector v) and its pixels above.
+#[cfg(target_arch = "x86_64")]
+struct Wavefront<const V: usize> {
+    base: *mut u8,
+    prev: *const u8,
+    stride: usize,
+    w: usize,
+    r: [std::arch::x86_64::__m128i; V],
+    last_b: [std::arch::x86_64::__m128i; V],
+}
+
+#[cfg(target_arch = "x86_64")]
+impl<const V: usize> Wavefront<V> {
+    /// Step i: row k's pixel i - k, for the rows k with i - k in 0..w.
+    ///
+    /// SAFETY: `base` holds 4 V rows of `stride` = 1 + 2 w bytes and `prev` 2 w bytes;
+    /// without `EDGE`, i - k must lie in 0..w for every row k (4 V - 1 <= i < w). Every
+    /// access is then to row k's pixel j < w, inside its row. SSE2 is part of x86_64.
+    #[inline(always)]
+    unsafe fn step<const EDGE: bool>(&mut self, i: usize) {
+        use std::arch::x86_64::*;
+        let (base, stride, w) = (self.base, self.stride, self.w);
         let zero = _mm_setzero_si128();
-        let low_bytes = _mm_set1_epi16(0xff);
-        let (mut r, mut last_b) = (zero, zero);
-        for i in 0..w + 3 {
-            // This step's filtered bytes: row k's pixel i - k, as 16-bit word k.
+        let top = if !EDGE || i < w { std::ptr::read_unaligned(self.prev.add(2 * i) as *const u16) } else { 0 };
+        // Row 4 v - 1's last result (the last lanes of vector v - 1) is the first row's
+        // pixel above in vector v.
+        let mut above = _mm_unpacklo_epi8(_mm_cvtsi32_si128(top as i32), zero);
+        for v in 0..V {
+            // This step's filtered bytes: row k's pixel i - k, as 16-bit word k - 4 v.
             let mut x = zero;
             macro_rules! load {
-                ($k:literal) => {
-                    let j = i.wrapping_sub($k);
-                    if j < w {
-                        let v = std::ptr::read_unaligned(base.add($k * stride + 1 + 2 * j) as *const u16);
-                        x = _mm_insert_epi16::<$k>(x, v as i32);
+                ($l:literal) => {
+                    let j = i.wrapping_sub(4 * v + $l);
+                    if !EDGE || j < w {
+                        let at = base.add((4 * v + $l) * stride + 1 + 2 * j);
+                        x = _mm_insert_epi16::<$l>(x, std::ptr::read_unaligned(at as *const u16) as i32);
                     }
                 };
             }
@@ -190,10 +231,9 @@ fn paeth_4_rows_sse2(prev: &[u8], rows: &mut [u8], w: usize) {
             load!(2);
             load!(3);
             let x = _mm_unpacklo_epi8(x, zero);
-            let top = if i < w { std::ptr::read_unaligned(prev.as_ptr().add(2 * i) as *const u16) } else { 0 };
-            let top = _mm_unpacklo_epi8(_mm_cvtsi32_si128(top as i32), zero);
-            let mut b = _mm_or_si128(_mm_slli_si128::<4>(r), top);
-            let (a, c) = (r, last_b);
+            let mut b = _mm_or_si128(_mm_slli_si128::<4>(self.r[v]), above);
+            above = _mm_srli_si128::<12>(self.r[v]);
+            let (a, c) = (self.r[v], self.last_b[v]);
             // paeth(a, b, c), stb_image's form, on 8 lanes.
             let thresh = _mm_sub_epi16(_mm_add_epi16(_mm_add_epi16(c, c), c), _mm_add_epi16(a, b));
             let (lo, hi) = (_mm_min_epi16(a, b), _mm_max_epi16(a, b));
@@ -201,20 +241,24 @@ fn paeth_4_rows_sse2(prev: &[u8], rows: &mut [u8], w: usize) {
             let t0 = _mm_or_si128(_mm_and_si128(hi_above, c), _mm_andnot_si128(hi_above, lo));
             let thresh_above = _mm_cmpgt_epi16(thresh, lo);
             let pred = _mm_or_si128(_mm_and_si128(thresh_above, t0), _mm_andnot_si128(thresh_above, hi));
-            r = _mm_and_si128(_mm_add_epi16(x, pred), low_bytes);
-            if i < 3 {
+            let mut r = _mm_and_si128(_mm_add_epi16(x, pred), _mm_set1_epi16(0xff));
+            if EDGE && i < 4 * V - 1 {
                 // Rows below i have not started: their left and upper-left pixels are 0.
-                let started = _mm_cmplt_epi16(_mm_set_epi16(3, 3, 2, 2, 1, 1, 0, 0), _mm_set1_epi16(i as i16 + 1));
+                let row = (4 * v) as i16;
+                let rows = _mm_set_epi16(row + 3, row + 3, row + 2, row + 2, row + 1, row + 1, row, row);
+                let started = _mm_cmplt_epi16(rows, _mm_set1_epi16(i as i16 + 1));
                 r = _mm_and_si128(r, started);
                 b = _mm_and_si128(b, started);
             }
-            last_b = b;
+            self.r[v] = r;
+            self.last_b[v] = b;
             let out = _mm_packus_epi16(r, r);
             macro_rules! store {
-                ($k:literal) => {
-                    let j = i.wrapping_sub($k);
-                    if j < w {
-                        std::ptr::write_unaligned(base.add($k * stride + 1 + 2 * j) as *mut u16, _mm_extract_epi16::<$k>(out) as u16);
+                ($l:literal) => {
+                    let j = i.wrapping_sub(4 * v + $l);
+                    if !EDGE || j < w {
+                        let at = base.add((4 * v + $l) * stride + 1 + 2 * j);
+                        std::ptr::write_unaligned(at as *mut u16, _mm_extract_epi16::<$l>(out) as u16);
                     }
                 };
             }
@@ -323,6 +367,30 @@ mod tests {
             }
         }
         assert!(n >= 12, "only {n} 16-bit PNGs under {}", real.display());
+    }
+
+    #[test]
+    fn paeth_rows_of_every_width() {
+        // Rows filtered here (Paeth throughout, so the wavefront runs), unfiltered back.
+        let mut rng = crate::seed::rng(12, &[]);
+        for w in 1..=9 {
+            let h = 9;
+            let img: Vec<u8> = (0..h * 2 * w).map(|_| rand::RngExt::random(&mut rng)).collect();
+            let mut raw = vec![0u8; h * (1 + 2 * w)];
+            for r in 0..h {
+                raw[r * (1 + 2 * w)] = 4;
+                for i in 0..2 * w {
+                    let px = |r: usize, i: usize| if r < h && i < 2 * w { img[r * 2 * w + i] as i16 } else { 0 };
+                    let a = if i >= 2 { px(r, i - 2) } else { 0 };
+                    let b = if r >= 1 { px(r - 1, i) } else { 0 };
+                    let c = if r >= 1 && i >= 2 { px(r - 1, i - 2) } else { 0 };
+                    raw[r * (1 + 2 * w) + 1 + i] = img[r * 2 * w + i].wrapping_sub(paeth(a, b, c) as u8);
+                }
+            }
+            unfilter(&mut raw, w, h).unwrap();
+            let back: Vec<u8> = raw.chunks_exact(1 + 2 * w).flat_map(|r| r[1..].to_vec()).collect();
+            assert_eq!(back, img, "width {w}");
+        }
     }
 
     #[test]
