@@ -17,6 +17,7 @@ use serde_json::{json, Value};
 use crate::config::BuildConfig;
 use crate::sample::{make_samples, FrameSamples};
 use crate::sources::{FrameRef, Source};
+use crate::store::points::EncodedCloud;
 use crate::store::{Layout, ShardData, StoreError, StoreReader, StoreWriter, FORMAT, FORMAT_VERSION, STATUS_OK, STATUS_SKIPPED};
 
 #[derive(Clone, Debug)]
@@ -227,10 +228,12 @@ fn root_attributes(cfg: &BuildConfig, sources: &[Box<dyn Source>], listed: &[Lis
     m
 }
 
-/// Outcome of one frame.
+/// Outcome of one frame: its samples (their coordinates dropped) and their compressed points.
 enum FrameOutcome {
-    Ok(Box<(FrameInfo, FrameSamples)>),
+    Ok(Box<(FrameInfo, FrameSamples, Vec<EncodedCloud>)>),
     Skipped { reason: String, line: String },
+    /// Not the frame's fault (the compressor failed): the build stops.
+    Failed(String),
 }
 
 /// What a shard keeps of a frame once its samples are made: the depth itself (a megabyte and
@@ -242,18 +245,26 @@ struct FrameInfo {
     intrinsics: crate::camera::Intrinsics,
 }
 
-fn process(sources: &[Box<dyn Source>], cfg: &BuildConfig, l: &Listed) -> FrameOutcome {
+fn process(sources: &[Box<dyn Source>], cfg: &BuildConfig, layout: &Layout, l: &Listed) -> FrameOutcome {
     let src = &sources[l.source as usize];
     let frame = match src.read(&l.frame, false) {
         Ok(f) => f,
         Err(e) => return FrameOutcome::Skipped { reason: e.reason.clone(), line: e.to_string() },
     };
+    let at = || if l.frame.path.as_os_str().is_empty() { format!("{}/{}", src.name(), l.frame.id) } else { l.frame.path.display().to_string() };
     match make_samples(&frame, cfg) {
-        Ok(s) => FrameOutcome::Ok(Box::new((FrameInfo { width: frame.width, height: frame.height, intrinsics: frame.intrinsics }, s))),
-        Err(e) => {
-            let at = if l.frame.path.as_os_str().is_empty() { format!("{}/{}", src.name(), l.frame.id) } else { l.frame.path.display().to_string() };
-            FrameOutcome::Skipped { reason: e.to_string(), line: format!("{e}: {at}") }
+        Ok(mut s) => {
+            let mut encoded = Vec::with_capacity(s.samples.len());
+            for smp in &mut s.samples {
+                match layout.encode_cloud(&smp.cloud.coords) {
+                    Ok(c) => encoded.push(c),
+                    Err(e) => return FrameOutcome::Failed(format!("cannot compress points (zstd: {e}): {}", at())),
+                }
+                smp.cloud.coords = Default::default();
+            }
+            FrameOutcome::Ok(Box::new((FrameInfo { width: frame.width, height: frame.height, intrinsics: frame.intrinsics }, s, encoded)))
         }
+        Err(e) => FrameOutcome::Skipped { reason: e.to_string(), line: format!("{e}: {}", at()) },
     }
 }
 
@@ -297,11 +308,14 @@ pub fn build_listed(cfg: &BuildConfig, sources: &[Box<dyn Source>], listed: &[Li
             let outcomes: Vec<FrameOutcome> = listed[range.start as usize..range.end as usize]
                 .par_iter()
                 .map(|l| {
-                    let o = process(sources, cfg, l);
+                    let o = process(sources, cfg, &layout, l);
                     bar.inc(1);
                     o
                 })
                 .collect();
+            if let Some(FrameOutcome::Failed(e)) = outcomes.iter().find(|o| matches!(o, FrameOutcome::Failed(_))) {
+                return Err(BuildError::Other(e.clone()));
+            }
             if opts.strict {
                 if let Some(FrameOutcome::Skipped { line, .. }) = outcomes.iter().find(|o| matches!(o, FrameOutcome::Skipped { .. })) {
                     return Err(BuildError::Strict(line.clone()));
@@ -315,9 +329,9 @@ pub fn build_listed(cfg: &BuildConfig, sources: &[Box<dyn Source>], listed: &[Li
                 match o {
                     FrameOutcome::Ok(b) => {
                         s.frames_read += 1;
-                        for smp in &b.1.samples {
+                        for (smp, points) in b.1.samples.iter().zip(&b.2) {
                             *s.samples_written.entry(smp.task.name().to_string()).or_default() += 1;
-                            s.points_written += smp.cloud.len() as u64;
+                            s.points_written += points.points as u64;
                             s.points_dropped += smp.dropped as u64;
                         }
                     }
@@ -326,6 +340,7 @@ pub fn build_listed(cfg: &BuildConfig, sources: &[Box<dyn Source>], listed: &[Li
                         *s.skip_reasons.entry(reason.clone()).or_default() += 1;
                         s.skip_examples.push(line.clone());
                     }
+                    FrameOutcome::Failed(_) => unreachable!("the shard stopped above"),
                 }
             }
             let data = assemble(&layout, range.start, &listed[range.start as usize..range.end as usize], outcomes);
@@ -363,8 +378,9 @@ fn assemble(layout: &Layout, first_frame: u64, listed: &[Listed], outcomes: Vec<
                 d.status[j] = STATUS_SKIPPED;
                 d.error[j] = line;
             }
+            FrameOutcome::Failed(_) => unreachable!("the shard stopped before assembling"),
             FrameOutcome::Ok(b) => {
-                let (frame, fs) = *b;
+                let (frame, fs, encoded) = *b;
                 d.status[j] = STATUS_OK;
                 d.size[2 * j] = frame.width as u16;
                 d.size[2 * j + 1] = frame.height as u16;
@@ -372,11 +388,11 @@ fn assemble(layout: &Layout, first_frame: u64, listed: &[Listed], outcomes: Vec<
                 d.intrinsics[4 * j..4 * j + 4].copy_from_slice(&[k.fx as f32, k.fy as f32, k.cx as f32, k.cy as f32]);
                 d.norm[2 * j..2 * j + 2].copy_from_slice(&[fs.norm.offset as f32, fs.norm.scale as f32]);
                 d.valid_pixels[j] = fs.valid_pixels as u32;
-                for smp in fs.samples {
+                for (smp, points) in fs.samples.into_iter().zip(encoded) {
                     let kt = layout.k(smp.task) as usize;
                     let t = &mut d.tasks.iter_mut().find(|(t, _)| *t == smp.task).expect("task present").1;
                     let s = j * kt + smp.index;
-                    t.count[s] = smp.cloud.len() as u32;
+                    t.count[s] = points.points as u32;
                     t.before_cap[s] = smp.cloud.before_cap as u32;
                     t.dropped[s] = smp.dropped;
                     t.origin[3 * s..3 * s + 3].copy_from_slice(&smp.cloud.origin);
@@ -386,7 +402,7 @@ fn assemble(layout: &Layout, first_frame: u64, listed: &[Listed], outcomes: Vec<
                     let k = smp.intrinsics;
                     t.intrinsics[4 * s..4 * s + 4].copy_from_slice(&[k.fx as f32, k.fy as f32, k.cx as f32, k.cy as f32]);
                     t.norm_scale[s] = fs.norm.scale as f32;
-                    t.points[s] = Some(smp.cloud.coords);
+                    t.points[s] = Some(points);
                 }
             }
         }

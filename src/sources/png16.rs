@@ -106,13 +106,14 @@ fn parse(bytes: &[u8]) -> Option<(u32, u32, std::borrow::Cow<'_, [u8]>)> {
 fn unfilter(raw: &mut [u8], w: usize, h: usize) -> Option<()> {
     let stride = 1 + 2 * w;
     let zero = vec![0u8; 2 * w];
+    let mut scratch = Vec::with_capacity(w);
     let mut r = 0;
     while r < h {
         let (done, todo) = raw.split_at_mut(r * stride);
         let prev: &[u8] = if r == 0 { &zero } else { &done[(r - 1) * stride + 1..] };
         let run = todo.chunks_exact(stride).take(ROWS).take_while(|row| row[0] == 4).count();
         if run == ROWS {
-            paeth_wavefront(prev, &mut todo[..ROWS * stride], w);
+            paeth_wavefront(prev, &mut todo[..ROWS * stride], w, &mut scratch);
             r += ROWS;
             continue;
         }
@@ -153,32 +154,45 @@ fn paeth(a: i16, b: i16, c: i16) -> i16 {
 /// above at step i is row k - 1's result of step i - 1, so the whole state stays in
 /// registers: b is the last result shifted up one row (row 0's from `prev`), c the last b,
 /// a the last result; only each row's filtered byte pair is loaded and its result stored.
-fn paeth_wavefront(prev: &[u8], rows: &mut [u8], w: usize) {
+fn paeth_wavefront(prev: &[u8], rows: &mut [u8], w: usize, scratch: &mut Vec<u32>) {
     #[cfg(target_arch = "x86_64")]
     {
-        paeth_rows_sse2::<{ ROWS / 4 }>(prev, rows, w)
+        paeth_rows_sse2::<{ ROWS / 4 }>(prev, rows, w, scratch)
     }
     #[cfg(not(target_arch = "x86_64"))]
-    paeth_rows::<ROWS>(prev, rows, w)
+    {
+        let _ = scratch;
+        paeth_rows::<ROWS>(prev, rows, w)
+    }
 }
 
 #[cfg(target_arch = "x86_64")]
-fn paeth_rows_sse2<const V: usize>(prev: &[u8], rows: &mut [u8], w: usize) {
+fn paeth_rows_sse2<const V: usize>(prev: &[u8], rows: &mut [u8], w: usize, above: &mut Vec<u32>) {
     use std::arch::x86_64::*;
     let k = 4 * V;
     let stride = 1 + 2 * w;
     assert!(prev.len() >= 2 * w && rows.len() == k * stride);
+    // Row 0's pixels above as 16-bit lane pairs, so a step loads its pair with one movd.
+    above.clear();
+    above.extend(prev[..2 * w].chunks_exact(2).map(|p| p[0] as u32 | (p[1] as u32) << 16));
     // SAFETY: SSE2 is part of x86_64.
     let zero = unsafe { _mm_setzero_si128() };
-    let mut state = Wavefront::<V> { base: rows.as_mut_ptr(), prev: prev.as_ptr(), stride, w, r: [zero; V], last_b: [zero; V] };
-    // SAFETY: see `Wavefront::step`; the steps where some row lies outside 0..w (the first
-    // and last k - 1) check each row, the others need not.
+    let mut state = Wavefront::<V> { base: rows.as_mut_ptr(), above: above.as_ptr(), stride, w, r: [zero; V], last_b: [zero; V] };
+    // SAFETY: see `Wavefront::step` and `block`; the steps where some row lies outside 0..w
+    // (the first and last k - 1) check each row, the others need not, and runs of 8 of
+    // those go as blocks.
     unsafe {
         for i in 0..k - 1 {
             state.step::<true>(i);
         }
-        for i in k - 1..w {
+        let mut i = k - 1;
+        while i + 8 <= w {
+            state.block(i);
+            i += 8;
+        }
+        while i < w {
             state.step::<false>(i);
+            i += 1;
         }
         for i in w.max(k - 1)..w + k - 1 {
             state.step::<true>(i);
@@ -191,7 +205,8 @@ fn paeth_rows_sse2<const V: usize>(prev: &[u8], rows: &mut [u8], w: usize) {
 #[cfg(target_arch = "x86_64")]
 struct Wavefront<const V: usize> {
     base: *mut u8,
-    prev: *const u8,
+    /// Row 0's pixels above, one u32 (two 16-bit lanes) per pixel.
+    above: *const u32,
     stride: usize,
     w: usize,
     r: [std::arch::x86_64::__m128i; V],
@@ -200,9 +215,30 @@ struct Wavefront<const V: usize> {
 
 #[cfg(target_arch = "x86_64")]
 impl<const V: usize> Wavefront<V> {
+    /// One step of vector v: `x` holds its rows' filtered bytes (16-bit lanes) and `top` the
+    /// pixel above its first row in lanes 0, 1 (zero elsewhere). Returns the new results
+    /// and the pixel above the next vector's first row (this vector's last row, last step).
+    #[inline(always)]
+    unsafe fn advance(&mut self, v: usize, x: std::arch::x86_64::__m128i, top: std::arch::x86_64::__m128i) -> (std::arch::x86_64::__m128i, std::arch::x86_64::__m128i) {
+        use std::arch::x86_64::*;
+        let b = _mm_or_si128(_mm_slli_si128::<4>(self.r[v]), top);
+        let next_top = _mm_srli_si128::<12>(self.r[v]);
+        let (a, c) = (self.r[v], self.last_b[v]);
+        // paeth(a, b, c), stb_image's form, on 8 lanes.
+        let thresh = _mm_sub_epi16(_mm_add_epi16(_mm_add_epi16(c, c), c), _mm_add_epi16(a, b));
+        let (lo, hi) = (_mm_min_epi16(a, b), _mm_max_epi16(a, b));
+        let hi_above = _mm_cmpgt_epi16(hi, thresh);
+        let t0 = _mm_or_si128(_mm_and_si128(hi_above, c), _mm_andnot_si128(hi_above, lo));
+        let thresh_above = _mm_cmpgt_epi16(thresh, lo);
+        let pred = _mm_or_si128(_mm_and_si128(thresh_above, t0), _mm_andnot_si128(thresh_above, hi));
+        self.r[v] = _mm_and_si128(_mm_add_epi16(x, pred), _mm_set1_epi16(0xff));
+        self.last_b[v] = b;
+        (self.r[v], next_top)
+    }
+
     /// Step i: row k's pixel i - k, for the rows k with i - k in 0..w.
     ///
-    /// SAFETY: `base` holds 4 V rows of `stride` = 1 + 2 w bytes and `prev` 2 w bytes;
+    /// SAFETY: `base` holds 4 V rows of `stride` = 1 + 2 w bytes and `above` w values;
     /// without `EDGE`, i - k must lie in 0..w for every row k (4 V - 1 <= i < w). Every
     /// access is then to row k's pixel j < w, inside its row. SSE2 is part of x86_64.
     #[inline(always)]
@@ -210,10 +246,7 @@ impl<const V: usize> Wavefront<V> {
         use std::arch::x86_64::*;
         let (base, stride, w) = (self.base, self.stride, self.w);
         let zero = _mm_setzero_si128();
-        let top = if !EDGE || i < w { std::ptr::read_unaligned(self.prev.add(2 * i) as *const u16) } else { 0 };
-        // Row 4 v - 1's last result (the last lanes of vector v - 1) is the first row's
-        // pixel above in vector v.
-        let mut above = _mm_unpacklo_epi8(_mm_cvtsi32_si128(top as i32), zero);
+        let mut top = if !EDGE || i < w { _mm_cvtsi32_si128(*self.above.add(i) as i32) } else { zero };
         for v in 0..V {
             // This step's filtered bytes: row k's pixel i - k, as 16-bit word k - 4 v.
             let mut x = zero;
@@ -230,28 +263,17 @@ impl<const V: usize> Wavefront<V> {
             load!(1);
             load!(2);
             load!(3);
-            let x = _mm_unpacklo_epi8(x, zero);
-            let mut b = _mm_or_si128(_mm_slli_si128::<4>(self.r[v]), above);
-            above = _mm_srli_si128::<12>(self.r[v]);
-            let (a, c) = (self.r[v], self.last_b[v]);
-            // paeth(a, b, c), stb_image's form, on 8 lanes.
-            let thresh = _mm_sub_epi16(_mm_add_epi16(_mm_add_epi16(c, c), c), _mm_add_epi16(a, b));
-            let (lo, hi) = (_mm_min_epi16(a, b), _mm_max_epi16(a, b));
-            let hi_above = _mm_cmpgt_epi16(hi, thresh);
-            let t0 = _mm_or_si128(_mm_and_si128(hi_above, c), _mm_andnot_si128(hi_above, lo));
-            let thresh_above = _mm_cmpgt_epi16(thresh, lo);
-            let pred = _mm_or_si128(_mm_and_si128(thresh_above, t0), _mm_andnot_si128(thresh_above, hi));
-            let mut r = _mm_and_si128(_mm_add_epi16(x, pred), _mm_set1_epi16(0xff));
+            let (mut r, next_top) = self.advance(v, _mm_unpacklo_epi8(x, zero), top);
+            top = next_top;
             if EDGE && i < 4 * V - 1 {
                 // Rows below i have not started: their left and upper-left pixels are 0.
                 let row = (4 * v) as i16;
                 let rows = _mm_set_epi16(row + 3, row + 3, row + 2, row + 2, row + 1, row + 1, row, row);
                 let started = _mm_cmplt_epi16(rows, _mm_set1_epi16(i as i16 + 1));
                 r = _mm_and_si128(r, started);
-                b = _mm_and_si128(b, started);
+                self.r[v] = r;
+                self.last_b[v] = _mm_and_si128(self.last_b[v], started);
             }
-            self.r[v] = r;
-            self.last_b[v] = b;
             let out = _mm_packus_epi16(r, r);
             macro_rules! store {
                 ($l:literal) => {
@@ -266,6 +288,56 @@ impl<const V: usize> Wavefront<V> {
             store!(1);
             store!(2);
             store!(3);
+        }
+    }
+
+    /// Steps i0..i0 + 8 as [`Self::step`], with each row's 8 filtered pixels loaded at once
+    /// and transposed (8 shuffles instead of 32 inserts) and the results transposed back
+    /// into one 16-byte store per row.
+    ///
+    /// SAFETY: as `step` without `EDGE`, for i0 and i0 + 7: 4 V - 1 <= i0 and i0 + 8 <= w.
+    #[inline(always)]
+    unsafe fn block(&mut self, i0: usize) {
+        use std::arch::x86_64::*;
+        let (base, stride) = (self.base, self.stride);
+        let zero = _mm_setzero_si128();
+        let row_at = |k: usize| base.add(k * stride + 1 + 2 * (i0 - k)) as *mut __m128i;
+        // xs[v][q]: steps 2q and 2q + 1 of vector v's rows (words 0-3: step 2q, row l in
+        // word l; words 4-7: step 2q + 1).
+        let mut xs = [[zero; 4]; V];
+        for (v, xv) in xs.iter_mut().enumerate() {
+            let l: [__m128i; 4] = std::array::from_fn(|l| _mm_loadu_si128(row_at(4 * v + l)));
+            let (t0, t1) = (_mm_unpacklo_epi16(l[0], l[1]), _mm_unpackhi_epi16(l[0], l[1]));
+            let (t2, t3) = (_mm_unpacklo_epi16(l[2], l[3]), _mm_unpackhi_epi16(l[2], l[3]));
+            *xv = [_mm_unpacklo_epi32(t0, t2), _mm_unpackhi_epi32(t0, t2), _mm_unpacklo_epi32(t1, t3), _mm_unpackhi_epi32(t1, t3)];
+        }
+        // outs[v][q]: the results of steps 2q, 2q + 1, bytes in the layout of xs.
+        let mut outs = [[zero; 4]; V];
+        for q in 0..4 {
+            let mut pair = [[zero; 2]; V];
+            for (h, step) in [(0, 2 * q), (1, 2 * q + 1)] {
+                let mut top = _mm_cvtsi32_si128(*self.above.add(i0 + step) as i32);
+                for v in 0..V {
+                    let x = if h == 0 { _mm_unpacklo_epi8(xs[v][q], zero) } else { _mm_unpackhi_epi8(xs[v][q], zero) };
+                    let (r, next_top) = self.advance(v, x, top);
+                    pair[v][h] = r;
+                    top = next_top;
+                }
+            }
+            for v in 0..V {
+                outs[v][q] = _mm_packus_epi16(pair[v][0], pair[v][1]);
+            }
+        }
+        for (v, o) in outs.iter().enumerate() {
+            // Back from (step, row) to (row, step): words M[s][l] -> row l's 8 steps.
+            let (a0, a1) = (_mm_unpacklo_epi16(o[0], o[1]), _mm_unpackhi_epi16(o[0], o[1]));
+            let (a2, a3) = (_mm_unpacklo_epi16(o[2], o[3]), _mm_unpackhi_epi16(o[2], o[3]));
+            let (b0, b1) = (_mm_unpacklo_epi16(a0, a1), _mm_unpackhi_epi16(a0, a1));
+            let (b2, b3) = (_mm_unpacklo_epi16(a2, a3), _mm_unpackhi_epi16(a2, a3));
+            _mm_storeu_si128(row_at(4 * v), _mm_unpacklo_epi64(b0, b2));
+            _mm_storeu_si128(row_at(4 * v + 1), _mm_unpackhi_epi64(b0, b2));
+            _mm_storeu_si128(row_at(4 * v + 2), _mm_unpacklo_epi64(b1, b3));
+            _mm_storeu_si128(row_at(4 * v + 3), _mm_unpackhi_epi64(b1, b3));
         }
     }
 }
@@ -390,6 +462,55 @@ mod tests {
             unfilter(&mut raw, w, h).unwrap();
             let back: Vec<u8> = raw.chunks_exact(1 + 2 * w).flat_map(|r| r[1..].to_vec()).collect();
             assert_eq!(back, img, "width {w}");
+        }
+    }
+
+    /// A PNG of random filtered rows (filter types from `filters`), the IDAT split at
+    /// random: what any encoder could write, and what the general decoder must agree with.
+    fn random_png(rng: &mut rand_chacha::ChaCha8Rng, w: usize, h: usize, filters: std::ops::Range<u8>) -> Vec<u8> {
+        use rand::RngExt;
+        use std::io::Write;
+        let mut raw = Vec::new();
+        for _ in 0..h {
+            raw.push(rng.random_range(filters.clone()));
+            raw.extend((0..2 * w).map(|_| rng.random::<u8>()));
+        }
+        let mut z = flate2::write::ZlibEncoder::new(Vec::new(), flate2::Compression::fast());
+        z.write_all(&raw).unwrap();
+        let idat = z.finish().unwrap();
+        let mut png = SIGNATURE.to_vec();
+        let mut chunk = |kind: &[u8], data: &[u8]| {
+            png.extend((data.len() as u32).to_be_bytes());
+            let body = [kind, data].concat();
+            png.extend(&body);
+            png.extend(crc32fast::hash(&body).to_be_bytes());
+        };
+        let mut ihdr = (w as u32).to_be_bytes().to_vec();
+        ihdr.extend((h as u32).to_be_bytes());
+        ihdr.extend([16, 0, 0, 0, 0]);
+        chunk(b"IHDR", &ihdr);
+        chunk(b"tEXt", b"Comment\0ancillary chunks are skipped");
+        let mut rest = &idat[..];
+        while !rest.is_empty() {
+            let n = rng.random_range(1..=rest.len());
+            chunk(b"IDAT", &rest[..n]);
+            rest = &rest[n..];
+        }
+        chunk(b"IEND", b"");
+        png
+    }
+
+    #[test]
+    fn random_rows_of_every_filter_agree_with_the_general_decoder() {
+        let mut rng = crate::seed::rng(13, &[]);
+        for case in 0..300 {
+            let (w, h) = (rand::RngExt::random_range(&mut rng, 1..40usize), rand::RngExt::random_range(&mut rng, 1..24usize));
+            // Mostly Paeth runs (the wavefront and its 8-step blocks), and some unknown filter
+            // types (5), which both decoders refuse.
+            let filters = if case % 10 == 9 { 0..6 } else if case % 2 == 0 { 4..5 } else { 0..5 };
+            let png = random_png(&mut rng, w, h, filters);
+            let general = image::load_from_memory_with_format(&png, image::ImageFormat::Png).ok().map(|i| i.into_luma16().into_raw());
+            assert_eq!(decode_gray16(&png).map(|p| p.data), general, "case {case}: {w}x{h}");
         }
     }
 

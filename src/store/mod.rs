@@ -74,6 +74,17 @@ impl Layout {
         (sub, sub * n_chunks)
     }
 
+    /// Subchunks per sample's point axis.
+    pub fn subchunks(&self) -> usize {
+        let (sub, cap) = self.point_chunking();
+        (cap / sub) as usize
+    }
+
+    /// A sample's coordinates compressed as its point subchunks.
+    pub fn encode_cloud(&self, coords: &[Vec<u16>; 3]) -> Result<points::EncodedCloud, std::io::Error> {
+        points::encode_cloud(coords, self.point_chunking().0 as usize, self.subchunks(), self.zstd_level)
+    }
+
     /// Frames of shard g as a range of frame indices.
     pub fn shard_frames(&self, g: u64) -> std::ops::Range<u64> {
         let start = g * self.frames_per_shard;
@@ -156,8 +167,8 @@ pub struct ShardData {
 
 #[derive(Clone, Debug, Default)]
 pub struct TaskShard {
-    /// Each sample's voxel indices `[x, y, z]` (None: an empty slot).
-    pub points: Vec<Option<[Vec<u16>; 3]>>,
+    /// Each sample's compressed point subchunks (None: an empty slot).
+    pub points: Vec<Option<points::EncodedCloud>>,
     pub count: Vec<u32>,
     pub before_cap: Vec<u32>,
     pub dropped: Vec<u32>,
@@ -301,11 +312,8 @@ impl StoreWriter {
         for (task, t) in &d.tasks {
             let n = task.name();
             let a = &arrays[&format!("/{n}/points")];
-            let (sub, cap) = self.layout.point_chunking();
-            let clouds: Vec<Option<&[Vec<u16>; 3]>> = t.points.iter().map(Option::as_ref).collect();
-            let shard = points::encode_shard(&clouds, sub as usize, (cap / sub) as usize, self.layout.zstd_level)
-                .map_err(|e| serr(root, format!("/{n}/points: zstd: {e}")))?;
-            if let Some(bytes) = shard {
+            let clouds: Vec<Option<&points::EncodedCloud>> = t.points.iter().map(Option::as_ref).collect();
+            if let Some(bytes) = points::assemble_shard(&clouds, self.layout.subchunks()) {
                 // SAFETY: encode_shard writes the array's own codec chain (tested against zarrs).
                 unsafe { a.store_encoded_chunk(&[g, 0, 0], zarrs::storage::Bytes::from(bytes)) }.map_err(|e| serr(root, format!("/{n}/points: {e}")))?;
             }

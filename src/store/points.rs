@@ -7,30 +7,27 @@
 //! copied and scanned per shard, more than the whole sample maker costs. This writes the
 //! same bytes (tested against zarrs in `tests`) from the occupied subchunks only.
 
-use rayon::prelude::*;
+/// One sample's point subchunks, compressed: made by the worker that made the sample, while
+/// its coordinates are still in cache (a shard's raw clouds were 77 MB, read back from memory
+/// when the shard was written), and a few kilobytes to hold until then.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct EncodedCloud {
+    /// Points in the cloud.
+    pub points: usize,
+    /// Subchunk j's zstd frame, or `None` when it is all fill (left out, as zarrs does).
+    pub subchunks: Vec<Option<Vec<u8>>>,
+}
 
-/// Encodes the shard. `clouds[s]` is sample s's `[x, y, z]` voxel indices (all the same
-/// length) or `None` for an empty slot. Returns `None` when every subchunk is fill (zarrs
-/// then writes no chunk at all).
-pub fn encode_shard(clouds: &[Option<&[Vec<u16>; 3]>], sub: usize, n_sub: usize, zstd_level: i32) -> Result<Option<Vec<u8>>, std::io::Error> {
-    // (sample, subchunk) pairs that hold at least one point, in C order.
-    let jobs: Vec<(usize, usize)> = clouds
-        .iter()
-        .enumerate()
-        .flat_map(|(s, c)| {
-            let n = c.map_or(0, |c| c[0].len());
-            (0..n.div_ceil(sub).min(n_sub)).map(move |j| (s, j))
-        })
-        .collect();
-    let encoded: Vec<Option<Vec<u8>>> = jobs
-        .par_iter()
-        .map(|&(s, j)| -> Result<Option<Vec<u8>>, std::io::Error> {
-            let c = clouds[s].expect("job for a present cloud");
-            let (start, n) = (j * sub, c[0].len());
-            let end = n.min(start + sub);
+/// Compresses a cloud's `[x, y, z]` voxel indices (all the same length) into subchunks of
+/// `sub` points, at most `n_sub` of them.
+pub fn encode_cloud(cloud: &[Vec<u16>; 3], sub: usize, n_sub: usize, zstd_level: i32) -> Result<EncodedCloud, std::io::Error> {
+    let n = cloud[0].len();
+    let subchunks = (0..n.div_ceil(sub).min(n_sub))
+        .map(|j| {
+            let (start, end) = (j * sub, n.min((j + 1) * sub));
             // The subchunk [1, 3, sub] in C order: x then y then z, each zero-padded.
             let mut raw = vec![0u8; 3 * sub * 2];
-            for (a, axis) in c.iter().enumerate() {
+            for (a, axis) in cloud.iter().enumerate() {
                 let dst = &mut raw[a * sub * 2..];
                 for (k, &v) in axis[start..end].iter().enumerate() {
                     dst[2 * k..2 * k + 2].copy_from_slice(&v.to_le_bytes());
@@ -50,25 +47,34 @@ pub fn encode_shard(clouds: &[Option<&[Vec<u16>; 3]>], sub: usize, n_sub: usize,
                 slot.as_mut().expect("set above").1.compress(&raw).map(Some)
             })
         })
-        .collect::<Result<_, _>>()?;
+        .collect::<Result<_, std::io::Error>>()?;
+    Ok(EncodedCloud { points: n, subchunks })
+}
+
+/// Lays out the shard from its samples' compressed subchunks (`None`: an empty slot).
+/// Returns `None` when every subchunk is fill (zarrs then writes no chunk at all).
+pub fn assemble_shard(clouds: &[Option<&EncodedCloud>], n_sub: usize) -> Option<Vec<u8>> {
     let total_sub = clouds.len() * n_sub;
     let mut index = vec![u64::MAX; 2 * total_sub];
-    let mut shard = Vec::with_capacity(encoded.iter().flatten().map(Vec::len).sum::<usize>() + 16 * total_sub + 4);
-    for (&(s, j), bytes) in jobs.iter().zip(&encoded) {
-        if let Some(bytes) = bytes {
-            let i = s * n_sub + j;
-            index[2 * i] = shard.len() as u64;
-            index[2 * i + 1] = bytes.len() as u64;
-            shard.extend_from_slice(bytes);
-        }
+    let bytes: usize = clouds.iter().flatten().flat_map(|c| c.subchunks.iter().flatten()).map(Vec::len).sum();
+    if bytes == 0 {
+        return None;
     }
-    if shard.is_empty() {
-        return Ok(None);
+    let mut shard = Vec::with_capacity(bytes + 16 * total_sub + 4);
+    for (s, c) in clouds.iter().enumerate() {
+        for (j, sc) in c.iter().flat_map(|c| c.subchunks.iter().enumerate()) {
+            if let Some(b) = sc {
+                let i = s * n_sub + j;
+                index[2 * i] = shard.len() as u64;
+                index[2 * i + 1] = b.len() as u64;
+                shard.extend_from_slice(b);
+            }
+        }
     }
     let index_bytes: Vec<u8> = index.iter().flat_map(|v| v.to_le_bytes()).collect();
     shard.extend_from_slice(&index_bytes);
     shard.extend_from_slice(&crc32c::crc32c(&index_bytes).to_le_bytes());
-    Ok(Some(shard))
+    Some(shard)
 }
 
 thread_local! {
@@ -102,8 +108,9 @@ mod tests {
         }
         array.store_chunk(&[0, 0, 0], &dense[..]).unwrap();
         let theirs = mem.get(&array.chunk_key(&[0, 0, 0])).unwrap().map(|b| b.to_vec());
-        let refs: Vec<Option<&[Vec<u16>; 3]>> = clouds.iter().map(Option::as_ref).collect();
-        let ours = encode_shard(&refs, sub, cap / sub, layout.zstd_level).unwrap();
+        let encoded: Vec<Option<EncodedCloud>> = clouds.iter().map(|c| c.as_ref().map(|c| encode_cloud(c, sub, cap / sub, layout.zstd_level).unwrap())).collect();
+        let refs: Vec<Option<&EncodedCloud>> = encoded.iter().map(Option::as_ref).collect();
+        let ours = assemble_shard(&refs, cap / sub);
         (theirs, ours)
     }
 
