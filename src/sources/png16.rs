@@ -16,9 +16,9 @@ use std::cell::RefCell;
 
 use super::decode::Plane;
 
-/// Paeth rows unfiltered together (a multiple of 4: one SSE2 vector per 4 rows). More
-/// rows measured no faster here: the step is bound by the per-pixel inserts and extracts,
-/// not by the dependency chain.
+/// Paeth rows unfiltered together (a multiple of 4: one SSE2 vector per 4 rows). 8 rows
+/// measured no faster before the 8-step blocks existed (the steps were bound by per-pixel
+/// inserts and extracts, not by the dependency chain); not measured again on a quiet host.
 const ROWS: usize = 4;
 
 /// Largest side accepted here (the general decoder's limits apply beyond it).
@@ -36,7 +36,13 @@ pub fn decode_gray16(bytes: &[u8]) -> Option<Plane<u16>> {
     let (width, height, idat) = parse(bytes)?;
     let (w, h) = (width as usize, height as usize);
     let stride = 1 + 2 * w;
-    let mut raw = vec![0u8; h.checked_mul(stride)?];
+    let size = h.checked_mul(stride)?;
+    // Deflate expands at most 1032:1; a header promising more than the stream can hold is
+    // left to the general decoder (and its limits) instead of allocating for it here.
+    if size / 1032 > idat.len() + 1 {
+        return None;
+    }
+    let mut raw = vec![0u8; size];
     let n = INFLATER.with(|cell| {
         let mut slot = cell.borrow_mut();
         let d = slot.get_or_insert_with(libdeflater::Decompressor::new);
@@ -532,5 +538,14 @@ mod tests {
         assert!(decode_gray16(&png[..png.len() - 30]).is_none());
         assert!(decode_gray16(&png[..png.len() - 12]).is_none());
         assert!(decode_gray16(b"not a png at all").is_none());
+        // A header promising far more than the stream could inflate to (checked before any
+        // allocation), with valid CRCs.
+        let mut rng = crate::seed::rng(14, &[]);
+        let mut huge = random_png(&mut rng, 4, 4, 4..5);
+        huge[16..24].copy_from_slice(&[0, 0, 0x3e, 0x80, 0, 0, 0x3e, 0x80]); // 16000 x 16000
+        let crc = crc32fast::hash(&huge[12..29]).to_be_bytes();
+        huge[29..33].copy_from_slice(&crc);
+        assert!(parse(&huge).is_some_and(|(w, h, _)| (w, h) == (16000, 16000)));
+        assert!(decode_gray16(&huge).is_none());
     }
 }

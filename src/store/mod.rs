@@ -314,7 +314,7 @@ impl StoreWriter {
             let a = &arrays[&format!("/{n}/points")];
             let clouds: Vec<Option<&points::EncodedCloud>> = t.points.iter().map(Option::as_ref).collect();
             if let Some(bytes) = points::assemble_shard(&clouds, self.layout.subchunks()) {
-                // SAFETY: encode_shard writes the array's own codec chain (tested against zarrs).
+                // SAFETY: encode_cloud + assemble_shard write the array's own codec chain (tested against zarrs).
                 unsafe { a.store_encoded_chunk(&[g, 0, 0], zarrs::storage::Bytes::from(bytes)) }.map_err(|e| serr(root, format!("/{n}/points: {e}")))?;
             }
             put(&format!("/{n}/count"), &t.count)?;
