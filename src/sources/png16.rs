@@ -16,10 +16,10 @@ use std::cell::RefCell;
 
 use super::decode::Plane;
 
-/// Paeth rows unfiltered together (a multiple of 4: one SSE2 vector per 4 rows). 8 rows
-/// measured no faster before the 8-step blocks existed (the steps were bound by per-pixel
-/// inserts and extracts, not by the dependency chain); not measured again on a quiet host.
-const ROWS: usize = 4;
+/// Paeth rows unfiltered together (a multiple of 4: one SSE2 vector per 4 rows). On the
+/// Taskonomy frame, in one process: 0.49-0.50 ms with 8, 0.52-0.53 ms with 4, 0.57 ms with 4
+/// and no 8-step blocks (per image; a run of fewer Paeth rows takes the one-row path).
+const ROWS: usize = 8;
 
 /// Largest side accepted here (the general decoder's limits apply beyond it).
 const MAX_SIDE: u32 = 16384;
