@@ -1,7 +1,6 @@
 //! Subcommands of `pcmf`, each a thin wrapper over the library.
 
 use std::path::PathBuf;
-use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand};
@@ -406,7 +405,6 @@ pub fn run() -> Result<()> {
             Ok(())
         }
         #[cfg(feature = "train")]
-        #[cfg(feature = "train")]
         Command::Validate { model, store, points, views, device } => {
             let v = pcm_factory::train::validate(&model, &store, views.n, points, device.parse()?)?;
             print_out(&format!(
@@ -414,6 +412,7 @@ pub fn run() -> Result<()> {
                 v.task, v.samples, v.views, v.points, v.l1, v.baseline, v.ratio
             ))
         }
+        #[cfg(feature = "train")]
         Command::Study { config, out, device, quiet } => {
             use pcm_factory::study::{comparison_markdown, run, StudyConfig};
             pcm_factory::train::keep_freed_memory();
@@ -428,7 +427,7 @@ pub fn run() -> Result<()> {
         Command::Demo { config, out, shift_epochs, focal_epochs, max_eval_frames, device } => {
             use pcm_factory::study::{demo, DemoOptions};
             pcm_factory::train::keep_freed_memory();
-            let t0 = Instant::now();
+            let t0 = std::time::Instant::now();
             let o = DemoOptions { config, out: out.clone(), shift_epochs, focal_epochs, max_eval_frames, device: device.parse()? };
             let report = demo(&o)?;
             print_out(&report.markdown())?;
