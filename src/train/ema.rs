@@ -5,13 +5,11 @@
 //! in training the held-out error of consecutive epochs swung by 5 % with the learning rate
 //! near zero. The average over a few hundred steps is a steadier network than any one step.
 
-use std::path::Path;
-
 use tch::{nn, Tensor};
 
 pub struct Ema {
-    /// (name, variable, shadow), sorted by name.
-    vars: Vec<(String, Tensor, Tensor)>,
+    /// (variable, shadow) for every variable of the var store.
+    vars: Vec<(Tensor, Tensor)>,
     decay: f64,
 }
 
@@ -19,16 +17,11 @@ impl Ema {
     /// Shadows start as copies of the variables.
     pub fn new(vs: &nn::VarStore, decay: f64) -> Self {
         let _no_grad = tch::no_grad_guard();
-        let mut vars: Vec<(String, Tensor, Tensor)> = vs
-            .variables()
-            .into_iter()
-            .map(|(n, t)| {
-                let shadow = t.detach().copy();
-                (n, t, shadow)
-            })
-            .collect();
-        vars.sort_by(|a, b| a.0.cmp(&b.0));
-        Self { vars, decay }
+        let vars = vs.variables().into_values().map(|t| {
+            let shadow = t.detach().copy();
+            (t, shadow)
+        });
+        Self { vars: vars.collect(), decay }
     }
 
     /// The decay after `step` steps (counting from 0): `decay`, warmed up as
@@ -41,7 +34,7 @@ impl Ema {
     pub fn update(&mut self, step: u64) {
         let d = self.decay_at(step);
         let _no_grad = tch::no_grad_guard();
-        for (_, v, s) in &mut self.vars {
+        for (v, s) in &mut self.vars {
             let _ = s.g_mul_scalar_(d).g_add_(&(v.detach() * (1.0 - d)));
         }
     }
@@ -50,26 +43,11 @@ impl Ema {
     /// twice, everything is as before.
     pub fn swap(&mut self) {
         let _no_grad = tch::no_grad_guard();
-        for (_, v, s) in &mut self.vars {
+        for (v, s) in &mut self.vars {
             let held = v.detach().copy();
             v.copy_(s);
             s.copy_(&held);
         }
-    }
-
-    /// Loads the shadows from a weights file (a checkpoint's averaged weights).
-    pub fn load(&mut self, path: &Path) -> Result<(), String> {
-        let loaded = Tensor::read_safetensors(path).map_err(|e| format!("cannot read averaged weights ({e}): {}", path.display()))?;
-        let loaded: std::collections::HashMap<String, Tensor> = loaded.into_iter().collect();
-        let _no_grad = tch::no_grad_guard();
-        for (n, _, s) in &mut self.vars {
-            let t = loaded.get(n).ok_or_else(|| format!("averaged weights have no '{n}': {}", path.display()))?;
-            if t.size() != s.size() {
-                return Err(format!("averaged weights '{n}' have shape {:?}, the model {:?}: {}", t.size(), s.size(), path.display()));
-            }
-            s.copy_(t);
-        }
-        Ok(())
     }
 }
 

@@ -220,12 +220,13 @@ pub fn train_until(opts: &TrainOptions, stop_after: u64) -> Result<TrainSummary>
         if meta.task != opts.task.name() || saved != *cfg || meta.store.build_config != store_info.build_config {
             bail!("cannot resume: the task, the training config or the store differ from the run's: {}", last_json.display());
         }
-        checkpoint::load_weights(&mut vs, &ckpt_dir.join(meta.training_weights.as_ref().unwrap_or(&meta.weights)))?;
         if cfg.optim.ema_decay > 0.0 {
-            let mut e = Ema::new(&vs, cfg.optim.ema_decay);
-            e.load(&ckpt_dir.join(&meta.weights)).map_err(anyhow::Error::msg)?;
-            ema = Some(e);
+            // The checkpoint's weights are the average: they seed it, then the raw SGD
+            // weights go into the network.
+            checkpoint::load_weights(&mut vs, &ckpt_dir.join(&meta.weights))?;
+            ema = Some(Ema::new(&vs, cfg.optim.ema_decay));
         }
+        checkpoint::load_weights(&mut vs, &ckpt_dir.join(meta.training_weights.as_ref().unwrap_or(&meta.weights)))?;
         let optim = meta.optimizer.as_deref().context("checkpoint has no optimizer state")?;
         sgd.load(&ckpt_dir.join(optim)).map_err(|e| anyhow::anyhow!("{e}: {}", ckpt_dir.join(optim).display()))?;
         metrics = read_metrics(&opts.out.join("metrics.jsonl"))?.into_iter().filter(|m| m.epoch <= meta.metrics.epoch).collect();
