@@ -19,7 +19,7 @@ pub fn read_file(path: &Path) -> Result<Vec<u8>, FrameError> {
 }
 
 /// Largest image side and sample count a depth decoder accepts (16K x 16K, 4 channels).
-const MAX_SIDE: usize = 16384;
+pub(super) const MAX_SIDE: usize = 16384;
 const MAX_SAMPLES: u64 = 4 * 16384 * 16384;
 
 /// A 16-bit single-channel PNG (depth). 8-bit or colour PNGs are rejected by name.

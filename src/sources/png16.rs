@@ -14,15 +14,12 @@
 
 use std::cell::RefCell;
 
-use super::decode::Plane;
+use super::decode::{Plane, MAX_SIDE};
 
 /// Paeth rows unfiltered together (a multiple of 4: one SSE2 vector per 4 rows). On the
 /// Taskonomy frame, in one process: 0.49-0.50 ms with 8, 0.52-0.53 ms with 4, 0.57 ms with 4
 /// and no 8-step blocks (per image; a run of fewer Paeth rows takes the one-row path).
 const ROWS: usize = 8;
-
-/// Largest side accepted here (the general decoder's limits apply beyond it).
-const MAX_SIDE: u32 = 16384;
 
 const SIGNATURE: &[u8; 8] = b"\x89PNG\r\n\x1a\n";
 
@@ -85,7 +82,8 @@ fn parse(bytes: &[u8]) -> Option<(u32, u32, std::borrow::Cow<'_, [u8]>)> {
                 }
                 let w = u32::from_be_bytes(data[0..4].try_into().ok()?);
                 let h = u32::from_be_bytes(data[4..8].try_into().ok()?);
-                if w == 0 || h == 0 || w > MAX_SIDE || h > MAX_SIDE {
+                // Larger sides go to the general decoder (and its limits).
+                if w == 0 || h == 0 || w as usize > MAX_SIDE || h as usize > MAX_SIDE {
                     return None;
                 }
                 size = Some((w, h));
@@ -155,11 +153,8 @@ fn paeth(a: i16, b: i16, c: i16) -> i16 {
     if thresh <= lo { hi } else { t0 }
 }
 
-/// Unfilters [`ROWS`] consecutive Paeth rows below `prev`, as [`paeth_rows`] but with each 4
-/// rows' bytes in the 8 lanes of an SSE2 vector (row k in lanes 2k, 2k + 1). Row k's pixel
-/// above at step i is row k - 1's result of step i - 1, so the whole state stays in
-/// registers: b is the last result shifted up one row (row 0's from `prev`), c the last b,
-/// a the last result; only each row's filtered byte pair is loaded and its result stored.
+/// Unfilters [`ROWS`] consecutive Paeth rows below `prev`: with SSE2 on x86_64, else with
+/// the scalar wavefront [`paeth_rows`].
 fn paeth_wavefront(prev: &[u8], rows: &mut [u8], w: usize, scratch: &mut Vec<u32>) {
     #[cfg(target_arch = "x86_64")]
     {
@@ -172,6 +167,11 @@ fn paeth_wavefront(prev: &[u8], rows: &mut [u8], w: usize, scratch: &mut Vec<u32
     }
 }
 
+/// [`paeth_rows`] with each 4 rows' bytes in the 8 lanes of an SSE2 vector (row k in lanes
+/// 2k, 2k + 1). Row k's pixel above at step i is row k - 1's result of step i - 1, so the
+/// whole state stays in registers: b is the last result shifted up one row (row 0's from
+/// `prev`), c the last b, a the last result; only each row's filtered bytes are loaded and
+/// its results stored.
 #[cfg(target_arch = "x86_64")]
 fn paeth_rows_sse2<const V: usize>(prev: &[u8], rows: &mut [u8], w: usize, above: &mut Vec<u32>) {
     use std::arch::x86_64::*;
