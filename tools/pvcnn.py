@@ -26,8 +26,33 @@ NORM_EPS = 1e-8  # src/pvcnn/voxel_ops.rs NORM_EPS
 MIN_Z = 1e-3  # src/pvcnn/model.rs MIN_Z
 
 
+DENSE_LIMIT_BYTES = 64 << 20  # src/pvcnn/voxel_ops.rs DENSE_LIMIT_BYTES
+
+
+def trilinear_corners(c, r):
+    """Grid coords (B, 3, N) -> the 8 surrounding voxels' flat index and trilinear weight, (B, 8, N)
+    each; corner k takes the upper neighbour along axis a when bit a of k is set (clamped to r - 1)."""
+    lo = c.floor().clamp(0, r - 1)
+    frac = c - lo
+    lo = lo.long()
+    hi = (lo + 1).clamp_max(r - 1)
+    index, weight = [], []
+    for k in range(8):
+        idx, w = None, None
+        for a, stride in enumerate((r * r, r, 1)):
+            up = (k >> a) & 1
+            i = (hi if up else lo)[:, a] * stride
+            f = frac[:, a] if up else 1.0 - frac[:, a]
+            idx = i if idx is None else idx + i
+            w = f if w is None else w * f
+        index.append(idx)
+        weight.append(w)
+    return torch.stack(index, 1), torch.stack(weight, 1)
+
+
 def voxel_index(xyz, r):
-    """xyz (B, 3, N) -> grid coords c (B, 3, N), flat voxel (B, N), count (B, 1, r^3), grid."""
+    """xyz (B, 3, N) -> flat voxel (B, N), count (B, 1, r^3) and the devoxeliser (as the Rust
+    VoxelIndex: a dense (B, r^3, N) matrix for r <= 8 when it is small, else gather indices)."""
     with torch.no_grad():
         b, _, n = xyz.shape
         p = xyz - xyz.mean(dim=2, keepdim=True)
@@ -38,8 +63,12 @@ def voxel_index(xyz, r):
         flat = v[:, 0] * (r * r) + v[:, 1] * r + v[:, 2]
         ones = torch.ones(b, 1, n, dtype=xyz.dtype, device=xyz.device)
         count = torch.zeros(b, 1, r ** 3, dtype=xyz.dtype, device=xyz.device).scatter_add(2, flat.unsqueeze(1), ones).clamp_min(1.0)
-        grid = (c * (2.0 / (r - 1)) - 1.0).flip(1).permute(0, 2, 1).reshape(b, 1, 1, n, 3)
-    return flat, count, grid
+        index, weight = trilinear_corners(c, r)
+        if r <= 8 and b * r ** 3 * n * 4 <= DENSE_LIMIT_BYTES:
+            devox = ("dense", torch.zeros(b, r ** 3, n, dtype=xyz.dtype, device=xyz.device).scatter_add(1, index, weight))
+        else:
+            devox = ("gather", index.view(b, 1, 8 * n), weight.unsqueeze(1))
+    return flat, count, devox
 
 
 def avg_voxelize(features, flat, count, r):
@@ -49,10 +78,15 @@ def avg_voxelize(features, flat, count, r):
     return (sums / count).view(b, c, r, r, r)
 
 
-def trilinear_devoxelize(voxels, grid):
+def trilinear_devoxelize(voxels, devox):
+    """Trilinear interpolation at the points (border padding, as grid_sample with align_corners)."""
     b, c = voxels.shape[:2]
-    out = torch.nn.functional.grid_sample(voxels, grid, mode="bilinear", padding_mode="border", align_corners=True)
-    return out.view(b, c, -1)
+    flat = voxels.reshape(b, c, -1)
+    if devox[0] == "dense":
+        return torch.bmm(flat, devox[1])
+    _, index, weight = devox
+    n = weight.shape[3]
+    return (flat.gather(2, index.expand(b, c, 8 * n)).view(b, c, 8, n) * weight).sum(2)
 
 
 class SharedMlp(nn.Module):
@@ -100,9 +134,9 @@ class PvConv(nn.Module):
 
     def forward(self, features, xyz):
         r = self.resolution
-        flat, count, grid = voxel_index(xyz, r)
+        flat, count, devox = voxel_index(xyz, r)
         voxels = self.voxel(avg_voxelize(features, flat, count, r))
-        return trilinear_devoxelize(voxels, grid) + self.point(features)
+        return trilinear_devoxelize(voxels, devox) + self.point(features)
 
 
 class HeadLayer(nn.Module):
