@@ -11,6 +11,13 @@ use crate::config::BuildConfig;
 use crate::sources::{FrameRef, Source, SourceConfig};
 use crate::store::StoreReader;
 
+/// The target per frame and core, and the PNG decode time it was set against (both
+/// measured on this project's machine when the target was written). Their ratio is a yardstick
+/// that does not move with the host's load: a busy neighbour slows the PNG decode as much as the
+/// whole path.
+pub const TARGET_MS_PER_CORE: f64 = 5.0;
+pub const REFERENCE_PNG_MS: f64 = 2.3;
+
 /// Best-of-`repeat` milliseconds per frame.
 #[derive(Clone, Debug)]
 pub struct FactoryBench {
@@ -155,6 +162,48 @@ impl FactoryBench {
                 self.bytes_per_frame
             );
         }
+        if let Some(worst) = self
+            .whole_ms
+            .iter()
+            .map(|&(n, ms)| ms * n as f64)
+            .reduce(f64::max)
+        {
+            s += &format!(
+                "host-independent:       {:7.2}x image/png's decode of the same PNG per frame and core (target {:.2}x)\n",
+                worst / self.png_general_ms,
+                TARGET_MS_PER_CORE / REFERENCE_PNG_MS
+            );
+        }
         s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn report_divides_the_worst_per_core_figure_by_the_png_decode() {
+        let b = FactoryBench {
+            frame: "f.png".into(),
+            frames: 8,
+            decode_ms: 1.0,
+            png_fast_ms: 0.8,
+            png_general_ms: 2.5,
+            samples_ms: 1.5,
+            whole_ms: vec![(1, 4.0), (2, 2.5)],
+            bytes_per_frame: 100.0,
+        };
+        let r = b.report(3);
+        assert!(
+            r.contains("store writing (rest):      1.50 ms/frame"),
+            "{r}"
+        );
+        assert!(
+            r.contains("2 thread(s):    2.50 ms/frame,    5.00 ms/frame per core, 1.60x"),
+            "{r}"
+        );
+        // max(4.0, 2 x 2.5) / 2.5 = 2.00; the target 5 / 2.3 = 2.17.
+        assert!(r.contains("host-independent:          2.00x image/png's decode of the same PNG per frame and core (target 2.17x)"), "{r}");
     }
 }
