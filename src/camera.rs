@@ -22,21 +22,12 @@ impl Intrinsics {
 
     /// Principal point at the centre of a `width` x `height` image, pixel centres at integers.
     pub fn centred(fx: f64, fy: f64, width: usize, height: usize) -> Self {
-        Self {
-            fx,
-            fy,
-            cx: (width as f64 - 1.0) / 2.0,
-            cy: (height as f64 - 1.0) / 2.0,
-        }
+        Self { fx, fy, cx: (width as f64 - 1.0) / 2.0, cy: (height as f64 - 1.0) / 2.0 }
     }
 
     /// The same camera with both focal lengths multiplied by `scale` (the focal perturbation).
     pub fn with_focal_scaled(self, scale: f64) -> Self {
-        Self {
-            fx: self.fx * scale,
-            fy: self.fy * scale,
-            ..self
-        }
+        Self { fx: self.fx * scale, fy: self.fy * scale, ..self }
     }
 
     /// Camera-frame point of pixel (u, v) at planar depth z.
@@ -46,19 +37,12 @@ impl Intrinsics {
 
     /// Pixel of a camera-frame point (inverse of [`Self::unproject`]).
     pub fn project(&self, p: [f64; 3]) -> [f64; 2] {
-        [
-            p[0] / p[2] * self.fx + self.cx,
-            p[1] / p[2] * self.fy + self.cy,
-        ]
+        [p[0] / p[2] * self.fx + self.cx, p[1] / p[2] * self.fy + self.cy]
     }
 
     pub fn is_finite_positive(&self) -> bool {
-        self.fx.is_finite()
-            && self.fy.is_finite()
-            && self.fx > 0.0
-            && self.fy > 0.0
-            && self.cx.is_finite()
-            && self.cy.is_finite()
+        self.fx.is_finite() && self.fy.is_finite() && self.fx > 0.0 && self.fy > 0.0
+            && self.cx.is_finite() && self.cy.is_finite()
     }
 }
 
@@ -92,12 +76,7 @@ mod tests {
 
     #[test]
     fn unproject_then_project_is_identity() {
-        let k = Intrinsics {
-            fx: 577.87,
-            fy: 580.1,
-            cx: 319.5,
-            cy: 239.5,
-        };
+        let k = Intrinsics { fx: 577.87, fy: 580.1, cx: 319.5, cy: 239.5 };
         let p = k.unproject(10.0, 400.0, 2.5);
         assert!((p[2] - 2.5).abs() < 1e-12);
         assert!((p[0] - (10.0 - 319.5) / 577.87 * 2.5).abs() < 1e-12);

@@ -5,21 +5,17 @@ use std::path::PathBuf;
 use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand};
 
-use indicatif::{ProgressBar, ProgressStyle};
 use pcm_factory::build::{build, BuildOptions};
 use pcm_factory::config::BuildConfig;
 use pcm_factory::inspect;
-use pcm_factory::render::{render_frame, write_frame, Scene};
 use pcm_factory::sources::SourceConfig;
+use pcm_factory::render::{render_frame, write_frame, Scene};
 use pcm_factory::store::StoreReader;
+use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 
 #[derive(Parser)]
-#[command(
-    name = "pcmf",
-    version,
-    about = "Training data for the point cloud module (PCM) of single-image 3D shape recovery"
-)]
+#[command(name = "pcmf", version, about = "Training data for the point cloud module (PCM) of single-image 3D shape recovery")]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -291,16 +287,7 @@ impl DeviceArg {
 
 pub fn run() -> Result<()> {
     match Cli::parse().command {
-        Command::Build {
-            config,
-            out,
-            threads,
-            part,
-            sources,
-            strict,
-            quiet,
-            dry_run,
-        } => {
+        Command::Build { config, out, threads, part, sources, strict, quiet, dry_run } => {
             let mut cfg = match &config {
                 Some(p) => BuildConfig::from_file(p)?,
                 None => BuildConfig::defaults(),
@@ -309,10 +296,7 @@ pub fn run() -> Result<()> {
                 cfg.sources.push(SourceConfig::parse_cli(s)?.into());
             }
             let out = out.unwrap_or_else(|| {
-                let stem = config
-                    .as_ref()
-                    .and_then(|p| p.file_stem())
-                    .map_or("store".into(), |s| s.to_string_lossy().to_string());
+                let stem = config.as_ref().and_then(|p| p.file_stem()).map_or("store".into(), |s| s.to_string_lossy().to_string());
                 PathBuf::from("out").join(format!("{stem}.zarr"))
             });
             let mut opts = BuildOptions::new(&out);
@@ -330,11 +314,7 @@ pub fn run() -> Result<()> {
                     let (n, held) = mine.fold((0, 0), |(n, h), l| (n + 1, h + l.held_out as usize));
                     println!("{}: {n} frames ({held} held out)", s.name());
                 }
-                return print_out(&format!(
-                    "{} frames in {:.2} s (nothing built)",
-                    listed.len(),
-                    t0.elapsed().as_secs_f64()
-                ));
+                return print_out(&format!("{} frames in {:.2} s (nothing built)", listed.len(), t0.elapsed().as_secs_f64()));
             }
             let summary = build(&cfg, &opts)?;
             println!("{summary}");
@@ -342,18 +322,7 @@ pub fn run() -> Result<()> {
             Ok(())
         }
         #[cfg(feature = "train")]
-        Command::Train {
-            task,
-            store,
-            preset,
-            config,
-            epochs,
-            out,
-            resume,
-            device,
-            threads,
-            quiet,
-        } => {
+        Command::Train { task, store, preset, config, epochs, out, resume, device, threads, quiet } => {
             use pcm_factory::train::{self, TrainConfig, TrainOptions};
             train::keep_freed_memory();
             let mut cfg = match (&preset, &config) {
@@ -366,20 +335,8 @@ pub fn run() -> Result<()> {
             if let Some(t) = threads {
                 tch::set_num_threads(t as i32);
             }
-            let task = if task == "shift" {
-                pcm_factory::sample::Task::Shift
-            } else {
-                pcm_factory::sample::Task::Focal
-            };
-            let opts = TrainOptions {
-                task,
-                store,
-                config: cfg,
-                out,
-                resume,
-                device: device.parse()?,
-                quiet,
-            };
+            let task = if task == "shift" { pcm_factory::sample::Task::Shift } else { pcm_factory::sample::Task::Focal };
+            let opts = TrainOptions { task, store, config: cfg, out, resume, device: device.parse()?, quiet };
             let s = train::train(&opts)?;
             let b = &s.best;
             println!(
@@ -390,39 +347,14 @@ pub fn run() -> Result<()> {
             Ok(())
         }
         #[cfg(feature = "train")]
-        Command::Infer {
-            depth,
-            disparity,
-            scale,
-            rgb,
-            fov,
-            focal,
-            shift_model,
-            focal_model,
-            out,
-            views,
-            device,
-            quiet,
-        } => {
+        Command::Infer { depth, disparity, scale, rgb, fov, focal, shift_model, focal_model, out, views, device, quiet } => {
             use pcm_factory::infer::{expand_inputs, infer_paths, InferOptions, MapKind, Pcm};
             pcm_factory::train::keep_freed_memory();
             let mut pcm = Pcm::load(&shift_model, &focal_model, device.parse()?)?;
             pcm.views = views.n;
             let inputs = expand_inputs(&depth)?;
-            let kind = if disparity {
-                MapKind::Disparity
-            } else {
-                MapKind::Depth
-            };
-            let opts = InferOptions {
-                kind,
-                scale,
-                fov_deg: fov,
-                focal_px: focal,
-                rgb,
-                out,
-                progress: !quiet,
-            };
+            let kind = if disparity { MapKind::Disparity } else { MapKind::Depth };
+            let opts = InferOptions { kind, scale, fov_deg: fov, focal_px: focal, rgb, out, progress: !quiet };
             let results = infer_paths(&pcm, &inputs, &opts);
             let mut failed = 0;
             for r in &results {
@@ -449,22 +381,10 @@ pub fn run() -> Result<()> {
             Ok(())
         }
         #[cfg(feature = "train")]
-        Command::Eval {
-            store,
-            sources,
-            shift_model,
-            focal_model,
-            out,
-            max_frames,
-            seed,
-            views,
-            device,
-            quiet,
-        } => {
+        Command::Eval { store, sources, shift_model, focal_model, out, max_frames, seed, views, device, quiet } => {
             use pcm_factory::eval::{evaluate, frame_readers, store_build_config, EvalOptions};
             pcm_factory::train::keep_freed_memory();
-            let mut pcm =
-                pcm_factory::infer::Pcm::load(&shift_model, &focal_model, device.parse()?)?;
+            let mut pcm = pcm_factory::infer::Pcm::load(&shift_model, &focal_model, device.parse()?)?;
             pcm.views = views.n;
             let readers = match &store {
                 Some(s) => frame_readers(&store_build_config(s)?, true, max_frames)?,
@@ -477,8 +397,7 @@ pub fn run() -> Result<()> {
                 }
             };
             // Test perturbations from the ranges the networks were trained on (their checkpoints say).
-            let opts =
-                EvalOptions::new(out.clone(), seed, pcm.shift_range, pcm.focal_range, !quiet);
+            let opts = EvalOptions::new(out.clone(), seed, pcm.shift_range, pcm.focal_range, !quiet);
             let report = evaluate(&pcm, readers, &opts)?;
             report.write(&out)?;
             print_out(&report.markdown())?;
@@ -486,13 +405,7 @@ pub fn run() -> Result<()> {
             Ok(())
         }
         #[cfg(feature = "train")]
-        Command::Validate {
-            model,
-            store,
-            points,
-            views,
-            device,
-        } => {
+        Command::Validate { model, store, points, views, device } => {
             let v = pcm_factory::train::validate(&model, &store, views.n, points, device.parse()?)?;
             print_out(&format!(
                 "{} network on {} held-out samples ({} view(s) of {} points): L1 {:.4}, mean predictor {:.4}, ratio {:.4}",
@@ -500,75 +413,35 @@ pub fn run() -> Result<()> {
             ))
         }
         #[cfg(feature = "train")]
-        Command::Study {
-            config,
-            out,
-            device,
-            quiet,
-        } => {
+        Command::Study { config, out, device, quiet } => {
             use pcm_factory::study::{comparison_markdown, run, StudyConfig};
             pcm_factory::train::keep_freed_memory();
             let study = StudyConfig::from_file(&config)?;
-            let out = out.unwrap_or_else(|| {
-                PathBuf::from("out").join(config.file_stem().unwrap_or_default())
-            });
+            let out = out.unwrap_or_else(|| PathBuf::from("out").join(config.file_stem().unwrap_or_default()));
             let results = run(&study, &out, device.parse()?, !quiet)?;
             print_out(&comparison_markdown(&study, &results))?;
-            println!(
-                "comparison: {} (plots beside it)",
-                out.join("comparison.md").display()
-            );
+            println!("comparison: {} (plots beside it)", out.join("comparison.md").display());
             Ok(())
         }
         #[cfg(feature = "train")]
-        Command::Demo {
-            config,
-            out,
-            shift_epochs,
-            focal_epochs,
-            max_eval_frames,
-            device,
-        } => {
+        Command::Demo { config, out, shift_epochs, focal_epochs, max_eval_frames, device } => {
             use pcm_factory::study::{demo, DemoOptions};
             pcm_factory::train::keep_freed_memory();
             let t0 = std::time::Instant::now();
-            let o = DemoOptions {
-                config,
-                out: out.clone(),
-                shift_epochs,
-                focal_epochs,
-                max_eval_frames,
-                device: device.parse()?,
-            };
+            let o = DemoOptions { config, out: out.clone(), shift_epochs, focal_epochs, max_eval_frames, device: device.parse()? };
             let report = demo(&o)?;
             print_out(&report.markdown())?;
-            println!(
-                "total {:.1} min; report, plots and checkpoints under {}",
-                t0.elapsed().as_secs_f64() / 60.0,
-                out.display()
-            );
+            println!("total {:.1} min; report, plots and checkpoints under {}", t0.elapsed().as_secs_f64() / 60.0, out.display());
             Ok(())
         }
         #[cfg(feature = "train")]
-        Command::BenchTrain {
-            blocks,
-            width,
-            points,
-            batch,
-            steps,
-            python,
-            device,
-        } => {
+        Command::BenchTrain { blocks, width, points, batch, steps, python, device } => {
             use pcm_factory::train::bench::{python_step_seconds, rust_step_seconds, BenchSpec};
             pcm_factory::train::keep_freed_memory();
             let blocks = blocks
                 .iter()
                 .map(|b| {
-                    let v: Vec<i64> = b
-                        .split(',')
-                        .map(|x| x.trim().parse())
-                        .collect::<Result<_, _>>()
-                        .with_context(|| format!("bad block '{b}'"))?;
+                    let v: Vec<i64> = b.split(',').map(|x| x.trim().parse()).collect::<Result<_, _>>().with_context(|| format!("bad block '{b}'"))?;
                     anyhow::ensure!(v.len() == 3, "bad block '{b}' (OUT,N,RES)");
                     Ok([v[0], v[1], v[2]])
                 })
@@ -579,20 +452,9 @@ pub fn run() -> Result<()> {
             println!("blocks {blocks:?}, batch {batch}, {threads} threads, device {device:?}; median of {steps} SGD steps");
             for &w in &width {
                 for &n in &points {
-                    let spec = BenchSpec {
-                        blocks: blocks.clone(),
-                        width: w,
-                        points: n,
-                        batch,
-                        steps,
-                        warmup: 1,
-                    };
+                    let spec = BenchSpec { blocks: blocks.clone(), width: w, points: n, batch, steps, warmup: 1 };
                     let (rust, params) = rust_step_seconds(&spec, device);
-                    let py = if device == tch::Device::Cpu {
-                        python_step_seconds(&python, &spec, threads)
-                    } else {
-                        Err(anyhow::anyhow!("CPU only"))
-                    };
+                    let py = if device == tch::Device::Cpu { python_step_seconds(&python, &spec, threads) } else { Err(anyhow::anyhow!("CPU only")) };
                     match py {
                         Ok((py, py_params)) => println!(
                             "width {w:<5} points {n:<6} params {params:>9}: pcmf {rust:.3} s/step, PyTorch {py:.3} s/step ({py_params} params): {:.2}x",
@@ -607,75 +469,36 @@ pub fn run() -> Result<()> {
         Command::Inspect { store, json } => {
             let r = StoreReader::open(&store)?;
             let rep = inspect::report(&r)?;
-            let text = if json {
-                serde_json::to_string_pretty(&rep)?
-            } else {
-                rep.to_string()
-            };
+            let text = if json { serde_json::to_string_pretty(&rep)? } else { rep.to_string() };
             print_out(&text)
         }
-        Command::Render {
-            scene,
-            count,
-            out,
-            seed,
-            start,
-            threads,
-            quiet,
-        } => {
+        Command::Render { scene, count, out, seed, start, threads, quiet } => {
             let scene = Scene::load(&scene)?;
-            let pool = rayon::ThreadPoolBuilder::new()
-                .num_threads(threads.unwrap_or(0))
-                .build()?;
-            std::fs::create_dir_all(&out)
-                .with_context(|| format!("cannot create {}", out.display()))?;
-            let bar = if quiet {
-                ProgressBar::hidden()
-            } else {
-                ProgressBar::new(count as u64)
-            };
-            bar.set_style(
-                ProgressStyle::with_template(
-                    "{spinner} [{elapsed_precise}] {bar:40} {pos}/{len} frames {per_sec} ETA {eta}",
-                )?
-                .progress_chars("=> "),
-            );
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads.unwrap_or(0)).build()?;
+            std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
+            let bar = if quiet { ProgressBar::hidden() } else { ProgressBar::new(count as u64) };
+            bar.set_style(ProgressStyle::with_template("{spinner} [{elapsed_precise}] {bar:40} {pos}/{len} frames {per_sec} ETA {eta}")?.progress_chars("=> "));
             let t0 = std::time::Instant::now();
             let (normals, ids) = (scene.file.render.write_normals, scene.file.render.write_ids);
             pool.install(|| {
-                (start..start + count)
-                    .into_par_iter()
-                    .try_for_each(|i| -> Result<()> {
-                        let f = render_frame(&scene, seed, i, false)?;
-                        write_frame(&out, &f, normals, ids).map_err(anyhow::Error::msg)?;
-                        bar.inc(1);
-                        Ok(())
-                    })
+                (start..start + count).into_par_iter().try_for_each(|i| -> Result<()> {
+                    let f = render_frame(&scene, seed, i, false)?;
+                    write_frame(&out, &f, normals, ids).map_err(anyhow::Error::msg)?;
+                    bar.inc(1);
+                    Ok(())
+                })
             })?;
             bar.finish_and_clear();
             let secs = t0.elapsed().as_secs_f64();
-            print_out(&format!(
-                "rendered {count} frames of {} to {} in {secs:.1} s ({:.2} frames/s)",
-                scene.name,
-                out.display(),
-                count as f64 / secs
-            ))
+            print_out(&format!("rendered {count} frames of {} to {} in {secs:.1} s ({:.2} frames/s)", scene.name, out.display(), count as f64 / secs))
         }
         Command::BenchRender { threads } => bench_render(&threads),
-        Command::Bench {
-            taskonomy,
-            frames,
-            threads,
-            config,
-            repeat,
-        } => {
+        Command::Bench { taskonomy, frames, threads, config, repeat } => {
             let cfg = match &config {
                 Some(p) => BuildConfig::from_file(p)?,
                 None => BuildConfig::defaults(),
             };
-            let b = pcm_factory::build::bench::FactoryBench::run(
-                cfg, &taskonomy, frames, &threads, repeat,
-            )?;
+            let b = pcm_factory::build::bench::FactoryBench::run(cfg, &taskonomy, frames, &threads, repeat)?;
             print!("{}", b.report(repeat));
             Ok(())
         }
@@ -693,10 +516,7 @@ fn print_out(text: &str) -> Result<()> {
 
 fn parse_part(s: &str) -> Result<(u64, u64)> {
     let (i, n) = s.split_once('/').context("--part wants I/N, e.g. 0/4")?;
-    let (i, n): (u64, u64) = (
-        i.trim().parse().context("--part I")?,
-        n.trim().parse().context("--part N")?,
-    );
+    let (i, n): (u64, u64) = (i.trim().parse().context("--part I")?, n.trim().parse().context("--part N")?);
     if n == 0 || i >= n {
         bail!("--part {i}/{n}: want 0 <= I < N");
     }
@@ -705,20 +525,13 @@ fn parse_part(s: &str) -> Result<(u64, u64)> {
 
 fn bench_render(threads: &[usize]) -> Result<()> {
     let b = pcm_factory::render::bench::MeshBench::new(50_000);
-    println!(
-        "mesh: {} triangles; 512x512 rays, 60 deg FOV, every ray hits",
-        b.triangles()
-    );
+    println!("mesh: {} triangles; 512x512 rays, 60 deg FOV, every ray hits", b.triangles());
     for &n in threads {
         let pool = rayon::ThreadPoolBuilder::new().num_threads(n).build()?;
-        let base =
-            pool.install(|| b.rays_per_second(pcm_factory::render::bench::Method::PlainLoop));
-        let depth =
-            pool.install(|| b.rays_per_second(pcm_factory::render::bench::Method::DepthTiled));
-        let normal =
-            pool.install(|| b.rays_per_second(pcm_factory::render::bench::Method::NormalTiled));
-        let fast =
-            pool.install(|| b.rays_per_second(pcm_factory::render::bench::Method::MeshBvhTiled));
+        let base = pool.install(|| b.rays_per_second(pcm_factory::render::bench::Method::PlainLoop));
+        let depth = pool.install(|| b.rays_per_second(pcm_factory::render::bench::Method::DepthTiled));
+        let normal = pool.install(|| b.rays_per_second(pcm_factory::render::bench::Method::NormalTiled));
+        let fast = pool.install(|| b.rays_per_second(pcm_factory::render::bench::Method::MeshBvhTiled));
         println!(
             "{n:>2} thread(s): parry plain loop (TriMesh::cast_local_ray_and_get_normal) {:5.2} M rays/s | parry depth-only tiled {:5.2} | parry with normals tiled {:5.2} | MeshBvh (obvhs CWBVH) tiled {:5.2} M rays/s ({:.2}x the plain loop)",
             base / 1e6, depth / 1e6, normal / 1e6, fast / 1e6, fast / base

@@ -95,14 +95,9 @@ pub struct ConfigError {
 impl BuildConfig {
     /// Parses TOML text merged over the defaults; `origin` names the file in errors.
     pub fn from_toml(text: &str, origin: &str) -> Result<Self, ConfigError> {
-        let err = |reason: String| ConfigError {
-            reason,
-            path: origin.to_string(),
-        };
+        let err = |reason: String| ConfigError { reason, path: origin.to_string() };
         let mut base: toml::Table = DEFAULTS.parse().expect("built-in defaults parse");
-        let user: toml::Table = text
-            .parse()
-            .map_err(|e: toml::de::Error| err(format!("bad TOML ({})", e.message().trim())))?;
+        let user: toml::Table = text.parse().map_err(|e: toml::de::Error| err(format!("bad TOML ({})", e.message().trim())))?;
         merge(&mut base, user);
         let cfg: BuildConfig = toml::Value::Table(base)
             .try_into()
@@ -125,21 +120,13 @@ impl BuildConfig {
 
     fn validate(&self) -> Result<(), String> {
         if self.frames_per_shard == 0 || self.max_voxels == 0 || self.store.points_per_chunk == 0 {
-            return Err(
-                "frames_per_shard, max_voxels and store.points_per_chunk must be positive".into(),
-            );
+            return Err("frames_per_shard, max_voxels and store.points_per_chunk must be positive".into());
         }
         if !(0.0..=1.0).contains(&self.min_valid_fraction) {
-            return Err(format!(
-                "min_valid_fraction {} is not in [0, 1]",
-                self.min_valid_fraction
-            ));
+            return Err(format!("min_valid_fraction {} is not in [0, 1]", self.min_valid_fraction));
         }
         if !(0.0..1.0).contains(&self.split.held_out_fraction) {
-            return Err(format!(
-                "split.held_out_fraction {} is not in [0, 1)",
-                self.split.held_out_fraction
-            ));
+            return Err(format!("split.held_out_fraction {} is not in [0, 1)", self.split.held_out_fraction));
         }
         for s in &self.sources {
             s.select.validate(s.config.open().name())?;
@@ -150,16 +137,10 @@ impl BuildConfig {
         self.shift.validate("shift")?;
         self.focal.validate("focal")?;
         if self.focal.enabled && self.focal.range[0] <= 0.0 {
-            return Err(format!(
-                "focal.range {:?} must be positive (it scales the focal length)",
-                self.focal.range
-            ));
+            return Err(format!("focal.range {:?} must be positive (it scales the focal length)", self.focal.range));
         }
         if !(-7..=22).contains(&self.store.zstd_level) {
-            return Err(format!(
-                "store.zstd_level {} is not in -7..=22",
-                self.store.zstd_level
-            ));
+            return Err(format!("store.zstd_level {} is not in -7..=22", self.store.zstd_level));
         }
         Ok(())
     }
@@ -194,13 +175,9 @@ mod tests {
         let c = BuildConfig::from_toml("[shift]\nrange = [0.0, 0.5]\n", "x.toml").unwrap();
         assert_eq!(c.shift.range, [0.0, 0.5]);
         assert_eq!(c.shift.voxel_size, 0.01);
-        let e = BuildConfig::from_toml("[shift]\nrnage = [0.0, 0.5]\n", "x.toml")
-            .unwrap_err()
-            .to_string();
+        let e = BuildConfig::from_toml("[shift]\nrnage = [0.0, 0.5]\n", "x.toml").unwrap_err().to_string();
         assert!(e.contains("rnage") && e.ends_with("x.toml"), "{e}");
-        let e = BuildConfig::from_toml("[focal]\nrange = [-1.0, 0.5]\n", "y.toml")
-            .unwrap_err()
-            .to_string();
+        let e = BuildConfig::from_toml("[focal]\nrange = [-1.0, 0.5]\n", "y.toml").unwrap_err().to_string();
         assert!(e.contains("focal.range"), "{e}");
     }
 }

@@ -42,22 +42,8 @@ pub struct EvalOptions {
 
 impl EvalOptions {
     /// The standard evaluation: initial FOVs 20, 25, .., 70 degrees, five bins.
-    pub fn new(
-        out: PathBuf,
-        seed: u64,
-        shift_range: [f64; 2],
-        focal_range: [f64; 2],
-        progress: bool,
-    ) -> Self {
-        Self {
-            out,
-            seed,
-            shift_range,
-            focal_range,
-            initial_fovs: (0..=10).map(|i| 20.0 + 5.0 * i as f64).collect(),
-            bins: 5,
-            progress,
-        }
+    pub fn new(out: PathBuf, seed: u64, shift_range: [f64; 2], focal_range: [f64; 2], progress: bool) -> Self {
+        Self { out, seed, shift_range, focal_range, initial_fovs: (0..=10).map(|i| 20.0 + 5.0 * i as f64).collect(), bins: 5, progress }
     }
 }
 
@@ -118,16 +104,9 @@ pub struct Report {
 
 /// AbsRel of `pred` after the least-squares scale s = <pred, gt> / <pred, pred>.
 pub fn absrel_scale_aligned(pred: &[f64], gt: &[f64]) -> f64 {
-    let (pg, pp) = pred
-        .iter()
-        .zip(gt)
-        .fold((0.0, 0.0), |(pg, pp), (p, g)| (pg + p * g, pp + p * p));
+    let (pg, pp) = pred.iter().zip(gt).fold((0.0, 0.0), |(pg, pp), (p, g)| (pg + p * g, pp + p * p));
     let s = if pp > 0.0 { pg / pp } else { 0.0 };
-    pred.iter()
-        .zip(gt)
-        .map(|(p, g)| (s * p - g).abs() / g)
-        .sum::<f64>()
-        / gt.len().max(1) as f64
+    pred.iter().zip(gt).map(|(p, g)| (s * p - g).abs() / g).sum::<f64>() / gt.len().max(1) as f64
 }
 
 fn median(v: &mut [f64]) -> f64 {
@@ -155,16 +134,9 @@ fn mean(v: impl Iterator<Item = f64>) -> f64 {
 /// Evaluates one frame (its depth in metres, its true intrinsics).
 pub fn eval_frame(pcm: &Pcm, frame: &Frame, opts: &EvalOptions) -> Result<FrameResult> {
     let path = Path::new(&frame.id);
-    let plane = Plane {
-        width: frame.width,
-        height: frame.height,
-        data: frame.depth_m.clone(),
-    };
+    let plane = Plane { width: frame.width, height: frame.height, data: frame.depth_m.clone() };
     let p = pcm.prepare(&plane, path)?;
-    let mut rng = crate::seed::rng(
-        opts.seed,
-        &[b"eval", frame.source.as_bytes(), frame.id.as_bytes()],
-    );
+    let mut rng = crate::seed::rng(opts.seed, &[b"eval", frame.source.as_bytes(), frame.id.as_bytes()]);
     let true_shift = rng.random_range(opts.shift_range[0]..=opts.shift_range[1]);
     let true_scale = rng.random_range(opts.focal_range[0]..=opts.focal_range[1]);
     let k = frame.intrinsics;
@@ -172,8 +144,7 @@ pub fn eval_frame(pcm: &Pcm, frame: &Frame, opts: &EvalOptions) -> Result<FrameR
     // Shift: the network sees d_n + D* with the true focal.
     let (d, _) = pcm.predict(Task::Shift, &p, true_shift as f32, &k)?;
     let d = d.clamp(pcm.shift_range[0], pcm.shift_range[1]);
-    let (mut gt, mut without, mut with, mut oracle) =
-        (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let (mut gt, mut without, mut with, mut oracle) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     for (&z, &dm) in p.dn.iter().zip(&frame.depth_m) {
         if z.is_finite() && dm > 0.0 {
             gt.push(dm as f64);
@@ -192,11 +163,7 @@ pub fn eval_frame(pcm: &Pcm, frame: &Frame, opts: &EvalOptions) -> Result<FrameR
     let mut sweep = Vec::with_capacity(opts.initial_fovs.len());
     for &fov0 in &opts.initial_fovs {
         let f0 = focal_from_fov(fov0, frame.height);
-        let k0 = Intrinsics {
-            fx: f0 * k.fx / k.fy,
-            fy: f0,
-            ..k
-        };
+        let k0 = Intrinsics { fx: f0 * k.fx / k.fy, fy: f0, ..k };
         let (a0, _) = pcm.predict(Task::Focal, &p, 0.0, &k0)?;
         sweep.push(rel(f0 / clamp_a(a0)));
     }
@@ -215,34 +182,22 @@ pub fn eval_frame(pcm: &Pcm, frame: &Frame, opts: &EvalOptions) -> Result<FrameR
     })
 }
 
-fn bins(
-    results: &[FrameResult],
-    range: [f64; 2],
-    n: usize,
-    key: impl Fn(&FrameResult) -> f64,
-) -> Vec<Bin> {
+fn bins(results: &[FrameResult], range: [f64; 2], n: usize, key: impl Fn(&FrameResult) -> f64) -> Vec<Bin> {
     let w = (range[1] - range[0]) / n as f64;
     (0..n)
         .map(|b| {
             let (lo, hi) = (range[0] + b as f64 * w, range[0] + (b + 1) as f64 * w);
-            let inside: Vec<&FrameResult> = results
-                .iter()
-                .filter(|r| {
-                    let k = key(r);
-                    k >= lo && (k < hi || (b == n - 1 && k <= hi))
-                })
-                .collect();
+            let inside: Vec<&FrameResult> = results.iter().filter(|r| {
+                let k = key(r);
+                k >= lo && (k < hi || (b == n - 1 && k <= hi))
+            }).collect();
             Bin {
                 lo,
                 hi,
                 n: inside.len(),
                 absrel_without: mean(inside.iter().map(|r| r.absrel_without)),
                 absrel_with: mean(inside.iter().map(|r| r.absrel_with)),
-                shift_l1: mean(
-                    inside
-                        .iter()
-                        .map(|r| (r.predicted_shift - r.true_shift).abs()),
-                ),
+                shift_l1: mean(inside.iter().map(|r| (r.predicted_shift - r.true_shift).abs())),
                 focal_rel_error: mean(inside.iter().map(|r| r.focal_rel_error)),
                 fov_error_deg: mean(inside.iter().map(|r| r.fov_error_deg)),
             }
@@ -251,20 +206,9 @@ fn bins(
 }
 
 /// Evaluates frames in parallel (decoding and clouds; the networks run one at a time).
-pub fn evaluate(
-    pcm: &Pcm,
-    frames: Vec<Box<dyn Fn() -> Result<Frame> + Send + Sync + '_>>,
-    opts: &EvalOptions,
-) -> Result<Report> {
-    let pb = if opts.progress {
-        ProgressBar::new(frames.len() as u64)
-    } else {
-        ProgressBar::hidden()
-    };
-    pb.set_style(
-        ProgressStyle::with_template("eval [{bar:30}] {pos}/{len} frames ({per_sec}, eta {eta})")?
-            .progress_chars("=> "),
-    );
+pub fn evaluate(pcm: &Pcm, frames: Vec<Box<dyn Fn() -> Result<Frame> + Send + Sync + '_>>, opts: &EvalOptions) -> Result<Report> {
+    let pb = if opts.progress { ProgressBar::new(frames.len() as u64) } else { ProgressBar::hidden() };
+    pb.set_style(ProgressStyle::with_template("eval [{bar:30}] {pos}/{len} frames ({per_sec}, eta {eta})")?.progress_chars("=> "));
     let outcomes: Vec<Result<FrameResult>> = frames
         .par_iter()
         .map(|read| {
@@ -287,10 +231,7 @@ pub fn evaluate(
             }
         }
     }
-    anyhow::ensure!(
-        !results.is_empty(),
-        "no frame could be evaluated ({skipped} skipped)"
-    );
+    anyhow::ensure!(!results.is_empty(), "no frame could be evaluated ({skipped} skipped)");
     let mean_shift = mean(results.iter().map(|r| r.true_shift));
     let mean_scale = mean(results.iter().map(|r| r.true_scale));
     let n_fov = opts.initial_fovs.len();
@@ -302,45 +243,19 @@ pub fn evaluate(
         absrel_without: mean(results.iter().map(|r| r.absrel_without)),
         absrel_with: mean(results.iter().map(|r| r.absrel_with)),
         absrel_true_shift: mean(results.iter().map(|r| r.absrel_true_shift)),
-        shift_l1: mean(
-            results
-                .iter()
-                .map(|r| (r.predicted_shift - r.true_shift).abs()),
-        ),
+        shift_l1: mean(results.iter().map(|r| (r.predicted_shift - r.true_shift).abs())),
         shift_l1_mean_predictor: mean(results.iter().map(|r| (r.true_shift - mean_shift).abs())),
         focal_rel_error_mean: mean(results.iter().map(|r| r.focal_rel_error)),
-        focal_rel_error_median: median(
-            &mut results
-                .iter()
-                .map(|r| r.focal_rel_error)
-                .collect::<Vec<_>>(),
-        ),
+        focal_rel_error_median: median(&mut results.iter().map(|r| r.focal_rel_error).collect::<Vec<_>>()),
         fov_error_deg_mean: mean(results.iter().map(|r| r.fov_error_deg)),
-        fov_error_deg_median: median(
-            &mut results.iter().map(|r| r.fov_error_deg).collect::<Vec<_>>(),
-        ),
+        fov_error_deg_median: median(&mut results.iter().map(|r| r.fov_error_deg).collect::<Vec<_>>()),
         // Predicting a = mean a* gives f = a* f* / mean: relative error |a* / mean - 1|.
-        focal_rel_error_mean_predictor: mean(
-            results
-                .iter()
-                .map(|r| (r.true_scale / mean_scale - 1.0).abs()),
-        ),
+        focal_rel_error_mean_predictor: mean(results.iter().map(|r| (r.true_scale / mean_scale - 1.0).abs())),
         shift_bins: bins(&results, opts.shift_range, opts.bins, |r| r.true_shift),
         focal_bins: bins(&results, opts.focal_range, opts.bins, |r| r.true_scale),
         initial_fovs: opts.initial_fovs.clone(),
-        sweep_rel_error_median: (0..n_fov)
-            .map(|i| {
-                median(
-                    &mut results
-                        .iter()
-                        .map(|r| r.sweep_rel_error[i])
-                        .collect::<Vec<_>>(),
-                )
-            })
-            .collect(),
-        sweep_rel_error_mean: (0..n_fov)
-            .map(|i| mean(results.iter().map(|r| r.sweep_rel_error[i])))
-            .collect(),
+        sweep_rel_error_median: (0..n_fov).map(|i| median(&mut results.iter().map(|r| r.sweep_rel_error[i]).collect::<Vec<_>>())).collect(),
+        sweep_rel_error_mean: (0..n_fov).map(|i| mean(results.iter().map(|r| r.sweep_rel_error[i]))).collect(),
         per_frame: results,
     };
     Ok(report)
@@ -349,52 +264,17 @@ pub fn evaluate(
 impl Report {
     pub fn markdown(&self) -> String {
         let mut s = String::new();
-        let _ = writeln!(
-            s,
-            "## Shift recovery ({} frames, D* ~ U({}, {}))\n",
-            self.frames, self.shift_range[0], self.shift_range[1]
-        );
+        let _ = writeln!(s, "## Shift recovery ({} frames, D* ~ U({}, {}))\n", self.frames, self.shift_range[0], self.shift_range[1]);
         let _ = writeln!(s, "| | AbsRel (scale-aligned) |\n|---|---|");
-        let _ = writeln!(
-            s,
-            "| without shift recovery | {:.2} % |",
-            100.0 * self.absrel_without
-        );
-        let _ = writeln!(
-            s,
-            "| with the recovered shift | {:.2} % |",
-            100.0 * self.absrel_with
-        );
-        let _ = writeln!(
-            s,
-            "| with the true shift (floor) | {:.2} % |",
-            100.0 * self.absrel_true_shift
-        );
-        let _ = writeln!(
-            s,
-            "\nShift L1 {:.4} (mean predictor {:.4}, ratio {:.3}).\n",
-            self.shift_l1,
-            self.shift_l1_mean_predictor,
-            self.shift_l1 / self.shift_l1_mean_predictor
-        );
+        let _ = writeln!(s, "| without shift recovery | {:.2} % |", 100.0 * self.absrel_without);
+        let _ = writeln!(s, "| with the recovered shift | {:.2} % |", 100.0 * self.absrel_with);
+        let _ = writeln!(s, "| with the true shift (floor) | {:.2} % |", 100.0 * self.absrel_true_shift);
+        let _ = writeln!(s, "\nShift L1 {:.4} (mean predictor {:.4}, ratio {:.3}).\n", self.shift_l1, self.shift_l1_mean_predictor, self.shift_l1 / self.shift_l1_mean_predictor);
         let _ = writeln!(s, "| true shift | frames | AbsRel without | AbsRel with | shift L1 |\n|---|---|---|---|---|");
         for b in &self.shift_bins {
-            let _ = writeln!(
-                s,
-                "| {:.2} .. {:.2} | {} | {:.2} % | {:.2} % | {:.4} |",
-                b.lo,
-                b.hi,
-                b.n,
-                100.0 * b.absrel_without,
-                100.0 * b.absrel_with,
-                b.shift_l1
-            );
+            let _ = writeln!(s, "| {:.2} .. {:.2} | {} | {:.2} % | {:.2} % | {:.4} |", b.lo, b.hi, b.n, 100.0 * b.absrel_without, 100.0 * b.absrel_with, b.shift_l1);
         }
-        let _ = writeln!(
-            s,
-            "\n## Focal recovery (a* ~ U({}, {}))\n",
-            self.focal_range[0], self.focal_range[1]
-        );
+        let _ = writeln!(s, "\n## Focal recovery (a* ~ U({}, {}))\n", self.focal_range[0], self.focal_range[1]);
         let _ = writeln!(
             s,
             "Relative focal error: mean {:.2} %, median {:.2} % (mean predictor {:.2} %); vertical FOV error: mean {:.2}, median {:.2} degrees.\n",
@@ -404,32 +284,13 @@ impl Report {
             self.fov_error_deg_mean,
             self.fov_error_deg_median
         );
-        let _ = writeln!(
-            s,
-            "| true scale a* | frames | focal error | FOV error (deg) |\n|---|---|---|---|"
-        );
+        let _ = writeln!(s, "| true scale a* | frames | focal error | FOV error (deg) |\n|---|---|---|---|");
         for b in &self.focal_bins {
-            let _ = writeln!(
-                s,
-                "| {:.3} .. {:.3} | {} | {:.2} % | {:.2} |",
-                b.lo,
-                b.hi,
-                b.n,
-                100.0 * b.focal_rel_error,
-                b.fov_error_deg
-            );
+            let _ = writeln!(s, "| {:.3} .. {:.3} | {} | {:.2} % | {:.2} |", b.lo, b.hi, b.n, 100.0 * b.focal_rel_error, b.fov_error_deg);
         }
-        let _ = writeln!(
-            s,
-            "\n| initial FOV (deg) | median focal error | mean focal error |\n|---|---|---|"
-        );
+        let _ = writeln!(s, "\n| initial FOV (deg) | median focal error | mean focal error |\n|---|---|---|");
         for (i, f) in self.initial_fovs.iter().enumerate() {
-            let _ = writeln!(
-                s,
-                "| {f:.0} | {:.2} % | {:.2} % |",
-                100.0 * self.sweep_rel_error_median[i],
-                100.0 * self.sweep_rel_error_mean[i]
-            );
+            let _ = writeln!(s, "| {f:.0} | {:.2} % | {:.2} % |", 100.0 * self.sweep_rel_error_median[i], 100.0 * self.sweep_rel_error_mean[i]);
         }
         s
     }
@@ -437,10 +298,7 @@ impl Report {
     /// report.json, report.md and the plots, in `dir`.
     pub fn write(&self, dir: &Path) -> Result<()> {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-        crate::store::write_atomic(
-            &dir.join("report.json"),
-            serde_json::to_string_pretty(self)?.as_bytes(),
-        )?;
+        crate::store::write_atomic(&dir.join("report.json"), serde_json::to_string_pretty(self)?.as_bytes())?;
         crate::store::write_atomic(&dir.join("report.md"), self.markdown().as_bytes())?;
         let centre = |b: &Bin| 0.5 * (b.lo + b.hi);
         LinePlot {
@@ -448,20 +306,8 @@ impl Report {
             x_label: "true shift D*",
             y_label: "AbsRel (%)",
             series: vec![
-                Series::new(
-                    "without shift recovery",
-                    self.shift_bins
-                        .iter()
-                        .map(|b| (centre(b), 100.0 * b.absrel_without))
-                        .collect(),
-                ),
-                Series::new(
-                    "with the recovered shift",
-                    self.shift_bins
-                        .iter()
-                        .map(|b| (centre(b), 100.0 * b.absrel_with))
-                        .collect(),
-                ),
+                Series::new("without shift recovery", self.shift_bins.iter().map(|b| (centre(b), 100.0 * b.absrel_without)).collect()),
+                Series::new("with the recovered shift", self.shift_bins.iter().map(|b| (centre(b), 100.0 * b.absrel_with)).collect()),
             ],
             log_y: false,
         }
@@ -470,13 +316,7 @@ impl Report {
             title: "focal recovery: error by true focal scale",
             x_label: "true scale a*",
             y_label: "relative focal error (%)",
-            series: vec![Series::new(
-                "recovered focal",
-                self.focal_bins
-                    .iter()
-                    .map(|b| (centre(b), 100.0 * b.focal_rel_error))
-                    .collect(),
-            )],
+            series: vec![Series::new("recovered focal", self.focal_bins.iter().map(|b| (centre(b), 100.0 * b.focal_rel_error)).collect())],
             log_y: false,
         }
         .write_png(&dir.join("focal-error.png"))?;
@@ -485,22 +325,8 @@ impl Report {
             x_label: "initial vertical FOV (degrees)",
             y_label: "relative focal error (%)",
             series: vec![
-                Series::new(
-                    "median",
-                    self.initial_fovs
-                        .iter()
-                        .zip(&self.sweep_rel_error_median)
-                        .map(|(f, e)| (*f, 100.0 * e))
-                        .collect(),
-                ),
-                Series::new(
-                    "mean",
-                    self.initial_fovs
-                        .iter()
-                        .zip(&self.sweep_rel_error_mean)
-                        .map(|(f, e)| (*f, 100.0 * e))
-                        .collect(),
-                ),
+                Series::new("median", self.initial_fovs.iter().zip(&self.sweep_rel_error_median).map(|(f, e)| (*f, 100.0 * e)).collect()),
+                Series::new("mean", self.initial_fovs.iter().zip(&self.sweep_rel_error_mean).map(|(f, e)| (*f, 100.0 * e)).collect()),
             ],
             log_y: false,
         }
@@ -513,42 +339,29 @@ impl Report {
 pub fn store_build_config(store: &Path) -> Result<BuildConfig> {
     let r = StoreReader::open(store)?;
     let attrs = r.attributes();
-    let mut cfg = attrs
-        .get("config")
-        .cloned()
-        .context("store has no recorded config")?;
+    let mut cfg = attrs.get("config").cloned().context("store has no recorded config")?;
     let sources: Vec<serde_json::Value> = attrs
         .get("sources")
         .and_then(|s| s.as_array())
         .map(|a| a.iter().filter_map(|s| s.get("config").cloned()).collect())
         .unwrap_or_default();
-    cfg.as_object_mut()
-        .context("store config is not a table")?
-        .insert("sources".into(), sources.into());
-    let text = toml::to_string(&cfg)
-        .with_context(|| format!("store config cannot be re-read: {}", store.display()))?;
+    cfg.as_object_mut().context("store config is not a table")?.insert("sources".into(), sources.into());
+    let text = toml::to_string(&cfg).with_context(|| format!("store config cannot be re-read: {}", store.display()))?;
     Ok(BuildConfig::from_toml(&text, &store.display().to_string())?)
 }
 
 /// Readers for the frames of a build config: the held-out ones only (`held_out_only`), at
 /// most `max_frames`, in listing order.
-pub fn frame_readers(
-    cfg: &BuildConfig,
-    held_out_only: bool,
-    max_frames: Option<usize>,
-) -> Result<Vec<Box<dyn Fn() -> Result<Frame> + Send + Sync>>> {
+pub fn frame_readers(cfg: &BuildConfig, held_out_only: bool, max_frames: Option<usize>) -> Result<Vec<Box<dyn Fn() -> Result<Frame> + Send + Sync>>> {
     let (sources, listed) = list_sources(cfg, false)?;
-    let sources: std::sync::Arc<Vec<Box<dyn crate::sources::Source>>> =
-        std::sync::Arc::new(sources);
+    let sources: std::sync::Arc<Vec<Box<dyn crate::sources::Source>>> = std::sync::Arc::new(sources);
     let mut out: Vec<Box<dyn Fn() -> Result<Frame> + Send + Sync>> = Vec::new();
     for l in listed.into_iter().filter(|l| !held_out_only || l.held_out) {
         if max_frames.is_some_and(|m| out.len() >= m) {
             break;
         }
         let sources = sources.clone();
-        out.push(Box::new(move || {
-            Ok(sources[l.source as usize].read(&l.frame, false)?)
-        }));
+        out.push(Box::new(move || Ok(sources[l.source as usize].read(&l.frame, false)?)));
     }
     Ok(out)
 }

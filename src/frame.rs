@@ -32,10 +32,7 @@ pub struct FrameError {
 
 impl FrameError {
     pub fn new(path: impl AsRef<Path>, reason: impl Into<String>) -> Self {
-        Self {
-            reason: reason.into(),
-            path: path.as_ref().to_path_buf(),
-        }
+        Self { reason: reason.into(), path: path.as_ref().to_path_buf() }
     }
 }
 
@@ -58,17 +55,11 @@ impl Frame {
         if depth_m.len() != width * height {
             return Err(FrameError::new(
                 path,
-                format!(
-                    "depth has {} values, expected {width}x{height}",
-                    depth_m.len()
-                ),
+                format!("depth has {} values, expected {width}x{height}", depth_m.len()),
             ));
         }
         if !intrinsics.is_finite_positive() {
-            return Err(FrameError::new(
-                path,
-                format!("bad intrinsics {intrinsics:?}"),
-            ));
+            return Err(FrameError::new(path, format!("bad intrinsics {intrinsics:?}")));
         }
         // One pass: count non-finite values, mark and zero the invalid pixels.
         // Selects, not branches, so the loop vectorises.
@@ -83,10 +74,7 @@ impl Frame {
             *d = if good { x } else { 0.0 };
         }
         if non_finite > 0 {
-            return Err(FrameError::new(
-                path,
-                format!("depth has {non_finite} NaN/inf values"),
-            ));
+            return Err(FrameError::new(path, format!("depth has {non_finite} NaN/inf values")));
         }
         if n_valid == 0 {
             return Err(FrameError::new(path, "depth has no valid pixel"));

@@ -36,29 +36,16 @@ pub enum MapKind {
 /// (2-D, float32/float64/uint16/uint8). Values are multiplied by `scale`; values that are
 /// not finite and positive after that are invalid (0 in the result).
 pub fn read_map(path: &Path, kind: MapKind, scale: f64) -> Result<Plane<f32>, FrameError> {
-    let ext = path
-        .extension()
-        .and_then(|e| e.to_str())
-        .map(|e| e.to_ascii_lowercase())
-        .unwrap_or_default();
+    let ext = path.extension().and_then(|e| e.to_str()).map(|e| e.to_ascii_lowercase()).unwrap_or_default();
     let bytes = decode::read_file(path)?;
     let raw: Plane<f32> = match ext.as_str() {
         "png" => {
             let p = decode::depth_png16(&bytes, path)?;
-            Plane {
-                width: p.width,
-                height: p.height,
-                data: p.data.iter().map(|&v| v as f32).collect(),
-            }
+            Plane { width: p.width, height: p.height, data: p.data.iter().map(|&v| v as f32).collect() }
         }
         "exr" => decode::depth_exr(&bytes, path)?,
         "npy" => read_npy(&bytes, path)?,
-        _ => {
-            return Err(FrameError::new(
-                path,
-                "unknown map format (expected .png, .exr or .npy)",
-            ))
-        }
+        _ => return Err(FrameError::new(path, "unknown map format (expected .png, .exr or .npy)")),
     };
     let data = raw
         .data
@@ -76,11 +63,7 @@ pub fn read_map(path: &Path, kind: MapKind, scale: f64) -> Result<Plane<f32>, Fr
             }
         })
         .collect();
-    Ok(Plane {
-        width: raw.width,
-        height: raw.height,
-        data,
-    })
+    Ok(Plane { width: raw.width, height: raw.height, data })
 }
 
 fn read_npy(bytes: &[u8], path: &Path) -> Result<Plane<f32>, FrameError> {
@@ -96,44 +79,16 @@ fn read_npy(bytes: &[u8], path: &Path) -> Result<Plane<f32>, FrameError> {
     }
     let descr = npy.dtype().descr();
     let data: Vec<f32> = match descr.trim_matches('\'').trim_start_matches(['<', '|', '=']) {
-        "f4" => npy
-            .into_vec::<f32>()
-            .map_err(|e| bad(format!("bad .npy data ({e})")))?,
-        "f8" => npy
-            .into_vec::<f64>()
-            .map_err(|e| bad(format!("bad .npy data ({e})")))?
-            .into_iter()
-            .map(|v| v as f32)
-            .collect(),
-        "u2" => npy
-            .into_vec::<u16>()
-            .map_err(|e| bad(format!("bad .npy data ({e})")))?
-            .into_iter()
-            .map(|v| v as f32)
-            .collect(),
-        "u1" => npy
-            .into_vec::<u8>()
-            .map_err(|e| bad(format!("bad .npy data ({e})")))?
-            .into_iter()
-            .map(|v| v as f32)
-            .collect(),
-        d => {
-            return Err(bad(format!(
-                ".npy dtype {d} is not float32, float64, uint16 or uint8"
-            )))
-        }
+        "f4" => npy.into_vec::<f32>().map_err(|e| bad(format!("bad .npy data ({e})")))?,
+        "f8" => npy.into_vec::<f64>().map_err(|e| bad(format!("bad .npy data ({e})")))?.into_iter().map(|v| v as f32).collect(),
+        "u2" => npy.into_vec::<u16>().map_err(|e| bad(format!("bad .npy data ({e})")))?.into_iter().map(|v| v as f32).collect(),
+        "u1" => npy.into_vec::<u8>().map_err(|e| bad(format!("bad .npy data ({e})")))?.into_iter().map(|v| v as f32).collect(),
+        d => return Err(bad(format!(".npy dtype {d} is not float32, float64, uint16 or uint8"))),
     };
     if data.len() != w * h {
-        return Err(bad(format!(
-            ".npy holds {} values, its shape says {w}x{h}",
-            data.len()
-        )));
+        return Err(bad(format!(".npy holds {} values, its shape says {w}x{h}", data.len())));
     }
-    Ok(Plane {
-        width: w,
-        height: h,
-        data,
-    })
+    Ok(Plane { width: w, height: h, data })
 }
 
 /// The two trained networks and the sample settings they were trained with.
@@ -208,12 +163,7 @@ fn build_config_of(l: &Loaded, path: &Path) -> Result<BuildConfig> {
     if let Some(o) = v.as_object_mut() {
         o.remove("sources");
     }
-    let text = toml::to_string(&v).with_context(|| {
-        format!(
-            "checkpoint's build config is not TOML-shaped: {}",
-            path.display()
-        )
-    })?;
+    let text = toml::to_string(&v).with_context(|| format!("checkpoint's build config is not TOML-shaped: {}", path.display()))?;
     BuildConfig::from_toml(&text, &path.display().to_string()).map_err(anyhow::Error::from)
 }
 
@@ -222,23 +172,12 @@ impl Pcm {
         let shift = checkpoint::load(shift_ckpt, device)?;
         let focal = checkpoint::load(focal_ckpt, device)?;
         if shift.meta.task != "shift" {
-            bail!(
-                "--shift-model is a {} network: {}",
-                shift.meta.task,
-                shift_ckpt.display()
-            );
+            bail!("--shift-model is a {} network: {}", shift.meta.task, shift_ckpt.display());
         }
         if focal.meta.task != "focal" {
-            bail!(
-                "--focal-model is a {} network: {}",
-                focal.meta.task,
-                focal_ckpt.display()
-            );
+            bail!("--focal-model is a {} network: {}", focal.meta.task, focal_ckpt.display());
         }
-        let (sc, fc) = (
-            build_config_of(&shift, shift_ckpt)?,
-            build_config_of(&focal, focal_ckpt)?,
-        );
+        let (sc, fc) = (build_config_of(&shift, shift_ckpt)?, build_config_of(&focal, focal_ckpt)?);
         if sc.normalisation != fc.normalisation {
             bail!(
                 "the networks were trained on differently normalised depth ({:?} vs {:?}): {} and {}",
@@ -267,25 +206,12 @@ impl Pcm {
     /// Normalises a depth map as the training data was.
     pub fn prepare(&self, depth: &Plane<f32>, path: &Path) -> Result<Prepared, FrameError> {
         let (mut valid, mut dn) = (Vec::new(), Vec::new());
-        let nd = normalise_into(&depth.data, &self.normalisation, 0.0, &mut valid, &mut dn)
-            .map_err(|e| FrameError::new(path, e.to_string()))?;
-        Ok(Prepared {
-            width: depth.width,
-            height: depth.height,
-            dn,
-            range: (nd.min, nd.max),
-            norm: nd.norm,
-        })
+        let nd = normalise_into(&depth.data, &self.normalisation, 0.0, &mut valid, &mut dn).map_err(|e| FrameError::new(path, e.to_string()))?;
+        Ok(Prepared { width: depth.width, height: depth.height, dn, range: (nd.min, nd.max), norm: nd.norm })
     }
 
     /// One network's output for the cloud of `p` shifted by `shift` and seen with `k`.
-    pub fn predict(
-        &self,
-        task: Task,
-        p: &Prepared,
-        shift: f32,
-        k: &Intrinsics,
-    ) -> Result<(f64, usize)> {
+    pub fn predict(&self, task: Task, p: &Prepared, shift: f32, k: &Intrinsics) -> Result<(f64, usize)> {
         let (voxel, points, net) = match task {
             Task::Shift => (self.shift_voxel, self.shift_points, &self.shift),
             Task::Focal => (self.focal_voxel, self.focal_points, &self.focal),
@@ -293,19 +219,8 @@ impl Pcm {
         // Fixed seeds: the same map always gives the same answer.
         let mut rng = crate::seed::rng(0, &[b"infer", task.name().as_bytes()]);
         let mut keys = crate::voxel::KeyBuffers::default();
-        let (cloud, _) = cloud_of(
-            &p.dn,
-            p.range,
-            p.width,
-            p.height,
-            shift,
-            k,
-            voxel,
-            self.max_voxels,
-            &mut rng,
-            &mut keys,
-        )
-        .map_err(|e| anyhow::anyhow!("cannot make the {} cloud ({e})", task.name()))?;
+        let (cloud, _) = cloud_of(&p.dn, p.range, p.width, p.height, shift, k, voxel, self.max_voxels, &mut rng, &mut keys)
+            .map_err(|e| anyhow::anyhow!("cannot make the {} cloud ({e})", task.name()))?;
         if cloud.is_empty() {
             bail!("no points left for the {} network", task.name());
         }
@@ -318,13 +233,9 @@ impl Pcm {
                 crate::loader::mirror_x(view);
             }
         }
-        let t = Tensor::from_slice(&drawn)
-            .view([views as i64, 3, points as i64])
-            .to_device(self.device);
+        let t = Tensor::from_slice(&drawn).view([views as i64, 3, points as i64]).to_device(self.device);
         let net = net.lock().expect("network lock");
-        let out = tch::no_grad(|| net.model.forward_t(&t, false))
-            .mean(tch::Kind::Double)
-            .double_value(&[]);
+        let out = tch::no_grad(|| net.model.forward_t(&t, false)).mean(tch::Kind::Double).double_value(&[]);
         if !out.is_finite() {
             bail!("the {} network's output is not finite ({out})", task.name());
         }
@@ -333,51 +244,23 @@ impl Pcm {
 
     /// Focal, shift, focal (the reference's order), from the initial intrinsics `k0`.
     pub fn recover(&self, p: &Prepared, k0: &Intrinsics) -> Result<Recovery> {
-        let scale_k = |k: &Intrinsics, a: f64| Intrinsics {
-            fx: k.fx / a,
-            fy: k.fy / a,
-            ..*k
-        };
+        let scale_k = |k: &Intrinsics, a: f64| Intrinsics { fx: k.fx / a, fy: k.fy / a, ..*k };
         let mut steps = Vec::new();
         // 1. focal: the output is f_input / f_true, so it divides.
         let (a1, n1) = self.predict(Task::Focal, p, 0.0, k0)?;
         let a1_used = a1.clamp(self.focal_range[0], self.focal_range[1]);
         let k1 = scale_k(k0, a1_used);
-        steps.push(Step {
-            network: "focal",
-            output: a1,
-            used: a1_used,
-            focal_px: k1.fy,
-            shift: 0.0,
-            voxels: n1,
-        });
+        steps.push(Step { network: "focal", output: a1, used: a1_used, focal_px: k1.fy, shift: 0.0, voxels: n1 });
         // 2. shift, subtracted; clamped to the range the network was trained on.
         let (d, n2) = self.predict(Task::Shift, p, 0.0, &k1)?;
         let shift = d.clamp(self.shift_range[0], self.shift_range[1]);
-        steps.push(Step {
-            network: "shift",
-            output: d,
-            used: shift,
-            focal_px: k1.fy,
-            shift,
-            voxels: n2,
-        });
+        steps.push(Step { network: "shift", output: d, used: shift, focal_px: k1.fy, shift, voxels: n2 });
         // 3. focal again, on the shifted depth (a new array: no pixel is pushed to 0 in place).
         let (a2, n3) = self.predict(Task::Focal, p, -shift as f32, &k1)?;
         let a2_used = a2.clamp(self.focal_range[0], self.focal_range[1]);
         let k2 = scale_k(&k1, a2_used);
-        steps.push(Step {
-            network: "focal",
-            output: a2,
-            used: a2_used,
-            focal_px: k2.fy,
-            shift,
-            voxels: n3,
-        });
-        let dropped =
-            p.dn.iter()
-                .filter(|&&z| z.is_finite() && z - (shift as f32) <= 0.0)
-                .count();
+        steps.push(Step { network: "focal", output: a2, used: a2_used, focal_px: k2.fy, shift, voxels: n3 });
+        let dropped = p.dn.iter().filter(|&&z| z.is_finite() && z - (shift as f32) <= 0.0).count();
         Ok(Recovery {
             width: p.width,
             height: p.height,
@@ -399,11 +282,7 @@ impl Pcm {
 /// The corrected cloud: depth (d_n - shift) * scale, unprojected with the recovered focal;
 /// pixels without positive corrected depth are left out.
 pub fn corrected_points(p: &Prepared, r: &Recovery, k0: &Intrinsics) -> Vec<([f32; 3], usize)> {
-    let k = Intrinsics {
-        fx: r.steps[2].focal_px * k0.fx / k0.fy,
-        fy: r.focal_px,
-        ..*k0
-    };
+    let k = Intrinsics { fx: r.steps[2].focal_px * k0.fx / k0.fy, fy: r.focal_px, ..*k0 };
     let mut out = Vec::new();
     for v in 0..p.height {
         for u in 0..p.width {
@@ -423,16 +302,12 @@ pub fn corrected_points(p: &Prepared, r: &Recovery, k0: &Intrinsics) -> Vec<([f3
 pub fn write_ply(path: &Path, points: &[([f32; 3], usize)], rgb: Option<&[[u8; 3]]>) -> Result<()> {
     let tmp = path.with_extension("tmp.ply");
     {
-        let f = std::fs::File::create(&tmp)
-            .with_context(|| format!("cannot create {}", tmp.display()))?;
+        let f = std::fs::File::create(&tmp).with_context(|| format!("cannot create {}", tmp.display()))?;
         let mut w = std::io::BufWriter::new(f);
         write!(w, "ply\nformat binary_little_endian 1.0\ncomment pcm-factory: PCM-corrected point cloud\nelement vertex {}\n", points.len())?;
         write!(w, "property float x\nproperty float y\nproperty float z\n")?;
         if rgb.is_some() {
-            write!(
-                w,
-                "property uchar red\nproperty uchar green\nproperty uchar blue\n"
-            )?;
+            write!(w, "property uchar red\nproperty uchar green\nproperty uchar blue\n")?;
         }
         write!(w, "end_header\n")?;
         for (p, i) in points {
@@ -446,8 +321,7 @@ pub fn write_ply(path: &Path, points: &[([f32; 3], usize)], rgb: Option<&[[u8; 3
         }
         w.flush()?;
     }
-    std::fs::rename(&tmp, path)
-        .with_context(|| format!("cannot rename into place: {}", path.display()))
+    std::fs::rename(&tmp, path).with_context(|| format!("cannot rename into place: {}", path.display()))
 }
 
 /// How `pcmf infer` reads its inputs and where it writes.
@@ -474,29 +348,15 @@ pub fn expand_inputs(inputs: &[std::path::PathBuf]) -> Result<Vec<std::path::Pat
             let mut v: Vec<_> = std::fs::read_dir(p)
                 .with_context(|| format!("cannot list {}", p.display()))?
                 .filter_map(|e| e.ok().map(|e| e.path()))
-                .filter(|f| {
-                    f.extension().and_then(|e| e.to_str()).is_some_and(|e| {
-                        ["png", "exr", "npy"].contains(&e.to_ascii_lowercase().as_str())
-                    })
-                })
-                .filter(|f| {
-                    !f.file_name()
-                        .and_then(|n| n.to_str())
-                        .is_some_and(|n| n.contains("-image."))
-                })
+                .filter(|f| f.extension().and_then(|e| e.to_str()).is_some_and(|e| ["png", "exr", "npy"].contains(&e.to_ascii_lowercase().as_str())))
+                .filter(|f| !f.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.contains("-image.")))
                 .collect();
             v.sort();
             out.extend(v);
         } else if p.extension().is_some_and(|e| e == "txt") {
-            let text = std::fs::read_to_string(p)
-                .with_context(|| format!("cannot read list {}", p.display()))?;
+            let text = std::fs::read_to_string(p).with_context(|| format!("cannot read list {}", p.display()))?;
             let base = p.parent().unwrap_or(Path::new("."));
-            out.extend(
-                text.lines()
-                    .map(str::trim)
-                    .filter(|l| !l.is_empty() && !l.starts_with('#'))
-                    .map(|l| base.join(l)),
-            );
+            out.extend(text.lines().map(str::trim).filter(|l| !l.is_empty() && !l.starts_with('#')).map(|l| base.join(l)));
         } else {
             out.push(p.clone());
         }
@@ -522,38 +382,16 @@ fn colour_for(input: &Path, rgb: Option<&Path>, single: bool) -> Option<std::pat
     }
     let stem = input.file_stem()?.to_str()?;
     let stem = stem.strip_suffix("-depth").unwrap_or(stem);
-    ["png", "jpg", "jpeg"]
-        .iter()
-        .flat_map(|e| {
-            [
-                rgb.join(format!("{stem}.{e}")),
-                rgb.join(format!("{stem}-image.{e}")),
-            ]
-        })
-        .find(|p| p.is_file())
+    ["png", "jpg", "jpeg"].iter().flat_map(|e| [rgb.join(format!("{stem}.{e}")), rgb.join(format!("{stem}-image.{e}"))]).find(|p| p.is_file())
 }
 
 /// Runs the PCM on every input (in parallel; the networks one pass at a time) and writes
 /// `<stem>.json` and `<stem>.ply` for each. A bad input fails alone, with its reason.
-pub fn infer_paths(
-    pcm: &Pcm,
-    inputs: &[std::path::PathBuf],
-    opts: &InferOptions,
-) -> Vec<Result<InferOutput>> {
+pub fn infer_paths(pcm: &Pcm, inputs: &[std::path::PathBuf], opts: &InferOptions) -> Vec<Result<InferOutput>> {
     use rayon::prelude::*;
     let single = inputs.len() == 1;
-    let pb = if opts.progress && !single {
-        indicatif::ProgressBar::new(inputs.len() as u64)
-    } else {
-        indicatif::ProgressBar::hidden()
-    };
-    pb.set_style(
-        indicatif::ProgressStyle::with_template(
-            "infer [{bar:30}] {pos}/{len} maps ({per_sec}, eta {eta})",
-        )
-        .unwrap()
-        .progress_chars("=> "),
-    );
+    let pb = if opts.progress && !single { indicatif::ProgressBar::new(inputs.len() as u64) } else { indicatif::ProgressBar::hidden() };
+    pb.set_style(indicatif::ProgressStyle::with_template("infer [{bar:30}] {pos}/{len} maps ({per_sec}, eta {eta})").unwrap().progress_chars("=> "));
     let results = inputs
         .par_iter()
         .map(|input| {

@@ -14,18 +14,13 @@ pub fn counts(r: &StoreReader) -> Result<Value, StoreError> {
         let t = task.name();
         let count: Vec<u32> = r.read_all(&format!("/{t}/count"))?;
         let dropped: Vec<u32> = r.read_all(&format!("/{t}/dropped"))?;
-        tasks.insert(
-            t.into(),
-            json!({
-                "samples": count.iter().filter(|&&c| c > 0).count(),
-                "points": count.iter().map(|&c| c as u64).sum::<u64>(),
-                "points_dropped": dropped.iter().map(|&c| c as u64).sum::<u64>(),
-            }),
-        );
+        tasks.insert(t.into(), json!({
+            "samples": count.iter().filter(|&&c| c > 0).count(),
+            "points": count.iter().map(|&c| c as u64).sum::<u64>(),
+            "points_dropped": dropped.iter().map(|&c| c as u64).sum::<u64>(),
+        }));
     }
-    Ok(
-        json!({"frames_ok": n(STATUS_OK), "frames_skipped": n(STATUS_SKIPPED), "frames_pending": n(STATUS_PENDING), "tasks": tasks}),
-    )
+    Ok(json!({"frames_ok": n(STATUS_OK), "frames_skipped": n(STATUS_SKIPPED), "frames_pending": n(STATUS_PENDING), "tasks": tasks}))
 }
 
 /// Per-task statistics.
@@ -78,18 +73,10 @@ pub fn report(r: &StoreReader) -> Result<Report, StoreError> {
         let mut pts: Vec<u64> = present.iter().map(|&i| count[i] as u64).collect();
         pts.sort_unstable();
         let tg: Vec<f64> = present.iter().map(|&i| target[i] as f64).collect();
-        let (lo, hi) = tg
-            .iter()
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| {
-                (a.min(x), b.max(x))
-            });
+        let (lo, hi) = tg.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| (a.min(x), b.max(x)));
         let mut hist = vec![0u64; 10];
         for &x in &tg {
-            let b = if hi > lo {
-                (((x - lo) / (hi - lo)) * 10.0).floor() as usize
-            } else {
-                0
-            };
+            let b = if hi > lo { (((x - lo) / (hi - lo)) * 10.0).floor() as usize } else { 0 };
             hist[b.min(9)] += 1;
         }
         let width = (hi - lo) / 10.0;
@@ -103,11 +90,7 @@ pub fn report(r: &StoreReader) -> Result<Report, StoreError> {
             target_min: lo,
             target_mean: tg.iter().sum::<f64>() / samples.max(1) as f64,
             target_max: hi,
-            target_histogram: hist
-                .iter()
-                .enumerate()
-                .map(|(i, &c)| (lo + i as f64 * width, lo + (i + 1) as f64 * width, c))
-                .collect(),
+            target_histogram: hist.iter().enumerate().map(|(i, &c)| (lo + i as f64 * width, lo + (i + 1) as f64 * width, c)).collect(),
             points_min: pts.first().copied().unwrap_or(0),
             points_median: pts.get(pts.len() / 2).copied().unwrap_or(0),
             points_mean: total_points as f64 / samples.max(1) as f64,
@@ -124,11 +107,7 @@ pub fn report(r: &StoreReader) -> Result<Report, StoreError> {
         frames_ok: n(STATUS_OK),
         frames_skipped: n(STATUS_SKIPPED),
         frames_pending: n(STATUS_PENDING),
-        skip_examples: errors
-            .into_iter()
-            .filter(|e| !e.is_empty())
-            .take(10)
-            .collect(),
+        skip_examples: errors.into_iter().filter(|e| !e.is_empty()).take(10).collect(),
         tasks,
         total_bytes: r.total_bytes(),
         attributes: Value::Object(r.attributes().clone()),
@@ -138,58 +117,22 @@ pub fn report(r: &StoreReader) -> Result<Report, StoreError> {
 impl std::fmt::Display for Report {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         writeln!(f, "store: {}", self.store)?;
-        writeln!(
-            f,
-            "frames: {} ({} ok, {} skipped, {} not built yet)",
-            self.frames, self.frames_ok, self.frames_skipped, self.frames_pending
-        )?;
+        writeln!(f, "frames: {} ({} ok, {} skipped, {} not built yet)", self.frames, self.frames_ok, self.frames_skipped, self.frames_pending)?;
         for e in &self.skip_examples {
             writeln!(f, "  skipped: {e}")?;
         }
         for t in &self.tasks {
-            writeln!(
-                f,
-                "\n[{}] {} samples of {} slots",
-                t.task, t.samples, t.slots
-            )?;
-            writeln!(
-                f,
-                "  target: min {:.4}, mean {:.4}, max {:.4}",
-                t.target_min, t.target_mean, t.target_max
-            )?;
-            let peak = t
-                .target_histogram
-                .iter()
-                .map(|b| b.2)
-                .max()
-                .unwrap_or(1)
-                .max(1);
+            writeln!(f, "\n[{}] {} samples of {} slots", t.task, t.samples, t.slots)?;
+            writeln!(f, "  target: min {:.4}, mean {:.4}, max {:.4}", t.target_min, t.target_mean, t.target_max)?;
+            let peak = t.target_histogram.iter().map(|b| b.2).max().unwrap_or(1).max(1);
             for (a, b, c) in &t.target_histogram {
-                writeln!(
-                    f,
-                    "  {a:>8.4} .. {b:>8.4} | {:<30} {c}",
-                    "#".repeat((30 * c / peak) as usize)
-                )?;
+                writeln!(f, "  {a:>8.4} .. {b:>8.4} | {:<30} {c}", "#".repeat((30 * c / peak) as usize))?;
             }
-            writeln!(
-                f,
-                "  points per sample: min {}, median {}, mean {:.0}, max {} ({} capped)",
-                t.points_min, t.points_median, t.points_mean, t.points_max, t.capped
-            )?;
-            writeln!(
-                f,
-                "  bytes: {} ({:.0} per sample, {:.1} % of raw float32 xyz)",
-                t.bytes,
-                t.bytes_per_sample,
-                100.0 * t.fraction_of_raw_xyz
-            )?;
+            writeln!(f, "  points per sample: min {}, median {}, mean {:.0}, max {} ({} capped)", t.points_min, t.points_median, t.points_mean, t.points_max, t.capped)?;
+            writeln!(f, "  bytes: {} ({:.0} per sample, {:.1} % of raw float32 xyz)", t.bytes, t.bytes_per_sample, 100.0 * t.fraction_of_raw_xyz)?;
         }
         writeln!(f, "\ntotal bytes: {}", self.total_bytes)?;
-        let cfg = self
-            .attributes
-            .get("config")
-            .map(|c| serde_json::to_string_pretty(c).unwrap_or_default())
-            .unwrap_or_default();
+        let cfg = self.attributes.get("config").map(|c| serde_json::to_string_pretty(c).unwrap_or_default()).unwrap_or_default();
         write!(f, "config: {cfg}")
     }
 }

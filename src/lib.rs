@@ -18,9 +18,9 @@ pub mod frame;
 pub mod infer;
 pub mod inspect;
 pub mod loader;
-pub mod plot;
 #[cfg(feature = "train")]
 pub mod pvcnn;
+pub mod plot;
 pub mod render;
 pub mod sample;
 pub mod seed;
@@ -39,8 +39,7 @@ pub mod voxel;
 pub fn venv_python() -> std::path::PathBuf {
     let venv = match std::env::var_os("PCMF_PY_VENV") {
         Some(v) => std::path::PathBuf::from(v),
-        None => std::path::PathBuf::from(std::env::var_os("HOME").unwrap_or_default())
-            .join(".cache/pcm-factory/py-venv"),
+        None => std::path::PathBuf::from(std::env::var_os("HOME").unwrap_or_default()).join(".cache/pcm-factory/py-venv"),
     };
     venv.join("bin/python")
 }

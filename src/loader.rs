@@ -33,20 +33,10 @@ pub struct Batch {
 /// Cuts an epoch's sample ids into batches: shuffled with (seed, epoch) for training, in
 /// store order for evaluation. `drop_last` drops a final partial batch (batch norm needs
 /// more than one sample, and equal batches keep steps comparable).
-pub fn epoch_batches(
-    ids: &[u64],
-    batch_size: usize,
-    seed: u64,
-    epoch: u64,
-    shuffle: bool,
-    drop_last: bool,
-) -> Vec<Vec<u64>> {
+pub fn epoch_batches(ids: &[u64], batch_size: usize, seed: u64, epoch: u64, shuffle: bool, drop_last: bool) -> Vec<Vec<u64>> {
     let mut ids = ids.to_vec();
     if shuffle {
-        ids.shuffle(&mut seed::rng(
-            seed,
-            &[b"epoch-order", &epoch.to_le_bytes()],
-        ));
+        ids.shuffle(&mut seed::rng(seed, &[b"epoch-order", &epoch.to_le_bytes()]));
     }
     let mut out: Vec<Vec<u64>> = ids.chunks(batch_size.max(1)).map(|c| c.to_vec()).collect();
     if drop_last && out.last().is_some_and(|b| b.len() < batch_size) {
@@ -64,9 +54,7 @@ pub fn draw_points(xyz: &[Vec<f32>; 3], n: usize, rng: &mut impl RngExt, out: &m
     let picks: Vec<usize> = if count >= n {
         rand::seq::index::sample(rng, count, n).into_vec()
     } else {
-        let mut p: Vec<usize> = (0..count)
-            .chain((count..n).map(|_| rng.random_range(0..count)))
-            .collect();
+        let mut p: Vec<usize> = (0..count).chain((count..n).map(|_| rng.random_range(0..count))).collect();
         p.shuffle(rng);
         p
     };
@@ -93,11 +81,7 @@ pub struct Augment {
 }
 
 impl Augment {
-    pub const NONE: Augment = Augment {
-        roll_deg: 0.0,
-        mirror: false,
-        focal_redraw: None,
-    };
+    pub const NONE: Augment = Augment { roll_deg: 0.0, mirror: false, focal_redraw: None };
 
     /// Applies a drawn roll and mirror to one sample's points ([3][n]) in place.
     pub fn apply(&self, rng: &mut impl RngExt, xyz: &mut [f32]) {
@@ -105,17 +89,8 @@ impl Augment {
             return;
         }
         let n = xyz.len() / 3;
-        let t = if self.roll_deg > 0.0 {
-            rng.random_range(-self.roll_deg..=self.roll_deg)
-                .to_radians()
-        } else {
-            0.0
-        };
-        let flip = if self.mirror && rng.random_bool(0.5) {
-            -1.0f32
-        } else {
-            1.0
-        };
+        let t = if self.roll_deg > 0.0 { rng.random_range(-self.roll_deg..=self.roll_deg).to_radians() } else { 0.0 };
+        let flip = if self.mirror && rng.random_bool(0.5) { -1.0f32 } else { 1.0 };
         let (s, c) = (t.sin() as f32, t.cos() as f32);
         let (xs, rest) = xyz.split_at_mut(n);
         for (x, y) in xs.iter_mut().zip(&mut rest[..n]) {
@@ -142,9 +117,7 @@ impl Augment {
     /// of the one drawn at build time (the voxel grid becomes slightly anisotropic, far below
     /// what the network's coarse voxels resolve). Returns the new target.
     pub fn redraw_focal(&self, rng: &mut impl RngExt, target: f32, xyz: &mut [f32]) -> f32 {
-        let Some(task) = &self.focal_redraw else {
-            return target;
-        };
+        let Some(task) = &self.focal_redraw else { return target };
         let t = task.draw(rng) as f32;
         let s = target / t;
         let n = xyz.len() / 3;
@@ -156,23 +129,8 @@ impl Augment {
 }
 
 /// Reads and samples one batch (the work a loader thread does).
-pub fn make_batch(
-    samples: &TaskSamples,
-    ids: &[u64],
-    index: usize,
-    points: usize,
-    seed: u64,
-    epoch: u64,
-    augment: &Augment,
-) -> Result<Batch, StoreError> {
-    let mut rng = seed::rng(
-        seed,
-        &[
-            b"points",
-            &epoch.to_le_bytes(),
-            &(index as u64).to_le_bytes(),
-        ],
-    );
+pub fn make_batch(samples: &TaskSamples, ids: &[u64], index: usize, points: usize, seed: u64, epoch: u64, augment: &Augment) -> Result<Batch, StoreError> {
+    let mut rng = seed::rng(seed, &[b"points", &epoch.to_le_bytes(), &(index as u64).to_le_bytes()]);
     let mut xyz = vec![0f32; ids.len() * 3 * points];
     let mut target = Vec::with_capacity(ids.len());
     for (k, &id) in ids.iter().enumerate() {
@@ -182,13 +140,7 @@ pub fn make_batch(
         augment.apply(&mut rng, out);
         target.push(augment.redraw_focal(&mut rng, samples.target[id as usize], out));
     }
-    Ok(Batch {
-        index,
-        samples: ids.to_vec(),
-        xyz,
-        target,
-        points,
-    })
+    Ok(Batch { index, samples: ids.to_vec(), xyz, target, points })
 }
 
 /// Batches of one epoch, prepared ahead on `workers` threads, `depth` batches each at most.
@@ -200,16 +152,7 @@ pub struct Prefetcher {
 
 impl Prefetcher {
     #[allow(clippy::too_many_arguments)]
-    pub fn start(
-        samples: Arc<TaskSamples>,
-        batches: Vec<Vec<u64>>,
-        points: usize,
-        seed: u64,
-        epoch: u64,
-        augment: Augment,
-        workers: usize,
-        depth: usize,
-    ) -> Self {
+    pub fn start(samples: Arc<TaskSamples>, batches: Vec<Vec<u64>>, points: usize, seed: u64, epoch: u64, augment: Augment, workers: usize, depth: usize) -> Self {
         let workers = workers.clamp(1, batches.len().max(1));
         let total = batches.len();
         let batches = Arc::new(batches);
@@ -230,11 +173,7 @@ impl Prefetcher {
                 rx
             })
             .collect();
-        Self {
-            receivers,
-            next: 0,
-            total,
-        }
+        Self { receivers, next: 0, total }
     }
 
     pub fn len(&self) -> usize {
@@ -265,8 +204,7 @@ mod tests {
 
     #[test]
     fn draws_distinct_points_or_every_point_then_repeats() {
-        let cloud: [Vec<f32>; 3] =
-            std::array::from_fn(|a| (0..10).map(|i| (i * 3 + a) as f32).collect());
+        let cloud: [Vec<f32>; 3] = std::array::from_fn(|a| (0..10).map(|i| (i * 3 + a) as f32).collect());
         let mut rng = seed::rng(1, &[]);
         let mut out = vec![0f32; 3 * 6];
         draw_points(&cloud, 6, &mut rng, &mut out);
@@ -290,25 +228,15 @@ mod tests {
 
     #[test]
     fn augmentation_is_a_rigid_roll_or_mirror_about_the_optical_axis() {
-        let pts: Vec<f32> = vec![
-            1.0, 0.0, 2.0, /* y */ 0.0, 1.0, 3.0, /* z */ 5.0, 6.0, 7.0,
-        ];
+        let pts: Vec<f32> = vec![1.0, 0.0, 2.0, /* y */ 0.0, 1.0, 3.0, /* z */ 5.0, 6.0, 7.0];
         let mut rng = seed::rng(2, &[]);
         for _ in 0..20 {
             let mut p = pts.clone();
-            Augment {
-                roll_deg: 30.0,
-                mirror: true,
-                focal_redraw: None,
-            }
-            .apply(&mut rng, &mut p);
+            Augment { roll_deg: 30.0, mirror: true, focal_redraw: None }.apply(&mut rng, &mut p);
             assert_eq!(&p[6..], &pts[6..], "depth untouched");
             for i in 0..3 {
                 let r0 = (pts[i].powi(2) + pts[3 + i].powi(2)).sqrt();
-                assert!(
-                    ((p[i].powi(2) + p[3 + i].powi(2)).sqrt() - r0).abs() < 1e-5,
-                    "distance from the axis kept"
-                );
+                assert!(((p[i].powi(2) + p[3 + i].powi(2)).sqrt() - r0).abs() < 1e-5, "distance from the axis kept");
             }
             // Angles between points are kept up to sign (mirror): |cross| and dot of 0 and 1.
             let dot = |a: &[f32]| a[0] * a[1] + a[3] * a[4];
@@ -324,17 +252,8 @@ mod tests {
         use crate::sample::Distribution;
         // A cloud unprojected with focal 0.8 f: x_true = 0.8 x, y_true = 0.8 y.
         let pts: Vec<f32> = vec![1.0, -2.0, /* y */ 0.5, 3.0, /* z */ 4.0, 5.0];
-        let task = TaskConfig {
-            enabled: true,
-            samples_per_frame: 1,
-            distribution: Distribution::Uniform,
-            range: [0.6, 1.25],
-            voxel_size: 0.005,
-        };
-        let aug = Augment {
-            focal_redraw: Some(task),
-            ..Augment::NONE
-        };
+        let task = TaskConfig { enabled: true, samples_per_frame: 1, distribution: Distribution::Uniform, range: [0.6, 1.25], voxel_size: 0.005 };
+        let aug = Augment { focal_redraw: Some(task), ..Augment::NONE };
         let mut rng = seed::rng(3, &[]);
         let mut seen = Vec::new();
         for _ in 0..50 {
@@ -344,21 +263,12 @@ mod tests {
             assert_eq!(&p[4..], &pts[4..], "depth untouched");
             // Unprojected with focal t f: x * t is the true x again.
             for i in 0..4 {
-                assert!(
-                    (p[i] * t - pts[i] * 0.8).abs() < 1e-5,
-                    "{} vs {}",
-                    p[i] * t,
-                    pts[i] * 0.8
-                );
+                assert!((p[i] * t - pts[i] * 0.8).abs() < 1e-5, "{} vs {}", p[i] * t, pts[i] * 0.8);
             }
             seen.push(t);
         }
         seen.sort_by(f32::total_cmp);
-        assert!(
-            seen[0] < 0.7 && seen[49] > 1.15,
-            "draws cover the range: {:?}",
-            (seen[0], seen[49])
-        );
+        assert!(seen[0] < 0.7 && seen[49] > 1.15, "draws cover the range: {:?}", (seen[0], seen[49]));
         let mut p = pts.clone();
         assert_eq!(Augment::NONE.redraw_focal(&mut rng, 0.8, &mut p), 0.8);
         assert_eq!(p, pts);
@@ -377,9 +287,6 @@ mod tests {
         assert_eq!(e0, epoch_batches(&ids, 10, 7, 0, true, false));
         let dropped = epoch_batches(&ids, 10, 7, 0, true, true);
         assert_eq!(dropped.len(), 10);
-        assert_eq!(
-            epoch_batches(&ids, 10, 7, 0, false, false)[0],
-            (0..10).collect::<Vec<_>>()
-        );
+        assert_eq!(epoch_batches(&ids, 10, 7, 0, false, false)[0], (0..10).collect::<Vec<_>>());
     }
 }

@@ -14,10 +14,7 @@ pub struct Series {
 
 impl Series {
     pub fn new(name: impl Into<String>, points: Vec<(f64, f64)>) -> Self {
-        Self {
-            name: name.into(),
-            points,
-        }
+        Self { name: name.into(), points }
     }
 }
 
@@ -32,27 +29,15 @@ pub struct LinePlot<'a> {
 
 /// Short tick labels: 0.3 rather than 0.30000000000000004.
 fn format_tick(v: f64) -> String {
-    let s = if v != 0.0 && (v.abs() < 1e-3 || v.abs() >= 1e5) {
-        format!("{v:.1e}")
-    } else {
-        format!("{v:.4}")
-    };
-    if s.contains('.') && !s.contains('e') {
-        s.trim_end_matches('0').trim_end_matches('.').to_string()
-    } else {
-        s
-    }
+    let s = if v != 0.0 && (v.abs() < 1e-3 || v.abs() >= 1e5) { format!("{v:.1e}") } else { format!("{v:.4}") };
+    if s.contains('.') && !s.contains('e') { s.trim_end_matches('0').trim_end_matches('.').to_string() } else { s }
 }
 
 fn register_font() {
     static ONCE: Once = Once::new();
     ONCE.call_once(|| {
         // A compiled-in, valid TTF: registration cannot fail.
-        let _ = plotters::style::register_font(
-            "sans-serif",
-            FontStyle::Normal,
-            epaint_default_fonts::UBUNTU_LIGHT,
-        );
+        let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, epaint_default_fonts::UBUNTU_LIGHT);
     });
 }
 
@@ -69,11 +54,7 @@ impl LinePlot<'_> {
     /// Writes the plot as an 900x560 PNG (to a temporary name, then renamed into place).
     pub fn write_png(&self, path: &Path) -> anyhow::Result<()> {
         register_font();
-        let pts = self
-            .series
-            .iter()
-            .flat_map(|s| s.points.iter())
-            .filter(|p| p.0.is_finite() && p.1.is_finite() && (!self.log_y || p.1 > 0.0));
+        let pts = self.series.iter().flat_map(|s| s.points.iter()).filter(|p| p.0.is_finite() && p.1.is_finite() && (!self.log_y || p.1 > 0.0));
         let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
         for &(x, y) in pts {
             (x0, x1, y0, y1) = (x0.min(x), x1.max(x), y0.min(y), y1.max(y));
@@ -92,10 +73,7 @@ impl LinePlot<'_> {
             let root = BitMapBackend::new(&tmp, (900, 560)).into_drawing_area();
             root.fill(&WHITE)?;
             let mut b = ChartBuilder::on(&root);
-            b.caption(self.title, ("sans-serif", 24))
-                .margin(16)
-                .x_label_area_size(44)
-                .y_label_area_size(80);
+            b.caption(self.title, ("sans-serif", 24)).margin(16).x_label_area_size(44).y_label_area_size(80);
             macro_rules! draw {
                 ($chart:expr) => {{
                     let mut chart = $chart;
@@ -110,26 +88,14 @@ impl LinePlot<'_> {
                         .draw()?;
                     for (k, s) in self.series.iter().enumerate() {
                         let c = COLOURS[k % COLOURS.len()];
-                        let line: Vec<(f64, f64)> = s
-                            .points
-                            .iter()
-                            .copied()
-                            .filter(|p| p.1.is_finite() && (!self.log_y || p.1 > 0.0))
-                            .collect();
+                        let line: Vec<(f64, f64)> = s.points.iter().copied().filter(|p| p.1.is_finite() && (!self.log_y || p.1 > 0.0)).collect();
                         chart
                             .draw_series(LineSeries::new(line.clone(), c.stroke_width(2)))?
                             .label(s.name.as_str())
-                            .legend(move |(x, y)| {
-                                PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
-                            });
+                            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
                         chart.draw_series(line.iter().map(|&p| Circle::new(p, 3, c.filled())))?;
                     }
-                    chart
-                        .configure_series_labels()
-                        .background_style(WHITE.mix(0.85))
-                        .border_style(BLACK)
-                        .label_font(("sans-serif", 15))
-                        .draw()?;
+                    chart.configure_series_labels().background_style(WHITE.mix(0.85)).border_style(BLACK).label_font(("sans-serif", 15)).draw()?;
                 }};
             }
             // Within a decade a log axis gets no labelled ticks: plot linearly then.
@@ -158,13 +124,7 @@ mod tests {
             title: "loss",
             x_label: "epoch",
             y_label: "L1",
-            series: vec![
-                Series::new(
-                    "train",
-                    (1..=10).map(|e| (e as f64, 1.0 / e as f64)).collect(),
-                ),
-                Series::new("val", vec![(1.0, 0.9), (10.0, 0.2)]),
-            ],
+            series: vec![Series::new("train", (1..=10).map(|e| (e as f64, 1.0 / e as f64)).collect()), Series::new("val", vec![(1.0, 0.9), (10.0, 0.2)])],
             log_y: true,
         }
         .write_png(&path)

@@ -14,6 +14,7 @@ use crate::config::BuildConfig;
 use crate::frame::Frame;
 use crate::voxel::{voxelise_image, Grid, ImageCloud, VoxelCloud, VoxelError};
 
+
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Task {
@@ -56,16 +57,10 @@ impl TaskConfig {
             return Err(format!("{name}.range {:?} is not an interval", self.range));
         }
         if self.distribution == Distribution::LogUniform && lo <= 0.0 {
-            return Err(format!(
-                "{name}.range {:?} must be positive for log-uniform",
-                self.range
-            ));
+            return Err(format!("{name}.range {:?} must be positive for log-uniform", self.range));
         }
         if !(self.voxel_size > 0.0 && self.voxel_size.is_finite()) {
-            return Err(format!(
-                "{name}.voxel_size {} must be positive",
-                self.voxel_size
-            ));
+            return Err(format!("{name}.voxel_size {} must be positive", self.voxel_size));
         }
         if self.enabled && self.samples_per_frame == 0 {
             return Err(format!("{name}.samples_per_frame must be positive"));
@@ -75,11 +70,7 @@ impl TaskConfig {
 
     /// Samples per frame in the store (0 when the task is disabled).
     pub fn per_frame(&self) -> usize {
-        if self.enabled {
-            self.samples_per_frame
-        } else {
-            0
-        }
+        if self.enabled { self.samples_per_frame } else { 0 }
     }
 
     pub fn draw(&self, rng: &mut impl rand::Rng) -> f64 {
@@ -129,10 +120,7 @@ pub struct PositiveStats {
 }
 
 pub fn positive_stats(v: &[f32]) -> PositiveStats {
-    crate::simd::with_avx2(
-        #[inline(always)]
-        || positive_stats_lanes(v),
-    )
+    crate::simd::with_avx2(#[inline(always)] || positive_stats_lanes(v))
 }
 
 #[inline(always)]
@@ -149,17 +137,9 @@ fn positive_stats_lanes(v: &[f32]) -> PositiveStats {
             n[i] += pos as u32;
         }
     }
-    let mut st = PositiveStats {
-        n: n.iter().map(|&c| c as usize).sum(),
-        min: lo.iter().copied().fold(f32::INFINITY, f32::min),
-        max: hi.iter().copied().fold(0.0, f32::max),
-    };
+    let mut st = PositiveStats { n: n.iter().map(|&c| c as usize).sum(), min: lo.iter().copied().fold(f32::INFINITY, f32::min), max: hi.iter().copied().fold(0.0, f32::max) };
     for &x in rest.iter().filter(|&&x| x > 0.0) {
-        st = PositiveStats {
-            n: st.n + 1,
-            min: st.min.min(x),
-            max: st.max.max(x),
-        };
+        st = PositiveStats { n: st.n + 1, min: st.min.min(x), max: st.max.max(x) };
     }
     st
 }
@@ -189,12 +169,7 @@ fn percentile_in(values: &[f32], st: &PositiveStats, q: f64, buf: &mut Vec<f32>)
 /// last). Positive floats order as their bit patterns, so a 2,048-bin histogram of the bits
 /// between min and max finds the bins holding those ranks in one pass over the map, without
 /// compacting it; only the values in those bins are then selected exactly.
-fn select_rank_pair(
-    values: &[f32],
-    st: &PositiveStats,
-    k: usize,
-    buf: &mut Vec<f32>,
-) -> (f32, f32) {
+fn select_rank_pair(values: &[f32], st: &PositiveStats, k: usize, buf: &mut Vec<f32>) -> (f32, f32) {
     let k1 = (k + 1).min(st.n - 1);
     if let Some(pair) = select_from_sampled_bounds(values, st, k, k1, buf) {
         return pair;
@@ -205,34 +180,16 @@ fn select_rank_pair(
 /// The elements of rank k and k1 (k1 = k or k + 1) of `buf`.
 fn select_pair_in(buf: &mut [f32], k: usize, k1: usize) -> (f32, f32) {
     let (_, &mut a, rest) = buf.select_nth_unstable_by_key(k, |x| x.to_bits());
-    let b = if k1 == k {
-        a
-    } else {
-        rest.iter()
-            .copied()
-            .min_by_key(|x| x.to_bits())
-            .unwrap_or(a)
-    };
+    let b = if k1 == k { a } else { rest.iter().copied().min_by_key(|x| x.to_bits()).unwrap_or(a) };
     (a, b)
 }
 
 /// The fast path: bounds around rank k from a strided sample of about 8,000 values, then
 /// one pass that counts the values below the bounds and collects those between them
 /// (a few percent). `None` when the ranks fall outside (then the histogram decides).
-fn select_from_sampled_bounds(
-    values: &[f32],
-    st: &PositiveStats,
-    k: usize,
-    k1: usize,
-    buf: &mut Vec<f32>,
-) -> Option<(f32, f32)> {
+fn select_from_sampled_bounds(values: &[f32], st: &PositiveStats, k: usize, k1: usize, buf: &mut Vec<f32>) -> Option<(f32, f32)> {
     let stride = (values.len() / 8192).max(1);
-    let mut sample: Vec<u32> = values
-        .iter()
-        .step_by(stride)
-        .filter(|&&x| x > 0.0)
-        .map(|x| x.to_bits())
-        .collect();
+    let mut sample: Vec<u32> = values.iter().step_by(stride).filter(|&&x| x > 0.0).map(|x| x.to_bits()).collect();
     let m = sample.len();
     if m < 256 {
         return None;
@@ -241,16 +198,8 @@ fn select_from_sampled_bounds(
     // Five standard deviations of a sample quantile's rank, and a little more.
     let margin = (5.0 * (m as f64 * q * (1.0 - q)).sqrt()) as usize + 4;
     let i = (q * m as f64) as usize;
-    let lo = if i > margin {
-        f32::from_bits(*sample.select_nth_unstable(i - margin).1)
-    } else {
-        0.0
-    };
-    let hi = if i + margin < m {
-        f32::from_bits(*sample.select_nth_unstable(i + margin).1)
-    } else {
-        f32::INFINITY
-    };
+    let lo = if i > margin { f32::from_bits(*sample.select_nth_unstable(i - margin).1) } else { 0.0 };
+    let hi = if i + margin < m { f32::from_bits(*sample.select_nth_unstable(i + margin).1) } else { f32::INFINITY };
     let (below, inside) = count_below_inside(values, lo, hi);
     if k < below || k1 >= below + inside {
         return None;
@@ -276,10 +225,7 @@ fn gather_inside(values: &[f32], lo: f32, hi: f32, buf: &mut Vec<f32>) {
         }
         buf.extend(rest.iter().copied().filter(|&x| inside(x)));
     }
-    crate::simd::with_avx2(
-        #[inline(always)]
-        || run(values, lo, hi, buf),
-    )
+    crate::simd::with_avx2(#[inline(always)] || run(values, lo, hi, buf))
 }
 
 fn count_below_inside(values: &[f32], lo: f32, hi: f32) -> (usize, usize) {
@@ -297,40 +243,19 @@ fn count_below_inside(values: &[f32], lo: f32, hi: f32) -> (usize, usize) {
         }
         let sum = |l: [u32; 8]| l.iter().map(|&c| c as usize).sum::<usize>();
         let (b, i) = (sum(below), sum(inside));
-        (
-            b + rest.iter().filter(|&&x| x > 0.0 && x < lo).count(),
-            i + rest
-                .iter()
-                .filter(|&&x| x > 0.0 && x >= lo && x <= hi)
-                .count(),
-        )
+        (b + rest.iter().filter(|&&x| x > 0.0 && x < lo).count(), i + rest.iter().filter(|&&x| x > 0.0 && x >= lo && x <= hi).count())
     }
-    crate::simd::with_avx2(
-        #[inline(always)]
-        || lanes(values, lo, hi),
-    )
+    crate::simd::with_avx2(#[inline(always)] || lanes(values, lo, hi))
 }
 
 /// The general path: a 2,048-bin histogram of the bits between min and max.
-fn select_by_histogram(
-    values: &[f32],
-    st: &PositiveStats,
-    k: usize,
-    k1: usize,
-    buf: &mut Vec<f32>,
-) -> (f32, f32) {
+fn select_by_histogram(values: &[f32], st: &PositiveStats, k: usize, k1: usize, buf: &mut Vec<f32>) -> (f32, f32) {
     const BINS: usize = 2048;
     let base = st.min.to_bits();
     let range = st.max.to_bits() - base;
     let shift = (32 - range.leading_zeros()).saturating_sub(BINS.trailing_zeros());
     // Not positive -> the extra bin BINS; chosen without a branch.
-    let bin = |x: f32| {
-        if x > 0.0 {
-            ((x.to_bits().wrapping_sub(base) >> shift) as usize).min(BINS - 1)
-        } else {
-            BINS
-        }
-    };
+    let bin = |x: f32| if x > 0.0 { ((x.to_bits().wrapping_sub(base) >> shift) as usize).min(BINS - 1) } else { BINS };
     // Four histograms: neighbouring pixels often share a bin, and one counter would make
     // every increment wait for the previous one.
     let mut hist = vec![[0u32; BINS + 1]; 4];
@@ -357,12 +282,7 @@ fn select_by_histogram(
     };
     let ((b0, below0), (b1, _)) = (find(k), find(k1));
     buf.clear();
-    buf.extend(
-        values
-            .iter()
-            .copied()
-            .filter(|&x| (b0..=b1).contains(&bin(x))),
-    );
+    buf.extend(values.iter().copied().filter(|&x| (b0..=b1).contains(&bin(x))));
     select_pair_in(buf, k - below0, k1 - below0)
 }
 
@@ -374,23 +294,11 @@ impl Normalisation {
         match self.mode {
             NormMode::Reference => {
                 let offset = min - self.offset;
-                NormParams {
-                    offset,
-                    scale: percentile_in(depth, st, 0.98, buf) - offset,
-                }
+                NormParams { offset, scale: percentile_in(depth, st, 0.98, buf) - offset }
             }
-            NormMode::Minmax => NormParams {
-                offset: min,
-                scale: max - min,
-            },
-            NormMode::Max => NormParams {
-                offset: 0.0,
-                scale: max,
-            },
-            NormMode::Median => NormParams {
-                offset: 0.0,
-                scale: percentile_in(depth, st, 0.5, buf),
-            },
+            NormMode::Minmax => NormParams { offset: min, scale: max - min },
+            NormMode::Max => NormParams { offset: 0.0, scale: max },
+            NormMode::Median => NormParams { offset: 0.0, scale: percentile_in(depth, st, 0.5, buf) },
         }
     }
 }
@@ -427,11 +335,7 @@ pub enum SampleError {
     #[error("depth has no spread to normalise (all values equal)")]
     Flat,
     #[error("{task} sample {index}: {err}")]
-    Voxel {
-        task: &'static str,
-        index: usize,
-        err: VoxelError,
-    },
+    Voxel { task: &'static str, index: usize, err: VoxelError },
 }
 
 /// Makes all samples of one frame. Draws come from seeds of (dataset seed, source, frame
@@ -452,24 +356,10 @@ thread_local! {
     static SCRATCH: std::cell::RefCell<Scratch> = std::cell::RefCell::new(Scratch::default());
 }
 
-fn make_samples_in(
-    frame: &Frame,
-    cfg: &BuildConfig,
-    scratch: &mut Scratch,
-) -> Result<FrameSamples, SampleError> {
+fn make_samples_in(frame: &Frame, cfg: &BuildConfig, scratch: &mut Scratch) -> Result<FrameSamples, SampleError> {
     let (w, h) = (frame.width, frame.height);
-    let Scratch {
-        valid_depth,
-        dn,
-        keys,
-    } = scratch;
-    let nd = normalise_into(
-        &frame.depth_m,
-        &cfg.normalisation,
-        cfg.min_valid_fraction,
-        valid_depth,
-        dn,
-    )?;
+    let Scratch { valid_depth, dn, keys } = scratch;
+    let nd = normalise_into(&frame.depth_m, &cfg.normalisation, cfg.min_valid_fraction, valid_depth, dn)?;
     let n_invalid = (w * h - nd.valid_pixels) as u32;
 
     let mut samples = Vec::new();
@@ -481,52 +371,20 @@ fn make_samples_in(
         for index in 0..tc.per_frame() {
             let mut rng = crate::seed::rng(
                 cfg.seed,
-                &[
-                    frame.source.as_bytes(),
-                    frame.id.as_bytes(),
-                    task.name().as_bytes(),
-                    &(index as u64).to_le_bytes(),
-                ],
+                &[frame.source.as_bytes(), frame.id.as_bytes(), task.name().as_bytes(), &(index as u64).to_le_bytes()],
             );
             let target = tc.draw(&mut rng);
             let (shift, k) = match task {
                 Task::Shift => (target as f32, frame.intrinsics),
                 Task::Focal => (0.0, frame.intrinsics.with_focal_scaled(target)),
             };
-            let voxel_err = |err| SampleError::Voxel {
-                task: task.name(),
-                index,
-                err,
-            };
-            let (cloud, non_positive) = cloud_of(
-                dn,
-                (nd.min, nd.max),
-                w,
-                h,
-                shift,
-                &k,
-                tc.voxel_size,
-                cfg.max_voxels,
-                &mut rng,
-                keys,
-            )
-            .map_err(voxel_err)?;
+            let voxel_err = |err| SampleError::Voxel { task: task.name(), index, err };
+            let (cloud, non_positive) = cloud_of(dn, (nd.min, nd.max), w, h, shift, &k, tc.voxel_size, cfg.max_voxels, &mut rng, keys).map_err(voxel_err)?;
             let dropped = (non_positive - n_invalid as u64) as u32;
-            samples.push(Sample {
-                task,
-                index,
-                target: target as f32,
-                intrinsics: k,
-                cloud,
-                dropped,
-            });
+            samples.push(Sample { task, index, target: target as f32, intrinsics: k, cloud, dropped });
         }
     }
-    Ok(FrameSamples {
-        norm: nd.norm,
-        valid_pixels: nd.valid_pixels,
-        samples,
-    })
+    Ok(FrameSamples { norm: nd.norm, valid_pixels: nd.valid_pixels, samples })
 }
 
 /// A depth map normalised for the networks.
@@ -542,13 +400,7 @@ pub struct NormalisedRange {
 /// Normalises a depth map (metres or any unit; not positive = invalid) into `dn`, with
 /// invalid pixels as -inf so that one `z > 0` test both skips them and finds the points a
 /// shift pushes behind the camera. `scratch` is reused between calls.
-pub fn normalise_into(
-    depth: &[f32],
-    normalisation: &Normalisation,
-    min_valid_fraction: f64,
-    scratch: &mut Vec<f32>,
-    dn: &mut Vec<f32>,
-) -> Result<NormalisedRange, SampleError> {
+pub fn normalise_into(depth: &[f32], normalisation: &Normalisation, min_valid_fraction: f64, scratch: &mut Vec<f32>, dn: &mut Vec<f32>) -> Result<NormalisedRange, SampleError> {
     let st = positive_stats(depth);
     let frac = st.n as f64 / depth.len().max(1) as f64;
     if st.n == 0 || frac < min_valid_fraction {
@@ -561,65 +413,30 @@ pub fn normalise_into(
     let inv_scale = (1.0 / norm.scale) as f32;
     let offset = norm.offset as f32;
     dn.clear();
-    dn.extend(depth.iter().map(|&d| {
-        if d > 0.0 {
-            (d - offset) * inv_scale
-        } else {
-            f32::NEG_INFINITY
-        }
-    }));
-    Ok(NormalisedRange {
-        norm,
-        min: (st.min - offset) * inv_scale,
-        max: (st.max - offset) * inv_scale,
-        valid_pixels: st.n,
-    })
+    dn.extend(depth.iter().map(|&d| if d > 0.0 { (d - offset) * inv_scale } else { f32::NEG_INFINITY }));
+    Ok(NormalisedRange { norm, min: (st.min - offset) * inv_scale, max: (st.max - offset) * inv_scale, valid_pixels: st.n })
 }
 
 /// Unprojects a normalised depth map (shifted by `shift`) with intrinsics `k` and voxelises
 /// it: at most `cap` voxels, one point per voxel. `dn_range` bounds the valid depths.
 /// Returns the cloud and the pixels without a point (invalid or not positive once shifted).
 #[allow(clippy::too_many_arguments)]
-pub fn cloud_of(
-    dn: &[f32],
-    dn_range: (f32, f32),
-    w: usize,
-    h: usize,
-    shift: f32,
-    k: &Intrinsics,
-    voxel_size: f32,
-    cap: usize,
-    rng: &mut rand_chacha::ChaCha8Rng,
-    keys: &mut crate::voxel::KeyBuffers,
-) -> Result<(VoxelCloud, u64), VoxelError> {
+pub fn cloud_of(dn: &[f32], dn_range: (f32, f32), w: usize, h: usize, shift: f32, k: &Intrinsics, voxel_size: f32, cap: usize, rng: &mut rand_chacha::ChaCha8Rng, keys: &mut crate::voxel::KeyBuffers) -> Result<(VoxelCloud, u64), VoxelError> {
     let vs = voxel_size;
     let inv_vs = 1.0 / vs;
     // Per-column and per-row factors in voxel units: x / vs = a[u] * z.
-    let a: Vec<f32> = (0..w)
-        .map(|u| ((u as f64 - k.cx) / (k.fx * vs as f64)) as f32)
-        .collect();
-    let b: Vec<f32> = (0..h)
-        .map(|v| ((v as f64 - k.cy) / (k.fy * vs as f64)) as f32)
-        .collect();
+    let a: Vec<f32> = (0..w).map(|u| ((u as f64 - k.cx) / (k.fx * vs as f64)) as f32).collect();
+    let b: Vec<f32> = (0..h).map(|v| ((v as f64 - k.cy) / (k.fy * vs as f64)) as f32).collect();
     // Bounds of every kept point (a and b are monotonic, z > 0).
     let (z_lo, z_hi) = ((dn_range.0 + shift).max(0.0), (dn_range.1 + shift).max(0.0));
     let span = |f0: f32, f1: f32| {
         let c = [f0 * z_lo, f0 * z_hi, f1 * z_lo, f1 * z_hi];
-        (
-            c.iter().copied().fold(f32::INFINITY, f32::min),
-            c.iter().copied().fold(f32::NEG_INFINITY, f32::max),
-        )
+        (c.iter().copied().fold(f32::INFINITY, f32::min), c.iter().copied().fold(f32::NEG_INFINITY, f32::max))
     };
     let (x0, x1) = span(a[0], a[w - 1]);
     let (y0, y1) = span(b[0], b[h - 1]);
     let grid = Grid::new([x0, y0, z_lo * inv_vs], [x1, y1, z_hi * inv_vs])?;
-    let img = ImageCloud {
-        depth: dn,
-        shift,
-        a: &a,
-        b: &b,
-        inv_voxel: inv_vs,
-    };
+    let img = ImageCloud { depth: dn, shift, a: &a, b: &b, inv_voxel: inv_vs };
     voxelise_image(&grid, &img, vs, cap, rng, keys)
 }
 
@@ -631,21 +448,8 @@ mod tests {
     fn plane_frame(z: f32, w: usize, h: usize) -> Frame {
         let k = Intrinsics::centred(50.0, 50.0, w, h);
         // A fronto-parallel plane plus a step, so normalisation has some spread.
-        let depth: Vec<f32> = (0..w * h)
-            .map(|i| if i % w < w / 2 { z } else { 2.0 * z })
-            .collect();
-        Frame::from_depth(
-            "test",
-            "plane",
-            w,
-            h,
-            depth,
-            k,
-            0.0,
-            f32::INFINITY,
-            std::path::Path::new("mem"),
-        )
-        .unwrap()
+        let depth: Vec<f32> = (0..w * h).map(|i| if i % w < w / 2 { z } else { 2.0 * z }).collect();
+        Frame::from_depth("test", "plane", w, h, depth, k, 0.0, f32::INFINITY, std::path::Path::new("mem")).unwrap()
     }
 
     #[test]
@@ -659,9 +463,7 @@ mod tests {
         // within one, with no-data values mixed in.
         let mut rng = crate::seed::rng(3, &[]);
         for spread in [1e-4f32, 1.0, 50.0, 1e6] {
-            let mut v: Vec<f32> = (0..10_001)
-                .map(|_| 1.0 + spread * rand::RngExt::random_range(&mut rng, 0.0f32..1.0))
-                .collect();
+            let mut v: Vec<f32> = (0..10_001).map(|_| 1.0 + spread * rand::RngExt::random_range(&mut rng, 0.0f32..1.0)).collect();
             let mut with_gaps = v.clone();
             for i in (0..with_gaps.len()).step_by(7) {
                 with_gaps.insert(i, if i % 2 == 0 { 0.0 } else { -3.0 });
@@ -670,11 +472,7 @@ mod tests {
             for q in [0.98, 0.5, 0.0, 1.0, 0.123] {
                 let pos = q * (v.len() - 1) as f64;
                 let (i, frac) = (pos.floor() as usize, pos - pos.floor());
-                let want = if frac == 0.0 {
-                    v[i] as f64
-                } else {
-                    v[i] as f64 + frac * (v[i + 1] as f64 - v[i] as f64)
-                };
+                let want = if frac == 0.0 { v[i] as f64 } else { v[i] as f64 + frac * (v[i + 1] as f64 - v[i] as f64) };
                 assert_eq!(percentile(&with_gaps, q), want, "spread {spread} q {q}");
             }
         }
@@ -686,14 +484,8 @@ mod tests {
         // (so its bounds miss the true ranks and the histogram path must answer), and a
         // plain random map (the sampled bounds answer).
         let mut rng = crate::seed::rng(4, &[]);
-        let random: Vec<f32> = (0..200_000)
-            .map(|_| rand::RngExt::random_range(&mut rng, 0.5f32..20.0))
-            .collect();
-        let periodic: Vec<f32> = random
-            .iter()
-            .enumerate()
-            .map(|(i, &x)| if i % 24 == 0 { 1.0 } else { x })
-            .collect();
+        let random: Vec<f32> = (0..200_000).map(|_| rand::RngExt::random_range(&mut rng, 0.5f32..20.0)).collect();
+        let periodic: Vec<f32> = random.iter().enumerate().map(|(i, &x)| if i % 24 == 0 { 1.0 } else { x }).collect();
         for v in [random, periodic] {
             let mut sorted = v.clone();
             sorted.sort_by(f32::total_cmp);
@@ -711,38 +503,15 @@ mod tests {
         // No-data values (0, negative, NaN) are ignored.
         let v = [0.0f32, 2.0, -1.0, 4.0, f32::NAN, 6.0];
         let st = positive_stats(&v);
-        assert_eq!(
-            st,
-            PositiveStats {
-                n: 3,
-                min: 2.0,
-                max: 6.0
-            }
-        );
+        assert_eq!(st, PositiveStats { n: 3, min: 2.0, max: 6.0 });
         let buf = &mut Vec::new();
-        let n = Normalisation {
-            mode: NormMode::Minmax,
-            offset: 0.5,
-        }
-        .params(&v, &st, buf);
+        let n = Normalisation { mode: NormMode::Minmax, offset: 0.5 }.params(&v, &st, buf);
         assert_eq!((n.offset, n.scale), (2.0, 4.0));
-        let n = Normalisation {
-            mode: NormMode::Max,
-            offset: 0.5,
-        }
-        .params(&v, &st, buf);
+        let n = Normalisation { mode: NormMode::Max, offset: 0.5 }.params(&v, &st, buf);
         assert_eq!((n.offset, n.scale), (0.0, 6.0));
-        let n = Normalisation {
-            mode: NormMode::Median,
-            offset: 0.5,
-        }
-        .params(&v, &st, buf);
+        let n = Normalisation { mode: NormMode::Median, offset: 0.5 }.params(&v, &st, buf);
         assert_eq!((n.offset, n.scale), (0.0, 4.0));
-        let n = Normalisation {
-            mode: NormMode::Reference,
-            offset: 0.5,
-        }
-        .params(&v, &st, buf);
+        let n = Normalisation { mode: NormMode::Reference, offset: 0.5 }.params(&v, &st, buf);
         // (d - 2 + 0.5) / p98(d - 2 + 0.5): p98 of [2,4,6] = 5.92, so scale = 5.92 - 1.5.
         assert!((n.offset - 1.5).abs() < 1e-9 && (n.scale - (5.92 - 1.5)).abs() < 1e-5);
     }
@@ -750,10 +519,7 @@ mod tests {
     #[test]
     fn shift_sample_is_the_shifted_plane_and_focal_sample_is_rescaled() {
         let mut cfg = BuildConfig::defaults();
-        cfg.normalisation = Normalisation {
-            mode: NormMode::Max,
-            offset: 0.0,
-        };
+        cfg.normalisation = Normalisation { mode: NormMode::Max, offset: 0.0 };
         let frame = plane_frame(1.0, 64, 48);
         let s = make_samples(&frame, &cfg).unwrap();
         assert_eq!(s.norm.scale, 2.0);
@@ -763,45 +529,28 @@ mod tests {
         assert!((-0.25..0.8).contains(&shift.target));
         // Normalised depths are 0.5 and 1.0; shifted by D*, every voxel z is one of those.
         let vs = cfg.shift.voxel_size;
-        let want: Vec<f32> = [0.5 + shift.target, 1.0 + shift.target]
-            .iter()
-            .map(|z| (z / vs).round_ties_even() * vs)
-            .collect();
+        let want: Vec<f32> = [0.5 + shift.target, 1.0 + shift.target].iter().map(|z| (z / vs).round_ties_even() * vs).collect();
         for i in 0..shift.cloud.len() {
             let z = shift.cloud.point(i)[2];
-            assert!(
-                want.iter().any(|w| (w - z).abs() < 1e-4),
-                "z {z} not in {want:?}"
-            );
+            assert!(want.iter().any(|w| (w - z).abs() < 1e-4), "z {z} not in {want:?}");
         }
         // Focal sample: true depth, focal scaled by a*; left edge x = (0 - cx) / (a* f) * z.
         let focal = &s.samples[1];
         assert_eq!(focal.task, Task::Focal);
         assert!((focal.intrinsics.fx / 50.0 - focal.target as f64).abs() < 1e-6);
-        let xmin = (0..focal.cloud.len())
-            .map(|i| focal.cloud.point(i)[0])
-            .fold(f32::INFINITY, f32::min);
+        let xmin = (0..focal.cloud.len()).map(|i| focal.cloud.point(i)[0]).fold(f32::INFINITY, f32::min);
         let expect = (-31.5 / (50.0 * focal.target as f64) * 0.5) as f32;
-        assert!(
-            (xmin - expect).abs() <= cfg.focal.voxel_size,
-            "{xmin} vs {expect}"
-        );
+        assert!((xmin - expect).abs() <= cfg.focal.voxel_size, "{xmin} vs {expect}");
         // Same seed, same samples; another seed, other draws.
         assert_eq!(make_samples(&frame, &cfg).unwrap(), s);
         cfg.seed = 1;
-        assert_ne!(
-            make_samples(&frame, &cfg).unwrap().samples[0].target,
-            shift.target
-        );
+        assert_ne!(make_samples(&frame, &cfg).unwrap().samples[0].target, shift.target);
     }
 
     #[test]
     fn non_positive_points_are_dropped_and_counted() {
         let mut cfg = BuildConfig::defaults();
-        cfg.normalisation = Normalisation {
-            mode: NormMode::Max,
-            offset: 0.0,
-        };
+        cfg.normalisation = Normalisation { mode: NormMode::Max, offset: 0.0 };
         cfg.shift.range = [-0.75, -0.75]; // depths 0.5 -> -0.25 (dropped), 1.0 -> 0.25 (kept)
         cfg.focal.enabled = false;
         let frame = plane_frame(1.0, 64, 48);

@@ -40,13 +40,7 @@ fn unit() -> f64 {
 
 impl Default for Selection {
     fn default() -> Self {
-        Self {
-            step: 1,
-            list: None,
-            max_frames: None,
-            fraction: None,
-            weight: 1.0,
-        }
+        Self { step: 1, list: None, max_frames: None, fraction: None, weight: 1.0 }
     }
 }
 
@@ -61,10 +55,7 @@ pub struct SourceEntry {
 
 impl From<SourceConfig> for SourceEntry {
     fn from(config: SourceConfig) -> Self {
-        Self {
-            config,
-            select: Selection::default(),
-        }
+        Self { config, select: Selection::default() }
     }
 }
 
@@ -85,8 +76,7 @@ impl<'de> Deserialize<'de> for SourceEntry {
                 sel.insert(k.into(), v);
             }
         }
-        let config =
-            SourceConfig::deserialize(toml::Value::Table(table)).map_err(D::Error::custom)?;
+        let config = SourceConfig::deserialize(toml::Value::Table(table)).map_err(D::Error::custom)?;
         let select = Selection::deserialize(toml::Value::Table(sel)).map_err(D::Error::custom)?;
         Ok(Self { config, select })
     }
@@ -99,9 +89,7 @@ impl Serialize for SourceEntry {
             serde_json::Value::Object(m) => m,
             _ => return Err(S::Error::custom("source config is not a table")),
         };
-        if let serde_json::Value::Object(sel) =
-            serde_json::to_value(&self.select).map_err(S::Error::custom)?
-        {
+        if let serde_json::Value::Object(sel) = serde_json::to_value(&self.select).map_err(S::Error::custom)? {
             m.extend(sel);
         }
         m.serialize(s)
@@ -119,10 +107,7 @@ impl Selection {
             }
         }
         if !(self.weight >= 0.0 && self.weight.is_finite()) {
-            return Err(format!(
-                "source '{source}': weight {} must be a non-negative number",
-                self.weight
-            ));
+            return Err(format!("source '{source}': weight {} must be a non-negative number", self.weight));
         }
         Ok(())
     }
@@ -138,36 +123,20 @@ fn subset(frames: Vec<FrameRef>, k: usize, seed: u64, source: &str) -> Vec<Frame
     if k >= frames.len() {
         return frames;
     }
-    let mut order: Vec<(u64, usize)> = frames
-        .iter()
-        .enumerate()
-        .map(|(i, f)| (rank(seed, source, &f.id, b"subset"), i))
-        .collect();
+    let mut order: Vec<(u64, usize)> = frames.iter().enumerate().map(|(i, f)| (rank(seed, source, &f.id, b"subset"), i)).collect();
     order.sort_unstable();
     let mut keep: Vec<usize> = order[..k].iter().map(|&(_, i)| i).collect();
     keep.sort_unstable();
     let mut frames: Vec<Option<FrameRef>> = frames.into_iter().map(Some).collect();
-    keep.into_iter()
-        .map(|i| frames[i].take().expect("each index once"))
-        .collect()
+    keep.into_iter().map(|i| frames[i].take().expect("each index once")).collect()
 }
 
 /// Applies list, step, fraction and cap to one source's listed frames.
-pub fn select(
-    frames: Vec<FrameRef>,
-    sel: &Selection,
-    seed: u64,
-    source: &str,
-) -> Result<Vec<FrameRef>, String> {
+pub fn select(frames: Vec<FrameRef>, sel: &Selection, seed: u64, source: &str) -> Result<Vec<FrameRef>, String> {
     let mut frames = frames;
     if let Some(list) = &sel.list {
-        let text = std::fs::read_to_string(list)
-            .map_err(|e| format!("cannot read frame list ({}): {}", e.kind(), list.display()))?;
-        let wanted: HashSet<&str> = text
-            .lines()
-            .map(str::trim)
-            .filter(|l| !l.is_empty() && !l.starts_with('#'))
-            .collect();
+        let text = std::fs::read_to_string(list).map_err(|e| format!("cannot read frame list ({}): {}", e.kind(), list.display()))?;
+        let wanted: HashSet<&str> = text.lines().map(str::trim).filter(|l| !l.is_empty() && !l.starts_with('#')).collect();
         frames.retain(|f| wanted.contains(f.id.as_str()));
     }
     if sel.step > 1 {
@@ -186,23 +155,13 @@ pub fn select(
 /// Frames each source contributes to a mix of `total` frames by weight. A source with
 /// fewer frames than its share is repeated; repeats get ids `<id>#r<k>`, so their
 /// perturbations differ.
-pub fn mix(
-    per_source: Vec<Vec<FrameRef>>,
-    weights: &[f64],
-    total: usize,
-    seed: u64,
-    names: &[String],
-) -> Vec<Vec<FrameRef>> {
+pub fn mix(per_source: Vec<Vec<FrameRef>>, weights: &[f64], total: usize, seed: u64, names: &[String]) -> Vec<Vec<FrameRef>> {
     let sum: f64 = weights.iter().sum();
     per_source
         .into_iter()
         .enumerate()
         .map(|(i, frames)| {
-            let want = if sum > 0.0 {
-                (total as f64 * weights[i] / sum).round() as usize
-            } else {
-                0
-            };
+            let want = if sum > 0.0 { (total as f64 * weights[i] / sum).round() as usize } else { 0 };
             if frames.is_empty() || want <= frames.len() {
                 return subset(frames, want, seed, &names[i]);
             }
@@ -247,41 +206,19 @@ mod tests {
     use super::*;
 
     fn frames(n: usize) -> Vec<FrameRef> {
-        (0..n)
-            .map(|i| FrameRef {
-                id: format!("scene{}/{i}", i / 10),
-                path: PathBuf::new(),
-                offset: 0,
-            })
-            .collect()
+        (0..n).map(|i| FrameRef { id: format!("scene{}/{i}", i / 10), path: PathBuf::new(), offset: 0 }).collect()
     }
 
     #[test]
     fn step_fraction_and_cap_are_reproducible_ordered_subsets() {
-        let sel = Selection {
-            step: 2,
-            fraction: Some(0.5),
-            ..Default::default()
-        };
+        let sel = Selection { step: 2, fraction: Some(0.5), ..Default::default() };
         let a = select(frames(100), &sel, 1, "s").unwrap();
         assert_eq!(a.len(), 25);
         assert_eq!(a, select(frames(100), &sel, 1, "s").unwrap());
         assert_ne!(a, select(frames(100), &sel, 2, "s").unwrap());
-        let idx: Vec<usize> = a
-            .iter()
-            .map(|f| f.id.rsplit('/').next().unwrap().parse().unwrap())
-            .collect();
+        let idx: Vec<usize> = a.iter().map(|f| f.id.rsplit('/').next().unwrap().parse().unwrap()).collect();
         assert!(idx.windows(2).all(|w| w[0] < w[1]) && idx.iter().all(|i| i % 2 == 0));
-        let capped = select(
-            frames(100),
-            &Selection {
-                max_frames: Some(7),
-                ..Default::default()
-            },
-            1,
-            "s",
-        )
-        .unwrap();
+        let capped = select(frames(100), &Selection { max_frames: Some(7), ..Default::default() }, 1, "s").unwrap();
         assert_eq!(capped.len(), 7);
     }
 
@@ -298,15 +235,9 @@ mod tests {
 
     #[test]
     fn split_is_by_scene() {
-        let held: Vec<bool> = frames(1000)
-            .iter()
-            .map(|f| is_held_out(5, "s", &f.id, 0.3))
-            .collect();
+        let held: Vec<bool> = frames(1000).iter().map(|f| is_held_out(5, "s", &f.id, 0.3)).collect();
         for scene in held.chunks(10) {
-            assert!(
-                scene.iter().all(|&h| h == scene[0]),
-                "a scene straddles the split"
-            );
+            assert!(scene.iter().all(|&h| h == scene[0]), "a scene straddles the split");
         }
         let n = held.chunks(10).filter(|s| s[0]).count();
         assert!((15..=45).contains(&n), "{n} of 100 scenes held out");

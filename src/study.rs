@@ -53,12 +53,7 @@ pub struct StudyEval {
 
 impl Default for StudyEval {
     fn default() -> Self {
-        Self {
-            max_frames: None,
-            seed: 0,
-            shift_range: [-0.25, 0.8],
-            focal_range: [0.6, 1.25],
-        }
+        Self { max_frames: None, seed: 0, shift_range: [-0.25, 0.8], focal_range: [0.6, 1.25] }
     }
 }
 
@@ -76,22 +71,15 @@ pub struct Variant {
 
 impl StudyConfig {
     pub fn from_file(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path)
-            .with_context(|| format!("cannot read study: {}", path.display()))?;
-        let mut s: StudyConfig = toml::from_str(&text).map_err(|e| {
-            anyhow::anyhow!("bad study ({}): {}", e.message().trim(), path.display())
-        })?;
+        let text = std::fs::read_to_string(path).with_context(|| format!("cannot read study: {}", path.display()))?;
+        let mut s: StudyConfig = toml::from_str(&text).map_err(|e| anyhow::anyhow!("bad study ({}): {}", e.message().trim(), path.display()))?;
         s.base = path.parent().unwrap_or(Path::new(".")).join(&s.base);
         if s.variants.is_empty() {
             bail!("study has no [[variants]]: {}", path.display());
         }
         for v in &s.variants {
             if v.name.is_empty() || v.name.contains(['/', '\\']) {
-                bail!(
-                    "variant name '{}' must be a plain folder name: {}",
-                    v.name,
-                    path.display()
-                );
+                bail!("variant name '{}' must be a plain folder name: {}", v.name, path.display());
             }
             for k in ["sources", "split", "seed", "mix_frames"] {
                 if v.build.contains_key(k) {
@@ -104,11 +92,8 @@ impl StudyConfig {
 
     /// A variant's build and training configs.
     pub fn variant_configs(&self, v: &Variant) -> Result<(BuildConfig, TrainConfig)> {
-        let base_text = std::fs::read_to_string(&self.base)
-            .with_context(|| format!("cannot read base config: {}", self.base.display()))?;
-        let mut t: toml::Table = base_text.parse().map_err(|e: toml::de::Error| {
-            anyhow::anyhow!("bad TOML ({}): {}", e.message().trim(), self.base.display())
-        })?;
+        let base_text = std::fs::read_to_string(&self.base).with_context(|| format!("cannot read base config: {}", self.base.display()))?;
+        let mut t: toml::Table = base_text.parse().map_err(|e: toml::de::Error| anyhow::anyhow!("bad TOML ({}): {}", e.message().trim(), self.base.display()))?;
         crate::config::merge(&mut t, v.build.clone());
         let origin = format!("{} (variant {})", self.base.display(), v.name);
         // Source paths in the base are relative to where the study runs (as for `pcmf build`).
@@ -116,10 +101,7 @@ impl StudyConfig {
         let mut tt: toml::Table = toml::Table::new();
         tt.insert("preset".into(), self.preset.clone().into());
         crate::config::merge(&mut tt, v.train.clone());
-        let mut tc = TrainConfig::from_toml(
-            &toml::to_string(&tt)?,
-            &format!("study {} variant {}", self.name, v.name),
-        )?;
+        let mut tc = TrainConfig::from_toml(&toml::to_string(&tt)?, &format!("study {} variant {}", self.name, v.name))?;
         if let Some(e) = self.epochs {
             tc.optim.epochs = e;
         }
@@ -140,12 +122,7 @@ fn trained(dir: &Path, epochs: u64) -> bool {
 }
 
 /// Runs (or finishes) a study into `out`; returns the per-variant results.
-pub fn run(
-    study: &StudyConfig,
-    out: &Path,
-    device: tch::Device,
-    progress: bool,
-) -> Result<Vec<VariantResult>> {
+pub fn run(study: &StudyConfig, out: &Path, device: tch::Device, progress: bool) -> Result<Vec<VariantResult>> {
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     let base = BuildConfig::from_file(&study.base)?;
     let mut results = Vec::new();
@@ -163,15 +140,7 @@ pub fn run(
         for task in [Task::Shift, Task::Focal] {
             let tdir = dir.join(task.name());
             if !trained(&tdir, tc.optim.epochs) {
-                train(&TrainOptions {
-                    task,
-                    store: store.clone(),
-                    config: tc.clone(),
-                    out: tdir,
-                    resume: true,
-                    device,
-                    quiet: !progress,
-                })?;
+                train(&TrainOptions { task, store: store.clone(), config: tc.clone(), out: tdir, resume: true, device, quiet: !progress })?;
             }
         }
         let report_path = dir.join("eval/report.json");
@@ -180,29 +149,14 @@ pub fn run(
             Ok(r) => r,
             Err(_) => {
                 let readers = frame_readers(&base, true, study.eval.max_frames)?;
-                let opts = EvalOptions::new(
-                    dir.join("eval"),
-                    study.eval.seed,
-                    study.eval.shift_range,
-                    study.eval.focal_range,
-                    progress,
-                );
+                let opts = EvalOptions::new(dir.join("eval"), study.eval.seed, study.eval.shift_range, study.eval.focal_range, progress);
                 let r = evaluate(&pcm, readers, &opts)?;
                 r.write(&dir.join("eval"))?;
                 r
             }
         };
-        let ratio = |task: &str| {
-            CheckpointMeta::read(&dir.join(task).join("best.json"))
-                .map(|m| m.metrics.val_ratio)
-                .unwrap_or(f64::NAN)
-        };
-        results.push(VariantResult {
-            name: v.name.clone(),
-            report,
-            shift_ratio: ratio("shift"),
-            focal_ratio: ratio("focal"),
-        });
+        let ratio = |task: &str| CheckpointMeta::read(&dir.join(task).join("best.json")).map(|m| m.metrics.val_ratio).unwrap_or(f64::NAN);
+        results.push(VariantResult { name: v.name.clone(), report, shift_ratio: ratio("shift"), focal_ratio: ratio("focal") });
     }
     write_comparison(study, out, &results)?;
     Ok(results)
@@ -245,64 +199,27 @@ pub fn comparison_markdown(study: &StudyConfig, results: &[VariantResult]) -> St
 }
 
 fn write_comparison(study: &StudyConfig, out: &Path, results: &[VariantResult]) -> Result<()> {
-    crate::store::write_atomic(
-        &out.join("comparison.md"),
-        comparison_markdown(study, results).as_bytes(),
-    )?;
+    crate::store::write_atomic(&out.join("comparison.md"), comparison_markdown(study, results).as_bytes())?;
     let centre = |lo: f64, hi: f64| 0.5 * (lo + hi);
     // One curve per variant on each plot: (file, title, x label, y label, the variant's points).
     type Curve = fn(&VariantResult, &dyn Fn(f64, f64) -> f64) -> Vec<(f64, f64)>;
     let plots: [(&str, &str, &str, &str, Curve); 3] = [
-        (
-            "shift-absrel.png",
-            "AbsRel with the recovered shift, by true shift",
-            "true shift D*",
-            "AbsRel (%)",
-            |r, c| {
-                r.report
-                    .shift_bins
-                    .iter()
-                    .map(|b| (c(b.lo, b.hi), 100.0 * b.absrel_with))
-                    .collect()
-            },
-        ),
-        (
-            "focal-error.png",
-            "focal error by true focal scale",
-            "true scale a*",
-            "relative focal error (%)",
-            |r, c| {
-                r.report
-                    .focal_bins
-                    .iter()
-                    .map(|b| (c(b.lo, b.hi), 100.0 * b.focal_rel_error))
-                    .collect()
-            },
-        ),
-        (
-            "focal-initial-fov.png",
-            "focal error from a fixed initial FOV",
-            "initial vertical FOV (degrees)",
-            "median relative focal error (%)",
-            |r, _| {
-                r.report
-                    .initial_fovs
-                    .iter()
-                    .zip(&r.report.sweep_rel_error_median)
-                    .map(|(f, e)| (*f, 100.0 * e))
-                    .collect()
-            },
-        ),
+        ("shift-absrel.png", "AbsRel with the recovered shift, by true shift", "true shift D*", "AbsRel (%)", |r, c| {
+            r.report.shift_bins.iter().map(|b| (c(b.lo, b.hi), 100.0 * b.absrel_with)).collect()
+        }),
+        ("focal-error.png", "focal error by true focal scale", "true scale a*", "relative focal error (%)", |r, c| {
+            r.report.focal_bins.iter().map(|b| (c(b.lo, b.hi), 100.0 * b.focal_rel_error)).collect()
+        }),
+        ("focal-initial-fov.png", "focal error from a fixed initial FOV", "initial vertical FOV (degrees)", "median relative focal error (%)", |r, _| {
+            r.report.initial_fovs.iter().zip(&r.report.sweep_rel_error_median).map(|(f, e)| (*f, 100.0 * e)).collect()
+        }),
     ];
     for (file, title, x_label, y_label, curve) in plots {
         LinePlot {
             title: &format!("study {}: {title}", study.name),
             x_label,
             y_label,
-            series: results
-                .iter()
-                .map(|r| Series::new(&r.name, curve(r, &centre)))
-                .collect(),
+            series: results.iter().map(|r| Series::new(&r.name, curve(r, &centre))).collect(),
             log_y: false,
         }
         .write_png(&out.join(file))?;
@@ -326,56 +243,28 @@ pub fn demo(o: &DemoOptions) -> Result<Report> {
     let t0 = std::time::Instant::now();
     let cfg = BuildConfig::from_file(&o.config)?;
     if cfg.split.held_out_fraction <= 0.0 {
-        bail!(
-            "the demo needs held-out frames ([split] held_out_fraction > 0): {}",
-            o.config.display()
-        );
+        bail!("the demo needs held-out frames ([split] held_out_fraction > 0): {}", o.config.display());
     }
     let store = o.out.join("store.zarr");
     eprintln!("[1/4] rendering and building {} ...", store.display());
     let mut bo = BuildOptions::new(&store);
     bo.progress = true;
     let s = build(&cfg, &bo)?;
-    eprintln!(
-        "      {} frames, {:.0} s",
-        s.frames_total,
-        t0.elapsed().as_secs_f64()
-    );
-    for (step, task, epochs) in [
-        (2, Task::Shift, o.shift_epochs),
-        (3, Task::Focal, o.focal_epochs),
-    ] {
+    eprintln!("      {} frames, {:.0} s", s.frames_total, t0.elapsed().as_secs_f64());
+    for (step, task, epochs) in [(2, Task::Shift, o.shift_epochs), (3, Task::Focal, o.focal_epochs)] {
         let dir = o.out.join(task.name());
-        eprintln!(
-            "[{step}/4] training the {} network (tiny preset, {epochs} epochs) into {} ...",
-            task.name(),
-            dir.display()
-        );
+        eprintln!("[{step}/4] training the {} network (tiny preset, {epochs} epochs) into {} ...", task.name(), dir.display());
         let mut tc = TrainConfig::preset("tiny")?;
         tc.optim.epochs = epochs;
         if !trained(&dir, epochs) {
-            train(&TrainOptions {
-                task,
-                store: store.clone(),
-                config: tc,
-                out: dir.clone(),
-                resume: true,
-                device: o.device,
-                quiet: false,
-            })?;
+            train(&TrainOptions { task, store: store.clone(), config: tc, out: dir.clone(), resume: true, device: o.device, quiet: false })?;
         }
         eprintln!("      done at {:.0} s", t0.elapsed().as_secs_f64());
     }
     eprintln!("[4/4] evaluating on the held-out renders ...");
     let pcm = Pcm::load(&o.out.join("shift"), &o.out.join("focal"), o.device)?;
     let readers = frame_readers(&cfg, true, o.max_eval_frames)?;
-    let opts = EvalOptions::new(
-        o.out.join("eval"),
-        0,
-        cfg.shift.range,
-        cfg.focal.range,
-        true,
-    );
+    let opts = EvalOptions::new(o.out.join("eval"), 0, cfg.shift.range, cfg.focal.range, true);
     let report = evaluate(&pcm, readers, &opts)?;
     report.write(&opts.out)?;
     eprintln!("      done at {:.0} s", t0.elapsed().as_secs_f64());

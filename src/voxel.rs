@@ -31,20 +31,13 @@ impl VoxelCloud {
 
     /// Point i (voxel centre) in cloud units.
     pub fn point(&self, i: usize) -> [f32; 3] {
-        std::array::from_fn(|a| {
-            (self.origin[a] as f32 + self.coords[a][i] as f32) * self.voxel_size
-        })
+        std::array::from_fn(|a| (self.origin[a] as f32 + self.coords[a][i] as f32) * self.voxel_size)
     }
 
     /// Every point's coordinates, axis by axis ([x, y, z], cloud units); the same values as
     /// [`VoxelCloud::point`].
     pub fn xyz(&self) -> [Vec<f32>; 3] {
-        std::array::from_fn(|a| {
-            self.coords[a]
-                .iter()
-                .map(|&c| (self.origin[a] as f32 + c as f32) * self.voxel_size)
-                .collect()
-        })
+        std::array::from_fn(|a| self.coords[a].iter().map(|&c| (self.origin[a] as f32 + c as f32) * self.voxel_size).collect())
     }
 }
 
@@ -77,14 +70,7 @@ fn round_even_i32(x: f32) -> i32 {
 
 /// An integer voxel key: u32 when the grid fits in 31 bits (the usual case, half the
 /// memory traffic and sort passes), else u64.
-pub trait Key:
-    Copy
-    + Eq
-    + radsort::Key
-    + Default
-    + std::ops::Shl<u32, Output = Self>
-    + std::ops::BitOr<Output = Self>
-{
+pub trait Key: Copy + Eq + radsort::Key + Default + std::ops::Shl<u32, Output = Self> + std::ops::BitOr<Output = Self> {
     const SENTINEL: Self;
     const BITS: u32;
     fn from_u32(v: u32) -> Self;
@@ -121,12 +107,7 @@ fn dedup_in_place<K: Key>(keys: &mut [K]) -> usize {
 fn compact_row_scalar<K: Key>(row: &[K], up: &[K], keep: &mut [u8], dst: &mut [K]) -> usize {
     let w = row.len();
     keep[0] = (row[0] != up[0] && row[0] != K::SENTINEL) as u8;
-    for (((m, &k), &left), &u) in keep[1..]
-        .iter_mut()
-        .zip(&row[1..])
-        .zip(&row[..w - 1])
-        .zip(&up[1..])
-    {
+    for (((m, &k), &left), &u) in keep[1..].iter_mut().zip(&row[1..]).zip(&row[..w - 1]).zip(&up[1..]) {
         *m = (k != left && k != u && k != K::SENTINEL) as u8;
     }
     let dst = &mut dst[..w];
@@ -157,9 +138,7 @@ unsafe fn compact_row_avx512(row: &[u32], up: &[u32], dst: &mut [u32]) -> usize 
         let k = _mm512_loadu_si512(row.as_ptr().add(i) as *const _);
         let left = _mm512_loadu_si512(row.as_ptr().add(i - 1) as *const _);
         let u = _mm512_loadu_si512(up.as_ptr().add(i) as *const _);
-        let m = _mm512_cmpneq_epu32_mask(k, left)
-            & _mm512_cmpneq_epu32_mask(k, u)
-            & _mm512_cmpneq_epu32_mask(k, sentinel);
+        let m = _mm512_cmpneq_epu32_mask(k, left) & _mm512_cmpneq_epu32_mask(k, u) & _mm512_cmpneq_epu32_mask(k, sentinel);
         _mm512_mask_compressstoreu_epi32(dst.as_mut_ptr().add(j) as *mut _, m, k);
         j += m.count_ones() as usize;
         i += 16;
@@ -228,15 +207,8 @@ impl Grid {
         let mut bits = [0u32; 3];
         for a in 0..3 {
             let (l, h) = (lo[a].floor() as f64 - 2.0, hi[a].ceil() as f64 + 2.0);
-            if !(l.is_finite() && h.is_finite())
-                || l.abs() > MAX_INDEX as f64
-                || h.abs() > MAX_INDEX as f64
-            {
-                let worst = if l.is_finite() && h.is_finite() {
-                    l.abs().max(h.abs()) as i64
-                } else {
-                    i64::MAX
-                };
+            if !(l.is_finite() && h.is_finite()) || l.abs() > MAX_INDEX as f64 || h.abs() > MAX_INDEX as f64 {
+                let worst = if l.is_finite() && h.is_finite() { l.abs().max(h.abs()) as i64 } else { i64::MAX };
                 return Err(VoxelError::OutOfRange(worst));
             }
             lo_i[a] = l as i32;
@@ -244,16 +216,9 @@ impl Grid {
         }
         let total: u32 = bits.iter().sum();
         if total > 63 {
-            return Err(VoxelError::TooWide(
-                1 << bits.iter().max().copied().unwrap_or(0),
-            ));
+            return Err(VoxelError::TooWide(1 << bits.iter().max().copied().unwrap_or(0)));
         }
-        Ok(Self {
-            lo: lo_i,
-            shift_y: bits[0],
-            shift_z: bits[0] + bits[1],
-            bits: total,
-        })
+        Ok(Self { lo: lo_i, shift_y: bits[0], shift_z: bits[0] + bits[1], bits: total })
     }
 
     /// The key of a point in voxel units inside the grid (garbage, never UB, outside it).
@@ -261,9 +226,7 @@ impl Grid {
     fn key<K: Key>(&self, x: f32, y: f32, z: f32) -> K {
         // Computed in K's width so the u32 case vectorises.
         let rel = |v: f32, lo: i32| K::from_u32(round_even_i32(v).wrapping_sub(lo) as u32);
-        (rel(z, self.lo[2]) << self.shift_z)
-            | (rel(y, self.lo[1]) << self.shift_y)
-            | rel(x, self.lo[0])
+        (rel(z, self.lo[2]) << self.shift_z) | (rel(y, self.lo[1]) << self.shift_y) | rel(x, self.lo[0])
     }
 
     fn fits<K: Key>(&self) -> bool {
@@ -299,58 +262,21 @@ struct Scratch {
 
 /// Voxelises an image-shaped cloud. Returns the cloud and the number of pixels whose
 /// shifted depth was not positive (invalid pixels included).
-pub fn voxelise_image(
-    grid: &Grid,
-    img: &ImageCloud,
-    voxel_size: f32,
-    cap: usize,
-    rng: &mut ChaCha8Rng,
-    buffers: &mut KeyBuffers,
-) -> Result<(VoxelCloud, u64), VoxelError> {
+pub fn voxelise_image(grid: &Grid, img: &ImageCloud, voxel_size: f32, cap: usize, rng: &mut ChaCha8Rng, buffers: &mut KeyBuffers) -> Result<(VoxelCloud, u64), VoxelError> {
     if grid.fits::<u32>() {
-        voxelise_image_with::<u32>(
-            grid,
-            img,
-            voxel_size,
-            cap,
-            rng,
-            &mut buffers.k32,
-            &mut buffers.scratch,
-        )
+        voxelise_image_with::<u32>(grid, img, voxel_size, cap, rng, &mut buffers.k32, &mut buffers.scratch)
     } else {
-        voxelise_image_with::<u64>(
-            grid,
-            img,
-            voxel_size,
-            cap,
-            rng,
-            &mut buffers.k64,
-            &mut buffers.scratch,
-        )
+        voxelise_image_with::<u64>(grid, img, voxel_size, cap, rng, &mut buffers.k64, &mut buffers.scratch)
     }
 }
 
-fn voxelise_image_with<K: Key>(
-    grid: &Grid,
-    img: &ImageCloud,
-    voxel_size: f32,
-    cap: usize,
-    rng: &mut ChaCha8Rng,
-    keys: &mut Vec<K>,
-    scratch: &mut Scratch,
-) -> Result<(VoxelCloud, u64), VoxelError> {
+fn voxelise_image_with<K: Key>(grid: &Grid, img: &ImageCloud, voxel_size: f32, cap: usize, rng: &mut ChaCha8Rng, keys: &mut Vec<K>, scratch: &mut Scratch) -> Result<(VoxelCloud, u64), VoxelError> {
     // Grown, never cleared: every slot below the returned count is written before use.
     if keys.len() < img.depth.len() {
         keys.resize(img.depth.len(), K::default());
     }
-    let (n, non_positive) = crate::simd::with_avx2(
-        #[inline(always)]
-        || image_keys(grid, img, keys),
-    );
-    Ok((
-        finish(grid, &mut keys[..n], voxel_size, cap, rng, scratch)?,
-        non_positive,
-    ))
+    let (n, non_positive) = crate::simd::with_avx2(#[inline(always)] || image_keys(grid, img, keys));
+    Ok((finish(grid, &mut keys[..n], voxel_size, cap, rng, scratch)?, non_positive))
 }
 
 /// Writes the keys of the image's points to `keys`, dropping each that equals its left or
@@ -383,14 +309,7 @@ fn image_keys<K: Key>(grid: &Grid, img: &ImageCloud, keys: &mut [K]) -> (usize, 
 
 /// Unique voxels, sorted by (z, y, x); at most `cap` of them, chosen uniformly without
 /// replacement.
-fn finish<K: Key>(
-    grid: &Grid,
-    keys: &mut [K],
-    voxel_size: f32,
-    cap: usize,
-    rng: &mut ChaCha8Rng,
-    scratch: &mut Scratch,
-) -> Result<VoxelCloud, VoxelError> {
+fn finish<K: Key>(grid: &Grid, keys: &mut [K], voxel_size: f32, cap: usize, rng: &mut ChaCha8Rng, scratch: &mut Scratch) -> Result<VoxelCloud, VoxelError> {
     radsort::sort(keys);
     let n = dedup_in_place(keys);
     let mut keys = &mut keys[..n];
@@ -424,11 +343,7 @@ fn finish<K: Key>(
     // (shift, mask) of each axis's field of the key (its index relative to the grid's low
     // corner). The keys are sorted by z, so z's range is the first and last key's; x and y
     // take one pass for both.
-    let fields = [
-        (0, (1u64 << grid.shift_y) - 1),
-        (grid.shift_y, (1u64 << (grid.shift_z - grid.shift_y)) - 1),
-        (grid.shift_z, u64::MAX),
-    ];
+    let fields = [(0, (1u64 << grid.shift_y) - 1), (grid.shift_y, (1u64 << (grid.shift_z - grid.shift_y)) - 1), (grid.shift_z, u64::MAX)];
     let field = |k: K, a: usize| (k.to_u64() >> fields[a].0) & fields[a].1;
     let (mut lo, mut hi) = ([u64::MAX; 3], [0u64; 3]);
     for &k in keys {
@@ -445,31 +360,16 @@ fn finish<K: Key>(
     // The three coordinate rows in one pass.
     let mut coords: [Vec<u16>; 3] = std::array::from_fn(|_| vec![0u16; keys.len()]);
     let [cx, cy, cz] = &mut coords;
-    for (((&k, x), y), z) in keys
-        .iter()
-        .zip(cx.iter_mut())
-        .zip(cy.iter_mut())
-        .zip(cz.iter_mut())
-    {
+    for (((&k, x), y), z) in keys.iter().zip(cx.iter_mut()).zip(cy.iter_mut()).zip(cz.iter_mut()) {
         *x = (field(k, 0) - lo[0]) as u16;
         *y = (field(k, 1) - lo[1]) as u16;
         *z = (field(k, 2) - lo[2]) as u16;
     }
-    Ok(VoxelCloud {
-        voxel_size,
-        origin: std::array::from_fn(|a| grid.lo[a] + lo[a] as i32),
-        coords,
-        before_cap,
-    })
+    Ok(VoxelCloud { voxel_size, origin: std::array::from_fn(|a| grid.lo[a] + lo[a] as i32), coords, before_cap })
 }
 
 /// Voxelises an explicit point list (tests, tools, other layouts).
-pub fn voxelise(
-    points: &[[f32; 3]],
-    voxel_size: f32,
-    cap: usize,
-    rng: &mut ChaCha8Rng,
-) -> Result<VoxelCloud, VoxelError> {
+pub fn voxelise(points: &[[f32; 3]], voxel_size: f32, cap: usize, rng: &mut ChaCha8Rng) -> Result<VoxelCloud, VoxelError> {
     if points.is_empty() {
         return Err(VoxelError::Empty);
     }
@@ -487,18 +387,8 @@ pub fn voxelise(
         }
     }
     let grid = Grid::new(lo, hi)?;
-    let mut keys: Vec<u64> = points
-        .iter()
-        .map(|p| grid.key::<u64>(p[0] * inv, p[1] * inv, p[2] * inv))
-        .collect();
-    finish(
-        &grid,
-        &mut keys,
-        voxel_size,
-        cap,
-        rng,
-        &mut Scratch::default(),
-    )
+    let mut keys: Vec<u64> = points.iter().map(|p| grid.key::<u64>(p[0] * inv, p[1] * inv, p[2] * inv)).collect();
+    finish(&grid, &mut keys, voxel_size, cap, rng, &mut Scratch::default())
 }
 
 #[cfg(test)]
@@ -512,34 +402,13 @@ mod tests {
         for w in [1usize, 2, 15, 16, 17, 33, 512] {
             for _ in 0..20 {
                 // Runs of equal keys, some sentinels, an upper row sharing some keys.
-                let row: Vec<u32> = (0..w)
-                    .map(|i| {
-                        if rng.random_bool(0.1) {
-                            u32::MAX
-                        } else {
-                            (i as u32 / rng.random_range(1..4)) % 9
-                        }
-                    })
-                    .collect();
-                let up: Vec<u32> = (0..w)
-                    .map(|i| {
-                        if rng.random_bool(0.5) {
-                            row[i]
-                        } else {
-                            rng.random_range(0..9)
-                        }
-                    })
-                    .collect();
+                let row: Vec<u32> = (0..w).map(|i| if rng.random_bool(0.1) { u32::MAX } else { (i as u32 / rng.random_range(1..4)) % 9 }).collect();
+                let up: Vec<u32> = (0..w).map(|i| if rng.random_bool(0.5) { row[i] } else { rng.random_range(0..9) }).collect();
                 let (mut a, mut b, mut keep) = (vec![0u32; w], vec![0u32; w], vec![0u8; w]);
                 let na = compact_row_scalar(&row, &up, &mut keep, &mut a);
                 let nb = <u32 as Key>::compact_row(&row, &up, &mut keep, &mut b);
                 assert_eq!(&a[..na], &b[..nb], "w {w}");
-                let want: Vec<u32> = (0..w)
-                    .filter(|&i| {
-                        row[i] != u32::MAX && row[i] != up[i] && (i == 0 || row[i] != row[i - 1])
-                    })
-                    .map(|i| row[i])
-                    .collect();
+                let want: Vec<u32> = (0..w).filter(|&i| row[i] != u32::MAX && row[i] != up[i] && (i == 0 || row[i] != row[i - 1])).map(|i| row[i]).collect();
                 assert_eq!(&a[..na], &want[..]);
             }
         }
@@ -547,9 +416,7 @@ mod tests {
 
     #[test]
     fn round_even_matches_ties_to_even() {
-        for x in [
-            -2.5f32, -1.5, -0.5, 0.5, 1.5, 2.5, 3.49, -3.51, 1234.5, 0.0, 7.0,
-        ] {
+        for x in [-2.5f32, -1.5, -0.5, 0.5, 1.5, 2.5, 3.49, -3.51, 1234.5, 0.0, 7.0] {
             assert_eq!(round_even(x), x.round_ties_even(), "{x}");
         }
     }
@@ -558,24 +425,12 @@ mod tests {
     fn matches_a_naive_set_of_rounded_points() {
         let mut rng = crate::seed::rng(7, &[b"t"]);
         let pts: Vec<[f32; 3]> = (0..5000)
-            .map(|_| {
-                [
-                    rng.random_range(-1.0..1.0),
-                    rng.random_range(-1.0..1.0),
-                    rng.random_range(0.1..2.0),
-                ]
-            })
+            .map(|_| [rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(0.1..2.0)])
             .collect();
         let vs = 0.05;
         let naive: BTreeSet<(i64, i64, i64)> = pts
             .iter()
-            .map(|p| {
-                (
-                    (p[2] / vs).round_ties_even() as i64,
-                    (p[1] / vs).round_ties_even() as i64,
-                    (p[0] / vs).round_ties_even() as i64,
-                )
-            })
+            .map(|p| ((p[2] / vs).round_ties_even() as i64, (p[1] / vs).round_ties_even() as i64, (p[0] / vs).round_ties_even() as i64))
             .collect();
         let cloud = voxelise(&pts, vs, usize::MAX, &mut rng).unwrap();
         assert_eq!(cloud.len(), naive.len());
@@ -586,11 +441,7 @@ mod tests {
                 (c(2), c(1), c(0))
             })
             .collect();
-        assert_eq!(
-            got,
-            naive.into_iter().collect::<Vec<_>>(),
-            "sorted by (z, y, x)"
-        );
+        assert_eq!(got, naive.into_iter().collect::<Vec<_>>(), "sorted by (z, y, x)");
         // Every point lies within half a voxel of its voxel centre.
         let p = cloud.point(0);
         assert_eq!(cloud.xyz().map(|v| v[0]), p);
@@ -606,9 +457,7 @@ mod tests {
         assert_eq!(a, b);
         assert_ne!(a.coords, c.coords);
         assert_eq!((a.len(), a.before_cap), (100, 1000));
-        let xs: Vec<i64> = (0..100)
-            .map(|i| a.origin[0] as i64 + a.coords[0][i] as i64)
-            .collect();
+        let xs: Vec<i64> = (0..100).map(|i| a.origin[0] as i64 + a.coords[0][i] as i64).collect();
         assert!(xs.windows(2).all(|w| w[0] < w[1]));
         assert!(xs.iter().all(|&x| (0..1000).contains(&x)));
     }
@@ -616,14 +465,8 @@ mod tests {
     #[test]
     fn rejects_out_of_range_and_too_wide() {
         let mut rng = crate::seed::rng(0, &[]);
-        assert!(matches!(
-            voxelise(&[[f32::NAN, 0.0, 1.0]], 1.0, 10, &mut rng),
-            Err(VoxelError::OutOfRange(_))
-        ));
-        assert!(matches!(
-            voxelise(&[[0.0, 0.0, 1.0], [70000.0, 0.0, 1.0]], 1.0, 10, &mut rng),
-            Err(VoxelError::TooWide(_))
-        ));
+        assert!(matches!(voxelise(&[[f32::NAN, 0.0, 1.0]], 1.0, 10, &mut rng), Err(VoxelError::OutOfRange(_))));
+        assert!(matches!(voxelise(&[[0.0, 0.0, 1.0], [70000.0, 0.0, 1.0]], 1.0, 10, &mut rng), Err(VoxelError::TooWide(_))));
         assert_eq!(voxelise(&[], 1.0, 10, &mut rng), Err(VoxelError::Empty));
     }
 }

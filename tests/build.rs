@@ -14,12 +14,7 @@ use pcm_factory::sample::{make_samples, Task};
 use pcm_factory::sources::SourceConfig;
 use pcm_factory::store::StoreReader;
 
-fn build_to(
-    cfg: &BuildConfig,
-    out: &Path,
-    threads: usize,
-    part: (u64, u64),
-) -> pcm_factory::build::BuildSummary {
+fn build_to(cfg: &BuildConfig, out: &Path, threads: usize, part: (u64, u64)) -> pcm_factory::build::BuildSummary {
     let mut o = BuildOptions::new(out);
     o.threads = Some(threads);
     o.part = part;
@@ -32,10 +27,7 @@ fn stored_samples_equal_the_sample_maker_output() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("s.zarr");
     let s = build_to(&cfg, &out, 2, (0, 1));
-    assert_eq!(
-        (s.frames_read, s.frames_skipped, s.shards_written),
-        (20, 0, 3)
-    );
+    assert_eq!((s.frames_read, s.frames_skipped, s.shards_written), (20, 0, 3));
     assert!(s.store_complete);
     let r = StoreReader::open(&out).unwrap();
     let source = cfg.sources[0].open();
@@ -48,10 +40,7 @@ fn stored_samples_equal_the_sample_maker_output() {
             assert_eq!(st.target, m.target);
             assert_eq!(st.frame, i as u32);
             assert_eq!(st.xyz[0].len(), m.cloud.len());
-            assert_eq!(
-                (st.before_cap as usize, st.dropped),
-                (m.cloud.before_cap, m.dropped)
-            );
+            assert_eq!((st.before_cap as usize, st.dropped), (m.cloud.before_cap, m.dropped));
             assert_eq!(st.intrinsics[0], m.intrinsics.fx as f32);
             for j in [0, m.cloud.len() / 2, m.cloud.len() - 1] {
                 let p = m.cloud.point(j);
@@ -65,10 +54,7 @@ fn stored_samples_equal_the_sample_maker_output() {
     assert_eq!(ids[7], "room-000007");
     // The root attributes record the config, sources and final counts.
     let a = r.attributes();
-    assert_eq!(
-        a["config"]["shift"]["range"],
-        serde_json::json!([-0.25, 0.8])
-    );
+    assert_eq!(a["config"]["shift"]["range"], serde_json::json!([-0.25, 0.8]));
     assert_eq!(a["sources"][0]["frames"], 20);
     assert_eq!(a["counts"]["frames_ok"], 20);
     assert_eq!(a["counts"]["tasks"]["focal"]["samples"], 20);
@@ -78,11 +64,7 @@ fn stored_samples_equal_the_sample_maker_output() {
 fn store_bytes_do_not_depend_on_thread_count_and_parts_make_the_same_store() {
     let cfg = common::boxroom_config(30, 4);
     let tmp = tempfile::tempdir().unwrap();
-    let (one, two, parts) = (
-        tmp.path().join("1"),
-        tmp.path().join("2"),
-        tmp.path().join("p"),
-    );
+    let (one, two, parts) = (tmp.path().join("1"), tmp.path().join("2"), tmp.path().join("p"));
     build_to(&cfg, &one, 1, (0, 1));
     build_to(&cfg, &two, 2, (0, 1));
     common::assert_same_files(&one, &two);
@@ -100,10 +82,7 @@ fn store_bytes_do_not_depend_on_thread_count_and_parts_make_the_same_store() {
     other.seed = 1;
     let three = tmp.path().join("3");
     build_to(&other, &three, 2, (0, 1));
-    assert_ne!(
-        common::files(&one)["shift/target/c/0"],
-        common::files(&three)["shift/target/c/0"]
-    );
+    assert_ne!(common::files(&one)["shift/target/c/0"], common::files(&three)["shift/target/c/0"]);
 }
 
 #[test]
@@ -117,10 +96,7 @@ fn a_store_of_another_build_is_not_overwritten() {
     let mut o = BuildOptions::new(&out);
     o.threads = Some(1);
     let e = build(&other, &o).unwrap_err().to_string();
-    assert!(
-        e.contains("different 'config'") && e.ends_with(out.to_str().unwrap()),
-        "{e}"
-    );
+    assert!(e.contains("different 'config'") && e.ends_with(out.to_str().unwrap()), "{e}");
     // Rerunning the same build is a no-op that finds every shard done.
     let again = build_to(&cfg, &out, 1, (0, 1));
     assert_eq!((again.shards_already_done, again.shards_written), (1, 0));
@@ -128,12 +104,7 @@ fn a_store_of_another_build_is_not_overwritten() {
 
 fn done_shards(store: &Path) -> Vec<String> {
     let mut v: Vec<String> = std::fs::read_dir(store.join("shards/done/c"))
-        .map(|d| {
-            d.filter_map(Result::ok)
-                .map(|e| e.file_name().to_string_lossy().to_string())
-                .filter(|n| !n.starts_with('.'))
-                .collect()
-        })
+        .map(|d| d.filter_map(Result::ok).map(|e| e.file_name().to_string_lossy().to_string()).filter(|n| !n.starts_with('.')).collect())
         .unwrap_or_default();
     v.sort();
     v
@@ -151,10 +122,7 @@ fn a_build_killed_with_sigkill_resumes_to_the_same_store() {
     let pcmf = env!("CARGO_BIN_EXE_pcmf");
     let run = |out: &Path| {
         let mut c = Command::new(pcmf);
-        c.args(["build", "--quiet", "--threads", "2", "--config"])
-            .arg(&cfg_path)
-            .arg("--out")
-            .arg(out);
+        c.args(["build", "--quiet", "--threads", "2", "--config"]).arg(&cfg_path).arg("--out").arg(out);
         c
     };
     let reference = tmp.path().join("ref");
@@ -164,24 +132,14 @@ fn a_build_killed_with_sigkill_resumes_to_the_same_store() {
     let mut child = run(&out).spawn().unwrap();
     let t0 = Instant::now();
     while done_shards(&out).len() < 10 {
-        assert!(
-            t0.elapsed() < Duration::from_secs(120),
-            "build made no progress"
-        );
-        assert!(
-            child.try_wait().unwrap().is_none(),
-            "build finished before it could be killed; make it bigger"
-        );
+        assert!(t0.elapsed() < Duration::from_secs(120), "build made no progress");
+        assert!(child.try_wait().unwrap().is_none(), "build finished before it could be killed; make it bigger");
         std::thread::sleep(Duration::from_millis(5));
     }
     child.kill().unwrap(); // SIGKILL
     child.wait().unwrap();
     let done = done_shards(&out);
-    assert!(
-        done.len() < 100,
-        "killed too late to test anything: {} shards done",
-        done.len()
-    );
+    assert!(done.len() < 100, "killed too late to test anything: {} shards done", done.len());
     // Every shard marked done is complete and identical to the reference build's.
     let (got, want) = (common::files(&out), common::files(&reference));
     for g in &done {
@@ -198,11 +156,7 @@ fn a_build_killed_with_sigkill_resumes_to_the_same_store() {
     let stamp = |k: &str| std::fs::metadata(out.join(k)).unwrap().modified().unwrap();
     let before = stamp(&format!("shift/points/c/{}/0/0", done[0]));
     assert!(run(&out).status().unwrap().success());
-    assert_eq!(
-        stamp(&format!("shift/points/c/{}/0/0", done[0])),
-        before,
-        "a finished shard was redone"
-    );
+    assert_eq!(stamp(&format!("shift/points/c/{}/0/0", done[0])), before, "a finished shard was redone");
     common::assert_same_files(&reference, &out);
 }
 
@@ -218,49 +172,27 @@ fn bad_frames_are_skipped_and_counted_or_fail_the_build_with_strict() {
         common::copy(&depth, &src.join(format!("{p}_domain_depth_zbuffer.png")));
     }
     let bytes = std::fs::read(&depth).unwrap();
-    std::fs::write(
-        src.join("point_2_view_0_domain_depth_zbuffer.png"),
-        &bytes[..1000],
-    )
-    .unwrap();
+    std::fs::write(src.join("point_2_view_0_domain_depth_zbuffer.png"), &bytes[..1000]).unwrap();
     std::fs::write(src.join("point_3_view_0_domain_point_info.json"), "{").unwrap();
     let mut cfg = BuildConfig::defaults();
-    cfg.sources.push(
-        SourceConfig::parse_cli(&format!("taskonomy:{}", src.display()))
-            .unwrap()
-            .into(),
-    );
+    cfg.sources.push(SourceConfig::parse_cli(&format!("taskonomy:{}", src.display())).unwrap().into());
     let out = tmp.path().join("s");
     let s = build_to(&cfg, &out, 2, (0, 1));
     assert_eq!((s.frames_read, s.frames_skipped), (1, 2));
     assert_eq!(s.skip_reasons.len(), 2, "{:?}", s.skip_reasons);
-    assert!(s
-        .skip_reasons
-        .keys()
-        .any(|r| r.starts_with("bad depth PNG")));
+    assert!(s.skip_reasons.keys().any(|r| r.starts_with("bad depth PNG")));
     assert!(s.skip_reasons.keys().any(|r| r.starts_with("bad JSON")));
     let r = StoreReader::open(&out).unwrap();
     assert!(r.sample(Task::Shift, 0).unwrap().is_some());
-    assert!(
-        r.sample(Task::Shift, 1).unwrap().is_none() && r.sample(Task::Focal, 2).unwrap().is_none()
-    );
+    assert!(r.sample(Task::Shift, 1).unwrap().is_none() && r.sample(Task::Focal, 2).unwrap().is_none());
     let errors: Vec<String> = r.read_all("/frames/error").unwrap();
-    assert!(
-        errors[1].starts_with("bad depth PNG")
-            && errors[1].ends_with("point_2_view_0_domain_depth_zbuffer.png"),
-        "{}",
-        errors[1]
-    );
+    assert!(errors[1].starts_with("bad depth PNG") && errors[1].ends_with("point_2_view_0_domain_depth_zbuffer.png"), "{}", errors[1]);
     assert_eq!(r.read_all::<u8>("/frames/status").unwrap(), vec![1, 2, 2]);
 
     let mut o = BuildOptions::new(tmp.path().join("strict"));
     o.strict = true;
     let e = build(&cfg, &o).unwrap_err().to_string();
-    assert!(
-        e.starts_with("bad frame (--strict): bad depth PNG")
-            || e.starts_with("bad frame (--strict): bad JSON"),
-        "{e}"
-    );
+    assert!(e.starts_with("bad frame (--strict): bad depth PNG") || e.starts_with("bad frame (--strict): bad JSON"), "{e}");
 }
 
 #[test]
@@ -269,16 +201,8 @@ fn real_frames_store_compactly() {
     let mut cfg = BuildConfig::defaults();
     cfg.shift.samples_per_frame = 2;
     for s in ["taskonomy:", "kenburns:"] {
-        let dir = if s.starts_with('t') {
-            "taskonomy"
-        } else {
-            "kenburns"
-        };
-        cfg.sources.push(
-            SourceConfig::parse_cli(&format!("{s}{}", common::real().join(dir).display()))
-                .unwrap()
-                .into(),
-        );
+        let dir = if s.starts_with('t') { "taskonomy" } else { "kenburns" };
+        cfg.sources.push(SourceConfig::parse_cli(&format!("{s}{}", common::real().join(dir).display())).unwrap().into());
     }
     let out = tmp.path().join("s");
     let s = build_to(&cfg, &out, 2, (0, 1));
@@ -286,20 +210,12 @@ fn real_frames_store_compactly() {
     let rep = inspect::report(&StoreReader::open(&out).unwrap()).unwrap();
     for t in &rep.tasks {
         // Target: at most 40 % of the raw float32 xyz size.
-        assert!(
-            t.fraction_of_raw_xyz < 0.4,
-            "{}: {}",
-            t.task,
-            t.fraction_of_raw_xyz
-        );
+        assert!(t.fraction_of_raw_xyz < 0.4, "{}: {}", t.task, t.fraction_of_raw_xyz);
         assert!(t.points_min > 1000);
     }
     assert_eq!(rep.tasks[0].samples, 10);
     let text = rep.to_string();
-    assert!(
-        text.contains("[shift] 10 samples of 10 slots") && text.contains("% of raw float32 xyz"),
-        "{text}"
-    );
+    assert!(text.contains("[shift] 10 samples of 10 slots") && text.contains("% of raw float32 xyz"), "{text}");
 }
 
 #[test]
@@ -312,12 +228,7 @@ fn python_reader_reads_what_the_factory_wrote() {
     let r = StoreReader::open(&out).unwrap();
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tools/read_store.py");
     for (task, i) in [(Task::Shift, 0u64), (Task::Focal, 9)] {
-        let o = Command::new(&python)
-            .arg(&script)
-            .arg(&out)
-            .args(["--task", task.name(), "--sample", &i.to_string()])
-            .output()
-            .unwrap();
+        let o = Command::new(&python).arg(&script).arg(&out).args(["--task", task.name(), "--sample", &i.to_string()]).output().unwrap();
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
         let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
         let s = r.sample(task, i).unwrap().unwrap();
@@ -339,13 +250,7 @@ fn python_reader_reads_what_the_factory_wrote() {
 fn selection_mix_and_held_out_split_reach_the_store() {
     let tmp = tempfile::tempdir().unwrap();
     let list = tmp.path().join("keep.txt");
-    std::fs::write(
-        &list,
-        (0..30)
-            .map(|i| format!("room-{i:06}\n"))
-            .collect::<String>(),
-    )
-    .unwrap();
+    std::fs::write(&list, (0..30).map(|i| format!("room-{i:06}\n")).collect::<String>()).unwrap();
     let cfg = BuildConfig::from_toml(
         &format!(
             "frames_per_shard = 8\nmix_frames = 20\nmax_voxels = 2000\n[split]\nheld_out_fraction = 0.3\n\
@@ -363,39 +268,18 @@ fn selection_mix_and_held_out_split_reach_the_store() {
     let ids: Vec<String> = r.read_all("/frames/id").unwrap();
     let src: Vec<u16> = r.read_all("/frames/source").unwrap();
     // Source a: ids 0..30 from the list, every second one (15 left), all 15 used.
-    let a: Vec<&String> = ids
-        .iter()
-        .zip(&src)
-        .filter(|(_, &s)| s == 0)
-        .map(|(i, _)| i)
-        .collect();
+    let a: Vec<&String> = ids.iter().zip(&src).filter(|(_, &s)| s == 0).map(|(i, _)| i).collect();
     assert_eq!(a.len(), 15);
-    assert!(
-        a.iter()
-            .all(|id| id[5..].parse::<u32>().unwrap() % 2 == 0
-                && id[5..].parse::<u32>().unwrap() < 30)
-    );
+    assert!(a.iter().all(|id| id[5..].parse::<u32>().unwrap() % 2 == 0 && id[5..].parse::<u32>().unwrap() < 30));
     // Source b: 3 frames repeated to its share of 5, repeats with their own ids.
-    let b: Vec<&String> = ids
-        .iter()
-        .zip(&src)
-        .filter(|(_, &s)| s == 1)
-        .map(|(i, _)| i)
-        .collect();
+    let b: Vec<&String> = ids.iter().zip(&src).filter(|(_, &s)| s == 1).map(|(i, _)| i).collect();
     assert_eq!(b.len(), 5);
     assert!(b.iter().any(|id| id.contains("#r1")));
     // The split follows the scene rule and is recorded per frame.
     let split: Vec<u8> = r.read_all("/frames/split").unwrap();
     for (i, id) in ids.iter().enumerate() {
         let name = if src[i] == 0 { "a" } else { "b" };
-        assert_eq!(
-            split[i] == 1,
-            pcm_factory::select::is_held_out(0, name, id, 0.3),
-            "{id}"
-        );
+        assert_eq!(split[i] == 1, pcm_factory::select::is_held_out(0, name, id, 0.3), "{id}");
     }
-    assert_eq!(
-        r.attributes()["n_frames_held_out"],
-        split.iter().filter(|&&x| x == 1).count()
-    );
+    assert_eq!(r.attributes()["n_frames_held_out"], split.iter().filter(|&&x| x == 1).count());
 }

@@ -7,16 +7,10 @@ use pcm_factory::config::{BuildConfig, DEFAULTS};
 
 fn key_paths(prefix: &str, t: &toml::Table, out: &mut BTreeSet<String>) {
     for (k, v) in t {
-        let p = if prefix.is_empty() {
-            k.clone()
-        } else {
-            format!("{prefix}.{k}")
-        };
+        let p = if prefix.is_empty() { k.clone() } else { format!("{prefix}.{k}") };
         match v {
             toml::Value::Table(sub) => key_paths(&p, sub, out),
-            toml::Value::Array(items)
-                if items.iter().all(|i| i.is_table()) && !items.is_empty() =>
-            {
+            toml::Value::Array(items) if items.iter().all(|i| i.is_table()) && !items.is_empty() => {
                 for i in items {
                     let t = i.as_table().unwrap();
                     let kind = t.get("kind").and_then(|k| k.as_str()).unwrap_or("?");
@@ -32,14 +26,8 @@ fn key_paths(prefix: &str, t: &toml::Table, out: &mut BTreeSet<String>) {
 
 /// The .toml files of a folder under configs/ (not its subfolders).
 fn tomls(sub: &str) -> Vec<std::path::PathBuf> {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("configs")
-        .join(sub);
-    let mut v: Vec<_> = std::fs::read_dir(&dir)
-        .unwrap()
-        .map(|e| e.unwrap().path())
-        .filter(|p| p.extension().is_some_and(|x| x == "toml"))
-        .collect();
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs").join(sub);
+    let mut v: Vec<_> = std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().path()).filter(|p| p.extension().is_some_and(|x| x == "toml")).collect();
     v.sort();
     v
 }
@@ -47,13 +35,7 @@ fn tomls(sub: &str) -> Vec<std::path::PathBuf> {
 #[test]
 fn every_config_parses() {
     let files = tomls("");
-    let is_study = |p: &std::path::PathBuf| {
-        p.file_name()
-            .unwrap()
-            .to_str()
-            .unwrap()
-            .starts_with("study-")
-    };
+    let is_study = |p: &std::path::PathBuf| p.file_name().unwrap().to_str().unwrap().starts_with("study-");
     for p in files.iter().filter(|p| !is_study(p)) {
         BuildConfig::from_file(p).unwrap_or_else(|e| panic!("{e}"));
     }
@@ -84,42 +66,26 @@ fn reference_config_lists_every_key_at_its_default() {
     }
     // The selection keys appear in at least one source example.
     for k in ["step", "list", "max_frames", "fraction", "weight"] {
-        assert!(
-            have.iter()
-                .any(|p| p.starts_with("sources[") && p.ends_with(&format!("].{k}"))),
-            "no source example shows '{k}'"
-        );
+        assert!(have.iter().any(|p| p.starts_with("sources[") && p.ends_with(&format!("].{k}"))), "no source example shows '{k}'");
     }
     let missing: Vec<_> = want.difference(&have).collect();
-    assert!(
-        missing.is_empty(),
-        "configs/reference.toml lacks {missing:?}"
-    );
+    assert!(missing.is_empty(), "configs/reference.toml lacks {missing:?}");
     // And the values are the defaults (sources aside).
     let mut no_sources = cfg.clone();
     no_sources.sources.clear();
     assert_eq!(no_sources, BuildConfig::defaults());
     for s in &cfg.sources {
-        let kind = toml::Table::try_from(&s.config).unwrap()["kind"]
-            .as_str()
-            .unwrap()
-            .to_string();
+        let kind = toml::Table::try_from(&s.config).unwrap()["kind"].as_str().unwrap().to_string();
         if kind == "custom" {
             continue; // has required keys without defaults (depth_glob)
         }
         let defaults = if kind == "boxrooms" {
             pcm_factory::sources::SourceConfig::parse_cli("boxrooms:200").unwrap()
         } else {
-            let path = toml::Table::try_from(&s.config).unwrap()["path"]
-                .as_str()
-                .unwrap()
-                .to_string();
+            let path = toml::Table::try_from(&s.config).unwrap()["path"].as_str().unwrap().to_string();
             pcm_factory::sources::SourceConfig::parse_cli(&format!("{kind}:{path}")).unwrap()
         };
-        assert_eq!(
-            &s.config, &defaults,
-            "{kind} example is not at its defaults"
-        );
+        assert_eq!(&s.config, &defaults, "{kind} example is not at its defaults");
     }
 }
 
@@ -133,21 +99,12 @@ fn training_configs_parse_and_the_reference_lists_every_key() {
         TrainConfig::from_file(p).unwrap_or_else(|e| panic!("{e}"));
     }
     assert!(files.len() >= 2);
-    let reference: toml::Table = std::fs::read_to_string(dir.join("reference.toml"))
-        .unwrap()
-        .parse()
-        .unwrap();
+    let reference: toml::Table = std::fs::read_to_string(dir.join("reference.toml")).unwrap().parse().unwrap();
     let (mut have, mut want) = (BTreeSet::new(), BTreeSet::new());
     key_paths("", &reference, &mut have);
     key_paths("", &TINY.parse().unwrap(), &mut want);
     assert_eq!(have, want);
     // At its defaults: the reference file is the tiny preset.
-    assert_eq!(
-        TrainConfig::from_file(&dir.join("reference.toml")).unwrap(),
-        TrainConfig::preset("tiny").unwrap()
-    );
-    assert_eq!(
-        TrainConfig::from_file(&dir.join("paper.toml")).unwrap(),
-        TrainConfig::preset("paper").unwrap()
-    );
+    assert_eq!(TrainConfig::from_file(&dir.join("reference.toml")).unwrap(), TrainConfig::preset("tiny").unwrap());
+    assert_eq!(TrainConfig::from_file(&dir.join("paper.toml")).unwrap(), TrainConfig::preset("paper").unwrap());
 }

@@ -7,9 +7,7 @@ mod common;
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
-use pcm_factory::eval::{
-    absrel_scale_aligned, evaluate, frame_readers, store_build_config, EvalOptions,
-};
+use pcm_factory::eval::{absrel_scale_aligned, evaluate, frame_readers, store_build_config, EvalOptions};
 use pcm_factory::frame::Frame;
 use pcm_factory::infer::{corrected_points, infer_paths, read_map, InferOptions, MapKind, Pcm};
 use pcm_factory::sample::Task;
@@ -26,16 +24,7 @@ fn models() -> (PathBuf, PathBuf) {
         cfg.optim.epochs = 1;
         let run = |task: Task, name: &str| {
             let out = dir.path().join(name);
-            train(&TrainOptions {
-                task,
-                store: common::store(),
-                config: cfg.clone(),
-                out: out.clone(),
-                resume: false,
-                device: Device::Cpu,
-                quiet: true,
-            })
-            .unwrap();
+            train(&TrainOptions { task, store: common::store(), config: cfg.clone(), out: out.clone(), resume: false, device: Device::Cpu, quiet: true }).unwrap();
             out
         };
         let (s, f) = (run(Task::Shift, "shift"), run(Task::Focal, "focal"));
@@ -55,14 +44,7 @@ fn maps_read_from_png_exr_and_npy_as_depth_or_disparity() {
     let tmp = tempfile::tempdir().unwrap();
     // 16-bit PNG, millimetres: 0 is invalid.
     let png = tmp.path().join("d.png");
-    image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_raw(
-        3,
-        2,
-        vec![1000, 2000, 0, 4000, 500, 250],
-    )
-    .unwrap()
-    .save(&png)
-    .unwrap();
+    image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_raw(3, 2, vec![1000, 2000, 0, 4000, 500, 250]).unwrap().save(&png).unwrap();
     let m = read_map(&png, MapKind::Depth, 0.001).unwrap();
     assert_eq!((m.width, m.height), (3, 2));
     assert_eq!(m.data, vec![1.0, 2.0, 0.0, 4.0, 0.5, 0.25]);
@@ -71,10 +53,7 @@ fn maps_read_from_png_exr_and_npy_as_depth_or_disparity() {
     // EXR (float32, NaN and negative invalid).
     let exr = tmp.path().join("d.exr");
     decode::write_depth_exr(&exr, 2, 2, &[1.5, f32::NAN, -1.0, 3.0]).unwrap();
-    assert_eq!(
-        read_map(&exr, MapKind::Depth, 2.0).unwrap().data,
-        vec![3.0, 0.0, 0.0, 6.0]
-    );
+    assert_eq!(read_map(&exr, MapKind::Depth, 2.0).unwrap().data, vec![3.0, 0.0, 0.0, 6.0]);
     // .npy written by numpy: float32 and float64, (H, W) and (H, W, 1).
     let py = tmp.path().join("w.py");
     std::fs::write(
@@ -85,30 +64,17 @@ fn maps_read_from_png_exr_and_npy_as_depth_or_disparity() {
          np.save(d + '/c.npy', np.zeros((2, 2, 3), dtype=np.float32))\n",
     )
     .unwrap();
-    let st = std::process::Command::new(common::python())
-        .arg(&py)
-        .arg(tmp.path())
-        .status()
-        .unwrap();
+    let st = std::process::Command::new(common::python()).arg(&py).arg(tmp.path()).status().unwrap();
     assert!(st.success());
     for f in ["a.npy", "b.npy"] {
         let m = read_map(&tmp.path().join(f), MapKind::Disparity, 1.0).unwrap();
-        assert_eq!(
-            (m.width, m.height, m.data.clone()),
-            (2, 2, vec![0.5, 0.25, 0.0, 0.125]),
-            "{f}"
-        );
+        assert_eq!((m.width, m.height, m.data.clone()), (2, 2, vec![0.5, 0.25, 0.0, 0.125]), "{f}");
     }
-    let e = read_map(&tmp.path().join("c.npy"), MapKind::Depth, 1.0)
-        .unwrap_err()
-        .to_string();
+    let e = read_map(&tmp.path().join("c.npy"), MapKind::Depth, 1.0).unwrap_err().to_string();
     assert!(e.contains("shape") && e.contains("c.npy"), "{e}");
     let bad = tmp.path().join("x.npy");
     std::fs::write(&bad, b"not numpy").unwrap();
-    assert!(read_map(&bad, MapKind::Depth, 1.0)
-        .unwrap_err()
-        .to_string()
-        .contains("x.npy"));
+    assert!(read_map(&bad, MapKind::Depth, 1.0).unwrap_err().to_string().contains("x.npy"));
 }
 
 #[test]
@@ -120,21 +86,9 @@ fn inference_chains_focal_shift_focal_and_writes_a_consistent_cloud() {
     let depth = tmp.path().join("room-depth.exr");
     decode::write_depth_exr(&depth, frame.width, frame.height, &frame.depth_m).unwrap();
     let rgb = tmp.path().join("room.png");
-    image::RgbImage::from_fn(frame.width as u32, frame.height as u32, |u, v| {
-        image::Rgb([u as u8, v as u8, 7])
-    })
-    .save(&rgb)
-    .unwrap();
+    image::RgbImage::from_fn(frame.width as u32, frame.height as u32, |u, v| image::Rgb([u as u8, v as u8, 7])).save(&rgb).unwrap();
     let out = tmp.path().join("out/cloud.ply");
-    let opts = InferOptions {
-        kind: MapKind::Depth,
-        scale: 1.0,
-        fov_deg: 60.0,
-        focal_px: None,
-        rgb: Some(rgb),
-        out: Some(out.clone()),
-        progress: false,
-    };
+    let opts = InferOptions { kind: MapKind::Depth, scale: 1.0, fov_deg: 60.0, focal_px: None, rgb: Some(rgb), out: Some(out.clone()), progress: false };
     let res = infer_paths(&pcm, &[depth.clone()], &opts);
     let o = res.into_iter().next().unwrap().unwrap();
     let r = &o.recovery;
@@ -142,43 +96,19 @@ fn inference_chains_focal_shift_focal_and_writes_a_consistent_cloud() {
     let f0 = 0.5 * frame.height as f64 / 30f64.to_radians().tan();
     assert!((r.initial_focal_px - f0).abs() < 1e-9);
     for s in [&r.steps[0], &r.steps[2]] {
-        assert_eq!(
-            s.used,
-            s.output.clamp(pcm.focal_range[0], pcm.focal_range[1])
-        );
+        assert_eq!(s.used, s.output.clamp(pcm.focal_range[0], pcm.focal_range[1]));
     }
     assert!((r.steps[0].focal_px - f0 / r.steps[0].used).abs() < 1e-6);
     assert!((r.focal_px - f0 / (r.steps[0].used * r.steps[2].used)).abs() < 1e-6);
     assert!(r.shift >= pcm.shift_range[0] && r.shift <= pcm.shift_range[1]);
-    assert_eq!(
-        r.shift,
-        r.steps[1]
-            .output
-            .clamp(pcm.shift_range[0], pcm.shift_range[1])
-    );
+    assert_eq!(r.shift, r.steps[1].output.clamp(pcm.shift_range[0], pcm.shift_range[1]));
     // The same input gives the same answer.
-    let again = infer_paths(&pcm, &[depth.clone()], &opts)
-        .into_iter()
-        .next()
-        .unwrap()
-        .unwrap();
+    let again = infer_paths(&pcm, &[depth.clone()], &opts).into_iter().next().unwrap().unwrap();
     assert_eq!(again.recovery.focal_px, r.focal_px);
     // Test-time views: two views (a second draw, mirrored) give another answer, still the chain.
     let mut two = Pcm::load(&shift, &focal, Device::Cpu).unwrap();
     two.views = 2;
-    let o2 = infer_paths(
-        &two,
-        &[depth],
-        &InferOptions {
-            out: Some(tmp.path().join("out2/cloud.ply")),
-            rgb: None,
-            ..opts
-        },
-    )
-    .into_iter()
-    .next()
-    .unwrap()
-    .unwrap();
+    let o2 = infer_paths(&two, &[depth], &InferOptions { out: Some(tmp.path().join("out2/cloud.ply")), rgb: None, ..opts }).into_iter().next().unwrap().unwrap();
     let r2 = &o2.recovery;
     assert_ne!(r2.steps[0].output, r.steps[0].output);
     assert!(r2.steps.iter().all(|s| s.output.is_finite()));
@@ -186,35 +116,19 @@ fn inference_chains_focal_shift_focal_and_writes_a_consistent_cloud() {
 
     // The PLY opens with a PLY parser: one coloured vertex per valid pixel left by the shift.
     let mut f = std::fs::File::open(&o.ply).unwrap();
-    let ply = ply_rs_bw::parser::Parser::<ply_rs_bw::ply::DefaultElement>::new()
-        .read_ply(&mut f)
-        .unwrap();
+    let ply = ply_rs_bw::parser::Parser::<ply_rs_bw::ply::DefaultElement>::new().read_ply(&mut f).unwrap();
     let verts = &ply.payload["vertex"];
     let valid = frame.depth_m.iter().filter(|&&d| d > 0.0).count();
     assert_eq!(verts.len(), valid - r.dropped_pixels);
     assert!(ply.header.elements["vertex"].properties.contains_key("red"));
     // The first vertex is the first pixel (row-major) whose corrected depth is positive.
-    let plane = decode::Plane {
-        width: frame.width,
-        height: frame.height,
-        data: frame.depth_m.clone(),
-    };
+    let plane = decode::Plane { width: frame.width, height: frame.height, data: frame.depth_m.clone() };
     let p = pcm.prepare(&plane, Path::new("x")).unwrap();
-    let i0 =
-        p.dn.iter()
-            .position(|&z| z.is_finite() && z as f64 - r.shift > 0.0)
-            .unwrap();
+    let i0 = p.dn.iter().position(|&z| z.is_finite() && z as f64 - r.shift > 0.0).unwrap();
     let (u0, v0) = ((i0 % frame.width) as f64, (i0 / frame.width) as f64);
-    assert_eq!(
-        (verts[0]["red"].clone(), verts[0]["green"].clone()),
-        (
-            ply_rs_bw::ply::Property::UChar(u0 as u8),
-            ply_rs_bw::ply::Property::UChar(v0 as u8)
-        )
-    );
+    assert_eq!((verts[0]["red"].clone(), verts[0]["green"].clone()), (ply_rs_bw::ply::Property::UChar(u0 as u8), ply_rs_bw::ply::Property::UChar(v0 as u8)));
     // Every vertex lies on its pixel's ray under the recovered focal: x/z = (u - cx)/f.
-    let json: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&o.json).unwrap()).unwrap();
+    let json: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&o.json).unwrap()).unwrap();
     assert_eq!(json["recovery"]["focal_px"].as_f64().unwrap(), r.focal_px);
     let get = |v: &ply_rs_bw::ply::DefaultElement, k: &str| match v[k] {
         ply_rs_bw::ply::Property::Float(x) => x as f64,
@@ -223,19 +137,9 @@ fn inference_chains_focal_shift_focal_and_writes_a_consistent_cloud() {
     let cx = (frame.width as f64 - 1.0) / 2.0;
     let first = &verts[0];
     let (x, y, z) = (get(first, "x"), -get(first, "y"), -get(first, "z"));
-    assert!(
-        (x / z - (u0 - cx) / r.focal_px).abs() < 1e-5,
-        "{} vs {}",
-        x / z,
-        (u0 - cx) / r.focal_px
-    );
+    assert!((x / z - (u0 - cx) / r.focal_px).abs() < 1e-5, "{} vs {}", x / z, (u0 - cx) / r.focal_px);
     let cy = (frame.height as f64 - 1.0) / 2.0;
-    assert!(
-        (y / z - (v0 - cy) / r.focal_px).abs() < 1e-5,
-        "{} vs {}",
-        y / z,
-        (v0 - cy) / r.focal_px
-    );
+    assert!((y / z - (v0 - cy) / r.focal_px).abs() < 1e-5, "{} vs {}", y / z, (v0 - cy) / r.focal_px);
     // Its depth is the shift-corrected normalised depth, back in input units.
     assert!((z - (p.dn[i0] as f64 - r.shift) * p.norm.scale).abs() < 1e-4 * z.max(1.0));
 }
@@ -246,11 +150,7 @@ fn pixels_pushed_behind_the_camera_are_left_out_not_zeroed() {
     // disparity). Here they are dropped from the cloud and counted.
     let (shift, focal) = models();
     let pcm = Pcm::load(&shift, &focal, Device::Cpu).unwrap();
-    let plane = decode::Plane {
-        width: 4,
-        height: 1,
-        data: vec![1.0, 2.0, 3.0, 4.0],
-    };
+    let plane = decode::Plane { width: 4, height: 1, data: vec![1.0, 2.0, 3.0, 4.0] };
     let p = pcm.prepare(&plane, Path::new("mem")).unwrap();
     let k = pcm_factory::camera::Intrinsics::centred(2.0, 2.0, 4, 1);
     let mut r = pcm.recover(&p, &k).unwrap_or_else(|e| panic!("{e}"));
@@ -263,16 +163,10 @@ fn pixels_pushed_behind_the_camera_are_left_out_not_zeroed() {
 #[test]
 fn absrel_after_scale_alignment() {
     let gt = [1.0, 2.0, 4.0];
-    assert!(
-        absrel_scale_aligned(&[0.5, 1.0, 2.0], &gt) < 1e-12,
-        "scale is free"
-    );
+    assert!(absrel_scale_aligned(&[0.5, 1.0, 2.0], &gt) < 1e-12, "scale is free");
     // pred = gt + 1: s = <p,g>/<p,p> = (2 + 6 + 20) / (4 + 9 + 25) = 28/38.
     let s = 28.0 / 38.0;
-    let want = ((s * 2.0 - 1.0f64).abs() / 1.0
-        + (s * 3.0 - 2.0f64).abs() / 2.0
-        + (s * 5.0 - 4.0f64).abs() / 4.0)
-        / 3.0;
+    let want = ((s * 2.0 - 1.0f64).abs() / 1.0 + (s * 3.0 - 2.0f64).abs() / 2.0 + (s * 5.0 - 4.0f64).abs() / 4.0) / 3.0;
     assert!((absrel_scale_aligned(&[2.0, 3.0, 5.0], &gt) - want).abs() < 1e-12);
 }
 
@@ -284,11 +178,7 @@ fn evaluation_on_a_stores_held_out_frames() {
     let readers = frame_readers(&cfg, true, None).unwrap();
     let n = readers.len();
     let (_, _, val, _) = pcm_factory::train::open_task(&common::store(), Task::Shift).unwrap();
-    assert_eq!(
-        n,
-        val.len(),
-        "the store's held-out frames, re-read from its sources"
-    );
+    assert_eq!(n, val.len(), "the store's held-out frames, re-read from its sources");
     let tmp = tempfile::tempdir().unwrap();
     let opts = EvalOptions {
         out: tmp.path().to_path_buf(),
@@ -306,16 +196,7 @@ fn evaluation_on_a_stores_held_out_frames() {
     // The floor (true shift) recomputed by hand for the first frame.
     let first = &rep.per_frame[0];
     let frame = frame_readers(&cfg, true, Some(1)).unwrap()[0]().unwrap();
-    let p = pcm
-        .prepare(
-            &decode::Plane {
-                width: frame.width,
-                height: frame.height,
-                data: frame.depth_m.clone(),
-            },
-            Path::new("x"),
-        )
-        .unwrap();
+    let p = pcm.prepare(&decode::Plane { width: frame.width, height: frame.height, data: frame.depth_m.clone() }, Path::new("x")).unwrap();
     let (mut pred, mut gt) = (Vec::new(), Vec::new());
     for (z, d) in p.dn.iter().zip(&frame.depth_m) {
         if *d > 0.0 {
@@ -324,25 +205,12 @@ fn evaluation_on_a_stores_held_out_frames() {
         }
     }
     assert!((absrel_scale_aligned(&pred, &gt) - first.absrel_true_shift).abs() < 1e-12);
-    assert!(
-        first.true_shift >= -0.25
-            && first.true_shift <= 0.8
-            && first.true_scale >= 0.6
-            && first.true_scale <= 1.25
-    );
+    assert!(first.true_shift >= -0.25 && first.true_shift <= 0.8 && first.true_scale >= 0.6 && first.true_scale <= 1.25);
     rep.write(tmp.path()).unwrap();
-    for f in [
-        "report.json",
-        "report.md",
-        "shift-absrel.png",
-        "focal-error.png",
-        "focal-initial-fov.png",
-    ] {
+    for f in ["report.json", "report.md", "shift-absrel.png", "focal-error.png", "focal-initial-fov.png"] {
         assert!(tmp.path().join(f).is_file(), "{f}");
     }
-    assert!(std::fs::read_to_string(tmp.path().join("report.md"))
-        .unwrap()
-        .contains("| with the recovered shift |"));
+    assert!(std::fs::read_to_string(tmp.path().join("report.md")).unwrap().contains("| with the recovered shift |"));
 }
 
 #[test]
@@ -356,12 +224,8 @@ fn a_study_compares_its_variants_and_resumes_without_redoing_them() {
     )
     .unwrap();
     let study_file = tmp.path().join("study-x.toml");
-    let small = common::SMALL
-        .replace("[model]", "[variants.train.model]")
-        .replace("[data]", "[variants.train.data]")
-        .replace("[optim]", "[variants.train.optim]");
-    let variant =
-        |name: &str, extra: &str| format!("[[variants]]\nname = \"{name}\"\n{extra}\n{small}\n");
+    let small = common::SMALL.replace("[model]", "[variants.train.model]").replace("[data]", "[variants.train.data]").replace("[optim]", "[variants.train.optim]");
+    let variant = |name: &str, extra: &str| format!("[[variants]]\nname = \"{name}\"\n{extra}\n{small}\n");
     std::fs::write(
         &study_file,
         format!(
@@ -377,14 +241,9 @@ fn a_study_compares_its_variants_and_resumes_without_redoing_them() {
     let out = tmp.path().join("out");
     let results = pcm_factory::study::run(&study, &out, Device::Cpu, false).unwrap();
     assert_eq!(results.len(), 2);
-    assert!(results
-        .iter()
-        .all(|r| r.report.frames == 6 && r.report.absrel_with.is_finite()));
+    assert!(results.iter().all(|r| r.report.frames == 6 && r.report.absrel_with.is_finite()));
     // The narrow variant's store really has the narrow ranges.
-    let t: Vec<f32> = pcm_factory::store::StoreReader::open(&out.join("narrow/store.zarr"))
-        .unwrap()
-        .read_all("/shift/target")
-        .unwrap();
+    let t: Vec<f32> = pcm_factory::store::StoreReader::open(&out.join("narrow/store.zarr")).unwrap().read_all("/shift/target").unwrap();
     assert!(t.iter().all(|&d| (0.0..=0.5).contains(&d)));
     let md = std::fs::read_to_string(out.join("comparison.md")).unwrap();
     assert!(md.contains("| paper |") && md.contains("| narrow |"));
@@ -398,8 +257,6 @@ fn a_study_compares_its_variants_and_resumes_without_redoing_them() {
     assert_eq!(again[1].report.absrel_with, results[1].report.absrel_with);
     // A variant may not change the held-out set.
     std::fs::write(&study_file, format!("name = \"x\"\nbase = \"base.toml\"\n[[variants]]\nname = \"bad\"\n[variants.build]\nseed = 3\n")).unwrap();
-    let e = pcm_factory::study::StudyConfig::from_file(&study_file)
-        .unwrap_err()
-        .to_string();
+    let e = pcm_factory::study::StudyConfig::from_file(&study_file).unwrap_err().to_string();
     assert!(e.contains("seed") && e.contains("study-x.toml"), "{e}");
 }

@@ -8,9 +8,7 @@ use pcm_factory::frame::Frame;
 use pcm_factory::sources::{Source, SourceConfig};
 
 fn open(kind: &str, path: &Path) -> Box<dyn Source> {
-    SourceConfig::parse_cli(&format!("{kind}:{}", path.display()))
-        .unwrap()
-        .open()
+    SourceConfig::parse_cli(&format!("{kind}:{}", path.display())).unwrap().open()
 }
 
 fn read_only(kind: &str, path: &Path) -> Frame {
@@ -21,37 +19,21 @@ fn read_only(kind: &str, path: &Path) -> Frame {
 }
 
 fn stats(f: &Frame) -> (f32, f32, f32, f64) {
-    let mut v: Vec<f32> = f
-        .depth_m
-        .iter()
-        .zip(&f.valid)
-        .filter(|(_, &ok)| ok)
-        .map(|(&d, _)| d)
-        .collect();
+    let mut v: Vec<f32> = f.depth_m.iter().zip(&f.valid).filter(|(_, &ok)| ok).map(|(&d, _)| d).collect();
     v.sort_by(f32::total_cmp);
-    (
-        v[0],
-        v[v.len() / 2],
-        v[v.len() - 1],
-        v.len() as f64 / (f.width * f.height) as f64,
-    )
+    (v[0], v[v.len() / 2], v[v.len() - 1], v.len() as f64 / (f.width * f.height) as f64)
 }
 
 const TASKONOMY_POINT: &str = "point_202_view_5_domain_";
 
 fn taskonomy_file(domain: &str, ext: &str) -> PathBuf {
-    common::real()
-        .join("taskonomy")
-        .join(format!("{TASKONOMY_POINT}{domain}.{ext}"))
+    common::real().join("taskonomy").join(format!("{TASKONOMY_POINT}{domain}.{ext}"))
 }
 
 #[test]
 fn taskonomy_real_frame_matches_its_provenance() {
     let f = read_only("taskonomy", &common::real().join("taskonomy"));
-    assert_eq!(
-        (f.width, f.height, f.id.as_str()),
-        (512, 512, "point_202_view_5")
-    );
+    assert_eq!((f.width, f.height, f.id.as_str()), (512, 512, "point_202_view_5"));
     // field_of_view_rads = 1.180512 over 512 px: f = 256 / tan(fov / 2) = 382.1 px.
     assert!((f.intrinsics.fx - 382.1).abs() < 0.05 && f.intrinsics.fx == f.intrinsics.fy);
     assert_eq!((f.intrinsics.cx, f.intrinsics.cy), (255.5, 255.5));
@@ -70,29 +52,13 @@ fn taskonomy_three_layouts_read_the_same_frame() {
     // Per-building domain folders, and the omnidata layout.
     for (root, depth_dir, info_dir) in [
         ("old", "bldg/depth_zbuffer", "bldg/point_info"),
-        (
-            "omni",
-            "depth_zbuffer/taskonomy/bldg",
-            "point_info/taskonomy/bldg",
-        ),
+        ("omni", "depth_zbuffer/taskonomy/bldg", "point_info/taskonomy/bldg"),
     ] {
         let r = tmp.path().join(root);
-        common::copy(
-            &taskonomy_file("depth_zbuffer", "png"),
-            &r.join(depth_dir)
-                .join(format!("{TASKONOMY_POINT}depth_zbuffer.png")),
-        );
-        common::copy(
-            &taskonomy_file("point_info", "json"),
-            &r.join(info_dir)
-                .join(format!("{TASKONOMY_POINT}point_info.json")),
-        );
+        common::copy(&taskonomy_file("depth_zbuffer", "png"), &r.join(depth_dir).join(format!("{TASKONOMY_POINT}depth_zbuffer.png")));
+        common::copy(&taskonomy_file("point_info", "json"), &r.join(info_dir).join(format!("{TASKONOMY_POINT}point_info.json")));
         let f = read_only("taskonomy", &r);
-        assert!(
-            f.id.ends_with("point_202_view_5") && f.id.contains("bldg"),
-            "{}",
-            f.id
-        );
+        assert!(f.id.ends_with("point_202_view_5") && f.id.contains("bldg"), "{}", f.id);
         assert_eq!(f.depth_m, reference.depth_m);
         assert_eq!(f.intrinsics, reference.intrinsics);
     }
@@ -101,34 +67,18 @@ fn taskonomy_three_layouts_read_the_same_frame() {
 #[test]
 fn taskonomy_euclidean_depth_is_converted_to_z() {
     let tmp = tempfile::tempdir().unwrap();
-    common::copy(
-        &taskonomy_file("depth_euclidean", "png"),
-        &tmp.path()
-            .join(format!("{TASKONOMY_POINT}depth_euclidean.png")),
-    );
-    common::copy(
-        &taskonomy_file("point_info", "json"),
-        &tmp.path().join(format!("{TASKONOMY_POINT}point_info.json")),
-    );
+    common::copy(&taskonomy_file("depth_euclidean", "png"), &tmp.path().join(format!("{TASKONOMY_POINT}depth_euclidean.png")));
+    common::copy(&taskonomy_file("point_info", "json"), &tmp.path().join(format!("{TASKONOMY_POINT}point_info.json")));
     let e = read_only("taskonomy", tmp.path());
     let z = read_only("taskonomy", &common::real().join("taskonomy"));
     // The converted ray lengths agree with the z-buffer to within the 1/512 m quantisation
     // and a little disagreement at depth edges.
-    let diffs: Vec<f32> = (0..z.depth_m.len())
-        .filter(|&i| z.valid[i] && e.valid[i])
-        .map(|i| (z.depth_m[i] - e.depth_m[i]).abs())
-        .collect();
-    let median = {
-        let mut d = diffs.clone();
-        d.sort_by(f32::total_cmp);
-        d[d.len() / 2]
-    };
+    let diffs: Vec<f32> = (0..z.depth_m.len()).filter(|&i| z.valid[i] && e.valid[i]).map(|i| (z.depth_m[i] - e.depth_m[i]).abs()).collect();
+    let median = { let mut d = diffs.clone(); d.sort_by(f32::total_cmp); d[d.len() / 2] };
     assert!(median < 0.004, "median |z - converted| = {median}");
     // Without conversion the corners would differ by ~20 %: check conversion happened.
     let corner = 10 * 512 + 10;
-    assert!(
-        z.valid[corner] && (z.depth_m[corner] - e.depth_m[corner]).abs() < 0.02 * z.depth_m[corner]
-    );
+    assert!(z.valid[corner] && (z.depth_m[corner] - e.depth_m[corner]).abs() < 0.02 * z.depth_m[corner]);
 }
 
 #[test]
@@ -153,18 +103,9 @@ fn kenburns_real_sample_has_four_views_and_sky_masked() {
 fn kenburns_depth_in_a_sibling_folder() {
     let tmp = tempfile::tempdir().unwrap();
     let kb = common::real().join("kenburns");
-    common::copy(
-        &kb.join("00001-meta.json"),
-        &tmp.path().join("scene-mode/00001-meta.json"),
-    );
-    common::copy(
-        &kb.join("00001-tl-image.png"),
-        &tmp.path().join("scene-mode/00001-tl-image.png"),
-    );
-    common::copy(
-        &kb.join("00001-tl-depth.exr"),
-        &tmp.path().join("scene-mode-depth/00001-tl-depth.exr"),
-    );
+    common::copy(&kb.join("00001-meta.json"), &tmp.path().join("scene-mode/00001-meta.json"));
+    common::copy(&kb.join("00001-tl-image.png"), &tmp.path().join("scene-mode/00001-tl-image.png"));
+    common::copy(&kb.join("00001-tl-depth.exr"), &tmp.path().join("scene-mode-depth/00001-tl-depth.exr"));
     let f = read_only("kenburns", tmp.path());
     assert_eq!(f.id, "scene-mode-depth/00001-tl");
     assert!(f.rgb.is_some());
@@ -182,19 +123,13 @@ fn read_error(kind: &str, root: &Path) -> String {
 
 fn taskonomy_with(depth: Option<&[u8]>, info: Option<&str>) -> tempfile::TempDir {
     let tmp = tempfile::tempdir().unwrap();
-    let d = tmp
-        .path()
-        .join(format!("{TASKONOMY_POINT}depth_zbuffer.png"));
+    let d = tmp.path().join(format!("{TASKONOMY_POINT}depth_zbuffer.png"));
     match depth {
         Some(bytes) => std::fs::write(&d, bytes).unwrap(),
         None => common::copy(&taskonomy_file("depth_zbuffer", "png"), &d),
     }
     if let Some(text) = info {
-        std::fs::write(
-            tmp.path().join(format!("{TASKONOMY_POINT}point_info.json")),
-            text,
-        )
-        .unwrap();
+        std::fs::write(tmp.path().join(format!("{TASKONOMY_POINT}point_info.json")), text).unwrap();
     }
     tmp
 }
@@ -214,55 +149,20 @@ fn bad_taskonomy_input_gives_one_line_errors_naming_the_file() {
     let depth = "depth_zbuffer.png";
     let info = "point_info.json";
     let cases: Vec<(Option<Vec<u8>>, Option<&str>, &str, &str)> = vec![
-        (
-            Some(good[..good.len() / 2].to_vec()),
-            Some(GOOD_INFO),
-            "bad depth PNG",
-            depth,
-        ),
-        (
-            Some(b"not a png at all".to_vec()),
-            Some(GOOD_INFO),
-            "bad depth PNG",
-            depth,
-        ),
-        (
-            Some({
-                let img = image::GrayImage::from_pixel(512, 512, image::Luma([9]));
-                let mut out = std::io::Cursor::new(Vec::new());
-                img.write_to(&mut out, image::ImageFormat::Png).unwrap();
-                out.into_inner()
-            }),
-            Some(GOOD_INFO),
-            "8-bit, 1 channel(s), expected 16-bit",
-            depth,
-        ),
+        (Some(good[..good.len() / 2].to_vec()), Some(GOOD_INFO), "bad depth PNG", depth),
+        (Some(b"not a png at all".to_vec()), Some(GOOD_INFO), "bad depth PNG", depth),
+        (Some({
+            let img = image::GrayImage::from_pixel(512, 512, image::Luma([9]));
+            let mut out = std::io::Cursor::new(Vec::new());
+            img.write_to(&mut out, image::ImageFormat::Png).unwrap();
+            out.into_inner()
+        }), Some(GOOD_INFO), "8-bit, 1 channel(s), expected 16-bit", depth),
         (None, None, "cannot read", info),
         (None, Some("{\"field_of_view_rads\": "), "bad JSON", info),
-        (
-            None,
-            Some("{\"resolution\": 512}"),
-            "missing number 'field_of_view_rads'",
-            info,
-        ),
-        (
-            None,
-            Some("{\"field_of_view_rads\": -1.0}"),
-            "expected a positive number",
-            info,
-        ),
-        (
-            None,
-            Some(r#"{"field_of_view_rads": 1.18, "resolution": 256}"#),
-            "resolution 256",
-            depth,
-        ),
-        (
-            Some(png16(512, 512, 65535)),
-            Some(GOOD_INFO),
-            "no valid pixel",
-            depth,
-        ),
+        (None, Some("{\"resolution\": 512}"), "missing number 'field_of_view_rads'", info),
+        (None, Some("{\"field_of_view_rads\": -1.0}"), "expected a positive number", info),
+        (None, Some(r#"{"field_of_view_rads": 1.18, "resolution": 256}"#), "resolution 256", depth),
+        (Some(png16(512, 512, 65535)), Some(GOOD_INFO), "no valid pixel", depth),
     ];
     for (bytes, info_text, reason, file) in cases {
         let tmp = taskonomy_with(bytes.as_deref(), info_text);
@@ -279,16 +179,11 @@ fn bad_kenburns_input_gives_one_line_errors_naming_the_file() {
         let tmp = tempfile::tempdir().unwrap();
         match depth {
             Some(b) => std::fs::write(tmp.path().join("00001-tl-depth.exr"), b).unwrap(),
-            None => common::copy(
-                &kb.join("00001-tl-depth.exr"),
-                &tmp.path().join("00001-tl-depth.exr"),
-            ),
+            None => common::copy(&kb.join("00001-tl-depth.exr"), &tmp.path().join("00001-tl-depth.exr")),
         }
         std::fs::write(tmp.path().join("00001-meta.json"), meta).unwrap();
         if image {
-            image::RgbImage::new(256, 256)
-                .save(tmp.path().join("00001-tl-image.png"))
-                .unwrap();
+            image::RgbImage::new(256, 256).save(tmp.path().join("00001-tl-image.png")).unwrap();
         }
         tmp
     };
@@ -302,41 +197,11 @@ fn bad_kenburns_input_gives_one_line_errors_naming_the_file() {
         std::fs::read(p).unwrap()
     };
     let cases = [
-        (
-            Some(good[..good.len() / 3].to_vec()),
-            r#"{"fltFov": 90.0}"#,
-            false,
-            "bad depth EXR",
-            "depth.exr",
-        ),
-        (
-            Some(nan_exr),
-            r#"{"fltFov": 90.0}"#,
-            false,
-            "1 NaN/inf values",
-            "depth.exr",
-        ),
-        (
-            None,
-            r#"{"intSample": 1}"#,
-            false,
-            "missing number 'fltFov'",
-            "meta.json",
-        ),
-        (
-            None,
-            r#"{"fltFov": 190.0}"#,
-            false,
-            "not below 180",
-            "meta.json",
-        ),
-        (
-            None,
-            r#"{"fltFov": 90.0}"#,
-            true,
-            "depth is 512x512 but its image is 256x256",
-            "depth.exr",
-        ),
+        (Some(good[..good.len() / 3].to_vec()), r#"{"fltFov": 90.0}"#, false, "bad depth EXR", "depth.exr"),
+        (Some(nan_exr), r#"{"fltFov": 90.0}"#, false, "1 NaN/inf values", "depth.exr"),
+        (None, r#"{"intSample": 1}"#, false, "missing number 'fltFov'", "meta.json"),
+        (None, r#"{"fltFov": 190.0}"#, false, "not below 180", "meta.json"),
+        (None, r#"{"fltFov": 90.0}"#, true, "depth is 512x512 but its image is 256x256", "depth.exr"),
     ];
     for (depth, meta, image, reason, file) in cases {
         let tmp = setup(depth, meta, image);
@@ -348,16 +213,11 @@ fn bad_kenburns_input_gives_one_line_errors_naming_the_file() {
 
 #[test]
 fn missing_source_folder_is_a_clear_error() {
-    let e = open("taskonomy", Path::new("/nonexistent/pcmf"))
-        .list()
-        .unwrap_err()
-        .to_string();
+    let e = open("taskonomy", Path::new("/nonexistent/pcmf")).list().unwrap_err().to_string();
     assert_eq!(e, "source folder does not exist: /nonexistent/pcmf");
     let e = SourceConfig::parse_cli("scannet").unwrap_err().to_string();
     assert!(e.contains("KIND:PATH"), "{e}");
-    let e = SourceConfig::parse_cli("nosuch:/x")
-        .unwrap_err()
-        .to_string();
+    let e = SourceConfig::parse_cli("nosuch:/x").unwrap_err().to_string();
     assert!(e.contains("nosuch"), "{e}");
 }
 

@@ -23,18 +23,11 @@ fn instance(objects: Vec<Object>) -> SceneInstance {
 }
 
 fn slab(centre: Vector, half: Vector, rot: Rot3) -> Object {
-    Object {
-        shape: SharedShape::cuboid(half.x, half.y, half.z),
-        world_from_object: Pose::from_parts(centre, rot),
-        material: 0,
-    }
+    Object { shape: SharedShape::cuboid(half.x, half.y, half.z), world_from_object: Pose::from_parts(centre, rot), material: 0 }
 }
 
 fn lighting() -> Lighting {
-    Lighting {
-        lights: vec![(Vector::Y, 0.8)],
-        ambient: 0.3,
-    }
+    Lighting { lights: vec![(Vector::Y, 0.8)], ambient: 0.3 }
 }
 
 #[test]
@@ -44,11 +37,7 @@ fn tilted_plane_at_known_distance_has_analytic_planar_depth() {
         let half_thick = 0.01;
         // The slab's front face passes through (0, 0, dist) with normal rot * (0, 0, -1).
         let centre = Vector::new(0.0, 0.0, dist) + rot * Vector::new(0.0, 0.0, half_thick);
-        let inst = instance(vec![slab(
-            centre,
-            Vector::new(100.0, 100.0, half_thick),
-            rot,
-        )]);
+        let inst = instance(vec![slab(centre, Vector::new(100.0, 100.0, half_thick), rot)]);
         let cam = Camera::new(Vector::ZERO, 0.0, 0.0, 0.0, 70.0, 96, 64);
         let r = render_view(&inst, &cam, &lighting(), 1000.0, 1, false, "plane", 0, 0);
         let n = rot * Vector::new(0.0, 0.0, -1.0);
@@ -56,18 +45,10 @@ fn tilted_plane_at_known_distance_has_analytic_planar_depth() {
         for v in 0..cam.height {
             for u in 0..cam.width {
                 // Ray direction with camera-z = 1: t is the planar depth.
-                let d = cam.world_from_camera
-                    * Vector::new(
-                        ((u as f64 - k.cx) / k.fx) as f32,
-                        ((v as f64 - k.cy) / k.fy) as f32,
-                        1.0,
-                    );
+                let d = cam.world_from_camera * Vector::new(((u as f64 - k.cx) / k.fx) as f32, ((v as f64 - k.cy) / k.fy) as f32, 1.0);
                 let want = n.dot(Vector::new(0.0, 0.0, dist)) / n.dot(d);
                 let got = r.depth[v * cam.width + u];
-                assert!(
-                    (got - want).abs() < 1e-4 * want,
-                    "tilt {tilt_deg} ({u},{v}): {got} vs {want}"
-                );
+                assert!((got - want).abs() < 1e-4 * want, "tilt {tilt_deg} ({u},{v}): {got} vs {want}");
             }
         }
         // Normals face the camera.
@@ -97,49 +78,22 @@ fn box_room_seen_from_its_centre() {
     let k = cam.intrinsics;
     for v in 0..cam.height {
         for u in 0..cam.width {
-            let d = cam.world_from_camera
-                * Vector::new(
-                    ((u as f64 - k.cx) / k.fx) as f32,
-                    ((v as f64 - k.cy) / k.fy) as f32,
-                    1.0,
-                );
+            let d = cam.world_from_camera * Vector::new(((u as f64 - k.cx) / k.fx) as f32, ((v as f64 - k.cy) / k.fy) as f32, 1.0);
             // Exit of the interior box [0, s]^3 along the ray.
-            let want = (0..3)
-                .map(|a| {
-                    if d[a] > 0.0 {
-                        (s - eye[a]) / d[a]
-                    } else {
-                        -eye[a] / d[a]
-                    }
-                })
-                .fold(f32::INFINITY, f32::min);
+            let want = (0..3).map(|a| if d[a] > 0.0 { (s - eye[a]) / d[a] } else { -eye[a] / d[a] }).fold(f32::INFINITY, f32::min);
             let got = r.depth[v * cam.width + u];
-            assert!(
-                (got - want).abs() < 1e-4 * want,
-                "({u},{v}): {got} vs {want}"
-            );
+            assert!((got - want).abs() < 1e-4 * want, "({u},{v}): {got} vs {want}");
         }
     }
     // Looking straight at a wall from 2 m: the centre pixel's depth is 2.
     let straight = Camera::new(eye, 0.0, 0.0, 0.0, 60.0, 63, 63);
-    let r = render_view(
-        &inst,
-        &straight,
-        &lighting(),
-        1000.0,
-        1,
-        false,
-        "room",
-        0,
-        0,
-    );
+    let r = render_view(&inst, &straight, &lighting(), 1000.0, 1, false, "room", 0, 0);
     assert!((r.depth[31 * 63 + 31] - 2.0).abs() < 1e-5);
 }
 
 #[test]
 fn fov_and_focal_agree_and_points_project_back() {
-    let scene = Scene::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/indoor-room.toml"))
-        .unwrap();
+    let scene = Scene::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/indoor-room.toml")).unwrap();
     let f = render_frame(&scene, 3, 1, true).unwrap();
     let meta = f.meta();
     let fov = meta["fltFov"].as_f64().unwrap();
@@ -154,20 +108,14 @@ fn fov_and_focal_agree_and_points_project_back() {
         let p_world = cam.ray(u as f32, v as f32).dir * z + cam.eye;
         let p_cam = cam.world_from_camera.transpose() * (p_world - cam.eye);
         assert!((p_cam.z - z).abs() < 1e-4 * z, "planar depth");
-        let uv = cam
-            .intrinsics
-            .project([p_cam.x as f64, p_cam.y as f64, p_cam.z as f64]);
-        assert!(
-            (uv[0] - u as f64).abs() < 1e-2 && (uv[1] - v as f64).abs() < 1e-2,
-            "{uv:?} vs ({u},{v})"
-        );
+        let uv = cam.intrinsics.project([p_cam.x as f64, p_cam.y as f64, p_cam.z as f64]);
+        assert!((uv[0] - u as f64).abs() < 1e-2 && (uv[1] - v as f64).abs() < 1e-2, "{uv:?} vs ({u},{v})");
     }
 }
 
 #[test]
 fn render_is_reproducible_from_file_seed_and_index() {
-    let scene =
-        Scene::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/street.toml")).unwrap();
+    let scene = Scene::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/street.toml")).unwrap();
     let a = render_frame(&scene, 7, 2, true).unwrap();
     let b = render_frame(&scene, 7, 2, false).unwrap();
     assert_eq!(a.depth, b.depth);
@@ -190,40 +138,26 @@ fn round_trip_render_files_reader_unprojection_lands_on_the_surfaces() {
         write_frame(&out, &f, true, true).unwrap();
         assert!(out.join("00000-normal.png").is_file() && out.join("00000-id.png").is_file());
         // Read back with the Ken Burns reader.
-        let src = SourceConfig::parse_cli(&format!("kenburns:{}", out.display()))
-            .unwrap()
-            .open();
+        let src = SourceConfig::parse_cli(&format!("kenburns:{}", out.display())).unwrap().open();
         let frames = src.list().unwrap();
         assert_eq!(frames.len(), 1);
         let frame = src.read(&frames[0], true).unwrap();
         assert_eq!(frame.rgb.as_ref().unwrap()[1000], f.rgb[1000]);
         assert_eq!(frame.intrinsics, f.camera.intrinsics);
         let misses = f.depth.iter().filter(|&&d| d >= f.far_m).count();
-        assert_eq!(
-            frame.valid.iter().filter(|&&ok| !ok).count(),
-            misses,
-            "{name}: sky is no data"
-        );
+        assert_eq!(frame.valid.iter().filter(|&&ok| !ok).count(), misses, "{name}: sky is no data");
         // Unproject every valid pixel into the world: it lies on a surface of the scene.
         let mut rng = pcm_factory::seed::rng(0, &[b"scene", name.as_bytes(), &0u64.to_le_bytes()]);
         let inst = scene.instance(&mut rng);
         let cam = &f.camera;
         let mut worst = 0.0f32;
-        for i in (0..frame.depth_m.len())
-            .step_by(37)
-            .filter(|&i| frame.valid[i])
-        {
+        for i in (0..frame.depth_m.len()).step_by(37).filter(|&i| frame.valid[i]) {
             let (u, v) = ((i % frame.width) as f64, (i / frame.width) as f64);
             let p = frame.intrinsics.unproject(u, v, frame.depth_m[i] as f64);
-            let p_world = cam.world_from_camera
-                * Vector::new(p[0] as f32, p[1] as f32, p[2] as f32)
-                + cam.eye;
+            let p_world = cam.world_from_camera * Vector::new(p[0] as f32, p[1] as f32, p[2] as f32) + cam.eye;
             worst = worst.max(inst.world.distance_to_surface(p_world) / (frame.depth_m[i]));
         }
-        assert!(
-            worst < 1e-4,
-            "{name}: a point lies {worst} x depth off the surfaces"
-        );
+        assert!(worst < 1e-4, "{name}: a point lies {worst} x depth off the surfaces");
     }
 }
 
@@ -232,23 +166,13 @@ fn a_scene_source_builds_a_store_without_writing_images() {
     let tmp = tempfile::tempdir().unwrap();
     let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/plaza.toml");
     let mut cfg = pcm_factory::config::BuildConfig::defaults();
-    cfg.sources.push(
-        SourceConfig::parse_cli(&format!("scene:{}#6", scene.display()))
-            .unwrap()
-            .into(),
-    );
+    cfg.sources.push(SourceConfig::parse_cli(&format!("scene:{}#6", scene.display())).unwrap().into());
     let mut o = pcm_factory::build::BuildOptions::new(tmp.path().join("s"));
     o.threads = Some(2);
     let s = pcm_factory::build::build(&cfg, &o).unwrap();
     assert_eq!((s.frames_read, s.frames_skipped), (6, 0));
-    let names: Vec<String> = walkdir::WalkDir::new(tmp.path())
-        .into_iter()
-        .filter_map(Result::ok)
-        .map(|e| e.file_name().to_string_lossy().to_string())
-        .collect();
-    assert!(!names
-        .iter()
-        .any(|n| n.ends_with(".png") || n.ends_with(".exr")));
+    let names: Vec<String> = walkdir::WalkDir::new(tmp.path()).into_iter().filter_map(Result::ok).map(|e| e.file_name().to_string_lossy().to_string()).collect();
+    assert!(!names.iter().any(|n| n.ends_with(".png") || n.ends_with(".exr")));
 }
 
 #[test]
@@ -260,85 +184,33 @@ fn bad_scene_files_give_one_line_errors_naming_the_file() {
         p
     };
     let cases = [
-        (
-            write(
-                "typo.toml",
-                "generator = \"room\"\n[room]\nwidht_m = [1.0, 2.0]\n",
-            ),
-            "widht_m",
-            "typo.toml",
-        ),
-        (
-            write("gen.toml", "generator = \"castle\"\n"),
-            "castle",
-            "gen.toml",
-        ),
-        (
-            write(
-                "fov.toml",
-                "generator = \"room\"\n[camera]\nfov_deg = [10.0, 200.0]\n",
-            ),
-            "fov_deg",
-            "fov.toml",
-        ),
-        (
-            write(
-                "mesh.toml",
-                "generator = \"meshes\"\n[[meshes.items]]\npath = \"nope.obj\"\n",
-            ),
-            "bad OBJ",
-            "nope.obj",
-        ),
+        (write("typo.toml", "generator = \"room\"\n[room]\nwidht_m = [1.0, 2.0]\n"), "widht_m", "typo.toml"),
+        (write("gen.toml", "generator = \"castle\"\n"), "castle", "gen.toml"),
+        (write("fov.toml", "generator = \"room\"\n[camera]\nfov_deg = [10.0, 200.0]\n"), "fov_deg", "fov.toml"),
+        (write("mesh.toml", "generator = \"meshes\"\n[[meshes.items]]\npath = \"nope.obj\"\n"), "bad OBJ", "nope.obj"),
     ];
     for (path, reason, file) in cases {
         let e = Scene::load(&path).err().unwrap().to_string();
-        assert!(
-            e.contains(reason) && e.ends_with(file) && !e.contains('\n'),
-            "{e}"
-        );
+        assert!(e.contains(reason) && e.ends_with(file) && !e.contains('\n'), "{e}");
     }
     // A camera that can never be placed: the error says why views were rejected.
-    let p = write(
-        "tight.toml",
-        "generator = \"room\"\n[camera]\nmax_tries = 5\nclearance_m = 50.0\n",
-    );
-    let e = render_frame(&Scene::load(&p).unwrap(), 0, 0, false)
-        .err()
-        .unwrap()
-        .to_string();
-    assert!(
-        e.contains("no acceptable camera in 5 tries")
-            && e.contains("5 too close")
-            && e.ends_with("tight.toml"),
-        "{e}"
-    );
+    let p = write("tight.toml", "generator = \"room\"\n[camera]\nmax_tries = 5\nclearance_m = 50.0\n");
+    let e = render_frame(&Scene::load(&p).unwrap(), 0, 0, false).err().unwrap().to_string();
+    assert!(e.contains("no acceptable camera in 5 tries") && e.contains("5 too close") && e.ends_with("tight.toml"), "{e}");
 }
 
 #[test]
 fn meshes_load_from_obj_and_ply() {
     use pcm_factory::render::mesh::Mesh;
-    let cornell =
-        Mesh::load(&common::real().join("meshes/cornell_box/CornellBox-Original.obj")).unwrap();
+    let cornell = Mesh::load(&common::real().join("meshes/cornell_box/CornellBox-Original.obj")).unwrap();
     // 18 quads, triangulated.
     assert_eq!(cornell.triangles.len(), 36);
     // Re-centred on the floor; about 2 x 2 x 2 units.
-    let lo = cornell
-        .vertices
-        .iter()
-        .copied()
-        .fold(Vector::splat(f32::INFINITY), Vector::min);
-    let hi = cornell
-        .vertices
-        .iter()
-        .copied()
-        .fold(Vector::splat(f32::NEG_INFINITY), Vector::max);
+    let lo = cornell.vertices.iter().copied().fold(Vector::splat(f32::INFINITY), Vector::min);
+    let hi = cornell.vertices.iter().copied().fold(Vector::splat(f32::NEG_INFINITY), Vector::max);
     assert_eq!(lo.y, 0.0);
     assert!((lo.x + hi.x).abs() < 1e-6 && (lo.z + hi.z).abs() < 1e-6);
-    assert!(
-        ((hi - lo) - Vector::splat(2.0)).abs().max_element() < 0.1,
-        "{:?}",
-        hi - lo
-    );
+    assert!(((hi - lo) - Vector::splat(2.0)).abs().max_element() < 0.1, "{:?}", hi - lo);
     let tmp = tempfile::tempdir().unwrap();
     let ply = tmp.path().join("t.ply");
     std::fs::write(
@@ -351,10 +223,7 @@ fn meshes_load_from_obj_and_ply() {
     assert_eq!(m.triangles.len(), 3);
     std::fs::write(&ply, "ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\nproperty float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n3 0 1 2\n").unwrap();
     let e = Mesh::load(&ply).unwrap_err().to_string();
-    assert!(
-        e.contains("indexes past 1 vertices") && e.ends_with("t.ply"),
-        "{e}"
-    );
+    assert!(e.contains("indexes past 1 vertices") && e.ends_with("t.ply"), "{e}");
 }
 
 #[test]
@@ -365,19 +234,11 @@ fn every_scene_file_loads_and_renders() {
         let p = e.unwrap().path();
         if p.extension().is_some_and(|x| x == "toml") {
             let text = std::fs::read_to_string(&p).unwrap();
-            assert!(
-                text.starts_with('#'),
-                "{}: start with a comment saying what the scene is for",
-                p.display()
-            );
+            assert!(text.starts_with('#'), "{}: start with a comment saying what the scene is for", p.display());
             let scene = Scene::load(&p).unwrap_or_else(|e| panic!("{e}"));
             let f = render_frame(&scene, 0, 0, true).unwrap_or_else(|e| panic!("{e}"));
             let valid = f.depth.iter().filter(|&&d| d < f.far_m).count();
-            assert!(
-                valid > f.depth.len() / 3,
-                "{}: mostly empty view",
-                p.display()
-            );
+            assert!(valid > f.depth.len() / 3, "{}: mostly empty view", p.display());
             n += 1;
         }
     }
@@ -388,8 +249,7 @@ fn every_scene_file_loads_and_renders() {
 fn mesh_bvh_agrees_with_parry_on_a_mesh() {
     use pcm_factory::render::mesh::Mesh;
     use pcm_factory::render::world::MeshBvh;
-    let cornell =
-        Mesh::load(&common::real().join("meshes/cornell_box/CornellBox-Original.obj")).unwrap();
+    let cornell = Mesh::load(&common::real().join("meshes/cornell_box/CornellBox-Original.obj")).unwrap();
     let fast = MeshBvh::new(&cornell.vertices, &cornell.triangles);
     let parry = cornell.scaled_shape(1.0);
     let cam = Camera::new(Vector::new(0.0, 1.0, -3.5), 0.0, 0.0, 0.0, 70.0, 64, 64);

@@ -12,23 +12,13 @@ use pcm_factory::pvcnn::Pvcnn;
 use pcm_factory::sample::Task;
 use pcm_factory::train::checkpoint::{self, CheckpointMeta};
 use pcm_factory::train::sgd::Sgd;
-use pcm_factory::train::{
-    batch_tensors, open_task, predict, read_metrics, train, validate, TrainConfig, TrainOptions,
-};
+use pcm_factory::train::{batch_tensors, open_task, predict, read_metrics, train, validate, TrainConfig, TrainOptions};
 use tch::{nn, Device, Kind, Tensor};
 
 use common::{small, store};
 
 fn opts(task: Task, out: &Path, cfg: TrainConfig) -> TrainOptions {
-    TrainOptions {
-        task,
-        store: store(),
-        config: cfg,
-        out: out.to_path_buf(),
-        resume: false,
-        device: Device::Cpu,
-        quiet: true,
-    }
+    TrainOptions { task, store: store(), config: cfg, out: out.to_path_buf(), resume: false, device: Device::Cpu, quiet: true }
 }
 
 #[test]
@@ -50,10 +40,7 @@ fn gradients_reach_every_parameter() {
             }
             let g = t.grad();
             assert!(g.defined(), "{task:?}: no gradient for {name}");
-            assert!(
-                g.abs().sum(Kind::Float).double_value(&[]) > 0.0,
-                "{task:?}: zero gradient for {name}"
-            );
+            assert!(g.abs().sum(Kind::Float).double_value(&[]) > 0.0, "{task:?}: zero gradient for {name}");
         }
     }
 }
@@ -73,25 +60,17 @@ fn a_small_network_overfits_32_samples() {
     let mut sgd = Sgd::new(&vs, 0.9, 0.0);
     // L1 gradients do not shrink near the optimum: decay the rate to settle.
     for i in 0..200 {
-        let loss = (model.forward_t(&xyz, true) - &target)
-            .abs()
-            .mean(Kind::Float);
+        let loss = (model.forward_t(&xyz, true) - &target).abs().mean(Kind::Float);
         sgd.zero_grad();
         loss.backward();
         sgd.step(0.02 * (1.0 - i as f64 / 200.0));
     }
     let fit = {
         let _g = tch::no_grad_guard();
-        (model.forward_t(&xyz, false) - &target)
-            .abs()
-            .mean(Kind::Float)
-            .double_value(&[])
+        (model.forward_t(&xyz, false) - &target).abs().mean(Kind::Float).double_value(&[])
     };
     eprintln!("overfit: L1 {fit:.4}, mean predictor {baseline:.4}");
-    assert!(
-        fit < 0.1 * baseline,
-        "after 200 steps: L1 {fit:.4} vs mean predictor {baseline:.4}"
-    );
+    assert!(fit < 0.1 * baseline, "after 200 steps: L1 {fit:.4} vs mean predictor {baseline:.4}");
 }
 
 #[test]
@@ -107,43 +86,23 @@ fn checkpoints_reload_to_the_same_predictions_and_metrics() {
     // Recomputing the held-out error with the reloaded network gives the recorded figure.
     let (samples, _, val, _) = open_task(&store(), Task::Focal).unwrap();
     let pred = predict(&loaded.model, &samples, &val, 256, 8, 0, 1, Device::Cpu).unwrap();
-    let l1_of = |pred: &[f32]| {
-        pred.iter()
-            .zip(&val)
-            .map(|(p, &i)| (*p as f64 - samples.target[i as usize] as f64).abs())
-            .sum::<f64>()
-            / val.len() as f64
-    };
+    let l1_of = |pred: &[f32]| pred.iter().zip(&val).map(|(p, &i)| (*p as f64 - samples.target[i as usize] as f64).abs()).sum::<f64>() / val.len() as f64;
     let l1 = l1_of(&pred);
-    assert!(
-        (l1 - summary.best.val_l1).abs() < 1e-6,
-        "{l1} vs {}",
-        summary.best.val_l1
-    );
+    assert!((l1 - summary.best.val_l1).abs() < 1e-6, "{l1} vs {}", summary.best.val_l1);
     // `pcmf validate` with one view is the trainer's own validation figure.
     let v = validate(&run, &store(), 1, None, Device::Cpu).unwrap();
-    assert!(
-        (v.l1 - summary.best.val_l1).abs() < 1e-6
-            && (v.ratio - summary.best.val_ratio).abs() < 1e-6,
-        "{v:?}"
-    );
+    assert!((v.l1 - summary.best.val_l1).abs() < 1e-6 && (v.ratio - summary.best.val_ratio).abs() < 1e-6, "{v:?}");
     // Two views: the mean of that draw and a second, mirrored one, so the prediction moves
     // by half the second view's difference, and differs from one view.
     let two = predict(&loaded.model, &samples, &val, 256, 8, 0, 2, Device::Cpu).unwrap();
     assert_ne!(two, pred);
     let second: Vec<f32> = two.iter().zip(&pred).map(|(t, p)| 2.0 * t - p).collect();
     assert!(second.iter().all(|x| x.is_finite()));
-    assert!(
-        (validate(&run, &store(), 2, None, Device::Cpu).unwrap().l1 - l1_of(&two)).abs() < 1e-6
-    );
+    assert!((validate(&run, &store(), 2, None, Device::Cpu).unwrap().l1 - l1_of(&two)).abs() < 1e-6);
     // The JSON carries the model, the training config and the store's build config.
-    let meta: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(run.join("best.json")).unwrap()).unwrap();
+    let meta: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(run.join("best.json")).unwrap()).unwrap();
     assert_eq!(meta["train"]["data"]["points"], 256);
-    assert_eq!(
-        meta["store"]["build_config"]["split"]["held_out_fraction"],
-        0.25
-    );
+    assert_eq!(meta["store"]["build_config"]["split"]["held_out_fraction"], 0.25);
     assert!(meta["parameters"].as_i64().unwrap() > 10_000);
 
     // A checkpoint of another architecture is refused with a clear error.
@@ -151,92 +110,47 @@ fn checkpoints_reload_to_the_same_predictions_and_metrics() {
     other.head = vec![16];
     let mut vs = nn::VarStore::new(Device::Cpu);
     Pvcnn::new(&vs.root(), Task::Focal, &other).unwrap();
-    let e = checkpoint::load_weights(&mut vs, &run.join("best.safetensors"))
-        .unwrap_err()
-        .to_string();
-    assert!(
-        e.contains("another architecture") && e.contains("best.safetensors"),
-        "{e}"
-    );
+    let e = checkpoint::load_weights(&mut vs, &run.join("best.safetensors")).unwrap_err().to_string();
+    assert!(e.contains("another architecture") && e.contains("best.safetensors"), "{e}");
     // And a shift checkpoint is not a focal one: the input width differs.
     let mut vs = nn::VarStore::new(Device::Cpu);
     Pvcnn::new(&vs.root(), Task::Shift, &small().model).unwrap();
-    assert!(
-        checkpoint::load_weights(&mut vs, &run.join("best.safetensors"))
-            .unwrap_err()
-            .to_string()
-            .contains("another architecture")
-    );
+    assert!(checkpoint::load_weights(&mut vs, &run.join("best.safetensors")).unwrap_err().to_string().contains("another architecture"));
 }
 
 fn files_of(dir: &Path) -> Vec<(String, Vec<u8>)> {
     let mut v: Vec<_> = walkdir::WalkDir::new(dir)
         .into_iter()
         .map(|e| e.unwrap())
-        .filter(|e| {
-            e.file_type().is_file() && e.path().extension().is_some_and(|x| x == "safetensors")
-        })
-        .map(|e| {
-            (
-                e.path().strip_prefix(dir).unwrap().display().to_string(),
-                std::fs::read(e.path()).unwrap(),
-            )
-        })
+        .filter(|e| e.file_type().is_file() && e.path().extension().is_some_and(|x| x == "safetensors"))
+        .map(|e| (e.path().strip_prefix(dir).unwrap().display().to_string(), std::fs::read(e.path()).unwrap()))
         .collect();
     v.sort();
     v
 }
 
 fn without_timing(m: &[pcm_factory::train::checkpoint::EpochMetrics]) -> Vec<(u64, f64, f64, f64)> {
-    m.iter()
-        .map(|m| (m.epoch, m.train_loss, m.val_l1, m.lr))
-        .collect()
+    m.iter().map(|m| (m.epoch, m.train_loss, m.val_l1, m.lr)).collect()
 }
 
 #[test]
 fn training_is_deterministic_and_resume_continues_exactly() {
     let tmp = tempfile::tempdir().unwrap();
-    let (a, b, c) = (
-        tmp.path().join("a"),
-        tmp.path().join("b"),
-        tmp.path().join("c"),
-    );
+    let (a, b, c) = (tmp.path().join("a"), tmp.path().join("b"), tmp.path().join("c"));
     train(&opts(Task::Shift, &a, small())).unwrap();
     train(&opts(Task::Shift, &b, small())).unwrap();
     assert_eq!(files_of(&a), files_of(&b), "same seed, same weights");
-    assert_eq!(
-        without_timing(&read_metrics(&a.join("metrics.jsonl")).unwrap()),
-        without_timing(&read_metrics(&b.join("metrics.jsonl")).unwrap())
-    );
+    assert_eq!(without_timing(&read_metrics(&a.join("metrics.jsonl")).unwrap()), without_timing(&read_metrics(&b.join("metrics.jsonl")).unwrap()));
 
     // Planned for two epochs, interrupted after one, resumed: the same weights, optimizer
     // state and metrics as the uninterrupted run.
     pcm_factory::train::train_until(&opts(Task::Shift, &c, small()), 1).unwrap();
-    assert_eq!(
-        CheckpointMeta::read(&c.join("last.json"))
-            .unwrap()
-            .metrics
-            .epoch,
-        1
-    );
-    assert!(train(&opts(Task::Shift, &c, small()))
-        .unwrap_err()
-        .to_string()
-        .contains("--resume"));
-    let resumed = TrainOptions {
-        resume: true,
-        ..opts(Task::Shift, &c, small())
-    };
+    assert_eq!(CheckpointMeta::read(&c.join("last.json")).unwrap().metrics.epoch, 1);
+    assert!(train(&opts(Task::Shift, &c, small())).unwrap_err().to_string().contains("--resume"));
+    let resumed = TrainOptions { resume: true, ..opts(Task::Shift, &c, small()) };
     train(&resumed).unwrap();
-    assert_eq!(
-        files_of(&a),
-        files_of(&c),
-        "resumed run == uninterrupted run"
-    );
-    assert_eq!(
-        without_timing(&read_metrics(&a.join("metrics.jsonl")).unwrap()),
-        without_timing(&read_metrics(&c.join("metrics.jsonl")).unwrap())
-    );
+    assert_eq!(files_of(&a), files_of(&c), "resumed run == uninterrupted run");
+    assert_eq!(without_timing(&read_metrics(&a.join("metrics.jsonl")).unwrap()), without_timing(&read_metrics(&c.join("metrics.jsonl")).unwrap()));
     let last = CheckpointMeta::read(&c.join("last.json")).unwrap();
     assert_eq!(last.metrics.epoch, 2);
 }
@@ -244,11 +158,7 @@ fn training_is_deterministic_and_resume_continues_exactly() {
 #[test]
 fn moving_average_is_validated_saved_and_resumed_exactly() {
     let tmp = tempfile::tempdir().unwrap();
-    let (plain, a, c) = (
-        tmp.path().join("plain"),
-        tmp.path().join("a"),
-        tmp.path().join("c"),
-    );
+    let (plain, a, c) = (tmp.path().join("plain"), tmp.path().join("a"), tmp.path().join("c"));
     let mut cfg = small();
     cfg.optim.ema_decay = 0.9;
     train(&opts(Task::Focal, &plain, small())).unwrap();
@@ -256,67 +166,24 @@ fn moving_average_is_validated_saved_and_resumed_exactly() {
     // The average does not steer training: the raw SGD weights are the plain run's, bit for
     // bit, while the checkpoint's (averaged) weights and their held-out error differ.
     let ckpt = |run: &Path, f: &str| std::fs::read(run.join("checkpoints").join(f)).unwrap();
-    assert_eq!(
-        ckpt(&a, "epoch-0002.train.safetensors"),
-        ckpt(&plain, "epoch-0002.safetensors")
-    );
-    assert_ne!(
-        ckpt(&a, "epoch-0002.safetensors"),
-        ckpt(&plain, "epoch-0002.safetensors")
-    );
+    assert_eq!(ckpt(&a, "epoch-0002.train.safetensors"), ckpt(&plain, "epoch-0002.safetensors"));
+    assert_ne!(ckpt(&a, "epoch-0002.safetensors"), ckpt(&plain, "epoch-0002.safetensors"));
     let plain_metrics = read_metrics(&plain.join("metrics.jsonl")).unwrap();
-    assert_eq!(
-        summary
-            .metrics
-            .iter()
-            .map(|m| m.train_loss)
-            .collect::<Vec<_>>(),
-        plain_metrics
-            .iter()
-            .map(|m| m.train_loss)
-            .collect::<Vec<_>>()
-    );
-    assert!(summary
-        .metrics
-        .iter()
-        .zip(&plain_metrics)
-        .all(|(e, p)| e.val_l1 != p.val_l1));
+    assert_eq!(summary.metrics.iter().map(|m| m.train_loss).collect::<Vec<_>>(), plain_metrics.iter().map(|m| m.train_loss).collect::<Vec<_>>());
+    assert!(summary.metrics.iter().zip(&plain_metrics).all(|(e, p)| e.val_l1 != p.val_l1));
     // The recorded figure is the averaged network's: `pcmf validate` (which loads the
     // checkpoint's weights) recomputes it.
     let v = validate(&a, &store(), 1, None, Device::Cpu).unwrap();
-    assert!(
-        (v.l1 - summary.best.val_l1).abs() < 1e-6,
-        "{v:?} vs {:?}",
-        summary.best
-    );
+    assert!((v.l1 - summary.best.val_l1).abs() < 1e-6, "{v:?} vs {:?}", summary.best);
     let last = CheckpointMeta::read(&a.join("last.json")).unwrap();
-    assert_eq!(
-        last.training_weights.as_deref(),
-        Some("epoch-0002.train.safetensors")
-    );
-    assert_eq!(
-        CheckpointMeta::read(&a.join("best.json"))
-            .unwrap()
-            .training_weights,
-        None
-    );
+    assert_eq!(last.training_weights.as_deref(), Some("epoch-0002.train.safetensors"));
+    assert_eq!(CheckpointMeta::read(&a.join("best.json")).unwrap().training_weights, None);
     // Interrupted after one epoch and resumed: the raw weights, the average and the
     // optimizer state continue exactly.
     pcm_factory::train::train_until(&opts(Task::Focal, &c, cfg.clone()), 1).unwrap();
-    train(&TrainOptions {
-        resume: true,
-        ..opts(Task::Focal, &c, cfg)
-    })
-    .unwrap();
-    assert_eq!(
-        files_of(&a),
-        files_of(&c),
-        "resumed run == uninterrupted run"
-    );
-    assert_eq!(
-        without_timing(&read_metrics(&a.join("metrics.jsonl")).unwrap()),
-        without_timing(&read_metrics(&c.join("metrics.jsonl")).unwrap())
-    );
+    train(&TrainOptions { resume: true, ..opts(Task::Focal, &c, cfg) }).unwrap();
+    assert_eq!(files_of(&a), files_of(&c), "resumed run == uninterrupted run");
+    assert_eq!(without_timing(&read_metrics(&a.join("metrics.jsonl")).unwrap()), without_timing(&read_metrics(&c.join("metrics.jsonl")).unwrap()));
 }
 
 #[test]
@@ -328,43 +195,22 @@ fn bad_inputs_give_clear_errors() {
     cfg.split.held_out_fraction = 0.25;
     let focal_only = tmp.path().join("focal.zarr");
     build(&cfg, &BuildOptions::new(&focal_only)).unwrap();
-    let o = TrainOptions {
-        store: focal_only.clone(),
-        ..opts(Task::Shift, &tmp.path().join("r1"), small())
-    };
+    let o = TrainOptions { store: focal_only.clone(), ..opts(Task::Shift, &tmp.path().join("r1"), small()) };
     let e = train(&o).unwrap_err().to_string();
-    assert!(
-        e.contains("no shift samples") && e.contains("focal.zarr"),
-        "{e}"
-    );
+    assert!(e.contains("no shift samples") && e.contains("focal.zarr"), "{e}");
 
     // No held-out split.
     let no_split = tmp.path().join("nosplit.zarr");
-    build(
-        &common::boxroom_config(12, 8),
-        &BuildOptions::new(&no_split),
-    )
-    .unwrap();
-    let o = TrainOptions {
-        store: no_split,
-        ..opts(Task::Shift, &tmp.path().join("r2"), small())
-    };
+    build(&common::boxroom_config(12, 8), &BuildOptions::new(&no_split)).unwrap();
+    let o = TrainOptions { store: no_split, ..opts(Task::Shift, &tmp.path().join("r2"), small()) };
     let e = train(&o).unwrap_err().to_string();
-    assert!(
-        e.contains("no held-out shift samples") && e.contains("nosplit.zarr"),
-        "{e}"
-    );
+    assert!(e.contains("no held-out shift samples") && e.contains("nosplit.zarr"), "{e}");
 
     // Focal re-drawing asked of the shift network.
     let mut c = small();
     c.data.augment_focal_redraw = true;
-    let e = train(&opts(Task::Shift, &tmp.path().join("r4"), c))
-        .unwrap_err()
-        .to_string();
-    assert!(
-        e.contains("augment_focal_redraw") && e.contains("focal network only"),
-        "{e}"
-    );
+    let e = train(&opts(Task::Shift, &tmp.path().join("r4"), c)).unwrap_err().to_string();
+    assert!(e.contains("augment_focal_redraw") && e.contains("focal network only"), "{e}");
 
     // A store of another format version.
     let zarr_json = focal_only.join("zarr.json");
@@ -372,15 +218,9 @@ fn bad_inputs_give_clear_errors() {
     let mut v: serde_json::Value = serde_json::from_str(&text).unwrap();
     v["attributes"]["format_version"] = 99.into();
     std::fs::write(&zarr_json, v.to_string()).unwrap();
-    let o = TrainOptions {
-        store: focal_only,
-        ..opts(Task::Focal, &tmp.path().join("r3"), small())
-    };
+    let o = TrainOptions { store: focal_only, ..opts(Task::Focal, &tmp.path().join("r3"), small()) };
     let e = train(&o).unwrap_err().to_string();
-    assert!(
-        e.contains("format version") && e.contains("focal.zarr"),
-        "{e}"
-    );
+    assert!(e.contains("format version") && e.contains("focal.zarr"), "{e}");
 }
 
 #[test]
@@ -395,41 +235,19 @@ fn python_module_gives_the_same_predictions() {
     train(&opts(Task::Focal, &run, cfg)).unwrap();
     let loaded = checkpoint::load(&run, Device::Cpu).unwrap();
     let (samples, _, val, _) = open_task(&store(), Task::Focal).unwrap();
-    let batch = make_batch(
-        &samples,
-        &val[..8.min(val.len())],
-        0,
-        256,
-        5,
-        5,
-        &Augment::NONE,
-    )
-    .unwrap();
+    let batch = make_batch(&samples, &val[..8.min(val.len())], 0, 256, 5, 5, &Augment::NONE).unwrap();
     let (xyz, _) = batch_tensors(&batch, Device::Cpu);
     let pred = tch::no_grad(|| loaded.model.forward_t(&xyz, false));
     let file = tmp.path().join("batch.safetensors");
     Tensor::write_safetensors(&[("xyz", &xyz), ("pred", &pred)], &file).unwrap();
     let out = std::process::Command::new(common::python())
         .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("tools/pvcnn.py"))
-        .args([
-            "check",
-            run.join("best.json").to_str().unwrap(),
-            file.to_str().unwrap(),
-        ])
+        .args(["check", run.join("best.json").to_str().unwrap(), file.to_str().unwrap()])
         .output()
         .unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "{stdout}{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let diff: f64 = stdout
-        .trim()
-        .strip_prefix("max_abs_diff ")
-        .unwrap()
-        .parse()
-        .unwrap();
+    assert!(out.status.success(), "{stdout}{}", String::from_utf8_lossy(&out.stderr));
+    let diff: f64 = stdout.trim().strip_prefix("max_abs_diff ").unwrap().parse().unwrap();
     assert!(diff <= 1e-4, "Python vs Rust: {diff}");
     // Not trivially equal: predictions vary across the batch.
     let p = Vec::<f32>::try_from(pred).unwrap();

@@ -38,15 +38,11 @@ def trilinear_corners(c, r):
     hi = (lo + 1).clamp_max(r - 1)
     index, weight = [], []
     for k in range(8):
-        idx, w = None, None
-        for a, stride in enumerate((r * r, r, 1)):
-            up = (k >> a) & 1
-            i = (hi if up else lo)[:, a] * stride
-            f = frac[:, a] if up else 1.0 - frac[:, a]
-            idx = i if idx is None else idx + i
-            w = f if w is None else w * f
-        index.append(idx)
-        weight.append(w)
+        up = [(k >> a) & 1 for a in range(3)]
+        i = [(hi if up[a] else lo)[:, a] for a in range(3)]
+        w = [frac[:, a] if up[a] else 1.0 - frac[:, a] for a in range(3)]
+        index.append(i[0] * (r * r) + i[1] * r + i[2])
+        weight.append(w[0] * w[1] * w[2])
     return torch.stack(index, 1), torch.stack(weight, 1)
 
 

@@ -36,39 +36,17 @@ pub struct FactoryBench {
 
 impl FactoryBench {
     /// Runs the measurements; `cfg`'s sources are replaced by the Taskonomy folder `dir`.
-    pub fn run(
-        mut cfg: BuildConfig,
-        dir: &Path,
-        frames: usize,
-        threads: &[usize],
-        repeat: usize,
-    ) -> Result<Self, BuildError> {
-        let SourceConfig::Taskonomy(src_cfg) =
-            SourceConfig::parse_cli(&format!("taskonomy:{}", dir.display()))
-                .map_err(|e| BuildError::Other(e.to_string()))?
-        else {
+    pub fn run(mut cfg: BuildConfig, dir: &Path, frames: usize, threads: &[usize], repeat: usize) -> Result<Self, BuildError> {
+        let SourceConfig::Taskonomy(src_cfg) = SourceConfig::parse_cli(&format!("taskonomy:{}", dir.display())).map_err(|e| BuildError::Other(e.to_string()))? else {
             unreachable!("parsed as taskonomy")
         };
         cfg.sources = vec![SourceConfig::Taskonomy(src_cfg).into()];
         let source: Box<dyn Source> = cfg.sources[0].open();
-        let first = source
-            .list()
-            .map_err(|e| BuildError::Other(e.to_string()))?
-            .into_iter()
-            .next()
-            .ok_or_else(|| BuildError::Other(format!("no Taskonomy frame in {}", dir.display())))?;
+        let first = source.list().map_err(|e| BuildError::Other(e.to_string()))?.into_iter().next().ok_or_else(|| BuildError::Other(format!("no Taskonomy frame in {}", dir.display())))?;
         let other = |e: &dyn std::fmt::Display| BuildError::Other(e.to_string());
         let frame = source.read(&first, false).map_err(|e| other(&e))?;
         let listed: Vec<Listed> = (0..frames)
-            .map(|i| Listed {
-                source: 0,
-                held_out: false,
-                frame: FrameRef {
-                    id: format!("{}#{i:06}", first.id),
-                    path: first.path.clone(),
-                    offset: first.offset,
-                },
-            })
+            .map(|i| Listed { source: 0, held_out: false, frame: FrameRef { id: format!("{}#{i:06}", first.id), path: first.path.clone(), offset: first.offset } })
             .collect();
         let sources = vec![source];
         let small = frames.min(64);
@@ -86,31 +64,22 @@ impl FactoryBench {
             decode_ms = decode_ms.min(t.elapsed().as_secs_f64() * 1e3 / small as f64);
             let t = Instant::now();
             for _ in 0..small {
-                std::hint::black_box(
-                    crate::sources::decode::depth_png16(&png, &first.path)
-                        .map_err(|e| other(&e))?,
-                );
+                std::hint::black_box(crate::sources::decode::depth_png16(&png, &first.path).map_err(|e| other(&e))?);
             }
             png_fast_ms = png_fast_ms.min(t.elapsed().as_secs_f64() * 1e3 / small as f64);
             let t = Instant::now();
             for _ in 0..small {
-                std::hint::black_box(
-                    crate::sources::decode::depth_png16_general(&png, &first.path)
-                        .map_err(|e| other(&e))?,
-                );
+                std::hint::black_box(crate::sources::decode::depth_png16_general(&png, &first.path).map_err(|e| other(&e))?);
             }
             png_general_ms = png_general_ms.min(t.elapsed().as_secs_f64() * 1e3 / small as f64);
             // The sample maker only (normalise, both tasks' clouds), one thread.
             let t = Instant::now();
             for _ in 0..small {
-                std::hint::black_box(
-                    crate::sample::make_samples(&frame, &cfg).map_err(|e| other(&e))?,
-                );
+                std::hint::black_box(crate::sample::make_samples(&frame, &cfg).map_err(|e| other(&e))?);
             }
             samples_ms = samples_ms.min(t.elapsed().as_secs_f64() * 1e3 / small as f64);
             for (n, best) in whole_ms.iter_mut() {
-                let out =
-                    std::env::temp_dir().join(format!("pcmf-bench-{}-{n}", std::process::id()));
+                let out = std::env::temp_dir().join(format!("pcmf-bench-{}-{n}", std::process::id()));
                 let _ = std::fs::remove_dir_all(&out);
                 let mut opts = BuildOptions::new(&out);
                 opts.threads = Some(*n);
@@ -120,36 +89,15 @@ impl FactoryBench {
                 let _ = std::fs::remove_dir_all(&out);
             }
         }
-        Ok(Self {
-            frame: first.path.display().to_string(),
-            frames,
-            decode_ms,
-            png_fast_ms,
-            png_general_ms,
-            samples_ms,
-            whole_ms,
-            bytes_per_frame,
-        })
+        Ok(Self { frame: first.path.display().to_string(), frames, decode_ms, png_fast_ms, png_general_ms, samples_ms, whole_ms, bytes_per_frame })
     }
 
     /// The report `pcmf bench` prints.
     pub fn report(&self, repeat: usize) -> String {
-        let mut s = format!(
-            "frame: {} ({} frames per measurement, best of {repeat})\n",
-            self.frame, self.frames
-        );
-        s += &format!(
-            "decode only:            {:7.2} ms/frame (1 thread)\n",
-            self.decode_ms
-        );
-        s += &format!(
-            "  depth PNG alone:      {:7.2} ms/frame (general decoder, image/png: {:.2} ms)\n",
-            self.png_fast_ms, self.png_general_ms
-        );
-        s += &format!(
-            "samples only:           {:7.2} ms/frame (1 thread: normalise, both clouds)\n",
-            self.samples_ms
-        );
+        let mut s = format!("frame: {} ({} frames per measurement, best of {repeat})\n", self.frame, self.frames);
+        s += &format!("decode only:            {:7.2} ms/frame (1 thread)\n", self.decode_ms);
+        s += &format!("  depth PNG alone:      {:7.2} ms/frame (general decoder, image/png: {:.2} ms)\n", self.png_fast_ms, self.png_general_ms);
+        s += &format!("samples only:           {:7.2} ms/frame (1 thread: normalise, both clouds)\n", self.samples_ms);
         if let Some(&(1, whole)) = self.whole_ms.first() {
             s += &format!("store writing (rest):   {:7.2} ms/frame (1 thread: whole path - decode - samples)\n", whole - self.decode_ms - self.samples_ms);
         }
@@ -162,12 +110,7 @@ impl FactoryBench {
                 self.bytes_per_frame
             );
         }
-        if let Some(worst) = self
-            .whole_ms
-            .iter()
-            .map(|&(n, ms)| ms * n as f64)
-            .reduce(f64::max)
-        {
+        if let Some(worst) = self.whole_ms.iter().map(|&(n, ms)| ms * n as f64).reduce(f64::max) {
             s += &format!(
                 "host-independent:       {:7.2}x image/png's decode of the same PNG per frame and core (target {:.2}x)\n",
                 worst / self.png_general_ms,
@@ -195,14 +138,8 @@ mod tests {
             bytes_per_frame: 100.0,
         };
         let r = b.report(3);
-        assert!(
-            r.contains("store writing (rest):      1.50 ms/frame"),
-            "{r}"
-        );
-        assert!(
-            r.contains("2 thread(s):    2.50 ms/frame,    5.00 ms/frame per core, 1.60x"),
-            "{r}"
-        );
+        assert!(r.contains("store writing (rest):      1.50 ms/frame"), "{r}");
+        assert!(r.contains("2 thread(s):    2.50 ms/frame,    5.00 ms/frame per core, 1.60x"), "{r}");
         // max(4.0, 2 x 2.5) / 2.5 = 2.00; the target 5 / 2.3 = 2.17.
         assert!(r.contains("host-independent:          2.00x image/png's decode of the same PNG per frame and core (target 2.17x)"), "{r}");
     }

@@ -18,10 +18,7 @@ use crate::config::BuildConfig;
 use crate::sample::{make_samples, FrameSamples};
 use crate::sources::{FrameRef, Source};
 use crate::store::points::EncodedCloud;
-use crate::store::{
-    Layout, ShardData, StoreError, StoreReader, StoreWriter, FORMAT, FORMAT_VERSION, STATUS_OK,
-    STATUS_SKIPPED,
-};
+use crate::store::{Layout, ShardData, StoreError, StoreReader, StoreWriter, FORMAT, FORMAT_VERSION, STATUS_OK, STATUS_SKIPPED};
 
 #[derive(Clone, Debug)]
 pub struct BuildOptions {
@@ -37,13 +34,7 @@ pub struct BuildOptions {
 
 impl BuildOptions {
     pub fn new(out: impl Into<PathBuf>) -> Self {
-        Self {
-            out: out.into(),
-            threads: None,
-            part: (0, 1),
-            strict: false,
-            progress: false,
-        }
+        Self { out: out.into(), threads: None, part: (0, 1), strict: false, progress: false }
     }
 }
 
@@ -90,8 +81,7 @@ impl BuildSummary {
             *self.skip_reasons.entry(r).or_default() += n;
         }
         let room = 5usize.saturating_sub(self.skip_examples.len());
-        self.skip_examples
-            .extend(o.skip_examples.into_iter().take(room));
+        self.skip_examples.extend(o.skip_examples.into_iter().take(room));
         for (t, n) in o.samples_written {
             *self.samples_written.entry(t).or_default() += n;
         }
@@ -106,52 +96,18 @@ impl BuildSummary {
 
 impl std::fmt::Display for BuildSummary {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        writeln!(
-            f,
-            "shards: {} in store, {} in this part, {} already done, {} written",
-            self.shards_total, self.shards_in_part, self.shards_already_done, self.shards_written
-        )?;
-        writeln!(
-            f,
-            "frames: {} listed, {} read, {} skipped",
-            self.frames_total, self.frames_read, self.frames_skipped
-        )?;
+        writeln!(f, "shards: {} in store, {} in this part, {} already done, {} written", self.shards_total, self.shards_in_part, self.shards_already_done, self.shards_written)?;
+        writeln!(f, "frames: {} listed, {} read, {} skipped", self.frames_total, self.frames_read, self.frames_skipped)?;
         for (reason, n) in &self.skip_reasons {
             writeln!(f, "  skipped {n:>6} x {reason}")?;
         }
         for e in &self.skip_examples {
             writeln!(f, "  e.g. {e}")?;
         }
-        let samples: Vec<String> = self
-            .samples_written
-            .iter()
-            .map(|(t, n)| format!("{n} {t}"))
-            .collect();
-        writeln!(
-            f,
-            "samples written: {}",
-            if samples.is_empty() {
-                "none".into()
-            } else {
-                samples.join(", ")
-            }
-        )?;
-        writeln!(
-            f,
-            "points written: {}, dropped (non-positive depth): {}",
-            self.points_written, self.points_dropped
-        )?;
-        write!(
-            f,
-            "time: {:.1} s, {:.1} frames/s{}",
-            self.seconds,
-            self.frames_per_second(),
-            if self.store_complete {
-                ", store complete"
-            } else {
-                ""
-            }
-        )
+        let samples: Vec<String> = self.samples_written.iter().map(|(t, n)| format!("{n} {t}")).collect();
+        writeln!(f, "samples written: {}", if samples.is_empty() { "none".into() } else { samples.join(", ") })?;
+        writeln!(f, "points written: {}, dropped (non-positive depth): {}", self.points_written, self.points_dropped)?;
+        write!(f, "time: {:.1} s, {:.1} frames/s{}", self.seconds, self.frames_per_second(), if self.store_complete { ", store complete" } else { "" })
     }
 }
 
@@ -166,23 +122,14 @@ pub struct Listed {
 
 /// Opens and lists every source of the config, in order, and applies the selection
 /// (list, step, fraction, cap), the mix and the held-out split.
-pub fn list_sources(
-    cfg: &BuildConfig,
-    progress: bool,
-) -> Result<(Vec<Box<dyn Source>>, Vec<Listed>), BuildError> {
+pub fn list_sources(cfg: &BuildConfig, progress: bool) -> Result<(Vec<Box<dyn Source>>, Vec<Listed>), BuildError> {
     if cfg.sources.is_empty() {
-        return Err(BuildError::Other(
-            "no sources: add [[sources]] to the config or pass --source KIND:PATH".into(),
-        ));
+        return Err(BuildError::Other("no sources: add [[sources]] to the config or pass --source KIND:PATH".into()));
     }
     if cfg.sources.len() > u16::MAX as usize {
         return Err(BuildError::Other("too many sources".into()));
     }
-    let spinner = if progress {
-        ProgressBar::new_spinner()
-    } else {
-        ProgressBar::hidden()
-    };
+    let spinner = if progress { ProgressBar::new_spinner() } else { ProgressBar::hidden() };
     spinner.enable_steady_tick(std::time::Duration::from_millis(120));
     let mut sources = Vec::new();
     let mut per_source = Vec::new();
@@ -194,8 +141,7 @@ pub fn list_sources(
             scope.spawn(|| {
                 let start = crate::sources::FILES_SEEN.load(std::sync::atomic::Ordering::Relaxed);
                 while !done.load(std::sync::atomic::Ordering::Relaxed) {
-                    let n = crate::sources::FILES_SEEN.load(std::sync::atomic::Ordering::Relaxed)
-                        - start;
+                    let n = crate::sources::FILES_SEEN.load(std::sync::atomic::Ordering::Relaxed) - start;
                     spinner.set_message(format!("listing {}: {n} files seen", s.name()));
                     std::thread::sleep(std::time::Duration::from_millis(100));
                 }
@@ -205,13 +151,8 @@ pub fn list_sources(
             r
         })?;
         let listed = frames.len();
-        let frames = crate::select::select(frames, &entry.select, cfg.seed, s.name())
-            .map_err(BuildError::Other)?;
-        spinner.println(format!(
-            "{}: {listed} frames listed, {} selected",
-            s.name(),
-            frames.len()
-        ));
+        let frames = crate::select::select(frames, &entry.select, cfg.seed, s.name()).map_err(BuildError::Other)?;
+        spinner.println(format!("{}: {listed} frames listed, {} selected", s.name(), frames.len()));
         per_source.push(frames);
         sources.push(s);
     }
@@ -226,12 +167,7 @@ pub fn list_sources(
         let name = sources[i].name().to_string();
         listed.extend(frames.into_iter().map(|frame| Listed {
             source: i as u16,
-            held_out: crate::select::is_held_out(
-                cfg.seed,
-                &name,
-                &frame.id,
-                cfg.split.held_out_fraction,
-            ),
+            held_out: crate::select::is_held_out(cfg.seed, &name, &frame.id, cfg.split.held_out_fraction),
             frame,
         }));
     }
@@ -255,12 +191,7 @@ fn layout_of(cfg: &BuildConfig, n_frames: u64) -> Layout {
     }
 }
 
-fn root_attributes(
-    cfg: &BuildConfig,
-    sources: &[Box<dyn Source>],
-    listed: &[Listed],
-    layout: &Layout,
-) -> serde_json::Map<String, Value> {
+fn root_attributes(cfg: &BuildConfig, sources: &[Box<dyn Source>], listed: &[Listed], layout: &Layout) -> serde_json::Map<String, Value> {
     let mut per_source = vec![0u64; sources.len()];
     for l in listed {
         per_source[l.source as usize] += 1;
@@ -277,47 +208,30 @@ fn root_attributes(
     let tasks: serde_json::Map<String, Value> = layout
         .tasks()
         .into_iter()
-        .map(|t| {
-            (
-                t.name().to_string(),
-                json!({"samples_per_frame": layout.k(t), "n_samples": layout.n_samples(t)}),
-            )
-        })
+        .map(|t| (t.name().to_string(), json!({"samples_per_frame": layout.k(t), "n_samples": layout.n_samples(t)})))
         .collect();
     let (sub, cap) = layout.point_chunking();
     let mut m = serde_json::Map::new();
     m.insert("format".into(), json!(FORMAT));
     m.insert("format_version".into(), json!(FORMAT_VERSION));
-    m.insert(
-        "tool".into(),
-        json!(format!("pcm-factory {}", env!("CARGO_PKG_VERSION"))),
-    );
+    m.insert("tool".into(), json!(format!("pcm-factory {}", env!("CARGO_PKG_VERSION"))));
     m.insert("config".into(), config);
     m.insert("sources".into(), Value::Array(srcs));
     m.insert("n_frames".into(), json!(layout.n_frames));
-    m.insert(
-        "n_frames_held_out".into(),
-        json!(listed.iter().filter(|l| l.held_out).count()),
-    );
+    m.insert("n_frames_held_out".into(), json!(listed.iter().filter(|l| l.held_out).count()));
     m.insert("frames_per_shard".into(), json!(layout.frames_per_shard));
     m.insert("n_shards".into(), json!(layout.n_shards()));
     m.insert("tasks".into(), Value::Object(tasks));
     m.insert("points_capacity".into(), json!(cap));
     m.insert("points_per_chunk".into(), json!(sub));
-    m.insert(
-        "point_units".into(),
-        json!("normalised depth; xyz = (origin + points) * voxel_size"),
-    );
+    m.insert("point_units".into(), json!("normalised depth; xyz = (origin + points) * voxel_size"));
     m
 }
 
 /// Outcome of one frame: its samples (their coordinates dropped) and their compressed points.
 enum FrameOutcome {
     Ok(Box<(FrameInfo, FrameSamples, Vec<EncodedCloud>)>),
-    Skipped {
-        reason: String,
-        line: String,
-    },
+    Skipped { reason: String, line: String },
     /// Not the frame's fault (the compressor failed): the build stops.
     Failed(String),
 }
@@ -331,105 +245,51 @@ struct FrameInfo {
     intrinsics: crate::camera::Intrinsics,
 }
 
-fn process(
-    sources: &[Box<dyn Source>],
-    cfg: &BuildConfig,
-    layout: &Layout,
-    l: &Listed,
-) -> FrameOutcome {
+fn process(sources: &[Box<dyn Source>], cfg: &BuildConfig, layout: &Layout, l: &Listed) -> FrameOutcome {
     let src = &sources[l.source as usize];
     let frame = match src.read(&l.frame, false) {
         Ok(f) => f,
-        Err(e) => {
-            return FrameOutcome::Skipped {
-                reason: e.reason.clone(),
-                line: e.to_string(),
-            }
-        }
+        Err(e) => return FrameOutcome::Skipped { reason: e.reason.clone(), line: e.to_string() },
     };
-    let at = || {
-        if l.frame.path.as_os_str().is_empty() {
-            format!("{}/{}", src.name(), l.frame.id)
-        } else {
-            l.frame.path.display().to_string()
-        }
-    };
+    let at = || if l.frame.path.as_os_str().is_empty() { format!("{}/{}", src.name(), l.frame.id) } else { l.frame.path.display().to_string() };
     match make_samples(&frame, cfg) {
         Ok(mut s) => {
             let mut encoded = Vec::with_capacity(s.samples.len());
             for smp in &mut s.samples {
                 match layout.encode_cloud(&smp.cloud.coords) {
                     Ok(c) => encoded.push(c),
-                    Err(e) => {
-                        return FrameOutcome::Failed(format!(
-                            "cannot compress points (zstd: {e}): {}",
-                            at()
-                        ))
-                    }
+                    Err(e) => return FrameOutcome::Failed(format!("cannot compress points (zstd: {e}): {}", at())),
                 }
                 smp.cloud.coords = Default::default();
             }
-            FrameOutcome::Ok(Box::new((
-                FrameInfo {
-                    width: frame.width,
-                    height: frame.height,
-                    intrinsics: frame.intrinsics,
-                },
-                s,
-                encoded,
-            )))
+            FrameOutcome::Ok(Box::new((FrameInfo { width: frame.width, height: frame.height, intrinsics: frame.intrinsics }, s, encoded)))
         }
-        Err(e) => FrameOutcome::Skipped {
-            reason: e.to_string(),
-            line: format!("{e}: {}", at()),
-        },
+        Err(e) => FrameOutcome::Skipped { reason: e.to_string(), line: format!("{e}: {}", at()) },
     }
 }
 
 /// Builds the store from an explicit frame list (the benchmark repeats one frame).
-pub fn build_listed(
-    cfg: &BuildConfig,
-    sources: &[Box<dyn Source>],
-    listed: &[Listed],
-    opts: &BuildOptions,
-) -> Result<BuildSummary, BuildError> {
+pub fn build_listed(cfg: &BuildConfig, sources: &[Box<dyn Source>], listed: &[Listed], opts: &BuildOptions) -> Result<BuildSummary, BuildError> {
     let t0 = Instant::now();
     let (part, parts) = opts.part;
     if parts == 0 || part >= parts {
-        return Err(BuildError::Other(format!(
-            "--part {part}/{parts}: want I/N with 0 <= I < N"
-        )));
+        return Err(BuildError::Other(format!("--part {part}/{parts}: want I/N with 0 <= I < N")));
     }
     let layout = layout_of(cfg, listed.len() as u64);
-    let writer = StoreWriter::create_or_open(
-        &opts.out,
-        layout.clone(),
-        root_attributes(cfg, sources, listed, &layout),
-    )?;
-    let mine: Vec<u64> = (0..layout.n_shards())
-        .filter(|g| g % parts == part)
-        .collect();
+    let writer = StoreWriter::create_or_open(&opts.out, layout.clone(), root_attributes(cfg, sources, listed, &layout))?;
+    let mine: Vec<u64> = (0..layout.n_shards()).filter(|g| g % parts == part).collect();
     let mut todo = Vec::new();
     for &g in &mine {
         if !writer.is_done(g)? {
             todo.push(g);
         }
     }
-    let frames_todo: u64 = todo
-        .iter()
-        .map(|&g| layout.shard_frames(g).count() as u64)
-        .sum();
-    let bar = if opts.progress {
-        ProgressBar::new(frames_todo)
-    } else {
-        ProgressBar::hidden()
-    };
+    let frames_todo: u64 = todo.iter().map(|&g| layout.shard_frames(g).count() as u64).sum();
+    let bar = if opts.progress { ProgressBar::new(frames_todo) } else { ProgressBar::hidden() };
     bar.set_style(
-        ProgressStyle::with_template(
-            "{spinner} [{elapsed_precise}] {bar:40} {pos}/{len} frames {per_sec} ETA {eta} {msg}",
-        )
-        .expect("template")
-        .progress_chars("=> "),
+        ProgressStyle::with_template("{spinner} [{elapsed_precise}] {bar:40} {pos}/{len} frames {per_sec} ETA {eta} {msg}")
+            .expect("template")
+            .progress_chars("=> "),
     );
     let summary = Mutex::new(BuildSummary {
         frames_total: layout.n_frames,
@@ -443,76 +303,58 @@ pub fn build_listed(
         .build()
         .map_err(|e| BuildError::Other(format!("thread pool: {e}")))?;
     pool.install(|| {
-        todo.par_iter()
-            .try_for_each(|&g| -> Result<(), BuildError> {
-                let range = layout.shard_frames(g);
-                let outcomes: Vec<FrameOutcome> = listed[range.start as usize..range.end as usize]
-                    .par_iter()
-                    .map(|l| {
-                        let o = process(sources, cfg, &layout, l);
-                        bar.inc(1);
-                        o
-                    })
-                    .collect();
-                if let Some(FrameOutcome::Failed(e)) = outcomes
-                    .iter()
-                    .find(|o| matches!(o, FrameOutcome::Failed(_)))
-                {
-                    return Err(BuildError::Other(e.clone()));
+        todo.par_iter().try_for_each(|&g| -> Result<(), BuildError> {
+            let range = layout.shard_frames(g);
+            let outcomes: Vec<FrameOutcome> = listed[range.start as usize..range.end as usize]
+                .par_iter()
+                .map(|l| {
+                    let o = process(sources, cfg, &layout, l);
+                    bar.inc(1);
+                    o
+                })
+                .collect();
+            if let Some(FrameOutcome::Failed(e)) = outcomes.iter().find(|o| matches!(o, FrameOutcome::Failed(_))) {
+                return Err(BuildError::Other(e.clone()));
+            }
+            if opts.strict {
+                if let Some(FrameOutcome::Skipped { line, .. }) = outcomes.iter().find(|o| matches!(o, FrameOutcome::Skipped { .. })) {
+                    return Err(BuildError::Strict(line.clone()));
                 }
-                if opts.strict {
-                    if let Some(FrameOutcome::Skipped { line, .. }) = outcomes
-                        .iter()
-                        .find(|o| matches!(o, FrameOutcome::Skipped { .. }))
-                    {
-                        return Err(BuildError::Strict(line.clone()));
-                    }
-                }
-                // Counted before the shard is written (assembling moves the clouds out), and
-                // the shard counted as written only once it is.
-                let mut counted = BuildSummary {
-                    shards_written: 1,
-                    ..Default::default()
-                };
-                let s = &mut counted;
-                for o in &outcomes {
-                    match o {
-                        FrameOutcome::Ok(b) => {
-                            s.frames_read += 1;
-                            for (smp, points) in b.1.samples.iter().zip(&b.2) {
-                                *s.samples_written
-                                    .entry(smp.task.name().to_string())
-                                    .or_default() += 1;
-                                s.points_written += points.points as u64;
-                                s.points_dropped += smp.dropped as u64;
-                            }
+            }
+            // Counted before the shard is written (assembling moves the clouds out), and
+            // the shard counted as written only once it is.
+            let mut counted = BuildSummary { shards_written: 1, ..Default::default() };
+            let s = &mut counted;
+            for o in &outcomes {
+                match o {
+                    FrameOutcome::Ok(b) => {
+                        s.frames_read += 1;
+                        for (smp, points) in b.1.samples.iter().zip(&b.2) {
+                            *s.samples_written.entry(smp.task.name().to_string()).or_default() += 1;
+                            s.points_written += points.points as u64;
+                            s.points_dropped += smp.dropped as u64;
                         }
-                        FrameOutcome::Skipped { reason, line } => {
-                            s.frames_skipped += 1;
-                            *s.skip_reasons.entry(reason.clone()).or_default() += 1;
-                            s.skip_examples.push(line.clone());
-                        }
-                        FrameOutcome::Failed(_) => unreachable!("the shard stopped above"),
                     }
+                    FrameOutcome::Skipped { reason, line } => {
+                        s.frames_skipped += 1;
+                        *s.skip_reasons.entry(reason.clone()).or_default() += 1;
+                        s.skip_examples.push(line.clone());
+                    }
+                    FrameOutcome::Failed(_) => unreachable!("the shard stopped above"),
                 }
-                let data = assemble(
-                    &layout,
-                    range.start,
-                    &listed[range.start as usize..range.end as usize],
-                    outcomes,
-                );
-                writer.write_shard(g, &data)?;
-                let mut s = summary.lock().expect("summary lock");
-                s.add(counted);
-                Ok(())
-            })
+            }
+            let data = assemble(&layout, range.start, &listed[range.start as usize..range.end as usize], outcomes);
+            writer.write_shard(g, &data)?;
+            let mut s = summary.lock().expect("summary lock");
+            s.add(counted);
+            Ok(())
+        })
     })?;
     bar.finish_and_clear();
     let mut summary = summary.into_inner().expect("summary lock");
     // The store is complete when every shard (of every part) is done; then the root gets
     // its counts, computed from the store itself so a resumed build writes the same.
-    let all_done =
-        (0..layout.n_shards()).try_fold(true, |acc, g| writer.is_done(g).map(|d| acc && d))?;
+    let all_done = (0..layout.n_shards()).try_fold(true, |acc, g| writer.is_done(g).map(|d| acc && d))?;
     if all_done {
         let counts = crate::inspect::counts(&StoreReader::open(&opts.out)?)?;
         let mut extra = serde_json::Map::new();
@@ -525,12 +367,7 @@ pub fn build_listed(
 }
 
 /// Lays one shard's outcomes out in store order.
-fn assemble(
-    layout: &Layout,
-    first_frame: u64,
-    listed: &[Listed],
-    outcomes: Vec<FrameOutcome>,
-) -> ShardData {
+fn assemble(layout: &Layout, first_frame: u64, listed: &[Listed], outcomes: Vec<FrameOutcome>) -> ShardData {
     let mut d = ShardData::empty(layout);
     for (j, (l, o)) in listed.iter().zip(outcomes).enumerate() {
         d.source[j] = l.source;
@@ -548,23 +385,12 @@ fn assemble(
                 d.size[2 * j] = frame.width as u16;
                 d.size[2 * j + 1] = frame.height as u16;
                 let k = frame.intrinsics;
-                d.intrinsics[4 * j..4 * j + 4].copy_from_slice(&[
-                    k.fx as f32,
-                    k.fy as f32,
-                    k.cx as f32,
-                    k.cy as f32,
-                ]);
-                d.norm[2 * j..2 * j + 2]
-                    .copy_from_slice(&[fs.norm.offset as f32, fs.norm.scale as f32]);
+                d.intrinsics[4 * j..4 * j + 4].copy_from_slice(&[k.fx as f32, k.fy as f32, k.cx as f32, k.cy as f32]);
+                d.norm[2 * j..2 * j + 2].copy_from_slice(&[fs.norm.offset as f32, fs.norm.scale as f32]);
                 d.valid_pixels[j] = fs.valid_pixels as u32;
                 for (smp, points) in fs.samples.into_iter().zip(encoded) {
                     let kt = layout.k(smp.task) as usize;
-                    let t = &mut d
-                        .tasks
-                        .iter_mut()
-                        .find(|(t, _)| *t == smp.task)
-                        .expect("task present")
-                        .1;
+                    let t = &mut d.tasks.iter_mut().find(|(t, _)| *t == smp.task).expect("task present").1;
                     let s = j * kt + smp.index;
                     t.count[s] = points.points as u32;
                     t.before_cap[s] = smp.cloud.before_cap as u32;
@@ -574,12 +400,7 @@ fn assemble(
                     t.target[s] = smp.target;
                     t.frame[s] = (first_frame + j as u64) as u32;
                     let k = smp.intrinsics;
-                    t.intrinsics[4 * s..4 * s + 4].copy_from_slice(&[
-                        k.fx as f32,
-                        k.fy as f32,
-                        k.cx as f32,
-                        k.cy as f32,
-                    ]);
+                    t.intrinsics[4 * s..4 * s + 4].copy_from_slice(&[k.fx as f32, k.fy as f32, k.cx as f32, k.cy as f32]);
                     t.norm_scale[s] = fs.norm.scale as f32;
                     t.points[s] = Some(points);
                 }

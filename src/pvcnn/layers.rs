@@ -11,11 +11,7 @@ use super::voxel_ops::{avg_voxelize, trilinear_devoxelize, VoxelIndex};
 
 /// PyTorch initialises batch-norm weights to 1 (tch's default is Uniform(0, 1)).
 fn batch_norm_config(eps: f64) -> nn::BatchNormConfig {
-    nn::BatchNormConfig {
-        eps,
-        ws_init: nn::Init::Const(1.0),
-        ..Default::default()
-    }
+    nn::BatchNormConfig { eps, ws_init: nn::Init::Const(1.0), ..Default::default() }
 }
 
 /// LeakyReLU with slope 0.1. tch's leaky_relu has a fixed 0.01, and x.maximum(0.1 x) costs
@@ -55,24 +51,13 @@ pub struct SqueezeExcitation {
 impl SqueezeExcitation {
     pub fn new(vs: &nn::Path, c: i64, reduction: i64) -> Self {
         let hidden = (c / reduction).max(1);
-        let cfg = nn::LinearConfig {
-            bias: false,
-            ..Default::default()
-        };
-        Self {
-            fc1: nn::linear(vs / "fc1", c, hidden, cfg),
-            fc2: nn::linear(vs / "fc2", hidden, c, cfg),
-        }
+        let cfg = nn::LinearConfig { bias: false, ..Default::default() };
+        Self { fc1: nn::linear(vs / "fc1", c, hidden, cfg), fc2: nn::linear(vs / "fc2", hidden, c, cfg) }
     }
 
     pub fn forward(&self, x: &Tensor) -> Tensor {
         let (b, c) = (x.size()[0], x.size()[1]);
-        let w = x
-            .mean_dim([2i64, 3, 4].as_slice(), false, x.kind())
-            .apply(&self.fc1)
-            .relu()
-            .apply(&self.fc2)
-            .sigmoid(); // [B, C]
+        let w = x.mean_dim([2i64, 3, 4].as_slice(), false, x.kind()).apply(&self.fc1).relu().apply(&self.fc2).sigmoid(); // [B, C]
         x * w.view([b, c, 1, 1, 1])
     }
 }
@@ -90,10 +75,7 @@ pub struct VoxelConv {
 
 impl VoxelConv {
     pub fn new(vs: &nn::Path, c_in: i64, c_out: i64, with_se: bool) -> Self {
-        let cfg = nn::ConvConfig {
-            padding: 1,
-            ..Default::default()
-        };
+        let cfg = nn::ConvConfig { padding: 1, ..Default::default() };
         Self {
             conv1: nn::conv3d(vs / "conv1", c_in, c_out, 3, cfg),
             bn1: nn::batch_norm3d(vs / "bn1", c_out, batch_norm_config(1e-4)),

@@ -85,13 +85,7 @@ impl Pvcnn {
             for _ in 0..n {
                 let p = &root / layers.len();
                 layers.push(if res > 0 {
-                    Layer::Pv(PvConv::new(
-                        &p,
-                        c,
-                        out,
-                        res.max(2),
-                        config.squeeze_excitation,
-                    ))
+                    Layer::Pv(PvConv::new(&p, c, out, res.max(2), config.squeeze_excitation))
                 } else {
                     Layer::Mlp(SharedMlp::new(&p, c, out))
                 });
@@ -103,25 +97,12 @@ impl Pvcnn {
         let mut head = Vec::new();
         for (j, &h) in config.head.iter().enumerate() {
             let p = vs / "head" / j;
-            let bn = nn::BatchNormConfig {
-                ws_init: nn::Init::Const(1.0),
-                ..Default::default()
-            };
-            head.push(HeadLayer {
-                fc: nn::linear(&p / "fc", width, h, Default::default()),
-                bn: nn::batch_norm1d(&p / "bn", h, bn),
-            });
+            let bn = nn::BatchNormConfig { ws_init: nn::Init::Const(1.0), ..Default::default() };
+            head.push(HeadLayer { fc: nn::linear(&p / "fc", width, h, Default::default()), bn: nn::batch_norm1d(&p / "bn", h, bn) });
             width = h;
         }
         let out = nn::linear(vs / "out", width, 1, Default::default());
-        Ok(Self {
-            task,
-            config: config.clone(),
-            layers,
-            head,
-            out,
-            max_mean,
-        })
+        Ok(Self { task, config: config.clone(), layers, head, out, max_mean })
     }
 
     pub fn forward_t(&self, xyz: &Tensor, train: bool) -> Tensor {
@@ -130,9 +111,7 @@ impl Pvcnn {
         for layer in &self.layers {
             x = match layer {
                 Layer::Pv(pv) => {
-                    let idx = grids
-                        .entry(pv.resolution)
-                        .or_insert_with(|| VoxelIndex::new(xyz, pv.resolution));
+                    let idx = grids.entry(pv.resolution).or_insert_with(|| VoxelIndex::new(xyz, pv.resolution));
                     pv.forward_t(&x, idx, train) // [B, C_out, N]
                 }
                 Layer::Mlp(m) => m.forward_t(&x, train),
@@ -174,8 +153,5 @@ impl ModelConfig {
 
 /// Trainable parameters in a var store.
 pub fn parameter_count(vs: &nn::VarStore) -> i64 {
-    vs.trainable_variables()
-        .iter()
-        .map(|t| t.numel() as i64)
-        .sum()
+    vs.trainable_variables().iter().map(|t| t.numel() as i64).sum()
 }

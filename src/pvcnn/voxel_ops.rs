@@ -37,8 +37,6 @@ pub enum DevoxMethod {
 /// resolution (the reference recomputes it in each layer).
 pub struct VoxelIndex {
     pub resolution: i64,
-    /// [B, 3, N] unrounded grid coordinates c in [0, r - 1].
-    pub coords: Tensor,
     /// [B, N] flat voxel of each point, x * r^2 + y * r + z (Int64).
     pub flat: Tensor,
     /// [B, 1, r^3] points per voxel, at least 1 (the divisor of the average).
@@ -53,20 +51,15 @@ impl VoxelIndex {
         Self::with_method(xyz, resolution, DevoxMethod::Auto)
     }
 
+    /// The same with a chosen devoxelisation method (the tests compare them).
     pub fn with_method(xyz: &Tensor, resolution: i64, method: DevoxMethod) -> Self {
-        assert!(
-            resolution >= 2,
-            "voxel resolution {resolution} must be at least 2"
-        );
+        assert!(resolution >= 2, "voxel resolution {resolution} must be at least 2");
         let _no_grad = tch::no_grad_guard();
         let (b, _, n) = xyz.size3().expect("xyz is [B, 3, N]");
         let r = resolution;
         // Centre, then fit the bounding sphere in [0, 1]^3.
         let p = xyz - xyz.mean_dim(2, true, Kind::Float);
-        let radius = (&p * &p)
-            .sum_dim_intlist(1, true, Kind::Float)
-            .sqrt()
-            .amax(2, true); // [B, 1, 1]
+        let radius = (&p * &p).sum_dim_intlist(1, true, Kind::Float).sqrt().amax(2, true); // [B, 1, 1]
         let u = p / (radius * 2.0 + NORM_EPS) + 0.5;
         let coords = (u * r as f64).clamp(0.0, (r - 1) as f64);
         let v = coords.round().to_kind(Kind::Int64); // half to even, as the reference kernel
@@ -82,22 +75,12 @@ impl VoxelIndex {
         };
         let (index, weight) = trilinear_corners(&coords, r); // [B, 8, N] each
         let devox = if dense {
-            let matrix = Tensor::zeros([b, r * r * r, n], (Kind::Float, xyz.device()))
-                .scatter_add(1, &index, &weight);
+            let matrix = Tensor::zeros([b, r * r * r, n], (Kind::Float, xyz.device())).scatter_add(1, &index, &weight);
             Devoxelizer::Dense { matrix }
         } else {
-            Devoxelizer::Gather {
-                index: index.view([b, 1, 8 * n]),
-                weight: weight.unsqueeze(1),
-            }
+            Devoxelizer::Gather { index: index.view([b, 1, 8 * n]), weight: weight.unsqueeze(1) }
         };
-        Self {
-            resolution,
-            coords,
-            flat,
-            count,
-            devox,
-        }
+        Self { resolution, flat, count, devox }
     }
 }
 
@@ -109,32 +92,16 @@ fn trilinear_corners(coords: &Tensor, r: i64) -> (Tensor, Tensor) {
     let frac = coords - &lo; // [B, 3, N] in [0, 1]
     let lo = lo.to_kind(Kind::Int64);
     let hi = (&lo + 1).clamp_max(r - 1);
-    let stride = [r * r, r, 1];
-    let mut index = Vec::with_capacity(8);
-    let mut weight = Vec::with_capacity(8);
-    for k in 0..8 {
-        let mut idx: Option<Tensor> = None;
-        let mut w: Option<Tensor> = None;
-        for (a, s) in stride.iter().enumerate() {
-            let up = (k >> a) & 1 == 1;
-            let i = if up {
-                hi.select(1, a as i64)
-            } else {
-                lo.select(1, a as i64)
-            } * *s;
-            let f = frac.select(1, a as i64);
-            let f = if up { f } else { 1.0 - f };
-            idx = Some(match idx {
-                Some(t) => t + i,
-                None => i,
-            });
-            w = Some(match w {
-                Some(t) => t * f,
-                None => f,
-            });
-        }
-        index.push(idx.unwrap());
-        weight.push(w.unwrap());
+    let (mut index, mut weight) = (Vec::with_capacity(8), Vec::with_capacity(8));
+    for k in 0..8i64 {
+        // Axis a's voxel index and weight for corner k: [B, N] each.
+        let axis = |a: i64| {
+            let f = frac.select(1, a);
+            if (k >> a) & 1 == 1 { (hi.select(1, a), f) } else { (lo.select(1, a), 1.0 - f) }
+        };
+        let ((ix, wx), (iy, wy), (iz, wz)) = (axis(0), axis(1), axis(2));
+        index.push(ix * (r * r) + iy * r + iz);
+        weight.push(wx * wy * wz);
     }
     (Tensor::stack(&index, 1), Tensor::stack(&weight, 1))
 }
@@ -145,8 +112,7 @@ pub fn avg_voxelize(features: &Tensor, idx: &VoxelIndex) -> Tensor {
     let (b, c, n) = features.size3().expect("features are [B, C, N]");
     let r = idx.resolution;
     let index = idx.flat.unsqueeze(1).expand([b, c, n], false);
-    let sums = Tensor::zeros([b, c, r * r * r], (features.kind(), features.device()))
-        .scatter_add(2, &index, features);
+    let sums = Tensor::zeros([b, c, r * r * r], (features.kind(), features.device())).scatter_add(2, &index, features);
     (sums / &idx.count).view([b, c, r, r, r])
 }
 
@@ -160,9 +126,7 @@ pub fn trilinear_devoxelize(voxels: &Tensor, idx: &VoxelIndex) -> Tensor {
         Devoxelizer::Dense { matrix } => flat.bmm(matrix), // [B, C, r^3] x [B, r^3, N]
         Devoxelizer::Gather { index, weight } => {
             let n = weight.size()[3];
-            let corners = flat
-                .gather(2, &index.expand([b, c, 8 * n], false), false)
-                .view([b, c, 8, n]);
+            let corners = flat.gather(2, &index.expand([b, c, 8 * n], false), false).view([b, c, 8, n]);
             (corners * weight).sum_dim_intlist(2, false, Kind::Float) // [B, C, N]
         }
     }
@@ -180,24 +144,12 @@ mod tests {
     /// The grid coordinates as the spec writes them, one point at a time.
     fn naive_coords(x: &[Vec<f32>; 3], r: i64) -> Vec<[f64; 3]> {
         let n = x[0].len();
-        let mean: Vec<f64> = (0..3)
-            .map(|a| x[a].iter().map(|&v| v as f64).sum::<f64>() / n as f64)
-            .collect();
+        let mean: Vec<f64> = (0..3).map(|a| x[a].iter().map(|&v| v as f64).sum::<f64>() / n as f64).collect();
         let rad = (0..n)
-            .map(|i| {
-                (0..3)
-                    .map(|a| (x[a][i] as f64 - mean[a]).powi(2))
-                    .sum::<f64>()
-                    .sqrt()
-            })
+            .map(|i| (0..3).map(|a| (x[a][i] as f64 - mean[a]).powi(2)).sum::<f64>().sqrt())
             .fold(0.0, f64::max);
         (0..n)
-            .map(|i| {
-                std::array::from_fn(|a| {
-                    (((x[a][i] as f64 - mean[a]) / (2.0 * rad + NORM_EPS) + 0.5) * r as f64)
-                        .clamp(0.0, (r - 1) as f64)
-                })
-            })
+            .map(|i| std::array::from_fn(|a| (((x[a][i] as f64 - mean[a]) / (2.0 * rad + NORM_EPS) + 0.5) * r as f64).clamp(0.0, (r - 1) as f64)))
             .collect()
     }
 
@@ -222,8 +174,7 @@ mod tests {
                 let flat = (v[0] * r * r + v[1] * r + v[2]) as usize;
                 cnt[flat] += 1.0;
                 for ch in 0..c {
-                    sum[ch as usize * (r * r * r) as usize + flat] +=
-                        feats.double_value(&[bi, ch, i as i64]);
+                    sum[ch as usize * (r * r * r) as usize + flat] += feats.double_value(&[bi, ch, i as i64]);
                 }
             }
             let got = Vec::<f32>::try_from(vox.get(bi).flatten(0, -1)).unwrap();
@@ -240,8 +191,7 @@ mod tests {
         let xyz = cloud(b, n, 2);
         let vox = Tensor::randn([b, c, r, r, r], (Kind::Float, tch::Device::Cpu));
         for method in [DevoxMethod::Gather, DevoxMethod::Dense] {
-            let idx = VoxelIndex::with_method(&xyz, r, method);
-            let out = trilinear_devoxelize(&vox, &idx);
+            let out = trilinear_devoxelize(&vox, &VoxelIndex::with_method(&xyz, r, method));
             for bi in 0..b {
                 for (i, cc) in naive_coords(&rows(&xyz, bi), r).iter().enumerate() {
                     let lo = cc.map(|x| x.floor() as i64);
@@ -259,10 +209,7 @@ mod tests {
                             want += w * vox.double_value(&[bi, ch, at[0], at[1], at[2]]);
                         }
                         let got = out.double_value(&[bi, ch, i as i64]);
-                        assert!(
-                            (got - want).abs() < 1e-5,
-                            "{method:?} point {i} channel {ch}: {got} vs {want}"
-                        );
+                        assert!((got - want).abs() < 1e-5, "{method:?} point {i} channel {ch}: {got} vs {want}");
                     }
                 }
             }
@@ -295,26 +242,12 @@ mod tests {
         let xyz = Tensor::from_slice(&[0f32, 1.0, 0.0, 0.0, 0.0, 0.0]).view([1, 3, 2]);
         let vox = Tensor::arange(r * r * r, (Kind::Float, tch::Device::Cpu)).view([1, 1, r, r, r]);
         for m in [DevoxMethod::Gather, DevoxMethod::Dense] {
-            let idx = VoxelIndex::with_method(&xyz, r, m);
-            let want: Vec<f64> = (0..2)
-                .map(|p| {
-                    let c: Vec<f64> = (0..3)
-                        .map(|a| idx.coords.double_value(&[0, a, p]))
-                        .collect();
-                    assert!(
-                        c.iter().all(|&x| x.fract() == 0.0),
-                        "test points sit on voxel centres: {c:?}"
-                    );
-                    c[0] * (r * r) as f64 + c[1] * r as f64 + c[2]
-                })
-                .collect();
-            let out = trilinear_devoxelize(&vox, &idx);
-            for p in 0..2 {
-                assert_eq!(
-                    out.double_value(&[0, 0, p]),
-                    want[p as usize],
-                    "{m:?} point {p}"
-                );
+            let out = trilinear_devoxelize(&vox, &VoxelIndex::with_method(&xyz, r, m));
+            for (p, c) in naive_coords(&rows(&xyz, 0), r).iter().enumerate() {
+                assert!(c.iter().all(|&x| (x - x.round()).abs() < 1e-6), "test points sit on voxel centres: {c:?}");
+                let c = c.map(f64::round);
+                let want = c[0] * (r * r) as f64 + c[1] * r as f64 + c[2];
+                assert_eq!(out.double_value(&[0, 0, p as i64]), want, "{m:?} point {p}");
             }
         }
     }

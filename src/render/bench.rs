@@ -37,13 +37,8 @@ impl MeshBench {
         let mut vertices = Vec::with_capacity(n * n);
         for j in 0..n {
             for i in 0..n {
-                let (x, y) = (
-                    i as f32 / side as f32 * 3.0 - 1.5,
-                    j as f32 / side as f32 * 3.0 - 1.5,
-                );
-                let z = 2.0
-                    + 0.15 * (x * 7.0).sin() * (y * 5.0).cos()
-                    + 0.05 * (x * 31.0 + y * 17.0).sin();
+                let (x, y) = (i as f32 / side as f32 * 3.0 - 1.5, j as f32 / side as f32 * 3.0 - 1.5);
+                let z = 2.0 + 0.15 * (x * 7.0).sin() * (y * 5.0).cos() + 0.05 * (x * 31.0 + y * 17.0).sin();
                 vertices.push(Vector::new(x, y, z));
             }
         }
@@ -69,10 +64,7 @@ impl MeshBench {
 
     fn cast(&self, method: Method, ray: &Ray) -> bool {
         match method {
-            Method::PlainLoop | Method::NormalTiled => self
-                .mesh
-                .cast_local_ray_and_get_normal(ray, f32::MAX, true)
-                .is_some(),
+            Method::PlainLoop | Method::NormalTiled => self.mesh.cast_local_ray_and_get_normal(ray, f32::MAX, true).is_some(),
             Method::DepthTiled => self.mesh.cast_local_ray(ray, f32::MAX, true).is_some(),
             Method::MeshBvhTiled => self.fast.cast(ray.origin, ray.dir, f32::INFINITY).is_some(),
         }
@@ -84,25 +76,17 @@ impl MeshBench {
         match method {
             Method::PlainLoop => (0..h)
                 .into_par_iter()
-                .map(|v| {
-                    (0..w)
-                        .filter(|&u| self.cast(method, &self.camera.ray(u as f32, v as f32)))
-                        .count()
-                })
+                .map(|v| (0..w).filter(|&u| self.cast(method, &self.camera.ray(u as f32, v as f32))).count())
                 .sum(),
             _ => {
-                let tiles: Vec<(usize, usize)> = (0..h)
-                    .step_by(8)
-                    .flat_map(|v| (0..w).step_by(8).map(move |u| (u, v)))
-                    .collect();
+                let tiles: Vec<(usize, usize)> = (0..h).step_by(8).flat_map(|v| (0..w).step_by(8).map(move |u| (u, v))).collect();
                 tiles
                     .par_iter()
                     .map(|&(u0, v0)| {
                         let mut hits = 0;
                         for v in v0..(v0 + 8).min(h) {
                             for u in u0..(u0 + 8).min(w) {
-                                hits += self.cast(method, &self.camera.ray(u as f32, v as f32))
-                                    as usize;
+                                hits += self.cast(method, &self.camera.ray(u as f32, v as f32)) as usize;
                             }
                         }
                         hits
@@ -124,3 +108,4 @@ impl MeshBench {
         (frames * rays) as f64 / t.elapsed().as_secs_f64()
     }
 }
+

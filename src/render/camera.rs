@@ -56,18 +56,11 @@ impl Default for CameraParams {
 
 impl CameraParams {
     pub fn validate(&self) -> Result<(), String> {
-        if !(self.fov_deg[0] > 0.0 && self.fov_deg[1] < 180.0 && self.fov_deg[0] <= self.fov_deg[1])
-        {
-            return Err(format!(
-                "camera.fov_deg {:?} must lie in (0, 180)",
-                self.fov_deg
-            ));
+        if !(self.fov_deg[0] > 0.0 && self.fov_deg[1] < 180.0 && self.fov_deg[0] <= self.fov_deg[1]) {
+            return Err(format!("camera.fov_deg {:?} must lie in (0, 180)", self.fov_deg));
         }
         if self.width == 0 || self.height == 0 || self.width > 16384 || self.height > 16384 {
-            return Err(format!(
-                "camera size {}x{} out of range",
-                self.width, self.height
-            ));
+            return Err(format!("camera size {}x{} out of range", self.width, self.height));
         }
         if self.max_tries == 0 {
             return Err("camera.max_tries must be positive".into());
@@ -90,33 +83,12 @@ pub struct Camera {
 
 impl Camera {
     /// Looking along `yaw` (about world up, 0 = +z), `pitch` up, `roll` about the view axis.
-    pub fn new(
-        eye: Vector,
-        yaw_deg: f32,
-        pitch_deg: f32,
-        roll_deg: f32,
-        fov_deg: f32,
-        width: usize,
-        height: usize,
-    ) -> Self {
+    pub fn new(eye: Vector, yaw_deg: f32, pitch_deg: f32, roll_deg: f32, fov_deg: f32, width: usize, height: usize) -> Self {
         // Base: camera z = world +z, camera y (down) = world -y, camera x = y x z = world -x.
-        let base = Mat3::from_cols(
-            Vector::new(-1.0, 0.0, 0.0),
-            Vector::new(0.0, -1.0, 0.0),
-            Vector::new(0.0, 0.0, 1.0),
-        );
-        let r = Mat3::from_rotation_y(yaw_deg.to_radians())
-            * Mat3::from_rotation_x(-pitch_deg.to_radians())
-            * Mat3::from_rotation_z(roll_deg.to_radians());
+        let base = Mat3::from_cols(Vector::new(-1.0, 0.0, 0.0), Vector::new(0.0, -1.0, 0.0), Vector::new(0.0, 0.0, 1.0));
+        let r = Mat3::from_rotation_y(yaw_deg.to_radians()) * Mat3::from_rotation_x(-pitch_deg.to_radians()) * Mat3::from_rotation_z(roll_deg.to_radians());
         let intrinsics = Intrinsics::from_fov(fov_deg as f64, width, width, height);
-        Self {
-            eye,
-            world_from_camera: r * base,
-            intrinsics,
-            width,
-            height,
-            fov_deg,
-        }
+        Self { eye, world_from_camera: r * base, intrinsics, width, height, fov_deg }
     }
 
     /// The ray through pixel (u, v); its direction has camera-z component 1, so the ray
@@ -124,31 +96,18 @@ impl Camera {
     #[inline]
     pub fn ray(&self, u: f32, v: f32) -> Ray {
         let k = &self.intrinsics;
-        let d = Vector::new(
-            ((u as f64 - k.cx) / k.fx) as f32,
-            ((v as f64 - k.cy) / k.fy) as f32,
-            1.0,
-        );
+        let d = Vector::new(((u as f64 - k.cx) / k.fx) as f32, ((v as f64 - k.cy) / k.fy) as f32, 1.0);
         Ray::new(self.eye, self.world_from_camera * d)
     }
 
     /// The same view at another resolution (same FOV).
     pub fn resized(&self, width: usize, height: usize) -> Self {
-        Self {
-            intrinsics: Intrinsics::from_fov(self.fov_deg as f64, width, width, height),
-            width,
-            height,
-            ..self.clone()
-        }
+        Self { intrinsics: Intrinsics::from_fov(self.fov_deg as f64, width, width, height), width, height, ..self.clone() }
     }
 }
 
 fn r(rng: &mut ChaCha8Rng, range: [f32; 2]) -> f32 {
-    if range[0] >= range[1] {
-        range[0]
-    } else {
-        rng.random_range(range[0]..range[1])
-    }
+    if range[0] >= range[1] { range[0] } else { rng.random_range(range[0]..range[1]) }
 }
 
 /// Why a view was rejected (counted for the error message).
@@ -161,35 +120,18 @@ struct Rejections {
 }
 
 /// Draws cameras until one passes the checks.
-pub fn sample_camera(
-    inst: &SceneInstance,
-    p: &CameraParams,
-    far_m: f32,
-    rng: &mut ChaCha8Rng,
-) -> Result<Camera, String> {
+pub fn sample_camera(inst: &SceneInstance, p: &CameraParams, far_m: f32, rng: &mut ChaCha8Rng) -> Result<Camera, String> {
     let (lo, hi) = inst.camera_region;
     let mut why = Rejections::default();
     for _ in 0..p.max_tries {
-        let eye = Vector::new(
-            r(rng, [lo.x, hi.x]),
-            inst.floor_y + r(rng, p.height_m),
-            r(rng, [lo.z, hi.z]),
-        );
+        let eye = Vector::new(r(rng, [lo.x, hi.x]), inst.floor_y + r(rng, p.height_m), r(rng, [lo.z, hi.z]));
         let (mut yaw, mut pitch) = (r(rng, p.yaw_deg), r(rng, p.pitch_deg));
         if !inst.look_targets.is_empty() {
             let d = inst.look_targets[rng.random_range(0..inst.look_targets.len())] - eye;
             yaw += d.x.atan2(d.z).to_degrees();
             pitch += d.y.atan2((d.x * d.x + d.z * d.z).sqrt()).to_degrees();
         }
-        let cam = Camera::new(
-            eye,
-            yaw,
-            pitch,
-            r(rng, p.roll_deg),
-            r(rng, p.fov_deg),
-            p.width,
-            p.height,
-        );
+        let cam = Camera::new(eye, yaw, pitch, r(rng, p.roll_deg), r(rng, p.fov_deg), p.width, p.height);
         if inst.world.is_near_or_inside(eye, p.clearance_m) {
             why.clearance += 1;
             continue;

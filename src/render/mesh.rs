@@ -21,15 +21,8 @@ pub struct Mesh {
 
 impl Mesh {
     pub fn load(path: &Path) -> Result<Self, MeshError> {
-        let err = |reason: String| MeshError {
-            reason,
-            path: path.to_path_buf(),
-        };
-        let ext = path
-            .extension()
-            .and_then(|e| e.to_str())
-            .unwrap_or("")
-            .to_ascii_lowercase();
+        let err = |reason: String| MeshError { reason, path: path.to_path_buf() };
+        let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
         let (vertices, triangles) = match ext.as_str() {
             "obj" => load_obj(path).map_err(err)?,
             "ply" => load_ply(path).map_err(err)?,
@@ -43,34 +36,19 @@ impl Mesh {
         if vertices.is_empty() || triangles.is_empty() {
             return Err("mesh has no triangles".into());
         }
-        if let Some(t) = triangles
-            .iter()
-            .find(|t| t.iter().any(|&i| i as usize >= vertices.len()))
-        {
-            return Err(format!(
-                "triangle {t:?} indexes past {} vertices",
-                vertices.len()
-            ));
+        if let Some(t) = triangles.iter().find(|t| t.iter().any(|&i| i as usize >= vertices.len())) {
+            return Err(format!("triangle {t:?} indexes past {} vertices", vertices.len()));
         }
         if vertices.iter().any(|v| !v.is_finite()) {
             return Err("mesh has non-finite vertices".into());
         }
-        let lo = vertices
-            .iter()
-            .copied()
-            .fold(Vector::splat(f32::INFINITY), Vector::min);
-        let hi = vertices
-            .iter()
-            .copied()
-            .fold(Vector::splat(f32::NEG_INFINITY), Vector::max);
+        let lo = vertices.iter().copied().fold(Vector::splat(f32::INFINITY), Vector::min);
+        let hi = vertices.iter().copied().fold(Vector::splat(f32::NEG_INFINITY), Vector::max);
         let shift = Vector::new(-(lo.x + hi.x) / 2.0, -lo.y, -(lo.z + hi.z) / 2.0);
         for v in &mut vertices {
             *v += shift;
         }
-        Ok(Self {
-            vertices,
-            triangles,
-        })
+        Ok(Self { vertices, triangles })
     }
 
     /// A parry trimesh of this mesh scaled by `s`.
@@ -81,11 +59,7 @@ impl Mesh {
 }
 
 fn load_obj(path: &Path) -> Result<(Vec<Vector>, Vec<[u32; 3]>), String> {
-    let opts = tobj::LoadOptions {
-        triangulate: true,
-        single_index: false,
-        ..Default::default()
-    };
+    let opts = tobj::LoadOptions { triangulate: true, single_index: false, ..Default::default() };
     let (models, _) = tobj::load_obj(path, &opts).map_err(|e| format!("bad OBJ ({e})"))?;
     let mut vertices = Vec::new();
     let mut triangles = Vec::new();
@@ -93,12 +67,7 @@ fn load_obj(path: &Path) -> Result<(Vec<Vector>, Vec<[u32; 3]>), String> {
         let base = vertices.len() as u32;
         let p = &m.mesh.positions;
         vertices.extend(p.chunks_exact(3).map(|c| Vector::new(c[0], c[1], c[2])));
-        triangles.extend(
-            m.mesh
-                .indices
-                .chunks_exact(3)
-                .map(|t| [base + t[0], base + t[1], base + t[2]]),
-        );
+        triangles.extend(m.mesh.indices.chunks_exact(3).map(|t| [base + t[0], base + t[1], base + t[2]]));
     }
     Ok((vertices, triangles))
 }
@@ -108,9 +77,7 @@ fn load_ply(path: &Path) -> Result<(Vec<Vector>, Vec<[u32; 3]>), String> {
     use ply_rs_bw::ply::{DefaultElement, Property};
     let f = std::fs::File::open(path).map_err(|e| format!("cannot read ({})", e.kind()))?;
     let mut reader = std::io::BufReader::new(f);
-    let ply = Parser::<DefaultElement>::new()
-        .read_ply(&mut reader)
-        .map_err(|e| format!("bad PLY ({e})"))?;
+    let ply = Parser::<DefaultElement>::new().read_ply(&mut reader).map_err(|e| format!("bad PLY ({e})"))?;
     let num = |p: Option<&Property>| -> Option<f32> {
         match p? {
             Property::Float(x) => Some(*x),
@@ -124,10 +91,7 @@ fn load_ply(path: &Path) -> Result<(Vec<Vector>, Vec<[u32; 3]>), String> {
             _ => None,
         }
     };
-    let verts = ply
-        .payload
-        .get("vertex")
-        .ok_or("PLY has no vertex element")?;
+    let verts = ply.payload.get("vertex").ok_or("PLY has no vertex element")?;
     let mut vertices = Vec::with_capacity(verts.len());
     for v in verts {
         match (num(v.get("x")), num(v.get("y")), num(v.get("z"))) {

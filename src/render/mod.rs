@@ -42,64 +42,25 @@ pub struct Rendered {
 
 /// Renders member `index` of a scene family for `seed`. `parallel` splits the rows over
 /// rayon threads (for single large frames; batch renders parallelise over frames instead).
-pub fn render_frame(
-    scene: &Scene,
-    seed: u64,
-    index: usize,
-    parallel: bool,
-) -> Result<Rendered, SceneError> {
+pub fn render_frame(scene: &Scene, seed: u64, index: usize, parallel: bool) -> Result<Rendered, SceneError> {
     let idx = (index as u64).to_le_bytes();
     let mut rng = crate::seed::rng(seed, &[b"scene", scene.name.as_bytes(), &idx]);
     let inst = scene.instance(&mut rng);
     let p = &scene.file.render;
-    let camera =
-        camera::sample_camera(&inst, &scene.file.camera, p.far_m, &mut rng).map_err(|reason| {
-            SceneError {
-                reason: format!("frame {index}: {reason}"),
-                path: scene.path.clone(),
-            }
-        })?;
+    let camera = camera::sample_camera(&inst, &scene.file.camera, p.far_m, &mut rng)
+        .map_err(|reason| SceneError { reason: format!("frame {index}: {reason}"), path: scene.path.clone() })?;
     let lights = (0..p.lights.clamp(1, 2))
         .map(|i| {
-            let (az, el) = (
-                rng.random_range(0.0..std::f32::consts::TAU),
-                rng.random_range(0.5f32..1.3),
-            );
-            (
-                Vector::new(az.cos() * el.cos(), el.sin(), az.sin() * el.cos()),
-                if i == 0 { 0.8 } else { 0.35 },
-            )
+            let (az, el) = (rng.random_range(0.0..std::f32::consts::TAU), rng.random_range(0.5f32..1.3));
+            (Vector::new(az.cos() * el.cos(), el.sin(), az.sin() * el.cos()), if i == 0 { 0.8 } else { 0.35 })
         })
         .collect();
-    let lighting = Lighting {
-        lights,
-        ambient: p.ambient,
-    };
-    Ok(render_view(
-        &inst,
-        &camera,
-        &lighting,
-        p.far_m,
-        p.samples_per_pixel.max(1),
-        parallel,
-        &scene.name,
-        seed,
-        index,
-    ))
+    let lighting = Lighting { lights, ambient: p.ambient };
+    Ok(render_view(&inst, &camera, &lighting, p.far_m, p.samples_per_pixel.max(1), parallel, &scene.name, seed, index))
 }
 
 #[allow(clippy::too_many_arguments)]
-pub fn render_view(
-    inst: &SceneInstance,
-    cam: &Camera,
-    lighting: &Lighting,
-    far_m: f32,
-    spp: usize,
-    parallel: bool,
-    scene: &str,
-    seed: u64,
-    index: usize,
-) -> Rendered {
+pub fn render_view(inst: &SceneInstance, cam: &Camera, lighting: &Lighting, far_m: f32, spp: usize, parallel: bool, scene: &str, seed: u64, index: usize) -> Rendered {
     let (w, h) = (cam.width, cam.height);
     let row = |v: usize| -> Vec<(f32, [f32; 3], u32, [u8; 3])> {
         (0..w)
@@ -113,17 +74,11 @@ pub fn render_view(
                 let mut c = [0.0f32; 3];
                 for s in 0..spp {
                     let (ju, jv) = if s == 0 { (0.0, 0.0) } else { jitter(u, v, s) };
-                    let hit = if s == 0 {
-                        centre
-                    } else {
-                        inst.world
-                            .cast(&cam.ray(u as f32 + ju, v as f32 + jv), far_m)
-                    };
+                    let hit = if s == 0 { centre } else { inst.world.cast(&cam.ray(u as f32 + ju, v as f32 + jv), far_m) };
                     let col = match hit {
                         Some(hit) => {
                             let p = cam.eye + cam.ray(u as f32 + ju, v as f32 + jv).dir * hit.t;
-                            let m = &inst.materials
-                                [inst.world.objects[hit.object as usize].material as usize];
+                            let m = &inst.materials[inst.world.objects[hit.object as usize].material as usize];
                             lighting.shade(m.albedo_at(p), hit.normal)
                         }
                         None => Lighting::sky(ray.dir),
@@ -136,11 +91,7 @@ pub fn render_view(
             })
             .collect()
     };
-    let rows: Vec<Vec<(f32, [f32; 3], u32, [u8; 3])>> = if parallel {
-        (0..h).into_par_iter().map(row).collect()
-    } else {
-        (0..h).map(row).collect()
-    };
+    let rows: Vec<Vec<(f32, [f32; 3], u32, [u8; 3])>> = if parallel { (0..h).into_par_iter().map(row).collect() } else { (0..h).map(row).collect() };
     let mut out = Rendered {
         camera: cam.clone(),
         depth: Vec::with_capacity(w * h),
@@ -208,28 +159,16 @@ pub fn write_frame(dir: &Path, f: &Rendered, normals: bool, ids: bool) -> Result
     let stem = dir.join(format!("{:05}", f.index));
     let name = |s: &str| stem.with_file_name(format!("{:05}-{s}", f.index));
     let rgb: Vec<u8> = f.rgb.iter().flatten().copied().collect();
-    image::save_buffer(name("image.png"), &rgb, w, h, image::ColorType::Rgb8)
-        .map_err(|e| format!("{e}: {}", name("image.png").display()))?;
+    image::save_buffer(name("image.png"), &rgb, w, h, image::ColorType::Rgb8).map_err(|e| format!("{e}: {}", name("image.png").display()))?;
     crate::sources::decode::write_depth_exr(&name("depth.exr"), w as usize, h as usize, &f.depth)?;
     if normals {
-        let n: Vec<u8> = f
-            .normal
-            .iter()
-            .flat_map(|n| n.map(|c| ((c * 0.5 + 0.5) * 255.0).round() as u8))
-            .collect();
-        image::save_buffer(name("normal.png"), &n, w, h, image::ColorType::Rgb8)
-            .map_err(|e| e.to_string())?;
+        let n: Vec<u8> = f.normal.iter().flat_map(|n| n.map(|c| ((c * 0.5 + 0.5) * 255.0).round() as u8)).collect();
+        image::save_buffer(name("normal.png"), &n, w, h, image::ColorType::Rgb8).map_err(|e| e.to_string())?;
     }
     if ids {
-        let img = image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_raw(
-            w,
-            h,
-            f.ids.iter().map(|&i| i.min(65535) as u16).collect(),
-        )
-        .expect("size");
+        let img = image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_raw(w, h, f.ids.iter().map(|&i| i.min(65535) as u16).collect()).expect("size");
         img.save(name("id.png")).map_err(|e| e.to_string())?;
     }
     let meta = serde_json::to_vec_pretty(&f.meta()).expect("json");
-    std::fs::write(name("meta.json"), meta)
-        .map_err(|e| format!("{e}: {}", name("meta.json").display()))
+    std::fs::write(name("meta.json"), meta).map_err(|e| format!("{e}: {}", name("meta.json").display()))
 }

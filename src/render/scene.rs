@@ -61,14 +61,7 @@ pub struct RoomParams {
 
 impl Default for RoomParams {
     fn default() -> Self {
-        Self {
-            width_m: [3.0, 8.0],
-            depth_m: [3.0, 9.0],
-            height_m: [2.4, 3.4],
-            doors: [0, 2],
-            windows: [0, 3],
-            furniture: [3, 10],
-        }
+        Self { width_m: [3.0, 8.0], depth_m: [3.0, 9.0], height_m: [2.4, 3.4], doors: [0, 2], windows: [0, 3], furniture: [3, 10] }
     }
 }
 
@@ -137,10 +130,7 @@ pub struct MeshesParams {
 
 impl Default for MeshesParams {
     fn default() -> Self {
-        Self {
-            base: "room".into(),
-            items: Vec::new(),
-        }
+        Self { base: "room".into(), items: Vec::new() }
     }
 }
 
@@ -201,14 +191,9 @@ pub struct SceneInstance {
 
 impl Scene {
     pub fn load(path: &Path) -> Result<Self, SceneError> {
-        let err = |reason: String| SceneError {
-            reason,
-            path: path.to_path_buf(),
-        };
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| err(format!("cannot read scene ({})", e.kind())))?;
-        let file: SceneFile = toml::from_str(&text)
-            .map_err(|e| err(format!("bad scene ({})", e.message().trim())))?;
+        let err = |reason: String| SceneError { reason, path: path.to_path_buf() };
+        let text = std::fs::read_to_string(path).map_err(|e| err(format!("cannot read scene ({})", e.kind())))?;
+        let file: SceneFile = toml::from_str(&text).map_err(|e| err(format!("bad scene ({})", e.message().trim())))?;
         file.camera.validate().map_err(&err)?;
         let dir = path.parent().unwrap_or(Path::new("."));
         let mut meshes = Vec::new();
@@ -217,23 +202,11 @@ impl Scene {
                 return Err(err("meshes generator without [[meshes.items]]".into()));
             }
             for item in &file.meshes.items {
-                meshes.push(Arc::new(
-                    super::mesh::Mesh::load(&dir.join(&item.path)).map_err(|e| SceneError {
-                        reason: e.reason,
-                        path: e.path,
-                    })?,
-                ));
+                meshes.push(Arc::new(super::mesh::Mesh::load(&dir.join(&item.path)).map_err(|e| SceneError { reason: e.reason, path: e.path })?));
             }
         }
-        let name = path
-            .file_stem()
-            .map_or("scene".into(), |s| s.to_string_lossy().to_string());
-        Ok(Self {
-            file,
-            path: path.to_path_buf(),
-            name,
-            meshes,
-        })
+        let name = path.file_stem().map_or("scene".into(), |s| s.to_string_lossy().to_string());
+        Ok(Self { file, path: path.to_path_buf(), name, meshes })
     }
 
     /// Builds member `index` of the family for `seed`.
@@ -249,15 +222,7 @@ impl Scene {
                     ground(&mut b, 60.0, rng);
                     b.region = (Vector::new(-8.0, 0.0, -8.0), Vector::new(8.0, 0.0, 8.0));
                 } else {
-                    room(
-                        &mut b,
-                        &RoomParams {
-                            furniture: [0, 0],
-                            ..f.room.clone()
-                        },
-                        false,
-                        rng,
-                    );
+                    room(&mut b, &RoomParams { furniture: [0, 0], ..f.room.clone() }, false, rng);
                 }
                 place_meshes(&mut b, &f.meshes.items, &self.meshes, rng);
             }
@@ -306,37 +271,21 @@ impl Builder {
     }
 
     /// A Y-aligned cylinder standing on `base` (local frame).
-    fn cylinder_in(
-        &mut self,
-        world_from_local: Pose,
-        base: Vector,
-        radius: f32,
-        height: f32,
-        material: u16,
-    ) {
+    fn cylinder_in(&mut self, world_from_local: Pose, base: Vector, radius: f32, height: f32, material: u16) {
         self.objects.push(Object {
             shape: SharedShape::cylinder(height / 2.0, radius),
-            world_from_object: world_from_local
-                * Pose::from_translation(base + Vector::new(0.0, height / 2.0, 0.0)),
+            world_from_object: world_from_local * Pose::from_translation(base + Vector::new(0.0, height / 2.0, 0.0)),
             material,
         });
     }
 }
 
 fn r(rng: &mut ChaCha8Rng, range: R2) -> f32 {
-    if range[0] >= range[1] {
-        range[0]
-    } else {
-        rng.random_range(range[0]..range[1])
-    }
+    if range[0] >= range[1] { range[0] } else { rng.random_range(range[0]..range[1]) }
 }
 
 fn n(rng: &mut ChaCha8Rng, range: [usize; 2]) -> usize {
-    if range[0] >= range[1] {
-        range[0]
-    } else {
-        rng.random_range(range[0]..=range[1])
-    }
+    if range[0] >= range[1] { range[0] } else { rng.random_range(range[0]..=range[1]) }
 }
 
 fn yaw(rad: f32) -> Rot3 {
@@ -347,74 +296,32 @@ const WALL: f32 = 0.12;
 
 /// A wall in the plane of one room side, with rectangular openings, built from slabs.
 /// `along` is the wall's length; openings are (start, end, bottom, top) along it.
-fn wall_with_openings(
-    b: &mut Builder,
-    frame: Pose,
-    along: f32,
-    height: f32,
-    openings: &[(f32, f32, f32, f32)],
-    material: u16,
-) {
+fn wall_with_openings(b: &mut Builder, frame: Pose, along: f32, height: f32, openings: &[(f32, f32, f32, f32)], material: u16) {
     let mut cuts: Vec<(f32, f32, f32, f32)> = openings.to_vec();
     cuts.sort_by(|a, b| a.0.total_cmp(&b.0));
     let mut x = -WALL;
     for &(s, e, bot, top) in &cuts {
-        b.cuboid_in(
-            frame,
-            Vector::new(x, 0.0, 0.0),
-            Vector::new(s, height, WALL),
-            material,
-        );
-        b.cuboid_in(
-            frame,
-            Vector::new(s, 0.0, 0.0),
-            Vector::new(e, bot, WALL),
-            material,
-        );
-        b.cuboid_in(
-            frame,
-            Vector::new(s, top, 0.0),
-            Vector::new(e, height, WALL),
-            material,
-        );
+        b.cuboid_in(frame, Vector::new(x, 0.0, 0.0), Vector::new(s, height, WALL), material);
+        b.cuboid_in(frame, Vector::new(s, 0.0, 0.0), Vector::new(e, bot, WALL), material);
+        b.cuboid_in(frame, Vector::new(s, top, 0.0), Vector::new(e, height, WALL), material);
         x = e;
     }
-    b.cuboid_in(
-        frame,
-        Vector::new(x, 0.0, 0.0),
-        Vector::new(along + WALL, height, WALL),
-        material,
-    );
+    b.cuboid_in(frame, Vector::new(x, 0.0, 0.0), Vector::new(along + WALL, height, WALL), material);
 }
 
 fn wall_material(rng: &mut ChaCha8Rng) -> Material {
     let base = r(rng, [0.55, 0.9]);
     let tint = [base, base * r(rng, [0.9, 1.0]), base * r(rng, [0.8, 1.0])];
-    Material::new(
-        tint,
-        if rng.random_bool(0.3) {
-            Pattern::Stripes {
-                period_m: r(rng, [0.1, 0.5]),
-            }
-        } else {
-            Pattern::Noise { scale_m: 0.5 }
-        },
-    )
+    Material::new(tint, if rng.random_bool(0.3) { Pattern::Stripes { period_m: r(rng, [0.1, 0.5]) } } else { Pattern::Noise { scale_m: 0.5 } })
 }
 
 fn random_material(rng: &mut ChaCha8Rng) -> Material {
     let c = [r(rng, [0.1, 0.9]), r(rng, [0.1, 0.9]), r(rng, [0.1, 0.9])];
     let pattern = match rng.random_range(0..4) {
         0 => Pattern::Solid,
-        1 => Pattern::Checker {
-            period_m: r(rng, [0.1, 0.6]),
-        },
-        2 => Pattern::Stripes {
-            period_m: r(rng, [0.05, 0.4]),
-        },
-        _ => Pattern::Noise {
-            scale_m: r(rng, [0.1, 1.0]),
-        },
+        1 => Pattern::Checker { period_m: r(rng, [0.1, 0.6]) },
+        2 => Pattern::Stripes { period_m: r(rng, [0.05, 0.4]) },
+        _ => Pattern::Noise { scale_m: r(rng, [0.1, 1.0]) },
     };
     Material::new(c, pattern)
 }
@@ -423,42 +330,17 @@ fn random_material(rng: &mut ChaCha8Rng) -> Material {
 /// far enclosure behind the openings, and (optionally) furniture.
 fn room(b: &mut Builder, p: &RoomParams, furnish: bool, rng: &mut ChaCha8Rng) {
     let (w, d, h) = (r(rng, p.width_m), r(rng, p.depth_m), r(rng, p.height_m));
-    let floor = b.material(Material::new(
-        [r(rng, [0.3, 0.7]), r(rng, [0.25, 0.5]), r(rng, [0.15, 0.4])],
-        Pattern::Checker {
-            period_m: r(rng, [0.3, 1.0]),
-        },
-    ));
+    let floor = b.material(Material::new([r(rng, [0.3, 0.7]), r(rng, [0.25, 0.5]), r(rng, [0.15, 0.4])], Pattern::Checker { period_m: r(rng, [0.3, 1.0]) }));
     let ceiling = b.material(Material::new([0.9, 0.9, 0.88], Pattern::Solid));
     let walls = b.material(wall_material(rng));
-    b.cuboid(
-        Vector::new(-WALL, -WALL, -WALL),
-        Vector::new(w + WALL, 0.0, d + WALL),
-        floor,
-    );
-    b.cuboid(
-        Vector::new(-WALL, h, -WALL),
-        Vector::new(w + WALL, h + WALL, d + WALL),
-        ceiling,
-    );
+    b.cuboid(Vector::new(-WALL, -WALL, -WALL), Vector::new(w + WALL, 0.0, d + WALL), floor);
+    b.cuboid(Vector::new(-WALL, h, -WALL), Vector::new(w + WALL, h + WALL, d + WALL), ceiling);
     // Four walls: each local frame has x along the wall, z pointing out of the room.
     let sides = [
         (Pose::from_parts(Vector::new(0.0, 0.0, -WALL), yaw(0.0)), w),
-        (
-            Pose::from_parts(Vector::new(w, 0.0, d + WALL), yaw(std::f32::consts::PI)),
-            w,
-        ),
-        (
-            Pose::from_parts(Vector::new(-WALL, 0.0, d), yaw(std::f32::consts::FRAC_PI_2)),
-            d,
-        ),
-        (
-            Pose::from_parts(
-                Vector::new(w + WALL, 0.0, 0.0),
-                yaw(-std::f32::consts::FRAC_PI_2),
-            ),
-            d,
-        ),
+        (Pose::from_parts(Vector::new(w, 0.0, d + WALL), yaw(std::f32::consts::PI)), w),
+        (Pose::from_parts(Vector::new(-WALL, 0.0, d), yaw(std::f32::consts::FRAC_PI_2)), d),
+        (Pose::from_parts(Vector::new(w + WALL, 0.0, 0.0), yaw(-std::f32::consts::FRAC_PI_2)), d),
     ];
     let mut openings: Vec<Vec<(f32, f32, f32, f32)>> = vec![Vec::new(); 4];
     let mut add_opening = |rng: &mut ChaCha8Rng, width: f32, bottom: f32, top: f32| {
@@ -468,10 +350,7 @@ fn room(b: &mut Builder, p: &RoomParams, furnish: bool, rng: &mut ChaCha8Rng) {
             return;
         }
         let s = r(rng, [0.3, len - width - 0.3]);
-        if openings[side]
-            .iter()
-            .all(|o| s + width < o.0 - 0.2 || s > o.1 + 0.2)
-        {
+        if openings[side].iter().all(|o| s + width < o.0 - 0.2 || s > o.1 + 0.2) {
             openings[side].push((s, s + width, bottom, top.min(h - 0.1)));
         }
     };
@@ -487,137 +366,58 @@ fn room(b: &mut Builder, p: &RoomParams, furnish: bool, rng: &mut ChaCha8Rng) {
         wall_with_openings(b, *frame, *len, h, &openings[i], walls);
     }
     // What the openings look onto: a distant enclosure (the room is never open to the void).
-    let far = b.material(Material::new(
-        [0.55, 0.7, 0.85],
-        Pattern::Noise { scale_m: 4.0 },
-    ));
+    let far = b.material(Material::new([0.55, 0.7, 0.85], Pattern::Noise { scale_m: 4.0 }));
     let m = r(rng, [15.0, 40.0]);
-    b.cuboid(
-        Vector::new(-m, -1.0, -m - 1.0),
-        Vector::new(w + m, h + m, -m),
-        far,
-    );
-    b.cuboid(
-        Vector::new(-m, -1.0, d + m),
-        Vector::new(w + m, h + m, d + m + 1.0),
-        far,
-    );
-    b.cuboid(
-        Vector::new(-m - 1.0, -1.0, -m),
-        Vector::new(-m, h + m, d + m),
-        far,
-    );
-    b.cuboid(
-        Vector::new(w + m, -1.0, -m),
-        Vector::new(w + m + 1.0, h + m, d + m),
-        far,
-    );
-    b.cuboid(
-        Vector::new(-m, -1.0, -m),
-        Vector::new(w + m, -WALL - 0.01, d + m),
-        far,
-    );
-    b.cuboid(
-        Vector::new(-m, h + m - 1.0, -m),
-        Vector::new(w + m, h + m, d + m),
-        far,
-    );
+    b.cuboid(Vector::new(-m, -1.0, -m - 1.0), Vector::new(w + m, h + m, -m), far);
+    b.cuboid(Vector::new(-m, -1.0, d + m), Vector::new(w + m, h + m, d + m + 1.0), far);
+    b.cuboid(Vector::new(-m - 1.0, -1.0, -m), Vector::new(-m, h + m, d + m), far);
+    b.cuboid(Vector::new(w + m, -1.0, -m), Vector::new(w + m + 1.0, h + m, d + m), far);
+    b.cuboid(Vector::new(-m, -1.0, -m), Vector::new(w + m, -WALL - 0.01, d + m), far);
+    b.cuboid(Vector::new(-m, h + m - 1.0, -m), Vector::new(w + m, h + m, d + m), far);
     if furnish {
         for _ in 0..n(rng, p.furniture) {
             furniture(b, w, d, h, rng);
         }
     }
-    b.region = (
-        Vector::new(0.3, 0.0, 0.3),
-        Vector::new(w - 0.3, 0.0, d - 0.3),
-    );
+    b.region = (Vector::new(0.3, 0.0, 0.3), Vector::new(w - 0.3, 0.0, d - 0.3));
 }
 
 /// One piece of furniture somewhere on the floor of a w x d x h room.
 fn furniture(b: &mut Builder, w: f32, d: f32, h: f32, rng: &mut ChaCha8Rng) {
     let m = b.material(random_material(rng));
-    let (x, z) = (
-        r(rng, [0.2, (w - 0.2).max(0.21)]),
-        r(rng, [0.2, (d - 0.2).max(0.21)]),
-    );
-    let at = Pose::from_parts(
-        Vector::new(x, 0.0, z),
-        yaw(r(rng, [0.0, std::f32::consts::TAU])),
-    );
+    let (x, z) = (r(rng, [0.2, (w - 0.2).max(0.21)]), r(rng, [0.2, (d - 0.2).max(0.21)]));
+    let at = Pose::from_parts(Vector::new(x, 0.0, z), yaw(r(rng, [0.0, std::f32::consts::TAU])));
     match rng.random_range(0..4) {
         0 => {
             // Cabinet / box.
             let (sx, sy, sz) = (r(rng, [0.3, 1.6]), r(rng, [0.3, 1.9]), r(rng, [0.3, 0.9]));
-            b.cuboid_in(
-                at,
-                Vector::new(-sx / 2.0, 0.0, -sz / 2.0),
-                Vector::new(sx / 2.0, sy.min(h - 0.1), sz / 2.0),
-                m,
-            );
+            b.cuboid_in(at, Vector::new(-sx / 2.0, 0.0, -sz / 2.0), Vector::new(sx / 2.0, sy.min(h - 0.1), sz / 2.0), m);
         }
         1 => {
             // Table: top and four legs.
             let (sx, sz, top) = (r(rng, [0.6, 2.0]), r(rng, [0.5, 1.2]), r(rng, [0.65, 0.8]));
-            b.cuboid_in(
-                at,
-                Vector::new(-sx / 2.0, top - 0.04, -sz / 2.0),
-                Vector::new(sx / 2.0, top, sz / 2.0),
-                m,
-            );
+            b.cuboid_in(at, Vector::new(-sx / 2.0, top - 0.04, -sz / 2.0), Vector::new(sx / 2.0, top, sz / 2.0), m);
             for (i, j) in [(-1.0, -1.0), (-1.0, 1.0), (1.0, -1.0), (1.0, 1.0)] {
                 let c = Vector::new(i * (sx / 2.0 - 0.06), 0.0, j * (sz / 2.0 - 0.06));
-                b.cuboid_in(
-                    at,
-                    c - Vector::new(0.03, 0.0, 0.03),
-                    c + Vector::new(0.03, top - 0.04, 0.03),
-                    m,
-                );
+                b.cuboid_in(at, c - Vector::new(0.03, 0.0, 0.03), c + Vector::new(0.03, top - 0.04, 0.03), m);
             }
         }
         2 => {
             // Shelf: sides, back, planks.
-            let (sx, sy, sz) = (
-                r(rng, [0.6, 1.8]),
-                r(rng, [1.0, 2.2]).min(h - 0.1),
-                r(rng, [0.25, 0.45]),
-            );
-            b.cuboid_in(
-                at,
-                Vector::new(-sx / 2.0, 0.0, -sz / 2.0),
-                Vector::new(-sx / 2.0 + 0.03, sy, sz / 2.0),
-                m,
-            );
-            b.cuboid_in(
-                at,
-                Vector::new(sx / 2.0 - 0.03, 0.0, -sz / 2.0),
-                Vector::new(sx / 2.0, sy, sz / 2.0),
-                m,
-            );
-            b.cuboid_in(
-                at,
-                Vector::new(-sx / 2.0, 0.0, sz / 2.0 - 0.02),
-                Vector::new(sx / 2.0, sy, sz / 2.0),
-                m,
-            );
+            let (sx, sy, sz) = (r(rng, [0.6, 1.8]), r(rng, [1.0, 2.2]).min(h - 0.1), r(rng, [0.25, 0.45]));
+            b.cuboid_in(at, Vector::new(-sx / 2.0, 0.0, -sz / 2.0), Vector::new(-sx / 2.0 + 0.03, sy, sz / 2.0), m);
+            b.cuboid_in(at, Vector::new(sx / 2.0 - 0.03, 0.0, -sz / 2.0), Vector::new(sx / 2.0, sy, sz / 2.0), m);
+            b.cuboid_in(at, Vector::new(-sx / 2.0, 0.0, sz / 2.0 - 0.02), Vector::new(sx / 2.0, sy, sz / 2.0), m);
             let planks = rng.random_range(3..7);
             for k in 0..planks {
                 let y = sy * k as f32 / (planks - 1) as f32;
-                b.cuboid_in(
-                    at,
-                    Vector::new(-sx / 2.0, (y - 0.03).max(0.0), -sz / 2.0),
-                    Vector::new(sx / 2.0, y.max(0.03), sz / 2.0),
-                    m,
-                );
+                b.cuboid_in(at, Vector::new(-sx / 2.0, (y - 0.03).max(0.0), -sz / 2.0), Vector::new(sx / 2.0, y.max(0.03), sz / 2.0), m);
             }
         }
         _ => {
             // Pillar or barrel.
             let pillar = rng.random_bool(0.4);
-            let (rad, ht) = if pillar {
-                (r(rng, [0.1, 0.35]), h)
-            } else {
-                (r(rng, [0.15, 0.4]), r(rng, [0.4, 1.2]))
-            };
+            let (rad, ht) = if pillar { (r(rng, [0.1, 0.35]), h) } else { (r(rng, [0.15, 0.4]), r(rng, [0.4, 1.2])) };
             b.cylinder_in(at, Vector::ZERO, rad, ht, m);
         }
     }
@@ -626,19 +426,7 @@ fn furniture(b: &mut Builder, w: f32, d: f32, h: f32, rng: &mut ChaCha8Rng) {
 fn corridor(b: &mut Builder, p: &CorridorParams, rng: &mut ChaCha8Rng) {
     let (w, len, h) = (r(rng, p.width_m), r(rng, p.length_m), r(rng, p.height_m));
     // Reuse the room builder for the shell (with doors along the long walls), no furniture.
-    room(
-        b,
-        &RoomParams {
-            width_m: [w, w],
-            depth_m: [len, len],
-            height_m: [h, h],
-            doors: [1, 4],
-            windows: [0, 2],
-            furniture: [0, 0],
-        },
-        false,
-        rng,
-    );
+    room(b, &RoomParams { width_m: [w, w], depth_m: [len, len], height_m: [h, h], doors: [1, 4], windows: [0, 2], furniture: [0, 0] }, false, rng);
     let steps = n(rng, p.steps);
     let (rise, run) = (r(rng, p.step_rise_m), r(rng, p.step_run_m));
     let start = r(rng, [len * 0.35, len * 0.6]);
@@ -648,191 +436,89 @@ fn corridor(b: &mut Builder, p: &CorridorParams, rng: &mut ChaCha8Rng) {
         if z0 + run > len {
             break;
         }
-        b.cuboid(
-            Vector::new(0.0, 0.0, z0),
-            Vector::new(w, (k + 1) as f32 * rise, len),
-            m,
-        );
+        b.cuboid(Vector::new(0.0, 0.0, z0), Vector::new(w, (k + 1) as f32 * rise, len), m);
     }
     for _ in 0..n(rng, p.clutter) {
         let m = b.material(random_material(rng));
         let (sx, sy, sz) = (r(rng, [0.2, 0.6]), r(rng, [0.3, 1.2]), r(rng, [0.2, 0.8]));
         let side = if rng.random_bool(0.5) { 0.0 } else { w - sx };
         let z = r(rng, [0.5, start.max(0.6)]);
-        b.cuboid(
-            Vector::new(side, 0.0, z),
-            Vector::new(side + sx, sy, z + sz),
-            m,
-        );
+        b.cuboid(Vector::new(side, 0.0, z), Vector::new(side + sx, sy, z + sz), m);
     }
-    b.region = (
-        Vector::new(0.3, 0.0, 0.3),
-        Vector::new(w - 0.3, 0.0, (start - 0.5).max(0.4)),
-    );
+    b.region = (Vector::new(0.3, 0.0, 0.3), Vector::new(w - 0.3, 0.0, (start - 0.5).max(0.4)));
 }
 
 fn ground(b: &mut Builder, half: f32, rng: &mut ChaCha8Rng) {
-    let m = b.material(Material::new(
-        [r(rng, [0.3, 0.5]), r(rng, [0.3, 0.45]), r(rng, [0.25, 0.4])],
-        Pattern::Noise { scale_m: 2.0 },
-    ));
-    b.cuboid(
-        Vector::new(-half, -0.5, -half),
-        Vector::new(half, 0.0, half),
-        m,
-    );
+    let m = b.material(Material::new([r(rng, [0.3, 0.5]), r(rng, [0.3, 0.45]), r(rng, [0.25, 0.4])], Pattern::Noise { scale_m: 2.0 }));
+    b.cuboid(Vector::new(-half, -0.5, -half), Vector::new(half, 0.0, half), m);
 }
 
 fn car(b: &mut Builder, at: Pose, rng: &mut ChaCha8Rng) {
-    let body = b.material(Material::new(
-        [
-            r(rng, [0.05, 0.9]),
-            r(rng, [0.05, 0.9]),
-            r(rng, [0.05, 0.9]),
-        ],
-        Pattern::Solid,
-    ));
+    let body = b.material(Material::new([r(rng, [0.05, 0.9]), r(rng, [0.05, 0.9]), r(rng, [0.05, 0.9])], Pattern::Solid));
     let dark = b.material(Material::new([0.08, 0.08, 0.1], Pattern::Solid));
     let (l, w) = (r(rng, [3.8, 4.8]), r(rng, [1.6, 1.9]));
-    b.cuboid_in(
-        at,
-        Vector::new(-w / 2.0, 0.3, -l / 2.0),
-        Vector::new(w / 2.0, 1.0, l / 2.0),
-        body,
-    );
-    b.cuboid_in(
-        at,
-        Vector::new(-w / 2.0 + 0.1, 1.0, -l / 4.0),
-        Vector::new(w / 2.0 - 0.1, r(rng, [1.4, 1.6]), l / 4.0),
-        dark,
-    );
+    b.cuboid_in(at, Vector::new(-w / 2.0, 0.3, -l / 2.0), Vector::new(w / 2.0, 1.0, l / 2.0), body);
+    b.cuboid_in(at, Vector::new(-w / 2.0 + 0.1, 1.0, -l / 4.0), Vector::new(w / 2.0 - 0.1, r(rng, [1.4, 1.6]), l / 4.0), dark);
     // Wheels: Y-aligned cylinders turned onto the x axis.
     let wheel = at * Pose::from_rotation(Rot3::from_rotation_z(std::f32::consts::FRAC_PI_2));
     for (x, z) in [(-1.0, -1.0), (-1.0, 1.0), (1.0, -1.0), (1.0, 1.0)] {
         let c = Vector::new(0.35, -x * (w / 2.0 - 0.1), z * (l / 2.0 - 0.7));
-        b.objects.push(Object {
-            shape: SharedShape::cylinder(0.12, 0.33),
-            world_from_object: wheel * Pose::from_translation(c),
-            material: dark,
-        });
+        b.objects.push(Object { shape: SharedShape::cylinder(0.12, 0.33), world_from_object: wheel * Pose::from_translation(c), material: dark });
     }
 }
 
 fn street(b: &mut Builder, p: &StreetParams, rng: &mut ChaCha8Rng) {
     ground(b, 400.0, rng);
     let road = r(rng, p.road_width_m);
-    let asphalt = b.material(Material::new(
-        [0.2, 0.2, 0.22],
-        Pattern::Stripes { period_m: 3.0 },
-    ));
+    let asphalt = b.material(Material::new([0.2, 0.2, 0.22], Pattern::Stripes { period_m: 3.0 }));
     let plaza = p.layout == "plaza";
     let extent = if plaza { road * 1.5 } else { 150.0 };
-    b.cuboid(
-        Vector::new(-road / 2.0, 0.0, -extent),
-        Vector::new(road / 2.0, 0.01, extent),
-        asphalt,
-    );
+    b.cuboid(Vector::new(-road / 2.0, 0.0, -extent), Vector::new(road / 2.0, 0.01, extent), asphalt);
     let sides: Vec<(Pose, f32)> = if plaza {
-        (0..4)
-            .map(|k| {
-                (
-                    Pose::from_parts(Vector::ZERO, yaw(k as f32 * std::f32::consts::FRAC_PI_2)),
-                    road * 1.5,
-                )
-            })
-            .collect()
+        (0..4).map(|k| (Pose::from_parts(Vector::ZERO, yaw(k as f32 * std::f32::consts::FRAC_PI_2)), road * 1.5)).collect()
     } else {
-        vec![
-            (Pose::IDENTITY, road / 2.0 + 2.5),
-            (
-                Pose::from_rotation(yaw(std::f32::consts::PI)),
-                road / 2.0 + 2.5,
-            ),
-        ]
+        vec![(Pose::IDENTITY, road / 2.0 + 2.5), (Pose::from_rotation(yaw(std::f32::consts::PI)), road / 2.0 + 2.5)]
     };
     for (frame, offset) in &sides {
         let mut z = -extent;
         for _ in 0..n(rng, p.buildings_per_side) * if plaza { 1 } else { 3 } {
-            let (wz, dx, hy) = (
-                r(rng, [6.0, 25.0]),
-                r(rng, [8.0, 20.0]),
-                r(rng, p.building_height_m),
-            );
+            let (wz, dx, hy) = (r(rng, [6.0, 25.0]), r(rng, [8.0, 20.0]), r(rng, p.building_height_m));
             let gap = r(rng, [0.0, 6.0]);
             if z + wz > extent {
                 break;
             }
             let m = b.material(random_material(rng));
             let x0 = offset + r(rng, [0.0, 3.0]);
-            b.cuboid_in(
-                *frame,
-                Vector::new(x0, 0.0, z),
-                Vector::new(x0 + dx, hy, z + wz),
-                m,
-            );
+            b.cuboid_in(*frame, Vector::new(x0, 0.0, z), Vector::new(x0 + dx, hy, z + wz), m);
             z += wz + gap;
         }
     }
     let pole = b.material(Material::new([0.35, 0.35, 0.38], Pattern::Solid));
     for _ in 0..n(rng, p.poles) {
-        let x = if rng.random_bool(0.5) {
-            road / 2.0 + 0.5
-        } else {
-            -road / 2.0 - 0.5
-        };
+        let x = if rng.random_bool(0.5) { road / 2.0 + 0.5 } else { -road / 2.0 - 0.5 };
         let z = r(rng, [-40.0, 40.0]);
-        b.cylinder_in(
-            Pose::IDENTITY,
-            Vector::new(x, 0.0, z),
-            0.08,
-            r(rng, [3.0, 8.0]),
-            pole,
-        );
+        b.cylinder_in(Pose::IDENTITY, Vector::new(x, 0.0, z), 0.08, r(rng, [3.0, 8.0]), pole);
     }
     for _ in 0..n(rng, p.cars) {
         let x = r(rng, [-road / 2.0 + 1.2, road / 2.0 - 1.2]);
         let z = r(rng, [-40.0, 40.0]);
-        let heading = if rng.random_bool(0.8) {
-            0.0
-        } else {
-            r(rng, [0.0, std::f32::consts::TAU])
-        };
-        car(
-            b,
-            Pose::from_parts(Vector::new(x, 0.0, z), yaw(heading)),
-            rng,
-        );
+        let heading = if rng.random_bool(0.8) { 0.0 } else { r(rng, [0.0, std::f32::consts::TAU]) };
+        car(b, Pose::from_parts(Vector::new(x, 0.0, z), yaw(heading)), rng);
     }
-    b.region = (
-        Vector::new(-road / 2.0 + 0.5, 0.0, -30.0),
-        Vector::new(road / 2.0 - 0.5, 0.0, 30.0),
-    );
+    b.region = (Vector::new(-road / 2.0 + 0.5, 0.0, -30.0), Vector::new(road / 2.0 - 0.5, 0.0, 30.0));
 }
 
-fn place_meshes(
-    b: &mut Builder,
-    items: &[MeshItem],
-    meshes: &[Arc<super::mesh::Mesh>],
-    rng: &mut ChaCha8Rng,
-) {
+fn place_meshes(b: &mut Builder, items: &[MeshItem], meshes: &[Arc<super::mesh::Mesh>], rng: &mut ChaCha8Rng) {
     let (lo, hi) = b.region;
     for (item, mesh) in items.iter().zip(meshes) {
         for _ in 0..n(rng, item.count) {
             let s = r(rng, item.scale);
             let m = b.material(random_material(rng));
-            let pos = Vector::new(
-                r(rng, [lo.x, hi.x.max(lo.x + 0.01)]),
-                r(rng, item.lift_m),
-                r(rng, [lo.z, hi.z.max(lo.z + 0.01)]),
-            );
+            let pos = Vector::new(r(rng, [lo.x, hi.x.max(lo.x + 0.01)]), r(rng, item.lift_m), r(rng, [lo.z, hi.z.max(lo.z + 0.01)]));
             let at = Pose::from_parts(pos, yaw(r(rng, item.yaw_deg).to_radians()));
             let shape = mesh.scaled_shape(s);
             b.targets.push(at * shape.compute_local_aabb().center());
-            b.objects.push(Object {
-                shape,
-                world_from_object: at,
-                material: m,
-            });
+            b.objects.push(Object { shape, world_from_object: at, material: m });
         }
     }
 }

@@ -32,61 +32,27 @@ pub struct World {
 
 impl World {
     pub fn new(objects: Vec<Object>) -> Self {
-        let aabbs: Vec<Aabb> = objects
-            .iter()
-            .map(|o| o.shape.compute_aabb(&o.world_from_object))
-            .collect();
+        let aabbs: Vec<Aabb> = objects.iter().map(|o| o.shape.compute_aabb(&o.world_from_object)).collect();
         // PLOC builds better trees for ray casting than binned SAH on scenes of mixed sizes.
         let bvh = Bvh::from_leaves(BvhBuildStrategy::Ploc, &aabbs);
-        let meshes = objects
-            .iter()
-            .map(|o| {
-                o.shape
-                    .as_trimesh()
-                    .map(|m| MeshBvh::new(m.vertices(), m.indices()))
-            })
-            .collect();
-        Self {
-            objects,
-            meshes,
-            bvh,
-        }
+        let meshes = objects.iter().map(|o| o.shape.as_trimesh().map(|m| MeshBvh::new(m.vertices(), m.indices()))).collect();
+        Self { objects, meshes, bvh }
     }
 
     /// One object's nearest hit: (ray parameter, unoriented world normal).
     #[inline]
-    fn cast_object(
-        &self,
-        i: u32,
-        ray: &Ray,
-        max_t: f32,
-        want_normal: bool,
-    ) -> Option<(f32, Vector)> {
+    fn cast_object(&self, i: u32, ray: &Ray, max_t: f32, want_normal: bool) -> Option<(f32, Vector)> {
         let o = &self.objects[i as usize];
         if let Some(m) = &self.meshes[i as usize] {
             let pose = &o.world_from_object;
-            let (t, tri) = m
-                .cast(
-                    pose.inverse_transform_point(ray.origin),
-                    pose.inverse_transform_vector(ray.dir),
-                    max_t,
-                )
-                .map(|(tri, t)| (t, tri))?;
-            let n = if want_normal {
-                pose.transform_vector(m.normal(tri))
-            } else {
-                Vector::ZERO
-            };
+            let (t, tri) = m.cast(pose.inverse_transform_point(ray.origin), pose.inverse_transform_vector(ray.dir), max_t).map(|(tri, t)| (t, tri))?;
+            let n = if want_normal { pose.transform_vector(m.normal(tri)) } else { Vector::ZERO };
             return Some((t, n));
         }
         if want_normal {
-            o.shape
-                .cast_ray_and_get_normal(&o.world_from_object, ray, max_t, false)
-                .map(|h| (h.time_of_impact, h.normal))
+            o.shape.cast_ray_and_get_normal(&o.world_from_object, ray, max_t, false).map(|h| (h.time_of_impact, h.normal))
         } else {
-            o.shape
-                .cast_ray(&o.world_from_object, ray, max_t, false)
-                .map(|t| (t, Vector::ZERO))
+            o.shape.cast_ray(&o.world_from_object, ray, max_t, false).map(|t| (t, Vector::ZERO))
         }
     }
 
@@ -102,25 +68,17 @@ impl World {
         })?;
         let (winner, mut normal) = last.get();
         if winner != object {
-            normal = self
-                .cast_object(object, ray, t * 1.001 + 1e-4, true)
-                .map_or(-ray.dir, |h| h.1);
+            normal = self.cast_object(object, ray, t * 1.001 + 1e-4, true).map_or(-ray.dir, |h| h.1);
         }
         if normal.dot(ray.dir) > 0.0 {
             normal = -normal;
         }
-        Some(Hit {
-            t,
-            normal: normal.normalize_or_zero(),
-            object,
-        })
+        Some(Hit { t, normal: normal.normalize_or_zero(), object })
     }
 
     /// Nearest hit distance only (no normal): the fast path for depth-only renders.
     pub fn cast_depth(&self, ray: &Ray, max_t: f32) -> Option<(u32, f32)> {
-        self.bvh.cast_ray(ray, max_t, |i, best_t| {
-            self.cast_object(i, ray, best_t, false).map(|h| h.0)
-        })
+        self.bvh.cast_ray(ray, max_t, |i, best_t| self.cast_object(i, ray, best_t, false).map(|h| h.0))
     }
 
     /// Whether a point lies inside (or within `margin` of) any object.
@@ -135,15 +93,11 @@ impl World {
     pub fn distance_to_surface(&self, p: Vector) -> f32 {
         self.objects
             .iter()
-            .map(|o| {
-                o.shape
-                    .project_point(&o.world_from_object, p, false)
-                    .point
-                    .distance(p)
-            })
+            .map(|o| o.shape.project_point(&o.world_from_object, p, false).point.distance(p))
             .fold(f32::INFINITY, f32::min)
     }
 }
+
 
 /// A triangle mesh in a compressed wide BVH (obvhs CWBVH, SIMD node tests) for fast
 /// casts; parry's TriMesh cast is about a third as fast from this crate (see `pcmf
@@ -160,31 +114,15 @@ pub struct MeshBvh {
 impl MeshBvh {
     pub fn new(vertices: &[Vector], triangles: &[[u32; 3]]) -> Self {
         let v = |i: u32| parry3d::math::Vec3A::from(vertices[i as usize]);
-        let tris: Vec<obvhs::triangle::Triangle> = triangles
-            .iter()
-            .map(|t| obvhs::triangle::Triangle {
-                v0: v(t[0]),
-                v1: v(t[1]),
-                v2: v(t[2]),
-            })
-            .collect();
-        let bvh = obvhs::cwbvh::builder::build_cwbvh_from_tris(
-            &tris,
-            obvhs::BvhBuildParams::slow_build(),
-            &mut std::time::Duration::default(),
-        );
+        let tris: Vec<obvhs::triangle::Triangle> = triangles.iter().map(|t| obvhs::triangle::Triangle { v0: v(t[0]), v1: v(t[1]), v2: v(t[2]) }).collect();
+        let bvh = obvhs::cwbvh::builder::build_cwbvh_from_tris(&tris, obvhs::BvhBuildParams::slow_build(), &mut std::time::Duration::default());
         let original = bvh.primitive_indices.clone();
         let mut position = vec![0u32; tris.len()];
         for (k, &o) in original.iter().enumerate() {
             position[o as usize] = k as u32;
         }
         let tris = original.iter().map(|&i| tris[i as usize]).collect();
-        Self {
-            tris,
-            original,
-            position,
-            bvh,
-        }
+        Self { tris, original, position, bvh }
     }
 
     /// Nearest hit (original triangle index, ray parameter) within `max_t`.
@@ -192,10 +130,7 @@ impl MeshBvh {
     pub fn cast(&self, origin: Vector, dir: Vector, max_t: f32) -> Option<(u32, f32)> {
         let ray = obvhs::ray::Ray::new(origin.into(), dir.into(), 0.0, max_t);
         let mut hit = obvhs::ray::RayHit::none();
-        if self
-            .bvh
-            .ray_traverse(ray, &mut hit, |r, i| moller_trumbore(&self.tris[i], r))
-        {
+        if self.bvh.ray_traverse(ray, &mut hit, |r, i| moller_trumbore(&self.tris[i], r)) {
             Some((self.original[hit.primitive_id as usize], hit.t))
         } else {
             None
@@ -233,9 +168,5 @@ fn moller_trumbore(tri: &obvhs::triangle::Triangle, ray: &obvhs::ray::Ray) -> f3
         return f32::INFINITY;
     }
     let t = ac.dot(q) * inv;
-    if t > ray.tmin && t < ray.tmax {
-        t
-    } else {
-        f32::INFINITY
-    }
+    if t > ray.tmin && t < ray.tmax { t } else { f32::INFINITY }
 }

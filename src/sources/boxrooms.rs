@@ -110,29 +110,16 @@ pub struct RoomView {
 impl RoomView {
     pub fn generate(cfg: &BoxRoomsConfig, index: usize) -> Self {
         let mut rng = crate::seed::rng(cfg.seed, &[b"boxrooms", &(index as u64).to_le_bytes()]);
-        let (sx, sz) = (
-            rng.random_range(cfg.room_m[0]..=cfg.room_m[1]),
-            rng.random_range(cfg.room_m[0]..=cfg.room_m[1]),
-        );
+        let (sx, sz) = (rng.random_range(cfg.room_m[0]..=cfg.room_m[1]), rng.random_range(cfg.room_m[0]..=cfg.room_m[1]));
         let sy = rng.random_range(cfg.room_height_m[0]..=cfg.room_height_m[1]);
-        let room = Aabb {
-            min: [0.0, 0.0, 0.0],
-            max: [sx, sy, sz],
-        };
+        let room = Aabb { min: [0.0, 0.0, 0.0], max: [sx, sy, sz] };
         let n_boxes = rng.random_range(0..=cfg.max_boxes);
         let boxes = (0..n_boxes)
             .map(|_| {
-                let (w, d, h): (f64, f64, f64) = (
-                    rng.random_range(0.3..1.5),
-                    rng.random_range(0.3..1.5),
-                    rng.random_range(0.3..1.8),
-                );
+                let (w, d, h): (f64, f64, f64) = (rng.random_range(0.3..1.5), rng.random_range(0.3..1.5), rng.random_range(0.3..1.8));
                 let x = rng.random_range(0.0..(sx - w).max(0.01));
                 let z = rng.random_range(0.0..(sz - d).max(0.01));
-                Aabb {
-                    min: [x, 0.0, z],
-                    max: [x + w, h.min(sy - 0.2), z + d],
-                }
+                Aabb { min: [x, 0.0, z], max: [x + w, h.min(sy - 0.2), z + d] }
             })
             .collect();
         let margin = 0.3;
@@ -146,15 +133,7 @@ impl RoomView {
         let roll = rng.random_range(-5f64..5.0).to_radians();
         let fov = rng.random_range(cfg.fov_deg[0]..=cfg.fov_deg[1]);
         let intrinsics = Intrinsics::from_fov(fov, cfg.height, cfg.width, cfg.height);
-        Self {
-            room,
-            boxes,
-            eye,
-            world_from_camera: rotation(yaw, pitch, roll),
-            intrinsics,
-            width: cfg.width,
-            height: cfg.height,
-        }
+        Self { room, boxes, eye, world_from_camera: rotation(yaw, pitch, roll), intrinsics, width: cfg.width, height: cfg.height }
     }
 
     /// Planar depth of pixel (u, v): the nearest box in front, else the room's wall.
@@ -169,10 +148,7 @@ impl RoomView {
             r[1][0] * dc[0] + r[1][1] * dc[1] + r[1][2] * dc[2],
             r[2][0] * dc[0] + r[2][1] * dc[1] + r[2][2] * dc[2],
         ];
-        let mut t = self
-            .room
-            .slab(self.eye, d)
-            .map_or(f64::INFINITY, |(_, t1)| t1);
+        let mut t = self.room.slab(self.eye, d).map_or(f64::INFINITY, |(_, t1)| t1);
         for b in &self.boxes {
             if let Some((t0, t1)) = b.slab(self.eye, d) {
                 if t0 > 1e-9 && t0 < t && t0 <= t1 {
@@ -232,30 +208,15 @@ impl Source for BoxRooms {
     }
 
     fn list(&self) -> Result<Vec<FrameRef>, SourceError> {
-        if self.cfg.fov_deg[0] <= 0.0
-            || self.cfg.fov_deg[1] >= 180.0
-            || self.cfg.fov_deg[0] > self.cfg.fov_deg[1]
-        {
-            return Err(SourceError::Config(format!(
-                "boxrooms: bad fov_deg {:?}",
-                self.cfg.fov_deg
-            )));
+        if self.cfg.fov_deg[0] <= 0.0 || self.cfg.fov_deg[1] >= 180.0 || self.cfg.fov_deg[0] > self.cfg.fov_deg[1] {
+            return Err(SourceError::Config(format!("boxrooms: bad fov_deg {:?}", self.cfg.fov_deg)));
         }
-        if self.cfg.room_m[0] < 1.0
-            || self.cfg.room_m[0] > self.cfg.room_m[1]
-            || self.cfg.room_height_m[0] < 1.5
-        {
-            return Err(SourceError::Config(
-                "boxrooms: rooms must be at least 1 m wide and 1.5 m high".into(),
-            ));
+        if self.cfg.room_m[0] < 1.0 || self.cfg.room_m[0] > self.cfg.room_m[1] || self.cfg.room_height_m[0] < 1.5 {
+            return Err(SourceError::Config("boxrooms: rooms must be at least 1 m wide and 1.5 m high".into()));
         }
         let digits = self.cfg.count.max(1).to_string().len().max(6);
         Ok((0..self.cfg.count)
-            .map(|i| FrameRef {
-                id: format!("room-{i:0digits$}"),
-                path: PathBuf::new(),
-                offset: 0,
-            })
+            .map(|i| FrameRef { id: format!("room-{i:0digits$}"), path: PathBuf::new(), offset: 0 })
             .collect())
     }
 
@@ -268,25 +229,10 @@ impl Source for BoxRooms {
             .unwrap_or_default()
             .strip_prefix("room-")
             .and_then(|s| s.parse().ok())
-            .ok_or_else(|| {
-                FrameError::new(
-                    &frame.path,
-                    format!("not a boxrooms frame id '{}'", frame.id),
-                )
-            })?;
+            .ok_or_else(|| FrameError::new(&frame.path, format!("not a boxrooms frame id '{}'", frame.id)))?;
         let view = RoomView::generate(&self.cfg, index);
         let depth = view.render_depth();
-        Frame::from_depth(
-            &self.cfg.name,
-            &frame.id,
-            view.width,
-            view.height,
-            depth,
-            view.intrinsics,
-            0.0,
-            f32::INFINITY,
-            &frame.path,
-        )
+        Frame::from_depth(&self.cfg.name, &frame.id, view.width, view.height, depth, view.intrinsics, 0.0, f32::INFINITY, &frame.path)
     }
 }
 
@@ -297,10 +243,7 @@ mod tests {
     #[test]
     fn camera_looking_at_a_wall_sees_a_plane_at_the_right_distance() {
         let view = RoomView {
-            room: Aabb {
-                min: [0.0; 3],
-                max: [4.0, 3.0, 6.0],
-            },
+            room: Aabb { min: [0.0; 3], max: [4.0, 3.0, 6.0] },
             boxes: vec![],
             eye: [2.0, 1.5, 1.0],
             world_from_camera: rotation(0.0, 0.0, 0.0), // looking along +z
@@ -315,10 +258,7 @@ mod tests {
         assert!((view.depth_at(150.0, 50.0) - 2.0).abs() < 1e-12);
         // A box in front of the wall occludes it.
         let mut v2 = view.clone();
-        v2.boxes.push(Aabb {
-            min: [1.5, 1.0, 3.0],
-            max: [2.5, 2.0, 3.5],
-        });
+        v2.boxes.push(Aabb { min: [1.5, 1.0, 3.0], max: [2.5, 2.0, 3.5] });
         assert!((v2.depth_at(50.0, 50.0) - 2.0).abs() < 1e-12);
     }
 }

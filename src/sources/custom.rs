@@ -75,16 +75,8 @@ impl Custom {
 
     fn expand(&self, pattern: &str, depth: &Path) -> PathBuf {
         let dir = depth.parent().unwrap_or(Path::new("."));
-        let stem = depth
-            .file_stem()
-            .and_then(|s| s.to_str())
-            .unwrap_or_default();
-        PathBuf::from(
-            pattern
-                .replace("{root}", &self.cfg.path.to_string_lossy())
-                .replace("{dir}", &dir.to_string_lossy())
-                .replace("{stem}", stem),
-        )
+        let stem = depth.file_stem().and_then(|s| s.to_str()).unwrap_or_default();
+        PathBuf::from(pattern.replace("{root}", &self.cfg.path.to_string_lossy()).replace("{dir}", &dir.to_string_lossy()).replace("{stem}", stem))
     }
 
     fn intrinsics(&self, depth: &Path, w: usize, h: usize) -> Result<Intrinsics, FrameError> {
@@ -96,30 +88,17 @@ impl Custom {
             let side = if c.fov_axis == "vertical" { h } else { w };
             return Ok(Intrinsics::from_fov(fov, side, w, h));
         }
-        let pattern = c
-            .intrinsics_file
-            .as_deref()
-            .expect("validated: one intrinsics option");
+        let pattern = c.intrinsics_file.as_deref().expect("validated: one intrinsics option");
         let path = self.expand(pattern, depth);
         let bytes = decode::read_file(&path)?;
         if path.extension().is_some_and(|e| e == "json") {
             let v = decode::json(&bytes, &path)?;
             let n = |k: &str| decode::json_number(&v, k, &path);
-            return Ok(Intrinsics {
-                fx: n("fx")?,
-                fy: n("fy")?,
-                cx: n("cx")?,
-                cy: n("cy")?,
-            });
+            return Ok(Intrinsics { fx: n("fx")?, fy: n("fy")?, cx: n("cx")?, cy: n("cy")? });
         }
         let text = String::from_utf8(bytes).map_err(|_| FrameError::new(&path, "not text"))?;
         let rows = text.lines().filter(|l| !l.trim().is_empty()).count();
-        let m = decode::matrix(
-            &text,
-            if rows == 4 { 4 } else { 3 },
-            if rows == 4 { 4 } else { 3 },
-            &path,
-        )?;
+        let m = decode::matrix(&text, if rows == 4 { 4 } else { 3 }, if rows == 4 { 4 } else { 3 }, &path)?;
         decode::intrinsics_from_matrix(&m, &path)
     }
 }
@@ -131,42 +110,22 @@ impl Source for Custom {
 
     fn list(&self) -> Result<Vec<FrameRef>, SourceError> {
         let c = &self.cfg;
-        let given = [
-            c.intrinsics.is_some(),
-            c.fov_deg.is_some(),
-            c.intrinsics_file.is_some(),
-        ]
-        .iter()
-        .filter(|&&b| b)
-        .count();
+        let given = [c.intrinsics.is_some(), c.fov_deg.is_some(), c.intrinsics_file.is_some()].iter().filter(|&&b| b).count();
         if given != 1 {
-            return Err(SourceError::Config(format!(
-                "custom source '{}': give exactly one of intrinsics, fov_deg, intrinsics_file",
-                c.name
-            )));
+            return Err(SourceError::Config(format!("custom source '{}': give exactly one of intrinsics, fov_deg, intrinsics_file", c.name)));
         }
         if !c.path.is_dir() {
             return Err(SourceError::Missing(c.path.clone()));
         }
         let pattern = c.path.join(&c.depth_glob).to_string_lossy().to_string();
-        let paths = glob::glob(&pattern)
-            .map_err(|e| SourceError::Config(format!("bad depth_glob '{}': {e}", c.depth_glob)))?;
+        let paths = glob::glob(&pattern).map_err(|e| SourceError::Config(format!("bad depth_glob '{}': {e}", c.depth_glob)))?;
         let mut frames = Vec::new();
         for p in paths {
-            let p = p.map_err(|e| SourceError::Io {
-                path: c.path.clone(),
-                reason: e.to_string(),
-            })?;
+            let p = p.map_err(|e| SourceError::Io { path: c.path.clone(), reason: e.to_string() })?;
             if p.is_file() {
                 let id = super::relative_id(&c.path, &p);
-                let id = id
-                    .rsplit_once('.')
-                    .map_or(id.clone(), |(a, _)| a.to_string());
-                frames.push(FrameRef {
-                    id,
-                    path: p,
-                    offset: 0,
-                });
+                let id = id.rsplit_once('.').map_or(id.clone(), |(a, _)| a.to_string());
+                frames.push(FrameRef { id, path: p, offset: 0 });
             }
         }
         frames.sort_by(|a, b| a.id.cmp(&b.id));
@@ -177,38 +136,19 @@ impl Source for Custom {
         let c = &self.cfg;
         let path = &frame.path;
         let bytes = decode::read_file(path)?;
-        let is_exr = path
-            .extension()
-            .is_some_and(|e| e.eq_ignore_ascii_case("exr"));
+        let is_exr = path.extension().is_some_and(|e| e.eq_ignore_ascii_case("exr"));
         let (w, h, raw): (usize, usize, Vec<f32>) = if is_exr {
             let p = decode::depth_exr(&bytes, path)?;
             (p.width, p.height, p.data)
         } else {
             let p = decode::depth_png16(&bytes, path)?;
-            (
-                p.width,
-                p.height,
-                p.data.iter().map(|&v| v as f32).collect(),
-            )
+            (p.width, p.height, p.data.iter().map(|&v| v as f32).collect())
         };
         let invalid: Vec<f32> = c.invalid_values.iter().map(|&v| v as f32).collect();
         let s = c.depth_scale as f32;
-        let depth = raw
-            .iter()
-            .map(|&r| if invalid.contains(&r) { 0.0 } else { r * s })
-            .collect();
+        let depth = raw.iter().map(|&r| if invalid.contains(&r) { 0.0 } else { r * s }).collect();
         let k = self.intrinsics(path, w, h)?;
-        let mut f = Frame::from_depth(
-            &c.name,
-            &frame.id,
-            w,
-            h,
-            depth,
-            k,
-            c.near_m as f32,
-            c.far_m as f32,
-            path,
-        )?;
+        let mut f = Frame::from_depth(&c.name, &frame.id, w, h, depth, k, c.near_m as f32, c.far_m as f32, path)?;
         if let Some(pattern) = &c.rgb {
             let rgb = self.expand(pattern, path);
             if with_rgb {
@@ -216,10 +156,7 @@ impl Source for Custom {
             } else if rgb.is_file() {
                 let (iw, ih) = decode::image_size(&rgb)?;
                 if (iw, ih) != (w, h) {
-                    return Err(FrameError::new(
-                        path,
-                        format!("depth is {w}x{h} but its colour image is {iw}x{ih}"),
-                    ));
+                    return Err(FrameError::new(path, format!("depth is {w}x{h} but its colour image is {iw}x{ih}")));
                 }
             }
         }

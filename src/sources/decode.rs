@@ -38,28 +38,17 @@ pub fn depth_png16_general(bytes: &[u8], path: &Path) -> Result<Plane<u16>, Fram
         .map_err(|e| FrameError::new(path, format!("bad depth PNG ({e})")))?;
     let (width, height) = (img.width() as usize, img.height() as usize);
     match img {
-        image::DynamicImage::ImageLuma16(buf) => Ok(Plane {
-            width,
-            height,
-            data: buf.into_raw(),
-        }),
+        image::DynamicImage::ImageLuma16(buf) => Ok(Plane { width, height, data: buf.into_raw() }),
         other => Err(FrameError::new(
             path,
-            format!(
-                "bad depth PNG ({}, expected 16-bit single channel)",
-                describe(&other)
-            ),
+            format!("bad depth PNG ({}, expected 16-bit single channel)", describe(&other)),
         )),
     }
 }
 
 fn describe(img: &image::DynamicImage) -> String {
     let c = img.color();
-    format!(
-        "{}-bit, {} channel(s)",
-        c.bits_per_pixel() / c.channel_count() as u16,
-        c.channel_count()
-    )
+    format!("{}-bit, {} channel(s)", c.bits_per_pixel() / c.channel_count() as u16, c.channel_count())
 }
 
 /// Depth from an EXR: the channel named `Y`, or the only channel of a one-channel image,
@@ -74,13 +63,7 @@ pub fn depth_exr(bytes: &[u8], path: &Path) -> Result<Plane<f32>, FrameError> {
         let (w, hh) = (h.layer_size.x(), h.layer_size.y());
         let samples = (w as u64) * (hh as u64) * h.channels.list.len().max(1) as u64;
         if w > MAX_SIDE || hh > MAX_SIDE || samples > MAX_SAMPLES {
-            return Err(FrameError::new(
-                path,
-                format!(
-                    "bad depth EXR (data window {w}x{hh} with {} channels is too large)",
-                    h.channels.list.len()
-                ),
-            ));
+            return Err(FrameError::new(path, format!("bad depth EXR (data window {w}x{hh} with {} channels is too large)", h.channels.list.len())));
         }
     }
     let image = read()
@@ -96,40 +79,21 @@ pub fn depth_exr(bytes: &[u8], path: &Path) -> Result<Plane<f32>, FrameError> {
     let channel = channels
         .iter()
         .find(|c| c.name.to_string() == "Y")
-        .or(if channels.len() == 1 {
-            channels.first()
-        } else {
-            None
-        })
+        .or(if channels.len() == 1 { channels.first() } else { None })
         .ok_or_else(|| {
             let names: Vec<String> = channels.iter().map(|c| c.name.to_string()).collect();
-            FrameError::new(
-                path,
-                format!("depth EXR has no channel Y (channels: {})", names.join(",")),
-            )
+            FrameError::new(path, format!("depth EXR has no channel Y (channels: {})", names.join(",")))
         })?;
     let (width, height) = (layer.size.x(), layer.size.y());
     let data: Vec<f32> = channel.sample_data.values_as_f32().collect();
     if data.len() != width * height {
-        return Err(FrameError::new(
-            path,
-            "depth EXR channel size disagrees with its data window",
-        ));
+        return Err(FrameError::new(path, "depth EXR channel size disagrees with its data window"));
     }
-    Ok(Plane {
-        width,
-        height,
-        data,
-    })
+    Ok(Plane { width, height, data })
 }
 
 /// Writes a one-channel (`Y`) float32 EXR, ZIP-compressed, as the renderer's depth output.
-pub fn write_depth_exr(
-    path: &Path,
-    width: usize,
-    height: usize,
-    depth: &[f32],
-) -> Result<(), String> {
+pub fn write_depth_exr(path: &Path, width: usize, height: usize, depth: &[f32]) -> Result<(), String> {
     use exr::prelude::*;
     let channel = AnyChannel::new("Y", FlatSamples::F32(depth.to_vec()));
     let layer = Layer::new(
@@ -138,10 +102,7 @@ pub fn write_depth_exr(
         Encoding::SMALL_LOSSLESS,
         AnyChannels::sort(SmallVec::from_vec(vec![channel])),
     );
-    Image::from_layer(layer)
-        .write()
-        .to_file(path)
-        .map_err(|e| format!("{e}: {}", path.display()))
+    Image::from_layer(layer).write().to_file(path).map_err(|e| format!("{e}: {}", path.display()))
 }
 
 /// Parses a JSON metadata file.
@@ -153,10 +114,7 @@ pub fn json(bytes: &[u8], path: &Path) -> Result<serde_json::Value, FrameError> 
 pub fn json_number(v: &serde_json::Value, key: &str, path: &Path) -> Result<f64, FrameError> {
     match v.get(key).and_then(|x| x.as_f64()) {
         Some(x) if x.is_finite() && x > 0.0 => Ok(x),
-        Some(x) => Err(FrameError::new(
-            path,
-            format!("'{key}' is {x}, expected a positive number"),
-        )),
+        Some(x) => Err(FrameError::new(path, format!("'{key}' is {x}, expected a positive number"))),
         None => Err(FrameError::new(path, format!("missing number '{key}'"))),
     }
 }
@@ -176,72 +134,35 @@ pub fn rgb8(path: &Path) -> Result<Plane<[u8; 3]>, FrameError> {
         .into_rgb8();
     let (width, height) = (img.width() as usize, img.height() as usize);
     let data = img.pixels().map(|p| p.0).collect();
-    Ok(Plane {
-        width,
-        height,
-        data,
-    })
+    Ok(Plane { width, height, data })
 }
 
 /// A whitespace-separated numeric matrix with exactly `rows` rows of `cols` numbers (blank
 /// lines ignored), e.g. ScanNet's 4x4 `intrinsic_depth.txt` or 7-Scenes' 3x3 intrinsics.
-pub fn matrix(
-    text: &str,
-    rows: usize,
-    cols: usize,
-    path: &Path,
-) -> Result<Vec<Vec<f64>>, FrameError> {
+pub fn matrix(text: &str, rows: usize, cols: usize, path: &Path) -> Result<Vec<Vec<f64>>, FrameError> {
     let mut m = Vec::new();
     for (i, line) in text.lines().filter(|l| !l.trim().is_empty()).enumerate() {
         let row: Result<Vec<f64>, _> = line.split_whitespace().map(str::parse::<f64>).collect();
-        let row =
-            row.map_err(|_| FrameError::new(path, format!("bad number in matrix row {}", i + 1)))?;
+        let row = row.map_err(|_| FrameError::new(path, format!("bad number in matrix row {}", i + 1)))?;
         if row.len() != cols {
-            return Err(FrameError::new(
-                path,
-                format!(
-                    "matrix row {} has {} numbers, expected {cols}",
-                    i + 1,
-                    row.len()
-                ),
-            ));
+            return Err(FrameError::new(path, format!("matrix row {} has {} numbers, expected {cols}", i + 1, row.len())));
         }
         if row.iter().any(|x| !x.is_finite()) {
-            return Err(FrameError::new(
-                path,
-                format!("matrix row {} has a non-finite number", i + 1),
-            ));
+            return Err(FrameError::new(path, format!("matrix row {} has a non-finite number", i + 1)));
         }
         m.push(row);
     }
     if m.len() != rows {
-        return Err(FrameError::new(
-            path,
-            format!("matrix has {} rows, expected {rows}", m.len()),
-        ));
+        return Err(FrameError::new(path, format!("matrix has {} rows, expected {rows}", m.len())));
     }
     Ok(m)
 }
 
 /// Pinhole intrinsics from the top-left 3x3 of a camera matrix.
-pub fn intrinsics_from_matrix(
-    m: &[Vec<f64>],
-    path: &Path,
-) -> Result<crate::camera::Intrinsics, FrameError> {
-    let k = crate::camera::Intrinsics {
-        fx: m[0][0],
-        fy: m[1][1],
-        cx: m[0][2],
-        cy: m[1][2],
-    };
+pub fn intrinsics_from_matrix(m: &[Vec<f64>], path: &Path) -> Result<crate::camera::Intrinsics, FrameError> {
+    let k = crate::camera::Intrinsics { fx: m[0][0], fy: m[1][1], cx: m[0][2], cy: m[1][2] };
     if !k.is_finite_positive() || m[0][1] != 0.0 || m[1][0] != 0.0 {
-        return Err(FrameError::new(
-            path,
-            format!(
-                "not a pinhole camera matrix (fx {}, fy {}, skew {})",
-                k.fx, k.fy, m[0][1]
-            ),
-        ));
+        return Err(FrameError::new(path, format!("not a pinhole camera matrix (fx {}, fy {}, skew {})", k.fx, k.fy, m[0][1])));
     }
     Ok(k)
 }
@@ -249,43 +170,25 @@ pub fn intrinsics_from_matrix(
 /// Depth in metres from a 16-bit PNG: `raw * scale`, `invalid` codes -> 0 (no data).
 pub fn png16_to_metres(png: &Plane<u16>, scale: f64, invalid: &[u16]) -> Vec<f32> {
     let s = scale as f32;
-    png.data
-        .iter()
-        .map(|&r| {
-            if invalid.contains(&r) {
-                0.0
-            } else {
-                r as f32 * s
-            }
-        })
-        .collect()
+    png.data.iter().map(|&r| if invalid.contains(&r) { 0.0 } else { r as f32 * s }).collect()
 }
 
 /// Intrinsics files parsed once per path: many frames share one file (a ScanNet scene, a
 /// 3DMatch sequence). Errors are not cached, so every frame reports its own.
 #[derive(Default)]
 pub struct IntrinsicsCache {
-    parsed:
-        std::sync::Mutex<std::collections::HashMap<std::path::PathBuf, crate::camera::Intrinsics>>,
+    parsed: std::sync::Mutex<std::collections::HashMap<std::path::PathBuf, crate::camera::Intrinsics>>,
 }
 
 impl IntrinsicsCache {
     /// The camera matrix (`n` x `n` numbers, top-left 3x3 used) in the text file at `path`.
-    pub fn matrix_file(
-        &self,
-        path: &Path,
-        n: usize,
-    ) -> Result<crate::camera::Intrinsics, FrameError> {
+    pub fn matrix_file(&self, path: &Path, n: usize) -> Result<crate::camera::Intrinsics, FrameError> {
         if let Some(k) = self.parsed.lock().expect("lock").get(path) {
             return Ok(*k);
         }
-        let text =
-            String::from_utf8(read_file(path)?).map_err(|_| FrameError::new(path, "not text"))?;
+        let text = String::from_utf8(read_file(path)?).map_err(|_| FrameError::new(path, "not text"))?;
         let k = intrinsics_from_matrix(&matrix(&text, n, n, path)?, path)?;
-        self.parsed
-            .lock()
-            .expect("lock")
-            .insert(path.to_path_buf(), k);
+        self.parsed.lock().expect("lock").insert(path.to_path_buf(), k);
         Ok(k)
     }
 }

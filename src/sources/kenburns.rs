@@ -55,11 +55,7 @@ impl KenBurns {
 fn parse_depth_name(name: &str) -> Option<(&str, String)> {
     let stem = name.strip_suffix("-depth.exr")?;
     match stem.rsplit_once('-') {
-        Some((sample, view))
-            if !view.is_empty() && view.chars().all(|c| c.is_ascii_alphabetic()) =>
-        {
-            Some((sample, format!("{view}-")))
-        }
+        Some((sample, view)) if !view.is_empty() && view.chars().all(|c| c.is_ascii_alphabetic()) => Some((sample, format!("{view}-"))),
         _ if !stem.is_empty() => Some((stem, String::new())),
         _ => None,
     }
@@ -71,11 +67,7 @@ fn image_dir(depth_path: &Path, sample: &str) -> PathBuf {
     if dir.join(format!("{sample}-meta.json")).is_file() {
         return dir.to_path_buf();
     }
-    match dir
-        .file_name()
-        .and_then(|n| n.to_str())
-        .and_then(|n| n.strip_suffix("-depth"))
-    {
+    match dir.file_name().and_then(|n| n.to_str()).and_then(|n| n.strip_suffix("-depth")) {
         Some(base) => dir.with_file_name(base),
         None => dir.to_path_buf(),
     }
@@ -84,10 +76,7 @@ fn image_dir(depth_path: &Path, sample: &str) -> PathBuf {
 pub(crate) fn load_rgb(path: &Path, w: usize, h: usize) -> Result<Vec<[u8; 3]>, FrameError> {
     let rgb = decode::rgb8(path)?;
     if (rgb.width, rgb.height) != (w, h) {
-        return Err(FrameError::new(
-            path,
-            format!("image is {}x{}, depth is {w}x{h}", rgb.width, rgb.height),
-        ));
+        return Err(FrameError::new(path, format!("image is {}x{}, depth is {w}x{h}", rgb.width, rgb.height)));
     }
     Ok(rgb.data)
 }
@@ -105,11 +94,7 @@ impl Source for KenBurns {
             .map(|path| {
                 let id = super::relative_id(root, &path);
                 let id = id.strip_suffix("-depth.exr").unwrap_or(&id).to_string();
-                FrameRef {
-                    id,
-                    path,
-                    offset: 0,
-                }
+                FrameRef { id, path, offset: 0 }
             })
             .collect();
         frames.sort_by(|a, b| a.id.cmp(&b.id));
@@ -118,10 +103,7 @@ impl Source for KenBurns {
 
     fn read(&self, frame: &FrameRef, with_rgb: bool) -> Result<Frame, FrameError> {
         let path = &frame.path;
-        let name = path
-            .file_name()
-            .and_then(|n| n.to_str())
-            .unwrap_or_default();
+        let name = path.file_name().and_then(|n| n.to_str()).unwrap_or_default();
         let (sample, view) = parse_depth_name(name)
             .ok_or_else(|| FrameError::new(path, "not a Ken Burns depth file name"))?;
         let dir = image_dir(path, sample);
@@ -129,12 +111,7 @@ impl Source for KenBurns {
         let meta = decode::json(&decode::read_file(&meta_path)?, &meta_path)?;
         let exr = decode::depth_exr(&decode::read_file(path)?, path)?;
         let (w, h) = (exr.width, exr.height);
-        let k = match (
-            meta.get("fx"),
-            meta.get("fy"),
-            meta.get("cx"),
-            meta.get("cy"),
-        ) {
+        let k = match (meta.get("fx"), meta.get("fy"), meta.get("cx"), meta.get("cy")) {
             (Some(_), Some(_), Some(_), Some(_)) => Intrinsics {
                 fx: decode::json_number(&meta, "fx", &meta_path)?,
                 fy: decode::json_number(&meta, "fy", &meta_path)?,
@@ -144,43 +121,23 @@ impl Source for KenBurns {
             _ => {
                 let fov = decode::json_number(&meta, "fltFov", &meta_path)?;
                 if fov >= 180.0 {
-                    return Err(FrameError::new(
-                        &meta_path,
-                        format!("fltFov {fov} is not below 180"),
-                    ));
+                    return Err(FrameError::new(&meta_path, format!("fltFov {fov} is not below 180")));
                 }
                 Intrinsics::from_fov(fov, w, w, h)
             }
         };
-        let unit = meta
-            .get("depth_unit_m")
-            .and_then(|x| x.as_f64())
-            .unwrap_or(self.cfg.depth_scale);
-        let far_raw = meta
-            .get("depth_far")
-            .and_then(|x| x.as_f64())
-            .unwrap_or(self.cfg.far_raw);
+        let unit = meta.get("depth_unit_m").and_then(|x| x.as_f64()).unwrap_or(self.cfg.depth_scale);
+        let far_raw = meta.get("depth_far").and_then(|x| x.as_f64()).unwrap_or(self.cfg.far_raw);
         let image_path = dir.join(format!("{sample}-{view}image.png"));
         if image_path.is_file() {
             let (iw, ih) = decode::image_size(&image_path)?;
             if (iw, ih) != (w, h) {
-                return Err(FrameError::new(
-                    path,
-                    format!("depth is {w}x{h} but its image is {iw}x{ih}"),
-                ));
+                return Err(FrameError::new(path, format!("depth is {w}x{h} but its image is {iw}x{ih}")));
             }
         }
         let depth: Vec<f32> = exr.data.iter().map(|&d| d * unit as f32).collect();
         let mut f = Frame::from_depth(
-            &self.cfg.name,
-            &frame.id,
-            w,
-            h,
-            depth,
-            k,
-            0.0,
-            (far_raw * unit) as f32,
-            path,
+            &self.cfg.name, &frame.id, w, h, depth, k, 0.0, (far_raw * unit) as f32, path,
         )?;
         if with_rgb && image_path.is_file() {
             f.rgb = Some(load_rgb(&image_path, w, h)?);

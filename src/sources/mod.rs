@@ -82,18 +82,12 @@ impl SourceConfig {
         table.insert("kind".into(), kind.into());
         if kind == "boxrooms" {
             let count: i64 = path.parse().map_err(|_| {
-                SourceError::Config(format!(
-                    "--source boxrooms:N wants a frame count, got '{path}'"
-                ))
+                SourceError::Config(format!("--source boxrooms:N wants a frame count, got '{path}'"))
             })?;
             table.insert("count".into(), count.into());
         } else if kind == "scene" {
             let (file, count) = path.split_once('#').unwrap_or((path, "100"));
-            let count: i64 = count.parse().map_err(|_| {
-                SourceError::Config(format!(
-                    "--source scene:FILE#N wants a frame count, got '{count}'"
-                ))
-            })?;
+            let count: i64 = count.parse().map_err(|_| SourceError::Config(format!("--source scene:FILE#N wants a frame count, got '{count}'")))?;
             table.insert("path".into(), file.into());
             table.insert("count".into(), count.into());
         } else {
@@ -101,9 +95,7 @@ impl SourceConfig {
         }
         toml::Value::Table(table)
             .try_into()
-            .map_err(|e: toml::de::Error| {
-                SourceError::Config(format!("--source {spec}: {}", e.message()))
-            })
+            .map_err(|e: toml::de::Error| SourceError::Config(format!("--source {spec}: {}", e.message())))
     }
 
     /// Opens the reader this config describes.
@@ -134,10 +126,7 @@ pub(crate) fn walk_sorted(
     }
     let mut out = Vec::new();
     for entry in walkdir::WalkDir::new(root).sort_by_file_name() {
-        let entry = entry.map_err(|e| SourceError::Io {
-            path: root.to_path_buf(),
-            reason: e.to_string(),
-        })?;
+        let entry = entry.map_err(|e| SourceError::Io { path: root.to_path_buf(), reason: e.to_string() })?;
         FILES_SEEN.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         if entry.file_type().is_file() && entry.file_name().to_str().is_some_and(&keep) {
             out.push(entry.into_path());

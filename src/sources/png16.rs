@@ -55,11 +55,7 @@ pub fn decode_gray16(bytes: &[u8]) -> Option<Plane<u16>> {
             *d = u16::from_be_bytes([px[0], px[1]]);
         }
     }
-    Some(Plane {
-        width: w,
-        height: h,
-        data,
-    })
+    Some(Plane { width: w, height: h, data })
 }
 
 /// Checks the signature, the header and every chunk's CRC; returns the size and the image
@@ -118,16 +114,8 @@ fn unfilter(raw: &mut [u8], w: usize, h: usize) -> Option<()> {
     let mut r = 0;
     while r < h {
         let (done, todo) = raw.split_at_mut(r * stride);
-        let prev: &[u8] = if r == 0 {
-            &zero
-        } else {
-            &done[(r - 1) * stride + 1..]
-        };
-        let run = todo
-            .chunks_exact(stride)
-            .take(ROWS)
-            .take_while(|row| row[0] == 4)
-            .count();
+        let prev: &[u8] = if r == 0 { &zero } else { &done[(r - 1) * stride + 1..] };
+        let run = todo.chunks_exact(stride).take(ROWS).take_while(|row| row[0] == 4).count();
         if run == ROWS {
             paeth_wavefront(prev, &mut todo[..ROWS * stride], w, &mut scratch);
             r += ROWS;
@@ -141,10 +129,7 @@ fn unfilter(raw: &mut [u8], w: usize, h: usize) -> Option<()> {
                     row[i] = row[i].wrapping_add(row[i - 2]);
                 }
             }
-            2 => row
-                .iter_mut()
-                .zip(prev)
-                .for_each(|(x, &b)| *x = x.wrapping_add(b)),
+            2 => row.iter_mut().zip(prev).for_each(|(x, &b)| *x = x.wrapping_add(b)),
             3 => {
                 for i in 0..row.len() {
                     let a = if i >= 2 { row[i - 2] as u16 } else { 0 };
@@ -165,11 +150,7 @@ fn paeth(a: i16, b: i16, c: i16) -> i16 {
     let thresh = c * 3 - (a + b);
     let (lo, hi) = (a.min(b), a.max(b));
     let t0 = if hi <= thresh { lo } else { c };
-    if thresh <= lo {
-        hi
-    } else {
-        t0
-    }
+    if thresh <= lo { hi } else { t0 }
 }
 
 /// Unfilters [`ROWS`] consecutive Paeth rows below `prev`: with SSE2 on x86_64, else with
@@ -199,21 +180,10 @@ fn paeth_rows_sse2<const V: usize>(prev: &[u8], rows: &mut [u8], w: usize, above
     assert!(prev.len() >= 2 * w && rows.len() == k * stride);
     // Row 0's pixels above as 16-bit lane pairs, so a step loads its pair with one movd.
     above.clear();
-    above.extend(
-        prev[..2 * w]
-            .chunks_exact(2)
-            .map(|p| p[0] as u32 | (p[1] as u32) << 16),
-    );
+    above.extend(prev[..2 * w].chunks_exact(2).map(|p| p[0] as u32 | (p[1] as u32) << 16));
     // SAFETY: SSE2 is part of x86_64.
     let zero = unsafe { _mm_setzero_si128() };
-    let mut state = Wavefront::<V> {
-        base: rows.as_mut_ptr(),
-        above: above.as_ptr(),
-        stride,
-        w,
-        r: [zero; V],
-        last_b: [zero; V],
-    };
+    let mut state = Wavefront::<V> { base: rows.as_mut_ptr(), above: above.as_ptr(), stride, w, r: [zero; V], last_b: [zero; V] };
     // SAFETY: see `Wavefront::step` and `block`; the steps where some row lies outside 0..w
     // (the first and last k - 1) check each row, the others need not, and runs of 8 of
     // those go as blocks.
@@ -255,12 +225,7 @@ impl<const V: usize> Wavefront<V> {
     /// pixel above its first row in lanes 0, 1 (zero elsewhere). Returns the new results
     /// and the pixel above the next vector's first row (this vector's last row, last step).
     #[inline(always)]
-    unsafe fn advance(
-        &mut self,
-        v: usize,
-        x: std::arch::x86_64::__m128i,
-        top: std::arch::x86_64::__m128i,
-    ) -> (std::arch::x86_64::__m128i, std::arch::x86_64::__m128i) {
+    unsafe fn advance(&mut self, v: usize, x: std::arch::x86_64::__m128i, top: std::arch::x86_64::__m128i) -> (std::arch::x86_64::__m128i, std::arch::x86_64::__m128i) {
         use std::arch::x86_64::*;
         let b = _mm_or_si128(_mm_slli_si128::<4>(self.r[v]), top);
         let next_top = _mm_srli_si128::<12>(self.r[v]);
@@ -271,10 +236,7 @@ impl<const V: usize> Wavefront<V> {
         let hi_above = _mm_cmpgt_epi16(hi, thresh);
         let t0 = _mm_or_si128(_mm_and_si128(hi_above, c), _mm_andnot_si128(hi_above, lo));
         let thresh_above = _mm_cmpgt_epi16(thresh, lo);
-        let pred = _mm_or_si128(
-            _mm_and_si128(thresh_above, t0),
-            _mm_andnot_si128(thresh_above, hi),
-        );
+        let pred = _mm_or_si128(_mm_and_si128(thresh_above, t0), _mm_andnot_si128(thresh_above, hi));
         self.r[v] = _mm_and_si128(_mm_add_epi16(x, pred), _mm_set1_epi16(0xff));
         self.last_b[v] = b;
         (self.r[v], next_top)
@@ -290,11 +252,7 @@ impl<const V: usize> Wavefront<V> {
         use std::arch::x86_64::*;
         let (base, stride, w) = (self.base, self.stride, self.w);
         let zero = _mm_setzero_si128();
-        let mut top = if !EDGE || i < w {
-            _mm_cvtsi32_si128(*self.above.add(i) as i32)
-        } else {
-            zero
-        };
+        let mut top = if !EDGE || i < w { _mm_cvtsi32_si128(*self.above.add(i) as i32) } else { zero };
         for v in 0..V {
             // This step's filtered bytes: row k's pixel i - k, as 16-bit word k - 4 v.
             let mut x = zero;
@@ -303,10 +261,7 @@ impl<const V: usize> Wavefront<V> {
                     let j = i.wrapping_sub(4 * v + $l);
                     if !EDGE || j < w {
                         let at = base.add((4 * v + $l) * stride + 1 + 2 * j);
-                        x = _mm_insert_epi16::<$l>(
-                            x,
-                            std::ptr::read_unaligned(at as *const u16) as i32,
-                        );
+                        x = _mm_insert_epi16::<$l>(x, std::ptr::read_unaligned(at as *const u16) as i32);
                     }
                 };
             }
@@ -319,16 +274,7 @@ impl<const V: usize> Wavefront<V> {
             if EDGE && i < 4 * V - 1 {
                 // Rows below i have not started: their left and upper-left pixels are 0.
                 let row = (4 * v) as i16;
-                let rows = _mm_set_epi16(
-                    row + 3,
-                    row + 3,
-                    row + 2,
-                    row + 2,
-                    row + 1,
-                    row + 1,
-                    row,
-                    row,
-                );
+                let rows = _mm_set_epi16(row + 3, row + 3, row + 2, row + 2, row + 1, row + 1, row, row);
                 let started = _mm_cmplt_epi16(rows, _mm_set1_epi16(i as i16 + 1));
                 r = _mm_and_si128(r, started);
                 self.r[v] = r;
@@ -340,10 +286,7 @@ impl<const V: usize> Wavefront<V> {
                     let j = i.wrapping_sub(4 * v + $l);
                     if !EDGE || j < w {
                         let at = base.add((4 * v + $l) * stride + 1 + 2 * j);
-                        std::ptr::write_unaligned(
-                            at as *mut u16,
-                            _mm_extract_epi16::<$l>(out) as u16,
-                        );
+                        std::ptr::write_unaligned(at as *mut u16, _mm_extract_epi16::<$l>(out) as u16);
                     }
                 };
             }
@@ -370,20 +313,9 @@ impl<const V: usize> Wavefront<V> {
         let mut xs = [[zero; 4]; V];
         for (v, xv) in xs.iter_mut().enumerate() {
             let l: [__m128i; 4] = std::array::from_fn(|l| _mm_loadu_si128(row_at(4 * v + l)));
-            let (t0, t1) = (
-                _mm_unpacklo_epi16(l[0], l[1]),
-                _mm_unpackhi_epi16(l[0], l[1]),
-            );
-            let (t2, t3) = (
-                _mm_unpacklo_epi16(l[2], l[3]),
-                _mm_unpackhi_epi16(l[2], l[3]),
-            );
-            *xv = [
-                _mm_unpacklo_epi32(t0, t2),
-                _mm_unpackhi_epi32(t0, t2),
-                _mm_unpacklo_epi32(t1, t3),
-                _mm_unpackhi_epi32(t1, t3),
-            ];
+            let (t0, t1) = (_mm_unpacklo_epi16(l[0], l[1]), _mm_unpackhi_epi16(l[0], l[1]));
+            let (t2, t3) = (_mm_unpacklo_epi16(l[2], l[3]), _mm_unpackhi_epi16(l[2], l[3]));
+            *xv = [_mm_unpacklo_epi32(t0, t2), _mm_unpackhi_epi32(t0, t2), _mm_unpacklo_epi32(t1, t3), _mm_unpackhi_epi32(t1, t3)];
         }
         // outs[v][q]: the results of steps 2q, 2q + 1, bytes in the layout of xs.
         let mut outs = [[zero; 4]; V];
@@ -392,11 +324,7 @@ impl<const V: usize> Wavefront<V> {
             for (h, step) in [(0, 2 * q), (1, 2 * q + 1)] {
                 let mut top = _mm_cvtsi32_si128(*self.above.add(i0 + step) as i32);
                 for v in 0..V {
-                    let x = if h == 0 {
-                        _mm_unpacklo_epi8(xs[v][q], zero)
-                    } else {
-                        _mm_unpackhi_epi8(xs[v][q], zero)
-                    };
+                    let x = if h == 0 { _mm_unpacklo_epi8(xs[v][q], zero) } else { _mm_unpackhi_epi8(xs[v][q], zero) };
                     let (r, next_top) = self.advance(v, x, top);
                     pair[v][h] = r;
                     top = next_top;
@@ -408,14 +336,8 @@ impl<const V: usize> Wavefront<V> {
         }
         for (v, o) in outs.iter().enumerate() {
             // Back from (step, row) to (row, step): words M[s][l] -> row l's 8 steps.
-            let (a0, a1) = (
-                _mm_unpacklo_epi16(o[0], o[1]),
-                _mm_unpackhi_epi16(o[0], o[1]),
-            );
-            let (a2, a3) = (
-                _mm_unpacklo_epi16(o[2], o[3]),
-                _mm_unpackhi_epi16(o[2], o[3]),
-            );
+            let (a0, a1) = (_mm_unpacklo_epi16(o[0], o[1]), _mm_unpackhi_epi16(o[0], o[1]));
+            let (a2, a3) = (_mm_unpacklo_epi16(o[2], o[3]), _mm_unpackhi_epi16(o[2], o[3]));
             let (b0, b1) = (_mm_unpacklo_epi16(a0, a1), _mm_unpackhi_epi16(a0, a1));
             let (b2, b3) = (_mm_unpacklo_epi16(a2, a3), _mm_unpackhi_epi16(a2, a3));
             _mm_storeu_si128(row_at(4 * v), _mm_unpacklo_epi64(b0, b2));
@@ -448,15 +370,9 @@ fn paeth_rows<const K: usize>(prev: &[u8], rows: &mut [u8], w: usize) {
             // bytes lie at x - stride (k > 0) or at 2 j in prev (len >= 2 w), checked above.
             unsafe {
                 let (b0, b1) = if k == 0 {
-                    (
-                        *prev.get_unchecked(2 * j) as i16,
-                        *prev.get_unchecked(2 * j + 1) as i16,
-                    )
+                    (*prev.get_unchecked(2 * j) as i16, *prev.get_unchecked(2 * j + 1) as i16)
                 } else {
-                    (
-                        *rows.get_unchecked(x - stride) as i16,
-                        *rows.get_unchecked(x + 1 - stride) as i16,
-                    )
+                    (*rows.get_unchecked(x - stride) as i16, *rows.get_unchecked(x + 1 - stride) as i16)
                 };
                 let p = rows.as_mut_ptr().add(x);
                 let v0 = (*p).wrapping_add(paeth(a[k][0], b0, c[k][0]) as u8);
@@ -479,17 +395,12 @@ mod tests {
     fn encode(w: u32, h: u32, values: &[u16], filter: FilterType) -> Vec<u8> {
         let bytes: Vec<u8> = values.iter().flat_map(|v| v.to_ne_bytes()).collect();
         let mut out = Vec::new();
-        PngEncoder::new_with_quality(&mut out, CompressionType::Fast, filter)
-            .write_image(&bytes, w, h, image::ExtendedColorType::L16)
-            .unwrap();
+        PngEncoder::new_with_quality(&mut out, CompressionType::Fast, filter).write_image(&bytes, w, h, image::ExtendedColorType::L16).unwrap();
         out
     }
 
     fn general(bytes: &[u8]) -> Vec<u16> {
-        image::load_from_memory_with_format(bytes, image::ImageFormat::Png)
-            .unwrap()
-            .into_luma16()
-            .into_raw()
+        image::load_from_memory_with_format(bytes, image::ImageFormat::Png).unwrap().into_luma16().into_raw()
     }
 
     #[test]
@@ -504,17 +415,9 @@ mod tests {
                     _ => (1000 + 37 * (i % w) + 91 * (i / w)) as u16,
                 })
                 .collect();
-            for filter in [
-                FilterType::NoFilter,
-                FilterType::Sub,
-                FilterType::Up,
-                FilterType::Avg,
-                FilterType::Paeth,
-                FilterType::Adaptive,
-            ] {
+            for filter in [FilterType::NoFilter, FilterType::Sub, FilterType::Up, FilterType::Avg, FilterType::Paeth, FilterType::Adaptive] {
                 let png = encode(w, h, &values, filter);
-                let fast =
-                    decode_gray16(&png).unwrap_or_else(|| panic!("{w}x{h} {filter:?}: not taken"));
+                let fast = decode_gray16(&png).unwrap_or_else(|| panic!("{w}x{h} {filter:?}: not taken"));
                 assert_eq!((fast.width, fast.height), (w as usize, h as usize));
                 assert_eq!(fast.data, values, "{w}x{h} {filter:?}");
                 assert_eq!(fast.data, general(&png));
@@ -526,10 +429,7 @@ mod tests {
     fn real_depth_files_decode_as_with_the_general_decoder() {
         let real = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/real");
         let mut n = 0;
-        for e in walkdir::WalkDir::new(&real)
-            .into_iter()
-            .filter_map(Result::ok)
-        {
+        for e in walkdir::WalkDir::new(&real).into_iter().filter_map(Result::ok) {
             let p = e.path();
             if p.extension().is_none_or(|x| x != "png") {
                 continue;
@@ -537,8 +437,7 @@ mod tests {
             let bytes = std::fs::read(p).unwrap();
             let img = image::load_from_memory_with_format(&bytes, image::ImageFormat::Png).unwrap();
             if let image::DynamicImage::ImageLuma16(buf) = img {
-                let fast = decode_gray16(&bytes)
-                    .unwrap_or_else(|| panic!("fast path not taken: {}", p.display()));
+                let fast = decode_gray16(&bytes).unwrap_or_else(|| panic!("fast path not taken: {}", p.display()));
                 assert_eq!(fast.data, buf.into_raw(), "{}", p.display());
                 n += 1;
             } else {
@@ -554,48 +453,27 @@ mod tests {
         let mut rng = crate::seed::rng(12, &[]);
         for w in 1..=9 {
             let h = 9;
-            let img: Vec<u8> = (0..h * 2 * w)
-                .map(|_| rand::RngExt::random(&mut rng))
-                .collect();
+            let img: Vec<u8> = (0..h * 2 * w).map(|_| rand::RngExt::random(&mut rng)).collect();
             let mut raw = vec![0u8; h * (1 + 2 * w)];
             for r in 0..h {
                 raw[r * (1 + 2 * w)] = 4;
                 for i in 0..2 * w {
-                    let px = |r: usize, i: usize| {
-                        if r < h && i < 2 * w {
-                            img[r * 2 * w + i] as i16
-                        } else {
-                            0
-                        }
-                    };
+                    let px = |r: usize, i: usize| if r < h && i < 2 * w { img[r * 2 * w + i] as i16 } else { 0 };
                     let a = if i >= 2 { px(r, i - 2) } else { 0 };
                     let b = if r >= 1 { px(r - 1, i) } else { 0 };
-                    let c = if r >= 1 && i >= 2 {
-                        px(r - 1, i - 2)
-                    } else {
-                        0
-                    };
-                    raw[r * (1 + 2 * w) + 1 + i] =
-                        img[r * 2 * w + i].wrapping_sub(paeth(a, b, c) as u8);
+                    let c = if r >= 1 && i >= 2 { px(r - 1, i - 2) } else { 0 };
+                    raw[r * (1 + 2 * w) + 1 + i] = img[r * 2 * w + i].wrapping_sub(paeth(a, b, c) as u8);
                 }
             }
             unfilter(&mut raw, w, h).unwrap();
-            let back: Vec<u8> = raw
-                .chunks_exact(1 + 2 * w)
-                .flat_map(|r| r[1..].to_vec())
-                .collect();
+            let back: Vec<u8> = raw.chunks_exact(1 + 2 * w).flat_map(|r| r[1..].to_vec()).collect();
             assert_eq!(back, img, "width {w}");
         }
     }
 
     /// A PNG of random filtered rows (filter types from `filters`), the IDAT split at
     /// random: what any encoder could write, and what the general decoder must agree with.
-    fn random_png(
-        rng: &mut rand_chacha::ChaCha8Rng,
-        w: usize,
-        h: usize,
-        filters: std::ops::Range<u8>,
-    ) -> Vec<u8> {
+    fn random_png(rng: &mut rand_chacha::ChaCha8Rng, w: usize, h: usize, filters: std::ops::Range<u8>) -> Vec<u8> {
         use rand::RngExt;
         use std::io::Write;
         let mut raw = Vec::new();
@@ -632,28 +510,13 @@ mod tests {
     fn random_rows_of_every_filter_agree_with_the_general_decoder() {
         let mut rng = crate::seed::rng(13, &[]);
         for case in 0..300 {
-            let (w, h) = (
-                rand::RngExt::random_range(&mut rng, 1..40usize),
-                rand::RngExt::random_range(&mut rng, 1..24usize),
-            );
+            let (w, h) = (rand::RngExt::random_range(&mut rng, 1..40usize), rand::RngExt::random_range(&mut rng, 1..24usize));
             // Mostly Paeth runs (the wavefront and its 8-step blocks), and some unknown filter
             // types (5), which both decoders refuse.
-            let filters = if case % 10 == 9 {
-                0..6
-            } else if case % 2 == 0 {
-                4..5
-            } else {
-                0..5
-            };
+            let filters = if case % 10 == 9 { 0..6 } else if case % 2 == 0 { 4..5 } else { 0..5 };
             let png = random_png(&mut rng, w, h, filters);
-            let general = image::load_from_memory_with_format(&png, image::ImageFormat::Png)
-                .ok()
-                .map(|i| i.into_luma16().into_raw());
-            assert_eq!(
-                decode_gray16(&png).map(|p| p.data),
-                general,
-                "case {case}: {w}x{h}"
-            );
+            let general = image::load_from_memory_with_format(&png, image::ImageFormat::Png).ok().map(|i| i.into_luma16().into_raw());
+            assert_eq!(decode_gray16(&png).map(|p| p.data), general, "case {case}: {w}x{h}");
         }
     }
 
@@ -663,14 +526,10 @@ mod tests {
         assert!(decode_gray16(&png).is_some());
         // 8-bit, colour, a flipped data byte (CRC), truncation, no IEND, not a PNG.
         let mut eight = Vec::new();
-        PngEncoder::new(&mut eight)
-            .write_image(&[7u8; 30], 6, 5, image::ExtendedColorType::L8)
-            .unwrap();
+        PngEncoder::new(&mut eight).write_image(&[7u8; 30], 6, 5, image::ExtendedColorType::L8).unwrap();
         assert!(decode_gray16(&eight).is_none());
         let mut rgb = Vec::new();
-        PngEncoder::new(&mut rgb)
-            .write_image(&[7u8; 90], 6, 5, image::ExtendedColorType::Rgb8)
-            .unwrap();
+        PngEncoder::new(&mut rgb).write_image(&[7u8; 90], 6, 5, image::ExtendedColorType::Rgb8).unwrap();
         assert!(decode_gray16(&rgb).is_none());
         let mut flipped = png.clone();
         let at = flipped.len() - 20;

@@ -78,83 +78,45 @@ fn u64_le(r: &mut impl Read) -> std::io::Result<u64> {
 fn f32s(r: &mut impl Read, n: usize) -> std::io::Result<Vec<f32>> {
     let mut b = vec![0u8; 4 * n];
     r.read_exact(&mut b)?;
-    Ok(b.chunks_exact(4)
-        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-        .collect())
+    Ok(b.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect())
 }
 
 const FRAME_HEADER: u64 = 16 * 4 + 4 * 8;
 
 impl SensHeader {
     pub fn read(r: &mut (impl Read + Seek), path: &Path) -> Result<Self, FrameError> {
-        let io = |e: std::io::Error| {
-            FrameError::new(path, format!("truncated .sens header ({})", e.kind()))
-        };
+        let io = |e: std::io::Error| FrameError::new(path, format!("truncated .sens header ({})", e.kind()));
         let version = u32_le(r).map_err(io)?;
         if version != 4 {
-            return Err(FrameError::new(
-                path,
-                format!("not a version-4 .sens file (version {version})"),
-            ));
+            return Err(FrameError::new(path, format!("not a version-4 .sens file (version {version})")));
         }
         let name_len = u64_le(r).map_err(io)?;
         if name_len > 4096 {
-            return Err(FrameError::new(
-                path,
-                format!("bad .sens header (sensor name of {name_len} bytes)"),
-            ));
+            return Err(FrameError::new(path, format!("bad .sens header (sensor name of {name_len} bytes)")));
         }
         r.seek(SeekFrom::Current(name_len as i64)).map_err(io)?;
         let mats = f32s(r, 64).map_err(io)?;
         let kd = &mats[32..48];
-        let intrinsic_depth = Intrinsics {
-            fx: kd[0] as f64,
-            fy: kd[5] as f64,
-            cx: kd[2] as f64,
-            cy: kd[6] as f64,
-        };
+        let intrinsic_depth = Intrinsics { fx: kd[0] as f64, fy: kd[5] as f64, cx: kd[2] as f64, cy: kd[6] as f64 };
         let color_compression = u32_le(r).map_err(io)? as i32;
         let depth_compression = u32_le(r).map_err(io)? as i32;
-        let (cw, ch, dw, dh) = (
-            u32_le(r).map_err(io)?,
-            u32_le(r).map_err(io)?,
-            u32_le(r).map_err(io)?,
-            u32_le(r).map_err(io)?,
-        );
+        let (cw, ch, dw, dh) = (u32_le(r).map_err(io)?, u32_le(r).map_err(io)?, u32_le(r).map_err(io)?, u32_le(r).map_err(io)?);
         let depth_shift = f32::from_le_bytes(u32_le(r).map_err(io)?.to_le_bytes());
         let n_frames = u64_le(r).map_err(io)?;
         let frames_start = r.stream_position().map_err(io)?;
         if !intrinsic_depth.is_finite_positive() {
-            return Err(FrameError::new(
-                path,
-                format!("bad .sens depth intrinsics {intrinsic_depth:?}"),
-            ));
+            return Err(FrameError::new(path, format!("bad .sens depth intrinsics {intrinsic_depth:?}")));
         }
         if dw == 0 || dh == 0 || dw > 8192 || dh > 8192 {
-            return Err(FrameError::new(
-                path,
-                format!("bad .sens depth size {dw}x{dh}"),
-            ));
+            return Err(FrameError::new(path, format!("bad .sens depth size {dw}x{dh}")));
         }
         if !(depth_shift.is_finite() && depth_shift > 0.0) {
-            return Err(FrameError::new(
-                path,
-                format!("bad .sens depth_shift {depth_shift}"),
-            ));
+            return Err(FrameError::new(path, format!("bad .sens depth_shift {depth_shift}")));
         }
         if !(0..=1).contains(&depth_compression) {
             return Err(FrameError::new(path, format!("unsupported .sens depth compression {depth_compression} (want 0 raw or 1 zlib)")));
         }
-        Ok(Self {
-            intrinsic_depth,
-            color_compression,
-            depth_compression,
-            color_size: (cw, ch),
-            depth_size: (dw, dh),
-            depth_shift,
-            n_frames,
-            frames_start,
-        })
+        Ok(Self { intrinsic_depth, color_compression, depth_compression, color_size: (cw, ch), depth_size: (dw, dh), depth_shift, n_frames, frames_start })
     }
 
     fn max_depth_bytes(&self) -> u64 {
@@ -165,51 +127,27 @@ impl SensHeader {
 
 /// Offsets of every frame of a .sens file, reading only frame headers.
 pub fn list_sens(path: &Path) -> Result<(SensHeader, Vec<u64>), FrameError> {
-    let f = File::open(path)
-        .map_err(|e| FrameError::new(path, format!("cannot read ({})", e.kind())))?;
+    let f = File::open(path).map_err(|e| FrameError::new(path, format!("cannot read ({})", e.kind())))?;
     let len = f.metadata().map(|m| m.len()).unwrap_or(0);
     list_sens_from(&mut BufReader::new(f), len, path)
 }
 
 /// [`list_sens`] over any seekable reader of `len` bytes (fuzzing, tests).
-pub fn list_sens_from(
-    r: &mut (impl Read + Seek),
-    len: u64,
-    path: &Path,
-) -> Result<(SensHeader, Vec<u64>), FrameError> {
+pub fn list_sens_from(r: &mut (impl Read + Seek), len: u64, path: &Path) -> Result<(SensHeader, Vec<u64>), FrameError> {
     let h = SensHeader::read(r, path)?;
     let mut offsets = Vec::with_capacity(h.n_frames.min(1 << 20) as usize);
     let mut at = h.frames_start;
     for i in 0..h.n_frames {
-        let short = |why: &str| {
-            FrameError::new(
-                path,
-                format!(
-                    ".sens header says {} frames but frame {i} {why}",
-                    h.n_frames
-                ),
-            )
-        };
+        let short = |why: &str| FrameError::new(path, format!(".sens header says {} frames but frame {i} {why}", h.n_frames));
         if at + FRAME_HEADER > len {
             return Err(short("is missing (file ends)"));
         }
-        r.seek(SeekFrom::Start(at + 16 * 4 + 2 * 8))
-            .map_err(|_| short("cannot be reached"))?;
-        let (cs, ds) = (
-            u64_le(r).map_err(|_| short("is cut"))?,
-            u64_le(r).map_err(|_| short("is cut"))?,
-        );
+        r.seek(SeekFrom::Start(at + 16 * 4 + 2 * 8)).map_err(|_| short("cannot be reached"))?;
+        let (cs, ds) = (u64_le(r).map_err(|_| short("is cut"))?, u64_le(r).map_err(|_| short("is cut"))?);
         if ds == 0 || ds > h.max_depth_bytes() || cs > 64 << 20 {
-            return Err(short(&format!(
-                "has implausible sizes (colour {cs}, depth {ds} bytes)"
-            )));
+            return Err(short(&format!("has implausible sizes (colour {cs}, depth {ds} bytes)")));
         }
-        if at
-            .saturating_add(FRAME_HEADER)
-            .saturating_add(cs)
-            .saturating_add(ds)
-            > len
-        {
+        if at.saturating_add(FRAME_HEADER).saturating_add(cs).saturating_add(ds) > len {
             return Err(short("is cut short (file ends)"));
         }
         offsets.push(at);
@@ -219,39 +157,24 @@ pub fn list_sens_from(
 }
 
 /// Decodes one frame at `offset`: depth in metres (row-major) and, if asked, the colour bytes.
-pub fn read_sens_frame(
-    path: &Path,
-    h: &SensHeader,
-    offset: u64,
-    with_colour: bool,
-) -> Result<(Vec<f32>, Option<Vec<u8>>), FrameError> {
+pub fn read_sens_frame(path: &Path, h: &SensHeader, offset: u64, with_colour: bool) -> Result<(Vec<f32>, Option<Vec<u8>>), FrameError> {
     let err = |why: String| FrameError::new(path, format!("frame at byte {offset}: {why}"));
-    let mut f = File::open(path)
-        .map_err(|e| FrameError::new(path, format!("cannot read ({})", e.kind())))?;
-    f.seek(SeekFrom::Start(offset + 16 * 4 + 2 * 8))
-        .map_err(|e| err(e.to_string()))?;
-    let (cs, ds) = (
-        u64_le(&mut f).map_err(|e| err(e.to_string()))?,
-        u64_le(&mut f).map_err(|e| err(e.to_string()))?,
-    );
+    let mut f = File::open(path).map_err(|e| FrameError::new(path, format!("cannot read ({})", e.kind())))?;
+    f.seek(SeekFrom::Start(offset + 16 * 4 + 2 * 8)).map_err(|e| err(e.to_string()))?;
+    let (cs, ds) = (u64_le(&mut f).map_err(|e| err(e.to_string()))?, u64_le(&mut f).map_err(|e| err(e.to_string()))?);
     if ds > h.max_depth_bytes() || cs > 64 << 20 {
-        return Err(err(format!(
-            "implausible sizes (colour {cs}, depth {ds} bytes)"
-        )));
+        return Err(err(format!("implausible sizes (colour {cs}, depth {ds} bytes)")));
     }
     let colour = if with_colour {
         let mut c = vec![0u8; cs as usize];
-        f.read_exact(&mut c)
-            .map_err(|e| err(format!("colour cut short ({})", e.kind())))?;
+        f.read_exact(&mut c).map_err(|e| err(format!("colour cut short ({})", e.kind())))?;
         Some(c)
     } else {
-        f.seek(SeekFrom::Current(cs as i64))
-            .map_err(|e| err(e.to_string()))?;
+        f.seek(SeekFrom::Current(cs as i64)).map_err(|e| err(e.to_string()))?;
         None
     };
     let mut packed = vec![0u8; ds as usize];
-    f.read_exact(&mut packed)
-        .map_err(|e| err(format!("depth cut short ({})", e.kind())))?;
+    f.read_exact(&mut packed).map_err(|e| err(format!("depth cut short ({})", e.kind())))?;
     let n = h.depth_size.0 as usize * h.depth_size.1 as usize;
     let raw = decode_sens_depth(&packed, h.depth_compression, n).map_err(err)?;
     let s = 1.0 / h.depth_shift;
@@ -264,25 +187,15 @@ pub fn decode_sens_depth(bytes: &[u8], compression: i32, n: usize) -> Result<Vec
         0 => bytes.to_vec(),
         1 => {
             let mut out = Vec::with_capacity(2 * n);
-            flate2::read::ZlibDecoder::new(bytes)
-                .take(2 * n as u64 + 1)
-                .read_to_end(&mut out)
-                .map_err(|e| format!("bad zlib depth ({e})"))?;
+            flate2::read::ZlibDecoder::new(bytes).take(2 * n as u64 + 1).read_to_end(&mut out).map_err(|e| format!("bad zlib depth ({e})"))?;
             out
         }
         c => return Err(format!("unsupported depth compression {c}")),
     };
     if raw.len() != 2 * n {
-        return Err(format!(
-            "depth holds {} bytes, expected {} for the header's size",
-            raw.len(),
-            2 * n
-        ));
+        return Err(format!("depth holds {} bytes, expected {} for the header's size", raw.len(), 2 * n));
     }
-    Ok(raw
-        .chunks_exact(2)
-        .map(|c| u16::from_le_bytes([c[0], c[1]]))
-        .collect())
+    Ok(raw.chunks_exact(2).map(|c| u16::from_le_bytes([c[0], c[1]])).collect())
 }
 
 pub struct ScanNet {
@@ -293,54 +206,28 @@ pub struct ScanNet {
 
 impl ScanNet {
     pub fn new(cfg: ScanNetConfig) -> Self {
-        Self {
-            cfg,
-            headers: Mutex::new(HashMap::new()),
-            intrinsics: decode::IntrinsicsCache::default(),
-        }
+        Self { cfg, headers: Mutex::new(HashMap::new()), intrinsics: decode::IntrinsicsCache::default() }
     }
 
     fn header(&self, path: &Path) -> Result<Arc<SensHeader>, FrameError> {
         if let Some(h) = self.headers.lock().expect("lock").get(path) {
             return Ok(h.clone());
         }
-        let f = File::open(path)
-            .map_err(|e| FrameError::new(path, format!("cannot read ({})", e.kind())))?;
+        let f = File::open(path).map_err(|e| FrameError::new(path, format!("cannot read ({})", e.kind())))?;
         let h = Arc::new(SensHeader::read(&mut BufReader::new(f), path)?);
-        self.headers
-            .lock()
-            .expect("lock")
-            .insert(path.to_path_buf(), h.clone());
+        self.headers.lock().expect("lock").insert(path.to_path_buf(), h.clone());
         Ok(h)
     }
 
     fn read_export(&self, frame: &FrameRef, with_rgb: bool) -> Result<Frame, FrameError> {
         let path = &frame.path;
-        let scene = path
-            .parent()
-            .and_then(Path::parent)
-            .unwrap_or(Path::new("."));
-        let k = self
-            .intrinsics
-            .matrix_file(&scene.join("intrinsic/intrinsic_depth.txt"), 4)?;
+        let scene = path.parent().and_then(Path::parent).unwrap_or(Path::new("."));
+        let k = self.intrinsics.matrix_file(&scene.join("intrinsic/intrinsic_depth.txt"), 4)?;
         let png = decode::depth_png16(&decode::read_file(path)?, path)?;
         let (w, h) = (png.width, png.height);
         let depth = decode::png16_to_metres(&png, 1.0 / self.cfg.depth_shift, &[0]);
-        let mut f = Frame::from_depth(
-            &self.cfg.name,
-            &frame.id,
-            w,
-            h,
-            depth,
-            k,
-            self.cfg.near_m as f32,
-            self.cfg.far_m as f32,
-            path,
-        )?;
-        let stem = path
-            .file_stem()
-            .and_then(|s| s.to_str())
-            .unwrap_or_default();
+        let mut f = Frame::from_depth(&self.cfg.name, &frame.id, w, h, depth, k, self.cfg.near_m as f32, self.cfg.far_m as f32, path)?;
+        let stem = path.file_stem().and_then(|s| s.to_str()).unwrap_or_default();
         let colour = scene.join("color").join(format!("{stem}.jpg"));
         if with_rgb && colour.is_file() {
             // Colour is 1296x968, registered to depth: resized to the depth size.
@@ -351,19 +238,8 @@ impl ScanNet {
 }
 
 fn resized_rgb(bytes: &[u8], w: usize, h: usize, path: &Path) -> Result<Vec<[u8; 3]>, FrameError> {
-    let img = image::load_from_memory(bytes)
-        .map_err(|e| FrameError::new(path, format!("bad colour image ({e})")))?
-        .into_rgb8();
-    let img = if (img.width() as usize, img.height() as usize) == (w, h) {
-        img
-    } else {
-        image::imageops::resize(
-            &img,
-            w as u32,
-            h as u32,
-            image::imageops::FilterType::Triangle,
-        )
-    };
+    let img = image::load_from_memory(bytes).map_err(|e| FrameError::new(path, format!("bad colour image ({e})")))?.into_rgb8();
+    let img = if (img.width() as usize, img.height() as usize) == (w, h) { img } else { image::imageops::resize(&img, w as u32, h as u32, image::imageops::FilterType::Triangle) };
     Ok(img.pixels().map(|p| p.0).collect())
 }
 
@@ -391,58 +267,23 @@ impl Source for ScanNet {
         let mut frames = Vec::new();
         for sens in &sens_files {
             let (h, offsets) = list_sens(sens).map_err(bad)?;
-            self.headers
-                .lock()
-                .expect("lock")
-                .insert(sens.clone(), Arc::new(h));
-            let scene = sens
-                .file_stem()
-                .map_or("scene".into(), |s| s.to_string_lossy().to_string());
-            let base = if root.is_file() {
-                scene
-            } else {
-                super::relative_id(root, sens.parent().unwrap_or(root))
-            };
-            let base = if base.is_empty() {
-                sens.file_stem()
-                    .map_or("scene".into(), |s| s.to_string_lossy().to_string())
-            } else {
-                base
-            };
-            frames.extend(offsets.into_iter().enumerate().map(|(i, offset)| FrameRef {
-                id: format!("{base}/{i}"),
-                path: sens.clone(),
-                offset,
-            }));
+            self.headers.lock().expect("lock").insert(sens.clone(), Arc::new(h));
+            let scene = sens.file_stem().map_or("scene".into(), |s| s.to_string_lossy().to_string());
+            let base = if root.is_file() { scene } else { super::relative_id(root, sens.parent().unwrap_or(root)) };
+            let base = if base.is_empty() { sens.file_stem().map_or("scene".into(), |s| s.to_string_lossy().to_string()) } else { base };
+            frames.extend(offsets.into_iter().enumerate().map(|(i, offset)| FrameRef { id: format!("{base}/{i}"), path: sens.clone(), offset }));
         }
         if root.is_dir() {
             let exported = super::walk_sorted(root, |n| n.ends_with(".png"))?;
             for path in exported {
-                let in_depth = path
-                    .parent()
-                    .and_then(|p| p.file_name())
-                    .is_some_and(|n| n == "depth");
-                let numeric = path
-                    .file_stem()
-                    .and_then(|s| s.to_str())
-                    .is_some_and(|s| !s.is_empty() && s.bytes().all(|b| b.is_ascii_digit()));
+                let in_depth = path.parent().and_then(|p| p.file_name()).is_some_and(|n| n == "depth");
+                let numeric = path.file_stem().and_then(|s| s.to_str()).is_some_and(|s| !s.is_empty() && s.bytes().all(|b| b.is_ascii_digit()));
                 if in_depth && numeric {
                     let scene_dir = path.parent().and_then(Path::parent).unwrap_or(root);
                     let scene = super::relative_id(root, scene_dir);
-                    let stem = path
-                        .file_stem()
-                        .and_then(|s| s.to_str())
-                        .unwrap_or_default();
-                    let id = if scene.is_empty() {
-                        stem.to_string()
-                    } else {
-                        format!("{scene}/{stem}")
-                    };
-                    frames.push(FrameRef {
-                        id,
-                        path,
-                        offset: 0,
-                    });
+                    let stem = path.file_stem().and_then(|s| s.to_str()).unwrap_or_default();
+                    let id = if scene.is_empty() { stem.to_string() } else { format!("{scene}/{stem}") };
+                    frames.push(FrameRef { id, path, offset: 0 });
                 }
             }
         }
@@ -455,17 +296,7 @@ impl Source for ScanNet {
             let h = self.header(&frame.path)?;
             let (depth, colour) = read_sens_frame(&frame.path, &h, frame.offset, with_rgb)?;
             let (w, hh) = (h.depth_size.0 as usize, h.depth_size.1 as usize);
-            let mut f = Frame::from_depth(
-                &self.cfg.name,
-                &frame.id,
-                w,
-                hh,
-                depth,
-                h.intrinsic_depth,
-                self.cfg.near_m as f32,
-                self.cfg.far_m as f32,
-                &frame.path,
-            )?;
+            let mut f = Frame::from_depth(&self.cfg.name, &frame.id, w, hh, depth, h.intrinsic_depth, self.cfg.near_m as f32, self.cfg.far_m as f32, &frame.path)?;
             if let Some(c) = colour {
                 if h.color_compression == 2 || h.color_compression == 1 {
                     f.rgb = Some(resized_rgb(&c, w, hh, &frame.path)?);

@@ -37,23 +37,13 @@ pub struct SceneSource {
 
 impl SceneSource {
     pub fn new(cfg: SceneSourceConfig) -> Self {
-        let stem = cfg
-            .path
-            .file_stem()
-            .map_or("scene".into(), |s| s.to_string_lossy().to_string());
+        let stem = cfg.path.file_stem().map_or("scene".into(), |s| s.to_string_lossy().to_string());
         let name = cfg.name.clone().unwrap_or(stem);
-        Self {
-            cfg,
-            name,
-            scene: OnceLock::new(),
-        }
+        Self { cfg, name, scene: OnceLock::new() }
     }
 
     fn scene(&self) -> Result<&Scene, String> {
-        self.scene
-            .get_or_init(|| Scene::load(&self.cfg.path).map_err(|e| e.to_string()))
-            .as_ref()
-            .map_err(Clone::clone)
+        self.scene.get_or_init(|| Scene::load(&self.cfg.path).map_err(|e| e.to_string())).as_ref().map_err(Clone::clone)
     }
 }
 
@@ -64,41 +54,16 @@ impl Source for SceneSource {
 
     fn list(&self) -> Result<Vec<FrameRef>, SourceError> {
         self.scene().map_err(SourceError::Config)?;
-        Ok((0..self.cfg.count)
-            .map(|i| FrameRef {
-                id: format!("{i:05}"),
-                path: self.cfg.path.clone(),
-                offset: 0,
-            })
-            .collect())
+        Ok((0..self.cfg.count).map(|i| FrameRef { id: format!("{i:05}"), path: self.cfg.path.clone(), offset: 0 }).collect())
     }
 
     fn read(&self, frame: &FrameRef, with_rgb: bool) -> Result<Frame, FrameError> {
-        let scene = self
-            .scene()
-            .map_err(|e| FrameError::new(&self.cfg.path, e))?;
+        let scene = self.scene().map_err(|e| FrameError::new(&self.cfg.path, e))?;
         // Repeats in a mix carry a "#r<k>" suffix: same frame, other perturbations.
-        let index: usize = frame
-            .id
-            .split('#')
-            .next()
-            .unwrap_or_default()
-            .parse()
-            .map_err(|_| FrameError::new(&self.cfg.path, format!("bad frame id '{}'", frame.id)))?;
-        let r = render_frame(scene, self.cfg.seed, index, false)
-            .map_err(|e| FrameError::new(&e.path, e.reason))?;
+        let index: usize = frame.id.split('#').next().unwrap_or_default().parse().map_err(|_| FrameError::new(&self.cfg.path, format!("bad frame id '{}'", frame.id)))?;
+        let r = render_frame(scene, self.cfg.seed, index, false).map_err(|e| FrameError::new(&e.path, e.reason))?;
         let (w, h) = (r.camera.width, r.camera.height);
-        let mut f = Frame::from_depth(
-            &self.name,
-            &frame.id,
-            w,
-            h,
-            r.depth,
-            r.camera.intrinsics,
-            0.0,
-            r.far_m,
-            &self.cfg.path,
-        )?;
+        let mut f = Frame::from_depth(&self.name, &frame.id, w, h, r.depth, r.camera.intrinsics, 0.0, r.far_m, &self.cfg.path)?;
         if with_rgb {
             f.rgb = Some(r.rgb);
         }

@@ -63,10 +63,7 @@ pub fn sibling(depth_path: &Path, from: &str, to: &str, ext: &str) -> PathBuf {
     for (i, c) in depth_path.components().enumerate() {
         let s = c.as_os_str().to_string_lossy();
         if i + 1 == n {
-            let stem = s
-                .rsplit_once("_domain_")
-                .map_or(s.as_ref(), |(a, _)| a)
-                .to_string();
+            let stem = s.rsplit_once("_domain_").map_or(s.as_ref(), |(a, _)| a).to_string();
             out.push(format!("{stem}_domain_{to}.{ext}"));
         } else if s == from {
             out.push(to);
@@ -88,29 +85,17 @@ impl Source for Taskonomy {
 
     fn list(&self) -> Result<Vec<FrameRef>, SourceError> {
         let root = &self.cfg.path;
-        let files = super::walk_sorted(root, |n| {
-            is_depth_name(n, ZBUFFER) || is_depth_name(n, EUCLIDEAN)
-        })?;
+        let files = super::walk_sorted(root, |n| is_depth_name(n, ZBUFFER) || is_depth_name(n, EUCLIDEAN))?;
         let mut frames = Vec::new();
         for path in files {
-            let name = path
-                .file_name()
-                .and_then(|n| n.to_str())
-                .unwrap_or_default();
+            let name = path.file_name().and_then(|n| n.to_str()).unwrap_or_default();
             // Prefer z-buffer depth; a euclidean map is used only when its z-buffer is absent.
-            if is_depth_name(name, EUCLIDEAN) && sibling(&path, EUCLIDEAN, ZBUFFER, "png").is_file()
-            {
+            if is_depth_name(name, EUCLIDEAN) && sibling(&path, EUCLIDEAN, ZBUFFER, "png").is_file() {
                 continue;
             }
             let id = super::relative_id(root, &path);
-            let id = id
-                .rsplit_once("_domain_")
-                .map_or(id.clone(), |(a, _)| a.to_string());
-            frames.push(FrameRef {
-                id,
-                path,
-                offset: 0,
-            });
+            let id = id.rsplit_once("_domain_").map_or(id.clone(), |(a, _)| a.to_string());
+            frames.push(FrameRef { id, path, offset: 0 });
         }
         frames.sort_by(|a, b| a.id.cmp(&b.id));
         Ok(frames)
@@ -118,32 +103,19 @@ impl Source for Taskonomy {
 
     fn read(&self, frame: &FrameRef, with_rgb: bool) -> Result<Frame, FrameError> {
         let path = &frame.path;
-        let name = path
-            .file_name()
-            .and_then(|n| n.to_str())
-            .unwrap_or_default();
-        let domain = if is_depth_name(name, EUCLIDEAN) {
-            EUCLIDEAN
-        } else {
-            ZBUFFER
-        };
+        let name = path.file_name().and_then(|n| n.to_str()).unwrap_or_default();
+        let domain = if is_depth_name(name, EUCLIDEAN) { EUCLIDEAN } else { ZBUFFER };
         let info_path = sibling(path, domain, "point_info", "json");
         let info = decode::json(&decode::read_file(&info_path)?, &info_path)?;
         let fov_rad = decode::json_number(&info, "field_of_view_rads", &info_path)?;
         if fov_rad >= std::f64::consts::PI {
-            return Err(FrameError::new(
-                &info_path,
-                format!("field_of_view_rads {fov_rad} is not below pi"),
-            ));
+            return Err(FrameError::new(&info_path, format!("field_of_view_rads {fov_rad} is not below pi")));
         }
         let png = decode::depth_png16(&decode::read_file(path)?, path)?;
         let (w, h) = (png.width, png.height);
         if let Some(res) = info.get("resolution").and_then(|r| r.as_u64()) {
             if res as usize != w || res as usize != h {
-                return Err(FrameError::new(
-                    path,
-                    format!("depth is {w}x{h} but point_info says resolution {res}"),
-                ));
+                return Err(FrameError::new(path, format!("depth is {w}x{h} but point_info says resolution {res}")));
             }
         }
         // FOV is the full FOV of the square image.
@@ -158,15 +130,7 @@ impl Source for Taskonomy {
             ray_length_to_z(&mut depth, w, &k);
         }
         let mut f = Frame::from_depth(
-            &self.cfg.name,
-            &frame.id,
-            w,
-            h,
-            depth,
-            k,
-            self.cfg.near_m as f32,
-            self.cfg.far_m as f32,
-            path,
+            &self.cfg.name, &frame.id, w, h, depth, k, self.cfg.near_m as f32, self.cfg.far_m as f32, path,
         )?;
         let rgb_path = sibling(path, domain, "rgb", "png");
         if with_rgb && rgb_path.is_file() {

@@ -43,10 +43,7 @@ pub struct ThreeDMatch {
 
 impl ThreeDMatch {
     pub fn new(cfg: ThreeDMatchConfig) -> Self {
-        Self {
-            cfg,
-            intrinsics: decode::IntrinsicsCache::default(),
-        }
+        Self { cfg, intrinsics: decode::IntrinsicsCache::default() }
     }
 
     /// `camera-intrinsics.txt` in the frame's folder or the nearest folder above it
@@ -74,18 +71,12 @@ impl Source for ThreeDMatch {
 
     fn list(&self) -> Result<Vec<FrameRef>, SourceError> {
         let root = &self.cfg.path;
-        let files = super::walk_sorted(root, |n| {
-            n.starts_with("frame-") && n.ends_with(".depth.png")
-        })?;
+        let files = super::walk_sorted(root, |n| n.starts_with("frame-") && n.ends_with(".depth.png"))?;
         let mut frames: Vec<FrameRef> = files
             .into_iter()
             .map(|path| {
                 let id = super::relative_id(root, &path);
-                FrameRef {
-                    id: id.strip_suffix(".depth.png").unwrap_or(&id).to_string(),
-                    path,
-                    offset: 0,
-                }
+                FrameRef { id: id.strip_suffix(".depth.png").unwrap_or(&id).to_string(), path, offset: 0 }
             })
             .collect();
         frames.sort_by(|a, b| a.id.cmp(&b.id));
@@ -94,40 +85,18 @@ impl Source for ThreeDMatch {
 
     fn read(&self, frame: &FrameRef, with_rgb: bool) -> Result<Frame, FrameError> {
         let path = &frame.path;
-        let kpath = self.intrinsics_file(path).ok_or_else(|| {
-            FrameError::new(path, "no camera-intrinsics.txt beside or above the frame")
-        })?;
+        let kpath = self.intrinsics_file(path).ok_or_else(|| FrameError::new(path, "no camera-intrinsics.txt beside or above the frame"))?;
         let k = self.intrinsics.matrix_file(&kpath, 3)?;
         let png = decode::depth_png16(&decode::read_file(path)?, path)?;
         let (w, h) = (png.width, png.height);
         let depth = decode::png16_to_metres(&png, self.cfg.depth_scale, &[0, u16::MAX]);
-        let mut f = Frame::from_depth(
-            &self.cfg.name,
-            &frame.id,
-            w,
-            h,
-            depth,
-            k,
-            self.cfg.near_m as f32,
-            self.cfg.far_m as f32,
-            path,
-        )?;
-        let stem = path
-            .to_string_lossy()
-            .strip_suffix(".depth.png")
-            .unwrap_or_default()
-            .to_string();
-        let colour = [format!("{stem}.color.jpg"), format!("{stem}.color.png")]
-            .into_iter()
-            .map(PathBuf::from)
-            .find(|p| p.is_file());
+        let mut f = Frame::from_depth(&self.cfg.name, &frame.id, w, h, depth, k, self.cfg.near_m as f32, self.cfg.far_m as f32, path)?;
+        let stem = path.to_string_lossy().strip_suffix(".depth.png").unwrap_or_default().to_string();
+        let colour = [format!("{stem}.color.jpg"), format!("{stem}.color.png")].into_iter().map(PathBuf::from).find(|p| p.is_file());
         if let Some(c) = colour {
             let (cw, ch) = decode::image_size(&c)?;
             if (cw, ch) != (w, h) {
-                return Err(FrameError::new(
-                    path,
-                    format!("depth is {w}x{h} but its colour image is {cw}x{ch}"),
-                ));
+                return Err(FrameError::new(path, format!("depth is {w}x{h} but its colour image is {cw}x{ch}")));
             }
             if with_rgb {
                 f.rgb = Some(super::kenburns::load_rgb(&c, w, h)?);

@@ -11,8 +11,8 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use serde_json::{json, Value};
-use zarrs::array::codec::{ShardingCodecOptions, SubchunkWriteOrder, ZstdCodec};
 use zarrs::array::{data_type, Array, ArrayBuilder, ArraySubset};
+use zarrs::array::codec::{ShardingCodecOptions, SubchunkWriteOrder, ZstdCodec};
 use zarrs::filesystem::FilesystemStore;
 use zarrs::group::{Group, GroupBuilder};
 use zarrs::storage::store::MemoryStore;
@@ -34,10 +34,7 @@ pub struct StoreError {
 }
 
 fn serr(path: &Path, reason: impl std::fmt::Display) -> StoreError {
-    StoreError {
-        reason: reason.to_string(),
-        path: path.to_path_buf(),
-    }
+    StoreError { reason: reason.to_string(), path: path.to_path_buf() }
 }
 
 /// The shape of a store: how many frames, shards and samples, and the point capacity.
@@ -84,16 +81,8 @@ impl Layout {
     }
 
     /// A sample's coordinates compressed as its point subchunks.
-    pub fn encode_cloud(
-        &self,
-        coords: &[Vec<u16>; 3],
-    ) -> Result<points::EncodedCloud, std::io::Error> {
-        points::encode_cloud(
-            coords,
-            self.point_chunking().0 as usize,
-            self.subchunks(),
-            self.zstd_level,
-        )
+    pub fn encode_cloud(&self, coords: &[Vec<u16>; 3]) -> Result<points::EncodedCloud, std::io::Error> {
+        points::encode_cloud(coords, self.point_chunking().0 as usize, self.subchunks(), self.zstd_level)
     }
 
     /// Frames of shard g as a range of frame indices.
@@ -111,181 +100,48 @@ impl Layout {
         let s = self.frames_per_shard;
         let nf = self.n_frames.max(1);
         let mut out = Vec::new();
-        let mut add =
-            |path: String, shape: Vec<u64>, chunk: Vec<u64>, dt, fill: Value, names: Vec<&str>| {
-                let fill: zarrs::array::FillValueMetadata =
-                    serde_json::from_value(fill).expect("fill value");
-                let mut b = ArrayBuilder::new(shape, chunk, dt, fill);
-                b.bytes_to_bytes_codecs(self.zstd())
-                    .dimension_names(Some(names));
-                out.push((path, b));
-            };
-        add(
-            "/frames/source".into(),
-            vec![nf],
-            vec![s],
-            data_type::uint16(),
-            json!(0),
-            vec!["frame"],
-        );
-        add(
-            "/frames/status".into(),
-            vec![nf],
-            vec![s],
-            data_type::uint8(),
-            json!(0),
-            vec!["frame"],
-        );
-        add(
-            "/frames/size".into(),
-            vec![nf, 2],
-            vec![s, 2],
-            data_type::uint16(),
-            json!(0),
-            vec!["frame", "wh"],
-        );
-        add(
-            "/frames/intrinsics".into(),
-            vec![nf, 4],
-            vec![s, 4],
-            data_type::float32(),
-            json!(0.0),
-            vec!["frame", "fx_fy_cx_cy"],
-        );
-        add(
-            "/frames/norm".into(),
-            vec![nf, 2],
-            vec![s, 2],
-            data_type::float32(),
-            json!(0.0),
-            vec!["frame", "offset_scale"],
-        );
-        add(
-            "/frames/valid_pixels".into(),
-            vec![nf],
-            vec![s],
-            data_type::uint32(),
-            json!(0),
-            vec!["frame"],
-        );
-        add(
-            "/frames/split".into(),
-            vec![nf],
-            vec![s],
-            data_type::uint8(),
-            json!(0),
-            vec!["frame"],
-        );
+        let mut add = |path: String, shape: Vec<u64>, chunk: Vec<u64>, dt, fill: Value, names: Vec<&str>| {
+            let fill: zarrs::array::FillValueMetadata = serde_json::from_value(fill).expect("fill value");
+            let mut b = ArrayBuilder::new(shape, chunk, dt, fill);
+            b.bytes_to_bytes_codecs(self.zstd()).dimension_names(Some(names));
+            out.push((path, b));
+        };
+        add("/frames/source".into(), vec![nf], vec![s], data_type::uint16(), json!(0), vec!["frame"]);
+        add("/frames/status".into(), vec![nf], vec![s], data_type::uint8(), json!(0), vec!["frame"]);
+        add("/frames/size".into(), vec![nf, 2], vec![s, 2], data_type::uint16(), json!(0), vec!["frame", "wh"]);
+        add("/frames/intrinsics".into(), vec![nf, 4], vec![s, 4], data_type::float32(), json!(0.0), vec!["frame", "fx_fy_cx_cy"]);
+        add("/frames/norm".into(), vec![nf, 2], vec![s, 2], data_type::float32(), json!(0.0), vec!["frame", "offset_scale"]);
+        add("/frames/valid_pixels".into(), vec![nf], vec![s], data_type::uint32(), json!(0), vec!["frame"]);
+        add("/frames/split".into(), vec![nf], vec![s], data_type::uint8(), json!(0), vec!["frame"]);
         for path in ["/frames/id", "/frames/error"] {
             // vlen-utf8 (the string default) needs no bytes-to-bytes codec to be read
             // everywhere; zstd is still applied.
-            add(
-                path.into(),
-                vec![nf],
-                vec![s],
-                data_type::string(),
-                json!(""),
-                vec!["frame"],
-            );
+            add(path.into(), vec![nf], vec![s], data_type::string(), json!(""), vec!["frame"]);
         }
-        add(
-            "/shards/done".into(),
-            vec![self.n_shards()],
-            vec![1],
-            data_type::uint8(),
-            json!(0),
-            vec!["shard"],
-        );
+        add("/shards/done".into(), vec![self.n_shards()], vec![1], data_type::uint8(), json!(0), vec!["shard"]);
         let (sub, cap) = self.point_chunking();
         let mut sharded = Vec::new();
         for task in self.tasks() {
             let t = task.name();
             let (n, c) = (self.n_samples(task).max(1), s * self.k(task));
-            let mut b =
-                ArrayBuilder::new(vec![n, 3, cap], vec![c, 3, cap], data_type::uint16(), 0u16);
+            let mut b = ArrayBuilder::new(vec![n, 3, cap], vec![c, 3, cap], data_type::uint16(), 0u16);
             // Subchunks in C order: zarrs' default (unordered) lays them out in the order
             // parallel encoding finishes, which would break byte-identical stores.
-            let order =
-                ShardingCodecOptions::default().with_subchunk_write_order(SubchunkWriteOrder::C);
+            let order = ShardingCodecOptions::default().with_subchunk_write_order(SubchunkWriteOrder::C);
             b.subchunk_shape(vec![1, 3, sub])
                 .bytes_to_bytes_codecs(self.zstd())
-                .codec_specific_options(
-                    zarrs::array::CodecSpecificOptions::default().with_option(order),
-                )
+                .codec_specific_options(zarrs::array::CodecSpecificOptions::default().with_option(order))
                 .dimension_names(Some(["sample", "xyz", "point"]));
             sharded.push((format!("/{t}/points"), b));
-            add(
-                format!("/{t}/count"),
-                vec![n],
-                vec![c],
-                data_type::uint32(),
-                json!(0),
-                vec!["sample"],
-            );
-            add(
-                format!("/{t}/before_cap"),
-                vec![n],
-                vec![c],
-                data_type::uint32(),
-                json!(0),
-                vec!["sample"],
-            );
-            add(
-                format!("/{t}/dropped"),
-                vec![n],
-                vec![c],
-                data_type::uint32(),
-                json!(0),
-                vec!["sample"],
-            );
-            add(
-                format!("/{t}/origin"),
-                vec![n, 3],
-                vec![c, 3],
-                data_type::int32(),
-                json!(0),
-                vec!["sample", "xyz"],
-            );
-            add(
-                format!("/{t}/voxel_size"),
-                vec![n],
-                vec![c],
-                data_type::float32(),
-                json!(0.0),
-                vec!["sample"],
-            );
-            add(
-                format!("/{t}/target"),
-                vec![n],
-                vec![c],
-                data_type::float32(),
-                json!(0.0),
-                vec!["sample"],
-            );
-            add(
-                format!("/{t}/frame"),
-                vec![n],
-                vec![c],
-                data_type::uint32(),
-                json!(u32::MAX),
-                vec!["sample"],
-            );
-            add(
-                format!("/{t}/intrinsics"),
-                vec![n, 4],
-                vec![c, 4],
-                data_type::float32(),
-                json!(0.0),
-                vec!["sample", "fx_fy_cx_cy"],
-            );
-            add(
-                format!("/{t}/norm_scale"),
-                vec![n],
-                vec![c],
-                data_type::float32(),
-                json!(0.0),
-                vec!["sample"],
-            );
+            add(format!("/{t}/count"), vec![n], vec![c], data_type::uint32(), json!(0), vec!["sample"]);
+            add(format!("/{t}/before_cap"), vec![n], vec![c], data_type::uint32(), json!(0), vec!["sample"]);
+            add(format!("/{t}/dropped"), vec![n], vec![c], data_type::uint32(), json!(0), vec!["sample"]);
+            add(format!("/{t}/origin"), vec![n, 3], vec![c, 3], data_type::int32(), json!(0), vec!["sample", "xyz"]);
+            add(format!("/{t}/voxel_size"), vec![n], vec![c], data_type::float32(), json!(0.0), vec!["sample"]);
+            add(format!("/{t}/target"), vec![n], vec![c], data_type::float32(), json!(0.0), vec!["sample"]);
+            add(format!("/{t}/frame"), vec![n], vec![c], data_type::uint32(), json!(u32::MAX), vec!["sample"]);
+            add(format!("/{t}/intrinsics"), vec![n, 4], vec![c, 4], data_type::float32(), json!(0.0), vec!["sample", "fx_fy_cx_cy"]);
+            add(format!("/{t}/norm_scale"), vec![n], vec![c], data_type::float32(), json!(0.0), vec!["sample"]);
         }
         out.extend(sharded);
         out
@@ -338,21 +194,18 @@ impl ShardData {
             .into_iter()
             .map(|t| {
                 let c = s * layout.k(t) as usize;
-                (
-                    t,
-                    TaskShard {
-                        points: vec![None; c],
-                        count: vec![0; c],
-                        before_cap: vec![0; c],
-                        dropped: vec![0; c],
-                        origin: vec![0; c * 3],
-                        voxel_size: vec![0.0; c],
-                        target: vec![0.0; c],
-                        frame: vec![u32::MAX; c],
-                        intrinsics: vec![0.0; c * 4],
-                        norm_scale: vec![0.0; c],
-                    },
-                )
+                (t, TaskShard {
+                    points: vec![None; c],
+                    count: vec![0; c],
+                    before_cap: vec![0; c],
+                    dropped: vec![0; c],
+                    origin: vec![0; c * 3],
+                    voxel_size: vec![0.0; c],
+                    target: vec![0.0; c],
+                    frame: vec![u32::MAX; c],
+                    intrinsics: vec![0.0; c * 4],
+                    norm_scale: vec![0.0; c],
+                })
             })
             .collect();
         Self {
@@ -380,23 +233,13 @@ pub struct StoreWriter {
 impl StoreWriter {
     /// Creates the store, or opens an existing one built with the same `attrs` (config,
     /// sources, layout) to resume it. Another build's store is an error, never overwritten.
-    pub fn create_or_open(
-        root: &Path,
-        layout: Layout,
-        attrs: serde_json::Map<String, Value>,
-    ) -> Result<Self, StoreError> {
-        std::fs::create_dir_all(root)
-            .map_err(|e| serr(root, format!("cannot create store ({})", e.kind())))?;
+    pub fn create_or_open(root: &Path, layout: Layout, attrs: serde_json::Map<String, Value>) -> Result<Self, StoreError> {
+        std::fs::create_dir_all(root).map_err(|e| serr(root, format!("cannot create store ({})", e.kind())))?;
         let fs = Arc::new(FilesystemStore::new(root).map_err(|e| serr(root, e))?);
-        let writer = Self {
-            root: root.to_path_buf(),
-            layout,
-            fs,
-        };
+        let writer = Self { root: root.to_path_buf(), layout, fs };
         remove_stale_temporaries(root);
         if root.join("zarr.json").is_file() {
-            let existing = Group::open(writer.fs.clone(), "/")
-                .map_err(|e| serr(root, format!("not a readable store ({e})")))?;
+            let existing = Group::open(writer.fs.clone(), "/").map_err(|e| serr(root, format!("not a readable store ({e})")))?;
             let old = existing.attributes();
             for key in ["format", "format_version", "config", "sources", "n_frames"] {
                 if old.get(key) != attrs.get(key) {
@@ -405,40 +248,19 @@ impl StoreWriter {
             }
             return Ok(writer);
         }
-        if std::fs::read_dir(root)
-            .map(|mut d| d.next().is_some())
-            .unwrap_or(false)
-        {
-            return Err(serr(
-                root,
-                "output folder exists and is not a store; choose a new --out",
-            ));
+        if std::fs::read_dir(root).map(|mut d| d.next().is_some()).unwrap_or(false) {
+            return Err(serr(root, "output folder exists and is not a store; choose a new --out"));
         }
         let mem = Arc::new(MemoryStore::new());
-        let mut root_group = GroupBuilder::new()
-            .build(mem.clone(), "/")
-            .map_err(|e| serr(root, e))?;
+        let mut root_group = GroupBuilder::new().build(mem.clone(), "/").map_err(|e| serr(root, e))?;
         *root_group.attributes_mut() = attrs;
         let mut groups = vec!["/frames".to_string(), "/shards".to_string()];
-        groups.extend(
-            writer
-                .layout
-                .tasks()
-                .iter()
-                .map(|t| format!("/{}", t.name())),
-        );
+        groups.extend(writer.layout.tasks().iter().map(|t| format!("/{}", t.name())));
         for g in groups {
-            GroupBuilder::new()
-                .build(mem.clone(), &g)
-                .map_err(|e| serr(root, e))?
-                .store_metadata()
-                .map_err(|e| serr(root, e))?;
+            GroupBuilder::new().build(mem.clone(), &g).map_err(|e| serr(root, e))?.store_metadata().map_err(|e| serr(root, e))?;
         }
         for (path, b) in writer.layout.arrays() {
-            b.build(mem.clone(), &path)
-                .map_err(|e| serr(root, e))?
-                .store_metadata()
-                .map_err(|e| serr(root, e))?;
+            b.build(mem.clone(), &path).map_err(|e| serr(root, e))?.store_metadata().map_err(|e| serr(root, e))?;
         }
         // The root metadata goes last: its presence marks a complete skeleton.
         writer.commit(&mem, |k| k != "zarr.json")?;
@@ -459,10 +281,7 @@ impl StoreWriter {
         }
         let arr = Array::open(self.fs.clone(), "/shards/done").map_err(|e| serr(&self.root, e))?;
         // A marker that cannot be decoded counts as not done: the shard is rewritten.
-        Ok(arr
-            .retrieve_chunk::<Vec<u8>>(&[g])
-            .map(|v| v.first() == Some(&1))
-            .unwrap_or(false))
+        Ok(arr.retrieve_chunk::<Vec<u8>>(&[g]).map(|v| v.first() == Some(&1)).unwrap_or(false))
     }
 
     /// Encodes and writes shard g, then marks it done.
@@ -473,18 +292,13 @@ impl StoreWriter {
             .layout
             .arrays()
             .into_iter()
-            .map(|(p, b)| {
-                b.build(mem.clone(), &p)
-                    .map(|a| (p, a))
-                    .map_err(|e| serr(root, e))
-            })
+            .map(|(p, b)| b.build(mem.clone(), &p).map(|a| (p, a)).map_err(|e| serr(root, e)))
             .collect::<Result<_, _>>()?;
         let put = |path: &str, data: &dyn PutData| -> Result<(), StoreError> {
             let a = &arrays[path];
             let mut idx = vec![0u64; a.dimensionality()];
             idx[0] = g;
-            data.put(a, &idx)
-                .map_err(|e| serr(root, format!("{path}: {e}")))
+            data.put(a, &idx).map_err(|e| serr(root, format!("{path}: {e}")))
         };
         put("/frames/source", &d.source)?;
         put("/frames/status", &d.status)?;
@@ -498,12 +312,10 @@ impl StoreWriter {
         for (task, t) in &d.tasks {
             let n = task.name();
             let a = &arrays[&format!("/{n}/points")];
-            let clouds: Vec<Option<&points::EncodedCloud>> =
-                t.points.iter().map(Option::as_ref).collect();
+            let clouds: Vec<Option<&points::EncodedCloud>> = t.points.iter().map(Option::as_ref).collect();
             if let Some(bytes) = points::assemble_shard(&clouds, self.layout.subchunks()) {
                 // SAFETY: encode_cloud + assemble_shard write the array's own codec chain (tested against zarrs).
-                unsafe { a.store_encoded_chunk(&[g, 0, 0], zarrs::storage::Bytes::from(bytes)) }
-                    .map_err(|e| serr(root, format!("/{n}/points: {e}")))?;
+                unsafe { a.store_encoded_chunk(&[g, 0, 0], zarrs::storage::Bytes::from(bytes)) }.map_err(|e| serr(root, format!("/{n}/points: {e}")))?;
             }
             put(&format!("/{n}/count"), &t.count)?;
             put(&format!("/{n}/before_cap"), &t.before_cap)?;
@@ -518,17 +330,8 @@ impl StoreWriter {
         self.commit(&mem, |_| true)?;
         // The marker is written only once everything else is in place.
         let done = Arc::new(MemoryStore::new());
-        let arr = self
-            .layout
-            .arrays()
-            .into_iter()
-            .find(|(p, _)| p == "/shards/done")
-            .expect("done array")
-            .1;
-        arr.build(done.clone(), "/shards/done")
-            .map_err(|e| serr(root, e))?
-            .store_chunk(&[g], &[1u8][..])
-            .map_err(|e| serr(root, e))?;
+        let arr = self.layout.arrays().into_iter().find(|(p, _)| p == "/shards/done").expect("done array").1;
+        arr.build(done.clone(), "/shards/done").map_err(|e| serr(root, e))?.store_chunk(&[g], &[1u8][..]).map_err(|e| serr(root, e))?;
         self.commit(&done, |_| true)
     }
 
@@ -540,10 +343,7 @@ impl StoreWriter {
             if !keep(key.as_str()) {
                 continue;
             }
-            let bytes = mem
-                .get(&key)
-                .map_err(|e| serr(&self.root, e))?
-                .unwrap_or_default();
+            let bytes = mem.get(&key).map_err(|e| serr(&self.root, e))?.unwrap_or_default();
             let dest = self.root.join(key.as_str());
             write_atomic(&dest, &bytes)?;
         }
@@ -551,17 +351,12 @@ impl StoreWriter {
     }
 
     /// Rewrites the root attributes with `extra` merged in (e.g. final counts).
-    pub fn update_root_attributes(
-        &self,
-        extra: serde_json::Map<String, Value>,
-    ) -> Result<(), StoreError> {
+    pub fn update_root_attributes(&self, extra: serde_json::Map<String, Value>) -> Result<(), StoreError> {
         let mem = Arc::new(MemoryStore::new());
         let existing = Group::open(self.fs.clone(), "/").map_err(|e| serr(&self.root, e))?;
         let mut attrs = existing.attributes().clone();
         attrs.extend(extra);
-        let mut g = GroupBuilder::new()
-            .build(mem.clone(), "/")
-            .map_err(|e| serr(&self.root, e))?;
+        let mut g = GroupBuilder::new().build(mem.clone(), "/").map_err(|e| serr(&self.root, e))?;
         *g.attributes_mut() = attrs;
         g.store_metadata().map_err(|e| serr(&self.root, e))?;
         self.commit(&mem, |k| k == "zarr.json")
@@ -581,10 +376,7 @@ impl<T: zarrs::array::Element> PutData for Vec<T> {
 
 /// Removes temporary files a killed writer left behind (they are never read).
 fn remove_stale_temporaries(root: &Path) {
-    for e in walkdir::WalkDir::new(root)
-        .into_iter()
-        .filter_map(Result::ok)
-    {
+    for e in walkdir::WalkDir::new(root).into_iter().filter_map(Result::ok) {
         let name = e.file_name().to_string_lossy();
         if e.file_type().is_file() && name.starts_with('.') && name.contains(".tmp-") {
             let _ = std::fs::remove_file(e.path());
@@ -595,8 +387,7 @@ fn remove_stale_temporaries(root: &Path) {
 /// Writes `bytes` to `dest` through a temporary file in the same folder and a rename.
 pub fn write_atomic(dest: &Path, bytes: &[u8]) -> Result<(), StoreError> {
     let dir = dest.parent().unwrap_or(Path::new("."));
-    std::fs::create_dir_all(dir)
-        .map_err(|e| serr(dir, format!("cannot create folder ({})", e.kind())))?;
+    std::fs::create_dir_all(dir).map_err(|e| serr(dir, format!("cannot create folder ({})", e.kind())))?;
     let tmp = dir.join(format!(
         ".{}.tmp-{}-{:?}",
         dest.file_name().and_then(|n| n.to_str()).unwrap_or("x"),
@@ -604,8 +395,7 @@ pub fn write_atomic(dest: &Path, bytes: &[u8]) -> Result<(), StoreError> {
         std::thread::current().id()
     ));
     std::fs::write(&tmp, bytes).map_err(|e| serr(&tmp, format!("cannot write ({})", e.kind())))?;
-    std::fs::rename(&tmp, dest)
-        .map_err(|e| serr(dest, format!("cannot rename into place ({})", e.kind())))
+    std::fs::rename(&tmp, dest).map_err(|e| serr(dest, format!("cannot rename into place ({})", e.kind())))
 }
 
 /// One stored sample, decoded.
@@ -636,24 +426,16 @@ impl StoreReader {
             return Err(serr(root, "not a store (no zarr.json)"));
         }
         let fs = Arc::new(FilesystemStore::new(root).map_err(|e| serr(root, e))?);
-        let g = Group::open(fs.clone(), "/")
-            .map_err(|e| serr(root, format!("not a readable store ({e})")))?;
+        let g = Group::open(fs.clone(), "/").map_err(|e| serr(root, format!("not a readable store ({e})")))?;
         let attrs = g.attributes().clone();
         if attrs.get("format").and_then(|v| v.as_str()) != Some(FORMAT) {
             return Err(serr(root, format!("not a {FORMAT} store")));
         }
         let version = attrs.get("format_version").and_then(|v| v.as_u64());
         if version != Some(FORMAT_VERSION) {
-            return Err(serr(
-                root,
-                format!("store format version {version:?}, this tool reads {FORMAT_VERSION}"),
-            ));
+            return Err(serr(root, format!("store format version {version:?}, this tool reads {FORMAT_VERSION}")));
         }
-        Ok(Self {
-            root: root.to_path_buf(),
-            fs,
-            attrs,
-        })
+        Ok(Self { root: root.to_path_buf(), fs, attrs })
     }
 
     pub fn root(&self) -> &Path {
@@ -673,21 +455,12 @@ impl StoreReader {
     }
 
     /// A whole 1-D or 2-D per-frame/per-sample array, flattened.
-    pub fn read_all<T: zarrs::array::ElementOwned>(
-        &self,
-        path: &str,
-    ) -> Result<Vec<T>, StoreError> {
+    pub fn read_all<T: zarrs::array::ElementOwned>(&self, path: &str) -> Result<Vec<T>, StoreError> {
         let a = self.array(path)?;
-        a.retrieve_array_subset::<Vec<T>>(&a.subset_all())
-            .map_err(|e| serr(&self.root, format!("{path}: {e}")))
+        a.retrieve_array_subset::<Vec<T>>(&a.subset_all()).map_err(|e| serr(&self.root, format!("{path}: {e}")))
     }
 
-    fn read_range<T: zarrs::array::ElementOwned>(
-        &self,
-        path: &str,
-        i: u64,
-        trailing: &[u64],
-    ) -> Result<Vec<T>, StoreError> {
+    fn read_range<T: zarrs::array::ElementOwned>(&self, path: &str, i: u64, trailing: &[u64]) -> Result<Vec<T>, StoreError> {
         let a = self.array(path)?;
         let mut ranges = vec![i..i + 1];
         ranges.extend(trailing.iter().map(|&n| 0..n));
@@ -703,24 +476,13 @@ impl StoreReader {
             return Ok(None);
         }
         let pts = self.read_range::<u16>(&format!("/{t}/points"), i, &[3, count])?;
-        let one_f = |name: &str| {
-            self.read_range::<f32>(&format!("/{t}/{name}"), i, &[])
-                .map(|v| v[0])
-        };
-        let one_u = |name: &str| {
-            self.read_range::<u32>(&format!("/{t}/{name}"), i, &[])
-                .map(|v| v[0])
-        };
+        let one_f = |name: &str| self.read_range::<f32>(&format!("/{t}/{name}"), i, &[]).map(|v| v[0]);
+        let one_u = |name: &str| self.read_range::<u32>(&format!("/{t}/{name}"), i, &[]).map(|v| v[0]);
         let o = self.read_range::<i32>(&format!("/{t}/origin"), i, &[3])?;
         let k = self.read_range::<f32>(&format!("/{t}/intrinsics"), i, &[4])?;
         let vs = one_f("voxel_size")?;
         let n = count as usize;
-        let xyz = std::array::from_fn(|a| {
-            pts[a * n..(a + 1) * n]
-                .iter()
-                .map(|&c| (o[a] as f32 + c as f32) * vs)
-                .collect()
-        });
+        let xyz = std::array::from_fn(|a| pts[a * n..(a + 1) * n].iter().map(|&c| (o[a] as f32 + c as f32) * vs).collect());
         Ok(Some(StoredSample {
             target: one_f("target")?,
             frame: one_u("frame")?,
@@ -774,27 +536,13 @@ impl StoreReader {
     /// Opens one task for training; errors name the store when the task is absent.
     pub fn task_samples(&self, task: Task) -> Result<TaskSamples, StoreError> {
         if !self.has_task(task) {
-            let have: Vec<_> = Task::ALL
-                .into_iter()
-                .filter(|t| self.has_task(*t))
-                .map(|t| t.name())
-                .collect();
-            return Err(serr(
-                &self.root,
-                format!(
-                    "store has no {} samples (it has: {})",
-                    task.name(),
-                    have.join(", ")
-                ),
-            ));
+            let have: Vec<_> = Task::ALL.into_iter().filter(|t| self.has_task(*t)).map(|t| t.name()).collect();
+            return Err(serr(&self.root, format!("store has no {} samples (it has: {})", task.name(), have.join(", "))));
         }
         let t = task.name();
         let frame: Vec<u32> = self.read_all(&format!("/{t}/frame"))?;
         let split: Vec<u8> = self.read_all("/frames/split")?;
-        let held_out = frame
-            .iter()
-            .map(|&f| split.get(f as usize).copied().unwrap_or(0) == 1)
-            .collect();
+        let held_out = frame.iter().map(|&f| split.get(f as usize).copied().unwrap_or(0) == 1).collect();
         Ok(TaskSamples {
             task,
             count: self.read_all(&format!("/{t}/count"))?,
@@ -820,10 +568,7 @@ impl TaskSamples {
 
     /// Sample ids with points, in the training (false) or held-out (true) split.
     pub fn ids(&self, held_out: bool) -> Vec<u64> {
-        (0..self.len())
-            .filter(|&i| self.count[i] > 0 && self.held_out[i] == held_out)
-            .map(|i| i as u64)
-            .collect()
+        (0..self.len()).filter(|&i| self.count[i] > 0 && self.held_out[i] == held_out).map(|i| i as u64).collect()
     }
 
     /// Sample i's points (voxel centres, normalised-depth units) as [3][count].
@@ -833,22 +578,9 @@ impl TaskSamples {
         let pts: Vec<u16> = self
             .points
             .retrieve_array_subset::<Vec<u16>>(&subset)
-            .map_err(|e| {
-                serr(
-                    &self.root,
-                    format!("{}/points sample {i}: {e}", self.task.name()),
-                )
-            })?;
-        let (o, vs) = (
-            &self.origin[i as usize * 3..i as usize * 3 + 3],
-            self.voxel_size[i as usize],
-        );
+            .map_err(|e| serr(&self.root, format!("{}/points sample {i}: {e}", self.task.name())))?;
+        let (o, vs) = (&self.origin[i as usize * 3..i as usize * 3 + 3], self.voxel_size[i as usize]);
         let n = n as usize;
-        Ok(std::array::from_fn(|a| {
-            pts[a * n..(a + 1) * n]
-                .iter()
-                .map(|&c| (o[a] as f32 + c as f32) * vs)
-                .collect()
-        }))
+        Ok(std::array::from_fn(|a| pts[a * n..(a + 1) * n].iter().map(|&c| (o[a] as f32 + c as f32) * vs).collect()))
     }
 }

@@ -20,12 +20,7 @@ pub struct EncodedCloud {
 
 /// Compresses a cloud's `[x, y, z]` voxel indices (all the same length) into subchunks of
 /// `sub` points, at most `n_sub` of them.
-pub fn encode_cloud(
-    cloud: &[Vec<u16>; 3],
-    sub: usize,
-    n_sub: usize,
-    zstd_level: i32,
-) -> Result<EncodedCloud, std::io::Error> {
+pub fn encode_cloud(cloud: &[Vec<u16>; 3], sub: usize, n_sub: usize, zstd_level: i32) -> Result<EncodedCloud, std::io::Error> {
     let n = cloud[0].len();
     let subchunks = (0..n.div_ceil(sub).min(n_sub))
         .map(|j| {
@@ -53,10 +48,7 @@ pub fn encode_cloud(
             })
         })
         .collect::<Result<_, std::io::Error>>()?;
-    Ok(EncodedCloud {
-        points: n,
-        subchunks,
-    })
+    Ok(EncodedCloud { points: n, subchunks })
 }
 
 /// Lays out the shard from its samples' compressed subchunks (`None`: an empty slot).
@@ -64,12 +56,7 @@ pub fn encode_cloud(
 pub fn assemble_shard(clouds: &[Option<&EncodedCloud>], n_sub: usize) -> Option<Vec<u8>> {
     let total_sub = clouds.len() * n_sub;
     let mut index = vec![u64::MAX; 2 * total_sub];
-    let bytes: usize = clouds
-        .iter()
-        .flatten()
-        .flat_map(|c| c.subchunks.iter().flatten())
-        .map(Vec::len)
-        .sum();
+    let bytes: usize = clouds.iter().flatten().flat_map(|c| c.subchunks.iter().flatten()).map(Vec::len).sum();
     if bytes == 0 {
         return None;
     }
@@ -107,18 +94,11 @@ mod tests {
     use crate::store::Layout;
 
     /// The bytes zarrs writes for the dense shard, and ours, for the same samples.
-    fn both(
-        layout: &Layout,
-        clouds: &[Option<[Vec<u16>; 3]>],
-    ) -> (Option<Vec<u8>>, Option<Vec<u8>>) {
+    fn both(layout: &Layout, clouds: &[Option<[Vec<u16>; 3]>]) -> (Option<Vec<u8>>, Option<Vec<u8>>) {
         let (sub, cap) = layout.point_chunking();
         let (sub, cap) = (sub as usize, cap as usize);
         let mem = Arc::new(MemoryStore::new());
-        let (path, builder) = layout
-            .arrays()
-            .into_iter()
-            .find(|(p, _)| p == "/shift/points")
-            .expect("points array");
+        let (path, builder) = layout.arrays().into_iter().find(|(p, _)| p == "/shift/points").expect("points array");
         let array = builder.build(mem.clone(), &path).unwrap();
         let mut dense = vec![0u16; clouds.len() * 3 * cap];
         for (s, c) in clouds.iter().enumerate() {
@@ -127,17 +107,8 @@ mod tests {
             }
         }
         array.store_chunk(&[0, 0, 0], &dense[..]).unwrap();
-        let theirs = mem
-            .get(&array.chunk_key(&[0, 0, 0]))
-            .unwrap()
-            .map(|b| b.to_vec());
-        let encoded: Vec<Option<EncodedCloud>> = clouds
-            .iter()
-            .map(|c| {
-                c.as_ref()
-                    .map(|c| encode_cloud(c, sub, cap / sub, layout.zstd_level).unwrap())
-            })
-            .collect();
+        let theirs = mem.get(&array.chunk_key(&[0, 0, 0])).unwrap().map(|b| b.to_vec());
+        let encoded: Vec<Option<EncodedCloud>> = clouds.iter().map(|c| c.as_ref().map(|c| encode_cloud(c, sub, cap / sub, layout.zstd_level).unwrap())).collect();
         let refs: Vec<Option<&EncodedCloud>> = encoded.iter().map(Option::as_ref).collect();
         let ours = assemble_shard(&refs, cap / sub);
         (theirs, ours)
@@ -145,46 +116,22 @@ mod tests {
 
     #[test]
     fn same_bytes_as_zarrs_dense_encoding() {
-        let layout = Layout {
-            n_frames: 6,
-            frames_per_shard: 6,
-            per_frame: [1, 0],
-            max_points: 20,
-            points_per_chunk: 8,
-            zstd_level: 3,
-        };
+        let layout = Layout { n_frames: 6, frames_per_shard: 6, per_frame: [1, 0], max_points: 20, points_per_chunk: 8, zstd_level: 3 };
         assert_eq!(layout.point_chunking(), (7, 21));
         let mut rng = crate::seed::rng(5, &[]);
         let mut cloud = |n: usize| -> Option<[Vec<u16>; 3]> {
-            Some(std::array::from_fn(|_| {
-                (0..n)
-                    .map(|_| rand::RngExt::random_range(&mut rng, 0..4000u16))
-                    .collect()
-            }))
+            Some(std::array::from_fn(|_| (0..n).map(|_| rand::RngExt::random_range(&mut rng, 0..4000u16)).collect()))
         };
         let origin_only = Some([vec![0u16], vec![0], vec![0]]);
         // Empty slots, one point at the origin (all fill: left out), one subchunk exactly,
         // one point past it, the full capacity.
-        let clouds = vec![
-            None,
-            origin_only.clone(),
-            cloud(7),
-            cloud(8),
-            cloud(20),
-            cloud(3),
-        ];
+        let clouds = vec![None, origin_only.clone(), cloud(7), cloud(8), cloud(20), cloud(3)];
         let (theirs, ours) = both(&layout, &clouds);
         assert!(theirs.is_some());
         assert_eq!(theirs, ours);
         // Every subchunk fill: no chunk at all, from either.
-        assert_eq!(
-            both(&layout, &[None, origin_only, None, None, None, None]),
-            (None, None)
-        );
-        let layout = Layout {
-            zstd_level: 1,
-            ..layout
-        };
+        assert_eq!(both(&layout, &[None, origin_only, None, None, None, None]), (None, None));
+        let layout = Layout { zstd_level: 1, ..layout };
         let clouds = vec![cloud(1), cloud(14), None, cloud(15), cloud(2), cloud(9)];
         let (theirs, ours) = both(&layout, &clouds);
         assert_eq!(theirs, ours);

@@ -25,28 +25,15 @@ pub struct BenchSpec {
 pub fn rust_step_seconds(spec: &BenchSpec, device: Device) -> (f64, i64) {
     tch::manual_seed(0);
     let vs = nn::VarStore::new(device);
-    let cfg = ModelConfig {
-        blocks: spec.blocks.clone(),
-        width: spec.width,
-        resolution_multiplier: 1.0,
-        squeeze_excitation: false,
-        pool: "max".into(),
-        head: vec![],
-    };
+    let cfg = ModelConfig { blocks: spec.blocks.clone(), width: spec.width, resolution_multiplier: 1.0, squeeze_excitation: false, pool: "max".into(), head: vec![] };
     let model = Pvcnn::new(&vs.root(), Task::Shift, &cfg).expect("valid bench model");
     let mut sgd = Sgd::new(&vs, 0.9, 1e-4);
-    let xyz = (Tensor::rand([spec.batch, 3, spec.points], (Kind::Float, device)) * 2.0
-        + Tensor::from_slice(&[0f32, 0.0, 0.5])
-            .view([1, 3, 1])
-            .to_device(device))
-    .detach();
+    let xyz = (Tensor::rand([spec.batch, 3, spec.points], (Kind::Float, device)) * 2.0 + Tensor::from_slice(&[0f32, 0.0, 0.5]).view([1, 3, 1]).to_device(device)).detach();
     let target = Tensor::rand([spec.batch], (Kind::Float, device));
     let mut times = Vec::new();
     for i in 0..spec.warmup + spec.steps {
         let t0 = Instant::now();
-        let loss = (model.forward_t(&xyz, true) - &target)
-            .abs()
-            .mean(Kind::Float);
+        let loss = (model.forward_t(&xyz, true) - &target).abs().mean(Kind::Float);
         sgd.zero_grad();
         loss.backward();
         sgd.step(0.01);
@@ -62,43 +49,17 @@ pub fn rust_step_seconds(spec: &BenchSpec, device: Device) -> (f64, i64) {
 /// The same measurement with the PyTorch module; None when Python cannot be run.
 pub fn python_step_seconds(python: &Path, spec: &BenchSpec, threads: usize) -> Result<(f64, i64)> {
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tools/pvcnn.py");
-    let blocks: Vec<String> = spec
-        .blocks
-        .iter()
-        .map(|b| format!("{},{},{}", b[0], b[1], b[2]))
-        .collect();
+    let blocks: Vec<String> = spec.blocks.iter().map(|b| format!("{},{},{}", b[0], b[1], b[2])).collect();
     let out = std::process::Command::new(python)
         .arg(&script)
         .arg("bench")
         .arg("--blocks")
         .args(&blocks)
-        .args([
-            "--width",
-            &spec.width.to_string(),
-            "--points",
-            &spec.points.to_string(),
-            "--batch",
-            &spec.batch.to_string(),
-        ])
-        .args([
-            "--steps",
-            &spec.steps.to_string(),
-            "--warmup",
-            &spec.warmup.to_string(),
-            "--threads",
-            &threads.to_string(),
-        ])
+        .args(["--width", &spec.width.to_string(), "--points", &spec.points.to_string(), "--batch", &spec.batch.to_string()])
+        .args(["--steps", &spec.steps.to_string(), "--warmup", &spec.warmup.to_string(), "--threads", &threads.to_string()])
         .output()
         .with_context(|| format!("cannot run {}", python.display()))?;
-    anyhow::ensure!(
-        out.status.success(),
-        "tools/pvcnn.py bench failed: {}",
-        String::from_utf8_lossy(&out.stderr).trim()
-    );
-    let v: serde_json::Value =
-        serde_json::from_slice(&out.stdout).context("tools/pvcnn.py bench printed no JSON")?;
-    Ok((
-        v["step_seconds"].as_f64().unwrap_or(f64::NAN),
-        v["parameters"].as_i64().unwrap_or(0),
-    ))
+    anyhow::ensure!(out.status.success(), "tools/pvcnn.py bench failed: {}", String::from_utf8_lossy(&out.stderr).trim());
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).context("tools/pvcnn.py bench printed no JSON")?;
+    Ok((v["step_seconds"].as_f64().unwrap_or(f64::NAN), v["parameters"].as_i64().unwrap_or(0)))
 }

@@ -116,15 +116,7 @@ impl DataConfig {
     /// The augmentations for a task; `focal` is the store's [focal] build config, which
     /// `augment_focal_redraw` draws from.
     pub fn augment(&self, focal: Option<crate::sample::TaskConfig>) -> crate::loader::Augment {
-        crate::loader::Augment {
-            roll_deg: self.augment_roll_deg,
-            mirror: self.augment_mirror,
-            focal_redraw: if self.augment_focal_redraw {
-                focal
-            } else {
-                None
-            },
-        }
+        crate::loader::Augment { roll_deg: self.augment_roll_deg, mirror: self.augment_mirror, focal_redraw: if self.augment_focal_redraw { focal } else { None } }
     }
 }
 
@@ -157,38 +149,22 @@ impl TrainConfig {
 
     /// Parses TOML merged over its preset; `origin` names the file in errors.
     pub fn from_toml(text: &str, origin: &str) -> Result<Self, ConfigError> {
-        let err = |reason: String| ConfigError {
-            reason,
-            path: origin.to_string(),
-        };
-        let user: toml::Table = text
-            .parse()
-            .map_err(|e: toml::de::Error| err(format!("bad TOML ({})", e.message().trim())))?;
+        let err = |reason: String| ConfigError { reason, path: origin.to_string() };
+        let user: toml::Table = text.parse().map_err(|e: toml::de::Error| err(format!("bad TOML ({})", e.message().trim())))?;
         let mut base: toml::Table = TINY.parse().expect("built-in preset parses");
-        match user
-            .get("preset")
-            .and_then(|p| p.as_str())
-            .unwrap_or("tiny")
-        {
+        match user.get("preset").and_then(|p| p.as_str()).unwrap_or("tiny") {
             "tiny" => {}
-            "paper" => {
-                crate::config::merge(&mut base, PAPER.parse().expect("built-in preset parses"))
-            }
+            "paper" => crate::config::merge(&mut base, PAPER.parse().expect("built-in preset parses")),
             other => return Err(err(format!("unknown preset '{other}' (tiny or paper)"))),
         }
         crate::config::merge(&mut base, user);
-        let cfg: TrainConfig = toml::Value::Table(base)
-            .try_into()
-            .map_err(|e: toml::de::Error| err(format!("bad config ({})", e.message().trim())))?;
+        let cfg: TrainConfig = toml::Value::Table(base).try_into().map_err(|e: toml::de::Error| err(format!("bad config ({})", e.message().trim())))?;
         cfg.validate().map_err(err)?;
         Ok(cfg)
     }
 
     pub fn from_file(path: &Path) -> Result<Self, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
-            reason: format!("cannot read config ({})", e.kind()),
-            path: path.display().to_string(),
-        })?;
+        let text = std::fs::read_to_string(path).map_err(|e| ConfigError { reason: format!("cannot read config ({})", e.kind()), path: path.display().to_string() })?;
         Self::from_toml(&text, &path.display().to_string())
     }
 
@@ -199,27 +175,14 @@ impl TrainConfig {
             return Err("data.points and data.loader_threads must be positive and data.batch_size at least 2 (batch norm)".into());
         }
         let o = &self.optim;
-        if o.epochs == 0
-            || !(o.lr > 0.0)
-            || !(0.0..1.0).contains(&o.momentum)
-            || o.weight_decay < 0.0
-        {
-            return Err(
-                "optim: epochs and lr must be positive, momentum in [0, 1), weight_decay >= 0"
-                    .into(),
-            );
+        if o.epochs == 0 || !(o.lr > 0.0) || !(0.0..1.0).contains(&o.momentum) || o.weight_decay < 0.0 {
+            return Err("optim: epochs and lr must be positive, momentum in [0, 1), weight_decay >= 0".into());
         }
         if !(0.0..1.0).contains(&o.ema_decay) {
-            return Err(format!(
-                "optim.ema_decay {} must lie in [0, 1) (0 = no averaging)",
-                o.ema_decay
-            ));
+            return Err(format!("optim.ema_decay {} must lie in [0, 1) (0 = no averaging)", o.ema_decay));
         }
         if !["constant", "step", "cosine"].contains(&o.schedule.as_str()) {
-            return Err(format!(
-                "optim.schedule '{}' is not constant, step or cosine",
-                o.schedule
-            ));
+            return Err(format!("optim.schedule '{}' is not constant, step or cosine", o.schedule));
         }
         if o.schedule == "step" && o.step_epochs == 0 {
             return Err("optim.step_epochs must be positive for the step schedule".into());
@@ -234,9 +197,7 @@ impl TrainConfig {
             "step" => o.lr * o.gamma.powi((t / o.step_epochs as f64).floor() as i32),
             "cosine" => {
                 let end = o.lr * o.gamma;
-                end + 0.5
-                    * (o.lr - end)
-                    * (1.0 + (std::f64::consts::PI * (t / o.epochs as f64).min(1.0)).cos())
+                end + 0.5 * (o.lr - end) * (1.0 + (std::f64::consts::PI * (t / o.epochs as f64).min(1.0)).cos())
             }
             _ => o.lr,
         };
@@ -257,16 +218,10 @@ mod tests {
         let tiny = TrainConfig::preset("tiny").unwrap();
         assert_eq!(tiny.model.width, 0.25);
         let paper = TrainConfig::preset("paper").unwrap();
-        assert_eq!(
-            (paper.data.batch_size, paper.optim.lr, paper.optim.gamma),
-            (40, 0.24, 0.1)
-        );
-        let c =
-            TrainConfig::from_toml("preset = \"paper\"\n[data]\npoints = 4096", "x.toml").unwrap();
+        assert_eq!((paper.data.batch_size, paper.optim.lr, paper.optim.gamma), (40, 0.24, 0.1));
+        let c = TrainConfig::from_toml("preset = \"paper\"\n[data]\npoints = 4096", "x.toml").unwrap();
         assert_eq!((c.data.points, c.data.batch_size), (4096, 40));
-        let e = TrainConfig::from_toml("[optim]\nlr_typo = 1", "x.toml")
-            .unwrap_err()
-            .to_string();
+        let e = TrainConfig::from_toml("[optim]\nlr_typo = 1", "x.toml").unwrap_err().to_string();
         assert!(e.contains("lr_typo") && e.ends_with("x.toml"), "{e}");
         assert!(TrainConfig::from_toml("preset = \"huge\"", "x.toml").is_err());
     }

@@ -21,10 +21,7 @@ impl Ema {
             let shadow = t.detach().copy();
             (t, shadow)
         });
-        Self {
-            vars: vars.collect(),
-            decay,
-        }
+        Self { vars: vars.collect(), decay }
     }
 
     /// The decay after `step` steps (counting from 0): `decay`, warmed up as
@@ -69,15 +66,9 @@ mod tests {
         tch::no_grad(|| w.detach().copy_(&Tensor::from_slice(&[3.0f32, 5.0, 7.0])));
         ema.update(1000); // shadow = 0.5 * 1 + 0.5 * w
         ema.swap();
-        assert_eq!(
-            Vec::<f32>::try_from(&w.detach()).unwrap(),
-            vec![2.0, 3.0, 4.0]
-        );
+        assert_eq!(Vec::<f32>::try_from(&w.detach()).unwrap(), vec![2.0, 3.0, 4.0]);
         ema.swap();
-        assert_eq!(
-            Vec::<f32>::try_from(&w.detach()).unwrap(),
-            vec![3.0, 5.0, 7.0]
-        );
+        assert_eq!(Vec::<f32>::try_from(&w.detach()).unwrap(), vec![3.0, 5.0, 7.0]);
         assert_eq!(w.kind(), Kind::Float);
     }
 }

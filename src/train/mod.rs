@@ -76,11 +76,7 @@ pub fn parse_device(s: &str) -> Result<Device> {
         "auto" => Device::cuda_if_available(),
         "cpu" => Device::Cpu,
         "cuda" => Device::Cuda(0),
-        s if s.starts_with("cuda:") => Device::Cuda(
-            s[5..]
-                .parse()
-                .with_context(|| format!("bad device '{s}'"))?,
-        ),
+        s if s.starts_with("cuda:") => Device::Cuda(s[5..].parse().with_context(|| format!("bad device '{s}'"))?),
         s => bail!("unknown device '{s}' (auto, cpu, cuda, cuda:N)"),
     })
 }
@@ -88,9 +84,7 @@ pub fn parse_device(s: &str) -> Result<Device> {
 /// A batch as tensors on a device: xyz [B, 3, N], target [B].
 pub fn batch_tensors(b: &Batch, device: Device) -> (Tensor, Tensor) {
     let n = b.samples.len() as i64;
-    let xyz = Tensor::from_slice(&b.xyz)
-        .view([n, 3, b.points as i64])
-        .to_device(device);
+    let xyz = Tensor::from_slice(&b.xyz).view([n, 3, b.points as i64]).to_device(device);
     (xyz, Tensor::from_slice(&b.target).to_device(device))
 }
 
@@ -98,31 +92,14 @@ pub fn batch_tensors(b: &Batch, device: Device) -> (Tensor, Tensor) {
 /// draws its own points (seeded by v) and is mirrored when v is odd. One view is what the
 /// trainer validates with.
 #[allow(clippy::too_many_arguments)]
-pub fn predict(
-    model: &Pvcnn,
-    samples: &TaskSamples,
-    ids: &[u64],
-    points: usize,
-    batch_size: usize,
-    seed: u64,
-    views: usize,
-    device: Device,
-) -> Result<Vec<f32>> {
+pub fn predict(model: &Pvcnn, samples: &TaskSamples, ids: &[u64], points: usize, batch_size: usize, seed: u64, views: usize, device: Device) -> Result<Vec<f32>> {
     let _no_grad = tch::no_grad_guard();
     let views = views.max(1);
     let mut out = Vec::with_capacity(ids.len());
     for (i, chunk) in ids.chunks(batch_size.max(1)).enumerate() {
         let mut sum = vec![0f64; chunk.len()];
         for v in 0..views {
-            let mut b = make_batch(
-                samples,
-                chunk,
-                i,
-                points,
-                seed,
-                VALIDATION_EPOCH - v as u64,
-                &Augment::NONE,
-            )?;
+            let mut b = make_batch(samples, chunk, i, points, seed, VALIDATION_EPOCH - v as u64, &Augment::NONE)?;
             if v % 2 == 1 {
                 b.xyz.chunks_exact_mut(3 * points).for_each(mirror_x);
             }
@@ -137,20 +114,9 @@ pub fn predict(
 
 /// The mean training target, the held-out targets and the held-out error of always
 /// predicting that mean (the baseline every ratio divides by).
-fn held_out_targets(
-    samples: &TaskSamples,
-    train_ids: &[u64],
-    val_ids: &[u64],
-) -> (f64, Vec<f32>, f64) {
-    let target_mean = train_ids
-        .iter()
-        .map(|&i| samples.target[i as usize] as f64)
-        .sum::<f64>()
-        / train_ids.len() as f64;
-    let targets: Vec<f32> = val_ids
-        .iter()
-        .map(|&i| samples.target[i as usize])
-        .collect();
+fn held_out_targets(samples: &TaskSamples, train_ids: &[u64], val_ids: &[u64]) -> (f64, Vec<f32>, f64) {
+    let target_mean = train_ids.iter().map(|&i| samples.target[i as usize] as f64).sum::<f64>() / train_ids.len() as f64;
+    let targets: Vec<f32> = val_ids.iter().map(|&i| samples.target[i as usize]).collect();
     let baseline = mean_abs(&targets, |_| target_mean);
     (target_mean, targets, baseline)
 }
@@ -170,101 +136,47 @@ pub struct Validation {
 
 /// Scores a checkpoint (a run folder or its JSON) on `store`'s held-out split, as the
 /// trainer's validation does (`views` = 1, the checkpoint's points) or averaged over views.
-pub fn validate(
-    checkpoint: &Path,
-    store: &Path,
-    views: usize,
-    points: Option<usize>,
-    device: Device,
-) -> Result<Validation> {
+pub fn validate(checkpoint: &Path, store: &Path, views: usize, points: Option<usize>, device: Device) -> Result<Validation> {
     let loaded = checkpoint::load(checkpoint, device)?;
     let task = loaded.meta.task()?;
     let (samples, train_ids, val_ids, _) = open_task(store, task)?;
     let (_, targets, baseline) = held_out_targets(&samples, &train_ids, &val_ids);
     let t = &loaded.meta.train;
     let points = points.unwrap_or(t.data.points);
-    let pred = predict(
-        &loaded.model,
-        &samples,
-        &val_ids,
-        points,
-        t.data.batch_size,
-        t.seed,
-        views,
-        device,
-    )?;
+    let pred = predict(&loaded.model, &samples, &val_ids, points, t.data.batch_size, t.seed, views, device)?;
     let l1 = mean_abs(&pred, |i| targets[i] as f64);
-    Ok(Validation {
-        task: task.name().into(),
-        samples: val_ids.len(),
-        views: views.max(1),
-        points,
-        l1,
-        baseline,
-        ratio: l1 / baseline,
-    })
+    Ok(Validation { task: task.name().into(), samples: val_ids.len(), views: views.max(1), points, l1, baseline, ratio: l1 / baseline })
 }
 
 fn mean_abs(a: &[f32], b: impl Fn(usize) -> f64) -> f64 {
-    a.iter()
-        .enumerate()
-        .map(|(i, &x)| (x as f64 - b(i)).abs())
-        .sum::<f64>()
-        / a.len().max(1) as f64
+    a.iter().enumerate().map(|(i, &x)| (x as f64 - b(i)).abs()).sum::<f64>() / a.len().max(1) as f64
 }
 
 /// Opens a store for one task and splits it, with clear errors for the wrong kind of store.
-pub fn open_task(
-    store: &Path,
-    task: Task,
-) -> Result<(Arc<TaskSamples>, Vec<u64>, Vec<u64>, serde_json::Value)> {
+pub fn open_task(store: &Path, task: Task) -> Result<(Arc<TaskSamples>, Vec<u64>, Vec<u64>, serde_json::Value)> {
     let reader = StoreReader::open(store)?;
     let samples = reader.task_samples(task)?;
     let (train, val) = (samples.ids(false), samples.ids(true));
     if train.is_empty() {
-        bail!(
-            "store has no {} training samples: {}",
-            task.name(),
-            store.display()
-        );
+        bail!("store has no {} training samples: {}", task.name(), store.display());
     }
     if val.is_empty() {
-        bail!(
-            "store has no held-out {} samples (build it with [split] held_out_fraction > 0): {}",
-            task.name(),
-            store.display()
-        );
+        bail!("store has no held-out {} samples (build it with [split] held_out_fraction > 0): {}", task.name(), store.display());
     }
-    let build_config = reader
-        .attributes()
-        .get("config")
-        .cloned()
-        .unwrap_or_default();
+    let build_config = reader.attributes().get("config").cloned().unwrap_or_default();
     Ok((Arc::new(samples), train, val, build_config))
 }
 
 /// The focal distribution `augment_focal_redraw` draws from: the store's own [focal] config.
-fn focal_redraw(
-    cfg: &TrainConfig,
-    task: Task,
-    build_config: &serde_json::Value,
-    store: &Path,
-) -> Result<Option<crate::sample::TaskConfig>> {
+fn focal_redraw(cfg: &TrainConfig, task: Task, build_config: &serde_json::Value, store: &Path) -> Result<Option<crate::sample::TaskConfig>> {
     if !cfg.data.augment_focal_redraw {
         return Ok(None);
     }
     if task != Task::Focal {
-        bail!(
-            "data.augment_focal_redraw applies to the focal network only (this run trains {})",
-            task.name()
-        );
+        bail!("data.augment_focal_redraw applies to the focal network only (this run trains {})", task.name());
     }
-    let focal = build_config
-        .get("focal")
-        .cloned()
-        .with_context(|| format!("store config has no [focal] section: {}", store.display()))?;
-    let focal: crate::sample::TaskConfig = serde_json::from_value(focal)
-        .with_context(|| format!("store's [focal] config is malformed: {}", store.display()))?;
+    let focal = build_config.get("focal").cloned().with_context(|| format!("store config has no [focal] section: {}", store.display()))?;
+    let focal: crate::sample::TaskConfig = serde_json::from_value(focal).with_context(|| format!("store's [focal] config is malformed: {}", store.display()))?;
     Ok(Some(focal))
 }
 
@@ -289,13 +201,9 @@ pub fn train_until(opts: &TrainOptions, stop_after: u64) -> Result<TrainSummary>
     let ckpt_dir = opts.out.join("checkpoints");
     let last_json = opts.out.join("last.json");
     if last_json.exists() && !opts.resume {
-        bail!(
-            "a training run is already here (use --resume to continue it, or another --out): {}",
-            opts.out.display()
-        );
+        bail!("a training run is already here (use --resume to continue it, or another --out): {}", opts.out.display());
     }
-    std::fs::create_dir_all(&ckpt_dir)
-        .with_context(|| format!("cannot create output folder: {}", ckpt_dir.display()))?;
+    std::fs::create_dir_all(&ckpt_dir).with_context(|| format!("cannot create output folder: {}", ckpt_dir.display()))?;
 
     tch::manual_seed(cfg.seed as i64);
     let mut vs = nn::VarStore::new(opts.device);
@@ -309,10 +217,7 @@ pub fn train_until(opts: &TrainOptions, stop_after: u64) -> Result<TrainSummary>
         let meta = CheckpointMeta::read(&last_json)?;
         let mut saved = meta.train.clone();
         saved.optim.epochs = cfg.optim.epochs; // extending a run is allowed; nothing else may change
-        if meta.task != opts.task.name()
-            || saved != *cfg
-            || meta.store.build_config != store_info.build_config
-        {
+        if meta.task != opts.task.name() || saved != *cfg || meta.store.build_config != store_info.build_config {
             bail!("cannot resume: the task, the training config or the store differ from the run's: {}", last_json.display());
         }
         if cfg.optim.ema_decay > 0.0 {
@@ -321,20 +226,10 @@ pub fn train_until(opts: &TrainOptions, stop_after: u64) -> Result<TrainSummary>
             checkpoint::load_weights(&mut vs, &ckpt_dir.join(&meta.weights))?;
             ema = Some(Ema::new(&vs, cfg.optim.ema_decay));
         }
-        checkpoint::load_weights(
-            &mut vs,
-            &ckpt_dir.join(meta.training_weights.as_ref().unwrap_or(&meta.weights)),
-        )?;
-        let optim = meta
-            .optimizer
-            .as_deref()
-            .context("checkpoint has no optimizer state")?;
-        sgd.load(&ckpt_dir.join(optim))
-            .map_err(|e| anyhow::anyhow!("{e}: {}", ckpt_dir.join(optim).display()))?;
-        metrics = read_metrics(&opts.out.join("metrics.jsonl"))?
-            .into_iter()
-            .filter(|m| m.epoch <= meta.metrics.epoch)
-            .collect();
+        checkpoint::load_weights(&mut vs, &ckpt_dir.join(meta.training_weights.as_ref().unwrap_or(&meta.weights)))?;
+        let optim = meta.optimizer.as_deref().context("checkpoint has no optimizer state")?;
+        sgd.load(&ckpt_dir.join(optim)).map_err(|e| anyhow::anyhow!("{e}: {}", ckpt_dir.join(optim).display()))?;
+        metrics = read_metrics(&opts.out.join("metrics.jsonl"))?.into_iter().filter(|m| m.epoch <= meta.metrics.epoch).collect();
     }
     if !opts.quiet {
         eprintln!(
@@ -350,52 +245,23 @@ pub fn train_until(opts: &TrainOptions, stop_after: u64) -> Result<TrainSummary>
     if ema.is_none() && cfg.optim.ema_decay > 0.0 {
         ema = Some(Ema::new(&vs, cfg.optim.ema_decay));
     }
-    let augment = cfg.data.augment(focal_redraw(
-        cfg,
-        opts.task,
-        &store_info.build_config,
-        &opts.store,
-    )?);
+    let augment = cfg.data.augment(focal_redraw(cfg, opts.task, &store_info.build_config, &opts.store)?);
     let start_epoch = metrics.last().map_or(0, |m| m.epoch);
     for epoch in start_epoch..cfg.optim.epochs.min(stop_after) {
         let t0 = Instant::now();
         let batches = epoch_batches(&train_ids, cfg.data.batch_size, cfg.seed, epoch, true, true);
         if batches.is_empty() {
-            bail!(
-                "fewer training samples ({}) than one batch ({})",
-                train_ids.len(),
-                cfg.data.batch_size
-            );
+            bail!("fewer training samples ({}) than one batch ({})", train_ids.len(), cfg.data.batch_size);
         }
         let n_batches = batches.len();
-        let pb = progress(
-            opts.quiet,
-            n_batches as u64,
-            &format!(
-                "{} epoch {}/{}",
-                opts.task.name(),
-                epoch + 1,
-                cfg.optim.epochs
-            ),
-        );
-        let loader = Prefetcher::start(
-            samples.clone(),
-            batches,
-            cfg.data.points,
-            cfg.seed,
-            epoch,
-            augment,
-            cfg.data.loader_threads,
-            cfg.data.prefetch_batches,
-        );
+        let pb = progress(opts.quiet, n_batches as u64, &format!("{} epoch {}/{}", opts.task.name(), epoch + 1, cfg.optim.epochs));
+        let loader = Prefetcher::start(samples.clone(), batches, cfg.data.points, cfg.seed, epoch, augment, cfg.data.loader_threads, cfg.data.prefetch_batches);
         let (mut loss_sum, mut seen, mut lr) = (0.0, 0usize, 0.0);
         for (i, batch) in loader.enumerate() {
             let batch = batch?;
             lr = cfg.lr_at(epoch as f64 + i as f64 / n_batches as f64);
             let (xyz, target) = batch_tensors(&batch, opts.device);
-            let loss = (model.forward_t(&xyz, true) - target)
-                .abs()
-                .mean(Kind::Float);
+            let loss = (model.forward_t(&xyz, true) - target).abs().mean(Kind::Float);
             sgd.zero_grad();
             loss.backward();
             sgd.step(lr);
@@ -404,19 +270,12 @@ pub fn train_until(opts: &TrainOptions, stop_after: u64) -> Result<TrainSummary>
             }
             let l = loss.double_value(&[]);
             if !l.is_finite() {
-                bail!(
-                    "training diverged at epoch {} batch {i} (loss {l}); lower optim.lr",
-                    epoch + 1
-                );
+                bail!("training diverged at epoch {} batch {i} (loss {l}); lower optim.lr", epoch + 1);
             }
             loss_sum += l * batch.samples.len() as f64;
             seen += batch.samples.len();
             pb.inc(1);
-            pb.set_message(format!(
-                "loss {:.4}  {:.1} samples/s",
-                loss_sum / seen as f64,
-                seen as f64 / t0.elapsed().as_secs_f64()
-            ));
+            pb.set_message(format!("loss {:.4}  {:.1} samples/s", loss_sum / seen as f64, seen as f64 / t0.elapsed().as_secs_f64()));
         }
         pb.finish_and_clear();
         let train_seconds = t0.elapsed().as_secs_f64();
@@ -431,16 +290,7 @@ pub fn train_until(opts: &TrainOptions, stop_after: u64) -> Result<TrainSummary>
             }
             None => None,
         };
-        let pred = predict(
-            &model,
-            &samples,
-            &val_ids,
-            cfg.data.points,
-            cfg.data.batch_size,
-            cfg.seed,
-            1,
-            opts.device,
-        )?;
+        let pred = predict(&model, &samples, &val_ids, cfg.data.points, cfg.data.batch_size, cfg.seed, 1, opts.device)?;
         let val_l1 = mean_abs(&pred, |i| val_targets[i] as f64);
         let m = EpochMetrics {
             epoch: epoch + 1,
@@ -466,47 +316,22 @@ pub fn train_until(opts: &TrainOptions, stop_after: u64) -> Result<TrainSummary>
             );
         }
         metrics.push(m.clone());
-        save_epoch(
-            opts,
-            &vs,
-            &sgd,
-            &model,
-            parameters,
-            &store_info,
-            &metrics,
-            raw_weights,
-        )?;
+        save_epoch(opts, &vs, &sgd, &model, parameters, &store_info, &metrics, raw_weights)?;
         if let Some(ema) = &mut ema {
             ema.swap();
         }
     }
     let best = best_of(&metrics).clone();
-    Ok(TrainSummary {
-        parameters,
-        metrics,
-        best,
-        out: opts.out.clone(),
-    })
+    Ok(TrainSummary { parameters, metrics, best, out: opts.out.clone() })
 }
 
 fn best_of(metrics: &[EpochMetrics]) -> &EpochMetrics {
     // The earliest of equal errors, so the choice is stable.
-    metrics
-        .iter()
-        .fold(&metrics[0], |b, m| if m.val_l1 < b.val_l1 { m } else { b })
+    metrics.iter().fold(&metrics[0], |b, m| if m.val_l1 < b.val_l1 { m } else { b })
 }
 
 #[allow(clippy::too_many_arguments)]
-fn save_epoch(
-    opts: &TrainOptions,
-    vs: &nn::VarStore,
-    sgd: &Sgd,
-    model: &Pvcnn,
-    parameters: i64,
-    store: &StoreInfo,
-    metrics: &[EpochMetrics],
-    training_weights: Option<String>,
-) -> Result<()> {
+fn save_epoch(opts: &TrainOptions, vs: &nn::VarStore, sgd: &Sgd, model: &Pvcnn, parameters: i64, store: &StoreInfo, metrics: &[EpochMetrics], training_weights: Option<String>) -> Result<()> {
     let m = metrics.last().expect("an epoch just ended");
     let dir = opts.out.join("checkpoints");
     let stem = format!("epoch-{:04}", m.epoch);
@@ -526,53 +351,28 @@ fn save_epoch(
     checkpoint::save_weights(vs, &dir.join(&meta.weights))?;
     let optim = dir.join(meta.optimizer.as_ref().unwrap());
     let tmp = optim.with_extension("tmp.safetensors");
-    sgd.save(&tmp)
-        .with_context(|| format!("cannot write optimizer state: {}", tmp.display()))?;
+    sgd.save(&tmp).with_context(|| format!("cannot write optimizer state: {}", tmp.display()))?;
     std::fs::rename(&tmp, &optim)?;
     checkpoint::write_json(&dir.join(format!("{stem}.json")), &meta)?;
 
     if best_of(metrics).epoch == m.epoch {
-        let best = CheckpointMeta {
-            weights: "best.safetensors".into(),
-            optimizer: None,
-            training_weights: None,
-            ..meta.clone()
-        };
-        std::fs::copy(
-            dir.join(&meta.weights),
-            opts.out.join("best.tmp.safetensors"),
-        )?;
-        std::fs::rename(
-            opts.out.join("best.tmp.safetensors"),
-            opts.out.join("best.safetensors"),
-        )?;
+        let best = CheckpointMeta { weights: "best.safetensors".into(), optimizer: None, training_weights: None, ..meta.clone() };
+        std::fs::copy(dir.join(&meta.weights), opts.out.join("best.tmp.safetensors"))?;
+        std::fs::rename(opts.out.join("best.tmp.safetensors"), opts.out.join("best.safetensors"))?;
         checkpoint::write_json(&opts.out.join("best.json"), &best)?;
     }
-    let last = CheckpointMeta {
-        weights: meta.weights.clone(),
-        ..meta
-    };
+    let last = CheckpointMeta { weights: meta.weights.clone(), ..meta };
     checkpoint::write_json(&opts.out.join("last.json"), &last)?;
 
     // Metrics and curves are rewritten whole, so a resumed run never duplicates a line.
-    let lines: String = metrics
-        .iter()
-        .map(|m| serde_json::to_string(m).unwrap() + "\n")
-        .collect();
+    let lines: String = metrics.iter().map(|m| serde_json::to_string(m).unwrap() + "\n").collect();
     crate::store::write_atomic(&opts.out.join("metrics.jsonl"), lines.as_bytes())?;
     plot_curves(&opts.out.join("curves.png"), opts.task, metrics)?;
 
     // Older epochs beyond keep_last go (the best is kept under best.*).
-    let keep_from = m
-        .epoch
-        .saturating_sub(opts.config.checkpoints.keep_last.max(1) as u64);
+    let keep_from = m.epoch.saturating_sub(opts.config.checkpoints.keep_last.max(1) as u64);
     for e in 1..=keep_from {
-        for ext in [
-            "json",
-            "safetensors",
-            "optim.safetensors",
-            "train.safetensors",
-        ] {
+        for ext in ["json", "safetensors", "optim.safetensors", "train.safetensors"] {
             let _ = std::fs::remove_file(dir.join(format!("epoch-{e:04}.{ext}")));
         }
     }
@@ -582,21 +382,15 @@ fn save_epoch(
 // The checkpoint JSON beside the weights says where the weights are relative to; a copy in
 // last.json refers into checkpoints/.
 pub fn read_metrics(path: &Path) -> Result<Vec<EpochMetrics>> {
-    let Ok(text) = std::fs::read_to_string(path) else {
-        return Ok(Vec::new());
-    };
+    let Ok(text) = std::fs::read_to_string(path) else { return Ok(Vec::new()) };
     text.lines()
         .filter(|l| !l.trim().is_empty())
-        .map(|l| {
-            serde_json::from_str(l)
-                .map_err(|e| anyhow::anyhow!("bad metrics line ({e}): {}", path.display()))
-        })
+        .map(|l| serde_json::from_str(l).map_err(|e| anyhow::anyhow!("bad metrics line ({e}): {}", path.display())))
         .collect()
 }
 
 pub fn plot_curves(path: &Path, task: Task, metrics: &[EpochMetrics]) -> Result<()> {
-    let pts =
-        |f: fn(&EpochMetrics) -> f64| metrics.iter().map(|m| (m.epoch as f64, f(m))).collect();
+    let pts = |f: fn(&EpochMetrics) -> f64| metrics.iter().map(|m| (m.epoch as f64, f(m))).collect();
     LinePlot {
         title: &format!("{} network: L1 per epoch", task.name()),
         x_label: "epoch",
@@ -616,11 +410,7 @@ fn progress(quiet: bool, n: u64, prefix: &str) -> ProgressBar {
         return ProgressBar::hidden();
     }
     let pb = ProgressBar::new(n);
-    pb.set_style(
-        ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} batches, {msg} (eta {eta})")
-            .unwrap()
-            .progress_chars("=> "),
-    );
+    pb.set_style(ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} batches, {msg} (eta {eta})").unwrap().progress_chars("=> "));
     pb.set_prefix(prefix.to_string());
     pb
 }

@@ -24,11 +24,7 @@ impl Sgd {
             })
             .collect();
         params.sort_by(|a, b| a.0.cmp(&b.0));
-        Self {
-            params,
-            momentum,
-            weight_decay,
-        }
+        Self { params, momentum, weight_decay }
     }
 
     pub fn zero_grad(&mut self) {
@@ -52,28 +48,17 @@ impl Sgd {
     }
 
     pub fn save(&self, path: &Path) -> Result<(), tch::TchError> {
-        let named: Vec<(&str, &Tensor)> = self
-            .params
-            .iter()
-            .map(|(n, _, b)| (n.as_str(), b))
-            .collect();
+        let named: Vec<(&str, &Tensor)> = self.params.iter().map(|(n, _, b)| (n.as_str(), b)).collect();
         Tensor::write_safetensors(&named, path)
     }
 
     pub fn load(&mut self, path: &Path) -> Result<(), String> {
-        let loaded = Tensor::read_safetensors(path)
-            .map_err(|e| format!("cannot read optimizer state ({e})"))?;
+        let loaded = Tensor::read_safetensors(path).map_err(|e| format!("cannot read optimizer state ({e})"))?;
         let loaded: std::collections::HashMap<String, Tensor> = loaded.into_iter().collect();
         for (n, _, buf) in &mut self.params {
-            let t = loaded
-                .get(n)
-                .ok_or_else(|| format!("optimizer state has no '{n}'"))?;
+            let t = loaded.get(n).ok_or_else(|| format!("optimizer state has no '{n}'"))?;
             if t.size() != buf.size() {
-                return Err(format!(
-                    "optimizer state '{n}' has shape {:?}, the model {:?}",
-                    t.size(),
-                    buf.size()
-                ));
+                return Err(format!("optimizer state '{n}' has shape {:?}, the model {:?}", t.size(), buf.size()));
             }
             let _no_grad = tch::no_grad_guard();
             buf.copy_(t);

@@ -15,22 +15,13 @@ pub fn files(dir: &Path) -> BTreeMap<String, Vec<u8>> {
         .into_iter()
         .filter_map(Result::ok)
         .filter(|e| e.file_type().is_file())
-        .map(|e| {
-            (
-                e.path().strip_prefix(dir).unwrap().display().to_string(),
-                std::fs::read(e.path()).unwrap(),
-            )
-        })
+        .map(|e| (e.path().strip_prefix(dir).unwrap().display().to_string(), std::fs::read(e.path()).unwrap()))
         .collect()
 }
 
 pub fn assert_same_files(a: &Path, b: &Path) {
     let (fa, fb) = (files(a), files(b));
-    assert_eq!(
-        fa.keys().collect::<Vec<_>>(),
-        fb.keys().collect::<Vec<_>>(),
-        "file lists differ"
-    );
+    assert_eq!(fa.keys().collect::<Vec<_>>(), fb.keys().collect::<Vec<_>>(), "file lists differ");
     for (k, v) in &fa {
         assert!(v == &fb[k], "{k} differs");
     }
@@ -59,10 +50,7 @@ pub fn python() -> String {
         return p;
     }
     let default = pcm_factory::venv_python();
-    assert!(
-        default.is_file(),
-        "no Python venv: run tools/test.sh (or tools/setup-python.sh) first"
-    );
+    assert!(default.is_file(), "no Python venv: run tools/test.sh (or tools/setup-python.sh) first");
     default.display().to_string()
 }
 
@@ -105,3 +93,4 @@ pub fn store() -> PathBuf {
     .1
     .clone()
 }
+
