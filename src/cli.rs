@@ -160,11 +160,24 @@ enum Command {
         focal_model: PathBuf,
         #[arg(long)]
         out: PathBuf,
+        /// A build config whose sources are evaluated (every frame), e.g. a `custom` layout.
+        #[arg(long, conflicts_with = "store")]
+        config: Option<PathBuf>,
         #[arg(long)]
         max_frames: Option<usize>,
         /// Seed of the test perturbations.
         #[arg(long, default_value_t = 0)]
         seed: u64,
+        /// A metric shift in metres added to the true depth, LO,HI (uniform) or one value,
+        /// instead of D* drawn from the shift network's training distribution.
+        #[arg(long, value_delimiter = ',', num_args = 1..=2, value_name = "M")]
+        shift_m: Option<Vec<f64>>,
+        /// Centre crops to evaluate, as fractions of the frame (e.g. 1,0.7,0.5): narrower FOVs.
+        #[arg(long, value_delimiter = ',', default_value = "1")]
+        crop: Vec<f64>,
+        /// Initial vertical FOV of the recovery, degrees.
+        #[arg(long, default_value_t = 60.0)]
+        fov: f64,
         #[command(flatten)]
         views: ViewsArg,
         #[command(flatten)]
@@ -381,23 +394,40 @@ pub fn run() -> Result<()> {
             Ok(())
         }
         #[cfg(feature = "train")]
-        Command::Eval { store, sources, shift_model, focal_model, out, max_frames, seed, views, device, quiet } => {
-            use pcm_factory::eval::{evaluate, frame_readers, store_build_config, EvalOptions};
+        Command::Eval { store, sources, config, shift_model, focal_model, out, max_frames, seed, shift_m, crop, fov, views, device, quiet } => {
+            use pcm_factory::eval::{evaluate, frame_readers, store_build_config, EvalOptions, TestShift};
             pcm_factory::train::keep_freed_memory();
             let mut pcm = pcm_factory::infer::Pcm::load(&shift_model, &focal_model, device.parse()?)?;
             pcm.views = views.n;
             let readers = match &store {
                 Some(s) => frame_readers(&store_build_config(s)?, true, max_frames)?,
                 None => {
-                    let mut cfg = BuildConfig::defaults();
+                    let mut cfg = match &config {
+                        Some(c) => BuildConfig::from_file(c)?,
+                        None => BuildConfig::defaults(),
+                    };
                     for s in &sources {
                         cfg.sources.push(SourceConfig::parse_cli(s)?.into());
+                    }
+                    if cfg.sources.is_empty() {
+                        bail!("nothing to evaluate: give --store, --source or a --config with [[sources]]");
                     }
                     frame_readers(&cfg, false, max_frames)?
                 }
             };
-            // Test perturbations from the ranges the networks were trained on (their checkpoints say).
-            let opts = EvalOptions::new(out.clone(), seed, pcm.shift_range, pcm.focal_range, !quiet);
+            // By default the test shifts come from the distribution the shift network was trained on.
+            let shift = match shift_m.as_deref() {
+                Some([b]) => TestShift::Metric([*b, *b]),
+                Some([lo, hi]) if lo <= hi => TestShift::Metric([*lo, *hi]),
+                Some(v) => bail!("--shift-m {v:?} is not LO,HI"),
+                None => TestShift::Relative(pcm.shift_draws),
+            };
+            if crop.iter().any(|&c| !(c > 0.0 && c <= 1.0)) {
+                bail!("--crop {crop:?}: each crop is a fraction in (0, 1]");
+            }
+            let mut opts = EvalOptions::new(out.clone(), seed, shift, !quiet);
+            opts.crops = crop;
+            opts.initial_fov = fov;
             let report = evaluate(&pcm, readers, &opts)?;
             report.write(&out)?;
             print_out(&report.markdown())?;

@@ -28,9 +28,14 @@ mix_frames = 0
 held_out_fraction = 0.0
 
 [normalisation]
-# reference: (d - min + offset) / p98(d - min + offset), as the reference's inference does;
-# minmax: (d - min) / (max - min) (the paper's [0, 1]); max: d / max; median: d / median.
-mode = "reference"
+# The inference normalisation N, applied to every map the networks see, a user's or a
+# perturbed ground-truth one (docs/contract.md). Scale-only modes keep an input's shift
+# visible in the shape: p98: p / p98(p) (the default); max: p / max; median: p / median.
+# reference: (p - min + offset) / p98(p - min + offset), the reference's inference code, and
+# minmax: (p - min) / (max - min): both subtract the minimum, which removes any input shift,
+# so their shift target is a property of the scene whatever D* was drawn.
+mode = "p98"
+# Added after subtracting the minimum in `reference` mode (the reference uses 0.5).
 offset = 0.5
 
 [shift]

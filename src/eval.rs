@@ -1,13 +1,16 @@
-//! `pcmf eval`: the paper's evaluations of a trained PCM on ground-truth RGB-D frames (a
-//! store's held-out scenes, re-read from its recorded sources, or any source).
+//! `pcmf eval`: the trained PCM measured through the user's path (contract v2, I5;
+//! `docs/contract.md`, "Evaluation").
 //!
-//! - Shift recovery (paper, Table 2): each frame's normalised depth is shifted by a drawn
-//!   D*; AbsRel after a scale-only least-squares alignment to the ground-truth depth,
-//!   without (d_n + D*) and with (d_n + D* - D) the recovered shift, and with the true shift
-//!   (d_n: the floor set by the normalisation itself), overall and by true-shift bin.
-//! - Focal recovery: the cloud is unprojected with a* f* for a drawn a*; relative focal error
-//!   and vertical-FOV error, overall and by a* bin; and from a fixed initial FOV of 20 to 70
-//!   degrees regardless of the true one (paper, Fig. 4 right).
+//! Each ground-truth frame (optionally centre-cropped to a narrower FOV) is perturbed the
+//! way a depth model errs: a random scale and an unknown shift, either drawn from the
+//! shift network's training distribution on the scale-free truth (as the factory draws
+//! D*) or a metric shift in metres. The perturbed map goes through the very recovery
+//! `pcmf infer` runs ([`Pcm::prepare`] and [`Pcm::recover`]: normalise, focal, shift,
+//! focal, from a fixed initial FOV that knows nothing of the frame), and the corrected
+//! depth is scored against the truth after a scale-only fit (paper, Table 2). Beside the
+//! network: the input itself, the true-target correction (0 by construction) and a
+//! constant-shift predictor (the mean training target); for the focal, the initial guess
+//! itself and the best constant FOV.
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -24,82 +27,103 @@ use crate::config::BuildConfig;
 use crate::frame::Frame;
 use crate::infer::Pcm;
 use crate::plot::{LinePlot, Series};
-use crate::sample::Task;
+use crate::sample::{percentile, NetworkMap, TaskConfig};
 use crate::sources::decode::Plane;
 use crate::store::StoreReader;
+
+/// How the unknown shift of a test map is made.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum TestShift {
+    /// p = scale * (d* / s + D*), D* from this distribution and s the truth's scale
+    /// statistic: the factory's perturbation (the store's `[shift]` config).
+    Relative(TaskConfig),
+    /// p = scale * (d* + b), b ~ U(lo, hi) metres (lo = hi: a fixed shift).
+    Metric([f64; 2]),
+}
+
+impl TestShift {
+    fn range(&self) -> [f64; 2] {
+        match self {
+            TestShift::Relative(t) => t.range,
+            TestShift::Metric(r) => *r,
+        }
+    }
+
+    fn describe(&self) -> String {
+        match self {
+            TestShift::Relative(t) => format!("D* ~ {:?}({}, {}) on the scale-free truth", t.distribution, t.range[0], t.range[1]),
+            TestShift::Metric([lo, hi]) if lo == hi => format!("a metric shift of {lo} m"),
+            TestShift::Metric([lo, hi]) => format!("a metric shift b ~ U({lo}, {hi}) m"),
+        }
+    }
+}
 
 pub struct EvalOptions {
     pub out: PathBuf,
     pub seed: u64,
-    /// Ranges the test perturbations are drawn from (default: the training ranges).
-    pub shift_range: [f64; 2],
-    pub focal_range: [f64; 2],
-    /// Initial FOVs (degrees) of the robustness sweep.
+    pub shift: TestShift,
+    /// The test map's unknown scale: log-uniform over this range.
+    pub scale_range: [f64; 2],
+    /// The initial vertical FOV of the recovery (degrees; the reference's 60).
+    pub initial_fov: f64,
+    /// Initial FOVs (degrees) of the robustness sweep, each a whole recovery.
     pub initial_fovs: Vec<f64>,
+    /// Centre crops, as fractions of width and height (1 = the frame as it is): frames of
+    /// narrower FOV from the same data.
+    pub crops: Vec<f64>,
     pub bins: usize,
     pub progress: bool,
 }
 
 impl EvalOptions {
-    /// The standard evaluation: initial FOVs 20, 25, .., 70 degrees, five bins.
-    pub fn new(out: PathBuf, seed: u64, shift_range: [f64; 2], focal_range: [f64; 2], progress: bool) -> Self {
-        Self { out, seed, shift_range, focal_range, initial_fovs: (0..=10).map(|i| 20.0 + 5.0 * i as f64).collect(), bins: 5, progress }
+    /// The standard evaluation: from 60 degrees, a sweep over 20, 25, .., 70 degrees, the
+    /// frames uncropped, scales log-uniform in [0.5, 2], five bins.
+    pub fn new(out: PathBuf, seed: u64, shift: TestShift, progress: bool) -> Self {
+        Self {
+            out,
+            seed,
+            shift,
+            scale_range: [0.5, 2.0],
+            initial_fov: 60.0,
+            initial_fovs: (0..=10).map(|i| 20.0 + 5.0 * i as f64).collect(),
+            crops: vec![1.0],
+            bins: 5,
+            progress,
+        }
     }
 }
 
-/// One frame's results.
+/// One evaluated map's figures.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct FrameResult {
     pub source: String,
     pub id: String,
-    pub true_shift: f64,
-    pub predicted_shift: f64,
-    pub absrel_without: f64,
-    pub absrel_with: f64,
-    pub absrel_true_shift: f64,
-    pub true_scale: f64,
+    pub crop: f64,
+    pub width: usize,
+    pub height: usize,
+    pub true_fov_deg: f64,
+    /// D* (relative) or b in metres (metric).
+    pub shift_draw: f64,
+    pub scale: f64,
+    /// The true target T of the map after the inference normalisation, and the network's.
+    pub true_target: f64,
+    pub predicted_target: f64,
+    /// Scale-aligned AbsRel against the truth: the input map, the network's correction,
+    /// the true-target correction and the constant predictor's.
+    pub absrel_input: f64,
+    pub absrel_corrected: f64,
+    pub absrel_true_target: f64,
+    pub absrel_constant: f64,
+    /// Pixels with true depth that the perturbation left without data (p <= 0).
+    pub lost_pixels: usize,
+    /// Recovered focal from `initial_fov`: relative error and |vertical FOV error| (deg).
     pub focal_rel_error: f64,
     pub fov_error_deg: f64,
-    /// Relative focal error from each initial FOV of the sweep.
+    pub recovered_fov_deg: f64,
+    /// From each initial FOV of the sweep.
     pub sweep_rel_error: Vec<f64>,
-}
-
-#[derive(Clone, Debug, Serialize, Deserialize)]
-pub struct Bin {
-    pub lo: f64,
-    pub hi: f64,
-    pub n: usize,
-    pub absrel_without: f64,
-    pub absrel_with: f64,
-    pub shift_l1: f64,
-    pub focal_rel_error: f64,
-    pub fov_error_deg: f64,
-}
-
-#[derive(Clone, Debug, Serialize, Deserialize)]
-pub struct Report {
-    pub frames: usize,
-    pub skipped: usize,
-    pub shift_range: [f64; 2],
-    pub focal_range: [f64; 2],
-    pub absrel_without: f64,
-    pub absrel_with: f64,
-    pub absrel_true_shift: f64,
-    pub shift_l1: f64,
-    /// Mean |D* - mean D*|: the error of always predicting the mean shift.
-    pub shift_l1_mean_predictor: f64,
-    pub focal_rel_error_mean: f64,
-    pub focal_rel_error_median: f64,
-    pub fov_error_deg_mean: f64,
-    pub fov_error_deg_median: f64,
-    /// Relative focal error of always predicting the mean a*.
-    pub focal_rel_error_mean_predictor: f64,
-    pub shift_bins: Vec<Bin>,
-    pub focal_bins: Vec<Bin>,
-    pub initial_fovs: Vec<f64>,
-    pub sweep_rel_error_median: Vec<f64>,
-    pub sweep_rel_error_mean: Vec<f64>,
-    pub per_frame: Vec<FrameResult>,
+    pub sweep_fov_error_deg: Vec<f64>,
 }
 
 /// AbsRel of `pred` after the least-squares scale s = <pred, gt> / <pred, pred>.
@@ -107,6 +131,195 @@ pub fn absrel_scale_aligned(pred: &[f64], gt: &[f64]) -> f64 {
     let (pg, pp) = pred.iter().zip(gt).fold((0.0, 0.0), |(pg, pp), (p, g)| (pg + p * g, pp + p * p));
     let s = if pp > 0.0 { pg / pp } else { 0.0 };
     pred.iter().zip(gt).map(|(p, g)| (s * p - g).abs() / g).sum::<f64>() / gt.len().max(1) as f64
+}
+
+/// Scale-aligned AbsRel of the corrected map N(p) - `t` against `truth`, over the pixels
+/// where both the map `p` and the truth have data. N(p) is recomputed in f64 from `p`
+/// and the map's normalisation, so the true target scores 0 to rounding.
+pub fn absrel_of_correction(p: &[f32], map: &NetworkMap, t: f64, truth: &[f32]) -> f64 {
+    let (o, s) = (map.norm.offset, map.norm.scale);
+    let (pred, gt): (Vec<f64>, Vec<f64>) = p.iter().zip(truth).filter(|(&p, &g)| p > 0.0 && g > 0.0).map(|(&p, &g)| ((p as f64 - o) / s - t, g as f64)).unzip();
+    absrel_scale_aligned(&pred, &gt)
+}
+
+/// Scale-aligned AbsRel of the map `p` itself.
+pub fn absrel_of_map(p: &[f32], truth: &[f32]) -> f64 {
+    let (pred, gt): (Vec<f64>, Vec<f64>) = p.iter().zip(truth).filter(|(&p, &g)| p > 0.0 && g > 0.0).map(|(&p, &g)| (p as f64, g as f64)).unzip();
+    absrel_scale_aligned(&pred, &gt)
+}
+
+/// The centre `fraction` of a frame (width and height), with its intrinsics: the same
+/// focal over a smaller image, so a narrower FOV.
+pub fn crop_centre(frame: &Frame, fraction: f64) -> Frame {
+    if fraction >= 1.0 {
+        return frame.clone();
+    }
+    let (w, h) = (((frame.width as f64 * fraction).round() as usize).max(1), ((frame.height as f64 * fraction).round() as usize).max(1));
+    let (x0, y0) = ((frame.width - w) / 2, (frame.height - h) / 2);
+    let rows = |v: &[f32]| -> Vec<f32> { (y0..y0 + h).flat_map(|y| v[y * frame.width + x0..y * frame.width + x0 + w].iter().copied()).collect() };
+    let depth_m = rows(&frame.depth_m);
+    let valid = depth_m.iter().map(|&d| d > 0.0).collect();
+    let k = frame.intrinsics;
+    Frame {
+        source: frame.source.clone(),
+        id: frame.id.clone(),
+        width: w,
+        height: h,
+        depth_m,
+        valid,
+        intrinsics: Intrinsics { cx: k.cx - x0 as f64, cy: k.cy - y0 as f64, ..k },
+        rgb: None,
+    }
+}
+
+/// The test map of a frame: its perturbed depth and the shift in the map's units.
+pub fn perturbed_map(pcm: &Pcm, frame: &Frame, shift: &TestShift, scale: f64, rng: &mut impl rand::Rng) -> (Vec<f32>, f64, f64) {
+    let mode = pcm.normalisation.mode;
+    let (s0, draw) = match shift {
+        TestShift::Relative(t) => (percentile(&frame.depth_m, mode.truth_quantile()), t.draw(rng)),
+        TestShift::Metric([lo, hi]) => (1.0, if lo == hi { *lo } else { rng.random_range(*lo..*hi) }),
+    };
+    let p = frame.depth_m.iter().map(|&d| {
+        let v = scale * (d as f64 / s0 + draw);
+        if d > 0.0 && v > 0.0 { v as f32 } else { 0.0 }
+    });
+    (p.collect(), draw, scale * draw)
+}
+
+/// Evaluates one (cropped) frame through the user's path.
+pub fn eval_frame(pcm: &Pcm, frame: &Frame, crop: f64, opts: &EvalOptions) -> Result<FrameResult> {
+    let path = Path::new(&frame.id);
+    let mut rng = crate::seed::rng(opts.seed, &[b"eval", frame.source.as_bytes(), frame.id.as_bytes(), &crop.to_le_bytes()]);
+    let [lo, hi] = opts.scale_range;
+    let scale = if lo == hi { lo } else { rng.random_range(lo.ln()..hi.ln()).exp() };
+    let (p, shift_draw, shift_p) = perturbed_map(pcm, frame, &opts.shift, scale, &mut rng);
+    let map = pcm.prepare(&Plane { width: frame.width, height: frame.height, data: p.clone() }, path)?;
+    let true_target = map.norm.target_for(shift_p);
+
+    let (w, h) = (frame.width, frame.height);
+    let recover_from = |fov: f64| {
+        let f0 = focal_from_fov(fov, h);
+        pcm.recover(&map, &Intrinsics::centred(f0, f0, w, h))
+    };
+    let r = recover_from(opts.initial_fov)?;
+    let truth = &frame.depth_m;
+    let fy = frame.intrinsics.fy;
+    let fov_true = fov_from_focal(fy, h);
+    let errors = |f: f64| ((f - fy).abs() / fy, (fov_from_focal(f, h) - fov_true).abs());
+    let (mut sweep_rel, mut sweep_fov) = (Vec::new(), Vec::new());
+    for &fov0 in &opts.initial_fovs {
+        let f = if fov0 == opts.initial_fov { r.focal_px } else { recover_from(fov0)?.focal_px };
+        let (rel, fov) = errors(f);
+        sweep_rel.push(rel);
+        sweep_fov.push(fov);
+    }
+    let (focal_rel_error, fov_error_deg) = errors(r.focal_px);
+    let constant = pcm.shift_mean.clamp(pcm.shift_range[0], pcm.shift_range[1]);
+    Ok(FrameResult {
+        source: frame.source.clone(),
+        id: frame.id.clone(),
+        crop,
+        width: w,
+        height: h,
+        true_fov_deg: fov_true,
+        shift_draw,
+        scale,
+        true_target,
+        predicted_target: r.shift,
+        absrel_input: absrel_of_map(&p, truth),
+        absrel_corrected: absrel_of_correction(&p, &map, r.shift, truth),
+        absrel_true_target: absrel_of_correction(&p, &map, true_target, truth),
+        absrel_constant: absrel_of_correction(&p, &map, constant, truth),
+        lost_pixels: truth.iter().zip(&p).filter(|(&d, &q)| d > 0.0 && q <= 0.0).count(),
+        focal_rel_error,
+        fov_error_deg,
+        recovered_fov_deg: r.fov_vertical_deg,
+        sweep_rel_error: sweep_rel,
+        sweep_fov_error_deg: sweep_fov,
+    })
+}
+
+/// Shift figures of a group of maps (all, a true-shift bin, a crop).
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct ShiftRow {
+    pub label: String,
+    pub n: usize,
+    pub absrel_input: f64,
+    pub absrel_corrected: f64,
+    pub absrel_constant: f64,
+    pub absrel_true_target: f64,
+    /// Mean |T_hat - T| of the network and of the constant predictor.
+    pub target_l1: f64,
+    pub target_l1_constant: f64,
+}
+
+impl ShiftRow {
+    fn of(label: String, rs: &[&FrameResult], constant: f64) -> Self {
+        Self {
+            label,
+            n: rs.len(),
+            absrel_input: mean(rs.iter().map(|r| r.absrel_input)),
+            absrel_corrected: mean(rs.iter().map(|r| r.absrel_corrected)),
+            absrel_constant: mean(rs.iter().map(|r| r.absrel_constant)),
+            absrel_true_target: mean(rs.iter().map(|r| r.absrel_true_target)),
+            target_l1: mean(rs.iter().map(|r| (r.predicted_target - r.true_target).abs())),
+            target_l1_constant: mean(rs.iter().map(|r| (constant - r.true_target).abs())),
+        }
+    }
+
+    /// How much of the input's AbsRel the network's correction removes.
+    pub fn cut(&self) -> f64 {
+        1.0 - self.absrel_corrected / self.absrel_input
+    }
+
+    pub fn cut_constant(&self) -> f64 {
+        1.0 - self.absrel_constant / self.absrel_input
+    }
+}
+
+/// Focal figures of one predictor: relative focal error and |vertical FOV error|.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct FocalRow {
+    pub label: String,
+    pub rel_mean: f64,
+    pub rel_median: f64,
+    pub fov_mean: f64,
+    pub fov_median: f64,
+}
+
+impl FocalRow {
+    fn of(label: String, rel: impl Iterator<Item = f64>, fov: impl Iterator<Item = f64>) -> Self {
+        let (mut rel, mut fov): (Vec<f64>, Vec<f64>) = (rel.collect(), fov.collect());
+        Self { label, rel_mean: mean(rel.iter().copied()), rel_median: median(&mut rel), fov_mean: mean(fov.iter().copied()), fov_median: median(&mut fov) }
+    }
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct SweepRow {
+    pub initial_fov: f64,
+    pub network: FocalRow,
+    pub guess: FocalRow,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct Report {
+    pub frames: usize,
+    pub skipped: usize,
+    pub shift: TestShift,
+    pub scale_range: [f64; 2],
+    pub crops: Vec<f64>,
+    pub initial_fov: f64,
+    /// The constant-shift predictor's T (the mean training target).
+    pub constant_target: f64,
+    /// All maps first, then by true-shift bin.
+    pub shift_rows: Vec<ShiftRow>,
+    /// By crop (only when several crops are evaluated).
+    pub crop_rows: Vec<ShiftRow>,
+    /// The network from `initial_fov`, the initial guess itself, the best constant FOV.
+    pub focal_rows: Vec<FocalRow>,
+    pub best_constant_fov: f64,
+    pub sweep: Vec<SweepRow>,
+    pub per_frame: Vec<FrameResult>,
 }
 
 fn median(v: &mut [f64]) -> f64 {
@@ -131,96 +344,40 @@ fn mean(v: impl Iterator<Item = f64>) -> f64 {
     }
 }
 
-/// Evaluates one frame (its depth in metres, its true intrinsics).
-pub fn eval_frame(pcm: &Pcm, frame: &Frame, opts: &EvalOptions) -> Result<FrameResult> {
-    let path = Path::new(&frame.id);
-    let plane = Plane { width: frame.width, height: frame.height, data: frame.depth_m.clone() };
-    let p = pcm.prepare(&plane, path)?;
-    let mut rng = crate::seed::rng(opts.seed, &[b"eval", frame.source.as_bytes(), frame.id.as_bytes()]);
-    let true_shift = rng.random_range(opts.shift_range[0]..=opts.shift_range[1]);
-    let true_scale = rng.random_range(opts.focal_range[0]..=opts.focal_range[1]);
-    let k = frame.intrinsics;
-
-    // Shift: the network sees d_n + D* with the true focal.
-    let (d, _) = pcm.predict(Task::Shift, &p, true_shift as f32, &k)?;
-    let d = d.clamp(pcm.shift_range[0], pcm.shift_range[1]);
-    let (mut gt, mut without, mut with, mut oracle) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
-    for (&z, &dm) in p.dn.iter().zip(&frame.depth_m) {
-        if z.is_finite() && dm > 0.0 {
-            gt.push(dm as f64);
-            without.push(z as f64 + true_shift);
-            with.push(z as f64 + true_shift - d);
-            oracle.push(z as f64);
-        }
-    }
-
-    // Focal: the network sees d_n unprojected with a* f*; f = a* f* / a.
-    let (a, _) = pcm.predict(Task::Focal, &p, 0.0, &k.with_focal_scaled(true_scale))?;
-    let clamp_a = |a: f64| a.clamp(pcm.focal_range[0], pcm.focal_range[1]);
-    let f_hat = k.fy * true_scale / clamp_a(a);
-    let rel = |f: f64| (f - k.fy).abs() / k.fy;
-    let fov_true = fov_from_focal(k.fy, frame.height);
-    let mut sweep = Vec::with_capacity(opts.initial_fovs.len());
-    for &fov0 in &opts.initial_fovs {
-        let f0 = focal_from_fov(fov0, frame.height);
-        let k0 = Intrinsics { fx: f0 * k.fx / k.fy, fy: f0, ..k };
-        let (a0, _) = pcm.predict(Task::Focal, &p, 0.0, &k0)?;
-        sweep.push(rel(f0 / clamp_a(a0)));
-    }
-    Ok(FrameResult {
-        source: frame.source.clone(),
-        id: frame.id.clone(),
-        true_shift,
-        predicted_shift: d,
-        absrel_without: absrel_scale_aligned(&without, &gt),
-        absrel_with: absrel_scale_aligned(&with, &gt),
-        absrel_true_shift: absrel_scale_aligned(&oracle, &gt),
-        true_scale,
-        focal_rel_error: rel(f_hat),
-        fov_error_deg: (fov_from_focal(f_hat, frame.height) - fov_true).abs(),
-        sweep_rel_error: sweep,
-    })
-}
-
-fn bins(results: &[FrameResult], range: [f64; 2], n: usize, key: impl Fn(&FrameResult) -> f64) -> Vec<Bin> {
-    let w = (range[1] - range[0]) / n as f64;
-    (0..n)
-        .map(|b| {
-            let (lo, hi) = (range[0] + b as f64 * w, range[0] + (b + 1) as f64 * w);
-            let inside: Vec<&FrameResult> = results.iter().filter(|r| {
-                let k = key(r);
-                k >= lo && (k < hi || (b == n - 1 && k <= hi))
-            }).collect();
-            Bin {
-                lo,
-                hi,
-                n: inside.len(),
-                absrel_without: mean(inside.iter().map(|r| r.absrel_without)),
-                absrel_with: mean(inside.iter().map(|r| r.absrel_with)),
-                shift_l1: mean(inside.iter().map(|r| (r.predicted_shift - r.true_shift).abs())),
-                focal_rel_error: mean(inside.iter().map(|r| r.focal_rel_error)),
-                fov_error_deg: mean(inside.iter().map(|r| r.fov_error_deg)),
-            }
-        })
-        .collect()
+/// The constant vertical FOV (0.25-degree steps, 5-150) with the lowest mean |FOV error|.
+fn best_constant_fov(results: &[FrameResult]) -> f64 {
+    (20..=600).map(|i| i as f64 * 0.25).min_by(|a, b| {
+        let cost = |c: f64| mean(results.iter().map(|r| (c - r.true_fov_deg).abs()));
+        cost(*a).total_cmp(&cost(*b))
+    }).unwrap_or(60.0)
 }
 
 /// Evaluates frames in parallel (decoding and clouds; the networks run one at a time).
 pub fn evaluate(pcm: &Pcm, frames: Vec<Box<dyn Fn() -> Result<Frame> + Send + Sync + '_>>, opts: &EvalOptions) -> Result<Report> {
-    let pb = if opts.progress { ProgressBar::new(frames.len() as u64) } else { ProgressBar::hidden() };
-    pb.set_style(ProgressStyle::with_template("eval [{bar:30}] {pos}/{len} frames ({per_sec}, eta {eta})")?.progress_chars("=> "));
-    let outcomes: Vec<Result<FrameResult>> = frames
+    let pb = if opts.progress { ProgressBar::new((frames.len() * opts.crops.len()) as u64) } else { ProgressBar::hidden() };
+    pb.set_style(ProgressStyle::with_template("eval [{bar:30}] {pos}/{len} maps ({per_sec}, eta {eta})")?.progress_chars("=> "));
+    let outcomes: Vec<Vec<Result<FrameResult>>> = frames
         .par_iter()
-        .map(|read| {
-            let r = read().and_then(|f| eval_frame(pcm, &f, opts));
-            pb.inc(1);
-            r
+        .map(|read| match read() {
+            Ok(f) => opts
+                .crops
+                .iter()
+                .map(|&c| {
+                    let r = eval_frame(pcm, &crop_centre(&f, c), c, opts);
+                    pb.inc(1);
+                    r
+                })
+                .collect(),
+            Err(e) => {
+                pb.inc(opts.crops.len() as u64);
+                vec![Err(e)]
+            }
         })
         .collect();
     pb.finish_and_clear();
     let mut results = Vec::new();
     let mut skipped = 0;
-    for o in outcomes {
+    for o in outcomes.into_iter().flatten() {
         match o {
             Ok(r) => results.push(r),
             Err(e) => {
@@ -232,67 +389,136 @@ pub fn evaluate(pcm: &Pcm, frames: Vec<Box<dyn Fn() -> Result<Frame> + Send + Sy
         }
     }
     anyhow::ensure!(!results.is_empty(), "no frame could be evaluated ({skipped} skipped)");
-    let mean_shift = mean(results.iter().map(|r| r.true_shift));
-    let mean_scale = mean(results.iter().map(|r| r.true_scale));
-    let n_fov = opts.initial_fovs.len();
-    let report = Report {
+    let constant = pcm.shift_mean.clamp(pcm.shift_range[0], pcm.shift_range[1]);
+    let all: Vec<&FrameResult> = results.iter().collect();
+    let mut shift_rows = vec![ShiftRow::of("all".into(), &all, constant)];
+    let [lo, hi] = opts.shift.range();
+    if hi > lo {
+        let w = (hi - lo) / opts.bins as f64;
+        for b in 0..opts.bins {
+            let (a, z) = (lo + b as f64 * w, lo + (b + 1) as f64 * w);
+            let inside: Vec<&FrameResult> = results.iter().filter(|r| r.shift_draw >= a && (r.shift_draw < z || (b == opts.bins - 1 && r.shift_draw <= z))).collect();
+            shift_rows.push(ShiftRow::of(format!("{a:.2} .. {z:.2}"), &inside, constant));
+        }
+    }
+    let crop_rows = if opts.crops.len() > 1 {
+        opts.crops.iter().map(|&c| ShiftRow::of(format!("crop {c}"), &results.iter().filter(|r| r.crop == c).collect::<Vec<_>>(), constant)).collect()
+    } else {
+        Vec::new()
+    };
+    let guess_errors = |fov0: f64| {
+        let rel: Vec<f64> = results.iter().map(|r| {
+            let (f, ft) = (focal_from_fov(fov0, r.height), focal_from_fov(r.true_fov_deg, r.height));
+            (f - ft).abs() / ft
+        }).collect();
+        let fov: Vec<f64> = results.iter().map(|r| (fov0 - r.true_fov_deg).abs()).collect();
+        (rel, fov)
+    };
+    let best = best_constant_fov(&results);
+    let (g_rel, g_fov) = guess_errors(opts.initial_fov);
+    let (b_rel, b_fov) = guess_errors(best);
+    let focal_rows = vec![
+        FocalRow::of(format!("network (focal, shift, focal from {:.0} deg)", opts.initial_fov), results.iter().map(|r| r.focal_rel_error), results.iter().map(|r| r.fov_error_deg)),
+        FocalRow::of(format!("the {:.0}-degree guess itself", opts.initial_fov), g_rel.into_iter(), g_fov.into_iter()),
+        FocalRow::of(format!("best constant FOV ({best:.2} deg, chosen on these frames)"), b_rel.into_iter(), b_fov.into_iter()),
+    ];
+    let sweep = opts
+        .initial_fovs
+        .iter()
+        .enumerate()
+        .map(|(i, &fov0)| {
+            let (g_rel, g_fov) = guess_errors(fov0);
+            SweepRow {
+                initial_fov: fov0,
+                network: FocalRow::of("network".into(), results.iter().map(|r| r.sweep_rel_error[i]), results.iter().map(|r| r.sweep_fov_error_deg[i])),
+                guess: FocalRow::of("guess".into(), g_rel.into_iter(), g_fov.into_iter()),
+            }
+        })
+        .collect();
+    Ok(Report {
         frames: results.len(),
         skipped,
-        shift_range: opts.shift_range,
-        focal_range: opts.focal_range,
-        absrel_without: mean(results.iter().map(|r| r.absrel_without)),
-        absrel_with: mean(results.iter().map(|r| r.absrel_with)),
-        absrel_true_shift: mean(results.iter().map(|r| r.absrel_true_shift)),
-        shift_l1: mean(results.iter().map(|r| (r.predicted_shift - r.true_shift).abs())),
-        shift_l1_mean_predictor: mean(results.iter().map(|r| (r.true_shift - mean_shift).abs())),
-        focal_rel_error_mean: mean(results.iter().map(|r| r.focal_rel_error)),
-        focal_rel_error_median: median(&mut results.iter().map(|r| r.focal_rel_error).collect::<Vec<_>>()),
-        fov_error_deg_mean: mean(results.iter().map(|r| r.fov_error_deg)),
-        fov_error_deg_median: median(&mut results.iter().map(|r| r.fov_error_deg).collect::<Vec<_>>()),
-        // Predicting a = mean a* gives f = a* f* / mean: relative error |a* / mean - 1|.
-        focal_rel_error_mean_predictor: mean(results.iter().map(|r| (r.true_scale / mean_scale - 1.0).abs())),
-        shift_bins: bins(&results, opts.shift_range, opts.bins, |r| r.true_shift),
-        focal_bins: bins(&results, opts.focal_range, opts.bins, |r| r.true_scale),
-        initial_fovs: opts.initial_fovs.clone(),
-        sweep_rel_error_median: (0..n_fov).map(|i| median(&mut results.iter().map(|r| r.sweep_rel_error[i]).collect::<Vec<_>>())).collect(),
-        sweep_rel_error_mean: (0..n_fov).map(|i| mean(results.iter().map(|r| r.sweep_rel_error[i]))).collect(),
+        shift: opts.shift.clone(),
+        scale_range: opts.scale_range,
+        crops: opts.crops.clone(),
+        initial_fov: opts.initial_fov,
+        constant_target: constant,
+        shift_rows,
+        crop_rows,
+        focal_rows,
+        best_constant_fov: best,
+        sweep,
         per_frame: results,
-    };
-    Ok(report)
+    })
 }
 
 impl Report {
+    /// The figures over all maps.
+    pub fn overall(&self) -> &ShiftRow {
+        &self.shift_rows[0]
+    }
+
     pub fn markdown(&self) -> String {
         let mut s = String::new();
-        let _ = writeln!(s, "## Shift recovery ({} frames, D* ~ U({}, {}))\n", self.frames, self.shift_range[0], self.shift_range[1]);
-        let _ = writeln!(s, "| | AbsRel (scale-aligned) |\n|---|---|");
-        let _ = writeln!(s, "| without shift recovery | {:.2} % |", 100.0 * self.absrel_without);
-        let _ = writeln!(s, "| with the recovered shift | {:.2} % |", 100.0 * self.absrel_with);
-        let _ = writeln!(s, "| with the true shift (floor) | {:.2} % |", 100.0 * self.absrel_true_shift);
-        let _ = writeln!(s, "\nShift L1 {:.4} (mean predictor {:.4}, ratio {:.3}).\n", self.shift_l1, self.shift_l1_mean_predictor, self.shift_l1 / self.shift_l1_mean_predictor);
-        let _ = writeln!(s, "| true shift | frames | AbsRel without | AbsRel with | shift L1 |\n|---|---|---|---|---|");
-        for b in &self.shift_bins {
-            let _ = writeln!(s, "| {:.2} .. {:.2} | {} | {:.2} % | {:.2} % | {:.4} |", b.lo, b.hi, b.n, 100.0 * b.absrel_without, 100.0 * b.absrel_with, b.shift_l1);
-        }
-        let _ = writeln!(s, "\n## Focal recovery (a* ~ U({}, {}))\n", self.focal_range[0], self.focal_range[1]);
         let _ = writeln!(
             s,
-            "Relative focal error: mean {:.2} %, median {:.2} % (mean predictor {:.2} %); vertical FOV error: mean {:.2}, median {:.2} degrees.\n",
-            100.0 * self.focal_rel_error_mean,
-            100.0 * self.focal_rel_error_median,
-            100.0 * self.focal_rel_error_mean_predictor,
-            self.fov_error_deg_mean,
-            self.fov_error_deg_median
+            "## Shift recovery through the user's path ({} maps, {}, scale ~ logU({}, {}), crops {:?}, from {:.0} deg)\n",
+            self.frames, self.shift.describe(), self.scale_range[0], self.scale_range[1], self.crops, self.initial_fov
         );
-        let _ = writeln!(s, "| true scale a* | frames | focal error | FOV error (deg) |\n|---|---|---|---|");
-        for b in &self.focal_bins {
-            let _ = writeln!(s, "| {:.3} .. {:.3} | {} | {:.2} % | {:.2} |", b.lo, b.hi, b.n, 100.0 * b.focal_rel_error, b.fov_error_deg);
+        let _ = writeln!(s, "Scale-aligned AbsRel against the truth; in brackets the share of the input's AbsRel removed.\n");
+        let row = |s: &mut String, r: &ShiftRow| {
+            let _ = writeln!(
+                s,
+                "| {} | {} | {:.2} % | {:.2} % ({:+.0} %) | {:.2} % ({:+.0} %) | {:.6} % | {:.4} | {:.4} |",
+                r.label,
+                r.n,
+                100.0 * r.absrel_input,
+                100.0 * r.absrel_corrected,
+                -100.0 * r.cut(),
+                100.0 * r.absrel_constant,
+                -100.0 * r.cut_constant(),
+                100.0 * r.absrel_true_target,
+                r.target_l1,
+                r.target_l1_constant
+            );
+        };
+        let head = "| maps | n | input | network | constant T = {c} | true target | T L1 network | T L1 constant |\n|---|---|---|---|---|---|---|---|";
+        let _ = writeln!(s, "{}", head.replace("{c}", &format!("{:.3}", self.constant_target)).replacen("maps", "true shift", 1));
+        for r in &self.shift_rows {
+            row(&mut s, r);
         }
-        let _ = writeln!(s, "\n| initial FOV (deg) | median focal error | mean focal error |\n|---|---|---|");
-        for (i, f) in self.initial_fovs.iter().enumerate() {
-            let _ = writeln!(s, "| {f:.0} | {:.2} % | {:.2} % |", 100.0 * self.sweep_rel_error_median[i], 100.0 * self.sweep_rel_error_mean[i]);
+        if !self.crop_rows.is_empty() {
+            let _ = writeln!(s, "\n{}", head.replace("{c}", &format!("{:.3}", self.constant_target)).replacen("maps", "crop", 1));
+            for r in &self.crop_rows {
+                row(&mut s, r);
+            }
+        }
+        let _ = writeln!(s, "\n## Focal recovery ({} maps; true vertical FOVs {:.1} .. {:.1} deg)\n", self.frames, self.fov_min(), self.fov_max());
+        let _ = writeln!(s, "| predictor | focal error mean | median | FOV error mean (deg) | median |\n|---|---|---|---|---|");
+        for r in &self.focal_rows {
+            let _ = writeln!(s, "| {} | {:.2} % | {:.2} % | {:.2} | {:.2} |", r.label, 100.0 * r.rel_mean, 100.0 * r.rel_median, r.fov_mean, r.fov_median);
+        }
+        let _ = writeln!(s, "\n| initial FOV (deg) | network: median focal error | median FOV error | the guess itself: median focal error | median FOV error |\n|---|---|---|---|---|");
+        for r in &self.sweep {
+            let _ = writeln!(
+                s,
+                "| {:.0} | {:.2} % | {:.2} | {:.2} % | {:.2} |",
+                r.initial_fov,
+                100.0 * r.network.rel_median,
+                r.network.fov_median,
+                100.0 * r.guess.rel_median,
+                r.guess.fov_median
+            );
         }
         s
+    }
+
+    fn fov_min(&self) -> f64 {
+        self.per_frame.iter().map(|r| r.true_fov_deg).fold(f64::INFINITY, f64::min)
+    }
+
+    fn fov_max(&self) -> f64 {
+        self.per_frame.iter().map(|r| r.true_fov_deg).fold(f64::NEG_INFINITY, f64::max)
     }
 
     /// report.json, report.md and the plots, in `dir`.
@@ -300,33 +526,29 @@ impl Report {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
         crate::store::write_atomic(&dir.join("report.json"), serde_json::to_string_pretty(self)?.as_bytes())?;
         crate::store::write_atomic(&dir.join("report.md"), self.markdown().as_bytes())?;
-        let centre = |b: &Bin| 0.5 * (b.lo + b.hi);
-        LinePlot {
-            title: "shift recovery: AbsRel by true shift",
-            x_label: "true shift D*",
-            y_label: "AbsRel (%)",
-            series: vec![
-                Series::new("without shift recovery", self.shift_bins.iter().map(|b| (centre(b), 100.0 * b.absrel_without)).collect()),
-                Series::new("with the recovered shift", self.shift_bins.iter().map(|b| (centre(b), 100.0 * b.absrel_with)).collect()),
-            ],
-            log_y: false,
+        let bins: Vec<&ShiftRow> = self.shift_rows.iter().skip(1).filter(|r| r.n > 0).collect();
+        if !bins.is_empty() {
+            let centre = |r: &ShiftRow| {
+                let v: Vec<f64> = r.label.split(" .. ").filter_map(|x| x.parse().ok()).collect();
+                0.5 * (v[0] + v[1])
+            };
+            let series = |name: &str, f: fn(&ShiftRow) -> f64| Series::new(name, bins.iter().map(|r| (centre(r), 100.0 * f(r))).collect());
+            LinePlot {
+                title: "shift recovery through the user's path: AbsRel by true shift",
+                x_label: "true shift",
+                y_label: "scale-aligned AbsRel (%)",
+                series: vec![series("input", |r| r.absrel_input), series("network", |r| r.absrel_corrected), series("constant shift", |r| r.absrel_constant)],
+                log_y: false,
+            }
+            .write_png(&dir.join("shift-absrel.png"))?;
         }
-        .write_png(&dir.join("shift-absrel.png"))?;
-        LinePlot {
-            title: "focal recovery: error by true focal scale",
-            x_label: "true scale a*",
-            y_label: "relative focal error (%)",
-            series: vec![Series::new("recovered focal", self.focal_bins.iter().map(|b| (centre(b), 100.0 * b.focal_rel_error)).collect())],
-            log_y: false,
-        }
-        .write_png(&dir.join("focal-error.png"))?;
         LinePlot {
             title: "focal recovery from a fixed initial FOV",
             x_label: "initial vertical FOV (degrees)",
-            y_label: "relative focal error (%)",
+            y_label: "median |vertical FOV error| (degrees)",
             series: vec![
-                Series::new("median", self.initial_fovs.iter().zip(&self.sweep_rel_error_median).map(|(f, e)| (*f, 100.0 * e)).collect()),
-                Series::new("mean", self.initial_fovs.iter().zip(&self.sweep_rel_error_mean).map(|(f, e)| (*f, 100.0 * e)).collect()),
+                Series::new("network", self.sweep.iter().map(|r| (r.initial_fov, r.network.fov_median)).collect()),
+                Series::new("the guess itself", self.sweep.iter().map(|r| (r.initial_fov, r.guess.fov_median)).collect()),
             ],
             log_y: false,
         }

@@ -2,9 +2,10 @@
 //! depth shift with the two networks in the reference's order (focal, shift, focal), and
 //! write the corrected point cloud.
 //!
-//! The clouds the networks see are made exactly as the factory makes training samples
-//! ([`crate::sample::normalise_into`], [`crate::sample::cloud_of`]) with the normalisation,
-//! voxel sizes and voxel cap recorded in the checkpoints, so inference matches training.
+//! The clouds the networks see are made by the functions the factory makes training samples
+//! with ([`crate::sample::network_map`], [`crate::sample::network_cloud`]; contract v2,
+//! `docs/contract.md`), with the normalisation, voxel sizes and voxel cap recorded in the
+//! checkpoints, so inference sees what training saw.
 
 use std::io::Write;
 use std::path::Path;
@@ -18,7 +19,7 @@ use crate::camera::{fov_from_focal, Intrinsics};
 use crate::config::BuildConfig;
 use crate::frame::FrameError;
 use crate::loader::draw_points;
-use crate::sample::{cloud_of, normalise_into, Normalisation, Task};
+use crate::sample::{network_cloud, network_map, NetworkMap, Normalisation, Task};
 use crate::sources::decode::{self, Plane};
 use crate::train::checkpoint::{self, Loaded};
 
@@ -102,11 +103,16 @@ pub struct Pcm {
     max_voxels: usize,
     shift_points: usize,
     focal_points: usize,
-    /// The ranges the networks were trained on; their outputs are clamped to them (a
-    /// network says nothing reliable outside its training range, and a focal ratio <= 0
-    /// from a poorly trained network would be meaningless).
+    /// The ranges of the targets the networks were trained on; their outputs are clamped
+    /// to them (a network says nothing reliable outside its training range, and a focal
+    /// ratio <= 0 from a poorly trained network would be meaningless).
     pub shift_range: [f64; 2],
     pub focal_range: [f64; 2],
+    /// The mean training targets: the constant predictors of the evaluation.
+    pub shift_mean: f64,
+    pub focal_mean: f64,
+    /// The shift distribution of the shift network's store (D*, before normalisation).
+    pub shift_draws: crate::sample::TaskConfig,
     /// Views averaged per prediction (test-time augmentation): view v draws its own points
     /// and is mirrored when v is odd. 1 (the default) is a single draw, as in training.
     pub views: usize,
@@ -134,28 +140,18 @@ pub struct Recovery {
     pub initial_focal_px: f64,
     pub initial_fov_deg: f64,
     pub steps: Vec<Step>,
-    /// The recovered shift in normalised-depth units (subtracted: d = d_n - shift).
+    /// The recovered shift T in normalised-depth units (subtracted: d = N(p) - T).
     pub shift: f64,
-    /// The same shift in the input's depth units.
+    /// The same shift in the input's units (d = p - shift_input_units).
     pub shift_input_units: f64,
     pub focal_px: f64,
     pub fov_vertical_deg: f64,
     pub fov_horizontal_deg: f64,
-    /// d_n = (d - offset) / scale.
+    /// N(p) = (p - offset) / scale.
     pub norm_offset: f64,
     pub norm_scale: f64,
     /// Pixels pushed to non-positive depth by the shift (dropped, never set to 0).
     pub dropped_pixels: usize,
-}
-
-/// Everything about one map needed to make clouds from it.
-pub struct Prepared {
-    pub width: usize,
-    pub height: usize,
-    /// Normalised depth, -inf where invalid.
-    pub dn: Vec<f32>,
-    pub range: (f32, f32),
-    pub norm: crate::sample::NormParams,
 }
 
 fn build_config_of(l: &Loaded, path: &Path) -> Result<BuildConfig> {
@@ -178,6 +174,8 @@ impl Pcm {
             bail!("--focal-model is a {} network: {}", focal.meta.task, focal_ckpt.display());
         }
         let (sc, fc) = (build_config_of(&shift, shift_ckpt)?, build_config_of(&focal, focal_ckpt)?);
+        let (shift_range, focal_range) = (shift.meta.store.target_range, focal.meta.store.target_range);
+        let (shift_mean, focal_mean) = (shift.meta.store.target_mean, focal.meta.store.target_mean);
         if sc.normalisation != fc.normalisation {
             bail!(
                 "the networks were trained on differently normalised depth ({:?} vs {:?}): {} and {}",
@@ -197,21 +195,23 @@ impl Pcm {
             shift_voxel: sc.shift.voxel_size,
             focal_voxel: fc.focal.voxel_size,
             max_voxels: sc.max_voxels.max(fc.max_voxels),
-            shift_range: [sc.shift.range[0], sc.shift.range[1]],
-            focal_range: [fc.focal.range[0], fc.focal.range[1]],
+            shift_range,
+            focal_range,
+            shift_mean,
+            focal_mean,
+            shift_draws: sc.shift,
             views: 1,
         })
     }
 
-    /// Normalises a depth map as the training data was.
-    pub fn prepare(&self, depth: &Plane<f32>, path: &Path) -> Result<Prepared, FrameError> {
-        let (mut valid, mut dn) = (Vec::new(), Vec::new());
-        let nd = normalise_into(&depth.data, &self.normalisation, 0.0, &mut valid, &mut dn).map_err(|e| FrameError::new(path, e.to_string()))?;
-        Ok(Prepared { width: depth.width, height: depth.height, dn, range: (nd.min, nd.max), norm: nd.norm })
+    /// The networks' view of a map: the inference normalisation the training samples went
+    /// through ([`network_map`]).
+    pub fn prepare(&self, depth: &Plane<f32>, path: &Path) -> Result<NetworkMap, FrameError> {
+        network_map(&depth.data, depth.width, depth.height, &self.normalisation, 0.0).map_err(|e| FrameError::new(path, e.to_string()))
     }
 
-    /// One network's output for the cloud of `p` shifted by `shift` and seen with `k`.
-    pub fn predict(&self, task: Task, p: &Prepared, shift: f32, k: &Intrinsics) -> Result<(f64, usize)> {
+    /// One network's output for the cloud of N(p) - `correction` seen with `k`.
+    pub fn predict(&self, task: Task, p: &NetworkMap, correction: f32, k: &Intrinsics) -> Result<(f64, usize)> {
         let (voxel, points, net) = match task {
             Task::Shift => (self.shift_voxel, self.shift_points, &self.shift),
             Task::Focal => (self.focal_voxel, self.focal_points, &self.focal),
@@ -219,7 +219,7 @@ impl Pcm {
         // Fixed seeds: the same map always gives the same answer.
         let mut rng = crate::seed::rng(0, &[b"infer", task.name().as_bytes()]);
         let mut keys = crate::voxel::KeyBuffers::default();
-        let (cloud, _) = cloud_of(&p.dn, p.range, p.width, p.height, shift, k, voxel, self.max_voxels, &mut rng, &mut keys)
+        let (cloud, _) = network_cloud(p, correction, k, voxel, self.max_voxels, &mut rng, &mut keys)
             .map_err(|e| anyhow::anyhow!("cannot make the {} cloud ({e})", task.name()))?;
         if cloud.is_empty() {
             bail!("no points left for the {} network", task.name());
@@ -243,7 +243,7 @@ impl Pcm {
     }
 
     /// Focal, shift, focal (the reference's order), from the initial intrinsics `k0`.
-    pub fn recover(&self, p: &Prepared, k0: &Intrinsics) -> Result<Recovery> {
+    pub fn recover(&self, p: &NetworkMap, k0: &Intrinsics) -> Result<Recovery> {
         let scale_k = |k: &Intrinsics, a: f64| Intrinsics { fx: k.fx / a, fy: k.fy / a, ..*k };
         let mut steps = Vec::new();
         // 1. focal: the output is f_input / f_true, so it divides.
@@ -256,7 +256,7 @@ impl Pcm {
         let shift = d.clamp(self.shift_range[0], self.shift_range[1]);
         steps.push(Step { network: "shift", output: d, used: shift, focal_px: k1.fy, shift, voxels: n2 });
         // 3. focal again, on the shifted depth (a new array: no pixel is pushed to 0 in place).
-        let (a2, n3) = self.predict(Task::Focal, p, -shift as f32, &k1)?;
+        let (a2, n3) = self.predict(Task::Focal, p, shift as f32, &k1)?;
         let a2_used = a2.clamp(self.focal_range[0], self.focal_range[1]);
         let k2 = scale_k(&k1, a2_used);
         steps.push(Step { network: "focal", output: a2, used: a2_used, focal_px: k2.fy, shift, voxels: n3 });
@@ -268,7 +268,7 @@ impl Pcm {
             initial_fov_deg: fov_from_focal(k0.fy, p.height),
             steps,
             shift,
-            shift_input_units: shift * p.norm.scale,
+            shift_input_units: shift * p.norm.scale + p.norm.offset,
             focal_px: k2.fy,
             fov_vertical_deg: fov_from_focal(k2.fy, p.height),
             fov_horizontal_deg: fov_from_focal(k2.fx, p.width),
@@ -279,9 +279,9 @@ impl Pcm {
     }
 }
 
-/// The corrected cloud: depth (d_n - shift) * scale, unprojected with the recovered focal;
-/// pixels without positive corrected depth are left out.
-pub fn corrected_points(p: &Prepared, r: &Recovery, k0: &Intrinsics) -> Vec<([f32; 3], usize)> {
+/// The corrected cloud: depth (N(p) - T) * scale = p - (T scale + offset), unprojected
+/// with the recovered focal; pixels without positive corrected depth are left out.
+pub fn corrected_points(p: &NetworkMap, r: &Recovery, k0: &Intrinsics) -> Vec<([f32; 3], usize)> {
     let k = Intrinsics { fx: r.steps[2].focal_px * k0.fx / k0.fy, fy: r.focal_px, ..*k0 };
     let mut out = Vec::new();
     for v in 0..p.height {

@@ -1,8 +1,10 @@
-//! Training samples from a frame (pcm.md, "Training samples"): normalise the depth, then
-//! per task draw a perturbation, unproject with it, and voxelise.
+//! Training samples from a frame, contract v2 (`docs/contract.md`): make the truth
+//! scale-free, perturb it as a depth model errs, pass it through the very normalisation
+//! `pcmf infer` applies to a user's map ([`network_map`]), unproject and voxelise
+//! ([`network_cloud`]).
 //!
-//! - shift: input F(u0, v0, f*, d*_n + D*), target D*;
-//! - focal: input F(u0, v0, a* f*, d*_n), target a*.
+//! - shift: input F(f*, N(p)) with p = d*_n + D*, target T with N(p) - T proportional to d*;
+//! - focal: input F(a* f*, N(d*_n) - T0) (the true shape), target a*.
 //!
 //! Points whose depth is not positive cannot be unprojected; they are dropped and counted.
 
@@ -85,9 +87,13 @@ impl TaskConfig {
     }
 }
 
+/// The inference normalisation N (contract v2, `docs/contract.md`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum NormMode {
+    /// p / p98(p): scale-only, the default.
+    P98,
+    /// (p - min + offset) / p98(p - min + offset): the reference's inference code.
     Reference,
     Minmax,
     Max,
@@ -103,7 +109,7 @@ pub struct Normalisation {
 }
 
 /// d_n = (d - offset) / scale.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct NormParams {
     pub offset: f64,
     pub scale: f64,
@@ -292,6 +298,7 @@ impl Normalisation {
     pub fn params(&self, depth: &[f32], st: &PositiveStats, buf: &mut Vec<f32>) -> NormParams {
         let (min, max) = (st.min as f64, st.max as f64);
         match self.mode {
+            NormMode::P98 => NormParams { offset: 0.0, scale: percentile_in(depth, st, 0.98, buf) },
             NormMode::Reference => {
                 let offset = min - self.offset;
                 NormParams { offset, scale: percentile_in(depth, st, 0.98, buf) - offset }
@@ -303,24 +310,59 @@ impl Normalisation {
     }
 }
 
+impl NormMode {
+    /// Whether N only divides: then N(c p) = N(p) for any c > 0, and a shift of p stays
+    /// visible in the shape of N(p) (contract v2, I4). `reference` and `minmax` subtract
+    /// the minimum, which removes any shift of the input.
+    pub fn is_scale_only(self) -> bool {
+        matches!(self, NormMode::P98 | NormMode::Max | NormMode::Median)
+    }
+
+    /// The quantile of the scale statistic that makes a ground-truth map scale-free before
+    /// it is perturbed (step 1 of the contract): the mode's own for the scale-only modes,
+    /// p98 for the others.
+    pub fn truth_quantile(self) -> f64 {
+        match self {
+            NormMode::Max => 1.0,
+            NormMode::Median => 0.5,
+            _ => 0.98,
+        }
+    }
+}
+
+impl NormParams {
+    /// The shift network's target for a map p that is the true depth (times any scale)
+    /// plus `shift`, in p's units: T = (shift - offset) / scale, so that
+    /// N(p) - T = (p - shift) / scale, proportional to the true depth (contract v2, I2).
+    pub fn target_for(&self, shift: f64) -> f64 {
+        (shift - self.offset) / self.scale
+    }
+}
+
 /// One training sample before it is stored.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Sample {
     pub task: Task,
     /// Index within the frame's samples of this task.
     pub index: usize,
-    /// D* for shift, a* for focal.
+    /// What was drawn: D* (shift, in units of the scale-free truth) or a* (focal).
+    pub draw: f32,
+    /// The network's target: T = (D* - offset) / scale after the inference normalisation
+    /// (shift), or a* (focal).
     pub target: f32,
+    /// The inference normalisation N of the sample's map.
+    pub norm: NormParams,
     /// The intrinsics the cloud was unprojected with (a* f* for focal samples).
     pub intrinsics: Intrinsics,
     pub cloud: VoxelCloud,
-    /// Points dropped because their (shifted) depth was not positive.
+    /// Valid pixels of the frame without a point: pushed to non-positive depth by D*.
     pub dropped: u32,
 }
 
 /// Everything one frame contributes.
 #[derive(Clone, Debug, PartialEq)]
 pub struct FrameSamples {
+    /// The scale that made the truth scale-free: d*_n = d* / scale (offset 0).
     pub norm: NormParams,
     pub valid_pixels: usize,
     /// Shift samples first, then focal, each in index order.
@@ -338,8 +380,9 @@ pub enum SampleError {
     Voxel { task: &'static str, index: usize, err: VoxelError },
 }
 
-/// Makes all samples of one frame. Draws come from seeds of (dataset seed, source, frame
-/// id, task, sample index), so they do not depend on which thread runs or in what order.
+/// Makes all samples of one frame (contract v2, `docs/contract.md`). Draws come from
+/// seeds of (dataset seed, source, frame id, task, sample index), so they do not depend on
+/// which thread runs or in what order.
 pub fn make_samples(frame: &Frame, cfg: &BuildConfig) -> Result<FrameSamples, SampleError> {
     SCRATCH.with(|s| make_samples_in(frame, cfg, &mut s.borrow_mut()))
 }
@@ -347,8 +390,10 @@ pub fn make_samples(frame: &Frame, cfg: &BuildConfig) -> Result<FrameSamples, Sa
 /// Per-thread buffers reused from frame to frame.
 #[derive(Default)]
 struct Scratch {
-    valid_depth: Vec<f32>,
-    dn: Vec<f32>,
+    select: Vec<f32>,
+    truth: Vec<f32>,
+    perturbed: Vec<f32>,
+    map: NetworkMap,
     keys: crate::voxel::KeyBuffers,
 }
 
@@ -358,9 +403,10 @@ thread_local! {
 
 fn make_samples_in(frame: &Frame, cfg: &BuildConfig, scratch: &mut Scratch) -> Result<FrameSamples, SampleError> {
     let (w, h) = (frame.width, frame.height);
-    let Scratch { valid_depth, dn, keys } = scratch;
-    let nd = normalise_into(&frame.depth_m, &cfg.normalisation, cfg.min_valid_fraction, valid_depth, dn)?;
-    let n_invalid = (w * h - nd.valid_pixels) as u32;
+    let Scratch { select, truth, perturbed, map, keys } = scratch;
+    // 1. The scale-free truth d*_n = d* / s (0 where invalid).
+    let truth_norm = scale_free_truth(&frame.depth_m, cfg.normalisation.mode, cfg.min_valid_fraction, select, truth)?;
+    let valid = truth_norm.1;
 
     let mut samples = Vec::new();
     for task in Task::ALL {
@@ -373,55 +419,120 @@ fn make_samples_in(frame: &Frame, cfg: &BuildConfig, scratch: &mut Scratch) -> R
                 cfg.seed,
                 &[frame.source.as_bytes(), frame.id.as_bytes(), task.name().as_bytes(), &(index as u64).to_le_bytes()],
             );
-            let target = tc.draw(&mut rng);
-            let (shift, k) = match task {
-                Task::Shift => (target as f32, frame.intrinsics),
-                Task::Focal => (0.0, frame.intrinsics.with_focal_scaled(target)),
-            };
+            let draw = tc.draw(&mut rng);
             let voxel_err = |err| SampleError::Voxel { task: task.name(), index, err };
-            let (cloud, non_positive) = cloud_of(dn, (nd.min, nd.max), w, h, shift, &k, tc.voxel_size, cfg.max_voxels, &mut rng, keys).map_err(voxel_err)?;
-            let dropped = (non_positive - n_invalid as u64) as u32;
-            samples.push(Sample { task, index, target: target as f32, intrinsics: k, cloud, dropped });
+            let (target, k, correction) = match task {
+                // 2. p = d*_n + D* (a depth model's kind of error), then N(p), as at inference.
+                Task::Shift => {
+                    perturb_into(truth, draw as f32, perturbed);
+                    network_map_into(perturbed, w, h, &cfg.normalisation, 0.0, select, map)?;
+                    (map.norm.target_for(draw), frame.intrinsics, 0.0)
+                }
+                // 3. N(d*_n) with its true correction (the true shape, as the second focal
+                // pass sees it after a right shift), unprojected with a* f*.
+                Task::Focal => {
+                    network_map_into(truth, w, h, &cfg.normalisation, 0.0, select, map)?;
+                    let t0 = map.norm.target_for(0.0);
+                    (draw, frame.intrinsics.with_focal_scaled(draw), t0 as f32)
+                }
+            };
+            let (cloud, _) = network_cloud(map, correction, &k, tc.voxel_size, cfg.max_voxels, &mut rng, keys).map_err(voxel_err)?;
+            let dropped = (valid - map.valid_pixels) as u32;
+            samples.push(Sample { task, index, draw: draw as f32, target: target as f32, norm: map.norm, intrinsics: k, cloud, dropped });
         }
     }
-    Ok(FrameSamples { norm: nd.norm, valid_pixels: nd.valid_pixels, samples })
+    Ok(FrameSamples { norm: truth_norm.0, valid_pixels: valid, samples })
 }
 
-/// A depth map normalised for the networks.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct NormalisedRange {
-    pub norm: NormParams,
-    /// Smallest and largest normalised depth of the valid pixels.
-    pub min: f32,
-    pub max: f32,
-    pub valid_pixels: usize,
-}
-
-/// Normalises a depth map (metres or any unit; not positive = invalid) into `dn`, with
-/// invalid pixels as -inf so that one `z > 0` test both skips them and finds the points a
-/// shift pushes behind the camera. `scratch` is reused between calls.
-pub fn normalise_into(depth: &[f32], normalisation: &Normalisation, min_valid_fraction: f64, scratch: &mut Vec<f32>, dn: &mut Vec<f32>) -> Result<NormalisedRange, SampleError> {
+/// Step 1 of the contract: `out` = d* / s, with s the scale statistic of `mode` (0 where
+/// invalid). Returns (0, s) as normalisation parameters and the number of valid pixels.
+pub fn scale_free_truth(depth: &[f32], mode: NormMode, min_valid_fraction: f64, select: &mut Vec<f32>, out: &mut Vec<f32>) -> Result<(NormParams, usize), SampleError> {
     let st = positive_stats(depth);
     let frac = st.n as f64 / depth.len().max(1) as f64;
     if st.n == 0 || frac < min_valid_fraction {
         return Err(SampleError::TooFewValid(100.0 * frac));
     }
-    let norm = normalisation.params(depth, &st, scratch);
+    let s = percentile_in(depth, &st, mode.truth_quantile(), select);
+    if !(s > 0.0 && s.is_finite()) {
+        return Err(SampleError::Flat);
+    }
+    let inv = (1.0 / s) as f32;
+    out.clear();
+    out.extend(depth.iter().map(|&d| if d > 0.0 { d * inv } else { 0.0 }));
+    Ok((NormParams { offset: 0.0, scale: s }, st.n))
+}
+
+/// `out` = `truth` + `shift` where the truth is valid; pixels that end up not positive
+/// are no data (0), as in a user's map.
+pub fn perturb_into(truth: &[f32], shift: f32, out: &mut Vec<f32>) {
+    out.clear();
+    out.extend(truth.iter().map(|&d| {
+        let p = d + shift;
+        if d > 0.0 && p > 0.0 { p } else { 0.0 }
+    }));
+}
+
+/// A map as the networks see it: N(p). Made by [`network_map`] for a user's map in
+/// `pcmf infer` and for every perturbed ground-truth map in the factory (one code path).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct NetworkMap {
+    pub width: usize,
+    pub height: usize,
+    /// N(p), -inf where p has no data, so that one `z > 0` test both skips those pixels
+    /// and finds the points a correction pushes behind the camera.
+    pub dn: Vec<f32>,
+    /// Smallest and largest N(p) of the valid pixels.
+    pub range: (f32, f32),
+    /// N(p) = (p - offset) / scale.
+    pub norm: NormParams,
+    pub valid_pixels: usize,
+}
+
+/// The inference normalisation of a map p (any unit; not positive = no data): the one
+/// function that turns a map into the networks' input.
+pub fn network_map(p: &[f32], width: usize, height: usize, normalisation: &Normalisation, min_valid_fraction: f64) -> Result<NetworkMap, SampleError> {
+    let mut out = NetworkMap::default();
+    network_map_into(p, width, height, normalisation, min_valid_fraction, &mut Vec::new(), &mut out)?;
+    Ok(out)
+}
+
+/// [`network_map`] into a reused map; `scratch` is reused between calls.
+pub fn network_map_into(p: &[f32], width: usize, height: usize, normalisation: &Normalisation, min_valid_fraction: f64, scratch: &mut Vec<f32>, out: &mut NetworkMap) -> Result<(), SampleError> {
+    assert_eq!(p.len(), width * height, "map size");
+    let st = positive_stats(p);
+    let frac = st.n as f64 / p.len().max(1) as f64;
+    if st.n == 0 || frac < min_valid_fraction {
+        return Err(SampleError::TooFewValid(100.0 * frac));
+    }
+    let norm = normalisation.params(p, &st, scratch);
     if !(norm.scale > 0.0 && norm.scale.is_finite()) {
         return Err(SampleError::Flat);
     }
     let inv_scale = (1.0 / norm.scale) as f32;
     let offset = norm.offset as f32;
-    dn.clear();
-    dn.extend(depth.iter().map(|&d| if d > 0.0 { (d - offset) * inv_scale } else { f32::NEG_INFINITY }));
-    Ok(NormalisedRange { norm, min: (st.min - offset) * inv_scale, max: (st.max - offset) * inv_scale, valid_pixels: st.n })
+    out.dn.clear();
+    out.dn.extend(p.iter().map(|&d| if d > 0.0 { (d - offset) * inv_scale } else { f32::NEG_INFINITY }));
+    out.width = width;
+    out.height = height;
+    out.range = ((st.min - offset) * inv_scale, (st.max - offset) * inv_scale);
+    out.norm = norm;
+    out.valid_pixels = st.n;
+    Ok(())
+}
+
+/// The cloud a network sees: N(p) - `correction` unprojected with `k` and voxelised (at
+/// most `cap` voxels, one point per voxel). The factory's samples and every pass of
+/// `pcmf infer` are made by this function. Returns the cloud and the pixels without a
+/// point (no data, or not positive once corrected).
+pub fn network_cloud(map: &NetworkMap, correction: f32, k: &Intrinsics, voxel_size: f32, cap: usize, rng: &mut rand_chacha::ChaCha8Rng, keys: &mut crate::voxel::KeyBuffers) -> Result<(VoxelCloud, u64), VoxelError> {
+    cloud_of(&map.dn, map.range, map.width, map.height, -correction, k, voxel_size, cap, rng, keys)
 }
 
 /// Unprojects a normalised depth map (shifted by `shift`) with intrinsics `k` and voxelises
 /// it: at most `cap` voxels, one point per voxel. `dn_range` bounds the valid depths.
 /// Returns the cloud and the pixels without a point (invalid or not positive once shifted).
 #[allow(clippy::too_many_arguments)]
-pub fn cloud_of(dn: &[f32], dn_range: (f32, f32), w: usize, h: usize, shift: f32, k: &Intrinsics, voxel_size: f32, cap: usize, rng: &mut rand_chacha::ChaCha8Rng, keys: &mut crate::voxel::KeyBuffers) -> Result<(VoxelCloud, u64), VoxelError> {
+fn cloud_of(dn: &[f32], dn_range: (f32, f32), w: usize, h: usize, shift: f32, k: &Intrinsics, voxel_size: f32, cap: usize, rng: &mut rand_chacha::ChaCha8Rng, keys: &mut crate::voxel::KeyBuffers) -> Result<(VoxelCloud, u64), VoxelError> {
     let vs = voxel_size;
     let inv_vs = 1.0 / vs;
     // Per-column and per-row factors in voxel units: x / vs = a[u] * z.
@@ -517,7 +628,7 @@ mod tests {
     }
 
     #[test]
-    fn shift_sample_is_the_shifted_plane_and_focal_sample_is_rescaled() {
+    fn shift_sample_is_the_normalised_shifted_plane_and_focal_sample_is_rescaled() {
         let mut cfg = BuildConfig::defaults();
         cfg.normalisation = Normalisation { mode: NormMode::Max, offset: 0.0 };
         let frame = plane_frame(1.0, 64, 48);
@@ -526,17 +637,22 @@ mod tests {
         assert_eq!(s.samples.len(), 2);
         let shift = &s.samples[0];
         assert_eq!(shift.task, Task::Shift);
-        assert!((-0.25..0.8).contains(&shift.target));
-        // Normalised depths are 0.5 and 1.0; shifted by D*, every voxel z is one of those.
+        assert!((-0.25..0.8).contains(&shift.draw));
+        // The truth is 0.5 and 1.0 after step 1; p = those + D*, then N(p) = p / max(p):
+        // every voxel z is (0.5 + D*) / (1 + D*) or 1, and T = D* / (1 + D*).
+        let d = shift.draw;
+        assert!((shift.target - d / (1.0 + d)).abs() < 1e-6);
+        assert!((shift.norm.scale as f32 - (1.0 + d)).abs() < 1e-6);
         let vs = cfg.shift.voxel_size;
-        let want: Vec<f32> = [0.5 + shift.target, 1.0 + shift.target].iter().map(|z| (z / vs).round_ties_even() * vs).collect();
+        let want: Vec<f32> = [(0.5 + d) / (1.0 + d), 1.0].iter().map(|z| (z / vs).round_ties_even() * vs).collect();
         for i in 0..shift.cloud.len() {
             let z = shift.cloud.point(i)[2];
             assert!(want.iter().any(|w| (w - z).abs() < 1e-4), "z {z} not in {want:?}");
         }
-        // Focal sample: true depth, focal scaled by a*; left edge x = (0 - cx) / (a* f) * z.
+        // Focal sample: true shape, focal scaled by a*; left edge x = (0 - cx) / (a* f) * z.
         let focal = &s.samples[1];
         assert_eq!(focal.task, Task::Focal);
+        assert_eq!(focal.target, focal.draw);
         assert!((focal.intrinsics.fx / 50.0 - focal.target as f64).abs() < 1e-6);
         let xmin = (0..focal.cloud.len()).map(|i| focal.cloud.point(i)[0]).fold(f32::INFINITY, f32::min);
         let expect = (-31.5 / (50.0 * focal.target as f64) * 0.5) as f32;
@@ -545,6 +661,68 @@ mod tests {
         assert_eq!(make_samples(&frame, &cfg).unwrap(), s);
         cfg.seed = 1;
         assert_ne!(make_samples(&frame, &cfg).unwrap().samples[0].target, shift.target);
+    }
+
+    /// A slanted floor-and-wall frame with depths spread over a range.
+    fn slanted_frame(w: usize, h: usize) -> Frame {
+        let k = Intrinsics::centred(40.0, 40.0, w, h);
+        let depth: Vec<f32> = (0..w * h).map(|i| 1.5 + 3.0 * (i / w) as f32 / h as f32 + 0.4 * ((i % w) as f32 / w as f32)).collect();
+        Frame::from_depth("test", "slanted", w, h, depth, k, 0.0, f32::INFINITY, std::path::Path::new("mem")).unwrap()
+    }
+
+    #[test]
+    fn the_true_target_reconstructs_the_truth_in_every_mode() {
+        // (a) For every normalisation, N(p) - T is proportional to the true depth, pixel by
+        // pixel, with T the sample's stored target and N(p) made by network_map.
+        let frame = slanted_frame(40, 30);
+        for mode in [NormMode::P98, NormMode::Reference, NormMode::Minmax, NormMode::Max, NormMode::Median] {
+            let mut cfg = BuildConfig::defaults();
+            cfg.normalisation = Normalisation { mode, offset: 0.5 };
+            cfg.shift.samples_per_frame = 6;
+            let s = make_samples(&frame, &cfg).unwrap();
+            for smp in s.samples.iter().filter(|x| x.task == Task::Shift) {
+                let truth: Vec<f32> = frame.depth_m.iter().map(|&d| (d as f64 / s.norm.scale) as f32).collect();
+                let mut p = Vec::new();
+                perturb_into(&truth, smp.draw, &mut p);
+                let map = network_map(&p, frame.width, frame.height, &cfg.normalisation, 0.0).unwrap();
+                assert_eq!(map.norm, smp.norm, "{mode:?}: the sample's normalisation is network_map's");
+                assert!((map.norm.target_for(smp.draw as f64) as f32 - smp.target).abs() < 1e-7);
+                let ratios: Vec<f64> = map.dn.iter().zip(&frame.depth_m).map(|(&z, &d)| (z as f64 - smp.target as f64) / d as f64).collect();
+                let r0 = ratios[0];
+                assert!(ratios.iter().all(|r| ((r - r0) / r0).abs() < 1e-5), "{mode:?} D* {}: ratios vary", smp.draw);
+            }
+        }
+    }
+
+    #[test]
+    fn shift_samples_carry_no_size_cue_of_the_shift() {
+        // (b) Under a scale-only N, the scale statistic of N(p) is 1 whatever D* was drawn
+        // (contract v1 left p98 = 1 + D*), while the shape still changes with D* (I4).
+        let frame = slanted_frame(40, 30);
+        for (mode, q) in [(NormMode::P98, 0.98), (NormMode::Max, 1.0), (NormMode::Median, 0.5)] {
+            let mut cfg = BuildConfig::defaults();
+            cfg.normalisation = Normalisation { mode, offset: 0.0 };
+            cfg.shift.samples_per_frame = 8;
+            cfg.focal.enabled = false;
+            let s = make_samples(&frame, &cfg).unwrap();
+            let truth: Vec<f32> = frame.depth_m.iter().map(|&d| (d as f64 / s.norm.scale) as f32).collect();
+            let (mut stats, mut near) = (Vec::new(), Vec::new());
+            for smp in &s.samples {
+                let mut p = Vec::new();
+                perturb_into(&truth, smp.draw, &mut p);
+                let map = network_map(&p, frame.width, frame.height, &cfg.normalisation, 0.0).unwrap();
+                stats.push(percentile(&map.dn, q));
+                near.push(map.range.0);
+                // The cloud the network gets has the same extent in z, up to a voxel.
+                let zmax = (0..smp.cloud.len()).map(|i| smp.cloud.point(i)[2]).fold(0.0f32, f32::max);
+                if mode == NormMode::Max {
+                    assert!((zmax - 1.0).abs() <= cfg.shift.voxel_size, "{zmax}");
+                }
+            }
+            assert!(stats.iter().all(|&x| (x - 1.0).abs() < 1e-6), "{mode:?}: {stats:?}");
+            let spread = near.iter().copied().fold(f32::NEG_INFINITY, f32::max) - near.iter().copied().fold(f32::INFINITY, f32::min);
+            assert!(spread > 0.1, "{mode:?}: the shift is visible in the shape (near/far), spread {spread}");
+        }
     }
 
     #[test]
@@ -557,7 +735,8 @@ mod tests {
         let s = make_samples(&frame, &cfg).unwrap();
         assert_eq!(s.samples.len(), 1);
         assert_eq!(s.samples[0].dropped as usize, 32 * 48);
+        // What is left is normalised again: 0.25 / max = 1.
         let z = s.samples[0].cloud.point(0)[2];
-        assert!((z - 0.25).abs() < 0.006);
+        assert!((z - 1.0).abs() < 0.006);
     }
 }

@@ -13,7 +13,7 @@ use serde::Deserialize;
 
 use crate::build::{build, BuildOptions};
 use crate::config::BuildConfig;
-use crate::eval::{evaluate, frame_readers, EvalOptions, Report};
+use crate::eval::{evaluate, frame_readers, EvalOptions, Report, TestShift};
 use crate::infer::Pcm;
 use crate::plot::{LinePlot, Series};
 use crate::sample::Task;
@@ -41,19 +41,42 @@ fn default_preset() -> String {
 }
 
 #[derive(Clone, Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(deny_unknown_fields, default)]
 pub struct StudyEval {
     /// Held-out frames of the base config evaluated (all when absent).
     pub max_frames: Option<usize>,
     pub seed: u64,
-    /// Test perturbations, the same for every variant (default: the paper's ranges).
+    /// Test shifts D* ~ U(shift_range) on the scale-free truth, the same for every variant
+    /// (default: the paper's range), or metric shifts in metres (`shift_m = [lo, hi]`).
     pub shift_range: [f64; 2],
-    pub focal_range: [f64; 2],
+    pub shift_m: Option<[f64; 2]>,
+    /// Centre crops of the held-out frames (1 = as they are) and the initial FOV.
+    pub crops: Vec<f64>,
+    pub initial_fov: f64,
 }
 
 impl Default for StudyEval {
     fn default() -> Self {
-        Self { max_frames: None, seed: 0, shift_range: [-0.25, 0.8], focal_range: [0.6, 1.25] }
+        Self { max_frames: None, seed: 0, shift_range: [-0.25, 0.8], shift_m: None, crops: vec![1.0], initial_fov: 60.0 }
+    }
+}
+
+impl StudyEval {
+    fn options(&self, out: PathBuf, progress: bool) -> EvalOptions {
+        let shift = match self.shift_m {
+            Some(r) => TestShift::Metric(r),
+            None => TestShift::Relative(crate::sample::TaskConfig {
+                enabled: true,
+                samples_per_frame: 1,
+                distribution: crate::sample::Distribution::Uniform,
+                range: self.shift_range,
+                voxel_size: 0.01,
+            }),
+        };
+        let mut o = EvalOptions::new(out, self.seed, shift, progress);
+        o.crops = self.crops.clone();
+        o.initial_fov = self.initial_fov;
+        o
     }
 }
 
@@ -149,7 +172,7 @@ pub fn run(study: &StudyConfig, out: &Path, device: tch::Device, progress: bool)
             Ok(r) => r,
             Err(_) => {
                 let readers = frame_readers(&base, true, study.eval.max_frames)?;
-                let opts = EvalOptions::new(dir.join("eval"), study.eval.seed, study.eval.shift_range, study.eval.focal_range, progress);
+                let opts = study.eval.options(dir.join("eval"), progress);
                 let r = evaluate(&pcm, readers, &opts)?;
                 r.write(&dir.join("eval"))?;
                 r
@@ -170,48 +193,51 @@ fn load_report(path: &Path) -> Result<Report> {
 /// The comparison table (markdown) and plots.
 pub fn comparison_markdown(study: &StudyConfig, results: &[VariantResult]) -> String {
     let mut s = String::new();
-    let e = &study.eval;
     let frames = results.first().map_or(0, |r| r.report.frames);
-    let _ = writeln!(
-        s,
-        "## Study {}: {} held-out frames, test shift ~ U({}, {}), test focal scale ~ U({}, {})\n",
-        study.name, frames, e.shift_range[0], e.shift_range[1], e.focal_range[0], e.focal_range[1]
-    );
-    let _ = writeln!(s, "| variant | AbsRel without | AbsRel with shift | shift L1 | focal error (mean / median) | FOV error (deg) | val ratio shift / focal |");
+    let shift = results.first().map(|r| r.report.shift_rows[0].clone());
+    let _ = writeln!(s, "## Study {}: {} held-out maps through the user's path (pcmf eval)\n", study.name, frames);
+    let _ = writeln!(s, "| variant | AbsRel input | AbsRel network (cut) | AbsRel constant shift (cut) | focal error mean / median | FOV error mean / median (deg) | val ratio shift / focal |");
     let _ = writeln!(s, "|---|---|---|---|---|---|---|");
     for r in results {
-        let p = &r.report;
+        let (o, f) = (r.report.overall(), &r.report.focal_rows[0]);
         let _ = writeln!(
             s,
-            "| {} | {:.2} % | {:.2} % | {:.4} | {:.2} % / {:.2} % | {:.2} | {:.3} / {:.3} |",
+            "| {} | {:.2} % | {:.2} % ({:.0} %) | {:.2} % ({:.0} %) | {:.2} % / {:.2} % | {:.2} / {:.2} | {:.3} / {:.3} |",
             r.name,
-            100.0 * p.absrel_without,
-            100.0 * p.absrel_with,
-            p.shift_l1,
-            100.0 * p.focal_rel_error_mean,
-            100.0 * p.focal_rel_error_median,
-            p.fov_error_deg_mean,
+            100.0 * o.absrel_input,
+            100.0 * o.absrel_corrected,
+            100.0 * o.cut(),
+            100.0 * o.absrel_constant,
+            100.0 * o.cut_constant(),
+            100.0 * f.rel_mean,
+            100.0 * f.rel_median,
+            f.fov_mean,
+            f.fov_median,
             r.shift_ratio,
             r.focal_ratio
         );
+    }
+    if let (Some(first), Some(_)) = (results.first(), shift) {
+        let g = &first.report.focal_rows;
+        let _ = writeln!(s, "\nConstant predictors on the same maps: {}: FOV error mean {:.2}, median {:.2} deg; {}: {:.2} / {:.2} deg.", g[1].label, g[1].fov_mean, g[1].fov_median, g[2].label, g[2].fov_mean, g[2].fov_median);
     }
     s
 }
 
 fn write_comparison(study: &StudyConfig, out: &Path, results: &[VariantResult]) -> Result<()> {
     crate::store::write_atomic(&out.join("comparison.md"), comparison_markdown(study, results).as_bytes())?;
-    let centre = |lo: f64, hi: f64| 0.5 * (lo + hi);
+    let centre = |label: &str| {
+        let v: Vec<f64> = label.split(" .. ").filter_map(|x| x.parse().ok()).collect();
+        if v.len() == 2 { 0.5 * (v[0] + v[1]) } else { f64::NAN }
+    };
     // One curve per variant on each plot: (file, title, x label, y label, the variant's points).
-    type Curve = fn(&VariantResult, &dyn Fn(f64, f64) -> f64) -> Vec<(f64, f64)>;
-    let plots: [(&str, &str, &str, &str, Curve); 3] = [
-        ("shift-absrel.png", "AbsRel with the recovered shift, by true shift", "true shift D*", "AbsRel (%)", |r, c| {
-            r.report.shift_bins.iter().map(|b| (c(b.lo, b.hi), 100.0 * b.absrel_with)).collect()
+    type Curve = fn(&VariantResult, &dyn Fn(&str) -> f64) -> Vec<(f64, f64)>;
+    let plots: [(&str, &str, &str, &str, Curve); 2] = [
+        ("shift-absrel.png", "AbsRel with the recovered shift, by true shift", "true shift", "AbsRel (%)", |r, c| {
+            r.report.shift_rows.iter().skip(1).filter(|b| b.n > 0).map(|b| (c(&b.label), 100.0 * b.absrel_corrected)).collect()
         }),
-        ("focal-error.png", "focal error by true focal scale", "true scale a*", "relative focal error (%)", |r, c| {
-            r.report.focal_bins.iter().map(|b| (c(b.lo, b.hi), 100.0 * b.focal_rel_error)).collect()
-        }),
-        ("focal-initial-fov.png", "focal error from a fixed initial FOV", "initial vertical FOV (degrees)", "median relative focal error (%)", |r, _| {
-            r.report.initial_fovs.iter().zip(&r.report.sweep_rel_error_median).map(|(f, e)| (*f, 100.0 * e)).collect()
+        ("focal-initial-fov.png", "FOV error from a fixed initial FOV", "initial vertical FOV (degrees)", "median |FOV error| (degrees)", |r, _| {
+            r.report.sweep.iter().map(|w| (w.initial_fov, w.network.fov_median)).collect()
         }),
     ];
     for (file, title, x_label, y_label, curve) in plots {
@@ -264,7 +290,7 @@ pub fn demo(o: &DemoOptions) -> Result<Report> {
     eprintln!("[4/4] evaluating on the held-out renders ...");
     let pcm = Pcm::load(&o.out.join("shift"), &o.out.join("focal"), o.device)?;
     let readers = frame_readers(&cfg, true, o.max_eval_frames)?;
-    let opts = EvalOptions::new(o.out.join("eval"), 0, cfg.shift.range, cfg.focal.range, true);
+    let opts = EvalOptions::new(o.out.join("eval"), 0, TestShift::Relative(cfg.shift), true);
     let report = evaluate(&pcm, readers, &opts)?;
     report.write(&opts.out)?;
     eprintln!("      done at {:.0} s", t0.elapsed().as_secs_f64());

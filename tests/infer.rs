@@ -7,10 +7,10 @@ mod common;
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
-use pcm_factory::eval::{absrel_scale_aligned, evaluate, frame_readers, store_build_config, EvalOptions};
+use pcm_factory::eval::{absrel_of_correction, absrel_of_map, absrel_scale_aligned, evaluate, frame_readers, store_build_config, EvalOptions, TestShift};
 use pcm_factory::frame::Frame;
 use pcm_factory::infer::{corrected_points, infer_paths, read_map, InferOptions, MapKind, Pcm};
-use pcm_factory::sample::Task;
+use pcm_factory::sample::{network_map, NormMode, Normalisation, Task};
 use pcm_factory::sources::{decode, SourceConfig};
 use pcm_factory::train::{train, TrainOptions};
 use tch::Device;
@@ -171,7 +171,7 @@ fn absrel_after_scale_alignment() {
 }
 
 #[test]
-fn evaluation_on_a_stores_held_out_frames() {
+fn evaluation_goes_through_the_users_path_on_a_stores_held_out_frames() {
     let (shift, focal) = models();
     let pcm = Pcm::load(&shift, &focal, Device::Cpu).unwrap();
     let cfg = store_build_config(&common::store()).unwrap();
@@ -180,37 +180,76 @@ fn evaluation_on_a_stores_held_out_frames() {
     let (_, _, val, _) = pcm_factory::train::open_task(&common::store(), Task::Shift).unwrap();
     assert_eq!(n, val.len(), "the store's held-out frames, re-read from its sources");
     let tmp = tempfile::tempdir().unwrap();
-    let opts = EvalOptions {
-        out: tmp.path().to_path_buf(),
-        seed: 1,
-        shift_range: [-0.25, 0.8],
-        focal_range: [0.6, 1.25],
-        initial_fovs: vec![20.0, 45.0, 70.0],
-        bins: 4,
-        progress: false,
-    };
+    let mut opts = EvalOptions::new(tmp.path().to_path_buf(), 1, TestShift::Relative(pcm.shift_draws), false);
+    opts.initial_fovs = vec![20.0, 60.0, 70.0];
+    opts.crops = vec![1.0, 0.5];
+    opts.bins = 4;
     let rep = evaluate(&pcm, readers, &opts).unwrap();
-    assert_eq!(rep.frames, n);
-    assert_eq!(rep.shift_bins.iter().map(|b| b.n).sum::<usize>(), n);
-    assert_eq!(rep.focal_bins.iter().map(|b| b.n).sum::<usize>(), n);
-    // The floor (true shift) recomputed by hand for the first frame.
+    assert_eq!(rep.frames, 2 * n, "every frame at both crops");
+    assert_eq!(rep.shift_rows[1..].iter().map(|b| b.n).sum::<usize>(), rep.frames);
+    assert_eq!(rep.crop_rows.iter().map(|b| b.n).sum::<usize>(), rep.frames);
+    // The true target's correction reconstructs the truth up to scale.
+    for r in &rep.per_frame {
+        assert!(r.absrel_true_target < 1e-6, "{} crop {}: {}", r.id, r.crop, r.absrel_true_target);
+        assert!((-0.25..=0.8).contains(&r.shift_draw) && (0.5..=2.0).contains(&r.scale));
+    }
+    // The first map recomputed by hand: p = scale (d / p98(d) + D*), the user's path on it.
     let first = &rep.per_frame[0];
+    assert_eq!(first.crop, 1.0);
     let frame = frame_readers(&cfg, true, Some(1)).unwrap()[0]().unwrap();
-    let p = pcm.prepare(&decode::Plane { width: frame.width, height: frame.height, data: frame.depth_m.clone() }, Path::new("x")).unwrap();
+    let s0 = pcm_factory::sample::percentile(&frame.depth_m, 0.98);
+    let p: Vec<f32> = frame.depth_m.iter().map(|&d| if d > 0.0 { (first.scale * (d as f64 / s0 + first.shift_draw)).max(0.0) as f32 } else { 0.0 }).collect();
     let (mut pred, mut gt) = (Vec::new(), Vec::new());
-    for (z, d) in p.dn.iter().zip(&frame.depth_m) {
-        if *d > 0.0 {
-            pred.push(*z as f64);
-            gt.push(*d as f64);
+    for (&q, &d) in p.iter().zip(&frame.depth_m) {
+        if q > 0.0 && d > 0.0 {
+            pred.push(q as f64);
+            gt.push(d as f64);
         }
     }
-    assert!((absrel_scale_aligned(&pred, &gt) - first.absrel_true_shift).abs() < 1e-12);
-    assert!(first.true_shift >= -0.25 && first.true_shift <= 0.8 && first.true_scale >= 0.6 && first.true_scale <= 1.25);
+    assert!((absrel_scale_aligned(&pred, &gt) - first.absrel_input).abs() < 1e-9);
+    let map = pcm.prepare(&decode::Plane { width: frame.width, height: frame.height, data: p.clone() }, Path::new("x")).unwrap();
+    let f0 = pcm_factory::camera::focal_from_fov(60.0, frame.height);
+    let rec = pcm.recover(&map, &pcm_factory::camera::Intrinsics::centred(f0, f0, frame.width, frame.height)).unwrap();
+    assert_eq!(rec.shift, first.predicted_target, "the same recovery as pcmf infer");
+    assert!((map.norm.target_for(first.scale * first.shift_draw) - first.true_target).abs() < 1e-12);
+    let corrected: Vec<f64> = p.iter().zip(&frame.depth_m).filter(|(&q, &d)| q > 0.0 && d > 0.0).map(|(&q, _)| q as f64 / map.norm.scale - rec.shift).collect();
+    assert!((absrel_scale_aligned(&corrected, &gt) - first.absrel_corrected).abs() < 1e-9);
+    let fy = frame.intrinsics.fy;
+    assert!((first.focal_rel_error - (rec.focal_px - fy).abs() / fy).abs() < 1e-12);
+    assert_eq!(first.sweep_rel_error[1], first.focal_rel_error, "the sweep's 60 degrees is the main recovery");
+    // Metric shifts: b = 0 leaves the input exact.
+    let mut o0 = EvalOptions::new(tmp.path().to_path_buf(), 1, TestShift::Metric([0.0, 0.0]), false);
+    o0.initial_fovs = vec![60.0];
+    let r0 = evaluate(&pcm, frame_readers(&cfg, true, Some(3)).unwrap(), &o0).unwrap();
+    assert!(r0.per_frame.iter().all(|r| r.absrel_input < 1e-6 && r.absrel_true_target < 1e-6));
     rep.write(tmp.path()).unwrap();
-    for f in ["report.json", "report.md", "shift-absrel.png", "focal-error.png", "focal-initial-fov.png"] {
+    for f in ["report.json", "report.md", "shift-absrel.png", "focal-initial-fov.png"] {
         assert!(tmp.path().join(f).is_file(), "{f}");
     }
-    assert!(std::fs::read_to_string(tmp.path().join("report.md")).unwrap().contains("| with the recovered shift |"));
+    let md = std::fs::read_to_string(tmp.path().join("report.md")).unwrap();
+    assert!(md.contains("| true shift | n | input | network | constant T =") && md.contains("best constant FOV"), "{md}");
+}
+
+#[test]
+fn evaluation_scores_an_analytic_plane_by_hand() {
+    // A fronto-parallel two-level plane: true depths 1 and 2 (half the pixels each), given
+    // as p = d + 1 (a metric shift of 1). Scale fit of p = {2, 3} to {1, 2}:
+    // s = (2 + 6) / (4 + 9) = 8/13, AbsRel = (|16/13 - 1| + |24/13 - 2| / 2) / 2 = 2/13.
+    let (w, h) = (8, 4);
+    let truth: Vec<f32> = (0..w * h).map(|i| if i % w < w / 2 { 1.0 } else { 2.0 }).collect();
+    let p: Vec<f32> = truth.iter().map(|d| d + 1.0).collect();
+    assert!((absrel_of_map(&p, &truth) - 2.0 / 13.0).abs() < 1e-12);
+    for mode in [NormMode::P98, NormMode::Reference, NormMode::Minmax, NormMode::Max, NormMode::Median] {
+        let map = network_map(&p, w, h, &Normalisation { mode, offset: 0.5 }, 0.0).unwrap();
+        // The true target (shift 1 in p's units) reconstructs the truth exactly.
+        let t = map.norm.target_for(1.0);
+        assert!(absrel_of_correction(&p, &map, t, &truth) < 1e-12, "{mode:?}");
+        // No correction at all is the input up to the normalisation's offset: for the
+        // scale-only modes exactly the input's 2/13.
+        if mode.is_scale_only() {
+            assert!((absrel_of_correction(&p, &map, 0.0, &truth) - 2.0 / 13.0).abs() < 1e-9, "{mode:?}");
+        }
+    }
 }
 
 #[test]
@@ -229,7 +268,7 @@ fn a_study_compares_its_variants_and_resumes_without_redoing_them() {
     std::fs::write(
         &study_file,
         format!(
-            "name = \"x\"\nbase = \"base.toml\"\nepochs = 1\n[eval]\nmax_frames = 6\nseed = 0\nshift_range = [-0.25, 0.8]\nfocal_range = [0.6, 1.25]\n{}{}",
+            "name = \"x\"\nbase = \"base.toml\"\nepochs = 1\n[eval]\nmax_frames = 6\nseed = 0\nshift_range = [-0.25, 0.8]\n{}{}",
             variant("paper", ""),
             variant("narrow", "[variants.build.shift]\nrange = [0.0, 0.5]\n[variants.build.focal]\nrange = [0.8, 1.1]")
         ),
@@ -241,9 +280,9 @@ fn a_study_compares_its_variants_and_resumes_without_redoing_them() {
     let out = tmp.path().join("out");
     let results = pcm_factory::study::run(&study, &out, Device::Cpu, false).unwrap();
     assert_eq!(results.len(), 2);
-    assert!(results.iter().all(|r| r.report.frames == 6 && r.report.absrel_with.is_finite()));
+    assert!(results.iter().all(|r| r.report.frames == 6 && r.report.overall().absrel_corrected.is_finite()));
     // The narrow variant's store really has the narrow ranges.
-    let t: Vec<f32> = pcm_factory::store::StoreReader::open(&out.join("narrow/store.zarr")).unwrap().read_all("/shift/target").unwrap();
+    let t: Vec<f32> = pcm_factory::store::StoreReader::open(&out.join("narrow/store.zarr")).unwrap().read_all("/shift/draw").unwrap();
     assert!(t.iter().all(|&d| (0.0..=0.5).contains(&d)));
     let md = std::fs::read_to_string(out.join("comparison.md")).unwrap();
     assert!(md.contains("| paper |") && md.contains("| narrow |"));
@@ -254,7 +293,7 @@ fn a_study_compares_its_variants_and_resumes_without_redoing_them() {
     let before = stamp(&w);
     let again = pcm_factory::study::run(&study, &out, Device::Cpu, false).unwrap();
     assert_eq!(stamp(&w), before);
-    assert_eq!(again[1].report.absrel_with, results[1].report.absrel_with);
+    assert_eq!(again[1].report.overall().absrel_corrected, results[1].report.overall().absrel_corrected);
     // A variant may not change the held-out set.
     std::fs::write(&study_file, format!("name = \"x\"\nbase = \"base.toml\"\n[[variants]]\nname = \"bad\"\n[variants.build]\nseed = 3\n")).unwrap();
     let e = pcm_factory::study::StudyConfig::from_file(&study_file).unwrap_err().to_string();

@@ -204,8 +204,8 @@ def load_checkpoint(path, device="cpu"):
     path = resolve(path)
     with open(path) as f:
         meta = json.load(f)
-    if meta.get("format") != "pcm-factory-checkpoint" or meta.get("format_version") != 1:
-        raise ValueError(f"not a pcm-factory checkpoint v1: {path}")
+    if meta.get("format") != "pcm-factory-checkpoint" or meta.get("format_version") != 2:
+        raise ValueError(f"not a pcm-factory checkpoint v2 (a v1 checkpoint must be retrained on a rebuilt store): {path}")
     model = Pvcnn(meta["task"], meta["model"])
     state = load_file(os.path.join(os.path.dirname(path), meta["weights"]))
     missing, unexpected = model.load_state_dict(state, strict=False)

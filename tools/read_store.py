@@ -17,7 +17,7 @@ import numpy as np
 import zarr
 
 FORMAT = "pcm-factory-samples"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 
 
 def open_store(path):
@@ -47,11 +47,12 @@ def load_sample(root, task, i):
     return {
         "xyz": np.ascontiguousarray(xyz),
         "target": float(g["target"][i]),
+        "draw": float(g["draw"][i]),
         "frame": frame,
         "frame_id": str(root["frames/id"][frame]),
         "intrinsics": [float(x) for x in g["intrinsics"][i]],
         "voxel_size": float(vs),
-        "norm_scale": float(g["norm_scale"][i]),
+        "norm": [float(x) for x in g["norm"][i]],
         "before_cap": int(g["before_cap"][i]),
         "dropped": int(g["dropped"][i]),
     }

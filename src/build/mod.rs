@@ -214,6 +214,7 @@ fn root_attributes(cfg: &BuildConfig, sources: &[Box<dyn Source>], listed: &[Lis
     let mut m = serde_json::Map::new();
     m.insert("format".into(), json!(FORMAT));
     m.insert("format_version".into(), json!(FORMAT_VERSION));
+    m.insert("contract".into(), json!({"version": crate::store::CONTRACT_VERSION, "normalisation": cfg.normalisation, "shift_target": "T = (D* - offset) / scale of N(p), p = d*_n + D*: N(p) - T is proportional to the true depth"}));
     m.insert("tool".into(), json!(format!("pcm-factory {}", env!("CARGO_PKG_VERSION"))));
     m.insert("config".into(), config);
     m.insert("sources".into(), Value::Array(srcs));
@@ -398,10 +399,11 @@ fn assemble(layout: &Layout, first_frame: u64, listed: &[Listed], outcomes: Vec<
                     t.origin[3 * s..3 * s + 3].copy_from_slice(&smp.cloud.origin);
                     t.voxel_size[s] = smp.cloud.voxel_size;
                     t.target[s] = smp.target;
+                    t.draw[s] = smp.draw;
                     t.frame[s] = (first_frame + j as u64) as u32;
                     let k = smp.intrinsics;
                     t.intrinsics[4 * s..4 * s + 4].copy_from_slice(&[k.fx as f32, k.fy as f32, k.cx as f32, k.cy as f32]);
-                    t.norm_scale[s] = fs.norm.scale as f32;
+                    t.norm[2 * s..2 * s + 2].copy_from_slice(&[smp.norm.offset as f32, smp.norm.scale as f32]);
                     t.points[s] = Some(points);
                 }
             }

@@ -24,7 +24,12 @@ pub mod points;
 
 /// Written in the root attributes; a reader refuses other formats and versions.
 pub const FORMAT: &str = "pcm-factory-samples";
-pub const FORMAT_VERSION: u64 = 1;
+/// Version 2 is sample contract v2 (`docs/contract.md`): shift targets after the inference
+/// normalisation. Version 1 stores (targets before it) are refused with the command that
+/// rebuilds them.
+pub const FORMAT_VERSION: u64 = 2;
+/// The sample contract the store's samples follow, recorded in the root attributes.
+pub const CONTRACT_VERSION: u64 = 2;
 
 #[derive(Debug, thiserror::Error)]
 #[error("{reason}: {}", path.display())]
@@ -139,9 +144,10 @@ impl Layout {
             add(format!("/{t}/origin"), vec![n, 3], vec![c, 3], data_type::int32(), json!(0), vec!["sample", "xyz"]);
             add(format!("/{t}/voxel_size"), vec![n], vec![c], data_type::float32(), json!(0.0), vec!["sample"]);
             add(format!("/{t}/target"), vec![n], vec![c], data_type::float32(), json!(0.0), vec!["sample"]);
+            add(format!("/{t}/draw"), vec![n], vec![c], data_type::float32(), json!(0.0), vec!["sample"]);
             add(format!("/{t}/frame"), vec![n], vec![c], data_type::uint32(), json!(u32::MAX), vec!["sample"]);
             add(format!("/{t}/intrinsics"), vec![n, 4], vec![c, 4], data_type::float32(), json!(0.0), vec!["sample", "fx_fy_cx_cy"]);
-            add(format!("/{t}/norm_scale"), vec![n], vec![c], data_type::float32(), json!(0.0), vec!["sample"]);
+            add(format!("/{t}/norm"), vec![n, 2], vec![c, 2], data_type::float32(), json!(0.0), vec!["sample", "offset_scale"]);
         }
         out.extend(sharded);
         out
@@ -175,9 +181,12 @@ pub struct TaskShard {
     pub origin: Vec<i32>,
     pub voxel_size: Vec<f32>,
     pub target: Vec<f32>,
+    /// D* (shift) or a* (focal).
+    pub draw: Vec<f32>,
     pub frame: Vec<u32>,
     pub intrinsics: Vec<f32>,
-    pub norm_scale: Vec<f32>,
+    /// The inference normalisation of the sample's map: offset, scale.
+    pub norm: Vec<f32>,
 }
 
 /// Frame status codes in `frames/status`.
@@ -202,9 +211,10 @@ impl ShardData {
                     origin: vec![0; c * 3],
                     voxel_size: vec![0.0; c],
                     target: vec![0.0; c],
+                    draw: vec![0.0; c],
                     frame: vec![u32::MAX; c],
                     intrinsics: vec![0.0; c * 4],
-                    norm_scale: vec![0.0; c],
+                    norm: vec![0.0; c * 2],
                 })
             })
             .collect();
@@ -323,9 +333,10 @@ impl StoreWriter {
             put(&format!("/{n}/origin"), &t.origin)?;
             put(&format!("/{n}/voxel_size"), &t.voxel_size)?;
             put(&format!("/{n}/target"), &t.target)?;
+            put(&format!("/{n}/draw"), &t.draw)?;
             put(&format!("/{n}/frame"), &t.frame)?;
             put(&format!("/{n}/intrinsics"), &t.intrinsics)?;
-            put(&format!("/{n}/norm_scale"), &t.norm_scale)?;
+            put(&format!("/{n}/norm"), &t.norm)?;
         }
         self.commit(&mem, |_| true)?;
         // The marker is written only once everything else is in place.
@@ -402,11 +413,14 @@ pub fn write_atomic(dest: &Path, bytes: &[u8]) -> Result<(), StoreError> {
 #[derive(Clone, Debug, PartialEq)]
 pub struct StoredSample {
     pub target: f32,
+    /// D* (shift) or a* (focal).
+    pub draw: f32,
     pub frame: u32,
     pub voxel_size: f32,
     pub origin: [i32; 3],
     pub intrinsics: [f32; 4],
-    pub norm_scale: f32,
+    /// The inference normalisation of the sample's map: offset, scale.
+    pub norm: [f32; 2],
     pub before_cap: u32,
     pub dropped: u32,
     /// Points (voxel centres) in normalised-depth units, [3][n].
@@ -431,9 +445,17 @@ impl StoreReader {
         if attrs.get("format").and_then(|v| v.as_str()) != Some(FORMAT) {
             return Err(serr(root, format!("not a {FORMAT} store")));
         }
-        let version = attrs.get("format_version").and_then(|v| v.as_u64());
-        if version != Some(FORMAT_VERSION) {
-            return Err(serr(root, format!("store format version {version:?}, this tool reads {FORMAT_VERSION}")));
+        match attrs.get("format_version").and_then(|v| v.as_u64()) {
+            Some(FORMAT_VERSION) => {}
+            Some(1) => {
+                return Err(serr(
+                    root,
+                    format!(
+                        "store format version 1 (sample contract v1: shift targets before the inference normalisation, which a network can read off the cloud's size), this tool reads version {FORMAT_VERSION}; rebuild it with `pcmf build --config <its config> --out <new folder>`"
+                    ),
+                ))
+            }
+            v => return Err(serr(root, format!("store format version {v:?}, this tool reads {FORMAT_VERSION}"))),
         }
         Ok(Self { root: root.to_path_buf(), fs, attrs })
     }
@@ -480,16 +502,18 @@ impl StoreReader {
         let one_u = |name: &str| self.read_range::<u32>(&format!("/{t}/{name}"), i, &[]).map(|v| v[0]);
         let o = self.read_range::<i32>(&format!("/{t}/origin"), i, &[3])?;
         let k = self.read_range::<f32>(&format!("/{t}/intrinsics"), i, &[4])?;
+        let norm = self.read_range::<f32>(&format!("/{t}/norm"), i, &[2])?;
         let vs = one_f("voxel_size")?;
         let n = count as usize;
         let xyz = std::array::from_fn(|a| pts[a * n..(a + 1) * n].iter().map(|&c| (o[a] as f32 + c as f32) * vs).collect());
         Ok(Some(StoredSample {
             target: one_f("target")?,
+            draw: one_f("draw")?,
             frame: one_u("frame")?,
             voxel_size: vs,
             origin: [o[0], o[1], o[2]],
             intrinsics: [k[0], k[1], k[2], k[3]],
-            norm_scale: one_f("norm_scale")?,
+            norm: [norm[0], norm[1]],
             before_cap: one_u("before_cap")?,
             dropped: one_u("dropped")?,
             xyz,

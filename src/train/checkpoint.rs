@@ -13,7 +13,9 @@ use crate::pvcnn::{ModelConfig, Pvcnn};
 use crate::sample::Task;
 
 pub const FORMAT: &str = "pcm-factory-checkpoint";
-pub const FORMAT_VERSION: u64 = 1;
+/// Version 2: trained on a contract-v2 store (`docs/contract.md`). Version 1 checkpoints
+/// learnt targets that inference cannot reproduce and are refused.
+pub const FORMAT_VERSION: u64 = 2;
 
 /// One epoch's figures (a line of metrics.jsonl).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -39,7 +41,12 @@ pub struct StoreInfo {
     pub build_config: serde_json::Value,
     pub train_samples: usize,
     pub val_samples: usize,
+    /// The mean training target: the constant predictor every figure is compared with.
     pub target_mean: f64,
+    /// The smallest and largest training target (inference clamps the output to them).
+    pub target_range: [f64; 2],
+    /// The sample contract of the store.
+    pub contract: u64,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -73,7 +80,15 @@ impl CheckpointMeta {
 
     pub fn read(path: &Path) -> Result<Self> {
         let text = std::fs::read_to_string(path).with_context(|| format!("cannot read checkpoint: {}", path.display()))?;
-        let meta: CheckpointMeta = serde_json::from_str(&text).map_err(|e| anyhow::anyhow!("not a checkpoint ({e}): {}", path.display()))?;
+        let head: serde_json::Value = serde_json::from_str(&text).map_err(|e| anyhow::anyhow!("not a checkpoint ({e}): {}", path.display()))?;
+        if head.get("format").and_then(|v| v.as_str()) == Some(FORMAT) && head.get("format_version").and_then(|v| v.as_u64()) == Some(1) {
+            bail!(
+                "checkpoint format version 1 (trained on a contract-v1 store), this tool reads version {FORMAT_VERSION}; rebuild the store with `pcmf build` and retrain with `pcmf train --task {} --store <new store> --out <new folder>`: {}",
+                head.get("task").and_then(|v| v.as_str()).unwrap_or("shift|focal"),
+                path.display()
+            );
+        }
+        let meta: CheckpointMeta = serde_json::from_value(head).map_err(|e| anyhow::anyhow!("not a checkpoint ({e}): {}", path.display()))?;
         if meta.format != FORMAT || meta.format_version != FORMAT_VERSION {
             bail!("checkpoint format {} v{}, this tool reads {FORMAT} v{FORMAT_VERSION}: {}", meta.format, meta.format_version, path.display());
         }

@@ -121,6 +121,12 @@ fn held_out_targets(samples: &TaskSamples, train_ids: &[u64], val_ids: &[u64]) -
     (target_mean, targets, baseline)
 }
 
+/// The smallest and largest training target: `pcmf infer` clamps the network's output to
+/// them (under contract v2 the shift targets are no longer the drawn D* range).
+fn target_range(samples: &TaskSamples, train_ids: &[u64]) -> [f64; 2] {
+    train_ids.iter().map(|&i| samples.target[i as usize] as f64).fold([f64::INFINITY, f64::NEG_INFINITY], |[lo, hi], t| [lo.min(t), hi.max(t)])
+}
+
 /// A checkpoint's error on a store's held-out samples of its task.
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct Validation {
@@ -196,6 +202,8 @@ pub fn train_until(opts: &TrainOptions, stop_after: u64) -> Result<TrainSummary>
         train_samples: train_ids.len(),
         val_samples: val_ids.len(),
         target_mean,
+        target_range: target_range(&samples, &train_ids),
+        contract: crate::store::CONTRACT_VERSION,
     };
 
     let ckpt_dir = opts.out.join("checkpoints");
