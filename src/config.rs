@@ -45,6 +45,9 @@ samples_per_frame = 1
 distribution = "uniform"
 range = [-0.25, 0.8]
 voxel_size = 0.01
+# Focal scale the shift samples are unprojected with, uniform: the shift network at
+# inference sees the first focal pass's estimate, not the true focal. [1, 1] = the truth.
+jitter = [1.0, 1.0]
 
 [focal]
 enabled = true
@@ -52,6 +55,9 @@ samples_per_frame = 1
 distribution = "uniform"
 range = [0.6, 1.25]
 voxel_size = 0.005
+# Shift D, uniform, added to the scale-free truth of the focal samples (not corrected):
+# the first focal pass at inference sees a still-shifted map. [0, 0] = the true shape.
+jitter = [0.0, 0.0]
 
 [store]
 # zstd level of the point chunks (1 fast .. 19 small).

@@ -467,16 +467,18 @@ impl Report {
         );
         let _ = writeln!(s, "Scale-aligned AbsRel against the truth; in brackets the share of the input's AbsRel removed.\n");
         let row = |s: &mut String, r: &ShiftRow| {
+            // The change relative to the input means nothing when the input is already right.
+            let change = |c: f64| if r.absrel_input > 1e-6 { format!(" ({:+.0} %)", -100.0 * c) } else { String::new() };
             let _ = writeln!(
                 s,
-                "| {} | {} | {:.2} % | {:.2} % ({:+.0} %) | {:.2} % ({:+.0} %) | {:.6} % | {:.4} | {:.4} |",
+                "| {} | {} | {:.2} % | {:.2} %{} | {:.2} %{} | {:.6} % | {:.4} | {:.4} |",
                 r.label,
                 r.n,
                 100.0 * r.absrel_input,
                 100.0 * r.absrel_corrected,
-                -100.0 * r.cut(),
+                change(r.cut()),
                 100.0 * r.absrel_constant,
-                -100.0 * r.cut_constant(),
+                change(r.cut_constant()),
                 100.0 * r.absrel_true_target,
                 r.target_l1,
                 r.target_l1_constant
@@ -568,8 +570,21 @@ pub fn store_build_config(store: &Path) -> Result<BuildConfig> {
         .map(|a| a.iter().filter_map(|s| s.get("config").cloned()).collect())
         .unwrap_or_default();
     cfg.as_object_mut().context("store config is not a table")?.insert("sources".into(), sources.into());
+    drop_nulls(&mut cfg);
     let text = toml::to_string(&cfg).with_context(|| format!("store config cannot be re-read: {}", store.display()))?;
     Ok(BuildConfig::from_toml(&text, &store.display().to_string())?)
+}
+
+/// Removes JSON nulls (unset optional keys), which TOML cannot hold.
+fn drop_nulls(v: &mut serde_json::Value) {
+    match v {
+        serde_json::Value::Object(m) => {
+            m.retain(|_, x| !x.is_null());
+            m.values_mut().for_each(drop_nulls);
+        }
+        serde_json::Value::Array(a) => a.iter_mut().for_each(drop_nulls),
+        _ => {}
+    }
 }
 
 /// Readers for the frames of a build config: the held-out ones only (`held_out_only`), at

@@ -50,6 +50,13 @@ pub struct TaskConfig {
     pub distribution: Distribution,
     pub range: [f64; 2],
     pub voxel_size: f32,
+    /// The other unknown, drawn uniformly per sample, so a network learns its own target
+    /// under the conditions its inference pass meets: for shift samples the focal scale the
+    /// cloud is unprojected with (the shift pass sees the first focal pass's estimate, not
+    /// the true focal; [1, 1] = the true focal); for focal samples a shift D added to the
+    /// scale-free truth before N (the first focal pass sees a still-shifted map; [0, 0] =
+    /// the true shape).
+    pub jitter: [f64; 2],
 }
 
 impl TaskConfig {
@@ -64,6 +71,10 @@ impl TaskConfig {
         if !(self.voxel_size > 0.0 && self.voxel_size.is_finite()) {
             return Err(format!("{name}.voxel_size {} must be positive", self.voxel_size));
         }
+        let [a, b] = self.jitter;
+        if !(a.is_finite() && b.is_finite() && a <= b) {
+            return Err(format!("{name}.jitter {:?} is not an interval", self.jitter));
+        }
         if self.enabled && self.samples_per_frame == 0 {
             return Err(format!("{name}.samples_per_frame must be positive"));
         }
@@ -73,6 +84,13 @@ impl TaskConfig {
     /// Samples per frame in the store (0 when the task is disabled).
     pub fn per_frame(&self) -> usize {
         if self.enabled { self.samples_per_frame } else { 0 }
+    }
+
+    /// A jitter value (no draw when the interval is a point, so such configs keep the
+    /// random stream of the main draws).
+    pub fn draw_jitter(&self, rng: &mut impl rand::Rng) -> f64 {
+        let [lo, hi] = self.jitter;
+        if lo == hi { lo } else { rng.random_range(lo..hi) }
     }
 
     pub fn draw(&self, rng: &mut impl rand::Rng) -> f64 {
@@ -421,19 +439,27 @@ fn make_samples_in(frame: &Frame, cfg: &BuildConfig, scratch: &mut Scratch) -> R
             );
             let draw = tc.draw(&mut rng);
             let voxel_err = |err| SampleError::Voxel { task: task.name(), index, err };
+            let jitter = tc.draw_jitter(&mut rng);
             let (target, k, correction) = match task {
                 // 2. p = d*_n + D* (a depth model's kind of error), then N(p), as at inference.
                 Task::Shift => {
                     perturb_into(truth, draw as f32, perturbed);
                     network_map_into(perturbed, w, h, &cfg.normalisation, 0.0, select, map)?;
-                    (map.norm.target_for(draw), frame.intrinsics, 0.0)
+                    (map.norm.target_for(draw), frame.intrinsics.with_focal_scaled(jitter), 0.0)
                 }
                 // 3. N(d*_n) with its true correction (the true shape, as the second focal
-                // pass sees it after a right shift), unprojected with a* f*.
+                // pass sees it after a right shift), unprojected with a* f*; with a shift
+                // jitter, N(d*_n + D) uncorrected (as the first pass sees a shifted map).
                 Task::Focal => {
-                    network_map_into(truth, w, h, &cfg.normalisation, 0.0, select, map)?;
-                    let t0 = map.norm.target_for(0.0);
-                    (draw, frame.intrinsics.with_focal_scaled(draw), t0 as f32)
+                    let k = frame.intrinsics.with_focal_scaled(draw);
+                    if jitter == 0.0 {
+                        network_map_into(truth, w, h, &cfg.normalisation, 0.0, select, map)?;
+                        (draw, k, map.norm.target_for(0.0) as f32)
+                    } else {
+                        perturb_into(truth, jitter as f32, perturbed);
+                        network_map_into(perturbed, w, h, &cfg.normalisation, 0.0, select, map)?;
+                        (draw, k, 0.0)
+                    }
                 }
             };
             let (cloud, _) = network_cloud(map, correction, &k, tc.voxel_size, cfg.max_voxels, &mut rng, keys).map_err(voxel_err)?;

@@ -71,6 +71,7 @@ impl StudyEval {
                 distribution: crate::sample::Distribution::Uniform,
                 range: self.shift_range,
                 voxel_size: 0.01,
+                jitter: [1.0, 1.0],
             }),
         };
         let mut o = EvalOptions::new(out, self.seed, shift, progress);

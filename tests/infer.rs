@@ -299,3 +299,75 @@ fn a_study_compares_its_variants_and_resumes_without_redoing_them() {
     let e = pcm_factory::study::StudyConfig::from_file(&study_file).unwrap_err().to_string();
     assert!(e.contains("seed") && e.contains("study-x.toml"), "{e}");
 }
+
+#[test]
+fn version_1_stores_and_checkpoints_are_refused_with_the_command_that_rebuilds_them() {
+    let tmp = tempfile::tempdir().unwrap();
+    let mut cfg = common::boxroom_config(12, 8);
+    cfg.split.held_out_fraction = 0.25;
+    let store = tmp.path().join("old.zarr");
+    pcm_factory::build::build(&cfg, &pcm_factory::build::BuildOptions::new(&store)).unwrap();
+    let attrs = pcm_factory::store::StoreReader::open(&store).unwrap().attributes().clone();
+    assert_eq!(attrs["contract"]["version"], 2);
+    assert_eq!(attrs["contract"]["normalisation"]["mode"], "p98");
+    let zarr_json = store.join("zarr.json");
+    let mut v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&zarr_json).unwrap()).unwrap();
+    v["attributes"]["format_version"] = 1.into();
+    std::fs::write(&zarr_json, v.to_string()).unwrap();
+    let one_line = |e: String, what: &str| {
+        assert!(!e.contains('\n'), "{e}");
+        assert!(e.contains("version 1") && e.contains(what) && e.contains("old"), "{e}");
+    };
+    // train and validate open the store through open_task; eval through its build config.
+    one_line(pcm_factory::train::open_task(&store, Task::Shift).map(|_| ()).unwrap_err().to_string(), "pcmf build");
+    let (shift, focal) = models();
+    one_line(pcm_factory::train::validate(&shift, &store, 1, None, Device::Cpu).map(|_| ()).unwrap_err().to_string(), "pcmf build");
+    one_line(store_build_config(&store).map(|_| ()).unwrap_err().to_string(), "pcmf build");
+    // A version-1 checkpoint given to infer / eval (Pcm::load) or validate.
+    let old = tmp.path().join("old-shift");
+    std::fs::create_dir_all(&old).unwrap();
+    let mut meta: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(shift.join("best.json")).unwrap()).unwrap();
+    meta["format_version"] = 1.into();
+    std::fs::write(old.join("best.json"), meta.to_string()).unwrap();
+    one_line(Pcm::load(&old, &focal, Device::Cpu).map(|_| ()).unwrap_err().to_string(), "pcmf train --task shift");
+    one_line(pcm_factory::train::validate(&old, &common::store(), 1, None, Device::Cpu).map(|_| ()).unwrap_err().to_string(), "pcmf train");
+}
+
+#[test]
+fn a_small_shift_network_beats_the_constant_predictor_through_the_users_path() {
+    // (d) Trained for a few epochs on box rooms, scored on held-out rooms by pcmf eval's
+    // user's path (perturbed maps through Pcm::recover), not on stored samples.
+    let tmp = tempfile::tempdir().unwrap();
+    // The shift samples are unprojected with focal errors like those the first focal pass
+    // leaves (without them this network does worse than the constant on the user's path:
+    // it has only seen true focals); the focal network is trained on the same rooms.
+    let mut cfg = common::boxroom_config(240, 32);
+    cfg.split.held_out_fraction = 0.2;
+    cfg.shift.samples_per_frame = 2;
+    cfg.shift.jitter = [0.7, 1.4];
+    let store = tmp.path().join("rooms.zarr");
+    pcm_factory::build::build(&cfg, &pcm_factory::build::BuildOptions::new(&store)).unwrap();
+    let mut tc = common::small();
+    tc.optim.epochs = 12;
+    let run = |task: Task| {
+        let out = tmp.path().join(task.name());
+        train(&TrainOptions { task, store: store.clone(), config: tc.clone(), out: out.clone(), resume: false, device: Device::Cpu, quiet: true }).unwrap();
+        out
+    };
+    let (shift, focal) = (run(Task::Shift), run(Task::Focal));
+    let pcm = Pcm::load(&shift, &focal, Device::Cpu).unwrap();
+    let mut opts = EvalOptions::new(tmp.path().join("eval"), 0, TestShift::Relative(pcm.shift_draws), false);
+    opts.initial_fovs = vec![60.0];
+    let rep = evaluate(&pcm, frame_readers(&store_build_config(&store).unwrap(), true, None).unwrap(), &opts).unwrap();
+    let all = rep.overall();
+    assert!(all.n >= 30, "{} held-out maps", all.n);
+    assert!(
+        all.absrel_corrected < 0.9 * all.absrel_constant && all.target_l1 < 0.9 * all.target_l1_constant,
+        "network AbsRel {:.4} vs constant {:.4} (input {:.4}); T L1 {:.4} vs {:.4}",
+        all.absrel_corrected,
+        all.absrel_constant,
+        all.absrel_input,
+        all.target_l1,
+        all.target_l1_constant
+    );
+}

@@ -18,7 +18,7 @@ nets=(--shift-model "$run/shift" --focal-model "$run/focal")
 sources=(--source "3dmatch:$real/7scenes" --source "taskonomy:$real/taskonomy" --source "kenburns:$real/kenburns")
 summary() {
   echo "### $1"
-  grep -E '^\| (true shift|crop|all|crop [0-9.]+|network|the [0-9]+-degree|best constant) ' "$2/report.md" | grep -v '^| true shift' || true
+  grep -E '^\| (all|crop [0-9.]+|network|the [0-9]+-degree|best constant) ' "$2/report.md" || true
   echo
 }
 "${pcmf[@]}" eval --quiet --store "$run/store.zarr" "${nets[@]}" --out "$out/renders" > /dev/null
