@@ -222,7 +222,7 @@ enum Command {
         config: PathBuf,
         #[arg(long, default_value = "out/demo")]
         out: PathBuf,
-        #[arg(long, default_value_t = 8)]
+        #[arg(long, default_value_t = 24)]
         shift_epochs: u64,
         #[arg(long, default_value_t = 11)]
         focal_epochs: u64,

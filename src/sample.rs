@@ -752,6 +752,27 @@ mod tests {
     }
 
     #[test]
+    fn jitter_unprojects_shift_samples_with_another_focal_and_shifts_focal_samples() {
+        let mut cfg = BuildConfig::defaults();
+        cfg.normalisation = Normalisation { mode: NormMode::Max, offset: 0.0 };
+        let frame = plane_frame(1.0, 64, 48);
+        let clean = make_samples(&frame, &cfg).unwrap();
+        cfg.shift.jitter = [0.8, 0.8];
+        cfg.focal.jitter = [0.3, 0.3];
+        let s = make_samples(&frame, &cfg).unwrap();
+        let (shift, focal) = (&s.samples[0], &s.samples[1]);
+        // Shift: same draw and target, the cloud seen with 0.8 f.
+        assert_eq!((shift.draw, shift.target), (clean.samples[0].draw, clean.samples[0].target));
+        assert!((shift.intrinsics.fx - 0.8 * 50.0).abs() < 1e-9);
+        // Focal: same a*, the map N(d*_n + 0.3) = (0.5 + 0.3) / 1.3 or 1, uncorrected.
+        assert_eq!(focal.target, clean.samples[1].target);
+        let zmin = (0..focal.cloud.len()).map(|i| focal.cloud.point(i)[2]).fold(f32::INFINITY, f32::min);
+        assert!((zmin - 0.8 / 1.3).abs() <= cfg.focal.voxel_size, "{zmin}");
+        let zmin_clean = (0..clean.samples[1].cloud.len()).map(|i| clean.samples[1].cloud.point(i)[2]).fold(f32::INFINITY, f32::min);
+        assert!((zmin_clean - 0.5).abs() <= cfg.focal.voxel_size, "{zmin_clean}");
+    }
+
+    #[test]
     fn non_positive_points_are_dropped_and_counted() {
         let mut cfg = BuildConfig::defaults();
         cfg.normalisation = Normalisation { mode: NormMode::Max, offset: 0.0 };
