@@ -109,6 +109,8 @@ pub struct FrameResult {
     /// The true target T of the map after the inference normalisation, and the network's.
     pub true_target: f64,
     pub predicted_target: f64,
+    /// The constant predictor's T for this map (the mean training target, capped).
+    pub constant_target: f64,
     /// Scale-aligned AbsRel against the truth: the input map, the network's correction,
     /// the true-target correction and the constant predictor's.
     pub absrel_input: f64,
@@ -214,7 +216,8 @@ pub fn eval_frame(pcm: &Pcm, frame: &Frame, crop: f64, opts: &EvalOptions) -> Re
         sweep_fov.push(fov);
     }
     let (focal_rel_error, fov_error_deg) = errors(r.focal_px);
-    let constant = pcm.shift_mean.clamp(pcm.shift_range[0], pcm.shift_range[1]);
+    // The constant predictor replaces the shift network inside the same recovery, cap included.
+    let constant = pcm.shift_mean.clamp(pcm.shift_range[0], pcm.shift_range[1]).min(pcm.shift_cap(&map));
     Ok(FrameResult {
         source: frame.source.clone(),
         id: frame.id.clone(),
@@ -226,6 +229,7 @@ pub fn eval_frame(pcm: &Pcm, frame: &Frame, crop: f64, opts: &EvalOptions) -> Re
         scale,
         true_target,
         predicted_target: r.shift,
+        constant_target: constant,
         absrel_input: absrel_of_map(&p, truth),
         absrel_corrected: absrel_of_correction(&p, &map, r.shift, truth),
         absrel_true_target: absrel_of_correction(&p, &map, true_target, truth),
@@ -254,7 +258,7 @@ pub struct ShiftRow {
 }
 
 impl ShiftRow {
-    fn of(label: String, rs: &[&FrameResult], constant: f64) -> Self {
+    fn of(label: String, rs: &[&FrameResult]) -> Self {
         Self {
             label,
             n: rs.len(),
@@ -263,7 +267,7 @@ impl ShiftRow {
             absrel_constant: mean(rs.iter().map(|r| r.absrel_constant)),
             absrel_true_target: mean(rs.iter().map(|r| r.absrel_true_target)),
             target_l1: mean(rs.iter().map(|r| (r.predicted_target - r.true_target).abs())),
-            target_l1_constant: mean(rs.iter().map(|r| (constant - r.true_target).abs())),
+            target_l1_constant: mean(rs.iter().map(|r| (r.constant_target - r.true_target).abs())),
         }
     }
 
@@ -309,7 +313,8 @@ pub struct Report {
     pub scale_range: [f64; 2],
     pub crops: Vec<f64>,
     pub initial_fov: f64,
-    /// The constant-shift predictor's T (the mean training target).
+    /// The constant-shift predictor's T (the mean training target; per map at most the
+    /// shift cap, as the network's output).
     pub constant_target: f64,
     /// All maps first, then by true-shift bin.
     pub shift_rows: Vec<ShiftRow>,
@@ -391,18 +396,18 @@ pub fn evaluate(pcm: &Pcm, frames: Vec<Box<dyn Fn() -> Result<Frame> + Send + Sy
     anyhow::ensure!(!results.is_empty(), "no frame could be evaluated ({skipped} skipped)");
     let constant = pcm.shift_mean.clamp(pcm.shift_range[0], pcm.shift_range[1]);
     let all: Vec<&FrameResult> = results.iter().collect();
-    let mut shift_rows = vec![ShiftRow::of("all".into(), &all, constant)];
+    let mut shift_rows = vec![ShiftRow::of("all".into(), &all)];
     let [lo, hi] = opts.shift.range();
     if hi > lo {
         let w = (hi - lo) / opts.bins as f64;
         for b in 0..opts.bins {
             let (a, z) = (lo + b as f64 * w, lo + (b + 1) as f64 * w);
             let inside: Vec<&FrameResult> = results.iter().filter(|r| r.shift_draw >= a && (r.shift_draw < z || (b == opts.bins - 1 && r.shift_draw <= z))).collect();
-            shift_rows.push(ShiftRow::of(format!("{a:.2} .. {z:.2}"), &inside, constant));
+            shift_rows.push(ShiftRow::of(format!("{a:.2} .. {z:.2}"), &inside));
         }
     }
     let crop_rows = if opts.crops.len() > 1 {
-        opts.crops.iter().map(|&c| ShiftRow::of(format!("crop {c}"), &results.iter().filter(|r| r.crop == c).collect::<Vec<_>>(), constant)).collect()
+        opts.crops.iter().map(|&c| ShiftRow::of(format!("crop {c}"), &results.iter().filter(|r| r.crop == c).collect::<Vec<_>>())).collect()
     } else {
         Vec::new()
     };

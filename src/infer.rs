@@ -92,6 +92,10 @@ fn read_npy(bytes: &[u8], path: &Path) -> Result<Plane<f32>, FrameError> {
     Ok(Plane { width: w, height: h, data })
 }
 
+/// The share of the nearest surface's normalised depth that a recovered shift keeps (the
+/// shift is capped at (1 - NEAREST_KEPT) min N(p), see [`Pcm::recover`]).
+pub const NEAREST_KEPT: f64 = 0.1;
+
 /// The two trained networks and the sample settings they were trained with.
 pub struct Pcm {
     shift: Mutex<Loaded>,
@@ -242,6 +246,11 @@ impl Pcm {
         Ok((out, cloud.len()))
     }
 
+    /// The largest shift a map admits: `NEAREST_KEPT` of its nearest normalised depth stays.
+    pub fn shift_cap(&self, p: &NetworkMap) -> f64 {
+        (1.0 - NEAREST_KEPT) * p.range.0 as f64
+    }
+
     /// Focal, shift, focal (the reference's order), from the initial intrinsics `k0`.
     pub fn recover(&self, p: &NetworkMap, k0: &Intrinsics) -> Result<Recovery> {
         let scale_k = |k: &Intrinsics, a: f64| Intrinsics { fx: k.fx / a, fy: k.fy / a, ..*k };
@@ -251,9 +260,12 @@ impl Pcm {
         let a1_used = a1.clamp(self.focal_range[0], self.focal_range[1]);
         let k1 = scale_k(k0, a1_used);
         steps.push(Step { network: "focal", output: a1, used: a1_used, focal_px: k1.fy, shift: 0.0, voxels: n1 });
-        // 2. shift, subtracted; clamped to the range the network was trained on.
+        // 2. shift, subtracted; clamped to the range the network was trained on, and below
+        // the nearest surface: the true correction keeps every valid depth positive
+        // (N(p) - T is proportional to the true depth, so T < min N(p)), and a larger output
+        // would only push the nearest surfaces behind the camera.
         let (d, n2) = self.predict(Task::Shift, p, 0.0, &k1)?;
-        let shift = d.clamp(self.shift_range[0], self.shift_range[1]);
+        let shift = d.clamp(self.shift_range[0], self.shift_range[1]).min(self.shift_cap(p));
         steps.push(Step { network: "shift", output: d, used: shift, focal_px: k1.fy, shift, voxels: n2 });
         // 3. focal again, on the shifted depth (a new array: no pixel is pushed to 0 in place).
         let (a2, n3) = self.predict(Task::Focal, p, shift as f32, &k1)?;

@@ -101,7 +101,10 @@ fn inference_chains_focal_shift_focal_and_writes_a_consistent_cloud() {
     assert!((r.steps[0].focal_px - f0 / r.steps[0].used).abs() < 1e-6);
     assert!((r.focal_px - f0 / (r.steps[0].used * r.steps[2].used)).abs() < 1e-6);
     assert!(r.shift >= pcm.shift_range[0] && r.shift <= pcm.shift_range[1]);
-    assert_eq!(r.shift, r.steps[1].output.clamp(pcm.shift_range[0], pcm.shift_range[1]));
+    let plane = decode::Plane { width: frame.width, height: frame.height, data: frame.depth_m.clone() };
+    let map = pcm.prepare(&plane, Path::new("x")).unwrap();
+    assert_eq!(r.shift, r.steps[1].output.clamp(pcm.shift_range[0], pcm.shift_range[1]).min(pcm.shift_cap(&map)));
+    assert!(r.shift < map.range.0 as f64, "the nearest surface stays in front of the camera");
     // The same input gives the same answer.
     let again = infer_paths(&pcm, &[depth.clone()], &opts).into_iter().next().unwrap().unwrap();
     assert_eq!(again.recovery.focal_px, r.focal_px);
