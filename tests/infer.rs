@@ -374,3 +374,46 @@ fn a_small_shift_network_beats_the_constant_predictor_through_the_users_path() {
         all.target_l1_constant
     );
 }
+
+#[test]
+fn pcmf_eval_takes_a_configs_sources_metric_shifts_and_crops() {
+    let (shift, focal) = models();
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg = tmp.path().join("rooms.toml");
+    std::fs::write(&cfg, "[[sources]]\nkind = \"boxrooms\"\ncount = 3\nwidth = 64\nheight = 48\n").unwrap();
+    let out = tmp.path().join("eval");
+    let run = |extra: &[&str]| {
+        std::process::Command::new(env!("CARGO_BIN_EXE_pcmf"))
+            .args(["eval", "--quiet", "--config"])
+            .arg(&cfg)
+            .arg("--shift-model")
+            .arg(&shift)
+            .arg("--focal-model")
+            .arg(&focal)
+            .arg("--out")
+            .arg(&out)
+            .args(extra)
+            .output()
+            .unwrap()
+    };
+    let o = run(&["--shift-m", "1", "--crop", "1,0.5", "--fov", "50"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let rep: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    assert_eq!(rep["frames"], 6, "3 frames at 2 crops");
+    assert_eq!(rep["shift"]["metric"], serde_json::json!([1.0, 1.0]));
+    assert_eq!(rep["initial_fov"], 50.0);
+    for f in rep["per_frame"].as_array().unwrap() {
+        assert_eq!(f["shift_draw"], 1.0);
+        assert!(f["absrel_input"].as_f64().unwrap() > 0.01 && f["absrel_true_target"].as_f64().unwrap() < 1e-6);
+    }
+    let half = rep["per_frame"].as_array().unwrap().iter().find(|f| f["crop"] == 0.5).unwrap();
+    assert_eq!((half["width"].as_u64(), half["height"].as_u64()), (Some(32), Some(24)));
+    let whole = rep["per_frame"].as_array().unwrap().iter().find(|f| f["crop"] == 1.0 && f["id"] == half["id"]).unwrap();
+    let (fw, fh) = (whole["true_fov_deg"].as_f64().unwrap(), half["true_fov_deg"].as_f64().unwrap());
+    // Same focal over half the height: tan(fov / 2) halves.
+    assert!(((fh / 2.0).to_radians().tan() - 0.5 * (fw / 2.0).to_radians().tan()).abs() < 1e-9, "{fw} -> {fh}");
+    // Bad options: one line, naming the problem.
+    let o = run(&["--crop", "1.5"]);
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && e.contains("--crop") && e.trim().lines().count() == 1, "{e}");
+}
