@@ -195,7 +195,9 @@ pub fn eval_frame(pcm: &Pcm, frame: &Frame, crop: f64, opts: &EvalOptions) -> Re
     let [lo, hi] = opts.scale_range;
     let scale = if lo == hi { lo } else { rng.random_range(lo.ln()..hi.ln()).exp() };
     let (p, shift_draw, shift_p) = perturbed_map(pcm, frame, &opts.shift, scale, &mut rng);
-    let map = pcm.prepare(&Plane { width: frame.width, height: frame.height, data: p.clone() }, path)?;
+    let plane = Plane { width: frame.width, height: frame.height, data: p };
+    let map = pcm.prepare(&plane, path)?;
+    let p = &plane.data;
     let true_target = map.norm.target_for(shift_p);
 
     let (w, h) = (frame.width, frame.height);
@@ -230,11 +232,11 @@ pub fn eval_frame(pcm: &Pcm, frame: &Frame, crop: f64, opts: &EvalOptions) -> Re
         true_target,
         predicted_target: r.shift,
         constant_target: constant,
-        absrel_input: absrel_of_map(&p, truth),
-        absrel_corrected: absrel_of_correction(&p, &map, r.shift, truth),
-        absrel_true_target: absrel_of_correction(&p, &map, true_target, truth),
-        absrel_constant: absrel_of_correction(&p, &map, constant, truth),
-        lost_pixels: truth.iter().zip(&p).filter(|(&d, &q)| d > 0.0 && q <= 0.0).count(),
+        absrel_input: absrel_of_map(p, truth),
+        absrel_corrected: absrel_of_correction(p, &map, r.shift, truth),
+        absrel_true_target: absrel_of_correction(p, &map, true_target, truth),
+        absrel_constant: absrel_of_correction(p, &map, constant, truth),
+        lost_pixels: truth.iter().zip(p).filter(|(&d, &q)| d > 0.0 && q <= 0.0).count(),
         focal_rel_error,
         fov_error_deg,
         recovered_fov_deg: r.fov_vertical_deg,

@@ -589,6 +589,18 @@ mod tests {
         Frame::from_depth("test", "plane", w, h, depth, k, 0.0, f32::INFINITY, std::path::Path::new("mem")).unwrap()
     }
 
+    /// The defaults with `max` normalisation (N(p) = p / max p: exact expected depths).
+    fn max_mode_config() -> BuildConfig {
+        let mut cfg = BuildConfig::defaults();
+        cfg.normalisation = Normalisation { mode: NormMode::Max, offset: 0.0 };
+        cfg
+    }
+
+    /// The smallest and largest coordinate `axis` of a cloud.
+    fn extent(cloud: &VoxelCloud, axis: usize) -> (f32, f32) {
+        (0..cloud.len()).map(|i| cloud.point(i)[axis]).fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), v| (lo.min(v), hi.max(v)))
+    }
+
     #[test]
     fn percentile_matches_numpy_linear() {
         let v: Vec<f32> = (1..=10).rev().map(|x| x as f32).collect();
@@ -655,8 +667,7 @@ mod tests {
 
     #[test]
     fn shift_sample_is_the_normalised_shifted_plane_and_focal_sample_is_rescaled() {
-        let mut cfg = BuildConfig::defaults();
-        cfg.normalisation = Normalisation { mode: NormMode::Max, offset: 0.0 };
+        let mut cfg = max_mode_config();
         let frame = plane_frame(1.0, 64, 48);
         let s = make_samples(&frame, &cfg).unwrap();
         assert_eq!(s.norm.scale, 2.0);
@@ -680,7 +691,7 @@ mod tests {
         assert_eq!(focal.task, Task::Focal);
         assert_eq!(focal.target, focal.draw);
         assert!((focal.intrinsics.fx / 50.0 - focal.target as f64).abs() < 1e-6);
-        let xmin = (0..focal.cloud.len()).map(|i| focal.cloud.point(i)[0]).fold(f32::INFINITY, f32::min);
+        let xmin = extent(&focal.cloud, 0).0;
         let expect = (-31.5 / (50.0 * focal.target as f64) * 0.5) as f32;
         assert!((xmin - expect).abs() <= cfg.focal.voxel_size, "{xmin} vs {expect}");
         // Same seed, same samples; another seed, other draws.
@@ -740,7 +751,7 @@ mod tests {
                 stats.push(percentile(&map.dn, q));
                 near.push(map.range.0);
                 // The cloud the network gets has the same extent in z, up to a voxel.
-                let zmax = (0..smp.cloud.len()).map(|i| smp.cloud.point(i)[2]).fold(0.0f32, f32::max);
+                let zmax = extent(&smp.cloud, 2).1;
                 if mode == NormMode::Max {
                     assert!((zmax - 1.0).abs() <= cfg.shift.voxel_size, "{zmax}");
                 }
@@ -753,8 +764,7 @@ mod tests {
 
     #[test]
     fn jitter_unprojects_shift_samples_with_another_focal_and_shifts_focal_samples() {
-        let mut cfg = BuildConfig::defaults();
-        cfg.normalisation = Normalisation { mode: NormMode::Max, offset: 0.0 };
+        let mut cfg = max_mode_config();
         let frame = plane_frame(1.0, 64, 48);
         let clean = make_samples(&frame, &cfg).unwrap();
         cfg.shift.jitter = [0.8, 0.8];
@@ -766,16 +776,15 @@ mod tests {
         assert!((shift.intrinsics.fx - 0.8 * 50.0).abs() < 1e-9);
         // Focal: same a*, the map N(d*_n + 0.3) = (0.5 + 0.3) / 1.3 or 1, uncorrected.
         assert_eq!(focal.target, clean.samples[1].target);
-        let zmin = (0..focal.cloud.len()).map(|i| focal.cloud.point(i)[2]).fold(f32::INFINITY, f32::min);
+        let zmin = extent(&focal.cloud, 2).0;
         assert!((zmin - 0.8 / 1.3).abs() <= cfg.focal.voxel_size, "{zmin}");
-        let zmin_clean = (0..clean.samples[1].cloud.len()).map(|i| clean.samples[1].cloud.point(i)[2]).fold(f32::INFINITY, f32::min);
+        let zmin_clean = extent(&clean.samples[1].cloud, 2).0;
         assert!((zmin_clean - 0.5).abs() <= cfg.focal.voxel_size, "{zmin_clean}");
     }
 
     #[test]
     fn non_positive_points_are_dropped_and_counted() {
-        let mut cfg = BuildConfig::defaults();
-        cfg.normalisation = Normalisation { mode: NormMode::Max, offset: 0.0 };
+        let mut cfg = max_mode_config();
         cfg.shift.range = [-0.75, -0.75]; // depths 0.5 -> -0.25 (dropped), 1.0 -> 0.25 (kept)
         cfg.focal.enabled = false;
         let frame = plane_frame(1.0, 64, 48);

@@ -65,14 +65,8 @@ impl StudyEval {
     fn options(&self, out: PathBuf, progress: bool) -> EvalOptions {
         let shift = match self.shift_m {
             Some(r) => TestShift::Metric(r),
-            None => TestShift::Relative(crate::sample::TaskConfig {
-                enabled: true,
-                samples_per_frame: 1,
-                distribution: crate::sample::Distribution::Uniform,
-                range: self.shift_range,
-                voxel_size: 0.01,
-                jitter: [1.0, 1.0],
-            }),
+            // The default [shift] distribution (uniform) over the study's range.
+            None => TestShift::Relative(crate::sample::TaskConfig { range: self.shift_range, ..BuildConfig::defaults().shift }),
         };
         let mut o = EvalOptions::new(out, self.seed, shift, progress);
         o.crops = self.crops.clone();
