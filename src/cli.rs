@@ -139,6 +139,8 @@ enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
         #[command(flatten)]
+        recover: RecoverArgs,
+        #[command(flatten)]
         views: ViewsArg,
         #[command(flatten)]
         device: DeviceArg,
@@ -282,6 +284,40 @@ struct ViewsArg {
     n: usize,
 }
 
+/// How `pcmf infer` recovers the focal and shift.
+#[cfg(feature = "train")]
+#[derive(clap::Args)]
+struct RecoverArgs {
+    /// net (the networks), planes (the plane solver, no training) or both (the solver where its planes agree, the networks elsewhere).
+    #[arg(long, default_value = "net")]
+    focal_method: String,
+    /// converge (focal and shift passes until the focal settles) or reference (focal, shift, focal).
+    #[arg(long, default_value = "converge")]
+    order: String,
+    /// Converged when a focal pass changes the focal by less than this fraction.
+    #[arg(long, default_value_t = 0.01)]
+    tolerance: f64,
+    /// Focal passes at most (converge).
+    #[arg(long, default_value_t = 10)]
+    max_passes: usize,
+}
+
+#[cfg(feature = "train")]
+impl RecoverArgs {
+    fn options(&self) -> Result<pcm_factory::infer::RecoverOptions> {
+        if !(self.tolerance > 0.0) || self.max_passes == 0 {
+            bail!("--tolerance must be positive and --max-passes at least 1");
+        }
+        Ok(pcm_factory::infer::RecoverOptions {
+            focal_method: self.focal_method.parse()?,
+            order: self.order.parse()?,
+            tolerance: self.tolerance,
+            max_passes: self.max_passes,
+            planes: Default::default(),
+        })
+    }
+}
+
 /// `--device` of the commands that run the networks.
 #[cfg(feature = "train")]
 #[derive(clap::Args)]
@@ -360,14 +396,14 @@ pub fn run() -> Result<()> {
             Ok(())
         }
         #[cfg(feature = "train")]
-        Command::Infer { depth, disparity, scale, rgb, fov, focal, shift_model, focal_model, out, views, device, quiet } => {
+        Command::Infer { depth, disparity, scale, rgb, fov, focal, shift_model, focal_model, out, recover, views, device, quiet } => {
             use pcm_factory::infer::{expand_inputs, infer_paths, InferOptions, MapKind, Pcm};
             pcm_factory::train::keep_freed_memory();
             let mut pcm = Pcm::load(&shift_model, &focal_model, device.parse()?)?;
             pcm.views = views.n;
             let inputs = expand_inputs(&depth)?;
             let kind = if disparity { MapKind::Disparity } else { MapKind::Depth };
-            let opts = InferOptions { kind, scale, fov_deg: fov, focal_px: focal, rgb, out, progress: !quiet };
+            let opts = InferOptions { kind, scale, fov_deg: fov, focal_px: focal, rgb, out, recover: recover.options()?, progress: !quiet };
             let results = infer_paths(&pcm, &inputs, &opts);
             let mut failed = 0;
             for r in &results {

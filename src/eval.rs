@@ -25,7 +25,7 @@ use crate::build::list_sources;
 use crate::camera::{focal_from_fov, fov_from_focal, Intrinsics};
 use crate::config::BuildConfig;
 use crate::frame::Frame;
-use crate::infer::Pcm;
+use crate::infer::{FocalMethod, Pcm, RecoverOptions};
 use crate::plot::{LinePlot, Series};
 use crate::sample::{percentile, NetworkMap, TaskConfig};
 use crate::sources::decode::Plane;
@@ -77,7 +77,7 @@ pub struct EvalOptions {
 }
 
 impl EvalOptions {
-    /// The standard evaluation: from 60 degrees, a sweep over 20, 25, .., 70 degrees, the
+    /// The standard evaluation: from 60 degrees, a sweep over 20, 30, .., 70 degrees, the
     /// frames uncropped, scales log-uniform in [0.5, 2], five bins.
     pub fn new(out: PathBuf, seed: u64, shift: TestShift, progress: bool) -> Self {
         Self {
@@ -86,12 +86,47 @@ impl EvalOptions {
             shift,
             scale_range: [0.5, 2.0],
             initial_fov: 60.0,
-            initial_fovs: (0..=10).map(|i| 20.0 + 5.0 * i as f64).collect(),
+            initial_fovs: (0..=5).map(|i| 20.0 + 10.0 * i as f64).collect(),
             crops: vec![1.0],
             bins: 5,
             progress,
         }
     }
+}
+
+/// The recoveries every map goes through, in table order: the keys of [`MethodResult`],
+/// with their labels and options. The reference's single round comes first; the default
+/// recovery (`pcmf infer` without options) is `converge`.
+pub fn methods() -> Vec<(&'static str, &'static str, RecoverOptions)> {
+    vec![
+        ("reference", "networks: focal, shift, focal (the reference)", RecoverOptions::reference()),
+        ("converge", "networks: passes until the focal settles (default)", RecoverOptions::default()),
+        ("planes", "plane solver (no training)", RecoverOptions::with_method(FocalMethod::Planes)),
+        ("both", "solver where its planes agree, else the networks", RecoverOptions::with_method(FocalMethod::Both)),
+    ]
+}
+
+/// The key of the default recovery in [`methods`].
+pub const MAIN: &str = "converge";
+
+/// One recovery of one map.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct MethodResult {
+    pub key: String,
+    /// The recovered shift T (normalised units) and the scale-aligned AbsRel it leaves.
+    pub target: f64,
+    pub absrel: f64,
+    /// From `initial_fov`: relative focal error, |vertical FOV error| (deg), the FOV found.
+    pub focal_rel_error: f64,
+    pub fov_error_deg: f64,
+    pub recovered_fov_deg: f64,
+    /// Passes run (network and solver) and whether the recovery converged (see
+    /// [`crate::infer::Recovery::converged`]).
+    pub passes: usize,
+    pub converged: bool,
+    /// From each initial FOV of the sweep.
+    pub sweep_rel_error: Vec<f64>,
+    pub sweep_fov_error_deg: Vec<f64>,
 }
 
 /// One evaluated map's figures.
@@ -106,26 +141,32 @@ pub struct FrameResult {
     /// D* (relative) or b in metres (metric).
     pub shift_draw: f64,
     pub scale: f64,
-    /// The true target T of the map after the inference normalisation, and the network's.
+    /// The true target T of the map after the inference normalisation, and the default
+    /// recovery's.
     pub true_target: f64,
     pub predicted_target: f64,
     /// The constant predictor's T for this map (the mean training target, capped).
     pub constant_target: f64,
-    /// Scale-aligned AbsRel against the truth: the input map, the network's correction,
-    /// the true-target correction and the constant predictor's.
+    /// Scale-aligned AbsRel against the truth: the input map, the default recovery's
+    /// correction, the true-target correction and the constant predictor's.
     pub absrel_input: f64,
     pub absrel_corrected: f64,
     pub absrel_true_target: f64,
     pub absrel_constant: f64,
     /// Pixels with true depth that the perturbation left without data (p <= 0).
     pub lost_pixels: usize,
-    /// Recovered focal from `initial_fov`: relative error and |vertical FOV error| (deg).
+    /// The default recovery from `initial_fov`: relative error and |vertical FOV error| (deg).
     pub focal_rel_error: f64,
     pub fov_error_deg: f64,
     pub recovered_fov_deg: f64,
-    /// From each initial FOV of the sweep.
-    pub sweep_rel_error: Vec<f64>,
-    pub sweep_fov_error_deg: Vec<f64>,
+    /// Every recovery of [`methods`], in order.
+    pub methods: Vec<MethodResult>,
+}
+
+impl FrameResult {
+    pub fn method(&self, key: &str) -> &MethodResult {
+        self.methods.iter().find(|m| m.key == key).expect("every method is evaluated")
+    }
 }
 
 /// AbsRel of `pred` after the least-squares scale s = <pred, gt> / <pred, pred>.
@@ -157,21 +198,7 @@ pub fn crop_centre(frame: &Frame, fraction: f64) -> Frame {
         return frame.clone();
     }
     let (w, h) = (((frame.width as f64 * fraction).round() as usize).max(1), ((frame.height as f64 * fraction).round() as usize).max(1));
-    let (x0, y0) = ((frame.width - w) / 2, (frame.height - h) / 2);
-    let rows = |v: &[f32]| -> Vec<f32> { (y0..y0 + h).flat_map(|y| v[y * frame.width + x0..y * frame.width + x0 + w].iter().copied()).collect() };
-    let depth_m = rows(&frame.depth_m);
-    let valid = depth_m.iter().map(|&d| d > 0.0).collect();
-    let k = frame.intrinsics;
-    Frame {
-        source: frame.source.clone(),
-        id: frame.id.clone(),
-        width: w,
-        height: h,
-        depth_m,
-        valid,
-        intrinsics: Intrinsics { cx: k.cx - x0 as f64, cy: k.cy - y0 as f64, ..k },
-        rgb: None,
-    }
+    frame.cropped((frame.width - w) / 2, (frame.height - h) / 2, w, h)
 }
 
 /// The test map of a frame: its perturbed depth and the shift in the map's units.
@@ -201,23 +228,39 @@ pub fn eval_frame(pcm: &Pcm, frame: &Frame, crop: f64, opts: &EvalOptions) -> Re
     let true_target = map.norm.target_for(shift_p);
 
     let (w, h) = (frame.width, frame.height);
-    let recover_from = |fov: f64| {
-        let f0 = focal_from_fov(fov, h);
-        pcm.recover(&map, &Intrinsics::centred(f0, f0, w, h))
-    };
-    let r = recover_from(opts.initial_fov)?;
     let truth = &frame.depth_m;
     let fy = frame.intrinsics.fy;
     let fov_true = fov_from_focal(fy, h);
     let errors = |f: f64| ((f - fy).abs() / fy, (fov_from_focal(f, h) - fov_true).abs());
-    let (mut sweep_rel, mut sweep_fov) = (Vec::new(), Vec::new());
-    for &fov0 in &opts.initial_fovs {
-        let f = if fov0 == opts.initial_fov { r.focal_px } else { recover_from(fov0)?.focal_px };
-        let (rel, fov) = errors(f);
-        sweep_rel.push(rel);
-        sweep_fov.push(fov);
+    let mut methods = Vec::new();
+    for (key, _, o) in crate::eval::methods() {
+        let recover_from = |fov: f64| {
+            let f0 = focal_from_fov(fov, h);
+            pcm.recover(&map, &Intrinsics::centred(f0, f0, w, h), &o)
+        };
+        let r = recover_from(opts.initial_fov)?;
+        let (mut sweep_rel, mut sweep_fov) = (Vec::new(), Vec::new());
+        for &fov0 in &opts.initial_fovs {
+            let f = if fov0 == opts.initial_fov { r.focal_px } else { recover_from(fov0)?.focal_px };
+            let (rel, fov) = errors(f);
+            sweep_rel.push(rel);
+            sweep_fov.push(fov);
+        }
+        let (focal_rel_error, fov_error_deg) = errors(r.focal_px);
+        methods.push(MethodResult {
+            key: key.to_string(),
+            target: r.shift,
+            absrel: absrel_of_correction(p, &map, r.shift, truth),
+            focal_rel_error,
+            fov_error_deg,
+            recovered_fov_deg: r.fov_vertical_deg,
+            passes: r.steps.len(),
+            converged: r.converged,
+            sweep_rel_error: sweep_rel,
+            sweep_fov_error_deg: sweep_fov,
+        });
     }
-    let (focal_rel_error, fov_error_deg) = errors(r.focal_px);
+    let main = methods.iter().find(|m| m.key == MAIN).expect("the default recovery is evaluated").clone();
     // The constant predictor replaces the shift network inside the same recovery, cap included.
     let constant = pcm.shift_mean.clamp(pcm.shift_range[0], pcm.shift_range[1]).min(pcm.shift_cap(&map));
     Ok(FrameResult {
@@ -230,18 +273,17 @@ pub fn eval_frame(pcm: &Pcm, frame: &Frame, crop: f64, opts: &EvalOptions) -> Re
         shift_draw,
         scale,
         true_target,
-        predicted_target: r.shift,
+        predicted_target: main.target,
         constant_target: constant,
         absrel_input: absrel_of_map(p, truth),
-        absrel_corrected: absrel_of_correction(p, &map, r.shift, truth),
+        absrel_corrected: main.absrel,
         absrel_true_target: absrel_of_correction(p, &map, true_target, truth),
         absrel_constant: absrel_of_correction(p, &map, constant, truth),
         lost_pixels: truth.iter().zip(p).filter(|(&d, &q)| d > 0.0 && q <= 0.0).count(),
-        focal_rel_error,
-        fov_error_deg,
-        recovered_fov_deg: r.fov_vertical_deg,
-        sweep_rel_error: sweep_rel,
-        sweep_fov_error_deg: sweep_fov,
+        focal_rel_error: main.focal_rel_error,
+        fov_error_deg: main.fov_error_deg,
+        recovered_fov_deg: main.recovered_fov_deg,
+        methods,
     })
 }
 
@@ -251,10 +293,15 @@ pub struct ShiftRow {
     pub label: String,
     pub n: usize,
     pub absrel_input: f64,
+    /// The default recovery's.
     pub absrel_corrected: f64,
+    /// The other recoveries': the reference order, the plane solver, both.
+    pub absrel_reference: f64,
+    pub absrel_planes: f64,
+    pub absrel_both: f64,
     pub absrel_constant: f64,
     pub absrel_true_target: f64,
-    /// Mean |T_hat - T| of the network and of the constant predictor.
+    /// Mean |T_hat - T| of the default recovery and of the constant predictor.
     pub target_l1: f64,
     pub target_l1_constant: f64,
 }
@@ -266,6 +313,9 @@ impl ShiftRow {
             n: rs.len(),
             absrel_input: mean(rs.iter().map(|r| r.absrel_input)),
             absrel_corrected: mean(rs.iter().map(|r| r.absrel_corrected)),
+            absrel_reference: mean(rs.iter().map(|r| r.method("reference").absrel)),
+            absrel_planes: mean(rs.iter().map(|r| r.method("planes").absrel)),
+            absrel_both: mean(rs.iter().map(|r| r.method("both").absrel)),
             absrel_constant: mean(rs.iter().map(|r| r.absrel_constant)),
             absrel_true_target: mean(rs.iter().map(|r| r.absrel_true_target)),
             target_l1: mean(rs.iter().map(|r| (r.predicted_target - r.true_target).abs())),
@@ -283,28 +333,49 @@ impl ShiftRow {
     }
 }
 
-/// Focal figures of one predictor: relative focal error and |vertical FOV error|.
+/// Focal figures of one predictor: relative focal error, |vertical FOV error| (degrees),
+/// and the area under the curve of the share of maps within x degrees, for x up to 1, 5
+/// and 10 degrees (1 = every map exact; a common summary of focal estimators).
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct FocalRow {
+    /// `reference`, `converge`, `planes`, `both` (see [`methods`]), `guess` or `constant`.
+    pub key: String,
     pub label: String,
     pub rel_mean: f64,
     pub rel_median: f64,
     pub fov_mean: f64,
     pub fov_median: f64,
+    pub auc: [f64; 3],
+}
+
+/// AUC of the error curve up to `t`: the mean of max(0, 1 - e / t).
+pub fn auc(errors: &[f64], t: f64) -> f64 {
+    mean(errors.iter().map(|e| (1.0 - e / t).max(0.0)))
 }
 
 impl FocalRow {
-    fn of(label: String, rel: impl Iterator<Item = f64>, fov: impl Iterator<Item = f64>) -> Self {
+    fn of(key: &str, label: String, rel: impl Iterator<Item = f64>, fov: impl Iterator<Item = f64>) -> Self {
         let (mut rel, mut fov): (Vec<f64>, Vec<f64>) = (rel.collect(), fov.collect());
-        Self { label, rel_mean: mean(rel.iter().copied()), rel_median: median(&mut rel), fov_mean: mean(fov.iter().copied()), fov_median: median(&mut fov) }
+        let auc = [auc(&fov, 1.0), auc(&fov, 5.0), auc(&fov, 10.0)];
+        Self { key: key.into(), label, rel_mean: mean(rel.iter().copied()), rel_median: median(&mut rel), fov_mean: mean(fov.iter().copied()), fov_median: median(&mut fov), auc }
     }
 }
 
+/// Every predictor's focal figures from one initial FOV.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct SweepRow {
     pub initial_fov: f64,
-    pub network: FocalRow,
-    pub guess: FocalRow,
+    pub rows: Vec<FocalRow>,
+}
+
+fn row<'a>(rows: &'a [FocalRow], key: &str) -> &'a FocalRow {
+    rows.iter().find(|r| r.key == key).expect("every predictor has a row")
+}
+
+impl SweepRow {
+    pub fn row(&self, key: &str) -> &FocalRow {
+        row(&self.rows, key)
+    }
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -322,8 +393,11 @@ pub struct Report {
     pub shift_rows: Vec<ShiftRow>,
     /// By crop (only when several crops are evaluated).
     pub crop_rows: Vec<ShiftRow>,
-    /// The network from `initial_fov`, the initial guess itself, the best constant FOV.
+    /// Every recovery of [`methods`] from `initial_fov`, then the initial guess itself and
+    /// the best constant FOV.
     pub focal_rows: Vec<FocalRow>,
+    /// Share of maps where the plane solver's planes agreed on a focal.
+    pub solver_share: f64,
     pub best_constant_fov: f64,
     pub sweep: Vec<SweepRow>,
     pub per_frame: Vec<FrameResult>,
@@ -422,26 +496,29 @@ pub fn evaluate(pcm: &Pcm, frames: Vec<Box<dyn Fn() -> Result<Frame> + Send + Sy
         (rel, fov)
     };
     let best = best_constant_fov(&results);
-    let (g_rel, g_fov) = guess_errors(opts.initial_fov);
+    let rows_from = |fov0: f64, sweep: Option<usize>| {
+        let mut rows: Vec<FocalRow> = methods()
+            .into_iter()
+            .map(|(key, label, _)| {
+                let pick = |r: &FrameResult| {
+                    let m = r.method(key);
+                    match sweep {
+                        Some(i) => (m.sweep_rel_error[i], m.sweep_fov_error_deg[i]),
+                        None => (m.focal_rel_error, m.fov_error_deg),
+                    }
+                };
+                FocalRow::of(key, label.to_string(), results.iter().map(|r| pick(r).0), results.iter().map(|r| pick(r).1))
+            })
+            .collect();
+        let (g_rel, g_fov) = guess_errors(fov0);
+        rows.push(FocalRow::of("guess", format!("the {fov0:.0}-degree guess itself"), g_rel.into_iter(), g_fov.into_iter()));
+        rows
+    };
+    let mut focal_rows = rows_from(opts.initial_fov, None);
     let (b_rel, b_fov) = guess_errors(best);
-    let focal_rows = vec![
-        FocalRow::of(format!("network (focal, shift, focal from {:.0} deg)", opts.initial_fov), results.iter().map(|r| r.focal_rel_error), results.iter().map(|r| r.fov_error_deg)),
-        FocalRow::of(format!("the {:.0}-degree guess itself", opts.initial_fov), g_rel.into_iter(), g_fov.into_iter()),
-        FocalRow::of(format!("best constant FOV ({best:.2} deg, chosen on these frames)"), b_rel.into_iter(), b_fov.into_iter()),
-    ];
-    let sweep = opts
-        .initial_fovs
-        .iter()
-        .enumerate()
-        .map(|(i, &fov0)| {
-            let (g_rel, g_fov) = guess_errors(fov0);
-            SweepRow {
-                initial_fov: fov0,
-                network: FocalRow::of("network".into(), results.iter().map(|r| r.sweep_rel_error[i]), results.iter().map(|r| r.sweep_fov_error_deg[i])),
-                guess: FocalRow::of("guess".into(), g_rel.into_iter(), g_fov.into_iter()),
-            }
-        })
-        .collect();
+    focal_rows.push(FocalRow::of("constant", format!("best constant FOV ({best:.2} deg, chosen on these frames)"), b_rel.into_iter(), b_fov.into_iter()));
+    let sweep = opts.initial_fovs.iter().enumerate().map(|(i, &fov0)| SweepRow { initial_fov: fov0, rows: rows_from(fov0, Some(i)) }).collect();
+    let solver_share = mean(results.iter().map(|r| r.method("planes").converged as u8 as f64));
     Ok(Report {
         frames: results.len(),
         skipped,
@@ -453,6 +530,7 @@ pub fn evaluate(pcm: &Pcm, frames: Vec<Box<dyn Fn() -> Result<Frame> + Send + Sy
         shift_rows,
         crop_rows,
         focal_rows,
+        solver_share,
         best_constant_fov: best,
         sweep,
         per_frame: results,
@@ -465,6 +543,10 @@ impl Report {
         &self.shift_rows[0]
     }
 
+    pub fn focal_row(&self, key: &str) -> &FocalRow {
+        row(&self.focal_rows, key)
+    }
+
     pub fn markdown(&self) -> String {
         let mut s = String::new();
         let _ = writeln!(
@@ -472,26 +554,30 @@ impl Report {
             "## Shift recovery through the user's path ({} maps, {}, scale ~ logU({}, {}), crops {:?}, from {:.0} deg)\n",
             self.frames, self.shift.describe(), self.scale_range[0], self.scale_range[1], self.crops, self.initial_fov
         );
-        let _ = writeln!(s, "Scale-aligned AbsRel against the truth; in brackets the share of the input's AbsRel removed.\n");
+        let _ = writeln!(s, "Scale-aligned AbsRel against the truth; in brackets the share of the input's AbsRel removed. Networks: the reference's focal, shift, focal, and passes until the focal settles (the default); planes: the plane solver alone; both: the solver where its planes agree, the networks elsewhere.\n");
         let row = |s: &mut String, r: &ShiftRow| {
             // The change relative to the input means nothing when the input is already right.
-            let change = |c: f64| if r.absrel_input > 1e-6 { format!(" ({:+.0} %)", -100.0 * c) } else { String::new() };
+            let pc = |a: f64| {
+                let change = if r.absrel_input > 1e-6 { format!(" ({:+.0} %)", -100.0 * (1.0 - a / r.absrel_input)) } else { String::new() };
+                format!("{:.2} %{change}", 100.0 * a)
+            };
             let _ = writeln!(
                 s,
-                "| {} | {} | {:.2} % | {:.2} %{} | {:.2} %{} | {:.6} % | {:.4} | {:.4} |",
+                "| {} | {} | {:.2} % | {} | {} | {} | {} | {} | {:.6} % | {:.4} | {:.4} |",
                 r.label,
                 r.n,
                 100.0 * r.absrel_input,
-                100.0 * r.absrel_corrected,
-                change(r.cut()),
-                100.0 * r.absrel_constant,
-                change(r.cut_constant()),
+                pc(r.absrel_reference),
+                pc(r.absrel_corrected),
+                pc(r.absrel_planes),
+                pc(r.absrel_both),
+                pc(r.absrel_constant),
                 100.0 * r.absrel_true_target,
                 r.target_l1,
                 r.target_l1_constant
             );
         };
-        let head = "| maps | n | input | network | constant T = {c} | true target | T L1 network | T L1 constant |\n|---|---|---|---|---|---|---|---|";
+        let head = "| maps | n | input | networks, reference | networks, converged | planes | both | constant T = {c} | true target | T L1 converged | T L1 constant |\n|---|---|---|---|---|---|---|---|---|---|---|";
         let _ = writeln!(s, "{}", head.replace("{c}", &format!("{:.3}", self.constant_target)).replacen("maps", "true shift", 1));
         for r in &self.shift_rows {
             row(&mut s, r);
@@ -502,22 +588,31 @@ impl Report {
                 row(&mut s, r);
             }
         }
-        let _ = writeln!(s, "\n## Focal recovery ({} maps; true vertical FOVs {:.1} .. {:.1} deg)\n", self.frames, self.fov_min(), self.fov_max());
-        let _ = writeln!(s, "| predictor | focal error mean | median | FOV error mean (deg) | median |\n|---|---|---|---|---|");
+        let _ = writeln!(
+            s,
+            "\n## Focal recovery from {:.0} deg ({} maps; true vertical FOVs {:.1} .. {:.1} deg; the solver's planes agreed on {:.0} % of them)\n",
+            self.initial_fov,
+            self.frames,
+            self.fov_min(),
+            self.fov_max(),
+            100.0 * self.solver_share
+        );
+        let _ = writeln!(s, "| predictor | focal error mean | median | FOV error mean (deg) | median | AUC 1 deg | AUC 5 deg | AUC 10 deg |\n|---|---|---|---|---|---|---|---|");
         for r in &self.focal_rows {
-            let _ = writeln!(s, "| {} | {:.2} % | {:.2} % | {:.2} | {:.2} |", r.label, 100.0 * r.rel_mean, 100.0 * r.rel_median, r.fov_mean, r.fov_median);
-        }
-        let _ = writeln!(s, "\n| initial FOV (deg) | network: median focal error | median FOV error | the guess itself: median focal error | median FOV error |\n|---|---|---|---|---|");
-        for r in &self.sweep {
             let _ = writeln!(
                 s,
-                "| {:.0} | {:.2} % | {:.2} | {:.2} % | {:.2} |",
-                r.initial_fov,
-                100.0 * r.network.rel_median,
-                r.network.fov_median,
-                100.0 * r.guess.rel_median,
-                r.guess.fov_median
+                "| {} | {:.2} % | {:.2} % | {:.2} | {:.2} | {:.3} | {:.3} | {:.3} |",
+                r.label, 100.0 * r.rel_mean, 100.0 * r.rel_median, r.fov_mean, r.fov_median, r.auc[0], r.auc[1], r.auc[2]
             );
+        }
+        if let Some(first) = self.sweep.first() {
+            let _ = writeln!(s, "\nFrom each initial FOV: median relative focal error / median |FOV error| (deg).\n");
+            let keys: Vec<&str> = first.rows.iter().map(|r| r.key.as_str()).collect();
+            let _ = writeln!(s, "| initial FOV (deg) | {} |\n|---|{}", keys.join(" | "), "---|".repeat(keys.len()));
+            for w in &self.sweep {
+                let cells: Vec<String> = w.rows.iter().map(|r| format!("{:.1} % / {:.2}", 100.0 * r.rel_median, r.fov_median)).collect();
+                let _ = writeln!(s, "| {:.0} | {} |", w.initial_fov, cells.join(" | "));
+            }
         }
         s
     }
@@ -546,7 +641,12 @@ impl Report {
                 title: "shift recovery through the user's path: AbsRel by true shift",
                 x_label: "true shift",
                 y_label: "scale-aligned AbsRel (%)",
-                series: vec![series("input", |r| r.absrel_input), series("network", |r| r.absrel_corrected), series("constant shift", |r| r.absrel_constant)],
+                series: vec![
+                    series("input", |r| r.absrel_input),
+                    series("networks, converged", |r| r.absrel_corrected),
+                    series("planes", |r| r.absrel_planes),
+                    series("constant shift", |r| r.absrel_constant),
+                ],
                 log_y: false,
             }
             .write_png(&dir.join("shift-absrel.png"))?;
@@ -555,10 +655,10 @@ impl Report {
             title: "focal recovery from a fixed initial FOV",
             x_label: "initial vertical FOV (degrees)",
             y_label: "median |vertical FOV error| (degrees)",
-            series: vec![
-                Series::new("network", self.sweep.iter().map(|r| (r.initial_fov, r.network.fov_median)).collect()),
-                Series::new("the guess itself", self.sweep.iter().map(|r| (r.initial_fov, r.guess.fov_median)).collect()),
-            ],
+            series: ["reference", "converge", "planes", "both", "guess"]
+                .iter()
+                .map(|&k| Series::new(k, self.sweep.iter().map(|r| (r.initial_fov, r.row(k).fov_median)).collect()))
+                .collect(),
             log_y: false,
         }
         .write_png(&dir.join("focal-initial-fov.png"))?;

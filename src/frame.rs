@@ -90,4 +90,25 @@ impl Frame {
             rgb: None,
         })
     }
+
+    /// The window (left, top, width, height; inside the frame) as a frame of its own: the
+    /// same focal over fewer pixels, so a narrower FOV, with the principal point moved.
+    pub fn cropped(&self, x: usize, y: usize, w: usize, h: usize) -> Frame {
+        assert!(w > 0 && h > 0 && x + w <= self.width && y + h <= self.height, "crop window outside the frame");
+        let rows = |v: &[f32]| -> Vec<f32> { (y..y + h).flat_map(|r| v[r * self.width + x..r * self.width + x + w].iter().copied()).collect() };
+        let depth_m = rows(&self.depth_m);
+        let valid = (y..y + h).flat_map(|r| self.valid[r * self.width + x..r * self.width + x + w].iter().copied()).collect();
+        let rgb = self.rgb.as_ref().map(|c| (y..y + h).flat_map(|r| c[r * self.width + x..r * self.width + x + w].iter().copied()).collect());
+        let k = self.intrinsics;
+        Frame {
+            source: self.source.clone(),
+            id: self.id.clone(),
+            width: w,
+            height: h,
+            depth_m,
+            valid,
+            intrinsics: Intrinsics { cx: k.cx - x as f64, cy: k.cy - y as f64, ..k },
+            rgb,
+        }
+    }
 }

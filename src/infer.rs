@@ -1,5 +1,6 @@
 //! Using the trained PCM: read a depth (or inverse-depth) map, recover its focal length and
-//! depth shift with the two networks in the reference's order (focal, shift, focal), and
+//! depth shift with the two networks (focal and shift passes until the focal settles, or the
+//! reference's single focal, shift, focal), the plane solver ([`crate::planes`]) or both, and
 //! write the corrected point cloud.
 //!
 //! The clouds the networks see are made by the functions the factory makes training samples
@@ -12,7 +13,7 @@ use std::path::Path;
 use std::sync::Mutex;
 
 use anyhow::{bail, Context, Result};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use tch::{Device, Tensor};
 
 use crate::camera::{fov_from_focal, Intrinsics};
@@ -122,11 +123,12 @@ pub struct Pcm {
     pub views: usize,
 }
 
-/// One network pass of a recovery.
+/// One pass of a recovery: a network's or the plane solver's.
 #[derive(Clone, Debug, Serialize)]
 pub struct Step {
+    /// `focal`, `shift` (the networks) or `planes` (the solver; `voxels` is then 0).
     pub network: &'static str,
-    /// The raw output: the focal ratio a (focal) or the shift D (shift).
+    /// The raw output: the focal ratio a (focal, planes) or the shift D (shift).
     pub output: f64,
     /// The output as used: clamped to the range the network was trained on.
     pub used: f64,
@@ -141,9 +143,17 @@ pub struct Step {
 pub struct Recovery {
     pub width: usize,
     pub height: usize,
+    pub method: FocalMethod,
+    pub order: Order,
+    /// The last focal pass changed the focal by less than the tolerance (networks), or the
+    /// solver's planes agreed (planes); the reference order counts as converged.
+    pub converged: bool,
     pub initial_focal_px: f64,
     pub initial_fov_deg: f64,
+    /// Every pass, in order.
     pub steps: Vec<Step>,
+    /// The plane solver's answer, when it ran.
+    pub planes: Option<crate::planes::Solution>,
     /// The recovered shift T in normalised-depth units (subtracted: d = N(p) - T).
     pub shift: f64,
     /// The same shift in the input's units (d = p - shift_input_units).
@@ -251,50 +261,191 @@ impl Pcm {
         (1.0 - NEAREST_KEPT) * p.range.0 as f64
     }
 
-    /// Focal, shift, focal (the reference's order), from the initial intrinsics `k0`.
-    pub fn recover(&self, p: &NetworkMap, k0: &Intrinsics) -> Result<Recovery> {
-        let scale_k = |k: &Intrinsics, a: f64| Intrinsics { fx: k.fx / a, fy: k.fy / a, ..*k };
+    /// Recovers the focal and shift of a map from the initial intrinsics `k0`, by the
+    /// method and order of `o` (see [`RecoverOptions`]).
+    pub fn recover(&self, p: &NetworkMap, k0: &Intrinsics, o: &RecoverOptions) -> Result<Recovery> {
         let mut steps = Vec::new();
-        // 1. focal: the output is f_input / f_true, so it divides.
-        let (a1, n1) = self.predict(Task::Focal, p, 0.0, k0)?;
-        let a1_used = a1.clamp(self.focal_range[0], self.focal_range[1]);
-        let k1 = scale_k(k0, a1_used);
-        steps.push(Step { network: "focal", output: a1, used: a1_used, focal_px: k1.fy, shift: 0.0, voxels: n1 });
-        // 2. shift, subtracted; clamped to the range the network was trained on, and below
-        // the nearest surface: the true correction keeps every valid depth positive
-        // (N(p) - T is proportional to the true depth, so T < min N(p)), and a larger output
-        // would only push the nearest surfaces behind the camera.
-        let (d, n2) = self.predict(Task::Shift, p, 0.0, &k1)?;
-        let shift = d.clamp(self.shift_range[0], self.shift_range[1]).min(self.shift_cap(p));
-        steps.push(Step { network: "shift", output: d, used: shift, focal_px: k1.fy, shift, voxels: n2 });
-        // 3. focal again, on the shifted depth (a new array: no pixel is pushed to 0 in place).
-        let (a2, n3) = self.predict(Task::Focal, p, shift as f32, &k1)?;
-        let a2_used = a2.clamp(self.focal_range[0], self.focal_range[1]);
-        let k2 = scale_k(&k1, a2_used);
-        steps.push(Step { network: "focal", output: a2, used: a2_used, focal_px: k2.fy, shift, voxels: n3 });
+        let mut planes = None;
+        let (mut k, mut shift, mut converged) = (*k0, 0.0, false);
+        let solver = |steps: &mut Vec<Step>| {
+            let sol = crate::planes::solve(p, k0, [-2.0, self.shift_cap(p)], &o.planes);
+            let k = if sol.focal_ok { scale_k(k0, sol.focal_ratio) } else { *k0 };
+            let shift = if sol.shift_ok { sol.shift.min(self.shift_cap(p)) } else { 0.0 };
+            steps.push(Step { network: "planes", output: sol.focal_ratio, used: if sol.focal_ok { sol.focal_ratio } else { 1.0 }, focal_px: k.fy, shift, voxels: 0 });
+            (sol, k, shift)
+        };
+        let use_network = match o.focal_method {
+            FocalMethod::Net => true,
+            FocalMethod::Planes => {
+                let (sol, k1, t) = solver(&mut steps);
+                (k, shift, converged) = (k1, t, sol.focal_ok);
+                planes = Some(sol);
+                false
+            }
+            FocalMethod::Both => {
+                let (sol, k1, t) = solver(&mut steps);
+                let trusted = sol.focal_ok;
+                if trusted {
+                    // The solver's focal; the shift network with it (its shift where the planes
+                    // do not bend enough to say).
+                    k = k1;
+                    let (d, n) = self.predict(Task::Shift, p, 0.0, &k)?;
+                    shift = if sol.shift_ok { t } else { self.clamp_shift(p, d) };
+                    steps.push(Step { network: "shift", output: d, used: shift, focal_px: k.fy, shift, voxels: n });
+                    converged = true;
+                }
+                planes = Some(sol);
+                !trusted
+            }
+        };
+        if use_network {
+            // Focal, then shift, then focal again, ... (the reference stops after the second
+            // focal pass); converged once a focal pass after a shift pass changes the focal by
+            // less than the tolerance.
+            let passes = match o.order {
+                Order::Reference => 2,
+                Order::Converge => o.max_passes.max(2),
+            };
+            for pass in 0..passes {
+                // Focal: the output is f_input / f_true, so it divides.
+                let (a, n) = self.predict(Task::Focal, p, shift as f32, &k)?;
+                let a_used = a.clamp(self.focal_range[0], self.focal_range[1]);
+                k = scale_k(&k, a_used);
+                steps.push(Step { network: "focal", output: a, used: a_used, focal_px: k.fy, shift, voxels: n });
+                if pass > 0 && (a_used - 1.0).abs() < o.tolerance {
+                    converged = true;
+                    break;
+                }
+                if pass + 1 == passes {
+                    converged = o.order == Order::Reference;
+                    break;
+                }
+                // Shift: the network sees the uncorrected map under the current focal.
+                let (d, n) = self.predict(Task::Shift, p, 0.0, &k)?;
+                shift = self.clamp_shift(p, d);
+                steps.push(Step { network: "shift", output: d, used: shift, focal_px: k.fy, shift, voxels: n });
+            }
+        }
         let dropped = p.dn.iter().filter(|&&z| z.is_finite() && z - (shift as f32) <= 0.0).count();
         Ok(Recovery {
             width: p.width,
             height: p.height,
+            method: o.focal_method,
+            order: o.order,
+            converged,
             initial_focal_px: k0.fy,
             initial_fov_deg: fov_from_focal(k0.fy, p.height),
             steps,
+            planes,
             shift,
             shift_input_units: shift * p.norm.scale + p.norm.offset,
-            focal_px: k2.fy,
-            fov_vertical_deg: fov_from_focal(k2.fy, p.height),
-            fov_horizontal_deg: fov_from_focal(k2.fx, p.width),
+            focal_px: k.fy,
+            fov_vertical_deg: fov_from_focal(k.fy, p.height),
+            fov_horizontal_deg: fov_from_focal(k.fx, p.width),
             norm_offset: p.norm.offset,
             norm_scale: p.norm.scale,
             dropped_pixels: dropped,
         })
+    }
+
+    /// A shift output as used: clamped to the range the network was trained on, and below
+    /// the nearest surface: the true correction keeps every valid depth positive (N(p) - T
+    /// is proportional to the true depth, so T < min N(p)), and a larger output would only
+    /// push the nearest surfaces behind the camera.
+    pub fn clamp_shift(&self, p: &NetworkMap, d: f64) -> f64 {
+        d.clamp(self.shift_range[0], self.shift_range[1]).min(self.shift_cap(p))
+    }
+}
+
+/// Both focal lengths divided by the focal ratio a = f_input / f_true.
+fn scale_k(k: &Intrinsics, a: f64) -> Intrinsics {
+    Intrinsics { fx: k.fx / a, fy: k.fy / a, ..*k }
+}
+
+/// What recovers the focal (`pcmf infer --focal-method`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum FocalMethod {
+    /// The networks (focal and shift passes, see [`Order`]).
+    Net,
+    /// The plane solver ([`crate::planes`]): focal and shift from the geometry alone; where
+    /// it finds no agreeing orthogonal planes the initial focal stays.
+    Planes,
+    /// The solver's focal where it finds agreeing planes (with its shift, or the shift
+    /// network's where the planes do not fix it), the networks elsewhere.
+    Both,
+}
+
+/// The order of the network passes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Order {
+    /// Focal, shift, focal: the reference's single round.
+    Reference,
+    /// Focal and shift passes until a focal pass changes the focal by less than the
+    /// tolerance (or the pass limit): one focal pass corrects at most the training range of
+    /// a*, so a far initial guess needs several.
+    Converge,
+}
+
+impl std::str::FromStr for FocalMethod {
+    type Err = anyhow::Error;
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "net" => Ok(Self::Net),
+            "planes" => Ok(Self::Planes),
+            "both" => Ok(Self::Both),
+            _ => bail!("focal method '{s}': want net, planes or both"),
+        }
+    }
+}
+
+impl std::str::FromStr for Order {
+    type Err = anyhow::Error;
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "reference" => Ok(Self::Reference),
+            "converge" => Ok(Self::Converge),
+            _ => bail!("order '{s}': want reference or converge"),
+        }
+    }
+}
+
+/// How [`Pcm::recover`] works.
+#[derive(Clone, Debug)]
+pub struct RecoverOptions {
+    pub focal_method: FocalMethod,
+    pub order: Order,
+    /// Converged when a focal pass's |a - 1| is below this.
+    pub tolerance: f64,
+    /// Focal passes at most (`Order::Converge`).
+    pub max_passes: usize,
+    pub planes: crate::planes::PlaneOptions,
+}
+
+impl Default for RecoverOptions {
+    /// The networks, converging to 1 % or 10 focal passes (enough to go from 20 to 70
+    /// degrees with a* clamped to 1.25 per pass).
+    fn default() -> Self {
+        Self { focal_method: FocalMethod::Net, order: Order::Converge, tolerance: 0.01, max_passes: 10, planes: Default::default() }
+    }
+}
+
+impl RecoverOptions {
+    /// The reference's focal, shift, focal.
+    pub fn reference() -> Self {
+        Self { order: Order::Reference, ..Self::default() }
+    }
+
+    pub fn with_method(method: FocalMethod) -> Self {
+        Self { focal_method: method, ..Self::default() }
     }
 }
 
 /// The corrected cloud: depth (N(p) - T) * scale = p - (T scale + offset), unprojected
 /// with the recovered focal; pixels without positive corrected depth are left out.
 pub fn corrected_points(p: &NetworkMap, r: &Recovery, k0: &Intrinsics) -> Vec<([f32; 3], usize)> {
-    let k = Intrinsics { fx: r.steps[2].focal_px * k0.fx / k0.fy, fy: r.focal_px, ..*k0 };
+    let k = Intrinsics { fx: r.focal_px * k0.fx / k0.fy, fy: r.focal_px, ..*k0 };
     let mut out = Vec::new();
     for v in 0..p.height {
         for u in 0..p.width {
@@ -348,6 +499,7 @@ pub struct InferOptions {
     pub rgb: Option<std::path::PathBuf>,
     /// One input: the PLY path (the JSON goes beside it). Several: a folder.
     pub out: Option<std::path::PathBuf>,
+    pub recover: RecoverOptions,
     pub progress: bool,
 }
 
@@ -412,7 +564,7 @@ pub fn infer_paths(pcm: &Pcm, inputs: &[std::path::PathBuf], opts: &InferOptions
                 let p = pcm.prepare(&depth, input)?;
                 let f0 = opts.focal_px.unwrap_or_else(|| crate::camera::focal_from_fov(opts.fov_deg, depth.height));
                 let k0 = Intrinsics::centred(f0, f0, depth.width, depth.height);
-                let recovery = pcm.recover(&p, &k0).map_err(|e| anyhow::anyhow!("{e}: {}", input.display()))?;
+                let recovery = pcm.recover(&p, &k0, &opts.recover).map_err(|e| anyhow::anyhow!("{e}: {}", input.display()))?;
                 let ply = match &opts.out {
                     Some(o) if single && o.extension().is_some_and(|e| e == "ply") => o.clone(),
                     Some(dir) => dir.join(format!("{}.ply", input.file_stem().and_then(|s| s.to_str()).unwrap_or("cloud"))),

@@ -20,6 +20,7 @@ pub mod inspect;
 pub mod loader;
 #[cfg(feature = "train")]
 pub mod pvcnn;
+pub mod planes;
 pub mod plot;
 pub mod render;
 pub mod sample;

@@ -29,6 +29,56 @@ pub struct Selection {
     /// Share of the source in a mixed build (`mix_frames` at the top of the config).
     #[serde(default = "unit")]
     pub weight: f64,
+    /// Crop each frame before its samples are made: both sides by one fraction drawn
+    /// uniformly from this range (a frame of the same focal and a narrower FOV, so a
+    /// dataset whose camera never changes still shows the focal network many FOVs).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub crop: Option<[f64; 2]>,
+    /// Where the crop window lies: `centre`, or `anywhere` (uniform over the positions; the
+    /// principal point moves with it).
+    #[serde(default, skip_serializing_if = "CropPosition::is_centre")]
+    pub crop_position: CropPosition,
+}
+
+/// Where a crop window lies in its frame.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum CropPosition {
+    #[default]
+    Centre,
+    Anywhere,
+}
+
+impl CropPosition {
+    fn is_centre(&self) -> bool {
+        *self == CropPosition::Centre
+    }
+}
+
+/// A crop window in a frame's pixels: left, top, width, height.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Window {
+    pub x: usize,
+    pub y: usize,
+    pub width: usize,
+    pub height: usize,
+}
+
+impl Selection {
+    /// The crop window of a `width` x `height` frame, drawn from (dataset seed, source,
+    /// frame id); None when the source is not cropped.
+    pub fn crop_window(&self, width: usize, height: usize, seed: u64, source: &str, id: &str) -> Option<Window> {
+        use rand::RngExt;
+        let [lo, hi] = self.crop?;
+        let mut rng = crate::seed::rng(seed, &[b"crop", source.as_bytes(), id.as_bytes()]);
+        let f = if lo < hi { rng.random_range(lo..=hi) } else { lo };
+        let (w, h) = (((width as f64 * f).round() as usize).clamp(1, width), ((height as f64 * f).round() as usize).clamp(1, height));
+        let (x, y) = match self.crop_position {
+            CropPosition::Centre => ((width - w) / 2, (height - h) / 2),
+            CropPosition::Anywhere => (rng.random_range(0..=width - w), rng.random_range(0..=height - h)),
+        };
+        Some(Window { x, y, width: w, height: h })
+    }
 }
 
 fn one() -> usize {
@@ -40,11 +90,11 @@ fn unit() -> f64 {
 
 impl Default for Selection {
     fn default() -> Self {
-        Self { step: 1, list: None, max_frames: None, fraction: None, weight: 1.0 }
+        Self { step: 1, list: None, max_frames: None, fraction: None, weight: 1.0, crop: None, crop_position: CropPosition::Centre }
     }
 }
 
-const SELECTION_KEYS: [&str; 5] = ["step", "list", "max_frames", "fraction", "weight"];
+const SELECTION_KEYS: [&str; 7] = ["step", "list", "max_frames", "fraction", "weight", "crop", "crop_position"];
 
 /// A `[[sources]]` table: the source and how to select its frames.
 #[derive(Clone, Debug, PartialEq)]
@@ -104,6 +154,11 @@ impl Selection {
         if let Some(f) = self.fraction {
             if !(f > 0.0 && f <= 1.0) {
                 return Err(format!("source '{source}': fraction {f} is not in (0, 1]"));
+            }
+        }
+        if let Some([lo, hi]) = self.crop {
+            if !(lo > 0.0 && lo <= hi && hi <= 1.0) {
+                return Err(format!("source '{source}': crop {:?} must satisfy 0 < lo <= hi <= 1 (fractions of the frame's sides)", [lo, hi]));
             }
         }
         if !(self.weight >= 0.0 && self.weight.is_finite()) {
@@ -207,6 +262,22 @@ mod tests {
 
     fn frames(n: usize) -> Vec<FrameRef> {
         (0..n).map(|i| FrameRef { id: format!("scene{}/{i}", i / 10), path: PathBuf::new(), offset: 0 }).collect()
+    }
+
+    #[test]
+    fn crop_windows_are_reproducible_and_inside_the_frame() {
+        let centre = Selection { crop: Some([0.5, 0.9]), ..Default::default() };
+        let anywhere = Selection { crop_position: CropPosition::Anywhere, ..centre.clone() };
+        assert_eq!(Selection::default().crop_window(640, 480, 0, "s", "a"), None);
+        for id in ["a", "b", "c", "d"] {
+            let w = centre.crop_window(640, 480, 3, "s", id).unwrap();
+            assert_eq!(w, centre.crop_window(640, 480, 3, "s", id).unwrap());
+            assert!((320..=576).contains(&w.width) && (w.width as f64 / 640.0 - w.height as f64 / 480.0).abs() < 0.01);
+            assert_eq!((w.x, w.y), ((640 - w.width) / 2, (480 - w.height) / 2));
+            let a = anywhere.crop_window(640, 480, 3, "s", id).unwrap();
+            assert!(a.x + a.width <= 640 && a.y + a.height <= 480);
+        }
+        assert!(Selection { crop: Some([0.6, 1.2]), ..Default::default() }.validate("s").unwrap_err().contains("crop"));
     }
 
     #[test]

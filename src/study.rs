@@ -194,7 +194,7 @@ pub fn comparison_markdown(study: &StudyConfig, results: &[VariantResult]) -> St
     let _ = writeln!(s, "| variant | AbsRel input | AbsRel network (cut) | AbsRel constant shift (cut) | focal error mean / median | FOV error mean / median (deg) | val ratio shift / focal |");
     let _ = writeln!(s, "|---|---|---|---|---|---|---|");
     for r in results {
-        let (o, f) = (r.report.overall(), &r.report.focal_rows[0]);
+        let (o, f) = (r.report.overall(), r.report.focal_row(crate::eval::MAIN));
         let _ = writeln!(
             s,
             "| {} | {:.2} % | {:.2} % ({:.0} %) | {:.2} % ({:.0} %) | {:.2} % / {:.2} % | {:.2} / {:.2} | {:.3} / {:.3} |",
@@ -213,8 +213,8 @@ pub fn comparison_markdown(study: &StudyConfig, results: &[VariantResult]) -> St
         );
     }
     if let (Some(first), Some(_)) = (results.first(), shift) {
-        let g = &first.report.focal_rows;
-        let _ = writeln!(s, "\nConstant predictors on the same maps: {}: FOV error mean {:.2}, median {:.2} deg; {}: {:.2} / {:.2} deg.", g[1].label, g[1].fov_mean, g[1].fov_median, g[2].label, g[2].fov_mean, g[2].fov_median);
+        let (g, c) = (first.report.focal_row("guess"), first.report.focal_row("constant"));
+        let _ = writeln!(s, "\nConstant predictors on the same maps: {}: FOV error mean {:.2}, median {:.2} deg; {}: {:.2} / {:.2} deg.", g.label, g.fov_mean, g.fov_median, c.label, c.fov_mean, c.fov_median);
     }
     s
 }
@@ -232,7 +232,7 @@ fn write_comparison(study: &StudyConfig, out: &Path, results: &[VariantResult]) 
             r.report.shift_rows.iter().skip(1).filter(|b| b.n > 0).map(|b| (c(&b.label), 100.0 * b.absrel_corrected)).collect()
         }),
         ("focal-initial-fov.png", "FOV error from a fixed initial FOV", "initial vertical FOV (degrees)", "median |FOV error| (degrees)", |r, _| {
-            r.report.sweep.iter().map(|w| (w.initial_fov, w.network.fov_median)).collect()
+            r.report.sweep.iter().map(|w| (w.initial_fov, w.row(crate::eval::MAIN).fov_median)).collect()
         }),
     ];
     for (file, title, x_label, y_label, curve) in plots {

@@ -61,6 +61,46 @@ fn stored_samples_equal_the_sample_maker_output() {
 }
 
 #[test]
+fn cropped_sources_make_narrower_frames_with_moved_principal_points() {
+    let mut cfg = common::boxroom_config(12, 8);
+    cfg.sources[0].select.crop = Some([0.5, 0.8]);
+    cfg.sources[0].select.crop_position = pcm_factory::select::CropPosition::Anywhere;
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("c.zarr");
+    build_to(&cfg, &out, 2, (0, 1));
+    let r = StoreReader::open(&out).unwrap();
+    let (window, size): (Vec<u16>, Vec<u16>) = (r.read_all("/frames/window").unwrap(), r.read_all("/frames/size").unwrap());
+    let k: Vec<f32> = r.read_all("/frames/intrinsics").unwrap();
+    let source = cfg.sources[0].open();
+    let frames = source.list().unwrap();
+    let mut moved = 0;
+    for i in 0..12 {
+        let (x, y, w, h) = (window[4 * i] as usize, window[4 * i + 1] as usize, window[4 * i + 2] as usize, window[4 * i + 3] as usize);
+        assert_eq!((size[2 * i] as usize, size[2 * i + 1] as usize), (w, h), "the samples are made from the window");
+        assert!(x + w <= 64 && y + h <= 48 && (32..=52).contains(&w), "frame {i}: {x} {y} {w} {h}");
+        let full = source.read(&frames[i], false).unwrap();
+        // The same focal, the principal point moved by the window's corner.
+        assert_eq!(k[4 * i + 1], full.intrinsics.fy as f32);
+        assert_eq!(k[4 * i + 2], (full.intrinsics.cx - x as f64) as f32);
+        moved += ((x, y) != ((64 - w) / 2, (48 - h) / 2)) as usize;
+        // Its samples are the sample maker's output on the cropped frame.
+        let made = make_samples(&full.cropped(x, y, w, h), &cfg).unwrap();
+        let st = r.sample(Task::Focal, i as u64).unwrap().unwrap();
+        assert_eq!((st.target, st.xyz[0].len()), (made.samples[1].target, made.samples[1].cloud.len()));
+    }
+    assert!(moved > 6, "off-centre windows: {moved} of 12");
+    // The keys reach the recorded config; a bad range is one line naming the source.
+    assert_eq!(r.attributes()["sources"][0]["config"]["crop"], serde_json::json!([0.5, 0.8]));
+    let e = BuildConfig::from_toml("[[sources]]\nkind = \"boxrooms\"\ncount = 2\ncrop = [0.0, 0.5]\n", "x.toml").unwrap_err().to_string();
+    assert!(e.contains("crop") && e.ends_with("x.toml"), "{e}");
+    // Uncropped builds record the whole frame.
+    let plain = tmp.path().join("p.zarr");
+    build_to(&common::boxroom_config(3, 8), &plain, 1, (0, 1));
+    let w: Vec<u16> = StoreReader::open(&plain).unwrap().read_all("/frames/window").unwrap();
+    assert_eq!(&w[..4], &[0, 0, 64, 48]);
+}
+
+#[test]
 fn store_bytes_do_not_depend_on_thread_count_and_parts_make_the_same_store() {
     let cfg = common::boxroom_config(30, 4);
     let tmp = tempfile::tempdir().unwrap();

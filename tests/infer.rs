@@ -9,7 +9,7 @@ use std::sync::OnceLock;
 
 use pcm_factory::eval::{absrel_of_correction, absrel_of_map, absrel_scale_aligned, evaluate, frame_readers, store_build_config, EvalOptions, TestShift};
 use pcm_factory::frame::Frame;
-use pcm_factory::infer::{corrected_points, infer_paths, read_map, InferOptions, MapKind, Pcm};
+use pcm_factory::infer::{corrected_points, infer_paths, read_map, FocalMethod, InferOptions, MapKind, Pcm, RecoverOptions};
 use pcm_factory::sample::{network_map, NormMode, Normalisation, Task};
 use pcm_factory::sources::{decode, SourceConfig};
 use pcm_factory::train::{train, TrainOptions};
@@ -88,7 +88,7 @@ fn inference_chains_focal_shift_focal_and_writes_a_consistent_cloud() {
     let rgb = tmp.path().join("room.png");
     image::RgbImage::from_fn(frame.width as u32, frame.height as u32, |u, v| image::Rgb([u as u8, v as u8, 7])).save(&rgb).unwrap();
     let out = tmp.path().join("out/cloud.ply");
-    let opts = InferOptions { kind: MapKind::Depth, scale: 1.0, fov_deg: 60.0, focal_px: None, rgb: Some(rgb), out: Some(out.clone()), progress: false };
+    let opts = InferOptions { kind: MapKind::Depth, scale: 1.0, fov_deg: 60.0, focal_px: None, rgb: Some(rgb), out: Some(out.clone()), recover: RecoverOptions::reference(), progress: false };
     let res = infer_paths(&pcm, &[depth.clone()], &opts);
     let o = res.into_iter().next().unwrap().unwrap();
     let r = &o.recovery;
@@ -148,6 +148,59 @@ fn inference_chains_focal_shift_focal_and_writes_a_consistent_cloud() {
 }
 
 #[test]
+fn recovery_repeats_passes_until_the_focal_settles_or_uses_the_plane_solver() {
+    let (shift, focal) = models();
+    let pcm = Pcm::load(&shift, &focal, Device::Cpu).unwrap();
+    let mut solved = 0;
+    for i in 0..8 {
+        let frame = boxroom_frame(i);
+        // A metric shift of 0.5 on the true depth; the true target of the map follows.
+        let p: Vec<f32> = frame.depth_m.iter().map(|&d| if d > 0.0 { d + 0.5 } else { 0.0 }).collect();
+        let map = pcm.prepare(&decode::Plane { width: frame.width, height: frame.height, data: p }, Path::new("x")).unwrap();
+        let truth = map.norm.target_for(0.5);
+        let f0 = pcm_factory::camera::focal_from_fov(30.0, frame.height);
+        let k0 = pcm_factory::camera::Intrinsics::centred(f0, f0, frame.width, frame.height);
+        // Converging: focal and shift passes alternate, first and last a focal pass; the focal
+        // is the initial one divided by every focal pass's ratio; it stops once a pass after a
+        // shift pass moves the focal by less than the tolerance, or at the pass limit.
+        let o = RecoverOptions { max_passes: 6, ..RecoverOptions::default() };
+        let r = pcm.recover(&map, &k0, &o).unwrap();
+        let names: Vec<&str> = r.steps.iter().map(|s| s.network).collect();
+        assert!(names.iter().enumerate().all(|(j, n)| *n == if j % 2 == 0 { "focal" } else { "shift" }), "{names:?}");
+        assert_eq!(names.last(), Some(&"focal"));
+        let focal_steps: Vec<f64> = r.steps.iter().filter(|s| s.network == "focal").map(|s| s.used).collect();
+        assert!((r.focal_px - f0 / focal_steps.iter().product::<f64>()).abs() < 1e-6 * f0);
+        let last = *focal_steps.last().unwrap();
+        assert_eq!(r.converged, (last - 1.0).abs() < o.tolerance, "{focal_steps:?}");
+        assert!(r.converged || focal_steps.len() == 6, "{focal_steps:?}");
+        assert!(focal_steps.len() >= 2);
+        assert_eq!(r.shift, r.steps[r.steps.len() - 2].used);
+        // The reference: exactly focal, shift, focal.
+        let r1 = pcm.recover(&map, &k0, &RecoverOptions::reference()).unwrap();
+        assert_eq!(r1.steps.iter().map(|s| s.network).collect::<Vec<_>>(), ["focal", "shift", "focal"]);
+        assert_eq!((r1.steps[0].output, r1.steps[1].output), (r.steps[0].output, r.steps[1].output), "the same first passes");
+        // The plane solver: on a box room it finds the true focal and shift from a 30-degree
+        // start, or says it cannot and keeps the initial focal.
+        let rp = pcm.recover(&map, &k0, &RecoverOptions::with_method(FocalMethod::Planes)).unwrap();
+        let sol = rp.planes.as_ref().unwrap();
+        assert_eq!(rp.steps[0].network, "planes");
+        let rb = pcm.recover(&map, &k0, &RecoverOptions::with_method(FocalMethod::Both)).unwrap();
+        if sol.focal_ok {
+            solved += 1;
+            assert!((rp.focal_px / frame.intrinsics.fy - 1.0).abs() < 1e-3, "room {i}: {} vs {}", rp.focal_px, frame.intrinsics.fy);
+            assert!((rp.shift - truth).abs() < 1e-3, "room {i}: shift {} vs {truth}", rp.shift);
+            assert_eq!(rb.focal_px, rp.focal_px, "both: the solver's focal where its planes agree");
+        } else {
+            assert_eq!(rp.focal_px, f0);
+            let rc = pcm.recover(&map, &k0, &RecoverOptions::default()).unwrap();
+            assert_eq!(rb.focal_px, rc.focal_px, "both: the networks elsewhere");
+            assert_eq!(rb.steps.len(), rc.steps.len() + 1);
+        }
+    }
+    assert!(solved >= 4, "the solver found {solved} of 8 box rooms");
+}
+
+#[test]
 fn pixels_pushed_behind_the_camera_are_left_out_not_zeroed() {
     // The reference edits depth in place, so pixels pushed to <= 0 become 0 (infinite
     // disparity). Here they are dropped from the cloud and counted.
@@ -156,7 +209,7 @@ fn pixels_pushed_behind_the_camera_are_left_out_not_zeroed() {
     let plane = decode::Plane { width: 4, height: 1, data: vec![1.0, 2.0, 3.0, 4.0] };
     let p = pcm.prepare(&plane, Path::new("mem")).unwrap();
     let k = pcm_factory::camera::Intrinsics::centred(2.0, 2.0, 4, 1);
-    let mut r = pcm.recover(&p, &k).unwrap_or_else(|e| panic!("{e}"));
+    let mut r = pcm.recover(&p, &k, &RecoverOptions::reference()).unwrap_or_else(|e| panic!("{e}"));
     r.shift = p.dn[1] as f64; // pixel 0 and 1 end at <= 0
     let pts = corrected_points(&p, &r, &k);
     assert_eq!(pts.iter().map(|(_, i)| *i).collect::<Vec<_>>(), vec![2, 3]);
@@ -212,14 +265,22 @@ fn evaluation_goes_through_the_users_path_on_a_stores_held_out_frames() {
     assert!((absrel_scale_aligned(&pred, &gt) - first.absrel_input).abs() < 1e-9);
     let map = pcm.prepare(&decode::Plane { width: frame.width, height: frame.height, data: p.clone() }, Path::new("x")).unwrap();
     let f0 = pcm_factory::camera::focal_from_fov(60.0, frame.height);
-    let rec = pcm.recover(&map, &pcm_factory::camera::Intrinsics::centred(f0, f0, frame.width, frame.height)).unwrap();
+    let rec = pcm.recover(&map, &pcm_factory::camera::Intrinsics::centred(f0, f0, frame.width, frame.height), &RecoverOptions::default()).unwrap();
     assert_eq!(rec.shift, first.predicted_target, "the same recovery as pcmf infer");
     assert!((map.norm.target_for(first.scale * first.shift_draw) - first.true_target).abs() < 1e-12);
     let corrected: Vec<f64> = p.iter().zip(&frame.depth_m).filter(|(&q, &d)| q > 0.0 && d > 0.0).map(|(&q, _)| q as f64 / map.norm.scale - rec.shift).collect();
     assert!((absrel_scale_aligned(&corrected, &gt) - first.absrel_corrected).abs() < 1e-9);
     let fy = frame.intrinsics.fy;
     assert!((first.focal_rel_error - (rec.focal_px - fy).abs() / fy).abs() < 1e-12);
-    assert_eq!(first.sweep_rel_error[1], first.focal_rel_error, "the sweep's 60 degrees is the main recovery");
+    assert_eq!(first.method("converge").sweep_rel_error[1], first.focal_rel_error, "the sweep's 60 degrees is the main recovery");
+    let reference = first.method("reference");
+    let r1 = pcm.recover(&map, &pcm_factory::camera::Intrinsics::centred(f0, f0, frame.width, frame.height), &RecoverOptions::reference()).unwrap();
+    assert_eq!((reference.target, reference.passes), (r1.shift, 3));
+    // Every predictor has a focal row; the AUCs grow with the threshold.
+    for key in ["reference", "converge", "planes", "both", "guess", "constant"] {
+        let row = rep.focal_row(key);
+        assert!(row.auc[0] <= row.auc[1] && row.auc[1] <= row.auc[2] && row.auc[2] <= 1.0, "{key}: {:?}", row.auc);
+    }
     // Metric shifts: b = 0 leaves the input exact.
     let mut o0 = EvalOptions::new(tmp.path().to_path_buf(), 1, TestShift::Metric([0.0, 0.0]), false);
     o0.initial_fovs = vec![60.0];
@@ -230,7 +291,7 @@ fn evaluation_goes_through_the_users_path_on_a_stores_held_out_frames() {
         assert!(tmp.path().join(f).is_file(), "{f}");
     }
     let md = std::fs::read_to_string(tmp.path().join("report.md")).unwrap();
-    assert!(md.contains("| true shift | n | input | network | constant T =") && md.contains("best constant FOV"), "{md}");
+    assert!(md.contains("| true shift | n | input | networks, reference | networks, converged | planes | both | constant T =") && md.contains("best constant FOV") && md.contains("| 20 |"), "{md}");
 }
 
 #[test]

@@ -244,6 +244,8 @@ struct FrameInfo {
     width: usize,
     height: usize,
     intrinsics: crate::camera::Intrinsics,
+    /// The window of the source frame the samples were made from (x, y, width, height).
+    window: [u16; 4],
 }
 
 fn process(sources: &[Box<dyn Source>], cfg: &BuildConfig, layout: &Layout, l: &Listed) -> FrameOutcome {
@@ -251,6 +253,13 @@ fn process(sources: &[Box<dyn Source>], cfg: &BuildConfig, layout: &Layout, l: &
     let frame = match src.read(&l.frame, false) {
         Ok(f) => f,
         Err(e) => return FrameOutcome::Skipped { reason: e.reason.clone(), line: e.to_string() },
+    };
+    let (frame, window) = match cfg.sources[l.source as usize].select.crop_window(frame.width, frame.height, cfg.seed, src.name(), &l.frame.id) {
+        Some(w) => (frame.cropped(w.x, w.y, w.width, w.height), [w.x, w.y, w.width, w.height]),
+        None => {
+            let (w, h) = (frame.width, frame.height);
+            (frame, [0, 0, w, h])
+        }
     };
     let at = || if l.frame.path.as_os_str().is_empty() { format!("{}/{}", src.name(), l.frame.id) } else { l.frame.path.display().to_string() };
     match make_samples(&frame, cfg) {
@@ -263,7 +272,7 @@ fn process(sources: &[Box<dyn Source>], cfg: &BuildConfig, layout: &Layout, l: &
                 }
                 smp.cloud.coords = Default::default();
             }
-            FrameOutcome::Ok(Box::new((FrameInfo { width: frame.width, height: frame.height, intrinsics: frame.intrinsics }, s, encoded)))
+            FrameOutcome::Ok(Box::new((FrameInfo { width: frame.width, height: frame.height, intrinsics: frame.intrinsics, window: window.map(|v| v as u16) }, s, encoded)))
         }
         Err(e) => FrameOutcome::Skipped { reason: e.to_string(), line: format!("{e}: {}", at()) },
     }
@@ -385,6 +394,7 @@ fn assemble(layout: &Layout, first_frame: u64, listed: &[Listed], outcomes: Vec<
                 d.status[j] = STATUS_OK;
                 d.size[2 * j] = frame.width as u16;
                 d.size[2 * j + 1] = frame.height as u16;
+                d.window[4 * j..4 * j + 4].copy_from_slice(&frame.window);
                 let k = frame.intrinsics;
                 d.intrinsics[4 * j..4 * j + 4].copy_from_slice(&[k.fx as f32, k.fy as f32, k.cx as f32, k.cy as f32]);
                 d.norm[2 * j..2 * j + 2].copy_from_slice(&[fs.norm.offset as f32, fs.norm.scale as f32]);

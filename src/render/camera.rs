@@ -20,8 +20,16 @@ pub struct CameraParams {
     /// Positive looks up. (With look targets, yaw and pitch are offsets from the target.)
     pub pitch_deg: [f32; 2],
     pub roll_deg: [f32; 2],
-    /// Horizontal FOV (the Ken Burns `fltFov` convention), degrees; square pixels.
+    /// Horizontal FOV (the Ken Burns `fltFov` convention), degrees; square pixels. Drawn
+    /// from this range by `fov_distribution`, unless `fov_list_deg` is given.
     pub fov_deg: [f32; 2],
+    /// `uniform` (the default: the scene files span phone, dataset and wide-angle cameras
+    /// evenly, and narrower views are better made by cropping, `crop` in a build config)
+    /// or `log-uniform` (as many views between 20 and 40 degrees as between 40 and 80).
+    pub fov_distribution: FovDistribution,
+    /// Horizontal FOVs to draw from with equal chance instead of the range (e.g. the
+    /// cameras of a real dataset); empty: the range.
+    pub fov_list_deg: Vec<f32>,
     pub width: usize,
     pub height: usize,
     /// Reject views with more sky (misses) than this fraction.
@@ -43,6 +51,8 @@ impl Default for CameraParams {
             pitch_deg: [-20.0, 15.0],
             roll_deg: [-5.0, 5.0],
             fov_deg: [35.0, 100.0],
+            fov_distribution: FovDistribution::Uniform,
+            fov_list_deg: Vec::new(),
             width: 512,
             height: 512,
             max_sky_fraction: 0.6,
@@ -59,6 +69,9 @@ impl CameraParams {
         if !(self.fov_deg[0] > 0.0 && self.fov_deg[1] < 180.0 && self.fov_deg[0] <= self.fov_deg[1]) {
             return Err(format!("camera.fov_deg {:?} must lie in (0, 180)", self.fov_deg));
         }
+        if let Some(f) = self.fov_list_deg.iter().find(|f| !(**f > 0.0 && **f < 180.0)) {
+            return Err(format!("camera.fov_list_deg holds {f}, outside (0, 180)"));
+        }
         if self.width == 0 || self.height == 0 || self.width > 16384 || self.height > 16384 {
             return Err(format!("camera size {}x{} out of range", self.width, self.height));
         }
@@ -66,6 +79,28 @@ impl CameraParams {
             return Err("camera.max_tries must be positive".into());
         }
         Ok(())
+    }
+}
+
+/// How the camera's FOV is drawn from its range.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum FovDistribution {
+    #[default]
+    Uniform,
+    LogUniform,
+}
+
+impl CameraParams {
+    /// One horizontal FOV (degrees).
+    pub fn draw_fov(&self, rng: &mut ChaCha8Rng) -> f32 {
+        if !self.fov_list_deg.is_empty() {
+            return self.fov_list_deg[rng.random_range(0..self.fov_list_deg.len())];
+        }
+        match self.fov_distribution {
+            FovDistribution::Uniform => r(rng, self.fov_deg),
+            FovDistribution::LogUniform => r(rng, [self.fov_deg[0].ln(), self.fov_deg[1].ln()]).exp(),
+        }
     }
 }
 
@@ -131,7 +166,8 @@ pub fn sample_camera(inst: &SceneInstance, p: &CameraParams, far_m: f32, rng: &m
             yaw += d.x.atan2(d.z).to_degrees();
             pitch += d.y.atan2((d.x * d.x + d.z * d.z).sqrt()).to_degrees();
         }
-        let cam = Camera::new(eye, yaw, pitch, r(rng, p.roll_deg), r(rng, p.fov_deg), p.width, p.height);
+        let roll = r(rng, p.roll_deg);
+        let cam = Camera::new(eye, yaw, pitch, roll, p.draw_fov(rng), p.width, p.height);
         if inst.world.is_near_or_inside(eye, p.clearance_m) {
             why.clearance += 1;
             continue;
@@ -166,4 +202,32 @@ pub fn sample_camera(inst: &SceneInstance, p: &CameraParams, far_m: f32, rng: &m
         "no acceptable camera in {} tries (rejected: {} too close to a surface, {} mostly sky, {} mostly one surface, {} nearer than min_depth_m)",
         p.max_tries, why.clearance, why.sky, why.single, why.near
     ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn fovs_follow_the_chosen_distribution() {
+        let mut rng = crate::seed::rng(0, &[b"fov"]);
+        let draw = |p: &CameraParams, rng: &mut ChaCha8Rng| -> Vec<f32> { (0..4000).map(|_| p.draw_fov(rng)).collect() };
+        let below = |v: &[f32], x: f32| v.iter().filter(|&&f| f < x).count() as f64 / v.len() as f64;
+        let uniform = CameraParams { fov_deg: [20.0, 80.0], ..Default::default() };
+        let u = draw(&uniform, &mut rng);
+        assert!(u.iter().all(|f| (20.0..80.0).contains(f)));
+        // Uniform: a quarter below 35; log-uniform: half below the geometric mean 40.
+        assert!((below(&u, 35.0) - 0.25).abs() < 0.03, "{}", below(&u, 35.0));
+        let log = CameraParams { fov_distribution: FovDistribution::LogUniform, ..uniform.clone() };
+        let l = draw(&log, &mut rng);
+        assert!(l.iter().all(|f| (19.999..80.001).contains(f)));
+        assert!((below(&l, 40.0) - 0.5).abs() < 0.03, "{}", below(&l, 40.0));
+        let list = CameraParams { fov_list_deg: vec![58.0, 63.5, 90.0], ..uniform.clone() };
+        let d = draw(&list, &mut rng);
+        for f in [58.0, 63.5, 90.0] {
+            let share = d.iter().filter(|&&x| x == f).count() as f64 / d.len() as f64;
+            assert!((share - 1.0 / 3.0).abs() < 0.03, "{f}: {share}");
+        }
+        assert!(CameraParams { fov_list_deg: vec![200.0], ..uniform }.validate().unwrap_err().contains("fov_list_deg"));
+    }
 }

@@ -115,6 +115,7 @@ impl Layout {
         add("/frames/status".into(), vec![nf], vec![s], data_type::uint8(), json!(0), vec!["frame"]);
         add("/frames/size".into(), vec![nf, 2], vec![s, 2], data_type::uint16(), json!(0), vec!["frame", "wh"]);
         add("/frames/intrinsics".into(), vec![nf, 4], vec![s, 4], data_type::float32(), json!(0.0), vec!["frame", "fx_fy_cx_cy"]);
+        add("/frames/window".into(), vec![nf, 4], vec![s, 4], data_type::uint16(), json!(0), vec!["frame", "x_y_w_h"]);
         add("/frames/norm".into(), vec![nf, 2], vec![s, 2], data_type::float32(), json!(0.0), vec!["frame", "offset_scale"]);
         add("/frames/valid_pixels".into(), vec![nf], vec![s], data_type::uint32(), json!(0), vec!["frame"]);
         add("/frames/split".into(), vec![nf], vec![s], data_type::uint8(), json!(0), vec!["frame"]);
@@ -162,6 +163,9 @@ pub struct ShardData {
     pub status: Vec<u8>,
     pub size: Vec<u16>,
     pub intrinsics: Vec<f32>,
+    /// The window of the source frame the samples were made from: x, y, width, height
+    /// (the whole frame unless its source is cropped).
+    pub window: Vec<u16>,
     pub norm: Vec<f32>,
     pub valid_pixels: Vec<u32>,
     /// 0 train, 1 held out (validation).
@@ -223,6 +227,7 @@ impl ShardData {
             status: vec![STATUS_PENDING; s],
             size: vec![0; 2 * s],
             intrinsics: vec![0.0; 4 * s],
+            window: vec![0; 4 * s],
             norm: vec![0.0; 2 * s],
             valid_pixels: vec![0; s],
             split: vec![0; s],
@@ -314,6 +319,7 @@ impl StoreWriter {
         put("/frames/status", &d.status)?;
         put("/frames/size", &d.size)?;
         put("/frames/intrinsics", &d.intrinsics)?;
+        put("/frames/window", &d.window)?;
         put("/frames/norm", &d.norm)?;
         put("/frames/valid_pixels", &d.valid_pixels)?;
         put("/frames/split", &d.split)?;
