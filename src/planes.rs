@@ -389,27 +389,20 @@ fn orthogonal_focal(planes: &[FoundPlane], o: &PlaneOptions) -> Option<(f64, usi
 /// `k0`, starting the shift search from `t_init`, with shifts searched in [lo, cap].
 ///
 /// In exact arithmetic the answer does not depend on `k0` (a wrong focal maps planes to
-/// planes), but the plane search measures distances in the distorted cloud; so a found focal
-/// far from `k0` is refined by solving again from it (at most twice), and the ratios compose.
+/// planes), but the plane search measures distances in the distorted cloud, so its answer
+/// would drift with the initial guess. It therefore always works in the cloud seen with a
+/// 60-degree vertical FOV (`k0`'s principal point and aspect kept) and returns the ratio to
+/// `k0`'s focal: the same focal from any initial guess.
 pub fn solve(map: &NetworkMap, k0: &Intrinsics, shift_bounds: [f64; 2], o: &PlaneOptions) -> Solution {
-    let mut sol = solve_once(map, k0, shift_bounds, o);
-    for _ in 0..2 {
-        if !sol.focal_ok || (sol.focal_ratio - 1.0).abs() < 0.02 {
-            break;
-        }
-        let a = sol.focal_ratio;
-        let k = Intrinsics { fx: k0.fx / a, fy: k0.fy / a, ..*k0 };
-        let again = solve_once(map, &k, shift_bounds, o);
-        if !again.focal_ok {
-            break;
-        }
-        sol = Solution { focal_ratio: a * again.focal_ratio, ..again };
-        if (sol.focal_ratio / a - 1.0).abs() < 0.02 {
-            break;
-        }
-    }
-    sol
+    let f = crate::camera::focal_from_fov(REFERENCE_FOV_DEG, map.height);
+    let k_ref = Intrinsics { fx: f * k0.fx / k0.fy, fy: f, ..*k0 };
+    let sol = solve_once(map, &k_ref, shift_bounds, o);
+    // Found focal: f / a_ref; its ratio to k0's: k0.fy / (f / a_ref).
+    Solution { focal_ratio: if sol.focal_ok { sol.focal_ratio * k0.fy / f } else { 1.0 }, ..sol }
 }
+
+/// The vertical FOV of the cloud the solver searches (see [`solve`]).
+pub const REFERENCE_FOV_DEG: f64 = 60.0;
 
 fn solve_once(map: &NetworkMap, k0: &Intrinsics, shift_bounds: [f64; 2], o: &PlaneOptions) -> Solution {
     let s = Samples::of(map, k0, o.grid);

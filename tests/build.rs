@@ -276,6 +276,7 @@ fn python_reader_reads_what_the_factory_wrote() {
         assert_eq!(v["target"].as_f64().unwrap() as f32, s.target);
         assert_eq!(v["frame_id"], format!("room-{i:06}"));
         assert_eq!(v["shard_done"], true);
+        assert_eq!(v["window"], serde_json::json!([0, 0, 64, 48]));
         let n = s.xyz[0].len();
         for a in 0..3 {
             let sum: f64 = s.xyz[a].iter().map(|&x| x as f64).sum();

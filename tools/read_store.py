@@ -51,6 +51,9 @@ def load_sample(root, task, i):
         "frame": frame,
         "frame_id": str(root["frames/id"][frame]),
         "intrinsics": [float(x) for x in g["intrinsics"][i]],
+        # The window of the source frame the samples were made from (stores of this format
+        # built before crops existed have no such array).
+        "window": [int(x) for x in root["frames/window"][frame]] if "window" in root["frames"] else None,
         "voxel_size": float(vs),
         "norm": [float(x) for x in g["norm"][i]],
         "before_cap": int(g["before_cap"][i]),
