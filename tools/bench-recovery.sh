@@ -11,13 +11,14 @@
 # of each recovery's correction, the constant predictor's, with the share of the input's
 # AbsRel removed), the focal rows from 60 degrees (errors and AUC at 1 / 5 / 10 degrees, with
 # the guess and the best constant FOV) and the sweep over initial FOVs 20-70 degrees.
-#   bash tools/bench-recovery.sh [RUN_DIR=out/demo]
+#   bash tools/bench-recovery.sh [RUN_DIR=out/demo]      (about 30 min on 2 cores)
 # RUN_DIR holds store.zarr, shift/ and focal/ (as `pcmf demo` leaves them).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 run="${1:-out/demo}"
 real="../shared/data/real"
-pcmf=(cargo run --release --quiet --)
+# PCMF_BIN=path runs a built pcmf instead of cargo run (e.g. a copy, while the tree changes).
+if [ -n "${PCMF_BIN:-}" ]; then pcmf=("$PCMF_BIN"); else pcmf=(cargo run --release --quiet --); fi
 out="$run/bench-recovery"
 nets=(--shift-model "$run/shift" --focal-model "$run/focal")
 sources=(--source "3dmatch:$real/7scenes" --source "taskonomy:$real/taskonomy" --source "kenburns:$real/kenburns")
