@@ -478,3 +478,41 @@ fn pcmf_eval_takes_a_configs_sources_metric_shifts_and_crops() {
     let e = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success() && e.contains("--crop") && e.trim().lines().count() == 1, "{e}");
 }
+
+#[test]
+fn pcmf_infer_takes_the_recovery_method_and_order() {
+    let (shift, focal) = models();
+    let tmp = tempfile::tempdir().unwrap();
+    let frame = boxroom_frame(3);
+    let depth = tmp.path().join("room-depth.exr");
+    decode::write_depth_exr(&depth, frame.width, frame.height, &frame.depth_m).unwrap();
+    let run = |extra: &[&str], out: &str| {
+        std::process::Command::new(env!("CARGO_BIN_EXE_pcmf"))
+            .args(["infer", "--quiet", "--depth"])
+            .arg(&depth)
+            .arg("--shift-model")
+            .arg(&shift)
+            .arg("--focal-model")
+            .arg(&focal)
+            .arg("--out")
+            .arg(tmp.path().join(out))
+            .args(extra)
+            .output()
+            .unwrap()
+    };
+    let json = |out: &str| -> serde_json::Value { serde_json::from_str(&std::fs::read_to_string(tmp.path().join(out).with_extension("json")).unwrap()).unwrap() };
+    let o = run(&["--focal-method", "planes"], "p.ply");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let r = &json("p.ply")["recovery"];
+    assert_eq!((r["method"].as_str(), r["steps"][0]["network"].as_str()), (Some("planes"), Some("planes")));
+    assert!(r["planes"]["planes"].as_array().is_some_and(|p| !p.is_empty()));
+    let o = run(&["--order", "reference"], "r.ply");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let r = &json("r.ply")["recovery"];
+    assert_eq!((r["order"].as_str(), r["steps"].as_array().map(Vec::len)), (Some("reference"), Some(3)));
+    for bad in [["--focal-method", "magic"], ["--order", "sideways"], ["--tolerance", "0"]] {
+        let o = run(&bad, "x.ply");
+        let e = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success() && e.contains(bad[0].trim_start_matches("--").split('-').next().unwrap()) && e.trim().lines().count() == 1, "{bad:?}: {e}");
+    }
+}
