@@ -24,7 +24,7 @@ nets=(--shift-model "$run/shift" --focal-model "$run/focal")
 sources=(--source "3dmatch:$real/7scenes" --source "taskonomy:$real/taskonomy" --source "kenburns:$real/kenburns")
 summary() {
   echo "### $1"
-  grep -E '^\| (true shift|all|crop [0-9.]+|predictor|networks|plane|solver|the [0-9]+-degree|best constant|initial FOV|[0-9]+) ' "$2/report.md" | grep -vE '^\| -?[0-9.]+ \.\. ' || true
+  grep -E '^\| (true shift|all|crop [0-9.]+|predictor|networks:?|plane|solver|the [0-9]+-degree|best constant|initial FOV|[0-9]+) ' "$2/report.md" | grep -vE '^\| -?[0-9.]+ \.\. ' || true
   echo
 }
 "${pcmf[@]}" eval --quiet --store "$run/store.zarr" "${nets[@]}" --out "$out/renders" > /dev/null
