@@ -31,9 +31,19 @@ pub struct FrameError {
 }
 
 impl FrameError {
+    /// The reason is put on one line (decoders' messages can span several).
     pub fn new(path: impl AsRef<Path>, reason: impl Into<String>) -> Self {
-        Self { reason: reason.into(), path: path.as_ref().to_path_buf() }
+        Self { reason: one_line(&reason.into()), path: path.as_ref().to_path_buf() }
     }
+}
+
+/// `text` with every run of whitespace that holds a line break replaced by one space: error
+/// messages stay one line however a library formats its own.
+pub fn one_line(text: &str) -> String {
+    if !text.contains(['\n', '\r']) {
+        return text.to_string();
+    }
+    text.split_whitespace().collect::<Vec<_>>().join(" ")
 }
 
 impl Frame {

@@ -221,7 +221,11 @@ fn missing_source_folder_is_a_clear_error() {
     assert!(e.contains("nosuch"), "{e}");
 }
 
-/// Regression inputs found by `cargo fuzz` (fuzz/): each must give an error, not a crash.
+/// Regression inputs found by fuzzing (`tools/fuzz.sh`, fuzz/): each, replayed through the
+/// reader its name's prefix says, gives a value or a one-line error naming the file, never a
+/// panic. Prefixes: `exr-` and `png-` (depth decoders; these inputs are all bad, so an error),
+/// `map-` (`pcmf infer`'s map reader; the extension says the format), `config-` (a build
+/// config), `scene-` (a scene file), `mesh-` (.obj / .ply), `sens-` (a ScanNet .sens).
 #[test]
 fn fuzz_found_inputs_are_errors() {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fuzz-regressions");
@@ -230,15 +234,20 @@ fn fuzz_found_inputs_are_errors() {
         let p = e.unwrap().path();
         let bytes = std::fs::read(&p).unwrap();
         let name = p.file_name().unwrap().to_string_lossy().to_string();
-        let r = if name.starts_with("exr-") {
-            pcm_factory::sources::decode::depth_exr(&bytes, &p).map(|_| ())
-        } else if name.starts_with("png-") {
-            pcm_factory::sources::decode::depth_png16(&bytes, &p).map(|_| ())
-        } else {
-            continue;
+        let kind = name.split('-').next().unwrap_or_default();
+        let r: Result<(), String> = match kind {
+            "exr" => Err(pcm_factory::sources::decode::depth_exr(&bytes, &p).map(|_| ()).expect_err(&name).to_string()),
+            "png" => Err(pcm_factory::sources::decode::depth_png16(&bytes, &p).map(|_| ()).expect_err(&name).to_string()),
+            "map" => pcm_factory::depth_map::read_map(&p, pcm_factory::depth_map::MapKind::Depth, 1.0).map(|_| ()).map_err(|e| e.to_string()),
+            "config" => pcm_factory::config::BuildConfig::from_file(&p).map(|_| ()).map_err(|e| e.to_string()),
+            "scene" => pcm_factory::render::scene::Scene::load(&p).map(|_| ()).map_err(|e| e.to_string()),
+            "mesh" => pcm_factory::render::mesh::Mesh::load(&p).map(|_| ()).map_err(|e| e.to_string()),
+            "sens" => pcm_factory::sources::scannet::list_sens(&p).map(|_| ()).map_err(|e| e.to_string()),
+            _ => panic!("{name}: unknown regression kind '{kind}'"),
         };
-        let e = r.expect_err(&name).to_string();
-        assert!(e.ends_with(&name) && !e.contains('\n'), "{e}");
+        if let Err(e) = r {
+            assert!(e.ends_with(&name) && !e.contains('\n'), "{e}");
+        }
         n += 1;
     }
     assert!(n >= 1);
