@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Runs every fuzz target (fuzz/fuzz_targets/) for SECONDS each (default 60), starting from the
-# checked-in seeds (fuzz/seeds/<target>/; the corpus grows in fuzz/corpus/, ignored by git),
+# checked-in seeds (fuzz/seeds/<target>/, small files made for the purpose) and seeds taken
+# from ../shared/data/real (the corpus grows in fuzz/corpus/, ignored by git),
 # and prints the inputs run and the crashes found per target. Installs cargo-fuzz when it is
 # missing; the sanitizer flags are nightly-only, so the stable toolchain is told to allow them
 # (RUSTC_BOOTSTRAP=1). The fuzz crate builds the library without the trainer (no libtorch).
@@ -20,6 +21,19 @@ if [ ${#targets[@]} -eq 0 ]; then
   mapfile -t targets < <(cargo fuzz list)
 fi
 cargo fuzz build -O
+# Seeds from the shared real files (read in place, never checked in), the first byte being
+# the target's format selector where it has one.
+real="../../shared/data/real"
+seed() { # TARGET NAME SELECTOR FILE
+  [ -f "$4" ] || return 0
+  mkdir -p "corpus/$1"
+  { [ -n "$3" ] && printf "\\x$3"; cat "$4"; } > "corpus/$1/shared-$2"
+}
+seed metadata taskonomy-point_info 00 "$real/taskonomy/point_202_view_5_domain_point_info.json"
+seed metadata kenburns-meta 01 "$real/kenburns/00001-meta.json"
+seed metadata 7scenes-intrinsics 02 "$real/7scenes/camera-intrinsics.txt"
+seed mesh cornell-box-obj 00 "$real/meshes/cornell_box/CornellBox-Original.obj"
+seed depth_png 7scenes "" "$real/7scenes/frame-000000.depth.png"
 printf '%-12s %12s %8s %8s  %s\n' target inputs per-s crashes artifacts
 found=0
 for t in "${targets[@]}"; do
