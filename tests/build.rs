@@ -201,6 +201,48 @@ fn a_build_killed_with_sigkill_resumes_to_the_same_store() {
 }
 
 #[test]
+fn a_disk_that_fills_midway_stops_the_build_cleanly_and_a_rerun_completes_it() {
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg_path = tmp.path().join("c.toml");
+    std::fs::write(&cfg_path, "frames_per_shard = 4\n[[sources]]\nkind = \"boxrooms\"\ncount = 40\nwidth = 64\nheight = 48\n").unwrap();
+    let run = |out: &Path, full_after: Option<u64>| {
+        let mut c = Command::new(env!("CARGO_BIN_EXE_pcmf"));
+        c.args(["build", "--quiet", "--threads", "2", "--config"]).arg(&cfg_path).arg("--out").arg(out);
+        if let Some(n) = full_after {
+            c.env(pcm_factory::store::FAULT_DISK_FULL_ENV, n.to_string());
+        }
+        c.output().unwrap()
+    };
+    let reference = tmp.path().join("ref");
+    assert!(run(&reference, None).status.success());
+    let total: u64 = common::files(&reference).values().map(|v| v.len() as u64).sum();
+    let out = tmp.path().join("full");
+    let o = run(&out, Some(total / 2));
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success(), "the build must fail when the disk is full");
+    assert!(e.trim().lines().count() == 1 && e.contains("cannot write (no storage space)"), "{e}");
+    // Some shards were done, not all; every shard marked done is identical to the reference's,
+    // and no temporary or half-written file is left.
+    let done = done_shards(&out);
+    assert!(!done.is_empty() && done.len() < 10, "{done:?}");
+    let (got, want) = (common::files(&out), common::files(&reference));
+    for k in got.keys() {
+        assert!(!k.split('/').any(|p| p.starts_with('.')), "left behind: {k}");
+    }
+    for (k, v) in &want {
+        let parts: Vec<&str> = k.split('/').collect();
+        if let Some(i) = parts.iter().position(|p| *p == "c") {
+            if done.contains(&parts[i + 1].to_string()) && !k.starts_with("shards/") {
+                assert_eq!(got.get(k), Some(v), "{k} of done shard {}", parts[i + 1]);
+            }
+        }
+    }
+    // With space again, a rerun finishes the store: the bytes of an uninterrupted build.
+    assert!(run(&out, None).status.success());
+    common::assert_same_files(&reference, &out);
+}
+
+#[test]
 fn bad_frames_are_skipped_and_counted_or_fail_the_build_with_strict() {
     let tmp = tempfile::tempdir().unwrap();
     let src = tmp.path().join("tk");

@@ -411,8 +411,33 @@ pub fn write_atomic(dest: &Path, bytes: &[u8]) -> Result<(), StoreError> {
         std::process::id(),
         std::thread::current().id()
     ));
-    std::fs::write(&tmp, bytes).map_err(|e| serr(&tmp, format!("cannot write ({})", e.kind())))?;
+    if let Err(e) = write_checked(&tmp, bytes) {
+        // A half-written temporary is removed: nothing half-written is left behind.
+        let _ = std::fs::remove_file(&tmp);
+        return Err(serr(dest, format!("cannot write ({})", e.kind())));
+    }
     std::fs::rename(&tmp, dest).map_err(|e| serr(dest, format!("cannot rename into place ({})", e.kind())))
+}
+
+/// The environment variable that makes this process's store writes fail once they have
+/// written more than its value in bytes, as a full disk does: the fault-injection hook of
+/// the build's fault tests (a size-limited file system needs privileges CI does not have).
+pub const FAULT_DISK_FULL_ENV: &str = "PCMF_FAULT_DISK_FULL_AFTER_BYTES";
+
+fn write_checked(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    use std::sync::atomic::{AtomicU64, Ordering};
+    static WRITTEN: AtomicU64 = AtomicU64::new(0);
+    static LIMIT: std::sync::OnceLock<Option<u64>> = std::sync::OnceLock::new();
+    let limit = *LIMIT.get_or_init(|| std::env::var(FAULT_DISK_FULL_ENV).ok().and_then(|v| v.parse().ok()));
+    if let Some(limit) = limit {
+        let before = WRITTEN.fetch_add(bytes.len() as u64, Ordering::SeqCst);
+        if before + bytes.len() as u64 > limit {
+            // What a full disk leaves: part of the file, then ENOSPC.
+            std::fs::write(path, &bytes[..bytes.len() / 2])?;
+            return Err(std::io::Error::new(std::io::ErrorKind::StorageFull, "no space left on device"));
+        }
+    }
+    std::fs::write(path, bytes)
 }
 
 /// One stored sample, decoded.
