@@ -12,13 +12,14 @@
 //! 2. the shift is the one that makes those regions flattest (their summed squared
 //!    thickness, relative to their depth, over a grid and then a golden-section search;
 //!    the planes are found again at the new shift, a few rounds);
-//! 3. the focal ratio k = f_input / f_true solves the orthogonality equation for each plane
-//!    pair, and the value that makes the most (area-weighted) pairs orthogonal wins; pairs
-//!    whose angle barely moves with k (both planes parallel to the optical axis, or facing
-//!    the camera) do not vote.
+//! 3. the focal ratio k = f_input / f_true solves the orthogonality equation for each pair of
+//!    plane orientations (fragments of one plane and parallel planes vote once), and the
+//!    value that makes the most (area-weighted) pairs orthogonal wins; pairs whose angle
+//!    barely moves with k (both planes parallel to the optical axis, or facing the camera)
+//!    do not vote.
 //!
-//! The solver gives up ([`Solution::focal_ok`] false) when fewer than two well-conditioned
-//! pairs agree: one wall, a floor alone, a top-down view of a table.
+//! The solver gives up ([`Solution::focal_ok`] false) when no well-conditioned pair agrees:
+//! one wall, a floor alone, a top-down view of a table.
 
 use nalgebra::{Matrix3, Vector3};
 use rand::RngExt;
@@ -103,7 +104,7 @@ pub struct Solution {
     pub focal_ok: bool,
     /// Whether the planes constrain the shift (some plane is oblique enough to bend).
     pub shift_ok: bool,
-    /// Area-weighted plane pairs that voted for the chosen focal, and how many voted at all.
+    /// Pairs of plane orientations that agree on the chosen focal, and how many voted at all.
     pub agreeing_pairs: usize,
     pub voting_pairs: usize,
     pub planes: Vec<FoundPlane>,
@@ -386,7 +387,7 @@ fn orthogonal_focal(planes: &[FoundPlane], o: &PlaneOptions) -> Option<(f64, usi
 }
 
 /// Solves a map's shift and focal ratio from its planes, seen with the initial intrinsics
-/// `k0`, starting the shift search from `t_init`, with shifts searched in [lo, cap].
+/// `k0`, with shifts searched in `shift_bounds` (lowest, highest).
 ///
 /// In exact arithmetic the answer does not depend on `k0` (a wrong focal maps planes to
 /// planes), but the plane search measures distances in the distorted cloud, so its answer
