@@ -43,6 +43,9 @@ enum Command {
         /// Fail on the first bad frame instead of skipping it.
         #[arg(long)]
         strict: bool,
+        /// Rebuild finished shards that hold skipped frames (after mending the frames' files).
+        #[arg(long)]
+        retry_skipped: bool,
         /// List and select the frames, print the counts, build nothing.
         #[arg(long)]
         dry_run: bool,
@@ -336,7 +339,7 @@ impl DeviceArg {
 
 pub fn run() -> Result<()> {
     match Cli::parse().command {
-        Command::Build { config, out, threads, part, sources, strict, quiet, dry_run } => {
+        Command::Build { config, out, threads, part, sources, strict, retry_skipped, quiet, dry_run } => {
             let mut cfg = match &config {
                 Some(p) => BuildConfig::from_file(p)?,
                 None => BuildConfig::defaults(),
@@ -351,6 +354,7 @@ pub fn run() -> Result<()> {
             let mut opts = BuildOptions::new(&out);
             opts.threads = threads;
             opts.strict = strict;
+            opts.retry_skipped = retry_skipped;
             opts.progress = !quiet;
             if let Some(p) = part {
                 opts.part = parse_part(&p)?;

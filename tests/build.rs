@@ -243,6 +243,55 @@ fn a_disk_that_fills_midway_stops_the_build_cleanly_and_a_rerun_completes_it() {
 }
 
 #[test]
+fn frames_whose_files_vanish_or_are_cut_short_are_skipped_and_a_retry_after_mending_matches_a_clean_build() {
+    // A copy of the 7-Scenes frames (the shared data stays untouched).
+    let tmp = tempfile::tempdir().unwrap();
+    let data = tmp.path().join("7scenes");
+    for e in std::fs::read_dir(common::real().join("7scenes")).unwrap() {
+        let p = e.unwrap().path();
+        let dest = data.join(p.file_name().unwrap());
+        common::copy(&p, &dest);
+        let mut perm = std::fs::metadata(&dest).unwrap().permissions();
+        std::os::unix::fs::PermissionsExt::set_mode(&mut perm, 0o644);
+        std::fs::set_permissions(&dest, perm).unwrap();
+    }
+    let cfg = tmp.path().join("c.toml");
+    std::fs::write(&cfg, format!("frames_per_shard = 3\n[[sources]]\nkind = \"3dmatch\"\npath = \"{}\"\n", data.display())).unwrap();
+    let run = |out: &Path, extra: &[&str]| {
+        let o = Command::new(env!("CARGO_BIN_EXE_pcmf")).args(["build", "--quiet", "--config"]).arg(&cfg).arg("--out").arg(out).args(extra).output().unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    };
+    let reference = tmp.path().join("ref.zarr");
+    run(&reference, &[]);
+    // After listing would have found them: one depth file cut short, one gone.
+    let (cut, gone) = (data.join("frame-000001.depth.png"), data.join("frame-000005.depth.png"));
+    let (cut_bytes, gone_bytes) = (std::fs::read(&cut).unwrap(), std::fs::read(&gone).unwrap());
+    let out = tmp.path().join("faulty.zarr");
+    std::fs::write(&cut, &cut_bytes[..cut_bytes.len() / 3]).unwrap();
+    let listed = pcm_factory::build::list_sources(&BuildConfig::from_file(&cfg).unwrap(), false).unwrap();
+    std::fs::remove_file(&gone).unwrap();
+    let mut o = BuildOptions::new(&out);
+    o.threads = Some(2);
+    let s = pcm_factory::build::build_listed(&BuildConfig::from_file(&cfg).unwrap(), &listed.0, &listed.1, &o).unwrap();
+    assert_eq!(s.frames_skipped, 2, "{s}");
+    let r = StoreReader::open(&out).unwrap();
+    let errors: Vec<String> = r.read_all("/frames/error").unwrap();
+    assert!(errors[1].ends_with("frame-000001.depth.png") && !errors[1].contains('\n'), "{}", errors[1]);
+    assert!(errors[5].contains("cannot read") && errors[5].ends_with("frame-000005.depth.png"), "{}", errors[5]);
+    // Mended: a plain rerun keeps the skipped frames (their shards are complete) ...
+    std::fs::write(&cut, &cut_bytes).unwrap();
+    std::fs::write(&gone, &gone_bytes).unwrap();
+    run(&out, &[]);
+    assert_eq!(StoreReader::open(&out).unwrap().read_all::<u8>("/frames/status").unwrap().iter().filter(|&&v| v == 2).count(), 2);
+    // ... and --retry-skipped rebuilds just those shards: the bytes of a clean build.
+    let stamp = |k: &str| std::fs::metadata(out.join(k)).unwrap().modified().unwrap();
+    let untouched = stamp("shift/points/c/2/0/0");
+    run(&out, &["--retry-skipped"]);
+    common::assert_same_files(&reference, &out);
+    assert_eq!(stamp("shift/points/c/2/0/0"), untouched, "a shard without skipped frames was redone");
+}
+
+#[test]
 fn bad_frames_are_skipped_and_counted_or_fail_the_build_with_strict() {
     let tmp = tempfile::tempdir().unwrap();
     let src = tmp.path().join("tk");

@@ -29,12 +29,14 @@ pub struct BuildOptions {
     pub part: (u64, u64),
     /// Fail on the first bad frame instead of skipping it.
     pub strict: bool,
+    /// Rebuild finished shards that hold skipped frames (after their files were mended).
+    pub retry_skipped: bool,
     pub progress: bool,
 }
 
 impl BuildOptions {
     pub fn new(out: impl Into<PathBuf>) -> Self {
-        Self { out: out.into(), threads: None, part: (0, 1), strict: false, progress: false }
+        Self { out: out.into(), threads: None, part: (0, 1), strict: false, retry_skipped: false, progress: false }
     }
 }
 
@@ -291,6 +293,11 @@ pub fn build_listed(cfg: &BuildConfig, sources: &[Box<dyn Source>], listed: &[Li
     let mut todo = Vec::new();
     for &g in &mine {
         if !writer.is_done(g)? {
+            todo.push(g);
+        } else if opts.retry_skipped && writer.has_skipped_frames(g)? {
+            // Unmarked first: a rewrite cut short must not leave a shard marked done with
+            // files of two builds.
+            writer.unmark_done(g)?;
             todo.push(g);
         }
     }

@@ -299,6 +299,22 @@ impl StoreWriter {
         Ok(arr.retrieve_chunk::<Vec<u8>>(&[g]).map(|v| v.first() == Some(&1)).unwrap_or(false))
     }
 
+    /// Whether shard g holds frames that were skipped (bad input).
+    pub fn has_skipped_frames(&self, g: u64) -> Result<bool, StoreError> {
+        let arr = Array::open(self.fs.clone(), "/frames/status").map_err(|e| serr(&self.root, e))?;
+        let status = arr.retrieve_chunk::<Vec<u8>>(&[g]).map_err(|e| serr(&self.root, format!("frames/status: {e}")))?;
+        Ok(status.contains(&STATUS_SKIPPED))
+    }
+
+    /// Marks shard g as not done (it will be rewritten).
+    pub fn unmark_done(&self, g: u64) -> Result<(), StoreError> {
+        let key = self.root.join(format!("shards/done/c/{g}"));
+        match std::fs::remove_file(&key) {
+            Err(e) if e.kind() != std::io::ErrorKind::NotFound => Err(serr(&key, format!("cannot remove ({})", e.kind()))),
+            _ => Ok(()),
+        }
+    }
+
     /// Encodes and writes shard g, then marks it done.
     pub fn write_shard(&self, g: u64, d: &ShardData) -> Result<(), StoreError> {
         let mem = Arc::new(MemoryStore::new());
@@ -345,6 +361,19 @@ impl StoreWriter {
             put(&format!("/{n}/norm"), &t.norm)?;
         }
         self.commit(&mem, |_| true)?;
+        // A chunk left all fill values is not written at all; one on disk from an earlier
+        // write of this shard (a retry of skipped frames) is stale and goes.
+        for (path, a) in arrays.iter().filter(|(p, _)| p.as_str() != "/shards/done") {
+            let key = format!("{}/c/{g}{}", path.trim_start_matches('/'), "/0".repeat(a.dimensionality() - 1));
+            let stored = mem.get(&zarrs::storage::StoreKey::new(key.clone()).map_err(|e| serr(root, e))?).map_err(|e| serr(root, e))?;
+            if stored.is_none() {
+                let stale = self.root.join(&key);
+                match std::fs::remove_file(&stale) {
+                    Err(e) if e.kind() != std::io::ErrorKind::NotFound => return Err(serr(&stale, format!("cannot remove ({})", e.kind()))),
+                    _ => {}
+                }
+            }
+        }
         // The marker is written only once everything else is in place.
         let done = Arc::new(MemoryStore::new());
         let arr = self.layout.arrays().into_iter().find(|(p, _)| p == "/shards/done").expect("done array").1;
