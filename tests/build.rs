@@ -292,6 +292,36 @@ fn frames_whose_files_vanish_or_are_cut_short_are_skipped_and_a_retry_after_mend
 }
 
 #[test]
+fn two_builds_with_different_configs_started_together_on_one_folder_one_refuses() {
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg = |name: &str, seed: u64| {
+        let p = tmp.path().join(name);
+        std::fs::write(&p, format!("seed = {seed}\nframes_per_shard = 4\n[[sources]]\nkind = \"boxrooms\"\ncount = 24\nwidth = 64\nheight = 48\n")).unwrap();
+        p
+    };
+    let (a, b) = (cfg("a.toml", 1), cfg("b.toml", 2));
+    let start = |c: &Path, out: &Path| {
+        Command::new(env!("CARGO_BIN_EXE_pcmf")).args(["build", "--quiet", "--threads", "1", "--config"]).arg(c).arg("--out").arg(out)
+            .stdout(std::process::Stdio::null()).stderr(std::process::Stdio::piped()).spawn().unwrap()
+    };
+    let (ref_a, ref_b) = (tmp.path().join("ref-a"), tmp.path().join("ref-b"));
+    for (c, out) in [(&a, &ref_a), (&b, &ref_b)] {
+        assert!(start(c, out).wait().unwrap().success());
+    }
+    for trial in 0..4 {
+        let out = tmp.path().join(format!("both-{trial}"));
+        let (pa, pb) = (start(&a, &out), start(&b, &out));
+        let (oa, ob) = (pa.wait_with_output().unwrap(), pb.wait_with_output().unwrap());
+        // Exactly one builds; the other refuses with one line; the store is the winner's, whole.
+        assert!(oa.status.success() != ob.status.success(), "trial {trial}: {} / {}", String::from_utf8_lossy(&oa.stderr), String::from_utf8_lossy(&ob.stderr));
+        let (loser, winner_ref) = if oa.status.success() { (ob, &ref_a) } else { (oa, &ref_b) };
+        let e = String::from_utf8_lossy(&loser.stderr);
+        assert!(e.trim().lines().count() == 1 && (e.contains("different") || e.contains("not a store")), "trial {trial}: {e}");
+        common::assert_same_files(winner_ref, &out);
+    }
+}
+
+#[test]
 fn bad_frames_are_skipped_and_counted_or_fail_the_build_with_strict() {
     let tmp = tempfile::tempdir().unwrap();
     let src = tmp.path().join("tk");

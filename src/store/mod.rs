@@ -253,17 +253,37 @@ impl StoreWriter {
         let fs = Arc::new(FilesystemStore::new(root).map_err(|e| serr(root, e))?);
         let writer = Self { root: root.to_path_buf(), layout, fs };
         remove_stale_temporaries(root);
-        if root.join("zarr.json").is_file() {
-            let existing = Group::open(writer.fs.clone(), "/").map_err(|e| serr(root, format!("not a readable store ({e})")))?;
-            let old = existing.attributes();
-            for key in ["format", "format_version", "config", "sources", "n_frames"] {
-                if old.get(key) != attrs.get(key) {
-                    return Err(serr(root, format!("store exists with a different '{key}' (another build?); choose a new --out")));
-                }
+        // Two builds started together on one new folder: the one that creates the claim file
+        // writes the skeleton; the other waits for it and then checks it like any existing store.
+        let claim = root.join(CLAIM);
+        let t0 = std::time::Instant::now();
+        loop {
+            if root.join("zarr.json").is_file() {
+                writer.check_same_build(&attrs)?;
+                return Ok(writer);
             }
-            return Ok(writer);
+            match std::fs::OpenOptions::new().write(true).create_new(true).open(&claim) {
+                Ok(mut f) => {
+                    use std::io::Write as _;
+                    let _ = writeln!(f, "{}", std::process::id());
+                    break;
+                }
+                Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
+                    let owner = std::fs::read_to_string(&claim).ok().and_then(|t| t.trim().parse::<i32>().ok());
+                    if owner.is_some_and(|pid| !process_alive(pid)) {
+                        // Its creator died before finishing the skeleton: start again.
+                        let _ = std::fs::remove_file(&claim);
+                    } else if t0.elapsed() > std::time::Duration::from_secs(60) {
+                        return Err(serr(&claim, "another process has been creating this store for a minute; if none is, remove this file"));
+                    }
+                    std::thread::sleep(std::time::Duration::from_millis(20));
+                }
+                Err(e) => return Err(serr(&claim, format!("cannot create ({})", e.kind()))),
+            }
         }
-        if std::fs::read_dir(root).map(|mut d| d.next().is_some()).unwrap_or(false) {
+        let others = std::fs::read_dir(root).map(|d| d.filter_map(Result::ok).any(|e| e.file_name() != CLAIM)).unwrap_or(false);
+        if others {
+            let _ = std::fs::remove_file(&claim);
             return Err(serr(root, "output folder exists and is not a store; choose a new --out"));
         }
         let mem = Arc::new(MemoryStore::new());
@@ -281,7 +301,21 @@ impl StoreWriter {
         writer.commit(&mem, |k| k != "zarr.json")?;
         root_group.store_metadata().map_err(|e| serr(root, e))?;
         writer.commit(&mem, |k| k == "zarr.json")?;
+        let _ = std::fs::remove_file(&claim);
         Ok(writer)
+    }
+
+    /// Refuses a store made by another build (its format, config, sources or frame count).
+    fn check_same_build(&self, attrs: &serde_json::Map<String, Value>) -> Result<(), StoreError> {
+        let root = &self.root;
+        let existing = Group::open(self.fs.clone(), "/").map_err(|e| serr(root, format!("not a readable store ({e})")))?;
+        let old = existing.attributes();
+        for key in ["format", "format_version", "config", "sources", "n_frames"] {
+            if old.get(key) != attrs.get(key) {
+                return Err(serr(root, format!("store exists with a different '{key}' (another build?); choose a new --out")));
+            }
+        }
+        Ok(())
     }
 
     pub fn layout(&self) -> &Layout {
@@ -421,13 +455,31 @@ impl<T: zarrs::array::Element> PutData for Vec<T> {
 }
 
 /// Removes temporary files a killed writer left behind (they are never read).
+/// The file a process holds while it creates a new store's skeleton (its PID inside).
+const CLAIM: &str = ".pcmf-creating";
+
+/// Removes temporaries left by processes that died; those of live processes (other parts
+/// writing into the same store right now) are theirs to rename.
 fn remove_stale_temporaries(root: &Path) {
     for e in walkdir::WalkDir::new(root).into_iter().filter_map(Result::ok) {
         let name = e.file_name().to_string_lossy();
         if e.file_type().is_file() && name.starts_with('.') && name.contains(".tmp-") {
-            let _ = std::fs::remove_file(e.path());
+            let pid = name.rsplit_once(".tmp-").and_then(|(_, rest)| rest.split('-').next()).and_then(|p| p.parse::<i32>().ok());
+            if !pid.is_some_and(process_alive) {
+                let _ = std::fs::remove_file(e.path());
+            }
         }
     }
+}
+
+/// Whether a process with this id exists (signal 0 checks without sending anything).
+fn process_alive(pid: i32) -> bool {
+    if pid as u32 == std::process::id() {
+        return true;
+    }
+    // SAFETY: kill with signal 0 only checks for the process; it has no effect on it.
+    let r = unsafe { libc::kill(pid, 0) };
+    r == 0 || std::io::Error::last_os_error().raw_os_error() == Some(libc::EPERM)
 }
 
 /// Writes `bytes` to `dest` through a temporary file in the same folder and a rename.
