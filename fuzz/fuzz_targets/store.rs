@@ -1,8 +1,9 @@
 //! A store damaged the way copies between machines damage it: one of its files (metadata or
 //! shard, picked by the first two bytes) replaced by the rest of the input, truncated, or with
-//! bytes flipped. Opening it, summarising it (`pcmf inspect`) and reading every sample give
-//! values or one-line errors, never a panic (and, under libFuzzer's limits, no allocation
-//! far beyond the files' size).
+//! bytes flipped. Opening it, summarising it (`pcmf inspect`), reading every sample and
+//! making a training batch of every sample (the loader `pcmf train` uses) give values or
+//! one-line errors, never a panic (and, under libFuzzer's limits, no allocation far beyond
+//! the files' size).
 #![no_main]
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
@@ -48,6 +49,16 @@ fuzz_target!(|data: &[u8]| {
         one_line(&e);
     }
     for task in [Task::Shift, Task::Focal] {
+        match r.task_samples(task) {
+            Ok(samples) => {
+                let ids: Vec<u64> = (0..samples.len() as u64).collect();
+                match pcm_factory::loader::make_batch(&samples, &ids, 0, 64, 0, 0, &pcm_factory::loader::Augment::NONE) {
+                    Ok(b) => assert_eq!((b.xyz.len(), b.target.len()), (ids.len() * 3 * 64, ids.len())),
+                    Err(e) => one_line(&e),
+                }
+            }
+            Err(e) => one_line(&e),
+        }
         for i in 0..4 {
             match r.sample(task, i) {
                 Ok(Some(s)) => assert!(s.xyz.iter().all(|c| c.len() == s.xyz[0].len())),
