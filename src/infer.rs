@@ -321,26 +321,22 @@ pub enum Order {
     Converge,
 }
 
+/// A lower-case choice by its serde name, or a one-line error listing the choices.
+fn parse_choice<T: serde::de::DeserializeOwned>(s: &str, what: &str, choices: &str) -> Result<T> {
+    serde_json::from_value(serde_json::Value::String(s.into())).map_err(|_| anyhow::anyhow!("{what} '{s}': want {choices}"))
+}
+
 impl std::str::FromStr for FocalMethod {
     type Err = anyhow::Error;
     fn from_str(s: &str) -> Result<Self> {
-        match s {
-            "net" => Ok(Self::Net),
-            "planes" => Ok(Self::Planes),
-            "both" => Ok(Self::Both),
-            _ => bail!("focal method '{s}': want net, planes or both"),
-        }
+        parse_choice(s, "focal method", "net, planes or both")
     }
 }
 
 impl std::str::FromStr for Order {
     type Err = anyhow::Error;
     fn from_str(s: &str) -> Result<Self> {
-        match s {
-            "reference" => Ok(Self::Reference),
-            "converge" => Ok(Self::Converge),
-            _ => bail!("order '{s}': want reference or converge"),
-        }
+        parse_choice(s, "order", "reference or converge")
     }
 }
 
