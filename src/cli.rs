@@ -87,10 +87,10 @@ enum Command {
     /// Train the shift or the focal network on a store (needs the `train` feature).
     #[cfg(feature = "train")]
     Train {
-        #[arg(long, value_parser = ["shift", "focal"])]
-        task: String,
-        #[arg(long)]
-        store: PathBuf,
+        #[arg(long, value_parser = ["shift", "focal"], required_unless_present = "print_config")]
+        task: Option<String>,
+        #[arg(long, required_unless_present = "print_config")]
+        store: Option<PathBuf>,
         /// Built-in preset: tiny (2 CPU cores, minutes) or paper (about 5.3 M parameters).
         #[arg(long, conflicts_with = "config")]
         preset: Option<String>,
@@ -100,8 +100,11 @@ enum Command {
         /// Overrides optim.epochs.
         #[arg(long)]
         epochs: Option<u64>,
+        #[arg(long, required_unless_present = "print_config")]
+        out: Option<PathBuf>,
+        /// Print the resolved training config (preset, file and --epochs merged; every key) as TOML and exit.
         #[arg(long)]
-        out: PathBuf,
+        print_config: bool,
         /// Continue the run in --out from its last checkpoint.
         #[arg(long)]
         resume: bool,
@@ -375,7 +378,7 @@ pub fn run() -> Result<()> {
             Ok(())
         }
         #[cfg(feature = "train")]
-        Command::Train { task, store, preset, config, epochs, out, resume, device, threads, quiet } => {
+        Command::Train { task, store, preset, config, epochs, out, print_config, resume, device, threads, quiet } => {
             use pcm_factory::train::{self, TrainConfig, TrainOptions};
             train::keep_freed_memory();
             let mut cfg = match (&preset, &config) {
@@ -385,6 +388,11 @@ pub fn run() -> Result<()> {
             if let Some(e) = epochs {
                 cfg.optim.epochs = e;
             }
+            if print_config {
+                print!("{}", toml::to_string(&cfg)?);
+                return Ok(());
+            }
+            let (Some(task), Some(store), Some(out)) = (task, store, out) else { unreachable!("clap requires --task, --store and --out") };
             if let Some(t) = threads {
                 tch::set_num_threads(t as i32);
             }

@@ -21,7 +21,6 @@ use rand::RngExt;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::build::list_sources;
 use crate::camera::{focal_from_fov, fov_from_focal, Intrinsics};
 use crate::config::BuildConfig;
 use crate::frame::Frame;
@@ -29,7 +28,6 @@ use crate::infer::{FocalMethod, Pcm, RecoverOptions};
 use crate::plot::{LinePlot, Series};
 use crate::sample::{percentile, NetworkMap, TaskConfig};
 use crate::sources::decode::Plane;
-use crate::store::StoreReader;
 
 /// How the unknown shift of a test map is made.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -666,46 +664,13 @@ impl Report {
     }
 }
 
-/// The build config a store was made with (its sources included), from its attributes.
-pub fn store_build_config(store: &Path) -> Result<BuildConfig> {
-    let r = StoreReader::open(store)?;
-    let attrs = r.attributes();
-    let mut cfg = attrs.get("config").cloned().context("store has no recorded config")?;
-    let sources: Vec<serde_json::Value> = attrs
-        .get("sources")
-        .and_then(|s| s.as_array())
-        .map(|a| a.iter().filter_map(|s| s.get("config").cloned()).collect())
-        .unwrap_or_default();
-    cfg.as_object_mut().context("store config is not a table")?.insert("sources".into(), sources.into());
-    drop_nulls(&mut cfg);
-    let text = toml::to_string(&cfg).with_context(|| format!("store config cannot be re-read: {}", store.display()))?;
-    Ok(BuildConfig::from_toml(&text, &store.display().to_string())?)
-}
-
-/// Removes JSON nulls (unset optional keys), which TOML cannot hold.
-fn drop_nulls(v: &mut serde_json::Value) {
-    match v {
-        serde_json::Value::Object(m) => {
-            m.retain(|_, x| !x.is_null());
-            m.values_mut().for_each(drop_nulls);
-        }
-        serde_json::Value::Array(a) => a.iter_mut().for_each(drop_nulls),
-        _ => {}
-    }
-}
-
-/// Readers for the frames of a build config: the held-out ones only (`held_out_only`), at
-/// most `max_frames`, in listing order.
+/// Readers for the frames of a build config (see [`crate::build::frame_readers`]).
 pub fn frame_readers(cfg: &BuildConfig, held_out_only: bool, max_frames: Option<usize>) -> Result<Vec<Box<dyn Fn() -> Result<Frame> + Send + Sync>>> {
-    let (sources, listed) = list_sources(cfg, false)?;
-    let sources: std::sync::Arc<Vec<Box<dyn crate::sources::Source>>> = std::sync::Arc::new(sources);
-    let mut out: Vec<Box<dyn Fn() -> Result<Frame> + Send + Sync>> = Vec::new();
-    for l in listed.into_iter().filter(|l| !held_out_only || l.held_out) {
-        if max_frames.is_some_and(|m| out.len() >= m) {
-            break;
-        }
-        let sources = sources.clone();
-        out.push(Box::new(move || Ok(sources[l.source as usize].read(&l.frame, false)?)));
-    }
-    Ok(out)
+    let readers = crate::build::frame_readers(cfg, held_out_only, max_frames)?;
+    Ok(readers.into_iter().map(|r| Box::new(move || Ok(r()?)) as Box<dyn Fn() -> Result<Frame> + Send + Sync>).collect())
+}
+
+/// The build config a store was made with (see [`crate::build::store_build_config`]).
+pub fn store_build_config(store: &Path) -> Result<BuildConfig> {
+    Ok(crate::build::store_build_config(store)?)
 }

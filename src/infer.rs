@@ -175,7 +175,7 @@ impl Pcm {
         let views = self.views.max(1);
         let mut drawn = vec![0f32; views * 3 * points];
         for (v, view) in drawn.chunks_exact_mut(3 * points).enumerate() {
-            draw_points(&xyz, points, &mut rng, view);
+            draw_points(&xyz, points, &crate::seed::Stream::new(0, &[b"infer", task.name().as_bytes(), &(v as u64).to_le_bytes()]), view);
             if v % 2 == 1 {
                 crate::loader::mirror_x(view);
             }

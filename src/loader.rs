@@ -2,18 +2,17 @@
 //! per sample, shuffles samples across shards, and prepares batches on background threads
 //! so the trainer never waits on reading and decoding.
 //!
-//! Every random choice derives from (seed, epoch, batch index), and worker w prepares the
-//! batches i with i % workers == w and hands them over in order, so a batch's contents never
-//! depend on thread timing: the same seed gives the same batches, on any thread count.
+//! Every random choice comes from a [`Stream`] keyed by (seed, epoch) for the order and by
+//! (seed, epoch, sample id) for a sample's points and augmentation, so a sample's draw does
+//! not depend on its batch, thread or process: the same seed gives the same batches on any
+//! thread count, and `tools/store_dataset.py` (PyTorch) gives the same arrays. The
+//! algorithms are spelt out on each function so that they can be reproduced elsewhere.
 
 use std::sync::mpsc::{sync_channel, Receiver};
 use std::sync::Arc;
 
-use rand::seq::SliceRandom;
-use rand::RngExt;
-
 use crate::sample::TaskConfig;
-use crate::seed;
+use crate::seed::{unit, Stream};
 use crate::store::{StoreError, TaskSamples};
 
 /// One batch, laid out as the network wants it.
@@ -36,7 +35,7 @@ pub struct Batch {
 pub fn epoch_batches(ids: &[u64], batch_size: usize, seed: u64, epoch: u64, shuffle: bool, drop_last: bool) -> Vec<Vec<u64>> {
     let mut ids = ids.to_vec();
     if shuffle {
-        ids.shuffle(&mut seed::rng(seed, &[b"epoch-order", &epoch.to_le_bytes()]));
+        shuffle_ids(&mut ids, &mut Stream::new(seed, &[b"epoch-order", &epoch.to_le_bytes()]));
     }
     let mut out: Vec<Vec<u64>> = ids.chunks(batch_size.max(1)).map(|c| c.to_vec()).collect();
     if drop_last && out.last().is_some_and(|b| b.len() < batch_size) {
@@ -45,18 +44,38 @@ pub fn epoch_batches(ids: &[u64], batch_size: usize, seed: u64, epoch: u64, shuf
     out
 }
 
+/// Fisher-Yates: for i from len - 1 down to 1, swap item i with item `s.below(i + 1)`.
+pub fn shuffle_ids(ids: &mut [u64], s: &mut Stream) {
+    for i in (1..ids.len()).rev() {
+        ids.swap(i, s.below(i + 1));
+    }
+}
+
 /// Writes n points of a cloud ([3][count]) into out ([3][n], x row then y then z): a random
 /// subset without replacement when the cloud has at least n points; otherwise every point
-/// once and the rest drawn with replacement, in random order.
-pub fn draw_points(xyz: &[Vec<f32>; 3], n: usize, rng: &mut impl RngExt, out: &mut [f32]) {
+/// once and the rest drawn with replacement, in random order. With key k = `s.at(k)`:
+/// - count >= n: the n points with the smallest keys (point i has key i), in key order;
+/// - count < n: points 0..count, then n - count points `floor(unit(key j) * count)` for
+///   j = 0..n - count, ordered by key n - count + position (position in that list).
+///
+/// Ties between keys (one in 2^64) go to the lower index.
+pub fn draw_points(xyz: &[Vec<f32>; 3], n: usize, s: &Stream, out: &mut [f32]) {
     let count = xyz[0].len();
     assert!(count > 0 && out.len() == 3 * n);
     let picks: Vec<usize> = if count >= n {
-        rand::seq::index::sample(rng, count, n).into_vec()
+        let mut keyed: Vec<(u64, usize)> = (0..count).map(|i| (s.at(i as u64), i)).collect();
+        if n > 0 && n < count {
+            keyed.select_nth_unstable(n - 1);
+        }
+        keyed.truncate(n);
+        keyed.sort_unstable();
+        keyed.into_iter().map(|(_, i)| i).collect()
     } else {
-        let mut p: Vec<usize> = (0..count).chain((count..n).map(|_| rng.random_range(0..count))).collect();
-        p.shuffle(rng);
-        p
+        let extra = n - count;
+        let all = (0..count).chain((0..extra).map(|j| ((unit(s.at(j as u64)) * count as f64) as usize).min(count - 1)));
+        let mut keyed: Vec<(u64, usize, usize)> = all.enumerate().map(|(p, i)| (s.at((extra + p) as u64), p, i)).collect();
+        keyed.sort_unstable();
+        keyed.into_iter().map(|(_, _, i)| i).collect()
     };
     for a in 0..3 {
         let (row, src) = (&mut out[a * n..(a + 1) * n], &xyz[a]);
@@ -83,14 +102,17 @@ pub struct Augment {
 impl Augment {
     pub const NONE: Augment = Augment { roll_deg: 0.0, mirror: false, focal_redraw: None };
 
-    /// Applies a drawn roll and mirror to one sample's points ([3][n]) in place.
-    pub fn apply(&self, rng: &mut impl RngExt, xyz: &mut [f32]) {
+    /// Applies a drawn roll and mirror to one sample's points ([3][n]) in place: the roll
+    /// is `-r + 2 r unit(s.at(0))` degrees, the mirror is taken when the top bit of
+    /// `s.at(1)` is set; x' = flip (cos t x - sin t y), y' = sin t x + cos t y in f32.
+    pub fn apply(&self, s: &Stream, xyz: &mut [f32]) {
         if self.roll_deg <= 0.0 && !self.mirror {
             return;
         }
         let n = xyz.len() / 3;
-        let t = if self.roll_deg > 0.0 { rng.random_range(-self.roll_deg..=self.roll_deg).to_radians() } else { 0.0 };
-        let flip = if self.mirror && rng.random_bool(0.5) { -1.0f32 } else { 1.0 };
+        let r = self.roll_deg;
+        let t = if r > 0.0 { (-r + 2.0 * r * unit(s.at(0))).to_radians() } else { 0.0 };
+        let flip = if self.mirror && s.at(1) >> 63 == 1 { -1.0f32 } else { 1.0 };
         let (s, c) = (t.sin() as f32, t.cos() as f32);
         let (xs, rest) = xyz.split_at_mut(n);
         for (x, y) in xs.iter_mut().zip(&mut rest[..n]) {
@@ -115,10 +137,11 @@ impl Augment {
     /// true ones divided by a*), so scaling x and y by a* / t gives the cloud unprojected with
     /// t f, whose target is t. Each epoch then shows every view with a new focal error instead
     /// of the one drawn at build time (the voxel grid becomes slightly anisotropic, far below
-    /// what the network's coarse voxels resolve). Returns the new target.
-    pub fn redraw_focal(&self, rng: &mut impl RngExt, target: f32, xyz: &mut [f32]) -> f32 {
+    /// what the network's coarse voxels resolve). The new target is the store's focal
+    /// distribution at `unit(s.at(2))` ([`TaskConfig::draw_at`]). Returns it.
+    pub fn redraw_focal(&self, s: &Stream, target: f32, xyz: &mut [f32]) -> f32 {
         let Some(task) = &self.focal_redraw else { return target };
-        let t = task.draw(rng) as f32;
+        let t = task.draw_at(unit(s.at(2))) as f32;
         let s = target / t;
         let n = xyz.len() / 3;
         for v in &mut xyz[..2 * n] {
@@ -128,17 +151,24 @@ impl Augment {
     }
 }
 
+/// One sample's points and target for an epoch: the draw ([`draw_points`], stream
+/// (seed, "points", epoch, id)), then roll and mirror ([`Augment::apply`]) and the focal
+/// redraw, both with stream (seed, "augment", epoch, id). Epoch and id are little-endian u64.
+pub fn draw_sample(samples: &TaskSamples, id: u64, points: usize, seed: u64, epoch: u64, augment: &Augment, out: &mut [f32]) -> Result<f32, StoreError> {
+    let cloud = samples.xyz(id)?;
+    let (e, i) = (epoch.to_le_bytes(), id.to_le_bytes());
+    draw_points(&cloud, points, &Stream::new(seed, &[b"points", &e, &i]), out);
+    let aug = Stream::new(seed, &[b"augment", &e, &i]);
+    augment.apply(&aug, out);
+    Ok(augment.redraw_focal(&aug, samples.target[id as usize], out))
+}
+
 /// Reads and samples one batch (the work a loader thread does).
 pub fn make_batch(samples: &TaskSamples, ids: &[u64], index: usize, points: usize, seed: u64, epoch: u64, augment: &Augment) -> Result<Batch, StoreError> {
-    let mut rng = seed::rng(seed, &[b"points", &epoch.to_le_bytes(), &(index as u64).to_le_bytes()]);
     let mut xyz = vec![0f32; ids.len() * 3 * points];
     let mut target = Vec::with_capacity(ids.len());
     for (k, &id) in ids.iter().enumerate() {
-        let cloud = samples.xyz(id)?;
-        let out = &mut xyz[k * 3 * points..(k + 1) * 3 * points];
-        draw_points(&cloud, points, &mut rng, out);
-        augment.apply(&mut rng, out);
-        target.push(augment.redraw_focal(&mut rng, samples.target[id as usize], out));
+        target.push(draw_sample(samples, id, points, seed, epoch, augment, &mut xyz[k * 3 * points..(k + 1) * 3 * points])?);
     }
     Ok(Batch { index, samples: ids.to_vec(), xyz, target, points })
 }
@@ -205,9 +235,9 @@ mod tests {
     #[test]
     fn draws_distinct_points_or_every_point_then_repeats() {
         let cloud: [Vec<f32>; 3] = std::array::from_fn(|a| (0..10).map(|i| (i * 3 + a) as f32).collect());
-        let mut rng = seed::rng(1, &[]);
+        let s = Stream::new(1, &[]);
         let mut out = vec![0f32; 3 * 6];
-        draw_points(&cloud, 6, &mut rng, &mut out);
+        draw_points(&cloud, 6, &s, &mut out);
         let mut xs: Vec<i32> = out[..6].iter().map(|&x| x as i32).collect();
         // Rows stay aligned: y = x + 1, z = x + 2 for every drawn point.
         for k in 0..6 {
@@ -219,7 +249,7 @@ mod tests {
         assert_eq!(xs.len(), 6, "no repeats when the cloud is large enough");
 
         let mut out = vec![0f32; 3 * 25];
-        draw_points(&cloud, 25, &mut rng, &mut out);
+        draw_points(&cloud, 25, &Stream::new(2, &[]), &mut out);
         let mut xs: Vec<i32> = out[..25].iter().map(|&x| x as i32).collect();
         xs.sort();
         xs.dedup();
@@ -229,10 +259,9 @@ mod tests {
     #[test]
     fn augmentation_is_a_rigid_roll_or_mirror_about_the_optical_axis() {
         let pts: Vec<f32> = vec![1.0, 0.0, 2.0, /* y */ 0.0, 1.0, 3.0, /* z */ 5.0, 6.0, 7.0];
-        let mut rng = seed::rng(2, &[]);
-        for _ in 0..20 {
+        for k in 0..20u64 {
             let mut p = pts.clone();
-            Augment { roll_deg: 30.0, mirror: true, focal_redraw: None }.apply(&mut rng, &mut p);
+            Augment { roll_deg: 30.0, mirror: true, focal_redraw: None }.apply(&Stream::new(k, &[]), &mut p);
             assert_eq!(&p[6..], &pts[6..], "depth untouched");
             for i in 0..3 {
                 let r0 = (pts[i].powi(2) + pts[3 + i].powi(2)).sqrt();
@@ -243,7 +272,7 @@ mod tests {
             assert!((dot(&p) - dot(&pts)).abs() < 1e-5);
         }
         let mut p = pts.clone();
-        Augment::NONE.apply(&mut rng, &mut p);
+        Augment::NONE.apply(&Stream::new(0, &[]), &mut p);
         assert_eq!(p, pts);
     }
 
@@ -254,11 +283,10 @@ mod tests {
         let pts: Vec<f32> = vec![1.0, -2.0, /* y */ 0.5, 3.0, /* z */ 4.0, 5.0];
         let task = TaskConfig { enabled: true, samples_per_frame: 1, distribution: Distribution::Uniform, range: [0.6, 1.25], voxel_size: 0.005, jitter: [0.0, 0.0] };
         let aug = Augment { focal_redraw: Some(task), ..Augment::NONE };
-        let mut rng = seed::rng(3, &[]);
         let mut seen = Vec::new();
-        for _ in 0..50 {
+        for k in 0..50u64 {
             let mut p = pts.clone();
-            let t = aug.redraw_focal(&mut rng, 0.8, &mut p);
+            let t = aug.redraw_focal(&Stream::new(k, &[]), 0.8, &mut p);
             assert!((0.6..1.25).contains(&t), "{t}");
             assert_eq!(&p[4..], &pts[4..], "depth untouched");
             // Unprojected with focal t f: x * t is the true x again.
@@ -270,7 +298,7 @@ mod tests {
         seen.sort_by(f32::total_cmp);
         assert!(seen[0] < 0.7 && seen[49] > 1.15, "draws cover the range: {:?}", (seen[0], seen[49]));
         let mut p = pts.clone();
-        assert_eq!(Augment::NONE.redraw_focal(&mut rng, 0.8, &mut p), 0.8);
+        assert_eq!(Augment::NONE.redraw_focal(&Stream::new(0, &[]), 0.8, &mut p), 0.8);
         assert_eq!(p, pts);
     }
 

@@ -93,6 +93,19 @@ impl TaskConfig {
         if lo == hi { lo } else { rng.random_range(lo..hi) }
     }
 
+    /// The distribution's value at quantile u in [0, 1) (inverse CDF): how the training
+    /// loader redraws focal targets from a portable uniform draw.
+    pub fn draw_at(&self, u: f64) -> f64 {
+        let [lo, hi] = self.range;
+        if lo == hi {
+            return lo;
+        }
+        match self.distribution {
+            Distribution::Uniform => lo + (hi - lo) * u,
+            Distribution::LogUniform => (lo.ln() + (hi.ln() - lo.ln()) * u).exp(),
+        }
+    }
+
     pub fn draw(&self, rng: &mut impl rand::Rng) -> f64 {
         let [lo, hi] = self.range;
         if lo == hi {

@@ -202,25 +202,37 @@ fn a_build_killed_with_sigkill_resumes_to_the_same_store() {
 
 #[test]
 fn a_disk_that_fills_midway_stops_the_build_cleanly_and_a_rerun_completes_it() {
+    a_write_fault_midway_stops_the_build_cleanly_and_a_rerun_completes_it(pcm_factory::store::FAULT_DISK_FULL_ENV, "cannot write (no storage space)");
+}
+
+#[test]
+fn an_output_folder_that_turns_read_only_midway_stops_the_build_cleanly_and_a_rerun_completes_it() {
+    a_write_fault_midway_stops_the_build_cleanly_and_a_rerun_completes_it(pcm_factory::store::FAULT_READ_ONLY_ENV, "cannot write (read-only filesystem or storage medium)");
+}
+
+/// A build whose writes start failing (the fault hook `env`, set to half the store's bytes)
+/// fails with one line containing `message`, leaves only complete shards marked done and no
+/// temporaries, and a rerun without the fault gives the bytes of an uninterrupted build.
+fn a_write_fault_midway_stops_the_build_cleanly_and_a_rerun_completes_it(env: &str, message: &str) {
     let tmp = tempfile::tempdir().unwrap();
     let cfg_path = tmp.path().join("c.toml");
     std::fs::write(&cfg_path, "frames_per_shard = 4\n[[sources]]\nkind = \"boxrooms\"\ncount = 40\nwidth = 64\nheight = 48\n").unwrap();
-    let run = |out: &Path, full_after: Option<u64>| {
+    let run = |out: &Path, fault_after: Option<u64>| {
         let mut c = Command::new(env!("CARGO_BIN_EXE_pcmf"));
         c.args(["build", "--quiet", "--threads", "2", "--config"]).arg(&cfg_path).arg("--out").arg(out);
-        if let Some(n) = full_after {
-            c.env(pcm_factory::store::FAULT_DISK_FULL_ENV, n.to_string());
+        if let Some(n) = fault_after {
+            c.env(env, n.to_string());
         }
         c.output().unwrap()
     };
     let reference = tmp.path().join("ref");
     assert!(run(&reference, None).status.success());
     let total: u64 = common::files(&reference).values().map(|v| v.len() as u64).sum();
-    let out = tmp.path().join("full");
+    let out = tmp.path().join("faulty");
     let o = run(&out, Some(total / 2));
     let e = String::from_utf8_lossy(&o.stderr);
-    assert!(!o.status.success(), "the build must fail when the disk is full");
-    assert!(e.trim().lines().count() == 1 && e.contains("cannot write (no storage space)"), "{e}");
+    assert!(!o.status.success(), "the build must fail when its writes fail");
+    assert!(e.trim().lines().count() == 1 && e.contains(message), "{e}");
     // Some shards were done, not all; every shard marked done is identical to the reference's,
     // and no temporary or half-written file is left.
     let done = done_shards(&out);
@@ -237,7 +249,7 @@ fn a_disk_that_fills_midway_stops_the_build_cleanly_and_a_rerun_completes_it() {
             }
         }
     }
-    // With space again, a rerun finishes the store: the bytes of an uninterrupted build.
+    // With the fault gone, a rerun finishes the store: the bytes of an uninterrupted build.
     assert!(run(&out, None).status.success());
     common::assert_same_files(&reference, &out);
 }

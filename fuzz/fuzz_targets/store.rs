@@ -1,8 +1,9 @@
 //! A store damaged the way copies between machines damage it: one of its files (metadata or
 //! shard, picked by the first two bytes) replaced by the rest of the input, truncated, or with
 //! bytes flipped. Opening it, summarising it (`pcmf inspect`), reading every sample and
-//! making a training batch of every sample (the loader `pcmf train` uses) give values or
-//! one-line errors, never a panic (and, under libFuzzer's limits, no allocation far beyond
+//! making a training batch of every sample (the loader `pcmf train` uses) and reading the
+//! held-out frames of its recorded build config (what `pcmf eval --store` evaluates) give
+//! values or one-line errors, never a panic (and, under libFuzzer's limits, no allocation far beyond
 //! the files' size).
 #![no_main]
 use std::path::{Path, PathBuf};
@@ -41,6 +42,20 @@ fuzz_target!(|data: &[u8]| {
     }
     std::fs::write(&target, &bytes).unwrap();
     let one_line = |e: &dyn std::fmt::Display| assert!(!e.to_string().contains('\n'), "{e}");
+    // `pcmf eval --store`: the recorded build config, then its held-out frames.
+    match pcm_factory::build::store_build_config(&work) {
+        Ok(cfg) => match pcm_factory::build::frame_readers(&cfg, true, Some(4)) {
+            Ok(readers) => {
+                for read in readers {
+                    if let Err(e) = read() {
+                        one_line(&e);
+                    }
+                }
+            }
+            Err(e) => one_line(&e),
+        },
+        Err(e) => one_line(&e),
+    }
     let r = match StoreReader::open(&work) {
         Ok(r) => r,
         Err(e) => return one_line(&e),
@@ -76,13 +91,15 @@ fn template() -> &'static (PathBuf, Vec<PathBuf>) {
         let base = std::env::temp_dir().join(format!("pcmf-fuzz-store-{}", std::process::id()));
         let out = base.join("template.zarr");
         let cfg = pcm_factory::config::BuildConfig::from_toml(
-            "frames_per_shard = 2\nmax_voxels = 300\n[store]\npoints_per_chunk = 128\n[[sources]]\nkind = \"boxrooms\"\ncount = 4\nwidth = 32\nheight = 24\n",
+            "frames_per_shard = 2\nmax_voxels = 300\n[split]\nheld_out_fraction = 0.5\n[store]\npoints_per_chunk = 128\n[[sources]]\nkind = \"boxrooms\"\ncount = 4\nwidth = 32\nheight = 24\n",
             "fuzz",
         )
         .unwrap();
         let mut o = pcm_factory::build::BuildOptions::new(&out);
         o.threads = Some(1);
         pcm_factory::build::build(&cfg, &o).unwrap();
+        // The undamaged store has held-out frames for the eval path to read.
+        assert!(!pcm_factory::build::frame_readers(&pcm_factory::build::store_build_config(&out).unwrap(), true, None).unwrap().is_empty());
         let mut files: Vec<PathBuf> = walkdir::WalkDir::new(&out).into_iter().filter_map(|e| e.ok()).filter(|e| e.file_type().is_file()).map(|e| e.path().strip_prefix(&out).unwrap().to_path_buf()).collect();
         files.sort();
         (out, files)

@@ -428,3 +428,52 @@ fn assemble(layout: &Layout, first_frame: u64, listed: &[Listed], outcomes: Vec<
     }
     d
 }
+
+/// The build config a store was made with (its sources included), from its attributes:
+/// what `pcmf eval --store` reads the held-out frames with.
+pub fn store_build_config(store: &std::path::Path) -> Result<BuildConfig, BuildError> {
+    let r = StoreReader::open(store)?;
+    let attrs = r.attributes();
+    let other = |why: &str| BuildError::Store(StoreError { reason: why.to_string(), path: store.join("zarr.json") });
+    let mut cfg = attrs.get("config").cloned().ok_or_else(|| other("store has no recorded config"))?;
+    let sources: Vec<Value> = attrs
+        .get("sources")
+        .and_then(|s| s.as_array())
+        .map(|a| a.iter().filter_map(|s| s.get("config").cloned()).collect())
+        .unwrap_or_default();
+    cfg.as_object_mut().ok_or_else(|| other("store config is not a table"))?.insert("sources".into(), sources.into());
+    drop_nulls(&mut cfg);
+    let text = toml::to_string(&cfg).map_err(|e| other(&format!("store config cannot be re-read ({e})")))?;
+    BuildConfig::from_toml(&text, &store.display().to_string()).map_err(|e| BuildError::Other(crate::frame::one_line(&e.to_string())))
+}
+
+/// Removes JSON nulls (unset optional keys), which TOML cannot hold.
+fn drop_nulls(v: &mut Value) {
+    match v {
+        Value::Object(m) => {
+            m.retain(|_, x| !x.is_null());
+            m.values_mut().for_each(drop_nulls);
+        }
+        Value::Array(a) => a.iter_mut().for_each(drop_nulls),
+        _ => {}
+    }
+}
+
+/// A reader of one listed frame.
+pub type FrameReader = Box<dyn Fn() -> Result<crate::frame::Frame, crate::frame::FrameError> + Send + Sync>;
+
+/// Readers for the frames of a build config: the held-out ones only (`held_out_only`), at
+/// most `max_frames`, in listing order.
+pub fn frame_readers(cfg: &BuildConfig, held_out_only: bool, max_frames: Option<usize>) -> Result<Vec<FrameReader>, BuildError> {
+    let (sources, listed) = list_sources(cfg, false)?;
+    let sources: std::sync::Arc<Vec<Box<dyn Source>>> = std::sync::Arc::new(sources);
+    let mut out: Vec<FrameReader> = Vec::new();
+    for l in listed.into_iter().filter(|l| !held_out_only || l.held_out) {
+        if max_frames.is_some_and(|m| out.len() >= m) {
+            break;
+        }
+        let sources = sources.clone();
+        out.push(Box::new(move || sources[l.source as usize].read(&l.frame, false)));
+    }
+    Ok(out)
+}
