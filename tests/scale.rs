@@ -1,4 +1,3 @@
-#![cfg(feature = "train")]
 //! Scaling out: the PyTorch dataset against the Rust loader, concurrent `--part` processes
 //! on one folder (killed and restarted), and PyTorch DDP training whose checkpoint `pcmf`
 //! loads.
@@ -8,15 +7,22 @@ mod common;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+use std::time::{Duration, Instant};
+
+#[cfg(feature = "train")]
 use pcm_factory::loader::{epoch_batches, make_batch, Augment};
+#[cfg(feature = "train")]
 use pcm_factory::sample::{Task, TaskConfig};
+#[cfg(feature = "train")]
 use pcm_factory::store::StoreReader;
 
+#[cfg(feature = "train")]
 fn tool(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tools").join(name)
 }
 
 /// The batches `tools/store_dataset.py` writes: (epoch, ids, targets, xyz) per batch.
+#[cfg(feature = "train")]
 fn python_batches(store: &Path, out: &Path, args: &[&str], points: usize) -> Vec<(u64, Vec<u64>, Vec<f32>, Vec<f32>)> {
     let o = Command::new(common::python()).arg(tool("store_dataset.py")).arg(store).arg(out).args(args).output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
@@ -34,6 +40,7 @@ fn python_batches(store: &Path, out: &Path, args: &[&str], points: usize) -> Vec
         .collect()
 }
 
+#[cfg(feature = "train")]
 #[test]
 fn the_pytorch_dataset_draws_the_rust_loaders_batches_bit_for_bit() {
     let store = common::store();
@@ -93,4 +100,144 @@ fn the_pytorch_dataset_draws_the_rust_loaders_batches_bit_for_bit() {
             assert!([a.3.clone(), b.3.clone()].concat() == q.3, "{} batch {k}: ranks' points", task.name());
         }
     }
+}
+
+/// `pcmf build --part I/N` on a config of 240 box rooms, 4 frames per shard (60 shards).
+fn part_build(cfg: &Path, out: &Path, part: Option<(u64, u64)>) -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_pcmf"));
+    c.args(["build", "--quiet", "--threads", "1", "--config"]).arg(cfg).arg("--out").arg(out);
+    if let Some((i, n)) = part {
+        c.arg("--part").arg(format!("{i}/{n}"));
+    }
+    c.stdout(std::process::Stdio::null()).stderr(std::process::Stdio::piped());
+    c
+}
+
+fn parts_config(dir: &Path) -> PathBuf {
+    let cfg = dir.join("c.toml");
+    std::fs::write(&cfg, "frames_per_shard = 4\n[[sources]]\nkind = \"boxrooms\"\ncount = 240\nwidth = 96\nheight = 72\n").unwrap();
+    cfg
+}
+
+fn done_shards(store: &Path) -> Vec<u64> {
+    std::fs::read_dir(store.join("shards/done/c")).map(|d| d.filter_map(Result::ok).filter_map(|e| e.file_name().to_string_lossy().parse().ok()).collect()).unwrap_or_default()
+}
+
+#[test]
+fn four_parts_built_at_once_one_killed_and_restarted_make_the_single_process_store() {
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg = parts_config(tmp.path());
+    let reference = tmp.path().join("ref");
+    assert!(part_build(&cfg, &reference, None).status().unwrap().success());
+    let out = tmp.path().join("parts");
+    let mut children: Vec<_> = (0..4).map(|i| part_build(&cfg, &out, Some((i, 4))).spawn().unwrap()).collect();
+    // Part 2 is killed (SIGKILL) once it has finished two shards and before it finishes all 15.
+    let t0 = Instant::now();
+    while done_shards(&out).iter().filter(|&&g| g % 4 == 2).count() < 2 {
+        assert!(t0.elapsed() < Duration::from_secs(120), "part 2 made no progress");
+        assert!(children[2].try_wait().unwrap().is_none(), "part 2 finished before it could be killed; make the build bigger");
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    children[2].kill().unwrap();
+    children[2].wait().unwrap();
+    let killed_with = done_shards(&out).iter().filter(|&&g| g % 4 == 2).count();
+    for (i, c) in children.into_iter().enumerate().filter(|(i, _)| *i != 2) {
+        let o = c.wait_with_output().unwrap();
+        assert!(o.status.success(), "part {i}: {}", String::from_utf8_lossy(&o.stderr));
+    }
+    assert!(killed_with < 15 && done_shards(&out).len() < 60, "part 2 was killed after it finished");
+    // Restarted, it does the rest: the store is the single-process build's, byte for byte.
+    let o = part_build(&cfg, &out, Some((2, 4))).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    common::assert_same_files(&reference, &out);
+}
+
+#[test]
+fn the_same_part_given_to_two_processes_at_once_one_refuses_and_nothing_is_corrupted() {
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg = parts_config(tmp.path());
+    let reference = tmp.path().join("ref");
+    assert!(part_build(&cfg, &reference, None).status().unwrap().success());
+    for trial in 0..3 {
+        let out = tmp.path().join(format!("twice-{trial}"));
+        let (a, b) = (part_build(&cfg, &out, Some((1, 4))).spawn().unwrap(), part_build(&cfg, &out, Some((1, 4))).spawn().unwrap());
+        let (oa, ob) = (a.wait_with_output().unwrap(), b.wait_with_output().unwrap());
+        assert!(oa.status.success() != ob.status.success(), "trial {trial}: exactly one refuses: {} / {}", String::from_utf8_lossy(&oa.stderr), String::from_utf8_lossy(&ob.stderr));
+        let e = String::from_utf8_lossy(if oa.status.success() { &ob.stderr } else { &oa.stderr }).to_string();
+        assert!(e.trim().lines().count() == 1 && e.contains("part 1/4 is being built by another process") && e.contains(".pcmf-part-1-of-4"), "trial {trial}: {e}");
+        // The other parts then complete a store identical to the single-process one.
+        for i in [0, 2, 3] {
+            assert!(part_build(&cfg, &out, Some((i, 4))).status().unwrap().success());
+        }
+        common::assert_same_files(&reference, &out);
+    }
+}
+
+/// `tools/train_ddp.py` on `processes` processes (torchrun, gloo) with the small test network.
+#[cfg(feature = "train")]
+fn train_ddp(store: &Path, task: &str, out: &Path, processes: usize, extra: &[&str]) -> Vec<serde_json::Value> {
+    let cfg = out.with_extension("toml");
+    std::fs::write(&cfg, common::SMALL).unwrap();
+    let mut c = Command::new(common::python());
+    if processes > 1 {
+        c.args(["-m", "torch.distributed.run", "--standalone", "--nproc-per-node", &processes.to_string()]);
+    }
+    c.arg(tool("train_ddp.py")).arg("--store").arg(store).args(["--task", task, "--workers", "0", "--threads", "1", "--config"]).arg(&cfg).arg("--out").arg(out).args(extra);
+    let o = c.env("PCMF_BIN", env!("CARGO_BIN_EXE_pcmf")).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    std::fs::read_to_string(out.join("metrics.jsonl")).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect()
+}
+
+#[cfg(feature = "train")]
+fn weights(run: &Path) -> std::collections::BTreeMap<String, Vec<f32>> {
+    let meta: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(run.join("best.json")).unwrap()).unwrap();
+    let t = tch::Tensor::read_safetensors(run.join(meta["weights"].as_str().unwrap())).unwrap();
+    t.into_iter().map(|(k, v)| (k, Vec::<f32>::try_from(v.flatten(0, -1)).unwrap())).collect()
+}
+
+#[cfg(feature = "train")]
+#[test]
+fn ddp_training_keeps_ranks_identical_matches_one_process_and_its_checkpoint_loads_into_pcmf() {
+    let store = common::store();
+    let tmp = tempfile::tempdir().unwrap();
+    // Two processes, two epochs: every rank holds rank 0's weights after every step.
+    let two = tmp.path().join("two");
+    let metrics = train_ddp(&store, "shift", &two, 2, &["--check-sync"]);
+    assert_eq!(metrics.len(), 2);
+    for m in &metrics {
+        assert_eq!((m["processes"].as_u64(), m["max_rank_weight_diff"].as_f64()), (Some(2), Some(0.0)), "{m}");
+        assert!(m["val_l1"].as_f64().unwrap().is_finite());
+    }
+    // The checkpoint loads into pcmf: its held-out error through the Rust network and loader
+    // is the one the Python run measured (the same draws; float differences only).
+    let v = pcm_factory::train::validate(&two, &store, 1, None, tch::Device::Cpu).unwrap();
+    let py = metrics[1]["val_l1"].as_f64().unwrap();
+    assert!((v.l1 - py).abs() < 1e-4, "pcmf validate {} vs the Python run's {py}", v.l1);
+    // Five SGD steps on 2 processes are five steps on 1 process with the same global batch
+    // (batch norm synchronised): in float64 they agree to rounding (float32 differs by
+    // rounding amplified through max pooling's choices, docs/scaling.md).
+    let (one, two_procs) = (tmp.path().join("f64-1"), tmp.path().join("f64-2"));
+    train_ddp(&store, "shift", &one, 1, &["--stop-after-steps", "5", "--dtype", "float64"]);
+    train_ddp(&store, "shift", &two_procs, 2, &["--stop-after-steps", "5", "--dtype", "float64"]);
+    let (w1, w2) = (weights(&one), weights(&two_procs));
+    assert_eq!(w1.keys().collect::<Vec<_>>(), w2.keys().collect::<Vec<_>>());
+    let diff = w1.iter().flat_map(|(k, a)| a.iter().zip(&w2[k]).map(|(x, y)| (x - y).abs())).fold(0f32, f32::max);
+    assert!(diff < 1e-6, "five steps: max |weight difference| {diff}");
+    // A focal network trained the same way: both load into pcmf eval through its CLI.
+    let focal = tmp.path().join("focal");
+    train_ddp(&store, "focal", &focal, 1, &["--stop-after-steps", "2"]);
+    let o = Command::new(env!("CARGO_BIN_EXE_pcmf"))
+        .args(["eval", "--quiet", "--max-frames", "2", "--store"])
+        .arg(&store)
+        .arg("--shift-model")
+        .arg(&two)
+        .arg("--focal-model")
+        .arg(&focal)
+        .arg("--out")
+        .arg(tmp.path().join("eval"))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(tmp.path().join("eval/report.json")).unwrap()).unwrap();
+    assert_eq!((report["frames"].as_u64(), report["per_frame"].as_array().map(Vec::len)), (Some(2), Some(2)), "{report}");
 }

@@ -41,6 +41,22 @@ from read_store import open_store  # noqa: E402
 from store_dataset import VALIDATION_EPOCH, EpochBatchSampler, StoreDataset, collate  # noqa: E402
 
 
+class AllReduceSum(torch.autograd.Function):
+    """Sum over ranks; its gradient is the sum of the ranks' gradients."""
+
+    @staticmethod
+    def forward(ctx, x):
+        x = x.clone()
+        dist.all_reduce(x)
+        return x
+
+    @staticmethod
+    def backward(ctx, g):
+        g = g.clone()
+        dist.all_reduce(g)
+        return g
+
+
 class DistBatchNorm(nn.modules.batchnorm._BatchNorm):
     """Batch norm whose training statistics are over every rank's batch (gloo and nccl;
     torch's SyncBatchNorm is CUDA-only). Same parameters and buffers as the layer it replaces,
@@ -52,11 +68,9 @@ class DistBatchNorm(nn.modules.batchnorm._BatchNorm):
     def forward(self, x):
         if not self.training or not dist.is_initialized() or dist.get_world_size() == 1:
             return super().forward(x)
-        from torch.distributed.nn.functional import all_reduce
-
         dims = [0] + list(range(2, x.dim()))
         n = torch.tensor([x.numel() / x.shape[1]], dtype=x.dtype, device=x.device)
-        stats = all_reduce(torch.cat([x.sum(dims), (x * x).sum(dims), n]))
+        stats = AllReduceSum.apply(torch.cat([x.sum(dims), (x * x).sum(dims), n]))
         c = x.shape[1]
         count = stats[2 * c]
         mean = stats[:c] / count
@@ -135,6 +149,8 @@ def main(argv=None):
     ap.add_argument("--pcmf", default=os.environ.get("PCMF_BIN", "pcmf"), help="the pcmf binary that resolves the config")
     ap.add_argument("--check-sync", action="store_true", help="after every step, compare every rank's weights with rank 0's")
     ap.add_argument("--device", default="cpu")
+    ap.add_argument("--dtype", default="float32", choices=["float32", "float64"], help="float64: to check that W processes train what one does (rounding apart); checkpoints are float32")
+    ap.add_argument("--stop-after-steps", type=int, default=0, help="end training after this many SGD steps (then validate and save as after an epoch)")
     a = ap.parse_args(argv)
 
     world = int(os.environ.get("WORLD_SIZE", "1"))
@@ -144,6 +160,8 @@ def main(argv=None):
         dist.init_process_group("nccl" if device.type == "cuda" else "gloo")
     if a.threads:
         torch.set_num_threads(a.threads)
+    dtype = getattr(torch, a.dtype)
+    torch.set_default_dtype(dtype)
     cfg = train_config(a)
     if cfg["optim"]["ema_decay"] > 0:
         raise SystemExit("optim.ema_decay > 0: weight averaging is `pcmf train`'s only; set it to 0 here")
@@ -173,7 +191,7 @@ def main(argv=None):
         os.makedirs(os.path.join(a.out, "checkpoints"), exist_ok=True)
         print(f"{a.task} network: {parameters} parameters; {len(train)} training / {len(held)} held-out samples; {world} process(es)", file=sys.stderr)
 
-    metrics, best = [], None
+    metrics, best, steps = [], None, 0
     for epoch in range(optim["epochs"]):
         sampler.set_epoch(epoch)
         model.train()
@@ -184,7 +202,7 @@ def main(argv=None):
             lr = lr_at(optim, epoch + i / n_batches)
             for g in sgd.param_groups:
                 g["lr"] = lr
-            xyz, target = xyz.to(device), target.to(device)
+            xyz, target = xyz.to(device, dtype), target.to(device, dtype)
             loss = (model(xyz) - target).abs().mean()
             sgd.zero_grad()
             loss.backward()
@@ -203,6 +221,9 @@ def main(argv=None):
                 d = (mine - ref).abs().max().reshape(1)
                 dist.all_reduce(d, op=dist.ReduceOp.MAX)
                 max_diff = max(max_diff, float(d))
+            steps += 1
+            if steps == a.stop_after_steps:
+                break
         seconds = time.perf_counter() - t0
         if rank == 0:
             net.eval()
@@ -211,7 +232,7 @@ def main(argv=None):
                 for s in range(0, len(held), data["batch_size"]):
                     items = [held[(VALIDATION_EPOCH, i)] for i in range(s, min(s + data["batch_size"], len(held)))]
                     x, t, _ = collate(items)
-                    pred.append(net(x.to(device)).cpu().double())
+                    pred.append(net(x.to(device, dtype)).cpu().double())
                     truth.append(t.double())
             pred, truth = torch.cat(pred), torch.cat(truth)
             val_l1 = float((pred - truth).abs().mean())
@@ -229,7 +250,7 @@ def main(argv=None):
             metrics.append(dict(m, processes=world, max_rank_weight_diff=max_diff if a.check_sync else None))
             from safetensors.torch import save_file
 
-            state = {k: v.detach().cpu().contiguous() for k, v in net.state_dict().items() if not k.endswith("num_batches_tracked")}
+            state = {k: v.detach().cpu().float().contiguous() for k, v in net.state_dict().items() if not k.endswith("num_batches_tracked")}
             weights = f"checkpoints/epoch-{epoch + 1:04}.safetensors"
             save_file(state, os.path.join(a.out, weights + ".tmp"))
             os.replace(os.path.join(a.out, weights + ".tmp"), os.path.join(a.out, weights))
@@ -263,6 +284,8 @@ def main(argv=None):
             print(f"epoch {epoch + 1}/{optim['epochs']}: loss {m['train_loss']:.4f}, held-out L1 {val_l1:.4f} (mean predictor {baseline:.4f}), {m['samples_per_s']:.1f} samples/s", file=sys.stderr)
         if world > 1:
             dist.barrier()
+        if steps == a.stop_after_steps:
+            break
     if world > 1:
         dist.destroy_process_group()
     return 0

@@ -289,6 +289,7 @@ pub fn build_listed(cfg: &BuildConfig, sources: &[Box<dyn Source>], listed: &[Li
     }
     let layout = layout_of(cfg, listed.len() as u64);
     let writer = StoreWriter::create_or_open(&opts.out, layout.clone(), root_attributes(cfg, sources, listed, &layout))?;
+    let _lock = crate::store::PartLock::acquire(&opts.out, part, parts)?;
     let mine: Vec<u64> = (0..layout.n_shards()).filter(|g| g % parts == part).collect();
     let mut todo = Vec::new();
     for &g in &mine {
