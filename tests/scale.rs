@@ -241,3 +241,35 @@ fn ddp_training_keeps_ranks_identical_matches_one_process_and_its_checkpoint_loa
     let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(tmp.path().join("eval/report.json")).unwrap()).unwrap();
     assert_eq!((report["frames"].as_u64(), report["per_frame"].as_array().map(Vec::len)), (Some(2), Some(2)), "{report}");
 }
+
+#[test]
+fn the_cluster_scripts_build_the_single_process_store() {
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg = tmp.path().join("c.toml");
+    std::fs::write(&cfg, "frames_per_shard = 2\n[[sources]]\nkind = \"boxrooms\"\ncount = 24\nwidth = 48\nheight = 36\n").unwrap();
+    let reference = tmp.path().join("ref");
+    assert!(part_build(&cfg, &reference, None).status().unwrap().success());
+    let script = |name: &str| Path::new(env!("CARGO_MANIFEST_DIR")).join("tools/cluster").join(name);
+    // 4 parts, 2 at a time (GNU parallel when installed, else the shell loop).
+    let out = tmp.path().join("parallel");
+    let o = Command::new("bash").arg(script("parallel-build.sh")).arg(&cfg).arg(&out).args(["4", "2", "1"]).env("PCMF_BIN", env!("CARGO_BIN_EXE_pcmf")).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(String::from_utf8_lossy(&o.stdout).contains("frames: 24 (24 ok, 0 skipped, 0 not built yet)"), "the last part prints the store counts");
+    common::assert_same_files(&reference, &out);
+    // The Slurm array job's 3 tasks, as Slurm would start them (here one after another).
+    let out = tmp.path().join("slurm");
+    for task in ["2", "0", "1"] {
+        let o = Command::new("bash")
+            .arg(script("slurm-build.sh"))
+            .arg(&cfg)
+            .arg(&out)
+            .env("PCMF_BIN", env!("CARGO_BIN_EXE_pcmf"))
+            .env("SLURM_ARRAY_TASK_ID", task)
+            .env("SLURM_ARRAY_TASK_COUNT", "3")
+            .env("SLURM_CPUS_PER_TASK", "1")
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "task {task}: {}", String::from_utf8_lossy(&o.stderr));
+    }
+    common::assert_same_files(&reference, &out);
+}
