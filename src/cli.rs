@@ -263,8 +263,8 @@ enum Command {
     },
     /// Benchmark the factory on one Taskonomy frame: decode-only and whole-path ms/frame.
     Bench {
-        /// Folder with the Taskonomy frame.
-        #[arg(long, default_value = "../shared/data/real/taskonomy")]
+        /// Folder with the Taskonomy frame (e.g. ../shared/data/real/taskonomy).
+        #[arg(long)]
         taskonomy: PathBuf,
         /// Frames per measurement (the one frame, repeated with distinct ids).
         #[arg(long, default_value_t = 256)]

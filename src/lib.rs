@@ -36,6 +36,25 @@ pub mod study;
 pub mod train;
 pub mod voxel;
 
+/// A script of the project's `tools/` folder: under `$PCMF_TOOLS`, else `tools/` of the
+/// current folder, else `tools/` two levels above the running binary (`target/release/pcmf`
+/// in a checkout). Looked up at run time, so an installed binary finds a checkout's tools.
+pub fn tool_script(name: &str) -> Result<std::path::PathBuf, String> {
+    let mut places: Vec<std::path::PathBuf> = Vec::new();
+    if let Some(d) = std::env::var_os("PCMF_TOOLS") {
+        places.push(d.into());
+    }
+    places.push("tools".into());
+    if let Some(root) = std::env::current_exe().ok().and_then(|e| e.parent()?.parent()?.parent().map(|p| p.to_path_buf())) {
+        places.push(root.join("tools"));
+    }
+    places
+        .iter()
+        .map(|d| d.join(name))
+        .find(|p| p.is_file())
+        .ok_or_else(|| format!("cannot find tools/{name}: run from the project's folder or set PCMF_TOOLS to its tools/ folder"))
+}
+
 /// The Python of the project's venv (`tools/setup-python.sh`: zarr-python and torch):
 /// `$PCMF_PY_VENV/bin/python`, by default under `$HOME/.cache/pcm-factory/py-venv`.
 pub fn venv_python() -> std::path::PathBuf {

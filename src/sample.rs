@@ -245,7 +245,6 @@ fn select_from_sampled_bounds(values: &[f32], st: &PositiveStats, k: usize, k1: 
     Some(select_pair_in(buf, k - below, k1 - below))
 }
 
-/// How many positive values lie below `lo`, and how many in [lo, hi] (vectorised).
 /// The few values inside [lo, hi] (positive ones), in order: blocks of 16 without one are
 /// skipped after a vectorised test (most blocks; the inside ones come in runs of pixels).
 fn gather_inside(values: &[f32], lo: f32, hi: f32, buf: &mut Vec<f32>) {
@@ -265,6 +264,7 @@ fn gather_inside(values: &[f32], lo: f32, hi: f32, buf: &mut Vec<f32>) {
     crate::simd::with_avx2(#[inline(always)] || run(values, lo, hi, buf))
 }
 
+/// How many positive values lie below `lo`, and how many in [lo, hi] (vectorised).
 fn count_below_inside(values: &[f32], lo: f32, hi: f32) -> (usize, usize) {
     #[inline(always)]
     fn lanes(values: &[f32], lo: f32, hi: f32) -> (usize, usize) {

@@ -54,15 +54,9 @@ pub enum VoxelError {
 
 const MAGIC: f32 = 12_582_912.0; // 1.5 * 2^23
 
-/// Rounds half to even for |x| < 2^22 (adding and removing 1.5 * 2^23 leaves the rounded
-/// value; far cheaper than a libm call).
-#[inline]
-pub fn round_even(x: f32) -> f32 {
-    (x + MAGIC) - MAGIC
-}
-
-/// The same rounding straight to an integer: after adding 1.5 * 2^23 the rounded value sits
-/// in the low mantissa bits, so no float-to-int conversion is needed.
+/// Rounds half to even, to an integer, for |x| < 2^22: after adding 1.5 * 2^23 the rounded
+/// value sits in the low mantissa bits, so neither a libm call nor a float-to-int
+/// conversion is needed.
 #[inline]
 fn round_even_i32(x: f32) -> i32 {
     (x + MAGIC).to_bits() as i32 - MAGIC.to_bits() as i32
@@ -416,8 +410,8 @@ mod tests {
 
     #[test]
     fn round_even_matches_ties_to_even() {
-        for x in [-2.5f32, -1.5, -0.5, 0.5, 1.5, 2.5, 3.49, -3.51, 1234.5, 0.0, 7.0] {
-            assert_eq!(round_even(x), x.round_ties_even(), "{x}");
+        for x in [-2.5f32, -1.5, -0.5, 0.5, 1.5, 2.5, 3.49, -3.51, 1234.5, 0.0, 7.0, -4_000_000.5, 4_194_303.0] {
+            assert_eq!(round_even_i32(x), x.round_ties_even() as i32, "{x}");
         }
     }
 
@@ -446,6 +440,48 @@ mod tests {
         let p = cloud.point(0);
         assert_eq!(cloud.xyz().map(|v| v[0]), p);
         assert!(p[2] >= 0.1 - vs / 2.0 - 1e-6);
+    }
+
+    #[test]
+    fn the_image_voxeliser_matches_the_naive_one_on_the_same_points() {
+        use rand::RngExt;
+        use std::collections::BTreeSet;
+        // An image-shaped cloud with invalid pixels and depths that a shift pushes behind the
+        // camera, at voxel sizes from coarse to small enough to need 64-bit keys.
+        let (w, h) = (37usize, 23usize);
+        let mut rng = crate::seed::rng(9, &[]);
+        let depth: Vec<f32> = (0..w * h).map(|i| if i % 11 == 0 { 0.0 } else { rng.random_range(-0.2f32..4.0) }).collect();
+        let mut widths = BTreeSet::new();
+        for (vs, shift) in [(0.05f32, 0.1f32), (0.004, 0.0), (0.0002, 0.3)] {
+            let inv = 1.0 / vs;
+            let a: Vec<f32> = (0..w).map(|u| (u as f32 - 18.0) / 30.0 * inv).collect();
+            let b: Vec<f32> = (0..h).map(|v| (v as f32 - 11.0) / 30.0 * inv).collect();
+            let img = ImageCloud { depth: &depth, shift, a: &a, b: &b, inv_voxel: inv };
+            // Naive: every point (a[u] z, b[v] z, z / vs) in voxel units, rounded half to even.
+            let vox: Vec<[f32; 3]> = (0..w * h).filter(|&i| depth[i] + shift > 0.0).map(|i| {
+                let z = depth[i] + shift;
+                [a[i % w] * z, b[i / w] * z, z * inv]
+            }).collect();
+            let naive: BTreeSet<(i64, i64, i64)> = vox.iter().map(|p| (p[2].round_ties_even() as i64, p[1].round_ties_even() as i64, p[0].round_ties_even() as i64)).collect();
+            let bound = |k: usize, f: fn(f32, f32) -> f32, init: f32| vox.iter().map(|p| p[k]).fold(init, f);
+            let grid = Grid::new(
+                [bound(0, f32::min, f32::INFINITY), bound(1, f32::min, f32::INFINITY), bound(2, f32::min, f32::INFINITY)],
+                [bound(0, f32::max, f32::NEG_INFINITY), bound(1, f32::max, f32::NEG_INFINITY), bound(2, f32::max, f32::NEG_INFINITY)],
+            )
+            .unwrap();
+            widths.insert(grid.fits::<u32>());
+            let (cloud, non_positive) = voxelise_image(&grid, &img, vs, usize::MAX, &mut crate::seed::rng(1, &[]), &mut KeyBuffers::default()).unwrap();
+            assert_eq!(non_positive as usize, w * h - vox.len(), "voxel size {vs}");
+            let got: Vec<(i64, i64, i64)> = (0..cloud.len())
+                .map(|i| {
+                    let c = |k: usize| cloud.origin[k] as i64 + cloud.coords[k][i] as i64;
+                    (c(2), c(1), c(0))
+                })
+                .collect();
+            assert_eq!(got, naive.into_iter().collect::<Vec<_>>(), "voxel size {vs}: the same voxels, sorted by (z, y, x)");
+            assert_eq!(cloud.before_cap, cloud.len());
+        }
+        assert_eq!(widths.len(), 2, "both key widths (u32 and u64) are tested");
     }
 
     #[test]

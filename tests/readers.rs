@@ -252,3 +252,38 @@ fn fuzz_found_inputs_are_errors() {
     }
     assert!(n >= 1);
 }
+
+#[test]
+fn a_dataset_of_symbolic_links_reads_like_the_files_and_a_link_loop_ends() {
+    // As git-annex, DataLad and DVC lay datasets out: every file a link, here into ../shared.
+    let tmp = tempfile::tempdir().unwrap();
+    let linked = tmp.path().join("building/scene");
+    std::fs::create_dir_all(&linked).unwrap();
+    for e in std::fs::read_dir(common::real().join("taskonomy")).unwrap() {
+        let p = e.unwrap().path();
+        std::os::unix::fs::symlink(&p, linked.join(p.file_name().unwrap())).unwrap();
+    }
+    // A link back up the tree must not make the listing run forever.
+    std::os::unix::fs::symlink(tmp.path(), linked.join("loop")).unwrap();
+    let via_links = read_only("taskonomy", tmp.path());
+    let direct = read_only("taskonomy", &common::real().join("taskonomy"));
+    assert_eq!((via_links.width, via_links.height), (direct.width, direct.height));
+    assert!(via_links.depth_m == direct.depth_m && via_links.intrinsics == direct.intrinsics);
+    assert_eq!(open("taskonomy", tmp.path()).list().unwrap()[0].id, "building/scene/point_202_view_5");
+}
+
+#[test]
+fn a_source_that_lists_no_frames_is_an_error_naming_it_its_folder_and_the_names_it_wants() {
+    let tmp = tempfile::tempdir().unwrap();
+    std::fs::write(tmp.path().join("notes.txt"), "not a frame").unwrap();
+    let cfg = pcm_factory::config::BuildConfig::from_toml(&format!("[[sources]]\nkind = \"taskonomy\"\nname = \"tk-subset\"\npath = \"{}\"\n", tmp.path().display()), "test").unwrap();
+    let e = pcm_factory::build::list_sources(&cfg, false).map(|_| ()).unwrap_err().to_string();
+    assert!(!e.contains('\n'), "{e}");
+    assert!(e.contains("'tk-subset' lists no frames") && e.contains(&tmp.path().display().to_string()) && e.contains("_domain_depth_zbuffer.png"), "{e}");
+    // And the build fails with it instead of writing an empty store.
+    let out = tmp.path().join("s.zarr");
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_pcmf")).args(["build", "--quiet", "--source"]).arg(format!("3dmatch:{}", tmp.path().display())).arg("--out").arg(&out).output().unwrap();
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && e.contains("frame-*.depth.png") && e.trim().lines().count() == 1, "{e}");
+    assert!(!out.exists(), "no store for an empty source");
+}

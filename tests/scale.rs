@@ -115,7 +115,7 @@ fn part_build(cfg: &Path, out: &Path, part: Option<(u64, u64)>) -> Command {
 
 fn parts_config(dir: &Path) -> PathBuf {
     let cfg = dir.join("c.toml");
-    std::fs::write(&cfg, "frames_per_shard = 4\n[[sources]]\nkind = \"boxrooms\"\ncount = 240\nwidth = 96\nheight = 72\n").unwrap();
+    std::fs::write(&cfg, "frames_per_shard = 4\n[[sources]]\nkind = \"boxrooms\"\ncount = 240\nwidth = 128\nheight = 96\n").unwrap();
     cfg
 }
 
@@ -158,17 +158,38 @@ fn the_same_part_given_to_two_processes_at_once_one_refuses_and_nothing_is_corru
     let cfg = parts_config(tmp.path());
     let reference = tmp.path().join("ref");
     assert!(part_build(&cfg, &reference, None).status().unwrap().success());
+    let rest = |out: &Path| {
+        for i in [0, 2, 3] {
+            assert!(part_build(&cfg, out, Some((i, 4))).status().unwrap().success());
+        }
+    };
+    // While another process holds part 1 (here this test, holding its lock), a process given
+    // part 1 refuses with one line naming the lock, and writes nothing.
+    let out = tmp.path().join("held");
+    assert!(part_build(&cfg, &out, Some((0, 4))).status().unwrap().success());
+    let before = common::files(&out);
+    let lock = pcm_factory::store::PartLock::acquire(&out, 1, 4).unwrap();
+    let o = part_build(&cfg, &out, Some((1, 4))).output().unwrap();
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && e.trim().lines().count() == 1, "{e}");
+    assert!(e.contains("part 1/4 is being built by another process") && e.contains(".pcmf-part-1-of-4"), "{e}");
+    let mut after = common::files(&out);
+    after.retain(|k, _| !k.starts_with(".pcmf-part-"));
+    assert!(after == before, "the refused process wrote nothing");
+    drop(lock);
+    assert!(part_build(&cfg, &out, Some((1, 4))).status().unwrap().success(), "the lock is gone with its holder");
+    rest(&out);
+    common::assert_same_files(&reference, &out);
+    // Two processes started together with the same part: one refuses unless the other was
+    // already done when it looked (then it finds the part done); either way the store is whole.
     for trial in 0..3 {
         let out = tmp.path().join(format!("twice-{trial}"));
         let (a, b) = (part_build(&cfg, &out, Some((1, 4))).spawn().unwrap(), part_build(&cfg, &out, Some((1, 4))).spawn().unwrap());
-        let (oa, ob) = (a.wait_with_output().unwrap(), b.wait_with_output().unwrap());
-        assert!(oa.status.success() != ob.status.success(), "trial {trial}: exactly one refuses: {} / {}", String::from_utf8_lossy(&oa.stderr), String::from_utf8_lossy(&ob.stderr));
-        let e = String::from_utf8_lossy(if oa.status.success() { &ob.stderr } else { &oa.stderr }).to_string();
-        assert!(e.trim().lines().count() == 1 && e.contains("part 1/4 is being built by another process") && e.contains(".pcmf-part-1-of-4"), "trial {trial}: {e}");
-        // The other parts then complete a store identical to the single-process one.
-        for i in [0, 2, 3] {
-            assert!(part_build(&cfg, &out, Some((i, 4))).status().unwrap().success());
+        for o in [a.wait_with_output().unwrap(), b.wait_with_output().unwrap()] {
+            let e = String::from_utf8_lossy(&o.stderr);
+            assert!(o.status.success() || e.contains("part 1/4 is being built by another process"), "trial {trial}: {e}");
         }
+        rest(&out);
         common::assert_same_files(&reference, &out);
     }
 }

@@ -62,7 +62,8 @@ pub struct BuildSummary {
     pub shards_written: u64,
     pub frames_read: u64,
     pub frames_skipped: u64,
-    /// Skip reason (without the file) -> frames.
+    /// Skip reason kind (the reason without the file and with its numbers as `#`, so
+    /// "only 3.2 % valid" and "only 4.1 % valid" are one line) -> frames.
     pub skip_reasons: BTreeMap<String, u64>,
     /// First few skipped frames, full one-line errors.
     pub skip_examples: Vec<String>,
@@ -152,6 +153,11 @@ pub fn list_sources(cfg: &BuildConfig, progress: bool) -> Result<(Vec<Box<dyn So
             done.store(true, std::sync::atomic::Ordering::Relaxed);
             r
         })?;
+        if frames.is_empty() {
+            if let Some((path, names)) = s.looks_for() {
+                return Err(crate::sources::SourceError::Empty { source_name: s.name().to_string(), path, names }.into());
+            }
+        }
         let listed = frames.len();
         let frames = crate::select::select(frames, &entry.select, cfg.seed, s.name()).map_err(BuildError::Other)?;
         spinner.println(format!("{}: {listed} frames listed, {} selected", s.name(), frames.len()));
@@ -355,7 +361,7 @@ pub fn build_listed(cfg: &BuildConfig, sources: &[Box<dyn Source>], listed: &[Li
                     }
                     FrameOutcome::Skipped { reason, line } => {
                         s.frames_skipped += 1;
-                        *s.skip_reasons.entry(reason.clone()).or_default() += 1;
+                        *s.skip_reasons.entry(reason_kind(reason)).or_default() += 1;
                         s.skip_examples.push(line.clone());
                     }
                     FrameOutcome::Failed(_) => unreachable!("the shard stopped above"),
@@ -382,6 +388,24 @@ pub fn build_listed(cfg: &BuildConfig, sources: &[Box<dyn Source>], listed: &[Li
     summary.store_complete = all_done;
     summary.seconds = t0.elapsed().as_secs_f64();
     Ok(summary)
+}
+
+/// A skip reason with every number replaced by `#`: the summary counts reasons by kind,
+/// and each frame's own reason, numbers included, stays in `frames/error`.
+pub fn reason_kind(reason: &str) -> String {
+    let mut out = String::with_capacity(reason.len());
+    let mut chars = reason.chars().peekable();
+    while let Some(c) = chars.next() {
+        if c.is_ascii_digit() {
+            while chars.peek().is_some_and(|d| d.is_ascii_digit() || *d == '.') {
+                chars.next();
+            }
+            out.push('#');
+        } else {
+            out.push(c);
+        }
+    }
+    out
 }
 
 /// Lays one shard's outcomes out in store order.
@@ -477,4 +501,17 @@ pub fn frame_readers(cfg: &BuildConfig, held_out_only: bool, max_frames: Option<
         out.push(Box::new(move || sources[l.source as usize].read(&l.frame, false)));
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn skip_reasons_are_counted_by_kind_not_by_their_numbers() {
+        assert_eq!(reason_kind("only 3.2 % of pixels have valid depth (at least 10 %)"), "only # % of pixels have valid depth (at least # %)");
+        assert_eq!(reason_kind("only 41 % of pixels have valid depth (at least 10 %)"), reason_kind("only 3.25 % of pixels have valid depth (at least 10 %)"));
+        assert_eq!(reason_kind("bad depth PNG (wrong bit depth)"), "bad depth PNG (wrong bit depth)");
+        assert_eq!(reason_kind("depth 320x240, image 640x480"), "depth #x#, image #x#");
+    }
 }

@@ -108,6 +108,10 @@ impl Source for Custom {
         &self.cfg.name
     }
 
+    fn looks_for(&self) -> Option<(PathBuf, String)> {
+        Some((self.cfg.path.clone(), format!("files matching depth_glob '{}'", self.cfg.depth_glob)))
+    }
+
     fn list(&self) -> Result<Vec<FrameRef>, SourceError> {
         let c = &self.cfg;
         let given = [c.intrinsics.is_some(), c.fov_deg.is_some(), c.intrinsics_file.is_some()].iter().filter(|&&b| b).count();

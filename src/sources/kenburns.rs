@@ -86,6 +86,10 @@ impl Source for KenBurns {
         &self.cfg.name
     }
 
+    fn looks_for(&self) -> Option<(PathBuf, String)> {
+        Some((self.cfg.path.clone(), "files named *-depth.exr".into()))
+    }
+
     fn list(&self) -> Result<Vec<FrameRef>, SourceError> {
         let root = &self.cfg.path;
         let files = super::walk_sorted(root, |n| parse_depth_name(n).is_some())?;

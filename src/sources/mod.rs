@@ -39,6 +39,11 @@ pub trait Source: Send + Sync {
     fn list(&self) -> Result<Vec<FrameRef>, SourceError>;
     /// Decodes one frame; `with_rgb` also loads its colour image when it has one.
     fn read(&self, frame: &FrameRef, with_rgb: bool) -> Result<Frame, FrameError>;
+    /// For sources that read files: the folder and the file names a listing looks for (what
+    /// the error says when it finds none). Generated sources return None.
+    fn looks_for(&self) -> Option<(PathBuf, String)> {
+        None
+    }
 }
 
 /// A source that cannot be listed at all (as opposed to one bad frame).
@@ -50,6 +55,8 @@ pub enum SourceError {
     Io { path: PathBuf, reason: String },
     #[error("{0}")]
     Config(String),
+    #[error("source '{source_name}' lists no frames: no {names} under {} (links followed)", path.display())]
+    Empty { source_name: String, path: PathBuf, names: String },
 }
 
 /// A source as written in a build config (`[[sources]]` tables) or on the command line
@@ -115,8 +122,9 @@ impl SourceConfig {
 /// Files seen by listings so far in this process (for progress displays while listing).
 pub static FILES_SEEN: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
 
-/// Files under `root` (recursively, following no links) whose name satisfies `keep`,
-/// sorted by path. Only names are read, never contents.
+/// Files under `root` (recursively, following links: datasets laid out by git-annex, DataLad
+/// or DVC are links; a link back up the tree is skipped) whose name satisfies `keep`, sorted
+/// by path. Only names are read, never contents.
 pub(crate) fn walk_sorted(
     root: &Path,
     keep: impl Fn(&str) -> bool,
@@ -125,8 +133,12 @@ pub(crate) fn walk_sorted(
         return Err(SourceError::Missing(root.to_path_buf()));
     }
     let mut out = Vec::new();
-    for entry in walkdir::WalkDir::new(root).sort_by_file_name() {
-        let entry = entry.map_err(|e| SourceError::Io { path: root.to_path_buf(), reason: e.to_string() })?;
+    for entry in walkdir::WalkDir::new(root).follow_links(true).sort_by_file_name() {
+        let entry = match entry {
+            Ok(e) => e,
+            Err(e) if e.loop_ancestor().is_some() => continue,
+            Err(e) => return Err(SourceError::Io { path: e.path().unwrap_or(root).to_path_buf(), reason: crate::frame::one_line(&e.to_string()) }),
+        };
         FILES_SEEN.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         if entry.file_type().is_file() && entry.file_name().to_str().is_some_and(&keep) {
             out.push(entry.into_path());

@@ -256,6 +256,10 @@ impl Source for ScanNet {
         &self.cfg.name
     }
 
+    fn looks_for(&self) -> Option<(PathBuf, String)> {
+        Some((self.cfg.path.clone(), "files named *.sens (or frames in them)".into()))
+    }
+
     fn list(&self) -> Result<Vec<FrameRef>, SourceError> {
         let root = &self.cfg.path;
         let bad = |e: FrameError| SourceError::Config(e.to_string());

@@ -83,6 +83,10 @@ impl Source for Taskonomy {
         &self.cfg.name
     }
 
+    fn looks_for(&self) -> Option<(PathBuf, String)> {
+        Some((self.cfg.path.clone(), format!("files named *_domain_{ZBUFFER}.png or *_domain_{EUCLIDEAN}.png")))
+    }
+
     fn list(&self) -> Result<Vec<FrameRef>, SourceError> {
         let root = &self.cfg.path;
         let files = super::walk_sorted(root, |n| is_depth_name(n, ZBUFFER) || is_depth_name(n, EUCLIDEAN))?;

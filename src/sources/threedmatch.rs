@@ -69,6 +69,10 @@ impl Source for ThreeDMatch {
         &self.cfg.name
     }
 
+    fn looks_for(&self) -> Option<(PathBuf, String)> {
+        Some((self.cfg.path.clone(), "files named frame-*.depth.png".into()))
+    }
+
     fn list(&self) -> Result<Vec<FrameRef>, SourceError> {
         let root = &self.cfg.path;
         let files = super::walk_sorted(root, |n| n.starts_with("frame-") && n.ends_with(".depth.png"))?;

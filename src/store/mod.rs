@@ -318,10 +318,6 @@ impl StoreWriter {
         Ok(())
     }
 
-    pub fn layout(&self) -> &Layout {
-        &self.layout
-    }
-
     /// Whether shard g was completely written (by this or an earlier run or part).
     pub fn is_done(&self, g: u64) -> Result<bool, StoreError> {
         let key = self.root.join(format!("shards/done/c/{g}"));

@@ -387,8 +387,7 @@ fn save_epoch(opts: &TrainOptions, vs: &nn::VarStore, sgd: &Sgd, model: &Pvcnn, 
     Ok(())
 }
 
-// The checkpoint JSON beside the weights says where the weights are relative to; a copy in
-// last.json refers into checkpoints/.
+/// The epochs of a run's `metrics.jsonl`, one JSON object per line.
 pub fn read_metrics(path: &Path) -> Result<Vec<EpochMetrics>> {
     let Ok(text) = std::fs::read_to_string(path) else { return Ok(Vec::new()) };
     text.lines()
