@@ -1,5 +1,5 @@
-//! Pinhole camera: intrinsics, FOV <-> focal conversions and unprojection (pcm.md,
-//! "Camera and unprojection"). Pixel centres sit at integer coordinates, u = column, v = row.
+//! Pinhole camera: intrinsics, FOV <-> focal conversions and unprojection (`docs/formats.md`,
+//! "Camera convention"). Pixel centres sit at integer coordinates, u = column, v = row.
 
 use serde::{Deserialize, Serialize};
 

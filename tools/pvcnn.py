@@ -10,7 +10,7 @@ Command line (used by the test suite and the training benchmark):
     python tools/pvcnn.py check CKPT BATCH.safetensors    max |Python - Rust| on a saved batch
     python tools/pvcnn.py bench --blocks 64,1,32 64,2,16 ... --width W --points N --batch B
 
-Every op is a standard PyTorch op (no CUDA extensions), as in spec/pvcnn.md. Unlike the Rust
+Every op is a standard PyTorch op (no CUDA extensions), as in docs/network.md. Unlike the Rust
 network, each PVConv computes its own voxel index, as the reference does.
 """
 import argparse

@@ -29,7 +29,7 @@ pub struct ModelConfig {
     pub head: Vec<i64>,
 }
 
-/// Input channels of each task's network (pcm.md): shift xyz; focal xyz, x/z, y/z.
+/// Input channels of each task's network (`docs/network.md`): shift xyz; focal xyz, x/z, y/z.
 pub fn in_channels(task: Task) -> i64 {
     match task {
         Task::Shift => 3,

@@ -1,4 +1,4 @@
-//! Point <-> voxel transfers of PVConv with plain libtorch ops (contract: spec/pvcnn.md), so
+//! Point <-> voxel transfers of PVConv with plain libtorch ops (`docs/network.md`), so
 //! the same code runs on CPU and CUDA without the reference's CUDA-only extensions.
 
 use tch::{Kind, Tensor};

@@ -1,5 +1,5 @@
 //! Taskonomy (and omnidata's Taskonomy-encoded renders): 16-bit PNG depth at 1/512 m,
-//! 65535 = no data, FOV in the `point_info` JSON. Three layouts are accepted (formats.md):
+//! 65535 = no data, FOV in the `point_info` JSON. Three layouts are accepted (`docs/formats.md`):
 //! omnidata (`<root>/<domain>/taskonomy/<building>/...`), per-building domain folders
 //! (`<building>/<domain>/...`) and one flat folder holding every domain. In all three the
 //! point_info file is found by replacing the domain in the depth file's path.
