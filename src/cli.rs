@@ -5,9 +5,9 @@ use std::path::PathBuf;
 use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand};
 
-use pcm_factory::build::{build, BuildOptions};
-use pcm_factory::config::BuildConfig;
-use pcm_factory::inspect;
+use pcm_factory::factory::{build, BuildOptions};
+use pcm_factory::factory::config::BuildConfig;
+use pcm_factory::store::inspect;
 use pcm_factory::sources::SourceConfig;
 use pcm_factory::render::{render_frame, write_frame, Scene};
 use pcm_factory::store::StoreReader;
@@ -310,11 +310,11 @@ struct RecoverArgs {
 
 #[cfg(feature = "train")]
 impl RecoverArgs {
-    fn options(&self) -> Result<pcm_factory::infer::RecoverOptions> {
+    fn options(&self) -> Result<pcm_factory::apps::infer::RecoverOptions> {
         if !(self.tolerance > 0.0) || self.max_passes == 0 {
             bail!("--tolerance must be positive and --max-passes at least 1");
         }
-        Ok(pcm_factory::infer::RecoverOptions {
+        Ok(pcm_factory::apps::infer::RecoverOptions {
             focal_method: self.focal_method.parse()?,
             order: self.order.parse()?,
             tolerance: self.tolerance,
@@ -364,7 +364,7 @@ pub fn run() -> Result<()> {
             }
             if dry_run {
                 let t0 = std::time::Instant::now();
-                let (srcs, listed) = pcm_factory::build::list_sources(&cfg, !quiet)?;
+                let (srcs, listed) = pcm_factory::factory::list_sources(&cfg, !quiet)?;
                 for (i, s) in srcs.iter().enumerate() {
                     let mine = listed.iter().filter(|l| l.source as usize == i);
                     let (n, held) = mine.fold((0, 0), |(n, h), l| (n + 1, h + l.held_out as usize));
@@ -380,7 +380,7 @@ pub fn run() -> Result<()> {
         #[cfg(feature = "train")]
         Command::Train { task, store, preset, config, epochs, out, print_config, resume, device, threads, quiet } => {
             use pcm_factory::train::{self, TrainConfig, TrainOptions};
-            train::keep_freed_memory();
+            pcm_factory::util::keep_freed_memory();
             let mut cfg = match (&preset, &config) {
                 (_, Some(path)) => TrainConfig::from_file(path)?,
                 (p, None) => TrainConfig::preset(p.as_deref().unwrap_or("tiny"))?,
@@ -409,8 +409,8 @@ pub fn run() -> Result<()> {
         }
         #[cfg(feature = "train")]
         Command::Infer { depth, disparity, scale, rgb, fov, focal, shift_model, focal_model, out, recover, views, device, quiet } => {
-            use pcm_factory::infer::{expand_inputs, infer_paths, InferOptions, MapKind, Pcm};
-            pcm_factory::train::keep_freed_memory();
+            use pcm_factory::apps::infer::{expand_inputs, infer_paths, InferOptions, MapKind, Pcm};
+            pcm_factory::util::keep_freed_memory();
             let mut pcm = Pcm::load(&shift_model, &focal_model, device.parse()?)?;
             pcm.views = views.n;
             let inputs = expand_inputs(&depth)?;
@@ -443,9 +443,9 @@ pub fn run() -> Result<()> {
         }
         #[cfg(feature = "train")]
         Command::Eval { store, sources, config, shift_model, focal_model, out, max_frames, seed, shift_m, crop, fov, views, device, quiet } => {
-            use pcm_factory::eval::{evaluate, frame_readers, store_build_config, EvalOptions, TestShift};
-            pcm_factory::train::keep_freed_memory();
-            let mut pcm = pcm_factory::infer::Pcm::load(&shift_model, &focal_model, device.parse()?)?;
+            use pcm_factory::apps::eval::{evaluate, frame_readers, store_build_config, EvalOptions, TestShift};
+            pcm_factory::util::keep_freed_memory();
+            let mut pcm = pcm_factory::apps::infer::Pcm::load(&shift_model, &focal_model, device.parse()?)?;
             pcm.views = views.n;
             let readers = match &store {
                 Some(s) => frame_readers(&store_build_config(s)?, true, max_frames)?,
@@ -492,8 +492,8 @@ pub fn run() -> Result<()> {
         }
         #[cfg(feature = "train")]
         Command::Study { config, out, device, quiet } => {
-            use pcm_factory::study::{comparison_markdown, run, StudyConfig};
-            pcm_factory::train::keep_freed_memory();
+            use pcm_factory::apps::study::{comparison_markdown, run, StudyConfig};
+            pcm_factory::util::keep_freed_memory();
             let study = StudyConfig::from_file(&config)?;
             let out = out.unwrap_or_else(|| PathBuf::from("out").join(config.file_stem().unwrap_or_default()));
             let results = run(&study, &out, device.parse()?, !quiet)?;
@@ -503,8 +503,8 @@ pub fn run() -> Result<()> {
         }
         #[cfg(feature = "train")]
         Command::Demo { config, out, shift_epochs, focal_epochs, max_eval_frames, device } => {
-            use pcm_factory::study::{demo, DemoOptions};
-            pcm_factory::train::keep_freed_memory();
+            use pcm_factory::apps::demo::{demo, DemoOptions};
+            pcm_factory::util::keep_freed_memory();
             let t0 = std::time::Instant::now();
             let o = DemoOptions { config, out: out.clone(), shift_epochs, focal_epochs, max_eval_frames, device: device.parse()? };
             let report = demo(&o)?;
@@ -515,7 +515,7 @@ pub fn run() -> Result<()> {
         #[cfg(feature = "train")]
         Command::BenchTrain { blocks, width, points, batch, steps, python, device } => {
             use pcm_factory::train::bench::{python_step_seconds, rust_step_seconds, BenchSpec};
-            pcm_factory::train::keep_freed_memory();
+            pcm_factory::util::keep_freed_memory();
             let blocks = blocks
                 .iter()
                 .map(|b| {
@@ -525,7 +525,7 @@ pub fn run() -> Result<()> {
                 })
                 .collect::<Result<Vec<_>>>()?;
             let device = pcm_factory::train::parse_device(&device)?;
-            let python = python.unwrap_or_else(pcm_factory::venv_python);
+            let python = python.unwrap_or_else(pcm_factory::util::venv_python);
             let threads = tch::get_num_threads() as usize;
             println!("blocks {blocks:?}, batch {batch}, {threads} threads, device {device:?}; median of {steps} SGD steps");
             for &w in &width {
@@ -576,7 +576,7 @@ pub fn run() -> Result<()> {
                 Some(p) => BuildConfig::from_file(p)?,
                 None => BuildConfig::defaults(),
             };
-            let b = pcm_factory::build::bench::FactoryBench::run(cfg, &taskonomy, frames, &threads, repeat)?;
+            let b = pcm_factory::factory::bench::FactoryBench::run(cfg, &taskonomy, frames, &threads, repeat)?;
             print!("{}", b.report(repeat));
             Ok(())
         }

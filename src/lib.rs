@@ -1,66 +1,32 @@
 //! pcm-factory: training data for, and training of, the point cloud module (PCM) of
 //! single-image 3D scene shape recovery (Yin et al., CVPR 2021).
 //!
-//! Data flow, one module per stage: [`sources`] list and decode RGB-D data into
-//! [`frame::Frame`]s; [`sample`] perturbs, unprojects and voxelises ([`voxel`]) them into
-//! training samples; [`store`] writes those to a sharded zarr v3 store; [`build`] runs the
-//! whole pipeline in parallel, resumably; [`inspect`] summarises a store. [`loader`] reads a
-//! store back as training batches; with the `train` feature (libtorch), [`pvcnn`] is the
-//! network and [`train`] fits it.
+//! The data flow, one folder per stage:
+//! - [`sources`]: list and decode RGB-D data into [`sources::frame::Frame`]s (one reader per
+//!   format); [`render`] makes synthetic frames by ray casting scene files;
+//! - [`sample`]: the sample contract: perturb, normalise, unproject and voxelise a frame into
+//!   training samples (with [`geometry`]: the camera and the voxeliser);
+//! - [`store`]: the sharded zarr v3 store, its summary ([`store::inspect`]) and the training
+//!   batches read back from it ([`store::loader`]);
+//! - [`factory`]: the build config, the frame selection and the parallel, resumable pipeline
+//!   from sources to a store;
+//! - with the `train` feature (libtorch): [`model`], the PVCNN, and [`train`], its trainer;
+//! - [`apps`]: what users run on top: inference ([`apps::infer`], with the plane solver
+//!   [`apps::planes`]), evaluation, studies and the demo;
+//! - [`util`]: seeds, SIMD dispatch, plots and the project's tool paths.
+//!
+//! The `pcmf` binary (`src/main.rs`, `src/cli/`) is a thin layer over these.
 
-pub mod build;
-pub mod camera;
-pub mod config;
-pub mod depth_map;
+
+pub mod apps;
+pub mod factory;
+pub mod geometry;
 #[cfg(feature = "train")]
-pub mod eval;
-pub mod frame;
-#[cfg(feature = "train")]
-pub mod infer;
-pub mod inspect;
-pub mod loader;
-#[cfg(feature = "train")]
-pub mod pvcnn;
-pub mod planes;
-pub mod plot;
+pub mod model;
 pub mod render;
 pub mod sample;
-pub mod seed;
-pub mod select;
-pub mod simd;
 pub mod sources;
 pub mod store;
 #[cfg(feature = "train")]
-pub mod study;
-#[cfg(feature = "train")]
 pub mod train;
-pub mod voxel;
-
-/// A script of the project's `tools/` folder: under `$PCMF_TOOLS`, else `tools/` of the
-/// current folder, else `tools/` two levels above the running binary (`target/release/pcmf`
-/// in a checkout). Looked up at run time, so an installed binary finds a checkout's tools.
-pub fn tool_script(name: &str) -> Result<std::path::PathBuf, String> {
-    let mut places: Vec<std::path::PathBuf> = Vec::new();
-    if let Some(d) = std::env::var_os("PCMF_TOOLS") {
-        places.push(d.into());
-    }
-    places.push("tools".into());
-    if let Some(root) = std::env::current_exe().ok().and_then(|e| e.parent()?.parent()?.parent().map(|p| p.to_path_buf())) {
-        places.push(root.join("tools"));
-    }
-    places
-        .iter()
-        .map(|d| d.join(name))
-        .find(|p| p.is_file())
-        .ok_or_else(|| format!("cannot find tools/{name}: run from the project's folder or set PCMF_TOOLS to its tools/ folder"))
-}
-
-/// The Python of the project's venv (`tools/setup-python.sh`: zarr-python and torch):
-/// `$PCMF_PY_VENV/bin/python`, by default under `$HOME/.cache/pcm-factory/py-venv`.
-pub fn venv_python() -> std::path::PathBuf {
-    let venv = match std::env::var_os("PCMF_PY_VENV") {
-        Some(v) => std::path::PathBuf::from(v),
-        None => std::path::PathBuf::from(std::env::var_os("HOME").unwrap_or_default()).join(".cache/pcm-factory/py-venv"),
-    };
-    venv.join("bin/python")
-}
+pub mod util;

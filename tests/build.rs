@@ -7,14 +7,14 @@ use std::path::Path;
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-use pcm_factory::build::{build, BuildOptions};
-use pcm_factory::config::BuildConfig;
-use pcm_factory::inspect;
+use pcm_factory::factory::{build, BuildOptions};
+use pcm_factory::factory::config::BuildConfig;
+use pcm_factory::store::inspect;
 use pcm_factory::sample::{make_samples, Task};
 use pcm_factory::sources::SourceConfig;
 use pcm_factory::store::StoreReader;
 
-fn build_to(cfg: &BuildConfig, out: &Path, threads: usize, part: (u64, u64)) -> pcm_factory::build::BuildSummary {
+fn build_to(cfg: &BuildConfig, out: &Path, threads: usize, part: (u64, u64)) -> pcm_factory::factory::BuildSummary {
     let mut o = BuildOptions::new(out);
     o.threads = Some(threads);
     o.part = part;
@@ -64,7 +64,7 @@ fn stored_samples_equal_the_sample_maker_output() {
 fn cropped_sources_make_narrower_frames_with_moved_principal_points() {
     let mut cfg = common::boxroom_config(12, 8);
     cfg.sources[0].select.crop = Some([0.5, 0.8]);
-    cfg.sources[0].select.crop_position = pcm_factory::select::CropPosition::Anywhere;
+    cfg.sources[0].select.crop_position = pcm_factory::factory::select::CropPosition::Anywhere;
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("c.zarr");
     build_to(&cfg, &out, 2, (0, 1));
@@ -280,11 +280,11 @@ fn frames_whose_files_vanish_or_are_cut_short_are_skipped_and_a_retry_after_mend
     let (cut_bytes, gone_bytes) = (std::fs::read(&cut).unwrap(), std::fs::read(&gone).unwrap());
     let out = tmp.path().join("faulty.zarr");
     std::fs::write(&cut, &cut_bytes[..cut_bytes.len() / 3]).unwrap();
-    let listed = pcm_factory::build::list_sources(&BuildConfig::from_file(&cfg).unwrap(), false).unwrap();
+    let listed = pcm_factory::factory::list_sources(&BuildConfig::from_file(&cfg).unwrap(), false).unwrap();
     std::fs::remove_file(&gone).unwrap();
     let mut o = BuildOptions::new(&out);
     o.threads = Some(2);
-    let s = pcm_factory::build::build_listed(&BuildConfig::from_file(&cfg).unwrap(), &listed.0, &listed.1, &o).unwrap();
+    let s = pcm_factory::factory::build_listed(&BuildConfig::from_file(&cfg).unwrap(), &listed.0, &listed.1, &o).unwrap();
     assert_eq!(s.frames_skipped, 2, "{s}");
     let r = StoreReader::open(&out).unwrap();
     let errors: Vec<String> = r.read_all("/frames/error").unwrap();
@@ -453,7 +453,7 @@ fn selection_mix_and_held_out_split_reach_the_store() {
     let split: Vec<u8> = r.read_all("/frames/split").unwrap();
     for (i, id) in ids.iter().enumerate() {
         let name = if src[i] == 0 { "a" } else { "b" };
-        assert_eq!(split[i] == 1, pcm_factory::select::is_held_out(0, name, id, 0.3), "{id}");
+        assert_eq!(split[i] == 1, pcm_factory::factory::select::is_held_out(0, name, id, 0.3), "{id}");
     }
     assert_eq!(r.attributes()["n_frames_held_out"], split.iter().filter(|&&x| x == 1).count());
 }

@@ -3,7 +3,7 @@
 use std::collections::BTreeSet;
 use std::path::Path;
 
-use pcm_factory::config::{BuildConfig, DEFAULTS};
+use pcm_factory::factory::config::{BuildConfig, DEFAULTS};
 
 fn key_paths(prefix: &str, t: &toml::Table, out: &mut BTreeSet<String>) {
     for (k, v) in t {
@@ -42,7 +42,7 @@ fn every_config_parses() {
     assert!(files.len() >= 3);
     #[cfg(feature = "train")]
     for p in files.iter().filter(|p| is_study(p)) {
-        let s = pcm_factory::study::StudyConfig::from_file(p).unwrap_or_else(|e| panic!("{e}"));
+        let s = pcm_factory::apps::study::StudyConfig::from_file(p).unwrap_or_else(|e| panic!("{e}"));
         for v in &s.variants {
             s.variant_configs(v).unwrap_or_else(|e| panic!("{e}"));
         }

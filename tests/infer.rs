@@ -7,9 +7,9 @@ mod common;
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
-use pcm_factory::eval::{absrel_of_correction, absrel_of_map, absrel_scale_aligned, evaluate, frame_readers, store_build_config, EvalOptions, TestShift};
-use pcm_factory::frame::Frame;
-use pcm_factory::infer::{corrected_points, infer_paths, read_map, FocalMethod, InferOptions, MapKind, Pcm, RecoverOptions};
+use pcm_factory::apps::eval::{absrel_of_correction, absrel_of_map, absrel_scale_aligned, evaluate, frame_readers, store_build_config, EvalOptions, TestShift};
+use pcm_factory::sources::frame::Frame;
+use pcm_factory::apps::infer::{corrected_points, infer_paths, read_map, FocalMethod, InferOptions, MapKind, Pcm, RecoverOptions};
 use pcm_factory::sample::{network_map, NormMode, Normalisation, Task};
 use pcm_factory::sources::{decode, SourceConfig};
 use pcm_factory::train::{train, TrainOptions};
@@ -158,8 +158,8 @@ fn recovery_repeats_passes_until_the_focal_settles_or_uses_the_plane_solver() {
         let p: Vec<f32> = frame.depth_m.iter().map(|&d| if d > 0.0 { d + 0.5 } else { 0.0 }).collect();
         let map = pcm.prepare(&decode::Plane { width: frame.width, height: frame.height, data: p }, Path::new("x")).unwrap();
         let truth = map.norm.target_for(0.5);
-        let f0 = pcm_factory::camera::focal_from_fov(30.0, frame.height);
-        let k0 = pcm_factory::camera::Intrinsics::centred(f0, f0, frame.width, frame.height);
+        let f0 = pcm_factory::geometry::camera::focal_from_fov(30.0, frame.height);
+        let k0 = pcm_factory::geometry::camera::Intrinsics::centred(f0, f0, frame.width, frame.height);
         // Converging: focal and shift passes alternate, first and last a focal pass; the focal
         // is the initial one divided by every focal pass's ratio; it stops once a pass after a
         // shift pass moves the focal by less than the tolerance, or at the pass limit.
@@ -208,7 +208,7 @@ fn pixels_pushed_behind_the_camera_are_left_out_not_zeroed() {
     let pcm = Pcm::load(&shift, &focal, Device::Cpu).unwrap();
     let plane = decode::Plane { width: 4, height: 1, data: vec![1.0, 2.0, 3.0, 4.0] };
     let p = pcm.prepare(&plane, Path::new("mem")).unwrap();
-    let k = pcm_factory::camera::Intrinsics::centred(2.0, 2.0, 4, 1);
+    let k = pcm_factory::geometry::camera::Intrinsics::centred(2.0, 2.0, 4, 1);
     let mut r = pcm.recover(&p, &k, &RecoverOptions::reference()).unwrap_or_else(|e| panic!("{e}"));
     r.shift = p.dn[1] as f64; // pixel 0 and 1 end at <= 0
     let pts = corrected_points(&p, &r, &k);
@@ -264,8 +264,8 @@ fn evaluation_goes_through_the_users_path_on_a_stores_held_out_frames() {
     }
     assert!((absrel_scale_aligned(&pred, &gt) - first.absrel_input).abs() < 1e-9);
     let map = pcm.prepare(&decode::Plane { width: frame.width, height: frame.height, data: p.clone() }, Path::new("x")).unwrap();
-    let f0 = pcm_factory::camera::focal_from_fov(60.0, frame.height);
-    let rec = pcm.recover(&map, &pcm_factory::camera::Intrinsics::centred(f0, f0, frame.width, frame.height), &RecoverOptions::default()).unwrap();
+    let f0 = pcm_factory::geometry::camera::focal_from_fov(60.0, frame.height);
+    let rec = pcm.recover(&map, &pcm_factory::geometry::camera::Intrinsics::centred(f0, f0, frame.width, frame.height), &RecoverOptions::default()).unwrap();
     assert_eq!(rec.shift, first.predicted_target, "the same recovery as pcmf infer");
     assert!((map.norm.target_for(first.scale * first.shift_draw) - first.true_target).abs() < 1e-12);
     let corrected: Vec<f64> = p.iter().zip(&frame.depth_m).filter(|(&q, &d)| q > 0.0 && d > 0.0).map(|(&q, _)| q as f64 / map.norm.scale - rec.shift).collect();
@@ -274,7 +274,7 @@ fn evaluation_goes_through_the_users_path_on_a_stores_held_out_frames() {
     assert!((first.focal_rel_error - (rec.focal_px - fy).abs() / fy).abs() < 1e-12);
     assert_eq!(first.method("converge").sweep_rel_error[1], first.focal_rel_error, "the sweep's 60 degrees is the main recovery");
     let reference = first.method("reference");
-    let r1 = pcm.recover(&map, &pcm_factory::camera::Intrinsics::centred(f0, f0, frame.width, frame.height), &RecoverOptions::reference()).unwrap();
+    let r1 = pcm.recover(&map, &pcm_factory::geometry::camera::Intrinsics::centred(f0, f0, frame.width, frame.height), &RecoverOptions::reference()).unwrap();
     assert_eq!((reference.target, reference.passes), (r1.shift, 3));
     // Every predictor has a focal row; the AUCs grow with the threshold.
     for key in ["reference", "converge", "planes", "both", "guess", "constant"] {
@@ -338,11 +338,11 @@ fn a_study_compares_its_variants_and_resumes_without_redoing_them() {
         ),
     )
     .unwrap();
-    let study = pcm_factory::study::StudyConfig::from_file(&study_file).unwrap();
+    let study = pcm_factory::apps::study::StudyConfig::from_file(&study_file).unwrap();
     let (b, _) = study.variant_configs(&study.variants[1]).unwrap();
     assert_eq!((b.shift.range, b.focal.range), ([0.0, 0.5], [0.8, 1.1]));
     let out = tmp.path().join("out");
-    let results = pcm_factory::study::run(&study, &out, Device::Cpu, false).unwrap();
+    let results = pcm_factory::apps::study::run(&study, &out, Device::Cpu, false).unwrap();
     assert_eq!(results.len(), 2);
     assert!(results.iter().all(|r| r.report.frames == 6 && r.report.overall().absrel_corrected.is_finite()));
     // The narrow variant's store really has the narrow ranges.
@@ -355,12 +355,12 @@ fn a_study_compares_its_variants_and_resumes_without_redoing_them() {
     let stamp = |p: &Path| std::fs::metadata(p).unwrap().modified().unwrap();
     let w = out.join("narrow/focal/best.safetensors");
     let before = stamp(&w);
-    let again = pcm_factory::study::run(&study, &out, Device::Cpu, false).unwrap();
+    let again = pcm_factory::apps::study::run(&study, &out, Device::Cpu, false).unwrap();
     assert_eq!(stamp(&w), before);
     assert_eq!(again[1].report.overall().absrel_corrected, results[1].report.overall().absrel_corrected);
     // A variant may not change the held-out set.
     std::fs::write(&study_file, format!("name = \"x\"\nbase = \"base.toml\"\n[[variants]]\nname = \"bad\"\n[variants.build]\nseed = 3\n")).unwrap();
-    let e = pcm_factory::study::StudyConfig::from_file(&study_file).unwrap_err().to_string();
+    let e = pcm_factory::apps::study::StudyConfig::from_file(&study_file).unwrap_err().to_string();
     assert!(e.contains("seed") && e.contains("study-x.toml"), "{e}");
 }
 
@@ -370,7 +370,7 @@ fn version_1_stores_and_checkpoints_are_refused_with_the_command_that_rebuilds_t
     let mut cfg = common::boxroom_config(12, 8);
     cfg.split.held_out_fraction = 0.25;
     let store = tmp.path().join("old.zarr");
-    pcm_factory::build::build(&cfg, &pcm_factory::build::BuildOptions::new(&store)).unwrap();
+    pcm_factory::factory::build(&cfg, &pcm_factory::factory::BuildOptions::new(&store)).unwrap();
     let attrs = pcm_factory::store::StoreReader::open(&store).unwrap().attributes().clone();
     assert_eq!(attrs["contract"]["version"], 2);
     assert_eq!(attrs["contract"]["normalisation"]["mode"], "p98");
@@ -410,7 +410,7 @@ fn a_small_shift_network_beats_the_constant_predictor_through_the_users_path() {
     cfg.shift.samples_per_frame = 2;
     cfg.shift.jitter = [0.7, 1.4];
     let store = tmp.path().join("rooms.zarr");
-    pcm_factory::build::build(&cfg, &pcm_factory::build::BuildOptions::new(&store)).unwrap();
+    pcm_factory::factory::build(&cfg, &pcm_factory::factory::BuildOptions::new(&store)).unwrap();
     let mut tc = common::small();
     tc.optim.epochs = 12;
     let run = |task: Task| {

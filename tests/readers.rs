@@ -4,7 +4,7 @@ mod common;
 
 use std::path::{Path, PathBuf};
 
-use pcm_factory::frame::Frame;
+use pcm_factory::sources::frame::Frame;
 use pcm_factory::sources::{Source, SourceConfig};
 
 fn open(kind: &str, path: &Path) -> Box<dyn Source> {
@@ -238,8 +238,8 @@ fn fuzz_found_inputs_are_errors() {
         let r: Result<(), String> = match kind {
             "exr" => Err(pcm_factory::sources::decode::depth_exr(&bytes, &p).map(|_| ()).expect_err(&name).to_string()),
             "png" => Err(pcm_factory::sources::decode::depth_png16(&bytes, &p).map(|_| ()).expect_err(&name).to_string()),
-            "map" => pcm_factory::depth_map::read_map(&p, pcm_factory::depth_map::MapKind::Depth, 1.0).map(|_| ()).map_err(|e| e.to_string()),
-            "config" => pcm_factory::config::BuildConfig::from_file(&p).map(|_| ()).map_err(|e| e.to_string()),
+            "map" => pcm_factory::apps::depth_map::read_map(&p, pcm_factory::apps::depth_map::MapKind::Depth, 1.0).map(|_| ()).map_err(|e| e.to_string()),
+            "config" => pcm_factory::factory::config::BuildConfig::from_file(&p).map(|_| ()).map_err(|e| e.to_string()),
             "scene" => pcm_factory::render::scene::Scene::load(&p).map(|_| ()).map_err(|e| e.to_string()),
             "mesh" => pcm_factory::render::mesh::Mesh::load(&p).map(|_| ()).map_err(|e| e.to_string()),
             "sens" => pcm_factory::sources::scannet::list_sens(&p).map(|_| ()).map_err(|e| e.to_string()),
@@ -276,8 +276,8 @@ fn a_dataset_of_symbolic_links_reads_like_the_files_and_a_link_loop_ends() {
 fn a_source_that_lists_no_frames_is_an_error_naming_it_its_folder_and_the_names_it_wants() {
     let tmp = tempfile::tempdir().unwrap();
     std::fs::write(tmp.path().join("notes.txt"), "not a frame").unwrap();
-    let cfg = pcm_factory::config::BuildConfig::from_toml(&format!("[[sources]]\nkind = \"taskonomy\"\nname = \"tk-subset\"\npath = \"{}\"\n", tmp.path().display()), "test").unwrap();
-    let e = pcm_factory::build::list_sources(&cfg, false).map(|_| ()).unwrap_err().to_string();
+    let cfg = pcm_factory::factory::config::BuildConfig::from_toml(&format!("[[sources]]\nkind = \"taskonomy\"\nname = \"tk-subset\"\npath = \"{}\"\n", tmp.path().display()), "test").unwrap();
+    let e = pcm_factory::factory::list_sources(&cfg, false).map(|_| ()).unwrap_err().to_string();
     assert!(!e.contains('\n'), "{e}");
     assert!(e.contains("'tk-subset' lists no frames") && e.contains(&tmp.path().display().to_string()) && e.contains("_domain_depth_zbuffer.png"), "{e}");
     // And the build fails with it instead of writing an empty store.

@@ -6,7 +6,7 @@ mod common;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
-use pcm_factory::frame::Frame;
+use pcm_factory::sources::frame::Frame;
 use pcm_factory::sources::{Source, SourceConfig};
 
 fn seven() -> PathBuf {

@@ -147,7 +147,7 @@ fn round_trip_render_files_reader_unprojection_lands_on_the_surfaces() {
         let misses = f.depth.iter().filter(|&&d| d >= f.far_m).count();
         assert_eq!(frame.valid.iter().filter(|&&ok| !ok).count(), misses, "{name}: sky is no data");
         // Unproject every valid pixel into the world: it lies on a surface of the scene.
-        let mut rng = pcm_factory::seed::rng(0, &[b"scene", name.as_bytes(), &0u64.to_le_bytes()]);
+        let mut rng = pcm_factory::util::seed::rng(0, &[b"scene", name.as_bytes(), &0u64.to_le_bytes()]);
         let inst = scene.instance(&mut rng);
         let cam = &f.camera;
         let mut worst = 0.0f32;
@@ -165,11 +165,11 @@ fn round_trip_render_files_reader_unprojection_lands_on_the_surfaces() {
 fn a_scene_source_builds_a_store_without_writing_images() {
     let tmp = tempfile::tempdir().unwrap();
     let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/plaza.toml");
-    let mut cfg = pcm_factory::config::BuildConfig::defaults();
+    let mut cfg = pcm_factory::factory::config::BuildConfig::defaults();
     cfg.sources.push(SourceConfig::parse_cli(&format!("scene:{}#6", scene.display())).unwrap().into());
-    let mut o = pcm_factory::build::BuildOptions::new(tmp.path().join("s"));
+    let mut o = pcm_factory::factory::BuildOptions::new(tmp.path().join("s"));
     o.threads = Some(2);
-    let s = pcm_factory::build::build(&cfg, &o).unwrap();
+    let s = pcm_factory::factory::build(&cfg, &o).unwrap();
     assert_eq!((s.frames_read, s.frames_skipped), (6, 0));
     let names: Vec<String> = walkdir::WalkDir::new(tmp.path()).into_iter().filter_map(Result::ok).map(|e| e.file_name().to_string_lossy().to_string()).collect();
     assert!(!names.iter().any(|n| n.ends_with(".png") || n.ends_with(".exr")));

@@ -10,7 +10,7 @@ use std::process::Command;
 use std::time::{Duration, Instant};
 
 #[cfg(feature = "train")]
-use pcm_factory::loader::{epoch_batches, make_batch, Augment};
+use pcm_factory::store::loader::{epoch_batches, make_batch, Augment};
 #[cfg(feature = "train")]
 use pcm_factory::sample::{Task, TaskConfig};
 #[cfg(feature = "train")]

@@ -1,5 +1,5 @@
 """The PCM's PVCNN regressor in plain PyTorch: the same network as pcm-factory's Rust one
-(src/pvcnn), so a checkpoint trained by `pcmf train` can be used from Python.
+(src/model), so a checkpoint trained by `pcmf train` can be used from Python.
 
     import sys; sys.path.insert(0, "tools")
     from pvcnn import load_checkpoint
@@ -22,11 +22,11 @@ import time
 import torch
 import torch.nn as nn
 
-NORM_EPS = 1e-8  # src/pvcnn/voxel_ops.rs NORM_EPS
-MIN_Z = 1e-3  # src/pvcnn/model.rs MIN_Z
+NORM_EPS = 1e-8  # src/model/voxel_ops.rs NORM_EPS
+MIN_Z = 1e-3  # src/model/model.rs MIN_Z
 
 
-DENSE_LIMIT_BYTES = 64 << 20  # src/pvcnn/voxel_ops.rs DENSE_LIMIT_BYTES
+DENSE_LIMIT_BYTES = 64 << 20  # src/model/voxel_ops.rs DENSE_LIMIT_BYTES
 
 
 def trilinear_corners(c, r):

@@ -1,5 +1,5 @@
 """PyTorch datasets over a pcm-factory sample store (zarr-python), drawing exactly what the
-Rust training loader (src/loader.rs) draws: the same samples per epoch in the same order, the
+Rust training loader (src/store/loader.rs) draws: the same samples per epoch in the same order, the
 same points, roll, mirror and focal redraw, for the same seed.
 
     import sys; sys.path.insert(0, "tools")
@@ -16,7 +16,7 @@ same points, roll, mirror and focal redraw, for the same seed.
 How it matches the Rust loader:
 - Every random draw comes from splitmix64 streams keyed by (seed, epoch) for the order and by
   (seed, epoch, sample id) for a sample's points and augmentation (`Stream` here and in
-  src/seed.rs; the algorithms are written out on src/loader.rs's functions).
+  src/util/seed.rs; the algorithms are written out on src/store/loader.rs's functions).
 - `EpochBatchSampler` cuts the shuffled training ids into global batches of `batch_size` as
   `loader::epoch_batches` does (the last partial batch dropped); rank r of W takes the r-th
   contiguous slice of batch_size / W samples of each, so the ranks' slices of step s,
@@ -50,7 +50,7 @@ def splitmix(z):
 
 
 def derive(seed, parts):
-    """src/seed.rs `derive`: FNV-1a over the parts (each followed by 0xff), then splitmix."""
+    """src/util/seed.rs `derive`: FNV-1a over the parts (each followed by 0xff), then splitmix."""
     h = 0xCBF29CE484222325 ^ ((seed * GOLDEN) & MASK)
     for part in parts:
         for b in bytes(part) + b"\xff":
@@ -64,7 +64,7 @@ def le64(v):
 
 
 class Stream:
-    """src/seed.rs `Stream`: value k is splitmix(base + k * golden)."""
+    """src/util/seed.rs `Stream`: value k is splitmix(base + k * golden)."""
 
     def __init__(self, seed, parts):
         self.base = np.uint64(derive(seed, parts))
@@ -81,7 +81,7 @@ def unit(v):
 
 
 def shuffle_ids(ids, stream):
-    """src/loader.rs `shuffle_ids` (Fisher-Yates; step k swaps item len-1-k)."""
+    """src/store/loader.rs `shuffle_ids` (Fisher-Yates; step k swaps item len-1-k)."""
     ids = list(ids)
     n = len(ids)
     if n < 2:
@@ -94,7 +94,7 @@ def shuffle_ids(ids, stream):
 
 
 def epoch_batches(ids, batch_size, seed, epoch, shuffle=True, drop_last=True):
-    """src/loader.rs `epoch_batches`."""
+    """src/store/loader.rs `epoch_batches`."""
     ids = shuffle_ids(ids, Stream(seed, [b"epoch-order", le64(epoch)])) if shuffle else list(ids)
     out = [ids[i : i + batch_size] for i in range(0, len(ids), max(batch_size, 1))]
     if drop_last and out and len(out[-1]) < batch_size:
@@ -103,7 +103,7 @@ def epoch_batches(ids, batch_size, seed, epoch, shuffle=True, drop_last=True):
 
 
 def draw_points(xyz, n, stream):
-    """src/loader.rs `draw_points`: xyz (3, count) -> (3, n)."""
+    """src/store/loader.rs `draw_points`: xyz (3, count) -> (3, n)."""
     count = xyz.shape[1]
     if count >= n:
         picks = np.argsort(stream.at(np.arange(count)), kind="stable")[:n]
@@ -169,7 +169,7 @@ class StoreDataset(torch.utils.data.Dataset):
         return (coords + self.origin[sid][:, None]) * self.voxel_size[sid]
 
     def draw(self, sid, epoch):
-        """src/loader.rs `draw_sample`: (xyz (3, points), target) of store sample sid."""
+        """src/store/loader.rs `draw_sample`: (xyz (3, points), target) of store sample sid."""
         e, i = le64(epoch), le64(sid)
         xyz = draw_points(self.cloud(sid), self.points, Stream(self.seed, [b"points", e, i]))
         aug = Stream(self.seed, [b"augment", e, i])

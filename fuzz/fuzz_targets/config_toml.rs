@@ -6,7 +6,7 @@ use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|data: &[u8]| {
     let text = String::from_utf8_lossy(data);
-    if let Err(e) = pcm_factory::config::BuildConfig::from_toml(&text, "fuzz.toml") {
+    if let Err(e) = pcm_factory::factory::config::BuildConfig::from_toml(&text, "fuzz.toml") {
         assert!(e.to_string().ends_with("fuzz.toml"), "{e}");
     }
     let dir = scratch();

@@ -2,7 +2,7 @@
 //! picks the format): an error naming the file, or a plane, never a panic.
 #![no_main]
 use libfuzzer_sys::fuzz_target;
-use pcm_factory::depth_map::{map_from_bytes, MapKind};
+use pcm_factory::apps::depth_map::{map_from_bytes, MapKind};
 
 fuzz_target!(|data: &[u8]| {
     let Some((&pick, rest)) = data.split_first() else { return };

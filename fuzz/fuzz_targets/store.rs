@@ -43,8 +43,8 @@ fuzz_target!(|data: &[u8]| {
     std::fs::write(&target, &bytes).unwrap();
     let one_line = |e: &dyn std::fmt::Display| assert!(!e.to_string().contains('\n'), "{e}");
     // `pcmf eval --store`: the recorded build config, then its held-out frames.
-    match pcm_factory::build::store_build_config(&work) {
-        Ok(cfg) => match pcm_factory::build::frame_readers(&cfg, true, Some(4)) {
+    match pcm_factory::factory::store_build_config(&work) {
+        Ok(cfg) => match pcm_factory::factory::frame_readers(&cfg, true, Some(4)) {
             Ok(readers) => {
                 for read in readers {
                     if let Err(e) = read() {
@@ -60,14 +60,14 @@ fuzz_target!(|data: &[u8]| {
         Ok(r) => r,
         Err(e) => return one_line(&e),
     };
-    if let Err(e) = pcm_factory::inspect::report(&r) {
+    if let Err(e) = pcm_factory::store::inspect::report(&r) {
         one_line(&e);
     }
     for task in [Task::Shift, Task::Focal] {
         match r.task_samples(task) {
             Ok(samples) => {
                 let ids: Vec<u64> = (0..samples.len() as u64).collect();
-                match pcm_factory::loader::make_batch(&samples, &ids, 0, 64, 0, 0, &pcm_factory::loader::Augment::NONE) {
+                match pcm_factory::store::loader::make_batch(&samples, &ids, 0, 64, 0, 0, &pcm_factory::store::loader::Augment::NONE) {
                     Ok(b) => assert_eq!((b.xyz.len(), b.target.len()), (ids.len() * 3 * 64, ids.len())),
                     Err(e) => one_line(&e),
                 }
@@ -90,16 +90,16 @@ fn template() -> &'static (PathBuf, Vec<PathBuf>) {
     T.get_or_init(|| {
         let base = std::env::temp_dir().join(format!("pcmf-fuzz-store-{}", std::process::id()));
         let out = base.join("template.zarr");
-        let cfg = pcm_factory::config::BuildConfig::from_toml(
+        let cfg = pcm_factory::factory::config::BuildConfig::from_toml(
             "frames_per_shard = 2\nmax_voxels = 300\n[split]\nheld_out_fraction = 0.5\n[store]\npoints_per_chunk = 128\n[[sources]]\nkind = \"boxrooms\"\ncount = 4\nwidth = 32\nheight = 24\n",
             "fuzz",
         )
         .unwrap();
-        let mut o = pcm_factory::build::BuildOptions::new(&out);
+        let mut o = pcm_factory::factory::BuildOptions::new(&out);
         o.threads = Some(1);
-        pcm_factory::build::build(&cfg, &o).unwrap();
+        pcm_factory::factory::build(&cfg, &o).unwrap();
         // The undamaged store has held-out frames for the eval path to read.
-        assert!(!pcm_factory::build::frame_readers(&pcm_factory::build::store_build_config(&out).unwrap(), true, None).unwrap().is_empty());
+        assert!(!pcm_factory::factory::frame_readers(&pcm_factory::factory::store_build_config(&out).unwrap(), true, None).unwrap().is_empty());
         let mut files: Vec<PathBuf> = walkdir::WalkDir::new(&out).into_iter().filter_map(|e| e.ok()).filter(|e| e.file_type().is_file()).map(|e| e.path().strip_prefix(&out).unwrap().to_path_buf()).collect();
         files.sort();
         (out, files)

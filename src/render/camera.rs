@@ -9,7 +9,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use super::scene::SceneInstance;
-use crate::camera::Intrinsics;
+use crate::geometry::camera::Intrinsics;
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -210,7 +210,7 @@ mod tests {
 
     #[test]
     fn fovs_follow_the_chosen_distribution() {
-        let mut rng = crate::seed::rng(0, &[b"fov"]);
+        let mut rng = crate::util::seed::rng(0, &[b"fov"]);
         let draw = |p: &CameraParams, rng: &mut ChaCha8Rng| -> Vec<f32> { (0..4000).map(|_| p.draw_fov(rng)).collect() };
         let below = |v: &[f32], x: f32| v.iter().filter(|&&f| f < x).count() as f64 / v.len() as f64;
         let uniform = CameraParams { fov_deg: [20.0, 80.0], ..Default::default() };

@@ -44,7 +44,7 @@ pub struct Rendered {
 /// rayon threads (for single large frames; batch renders parallelise over frames instead).
 pub fn render_frame(scene: &Scene, seed: u64, index: usize, parallel: bool) -> Result<Rendered, SceneError> {
     let idx = (index as u64).to_le_bytes();
-    let mut rng = crate::seed::rng(seed, &[b"scene", scene.name.as_bytes(), &idx]);
+    let mut rng = crate::util::seed::rng(seed, &[b"scene", scene.name.as_bytes(), &idx]);
     let inst = scene.instance(&mut rng);
     let p = &scene.file.render;
     let camera = camera::sample_camera(&inst, &scene.file.camera, p.far_m, &mut rng)

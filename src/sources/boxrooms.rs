@@ -10,8 +10,8 @@ use rand::RngExt;
 use serde::{Deserialize, Serialize};
 
 use super::{FrameRef, Source, SourceError};
-use crate::camera::Intrinsics;
-use crate::frame::{Frame, FrameError};
+use crate::geometry::camera::Intrinsics;
+use crate::sources::frame::{Frame, FrameError};
 
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
@@ -109,7 +109,7 @@ pub struct RoomView {
 
 impl RoomView {
     pub fn generate(cfg: &BoxRoomsConfig, index: usize) -> Self {
-        let mut rng = crate::seed::rng(cfg.seed, &[b"boxrooms", &(index as u64).to_le_bytes()]);
+        let mut rng = crate::util::seed::rng(cfg.seed, &[b"boxrooms", &(index as u64).to_le_bytes()]);
         let (sx, sz) = (rng.random_range(cfg.room_m[0]..=cfg.room_m[1]), rng.random_range(cfg.room_m[0]..=cfg.room_m[1]));
         let sy = rng.random_range(cfg.room_height_m[0]..=cfg.room_height_m[1]);
         let room = Aabb { min: [0.0, 0.0, 0.0], max: [sx, sy, sz] };

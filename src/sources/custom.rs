@@ -11,8 +11,8 @@ use serde::{Deserialize, Serialize};
 
 use super::decode;
 use super::{FrameRef, Source, SourceError};
-use crate::camera::Intrinsics;
-use crate::frame::{Frame, FrameError};
+use crate::geometry::camera::Intrinsics;
+use crate::sources::frame::{Frame, FrameError};
 
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]

@@ -4,7 +4,7 @@
 use std::io::Cursor;
 use std::path::Path;
 
-use crate::frame::FrameError;
+use crate::sources::frame::FrameError;
 
 /// A decoded single-channel image, row-major.
 #[derive(Clone, Debug, PartialEq)]
@@ -159,8 +159,8 @@ pub fn matrix(text: &str, rows: usize, cols: usize, path: &Path) -> Result<Vec<V
 }
 
 /// Pinhole intrinsics from the top-left 3x3 of a camera matrix.
-pub fn intrinsics_from_matrix(m: &[Vec<f64>], path: &Path) -> Result<crate::camera::Intrinsics, FrameError> {
-    let k = crate::camera::Intrinsics { fx: m[0][0], fy: m[1][1], cx: m[0][2], cy: m[1][2] };
+pub fn intrinsics_from_matrix(m: &[Vec<f64>], path: &Path) -> Result<crate::geometry::camera::Intrinsics, FrameError> {
+    let k = crate::geometry::camera::Intrinsics { fx: m[0][0], fy: m[1][1], cx: m[0][2], cy: m[1][2] };
     if !k.is_finite_positive() || m[0][1] != 0.0 || m[1][0] != 0.0 {
         return Err(FrameError::new(path, format!("not a pinhole camera matrix (fx {}, fy {}, skew {})", k.fx, k.fy, m[0][1])));
     }
@@ -177,12 +177,12 @@ pub fn png16_to_metres(png: &Plane<u16>, scale: f64, invalid: &[u16]) -> Vec<f32
 /// 3DMatch sequence). Errors are not cached, so every frame reports its own.
 #[derive(Default)]
 pub struct IntrinsicsCache {
-    parsed: std::sync::Mutex<std::collections::HashMap<std::path::PathBuf, crate::camera::Intrinsics>>,
+    parsed: std::sync::Mutex<std::collections::HashMap<std::path::PathBuf, crate::geometry::camera::Intrinsics>>,
 }
 
 impl IntrinsicsCache {
     /// The camera matrix (`n` x `n` numbers, top-left 3x3 used) in the text file at `path`.
-    pub fn matrix_file(&self, path: &Path, n: usize) -> Result<crate::camera::Intrinsics, FrameError> {
+    pub fn matrix_file(&self, path: &Path, n: usize) -> Result<crate::geometry::camera::Intrinsics, FrameError> {
         if let Some(k) = self.parsed.lock().expect("lock").get(path) {
             return Ok(*k);
         }

@@ -6,6 +6,7 @@
 pub mod boxrooms;
 pub mod custom;
 pub mod decode;
+pub mod frame;
 pub mod kenburns;
 pub mod png16;
 pub mod scannet;
@@ -17,7 +18,7 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use crate::frame::{Frame, FrameError};
+use crate::sources::frame::{Frame, FrameError};
 
 /// One frame of a source, as listed (nothing decoded yet).
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -137,7 +138,7 @@ pub(crate) fn walk_sorted(
         let entry = match entry {
             Ok(e) => e,
             Err(e) if e.loop_ancestor().is_some() => continue,
-            Err(e) => return Err(SourceError::Io { path: e.path().unwrap_or(root).to_path_buf(), reason: crate::frame::one_line(&e.to_string()) }),
+            Err(e) => return Err(SourceError::Io { path: e.path().unwrap_or(root).to_path_buf(), reason: crate::sources::frame::one_line(&e.to_string()) }),
         };
         FILES_SEEN.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         if entry.file_type().is_file() && entry.file_name().to_str().is_some_and(&keep) {

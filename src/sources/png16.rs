@@ -405,7 +405,7 @@ mod tests {
 
     #[test]
     fn same_values_as_the_general_decoder_for_every_filter() {
-        let mut rng = crate::seed::rng(11, &[]);
+        let mut rng = crate::util::seed::rng(11, &[]);
         for (w, h) in [(1, 1), (1, 9), (7, 1), (5, 4), (33, 17), (64, 11)] {
             // Smooth ramps (Paeth's home ground), random noise and runs of no data.
             let values: Vec<u16> = (0..w * h)
@@ -450,7 +450,7 @@ mod tests {
     #[test]
     fn paeth_rows_of_every_width() {
         // Rows filtered here (Paeth throughout, so the wavefront runs), unfiltered back.
-        let mut rng = crate::seed::rng(12, &[]);
+        let mut rng = crate::util::seed::rng(12, &[]);
         for w in 1..=9 {
             let h = 9;
             let img: Vec<u8> = (0..h * 2 * w).map(|_| rand::RngExt::random(&mut rng)).collect();
@@ -508,7 +508,7 @@ mod tests {
 
     #[test]
     fn random_rows_of_every_filter_agree_with_the_general_decoder() {
-        let mut rng = crate::seed::rng(13, &[]);
+        let mut rng = crate::util::seed::rng(13, &[]);
         for case in 0..300 {
             let (w, h) = (rand::RngExt::random_range(&mut rng, 1..40usize), rand::RngExt::random_range(&mut rng, 1..24usize));
             // Mostly Paeth runs (the wavefront and its 8-step blocks), and some unknown filter
@@ -540,7 +540,7 @@ mod tests {
         assert!(decode_gray16(b"not a png at all").is_none());
         // A header promising far more than the stream could inflate to (checked before any
         // allocation), with valid CRCs.
-        let mut rng = crate::seed::rng(14, &[]);
+        let mut rng = crate::util::seed::rng(14, &[]);
         let mut huge = random_png(&mut rng, 4, 4, 4..5);
         huge[16..24].copy_from_slice(&[0, 0, 0x3e, 0x80, 0, 0, 0x3e, 0x80]); // 16000 x 16000
         let crc = crc32fast::hash(&huge[12..29]).to_be_bytes();

@@ -7,7 +7,7 @@ use std::sync::OnceLock;
 use serde::{Deserialize, Serialize};
 
 use super::{FrameRef, Source, SourceError};
-use crate::frame::{Frame, FrameError};
+use crate::sources::frame::{Frame, FrameError};
 use crate::render::{render_frame, Scene};
 
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]

@@ -10,8 +10,8 @@ use serde::{Deserialize, Serialize};
 
 use super::decode;
 use super::{FrameRef, Source, SourceError};
-use crate::camera::Intrinsics;
-use crate::frame::{Frame, FrameError};
+use crate::geometry::camera::Intrinsics;
+use crate::sources::frame::{Frame, FrameError};
 
 const ZBUFFER: &str = "depth_zbuffer";
 const EUCLIDEAN: &str = "depth_euclidean";

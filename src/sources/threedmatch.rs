@@ -8,7 +8,7 @@ use serde::{Deserialize, Serialize};
 
 use super::decode;
 use super::{FrameRef, Source, SourceError};
-use crate::frame::{Frame, FrameError};
+use crate::sources::frame::{Frame, FrameError};
 
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]

@@ -20,6 +20,8 @@ use zarrs::storage::{ListableStorageTraits, ReadableStorageTraits};
 
 use crate::sample::Task;
 
+pub mod inspect;
+pub mod loader;
 pub mod points;
 
 /// Written in the root attributes; a reader refuses other formats and versions.
@@ -479,7 +481,7 @@ fn host_tag() -> String {
         let mut buf = [0u8; 256];
         // SAFETY: gethostname writes at most buf.len() bytes into buf.
         let n = if unsafe { libc::gethostname(buf.as_mut_ptr().cast(), buf.len()) } == 0 { buf.iter().position(|&b| b == 0).unwrap_or(buf.len()) } else { 0 };
-        format!("{:08x}", crate::seed::derive(0, &[&buf[..n]]) as u32)
+        format!("{:08x}", crate::util::seed::derive(0, &[&buf[..n]]) as u32)
     })
     .clone()
 }

@@ -118,7 +118,7 @@ mod tests {
     fn same_bytes_as_zarrs_dense_encoding() {
         let layout = Layout { n_frames: 6, frames_per_shard: 6, per_frame: [1, 0], max_points: 20, points_per_chunk: 8, zstd_level: 3 };
         assert_eq!(layout.point_chunking(), (7, 21));
-        let mut rng = crate::seed::rng(5, &[]);
+        let mut rng = crate::util::seed::rng(5, &[]);
         let mut cloud = |n: usize| -> Option<[Vec<u16>; 3]> {
             Some(std::array::from_fn(|_| (0..n).map(|_| rand::RngExt::random_range(&mut rng, 0..4000u16)).collect()))
         };

@@ -9,7 +9,7 @@ use anyhow::{Context, Result};
 use tch::{nn, Device, Kind, Tensor};
 
 use super::sgd::Sgd;
-use crate::pvcnn::{parameter_count, ModelConfig, Pvcnn};
+use crate::model::{parameter_count, ModelConfig, Pvcnn};
 use crate::sample::Task;
 
 pub struct BenchSpec {
@@ -48,7 +48,7 @@ pub fn rust_step_seconds(spec: &BenchSpec, device: Device) -> (f64, i64) {
 
 /// The same measurement with the PyTorch module; None when Python cannot be run.
 pub fn python_step_seconds(python: &Path, spec: &BenchSpec, threads: usize) -> Result<(f64, i64)> {
-    let script = crate::tool_script("pvcnn.py").map_err(anyhow::Error::msg)?;
+    let script = crate::util::tool_script("pvcnn.py").map_err(anyhow::Error::msg)?;
     let blocks: Vec<String> = spec.blocks.iter().map(|b| format!("{},{},{}", b[0], b[1], b[2])).collect();
     let out = std::process::Command::new(python)
         .arg(&script)

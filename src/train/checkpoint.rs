@@ -9,7 +9,7 @@ use serde::{Deserialize, Serialize};
 use tch::{nn, Device};
 
 use super::config::TrainConfig;
-use crate::pvcnn::{ModelConfig, Pvcnn};
+use crate::model::{ModelConfig, Pvcnn};
 use crate::sample::Task;
 
 pub const FORMAT: &str = "pcm-factory-checkpoint";

@@ -5,8 +5,8 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
-use crate::config::ConfigError;
-use crate::pvcnn::ModelConfig;
+use crate::factory::config::ConfigError;
+use crate::model::ModelConfig;
 
 /// The `tiny` preset, with every key: trains on 2 CPU cores in minutes.
 pub const TINY: &str = r#"
@@ -115,8 +115,8 @@ pub struct DataConfig {
 impl DataConfig {
     /// The augmentations for a task; `focal` is the store's [focal] build config, which
     /// `augment_focal_redraw` draws from.
-    pub fn augment(&self, focal: Option<crate::sample::TaskConfig>) -> crate::loader::Augment {
-        crate::loader::Augment { roll_deg: self.augment_roll_deg, mirror: self.augment_mirror, focal_redraw: if self.augment_focal_redraw { focal } else { None } }
+    pub fn augment(&self, focal: Option<crate::sample::TaskConfig>) -> crate::store::loader::Augment {
+        crate::store::loader::Augment { roll_deg: self.augment_roll_deg, mirror: self.augment_mirror, focal_redraw: if self.augment_focal_redraw { focal } else { None } }
     }
 }
 
@@ -154,10 +154,10 @@ impl TrainConfig {
         let mut base: toml::Table = TINY.parse().expect("built-in preset parses");
         match user.get("preset").and_then(|p| p.as_str()).unwrap_or("tiny") {
             "tiny" => {}
-            "paper" => crate::config::merge(&mut base, PAPER.parse().expect("built-in preset parses")),
+            "paper" => crate::factory::config::merge(&mut base, PAPER.parse().expect("built-in preset parses")),
             other => return Err(err(format!("unknown preset '{other}' (tiny or paper)"))),
         }
-        crate::config::merge(&mut base, user);
+        crate::factory::config::merge(&mut base, user);
         let cfg: TrainConfig = toml::Value::Table(base).try_into().map_err(|e: toml::de::Error| err(format!("bad config ({})", e.message().trim())))?;
         cfg.validate().map_err(err)?;
         Ok(cfg)

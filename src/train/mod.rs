@@ -23,9 +23,9 @@ use anyhow::{bail, Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use tch::{nn, Device, Kind, Tensor};
 
-use crate::loader::{epoch_batches, make_batch, mirror_x, Augment, Batch, Prefetcher};
-use crate::plot::{LinePlot, Series};
-use crate::pvcnn::{parameter_count, Pvcnn};
+use crate::store::loader::{epoch_batches, make_batch, mirror_x, Augment, Batch, Prefetcher};
+use crate::util::plot::{LinePlot, Series};
+use crate::model::{parameter_count, Pvcnn};
 use crate::sample::Task;
 use crate::store::{StoreReader, TaskSamples};
 use checkpoint::{CheckpointMeta, EpochMetrics, StoreInfo};
@@ -54,21 +54,6 @@ pub struct TrainSummary {
 /// The epoch tag of validation draws: the same point subsets every epoch, so validation
 /// errors of different epochs compare the network, not the draw.
 const VALIDATION_EPOCH: u64 = u64::MAX;
-
-/// Keeps freed tensor memory in the process for reuse. libtorch's CPU tensors come from
-/// malloc, and glibc serves blocks above its mmap threshold (at most 32 MB) with fresh
-/// mappings, returned on free: every training step then page-faults its activations in
-/// again (a third of a step here). With mmap off and a high trim threshold, a step reuses
-/// the previous step's memory. Called once by the commands that run networks.
-pub fn keep_freed_memory() {
-    #[cfg(all(target_os = "linux", target_env = "gnu"))]
-    // SAFETY: mallopt only sets allocator parameters; called before the heavy allocations.
-    unsafe {
-        libc::mallopt(libc::M_MMAP_MAX, 0);
-        libc::mallopt(libc::M_TRIM_THRESHOLD, 1 << 30);
-        libc::mallopt(libc::M_TOP_PAD, 64 << 20);
-    }
-}
 
 /// The device a `--device` flag names: auto (CUDA when present), cpu, cuda or cuda:N.
 pub fn parse_device(s: &str) -> Result<Device> {

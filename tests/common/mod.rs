@@ -28,8 +28,8 @@ pub fn assert_same_files(a: &Path, b: &Path) {
 }
 
 /// A build config for small, fast box-room stores.
-pub fn boxroom_config(count: usize, frames_per_shard: usize) -> pcm_factory::config::BuildConfig {
-    pcm_factory::config::BuildConfig::from_toml(
+pub fn boxroom_config(count: usize, frames_per_shard: usize) -> pcm_factory::factory::config::BuildConfig {
+    pcm_factory::factory::config::BuildConfig::from_toml(
         &format!(
             "frames_per_shard = {frames_per_shard}\nmax_voxels = 3000\n[store]\npoints_per_chunk = 1024\n\
              [[sources]]\nkind = \"boxrooms\"\ncount = {count}\nwidth = 64\nheight = 48\n"
@@ -49,7 +49,7 @@ pub fn python() -> String {
     if let Ok(p) = std::env::var("PCMF_PYTHON") {
         return p;
     }
-    let default = pcm_factory::venv_python();
+    let default = pcm_factory::util::venv_python();
     assert!(default.is_file(), "no Python venv: run tools/test.sh (or tools/setup-python.sh) first");
     default.display().to_string()
 }
@@ -87,7 +87,7 @@ pub fn store() -> PathBuf {
         cfg.split.held_out_fraction = 0.25;
         let dir = tempfile::tempdir().unwrap();
         let out = dir.path().join("s.zarr");
-        pcm_factory::build::build(&cfg, &pcm_factory::build::BuildOptions::new(&out)).unwrap();
+        pcm_factory::factory::build(&cfg, &pcm_factory::factory::BuildOptions::new(&out)).unwrap();
         (dir, out)
     })
     .1

@@ -21,11 +21,11 @@ use rand::RngExt;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::camera::{focal_from_fov, fov_from_focal, Intrinsics};
-use crate::config::BuildConfig;
-use crate::frame::Frame;
-use crate::infer::{FocalMethod, Pcm, RecoverOptions};
-use crate::plot::{LinePlot, Series};
+use crate::geometry::camera::{focal_from_fov, fov_from_focal, Intrinsics};
+use crate::factory::config::BuildConfig;
+use crate::sources::frame::Frame;
+use crate::apps::infer::{FocalMethod, Pcm, RecoverOptions};
+use crate::util::plot::{LinePlot, Series};
 use crate::sample::{percentile, NetworkMap, TaskConfig};
 use crate::sources::decode::Plane;
 
@@ -119,7 +119,7 @@ pub struct MethodResult {
     pub fov_error_deg: f64,
     pub recovered_fov_deg: f64,
     /// Passes run (network and solver) and whether the recovery converged (see
-    /// [`crate::infer::Recovery::converged`]).
+    /// [`crate::apps::infer::Recovery::converged`]).
     pub passes: usize,
     pub converged: bool,
     /// From each initial FOV of the sweep.
@@ -216,7 +216,7 @@ pub fn perturbed_map(pcm: &Pcm, frame: &Frame, shift: &TestShift, scale: f64, rn
 /// Evaluates one (cropped) frame through the user's path.
 pub fn eval_frame(pcm: &Pcm, frame: &Frame, crop: f64, opts: &EvalOptions) -> Result<FrameResult> {
     let path = Path::new(&frame.id);
-    let mut rng = crate::seed::rng(opts.seed, &[b"eval", frame.source.as_bytes(), frame.id.as_bytes(), &crop.to_le_bytes()]);
+    let mut rng = crate::util::seed::rng(opts.seed, &[b"eval", frame.source.as_bytes(), frame.id.as_bytes(), &crop.to_le_bytes()]);
     let [lo, hi] = opts.scale_range;
     let scale = if lo == hi { lo } else { rng.random_range(lo.ln()..hi.ln()).exp() };
     let (p, shift_draw, shift_p) = perturbed_map(pcm, frame, &opts.shift, scale, &mut rng);
@@ -231,7 +231,7 @@ pub fn eval_frame(pcm: &Pcm, frame: &Frame, crop: f64, opts: &EvalOptions) -> Re
     let fov_true = fov_from_focal(fy, h);
     let errors = |f: f64| ((f - fy).abs() / fy, (fov_from_focal(f, h) - fov_true).abs());
     let mut methods = Vec::new();
-    for (key, _, o) in crate::eval::methods() {
+    for (key, _, o) in crate::apps::eval::methods() {
         let recover_from = |fov: f64| {
             let f0 = focal_from_fov(fov, h);
             pcm.recover(&map, &Intrinsics::centred(f0, f0, w, h), &o)
@@ -664,13 +664,13 @@ impl Report {
     }
 }
 
-/// Readers for the frames of a build config (see [`crate::build::frame_readers`]).
+/// Readers for the frames of a build config (see [`crate::factory::frame_readers`]).
 pub fn frame_readers(cfg: &BuildConfig, held_out_only: bool, max_frames: Option<usize>) -> Result<Vec<Box<dyn Fn() -> Result<Frame> + Send + Sync>>> {
-    let readers = crate::build::frame_readers(cfg, held_out_only, max_frames)?;
+    let readers = crate::factory::frame_readers(cfg, held_out_only, max_frames)?;
     Ok(readers.into_iter().map(|r| Box::new(move || Ok(r()?)) as Box<dyn Fn() -> Result<Frame> + Send + Sync>).collect())
 }
 
-/// The build config a store was made with (see [`crate::build::store_build_config`]).
+/// The build config a store was made with (see [`crate::factory::store_build_config`]).
 pub fn store_build_config(store: &Path) -> Result<BuildConfig> {
-    Ok(crate::build::store_build_config(store)?)
+    Ok(crate::factory::store_build_config(store)?)
 }

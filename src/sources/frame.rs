@@ -3,7 +3,7 @@
 
 use std::path::{Path, PathBuf};
 
-use crate::camera::Intrinsics;
+use crate::geometry::camera::Intrinsics;
 
 /// One RGB-D frame as the factory sees it.
 #[derive(Clone, Debug)]

@@ -7,7 +7,7 @@ use std::path::Path;
 use std::time::Instant;
 
 use super::{build_listed, BuildError, BuildOptions, Listed};
-use crate::config::BuildConfig;
+use crate::factory::config::BuildConfig;
 use crate::sources::{FrameRef, Source, SourceConfig};
 use crate::store::StoreReader;
 

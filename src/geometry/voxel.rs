@@ -269,7 +269,7 @@ fn voxelise_image_with<K: Key>(grid: &Grid, img: &ImageCloud, voxel_size: f32, c
     if keys.len() < img.depth.len() {
         keys.resize(img.depth.len(), K::default());
     }
-    let (n, non_positive) = crate::simd::with_avx2(#[inline(always)] || image_keys(grid, img, keys));
+    let (n, non_positive) = crate::util::simd::with_avx2(#[inline(always)] || image_keys(grid, img, keys));
     Ok((finish(grid, &mut keys[..n], voxel_size, cap, rng, scratch)?, non_positive))
 }
 
@@ -392,7 +392,7 @@ mod tests {
 
     #[test]
     fn row_compaction_is_the_same_with_and_without_avx512() {
-        let mut rng = crate::seed::rng(12, &[]);
+        let mut rng = crate::util::seed::rng(12, &[]);
         for w in [1usize, 2, 15, 16, 17, 33, 512] {
             for _ in 0..20 {
                 // Runs of equal keys, some sentinels, an upper row sharing some keys.
@@ -417,7 +417,7 @@ mod tests {
 
     #[test]
     fn matches_a_naive_set_of_rounded_points() {
-        let mut rng = crate::seed::rng(7, &[b"t"]);
+        let mut rng = crate::util::seed::rng(7, &[b"t"]);
         let pts: Vec<[f32; 3]> = (0..5000)
             .map(|_| [rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(0.1..2.0)])
             .collect();
@@ -449,7 +449,7 @@ mod tests {
         // An image-shaped cloud with invalid pixels and depths that a shift pushes behind the
         // camera, at voxel sizes from coarse to small enough to need 64-bit keys.
         let (w, h) = (37usize, 23usize);
-        let mut rng = crate::seed::rng(9, &[]);
+        let mut rng = crate::util::seed::rng(9, &[]);
         let depth: Vec<f32> = (0..w * h).map(|i| if i % 11 == 0 { 0.0 } else { rng.random_range(-0.2f32..4.0) }).collect();
         let mut widths = BTreeSet::new();
         for (vs, shift) in [(0.05f32, 0.1f32), (0.004, 0.0), (0.0002, 0.3)] {
@@ -470,7 +470,7 @@ mod tests {
             )
             .unwrap();
             widths.insert(grid.fits::<u32>());
-            let (cloud, non_positive) = voxelise_image(&grid, &img, vs, usize::MAX, &mut crate::seed::rng(1, &[]), &mut KeyBuffers::default()).unwrap();
+            let (cloud, non_positive) = voxelise_image(&grid, &img, vs, usize::MAX, &mut crate::util::seed::rng(1, &[]), &mut KeyBuffers::default()).unwrap();
             assert_eq!(non_positive as usize, w * h - vox.len(), "voxel size {vs}");
             let got: Vec<(i64, i64, i64)> = (0..cloud.len())
                 .map(|i| {
@@ -487,9 +487,9 @@ mod tests {
     #[test]
     fn cap_keeps_a_reproducible_sorted_subset() {
         let pts: Vec<[f32; 3]> = (0..1000).map(|i| [i as f32, 0.0, 1.0]).collect();
-        let a = voxelise(&pts, 1.0, 100, &mut crate::seed::rng(1, &[])).unwrap();
-        let b = voxelise(&pts, 1.0, 100, &mut crate::seed::rng(1, &[])).unwrap();
-        let c = voxelise(&pts, 1.0, 100, &mut crate::seed::rng(2, &[])).unwrap();
+        let a = voxelise(&pts, 1.0, 100, &mut crate::util::seed::rng(1, &[])).unwrap();
+        let b = voxelise(&pts, 1.0, 100, &mut crate::util::seed::rng(1, &[])).unwrap();
+        let c = voxelise(&pts, 1.0, 100, &mut crate::util::seed::rng(2, &[])).unwrap();
         assert_eq!(a, b);
         assert_ne!(a.coords, c.coords);
         assert_eq!((a.len(), a.before_cap), (100, 1000));
@@ -500,7 +500,7 @@ mod tests {
 
     #[test]
     fn rejects_out_of_range_and_too_wide() {
-        let mut rng = crate::seed::rng(0, &[]);
+        let mut rng = crate::util::seed::rng(0, &[]);
         assert!(matches!(voxelise(&[[f32::NAN, 0.0, 1.0]], 1.0, 10, &mut rng), Err(VoxelError::OutOfRange(_))));
         assert!(matches!(voxelise(&[[0.0, 0.0, 1.0], [70000.0, 0.0, 1.0]], 1.0, 10, &mut rng), Err(VoxelError::TooWide(_))));
         assert_eq!(voxelise(&[], 1.0, 10, &mut rng), Err(VoxelError::Empty));

@@ -5,7 +5,7 @@ use std::path::Path;
 
 use serde::Serialize;
 
-use crate::frame::FrameError;
+use crate::sources::frame::FrameError;
 use crate::sources::decode::{self, Plane};
 
 /// What the values of an input map are.

@@ -12,7 +12,7 @@ use std::sync::mpsc::{sync_channel, Receiver};
 use std::sync::Arc;
 
 use crate::sample::TaskConfig;
-use crate::seed::{unit, Stream};
+use crate::util::seed::{unit, Stream};
 use crate::store::{StoreError, TaskSamples};
 
 /// One batch, laid out as the network wants it.

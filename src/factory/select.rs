@@ -70,7 +70,7 @@ impl Selection {
     pub fn crop_window(&self, width: usize, height: usize, seed: u64, source: &str, id: &str) -> Option<Window> {
         use rand::RngExt;
         let [lo, hi] = self.crop?;
-        let mut rng = crate::seed::rng(seed, &[b"crop", source.as_bytes(), id.as_bytes()]);
+        let mut rng = crate::util::seed::rng(seed, &[b"crop", source.as_bytes(), id.as_bytes()]);
         let f = if lo < hi { rng.random_range(lo..=hi) } else { lo };
         let (w, h) = (((width as f64 * f).round() as usize).clamp(1, width), ((height as f64 * f).round() as usize).clamp(1, height));
         let (x, y) = match self.crop_position {
@@ -170,7 +170,7 @@ impl Selection {
 
 /// A stable pseudo-random rank of a frame (for subsets).
 fn rank(seed: u64, source: &str, id: &str, what: &[u8]) -> u64 {
-    crate::seed::derive(seed, &[what, source.as_bytes(), id.as_bytes()])
+    crate::util::seed::derive(seed, &[what, source.as_bytes(), id.as_bytes()])
 }
 
 /// Keeps the `k` frames of lowest rank, in their listed order.

@@ -4,6 +4,8 @@
 //! (finished shards are skipped), and run with any number of threads to the same bytes.
 
 pub mod bench;
+pub mod config;
+pub mod select;
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -14,7 +16,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 use serde_json::{json, Value};
 
-use crate::config::BuildConfig;
+use crate::factory::config::BuildConfig;
 use crate::sample::{make_samples, FrameSamples};
 use crate::sources::{FrameRef, Source};
 use crate::store::points::EncodedCloud;
@@ -159,7 +161,7 @@ pub fn list_sources(cfg: &BuildConfig, progress: bool) -> Result<(Vec<Box<dyn So
             }
         }
         let listed = frames.len();
-        let frames = crate::select::select(frames, &entry.select, cfg.seed, s.name()).map_err(BuildError::Other)?;
+        let frames = crate::factory::select::select(frames, &entry.select, cfg.seed, s.name()).map_err(BuildError::Other)?;
         spinner.println(format!("{}: {listed} frames listed, {} selected", s.name(), frames.len()));
         per_source.push(frames);
         sources.push(s);
@@ -167,7 +169,7 @@ pub fn list_sources(cfg: &BuildConfig, progress: bool) -> Result<(Vec<Box<dyn So
     if cfg.mix_frames > 0 {
         let names: Vec<String> = sources.iter().map(|s| s.name().to_string()).collect();
         let weights: Vec<f64> = cfg.sources.iter().map(|e| e.select.weight).collect();
-        per_source = crate::select::mix(per_source, &weights, cfg.mix_frames, cfg.seed, &names);
+        per_source = crate::factory::select::mix(per_source, &weights, cfg.mix_frames, cfg.seed, &names);
     }
     spinner.finish_and_clear();
     let mut listed = Vec::new();
@@ -175,7 +177,7 @@ pub fn list_sources(cfg: &BuildConfig, progress: bool) -> Result<(Vec<Box<dyn So
         let name = sources[i].name().to_string();
         listed.extend(frames.into_iter().map(|frame| Listed {
             source: i as u16,
-            held_out: crate::select::is_held_out(cfg.seed, &name, &frame.id, cfg.split.held_out_fraction),
+            held_out: crate::factory::select::is_held_out(cfg.seed, &name, &frame.id, cfg.split.held_out_fraction),
             frame,
         }));
     }
@@ -251,7 +253,7 @@ enum FrameOutcome {
 struct FrameInfo {
     width: usize,
     height: usize,
-    intrinsics: crate::camera::Intrinsics,
+    intrinsics: crate::geometry::camera::Intrinsics,
     /// The window of the source frame the samples were made from (x, y, width, height).
     window: [u16; 4],
 }
@@ -380,7 +382,7 @@ pub fn build_listed(cfg: &BuildConfig, sources: &[Box<dyn Source>], listed: &[Li
     // its counts, computed from the store itself so a resumed build writes the same.
     let all_done = (0..layout.n_shards()).try_fold(true, |acc, g| writer.is_done(g).map(|d| acc && d))?;
     if all_done {
-        let counts = crate::inspect::counts(&StoreReader::open(&opts.out)?)?;
+        let counts = crate::store::inspect::counts(&StoreReader::open(&opts.out)?)?;
         let mut extra = serde_json::Map::new();
         extra.insert("counts".into(), counts);
         writer.update_root_attributes(extra)?;
@@ -469,7 +471,7 @@ pub fn store_build_config(store: &std::path::Path) -> Result<BuildConfig, BuildE
     cfg.as_object_mut().ok_or_else(|| other("store config is not a table"))?.insert("sources".into(), sources.into());
     drop_nulls(&mut cfg);
     let text = toml::to_string(&cfg).map_err(|e| other(&format!("store config cannot be re-read ({e})")))?;
-    BuildConfig::from_toml(&text, &store.display().to_string()).map_err(|e| BuildError::Other(crate::frame::one_line(&e.to_string())))
+    BuildConfig::from_toml(&text, &store.display().to_string()).map_err(|e| BuildError::Other(crate::sources::frame::one_line(&e.to_string())))
 }
 
 /// Removes JSON nulls (unset optional keys), which TOML cannot hold.
@@ -485,7 +487,7 @@ fn drop_nulls(v: &mut Value) {
 }
 
 /// A reader of one listed frame.
-pub type FrameReader = Box<dyn Fn() -> Result<crate::frame::Frame, crate::frame::FrameError> + Send + Sync>;
+pub type FrameReader = Box<dyn Fn() -> Result<crate::sources::frame::Frame, crate::sources::frame::FrameError> + Send + Sync>;
 
 /// Readers for the frames of a build config: the held-out ones only (`held_out_only`), at
 /// most `max_frames`, in listing order.

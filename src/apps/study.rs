@@ -11,11 +11,11 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context, Result};
 use serde::Deserialize;
 
-use crate::build::{build, BuildOptions};
-use crate::config::BuildConfig;
-use crate::eval::{evaluate, frame_readers, EvalOptions, Report, TestShift};
-use crate::infer::Pcm;
-use crate::plot::{LinePlot, Series};
+use crate::factory::{build, BuildOptions};
+use crate::factory::config::BuildConfig;
+use crate::apps::eval::{evaluate, frame_readers, EvalOptions, Report, TestShift};
+use crate::apps::infer::Pcm;
+use crate::util::plot::{LinePlot, Series};
 use crate::sample::Task;
 use crate::train::checkpoint::CheckpointMeta;
 use crate::train::{train, TrainConfig, TrainOptions};
@@ -112,13 +112,13 @@ impl StudyConfig {
     pub fn variant_configs(&self, v: &Variant) -> Result<(BuildConfig, TrainConfig)> {
         let base_text = std::fs::read_to_string(&self.base).with_context(|| format!("cannot read base config: {}", self.base.display()))?;
         let mut t: toml::Table = base_text.parse().map_err(|e: toml::de::Error| anyhow::anyhow!("bad TOML ({}): {}", e.message().trim(), self.base.display()))?;
-        crate::config::merge(&mut t, v.build.clone());
+        crate::factory::config::merge(&mut t, v.build.clone());
         let origin = format!("{} (variant {})", self.base.display(), v.name);
         // Source paths in the base are relative to where the study runs (as for `pcmf build`).
         let b = BuildConfig::from_toml(&toml::to_string(&t)?, &origin)?;
         let mut tt: toml::Table = toml::Table::new();
         tt.insert("preset".into(), self.preset.clone().into());
-        crate::config::merge(&mut tt, v.train.clone());
+        crate::factory::config::merge(&mut tt, v.train.clone());
         let mut tc = TrainConfig::from_toml(&toml::to_string(&tt)?, &format!("study {} variant {}", self.name, v.name))?;
         if let Some(e) = self.epochs {
             tc.optim.epochs = e;
@@ -135,7 +135,8 @@ pub struct VariantResult {
     pub focal_ratio: f64,
 }
 
-fn trained(dir: &Path, epochs: u64) -> bool {
+/// Whether a training run in `dir` has finished `epochs` epochs.
+pub(crate) fn trained(dir: &Path, epochs: u64) -> bool {
     CheckpointMeta::read(&dir.join("last.json")).is_ok_and(|m| m.metrics.epoch >= epochs)
 }
 
@@ -194,7 +195,7 @@ pub fn comparison_markdown(study: &StudyConfig, results: &[VariantResult]) -> St
     let _ = writeln!(s, "| variant | AbsRel input | AbsRel network (cut) | AbsRel constant shift (cut) | focal error mean / median | FOV error mean / median (deg) | val ratio shift / focal |");
     let _ = writeln!(s, "|---|---|---|---|---|---|---|");
     for r in results {
-        let (o, f) = (r.report.overall(), r.report.focal_row(crate::eval::MAIN));
+        let (o, f) = (r.report.overall(), r.report.focal_row(crate::apps::eval::MAIN));
         let _ = writeln!(
             s,
             "| {} | {:.2} % | {:.2} % ({:.0} %) | {:.2} % ({:.0} %) | {:.2} % / {:.2} % | {:.2} / {:.2} | {:.3} / {:.3} |",
@@ -232,7 +233,7 @@ fn write_comparison(study: &StudyConfig, out: &Path, results: &[VariantResult]) 
             r.report.shift_rows.iter().skip(1).filter(|b| b.n > 0).map(|b| (c(&b.label), 100.0 * b.absrel_corrected)).collect()
         }),
         ("focal-initial-fov.png", "FOV error from a fixed initial FOV", "initial vertical FOV (degrees)", "median |FOV error| (degrees)", |r, _| {
-            r.report.sweep.iter().map(|w| (w.initial_fov, w.row(crate::eval::MAIN).fov_median)).collect()
+            r.report.sweep.iter().map(|w| (w.initial_fov, w.row(crate::apps::eval::MAIN).fov_median)).collect()
         }),
     ];
     for (file, title, x_label, y_label, curve) in plots {
@@ -246,48 +247,4 @@ fn write_comparison(study: &StudyConfig, out: &Path, results: &[VariantResult]) 
         .write_png(&out.join(file))?;
     }
     Ok(())
-}
-
-/// Settings of the end-to-end demo (`pcmf demo`).
-pub struct DemoOptions {
-    pub config: PathBuf,
-    pub out: PathBuf,
-    pub shift_epochs: u64,
-    pub focal_epochs: u64,
-    pub max_eval_frames: Option<usize>,
-    pub device: tch::Device,
-}
-
-/// Render + build (the config's sources), train both networks with the tiny preset,
-/// evaluate them on the store's held-out frames; every step is kept and reused on a rerun.
-pub fn demo(o: &DemoOptions) -> Result<Report> {
-    let t0 = std::time::Instant::now();
-    let cfg = BuildConfig::from_file(&o.config)?;
-    if cfg.split.held_out_fraction <= 0.0 {
-        bail!("the demo needs held-out frames ([split] held_out_fraction > 0): {}", o.config.display());
-    }
-    let store = o.out.join("store.zarr");
-    eprintln!("[1/4] rendering and building {} ...", store.display());
-    let mut bo = BuildOptions::new(&store);
-    bo.progress = true;
-    let s = build(&cfg, &bo)?;
-    eprintln!("      {} frames, {:.0} s", s.frames_total, t0.elapsed().as_secs_f64());
-    for (step, task, epochs) in [(2, Task::Shift, o.shift_epochs), (3, Task::Focal, o.focal_epochs)] {
-        let dir = o.out.join(task.name());
-        eprintln!("[{step}/4] training the {} network (tiny preset, {epochs} epochs) into {} ...", task.name(), dir.display());
-        let mut tc = TrainConfig::preset("tiny")?;
-        tc.optim.epochs = epochs;
-        if !trained(&dir, epochs) {
-            train(&TrainOptions { task, store: store.clone(), config: tc, out: dir.clone(), resume: true, device: o.device, quiet: false })?;
-        }
-        eprintln!("      done at {:.0} s", t0.elapsed().as_secs_f64());
-    }
-    eprintln!("[4/4] evaluating on the held-out renders ...");
-    let pcm = Pcm::load(&o.out.join("shift"), &o.out.join("focal"), o.device)?;
-    let readers = frame_readers(&cfg, true, o.max_eval_frames)?;
-    let opts = EvalOptions::new(o.out.join("eval"), 0, TestShift::Relative(cfg.shift), true);
-    let report = evaluate(&pcm, readers, &opts)?;
-    report.write(&opts.out)?;
-    eprintln!("      done at {:.0} s", t0.elapsed().as_secs_f64());
-    Ok(report)
 }

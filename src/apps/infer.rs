@@ -1,6 +1,6 @@
 //! Using the trained PCM: read a depth (or inverse-depth) map, recover its focal length and
 //! depth shift with the two networks (focal and shift passes until the focal settles, or the
-//! reference's single focal, shift, focal), the plane solver ([`crate::planes`]) or both, and
+//! reference's single focal, shift, focal), the plane solver ([`crate::apps::planes`]) or both, and
 //! write the corrected point cloud.
 //!
 //! The clouds the networks see are made by the functions the factory makes training samples
@@ -16,15 +16,15 @@ use anyhow::{bail, Context, Result};
 use serde::{Deserialize, Serialize};
 use tch::{Device, Tensor};
 
-use crate::camera::{fov_from_focal, Intrinsics};
-use crate::config::BuildConfig;
-use crate::frame::FrameError;
-use crate::loader::draw_points;
+use crate::geometry::camera::{fov_from_focal, Intrinsics};
+use crate::factory::config::BuildConfig;
+use crate::sources::frame::FrameError;
+use crate::store::loader::draw_points;
 use crate::sample::{network_cloud, network_map, NetworkMap, Normalisation, Task};
 use crate::sources::decode::{self, Plane};
 use crate::train::checkpoint::{self, Loaded};
 
-pub use crate::depth_map::{read_map, MapKind};
+pub use crate::apps::depth_map::{read_map, MapKind};
 
 /// The share of the nearest surface's normalised depth that a recovered shift keeps (the
 /// shift is capped at (1 - NEAREST_KEPT) min N(p), see [`Pcm::recover`]).
@@ -86,7 +86,7 @@ pub struct Recovery {
     /// Every pass, in order.
     pub steps: Vec<Step>,
     /// The plane solver's answer, when it ran.
-    pub planes: Option<crate::planes::Solution>,
+    pub planes: Option<crate::apps::planes::Solution>,
     /// The recovered shift T in normalised-depth units (subtracted: d = N(p) - T).
     pub shift: f64,
     /// The same shift in the input's units (d = p - shift_input_units).
@@ -164,8 +164,8 @@ impl Pcm {
             Task::Focal => (self.focal_voxel, self.focal_points, &self.focal),
         };
         // Fixed seeds: the same map always gives the same answer.
-        let mut rng = crate::seed::rng(0, &[b"infer", task.name().as_bytes()]);
-        let mut keys = crate::voxel::KeyBuffers::default();
+        let mut rng = crate::util::seed::rng(0, &[b"infer", task.name().as_bytes()]);
+        let mut keys = crate::geometry::voxel::KeyBuffers::default();
         let (cloud, _) = network_cloud(p, correction, k, voxel, self.max_voxels, &mut rng, &mut keys)
             .map_err(|e| anyhow::anyhow!("cannot make the {} cloud ({e})", task.name()))?;
         if cloud.is_empty() {
@@ -175,9 +175,9 @@ impl Pcm {
         let views = self.views.max(1);
         let mut drawn = vec![0f32; views * 3 * points];
         for (v, view) in drawn.chunks_exact_mut(3 * points).enumerate() {
-            draw_points(&xyz, points, &crate::seed::Stream::new(0, &[b"infer", task.name().as_bytes(), &(v as u64).to_le_bytes()]), view);
+            draw_points(&xyz, points, &crate::util::seed::Stream::new(0, &[b"infer", task.name().as_bytes(), &(v as u64).to_le_bytes()]), view);
             if v % 2 == 1 {
-                crate::loader::mirror_x(view);
+                crate::store::loader::mirror_x(view);
             }
         }
         let t = Tensor::from_slice(&drawn).view([views as i64, 3, points as i64]).to_device(self.device);
@@ -201,7 +201,7 @@ impl Pcm {
         let mut planes = None;
         let (mut k, mut shift, mut converged) = (*k0, 0.0, false);
         let solver = |steps: &mut Vec<Step>| {
-            let sol = crate::planes::solve(p, k0, [-2.0, self.shift_cap(p)], &o.planes);
+            let sol = crate::apps::planes::solve(p, k0, [-2.0, self.shift_cap(p)], &o.planes);
             let k = if sol.focal_ok { scale_k(k0, sol.focal_ratio) } else { *k0 };
             let shift = if sol.shift_ok { sol.shift.min(self.shift_cap(p)) } else { 0.0 };
             steps.push(Step { network: "planes", output: sol.focal_ratio, used: if sol.focal_ok { sol.focal_ratio } else { 1.0 }, focal_px: k.fy, shift, voxels: 0 });
@@ -301,7 +301,7 @@ fn scale_k(k: &Intrinsics, a: f64) -> Intrinsics {
 pub enum FocalMethod {
     /// The networks (focal and shift passes, see [`Order`]).
     Net,
-    /// The plane solver ([`crate::planes`]): focal and shift from the geometry alone; where
+    /// The plane solver ([`crate::apps::planes`]): focal and shift from the geometry alone; where
     /// it finds no agreeing orthogonal planes the initial focal stays.
     Planes,
     /// The solver's focal where it finds agreeing planes (with its shift, or the shift
@@ -349,7 +349,7 @@ pub struct RecoverOptions {
     pub tolerance: f64,
     /// Focal passes at most (`Order::Converge`).
     pub max_passes: usize,
-    pub planes: crate::planes::PlaneOptions,
+    pub planes: crate::apps::planes::PlaneOptions,
 }
 
 impl Default for RecoverOptions {
@@ -491,7 +491,7 @@ pub fn infer_paths(pcm: &Pcm, inputs: &[std::path::PathBuf], opts: &InferOptions
             let r = (|| -> Result<InferOutput> {
                 let depth = read_map(input, opts.kind, opts.scale)?;
                 let p = pcm.prepare(&depth, input)?;
-                let f0 = opts.focal_px.unwrap_or_else(|| crate::camera::focal_from_fov(opts.fov_deg, depth.height));
+                let f0 = opts.focal_px.unwrap_or_else(|| crate::geometry::camera::focal_from_fov(opts.fov_deg, depth.height));
                 let k0 = Intrinsics::centred(f0, f0, depth.width, depth.height);
                 let recovery = pcm.recover(&p, &k0, &opts.recover).map_err(|e| anyhow::anyhow!("{e}: {}", input.display()))?;
                 let ply = match &opts.out {

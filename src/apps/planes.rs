@@ -25,7 +25,7 @@ use nalgebra::{Matrix3, Vector3};
 use rand::RngExt;
 use serde::Serialize;
 
-use crate::camera::Intrinsics;
+use crate::geometry::camera::Intrinsics;
 use crate::sample::NetworkMap;
 
 /// Settings of the solver; the defaults suit maps of any size (they are subsampled).
@@ -395,7 +395,7 @@ fn orthogonal_focal(planes: &[FoundPlane], o: &PlaneOptions) -> Option<(f64, usi
 /// 60-degree vertical FOV (`k0`'s principal point and aspect kept) and returns the ratio to
 /// `k0`'s focal: the same focal from any initial guess.
 pub fn solve(map: &NetworkMap, k0: &Intrinsics, shift_bounds: [f64; 2], o: &PlaneOptions) -> Solution {
-    let f = crate::camera::focal_from_fov(REFERENCE_FOV_DEG, map.height);
+    let f = crate::geometry::camera::focal_from_fov(REFERENCE_FOV_DEG, map.height);
     let k_ref = Intrinsics { fx: f * k0.fx / k0.fy, fy: f, ..*k0 };
     let sol = solve_once(map, &k_ref, shift_bounds, o);
     // Found focal: f / a_ref; its ratio to k0's: k0.fy / (f / a_ref).
@@ -407,7 +407,7 @@ pub const REFERENCE_FOV_DEG: f64 = 60.0;
 
 fn solve_once(map: &NetworkMap, k0: &Intrinsics, shift_bounds: [f64; 2], o: &PlaneOptions) -> Solution {
     let s = Samples::of(map, k0, o.grid);
-    let mut rng = crate::seed::rng(o.seed, &[b"planes"]);
+    let mut rng = crate::util::seed::rng(o.seed, &[b"planes"]);
     let [lo, hi] = shift_bounds;
     let mut t = 0.0f64.clamp(lo, hi);
     let mut planes = find_planes(&s, t, o, &mut rng);
@@ -453,7 +453,7 @@ mod tests {
         let view = RoomView::generate(&cfg, index);
         let depth = view.render_depth();
         let p: Vec<f32> = depth.iter().map(|&d| (d as f64 + shift) as f32).collect();
-        let map = network_map(&p, view.width, view.height, &crate::config::BuildConfig::defaults().normalisation, 0.0).unwrap();
+        let map = network_map(&p, view.width, view.height, &crate::factory::config::BuildConfig::defaults().normalisation, 0.0).unwrap();
         let k0 = view.intrinsics.with_focal_scaled(k);
         let truth = map.norm.target_for(shift);
         let sol = solve(&map, &k0, [-2.0, 0.9 * map.range.0 as f64], &PlaneOptions::default());

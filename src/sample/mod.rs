@@ -8,115 +8,19 @@
 //!
 //! Points whose depth is not positive cannot be unprojected; they are dropped and counted.
 
-use rand::RngExt;
 use serde::{Deserialize, Serialize};
 
-use crate::camera::Intrinsics;
-use crate::config::BuildConfig;
-use crate::frame::Frame;
-use crate::voxel::{voxelise_image, Grid, ImageCloud, VoxelCloud, VoxelError};
+use crate::geometry::camera::Intrinsics;
+use crate::factory::config::BuildConfig;
+use crate::sources::frame::Frame;
+use crate::geometry::voxel::{voxelise_image, Grid, ImageCloud, VoxelCloud, VoxelError};
 
+pub mod stats;
+pub mod task;
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Task {
-    Shift,
-    Focal,
-}
+pub use stats::{percentile, percentile_in, positive_stats, PositiveStats};
+pub use task::{Distribution, Task, TaskConfig};
 
-impl Task {
-    pub const ALL: [Task; 2] = [Task::Shift, Task::Focal];
-
-    pub fn name(self) -> &'static str {
-        match self {
-            Task::Shift => "shift",
-            Task::Focal => "focal",
-        }
-    }
-}
-
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum Distribution {
-    Uniform,
-    LogUniform,
-}
-
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct TaskConfig {
-    pub enabled: bool,
-    pub samples_per_frame: usize,
-    pub distribution: Distribution,
-    pub range: [f64; 2],
-    pub voxel_size: f32,
-    /// The other unknown, drawn uniformly per sample, so a network learns its own target
-    /// under the conditions its inference pass meets: for shift samples the focal scale the
-    /// cloud is unprojected with (the shift pass sees the first focal pass's estimate, not
-    /// the true focal; [1, 1] = the true focal); for focal samples a shift D added to the
-    /// scale-free truth before N (the first focal pass sees a still-shifted map; [0, 0] =
-    /// the true shape).
-    pub jitter: [f64; 2],
-}
-
-impl TaskConfig {
-    pub fn validate(&self, name: &str) -> Result<(), String> {
-        let [lo, hi] = self.range;
-        if !(lo.is_finite() && hi.is_finite() && lo <= hi) {
-            return Err(format!("{name}.range {:?} is not an interval", self.range));
-        }
-        if self.distribution == Distribution::LogUniform && lo <= 0.0 {
-            return Err(format!("{name}.range {:?} must be positive for log-uniform", self.range));
-        }
-        if !(self.voxel_size > 0.0 && self.voxel_size.is_finite()) {
-            return Err(format!("{name}.voxel_size {} must be positive", self.voxel_size));
-        }
-        let [a, b] = self.jitter;
-        if !(a.is_finite() && b.is_finite() && a <= b) {
-            return Err(format!("{name}.jitter {:?} is not an interval", self.jitter));
-        }
-        if self.enabled && self.samples_per_frame == 0 {
-            return Err(format!("{name}.samples_per_frame must be positive"));
-        }
-        Ok(())
-    }
-
-    /// Samples per frame in the store (0 when the task is disabled).
-    pub fn per_frame(&self) -> usize {
-        if self.enabled { self.samples_per_frame } else { 0 }
-    }
-
-    /// A jitter value (no draw when the interval is a point, so such configs keep the
-    /// random stream of the main draws).
-    pub fn draw_jitter(&self, rng: &mut impl rand::Rng) -> f64 {
-        let [lo, hi] = self.jitter;
-        if lo == hi { lo } else { rng.random_range(lo..hi) }
-    }
-
-    /// The distribution's value at quantile u in [0, 1) (inverse CDF): how the training
-    /// loader redraws focal targets from a portable uniform draw.
-    pub fn draw_at(&self, u: f64) -> f64 {
-        let [lo, hi] = self.range;
-        if lo == hi {
-            return lo;
-        }
-        match self.distribution {
-            Distribution::Uniform => lo + (hi - lo) * u,
-            Distribution::LogUniform => (lo.ln() + (hi.ln() - lo.ln()) * u).exp(),
-        }
-    }
-
-    pub fn draw(&self, rng: &mut impl rand::Rng) -> f64 {
-        let [lo, hi] = self.range;
-        if lo == hi {
-            return lo;
-        }
-        match self.distribution {
-            Distribution::Uniform => rng.random_range(lo..hi),
-            Distribution::LogUniform => rng.random_range(lo.ln()..hi.ln()).exp(),
-        }
-    }
-}
 
 /// The inference normalisation N (contract v2, `docs/contract.md`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -144,183 +48,6 @@ pub struct Normalisation {
 pub struct NormParams {
     pub offset: f64,
     pub scale: f64,
-}
-
-/// Count, smallest and largest of the positive values of a map (not positive or NaN = no
-/// data), in eight independent lanes so the loop vectorises (a plain fold is one long
-/// dependency chain).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct PositiveStats {
-    pub n: usize,
-    pub min: f32,
-    pub max: f32,
-}
-
-pub fn positive_stats(v: &[f32]) -> PositiveStats {
-    crate::simd::with_avx2(#[inline(always)] || positive_stats_lanes(v))
-}
-
-#[inline(always)]
-fn positive_stats_lanes(v: &[f32]) -> PositiveStats {
-    let (mut lo, mut hi, mut n) = ([f32::INFINITY; 8], [0f32; 8], [0u32; 8]);
-    let chunks = v.chunks_exact(8);
-    let rest = chunks.remainder();
-    for c in chunks {
-        for i in 0..8 {
-            let pos = c[i] > 0.0;
-            let v = if pos { c[i] } else { f32::INFINITY };
-            lo[i] = if v < lo[i] { v } else { lo[i] };
-            hi[i] = if c[i] > hi[i] { c[i] } else { hi[i] };
-            n[i] += pos as u32;
-        }
-    }
-    let mut st = PositiveStats { n: n.iter().map(|&c| c as usize).sum(), min: lo.iter().copied().fold(f32::INFINITY, f32::min), max: hi.iter().copied().fold(0.0, f32::max) };
-    for &x in rest.iter().filter(|&&x| x > 0.0) {
-        st = PositiveStats { n: st.n + 1, min: st.min.min(x), max: st.max.max(x) };
-    }
-    st
-}
-
-/// Linear-interpolated percentile (numpy's default) of the positive values of `values`,
-/// `q` in [0, 1]; NaN when there are none.
-pub fn percentile(values: &[f32], q: f64) -> f64 {
-    percentile_in(values, &positive_stats(values), q, &mut Vec::new())
-}
-
-/// [`percentile`] given the values' stats, with a scratch buffer.
-fn percentile_in(values: &[f32], st: &PositiveStats, q: f64, buf: &mut Vec<f32>) -> f64 {
-    if st.n == 0 {
-        return f64::NAN;
-    }
-    let pos = q * (st.n - 1) as f64;
-    let lo = pos.floor() as usize;
-    let frac = pos - lo as f64;
-    let (a, b) = select_rank_pair(values, st, lo, buf);
-    if frac == 0.0 {
-        return a as f64;
-    }
-    a as f64 + frac * (b as f64 - a as f64)
-}
-
-/// The positive elements of rank k and k + 1 (0-based, ascending; k + 1 clamped to the
-/// last). Positive floats order as their bit patterns, so a 2,048-bin histogram of the bits
-/// between min and max finds the bins holding those ranks in one pass over the map, without
-/// compacting it; only the values in those bins are then selected exactly.
-fn select_rank_pair(values: &[f32], st: &PositiveStats, k: usize, buf: &mut Vec<f32>) -> (f32, f32) {
-    let k1 = (k + 1).min(st.n - 1);
-    if let Some(pair) = select_from_sampled_bounds(values, st, k, k1, buf) {
-        return pair;
-    }
-    select_by_histogram(values, st, k, k1, buf)
-}
-
-/// The elements of rank k and k1 (k1 = k or k + 1) of `buf`.
-fn select_pair_in(buf: &mut [f32], k: usize, k1: usize) -> (f32, f32) {
-    let (_, &mut a, rest) = buf.select_nth_unstable_by_key(k, |x| x.to_bits());
-    let b = if k1 == k { a } else { rest.iter().copied().min_by_key(|x| x.to_bits()).unwrap_or(a) };
-    (a, b)
-}
-
-/// The fast path: bounds around rank k from a strided sample of about 8,000 values, then
-/// one pass that counts the values below the bounds and collects those between them
-/// (a few percent). `None` when the ranks fall outside (then the histogram decides).
-fn select_from_sampled_bounds(values: &[f32], st: &PositiveStats, k: usize, k1: usize, buf: &mut Vec<f32>) -> Option<(f32, f32)> {
-    let stride = (values.len() / 8192).max(1);
-    let mut sample: Vec<u32> = values.iter().step_by(stride).filter(|&&x| x > 0.0).map(|x| x.to_bits()).collect();
-    let m = sample.len();
-    if m < 256 {
-        return None;
-    }
-    let q = (k as f64 + 0.5) / st.n as f64;
-    // Five standard deviations of a sample quantile's rank, and a little more.
-    let margin = (5.0 * (m as f64 * q * (1.0 - q)).sqrt()) as usize + 4;
-    let i = (q * m as f64) as usize;
-    let lo = if i > margin { f32::from_bits(*sample.select_nth_unstable(i - margin).1) } else { 0.0 };
-    let hi = if i + margin < m { f32::from_bits(*sample.select_nth_unstable(i + margin).1) } else { f32::INFINITY };
-    let (below, inside) = count_below_inside(values, lo, hi);
-    if k < below || k1 >= below + inside {
-        return None;
-    }
-    gather_inside(values, lo, hi, buf);
-    Some(select_pair_in(buf, k - below, k1 - below))
-}
-
-/// The few values inside [lo, hi] (positive ones), in order: blocks of 16 without one are
-/// skipped after a vectorised test (most blocks; the inside ones come in runs of pixels).
-fn gather_inside(values: &[f32], lo: f32, hi: f32, buf: &mut Vec<f32>) {
-    #[inline(always)]
-    fn run(values: &[f32], lo: f32, hi: f32, buf: &mut Vec<f32>) {
-        let inside = |x: f32| x > 0.0 && x >= lo && x <= hi;
-        buf.clear();
-        let chunks = values.chunks_exact(16);
-        let rest = chunks.remainder();
-        for c in chunks {
-            if c.iter().fold(false, |any, &x| any | inside(x)) {
-                buf.extend(c.iter().copied().filter(|&x| inside(x)));
-            }
-        }
-        buf.extend(rest.iter().copied().filter(|&x| inside(x)));
-    }
-    crate::simd::with_avx2(#[inline(always)] || run(values, lo, hi, buf))
-}
-
-/// How many positive values lie below `lo`, and how many in [lo, hi] (vectorised).
-fn count_below_inside(values: &[f32], lo: f32, hi: f32) -> (usize, usize) {
-    #[inline(always)]
-    fn lanes(values: &[f32], lo: f32, hi: f32) -> (usize, usize) {
-        let (mut below, mut inside) = ([0u32; 8], [0u32; 8]);
-        let chunks = values.chunks_exact(8);
-        let rest = chunks.remainder();
-        for c in chunks {
-            for i in 0..8 {
-                let pos = c[i] > 0.0;
-                below[i] += (pos & (c[i] < lo)) as u32;
-                inside[i] += (pos & (c[i] >= lo) & (c[i] <= hi)) as u32;
-            }
-        }
-        let sum = |l: [u32; 8]| l.iter().map(|&c| c as usize).sum::<usize>();
-        let (b, i) = (sum(below), sum(inside));
-        (b + rest.iter().filter(|&&x| x > 0.0 && x < lo).count(), i + rest.iter().filter(|&&x| x > 0.0 && x >= lo && x <= hi).count())
-    }
-    crate::simd::with_avx2(#[inline(always)] || lanes(values, lo, hi))
-}
-
-/// The general path: a 2,048-bin histogram of the bits between min and max.
-fn select_by_histogram(values: &[f32], st: &PositiveStats, k: usize, k1: usize, buf: &mut Vec<f32>) -> (f32, f32) {
-    const BINS: usize = 2048;
-    let base = st.min.to_bits();
-    let range = st.max.to_bits() - base;
-    let shift = (32 - range.leading_zeros()).saturating_sub(BINS.trailing_zeros());
-    // Not positive -> the extra bin BINS; chosen without a branch.
-    let bin = |x: f32| if x > 0.0 { ((x.to_bits().wrapping_sub(base) >> shift) as usize).min(BINS - 1) } else { BINS };
-    // Four histograms: neighbouring pixels often share a bin, and one counter would make
-    // every increment wait for the previous one.
-    let mut hist = vec![[0u32; BINS + 1]; 4];
-    let chunks = values.chunks_exact(4);
-    let rest = chunks.remainder();
-    for c in chunks {
-        for (h, &x) in hist.iter_mut().zip(c) {
-            h[bin(x)] += 1;
-        }
-    }
-    for &x in rest {
-        hist[0][bin(x)] += 1;
-    }
-    let find = |rank: usize| {
-        let mut below = 0usize;
-        for i in 0..BINS {
-            let c: usize = hist.iter().map(|h| h[i] as usize).sum();
-            if below + c > rank {
-                return (i, below);
-            }
-            below += c;
-        }
-        unreachable!("rank {rank} < n")
-    };
-    let ((b0, below0), (b1, _)) = (find(k), find(k1));
-    buf.clear();
-    buf.extend(values.iter().copied().filter(|&x| (b0..=b1).contains(&bin(x))));
-    select_pair_in(buf, k - below0, k1 - below0)
 }
 
 impl Normalisation {
@@ -425,7 +152,7 @@ struct Scratch {
     truth: Vec<f32>,
     perturbed: Vec<f32>,
     map: NetworkMap,
-    keys: crate::voxel::KeyBuffers,
+    keys: crate::geometry::voxel::KeyBuffers,
 }
 
 thread_local! {
@@ -446,7 +173,7 @@ fn make_samples_in(frame: &Frame, cfg: &BuildConfig, scratch: &mut Scratch) -> R
             Task::Focal => &cfg.focal,
         };
         for index in 0..tc.per_frame() {
-            let mut rng = crate::seed::rng(
+            let mut rng = crate::util::seed::rng(
                 cfg.seed,
                 &[frame.source.as_bytes(), frame.id.as_bytes(), task.name().as_bytes(), &(index as u64).to_le_bytes()],
             );
@@ -563,7 +290,7 @@ pub fn network_map_into(p: &[f32], width: usize, height: usize, normalisation: &
 /// most `cap` voxels, one point per voxel). The factory's samples and every pass of
 /// `pcmf infer` are made by this function. Returns the cloud and the pixels without a
 /// point (no data, or not positive once corrected).
-pub fn network_cloud(map: &NetworkMap, correction: f32, k: &Intrinsics, voxel_size: f32, cap: usize, rng: &mut rand_chacha::ChaCha8Rng, keys: &mut crate::voxel::KeyBuffers) -> Result<(VoxelCloud, u64), VoxelError> {
+pub fn network_cloud(map: &NetworkMap, correction: f32, k: &Intrinsics, voxel_size: f32, cap: usize, rng: &mut rand_chacha::ChaCha8Rng, keys: &mut crate::geometry::voxel::KeyBuffers) -> Result<(VoxelCloud, u64), VoxelError> {
     cloud_of(&map.dn, map.range, map.width, map.height, -correction, k, voxel_size, cap, rng, keys)
 }
 
@@ -571,7 +298,7 @@ pub fn network_cloud(map: &NetworkMap, correction: f32, k: &Intrinsics, voxel_si
 /// it: at most `cap` voxels, one point per voxel. `dn_range` bounds the valid depths.
 /// Returns the cloud and the pixels without a point (invalid or not positive once shifted).
 #[allow(clippy::too_many_arguments)]
-fn cloud_of(dn: &[f32], dn_range: (f32, f32), w: usize, h: usize, shift: f32, k: &Intrinsics, voxel_size: f32, cap: usize, rng: &mut rand_chacha::ChaCha8Rng, keys: &mut crate::voxel::KeyBuffers) -> Result<(VoxelCloud, u64), VoxelError> {
+fn cloud_of(dn: &[f32], dn_range: (f32, f32), w: usize, h: usize, shift: f32, k: &Intrinsics, voxel_size: f32, cap: usize, rng: &mut rand_chacha::ChaCha8Rng, keys: &mut crate::geometry::voxel::KeyBuffers) -> Result<(VoxelCloud, u64), VoxelError> {
     let vs = voxel_size;
     let inv_vs = 1.0 / vs;
     // Per-column and per-row factors in voxel units: x / vs = a[u] * z.
@@ -593,7 +320,7 @@ fn cloud_of(dn: &[f32], dn_range: (f32, f32), w: usize, h: usize, shift: f32, k:
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::camera::Intrinsics;
+    use crate::geometry::camera::Intrinsics;
 
     fn plane_frame(z: f32, w: usize, h: usize) -> Frame {
         let k = Intrinsics::centred(50.0, 50.0, w, h);
@@ -623,7 +350,7 @@ mod tests {
         assert_eq!((percentile(&v, 0.0), percentile(&v, 1.0)), (1.0, 10.0));
         // Against a sort (numpy's formula), on values spread over many histogram bins and
         // within one, with no-data values mixed in.
-        let mut rng = crate::seed::rng(3, &[]);
+        let mut rng = crate::util::seed::rng(3, &[]);
         for spread in [1e-4f32, 1.0, 50.0, 1e6] {
             let mut v: Vec<f32> = (0..10_001).map(|_| 1.0 + spread * rand::RngExt::random_range(&mut rng, 0.0f32..1.0)).collect();
             let mut with_gaps = v.clone();
@@ -645,7 +372,7 @@ mod tests {
         // 200,000 values: a strided sample sees only every 24th, which here are all 1.0
         // (so its bounds miss the true ranks and the histogram path must answer), and a
         // plain random map (the sampled bounds answer).
-        let mut rng = crate::seed::rng(4, &[]);
+        let mut rng = crate::util::seed::rng(4, &[]);
         let random: Vec<f32> = (0..200_000).map(|_| rand::RngExt::random_range(&mut rng, 0.5f32..20.0)).collect();
         let periodic: Vec<f32> = random.iter().enumerate().map(|(i, &x)| if i % 24 == 0 { 1.0 } else { x }).collect();
         for v in [random, periodic] {

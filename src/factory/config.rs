@@ -7,7 +7,7 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 
 use crate::sample::{Normalisation, TaskConfig};
-use crate::select::SourceEntry;
+use crate::factory::select::SourceEntry;
 
 /// The documented defaults (the paper's values where the paper gives one).
 pub const DEFAULTS: &str = r#"

@@ -1,0 +1,50 @@
+//! Small things every stage uses: seed derivation ([`seed`]), SIMD dispatch ([`simd`]),
+//! PNG plots ([`plot`]), the process's allocator settings and the project's tool paths.
+
+pub mod plot;
+pub mod seed;
+pub mod simd;
+
+/// Keeps freed tensor memory in the process for reuse. libtorch's CPU tensors come from
+/// malloc, and glibc serves blocks above its mmap threshold (at most 32 MB) with fresh
+/// mappings, returned on free: every training step then page-faults its activations in
+/// again (a third of a step here). With mmap off and a high trim threshold, a step reuses
+/// the previous step's memory. Called once by the commands that run networks.
+pub fn keep_freed_memory() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: mallopt only sets allocator parameters; called before the heavy allocations.
+    unsafe {
+        libc::mallopt(libc::M_MMAP_MAX, 0);
+        libc::mallopt(libc::M_TRIM_THRESHOLD, 1 << 30);
+        libc::mallopt(libc::M_TOP_PAD, 64 << 20);
+    }
+}
+
+/// A script of the project's `tools/` folder: under `$PCMF_TOOLS`, else `tools/` of the
+/// current folder, else `tools/` two levels above the running binary (`target/release/pcmf`
+/// in a checkout). Looked up at run time, so an installed binary finds a checkout's tools.
+pub fn tool_script(name: &str) -> Result<std::path::PathBuf, String> {
+    let mut places: Vec<std::path::PathBuf> = Vec::new();
+    if let Some(d) = std::env::var_os("PCMF_TOOLS") {
+        places.push(d.into());
+    }
+    places.push("tools".into());
+    if let Some(root) = std::env::current_exe().ok().and_then(|e| e.parent()?.parent()?.parent().map(|p| p.to_path_buf())) {
+        places.push(root.join("tools"));
+    }
+    places
+        .iter()
+        .map(|d| d.join(name))
+        .find(|p| p.is_file())
+        .ok_or_else(|| format!("cannot find tools/{name}: run from the project's folder or set PCMF_TOOLS to its tools/ folder"))
+}
+
+/// The Python of the project's venv (`tools/setup-python.sh`: zarr-python and torch):
+/// `$PCMF_PY_VENV/bin/python`, by default under `$HOME/.cache/pcm-factory/py-venv`.
+pub fn venv_python() -> std::path::PathBuf {
+    let venv = match std::env::var_os("PCMF_PY_VENV") {
+        Some(v) => std::path::PathBuf::from(v),
+        None => std::path::PathBuf::from(std::env::var_os("HOME").unwrap_or_default()).join(".cache/pcm-factory/py-venv"),
+    };
+    venv.join("bin/python")
+}
