@@ -105,6 +105,6 @@ fn training_configs_parse_and_the_reference_lists_every_key() {
     key_paths("", &TINY.parse().unwrap(), &mut want);
     assert_eq!(have, want);
     // At its defaults: the reference file is the tiny preset.
-    assert_eq!(TrainConfig::from_file(&dir.join("reference.toml")).unwrap(), TrainConfig::preset("tiny").unwrap());
-    assert_eq!(TrainConfig::from_file(&dir.join("paper.toml")).unwrap(), TrainConfig::preset("paper").unwrap());
+    assert_eq!(TrainConfig::from_file(&dir.join("reference.toml")).unwrap(), TrainConfig::preset(pcm_factory::train::Preset::Tiny).unwrap());
+    assert_eq!(TrainConfig::from_file(&dir.join("paper.toml")).unwrap(), TrainConfig::preset(pcm_factory::train::Preset::Paper).unwrap());
 }

@@ -82,7 +82,7 @@ fn checkpoints_reload_to_the_same_predictions_and_metrics() {
     assert!(run.join("curves.png").is_file() && run.join("metrics.jsonl").is_file());
     let loaded = checkpoint::load(&run, Device::Cpu).unwrap();
     assert_eq!(loaded.meta.metrics, summary.best);
-    assert_eq!(loaded.meta.task, "focal");
+    assert_eq!(loaded.meta.task, pcm_factory::sample::Task::Focal);
     // Recomputing the held-out error with the reloaded network gives the recorded figure.
     let (samples, _, val, _) = open_task(&store(), Task::Focal).unwrap();
     let pred = predict(&loaded.model, &samples, &val, 256, 8, 0, 1, Device::Cpu).unwrap();

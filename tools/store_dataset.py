@@ -116,7 +116,7 @@ def draw_points(xyz, n, stream):
 
 
 def draw_at(task_config, u):
-    """src/sample.rs `TaskConfig::draw_at`: the store's [focal] distribution at quantile u."""
+    """src/sample/task.rs `TaskConfig::draw_at`: the store's [focal] distribution at quantile u."""
     lo, hi = task_config["range"]
     if lo == hi:
         return lo

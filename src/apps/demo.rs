@@ -40,7 +40,7 @@ pub fn demo(o: &DemoOptions) -> Result<Report> {
     for (step, task, epochs) in [(2, Task::Shift, o.shift_epochs), (3, Task::Focal, o.focal_epochs)] {
         let dir = o.out.join(task.name());
         eprintln!("[{step}/4] training the {} network (tiny preset, {epochs} epochs) into {} ...", task.name(), dir.display());
-        let mut tc = TrainConfig::preset("tiny")?;
+        let mut tc = TrainConfig::preset(crate::train::Preset::Tiny)?;
         tc.optim.epochs = epochs;
         if !trained(&dir, epochs) {
             train(&TrainOptions { task, store: store.clone(), config: tc, out: dir.clone(), resume: true, device: o.device, quiet: false })?;

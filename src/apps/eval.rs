@@ -41,6 +41,17 @@ pub enum TestShift {
 }
 
 impl TestShift {
+    /// `--shift-m`: one value (a fixed metric shift) or LO,HI; without it, `trained` (the
+    /// distribution the shift network was trained on).
+    pub fn from_metres(shift_m: Option<&[f64]>, trained: TaskConfig) -> Result<Self> {
+        Ok(match shift_m {
+            Some([b]) => TestShift::Metric([*b, *b]),
+            Some([lo, hi]) if lo <= hi => TestShift::Metric([*lo, *hi]),
+            Some(v) => anyhow::bail!("--shift-m {v:?} is not LO,HI"),
+            None => TestShift::Relative(trained),
+        })
+    }
+
     fn range(&self) -> [f64; 2] {
         match self {
             TestShift::Relative(t) => t.range,
@@ -662,6 +673,26 @@ impl Report {
         .write_png(&dir.join("focal-initial-fov.png"))?;
         Ok(())
     }
+}
+
+/// The frames `pcmf eval` scores: a store's held-out frames (re-read from its recorded
+/// sources), else every frame of a build config (`config`, or the defaults) plus `sources`
+/// (`KIND:PATH`); at most `max_frames`.
+pub fn readers_for(store: Option<&Path>, config: Option<&Path>, sources: &[String], max_frames: Option<usize>) -> Result<Vec<Box<dyn Fn() -> Result<Frame> + Send + Sync>>> {
+    if let Some(s) = store {
+        return frame_readers(&store_build_config(s)?, true, max_frames);
+    }
+    let mut cfg = match config {
+        Some(c) => BuildConfig::from_file(c)?,
+        None => BuildConfig::defaults(),
+    };
+    for s in sources {
+        cfg.sources.push(crate::sources::SourceConfig::parse_cli(s)?.into());
+    }
+    if cfg.sources.is_empty() {
+        anyhow::bail!("nothing to evaluate: give --store, --source or a --config with [[sources]]");
+    }
+    frame_readers(&cfg, false, max_frames)
 }
 
 /// Readers for the frames of a build config (see [`crate::factory::frame_readers`]).

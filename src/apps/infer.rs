@@ -114,11 +114,11 @@ impl Pcm {
     pub fn load(shift_ckpt: &Path, focal_ckpt: &Path, device: Device) -> Result<Self> {
         let shift = checkpoint::load(shift_ckpt, device)?;
         let focal = checkpoint::load(focal_ckpt, device)?;
-        if shift.meta.task != "shift" {
-            bail!("--shift-model is a {} network: {}", shift.meta.task, shift_ckpt.display());
+        if shift.meta.task != Task::Shift {
+            bail!("--shift-model is a {} network: {}", shift.meta.task.name(), shift_ckpt.display());
         }
-        if focal.meta.task != "focal" {
-            bail!("--focal-model is a {} network: {}", focal.meta.task, focal_ckpt.display());
+        if focal.meta.task != Task::Focal {
+            bail!("--focal-model is a {} network: {}", focal.meta.task.name(), focal_ckpt.display());
         }
         let (sc, fc) = (build_config_of(&shift, shift_ckpt)?, build_config_of(&focal, focal_ckpt)?);
         let (shift_range, focal_range) = (shift.meta.store.target_range, focal.meta.store.target_range);
@@ -296,7 +296,7 @@ fn scale_k(k: &Intrinsics, a: f64) -> Intrinsics {
 }
 
 /// What recovers the focal (`pcmf infer --focal-method`).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
 pub enum FocalMethod {
     /// The networks (focal and shift passes, see [`Order`]).
@@ -310,7 +310,7 @@ pub enum FocalMethod {
 }
 
 /// The order of the network passes.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
 pub enum Order {
     /// Focal, shift, focal: the reference's single round.
@@ -466,6 +466,23 @@ pub struct InferOutput {
     pub json: std::path::PathBuf,
     pub ply: std::path::PathBuf,
     pub recovery: Recovery,
+}
+
+impl std::fmt::Display for InferOutput {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let r = &self.recovery;
+        write!(
+            f,
+            "{}: shift {:.4} (normalised; {:.4} in input units), focal {:.1} px, FOV {:.1} deg vertical / {:.1} horizontal -> {}",
+            self.input.display(),
+            r.shift,
+            r.shift_input_units,
+            r.focal_px,
+            r.fov_vertical_deg,
+            r.fov_horizontal_deg,
+            self.ply.display()
+        )
+    }
 }
 
 fn colour_for(input: &Path, rgb: Option<&Path>, single: bool) -> Option<std::path::PathBuf> {

@@ -28,7 +28,7 @@ pub struct StudyConfig {
     pub base: PathBuf,
     /// Training preset for every variant (a variant's `[variants.train]` merges over it).
     #[serde(default = "default_preset")]
-    pub preset: String,
+    pub preset: crate::train::Preset,
     /// Epochs of each network (overrides the preset's).
     pub epochs: Option<u64>,
     #[serde(default)]
@@ -36,8 +36,8 @@ pub struct StudyConfig {
     pub variants: Vec<Variant>,
 }
 
-fn default_preset() -> String {
-    "tiny".into()
+fn default_preset() -> crate::train::Preset {
+    crate::train::Preset::Tiny
 }
 
 #[derive(Clone, Debug, Deserialize)]
@@ -117,7 +117,7 @@ impl StudyConfig {
         // Source paths in the base are relative to where the study runs (as for `pcmf build`).
         let b = BuildConfig::from_toml(&toml::to_string(&t)?, &origin)?;
         let mut tt: toml::Table = toml::Table::new();
-        tt.insert("preset".into(), self.preset.clone().into());
+        tt.insert("preset".into(), self.preset.name().into());
         crate::factory::config::merge(&mut tt, v.train.clone());
         let mut tc = TrainConfig::from_toml(&toml::to_string(&tt)?, &format!("study {} variant {}", self.name, v.name))?;
         if let Some(e) = self.epochs {

@@ -11,8 +11,8 @@ use crate::factory::config::BuildConfig;
 use crate::sources::{FrameRef, Source, SourceConfig};
 use crate::store::StoreReader;
 
-/// The target per frame and core, and the PNG decode time it was set against (both
-/// measured on this project's machine when the target was written). Their ratio is a yardstick
+/// The speed target per frame and core, and the PNG decode time it was set against (both
+/// measured on one 2-core machine). Their ratio is a yardstick
 /// that does not move with the host's load: a busy neighbour slows the PNG decode as much as the
 /// whole path.
 pub const TARGET_MS_PER_CORE: f64 = 5.0;

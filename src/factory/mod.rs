@@ -184,6 +184,41 @@ pub fn list_sources(cfg: &BuildConfig, progress: bool) -> Result<(Vec<Box<dyn So
     Ok((sources, listed))
 }
 
+/// What `pcmf build --dry-run` prints: frames per source after selection, and how many of
+/// them are held out.
+#[derive(Clone, Debug)]
+pub struct DryRun {
+    /// (source name, frames, held out).
+    pub sources: Vec<(String, usize, usize)>,
+    pub frames: usize,
+    pub seconds: f64,
+}
+
+impl std::fmt::Display for DryRun {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        for (name, n, held) in &self.sources {
+            writeln!(f, "{name}: {n} frames ({held} held out)")?;
+        }
+        write!(f, "{} frames in {:.2} s (nothing built)", self.frames, self.seconds)
+    }
+}
+
+/// Lists and selects the config's frames without building anything.
+pub fn dry_run(cfg: &BuildConfig, progress: bool) -> Result<DryRun, BuildError> {
+    let t0 = Instant::now();
+    let (sources, listed) = list_sources(cfg, progress)?;
+    let per_source = sources
+        .iter()
+        .enumerate()
+        .map(|(i, s)| {
+            let mine = listed.iter().filter(|l| l.source as usize == i);
+            let (n, held) = mine.fold((0, 0), |(n, h), l| (n + 1, h + l.held_out as usize));
+            (s.name().to_string(), n, held)
+        })
+        .collect();
+    Ok(DryRun { sources: per_source, frames: listed.len(), seconds: t0.elapsed().as_secs_f64() })
+}
+
 /// Lists the config's sources and builds the store.
 pub fn build(cfg: &BuildConfig, opts: &BuildOptions) -> Result<BuildSummary, BuildError> {
     let (sources, listed) = list_sources(cfg, opts.progress)?;

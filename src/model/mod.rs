@@ -8,4 +8,4 @@ pub mod layers;
 pub mod model;
 pub mod voxel_ops;
 
-pub use model::{in_channels, input_features, parameter_count, ModelConfig, Pvcnn};
+pub use model::{in_channels, input_features, parameter_count, ModelConfig, Pool, Pvcnn};

@@ -11,6 +11,15 @@ use super::layers::{PvConv, SharedMlp};
 use super::voxel_ops::VoxelIndex;
 use crate::sample::Task;
 
+/// Global pooling of the backbone's last features before the head.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Pool {
+    Max,
+    /// Max and mean, concatenated.
+    MaxMean,
+}
+
 /// The network's shape; saved with every checkpoint, checked when one is loaded.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -23,8 +32,8 @@ pub struct ModelConfig {
     /// Multiplies every block's voxel resolution (the reference's voxel_resolution_multiplier).
     pub resolution_multiplier: f64,
     pub squeeze_excitation: bool,
-    /// Global pooling of the last features: "max" or "max-mean" (both, concatenated).
-    pub pool: String,
+    /// Global pooling of the last features.
+    pub pool: Pool,
     /// Hidden sizes of the MLP head (Linear -> BatchNorm1d -> ReLU each), then Linear to 1.
     pub head: Vec<i64>,
 }
@@ -92,7 +101,7 @@ impl Pvcnn {
                 c = out;
             }
         }
-        let max_mean = config.pool == "max-mean";
+        let max_mean = config.pool == Pool::MaxMean;
         let mut width = if max_mean { 2 * c } else { c };
         let mut head = Vec::new();
         for (j, &h) in config.head.iter().enumerate() {
@@ -140,9 +149,6 @@ impl ModelConfig {
         }
         if !(self.width > 0.0 && self.resolution_multiplier > 0.0) {
             return Err("model.width and model.resolution_multiplier must be positive".into());
-        }
-        if self.pool != "max" && self.pool != "max-mean" {
-            return Err(format!("model.pool '{}' is not max or max-mean", self.pool));
         }
         if self.head.iter().any(|&h| h <= 0) {
             return Err("model.head sizes must be positive".into());

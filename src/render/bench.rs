@@ -13,7 +13,7 @@ use super::world::MeshBvh;
 
 #[derive(Clone, Copy, Debug)]
 pub enum Method {
-    /// One `cast_local_ray_and_get_normal` per pixel in row order (the baseline).
+    /// One `cast_local_ray_and_get_normal` per pixel in row order (the baseline).
     PlainLoop,
     /// Depth-only casts in 8x8 tiles (coherent rays share BVH paths in cache).
     DepthTiled,
@@ -109,3 +109,24 @@ impl MeshBench {
     }
 }
 
+
+/// `pcmf bench-render`'s report: rays per second of each method on each thread count.
+pub fn report(threads: &[usize]) -> Result<String, rayon::ThreadPoolBuildError> {
+    use std::fmt::Write as _;
+    let b = MeshBench::new(50_000);
+    let mut out = format!("mesh: {} triangles; 512x512 rays, 60 deg FOV, every ray hits\n", b.triangles());
+    for &n in threads {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(n).build()?;
+        let [base, depth, normal, fast] = [Method::PlainLoop, Method::DepthTiled, Method::NormalTiled, Method::MeshBvhTiled].map(|m| pool.install(|| b.rays_per_second(m)));
+        let _ = writeln!(
+            out,
+            "{n:>2} thread(s): parry plain loop (TriMesh::cast_local_ray_and_get_normal) {:5.2} M rays/s | parry depth-only tiled {:5.2} | parry with normals tiled {:5.2} | MeshBvh (obvhs CWBVH) tiled {:5.2} M rays/s ({:.2}x the plain loop)",
+            base / 1e6,
+            depth / 1e6,
+            normal / 1e6,
+            fast / 1e6,
+            fast / base
+        );
+    }
+    Ok(out)
+}

@@ -172,3 +172,27 @@ pub fn write_frame(dir: &Path, f: &Rendered, normals: bool, ids: bool) -> Result
     let meta = serde_json::to_vec_pretty(&f.meta()).expect("json");
     std::fs::write(name("meta.json"), meta).map_err(|e| format!("{e}: {}", name("meta.json").display()))
 }
+
+/// Renders frames `start..start + count` of a scene into `out` (the Ken Burns layout of
+/// [`write_frame`]) on `threads` threads (all cores when None), with a progress bar when
+/// `progress`. Returns the seconds it took.
+pub fn render_to_folder(scene: &Scene, seed: u64, start: usize, count: usize, out: &Path, threads: Option<usize>, progress: bool) -> Result<f64, SceneError> {
+    use indicatif::{ProgressBar, ProgressStyle};
+    let err = |reason: String| SceneError { reason, path: out.to_path_buf() };
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads.unwrap_or(0)).build().map_err(|e| err(format!("thread pool: {e}")))?;
+    std::fs::create_dir_all(out).map_err(|e| err(format!("cannot create the output folder ({})", e.kind())))?;
+    let bar = if progress { ProgressBar::new(count as u64) } else { ProgressBar::hidden() };
+    bar.set_style(ProgressStyle::with_template("{spinner} [{elapsed_precise}] {bar:40} {pos}/{len} frames {per_sec} ETA {eta}").expect("template").progress_chars("=> "));
+    let t0 = std::time::Instant::now();
+    let (normals, ids) = (scene.file.render.write_normals, scene.file.render.write_ids);
+    pool.install(|| {
+        (start..start + count).into_par_iter().try_for_each(|i| -> Result<(), SceneError> {
+            let f = render_frame(scene, seed, i, false)?;
+            write_frame(out, &f, normals, ids).map_err(err)?;
+            bar.inc(1);
+            Ok(())
+        })
+    })?;
+    bar.finish_and_clear();
+    Ok(t0.elapsed().as_secs_f64())
+}

@@ -92,13 +92,22 @@ impl Default for CorridorParams {
     }
 }
 
+/// How a street scene's buildings stand.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum StreetLayout {
+    /// Two rows of buildings along a road.
+    Street,
+    /// Buildings around a square.
+    Plaza,
+}
+
 /// Outdoor streets or plazas: ground, buildings, poles, cars as box assemblies; the sky is
 /// a miss (written as the far value).
 #[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct StreetParams {
-    /// "street" (two rows of buildings) or "plaza" (buildings around a square).
-    pub layout: String,
+    pub layout: StreetLayout,
     pub road_width_m: R2,
     pub building_height_m: R2,
     pub buildings_per_side: [usize; 2],
@@ -109,7 +118,7 @@ pub struct StreetParams {
 impl Default for StreetParams {
     fn default() -> Self {
         Self {
-            layout: "street".into(),
+            layout: StreetLayout::Street,
             road_width_m: [8.0, 20.0],
             building_height_m: [6.0, 40.0],
             buildings_per_side: [3, 8],
@@ -471,7 +480,7 @@ fn street(b: &mut Builder, p: &StreetParams, rng: &mut ChaCha8Rng) {
     ground(b, 400.0, rng);
     let road = r(rng, p.road_width_m);
     let asphalt = b.material(Material::new([0.2, 0.2, 0.22], Pattern::Stripes { period_m: 3.0 }));
-    let plaza = p.layout == "plaza";
+    let plaza = p.layout == StreetLayout::Plaza;
     let extent = if plaza { road * 1.5 } else { 150.0 };
     b.cuboid(Vector::new(-road / 2.0, 0.0, -extent), Vector::new(road / 2.0, 0.01, extent), asphalt);
     let sides: Vec<(Pose, f32)> = if plaza {

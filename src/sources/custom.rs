@@ -39,7 +39,7 @@ pub struct CustomConfig {
     #[serde(default)]
     pub fov_deg: Option<f64>,
     #[serde(default = "default_axis")]
-    pub fov_axis: String,
+    pub fov_axis: FovAxis,
     /// ...or a file (pattern): a 3x3 or 4x4 matrix as text, or JSON with fx, fy, cx, cy.
     #[serde(default)]
     pub intrinsics_file: Option<String>,
@@ -60,8 +60,16 @@ fn default_invalid() -> Vec<f64> {
 fn default_far() -> f64 {
     1000.0
 }
-fn default_axis() -> String {
-    "horizontal".into()
+fn default_axis() -> FovAxis {
+    FovAxis::Horizontal
+}
+
+/// The side of the image a `fov_deg` spans.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum FovAxis {
+    Horizontal,
+    Vertical,
 }
 
 pub struct Custom {
@@ -85,7 +93,7 @@ impl Custom {
             return Ok(Intrinsics { fx, fy, cx, cy });
         }
         if let Some(fov) = c.fov_deg {
-            let side = if c.fov_axis == "vertical" { h } else { w };
+            let side = if c.fov_axis == FovAxis::Vertical { h } else { w };
             return Ok(Intrinsics::from_fov(fov, side, w, h));
         }
         let pattern = c.intrinsics_file.as_deref().expect("validated: one intrinsics option");

@@ -25,7 +25,7 @@ pub struct BenchSpec {
 pub fn rust_step_seconds(spec: &BenchSpec, device: Device) -> (f64, i64) {
     tch::manual_seed(0);
     let vs = nn::VarStore::new(device);
-    let cfg = ModelConfig { blocks: spec.blocks.clone(), width: spec.width, resolution_multiplier: 1.0, squeeze_excitation: false, pool: "max".into(), head: vec![] };
+    let cfg = ModelConfig { blocks: spec.blocks.clone(), width: spec.width, resolution_multiplier: 1.0, squeeze_excitation: false, pool: crate::model::Pool::Max, head: vec![] };
     let model = Pvcnn::new(&vs.root(), Task::Shift, &cfg).expect("valid bench model");
     let mut sgd = Sgd::new(&vs, 0.9, 1e-4);
     let xyz = (Tensor::rand([spec.batch, 3, spec.points], (Kind::Float, device)) * 2.0 + Tensor::from_slice(&[0f32, 0.0, 0.5]).view([1, 3, 1]).to_device(device)).detach();
@@ -62,4 +62,24 @@ pub fn python_step_seconds(python: &Path, spec: &BenchSpec, threads: usize) -> R
     anyhow::ensure!(out.status.success(), "tools/pvcnn.py bench failed: {}", String::from_utf8_lossy(&out.stderr).trim());
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).context("tools/pvcnn.py bench printed no JSON")?;
     Ok((v["step_seconds"].as_f64().unwrap_or(f64::NAN), v["parameters"].as_i64().unwrap_or(0)))
+}
+
+/// `pcmf bench-train`'s table: seconds per SGD step here and with the PyTorch module (CPU
+/// only; `python` runs it), for every width and point count.
+pub fn report(blocks: &[[i64; 3]], widths: &[f64], points: &[i64], batch: i64, steps: usize, python: &Path, device: tch::Device) -> String {
+    use std::fmt::Write as _;
+    let threads = tch::get_num_threads() as usize;
+    let mut out = format!("blocks {blocks:?}, batch {batch}, {threads} threads, device {device:?}; median of {steps} SGD steps\n");
+    for &w in widths {
+        for &n in points {
+            let spec = BenchSpec { blocks: blocks.to_vec(), width: w, points: n, batch, steps, warmup: 1 };
+            let (rust, params) = rust_step_seconds(&spec, device);
+            let py = if device == tch::Device::Cpu { python_step_seconds(python, &spec, threads) } else { Err(anyhow::anyhow!("CPU only")) };
+            let _ = match py {
+                Ok((py, py_params)) => writeln!(out, "width {w:<5} points {n:<6} params {params:>9}: pcmf {rust:.3} s/step, PyTorch {py:.3} s/step ({py_params} params): {:.2}x", rust / py),
+                Err(e) => writeln!(out, "width {w:<5} points {n:<6} params {params:>9}: pcmf {rust:.3} s/step, PyTorch: {e}"),
+            };
+        }
+    }
+    out
 }

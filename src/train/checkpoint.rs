@@ -53,7 +53,7 @@ pub struct StoreInfo {
 pub struct CheckpointMeta {
     pub format: String,
     pub format_version: u64,
-    pub task: String,
+    pub task: Task,
     pub model: ModelConfig,
     pub parameters: i64,
     pub train: TrainConfig,
@@ -70,14 +70,6 @@ pub struct CheckpointMeta {
 }
 
 impl CheckpointMeta {
-    pub fn task(&self) -> Result<Task> {
-        match self.task.as_str() {
-            "shift" => Ok(Task::Shift),
-            "focal" => Ok(Task::Focal),
-            t => bail!("unknown task '{t}'"),
-        }
-    }
-
     pub fn read(path: &Path) -> Result<Self> {
         let text = std::fs::read_to_string(path).with_context(|| format!("cannot read checkpoint: {}", path.display()))?;
         let head: serde_json::Value = serde_json::from_str(&text).map_err(|e| anyhow::anyhow!("not a checkpoint ({e}): {}", path.display()))?;
@@ -119,7 +111,7 @@ pub fn load(path: &Path, device: Device) -> Result<Loaded> {
     let json = resolve(path);
     let meta = CheckpointMeta::read(&json)?;
     let mut vs = nn::VarStore::new(device);
-    let model = Pvcnn::new(&vs.root(), meta.task()?, &meta.model).map_err(|e| anyhow::anyhow!("{e}: {}", json.display()))?;
+    let model = Pvcnn::new(&vs.root(), meta.task, &meta.model).map_err(|e| anyhow::anyhow!("{e}: {}", json.display()))?;
     let weights = json.with_file_name(&meta.weights);
     load_weights(&mut vs, &weights)?;
     Ok(Loaded { meta, model, vs })

@@ -85,10 +85,40 @@ step_epochs = 20
 warmup_epochs = 2
 "#;
 
+/// A built-in starting point of a training config.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Preset {
+    /// [`TINY`]: 2 CPU cores, minutes.
+    Tiny,
+    /// [`PAPER`]: the paper's network and optimiser.
+    Paper,
+}
+
+impl Preset {
+    pub fn name(self) -> &'static str {
+        match self {
+            Preset::Tiny => "tiny",
+            Preset::Paper => "paper",
+        }
+    }
+}
+
+/// The learning-rate schedule.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Schedule {
+    Constant,
+    /// lr * gamma every `step_epochs`.
+    Step,
+    /// From lr to lr * gamma over the planned epochs.
+    Cosine,
+}
+
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TrainConfig {
-    pub preset: String,
+    pub preset: Preset,
     pub seed: u64,
     pub model: ModelConfig,
     pub data: DataConfig,
@@ -127,7 +157,7 @@ pub struct OptimConfig {
     pub lr: f64,
     pub momentum: f64,
     pub weight_decay: f64,
-    pub schedule: String,
+    pub schedule: Schedule,
     pub gamma: f64,
     pub step_epochs: u64,
     pub warmup_epochs: u64,
@@ -143,8 +173,8 @@ pub struct CheckpointConfig {
 }
 
 impl TrainConfig {
-    pub fn preset(name: &str) -> Result<Self, ConfigError> {
-        Self::from_toml(&format!("preset = {name:?}"), &format!("<preset {name}>"))
+    pub fn preset(preset: Preset) -> Result<Self, ConfigError> {
+        Self::from_toml(&format!("preset = {:?}", preset.name()), &format!("<preset {}>", preset.name()))
     }
 
     /// Parses TOML merged over its preset; `origin` names the file in errors.
@@ -181,10 +211,7 @@ impl TrainConfig {
         if !(0.0..1.0).contains(&o.ema_decay) {
             return Err(format!("optim.ema_decay {} must lie in [0, 1) (0 = no averaging)", o.ema_decay));
         }
-        if !["constant", "step", "cosine"].contains(&o.schedule.as_str()) {
-            return Err(format!("optim.schedule '{}' is not constant, step or cosine", o.schedule));
-        }
-        if o.schedule == "step" && o.step_epochs == 0 {
+        if o.schedule == Schedule::Step && o.step_epochs == 0 {
             return Err("optim.step_epochs must be positive for the step schedule".into());
         }
         Ok(())
@@ -193,13 +220,13 @@ impl TrainConfig {
     /// Learning rate for a step, `t` = epochs done as a fraction (epoch + batch / batches).
     pub fn lr_at(&self, t: f64) -> f64 {
         let o = &self.optim;
-        let base = match o.schedule.as_str() {
-            "step" => o.lr * o.gamma.powi((t / o.step_epochs as f64).floor() as i32),
-            "cosine" => {
+        let base = match o.schedule {
+            Schedule::Step => o.lr * o.gamma.powi((t / o.step_epochs as f64).floor() as i32),
+            Schedule::Cosine => {
                 let end = o.lr * o.gamma;
                 end + 0.5 * (o.lr - end) * (1.0 + (std::f64::consts::PI * (t / o.epochs as f64).min(1.0)).cos())
             }
-            _ => o.lr,
+            Schedule::Constant => o.lr,
         };
         if t < o.warmup_epochs as f64 {
             base * (0.1 + 0.9 * t / o.warmup_epochs as f64)
@@ -215,24 +242,28 @@ mod tests {
 
     #[test]
     fn presets_and_overrides() {
-        let tiny = TrainConfig::preset("tiny").unwrap();
+        let tiny = TrainConfig::preset(Preset::Tiny).unwrap();
         assert_eq!(tiny.model.width, 0.25);
-        let paper = TrainConfig::preset("paper").unwrap();
+        let paper = TrainConfig::preset(Preset::Paper).unwrap();
         assert_eq!((paper.data.batch_size, paper.optim.lr, paper.optim.gamma), (40, 0.24, 0.1));
         let c = TrainConfig::from_toml("preset = \"paper\"\n[data]\npoints = 4096", "x.toml").unwrap();
         assert_eq!((c.data.points, c.data.batch_size), (4096, 40));
         let e = TrainConfig::from_toml("[optim]\nlr_typo = 1", "x.toml").unwrap_err().to_string();
         assert!(e.contains("lr_typo") && e.ends_with("x.toml"), "{e}");
         assert!(TrainConfig::from_toml("preset = \"huge\"", "x.toml").is_err());
+        let e = TrainConfig::from_toml("[optim]\nschedule = \"linear\"", "x.toml").unwrap_err().to_string();
+        assert!(e.contains("linear") && e.contains("cosine") && e.ends_with("x.toml"), "{e}");
+        let e = TrainConfig::from_toml("[model]\npool = \"mean\"", "x.toml").unwrap_err().to_string();
+        assert!(e.contains("mean") && e.contains("max-mean") && e.ends_with("x.toml"), "{e}");
     }
 
     #[test]
     fn schedules() {
-        let mut c = TrainConfig::preset("paper").unwrap();
+        let mut c = TrainConfig::preset(Preset::Paper).unwrap();
         c.optim.warmup_epochs = 0;
         assert_eq!(c.lr_at(0.0), 0.24);
         assert!((c.lr_at(20.0) - 0.024).abs() < 1e-12);
-        c.optim.schedule = "cosine".into();
+        c.optim.schedule = Schedule::Cosine;
         assert!((c.lr_at(50.0) - 0.024).abs() < 1e-12);
         assert!((c.lr_at(25.0) - 0.132).abs() < 1e-12);
         c.optim.warmup_epochs = 2;

@@ -29,7 +29,7 @@ use crate::model::{parameter_count, Pvcnn};
 use crate::sample::Task;
 use crate::store::{StoreReader, TaskSamples};
 use checkpoint::{CheckpointMeta, EpochMetrics, StoreInfo};
-pub use config::TrainConfig;
+pub use config::{Preset, Schedule, TrainConfig};
 use ema::Ema;
 use sgd::Sgd;
 
@@ -125,11 +125,21 @@ pub struct Validation {
     pub ratio: f64,
 }
 
+impl std::fmt::Display for Validation {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "{} network on {} held-out samples ({} view(s) of {} points): L1 {:.4}, mean predictor {:.4}, ratio {:.4}",
+            self.task, self.samples, self.views, self.points, self.l1, self.baseline, self.ratio
+        )
+    }
+}
+
 /// Scores a checkpoint (a run folder or its JSON) on `store`'s held-out split, as the
 /// trainer's validation does (`views` = 1, the checkpoint's points) or averaged over views.
 pub fn validate(checkpoint: &Path, store: &Path, views: usize, points: Option<usize>, device: Device) -> Result<Validation> {
     let loaded = checkpoint::load(checkpoint, device)?;
-    let task = loaded.meta.task()?;
+    let task = loaded.meta.task;
     let (samples, train_ids, val_ids, _) = open_task(store, task)?;
     let (_, targets, baseline) = held_out_targets(&samples, &train_ids, &val_ids);
     let t = &loaded.meta.train;
@@ -210,7 +220,7 @@ pub fn train_until(opts: &TrainOptions, stop_after: u64) -> Result<TrainSummary>
         let meta = CheckpointMeta::read(&last_json)?;
         let mut saved = meta.train.clone();
         saved.optim.epochs = cfg.optim.epochs; // extending a run is allowed; nothing else may change
-        if meta.task != opts.task.name() || saved != *cfg || meta.store.build_config != store_info.build_config {
+        if meta.task != opts.task || saved != *cfg || meta.store.build_config != store_info.build_config {
             bail!("cannot resume: the task, the training config or the store differ from the run's: {}", last_json.display());
         }
         if cfg.optim.ema_decay > 0.0 {
@@ -331,7 +341,7 @@ fn save_epoch(opts: &TrainOptions, vs: &nn::VarStore, sgd: &Sgd, model: &Pvcnn, 
     let meta = CheckpointMeta {
         format: checkpoint::FORMAT.into(),
         format_version: checkpoint::FORMAT_VERSION,
-        task: opts.task.name().into(),
+        task: opts.task,
         model: model.config.clone(),
         parameters,
         train: opts.config.clone(),

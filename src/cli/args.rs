@@ -1,0 +1,48 @@
+//! Arguments and helpers shared by several commands.
+
+use anyhow::{bail, Context, Result};
+
+/// `--views` of the commands that run trained networks.
+#[cfg(feature = "train")]
+#[derive(clap::Args)]
+pub struct ViewsArg {
+    /// Views averaged per prediction: each draws its own points, odd ones mirrored (1: a single draw, as in training).
+    #[arg(long = "views", default_value_t = 1)]
+    pub n: usize,
+}
+
+/// `--device` of the commands that run the networks.
+#[cfg(feature = "train")]
+#[derive(clap::Args)]
+pub struct DeviceArg {
+    /// auto (CUDA when present), cpu, cuda, cuda:N.
+    #[arg(long, default_value = "auto", value_parser = pcm_factory::train::parse_device)]
+    pub device: tch::Device,
+}
+
+/// Prints to stdout; a closed pipe (`| head`) ends the output quietly instead of panicking.
+pub fn print_out(text: &str) -> Result<()> {
+    use std::io::Write;
+    match writeln!(std::io::stdout(), "{text}") {
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(()),
+        r => Ok(r?),
+    }
+}
+
+/// `--part I/N`.
+pub fn parse_part(s: &str) -> Result<(u64, u64)> {
+    let (i, n) = s.split_once('/').context("--part wants I/N, e.g. 0/4")?;
+    let (i, n): (u64, u64) = (i.trim().parse().context("--part I")?, n.trim().parse().context("--part N")?);
+    if n == 0 || i >= n {
+        bail!("--part {i}/{n}: want 0 <= I < N");
+    }
+    Ok((i, n))
+}
+
+/// A build config file, or the defaults.
+pub fn build_config(path: Option<&std::path::Path>) -> Result<pcm_factory::factory::config::BuildConfig> {
+    Ok(match path {
+        Some(p) => pcm_factory::factory::config::BuildConfig::from_file(p)?,
+        None => pcm_factory::factory::config::BuildConfig::defaults(),
+    })
+}

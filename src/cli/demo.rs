@@ -1,0 +1,32 @@
+use std::path::PathBuf;
+
+use anyhow::Result;
+
+use super::args::{print_out, DeviceArg};
+use pcm_factory::apps::demo::{demo, DemoOptions};
+
+/// End to end on the built-in scenes: render + build, train both networks (tiny), evaluate.
+#[derive(clap::Args)]
+pub struct Args {
+    #[arg(long, default_value = "configs/default.toml")]
+    config: PathBuf,
+    #[arg(long, default_value = "out/demo")]
+    out: PathBuf,
+    #[arg(long, default_value_t = 24)]
+    shift_epochs: u64,
+    #[arg(long, default_value_t = 11)]
+    focal_epochs: u64,
+    /// Held-out frames evaluated (all when absent).
+    #[arg(long)]
+    max_eval_frames: Option<usize>,
+    #[command(flatten)]
+    device: DeviceArg,
+}
+
+pub fn run(a: Args) -> Result<()> {
+    pcm_factory::util::keep_freed_memory();
+    let t0 = std::time::Instant::now();
+    let o = DemoOptions { config: a.config, out: a.out.clone(), shift_epochs: a.shift_epochs, focal_epochs: a.focal_epochs, max_eval_frames: a.max_eval_frames, device: a.device.device };
+    let report = demo(&o)?;
+    print_out(&format!("{}\ntotal {:.1} min; report, plots and checkpoints under {}", report.markdown(), t0.elapsed().as_secs_f64() / 60.0, a.out.display()))
+}

@@ -1,0 +1,64 @@
+use std::path::PathBuf;
+
+use anyhow::{bail, Result};
+
+use super::args::{print_out, DeviceArg, ViewsArg};
+use pcm_factory::apps::eval::{evaluate, readers_for, EvalOptions, TestShift};
+use pcm_factory::apps::infer::Pcm;
+
+/// Evaluate trained networks: shift recovery (AbsRel), focal recovery, initial-FOV robustness.
+#[derive(clap::Args)]
+pub struct Args {
+    /// A store: its held-out frames, re-read from its recorded sources.
+    #[arg(long, conflicts_with = "sources")]
+    store: Option<PathBuf>,
+    /// Frames of any source instead, KIND:PATH; repeatable.
+    #[arg(long = "source", value_name = "KIND:PATH")]
+    sources: Vec<String>,
+    #[arg(long)]
+    shift_model: PathBuf,
+    #[arg(long)]
+    focal_model: PathBuf,
+    #[arg(long)]
+    out: PathBuf,
+    /// A build config whose sources are evaluated (every frame), e.g. a `custom` layout.
+    #[arg(long, conflicts_with = "store")]
+    config: Option<PathBuf>,
+    #[arg(long)]
+    max_frames: Option<usize>,
+    /// Seed of the test perturbations.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// A metric shift in metres added to the true depth, LO,HI (uniform) or one value,
+    /// instead of D* drawn from the shift network's training distribution.
+    #[arg(long, value_delimiter = ',', num_args = 1..=2, value_name = "M")]
+    shift_m: Option<Vec<f64>>,
+    /// Centre crops to evaluate, as fractions of the frame (e.g. 1,0.7,0.5): narrower FOVs.
+    #[arg(long, value_delimiter = ',', default_value = "1")]
+    crop: Vec<f64>,
+    /// Initial vertical FOV of the recovery, degrees.
+    #[arg(long, default_value_t = 60.0)]
+    fov: f64,
+    #[command(flatten)]
+    views: ViewsArg,
+    #[command(flatten)]
+    device: DeviceArg,
+    #[arg(long)]
+    quiet: bool,
+}
+
+pub fn run(a: Args) -> Result<()> {
+    pcm_factory::util::keep_freed_memory();
+    let mut pcm = Pcm::load(&a.shift_model, &a.focal_model, a.device.device)?;
+    pcm.views = a.views.n;
+    let readers = readers_for(a.store.as_deref(), a.config.as_deref(), &a.sources, a.max_frames)?;
+    if a.crop.iter().any(|&c| !(c > 0.0 && c <= 1.0)) {
+        bail!("--crop {:?}: each crop is a fraction in (0, 1]", a.crop);
+    }
+    let mut opts = EvalOptions::new(a.out.clone(), a.seed, TestShift::from_metres(a.shift_m.as_deref(), pcm.shift_draws)?, !a.quiet);
+    opts.crops = a.crop;
+    opts.initial_fov = a.fov;
+    let report = evaluate(&pcm, readers, &opts)?;
+    report.write(&a.out)?;
+    print_out(&format!("{}\nreport: {}", report.markdown(), a.out.join("report.md").display()))
+}

@@ -1,0 +1,99 @@
+use std::path::PathBuf;
+
+use anyhow::{bail, Result};
+
+use super::args::{print_out, DeviceArg, ViewsArg};
+use pcm_factory::apps::infer::{expand_inputs, infer_paths, FocalMethod, InferOptions, MapKind, Order, Pcm, RecoverOptions};
+
+/// Recover the focal length and depth shift of depth maps with trained networks; write JSON and a PLY cloud.
+#[derive(clap::Args)]
+pub struct Args {
+    /// Depth or disparity maps (16-bit PNG, EXR, .npy), folders of them, or .txt lists.
+    #[arg(long = "depth", required = true, num_args = 1..)]
+    depth: Vec<PathBuf>,
+    /// The maps hold inverse depth (disparity), as most monocular depth models output.
+    #[arg(long)]
+    disparity: bool,
+    /// Multiplies the stored values (e.g. 0.001 for millimetre PNGs).
+    #[arg(long, default_value_t = 1.0)]
+    scale: f64,
+    /// Colour image for the cloud (one input), or a folder of images named like the inputs.
+    #[arg(long)]
+    rgb: Option<PathBuf>,
+    /// Initial vertical field of view in degrees (the reference's 60).
+    #[arg(long, default_value_t = 60.0, conflicts_with = "focal")]
+    fov: f64,
+    /// Initial focal length in pixels instead of a FOV.
+    #[arg(long)]
+    focal: Option<f64>,
+    #[arg(long)]
+    shift_model: PathBuf,
+    #[arg(long)]
+    focal_model: PathBuf,
+    /// One input: the PLY to write (JSON beside). Several: a folder. Default: beside each input.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    #[command(flatten)]
+    recover: RecoverArgs,
+    #[command(flatten)]
+    views: ViewsArg,
+    #[command(flatten)]
+    device: DeviceArg,
+    #[arg(long)]
+    quiet: bool,
+}
+
+/// How `pcmf infer` recovers the focal and shift.
+#[derive(clap::Args)]
+pub struct RecoverArgs {
+    /// net (the networks), planes (the plane solver, no training) or both (the solver where its planes agree, the networks elsewhere).
+    #[arg(long, value_enum, default_value = "net")]
+    focal_method: FocalMethod,
+    /// converge (focal and shift passes until the focal settles) or reference (focal, shift, focal).
+    #[arg(long, value_enum, default_value = "converge")]
+    order: Order,
+    /// Converged when a focal pass changes the focal by less than this fraction.
+    #[arg(long, default_value_t = 0.01)]
+    tolerance: f64,
+    /// Focal passes at most (converge).
+    #[arg(long, default_value_t = 10)]
+    max_passes: usize,
+}
+
+impl RecoverArgs {
+    fn options(&self) -> Result<RecoverOptions> {
+        if !(self.tolerance > 0.0) || self.max_passes == 0 {
+            bail!("--tolerance must be positive and --max-passes at least 1");
+        }
+        Ok(RecoverOptions { focal_method: self.focal_method, order: self.order, tolerance: self.tolerance, max_passes: self.max_passes, planes: Default::default() })
+    }
+}
+
+pub fn run(a: Args) -> Result<()> {
+    pcm_factory::util::keep_freed_memory();
+    let mut pcm = Pcm::load(&a.shift_model, &a.focal_model, a.device.device)?;
+    pcm.views = a.views.n;
+    let inputs = expand_inputs(&a.depth)?;
+    let kind = if a.disparity { MapKind::Disparity } else { MapKind::Depth };
+    let opts = InferOptions { kind, scale: a.scale, fov_deg: a.fov, focal_px: a.focal, rgb: a.rgb, out: a.out, recover: a.recover.options()?, progress: !a.quiet };
+    let results = infer_paths(&pcm, &inputs, &opts);
+    let mut failed = 0;
+    for r in &results {
+        match r {
+            Ok(o) => {
+                print_out(&o.to_string())?;
+                if inputs.len() == 1 {
+                    print_out(&std::fs::read_to_string(&o.json)?)?;
+                }
+            }
+            Err(e) => {
+                failed += 1;
+                eprintln!("error: {e:#}");
+            }
+        }
+    }
+    if failed > 0 {
+        bail!("{failed} of {} inputs failed", results.len());
+    }
+    Ok(())
+}
