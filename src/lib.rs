@@ -17,7 +17,6 @@
 //!
 //! The `pcmf` binary (`src/main.rs`, `src/cli/`) is a thin layer over these.
 
-
 pub mod apps;
 pub mod factory;
 pub mod geometry;

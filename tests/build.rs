@@ -7,11 +7,11 @@ use std::path::Path;
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-use pcm_factory::factory::{build, BuildOptions};
 use pcm_factory::factory::config::BuildConfig;
-use pcm_factory::store::inspect;
+use pcm_factory::factory::{build, BuildOptions};
 use pcm_factory::sample::{make_samples, Task};
 use pcm_factory::sources::SourceConfig;
+use pcm_factory::store::inspect;
 use pcm_factory::store::StoreReader;
 
 fn build_to(cfg: &BuildConfig, out: &Path, threads: usize, part: (u64, u64)) -> pcm_factory::factory::BuildSummary {
@@ -154,11 +154,7 @@ fn done_shards(store: &Path) -> Vec<String> {
 fn a_build_killed_with_sigkill_resumes_to_the_same_store() {
     let tmp = tempfile::tempdir().unwrap();
     let cfg_path = tmp.path().join("c.toml");
-    std::fs::write(
-        &cfg_path,
-        "frames_per_shard = 4\n[[sources]]\nkind = \"boxrooms\"\ncount = 400\nwidth = 160\nheight = 120\n",
-    )
-    .unwrap();
+    std::fs::write(&cfg_path, "frames_per_shard = 4\n[[sources]]\nkind = \"boxrooms\"\ncount = 400\nwidth = 160\nheight = 120\n").unwrap();
     let pcmf = env!("CARGO_BIN_EXE_pcmf");
     let run = |out: &Path| {
         let mut c = Command::new(pcmf);
@@ -207,7 +203,10 @@ fn a_disk_that_fills_midway_stops_the_build_cleanly_and_a_rerun_completes_it() {
 
 #[test]
 fn an_output_folder_that_turns_read_only_midway_stops_the_build_cleanly_and_a_rerun_completes_it() {
-    a_write_fault_midway_stops_the_build_cleanly_and_a_rerun_completes_it(pcm_factory::store::FAULT_READ_ONLY_ENV, "cannot write (read-only filesystem or storage medium)");
+    a_write_fault_midway_stops_the_build_cleanly_and_a_rerun_completes_it(
+        pcm_factory::store::FAULT_READ_ONLY_ENV,
+        "cannot write (read-only filesystem or storage medium)",
+    );
 }
 
 /// A build whose writes start failing (the fault hook `env`, set to half the store's bytes)
@@ -313,8 +312,15 @@ fn two_builds_with_different_configs_started_together_on_one_folder_one_refuses(
     };
     let (a, b) = (cfg("a.toml", 1), cfg("b.toml", 2));
     let start = |c: &Path, out: &Path| {
-        Command::new(env!("CARGO_BIN_EXE_pcmf")).args(["build", "--quiet", "--threads", "1", "--config"]).arg(c).arg("--out").arg(out)
-            .stdout(std::process::Stdio::null()).stderr(std::process::Stdio::piped()).spawn().unwrap()
+        Command::new(env!("CARGO_BIN_EXE_pcmf"))
+            .args(["build", "--quiet", "--threads", "1", "--config"])
+            .arg(c)
+            .arg("--out")
+            .arg(out)
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap()
     };
     let (ref_a, ref_b) = (tmp.path().join("ref-a"), tmp.path().join("ref-b"));
     for (c, out) in [(&a, &ref_a), (&b, &ref_b)] {

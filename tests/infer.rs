@@ -8,9 +8,9 @@ use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
 use pcm_factory::apps::eval::{absrel_of_correction, absrel_of_map, absrel_scale_aligned, evaluate, frame_readers, store_build_config, EvalOptions, TestShift};
-use pcm_factory::sources::frame::Frame;
 use pcm_factory::apps::infer::{corrected_points, infer_paths, read_map, FocalMethod, InferOptions, MapKind, Pcm, RecoverOptions};
 use pcm_factory::sample::{network_map, NormMode, Normalisation, Task};
+use pcm_factory::sources::frame::Frame;
 use pcm_factory::sources::{decode, SourceConfig};
 use pcm_factory::train::{train, TrainOptions};
 use tch::Device;
@@ -24,7 +24,8 @@ fn models() -> (PathBuf, PathBuf) {
         cfg.optim.epochs = 1;
         let run = |task: Task, name: &str| {
             let out = dir.path().join(name);
-            train(&TrainOptions { task, store: common::store(), config: cfg.clone(), out: out.clone(), resume: false, device: Device::Cpu, quiet: true }).unwrap();
+            train(&TrainOptions { task, store: common::store(), config: cfg.clone(), out: out.clone(), resume: false, device: Device::Cpu, quiet: true })
+                .unwrap();
             out
         };
         let (s, f) = (run(Task::Shift, "shift"), run(Task::Focal, "focal"));
@@ -88,7 +89,16 @@ fn inference_chains_focal_shift_focal_and_writes_a_consistent_cloud() {
     let rgb = tmp.path().join("room.png");
     image::RgbImage::from_fn(frame.width as u32, frame.height as u32, |u, v| image::Rgb([u as u8, v as u8, 7])).save(&rgb).unwrap();
     let out = tmp.path().join("out/cloud.ply");
-    let opts = InferOptions { kind: MapKind::Depth, scale: 1.0, fov_deg: 60.0, focal_px: None, rgb: Some(rgb), out: Some(out.clone()), recover: RecoverOptions::reference(), progress: false };
+    let opts = InferOptions {
+        kind: MapKind::Depth,
+        scale: 1.0,
+        fov_deg: 60.0,
+        focal_px: None,
+        rgb: Some(rgb),
+        out: Some(out.clone()),
+        recover: RecoverOptions::reference(),
+        progress: false,
+    };
     let res = infer_paths(&pcm, &[depth.clone()], &opts);
     let o = res.into_iter().next().unwrap().unwrap();
     let r = &o.recovery;
@@ -111,7 +121,8 @@ fn inference_chains_focal_shift_focal_and_writes_a_consistent_cloud() {
     // Test-time views: two views (a second draw, mirrored) give another answer, still the chain.
     let mut two = Pcm::load(&shift, &focal, Device::Cpu).unwrap();
     two.views = 2;
-    let o2 = infer_paths(&two, &[depth], &InferOptions { out: Some(tmp.path().join("out2/cloud.ply")), rgb: None, ..opts }).into_iter().next().unwrap().unwrap();
+    let o2 =
+        infer_paths(&two, &[depth], &InferOptions { out: Some(tmp.path().join("out2/cloud.ply")), rgb: None, ..opts }).into_iter().next().unwrap().unwrap();
     let r2 = &o2.recovery;
     assert_ne!(r2.steps[0].output, r.steps[0].output);
     assert!(r2.steps.iter().all(|s| s.output.is_finite()));
@@ -291,7 +302,12 @@ fn evaluation_goes_through_the_users_path_on_a_stores_held_out_frames() {
         assert!(tmp.path().join(f).is_file(), "{f}");
     }
     let md = std::fs::read_to_string(tmp.path().join("report.md")).unwrap();
-    assert!(md.contains("| true shift | n | input | networks, reference | networks, converged | planes | both | constant T =") && md.contains("best constant FOV") && md.contains("| 20 |"), "{md}");
+    assert!(
+        md.contains("| true shift | n | input | networks, reference | networks, converged | planes | both | constant T =")
+            && md.contains("best constant FOV")
+            && md.contains("| 20 |"),
+        "{md}"
+    );
 }
 
 #[test]
@@ -327,7 +343,8 @@ fn a_study_compares_its_variants_and_resumes_without_redoing_them() {
     )
     .unwrap();
     let study_file = tmp.path().join("study-x.toml");
-    let small = common::SMALL.replace("[model]", "[variants.train.model]").replace("[data]", "[variants.train.data]").replace("[optim]", "[variants.train.optim]");
+    let small =
+        common::SMALL.replace("[model]", "[variants.train.model]").replace("[data]", "[variants.train.data]").replace("[optim]", "[variants.train.optim]");
     let variant = |name: &str, extra: &str| format!("[[variants]]\nname = \"{name}\"\n{extra}\n{small}\n");
     std::fs::write(
         &study_file,
@@ -500,7 +517,8 @@ fn pcmf_infer_takes_the_recovery_method_and_order() {
             .output()
             .unwrap()
     };
-    let json = |out: &str| -> serde_json::Value { serde_json::from_str(&std::fs::read_to_string(tmp.path().join(out).with_extension("json")).unwrap()).unwrap() };
+    let json =
+        |out: &str| -> serde_json::Value { serde_json::from_str(&std::fs::read_to_string(tmp.path().join(out).with_extension("json")).unwrap()).unwrap() };
     let o = run(&["--focal-method", "planes"], "p.ply");
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let r = &json("p.ply")["recovery"];

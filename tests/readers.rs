@@ -50,10 +50,8 @@ fn taskonomy_three_layouts_read_the_same_frame() {
     let reference = read_only("taskonomy", &common::real().join("taskonomy"));
     let tmp = tempfile::tempdir().unwrap();
     // Per-building domain folders, and the omnidata layout.
-    for (root, depth_dir, info_dir) in [
-        ("old", "bldg/depth_zbuffer", "bldg/point_info"),
-        ("omni", "depth_zbuffer/taskonomy/bldg", "point_info/taskonomy/bldg"),
-    ] {
+    for (root, depth_dir, info_dir) in [("old", "bldg/depth_zbuffer", "bldg/point_info"), ("omni", "depth_zbuffer/taskonomy/bldg", "point_info/taskonomy/bldg")]
+    {
         let r = tmp.path().join(root);
         common::copy(&taskonomy_file("depth_zbuffer", "png"), &r.join(depth_dir).join(format!("{TASKONOMY_POINT}depth_zbuffer.png")));
         common::copy(&taskonomy_file("point_info", "json"), &r.join(info_dir).join(format!("{TASKONOMY_POINT}point_info.json")));
@@ -74,7 +72,11 @@ fn taskonomy_euclidean_depth_is_converted_to_z() {
     // The converted ray lengths agree with the z-buffer to within the 1/512 m quantisation
     // and a little disagreement at depth edges.
     let diffs: Vec<f32> = (0..z.depth_m.len()).filter(|&i| z.valid[i] && e.valid[i]).map(|i| (z.depth_m[i] - e.depth_m[i]).abs()).collect();
-    let median = { let mut d = diffs.clone(); d.sort_by(f32::total_cmp); d[d.len() / 2] };
+    let median = {
+        let mut d = diffs.clone();
+        d.sort_by(f32::total_cmp);
+        d[d.len() / 2]
+    };
     assert!(median < 0.004, "median |z - converted| = {median}");
     // Without conversion the corners would differ by ~20 %: check conversion happened.
     let corner = 10 * 512 + 10;
@@ -151,12 +153,17 @@ fn bad_taskonomy_input_gives_one_line_errors_naming_the_file() {
     let cases: Vec<(Option<Vec<u8>>, Option<&str>, &str, &str)> = vec![
         (Some(good[..good.len() / 2].to_vec()), Some(GOOD_INFO), "bad depth PNG", depth),
         (Some(b"not a png at all".to_vec()), Some(GOOD_INFO), "bad depth PNG", depth),
-        (Some({
-            let img = image::GrayImage::from_pixel(512, 512, image::Luma([9]));
-            let mut out = std::io::Cursor::new(Vec::new());
-            img.write_to(&mut out, image::ImageFormat::Png).unwrap();
-            out.into_inner()
-        }), Some(GOOD_INFO), "8-bit, 1 channel(s), expected 16-bit", depth),
+        (
+            Some({
+                let img = image::GrayImage::from_pixel(512, 512, image::Luma([9]));
+                let mut out = std::io::Cursor::new(Vec::new());
+                img.write_to(&mut out, image::ImageFormat::Png).unwrap();
+                out.into_inner()
+            }),
+            Some(GOOD_INFO),
+            "8-bit, 1 channel(s), expected 16-bit",
+            depth,
+        ),
         (None, None, "cannot read", info),
         (None, Some("{\"field_of_view_rads\": "), "bad JSON", info),
         (None, Some("{\"resolution\": 512}"), "missing number 'field_of_view_rads'", info),
@@ -276,13 +283,23 @@ fn a_dataset_of_symbolic_links_reads_like_the_files_and_a_link_loop_ends() {
 fn a_source_that_lists_no_frames_is_an_error_naming_it_its_folder_and_the_names_it_wants() {
     let tmp = tempfile::tempdir().unwrap();
     std::fs::write(tmp.path().join("notes.txt"), "not a frame").unwrap();
-    let cfg = pcm_factory::factory::config::BuildConfig::from_toml(&format!("[[sources]]\nkind = \"taskonomy\"\nname = \"tk-subset\"\npath = \"{}\"\n", tmp.path().display()), "test").unwrap();
+    let cfg = pcm_factory::factory::config::BuildConfig::from_toml(
+        &format!("[[sources]]\nkind = \"taskonomy\"\nname = \"tk-subset\"\npath = \"{}\"\n", tmp.path().display()),
+        "test",
+    )
+    .unwrap();
     let e = pcm_factory::factory::list_sources(&cfg, false).map(|_| ()).unwrap_err().to_string();
     assert!(!e.contains('\n'), "{e}");
     assert!(e.contains("'tk-subset' lists no frames") && e.contains(&tmp.path().display().to_string()) && e.contains("_domain_depth_zbuffer.png"), "{e}");
     // And the build fails with it instead of writing an empty store.
     let out = tmp.path().join("s.zarr");
-    let o = std::process::Command::new(env!("CARGO_BIN_EXE_pcmf")).args(["build", "--quiet", "--source"]).arg(format!("3dmatch:{}", tmp.path().display())).arg("--out").arg(&out).output().unwrap();
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_pcmf"))
+        .args(["build", "--quiet", "--source"])
+        .arg(format!("3dmatch:{}", tmp.path().display()))
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
     let e = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success() && e.contains("frame-*.depth.png") && e.trim().lines().count() == 1, "{e}");
     assert!(!out.exists(), "no store for an empty source");

@@ -171,7 +171,8 @@ fn a_scene_source_builds_a_store_without_writing_images() {
     o.threads = Some(2);
     let s = pcm_factory::factory::build(&cfg, &o).unwrap();
     assert_eq!((s.frames_read, s.frames_skipped), (6, 0));
-    let names: Vec<String> = walkdir::WalkDir::new(tmp.path()).into_iter().filter_map(Result::ok).map(|e| e.file_name().to_string_lossy().to_string()).collect();
+    let names: Vec<String> =
+        walkdir::WalkDir::new(tmp.path()).into_iter().filter_map(Result::ok).map(|e| e.file_name().to_string_lossy().to_string()).collect();
     assert!(!names.iter().any(|n| n.ends_with(".png") || n.ends_with(".exr")));
 }
 

@@ -10,9 +10,9 @@ use std::process::Command;
 use std::time::{Duration, Instant};
 
 #[cfg(feature = "train")]
-use pcm_factory::store::loader::{epoch_batches, make_batch, Augment};
-#[cfg(feature = "train")]
 use pcm_factory::sample::{Task, TaskConfig};
+#[cfg(feature = "train")]
+use pcm_factory::store::loader::{epoch_batches, make_batch, Augment};
 #[cfg(feature = "train")]
 use pcm_factory::store::StoreReader;
 
@@ -57,11 +57,10 @@ fn the_pytorch_dataset_draws_the_rust_loaders_batches_bit_for_bit() {
         counts.sort();
         let points = counts[counts.len() / 8] as usize;
         assert!(counts[0] < points as u32 && *counts.last().unwrap() > points as u32, "{counts:?}");
-        let augment = Augment { roll_deg: if task == Task::Shift { 15.0 } else { 10.0 }, mirror: true, focal_redraw: (task == Task::Focal).then_some(focal_cfg) };
+        let augment =
+            Augment { roll_deg: if task == Task::Shift { 15.0 } else { 10.0 }, mirror: true, focal_redraw: (task == Task::Focal).then_some(focal_cfg) };
         let rust: Vec<(u64, Vec<u64>, Vec<f32>, Vec<f32>)> = (0..epochs)
-            .flat_map(|e| {
-                epoch_batches(&train, batch, seed, e, true, true).into_iter().enumerate().map(move |(i, ids)| (e, i, ids)).collect::<Vec<_>>()
-            })
+            .flat_map(|e| epoch_batches(&train, batch, seed, e, true, true).into_iter().enumerate().map(move |(i, ids)| (e, i, ids)).collect::<Vec<_>>())
             .map(|(e, i, ids)| {
                 let b = make_batch(&samples, &ids, i, points, seed, e, &augment).unwrap();
                 (e, ids, b.target, b.xyz)
@@ -72,7 +71,10 @@ fn the_pytorch_dataset_draws_the_rust_loaders_batches_bit_for_bit() {
                 .iter()
                 .map(|s| s.to_string())
                 .collect();
-            a.extend(["--epochs", &epochs.to_string(), "--world-size", &world.to_string(), "--rank", &rank.to_string(), "--workers", &workers.to_string()].map(String::from));
+            a.extend(
+                ["--epochs", &epochs.to_string(), "--world-size", &world.to_string(), "--rank", &rank.to_string(), "--workers", &workers.to_string()]
+                    .map(String::from),
+            );
             a.extend(extra.iter().map(|s| s.to_string()));
             a
         };
@@ -120,7 +122,9 @@ fn parts_config(dir: &Path) -> PathBuf {
 }
 
 fn done_shards(store: &Path) -> Vec<u64> {
-    std::fs::read_dir(store.join("shards/done/c")).map(|d| d.filter_map(Result::ok).filter_map(|e| e.file_name().to_string_lossy().parse().ok()).collect()).unwrap_or_default()
+    std::fs::read_dir(store.join("shards/done/c"))
+        .map(|d| d.filter_map(Result::ok).filter_map(|e| e.file_name().to_string_lossy().parse().ok()).collect())
+        .unwrap_or_default()
 }
 
 #[test]
@@ -203,7 +207,14 @@ fn train_ddp(store: &Path, task: &str, out: &Path, processes: usize, extra: &[&s
     if processes > 1 {
         c.args(["-m", "torch.distributed.run", "--standalone", "--nproc-per-node", &processes.to_string()]);
     }
-    c.arg(tool("train_ddp.py")).arg("--store").arg(store).args(["--task", task, "--workers", "0", "--threads", "1", "--config"]).arg(&cfg).arg("--out").arg(out).args(extra);
+    c.arg(tool("train_ddp.py"))
+        .arg("--store")
+        .arg(store)
+        .args(["--task", task, "--workers", "0", "--threads", "1", "--config"])
+        .arg(&cfg)
+        .arg("--out")
+        .arg(out)
+        .args(extra);
     let o = c.env("PCMF_BIN", env!("CARGO_BIN_EXE_pcmf")).output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     std::fs::read_to_string(out.join("metrics.jsonl")).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect()
@@ -273,7 +284,14 @@ fn the_cluster_scripts_build_the_single_process_store() {
     let script = |name: &str| Path::new(env!("CARGO_MANIFEST_DIR")).join("tools/cluster").join(name);
     // 4 parts, 2 at a time (GNU parallel when installed, else the shell loop).
     let out = tmp.path().join("parallel");
-    let o = Command::new("bash").arg(script("parallel-build.sh")).arg(&cfg).arg(&out).args(["4", "2", "1"]).env("PCMF_BIN", env!("CARGO_BIN_EXE_pcmf")).output().unwrap();
+    let o = Command::new("bash")
+        .arg(script("parallel-build.sh"))
+        .arg(&cfg)
+        .arg(&out)
+        .args(["4", "2", "1"])
+        .env("PCMF_BIN", env!("CARGO_BIN_EXE_pcmf"))
+        .output()
+        .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert!(String::from_utf8_lossy(&o.stdout).contains("frames: 24 (24 ok, 0 skipped, 0 not built yet)"), "the last part prints the store counts");
     common::assert_same_files(&reference, &out);

@@ -7,9 +7,9 @@ mod common;
 use std::path::Path;
 
 use pcm_factory::factory::{build, BuildOptions};
-use pcm_factory::store::loader::{make_batch, Augment};
 use pcm_factory::model::Pvcnn;
 use pcm_factory::sample::Task;
+use pcm_factory::store::loader::{make_batch, Augment};
 use pcm_factory::train::checkpoint::{self, CheckpointMeta};
 use pcm_factory::train::sgd::Sgd;
 use pcm_factory::train::{batch_tensors, open_task, predict, read_metrics, train, validate, TrainConfig, TrainOptions};

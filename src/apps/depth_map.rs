@@ -5,8 +5,8 @@ use std::path::Path;
 
 use serde::Serialize;
 
-use crate::sources::frame::FrameError;
 use crate::sources::decode::{self, Plane};
+use crate::sources::frame::FrameError;
 
 /// What the values of an input map are.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
@@ -82,4 +82,3 @@ fn read_npy(bytes: &[u8], path: &Path) -> Result<Plane<f32>, FrameError> {
     }
     Ok(Plane { width: w, height: h, data })
 }
-

@@ -21,13 +21,13 @@ use rand::RngExt;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::geometry::camera::{focal_from_fov, fov_from_focal, Intrinsics};
-use crate::factory::config::BuildConfig;
-use crate::sources::frame::Frame;
 use crate::apps::infer::{FocalMethod, Pcm, RecoverOptions};
-use crate::util::plot::{LinePlot, Series};
+use crate::factory::config::BuildConfig;
+use crate::geometry::camera::{focal_from_fov, fov_from_focal, Intrinsics};
 use crate::sample::{percentile, NetworkMap, TaskConfig};
 use crate::sources::decode::Plane;
+use crate::sources::frame::Frame;
+use crate::util::plot::{LinePlot, Series};
 
 /// How the unknown shift of a test map is made.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -219,7 +219,11 @@ pub fn perturbed_map(pcm: &Pcm, frame: &Frame, shift: &TestShift, scale: f64, rn
     };
     let p = frame.depth_m.iter().map(|&d| {
         let v = scale * (d as f64 / s0 + draw);
-        if d > 0.0 && v > 0.0 { v as f32 } else { 0.0 }
+        if d > 0.0 && v > 0.0 {
+            v as f32
+        } else {
+            0.0
+        }
     });
     (p.collect(), draw, scale * draw)
 }
@@ -366,7 +370,15 @@ impl FocalRow {
     fn of(key: &str, label: String, rel: impl Iterator<Item = f64>, fov: impl Iterator<Item = f64>) -> Self {
         let (mut rel, mut fov): (Vec<f64>, Vec<f64>) = (rel.collect(), fov.collect());
         let auc = [auc(&fov, 1.0), auc(&fov, 5.0), auc(&fov, 10.0)];
-        Self { key: key.into(), label, rel_mean: mean(rel.iter().copied()), rel_median: median(&mut rel), fov_mean: mean(fov.iter().copied()), fov_median: median(&mut fov), auc }
+        Self {
+            key: key.into(),
+            label,
+            rel_mean: mean(rel.iter().copied()),
+            rel_median: median(&mut rel),
+            fov_mean: mean(fov.iter().copied()),
+            fov_median: median(&mut fov),
+            auc,
+        }
     }
 }
 
@@ -436,10 +448,13 @@ fn mean(v: impl Iterator<Item = f64>) -> f64 {
 
 /// The constant vertical FOV (0.25-degree steps, 5-150) with the lowest mean |FOV error|.
 fn best_constant_fov(results: &[FrameResult]) -> f64 {
-    (20..=600).map(|i| i as f64 * 0.25).min_by(|a, b| {
-        let cost = |c: f64| mean(results.iter().map(|r| (c - r.true_fov_deg).abs()));
-        cost(*a).total_cmp(&cost(*b))
-    }).unwrap_or(60.0)
+    (20..=600)
+        .map(|i| i as f64 * 0.25)
+        .min_by(|a, b| {
+            let cost = |c: f64| mean(results.iter().map(|r| (c - r.true_fov_deg).abs()));
+            cost(*a).total_cmp(&cost(*b))
+        })
+        .unwrap_or(60.0)
 }
 
 /// Evaluates frames in parallel (decoding and clouds; the networks run one at a time).
@@ -487,7 +502,8 @@ pub fn evaluate(pcm: &Pcm, frames: Vec<Box<dyn Fn() -> Result<Frame> + Send + Sy
         let w = (hi - lo) / opts.bins as f64;
         for b in 0..opts.bins {
             let (a, z) = (lo + b as f64 * w, lo + (b + 1) as f64 * w);
-            let inside: Vec<&FrameResult> = results.iter().filter(|r| r.shift_draw >= a && (r.shift_draw < z || (b == opts.bins - 1 && r.shift_draw <= z))).collect();
+            let inside: Vec<&FrameResult> =
+                results.iter().filter(|r| r.shift_draw >= a && (r.shift_draw < z || (b == opts.bins - 1 && r.shift_draw <= z))).collect();
             shift_rows.push(ShiftRow::of(format!("{a:.2} .. {z:.2}"), &inside));
         }
     }
@@ -497,10 +513,13 @@ pub fn evaluate(pcm: &Pcm, frames: Vec<Box<dyn Fn() -> Result<Frame> + Send + Sy
         Vec::new()
     };
     let guess_errors = |fov0: f64| {
-        let rel: Vec<f64> = results.iter().map(|r| {
-            let (f, ft) = (focal_from_fov(fov0, r.height), focal_from_fov(r.true_fov_deg, r.height));
-            (f - ft).abs() / ft
-        }).collect();
+        let rel: Vec<f64> = results
+            .iter()
+            .map(|r| {
+                let (f, ft) = (focal_from_fov(fov0, r.height), focal_from_fov(r.true_fov_deg, r.height));
+                (f - ft).abs() / ft
+            })
+            .collect();
         let fov: Vec<f64> = results.iter().map(|r| (fov0 - r.true_fov_deg).abs()).collect();
         (rel, fov)
     };
@@ -561,7 +580,12 @@ impl Report {
         let _ = writeln!(
             s,
             "## Shift recovery through the user's path ({} maps, {}, scale ~ logU({}, {}), crops {:?}, from {:.0} deg)\n",
-            self.frames, self.shift.describe(), self.scale_range[0], self.scale_range[1], self.crops, self.initial_fov
+            self.frames,
+            self.shift.describe(),
+            self.scale_range[0],
+            self.scale_range[1],
+            self.crops,
+            self.initial_fov
         );
         let _ = writeln!(s, "Scale-aligned AbsRel against the truth; in brackets the share of the input's AbsRel removed. Networks: the reference's focal, shift, focal, and passes until the focal settles (the default); planes: the plane solver alone; both: the solver where its planes agree, the networks elsewhere.\n");
         let row = |s: &mut String, r: &ShiftRow| {
@@ -606,12 +630,22 @@ impl Report {
             self.fov_max(),
             100.0 * self.solver_share
         );
-        let _ = writeln!(s, "| predictor | focal error mean | median | FOV error mean (deg) | median | AUC 1 deg | AUC 5 deg | AUC 10 deg |\n|---|---|---|---|---|---|---|---|");
+        let _ = writeln!(
+            s,
+            "| predictor | focal error mean | median | FOV error mean (deg) | median | AUC 1 deg | AUC 5 deg | AUC 10 deg |\n|---|---|---|---|---|---|---|---|"
+        );
         for r in &self.focal_rows {
             let _ = writeln!(
                 s,
                 "| {} | {:.2} % | {:.2} % | {:.2} | {:.2} | {:.3} | {:.3} | {:.3} |",
-                r.label, 100.0 * r.rel_mean, 100.0 * r.rel_median, r.fov_mean, r.fov_median, r.auc[0], r.auc[1], r.auc[2]
+                r.label,
+                100.0 * r.rel_mean,
+                100.0 * r.rel_median,
+                r.fov_mean,
+                r.fov_median,
+                r.auc[0],
+                r.auc[1],
+                r.auc[2]
             );
         }
         if let Some(first) = self.sweep.first() {
@@ -678,7 +712,12 @@ impl Report {
 /// The frames `pcmf eval` scores: a store's held-out frames (re-read from its recorded
 /// sources), else every frame of a build config (`config`, or the defaults) plus `sources`
 /// (`KIND:PATH`); at most `max_frames`.
-pub fn readers_for(store: Option<&Path>, config: Option<&Path>, sources: &[String], max_frames: Option<usize>) -> Result<Vec<Box<dyn Fn() -> Result<Frame> + Send + Sync>>> {
+pub fn readers_for(
+    store: Option<&Path>,
+    config: Option<&Path>,
+    sources: &[String],
+    max_frames: Option<usize>,
+) -> Result<Vec<Box<dyn Fn() -> Result<Frame> + Send + Sync>>> {
     if let Some(s) = store {
         return frame_readers(&store_build_config(s)?, true, max_frames);
     }

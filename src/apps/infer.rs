@@ -16,12 +16,12 @@ use anyhow::{bail, Context, Result};
 use serde::{Deserialize, Serialize};
 use tch::{Device, Tensor};
 
-use crate::geometry::camera::{fov_from_focal, Intrinsics};
 use crate::factory::config::BuildConfig;
-use crate::sources::frame::FrameError;
-use crate::store::loader::draw_points;
+use crate::geometry::camera::{fov_from_focal, Intrinsics};
 use crate::sample::{network_cloud, network_map, NetworkMap, Normalisation, Task};
 use crate::sources::decode::{self, Plane};
+use crate::sources::frame::FrameError;
+use crate::store::loader::draw_points;
 use crate::train::checkpoint::{self, Loaded};
 
 pub use crate::apps::depth_map::{read_map, MapKind};
@@ -204,7 +204,14 @@ impl Pcm {
             let sol = crate::apps::planes::solve(p, k0, [-2.0, self.shift_cap(p)], &o.planes);
             let k = if sol.focal_ok { scale_k(k0, sol.focal_ratio) } else { *k0 };
             let shift = if sol.shift_ok { sol.shift.min(self.shift_cap(p)) } else { 0.0 };
-            steps.push(Step { network: "planes", output: sol.focal_ratio, used: if sol.focal_ok { sol.focal_ratio } else { 1.0 }, focal_px: k.fy, shift, voxels: 0 });
+            steps.push(Step {
+                network: "planes",
+                output: sol.focal_ratio,
+                used: if sol.focal_ok { sol.focal_ratio } else { 1.0 },
+                focal_px: k.fy,
+                shift,
+                voxels: 0,
+            });
             (sol, k, shift)
         };
         let use_network = match o.focal_method {

@@ -339,10 +339,13 @@ fn orientation_groups(planes: &[FoundPlane], angle_deg: f64) -> Vec<([f64; 3], f
             None => groups.push((n * p.share, p.share)),
         }
     }
-    groups.into_iter().map(|(g, share)| {
-        let g = g.normalize();
-        ([g.x, g.y, g.z], share)
-    }).collect()
+    groups
+        .into_iter()
+        .map(|(g, share)| {
+            let g = g.normalize();
+            ([g.x, g.y, g.z], share)
+        })
+        .collect()
 }
 
 /// The focal ratio k on which the most orientation pairs agree, with (agreeing, voting)
@@ -373,10 +376,12 @@ fn orthogonal_focal(planes: &[FoundPlane], o: &PlaneOptions) -> Option<(f64, usi
         return None;
     }
     let agreeing = |k: f64| -> Vec<usize> {
-        (0..votes.len()).filter(|&v| {
-            let (i, j) = votes[v].2;
-            (true_angle(&groups[i].0, &groups[j].0, k) - 90.0).abs() < o.angle_tolerance_deg
-        }).collect()
+        (0..votes.len())
+            .filter(|&v| {
+                let (i, j) = votes[v].2;
+                (true_angle(&groups[i].0, &groups[j].0, k) - 90.0).abs() < o.angle_tolerance_deg
+            })
+            .collect()
     };
     let score = |k: f64| agreeing(k).iter().map(|&v| votes[v].1).sum::<f64>();
     let best = votes.iter().map(|v| v.0).max_by(|a, b| score(*a).total_cmp(&score(*b)))?;

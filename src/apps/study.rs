@@ -11,14 +11,14 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context, Result};
 use serde::Deserialize;
 
-use crate::factory::{build, BuildOptions};
-use crate::factory::config::BuildConfig;
 use crate::apps::eval::{evaluate, frame_readers, EvalOptions, Report, TestShift};
 use crate::apps::infer::Pcm;
-use crate::util::plot::{LinePlot, Series};
+use crate::factory::config::BuildConfig;
+use crate::factory::{build, BuildOptions};
 use crate::sample::Task;
 use crate::train::checkpoint::CheckpointMeta;
 use crate::train::{train, TrainConfig, TrainOptions};
+use crate::util::plot::{LinePlot, Series};
 
 #[derive(Clone, Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -111,7 +111,8 @@ impl StudyConfig {
     /// A variant's build and training configs.
     pub fn variant_configs(&self, v: &Variant) -> Result<(BuildConfig, TrainConfig)> {
         let base_text = std::fs::read_to_string(&self.base).with_context(|| format!("cannot read base config: {}", self.base.display()))?;
-        let mut t: toml::Table = base_text.parse().map_err(|e: toml::de::Error| anyhow::anyhow!("bad TOML ({}): {}", e.message().trim(), self.base.display()))?;
+        let mut t: toml::Table =
+            base_text.parse().map_err(|e: toml::de::Error| anyhow::anyhow!("bad TOML ({}): {}", e.message().trim(), self.base.display()))?;
         crate::factory::config::merge(&mut t, v.build.clone());
         let origin = format!("{} (variant {})", self.base.display(), v.name);
         // Source paths in the base are relative to where the study runs (as for `pcmf build`).
@@ -215,7 +216,11 @@ pub fn comparison_markdown(study: &StudyConfig, results: &[VariantResult]) -> St
     }
     if let (Some(first), Some(_)) = (results.first(), shift) {
         let (g, c) = (first.report.focal_row("guess"), first.report.focal_row("constant"));
-        let _ = writeln!(s, "\nConstant predictors on the same maps: {}: FOV error mean {:.2}, median {:.2} deg; {}: {:.2} / {:.2} deg.", g.label, g.fov_mean, g.fov_median, c.label, c.fov_mean, c.fov_median);
+        let _ = writeln!(
+            s,
+            "\nConstant predictors on the same maps: {}: FOV error mean {:.2}, median {:.2} deg; {}: {:.2} / {:.2} deg.",
+            g.label, g.fov_mean, g.fov_median, c.label, c.fov_mean, c.fov_median
+        );
     }
     s
 }
@@ -224,7 +229,11 @@ fn write_comparison(study: &StudyConfig, out: &Path, results: &[VariantResult]) 
     crate::store::write_atomic(&out.join("comparison.md"), comparison_markdown(study, results).as_bytes())?;
     let centre = |label: &str| {
         let v: Vec<f64> = label.split(" .. ").filter_map(|x| x.parse().ok()).collect();
-        if v.len() == 2 { 0.5 * (v[0] + v[1]) } else { f64::NAN }
+        if v.len() == 2 {
+            0.5 * (v[0] + v[1])
+        } else {
+            f64::NAN
+        }
     };
     // One curve per variant on each plot: (file, title, x label, y label, the variant's points).
     type Curve = fn(&VariantResult, &dyn Fn(&str) -> f64) -> Vec<(f64, f64)>;

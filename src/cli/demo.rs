@@ -26,7 +26,14 @@ pub struct Args {
 pub fn run(a: Args) -> Result<()> {
     pcm_factory::util::keep_freed_memory();
     let t0 = std::time::Instant::now();
-    let o = DemoOptions { config: a.config, out: a.out.clone(), shift_epochs: a.shift_epochs, focal_epochs: a.focal_epochs, max_eval_frames: a.max_eval_frames, device: a.device.device };
+    let o = DemoOptions {
+        config: a.config,
+        out: a.out.clone(),
+        shift_epochs: a.shift_epochs,
+        focal_epochs: a.focal_epochs,
+        max_eval_frames: a.max_eval_frames,
+        device: a.device.device,
+    };
     let report = demo(&o)?;
     print_out(&format!("{}\ntotal {:.1} min; report, plots and checkpoints under {}", report.markdown(), t0.elapsed().as_secs_f64() / 60.0, a.out.display()))
 }

@@ -65,7 +65,13 @@ impl RecoverArgs {
         if !(self.tolerance > 0.0) || self.max_passes == 0 {
             bail!("--tolerance must be positive and --max-passes at least 1");
         }
-        Ok(RecoverOptions { focal_method: self.focal_method, order: self.order, tolerance: self.tolerance, max_passes: self.max_passes, planes: Default::default() })
+        Ok(RecoverOptions {
+            focal_method: self.focal_method,
+            order: self.order,
+            tolerance: self.tolerance,
+            max_passes: self.max_passes,
+            planes: Default::default(),
+        })
     }
 }
 
@@ -75,7 +81,8 @@ pub fn run(a: Args) -> Result<()> {
     pcm.views = a.views.n;
     let inputs = expand_inputs(&a.depth)?;
     let kind = if a.disparity { MapKind::Disparity } else { MapKind::Depth };
-    let opts = InferOptions { kind, scale: a.scale, fov_deg: a.fov, focal_px: a.focal, rgb: a.rgb, out: a.out, recover: a.recover.options()?, progress: !a.quiet };
+    let opts =
+        InferOptions { kind, scale: a.scale, fov_deg: a.fov, focal_px: a.focal, rgb: a.rgb, out: a.out, recover: a.recover.options()?, progress: !a.quiet };
     let results = infer_paths(&pcm, &inputs, &opts);
     let mut failed = 0;
     for r in &results {

@@ -37,16 +37,27 @@ pub struct FactoryBench {
 impl FactoryBench {
     /// Runs the measurements; `cfg`'s sources are replaced by the Taskonomy folder `dir`.
     pub fn run(mut cfg: BuildConfig, dir: &Path, frames: usize, threads: &[usize], repeat: usize) -> Result<Self, BuildError> {
-        let SourceConfig::Taskonomy(src_cfg) = SourceConfig::parse_cli(&format!("taskonomy:{}", dir.display())).map_err(|e| BuildError::Other(e.to_string()))? else {
+        let SourceConfig::Taskonomy(src_cfg) =
+            SourceConfig::parse_cli(&format!("taskonomy:{}", dir.display())).map_err(|e| BuildError::Other(e.to_string()))?
+        else {
             unreachable!("parsed as taskonomy")
         };
         cfg.sources = vec![SourceConfig::Taskonomy(src_cfg).into()];
         let source: Box<dyn Source> = cfg.sources[0].open();
-        let first = source.list().map_err(|e| BuildError::Other(e.to_string()))?.into_iter().next().ok_or_else(|| BuildError::Other(format!("no Taskonomy frame in {}", dir.display())))?;
+        let first = source
+            .list()
+            .map_err(|e| BuildError::Other(e.to_string()))?
+            .into_iter()
+            .next()
+            .ok_or_else(|| BuildError::Other(format!("no Taskonomy frame in {}", dir.display())))?;
         let other = |e: &dyn std::fmt::Display| BuildError::Other(e.to_string());
         let frame = source.read(&first, false).map_err(|e| other(&e))?;
         let listed: Vec<Listed> = (0..frames)
-            .map(|i| Listed { source: 0, held_out: false, frame: FrameRef { id: format!("{}#{i:06}", first.id), path: first.path.clone(), offset: first.offset } })
+            .map(|i| Listed {
+                source: 0,
+                held_out: false,
+                frame: FrameRef { id: format!("{}#{i:06}", first.id), path: first.path.clone(), offset: first.offset },
+            })
             .collect();
         let sources = vec![source];
         let small = frames.min(64);

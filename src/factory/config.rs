@@ -6,8 +6,8 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
-use crate::sample::{Normalisation, TaskConfig};
 use crate::factory::select::SourceEntry;
+use crate::sample::{Normalisation, TaskConfig};
 
 /// The documented defaults (the paper's values where the paper gives one).
 pub const DEFAULTS: &str = r#"
@@ -110,18 +110,14 @@ impl BuildConfig {
         let mut base: toml::Table = DEFAULTS.parse().expect("built-in defaults parse");
         let user: toml::Table = text.parse().map_err(|e: toml::de::Error| err(format!("bad TOML ({})", e.message().trim())))?;
         merge(&mut base, user);
-        let cfg: BuildConfig = toml::Value::Table(base)
-            .try_into()
-            .map_err(|e: toml::de::Error| err(format!("bad config ({})", e.message().trim())))?;
+        let cfg: BuildConfig = toml::Value::Table(base).try_into().map_err(|e: toml::de::Error| err(format!("bad config ({})", e.message().trim())))?;
         cfg.validate().map_err(err)?;
         Ok(cfg)
     }
 
     pub fn from_file(path: &Path) -> Result<Self, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
-            reason: format!("cannot read config ({})", e.kind()),
-            path: path.display().to_string(),
-        })?;
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| ConfigError { reason: format!("cannot read config ({})", e.kind()), path: path.display().to_string() })?;
         Self::from_toml(&text, &path.display().to_string())
     }
 

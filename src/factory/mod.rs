@@ -101,7 +101,11 @@ impl BuildSummary {
 
 impl std::fmt::Display for BuildSummary {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        writeln!(f, "shards: {} in store, {} in this part, {} already done, {} written", self.shards_total, self.shards_in_part, self.shards_already_done, self.shards_written)?;
+        writeln!(
+            f,
+            "shards: {} in store, {} in this part, {} already done, {} written",
+            self.shards_total, self.shards_in_part, self.shards_already_done, self.shards_written
+        )?;
         writeln!(f, "frames: {} listed, {} read, {} skipped", self.frames_total, self.frames_read, self.frames_skipped)?;
         for (reason, n) in &self.skip_reasons {
             writeln!(f, "  skipped {n:>6} x {reason}")?;
@@ -241,20 +245,11 @@ fn root_attributes(cfg: &BuildConfig, sources: &[Box<dyn Source>], listed: &[Lis
     for l in listed {
         per_source[l.source as usize] += 1;
     }
-    let srcs: Vec<Value> = cfg
-        .sources
-        .iter()
-        .zip(sources)
-        .zip(&per_source)
-        .map(|((sc, s), n)| json!({"name": s.name(), "config": sc, "frames": n}))
-        .collect();
+    let srcs: Vec<Value> = cfg.sources.iter().zip(sources).zip(&per_source).map(|((sc, s), n)| json!({"name": s.name(), "config": sc, "frames": n})).collect();
     let mut config = serde_json::to_value(cfg).expect("config serialises");
     config.as_object_mut().expect("object").remove("sources");
-    let tasks: serde_json::Map<String, Value> = layout
-        .tasks()
-        .into_iter()
-        .map(|t| (t.name().to_string(), json!({"samples_per_frame": layout.k(t), "n_samples": layout.n_samples(t)})))
-        .collect();
+    let tasks: serde_json::Map<String, Value> =
+        layout.tasks().into_iter().map(|t| (t.name().to_string(), json!({"samples_per_frame": layout.k(t), "n_samples": layout.n_samples(t)}))).collect();
     let (sub, cap) = layout.point_chunking();
     let mut m = serde_json::Map::new();
     m.insert("format".into(), json!(FORMAT));
@@ -277,7 +272,10 @@ fn root_attributes(cfg: &BuildConfig, sources: &[Box<dyn Source>], listed: &[Lis
 /// Outcome of one frame: its samples (their coordinates dropped) and their compressed points.
 enum FrameOutcome {
     Ok(Box<(FrameInfo, FrameSamples, Vec<EncodedCloud>)>),
-    Skipped { reason: String, line: String },
+    Skipped {
+        reason: String,
+        line: String,
+    },
     /// Not the frame's fault (the compressor failed): the build stops.
     Failed(String),
 }
@@ -317,7 +315,11 @@ fn process(sources: &[Box<dyn Source>], cfg: &BuildConfig, layout: &Layout, l: &
                 }
                 smp.cloud.coords = Default::default();
             }
-            FrameOutcome::Ok(Box::new((FrameInfo { width: frame.width, height: frame.height, intrinsics: frame.intrinsics, window: window.map(|v| v as u16) }, s, encoded)))
+            FrameOutcome::Ok(Box::new((
+                FrameInfo { width: frame.width, height: frame.height, intrinsics: frame.intrinsics, window: window.map(|v| v as u16) },
+                s,
+                encoded,
+            )))
         }
         Err(e) => FrameOutcome::Skipped { reason: e.to_string(), line: format!("{e}: {}", at()) },
     }
@@ -359,10 +361,7 @@ pub fn build_listed(cfg: &BuildConfig, sources: &[Box<dyn Source>], listed: &[Li
         shards_already_done: (mine.len() - todo.len()) as u64,
         ..Default::default()
     });
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(opts.threads.unwrap_or(0))
-        .build()
-        .map_err(|e| BuildError::Other(format!("thread pool: {e}")))?;
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(opts.threads.unwrap_or(0)).build().map_err(|e| BuildError::Other(format!("thread pool: {e}")))?;
     pool.install(|| {
         todo.par_iter().try_for_each(|&g| -> Result<(), BuildError> {
             let range = layout.shard_frames(g);
@@ -498,11 +497,8 @@ pub fn store_build_config(store: &std::path::Path) -> Result<BuildConfig, BuildE
     let attrs = r.attributes();
     let other = |why: &str| BuildError::Store(StoreError { reason: why.to_string(), path: store.join("zarr.json") });
     let mut cfg = attrs.get("config").cloned().ok_or_else(|| other("store has no recorded config"))?;
-    let sources: Vec<Value> = attrs
-        .get("sources")
-        .and_then(|s| s.as_array())
-        .map(|a| a.iter().filter_map(|s| s.get("config").cloned()).collect())
-        .unwrap_or_default();
+    let sources: Vec<Value> =
+        attrs.get("sources").and_then(|s| s.as_array()).map(|a| a.iter().filter_map(|s| s.get("config").cloned()).collect()).unwrap_or_default();
     cfg.as_object_mut().ok_or_else(|| other("store config is not a table"))?.insert("sources".into(), sources.into());
     drop_nulls(&mut cfg);
     let text = toml::to_string(&cfg).map_err(|e| other(&format!("store config cannot be re-read ({e})")))?;

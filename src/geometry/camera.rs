@@ -41,8 +41,7 @@ impl Intrinsics {
     }
 
     pub fn is_finite_positive(&self) -> bool {
-        self.fx.is_finite() && self.fy.is_finite() && self.fx > 0.0 && self.fy > 0.0
-            && self.cx.is_finite() && self.cy.is_finite()
+        self.fx.is_finite() && self.fy.is_finite() && self.fx > 0.0 && self.fy > 0.0 && self.cx.is_finite() && self.cy.is_finite()
     }
 }
 

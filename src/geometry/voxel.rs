@@ -256,7 +256,14 @@ struct Scratch {
 
 /// Voxelises an image-shaped cloud. Returns the cloud and the number of pixels whose
 /// shifted depth was not positive (invalid pixels included).
-pub fn voxelise_image(grid: &Grid, img: &ImageCloud, voxel_size: f32, cap: usize, rng: &mut ChaCha8Rng, buffers: &mut KeyBuffers) -> Result<(VoxelCloud, u64), VoxelError> {
+pub fn voxelise_image(
+    grid: &Grid,
+    img: &ImageCloud,
+    voxel_size: f32,
+    cap: usize,
+    rng: &mut ChaCha8Rng,
+    buffers: &mut KeyBuffers,
+) -> Result<(VoxelCloud, u64), VoxelError> {
     if grid.fits::<u32>() {
         voxelise_image_with::<u32>(grid, img, voxel_size, cap, rng, &mut buffers.k32, &mut buffers.scratch)
     } else {
@@ -264,12 +271,23 @@ pub fn voxelise_image(grid: &Grid, img: &ImageCloud, voxel_size: f32, cap: usize
     }
 }
 
-fn voxelise_image_with<K: Key>(grid: &Grid, img: &ImageCloud, voxel_size: f32, cap: usize, rng: &mut ChaCha8Rng, keys: &mut Vec<K>, scratch: &mut Scratch) -> Result<(VoxelCloud, u64), VoxelError> {
+fn voxelise_image_with<K: Key>(
+    grid: &Grid,
+    img: &ImageCloud,
+    voxel_size: f32,
+    cap: usize,
+    rng: &mut ChaCha8Rng,
+    keys: &mut Vec<K>,
+    scratch: &mut Scratch,
+) -> Result<(VoxelCloud, u64), VoxelError> {
     // Grown, never cleared: every slot below the returned count is written before use.
     if keys.len() < img.depth.len() {
         keys.resize(img.depth.len(), K::default());
     }
-    let (n, non_positive) = crate::util::simd::with_avx2(#[inline(always)] || image_keys(grid, img, keys));
+    let (n, non_positive) = crate::util::simd::with_avx2(
+        #[inline(always)]
+        || image_keys(grid, img, keys),
+    );
     Ok((finish(grid, &mut keys[..n], voxel_size, cap, rng, scratch)?, non_positive))
 }
 
@@ -418,14 +436,10 @@ mod tests {
     #[test]
     fn matches_a_naive_set_of_rounded_points() {
         let mut rng = crate::util::seed::rng(7, &[b"t"]);
-        let pts: Vec<[f32; 3]> = (0..5000)
-            .map(|_| [rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(0.1..2.0)])
-            .collect();
+        let pts: Vec<[f32; 3]> = (0..5000).map(|_| [rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(0.1..2.0)]).collect();
         let vs = 0.05;
-        let naive: BTreeSet<(i64, i64, i64)> = pts
-            .iter()
-            .map(|p| ((p[2] / vs).round_ties_even() as i64, (p[1] / vs).round_ties_even() as i64, (p[0] / vs).round_ties_even() as i64))
-            .collect();
+        let naive: BTreeSet<(i64, i64, i64)> =
+            pts.iter().map(|p| ((p[2] / vs).round_ties_even() as i64, (p[1] / vs).round_ties_even() as i64, (p[0] / vs).round_ties_even() as i64)).collect();
         let cloud = voxelise(&pts, vs, usize::MAX, &mut rng).unwrap();
         assert_eq!(cloud.len(), naive.len());
         assert_eq!(cloud.before_cap, naive.len());
@@ -458,11 +472,15 @@ mod tests {
             let b: Vec<f32> = (0..h).map(|v| (v as f32 - 11.0) / 30.0 * inv).collect();
             let img = ImageCloud { depth: &depth, shift, a: &a, b: &b, inv_voxel: inv };
             // Naive: every point (a[u] z, b[v] z, z / vs) in voxel units, rounded half to even.
-            let vox: Vec<[f32; 3]> = (0..w * h).filter(|&i| depth[i] + shift > 0.0).map(|i| {
-                let z = depth[i] + shift;
-                [a[i % w] * z, b[i / w] * z, z * inv]
-            }).collect();
-            let naive: BTreeSet<(i64, i64, i64)> = vox.iter().map(|p| (p[2].round_ties_even() as i64, p[1].round_ties_even() as i64, p[0].round_ties_even() as i64)).collect();
+            let vox: Vec<[f32; 3]> = (0..w * h)
+                .filter(|&i| depth[i] + shift > 0.0)
+                .map(|i| {
+                    let z = depth[i] + shift;
+                    [a[i % w] * z, b[i / w] * z, z * inv]
+                })
+                .collect();
+            let naive: BTreeSet<(i64, i64, i64)> =
+                vox.iter().map(|p| (p[2].round_ties_even() as i64, p[1].round_ties_even() as i64, p[0].round_ties_even() as i64)).collect();
             let bound = |k: usize, f: fn(f32, f32) -> f32, init: f32| vox.iter().map(|p| p[k]).fold(init, f);
             let grid = Grid::new(
                 [bound(0, f32::min, f32::INFINITY), bound(1, f32::min, f32::INFINITY), bound(2, f32::min, f32::INFINITY)],

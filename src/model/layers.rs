@@ -30,10 +30,7 @@ pub struct SharedMlp {
 
 impl SharedMlp {
     pub fn new(vs: &nn::Path, c_in: i64, c_out: i64) -> Self {
-        Self {
-            conv: nn::conv1d(vs / "conv", c_in, c_out, 1, Default::default()),
-            bn: nn::batch_norm1d(vs / "bn", c_out, batch_norm_config(1e-5)),
-        }
+        Self { conv: nn::conv1d(vs / "conv", c_in, c_out, 1, Default::default()), bn: nn::batch_norm1d(vs / "bn", c_out, batch_norm_config(1e-5)) }
     }
 
     pub fn forward_t(&self, x: &Tensor, train: bool) -> Tensor {
@@ -106,11 +103,7 @@ pub struct PvConv {
 
 impl PvConv {
     pub fn new(vs: &nn::Path, c_in: i64, c_out: i64, resolution: i64, with_se: bool) -> Self {
-        Self {
-            resolution,
-            voxel: VoxelConv::new(&(vs / "voxel"), c_in, c_out, with_se),
-            point: SharedMlp::new(&(vs / "point"), c_in, c_out),
-        }
+        Self { resolution, voxel: VoxelConv::new(&(vs / "voxel"), c_in, c_out, with_se), point: SharedMlp::new(&(vs / "point"), c_in, c_out) }
     }
 
     pub fn forward_t(&self, features: &Tensor, idx: &VoxelIndex, train: bool) -> Tensor {

@@ -65,9 +65,7 @@ impl VoxelIndex {
         let v = coords.round().to_kind(Kind::Int64); // half to even, as the reference kernel
         let flat = v.select(1, 0) * (r * r) + v.select(1, 1) * r + v.select(1, 2); // [B, N]
         let ones = Tensor::ones([b, 1, n], (Kind::Float, xyz.device()));
-        let count = Tensor::zeros([b, 1, r * r * r], (Kind::Float, xyz.device()))
-            .scatter_add(2, &flat.unsqueeze(1), &ones)
-            .clamp_min(1.0);
+        let count = Tensor::zeros([b, 1, r * r * r], (Kind::Float, xyz.device())).scatter_add(2, &flat.unsqueeze(1), &ones).clamp_min(1.0);
         let dense = match method {
             DevoxMethod::Auto => r <= 8 && b * r * r * r * n * 4 <= DENSE_LIMIT_BYTES,
             DevoxMethod::Gather => false,
@@ -97,7 +95,11 @@ fn trilinear_corners(coords: &Tensor, r: i64) -> (Tensor, Tensor) {
         // Axis a's voxel index and weight for corner k: [B, N] each.
         let axis = |a: i64| {
             let f = frac.select(1, a);
-            if (k >> a) & 1 == 1 { (hi.select(1, a), f) } else { (lo.select(1, a), 1.0 - f) }
+            if (k >> a) & 1 == 1 {
+                (hi.select(1, a), f)
+            } else {
+                (lo.select(1, a), 1.0 - f)
+            }
         };
         let ((ix, wx), (iy, wy), (iz, wz)) = (axis(0), axis(1), axis(2));
         index.push(ix * (r * r) + iy * r + iz);
@@ -145,12 +147,8 @@ mod tests {
     fn naive_coords(x: &[Vec<f32>; 3], r: i64) -> Vec<[f64; 3]> {
         let n = x[0].len();
         let mean: Vec<f64> = (0..3).map(|a| x[a].iter().map(|&v| v as f64).sum::<f64>() / n as f64).collect();
-        let rad = (0..n)
-            .map(|i| (0..3).map(|a| (x[a][i] as f64 - mean[a]).powi(2)).sum::<f64>().sqrt())
-            .fold(0.0, f64::max);
-        (0..n)
-            .map(|i| std::array::from_fn(|a| (((x[a][i] as f64 - mean[a]) / (2.0 * rad + NORM_EPS) + 0.5) * r as f64).clamp(0.0, (r - 1) as f64)))
-            .collect()
+        let rad = (0..n).map(|i| (0..3).map(|a| (x[a][i] as f64 - mean[a]).powi(2)).sum::<f64>().sqrt()).fold(0.0, f64::max);
+        (0..n).map(|i| std::array::from_fn(|a| (((x[a][i] as f64 - mean[a]) / (2.0 * rad + NORM_EPS) + 0.5) * r as f64).clamp(0.0, (r - 1) as f64))).collect()
     }
 
     fn rows(t: &Tensor, b: i64) -> [Vec<f32>; 3] {

@@ -74,10 +74,7 @@ impl MeshBench {
     pub fn frame(&self, method: Method) -> usize {
         let (w, h) = (self.camera.width, self.camera.height);
         match method {
-            Method::PlainLoop => (0..h)
-                .into_par_iter()
-                .map(|v| (0..w).filter(|&u| self.cast(method, &self.camera.ray(u as f32, v as f32))).count())
-                .sum(),
+            Method::PlainLoop => (0..h).into_par_iter().map(|v| (0..w).filter(|&u| self.cast(method, &self.camera.ray(u as f32, v as f32))).count()).sum(),
             _ => {
                 let tiles: Vec<(usize, usize)> = (0..h).step_by(8).flat_map(|v| (0..w).step_by(8).map(move |u| (u, v))).collect();
                 tiles
@@ -109,7 +106,6 @@ impl MeshBench {
     }
 }
 
-
 /// `pcmf bench-render`'s report: rays per second of each method on each thread count.
 pub fn report(threads: &[usize]) -> Result<String, rayon::ThreadPoolBuildError> {
     use std::fmt::Write as _;
@@ -117,7 +113,8 @@ pub fn report(threads: &[usize]) -> Result<String, rayon::ThreadPoolBuildError> 
     let mut out = format!("mesh: {} triangles; 512x512 rays, 60 deg FOV, every ray hits\n", b.triangles());
     for &n in threads {
         let pool = rayon::ThreadPoolBuilder::new().num_threads(n).build()?;
-        let [base, depth, normal, fast] = [Method::PlainLoop, Method::DepthTiled, Method::NormalTiled, Method::MeshBvhTiled].map(|m| pool.install(|| b.rays_per_second(m)));
+        let [base, depth, normal, fast] =
+            [Method::PlainLoop, Method::DepthTiled, Method::NormalTiled, Method::MeshBvhTiled].map(|m| pool.install(|| b.rays_per_second(m)));
         let _ = writeln!(
             out,
             "{n:>2} thread(s): parry plain loop (TriMesh::cast_local_ray_and_get_normal) {:5.2} M rays/s | parry depth-only tiled {:5.2} | parry with normals tiled {:5.2} | MeshBvh (obvhs CWBVH) tiled {:5.2} M rays/s ({:.2}x the plain loop)",

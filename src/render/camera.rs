@@ -142,7 +142,11 @@ impl Camera {
 }
 
 fn r(rng: &mut ChaCha8Rng, range: [f32; 2]) -> f32 {
-    if range[0] >= range[1] { range[0] } else { rng.random_range(range[0]..range[1]) }
+    if range[0] >= range[1] {
+        range[0]
+    } else {
+        rng.random_range(range[0]..range[1])
+    }
 }
 
 /// Why a view was rejected (counted for the error message).

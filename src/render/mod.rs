@@ -60,7 +60,17 @@ pub fn render_frame(scene: &Scene, seed: u64, index: usize, parallel: bool) -> R
 }
 
 #[allow(clippy::too_many_arguments)]
-pub fn render_view(inst: &SceneInstance, cam: &Camera, lighting: &Lighting, far_m: f32, spp: usize, parallel: bool, scene: &str, seed: u64, index: usize) -> Rendered {
+pub fn render_view(
+    inst: &SceneInstance,
+    cam: &Camera,
+    lighting: &Lighting,
+    far_m: f32,
+    spp: usize,
+    parallel: bool,
+    scene: &str,
+    seed: u64,
+    index: usize,
+) -> Rendered {
     let (w, h) = (cam.width, cam.height);
     let row = |v: usize| -> Vec<(f32, [f32; 3], u32, [u8; 3])> {
         (0..w)
@@ -182,7 +192,9 @@ pub fn render_to_folder(scene: &Scene, seed: u64, start: usize, count: usize, ou
     let pool = rayon::ThreadPoolBuilder::new().num_threads(threads.unwrap_or(0)).build().map_err(|e| err(format!("thread pool: {e}")))?;
     std::fs::create_dir_all(out).map_err(|e| err(format!("cannot create the output folder ({})", e.kind())))?;
     let bar = if progress { ProgressBar::new(count as u64) } else { ProgressBar::hidden() };
-    bar.set_style(ProgressStyle::with_template("{spinner} [{elapsed_precise}] {bar:40} {pos}/{len} frames {per_sec} ETA {eta}").expect("template").progress_chars("=> "));
+    bar.set_style(
+        ProgressStyle::with_template("{spinner} [{elapsed_precise}] {bar:40} {pos}/{len} frames {per_sec} ETA {eta}").expect("template").progress_chars("=> "),
+    );
     let t0 = std::time::Instant::now();
     let (normals, ids) = (scene.file.render.write_normals, scene.file.render.write_ids);
     pool.install(|| {

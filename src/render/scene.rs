@@ -236,13 +236,7 @@ impl Scene {
                 place_meshes(&mut b, &f.meshes.items, &self.meshes, rng);
             }
         }
-        SceneInstance {
-            world: World::new(b.objects),
-            materials: b.materials,
-            camera_region: b.region,
-            floor_y: 0.0,
-            look_targets: b.targets,
-        }
+        SceneInstance { world: World::new(b.objects), materials: b.materials, camera_region: b.region, floor_y: 0.0, look_targets: b.targets }
     }
 }
 
@@ -290,11 +284,19 @@ impl Builder {
 }
 
 fn r(rng: &mut ChaCha8Rng, range: R2) -> f32 {
-    if range[0] >= range[1] { range[0] } else { rng.random_range(range[0]..range[1]) }
+    if range[0] >= range[1] {
+        range[0]
+    } else {
+        rng.random_range(range[0]..range[1])
+    }
 }
 
 fn n(rng: &mut ChaCha8Rng, range: [usize; 2]) -> usize {
-    if range[0] >= range[1] { range[0] } else { rng.random_range(range[0]..=range[1]) }
+    if range[0] >= range[1] {
+        range[0]
+    } else {
+        rng.random_range(range[0]..=range[1])
+    }
 }
 
 fn yaw(rad: f32) -> Rot3 {

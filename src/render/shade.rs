@@ -29,10 +29,18 @@ impl Material {
             Pattern::Solid => 1.0,
             Pattern::Checker { period_m } => {
                 let c = (p / period_m).floor();
-                if (c.x + c.y + c.z).rem_euclid(2.0) < 1.0 { 1.0 } else { 0.6 }
+                if (c.x + c.y + c.z).rem_euclid(2.0) < 1.0 {
+                    1.0
+                } else {
+                    0.6
+                }
             }
             Pattern::Stripes { period_m } => {
-                if ((p.x + p.z) / period_m).rem_euclid(1.0) < 0.5 { 1.0 } else { 0.75 }
+                if ((p.x + p.z) / period_m).rem_euclid(1.0) < 0.5 {
+                    1.0
+                } else {
+                    0.75
+                }
             }
             Pattern::Noise { scale_m } => 0.75 + 0.25 * value_noise(p / scale_m),
         };
@@ -47,7 +55,8 @@ fn value_noise(p: Vector) -> f32 {
     let s = t * t * (Vector::splat(3.0) - 2.0 * t);
     let h = |dx: f32, dy: f32, dz: f32| {
         let q = f + Vector::new(dx, dy, dz);
-        let mut x = (q.x as i32 as u32).wrapping_mul(0x8da6_b343) ^ (q.y as i32 as u32).wrapping_mul(0xd816_3841) ^ (q.z as i32 as u32).wrapping_mul(0xcb1a_b31f);
+        let mut x =
+            (q.x as i32 as u32).wrapping_mul(0x8da6_b343) ^ (q.y as i32 as u32).wrapping_mul(0xd816_3841) ^ (q.z as i32 as u32).wrapping_mul(0xcb1a_b31f);
         x ^= x >> 13;
         x = x.wrapping_mul(0x5bd1_e995);
         (x >> 8) as f32 / (1u32 << 24) as f32

@@ -91,13 +91,9 @@ impl World {
 
     /// Distance from a point to the nearest surface (tests, checks).
     pub fn distance_to_surface(&self, p: Vector) -> f32 {
-        self.objects
-            .iter()
-            .map(|o| o.shape.project_point(&o.world_from_object, p, false).point.distance(p))
-            .fold(f32::INFINITY, f32::min)
+        self.objects.iter().map(|o| o.shape.project_point(&o.world_from_object, p, false).point.distance(p)).fold(f32::INFINITY, f32::min)
     }
 }
-
 
 /// A triangle mesh in a compressed wide BVH (obvhs CWBVH, SIMD node tests) for fast
 /// casts; parry's TriMesh cast is about a third as fast from this crate (see `pcmf
@@ -168,5 +164,9 @@ fn moller_trumbore(tri: &obvhs::triangle::Triangle, ray: &obvhs::ray::Ray) -> f3
         return f32::INFINITY;
     }
     let t = ac.dot(q) * inv;
-    if t > ray.tmin && t < ray.tmax { t } else { f32::INFINITY }
+    if t > ray.tmin && t < ray.tmax {
+        t
+    } else {
+        f32::INFINITY
+    }
 }

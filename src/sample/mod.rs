@@ -10,17 +10,16 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::geometry::camera::Intrinsics;
 use crate::factory::config::BuildConfig;
-use crate::sources::frame::Frame;
+use crate::geometry::camera::Intrinsics;
 use crate::geometry::voxel::{voxelise_image, Grid, ImageCloud, VoxelCloud, VoxelError};
+use crate::sources::frame::Frame;
 
 pub mod stats;
 pub mod task;
 
 pub use stats::{percentile, percentile_in, positive_stats, PositiveStats};
 pub use task::{Distribution, Task, TaskConfig};
-
 
 /// The inference normalisation N (contract v2, `docs/contract.md`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -173,10 +172,8 @@ fn make_samples_in(frame: &Frame, cfg: &BuildConfig, scratch: &mut Scratch) -> R
             Task::Focal => &cfg.focal,
         };
         for index in 0..tc.per_frame() {
-            let mut rng = crate::util::seed::rng(
-                cfg.seed,
-                &[frame.source.as_bytes(), frame.id.as_bytes(), task.name().as_bytes(), &(index as u64).to_le_bytes()],
-            );
+            let mut rng =
+                crate::util::seed::rng(cfg.seed, &[frame.source.as_bytes(), frame.id.as_bytes(), task.name().as_bytes(), &(index as u64).to_le_bytes()]);
             let draw = tc.draw(&mut rng);
             let voxel_err = |err| SampleError::Voxel { task: task.name(), index, err };
             let jitter = tc.draw_jitter(&mut rng);
@@ -212,7 +209,13 @@ fn make_samples_in(frame: &Frame, cfg: &BuildConfig, scratch: &mut Scratch) -> R
 
 /// Step 1 of the contract: `out` = d* / s, with s the scale statistic of `mode` (0 where
 /// invalid). Returns (0, s) as normalisation parameters and the number of valid pixels.
-pub fn scale_free_truth(depth: &[f32], mode: NormMode, min_valid_fraction: f64, select: &mut Vec<f32>, out: &mut Vec<f32>) -> Result<(NormParams, usize), SampleError> {
+pub fn scale_free_truth(
+    depth: &[f32],
+    mode: NormMode,
+    min_valid_fraction: f64,
+    select: &mut Vec<f32>,
+    out: &mut Vec<f32>,
+) -> Result<(NormParams, usize), SampleError> {
     let st = positive_stats(depth);
     let frac = st.n as f64 / depth.len().max(1) as f64;
     if st.n == 0 || frac < min_valid_fraction {
@@ -234,7 +237,11 @@ pub fn perturb_into(truth: &[f32], shift: f32, out: &mut Vec<f32>) {
     out.clear();
     out.extend(truth.iter().map(|&d| {
         let p = d + shift;
-        if d > 0.0 && p > 0.0 { p } else { 0.0 }
+        if d > 0.0 && p > 0.0 {
+            p
+        } else {
+            0.0
+        }
     }));
 }
 
@@ -263,7 +270,15 @@ pub fn network_map(p: &[f32], width: usize, height: usize, normalisation: &Norma
 }
 
 /// [`network_map`] into a reused map; `scratch` is reused between calls.
-pub fn network_map_into(p: &[f32], width: usize, height: usize, normalisation: &Normalisation, min_valid_fraction: f64, scratch: &mut Vec<f32>, out: &mut NetworkMap) -> Result<(), SampleError> {
+pub fn network_map_into(
+    p: &[f32],
+    width: usize,
+    height: usize,
+    normalisation: &Normalisation,
+    min_valid_fraction: f64,
+    scratch: &mut Vec<f32>,
+    out: &mut NetworkMap,
+) -> Result<(), SampleError> {
     assert_eq!(p.len(), width * height, "map size");
     let st = positive_stats(p);
     let frac = st.n as f64 / p.len().max(1) as f64;
@@ -290,7 +305,15 @@ pub fn network_map_into(p: &[f32], width: usize, height: usize, normalisation: &
 /// most `cap` voxels, one point per voxel). The factory's samples and every pass of
 /// `pcmf infer` are made by this function. Returns the cloud and the pixels without a
 /// point (no data, or not positive once corrected).
-pub fn network_cloud(map: &NetworkMap, correction: f32, k: &Intrinsics, voxel_size: f32, cap: usize, rng: &mut rand_chacha::ChaCha8Rng, keys: &mut crate::geometry::voxel::KeyBuffers) -> Result<(VoxelCloud, u64), VoxelError> {
+pub fn network_cloud(
+    map: &NetworkMap,
+    correction: f32,
+    k: &Intrinsics,
+    voxel_size: f32,
+    cap: usize,
+    rng: &mut rand_chacha::ChaCha8Rng,
+    keys: &mut crate::geometry::voxel::KeyBuffers,
+) -> Result<(VoxelCloud, u64), VoxelError> {
     cloud_of(&map.dn, map.range, map.width, map.height, -correction, k, voxel_size, cap, rng, keys)
 }
 
@@ -298,7 +321,18 @@ pub fn network_cloud(map: &NetworkMap, correction: f32, k: &Intrinsics, voxel_si
 /// it: at most `cap` voxels, one point per voxel. `dn_range` bounds the valid depths.
 /// Returns the cloud and the pixels without a point (invalid or not positive once shifted).
 #[allow(clippy::too_many_arguments)]
-fn cloud_of(dn: &[f32], dn_range: (f32, f32), w: usize, h: usize, shift: f32, k: &Intrinsics, voxel_size: f32, cap: usize, rng: &mut rand_chacha::ChaCha8Rng, keys: &mut crate::geometry::voxel::KeyBuffers) -> Result<(VoxelCloud, u64), VoxelError> {
+fn cloud_of(
+    dn: &[f32],
+    dn_range: (f32, f32),
+    w: usize,
+    h: usize,
+    shift: f32,
+    k: &Intrinsics,
+    voxel_size: f32,
+    cap: usize,
+    rng: &mut rand_chacha::ChaCha8Rng,
+    keys: &mut crate::geometry::voxel::KeyBuffers,
+) -> Result<(VoxelCloud, u64), VoxelError> {
     let vs = voxel_size;
     let inv_vs = 1.0 / vs;
     // Per-column and per-row factors in voxel units: x / vs = a[u] * z.

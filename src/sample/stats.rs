@@ -12,7 +12,10 @@ pub struct PositiveStats {
 }
 
 pub fn positive_stats(v: &[f32]) -> PositiveStats {
-    crate::util::simd::with_avx2(#[inline(always)] || positive_stats_lanes(v))
+    crate::util::simd::with_avx2(
+        #[inline(always)]
+        || positive_stats_lanes(v),
+    )
 }
 
 #[inline(always)]
@@ -29,7 +32,11 @@ fn positive_stats_lanes(v: &[f32]) -> PositiveStats {
             n[i] += pos as u32;
         }
     }
-    let mut st = PositiveStats { n: n.iter().map(|&c| c as usize).sum(), min: lo.iter().copied().fold(f32::INFINITY, f32::min), max: hi.iter().copied().fold(0.0, f32::max) };
+    let mut st = PositiveStats {
+        n: n.iter().map(|&c| c as usize).sum(),
+        min: lo.iter().copied().fold(f32::INFINITY, f32::min),
+        max: hi.iter().copied().fold(0.0, f32::max),
+    };
     for &x in rest.iter().filter(|&&x| x > 0.0) {
         st = PositiveStats { n: st.n + 1, min: st.min.min(x), max: st.max.max(x) };
     }
@@ -116,7 +123,10 @@ fn gather_inside(values: &[f32], lo: f32, hi: f32, buf: &mut Vec<f32>) {
         }
         buf.extend(rest.iter().copied().filter(|&x| inside(x)));
     }
-    crate::util::simd::with_avx2(#[inline(always)] || run(values, lo, hi, buf))
+    crate::util::simd::with_avx2(
+        #[inline(always)]
+        || run(values, lo, hi, buf),
+    )
 }
 
 /// How many positive values lie below `lo`, and how many in [lo, hi] (vectorised).
@@ -137,7 +147,10 @@ fn count_below_inside(values: &[f32], lo: f32, hi: f32) -> (usize, usize) {
         let (b, i) = (sum(below), sum(inside));
         (b + rest.iter().filter(|&&x| x > 0.0 && x < lo).count(), i + rest.iter().filter(|&&x| x > 0.0 && x >= lo && x <= hi).count())
     }
-    crate::util::simd::with_avx2(#[inline(always)] || lanes(values, lo, hi))
+    crate::util::simd::with_avx2(
+        #[inline(always)]
+        || lanes(values, lo, hi),
+    )
 }
 
 /// The general path: a 2,048-bin histogram of the bits between min and max.

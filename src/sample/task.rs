@@ -69,14 +69,22 @@ impl TaskConfig {
 
     /// Samples per frame in the store (0 when the task is disabled).
     pub fn per_frame(&self) -> usize {
-        if self.enabled { self.samples_per_frame } else { 0 }
+        if self.enabled {
+            self.samples_per_frame
+        } else {
+            0
+        }
     }
 
     /// A jitter value (no draw when the interval is a point, so such configs keep the
     /// random stream of the main draws).
     pub fn draw_jitter(&self, rng: &mut impl rand::Rng) -> f64 {
         let [lo, hi] = self.jitter;
-        if lo == hi { lo } else { rng.random_range(lo..hi) }
+        if lo == hi {
+            lo
+        } else {
+            rng.random_range(lo..hi)
+        }
     }
 
     /// The distribution's value at quantile u in [0, 1) (inverse CDF): how the training

@@ -123,11 +123,7 @@ impl RoomView {
             })
             .collect();
         let margin = 0.3;
-        let eye = [
-            rng.random_range(margin..sx - margin),
-            rng.random_range(1.0..(sy - 0.3).max(1.01)),
-            rng.random_range(margin..sz - margin),
-        ];
+        let eye = [rng.random_range(margin..sx - margin), rng.random_range(1.0..(sy - 0.3).max(1.01)), rng.random_range(margin..sz - margin)];
         let yaw = rng.random_range(0.0..std::f64::consts::TAU);
         let pitch = rng.random_range(-20f64..20.0).to_radians();
         let roll = rng.random_range(-5f64..5.0).to_radians();
@@ -215,9 +211,7 @@ impl Source for BoxRooms {
             return Err(SourceError::Config("boxrooms: rooms must be at least 1 m wide and 1.5 m high".into()));
         }
         let digits = self.cfg.count.max(1).to_string().len().max(6);
-        Ok((0..self.cfg.count)
-            .map(|i| FrameRef { id: format!("room-{i:0digits$}"), path: PathBuf::new(), offset: 0 })
-            .collect())
+        Ok((0..self.cfg.count).map(|i| FrameRef { id: format!("room-{i:0digits$}"), path: PathBuf::new(), offset: 0 }).collect())
     }
 
     fn read(&self, frame: &FrameRef, _with_rgb: bool) -> Result<Frame, FrameError> {

@@ -34,15 +34,11 @@ pub fn depth_png16(bytes: &[u8], path: &Path) -> Result<Plane<u16>, FrameError> 
 
 /// [`depth_png16`] through the general decoder (image/png) only.
 pub fn depth_png16_general(bytes: &[u8], path: &Path) -> Result<Plane<u16>, FrameError> {
-    let img = image::load_from_memory_with_format(bytes, image::ImageFormat::Png)
-        .map_err(|e| FrameError::new(path, format!("bad depth PNG ({e})")))?;
+    let img = image::load_from_memory_with_format(bytes, image::ImageFormat::Png).map_err(|e| FrameError::new(path, format!("bad depth PNG ({e})")))?;
     let (width, height) = (img.width() as usize, img.height() as usize);
     match img {
         image::DynamicImage::ImageLuma16(buf) => Ok(Plane { width, height, data: buf.into_raw() }),
-        other => Err(FrameError::new(
-            path,
-            format!("bad depth PNG ({}, expected 16-bit single channel)", describe(&other)),
-        )),
+        other => Err(FrameError::new(path, format!("bad depth PNG ({}, expected 16-bit single channel)", describe(&other)))),
     }
 }
 
@@ -57,8 +53,7 @@ pub fn depth_exr(bytes: &[u8], path: &Path) -> Result<Plane<f32>, FrameError> {
     use exr::prelude::*;
     // Check the header's sizes first: a corrupt header can declare a data window of
     // gigapixels, which the decoder would try to allocate (found by fuzzing).
-    let meta = exr::meta::MetaData::read_from_buffered(Cursor::new(bytes), false)
-        .map_err(|e| FrameError::new(path, format!("bad depth EXR ({e})")))?;
+    let meta = exr::meta::MetaData::read_from_buffered(Cursor::new(bytes), false).map_err(|e| FrameError::new(path, format!("bad depth EXR ({e})")))?;
     for h in &meta.headers {
         let (w, hh) = (h.layer_size.x(), h.layer_size.y());
         let samples = (w as u64) * (hh as u64) * h.channels.list.len().max(1) as u64;
@@ -76,14 +71,10 @@ pub fn depth_exr(bytes: &[u8], path: &Path) -> Result<Plane<f32>, FrameError> {
         .map_err(|e| FrameError::new(path, format!("bad depth EXR ({e})")))?;
     let layer = image.layer_data;
     let channels = &layer.channel_data.list;
-    let channel = channels
-        .iter()
-        .find(|c| c.name.to_string() == "Y")
-        .or(if channels.len() == 1 { channels.first() } else { None })
-        .ok_or_else(|| {
-            let names: Vec<String> = channels.iter().map(|c| c.name.to_string()).collect();
-            FrameError::new(path, format!("depth EXR has no channel Y (channels: {})", names.join(",")))
-        })?;
+    let channel = channels.iter().find(|c| c.name.to_string() == "Y").or(if channels.len() == 1 { channels.first() } else { None }).ok_or_else(|| {
+        let names: Vec<String> = channels.iter().map(|c| c.name.to_string()).collect();
+        FrameError::new(path, format!("depth EXR has no channel Y (channels: {})", names.join(",")))
+    })?;
     let (width, height) = (layer.size.x(), layer.size.y());
     let data: Vec<f32> = channel.sample_data.values_as_f32().collect();
     if data.len() != width * height {
@@ -96,12 +87,7 @@ pub fn depth_exr(bytes: &[u8], path: &Path) -> Result<Plane<f32>, FrameError> {
 pub fn write_depth_exr(path: &Path, width: usize, height: usize, depth: &[f32]) -> Result<(), String> {
     use exr::prelude::*;
     let channel = AnyChannel::new("Y", FlatSamples::F32(depth.to_vec()));
-    let layer = Layer::new(
-        Vec2(width, height),
-        LayerAttributes::default(),
-        Encoding::SMALL_LOSSLESS,
-        AnyChannels::sort(SmallVec::from_vec(vec![channel])),
-    );
+    let layer = Layer::new(Vec2(width, height), LayerAttributes::default(), Encoding::SMALL_LOSSLESS, AnyChannels::sort(SmallVec::from_vec(vec![channel])));
     Image::from_layer(layer).write().to_file(path).map_err(|e| format!("{e}: {}", path.display()))
 }
 
@@ -121,17 +107,13 @@ pub fn json_number(v: &serde_json::Value, key: &str, path: &Path) -> Result<f64,
 
 /// Width and height of an image file from its header only (no decode).
 pub fn image_size(path: &Path) -> Result<(usize, usize), FrameError> {
-    image::image_dimensions(path)
-        .map(|(w, h)| (w as usize, h as usize))
-        .map_err(|e| FrameError::new(path, format!("bad image ({e})")))
+    image::image_dimensions(path).map(|(w, h)| (w as usize, h as usize)).map_err(|e| FrameError::new(path, format!("bad image ({e})")))
 }
 
 /// Decodes an 8-bit colour image (PNG or JPEG) to RGB.
 pub fn rgb8(path: &Path) -> Result<Plane<[u8; 3]>, FrameError> {
     let bytes = read_file(path)?;
-    let img = image::load_from_memory(&bytes)
-        .map_err(|e| FrameError::new(path, format!("bad colour image ({e})")))?
-        .into_rgb8();
+    let img = image::load_from_memory(&bytes).map_err(|e| FrameError::new(path, format!("bad colour image ({e})")))?.into_rgb8();
     let (width, height) = (img.width() as usize, img.height() as usize);
     let data = img.pixels().map(|p| p.0).collect();
     Ok(Plane { width, height, data })

@@ -63,10 +63,7 @@ impl Frame {
         path: &Path,
     ) -> Result<Self, FrameError> {
         if depth_m.len() != width * height {
-            return Err(FrameError::new(
-                path,
-                format!("depth has {} values, expected {width}x{height}", depth_m.len()),
-            ));
+            return Err(FrameError::new(path, format!("depth has {} values, expected {width}x{height}", depth_m.len())));
         }
         if !intrinsics.is_finite_positive() {
             return Err(FrameError::new(path, format!("bad intrinsics {intrinsics:?}")));
@@ -89,16 +86,7 @@ impl Frame {
         if n_valid == 0 {
             return Err(FrameError::new(path, "depth has no valid pixel"));
         }
-        Ok(Self {
-            source: source.to_string(),
-            id: id.to_string(),
-            width,
-            height,
-            depth_m,
-            valid,
-            intrinsics,
-            rgb: None,
-        })
+        Ok(Self { source: source.to_string(), id: id.to_string(), width, height, depth_m, valid, intrinsics, rgb: None })
     }
 
     /// The window (left, top, width, height; inside the frame) as a frame of its own: the

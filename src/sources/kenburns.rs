@@ -108,8 +108,7 @@ impl Source for KenBurns {
     fn read(&self, frame: &FrameRef, with_rgb: bool) -> Result<Frame, FrameError> {
         let path = &frame.path;
         let name = path.file_name().and_then(|n| n.to_str()).unwrap_or_default();
-        let (sample, view) = parse_depth_name(name)
-            .ok_or_else(|| FrameError::new(path, "not a Ken Burns depth file name"))?;
+        let (sample, view) = parse_depth_name(name).ok_or_else(|| FrameError::new(path, "not a Ken Burns depth file name"))?;
         let dir = image_dir(path, sample);
         let meta_path = dir.join(format!("{sample}-meta.json"));
         let meta = decode::json(&decode::read_file(&meta_path)?, &meta_path)?;
@@ -140,9 +139,7 @@ impl Source for KenBurns {
             }
         }
         let depth: Vec<f32> = exr.data.iter().map(|&d| d * unit as f32).collect();
-        let mut f = Frame::from_depth(
-            &self.cfg.name, &frame.id, w, h, depth, k, 0.0, (far_raw * unit) as f32, path,
-        )?;
+        let mut f = Frame::from_depth(&self.cfg.name, &frame.id, w, h, depth, k, 0.0, (far_raw * unit) as f32, path)?;
         if with_rgb && image_path.is_file() {
             f.rgb = Some(load_rgb(&image_path, w, h)?);
         }

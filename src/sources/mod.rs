@@ -83,15 +83,11 @@ impl SourceConfig {
     /// Parses `KIND:PATH` (for `boxrooms`, PATH is the frame count; for `scene`, a scene
     /// file with an optional `#COUNT`, e.g. `scene:scenes/indoor-room.toml#500`).
     pub fn parse_cli(spec: &str) -> Result<Self, SourceError> {
-        let (kind, path) = spec.split_once(':').ok_or_else(|| {
-            SourceError::Config(format!("--source wants KIND:PATH, got '{spec}'"))
-        })?;
+        let (kind, path) = spec.split_once(':').ok_or_else(|| SourceError::Config(format!("--source wants KIND:PATH, got '{spec}'")))?;
         let mut table = toml::Table::new();
         table.insert("kind".into(), kind.into());
         if kind == "boxrooms" {
-            let count: i64 = path.parse().map_err(|_| {
-                SourceError::Config(format!("--source boxrooms:N wants a frame count, got '{path}'"))
-            })?;
+            let count: i64 = path.parse().map_err(|_| SourceError::Config(format!("--source boxrooms:N wants a frame count, got '{path}'")))?;
             table.insert("count".into(), count.into());
         } else if kind == "scene" {
             let (file, count) = path.split_once('#').unwrap_or((path, "100"));
@@ -101,9 +97,7 @@ impl SourceConfig {
         } else {
             table.insert("path".into(), path.into());
         }
-        toml::Value::Table(table)
-            .try_into()
-            .map_err(|e: toml::de::Error| SourceError::Config(format!("--source {spec}: {}", e.message())))
+        toml::Value::Table(table).try_into().map_err(|e: toml::de::Error| SourceError::Config(format!("--source {spec}: {}", e.message())))
     }
 
     /// Opens the reader this config describes.
@@ -126,10 +120,7 @@ pub static FILES_SEEN: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU
 /// Files under `root` (recursively, following links: datasets laid out by git-annex, DataLad
 /// or DVC are links; a link back up the tree is skipped) whose name satisfies `keep`, sorted
 /// by path. Only names are read, never contents.
-pub(crate) fn walk_sorted(
-    root: &Path,
-    keep: impl Fn(&str) -> bool,
-) -> Result<Vec<PathBuf>, SourceError> {
+pub(crate) fn walk_sorted(root: &Path, keep: impl Fn(&str) -> bool) -> Result<Vec<PathBuf>, SourceError> {
     if !root.is_dir() {
         return Err(SourceError::Missing(root.to_path_buf()));
     }
@@ -151,8 +142,5 @@ pub(crate) fn walk_sorted(
 /// `path` relative to `root` with '/' separators, for ids.
 pub(crate) fn relative_id(root: &Path, path: &Path) -> String {
     let rel = path.strip_prefix(root).unwrap_or(path);
-    rel.components()
-        .map(|c| c.as_os_str().to_string_lossy())
-        .collect::<Vec<_>>()
-        .join("/")
+    rel.components().map(|c| c.as_os_str().to_string_lossy()).collect::<Vec<_>>().join("/")
 }

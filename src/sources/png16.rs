@@ -150,7 +150,11 @@ fn paeth(a: i16, b: i16, c: i16) -> i16 {
     let thresh = c * 3 - (a + b);
     let (lo, hi) = (a.min(b), a.max(b));
     let t0 = if hi <= thresh { lo } else { c };
-    if thresh <= lo { hi } else { t0 }
+    if thresh <= lo {
+        hi
+    } else {
+        t0
+    }
 }
 
 /// Unfilters [`ROWS`] consecutive Paeth rows below `prev`: with SSE2 on x86_64, else with
@@ -225,7 +229,12 @@ impl<const V: usize> Wavefront<V> {
     /// pixel above its first row in lanes 0, 1 (zero elsewhere). Returns the new results
     /// and the pixel above the next vector's first row (this vector's last row, last step).
     #[inline(always)]
-    unsafe fn advance(&mut self, v: usize, x: std::arch::x86_64::__m128i, top: std::arch::x86_64::__m128i) -> (std::arch::x86_64::__m128i, std::arch::x86_64::__m128i) {
+    unsafe fn advance(
+        &mut self,
+        v: usize,
+        x: std::arch::x86_64::__m128i,
+        top: std::arch::x86_64::__m128i,
+    ) -> (std::arch::x86_64::__m128i, std::arch::x86_64::__m128i) {
         use std::arch::x86_64::*;
         let b = _mm_or_si128(_mm_slli_si128::<4>(self.r[v]), top);
         let next_top = _mm_srli_si128::<12>(self.r[v]);
@@ -513,7 +522,13 @@ mod tests {
             let (w, h) = (rand::RngExt::random_range(&mut rng, 1..40usize), rand::RngExt::random_range(&mut rng, 1..24usize));
             // Mostly Paeth runs (the wavefront and its 8-step blocks), and some unknown filter
             // types (5), which both decoders refuse.
-            let filters = if case % 10 == 9 { 0..6 } else if case % 2 == 0 { 4..5 } else { 0..5 };
+            let filters = if case % 10 == 9 {
+                0..6
+            } else if case % 2 == 0 {
+                4..5
+            } else {
+                0..5
+            };
             let png = random_png(&mut rng, w, h, filters);
             let general = image::load_from_memory_with_format(&png, image::ImageFormat::Png).ok().map(|i| i.into_luma16().into_raw());
             assert_eq!(decode_gray16(&png).map(|p| p.data), general, "case {case}: {w}x{h}");

@@ -239,7 +239,11 @@ impl ScanNet {
 
 fn resized_rgb(bytes: &[u8], w: usize, h: usize, path: &Path) -> Result<Vec<[u8; 3]>, FrameError> {
     let img = image::load_from_memory(bytes).map_err(|e| FrameError::new(path, format!("bad colour image ({e})")))?.into_rgb8();
-    let img = if (img.width() as usize, img.height() as usize) == (w, h) { img } else { image::imageops::resize(&img, w as u32, h as u32, image::imageops::FilterType::Triangle) };
+    let img = if (img.width() as usize, img.height() as usize) == (w, h) {
+        img
+    } else {
+        image::imageops::resize(&img, w as u32, h as u32, image::imageops::FilterType::Triangle)
+    };
     Ok(img.pixels().map(|p| p.0).collect())
 }
 
@@ -263,11 +267,7 @@ impl Source for ScanNet {
     fn list(&self) -> Result<Vec<FrameRef>, SourceError> {
         let root = &self.cfg.path;
         let bad = |e: FrameError| SourceError::Config(e.to_string());
-        let sens_files: Vec<PathBuf> = if root.is_file() {
-            vec![root.clone()]
-        } else {
-            super::walk_sorted(root, |n| n.ends_with(".sens"))?
-        };
+        let sens_files: Vec<PathBuf> = if root.is_file() { vec![root.clone()] } else { super::walk_sorted(root, |n| n.ends_with(".sens"))? };
         let mut frames = Vec::new();
         for sens in &sens_files {
             let (h, offsets) = list_sens(sens).map_err(bad)?;
@@ -300,7 +300,8 @@ impl Source for ScanNet {
             let h = self.header(&frame.path)?;
             let (depth, colour) = read_sens_frame(&frame.path, &h, frame.offset, with_rgb)?;
             let (w, hh) = (h.depth_size.0 as usize, h.depth_size.1 as usize);
-            let mut f = Frame::from_depth(&self.cfg.name, &frame.id, w, hh, depth, h.intrinsic_depth, self.cfg.near_m as f32, self.cfg.far_m as f32, &frame.path)?;
+            let mut f =
+                Frame::from_depth(&self.cfg.name, &frame.id, w, hh, depth, h.intrinsic_depth, self.cfg.near_m as f32, self.cfg.far_m as f32, &frame.path)?;
             if let Some(c) = colour {
                 if h.color_compression == 2 || h.color_compression == 1 {
                     f.rgb = Some(resized_rgb(&c, w, hh, &frame.path)?);

@@ -7,8 +7,8 @@ use std::sync::OnceLock;
 use serde::{Deserialize, Serialize};
 
 use super::{FrameRef, Source, SourceError};
-use crate::sources::frame::{Frame, FrameError};
 use crate::render::{render_frame, Scene};
+use crate::sources::frame::{Frame, FrameError};
 
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
@@ -60,7 +60,8 @@ impl Source for SceneSource {
     fn read(&self, frame: &FrameRef, with_rgb: bool) -> Result<Frame, FrameError> {
         let scene = self.scene().map_err(|e| FrameError::new(&self.cfg.path, e))?;
         // Repeats in a mix carry a "#r<k>" suffix: same frame, other perturbations.
-        let index: usize = frame.id.split('#').next().unwrap_or_default().parse().map_err(|_| FrameError::new(&self.cfg.path, format!("bad frame id '{}'", frame.id)))?;
+        let index: usize =
+            frame.id.split('#').next().unwrap_or_default().parse().map_err(|_| FrameError::new(&self.cfg.path, format!("bad frame id '{}'", frame.id)))?;
         let r = render_frame(scene, self.cfg.seed, index, false).map_err(|e| FrameError::new(&e.path, e.reason))?;
         let (w, h) = (r.camera.width, r.camera.height);
         let mut f = Frame::from_depth(&self.name, &frame.id, w, h, r.depth, r.camera.intrinsics, 0.0, r.far_m, &self.cfg.path)?;

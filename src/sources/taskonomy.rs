@@ -133,9 +133,7 @@ impl Source for Taskonomy {
         if domain == EUCLIDEAN {
             ray_length_to_z(&mut depth, w, &k);
         }
-        let mut f = Frame::from_depth(
-            &self.cfg.name, &frame.id, w, h, depth, k, self.cfg.near_m as f32, self.cfg.far_m as f32, path,
-        )?;
+        let mut f = Frame::from_depth(&self.cfg.name, &frame.id, w, h, depth, k, self.cfg.near_m as f32, self.cfg.far_m as f32, path)?;
         let rgb_path = sibling(path, domain, "rgb", "png");
         if with_rgb && rgb_path.is_file() {
             f.rgb = Some(super::kenburns::load_rgb(&rgb_path, w, h)?);

@@ -14,11 +14,14 @@ pub fn counts(r: &StoreReader) -> Result<Value, StoreError> {
         let t = task.name();
         let count: Vec<u32> = r.read_all(&format!("/{t}/count"))?;
         let dropped: Vec<u32> = r.read_all(&format!("/{t}/dropped"))?;
-        tasks.insert(t.into(), json!({
-            "samples": count.iter().filter(|&&c| c > 0).count(),
-            "points": count.iter().map(|&c| c as u64).sum::<u64>(),
-            "points_dropped": dropped.iter().map(|&c| c as u64).sum::<u64>(),
-        }));
+        tasks.insert(
+            t.into(),
+            json!({
+                "samples": count.iter().filter(|&&c| c > 0).count(),
+                "points": count.iter().map(|&c| c as u64).sum::<u64>(),
+                "points_dropped": dropped.iter().map(|&c| c as u64).sum::<u64>(),
+            }),
+        );
     }
     Ok(json!({"frames_ok": n(STATUS_OK), "frames_skipped": n(STATUS_SKIPPED), "frames_pending": n(STATUS_PENDING), "tasks": tasks}))
 }
@@ -128,7 +131,11 @@ impl std::fmt::Display for Report {
             for (a, b, c) in &t.target_histogram {
                 writeln!(f, "  {a:>8.4} .. {b:>8.4} | {:<30} {c}", "#".repeat((30 * c / peak) as usize))?;
             }
-            writeln!(f, "  points per sample: min {}, median {}, mean {:.0}, max {} ({} capped)", t.points_min, t.points_median, t.points_mean, t.points_max, t.capped)?;
+            writeln!(
+                f,
+                "  points per sample: min {}, median {}, mean {:.0}, max {} ({} capped)",
+                t.points_min, t.points_median, t.points_mean, t.points_max, t.capped
+            )?;
             writeln!(f, "  bytes: {} ({:.0} per sample, {:.1} % of raw float32 xyz)", t.bytes, t.bytes_per_sample, 100.0 * t.fraction_of_raw_xyz)?;
         }
         writeln!(f, "\ntotal bytes: {}", self.total_bytes)?;

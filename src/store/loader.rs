@@ -12,8 +12,8 @@ use std::sync::mpsc::{sync_channel, Receiver};
 use std::sync::Arc;
 
 use crate::sample::TaskConfig;
-use crate::util::seed::{unit, Stream};
 use crate::store::{StoreError, TaskSamples};
+use crate::util::seed::{unit, Stream};
 
 /// One batch, laid out as the network wants it.
 #[derive(Clone, Debug, PartialEq)]
@@ -182,7 +182,16 @@ pub struct Prefetcher {
 
 impl Prefetcher {
     #[allow(clippy::too_many_arguments)]
-    pub fn start(samples: Arc<TaskSamples>, batches: Vec<Vec<u64>>, points: usize, seed: u64, epoch: u64, augment: Augment, workers: usize, depth: usize) -> Self {
+    pub fn start(
+        samples: Arc<TaskSamples>,
+        batches: Vec<Vec<u64>>,
+        points: usize,
+        seed: u64,
+        epoch: u64,
+        augment: Augment,
+        workers: usize,
+        depth: usize,
+    ) -> Self {
         let workers = workers.clamp(1, batches.len().max(1));
         let total = batches.len();
         let batches = Arc::new(batches);
@@ -281,7 +290,8 @@ mod tests {
         use crate::sample::Distribution;
         // A cloud unprojected with focal 0.8 f: x_true = 0.8 x, y_true = 0.8 y.
         let pts: Vec<f32> = vec![1.0, -2.0, /* y */ 0.5, 3.0, /* z */ 4.0, 5.0];
-        let task = TaskConfig { enabled: true, samples_per_frame: 1, distribution: Distribution::Uniform, range: [0.6, 1.25], voxel_size: 0.005, jitter: [0.0, 0.0] };
+        let task =
+            TaskConfig { enabled: true, samples_per_frame: 1, distribution: Distribution::Uniform, range: [0.6, 1.25], voxel_size: 0.005, jitter: [0.0, 0.0] };
         let aug = Augment { focal_redraw: Some(task), ..Augment::NONE };
         let mut seen = Vec::new();
         for k in 0..50u64 {

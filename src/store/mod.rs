@@ -11,8 +11,8 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use serde_json::{json, Value};
-use zarrs::array::{data_type, Array, ArrayBuilder, ArraySubset};
 use zarrs::array::codec::{ShardingCodecOptions, SubchunkWriteOrder, ZstdCodec};
+use zarrs::array::{data_type, Array, ArrayBuilder, ArraySubset};
 use zarrs::filesystem::FilesystemStore;
 use zarrs::group::{Group, GroupBuilder};
 use zarrs::storage::store::MemoryStore;
@@ -209,19 +209,22 @@ impl ShardData {
             .into_iter()
             .map(|t| {
                 let c = s * layout.k(t) as usize;
-                (t, TaskShard {
-                    points: vec![None; c],
-                    count: vec![0; c],
-                    before_cap: vec![0; c],
-                    dropped: vec![0; c],
-                    origin: vec![0; c * 3],
-                    voxel_size: vec![0.0; c],
-                    target: vec![0.0; c],
-                    draw: vec![0.0; c],
-                    frame: vec![u32::MAX; c],
-                    intrinsics: vec![0.0; c * 4],
-                    norm: vec![0.0; c * 2],
-                })
+                (
+                    t,
+                    TaskShard {
+                        points: vec![None; c],
+                        count: vec![0; c],
+                        before_cap: vec![0; c],
+                        dropped: vec![0; c],
+                        origin: vec![0; c * 3],
+                        voxel_size: vec![0.0; c],
+                        target: vec![0.0; c],
+                        draw: vec![0.0; c],
+                        frame: vec![u32::MAX; c],
+                        intrinsics: vec![0.0; c * 4],
+                        norm: vec![0.0; c * 2],
+                    },
+                )
             })
             .collect();
         Self {
@@ -351,12 +354,8 @@ impl StoreWriter {
     pub fn write_shard(&self, g: u64, d: &ShardData) -> Result<(), StoreError> {
         let mem = Arc::new(MemoryStore::new());
         let root = &self.root;
-        let arrays: std::collections::HashMap<String, Array<MemoryStore>> = self
-            .layout
-            .arrays()
-            .into_iter()
-            .map(|(p, b)| b.build(mem.clone(), &p).map(|a| (p, a)).map_err(|e| serr(root, e)))
-            .collect::<Result<_, _>>()?;
+        let arrays: std::collections::HashMap<String, Array<MemoryStore>> =
+            self.layout.arrays().into_iter().map(|(p, b)| b.build(mem.clone(), &p).map(|a| (p, a)).map_err(|e| serr(root, e))).collect::<Result<_, _>>()?;
         let put = |path: &str, data: &dyn PutData| -> Result<(), StoreError> {
             let a = &arrays[path];
             let mut idx = vec![0u64; a.dimensionality()];
@@ -499,11 +498,19 @@ impl PartLock {
     pub fn acquire(root: &Path, part: u64, parts: u64) -> Result<Self, StoreError> {
         let path = root.join(format!(".pcmf-part-{part}-of-{parts}"));
         loop {
-            let file = std::fs::OpenOptions::new().create(true).truncate(false).write(true).open(&path).map_err(|e| serr(&path, format!("cannot create the part lock ({})", e.kind())))?;
+            let file = std::fs::OpenOptions::new()
+                .create(true)
+                .truncate(false)
+                .write(true)
+                .open(&path)
+                .map_err(|e| serr(&path, format!("cannot create the part lock ({})", e.kind())))?;
             match file.try_lock() {
                 Ok(()) => {}
                 Err(std::fs::TryLockError::WouldBlock) => {
-                    return Err(serr(&path, format!("part {part}/{parts} is being built by another process right now (its lock is held); give each process its own --part")));
+                    return Err(serr(
+                        &path,
+                        format!("part {part}/{parts} is being built by another process right now (its lock is held); give each process its own --part"),
+                    ));
                 }
                 Err(std::fs::TryLockError::Error(e)) => return Err(serr(&path, format!("cannot lock ({})", e.kind()))),
             }
@@ -661,8 +668,7 @@ impl StoreReader {
         let a = self.array(path)?;
         let mut ranges = vec![i..i + 1];
         ranges.extend(trailing.iter().map(|&n| 0..n));
-        a.retrieve_array_subset::<Vec<T>>(&ArraySubset::new_with_ranges(&ranges))
-            .map_err(|e| serr(&self.root, format!("{path}: {e}")))
+        a.retrieve_array_subset::<Vec<T>>(&ArraySubset::new_with_ranges(&ranges)).map_err(|e| serr(&self.root, format!("{path}: {e}")))
     }
 
     /// Sample i of a task, or None for an empty slot (skipped frame or unbuilt shard).
@@ -706,13 +712,7 @@ impl StoreReader {
 }
 
 fn dir_bytes(dir: &Path) -> u64 {
-    walkdir::WalkDir::new(dir)
-        .into_iter()
-        .filter_map(Result::ok)
-        .filter(|e| e.file_type().is_file())
-        .filter_map(|e| e.metadata().ok())
-        .map(|m| m.len())
-        .sum()
+    walkdir::WalkDir::new(dir).into_iter().filter_map(Result::ok).filter(|e| e.file_type().is_file()).filter_map(|e| e.metadata().ok()).map(|m| m.len()).sum()
 }
 
 /// Everything a trainer needs of one task of a store: the per-sample table in memory (small)
@@ -774,10 +774,8 @@ impl TaskSamples {
     pub fn xyz(&self, i: u64) -> Result<[Vec<f32>; 3], StoreError> {
         let n = self.count[i as usize] as u64;
         let subset = ArraySubset::new_with_ranges(&[i..i + 1, 0..3, 0..n]);
-        let pts: Vec<u16> = self
-            .points
-            .retrieve_array_subset::<Vec<u16>>(&subset)
-            .map_err(|e| serr(&self.root, format!("{}/points sample {i}: {e}", self.task.name())))?;
+        let pts: Vec<u16> =
+            self.points.retrieve_array_subset::<Vec<u16>>(&subset).map_err(|e| serr(&self.root, format!("{}/points sample {i}: {e}", self.task.name())))?;
         let (o, vs) = (&self.origin[i as usize * 3..i as usize * 3 + 3], self.voxel_size[i as usize]);
         let n = n as usize;
         Ok(std::array::from_fn(|a| pts[a * n..(a + 1) * n].iter().map(|&c| (o[a] as f32 + c as f32) * vs).collect()))

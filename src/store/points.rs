@@ -108,7 +108,8 @@ mod tests {
         }
         array.store_chunk(&[0, 0, 0], &dense[..]).unwrap();
         let theirs = mem.get(&array.chunk_key(&[0, 0, 0])).unwrap().map(|b| b.to_vec());
-        let encoded: Vec<Option<EncodedCloud>> = clouds.iter().map(|c| c.as_ref().map(|c| encode_cloud(c, sub, cap / sub, layout.zstd_level).unwrap())).collect();
+        let encoded: Vec<Option<EncodedCloud>> =
+            clouds.iter().map(|c| c.as_ref().map(|c| encode_cloud(c, sub, cap / sub, layout.zstd_level).unwrap())).collect();
         let refs: Vec<Option<&EncodedCloud>> = encoded.iter().map(Option::as_ref).collect();
         let ours = assemble_shard(&refs, cap / sub);
         (theirs, ours)
@@ -119,9 +120,8 @@ mod tests {
         let layout = Layout { n_frames: 6, frames_per_shard: 6, per_frame: [1, 0], max_points: 20, points_per_chunk: 8, zstd_level: 3 };
         assert_eq!(layout.point_chunking(), (7, 21));
         let mut rng = crate::util::seed::rng(5, &[]);
-        let mut cloud = |n: usize| -> Option<[Vec<u16>; 3]> {
-            Some(std::array::from_fn(|_| (0..n).map(|_| rand::RngExt::random_range(&mut rng, 0..4000u16)).collect()))
-        };
+        let mut cloud =
+            |n: usize| -> Option<[Vec<u16>; 3]> { Some(std::array::from_fn(|_| (0..n).map(|_| rand::RngExt::random_range(&mut rng, 0..4000u16)).collect())) };
         let origin_only = Some([vec![0u16], vec![0], vec![0]]);
         // Empty slots, one point at the origin (all fill: left out), one subchunk exactly,
         // one point past it, the full capacity.

@@ -25,10 +25,19 @@ pub struct BenchSpec {
 pub fn rust_step_seconds(spec: &BenchSpec, device: Device) -> (f64, i64) {
     tch::manual_seed(0);
     let vs = nn::VarStore::new(device);
-    let cfg = ModelConfig { blocks: spec.blocks.clone(), width: spec.width, resolution_multiplier: 1.0, squeeze_excitation: false, pool: crate::model::Pool::Max, head: vec![] };
+    let cfg = ModelConfig {
+        blocks: spec.blocks.clone(),
+        width: spec.width,
+        resolution_multiplier: 1.0,
+        squeeze_excitation: false,
+        pool: crate::model::Pool::Max,
+        head: vec![],
+    };
     let model = Pvcnn::new(&vs.root(), Task::Shift, &cfg).expect("valid bench model");
     let mut sgd = Sgd::new(&vs, 0.9, 1e-4);
-    let xyz = (Tensor::rand([spec.batch, 3, spec.points], (Kind::Float, device)) * 2.0 + Tensor::from_slice(&[0f32, 0.0, 0.5]).view([1, 3, 1]).to_device(device)).detach();
+    let xyz = (Tensor::rand([spec.batch, 3, spec.points], (Kind::Float, device)) * 2.0
+        + Tensor::from_slice(&[0f32, 0.0, 0.5]).view([1, 3, 1]).to_device(device))
+    .detach();
     let target = Tensor::rand([spec.batch], (Kind::Float, device));
     let mut times = Vec::new();
     for i in 0..spec.warmup + spec.steps {
@@ -76,7 +85,11 @@ pub fn report(blocks: &[[i64; 3]], widths: &[f64], points: &[i64], batch: i64, s
             let (rust, params) = rust_step_seconds(&spec, device);
             let py = if device == tch::Device::Cpu { python_step_seconds(python, &spec, threads) } else { Err(anyhow::anyhow!("CPU only")) };
             let _ = match py {
-                Ok((py, py_params)) => writeln!(out, "width {w:<5} points {n:<6} params {params:>9}: pcmf {rust:.3} s/step, PyTorch {py:.3} s/step ({py_params} params): {:.2}x", rust / py),
+                Ok((py, py_params)) => writeln!(
+                    out,
+                    "width {w:<5} points {n:<6} params {params:>9}: pcmf {rust:.3} s/step, PyTorch {py:.3} s/step ({py_params} params): {:.2}x",
+                    rust / py
+                ),
                 Err(e) => writeln!(out, "width {w:<5} points {n:<6} params {params:>9}: pcmf {rust:.3} s/step, PyTorch: {e}"),
             };
         }

@@ -146,7 +146,11 @@ impl DataConfig {
     /// The augmentations for a task; `focal` is the store's [focal] build config, which
     /// `augment_focal_redraw` draws from.
     pub fn augment(&self, focal: Option<crate::sample::TaskConfig>) -> crate::store::loader::Augment {
-        crate::store::loader::Augment { roll_deg: self.augment_roll_deg, mirror: self.augment_mirror, focal_redraw: if self.augment_focal_redraw { focal } else { None } }
+        crate::store::loader::Augment {
+            roll_deg: self.augment_roll_deg,
+            mirror: self.augment_mirror,
+            focal_redraw: if self.augment_focal_redraw { focal } else { None },
+        }
     }
 }
 
@@ -194,7 +198,8 @@ impl TrainConfig {
     }
 
     pub fn from_file(path: &Path) -> Result<Self, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|e| ConfigError { reason: format!("cannot read config ({})", e.kind()), path: path.display().to_string() })?;
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| ConfigError { reason: format!("cannot read config ({})", e.kind()), path: path.display().to_string() })?;
         Self::from_toml(&text, &path.display().to_string())
     }
 

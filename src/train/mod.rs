@@ -23,11 +23,11 @@ use anyhow::{bail, Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use tch::{nn, Device, Kind, Tensor};
 
-use crate::store::loader::{epoch_batches, make_batch, mirror_x, Augment, Batch, Prefetcher};
-use crate::util::plot::{LinePlot, Series};
 use crate::model::{parameter_count, Pvcnn};
 use crate::sample::Task;
+use crate::store::loader::{epoch_batches, make_batch, mirror_x, Augment, Batch, Prefetcher};
 use crate::store::{StoreReader, TaskSamples};
+use crate::util::plot::{LinePlot, Series};
 use checkpoint::{CheckpointMeta, EpochMetrics, StoreInfo};
 pub use config::{Preset, Schedule, TrainConfig};
 use ema::Ema;
@@ -77,7 +77,16 @@ pub fn batch_tensors(b: &Batch, device: Device) -> (Tensor, Tensor) {
 /// draws its own points (seeded by v) and is mirrored when v is odd. One view is what the
 /// trainer validates with.
 #[allow(clippy::too_many_arguments)]
-pub fn predict(model: &Pvcnn, samples: &TaskSamples, ids: &[u64], points: usize, batch_size: usize, seed: u64, views: usize, device: Device) -> Result<Vec<f32>> {
+pub fn predict(
+    model: &Pvcnn,
+    samples: &TaskSamples,
+    ids: &[u64],
+    points: usize,
+    batch_size: usize,
+    seed: u64,
+    views: usize,
+    device: Device,
+) -> Result<Vec<f32>> {
     let _no_grad = tch::no_grad_guard();
     let views = views.max(1);
     let mut out = Vec::with_capacity(ids.len());
@@ -177,7 +186,8 @@ fn focal_redraw(cfg: &TrainConfig, task: Task, build_config: &serde_json::Value,
         bail!("data.augment_focal_redraw applies to the focal network only (this run trains {})", task.name());
     }
     let focal = build_config.get("focal").cloned().with_context(|| format!("store config has no [focal] section: {}", store.display()))?;
-    let focal: crate::sample::TaskConfig = serde_json::from_value(focal).with_context(|| format!("store's [focal] config is malformed: {}", store.display()))?;
+    let focal: crate::sample::TaskConfig =
+        serde_json::from_value(focal).with_context(|| format!("store's [focal] config is malformed: {}", store.display()))?;
     Ok(Some(focal))
 }
 
@@ -334,7 +344,16 @@ fn best_of(metrics: &[EpochMetrics]) -> &EpochMetrics {
 }
 
 #[allow(clippy::too_many_arguments)]
-fn save_epoch(opts: &TrainOptions, vs: &nn::VarStore, sgd: &Sgd, model: &Pvcnn, parameters: i64, store: &StoreInfo, metrics: &[EpochMetrics], training_weights: Option<String>) -> Result<()> {
+fn save_epoch(
+    opts: &TrainOptions,
+    vs: &nn::VarStore,
+    sgd: &Sgd,
+    model: &Pvcnn,
+    parameters: i64,
+    store: &StoreInfo,
+    metrics: &[EpochMetrics],
+    training_weights: Option<String>,
+) -> Result<()> {
     let m = metrics.last().expect("an epoch just ended");
     let dir = opts.out.join("checkpoints");
     let stem = format!("epoch-{:04}", m.epoch);

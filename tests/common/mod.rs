@@ -93,4 +93,3 @@ pub fn store() -> PathBuf {
     .1
     .clone()
 }
-
