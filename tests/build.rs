@@ -44,8 +44,8 @@ fn stored_samples_equal_the_sample_maker_output() {
             assert_eq!(st.intrinsics[0], m.intrinsics.fx as f32);
             for j in [0, m.cloud.len() / 2, m.cloud.len() - 1] {
                 let p = m.cloud.point(j);
-                for a in 0..3 {
-                    assert!((st.xyz[a][j] - p[a]).abs() < 1e-6);
+                for (row, &v) in st.xyz.iter().zip(&p) {
+                    assert!((row[j] - v).abs() < 1e-6);
                 }
             }
         }

@@ -99,7 +99,7 @@ fn inference_chains_focal_shift_focal_and_writes_a_consistent_cloud() {
         recover: RecoverOptions::reference(),
         progress: false,
     };
-    let res = infer_paths(&pcm, &[depth.clone()], &opts);
+    let res = infer_paths(&pcm, std::slice::from_ref(&depth), &opts);
     let o = res.into_iter().next().unwrap().unwrap();
     let r = &o.recovery;
     // The chain: f1 = f0 / a1, f2 = f1 / a2, with f0 from a 60 degree vertical FOV.
@@ -116,7 +116,7 @@ fn inference_chains_focal_shift_focal_and_writes_a_consistent_cloud() {
     assert_eq!(r.shift, r.steps[1].output.clamp(pcm.shift_range[0], pcm.shift_range[1]).min(pcm.shift_cap(&map)));
     assert!(r.shift < map.range.0 as f64, "the nearest surface stays in front of the camera");
     // The same input gives the same answer.
-    let again = infer_paths(&pcm, &[depth.clone()], &opts).into_iter().next().unwrap().unwrap();
+    let again = infer_paths(&pcm, std::slice::from_ref(&depth), &opts).into_iter().next().unwrap().unwrap();
     assert_eq!(again.recovery.focal_px, r.focal_px);
     // Test-time views: two views (a second draw, mirrored) give another answer, still the chain.
     let mut two = Pcm::load(&shift, &focal, Device::Cpu).unwrap();
@@ -376,7 +376,7 @@ fn a_study_compares_its_variants_and_resumes_without_redoing_them() {
     assert_eq!(stamp(&w), before);
     assert_eq!(again[1].report.overall().absrel_corrected, results[1].report.overall().absrel_corrected);
     // A variant may not change the held-out set.
-    std::fs::write(&study_file, format!("name = \"x\"\nbase = \"base.toml\"\n[[variants]]\nname = \"bad\"\n[variants.build]\nseed = 3\n")).unwrap();
+    std::fs::write(&study_file, "name = \"x\"\nbase = \"base.toml\"\n[[variants]]\nname = \"bad\"\n[variants.build]\nseed = 3\n").unwrap();
     let e = pcm_factory::apps::study::StudyConfig::from_file(&study_file).unwrap_err().to_string();
     assert!(e.contains("seed") && e.contains("study-x.toml"), "{e}");
 }

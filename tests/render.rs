@@ -123,7 +123,7 @@ fn render_is_reproducible_from_file_seed_and_index() {
     assert_ne!(render_frame(&scene, 7, 3, true).unwrap().depth, a.depth);
     assert_ne!(render_frame(&scene, 8, 2, true).unwrap().depth, a.depth);
     // Streets have sky: misses carry the far value.
-    assert!(a.depth.iter().any(|&d| d == a.far_m));
+    assert!(a.depth.contains(&a.far_m));
 }
 
 #[test]

@@ -23,7 +23,7 @@ import torch
 import torch.nn as nn
 
 NORM_EPS = 1e-8  # src/model/voxel_ops.rs NORM_EPS
-MIN_Z = 1e-3  # src/model/model.rs MIN_Z
+MIN_Z = 1e-3  # src/model/pvcnn.rs MIN_Z
 
 
 DENSE_LIMIT_BYTES = 64 << 20  # src/model/voxel_ops.rs DENSE_LIMIT_BYTES

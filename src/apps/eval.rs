@@ -712,12 +712,7 @@ impl Report {
 /// The frames `pcmf eval` scores: a store's held-out frames (re-read from its recorded
 /// sources), else every frame of a build config (`config`, or the defaults) plus `sources`
 /// (`KIND:PATH`); at most `max_frames`.
-pub fn readers_for(
-    store: Option<&Path>,
-    config: Option<&Path>,
-    sources: &[String],
-    max_frames: Option<usize>,
-) -> Result<Vec<Box<dyn Fn() -> Result<Frame> + Send + Sync>>> {
+pub fn readers_for(store: Option<&Path>, config: Option<&Path>, sources: &[String], max_frames: Option<usize>) -> Result<Vec<Reader>> {
     if let Some(s) = store {
         return frame_readers(&store_build_config(s)?, true, max_frames);
     }
@@ -734,10 +729,13 @@ pub fn readers_for(
     frame_readers(&cfg, false, max_frames)
 }
 
+/// A reader of one frame to evaluate.
+pub type Reader = Box<dyn Fn() -> Result<Frame> + Send + Sync>;
+
 /// Readers for the frames of a build config (see [`crate::factory::frame_readers`]).
-pub fn frame_readers(cfg: &BuildConfig, held_out_only: bool, max_frames: Option<usize>) -> Result<Vec<Box<dyn Fn() -> Result<Frame> + Send + Sync>>> {
+pub fn frame_readers(cfg: &BuildConfig, held_out_only: bool, max_frames: Option<usize>) -> Result<Vec<Reader>> {
     let readers = crate::factory::frame_readers(cfg, held_out_only, max_frames)?;
-    Ok(readers.into_iter().map(|r| Box::new(move || Ok(r()?)) as Box<dyn Fn() -> Result<Frame> + Send + Sync>).collect())
+    Ok(readers.into_iter().map(|r| Box::new(move || Ok(r()?)) as Reader).collect())
 }
 
 /// The build config a store was made with (see [`crate::factory::store_build_config`]).

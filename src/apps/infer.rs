@@ -408,7 +408,7 @@ pub fn write_ply(path: &Path, points: &[([f32; 3], usize)], rgb: Option<&[[u8; 3
         if rgb.is_some() {
             write!(w, "property uchar red\nproperty uchar green\nproperty uchar blue\n")?;
         }
-        write!(w, "end_header\n")?;
+        writeln!(w, "end_header")?;
         for (p, i) in points {
             // Camera frame (x right, y down, z forward) to the viewers' y-up: flip y and z.
             for c in [p[0], -p[1], -p[2]] {

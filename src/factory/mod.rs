@@ -129,9 +129,12 @@ pub struct Listed {
     pub held_out: bool,
 }
 
+/// The opened sources of a config and their listed, selected frames.
+pub type Listing = (Vec<Box<dyn Source>>, Vec<Listed>);
+
 /// Opens and lists every source of the config, in order, and applies the selection
 /// (list, step, fraction, cap), the mix and the held-out split.
-pub fn list_sources(cfg: &BuildConfig, progress: bool) -> Result<(Vec<Box<dyn Source>>, Vec<Listed>), BuildError> {
+pub fn list_sources(cfg: &BuildConfig, progress: bool) -> Result<Listing, BuildError> {
     if cfg.sources.is_empty() {
         return Err(BuildError::Other("no sources: add [[sources]] to the config or pass --source KIND:PATH".into()));
     }

@@ -1,11 +1,11 @@
 //! PVCNN (Liu et al., NeurIPS 2019) with plain libtorch ops, as the PCM's two regressors.
 //!
 //! [`voxel_ops`] moves features between points and voxel grids, [`layers`] holds PVConv and
-//! its parts, [`model`] assembles the regressor from a block list. Shapes are in comments:
+//! its parts, [`pvcnn`] assembles the regressor from a block list. Shapes are in comments:
 //! B batch, C channels, N points, r voxel resolution.
 
 pub mod layers;
-pub mod model;
+pub mod pvcnn;
 pub mod voxel_ops;
 
-pub use model::{in_channels, input_features, parameter_count, ModelConfig, Pool, Pvcnn};
+pub use pvcnn::{in_channels, input_features, parameter_count, ModelConfig, Pool, Pvcnn};

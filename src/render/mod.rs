@@ -101,7 +101,9 @@ pub fn render_view(
             })
             .collect()
     };
-    let rows: Vec<Vec<(f32, [f32; 3], u32, [u8; 3])>> = if parallel { (0..h).into_par_iter().map(row).collect() } else { (0..h).map(row).collect() };
+    // Per pixel: depth, normal, object id, colour.
+    type Row = Vec<(f32, [f32; 3], u32, [u8; 3])>;
+    let rows: Vec<Row> = if parallel { (0..h).into_par_iter().map(row).collect() } else { (0..h).map(row).collect() };
     let mut out = Rendered {
         camera: cam.clone(),
         depth: Vec::with_capacity(w * h),

@@ -77,7 +77,7 @@ pub fn report(r: &StoreReader) -> Result<Report, StoreError> {
         pts.sort_unstable();
         let tg: Vec<f64> = present.iter().map(|&i| target[i] as f64).collect();
         let (lo, hi) = tg.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| (a.min(x), b.max(x)));
-        let mut hist = vec![0u64; 10];
+        let mut hist = [0u64; 10];
         for &x in &tg {
             let b = if hi > lo { (((x - lo) / (hi - lo)) * 10.0).floor() as usize } else { 0 };
             hist[b.min(9)] += 1;

@@ -99,7 +99,7 @@ impl Layout {
     }
 
     fn zstd(&self) -> Vec<Arc<dyn zarrs::array::BytesToBytesCodecTraits>> {
-        vec![Arc::new(ZstdCodec::new(self.zstd_level.into(), false))]
+        vec![Arc::new(ZstdCodec::new(self.zstd_level, false))]
     }
 
     /// Every array of the store: path, builder, and the number of trailing axes.
@@ -666,8 +666,7 @@ impl StoreReader {
 
     fn read_range<T: zarrs::array::ElementOwned>(&self, path: &str, i: u64, trailing: &[u64]) -> Result<Vec<T>, StoreError> {
         let a = self.array(path)?;
-        let mut ranges = vec![i..i + 1];
-        ranges.extend(trailing.iter().map(|&n| 0..n));
+        let ranges: Vec<std::ops::Range<u64>> = std::iter::once(i..i + 1).chain(trailing.iter().map(|&n| 0..n)).collect();
         a.retrieve_array_subset::<Vec<T>>(&ArraySubset::new_with_ranges(&ranges)).map_err(|e| serr(&self.root, format!("{path}: {e}")))
     }
 

@@ -162,8 +162,11 @@ fn mean_abs(a: &[f32], b: impl Fn(usize) -> f64) -> f64 {
     a.iter().enumerate().map(|(i, &x)| (x as f64 - b(i)).abs()).sum::<f64>() / a.len().max(1) as f64
 }
 
+/// A task's samples, its training and held-out sample ids, and the store's build config.
+pub type OpenTask = (Arc<TaskSamples>, Vec<u64>, Vec<u64>, serde_json::Value);
+
 /// Opens a store for one task and splits it, with clear errors for the wrong kind of store.
-pub fn open_task(store: &Path, task: Task) -> Result<(Arc<TaskSamples>, Vec<u64>, Vec<u64>, serde_json::Value)> {
+pub fn open_task(store: &Path, task: Task) -> Result<OpenTask> {
     let reader = StoreReader::open(store)?;
     let samples = reader.task_samples(task)?;
     let (train, val) = (samples.ids(false), samples.ids(true));

@@ -63,8 +63,9 @@ pub fn input_features(task: Task, xyz: &Tensor) -> Tensor {
 }
 
 enum Layer {
-    Pv(PvConv),
-    Mlp(SharedMlp),
+    // Boxed: the layers are a few hundred bytes each and built once.
+    Pv(Box<PvConv>),
+    Mlp(Box<SharedMlp>),
 }
 
 struct HeadLayer {
@@ -94,9 +95,9 @@ impl Pvcnn {
             for _ in 0..n {
                 let p = &root / layers.len();
                 layers.push(if res > 0 {
-                    Layer::Pv(PvConv::new(&p, c, out, res.max(2), config.squeeze_excitation))
+                    Layer::Pv(Box::new(PvConv::new(&p, c, out, res.max(2), config.squeeze_excitation)))
                 } else {
-                    Layer::Mlp(SharedMlp::new(&p, c, out))
+                    Layer::Mlp(Box::new(SharedMlp::new(&p, c, out)))
                 });
                 c = out;
             }
