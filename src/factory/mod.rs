@@ -339,17 +339,7 @@ pub fn build_listed(cfg: &BuildConfig, sources: &[Box<dyn Source>], listed: &[Li
     let writer = StoreWriter::create_or_open(&opts.out, layout.clone(), root_attributes(cfg, sources, listed, &layout))?;
     let _lock = crate::store::PartLock::acquire(&opts.out, part, parts)?;
     let mine: Vec<u64> = (0..layout.n_shards()).filter(|g| g % parts == part).collect();
-    let mut todo = Vec::new();
-    for &g in &mine {
-        if !writer.is_done(g)? {
-            todo.push(g);
-        } else if opts.retry_skipped && writer.has_skipped_frames(g)? {
-            // Unmarked first: a rewrite cut short must not leave a shard marked done with
-            // files of two builds.
-            writer.unmark_done(g)?;
-            todo.push(g);
-        }
-    }
+    let todo = shards_to_build(&writer, &mine, opts.retry_skipped)?;
     let frames_todo: u64 = todo.iter().map(|&g| layout.shard_frames(g).count() as u64).sum();
     let bar = if opts.progress { ProgressBar::new(frames_todo) } else { ProgressBar::hidden() };
     bar.set_style(
@@ -367,66 +357,106 @@ pub fn build_listed(cfg: &BuildConfig, sources: &[Box<dyn Source>], listed: &[Li
     let pool = rayon::ThreadPoolBuilder::new().num_threads(opts.threads.unwrap_or(0)).build().map_err(|e| BuildError::Other(format!("thread pool: {e}")))?;
     pool.install(|| {
         todo.par_iter().try_for_each(|&g| -> Result<(), BuildError> {
-            let range = layout.shard_frames(g);
-            let outcomes: Vec<FrameOutcome> = listed[range.start as usize..range.end as usize]
-                .par_iter()
-                .map(|l| {
-                    let o = process(sources, cfg, &layout, l);
-                    bar.inc(1);
-                    o
-                })
-                .collect();
-            if let Some(FrameOutcome::Failed(e)) = outcomes.iter().find(|o| matches!(o, FrameOutcome::Failed(_))) {
-                return Err(BuildError::Other(e.clone()));
-            }
-            if opts.strict {
-                if let Some(FrameOutcome::Skipped { line, .. }) = outcomes.iter().find(|o| matches!(o, FrameOutcome::Skipped { .. })) {
-                    return Err(BuildError::Strict(line.clone()));
-                }
-            }
-            // Counted before the shard is written (assembling moves the clouds out), and
-            // the shard counted as written only once it is.
-            let mut counted = BuildSummary { shards_written: 1, ..Default::default() };
-            let s = &mut counted;
-            for o in &outcomes {
-                match o {
-                    FrameOutcome::Ok(b) => {
-                        s.frames_read += 1;
-                        for (smp, points) in b.1.samples.iter().zip(&b.2) {
-                            *s.samples_written.entry(smp.task.name().to_string()).or_default() += 1;
-                            s.points_written += points.points as u64;
-                            s.points_dropped += smp.dropped as u64;
-                        }
-                    }
-                    FrameOutcome::Skipped { reason, line } => {
-                        s.frames_skipped += 1;
-                        *s.skip_reasons.entry(reason_kind(reason)).or_default() += 1;
-                        s.skip_examples.push(line.clone());
-                    }
-                    FrameOutcome::Failed(_) => unreachable!("the shard stopped above"),
-                }
-            }
-            let data = assemble(&layout, range.start, &listed[range.start as usize..range.end as usize], outcomes);
-            writer.write_shard(g, &data)?;
-            let mut s = summary.lock().expect("summary lock");
-            s.add(counted);
+            let counted = build_shard(g, cfg, sources, listed, &layout, &writer, opts.strict, &bar)?;
+            summary.lock().expect("summary lock").add(counted);
             Ok(())
         })
     })?;
     bar.finish_and_clear();
     let mut summary = summary.into_inner().expect("summary lock");
-    // The store is complete when every shard (of every part) is done; then the root gets
-    // its counts, computed from the store itself so a resumed build writes the same.
+    summary.store_complete = finish_if_complete(&writer, &layout, &opts.out)?;
+    summary.seconds = t0.elapsed().as_secs_f64();
+    Ok(summary)
+}
+
+/// The shards of this part still to build: those not done, and with `retry_skipped` the
+/// done ones holding skipped frames (unmarked first: a rewrite cut short must not leave a
+/// shard marked done with files of two builds).
+fn shards_to_build(writer: &StoreWriter, mine: &[u64], retry_skipped: bool) -> Result<Vec<u64>, BuildError> {
+    let mut todo = Vec::new();
+    for &g in mine {
+        if !writer.is_done(g)? {
+            todo.push(g);
+        } else if retry_skipped && writer.has_skipped_frames(g)? {
+            writer.unmark_done(g)?;
+            todo.push(g);
+        }
+    }
+    Ok(todo)
+}
+
+/// Reads, samples and writes shard g (its frames in parallel); returns what it counted.
+#[allow(clippy::too_many_arguments)]
+fn build_shard(
+    g: u64,
+    cfg: &BuildConfig,
+    sources: &[Box<dyn Source>],
+    listed: &[Listed],
+    layout: &Layout,
+    writer: &StoreWriter,
+    strict: bool,
+    bar: &ProgressBar,
+) -> Result<BuildSummary, BuildError> {
+    let range = layout.shard_frames(g);
+    let frames = &listed[range.start as usize..range.end as usize];
+    let outcomes: Vec<FrameOutcome> = frames
+        .par_iter()
+        .map(|l| {
+            let o = process(sources, cfg, layout, l);
+            bar.inc(1);
+            o
+        })
+        .collect();
+    if let Some(FrameOutcome::Failed(e)) = outcomes.iter().find(|o| matches!(o, FrameOutcome::Failed(_))) {
+        return Err(BuildError::Other(e.clone()));
+    }
+    if strict {
+        if let Some(FrameOutcome::Skipped { line, .. }) = outcomes.iter().find(|o| matches!(o, FrameOutcome::Skipped { .. })) {
+            return Err(BuildError::Strict(line.clone()));
+        }
+    }
+    // Counted before the shard is written (assembling moves the clouds out); the caller adds
+    // the count only once the shard is written.
+    let counted = count_outcomes(&outcomes);
+    writer.write_shard(g, &assemble(layout, range.start, frames, outcomes))?;
+    Ok(counted)
+}
+
+/// One written shard's frames, samples, points and skip reasons.
+fn count_outcomes(outcomes: &[FrameOutcome]) -> BuildSummary {
+    let mut s = BuildSummary { shards_written: 1, ..Default::default() };
+    for o in outcomes {
+        match o {
+            FrameOutcome::Ok(b) => {
+                s.frames_read += 1;
+                for (smp, points) in b.1.samples.iter().zip(&b.2) {
+                    *s.samples_written.entry(smp.task.name().to_string()).or_default() += 1;
+                    s.points_written += points.points as u64;
+                    s.points_dropped += smp.dropped as u64;
+                }
+            }
+            FrameOutcome::Skipped { reason, line } => {
+                s.frames_skipped += 1;
+                *s.skip_reasons.entry(reason_kind(reason)).or_default() += 1;
+                s.skip_examples.push(line.clone());
+            }
+            FrameOutcome::Failed(_) => unreachable!("a shard with a failed frame stops before counting"),
+        }
+    }
+    s
+}
+
+/// The store is complete when every shard (of every part) is done; then the root gets its
+/// counts, computed from the store itself so that a resumed build writes the same bytes.
+fn finish_if_complete(writer: &StoreWriter, layout: &Layout, out: &std::path::Path) -> Result<bool, BuildError> {
     let all_done = (0..layout.n_shards()).try_fold(true, |acc, g| writer.is_done(g).map(|d| acc && d))?;
     if all_done {
-        let counts = crate::store::inspect::counts(&StoreReader::open(&opts.out)?)?;
+        let counts = crate::store::inspect::counts(&StoreReader::open(out)?)?;
         let mut extra = serde_json::Map::new();
         extra.insert("counts".into(), counts);
         writer.update_root_attributes(extra)?;
     }
-    summary.store_complete = all_done;
-    summary.seconds = t0.elapsed().as_secs_f64();
-    Ok(summary)
+    Ok(all_done)
 }
 
 /// A skip reason with every number replaced by `#`: the summary counts reasons by kind,

@@ -230,22 +230,7 @@ pub fn train_until(opts: &TrainOptions, stop_after: u64) -> Result<TrainSummary>
     let mut ema = None;
 
     if opts.resume && last_json.exists() {
-        let meta = CheckpointMeta::read(&last_json)?;
-        let mut saved = meta.train.clone();
-        saved.optim.epochs = cfg.optim.epochs; // extending a run is allowed; nothing else may change
-        if meta.task != opts.task || saved != *cfg || meta.store.build_config != store_info.build_config {
-            bail!("cannot resume: the task, the training config or the store differ from the run's: {}", last_json.display());
-        }
-        if cfg.optim.ema_decay > 0.0 {
-            // The checkpoint's weights are the average: they seed it, then the raw SGD
-            // weights go into the network.
-            checkpoint::load_weights(&mut vs, &ckpt_dir.join(&meta.weights))?;
-            ema = Some(Ema::new(&vs, cfg.optim.ema_decay));
-        }
-        checkpoint::load_weights(&mut vs, &ckpt_dir.join(meta.training_weights.as_ref().unwrap_or(&meta.weights)))?;
-        let optim = meta.optimizer.as_deref().context("checkpoint has no optimizer state")?;
-        sgd.load(&ckpt_dir.join(optim)).map_err(|e| anyhow::anyhow!("{e}: {}", ckpt_dir.join(optim).display()))?;
-        metrics = read_metrics(&opts.out.join("metrics.jsonl"))?.into_iter().filter(|m| m.epoch <= meta.metrics.epoch).collect();
+        (metrics, ema) = resume(opts, &store_info, &mut vs, &mut sgd)?;
     }
     if !opts.quiet {
         eprintln!(
@@ -269,31 +254,7 @@ pub fn train_until(opts: &TrainOptions, stop_after: u64) -> Result<TrainSummary>
         if batches.is_empty() {
             bail!("fewer training samples ({}) than one batch ({})", train_ids.len(), cfg.data.batch_size);
         }
-        let n_batches = batches.len();
-        let pb = progress(opts.quiet, n_batches as u64, &format!("{} epoch {}/{}", opts.task.name(), epoch + 1, cfg.optim.epochs));
-        let loader = Prefetcher::start(samples.clone(), batches, cfg.data.points, cfg.seed, epoch, augment, cfg.data.loader_threads, cfg.data.prefetch_batches);
-        let (mut loss_sum, mut seen, mut lr) = (0.0, 0usize, 0.0);
-        for (i, batch) in loader.enumerate() {
-            let batch = batch?;
-            lr = cfg.lr_at(epoch as f64 + i as f64 / n_batches as f64);
-            let (xyz, target) = batch_tensors(&batch, opts.device);
-            let loss = (model.forward_t(&xyz, true) - target).abs().mean(Kind::Float);
-            sgd.zero_grad();
-            loss.backward();
-            sgd.step(lr);
-            if let Some(ema) = &mut ema {
-                ema.update(epoch * n_batches as u64 + i as u64);
-            }
-            let l = loss.double_value(&[]);
-            if !l.is_finite() {
-                bail!("training diverged at epoch {} batch {i} (loss {l}); lower optim.lr", epoch + 1);
-            }
-            loss_sum += l * batch.samples.len() as f64;
-            seen += batch.samples.len();
-            pb.inc(1);
-            pb.set_message(format!("loss {:.4}  {:.1} samples/s", loss_sum / seen as f64, seen as f64 / t0.elapsed().as_secs_f64()));
-        }
-        pb.finish_and_clear();
+        let (loss_sum, seen, lr) = train_epoch(opts, &model, &mut sgd, ema.as_mut(), &samples, batches, epoch, augment)?;
         let train_seconds = t0.elapsed().as_secs_f64();
         // With averaging, the raw weights are saved for --resume, and the averaged ones are
         // validated and saved as the epoch's weights.
@@ -339,6 +300,73 @@ pub fn train_until(opts: &TrainOptions, stop_after: u64) -> Result<TrainSummary>
     }
     let best = best_of(&metrics).clone();
     Ok(TrainSummary { parameters, metrics, best, out: opts.out.clone() })
+}
+
+/// Loads a run's last checkpoint into the network and optimiser for `--resume`; returns the
+/// epochs done so far and the moving average, when the run keeps one.
+fn resume(opts: &TrainOptions, store_info: &StoreInfo, vs: &mut nn::VarStore, sgd: &mut Sgd) -> Result<(Vec<EpochMetrics>, Option<Ema>)> {
+    let (cfg, ckpt_dir, last_json) = (&opts.config, opts.out.join("checkpoints"), opts.out.join("last.json"));
+    let meta = CheckpointMeta::read(&last_json)?;
+    let mut saved = meta.train.clone();
+    saved.optim.epochs = cfg.optim.epochs; // extending a run is allowed; nothing else may change
+    if meta.task != opts.task || saved != *cfg || meta.store.build_config != store_info.build_config {
+        bail!("cannot resume: the task, the training config or the store differ from the run's: {}", last_json.display());
+    }
+    let mut ema = None;
+    if cfg.optim.ema_decay > 0.0 {
+        // The checkpoint's weights are the average: they seed it, then the raw SGD weights
+        // go into the network.
+        checkpoint::load_weights(vs, &ckpt_dir.join(&meta.weights))?;
+        ema = Some(Ema::new(vs, cfg.optim.ema_decay));
+    }
+    checkpoint::load_weights(vs, &ckpt_dir.join(meta.training_weights.as_ref().unwrap_or(&meta.weights)))?;
+    let optim = meta.optimizer.as_deref().context("checkpoint has no optimizer state")?;
+    sgd.load(&ckpt_dir.join(optim)).map_err(|e| anyhow::anyhow!("{e}: {}", ckpt_dir.join(optim).display()))?;
+    let metrics = read_metrics(&opts.out.join("metrics.jsonl"))?.into_iter().filter(|m| m.epoch <= meta.metrics.epoch).collect();
+    Ok((metrics, ema))
+}
+
+/// One epoch of SGD over `batches` (prepared ahead on the loader threads), with a progress
+/// bar; returns the summed loss (times batch sizes), the samples seen and the last learning
+/// rate.
+#[allow(clippy::too_many_arguments)]
+fn train_epoch(
+    opts: &TrainOptions,
+    model: &Pvcnn,
+    sgd: &mut Sgd,
+    mut ema: Option<&mut Ema>,
+    samples: &Arc<TaskSamples>,
+    batches: Vec<Vec<u64>>,
+    epoch: u64,
+    augment: crate::store::loader::Augment,
+) -> Result<(f64, usize, f64)> {
+    let (cfg, t0) = (&opts.config, Instant::now());
+    let n_batches = batches.len();
+    let pb = progress(opts.quiet, n_batches as u64, &format!("{} epoch {}/{}", opts.task.name(), epoch + 1, cfg.optim.epochs));
+    let loader = Prefetcher::start(samples.clone(), batches, cfg.data.points, cfg.seed, epoch, augment, cfg.data.loader_threads, cfg.data.prefetch_batches);
+    let (mut loss_sum, mut seen, mut lr) = (0.0, 0usize, 0.0);
+    for (i, batch) in loader.enumerate() {
+        let batch = batch?;
+        lr = cfg.lr_at(epoch as f64 + i as f64 / n_batches as f64);
+        let (xyz, target) = batch_tensors(&batch, opts.device);
+        let loss = (model.forward_t(&xyz, true) - target).abs().mean(Kind::Float);
+        sgd.zero_grad();
+        loss.backward();
+        sgd.step(lr);
+        if let Some(ema) = ema.as_deref_mut() {
+            ema.update(epoch * n_batches as u64 + i as u64);
+        }
+        let l = loss.double_value(&[]);
+        if !l.is_finite() {
+            bail!("training diverged at epoch {} batch {i} (loss {l}); lower optim.lr", epoch + 1);
+        }
+        loss_sum += l * batch.samples.len() as f64;
+        seen += batch.samples.len();
+        pb.inc(1);
+        pb.set_message(format!("loss {:.4}  {:.1} samples/s", loss_sum / seen as f64, seen as f64 / t0.elapsed().as_secs_f64()));
+    }
+    pb.finish_and_clear();
+    Ok((loss_sum, seen, lr))
 }
 
 fn best_of(metrics: &[EpochMetrics]) -> &EpochMetrics {
