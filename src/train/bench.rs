@@ -5,7 +5,7 @@
 use std::path::Path;
 use std::time::Instant;
 
-use anyhow::{Context, Result};
+use super::{Result, TrainError};
 use tch::{nn, Device, Kind, Tensor};
 
 use super::sgd::Sgd;
@@ -57,7 +57,7 @@ pub fn rust_step_seconds(spec: &BenchSpec, device: Device) -> (f64, i64) {
 
 /// The same measurement with the PyTorch module; None when Python cannot be run.
 pub fn python_step_seconds(python: &Path, spec: &BenchSpec, threads: usize) -> Result<(f64, i64)> {
-    let script = crate::util::tool_script("pvcnn.py").map_err(anyhow::Error::msg)?;
+    let script = crate::util::tool_script("pvcnn.py").map_err(TrainError::Run)?;
     let blocks: Vec<String> = spec.blocks.iter().map(|b| format!("{},{},{}", b[0], b[1], b[2])).collect();
     let out = std::process::Command::new(python)
         .arg(&script)
@@ -67,9 +67,11 @@ pub fn python_step_seconds(python: &Path, spec: &BenchSpec, threads: usize) -> R
         .args(["--width", &spec.width.to_string(), "--points", &spec.points.to_string(), "--batch", &spec.batch.to_string()])
         .args(["--steps", &spec.steps.to_string(), "--warmup", &spec.warmup.to_string(), "--threads", &threads.to_string()])
         .output()
-        .with_context(|| format!("cannot run {}", python.display()))?;
-    anyhow::ensure!(out.status.success(), "tools/pvcnn.py bench failed: {}", String::from_utf8_lossy(&out.stderr).trim());
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).context("tools/pvcnn.py bench printed no JSON")?;
+        .map_err(|e| TrainError::Run(format!("cannot run ({e}): {}", python.display())))?;
+    if !(out.status.success()) {
+        return Err(TrainError::Run(format!("tools/pvcnn.py bench failed: {}", String::from_utf8_lossy(&out.stderr).trim())));
+    }
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).map_err(|e| TrainError::Run(format!("tools/pvcnn.py bench printed no JSON ({e})")))?;
     Ok((v["step_seconds"].as_f64().unwrap_or(f64::NAN), v["parameters"].as_i64().unwrap_or(0)))
 }
 
@@ -83,7 +85,7 @@ pub fn report(blocks: &[[i64; 3]], widths: &[f64], points: &[i64], batch: i64, s
         for &n in points {
             let spec = BenchSpec { blocks: blocks.to_vec(), width: w, points: n, batch, steps, warmup: 1 };
             let (rust, params) = rust_step_seconds(&spec, device);
-            let py = if device == tch::Device::Cpu { python_step_seconds(python, &spec, threads) } else { Err(anyhow::anyhow!("CPU only")) };
+            let py = if device == tch::Device::Cpu { python_step_seconds(python, &spec, threads) } else { Err(TrainError::Run("CPU only".to_string())) };
             let _ = match py {
                 Ok((py, py_params)) => writeln!(
                     out,

@@ -4,7 +4,7 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{bail, Context, Result};
+use super::{Result, TrainError};
 use serde::{Deserialize, Serialize};
 use tch::{nn, Device};
 
@@ -71,18 +71,23 @@ pub struct CheckpointMeta {
 
 impl CheckpointMeta {
     pub fn read(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).with_context(|| format!("cannot read checkpoint: {}", path.display()))?;
-        let head: serde_json::Value = serde_json::from_str(&text).map_err(|e| anyhow::anyhow!("not a checkpoint ({e}): {}", path.display()))?;
+        let text = std::fs::read_to_string(path).map_err(|e| TrainError::Run(format!("cannot read checkpoint ({e}): {}", path.display())))?;
+        let head: serde_json::Value = serde_json::from_str(&text).map_err(|e| TrainError::Run(format!("not a checkpoint ({e}): {}", path.display())))?;
         if head.get("format").and_then(|v| v.as_str()) == Some(FORMAT) && head.get("format_version").and_then(|v| v.as_u64()) == Some(1) {
-            bail!(
+            return Err(TrainError::Run(format!(
                 "checkpoint format version 1 (trained on a contract-v1 store), this tool reads version {FORMAT_VERSION}; rebuild the store with `pcmf build` and retrain with `pcmf train --task {} --store <new store> --out <new folder>`: {}",
                 head.get("task").and_then(|v| v.as_str()).unwrap_or("shift|focal"),
                 path.display()
-            );
+            )));
         }
-        let meta: CheckpointMeta = serde_json::from_value(head).map_err(|e| anyhow::anyhow!("not a checkpoint ({e}): {}", path.display()))?;
+        let meta: CheckpointMeta = serde_json::from_value(head).map_err(|e| TrainError::Run(format!("not a checkpoint ({e}): {}", path.display())))?;
         if meta.format != FORMAT || meta.format_version != FORMAT_VERSION {
-            bail!("checkpoint format {} v{}, this tool reads {FORMAT} v{FORMAT_VERSION}: {}", meta.format, meta.format_version, path.display());
+            return Err(TrainError::Run(format!(
+                "checkpoint format {} v{}, this tool reads {FORMAT} v{FORMAT_VERSION}: {}",
+                meta.format,
+                meta.format_version,
+                path.display()
+            )));
         }
         Ok(meta)
     }
@@ -111,7 +116,7 @@ pub fn load(path: &Path, device: Device) -> Result<Loaded> {
     let json = resolve(path);
     let meta = CheckpointMeta::read(&json)?;
     let mut vs = nn::VarStore::new(device);
-    let model = Pvcnn::new(&vs.root(), meta.task, &meta.model).map_err(|e| anyhow::anyhow!("{e}: {}", json.display()))?;
+    let model = Pvcnn::new(&vs.root(), meta.task, &meta.model).map_err(|e| TrainError::Run(format!("{e}: {}", json.display())))?;
     let weights = json.with_file_name(&meta.weights);
     load_weights(&mut vs, &weights)?;
     Ok(Loaded { meta, model, vs })
@@ -119,7 +124,7 @@ pub fn load(path: &Path, device: Device) -> Result<Loaded> {
 
 /// Loads weights into a var store, with a clear error when the architecture differs.
 pub fn load_weights(vs: &mut nn::VarStore, weights: &Path) -> Result<()> {
-    let tensors = tch::Tensor::read_safetensors(weights).map_err(|e| anyhow::anyhow!("cannot read weights ({e}): {}", weights.display()))?;
+    let tensors = tch::Tensor::read_safetensors(weights).map_err(|e| TrainError::Run(format!("cannot read weights ({e}): {}", weights.display())))?;
     let have: std::collections::HashMap<String, tch::Tensor> = tensors.into_iter().collect();
     let vars = vs.variables();
     let mut names: Vec<&String> = vars.keys().collect();
@@ -127,16 +132,26 @@ pub fn load_weights(vs: &mut nn::VarStore, weights: &Path) -> Result<()> {
     for name in names {
         let dst = &vars[name];
         let Some(src) = have.get(name) else {
-            bail!("checkpoint of another architecture (no '{name}'): {}", weights.display());
+            return Err(TrainError::Run(format!("checkpoint of another architecture (no '{name}'): {}", weights.display())));
         };
         if src.size() != dst.size() {
-            bail!("checkpoint of another architecture ('{name}' is {:?}, the model has {:?}): {}", src.size(), dst.size(), weights.display());
+            return Err(TrainError::Run(format!(
+                "checkpoint of another architecture ('{name}' is {:?}, the model has {:?}): {}",
+                src.size(),
+                dst.size(),
+                weights.display()
+            )));
         }
         let _no_grad = tch::no_grad_guard();
         dst.shallow_clone().copy_(src);
     }
     if have.len() != vars.len() {
-        bail!("checkpoint of another architecture ({} tensors, the model has {}): {}", have.len(), vars.len(), weights.display());
+        return Err(TrainError::Run(format!(
+            "checkpoint of another architecture ({} tensors, the model has {}): {}",
+            have.len(),
+            vars.len(),
+            weights.display()
+        )));
     }
     Ok(())
 }
@@ -144,12 +159,12 @@ pub fn load_weights(vs: &mut nn::VarStore, weights: &Path) -> Result<()> {
 /// Writes bytes through a temporary name in the same folder, then renames into place.
 pub fn save_weights(vs: &nn::VarStore, dest: &Path) -> Result<()> {
     let tmp = dest.with_extension("tmp.safetensors");
-    vs.save(&tmp).with_context(|| format!("cannot write weights: {}", tmp.display()))?;
-    std::fs::rename(&tmp, dest).with_context(|| format!("cannot rename into place: {}", dest.display()))
+    vs.save(&tmp).map_err(|e| TrainError::Run(format!("cannot write weights ({e}): {}", tmp.display())))?;
+    std::fs::rename(&tmp, dest).map_err(|e| TrainError::Run(format!("cannot rename into place ({e}): {}", dest.display())))
 }
 
 pub fn write_json(dest: &Path, value: &impl Serialize) -> Result<()> {
     let tmp = dest.with_extension("json.tmp");
-    std::fs::write(&tmp, serde_json::to_string_pretty(value)? + "\n").with_context(|| format!("cannot write: {}", tmp.display()))?;
-    std::fs::rename(&tmp, dest).with_context(|| format!("cannot rename into place: {}", dest.display()))
+    std::fs::write(&tmp, serde_json::to_string_pretty(value)? + "\n").map_err(|e| TrainError::Run(format!("cannot write ({e}): {}", tmp.display())))?;
+    std::fs::rename(&tmp, dest).map_err(|e| TrainError::Run(format!("cannot rename into place ({e}): {}", dest.display())))
 }

@@ -19,7 +19,6 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
 
-use anyhow::{bail, Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use tch::{nn, Device, Kind, Tensor};
 
@@ -55,14 +54,38 @@ pub struct TrainSummary {
 /// errors of different epochs compare the network, not the draw.
 const VALIDATION_EPOCH: u64 = u64::MAX;
 
+/// What can stop training, validation or loading a network. The CLI shows each as one line
+/// naming the file or setting at fault.
+#[derive(Debug, thiserror::Error)]
+pub enum TrainError {
+    #[error(transparent)]
+    Store(#[from] crate::store::StoreError),
+    #[error(transparent)]
+    Config(#[from] crate::factory::config::ConfigError),
+    #[error(transparent)]
+    Plot(#[from] crate::util::plot::PlotError),
+    #[error("libtorch: {0}")]
+    Torch(#[from] tch::TchError),
+    #[error("{0}")]
+    Io(#[from] std::io::Error),
+    #[error("{0}")]
+    Json(#[from] serde_json::Error),
+    /// A checkpoint, store or setting that cannot be used, or a run that cannot go on; the
+    /// message names the file.
+    #[error("{0}")]
+    Run(String),
+}
+
+pub type Result<T, E = TrainError> = std::result::Result<T, E>;
+
 /// The device a `--device` flag names: auto (CUDA when present), cpu, cuda or cuda:N.
 pub fn parse_device(s: &str) -> Result<Device> {
     Ok(match s {
         "auto" => Device::cuda_if_available(),
         "cpu" => Device::Cpu,
         "cuda" => Device::Cuda(0),
-        s if s.starts_with("cuda:") => Device::Cuda(s[5..].parse().with_context(|| format!("bad device '{s}'"))?),
-        s => bail!("unknown device '{s}' (auto, cpu, cuda, cuda:N)"),
+        s if s.starts_with("cuda:") => Device::Cuda(s[5..].parse().map_err(|e| TrainError::Run(format!("bad device '{s}' ({e})")))?),
+        s => return Err(TrainError::Run(format!("unknown device '{s}' (auto, cpu, cuda, cuda:N)"))),
     })
 }
 
@@ -171,10 +194,14 @@ pub fn open_task(store: &Path, task: Task) -> Result<OpenTask> {
     let samples = reader.task_samples(task)?;
     let (train, val) = (samples.ids(false), samples.ids(true));
     if train.is_empty() {
-        bail!("store has no {} training samples: {}", task.name(), store.display());
+        return Err(TrainError::Run(format!("store has no {} training samples: {}", task.name(), store.display())));
     }
     if val.is_empty() {
-        bail!("store has no held-out {} samples (build it with [split] held_out_fraction > 0): {}", task.name(), store.display());
+        return Err(TrainError::Run(format!(
+            "store has no held-out {} samples (build it with [split] held_out_fraction > 0): {}",
+            task.name(),
+            store.display()
+        )));
     }
     let build_config = reader.attributes().get("config").cloned().unwrap_or_default();
     Ok((Arc::new(samples), train, val, build_config))
@@ -186,11 +213,11 @@ fn focal_redraw(cfg: &TrainConfig, task: Task, build_config: &serde_json::Value,
         return Ok(None);
     }
     if task != Task::Focal {
-        bail!("data.augment_focal_redraw applies to the focal network only (this run trains {})", task.name());
+        return Err(TrainError::Run(format!("data.augment_focal_redraw applies to the focal network only (this run trains {})", task.name())));
     }
-    let focal = build_config.get("focal").cloned().with_context(|| format!("store config has no [focal] section: {}", store.display()))?;
+    let focal = build_config.get("focal").cloned().ok_or_else(|| TrainError::Run(format!("store config has no [focal] section: {}", store.display())))?;
     let focal: crate::sample::TaskConfig =
-        serde_json::from_value(focal).with_context(|| format!("store's [focal] config is malformed: {}", store.display()))?;
+        serde_json::from_value(focal).map_err(|e| TrainError::Run(format!("store's [focal] config is malformed ({e}): {}", store.display())))?;
     Ok(Some(focal))
 }
 
@@ -217,13 +244,13 @@ pub fn train_until(opts: &TrainOptions, stop_after: u64) -> Result<TrainSummary>
     let ckpt_dir = opts.out.join("checkpoints");
     let last_json = opts.out.join("last.json");
     if last_json.exists() && !opts.resume {
-        bail!("a training run is already here (use --resume to continue it, or another --out): {}", opts.out.display());
+        return Err(TrainError::Run(format!("a training run is already here (use --resume to continue it, or another --out): {}", opts.out.display())));
     }
-    std::fs::create_dir_all(&ckpt_dir).with_context(|| format!("cannot create output folder: {}", ckpt_dir.display()))?;
+    std::fs::create_dir_all(&ckpt_dir).map_err(|e| TrainError::Run(format!("cannot create output folder ({e}): {}", ckpt_dir.display())))?;
 
     tch::manual_seed(cfg.seed as i64);
     let mut vs = nn::VarStore::new(opts.device);
-    let model = Pvcnn::new(&vs.root(), opts.task, &cfg.model).map_err(anyhow::Error::msg)?;
+    let model = Pvcnn::new(&vs.root(), opts.task, &cfg.model).map_err(TrainError::Run)?;
     let parameters = parameter_count(&vs);
     let mut sgd = Sgd::new(&vs, cfg.optim.momentum, cfg.optim.weight_decay);
     let mut metrics: Vec<EpochMetrics> = Vec::new();
@@ -252,7 +279,7 @@ pub fn train_until(opts: &TrainOptions, stop_after: u64) -> Result<TrainSummary>
         let t0 = Instant::now();
         let batches = epoch_batches(&train_ids, cfg.data.batch_size, cfg.seed, epoch, true, true);
         if batches.is_empty() {
-            bail!("fewer training samples ({}) than one batch ({})", train_ids.len(), cfg.data.batch_size);
+            return Err(TrainError::Run(format!("fewer training samples ({}) than one batch ({})", train_ids.len(), cfg.data.batch_size)));
         }
         let (loss_sum, seen, lr) = train_epoch(opts, &model, &mut sgd, ema.as_mut(), &samples, batches, epoch, augment)?;
         let train_seconds = t0.elapsed().as_secs_f64();
@@ -310,7 +337,7 @@ fn resume(opts: &TrainOptions, store_info: &StoreInfo, vs: &mut nn::VarStore, sg
     let mut saved = meta.train.clone();
     saved.optim.epochs = cfg.optim.epochs; // extending a run is allowed; nothing else may change
     if meta.task != opts.task || saved != *cfg || meta.store.build_config != store_info.build_config {
-        bail!("cannot resume: the task, the training config or the store differ from the run's: {}", last_json.display());
+        return Err(TrainError::Run(format!("cannot resume: the task, the training config or the store differ from the run's: {}", last_json.display())));
     }
     let mut ema = None;
     if cfg.optim.ema_decay > 0.0 {
@@ -320,8 +347,8 @@ fn resume(opts: &TrainOptions, store_info: &StoreInfo, vs: &mut nn::VarStore, sg
         ema = Some(Ema::new(vs, cfg.optim.ema_decay));
     }
     checkpoint::load_weights(vs, &ckpt_dir.join(meta.training_weights.as_ref().unwrap_or(&meta.weights)))?;
-    let optim = meta.optimizer.as_deref().context("checkpoint has no optimizer state")?;
-    sgd.load(&ckpt_dir.join(optim)).map_err(|e| anyhow::anyhow!("{e}: {}", ckpt_dir.join(optim).display()))?;
+    let optim = meta.optimizer.as_deref().ok_or_else(|| TrainError::Run("checkpoint has no optimizer state".into()))?;
+    sgd.load(&ckpt_dir.join(optim)).map_err(|e| TrainError::Run(format!("{e}: {}", ckpt_dir.join(optim).display())))?;
     let metrics = read_metrics(&opts.out.join("metrics.jsonl"))?.into_iter().filter(|m| m.epoch <= meta.metrics.epoch).collect();
     Ok((metrics, ema))
 }
@@ -358,7 +385,7 @@ fn train_epoch(
         }
         let l = loss.double_value(&[]);
         if !l.is_finite() {
-            bail!("training diverged at epoch {} batch {i} (loss {l}); lower optim.lr", epoch + 1);
+            return Err(TrainError::Run(format!("training diverged at epoch {} batch {i} (loss {l}); lower optim.lr", epoch + 1)));
         }
         loss_sum += l * batch.samples.len() as f64;
         seen += batch.samples.len();
@@ -404,7 +431,7 @@ fn save_epoch(
     checkpoint::save_weights(vs, &dir.join(&meta.weights))?;
     let optim = dir.join(meta.optimizer.as_ref().unwrap());
     let tmp = optim.with_extension("tmp.safetensors");
-    sgd.save(&tmp).with_context(|| format!("cannot write optimizer state: {}", tmp.display()))?;
+    sgd.save(&tmp).map_err(|e| TrainError::Run(format!("cannot write optimizer state ({e}): {}", tmp.display())))?;
     std::fs::rename(&tmp, &optim)?;
     checkpoint::write_json(&dir.join(format!("{stem}.json")), &meta)?;
 
@@ -437,7 +464,7 @@ pub fn read_metrics(path: &Path) -> Result<Vec<EpochMetrics>> {
     let Ok(text) = std::fs::read_to_string(path) else { return Ok(Vec::new()) };
     text.lines()
         .filter(|l| !l.trim().is_empty())
-        .map(|l| serde_json::from_str(l).map_err(|e| anyhow::anyhow!("bad metrics line ({e}): {}", path.display())))
+        .map(|l| serde_json::from_str(l).map_err(|e| TrainError::Run(format!("bad metrics line ({e}): {}", path.display()))))
         .collect()
 }
 
@@ -454,7 +481,8 @@ pub fn plot_curves(path: &Path, task: Task, metrics: &[EpochMetrics]) -> Result<
         ],
         log_y: true,
     }
-    .write_png(path)
+    .write_png(path)?;
+    Ok(())
 }
 
 fn progress(quiet: bool, n: u64, prefix: &str) -> ProgressBar {

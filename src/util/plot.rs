@@ -45,12 +45,24 @@ fn register_font() {
     });
 }
 
+/// A plot that could not be drawn or written.
+#[derive(Debug, thiserror::Error)]
+#[error("cannot write plot ({reason}): {}", path.display())]
+pub struct PlotError {
+    pub reason: String,
+    pub path: std::path::PathBuf,
+}
+
 const COLOURS: [RGBColor; 6] =
     [RGBColor(31, 119, 180), RGBColor(255, 127, 14), RGBColor(44, 160, 44), RGBColor(214, 39, 40), RGBColor(148, 103, 189), RGBColor(140, 86, 75)];
 
 impl LinePlot<'_> {
     /// Writes the plot as an 900x560 PNG (to a temporary name, then renamed into place).
-    pub fn write_png(&self, path: &Path) -> anyhow::Result<()> {
+    pub fn write_png(&self, path: &Path) -> Result<(), PlotError> {
+        self.draw_png(path).map_err(|e| PlotError { reason: crate::sources::frame::one_line(&e.to_string()), path: path.to_path_buf() })
+    }
+
+    fn draw_png(&self, path: &Path) -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
         register_font();
         let pts = self.series.iter().flat_map(|s| s.points.iter()).filter(|p| p.0.is_finite() && p.1.is_finite() && (!self.log_y || p.1 > 0.0));
         let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
