@@ -15,7 +15,7 @@
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result};
+use super::{AppError, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use rand::RngExt;
 use rayon::prelude::*;
@@ -47,7 +47,7 @@ impl TestShift {
         Ok(match shift_m {
             Some([b]) => TestShift::Metric([*b, *b]),
             Some([lo, hi]) if lo <= hi => TestShift::Metric([*lo, *hi]),
-            Some(v) => anyhow::bail!("--shift-m {v:?} is not LO,HI"),
+            Some(v) => return Err(AppError::Run(format!("--shift-m {v:?} is not LO,HI"))),
             None => TestShift::Relative(trained),
         })
     }
@@ -460,7 +460,7 @@ fn best_constant_fov(results: &[FrameResult]) -> f64 {
 /// Evaluates frames in parallel (decoding and clouds; the networks run one at a time).
 pub fn evaluate(pcm: &Pcm, frames: Vec<Box<dyn Fn() -> Result<Frame> + Send + Sync + '_>>, opts: &EvalOptions) -> Result<Report> {
     let pb = if opts.progress { ProgressBar::new((frames.len() * opts.crops.len()) as u64) } else { ProgressBar::hidden() };
-    pb.set_style(ProgressStyle::with_template("eval [{bar:30}] {pos}/{len} maps ({per_sec}, eta {eta})")?.progress_chars("=> "));
+    pb.set_style(ProgressStyle::with_template("eval [{bar:30}] {pos}/{len} maps ({per_sec}, eta {eta})").expect("template").progress_chars("=> "));
     let outcomes: Vec<Vec<Result<FrameResult>>> = frames
         .par_iter()
         .map(|read| match read() {
@@ -493,7 +493,9 @@ pub fn evaluate(pcm: &Pcm, frames: Vec<Box<dyn Fn() -> Result<Frame> + Send + Sy
             }
         }
     }
-    anyhow::ensure!(!results.is_empty(), "no frame could be evaluated ({skipped} skipped)");
+    if results.is_empty() {
+        return Err(AppError::Run(format!("no frame could be evaluated ({skipped} skipped)")));
+    }
     let constant = pcm.shift_mean.clamp(pcm.shift_range[0], pcm.shift_range[1]);
     let all: Vec<&FrameResult> = results.iter().collect();
     let mut shift_rows = vec![ShiftRow::of("all".into(), &all)];
@@ -670,7 +672,7 @@ impl Report {
 
     /// report.json, report.md and the plots, in `dir`.
     pub fn write(&self, dir: &Path) -> Result<()> {
-        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+        std::fs::create_dir_all(dir).map_err(|e| AppError::Run(format!("cannot create ({e}): {}", dir.display())))?;
         crate::store::write_atomic(&dir.join("report.json"), serde_json::to_string_pretty(self)?.as_bytes())?;
         crate::store::write_atomic(&dir.join("report.md"), self.markdown().as_bytes())?;
         let bins: Vec<&ShiftRow> = self.shift_rows.iter().skip(1).filter(|r| r.n > 0).collect();
@@ -724,7 +726,7 @@ pub fn readers_for(store: Option<&Path>, config: Option<&Path>, sources: &[Strin
         cfg.sources.push(crate::sources::SourceConfig::parse_cli(s)?.into());
     }
     if cfg.sources.is_empty() {
-        anyhow::bail!("nothing to evaluate: give --store, --source or a --config with [[sources]]");
+        return Err(AppError::Run("nothing to evaluate: give --store, --source or a --config with [[sources]]".into()));
     }
     frame_readers(&cfg, false, max_frames)
 }

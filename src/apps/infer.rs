@@ -12,7 +12,7 @@ use std::io::Write;
 use std::path::Path;
 use std::sync::Mutex;
 
-use anyhow::{bail, Context, Result};
+use super::{AppError, Result};
 use serde::{Deserialize, Serialize};
 use tch::{Device, Tensor};
 
@@ -106,8 +106,8 @@ fn build_config_of(l: &Loaded, path: &Path) -> Result<BuildConfig> {
     if let Some(o) = v.as_object_mut() {
         o.remove("sources");
     }
-    let text = toml::to_string(&v).with_context(|| format!("checkpoint's build config is not TOML-shaped: {}", path.display()))?;
-    BuildConfig::from_toml(&text, &path.display().to_string()).map_err(anyhow::Error::from)
+    let text = toml::to_string(&v).map_err(|e| AppError::Run(format!("checkpoint's build config is not TOML-shaped ({e}): {}", path.display())))?;
+    BuildConfig::from_toml(&text, &path.display().to_string()).map_err(AppError::from)
 }
 
 impl Pcm {
@@ -115,22 +115,22 @@ impl Pcm {
         let shift = checkpoint::load(shift_ckpt, device)?;
         let focal = checkpoint::load(focal_ckpt, device)?;
         if shift.meta.task != Task::Shift {
-            bail!("--shift-model is a {} network: {}", shift.meta.task.name(), shift_ckpt.display());
+            return Err(AppError::Run(format!("--shift-model is a {} network: {}", shift.meta.task.name(), shift_ckpt.display())));
         }
         if focal.meta.task != Task::Focal {
-            bail!("--focal-model is a {} network: {}", focal.meta.task.name(), focal_ckpt.display());
+            return Err(AppError::Run(format!("--focal-model is a {} network: {}", focal.meta.task.name(), focal_ckpt.display())));
         }
         let (sc, fc) = (build_config_of(&shift, shift_ckpt)?, build_config_of(&focal, focal_ckpt)?);
         let (shift_range, focal_range) = (shift.meta.store.target_range, focal.meta.store.target_range);
         let (shift_mean, focal_mean) = (shift.meta.store.target_mean, focal.meta.store.target_mean);
         if sc.normalisation != fc.normalisation {
-            bail!(
+            return Err(AppError::Run(format!(
                 "the networks were trained on differently normalised depth ({:?} vs {:?}): {} and {}",
                 sc.normalisation,
                 fc.normalisation,
                 shift_ckpt.display(),
                 focal_ckpt.display()
-            );
+            )));
         }
         Ok(Self {
             shift_points: shift.meta.train.data.points,
@@ -167,9 +167,9 @@ impl Pcm {
         let mut rng = crate::util::seed::rng(0, &[b"infer", task.name().as_bytes()]);
         let mut keys = crate::geometry::voxel::KeyBuffers::default();
         let (cloud, _) = network_cloud(p, correction, k, voxel, self.max_voxels, &mut rng, &mut keys)
-            .map_err(|e| anyhow::anyhow!("cannot make the {} cloud ({e})", task.name()))?;
+            .map_err(|e| AppError::Run(format!("cannot make the {} cloud ({e})", task.name())))?;
         if cloud.is_empty() {
-            bail!("no points left for the {} network", task.name());
+            return Err(AppError::Run(format!("no points left for the {} network", task.name())));
         }
         let xyz = cloud.xyz();
         let views = self.views.max(1);
@@ -184,7 +184,7 @@ impl Pcm {
         let net = net.lock().expect("network lock");
         let out = tch::no_grad(|| net.model.forward_t(&t, false)).mean(tch::Kind::Double).double_value(&[]);
         if !out.is_finite() {
-            bail!("the {} network's output is not finite ({out})", task.name());
+            return Err(AppError::Run(format!("the {} network's output is not finite ({out})", task.name())));
         }
         Ok((out, cloud.len()))
     }
@@ -330,18 +330,18 @@ pub enum Order {
 
 /// A lower-case choice by its serde name, or a one-line error listing the choices.
 fn parse_choice<T: serde::de::DeserializeOwned>(s: &str, what: &str, choices: &str) -> Result<T> {
-    serde_json::from_value(serde_json::Value::String(s.into())).map_err(|_| anyhow::anyhow!("{what} '{s}': want {choices}"))
+    serde_json::from_value(serde_json::Value::String(s.into())).map_err(|_| AppError::Run(format!("{what} '{s}': want {choices}")))
 }
 
 impl std::str::FromStr for FocalMethod {
-    type Err = anyhow::Error;
+    type Err = AppError;
     fn from_str(s: &str) -> Result<Self> {
         parse_choice(s, "focal method", "net, planes or both")
     }
 }
 
 impl std::str::FromStr for Order {
-    type Err = anyhow::Error;
+    type Err = AppError;
     fn from_str(s: &str) -> Result<Self> {
         parse_choice(s, "order", "reference or converge")
     }
@@ -401,7 +401,7 @@ pub fn corrected_points(p: &NetworkMap, r: &Recovery, k0: &Intrinsics) -> Vec<([
 pub fn write_ply(path: &Path, points: &[([f32; 3], usize)], rgb: Option<&[[u8; 3]]>) -> Result<()> {
     let tmp = path.with_extension("tmp.ply");
     {
-        let f = std::fs::File::create(&tmp).with_context(|| format!("cannot create {}", tmp.display()))?;
+        let f = std::fs::File::create(&tmp).map_err(|e| AppError::Run(format!("cannot create ({e}): {}", tmp.display())))?;
         let mut w = std::io::BufWriter::new(f);
         write!(w, "ply\nformat binary_little_endian 1.0\ncomment pcm-factory: PCM-corrected point cloud\nelement vertex {}\n", points.len())?;
         write!(w, "property float x\nproperty float y\nproperty float z\n")?;
@@ -420,7 +420,7 @@ pub fn write_ply(path: &Path, points: &[([f32; 3], usize)], rgb: Option<&[[u8; 3
         }
         w.flush()?;
     }
-    std::fs::rename(&tmp, path).with_context(|| format!("cannot rename into place: {}", path.display()))
+    std::fs::rename(&tmp, path).map_err(|e| AppError::Run(format!("cannot rename into place ({e}): {}", path.display())))
 }
 
 /// How `pcmf infer` reads its inputs and where it writes.
@@ -446,7 +446,7 @@ pub fn expand_inputs(inputs: &[std::path::PathBuf]) -> Result<Vec<std::path::Pat
     for p in inputs {
         if p.is_dir() {
             let mut v: Vec<_> = std::fs::read_dir(p)
-                .with_context(|| format!("cannot list {}", p.display()))?
+                .map_err(|e| AppError::Run(format!("cannot list ({e}): {}", p.display())))?
                 .filter_map(|e| e.ok().map(|e| e.path()))
                 .filter(|f| f.extension().and_then(|e| e.to_str()).is_some_and(|e| ["png", "exr", "npy"].contains(&e.to_ascii_lowercase().as_str())))
                 .filter(|f| !f.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.contains("-image.")))
@@ -454,7 +454,7 @@ pub fn expand_inputs(inputs: &[std::path::PathBuf]) -> Result<Vec<std::path::Pat
             v.sort();
             out.extend(v);
         } else if p.extension().is_some_and(|e| e == "txt") {
-            let text = std::fs::read_to_string(p).with_context(|| format!("cannot read list {}", p.display()))?;
+            let text = std::fs::read_to_string(p).map_err(|e| AppError::Run(format!("cannot read list ({e}): {}", p.display())))?;
             let base = p.parent().unwrap_or(Path::new("."));
             out.extend(text.lines().map(str::trim).filter(|l| !l.is_empty() && !l.starts_with('#')).map(|l| base.join(l)));
         } else {
@@ -462,7 +462,7 @@ pub fn expand_inputs(inputs: &[std::path::PathBuf]) -> Result<Vec<std::path::Pat
         }
     }
     if out.is_empty() {
-        bail!("no input maps found");
+        return Err(AppError::Run("no input maps found".to_string()));
     }
     Ok(out)
 }
@@ -517,20 +517,27 @@ pub fn infer_paths(pcm: &Pcm, inputs: &[std::path::PathBuf], opts: &InferOptions
                 let p = pcm.prepare(&depth, input)?;
                 let f0 = opts.focal_px.unwrap_or_else(|| crate::geometry::camera::focal_from_fov(opts.fov_deg, depth.height));
                 let k0 = Intrinsics::centred(f0, f0, depth.width, depth.height);
-                let recovery = pcm.recover(&p, &k0, &opts.recover).map_err(|e| anyhow::anyhow!("{e}: {}", input.display()))?;
+                let recovery = pcm.recover(&p, &k0, &opts.recover).map_err(|e| AppError::Run(format!("{e}: {}", input.display())))?;
                 let ply = match &opts.out {
                     Some(o) if single && o.extension().is_some_and(|e| e == "ply") => o.clone(),
                     Some(dir) => dir.join(format!("{}.ply", input.file_stem().and_then(|s| s.to_str()).unwrap_or("cloud"))),
                     None => input.with_extension("pcm.ply"),
                 };
                 if let Some(d) = ply.parent() {
-                    std::fs::create_dir_all(d).with_context(|| format!("cannot create {}", d.display()))?;
+                    std::fs::create_dir_all(d).map_err(|e| AppError::Run(format!("cannot create ({e}): {}", d.display())))?;
                 }
                 let colours = match colour_for(input, opts.rgb.as_deref(), single) {
                     Some(c) => {
                         let img = decode::rgb8(&c)?;
                         if (img.width, img.height) != (depth.width, depth.height) {
-                            bail!("colour image is {}x{}, the depth map {}x{}: {}", img.width, img.height, depth.width, depth.height, c.display());
+                            return Err(AppError::Run(format!(
+                                "colour image is {}x{}, the depth map {}x{}: {}",
+                                img.width,
+                                img.height,
+                                depth.width,
+                                depth.height,
+                                c.display()
+                            )));
                         }
                         Some(img.data)
                     }

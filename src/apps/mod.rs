@@ -10,5 +10,40 @@ pub mod eval;
 #[cfg(feature = "train")]
 pub mod infer;
 pub mod planes;
+
+/// What can stop inference, evaluation, a study or the demo; every message names the file or
+/// setting at fault.
+#[cfg(feature = "train")]
+#[derive(Debug, thiserror::Error)]
+pub enum AppError {
+    #[error(transparent)]
+    Train(#[from] crate::train::TrainError),
+    #[error(transparent)]
+    Build(#[from] crate::factory::BuildError),
+    #[error(transparent)]
+    Store(#[from] crate::store::StoreError),
+    #[error(transparent)]
+    Config(#[from] crate::factory::config::ConfigError),
+    #[error(transparent)]
+    Source(#[from] crate::sources::SourceError),
+    #[error(transparent)]
+    Frame(#[from] crate::sources::frame::FrameError),
+    #[error(transparent)]
+    Plot(#[from] crate::util::plot::PlotError),
+    #[error("libtorch: {0}")]
+    Torch(#[from] tch::TchError),
+    #[error("{0}")]
+    Io(#[from] std::io::Error),
+    #[error("{0}")]
+    Json(#[from] serde_json::Error),
+    #[error("{0}")]
+    Toml(#[from] toml::ser::Error),
+    /// An input, setting or result that cannot be used; the message names it.
+    #[error("{0}")]
+    Run(String),
+}
+
+#[cfg(feature = "train")]
+pub type Result<T, E = AppError> = std::result::Result<T, E>;
 #[cfg(feature = "train")]
 pub mod study;

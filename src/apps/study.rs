@@ -8,7 +8,7 @@
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-use anyhow::{bail, Context, Result};
+use super::{AppError, Result};
 use serde::Deserialize;
 
 use crate::apps::eval::{evaluate, frame_readers, EvalOptions, Report, TestShift};
@@ -89,19 +89,23 @@ pub struct Variant {
 
 impl StudyConfig {
     pub fn from_file(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).with_context(|| format!("cannot read study: {}", path.display()))?;
-        let mut s: StudyConfig = toml::from_str(&text).map_err(|e| anyhow::anyhow!("bad study ({}): {}", e.message().trim(), path.display()))?;
+        let text = std::fs::read_to_string(path).map_err(|e| AppError::Run(format!("cannot read study ({e}): {}", path.display())))?;
+        let mut s: StudyConfig = toml::from_str(&text).map_err(|e| AppError::Run(format!("bad study ({}): {}", e.message().trim(), path.display())))?;
         s.base = path.parent().unwrap_or(Path::new(".")).join(&s.base);
         if s.variants.is_empty() {
-            bail!("study has no [[variants]]: {}", path.display());
+            return Err(AppError::Run(format!("study has no [[variants]]: {}", path.display())));
         }
         for v in &s.variants {
             if v.name.is_empty() || v.name.contains(['/', '\\']) {
-                bail!("variant name '{}' must be a plain folder name: {}", v.name, path.display());
+                return Err(AppError::Run(format!("variant name '{}' must be a plain folder name: {}", v.name, path.display())));
             }
             for k in ["sources", "split", "seed", "mix_frames"] {
                 if v.build.contains_key(k) {
-                    bail!("variant '{}' changes '{k}': the held-out set must be the same for every variant: {}", v.name, path.display());
+                    return Err(AppError::Run(format!(
+                        "variant '{}' changes '{k}': the held-out set must be the same for every variant: {}",
+                        v.name,
+                        path.display()
+                    )));
                 }
             }
         }
@@ -110,9 +114,9 @@ impl StudyConfig {
 
     /// A variant's build and training configs.
     pub fn variant_configs(&self, v: &Variant) -> Result<(BuildConfig, TrainConfig)> {
-        let base_text = std::fs::read_to_string(&self.base).with_context(|| format!("cannot read base config: {}", self.base.display()))?;
+        let base_text = std::fs::read_to_string(&self.base).map_err(|e| AppError::Run(format!("cannot read base config ({e}): {}", self.base.display())))?;
         let mut t: toml::Table =
-            base_text.parse().map_err(|e: toml::de::Error| anyhow::anyhow!("bad TOML ({}): {}", e.message().trim(), self.base.display()))?;
+            base_text.parse().map_err(|e: toml::de::Error| AppError::Run(format!("bad TOML ({}): {}", e.message().trim(), self.base.display())))?;
         crate::factory::config::merge(&mut t, v.build.clone());
         let origin = format!("{} (variant {})", self.base.display(), v.name);
         // Source paths in the base are relative to where the study runs (as for `pcmf build`).
@@ -143,7 +147,7 @@ pub(crate) fn trained(dir: &Path, epochs: u64) -> bool {
 
 /// Runs (or finishes) a study into `out`; returns the per-variant results.
 pub fn run(study: &StudyConfig, out: &Path, device: tch::Device, progress: bool) -> Result<Vec<VariantResult>> {
-    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    std::fs::create_dir_all(out).map_err(|e| AppError::Run(format!("cannot create ({e}): {}", out.display())))?;
     let base = BuildConfig::from_file(&study.base)?;
     let mut results = Vec::new();
     for v in &study.variants {
@@ -184,7 +188,7 @@ pub fn run(study: &StudyConfig, out: &Path, device: tch::Device, progress: bool)
 
 fn load_report(path: &Path) -> Result<Report> {
     let text = std::fs::read_to_string(path)?;
-    serde_json::from_str(&text).map_err(|e| anyhow::anyhow!("bad report ({e}): {}", path.display()))
+    serde_json::from_str(&text).map_err(|e| AppError::Run(format!("bad report ({e}): {}", path.display())))
 }
 
 /// The comparison table (markdown) and plots.
