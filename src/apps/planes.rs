@@ -449,8 +449,8 @@ fn solve_once(map: &NetworkMap, k0: &Intrinsics, shift_bounds: [f64; 2], o: &Pla
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::render::boxrooms::{BoxRoomsConfig, RoomView};
     use crate::sample::network_map;
-    use crate::sources::boxrooms::{BoxRoomsConfig, RoomView};
 
     /// A box room, its depth shifted by `shift` and seen with the focal scaled by k.
     fn case(index: usize, shift: f64, k: f64) -> (Solution, f64, f64) {

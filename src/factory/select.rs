@@ -147,7 +147,7 @@ impl Serialize for SourceEntry {
 }
 
 impl Selection {
-    pub fn validate(&self, source: &str) -> Result<(), String> {
+    pub(crate) fn validate(&self, source: &str) -> Result<(), String> {
         if self.step == 0 {
             return Err(format!("source '{source}': step must be at least 1"));
         }

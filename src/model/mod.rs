@@ -8,4 +8,4 @@ pub mod layers;
 pub mod pvcnn;
 pub mod voxel_ops;
 
-pub use pvcnn::{in_channels, input_features, parameter_count, ModelConfig, Pool, Pvcnn};
+pub use pvcnn::{in_channels, input_features, parameter_count, ModelConfig, ModelError, Pool, Pvcnn};

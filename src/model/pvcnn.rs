@@ -11,6 +11,11 @@ use super::layers::{PvConv, SharedMlp};
 use super::voxel_ops::VoxelIndex;
 use crate::sample::Task;
 
+/// A model config that cannot be built: the reason names the key.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[error("{0}")]
+pub struct ModelError(pub String);
+
 /// Global pooling of the backbone's last features before the head.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -84,7 +89,7 @@ pub struct Pvcnn {
 }
 
 impl Pvcnn {
-    pub fn new(vs: &nn::Path, task: Task, config: &ModelConfig) -> Result<Self, String> {
+    pub fn new(vs: &nn::Path, task: Task, config: &ModelConfig) -> Result<Self, ModelError> {
         config.validate()?;
         let mut layers = Vec::new();
         let mut c = in_channels(task);
@@ -139,7 +144,11 @@ impl Pvcnn {
 }
 
 impl ModelConfig {
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), ModelError> {
+        self.check().map_err(ModelError)
+    }
+
+    fn check(&self) -> Result<(), String> {
         if self.blocks.is_empty() {
             return Err("model.blocks is empty".into());
         }

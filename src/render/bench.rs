@@ -8,7 +8,7 @@ use parry3d::query::{Ray, RayCast};
 use parry3d::shape::TriMesh;
 use rayon::prelude::*;
 
-use super::camera::Camera;
+use super::viewpoint::Camera;
 use super::world::MeshBvh;
 
 #[derive(Clone, Copy, Debug)]

@@ -32,7 +32,7 @@ impl Mesh {
     }
 
     /// Checks indices and re-centres the mesh on the floor.
-    pub fn new(mut vertices: Vec<Vector>, triangles: Vec<[u32; 3]>) -> Result<Self, String> {
+    pub(crate) fn new(mut vertices: Vec<Vector>, triangles: Vec<[u32; 3]>) -> Result<Self, String> {
         if vertices.is_empty() || triangles.is_empty() {
             return Err("mesh has no triangles".into());
         }

@@ -1,14 +1,16 @@
-//! The synthetic data generator: scene files -> RGB-D frames in the 3D Ken Burns layout.
+//! The synthetic data generators: scene files -> RGB-D frames in the 3D Ken Burns layout, and
+//! analytic box rooms ([`boxrooms`], a source of exact frames that needs no files).
 //!
-//! [`scene`] turns a scene file into a member of its family, [`camera`] samples a view,
+//! [`scene`] turns a scene file into a member of its family, [`viewpoint`] samples a view,
 //! [`world`] casts rays (parry3d shapes in a BVH), [`shade`] colours hits, and
 //! [`write_frame`] writes `<n>-image.png`, `<n>-depth.exr`, `<n>-meta.json`.
 
 pub mod bench;
-pub mod camera;
+pub mod boxrooms;
 pub mod mesh;
 pub mod scene;
 pub mod shade;
+pub mod viewpoint;
 pub mod world;
 
 use std::path::Path;
@@ -18,9 +20,9 @@ use rand::RngExt;
 use rayon::prelude::*;
 use serde_json::json;
 
-pub use camera::{Camera, CameraParams};
 pub use scene::{Scene, SceneError, SceneInstance};
 use shade::Lighting;
+pub use viewpoint::{Camera, CameraParams};
 
 /// One rendered frame.
 #[derive(Clone, Debug)]
@@ -47,7 +49,7 @@ pub fn render_frame(scene: &Scene, seed: u64, index: usize, parallel: bool) -> R
     let mut rng = crate::util::seed::rng(seed, &[b"scene", scene.name.as_bytes(), &idx]);
     let inst = scene.instance(&mut rng);
     let p = &scene.file.render;
-    let camera = camera::sample_camera(&inst, &scene.file.camera, p.far_m, &mut rng)
+    let camera = viewpoint::sample_camera(&inst, &scene.file.camera, p.far_m, &mut rng)
         .map_err(|reason| SceneError { reason: format!("frame {index}: {reason}"), path: scene.path.clone() })?;
     let lights = (0..p.lights.clamp(1, 2))
         .map(|i| {
@@ -166,23 +168,24 @@ impl Rendered {
 
 /// Writes `<n>-image.png`, `<n>-depth.exr`, `<n>-meta.json` (and optionally normals and
 /// ids) into `dir`, `n` being the zero-padded index.
-pub fn write_frame(dir: &Path, f: &Rendered, normals: bool, ids: bool) -> Result<(), String> {
+pub fn write_frame(dir: &Path, f: &Rendered, normals: bool, ids: bool) -> Result<(), SceneError> {
     let (w, h) = (f.camera.width as u32, f.camera.height as u32);
     let stem = dir.join(format!("{:05}", f.index));
     let name = |s: &str| stem.with_file_name(format!("{:05}-{s}", f.index));
+    let failed = |file: &str, e: &dyn std::fmt::Display| SceneError { reason: format!("cannot write ({e})"), path: name(file) };
     let rgb: Vec<u8> = f.rgb.iter().flatten().copied().collect();
-    image::save_buffer(name("image.png"), &rgb, w, h, image::ColorType::Rgb8).map_err(|e| format!("{e}: {}", name("image.png").display()))?;
-    crate::sources::decode::write_depth_exr(&name("depth.exr"), w as usize, h as usize, &f.depth)?;
+    image::save_buffer(name("image.png"), &rgb, w, h, image::ColorType::Rgb8).map_err(|e| failed("image.png", &e))?;
+    crate::sources::decode::write_depth_exr(&name("depth.exr"), w as usize, h as usize, &f.depth).map_err(|e| SceneError { reason: e.reason, path: e.path })?;
     if normals {
         let n: Vec<u8> = f.normal.iter().flat_map(|n| n.map(|c| ((c * 0.5 + 0.5) * 255.0).round() as u8)).collect();
-        image::save_buffer(name("normal.png"), &n, w, h, image::ColorType::Rgb8).map_err(|e| e.to_string())?;
+        image::save_buffer(name("normal.png"), &n, w, h, image::ColorType::Rgb8).map_err(|e| failed("normal.png", &e))?;
     }
     if ids {
         let img = image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_raw(w, h, f.ids.iter().map(|&i| i.min(65535) as u16).collect()).expect("size");
-        img.save(name("id.png")).map_err(|e| e.to_string())?;
+        img.save(name("id.png")).map_err(|e| failed("id.png", &e))?;
     }
     let meta = serde_json::to_vec_pretty(&f.meta()).expect("json");
-    std::fs::write(name("meta.json"), meta).map_err(|e| format!("{e}: {}", name("meta.json").display()))
+    std::fs::write(name("meta.json"), meta).map_err(|e| failed("meta.json", &e))
 }
 
 /// Renders frames `start..start + count` of a scene into `out` (the Ken Burns layout of
@@ -202,7 +205,7 @@ pub fn render_to_folder(scene: &Scene, seed: u64, start: usize, count: usize, ou
     pool.install(|| {
         (start..start + count).into_par_iter().try_for_each(|i| -> Result<(), SceneError> {
             let f = render_frame(scene, seed, i, false)?;
-            write_frame(out, &f, normals, ids).map_err(err)?;
+            write_frame(out, &f, normals, ids)?;
             bar.inc(1);
             Ok(())
         })

@@ -12,8 +12,8 @@ use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use super::camera::CameraParams;
 use super::shade::{Material, Pattern, RenderParams};
+use super::viewpoint::CameraParams;
 use super::world::{Object, World};
 
 type R2 = [f32; 2];

@@ -46,7 +46,7 @@ pub struct TaskConfig {
 }
 
 impl TaskConfig {
-    pub fn validate(&self, name: &str) -> Result<(), String> {
+    pub(crate) fn validate(&self, name: &str) -> Result<(), String> {
         let [lo, hi] = self.range;
         if !(lo.is_finite() && hi.is_finite() && lo <= hi) {
             return Err(format!("{name}.range {:?} is not an interval", self.range));

@@ -84,11 +84,11 @@ pub fn depth_exr(bytes: &[u8], path: &Path) -> Result<Plane<f32>, FrameError> {
 }
 
 /// Writes a one-channel (`Y`) float32 EXR, ZIP-compressed, as the renderer's depth output.
-pub fn write_depth_exr(path: &Path, width: usize, height: usize, depth: &[f32]) -> Result<(), String> {
+pub fn write_depth_exr(path: &Path, width: usize, height: usize, depth: &[f32]) -> Result<(), FrameError> {
     use exr::prelude::*;
     let channel = AnyChannel::new("Y", FlatSamples::F32(depth.to_vec()));
     let layer = Layer::new(Vec2(width, height), LayerAttributes::default(), Encoding::SMALL_LOSSLESS, AnyChannels::sort(SmallVec::from_vec(vec![channel])));
-    Image::from_layer(layer).write().to_file(path).map_err(|e| format!("{e}: {}", path.display()))
+    Image::from_layer(layer).write().to_file(path).map_err(|e| FrameError::new(path, format!("cannot write EXR ({e})")))
 }
 
 /// Parses a JSON metadata file.

@@ -3,14 +3,13 @@
 //! A source lists its frames cheaply (file names only, sorted, so every run sees the same
 //! order) and decodes one frame on demand, so a build streams through any number of frames.
 
-pub mod boxrooms;
 pub mod custom;
 pub mod decode;
 pub mod frame;
 pub mod kenburns;
 pub mod png16;
+pub mod rendered;
 pub mod scannet;
-pub mod scene;
 pub mod taskonomy;
 pub mod threedmatch;
 
@@ -67,9 +66,9 @@ pub enum SourceError {
 pub enum SourceConfig {
     Taskonomy(taskonomy::TaskonomyConfig),
     Kenburns(kenburns::KenBurnsConfig),
-    Boxrooms(boxrooms::BoxRoomsConfig),
+    Boxrooms(crate::render::boxrooms::BoxRoomsConfig),
     /// A scene file rendered in memory.
-    Scene(scene::SceneSourceConfig),
+    Scene(rendered::SceneSourceConfig),
     /// ScanNet: a SensReader export folder, a .sens file, or a folder of either.
     Scannet(scannet::ScanNetConfig),
     /// 3DMatch / 7-Scenes / SUN3D `frame-XXXXXX.*` layout.
@@ -105,8 +104,8 @@ impl SourceConfig {
         match self {
             SourceConfig::Taskonomy(c) => Box::new(taskonomy::Taskonomy::new(c.clone())),
             SourceConfig::Kenburns(c) => Box::new(kenburns::KenBurns::new(c.clone())),
-            SourceConfig::Boxrooms(c) => Box::new(boxrooms::BoxRooms::new(c.clone())),
-            SourceConfig::Scene(c) => Box::new(scene::SceneSource::new(c.clone())),
+            SourceConfig::Boxrooms(c) => Box::new(crate::render::boxrooms::BoxRooms::new(c.clone())),
+            SourceConfig::Scene(c) => Box::new(rendered::SceneSource::new(c.clone())),
             SourceConfig::Scannet(c) => Box::new(scannet::ScanNet::new(c.clone())),
             SourceConfig::ThreeDMatch(c) => Box::new(threedmatch::ThreeDMatch::new(c.clone())),
             SourceConfig::Custom(c) => Box::new(custom::Custom::new(c.clone())),

@@ -57,7 +57,7 @@ pub fn rust_step_seconds(spec: &BenchSpec, device: Device) -> (f64, i64) {
 
 /// The same measurement with the PyTorch module; None when Python cannot be run.
 pub fn python_step_seconds(python: &Path, spec: &BenchSpec, threads: usize) -> Result<(f64, i64)> {
-    let script = crate::util::tool_script("pvcnn.py").map_err(TrainError::Run)?;
+    let script = crate::util::tool_script("pvcnn.py").map_err(|e| TrainError::Run(e.to_string()))?;
     let blocks: Vec<String> = spec.blocks.iter().map(|b| format!("{},{},{}", b[0], b[1], b[2])).collect();
     let out = std::process::Command::new(python)
         .arg(&script)

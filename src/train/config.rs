@@ -204,7 +204,7 @@ impl TrainConfig {
     }
 
     fn validate(&self) -> Result<(), String> {
-        self.model.validate()?;
+        self.model.validate().map_err(|e| e.0)?;
         let d = &self.data;
         if d.points == 0 || d.batch_size < 2 || d.loader_threads == 0 {
             return Err("data.points and data.loader_threads must be positive and data.batch_size at least 2 (batch norm)".into());

@@ -250,7 +250,7 @@ pub fn train_until(opts: &TrainOptions, stop_after: u64) -> Result<TrainSummary>
 
     tch::manual_seed(cfg.seed as i64);
     let mut vs = nn::VarStore::new(opts.device);
-    let model = Pvcnn::new(&vs.root(), opts.task, &cfg.model).map_err(TrainError::Run)?;
+    let model = Pvcnn::new(&vs.root(), opts.task, &cfg.model).map_err(|e| TrainError::Run(e.0))?;
     let parameters = parameter_count(&vs);
     let mut sgd = Sgd::new(&vs, cfg.optim.momentum, cfg.optim.weight_decay);
     let mut metrics: Vec<EpochMetrics> = Vec::new();
@@ -348,7 +348,7 @@ fn resume(opts: &TrainOptions, store_info: &StoreInfo, vs: &mut nn::VarStore, sg
     }
     checkpoint::load_weights(vs, &ckpt_dir.join(meta.training_weights.as_ref().unwrap_or(&meta.weights)))?;
     let optim = meta.optimizer.as_deref().ok_or_else(|| TrainError::Run("checkpoint has no optimizer state".into()))?;
-    sgd.load(&ckpt_dir.join(optim)).map_err(|e| TrainError::Run(format!("{e}: {}", ckpt_dir.join(optim).display())))?;
+    sgd.load(&ckpt_dir.join(optim))?;
     let metrics = read_metrics(&opts.out.join("metrics.jsonl"))?.into_iter().filter(|m| m.epoch <= meta.metrics.epoch).collect();
     Ok((metrics, ema))
 }

@@ -52,7 +52,11 @@ impl Sgd {
         Tensor::write_safetensors(&named, path)
     }
 
-    pub fn load(&mut self, path: &Path) -> Result<(), String> {
+    pub fn load(&mut self, path: &Path) -> Result<(), super::TrainError> {
+        self.load_buffers(path).map_err(|e| super::TrainError::Run(format!("{e}: {}", path.display())))
+    }
+
+    fn load_buffers(&mut self, path: &Path) -> Result<(), String> {
         let loaded = Tensor::read_safetensors(path).map_err(|e| format!("cannot read optimizer state ({e})"))?;
         let loaded: std::collections::HashMap<String, Tensor> = loaded.into_iter().collect();
         for (n, _, buf) in &mut self.params {

@@ -23,7 +23,7 @@ pub fn keep_freed_memory() {
 /// A script of the project's `tools/` folder: under `$PCMF_TOOLS`, else `tools/` of the
 /// current folder, else `tools/` two levels above the running binary (`target/release/pcmf`
 /// in a checkout). Looked up at run time, so an installed binary finds a checkout's tools.
-pub fn tool_script(name: &str) -> Result<std::path::PathBuf, String> {
+pub fn tool_script(name: &str) -> Result<std::path::PathBuf, ToolNotFound> {
     let mut places: Vec<std::path::PathBuf> = Vec::new();
     if let Some(d) = std::env::var_os("PCMF_TOOLS") {
         places.push(d.into());
@@ -32,11 +32,14 @@ pub fn tool_script(name: &str) -> Result<std::path::PathBuf, String> {
     if let Some(root) = std::env::current_exe().ok().and_then(|e| e.parent()?.parent()?.parent().map(|p| p.to_path_buf())) {
         places.push(root.join("tools"));
     }
-    places
-        .iter()
-        .map(|d| d.join(name))
-        .find(|p| p.is_file())
-        .ok_or_else(|| format!("cannot find tools/{name}: run from the project's folder or set PCMF_TOOLS to its tools/ folder"))
+    places.iter().map(|d| d.join(name)).find(|p| p.is_file()).ok_or_else(|| ToolNotFound { name: name.to_string() })
+}
+
+/// A script of `tools/` that [`tool_script`] cannot find.
+#[derive(Debug, thiserror::Error)]
+#[error("cannot find tools/{name}: run from the project's folder or set PCMF_TOOLS to its tools/ folder")]
+pub struct ToolNotFound {
+    pub name: String,
 }
 
 /// The Python of the project's venv (`tools/setup-python.sh`: zarr-python and torch):

@@ -9,9 +9,9 @@ use std::path::PathBuf;
 use rand::RngExt;
 use serde::{Deserialize, Serialize};
 
-use super::{FrameRef, Source, SourceError};
 use crate::geometry::camera::Intrinsics;
 use crate::sources::frame::{Frame, FrameError};
+use crate::sources::{FrameRef, Source, SourceError};
 
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]

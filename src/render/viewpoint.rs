@@ -65,7 +65,7 @@ impl Default for CameraParams {
 }
 
 impl CameraParams {
-    pub fn validate(&self) -> Result<(), String> {
+    pub(crate) fn validate(&self) -> Result<(), String> {
         if !(self.fov_deg[0] > 0.0 && self.fov_deg[1] < 180.0 && self.fov_deg[0] <= self.fov_deg[1]) {
             return Err(format!("camera.fov_deg {:?} must lie in (0, 180)", self.fov_deg));
         }
@@ -159,7 +159,7 @@ struct Rejections {
 }
 
 /// Draws cameras until one passes the checks.
-pub fn sample_camera(inst: &SceneInstance, p: &CameraParams, far_m: f32, rng: &mut ChaCha8Rng) -> Result<Camera, String> {
+pub(crate) fn sample_camera(inst: &SceneInstance, p: &CameraParams, far_m: f32, rng: &mut ChaCha8Rng) -> Result<Camera, String> {
     let (lo, hi) = inst.camera_region;
     let mut why = Rejections::default();
     for _ in 0..p.max_tries {
