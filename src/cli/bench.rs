@@ -29,6 +29,36 @@ pub fn run(a: Args) -> Result<()> {
     print_out(b.report(a.repeat).trim_end())
 }
 
+/// Benchmark the training loader on a store: samples/s it delivers with no network, for the tiny and paper presets' points and batch.
+#[derive(clap::Args)]
+pub struct LoaderArgs {
+    #[arg(long)]
+    store: PathBuf,
+    #[arg(long, value_enum, default_value = "shift")]
+    task: pcm_factory::sample::Task,
+    /// Loader threads to measure.
+    #[arg(long, value_delimiter = ',', default_value = "1,2")]
+    threads: Vec<usize>,
+    /// Batches per measurement (at most one epoch).
+    #[arg(long, default_value_t = 40)]
+    batches: usize,
+}
+
+pub fn run_loader(a: LoaderArgs) -> Result<()> {
+    use pcm_factory::store::loader::{measure_speed, Augment};
+    let samples = std::sync::Arc::new(pcm_factory::store::StoreReader::open(&a.store)?.task_samples(a.task)?);
+    let ids = samples.ids(false);
+    let augment = Augment { roll_deg: 15.0, mirror: true, focal_redraw: None };
+    print_out(&format!("{} {} training samples; roll and mirror on", ids.len(), a.task.name()))?;
+    for (preset, points, batch) in [("tiny", 2048, 16), ("paper", 20_000, 40)] {
+        for &t in &a.threads {
+            let s = measure_speed(samples.clone(), &ids, points, batch, t, a.batches, augment)?;
+            print_out(&format!("{preset:<5} {s}"))?;
+        }
+    }
+    Ok(())
+}
+
 /// Benchmark the ray caster: rays per second on a 50,000-triangle mesh at 512x512, 60 deg.
 #[derive(clap::Args)]
 pub struct RenderArgs {

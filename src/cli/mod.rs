@@ -33,6 +33,7 @@ enum Command {
     Build(build::Args),
     Render(render::Args),
     BenchRender(bench::RenderArgs),
+    BenchLoader(bench::LoaderArgs),
     Inspect(inspect::Args),
     #[cfg(feature = "train")]
     Train(train::Args),
@@ -61,6 +62,7 @@ pub fn run() -> Result<()> {
         Command::Build(a) => build::run(a),
         Command::Render(a) => render::run(a),
         Command::BenchRender(a) => bench::run_render(a),
+        Command::BenchLoader(a) => bench::run_loader(a),
         Command::Inspect(a) => inspect::run(a),
         #[cfg(feature = "train")]
         Command::Train(a) => train::run(a),

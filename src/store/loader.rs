@@ -237,6 +237,82 @@ impl Iterator for Prefetcher {
     }
 }
 
+/// How fast the loader delivers batches when nothing consumes them (no network): the
+/// ceiling it puts on training speed.
+#[derive(Clone, Debug)]
+pub struct LoaderSpeed {
+    pub points: usize,
+    pub batch_size: usize,
+    pub threads: usize,
+    pub batches: usize,
+    pub seconds: f64,
+    pub samples_per_s: f64,
+    pub batches_per_s: f64,
+    /// Peak resident memory of the process during the measurement (VmHWM, reset first), MiB.
+    pub peak_rss_mib: Option<f64>,
+}
+
+impl std::fmt::Display for LoaderSpeed {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "{:>6} points, batch {:>3}, {} thread(s): {:>8.1} samples/s, {:>7.2} batches/s ({} batches in {:.2} s), peak RSS {}",
+            self.points,
+            self.batch_size,
+            self.threads,
+            self.samples_per_s,
+            self.batches_per_s,
+            self.batches,
+            self.seconds,
+            self.peak_rss_mib.map_or("?".into(), |m| format!("{m:.0} MiB"))
+        )
+    }
+}
+
+/// Reads, draws and batches up to `max_batches` training batches of `ids` (epoch 0, the
+/// trainer's augmentations) on `threads` loader threads and drops them.
+pub fn measure_speed(
+    samples: Arc<TaskSamples>,
+    ids: &[u64],
+    points: usize,
+    batch_size: usize,
+    threads: usize,
+    max_batches: usize,
+    augment: Augment,
+) -> Result<LoaderSpeed, StoreError> {
+    let mut batches = epoch_batches(ids, batch_size, 0, 0, true, true);
+    batches.truncate(max_batches.max(1));
+    let n = batches.len();
+    reset_peak_rss();
+    let t0 = std::time::Instant::now();
+    let mut delivered = 0usize;
+    for b in Prefetcher::start(samples, batches, points, 0, 0, augment, threads, 4) {
+        delivered += b?.samples.len();
+    }
+    let seconds = t0.elapsed().as_secs_f64();
+    Ok(LoaderSpeed {
+        points,
+        batch_size,
+        threads,
+        batches: n,
+        seconds,
+        samples_per_s: delivered as f64 / seconds,
+        batches_per_s: n as f64 / seconds,
+        peak_rss_mib: peak_rss_mib(),
+    })
+}
+
+/// Linux: writing 5 to /proc/self/clear_refs resets the peak resident size (VmHWM).
+fn reset_peak_rss() {
+    let _ = std::fs::write("/proc/self/clear_refs", "5");
+}
+
+fn peak_rss_mib() -> Option<f64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let kb: f64 = status.lines().find(|l| l.starts_with("VmHWM:"))?.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb / 1024.0)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -32,6 +32,10 @@ pub struct EpochMetrics {
     pub lr: f64,
     pub seconds: f64,
     pub samples_per_s: f64,
+    /// Seconds of the epoch's training the network waited for the loader's next batch (the
+    /// rest is compute): above 0 the loader is the bottleneck.
+    #[serde(default)]
+    pub data_wait_s: f64,
 }
 
 /// What the store behind a training run was.

@@ -281,7 +281,7 @@ pub fn train_until(opts: &TrainOptions, stop_after: u64) -> Result<TrainSummary>
         if batches.is_empty() {
             return Err(TrainError::Run(format!("fewer training samples ({}) than one batch ({})", train_ids.len(), cfg.data.batch_size)));
         }
-        let (loss_sum, seen, lr) = train_epoch(opts, &model, &mut sgd, ema.as_mut(), &samples, batches, epoch, augment)?;
+        let (loss_sum, seen, lr, data_wait_s) = train_epoch(opts, &model, &mut sgd, ema.as_mut(), &samples, batches, epoch, augment)?;
         let train_seconds = t0.elapsed().as_secs_f64();
         // With averaging, the raw weights are saved for --resume, and the averaged ones are
         // validated and saved as the epoch's weights.
@@ -305,10 +305,11 @@ pub fn train_until(opts: &TrainOptions, stop_after: u64) -> Result<TrainSummary>
             lr,
             seconds: t0.elapsed().as_secs_f64(),
             samples_per_s: seen as f64 / train_seconds,
+            data_wait_s,
         };
         if !opts.quiet {
             eprintln!(
-                "{} epoch {:>3}: train L1 {:.4}  val L1 {:.4}  (mean predictor {:.4}, ratio {:.3})  {:.0} samples/s  {:.1} s",
+                "{} epoch {:>3}: train L1 {:.4}  val L1 {:.4}  (mean predictor {:.4}, ratio {:.3})  {:.0} samples/s  {:.1} s ({:.1} s waiting for data)",
                 opts.task.name(),
                 m.epoch,
                 m.train_loss,
@@ -316,7 +317,8 @@ pub fn train_until(opts: &TrainOptions, stop_after: u64) -> Result<TrainSummary>
                 m.val_baseline,
                 m.val_ratio,
                 m.samples_per_s,
-                m.seconds
+                m.seconds,
+                m.data_wait_s
             );
         }
         metrics.push(m.clone());
@@ -354,8 +356,8 @@ fn resume(opts: &TrainOptions, store_info: &StoreInfo, vs: &mut nn::VarStore, sg
 }
 
 /// One epoch of SGD over `batches` (prepared ahead on the loader threads), with a progress
-/// bar; returns the summed loss (times batch sizes), the samples seen and the last learning
-/// rate.
+/// bar; returns the summed loss (times batch sizes), the samples seen, the last learning
+/// rate and the seconds spent waiting for batches.
 #[allow(clippy::too_many_arguments)]
 fn train_epoch(
     opts: &TrainOptions,
@@ -366,13 +368,17 @@ fn train_epoch(
     batches: Vec<Vec<u64>>,
     epoch: u64,
     augment: crate::store::loader::Augment,
-) -> Result<(f64, usize, f64)> {
+) -> Result<(f64, usize, f64, f64)> {
     let (cfg, t0) = (&opts.config, Instant::now());
     let n_batches = batches.len();
     let pb = progress(opts.quiet, n_batches as u64, &format!("{} epoch {}/{}", opts.task.name(), epoch + 1, cfg.optim.epochs));
     let loader = Prefetcher::start(samples.clone(), batches, cfg.data.points, cfg.seed, epoch, augment, cfg.data.loader_threads, cfg.data.prefetch_batches);
-    let (mut loss_sum, mut seen, mut lr) = (0.0, 0usize, 0.0);
-    for (i, batch) in loader.enumerate() {
+    let (mut loss_sum, mut seen, mut lr, mut wait) = (0.0, 0usize, 0.0, 0.0);
+    let mut batches = loader.enumerate();
+    loop {
+        let waiting = Instant::now();
+        let Some((i, batch)) = batches.next() else { break };
+        wait += waiting.elapsed().as_secs_f64();
         let batch = batch?;
         lr = cfg.lr_at(epoch as f64 + i as f64 / n_batches as f64);
         let (xyz, target) = batch_tensors(&batch, opts.device);
@@ -393,7 +399,7 @@ fn train_epoch(
         pb.set_message(format!("loss {:.4}  {:.1} samples/s", loss_sum / seen as f64, seen as f64 / t0.elapsed().as_secs_f64()));
     }
     pb.finish_and_clear();
-    Ok((loss_sum, seen, lr))
+    Ok((loss_sum, seen, lr, wait))
 }
 
 fn best_of(metrics: &[EpochMetrics]) -> &EpochMetrics {
