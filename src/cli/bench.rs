@@ -50,6 +50,8 @@ pub fn run_loader(a: LoaderArgs) -> Result<()> {
     let ids = samples.ids(false);
     let augment = Augment { roll_deg: 15.0, mirror: true, focal_redraw: None };
     print_out(&format!("{} {} training samples; roll and mirror on", ids.len(), a.task.name()))?;
+    // Unmeasured: the first pass pays for cold pages and allocator growth.
+    measure_speed(samples.clone(), &ids, 2048, 16, 1, a.batches, augment)?;
     for (preset, points, batch) in [("tiny", 2048, 16), ("paper", 20_000, 40)] {
         for &t in &a.threads {
             let s = measure_speed(samples.clone(), &ids, points, batch, t, a.batches, augment)?;
