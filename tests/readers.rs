@@ -304,3 +304,29 @@ fn a_source_that_lists_no_frames_is_an_error_naming_it_its_folder_and_the_names_
     assert!(!o.status.success() && e.contains("frame-*.depth.png") && e.trim().lines().count() == 1, "{e}");
     assert!(!out.exists(), "no store for an empty source");
 }
+
+#[test]
+fn pcmf_stats_sets_renders_and_real_frames_side_by_side() {
+    let tmp = tempfile::tempdir().unwrap();
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_pcmf"))
+        .args(["stats", "--quiet", "--source", "boxrooms:6", "--source"])
+        .arg(format!("3dmatch:{}", common::real().join("7scenes").display()))
+        .arg("--out")
+        .arg(tmp.path())
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let table = String::from_utf8_lossy(&o.stdout);
+    assert!(table.contains("| boxrooms (6 frames) | 3dmatch (10 frames) |"), "{table}");
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(tmp.path().join("stats.json")).unwrap()).unwrap();
+    let stat = |g: usize, key: &str| -> Vec<f64> { v[g]["frames"].as_array().unwrap().iter().map(|f| f[key].as_f64().unwrap()).collect() };
+    // Analytic rooms have depth everywhere; the Kinect frames have holes, and 7-Scenes' camera
+    // is about 45 degrees vertical.
+    assert!(stat(0, "holes").iter().all(|&h| h == 0.0));
+    assert!(stat(1, "holes").iter().all(|&h| h > 0.05 && h < 0.3), "{:?}", stat(1, "holes"));
+    assert!(stat(1, "vfov_deg").iter().all(|&f| (f - 44.6).abs() < 0.5), "{:?}", stat(1, "vfov_deg"));
+    assert!(stat(0, "near_far").iter().chain(&stat(1, "near_far")).all(|&r| r > 0.0 && r < 1.0));
+    for k in 0..5 {
+        assert!(tmp.path().join(format!("stats-{k}.png")).is_file(), "stats-{k}.png");
+    }
+}

@@ -1,6 +1,7 @@
 //! What users run on the trained networks: reading their depth maps ([`depth_map`]),
 //! recovering focal and shift ([`infer`], with the plane solver [`planes`]), the paper's
-//! evaluations ([`eval`]), augmentation-range studies ([`study`]) and the demo ([`demo`]).
+//! evaluations ([`eval`]), augmentation-range studies ([`study`]), the demo ([`demo`]), and the statistics of
+//! frames that decide what the networks learn ([`stats`]).
 
 #[cfg(feature = "train")]
 pub mod demo;
@@ -10,6 +11,7 @@ pub mod eval;
 #[cfg(feature = "train")]
 pub mod infer;
 pub mod planes;
+pub mod stats;
 
 /// What can stop inference, evaluation, a study or the demo; every message names the file or
 /// setting at fault.

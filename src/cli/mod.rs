@@ -14,6 +14,7 @@ mod eval;
 mod infer;
 mod inspect;
 mod render;
+mod stats;
 #[cfg(feature = "train")]
 mod study;
 #[cfg(feature = "train")]
@@ -35,6 +36,7 @@ enum Command {
     BenchRender(bench::RenderArgs),
     BenchLoader(bench::LoaderArgs),
     Inspect(inspect::Args),
+    Stats(stats::Args),
     #[cfg(feature = "train")]
     Train(train::Args),
     #[cfg(feature = "train")]
@@ -64,6 +66,7 @@ pub fn run() -> Result<()> {
         Command::BenchRender(a) => bench::run_render(a),
         Command::BenchLoader(a) => bench::run_loader(a),
         Command::Inspect(a) => inspect::run(a),
+        Command::Stats(a) => stats::run(a),
         #[cfg(feature = "train")]
         Command::Train(a) => train::run(a),
         #[cfg(feature = "train")]
