@@ -271,3 +271,15 @@ fn mesh_bvh_agrees_with_parry_on_a_mesh() {
     }
     assert!(hits > 1000 && both == hits, "{hits} {both}");
 }
+
+#[test]
+fn the_ray_casting_benchmark_takes_a_mesh_file_and_sees_it_whole() {
+    let cornell = common::real().join("meshes/cornell_box/CornellBox-Original.obj");
+    let b = pcm_factory::render::bench::MeshBench::from_mesh(&cornell).unwrap();
+    assert_eq!(b.triangles(), 36);
+    // Seen whole from the front: the box fills most of the view, with a margin around it.
+    let hits = b.hit_share();
+    assert!(hits > 0.6 && hits < 0.98, "{hits}");
+    let e = pcm_factory::render::bench::MeshBench::from_mesh(Path::new("/nonexistent/mesh.ply")).map(|_| ()).unwrap_err().to_string();
+    assert!(e.contains("mesh.ply") && !e.contains('\n'), "{e}");
+}

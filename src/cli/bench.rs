@@ -61,15 +61,18 @@ pub fn run_loader(a: LoaderArgs) -> Result<()> {
     Ok(())
 }
 
-/// Benchmark the ray caster: rays per second on a 50,000-triangle mesh at 512x512, 60 deg.
+/// Benchmark the ray caster: rays per second at 512x512, 60 deg, on a 50,000-triangle grid or a given mesh.
 #[derive(clap::Args)]
 pub struct RenderArgs {
     #[arg(long, value_delimiter = ',', default_value = "1,2")]
     threads: Vec<usize>,
+    /// A mesh (OBJ or PLY) to cast at instead of the built-in 50,000-triangle grid, seen whole from its front.
+    #[arg(long)]
+    mesh: Option<PathBuf>,
 }
 
 pub fn run_render(a: RenderArgs) -> Result<()> {
-    print_out(pcm_factory::render::bench::report(&a.threads)?.trim_end())
+    print_out(pcm_factory::render::bench::report(&a.threads, a.mesh.as_deref())?.trim_end())
 }
 
 /// Benchmark a training step here and with the PyTorch module (tools/pvcnn.py), same run.

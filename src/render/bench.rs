@@ -27,6 +27,8 @@ pub struct MeshBench {
     mesh: TriMesh,
     fast: MeshBvh,
     camera: Camera,
+    /// The built-in grid fills the view; a user's mesh may not.
+    fills_view: bool,
 }
 
 impl MeshBench {
@@ -55,7 +57,26 @@ impl MeshBench {
         let mesh = TriMesh::new(vertices, idx).expect("valid grid");
         // Looking along +z from the origin (yaw 0).
         let camera = Camera::new(Vector::ZERO, 0.0, 0.0, 0.0, 60.0, 512, 512);
-        Self { mesh, fast, camera }
+        Self { mesh, fast, camera, fills_view: true }
+    }
+
+    /// A mesh file (OBJ or PLY) seen whole from its front (-z side), 512x512 at 60 degrees.
+    pub fn from_mesh(path: &std::path::Path) -> Result<Self, super::mesh::MeshError> {
+        let m = super::mesh::Mesh::load(path)?;
+        let lo = m.vertices.iter().copied().fold(Vector::splat(f32::INFINITY), Vector::min);
+        let hi = m.vertices.iter().copied().fold(Vector::splat(f32::NEG_INFINITY), Vector::max);
+        // Far enough back that the larger of its width and height spans the view.
+        let half = 0.5 * (hi.x - lo.x).max(hi.y - lo.y);
+        let back = half / 30f32.to_radians().tan() + 0.5 * (hi.z - lo.z);
+        let camera = Camera::new(Vector::new(0.5 * (lo.x + hi.x), 0.5 * (lo.y + hi.y), 0.5 * (lo.z + hi.z) - back * 1.05), 0.0, 0.0, 0.0, 60.0, 512, 512);
+        let fast = MeshBvh::new(&m.vertices, &m.triangles);
+        let mesh = TriMesh::new(m.vertices, m.triangles).map_err(|e| super::mesh::MeshError { reason: format!("{e:?}"), path: path.to_path_buf() })?;
+        Ok(Self { mesh, fast, camera, fills_view: false })
+    }
+
+    /// Share of the view's rays that hit the mesh.
+    pub fn hit_share(&self) -> f64 {
+        self.frame(Method::MeshBvhTiled) as f64 / (self.camera.width * self.camera.height) as f64
     }
 
     pub fn triangles(&self) -> usize {
@@ -96,7 +117,8 @@ impl MeshBench {
     /// Rays per second over a few frames (after one warm-up frame).
     pub fn rays_per_second(&self, method: Method) -> f64 {
         let rays = self.camera.width * self.camera.height;
-        assert_eq!(self.frame(method), rays, "every ray should hit the mesh");
+        let hits = self.frame(method);
+        assert!(!self.fills_view || hits == rays, "every ray should hit the grid");
         let frames = 4;
         let t = Instant::now();
         for _ in 0..frames {
@@ -106,13 +128,28 @@ impl MeshBench {
     }
 }
 
-/// `pcmf bench-render`'s report: rays per second of each method on each thread count.
-pub fn report(threads: &[usize]) -> Result<String, rayon::ThreadPoolBuildError> {
+/// `pcmf bench-render`'s report: rays per second of each method on each thread count, on the
+/// built-in grid or on `mesh` (an OBJ or PLY file).
+pub fn report(threads: &[usize], mesh: Option<&std::path::Path>) -> Result<String, super::SceneError> {
     use std::fmt::Write as _;
-    let b = MeshBench::new(50_000);
-    let mut out = format!("mesh: {} triangles; 512x512 rays, 60 deg FOV, every ray hits\n", b.triangles());
+    let (b, what) = match mesh {
+        Some(p) => {
+            let b = MeshBench::from_mesh(p).map_err(|e| super::SceneError { reason: e.reason, path: e.path })?;
+            let what = format!("mesh {}: {} triangles; 512x512 rays, 60 deg FOV, {:.1} % of the rays hit", p.display(), b.triangles(), 100.0 * b.hit_share());
+            (b, what)
+        }
+        None => {
+            let b = MeshBench::new(50_000);
+            let what = format!("built-in grid: {} triangles; 512x512 rays, 60 deg FOV, every ray hits", b.triangles());
+            (b, what)
+        }
+    };
+    let mut out = what + "\n";
     for &n in threads {
-        let pool = rayon::ThreadPoolBuilder::new().num_threads(n).build()?;
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build()
+            .map_err(|e| super::SceneError { reason: format!("thread pool ({e})"), path: mesh.map(|p| p.to_path_buf()).unwrap_or_default() })?;
         let [base, depth, normal, fast] =
             [Method::PlainLoop, Method::DepthTiled, Method::NormalTiled, Method::MeshBvhTiled].map(|m| pool.install(|| b.rays_per_second(m)));
         let _ = writeln!(
