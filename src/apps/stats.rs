@@ -42,11 +42,12 @@ pub fn frame_stats(f: &Frame) -> FrameStats {
             if d <= 0.0 {
                 continue;
             }
-            let neighbours = [(x + 1 < w).then(|| depth[y * w + x + 1]), (y + 1 < h).then(|| depth[(y + 1) * w + x])];
-            let steps: Vec<f32> = neighbours.into_iter().flatten().filter(|&n| n > 0.0).map(|n| (n - d).abs() / d).collect();
-            if !steps.is_empty() {
+            let right = if x + 1 < w { depth[y * w + x + 1] } else { 0.0 };
+            let below = if y + 1 < h { depth[(y + 1) * w + x] } else { 0.0 };
+            let step = |n: f32| n > 0.0 && (n - d).abs() / d > EDGE_STEP;
+            if right > 0.0 || below > 0.0 {
                 judged += 1;
-                edge += steps.iter().any(|&s| s > EDGE_STEP) as usize;
+                edge += (step(right) || step(below)) as usize;
             }
         }
     }
