@@ -463,3 +463,39 @@ fn selection_mix_and_held_out_split_reach_the_store() {
     }
     assert_eq!(r.attributes()["n_frames_held_out"], split.iter().filter(|&&x| x == 1).count());
 }
+
+#[test]
+fn a_sensor_model_reaches_the_store_and_what_evaluation_reads() {
+    // Box rooms (perfect depth) seen through a Kinect v1 model: holes, recorded in the
+    // store's config, reproducible, and the same frames come back to `pcmf eval --store`.
+    let tmp = tempfile::tempdir().unwrap();
+    let clean = common::boxroom_config(12, 4);
+    let mut kinect = clean.clone();
+    kinect.sources[0].sensor = pcm_factory::sources::sensor::SensorSpec::parse("kinect-v1".into()).unwrap();
+    kinect.split.held_out_fraction = 0.5;
+    let (a, b, c) = (tmp.path().join("a"), tmp.path().join("b"), tmp.path().join("c"));
+    build_to(&clean, &a, 2, (0, 1));
+    build_to(&kinect, &b, 2, (0, 1));
+    build_to(&kinect, &c, 1, (0, 1));
+    common::assert_same_files(&b, &c);
+    let (ra, rb) = (StoreReader::open(&a).unwrap(), StoreReader::open(&b).unwrap());
+    assert!(ra.attributes()["sources"][0]["config"].get("sensor").is_none());
+    let recorded = &rb.attributes()["sources"][0]["config"]["sensor"];
+    assert_eq!((recorded["preset"].as_str(), recorded["projector_baseline_m"].as_f64().map(|b| b as f32)), (Some("kinect-v1"), Some(0.075)));
+    let (va, vb): (Vec<u32>, Vec<u32>) = (ra.read_all("/frames/valid_pixels").unwrap(), rb.read_all("/frames/valid_pixels").unwrap());
+    assert!(va.iter().zip(&vb).all(|(x, y)| y < x), "{va:?} {vb:?}");
+    // Evaluation re-reads the held-out frames through the recorded sensor.
+    let cfg = pcm_factory::factory::store_build_config(&b).unwrap();
+    assert_eq!(cfg.sources[0].sensor, kinect.sources[0].sensor);
+    let split: Vec<u8> = rb.read_all("/frames/split").unwrap();
+    let held: Vec<u32> = vb.iter().zip(&split).filter(|(_, &s)| s == 1).map(|(&v, _)| v).collect();
+    let readers = pcm_factory::factory::frame_readers(&cfg, true, None).unwrap();
+    let seen: Vec<u32> = readers.iter().map(|r| r().unwrap().valid.iter().filter(|&&v| v).count() as u32).collect();
+    assert_eq!(seen, held);
+    // A config file names the sensor by preset, with changes in a table.
+    let toml = "[[sources]]\nkind = \"boxrooms\"\ncount = 4\nsensor = { preset = \"lidar\", scan_lines = 16 }\n";
+    let parsed = BuildConfig::from_toml(toml, "s.toml").unwrap();
+    assert_eq!((parsed.sources[0].sensor.0.preset.as_str(), parsed.sources[0].sensor.0.scan_lines), ("lidar", 16));
+    let e = BuildConfig::from_toml(&toml.replace("lidar", "sonar"), "s.toml").unwrap_err().to_string();
+    assert!(e.contains("unknown sensor preset 'sonar'") && e.ends_with("s.toml"), "{e}");
+}

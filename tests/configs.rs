@@ -68,6 +68,13 @@ fn reference_config_lists_every_key_at_its_default() {
     for k in ["step", "list", "max_frames", "fraction", "weight"] {
         assert!(have.iter().any(|p| p.starts_with("sources[") && p.ends_with(&format!("].{k}"))), "no source example shows '{k}'");
     }
+    // So does every sensor parameter, at the value of the preset it names.
+    let sensor = cfg.sources.iter().find(|s| !s.sensor.0.is_none()).expect("a source example with a sensor");
+    let preset = pcm_factory::sources::sensor::SensorModel::preset(&sensor.sensor.0.preset).unwrap();
+    assert_eq!(sensor.sensor.0, preset, "the sensor example shows its preset's values");
+    for k in toml::Table::try_from(&preset).unwrap().keys() {
+        assert!(have.iter().any(|p| p.ends_with(&format!("].sensor.{k}"))), "no source example shows sensor key '{k}'");
+    }
     let missing: Vec<_> = want.difference(&have).collect();
     assert!(missing.is_empty(), "configs/reference.toml lacks {missing:?}");
     // And the values are the defaults (sources aside).

@@ -146,7 +146,7 @@ pub fn list_sources(cfg: &BuildConfig, progress: bool) -> Result<Listing, BuildE
     let mut sources = Vec::new();
     let mut per_source = Vec::new();
     for entry in &cfg.sources {
-        let s = entry.open();
+        let s = entry.open_with_sensor(cfg.seed);
         // A watcher shows the files seen so far while a big folder is walked.
         let done = std::sync::atomic::AtomicBool::new(false);
         let frames = std::thread::scope(|scope| {

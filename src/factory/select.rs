@@ -8,6 +8,7 @@ use std::path::PathBuf;
 
 use serde::{Deserialize, Serialize};
 
+use crate::sources::sensor::SensorSpec;
 use crate::sources::{FrameRef, SourceConfig};
 
 /// Per-source selection keys, written in the same `[[sources]]` table as the source.
@@ -96,16 +97,25 @@ impl Default for Selection {
 
 const SELECTION_KEYS: [&str; 7] = ["step", "list", "max_frames", "fraction", "weight", "crop", "crop_position"];
 
-/// A `[[sources]]` table: the source and how to select its frames.
+/// A `[[sources]]` table: the source, how to select its frames and the sensor they are
+/// seen through (`sensor`, default none).
 #[derive(Clone, Debug, PartialEq)]
 pub struct SourceEntry {
     pub config: SourceConfig,
     pub select: Selection,
+    pub sensor: SensorSpec,
 }
 
 impl From<SourceConfig> for SourceEntry {
     fn from(config: SourceConfig) -> Self {
-        Self { config, select: Selection::default() }
+        Self { config, select: Selection::default(), sensor: SensorSpec::default() }
+    }
+}
+
+impl SourceEntry {
+    /// The source's reader, seen through its sensor model.
+    pub fn open_with_sensor(&self, seed: u64) -> Box<dyn crate::sources::Source> {
+        crate::sources::sensor::wrap(self.config.open(), &self.sensor.0, seed)
     }
 }
 
@@ -126,9 +136,13 @@ impl<'de> Deserialize<'de> for SourceEntry {
                 sel.insert(k.into(), v);
             }
         }
+        let sensor = match table.remove("sensor") {
+            Some(v) => SensorSpec::parse(v).map_err(D::Error::custom)?,
+            None => SensorSpec::default(),
+        };
         let config = SourceConfig::deserialize(toml::Value::Table(table)).map_err(D::Error::custom)?;
         let select = Selection::deserialize(toml::Value::Table(sel)).map_err(D::Error::custom)?;
-        Ok(Self { config, select })
+        Ok(Self { config, select, sensor })
     }
 }
 
@@ -141,6 +155,10 @@ impl Serialize for SourceEntry {
         };
         if let serde_json::Value::Object(sel) = serde_json::to_value(&self.select).map_err(S::Error::custom)? {
             m.extend(sel);
+        }
+        // Written only when it does something: configs without one record what they did before.
+        if !self.sensor.0.is_none() {
+            m.insert("sensor".into(), serde_json::to_value(&self.sensor).map_err(S::Error::custom)?);
         }
         m.serialize(s)
     }

@@ -10,6 +10,7 @@ pub mod kenburns;
 pub mod png16;
 pub mod rendered;
 pub mod scannet;
+pub mod sensor;
 pub mod taskonomy;
 pub mod threedmatch;
 
