@@ -283,3 +283,105 @@ fn the_ray_casting_benchmark_takes_a_mesh_file_and_sees_it_whole() {
     let e = pcm_factory::render::bench::MeshBench::from_mesh(Path::new("/nonexistent/mesh.ply")).map(|_| ()).unwrap_err().to_string();
     assert!(e.contains("mesh.ply") && !e.contains('\n'), "{e}");
 }
+
+fn scene_file(dir: &Path, name: &str, text: &str) -> Scene {
+    let p = dir.join(name);
+    std::fs::write(&p, text).unwrap();
+    Scene::load(&p).unwrap_or_else(|e| panic!("{e}"))
+}
+
+fn median(mut v: Vec<f32>) -> f32 {
+    v.sort_by(f32::total_cmp);
+    v[v.len() / 2]
+}
+
+#[test]
+fn furnished_rooms_are_made_of_many_parts_of_many_shapes() {
+    use parry3d::shape::ShapeType;
+    let load = |name: &str| Scene::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes").join(name)).unwrap();
+    let (new, old) = (load("furnished-room.toml"), load("indoor-room.toml"));
+    let mut types = std::collections::BTreeSet::new();
+    let (mut parts_new, mut parts_old) = (Vec::new(), Vec::new());
+    for i in 0..20u64 {
+        let inst = new.instance(&mut pcm_factory::util::seed::rng(i, &[b"t"]));
+        types.extend(inst.world.objects.iter().map(|o| format!("{:?}", o.shape.shape_type())));
+        parts_new.push(inst.world.objects.len() as f32);
+        parts_old.push(old.instance(&mut pcm_factory::util::seed::rng(i, &[b"t"])).world.objects.len() as f32);
+    }
+    let (n, o) = (median(parts_new), median(parts_old));
+    assert!(n > 3.0 * o, "furnished rooms: {n} parts, box rooms: {o}");
+    for t in [ShapeType::Cuboid, ShapeType::RoundCuboid, ShapeType::Cylinder, ShapeType::Cone, ShapeType::Ball] {
+        assert!(types.contains(&format!("{t:?}")), "no {t:?} in {types:?}");
+    }
+}
+
+#[test]
+fn a_second_room_is_seen_through_its_door_and_an_l_shape_has_its_corner_block() {
+    let tmp = tempfile::tempdir().unwrap();
+    let base = "generator = \"room\"\n[room]\ndoors = [0, 0]\nwindows = [0, 0]\nfurniture = [4, 4]\nstyle = \"families\"\n";
+    // From the room's centre, look towards the back wall (z < 0): through the only opening
+    // rays reach the second room behind it, never the distant enclosure (15 m and more).
+    for (chance, behind_wall) in [(1.0, true), (0.0, false)] {
+        let scene = scene_file(tmp.path(), "two.toml", &format!("{base}second_room_chance = {chance}\n"));
+        let mut seen_behind = false;
+        for i in 0..6u64 {
+            let inst = scene.instance(&mut pcm_factory::util::seed::rng(i, &[b"two"]));
+            let (lo, hi) = inst.camera_region;
+            let eye = (lo + hi) * 0.5 + Vector::new(0.0, 1.0, 0.0);
+            for a in -40..=40 {
+                for e in -3..=6 {
+                    let dir = Vector::new((a as f32 * 0.035).sin(), e as f32 * 0.1, -(a as f32 * 0.035).cos()).normalize();
+                    let t = inst.world.cast(&parry3d::query::Ray::new(eye, dir), 100.0).expect("a closed room").t;
+                    assert!(t < 14.0, "a ray left the rooms ({t} m)");
+                    seen_behind |= (eye + dir * t).z < -0.13;
+                }
+            }
+        }
+        assert_eq!(seen_behind, behind_wall, "second_room_chance {chance}");
+    }
+    let scene = scene_file(tmp.path(), "l.toml", &format!("{base}l_shape_chance = 1.0\n"));
+    for i in 0..4u64 {
+        let inst = scene.instance(&mut pcm_factory::util::seed::rng(i, &[b"l"]));
+        let (lo, hi) = inst.camera_region;
+        let blocks = inst
+            .world
+            .objects
+            .iter()
+            .map(|o| o.shape.compute_aabb(&o.world_from_object))
+            .filter(|b| b.mins.y == 0.0 && b.maxs.y >= 2.39 && b.mins.x >= lo.x - 0.31 && b.maxs.x <= hi.x + 0.31)
+            .filter(|b| b.mins.z >= lo.z - 0.31 && b.maxs.z <= hi.z + 0.31 && b.maxs.x - b.mins.x >= 0.9 && b.maxs.z - b.mins.z >= 0.9)
+            .count();
+        assert_eq!(blocks, 1, "instance {i}");
+    }
+}
+
+#[test]
+fn user_assets_are_scattered_in_furnished_rooms() {
+    let tmp = tempfile::tempdir().unwrap();
+    let cornell = common::real().join("meshes/cornell_box/CornellBox-Original.obj");
+    let text = format!(
+        "generator = \"room\"\n[room]\nfurniture = [2, 2]\nstyle = \"families\"\n[[room.assets]]\npath = \"{}\"\ncount = [3, 3]\nscale = [0.2, 0.2]\n",
+        cornell.display()
+    );
+    let scene = scene_file(tmp.path(), "assets.toml", &text);
+    let inst = scene.instance(&mut pcm_factory::util::seed::rng(0, &[b"a"]));
+    let meshes: Vec<_> = inst.world.objects.iter().filter(|o| o.shape.as_trimesh().is_some()).collect();
+    assert_eq!(meshes.len(), 3);
+    for m in meshes {
+        let b = m.shape.compute_aabb(&m.world_from_object);
+        // 2 units x 0.2, resting on the floor.
+        assert!((b.maxs.y - b.mins.y - 0.4).abs() < 0.03 && b.mins.y.abs() < 1e-4, "{b:?}");
+    }
+}
+
+#[test]
+fn views_keep_to_the_median_depth_asked_for() {
+    let tmp = tempfile::tempdir().unwrap();
+    let text = "generator = \"room\"\n[room]\nstyle = \"families\"\n[camera]\nwidth = 128\nheight = 96\nmedian_depth_m = [2.0, 2.4]\n";
+    let scene = scene_file(tmp.path(), "m.toml", text);
+    for i in 0..5 {
+        let f = render_frame(&scene, 0, i, false).unwrap();
+        let m = median(f.depth.iter().copied().filter(|&d| d < f.far_m).collect());
+        assert!((1.8..2.65).contains(&m), "frame {i}: median depth {m}");
+    }
+}

@@ -7,6 +7,7 @@
 
 pub mod bench;
 pub mod boxrooms;
+pub mod furniture;
 pub mod mesh;
 pub mod scene;
 pub mod shade;

@@ -46,8 +46,8 @@ pub struct SceneFile {
     pub render: RenderParams,
 }
 
-/// Furnished rooms: walls with doors and windows as openings, boxes, tables, shelves,
-/// cylinders; a distant enclosure is seen through the openings.
+/// Furnished rooms: walls with doors and windows as openings, furniture, and a distant
+/// enclosure seen through the openings.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RoomParams {
@@ -56,13 +56,52 @@ pub struct RoomParams {
     pub height_m: R2,
     pub doors: [usize; 2],
     pub windows: [usize; 2],
+    /// Pieces of furniture (fewer when the room is full, with `families`).
     pub furniture: [usize; 2],
+    /// `boxes`: cabinets, four-legged tables, shelves, pillars and barrels anywhere on the
+    /// floor (the default). `families`: chairs, tables and dining sets, sofas, beds, desks
+    /// with monitors, shelves holding books, wardrobes, lamps and plants, each made of
+    /// several parts, against walls or free-standing without overlaps, with small objects
+    /// on their surfaces.
+    pub style: FurnitureStyle,
+    /// Small objects (cups, bowls, bottles, books, boxes, balls) per table or desk top.
+    pub objects_per_surface: [usize; 2],
+    /// Chance that a solid block fills one corner of the room (an L-shaped room).
+    pub l_shape_chance: f32,
+    /// Chance of a second furnished room behind a door in the first room's back wall.
+    pub second_room_chance: f32,
+    /// The second room's depth (metres).
+    pub second_room_depth_m: R2,
+    /// The user's OBJ/PLY meshes scattered on the floor as clutter (keys as in
+    /// `[[meshes.items]]`; paths relative to the scene file).
+    pub assets: Vec<MeshItem>,
 }
 
 impl Default for RoomParams {
     fn default() -> Self {
-        Self { width_m: [3.0, 8.0], depth_m: [3.0, 9.0], height_m: [2.4, 3.4], doors: [0, 2], windows: [0, 3], furniture: [3, 10] }
+        Self {
+            width_m: [3.0, 8.0],
+            depth_m: [3.0, 9.0],
+            height_m: [2.4, 3.4],
+            doors: [0, 2],
+            windows: [0, 3],
+            furniture: [3, 10],
+            style: FurnitureStyle::Boxes,
+            objects_per_surface: [0, 4],
+            l_shape_chance: 0.0,
+            second_room_chance: 0.0,
+            second_room_depth_m: [2.5, 5.0],
+            assets: Vec::new(),
+        }
     }
+}
+
+/// How a room is furnished (see [`RoomParams::style`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum FurnitureStyle {
+    Boxes,
+    Families,
 }
 
 /// Corridors with stair-like steps and recesses.
@@ -183,6 +222,8 @@ pub struct Scene {
     pub path: PathBuf,
     pub name: String,
     meshes: Vec<Arc<super::mesh::Mesh>>,
+    /// The room generator's clutter assets, read once.
+    assets: Vec<Arc<super::mesh::Mesh>>,
 }
 
 /// One generated member of a scene family.
@@ -214,8 +255,12 @@ impl Scene {
                 meshes.push(Arc::new(super::mesh::Mesh::load(&dir.join(&item.path)).map_err(|e| SceneError { reason: e.reason, path: e.path })?));
             }
         }
+        let mut assets = Vec::new();
+        for item in &file.room.assets {
+            assets.push(Arc::new(super::mesh::Mesh::load(&dir.join(&item.path)).map_err(|e| SceneError { reason: e.reason, path: e.path })?));
+        }
         let name = path.file_stem().map_or("scene".into(), |s| s.to_string_lossy().to_string());
-        Ok(Self { file, path: path.to_path_buf(), name, meshes })
+        Ok(Self { file, path: path.to_path_buf(), name, meshes, assets })
     }
 
     /// Builds member `index` of the family for `seed`.
@@ -223,7 +268,12 @@ impl Scene {
         let mut b = Builder::default();
         let f = &self.file;
         match f.generator {
-            Generator::Room => room(&mut b, &f.room, true, rng),
+            Generator::Room => {
+                room(&mut b, &f.room, true, rng);
+                if let Some(mut floor) = b.floor.take() {
+                    super::furniture::scatter_assets(&mut b, &mut floor, &f.room.assets, &self.assets, rng);
+                }
+            }
             Generator::Corridor => corridor(&mut b, &f.corridor, rng),
             Generator::Street => street(&mut b, &f.street, rng),
             Generator::Meshes => {
@@ -242,21 +292,23 @@ impl Scene {
 
 /// Collects objects and materials while a generator runs.
 #[derive(Default)]
-struct Builder {
-    objects: Vec<Object>,
+pub(super) struct Builder {
+    pub objects: Vec<Object>,
     materials: Vec<Material>,
     region: (Vector, Vector),
     targets: Vec<Vector>,
+    /// The furnished room's floor (what is taken), for clutter placed after furnishing.
+    floor: Option<super::furniture::Floor>,
 }
 
 impl Builder {
-    fn material(&mut self, m: Material) -> u16 {
+    pub(super) fn material(&mut self, m: Material) -> u16 {
         self.materials.push(m);
         (self.materials.len() - 1) as u16
     }
 
     /// An axis-aligned box from its corners, in the frame `world_from_local`.
-    fn cuboid_in(&mut self, world_from_local: Pose, lo: Vector, hi: Vector, material: u16) {
+    pub(super) fn cuboid_in(&mut self, world_from_local: Pose, lo: Vector, hi: Vector, material: u16) {
         let half = (hi - lo) * 0.5;
         if half.min_element() <= 0.0 {
             return;
@@ -274,7 +326,7 @@ impl Builder {
     }
 
     /// A Y-aligned cylinder standing on `base` (local frame).
-    fn cylinder_in(&mut self, world_from_local: Pose, base: Vector, radius: f32, height: f32, material: u16) {
+    pub(super) fn cylinder_in(&mut self, world_from_local: Pose, base: Vector, radius: f32, height: f32, material: u16) {
         self.objects.push(Object {
             shape: SharedShape::cylinder(height / 2.0, radius),
             world_from_object: world_from_local * Pose::from_translation(base + Vector::new(0.0, height / 2.0, 0.0)),
@@ -283,7 +335,7 @@ impl Builder {
     }
 }
 
-fn r(rng: &mut ChaCha8Rng, range: R2) -> f32 {
+pub(super) fn r(rng: &mut ChaCha8Rng, range: R2) -> f32 {
     if range[0] >= range[1] {
         range[0]
     } else {
@@ -291,7 +343,7 @@ fn r(rng: &mut ChaCha8Rng, range: R2) -> f32 {
     }
 }
 
-fn n(rng: &mut ChaCha8Rng, range: [usize; 2]) -> usize {
+pub(super) fn n(rng: &mut ChaCha8Rng, range: [usize; 2]) -> usize {
     if range[0] >= range[1] {
         range[0]
     } else {
@@ -299,7 +351,7 @@ fn n(rng: &mut ChaCha8Rng, range: [usize; 2]) -> usize {
     }
 }
 
-fn yaw(rad: f32) -> Rot3 {
+pub(super) fn yaw(rad: f32) -> Rot3 {
     Rot3::from_rotation_y(rad)
 }
 
@@ -326,7 +378,7 @@ fn wall_material(rng: &mut ChaCha8Rng) -> Material {
     Material::new(tint, if rng.random_bool(0.3) { Pattern::Stripes { period_m: r(rng, [0.1, 0.5]) } } else { Pattern::Noise { scale_m: 0.5 } })
 }
 
-fn random_material(rng: &mut ChaCha8Rng) -> Material {
+pub(super) fn random_material(rng: &mut ChaCha8Rng) -> Material {
     let c = [r(rng, [0.1, 0.9]), r(rng, [0.1, 0.9]), r(rng, [0.1, 0.9])];
     let pattern = match rng.random_range(0..4) {
         0 => Pattern::Solid,
@@ -373,6 +425,13 @@ fn room(b: &mut Builder, p: &RoomParams, furnish: bool, rng: &mut ChaCha8Rng) {
         let top = sill + r(rng, [0.8, 1.4]);
         add_opening(rng, width, sill, top);
     }
+    // A second room behind the back wall (side 0, z < 0), seen through its own door.
+    let second = p.second_room_chance > 0.0 && w > 1.6 && rng.random_bool(p.second_room_chance as f64);
+    if second {
+        let s = r(rng, [0.3, w - 1.2]);
+        openings[0].retain(|o| s + 1.2 < o.0 - 0.2 || s > o.1 + 0.2);
+        openings[0].push((s, s + r(rng, [0.8, 1.2]).min(w - 0.3 - s), 0.0, 2.05f32.min(h - 0.1)));
+    }
     for (i, (frame, len)) in sides.iter().enumerate() {
         wall_with_openings(b, *frame, *len, h, &openings[i], walls);
     }
@@ -385,12 +444,44 @@ fn room(b: &mut Builder, p: &RoomParams, furnish: bool, rng: &mut ChaCha8Rng) {
     b.cuboid(Vector::new(w + m, -1.0, -m), Vector::new(w + m + 1.0, h + m, d + m), far);
     b.cuboid(Vector::new(-m, -1.0, -m), Vector::new(w + m, -WALL - 0.01, d + m), far);
     b.cuboid(Vector::new(-m, h + m - 1.0, -m), Vector::new(w + m, h + m, d + m), far);
+    if second {
+        second_room(b, p, w, h, walls, rng);
+    }
+    let mut floor = super::furniture::Floor::new([0.0, 0.0], [w, d], h);
+    if p.l_shape_chance > 0.0 && rng.random_bool(p.l_shape_chance as f64) {
+        // An L: a solid block (walls all round) fills the corner far from the back wall.
+        let (bw, bd) = (w * r(rng, [0.3, 0.55]), d * r(rng, [0.3, 0.55]));
+        let (x0, z0) = if rng.random_bool(0.5) { (0.0, d - bd) } else { (w - bw, d - bd) };
+        b.cuboid(Vector::new(x0, 0.0, z0), Vector::new(x0 + bw, h, z0 + bd), walls);
+        floor.block([x0, z0], [x0 + bw, z0 + bd]);
+    }
     if furnish {
-        for _ in 0..n(rng, p.furniture) {
-            furniture(b, w, d, h, rng);
+        match p.style {
+            FurnitureStyle::Boxes => {
+                for _ in 0..n(rng, p.furniture) {
+                    furniture(b, w, d, h, rng);
+                }
+            }
+            FurnitureStyle::Families => super::furniture::furnish(b, &mut floor, n(rng, p.furniture), p.objects_per_surface, rng),
         }
     }
+    b.floor = Some(floor);
     b.region = (Vector::new(0.3, 0.0, 0.3), Vector::new(w - 0.3, 0.0, d - 0.3));
+}
+
+/// A furnished room of the same width behind the back wall (world z < -WALL).
+fn second_room(b: &mut Builder, p: &RoomParams, w: f32, h: f32, walls: u16, rng: &mut ChaCha8Rng) {
+    let d2 = r(rng, p.second_room_depth_m);
+    let (z0, z1) = (-WALL - d2, -WALL);
+    let floor_m = b.material(Material::new([r(rng, [0.3, 0.7]), r(rng, [0.25, 0.5]), r(rng, [0.15, 0.4])], Pattern::Noise { scale_m: 0.3 }));
+    b.cuboid(Vector::new(-WALL, -WALL, z0 - WALL), Vector::new(w + WALL, 0.0, z1), floor_m);
+    b.cuboid(Vector::new(-WALL, h, z0 - WALL), Vector::new(w + WALL, h + WALL, z1), walls);
+    b.cuboid(Vector::new(-WALL, 0.0, z0 - WALL), Vector::new(w + WALL, h, z0), walls);
+    b.cuboid(Vector::new(-WALL, 0.0, z0), Vector::new(0.0, h, z1), walls);
+    b.cuboid(Vector::new(w, 0.0, z0), Vector::new(w + WALL, h, z1), walls);
+    let mut floor = super::furniture::Floor::new([0.0, z0], [w, z1 - 0.05], h);
+    let count = n(rng, p.furniture).div_ceil(2);
+    super::furniture::furnish(b, &mut floor, count, p.objects_per_surface, rng);
 }
 
 /// One piece of furniture somewhere on the floor of a w x d x h room.
@@ -437,7 +528,12 @@ fn furniture(b: &mut Builder, w: f32, d: f32, h: f32, rng: &mut ChaCha8Rng) {
 fn corridor(b: &mut Builder, p: &CorridorParams, rng: &mut ChaCha8Rng) {
     let (w, len, h) = (r(rng, p.width_m), r(rng, p.length_m), r(rng, p.height_m));
     // Reuse the room builder for the shell (with doors along the long walls), no furniture.
-    room(b, &RoomParams { width_m: [w, w], depth_m: [len, len], height_m: [h, h], doors: [1, 4], windows: [0, 2], furniture: [0, 0] }, false, rng);
+    room(
+        b,
+        &RoomParams { width_m: [w, w], depth_m: [len, len], height_m: [h, h], doors: [1, 4], windows: [0, 2], furniture: [0, 0], ..RoomParams::default() },
+        false,
+        rng,
+    );
     let steps = n(rng, p.steps);
     let (rise, run) = (r(rng, p.step_rise_m), r(rng, p.step_run_m));
     let start = r(rng, [len * 0.35, len * 0.6]);

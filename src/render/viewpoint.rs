@@ -40,6 +40,12 @@ pub struct CameraParams {
     pub min_depth_m: f32,
     /// Keep the eye at least this far from every surface.
     pub clearance_m: f32,
+    /// Reject views whose near/far depth ratio (2nd over 98th percentile of the probe's
+    /// depths) is below this: one near surface in front of a far background. 0 = off.
+    pub min_near_far_ratio: f32,
+    /// Reject views whose median depth lies outside this range (metres): how far people
+    /// stand from what they photograph.
+    pub median_depth_m: [f32; 2],
     pub max_tries: usize,
 }
 
@@ -59,6 +65,8 @@ impl Default for CameraParams {
             max_single_surface_fraction: 0.7,
             min_depth_m: 0.2,
             clearance_m: 0.25,
+            min_near_far_ratio: 0.0,
+            median_depth_m: [0.0, 1.0e9],
             max_tries: 200,
         }
     }
@@ -156,6 +164,7 @@ struct Rejections {
     sky: usize,
     single: usize,
     near: usize,
+    depth_spread: usize,
 }
 
 /// Draws cameras until one passes the checks.
@@ -179,12 +188,14 @@ pub(crate) fn sample_camera(inst: &SceneInstance, p: &CameraParams, far_m: f32, 
         let probe = cam.resized(24, (24 * p.height / p.width).max(8));
         let (mut sky, mut near) = (0usize, false);
         let mut counts = std::collections::HashMap::new();
+        let mut depths = Vec::with_capacity(probe.width * probe.height);
         for v in 0..probe.height {
             for u in 0..probe.width {
                 match inst.world.cast_depth(&probe.ray(u as f32, v as f32), far_m) {
                     Some((id, t)) => {
                         *counts.entry(id).or_insert(0usize) += 1;
                         near |= t < p.min_depth_m;
+                        depths.push(t);
                     }
                     None => sky += 1,
                 }
@@ -198,14 +209,27 @@ pub(crate) fn sample_camera(inst: &SceneInstance, p: &CameraParams, far_m: f32, 
             why.single += 1;
         } else if near {
             why.near += 1;
+        } else if !depth_spread_ok(&mut depths, p) {
+            why.depth_spread += 1;
         } else {
             return Ok(cam);
         }
     }
     Err(format!(
-        "no acceptable camera in {} tries (rejected: {} too close to a surface, {} mostly sky, {} mostly one surface, {} nearer than min_depth_m)",
-        p.max_tries, why.clearance, why.sky, why.single, why.near
+        "no acceptable camera in {} tries (rejected: {} too close to a surface, {} mostly sky, {} mostly one surface, {} nearer than min_depth_m, {} outside min_near_far_ratio or median_depth_m)",
+        p.max_tries, why.clearance, why.sky, why.single, why.near, why.depth_spread
     ))
+}
+
+/// The probe's near/far ratio and median depth against the limits (no limits: no sort).
+fn depth_spread_ok(depths: &mut [f32], p: &CameraParams) -> bool {
+    if depths.is_empty() || (p.min_near_far_ratio <= 0.0 && p.median_depth_m[0] <= 0.0 && p.median_depth_m[1] >= 1.0e9) {
+        return true;
+    }
+    depths.sort_unstable_by(f32::total_cmp);
+    let at = |q: f64| depths[((depths.len() - 1) as f64 * q).round() as usize];
+    let median = at(0.5);
+    at(0.02) >= p.min_near_far_ratio * at(0.98) && (p.median_depth_m[0]..=p.median_depth_m[1]).contains(&median)
 }
 
 #[cfg(test)]
