@@ -342,6 +342,21 @@ mod tests {
     }
 
     #[test]
+    fn the_point_draw_is_the_n_smallest_keys_in_key_order() {
+        // The written-out algorithm, directly: every key, sorted, the first n.
+        for (count, n, seed) in [(50_000, 20_000, 1), (20_001, 20_000, 2), (1000, 10, 3), (64, 63, 4), (300, 1, 5), (5000, 4999, 6)] {
+            let cloud: [Vec<f32>; 3] = std::array::from_fn(|a| (0..count).map(|i| (i * 3 + a) as f32).collect());
+            let s = Stream::new(seed, &[b"t"]);
+            let mut out = vec![0f32; 3 * n];
+            draw_points(&cloud, n, &s, &mut out);
+            let mut keyed: Vec<(u64, usize)> = (0..count).map(|i| (s.at(i as u64), i)).collect();
+            keyed.sort_unstable();
+            let want: Vec<f32> = keyed[..n].iter().map(|&(_, i)| (i * 3) as f32).collect();
+            assert_eq!(&out[..n], &want[..], "count {count}, n {n}");
+        }
+    }
+
+    #[test]
     fn augmentation_is_a_rigid_roll_or_mirror_about_the_optical_axis() {
         let pts: Vec<f32> = vec![1.0, 0.0, 2.0, /* y */ 0.0, 1.0, 3.0, /* z */ 5.0, 6.0, 7.0];
         for k in 0..20u64 {
