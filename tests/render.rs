@@ -385,3 +385,16 @@ fn views_keep_to_the_median_depth_asked_for() {
         assert!((1.8..2.65).contains(&m), "frame {i}: median depth {m}");
     }
 }
+
+#[test]
+fn the_scene_benchmark_reports_both_rounds_and_file_writing() {
+    let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/cornell-box.toml");
+    let r = pcm_factory::render::bench::scene_report(&[1], &scene, 2).unwrap();
+    let rates: Vec<f64> = r.split("round ").skip(1).map(|c| c.split_whitespace().nth(1).unwrap().parse().unwrap()).collect();
+    assert_eq!(rates.len(), 2, "{r}");
+    assert!(rates.iter().all(|&x| x.is_finite() && x > 0.0), "{r}");
+    let ms: f64 = r.split("writing files (as pcmf render, 1 thread): ").nth(1).unwrap().split_whitespace().next().unwrap().parse().unwrap();
+    assert!(ms > 0.0, "{r}");
+    let e = pcm_factory::render::bench::scene_report(&[1], Path::new("nope.toml"), 1).err().unwrap().to_string();
+    assert!(e.contains("cannot read scene") && e.ends_with("nope.toml"), "{e}");
+}

@@ -67,11 +67,20 @@ pub struct RenderArgs {
     #[arg(long, value_delimiter = ',', default_value = "1,2")]
     threads: Vec<usize>,
     /// A mesh (OBJ or PLY) to cast at instead of the built-in 50,000-triangle grid, seen whole from its front.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "scene")]
     mesh: Option<PathBuf>,
+    /// Whole frames of a scene file instead, in memory as a build's `scene:` source renders them (and file writing apart).
+    #[arg(long)]
+    scene: Option<PathBuf>,
+    /// Frames per round with --scene.
+    #[arg(long, default_value_t = 40)]
+    frames: usize,
 }
 
 pub fn run_render(a: RenderArgs) -> Result<()> {
+    if let Some(scene) = &a.scene {
+        return print_out(pcm_factory::render::bench::scene_report(&a.threads, scene, a.frames)?.trim_end());
+    }
     print_out(pcm_factory::render::bench::report(&a.threads, a.mesh.as_deref())?.trim_end())
 }
 

@@ -164,3 +164,42 @@ pub fn report(threads: &[usize], mesh: Option<&std::path::Path>) -> Result<Strin
     }
     Ok(out)
 }
+
+/// `pcmf bench-render --scene`: whole renders of a scene file in memory, as the factory's
+/// `scene:` source makes them (depth and colour, 512x512 unless the file says otherwise, no
+/// files), frames per second on each thread count (frames spread over the threads, each frame
+/// on one), in two rounds of `frames` so that a peak RSS growing with the frame count shows;
+/// then writing the frames' files (EXR depth, PNG colour, JSON) measured apart.
+pub fn scene_report(threads: &[usize], scene_file: &std::path::Path, frames: usize) -> Result<String, super::SceneError> {
+    use std::fmt::Write as _;
+    let scene = super::Scene::load(scene_file)?;
+    let err = |reason: String| super::SceneError { reason, path: scene_file.to_path_buf() };
+    let frames = frames.max(1);
+    let mut out = format!("scene {}: whole frames in memory (depth + colour), {frames} frames per round\n", scene_file.display());
+    for &n in threads {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(n).build().map_err(|e| err(format!("thread pool ({e})")))?;
+        let mut cells = Vec::new();
+        for round in 0..2 {
+            crate::util::reset_peak_rss();
+            let t = Instant::now();
+            pool.install(|| (round * frames..(round + 1) * frames).into_par_iter().try_for_each(|i| super::render_frame(&scene, 0, i, false).map(drop)))?;
+            let fps = frames as f64 / t.elapsed().as_secs_f64();
+            cells.push(format!(
+                "round {}: {fps:6.2} frames/s ({:.2} per thread), peak RSS {:.0} MiB",
+                round + 1,
+                fps / n as f64,
+                crate::util::peak_rss_mib().unwrap_or(f64::NAN)
+            ));
+        }
+        let _ = writeln!(out, "{n:>2} thread(s): {}", cells.join(" | "));
+    }
+    let tmp = std::env::temp_dir().join(format!("pcmf-bench-render-{}", std::process::id()));
+    std::fs::create_dir_all(&tmp).map_err(|e| super::SceneError { reason: format!("cannot create ({})", e.kind()), path: tmp.clone() })?;
+    let rendered: Vec<super::Rendered> = (0..4).map(|i| super::render_frame(&scene, 0, i, false)).collect::<Result<_, _>>()?;
+    let t = Instant::now();
+    let written = rendered.iter().try_for_each(|f| super::write_frame(&tmp, f, false, false));
+    let _ = std::fs::remove_dir_all(&tmp);
+    written?;
+    let _ = writeln!(out, "writing files (as pcmf render, 1 thread): {:.1} ms per frame", t.elapsed().as_secs_f64() * 1e3 / rendered.len() as f64);
+    Ok(out)
+}

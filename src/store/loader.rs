@@ -14,6 +14,7 @@ use std::sync::Arc;
 use crate::sample::TaskConfig;
 use crate::store::{StoreError, TaskSamples};
 use crate::util::seed::{unit, Stream};
+use crate::util::{peak_rss_mib, reset_peak_rss};
 
 /// One batch, laid out as the network wants it.
 #[derive(Clone, Debug, PartialEq)]
@@ -300,17 +301,6 @@ pub fn measure_speed(
         batches_per_s: n as f64 / seconds,
         peak_rss_mib: peak_rss_mib(),
     })
-}
-
-/// Linux: writing 5 to /proc/self/clear_refs resets the peak resident size (VmHWM).
-fn reset_peak_rss() {
-    let _ = std::fs::write("/proc/self/clear_refs", "5");
-}
-
-fn peak_rss_mib() -> Option<f64> {
-    let status = std::fs::read_to_string("/proc/self/status").ok()?;
-    let kb: f64 = status.lines().find(|l| l.starts_with("VmHWM:"))?.split_whitespace().nth(1)?.parse().ok()?;
-    Some(kb / 1024.0)
 }
 
 #[cfg(test)]

@@ -51,3 +51,15 @@ pub fn venv_python() -> std::path::PathBuf {
     };
     venv.join("bin/python")
 }
+
+/// Linux: writing 5 to /proc/self/clear_refs resets the peak resident size (VmHWM).
+pub fn reset_peak_rss() {
+    let _ = std::fs::write("/proc/self/clear_refs", "5");
+}
+
+/// Peak resident size of the process since start or the last reset, MiB (Linux).
+pub fn peak_rss_mib() -> Option<f64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let kb: f64 = status.lines().find(|l| l.starts_with("VmHWM:"))?.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb / 1024.0)
+}
