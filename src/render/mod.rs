@@ -2,13 +2,15 @@
 //! analytic box rooms ([`boxrooms`], a source of exact frames that needs no files).
 //!
 //! [`scene`] turns a scene file into a member of its family, [`viewpoint`] samples a view,
-//! [`world`] casts rays (parry3d shapes in a BVH), [`shade`] colours hits, and
+//! [`world`] casts rays (parry3d shapes in a BVH, tested in
+//! closed form by [`primitive`]), [`shade`] colours hits, and
 //! [`write_frame`] writes `<n>-image.png`, `<n>-depth.exr`, `<n>-meta.json`.
 
 pub mod bench;
 pub mod boxrooms;
 pub mod furniture;
 pub mod mesh;
+pub mod primitive;
 pub mod scene;
 pub mod shade;
 pub mod viewpoint;

@@ -112,6 +112,81 @@ impl Lighting {
     }
 }
 
+/// Linear colour to 8-bit gamma 2.2, the same bytes as [`to_srgb8_exact`] without a `powf`
+/// per channel (a few per cent of a render): a table indexed by the value's exponent and top
+/// mantissa bits gives the code at the start of the value's bin, and the bins are narrow
+/// enough (1/128 relative) that at most one code step falls inside, checked against it.
 pub fn to_srgb8(c: [f32; 3]) -> [u8; 3] {
-    c.map(|v| (v.clamp(0.0, 1.0).powf(1.0 / 2.2) * 255.0 + 0.5) as u8)
+    let t = srgb_table();
+    c.map(|v| {
+        // A NaN encodes to 0, as in the reference.
+        let v = if v.is_nan() { 0.0 } else { v.clamp(0.0, 1.0) };
+        let bin = (v.to_bits() >> 16).saturating_sub(SRGB_FIRST_BIN) as usize;
+        let code = t.code[bin.min(t.code.len() - 1)];
+        code + (code < 255 && v >= t.steps[code as usize]) as u8
+    })
+}
+
+/// Values below 2^-20 (bin of the bit pattern's top 16 bits) all encode to 0.
+const SRGB_FIRST_BIN: u32 = (127 - 20) << 7;
+
+struct SrgbTable {
+    /// Code at the start of each bin, from 2^-20 to 1.
+    code: Vec<u8>,
+    /// `steps[k]`: the smallest value whose code is above k.
+    steps: [f32; 255],
+}
+
+/// The reference encoding: `round(clamp(v)^(1/2.2) * 255)`.
+pub fn to_srgb8_exact(v: f32) -> u8 {
+    (v.clamp(0.0, 1.0).powf(1.0 / 2.2) * 255.0 + 0.5) as u8
+}
+
+/// The steps are found by bisection over the bit patterns of [0, 1] (ordered like the values;
+/// the encoding is monotone).
+fn srgb_table() -> &'static SrgbTable {
+    static TABLE: std::sync::OnceLock<SrgbTable> = std::sync::OnceLock::new();
+    TABLE.get_or_init(|| {
+        let steps = std::array::from_fn(|k| {
+            let code = k as u8 + 1;
+            let (mut lo, mut hi) = (0u32, 1.0f32.to_bits());
+            while lo < hi {
+                let mid = lo + (hi - lo) / 2;
+                if to_srgb8_exact(f32::from_bits(mid)) >= code {
+                    hi = mid;
+                } else {
+                    lo = mid + 1;
+                }
+            }
+            f32::from_bits(lo)
+        });
+        let code = (SRGB_FIRST_BIN..=(1.0f32.to_bits() >> 16)).map(|b| to_srgb8_exact(f32::from_bits(b << 16))).collect();
+        SrgbTable { code, steps }
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_table_encoding_gives_the_reference_bytes() {
+        let t = srgb_table();
+        for (k, &s) in t.steps.iter().enumerate() {
+            let below = f32::from_bits(s.to_bits() - 1);
+            assert_eq!((to_srgb8_exact(below), to_srgb8_exact(s)), (k as u8, k as u8 + 1), "step {k} at {s}");
+        }
+        // At most one step inside each bin, so one comparison finds the code.
+        for (b, &c) in t.code.iter().enumerate() {
+            let last = f32::from_bits(((SRGB_FIRST_BIN + b as u32 + 1) << 16) - 1).min(1.0);
+            assert!(u16::from(to_srgb8_exact(last)) <= u16::from(c) + 1, "bin {b}");
+        }
+        assert_eq!(to_srgb8_exact(f32::from_bits((SRGB_FIRST_BIN << 16) - 1)), 0);
+        // Every 997th bit pattern of [0, 1], and the values around it.
+        for bits in (0..=1.0f32.to_bits()).step_by(997) {
+            let v = f32::from_bits(bits);
+            assert_eq!(to_srgb8([v, -v, v * 1.5])[0], to_srgb8_exact(v), "{v}");
+        }
+        assert_eq!(to_srgb8([f32::NAN, -1.0, 7.0]), [0, 0, 255]);
+    }
 }

@@ -1,10 +1,12 @@
-//! The ray-cast world: parry3d shapes with poses in one BVH over their world AABBs.
+//! The ray-cast world: parry3d shapes with poses in one BVH over their world AABBs, each
+//! cast in its own frame by a closed-form test (`primitive`).
 
 use parry3d::bounding_volume::Aabb;
 use parry3d::math::{Pose, Vector};
-use parry3d::partitioning::{Bvh, BvhBuildStrategy};
 use parry3d::query::Ray;
 use parry3d::shape::SharedShape;
+
+use super::primitive::{Primitive, Undecided};
 
 /// One object of a scene.
 #[derive(Clone)]
@@ -25,51 +27,61 @@ pub struct Hit {
 
 pub struct World {
     pub objects: Vec<Object>,
-    /// Fast BVHs of the triangle-mesh objects (by object index).
-    meshes: Vec<Option<MeshBvh>>,
-    bvh: Bvh,
+    /// The closed-form test of each object (by object index).
+    prims: Vec<Primitive>,
+    /// World AABBs of the objects, for point queries.
+    aabbs: Vec<Aabb>,
+    /// A compressed wide BVH (obvhs CWBVH) over the objects' world AABBs; none when empty.
+    bvh: Option<obvhs::cwbvh::CwBvh>,
 }
 
 impl World {
     pub fn new(objects: Vec<Object>) -> Self {
         let aabbs: Vec<Aabb> = objects.iter().map(|o| o.shape.compute_aabb(&o.world_from_object)).collect();
-        // PLOC builds better trees for ray casting than binned SAH on scenes of mixed sizes.
-        let bvh = Bvh::from_leaves(BvhBuildStrategy::Ploc, &aabbs);
-        let meshes = objects.iter().map(|o| o.shape.as_trimesh().map(|m| MeshBvh::new(m.vertices(), m.indices()))).collect();
-        Self { objects, meshes, bvh }
+        let boxes: Vec<obvhs::aabb::Aabb> = aabbs.iter().map(|a| obvhs::aabb::Aabb { min: a.mins.into(), max: a.maxs.into() }).collect();
+        let bvh =
+            (!boxes.is_empty()).then(|| obvhs::cwbvh::builder::build_cwbvh(&boxes, obvhs::BvhBuildParams::slow_build(), &mut std::time::Duration::default()));
+        let prims = objects.iter().map(|o| Primitive::of(&o.shape)).collect();
+        Self { objects, prims, aabbs, bvh }
     }
 
     /// One object's nearest hit: (ray parameter, unoriented world normal).
     #[inline]
     fn cast_object(&self, i: u32, ray: &Ray, max_t: f32, want_normal: bool) -> Option<(f32, Vector)> {
         let o = &self.objects[i as usize];
-        if let Some(m) = &self.meshes[i as usize] {
-            let pose = &o.world_from_object;
-            let (t, tri) = m.cast(pose.inverse_transform_point(ray.origin), pose.inverse_transform_vector(ray.dir), max_t).map(|(tri, t)| (t, tri))?;
-            let n = if want_normal { pose.transform_vector(m.normal(tri)) } else { Vector::ZERO };
-            return Some((t, n));
+        let pose = &o.world_from_object;
+        match self.prims[i as usize].cast_local(pose.inverse_transform_point(ray.origin), pose.inverse_transform_vector(ray.dir), max_t) {
+            Ok(hit) => hit.map(|(t, n)| (t, if want_normal { pose.transform_vector(n) } else { Vector::ZERO })),
+            Err(Undecided) if want_normal => o.shape.cast_ray_and_get_normal(pose, ray, max_t, false).map(|h| (h.time_of_impact, h.normal)),
+            Err(Undecided) => o.shape.cast_ray(pose, ray, max_t, false).map(|t| (t, Vector::ZERO)),
         }
-        if want_normal {
-            o.shape.cast_ray_and_get_normal(&o.world_from_object, ray, max_t, false).map(|h| (h.time_of_impact, h.normal))
-        } else {
-            o.shape.cast_ray(&o.world_from_object, ray, max_t, false).map(|t| (t, Vector::ZERO))
-        }
+    }
+
+    /// Nearest hit through the object BVH: (object, t, unoriented normal).
+    #[inline]
+    fn nearest(&self, ray: &Ray, max_t: f32, want_normal: bool) -> Option<(u32, f32, Vector)> {
+        let bvh = self.bvh.as_ref()?;
+        let mut best: Option<(u32, f32, Vector)> = None;
+        let r = obvhs::ray::Ray::new(ray.origin.into(), ray.dir.into(), 0.0, max_t);
+        let mut hit = obvhs::ray::RayHit::none();
+        // The traversal shortens the ray to every accepted hit, so the last one is the nearest.
+        bvh.ray_traverse(r, &mut hit, |r, k| {
+            let i = bvh.primitive_indices[k];
+            match self.cast_object(i, ray, r.tmax, want_normal) {
+                Some((t, n)) if t < r.tmax => {
+                    best = Some((i, t, n));
+                    t
+                }
+                _ => f32::INFINITY,
+            }
+        });
+        best
     }
 
     /// Nearest surface hit along the ray within `max_t`. Casts are not solid: open meshes
     /// (a Cornell box has no front) have no inside, and cameras keep clear of every shape.
     pub fn cast(&self, ray: &Ray, max_t: f32) -> Option<Hit> {
-        // Leaf checks only ever succeed with a closer hit, so the last success is the winner.
-        let last = std::cell::Cell::new((u32::MAX, Vector::ZERO));
-        let (object, t) = self.bvh.cast_ray(ray, max_t, |i, best_t| {
-            let (t, n) = self.cast_object(i, ray, best_t, true)?;
-            last.set((i, n));
-            Some(t)
-        })?;
-        let (winner, mut normal) = last.get();
-        if winner != object {
-            normal = self.cast_object(object, ray, t * 1.001 + 1e-4, true).map_or(-ray.dir, |h| h.1);
-        }
+        let (object, t, mut normal) = self.nearest(ray, max_t, true)?;
         if normal.dot(ray.dir) > 0.0 {
             normal = -normal;
         }
@@ -78,14 +90,17 @@ impl World {
 
     /// Nearest hit distance only (no normal): the fast path for depth-only renders.
     pub fn cast_depth(&self, ray: &Ray, max_t: f32) -> Option<(u32, f32)> {
-        self.bvh.cast_ray(ray, max_t, |i, best_t| self.cast_object(i, ray, best_t, false).map(|h| h.0))
+        self.nearest(ray, max_t, false).map(|(i, t, _)| (i, t))
     }
 
     /// Whether a point lies inside (or within `margin` of) any object.
     pub fn is_near_or_inside(&self, p: Vector, margin: f32) -> bool {
-        self.objects.iter().any(|o| {
-            let proj = o.shape.project_point(&o.world_from_object, p, true);
-            proj.is_inside || proj.point.distance(p) < margin
+        // Objects whose box is further than the margin can be neither: skip their exact query.
+        self.objects.iter().zip(&self.aabbs).any(|(o, a)| {
+            p.distance(p.clamp(a.mins, a.maxs)) < margin && {
+                let proj = o.shape.project_point(&o.world_from_object, p, true);
+                proj.is_inside || proj.point.distance(p) < margin
+            }
         })
     }
 
@@ -168,5 +183,47 @@ fn moller_trumbore(tri: &obvhs::triangle::Triangle, ray: &obvhs::ray::Ray) -> f3
         t
     } else {
         f32::INFINITY
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use parry3d::math::Rot3;
+    use rand::{RngExt, SeedableRng};
+
+    /// The object BVH finds what a loop over every object finds: the same object at the
+    /// same parameter, for a few hundred shapes of every kind in random poses.
+    #[test]
+    fn the_object_bvh_finds_the_nearest_object() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let mut objects = Vec::new();
+        for i in 0..300 {
+            let s = |rng: &mut rand_chacha::ChaCha8Rng| rng.random_range(0.05f32..0.4);
+            let shape = match i % 5 {
+                0 => SharedShape::cuboid(s(&mut rng), s(&mut rng), s(&mut rng)),
+                1 => SharedShape::ball(s(&mut rng)),
+                2 => SharedShape::cylinder(s(&mut rng), s(&mut rng)),
+                3 => SharedShape::cone(s(&mut rng), s(&mut rng)),
+                _ => SharedShape::round_cuboid(s(&mut rng), s(&mut rng), s(&mut rng), 0.03),
+            };
+            let at = Vector::new(rng.random_range(-4.0..4.0), rng.random_range(-4.0..4.0), rng.random_range(-4.0..4.0));
+            let axis = Vector::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), 1.0).normalize();
+            let rot = Rot3::from_axis_angle(axis, rng.random_range(0.0..6.0));
+            objects.push(Object { shape, world_from_object: Pose::from_parts(at, rot), material: 0 });
+        }
+        let world = World::new(objects);
+        let mut hits = 0;
+        for _ in 0..3000 {
+            let origin = Vector::new(rng.random_range(-6.0..6.0), rng.random_range(-6.0..6.0), -6.0);
+            let dir = Vector::new(rng.random_range(-0.6..0.6), rng.random_range(-0.6..0.6), 1.0);
+            let ray = Ray::new(origin, dir);
+            let brute =
+                (0..world.objects.len() as u32).filter_map(|i| world.cast_object(i, &ray, 20.0, false).map(|(t, _)| (i, t))).min_by(|a, b| a.1.total_cmp(&b.1));
+            assert_eq!(world.cast_depth(&ray, 20.0), brute, "ray from {origin} along {dir}");
+            hits += brute.is_some() as usize;
+        }
+        assert!(hits > 500, "{hits} hits");
+        assert!(World::new(Vec::new()).cast(&Ray::new(Vector::ZERO, Vector::Z), 10.0).is_none());
     }
 }
