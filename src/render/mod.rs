@@ -77,54 +77,54 @@ pub fn render_view(
     index: usize,
 ) -> Rendered {
     let (w, h) = (cam.width, cam.height);
-    let row = |v: usize| -> Vec<(f32, [f32; 3], u32, [u8; 3])> {
-        (0..w)
-            .map(|u| {
-                let ray = cam.ray(u as f32, v as f32);
-                let centre = inst.world.cast(&ray, far_m);
-                let (depth, normal, id) = match centre {
-                    Some(hit) => (hit.t, hit.normal.to_array(), hit.object),
-                    None => (far_m, [0.0; 3], u32::MAX),
-                };
-                let mut c = [0.0f32; 3];
-                for s in 0..spp {
-                    let (ju, jv) = if s == 0 { (0.0, 0.0) } else { jitter(u, v, s) };
-                    let hit = if s == 0 { centre } else { inst.world.cast(&cam.ray(u as f32 + ju, v as f32 + jv), far_m) };
-                    let col = match hit {
-                        Some(hit) => {
-                            let p = cam.eye + cam.ray(u as f32 + ju, v as f32 + jv).dir * hit.t;
-                            let m = &inst.materials[inst.world.objects[hit.object as usize].material as usize];
-                            lighting.shade(m.albedo_at(p), hit.normal)
-                        }
-                        None => Lighting::sky(ray.dir),
-                    };
-                    for k in 0..3 {
-                        c[k] += col[k] / spp as f32;
-                    }
-                }
-                (depth, normal, id, shade::to_srgb8(c))
-            })
-            .collect()
-    };
-    // Per pixel: depth, normal, object id, colour.
-    type Row = Vec<(f32, [f32; 3], u32, [u8; 3])>;
-    let rows: Vec<Row> = if parallel { (0..h).into_par_iter().map(row).collect() } else { (0..h).map(row).collect() };
     let mut out = Rendered {
         camera: cam.clone(),
-        depth: Vec::with_capacity(w * h),
+        depth: vec![0.0; w * h],
         far_m,
-        normal: Vec::with_capacity(w * h),
-        ids: Vec::with_capacity(w * h),
-        rgb: Vec::with_capacity(w * h),
+        normal: vec![[0.0; 3]; w * h],
+        ids: vec![0; w * h],
+        rgb: vec![[0; 3]; w * h],
         scene: scene.to_string(),
         seed,
         index,
     };
-    for (d, n, id, c) in rows.into_iter().flatten() {
-        out.depth.push(d);
-        out.normal.push(n);
-        out.ids.push(id);
-        out.rgb.push(c);
+    // One row into its slices of the four planes (no per-row buffers: fresh pages were a
+    // tenth of a render).
+    let row = |(v, (depth, normal, ids, rgb)): (usize, (&mut [f32], &mut [[f32; 3]], &mut [u32], &mut [[u8; 3]]))| {
+        for u in 0..w {
+            let ray = cam.ray(u as f32, v as f32);
+            let centre = inst.world.cast(&ray, far_m);
+            (depth[u], normal[u], ids[u]) = match centre {
+                Some(hit) => (hit.t, hit.normal.to_array(), hit.object),
+                None => (far_m, [0.0; 3], u32::MAX),
+            };
+            let mut c = [0.0f32; 3];
+            for s in 0..spp {
+                let (ju, jv) = if s == 0 { (0.0, 0.0) } else { jitter(u, v, s) };
+                let hit = if s == 0 { centre } else { inst.world.cast(&cam.ray(u as f32 + ju, v as f32 + jv), far_m) };
+                let col = match hit {
+                    Some(hit) => {
+                        let p = cam.eye + cam.ray(u as f32 + ju, v as f32 + jv).dir * hit.t;
+                        let m = &inst.materials[inst.world.objects[hit.object as usize].material as usize];
+                        lighting.shade(m.albedo_at(p), hit.normal)
+                    }
+                    None => Lighting::sky(ray.dir),
+                };
+                for k in 0..3 {
+                    c[k] += col[k] / spp as f32;
+                }
+            }
+            rgb[u] = shade::to_srgb8(c);
+        }
+    };
+    if w > 0 {
+        if parallel {
+            let planes = (out.depth.par_chunks_mut(w), out.normal.par_chunks_mut(w), out.ids.par_chunks_mut(w), out.rgb.par_chunks_mut(w));
+            planes.into_par_iter().enumerate().for_each(row);
+        } else {
+            let (d, n, i, c) = (out.depth.chunks_mut(w), out.normal.chunks_mut(w), out.ids.chunks_mut(w), out.rgb.chunks_mut(w));
+            d.zip(n).zip(i).zip(c).map(|(((d, n), i), c)| (d, n, i, c)).enumerate().for_each(row);
+        }
     }
     out
 }
