@@ -100,11 +100,17 @@ pub fn render_view(
             };
             let mut c = [0.0f32; 3];
             for s in 0..spp {
-                let (ju, jv) = if s == 0 { (0.0, 0.0) } else { jitter(u, v, s) };
-                let hit = if s == 0 { centre } else { inst.world.cast(&cam.ray(u as f32 + ju, v as f32 + jv), far_m) };
+                // Sample 0 is the centre ray already cast; the others are jittered.
+                let (r, hit) = if s == 0 {
+                    (ray, centre)
+                } else {
+                    let (ju, jv) = jitter(u, v, s);
+                    let r = cam.ray(u as f32 + ju, v as f32 + jv);
+                    (r, inst.world.cast(&r, far_m))
+                };
                 let col = match hit {
                     Some(hit) => {
-                        let p = cam.eye + cam.ray(u as f32 + ju, v as f32 + jv).dir * hit.t;
+                        let p = cam.eye + r.dir * hit.t;
                         let m = &inst.materials[inst.world.objects[hit.object as usize].material as usize];
                         lighting.shade(m.albedo_at(p), hit.normal)
                     }
