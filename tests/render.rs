@@ -280,6 +280,12 @@ fn the_ray_casting_benchmark_takes_a_mesh_file_and_sees_it_whole() {
     // Seen whole from the front: the box fills most of the view, with a margin around it.
     let hits = b.hit_share();
     assert!(hits > 0.6 && hits < 0.98, "{hits}");
+    // The packets and the single rays agree on which of the view's rays hit; parry's casts
+    // (another edge test) differ at a handful of rays along edges.
+    use pcm_factory::render::bench::Method;
+    let n = b.frame(Method::MeshBvhTiled);
+    assert_eq!(b.frame(Method::Packets), n);
+    assert!(b.frame(Method::DepthTiled).abs_diff(n) < 20, "{n}");
     let e = pcm_factory::render::bench::MeshBench::from_mesh(Path::new("/nonexistent/mesh.ply")).map(|_| ()).unwrap_err().to_string();
     assert!(e.contains("mesh.ply") && !e.contains('\n'), "{e}");
 }

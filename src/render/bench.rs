@@ -8,6 +8,7 @@ use parry3d::query::{Ray, RayCast};
 use parry3d::shape::TriMesh;
 use rayon::prelude::*;
 
+use super::packet::{Packet, PacketBvh, LANES};
 use super::viewpoint::Camera;
 use super::world::MeshBvh;
 
@@ -21,11 +22,14 @@ pub enum Method {
     NormalTiled,
     /// Depth-only casts in 8x8 tiles through [`MeshBvh`] (obvhs CWBVH).
     MeshBvhTiled,
+    /// Each 8x8 tile as one 64-ray packet through [`PacketBvh`].
+    Packets,
 }
 
 pub struct MeshBench {
     mesh: TriMesh,
     fast: MeshBvh,
+    packets: PacketBvh,
     camera: Camera,
     /// The built-in grid fills the view; a user's mesh may not.
     fills_view: bool,
@@ -54,10 +58,11 @@ impl MeshBench {
             }
         }
         let fast = MeshBvh::new(&vertices, &idx);
+        let packets = PacketBvh::new(&vertices, &idx);
         let mesh = TriMesh::new(vertices, idx).expect("valid grid");
         // Looking along +z from the origin (yaw 0).
         let camera = Camera::new(Vector::ZERO, 0.0, 0.0, 0.0, 60.0, 512, 512);
-        Self { mesh, fast, camera, fills_view: true }
+        Self { mesh, fast, packets, camera, fills_view: true }
     }
 
     /// A mesh file (OBJ or PLY) seen whole from its front (-z side), 512x512 at 60 degrees.
@@ -70,8 +75,9 @@ impl MeshBench {
         let back = half / 30f32.to_radians().tan() + 0.5 * (hi.z - lo.z);
         let camera = Camera::new(Vector::new(0.5 * (lo.x + hi.x), 0.5 * (lo.y + hi.y), 0.5 * (lo.z + hi.z) - back * 1.05), 0.0, 0.0, 0.0, 60.0, 512, 512);
         let fast = MeshBvh::new(&m.vertices, &m.triangles);
+        let packets = PacketBvh::new(&m.vertices, &m.triangles);
         let mesh = TriMesh::new(m.vertices, m.triangles).map_err(|e| super::mesh::MeshError { reason: format!("{e:?}"), path: path.to_path_buf() })?;
-        Ok(Self { mesh, fast, camera, fills_view: false })
+        Ok(Self { mesh, fast, packets, camera, fills_view: false })
     }
 
     /// Share of the view's rays that hit the mesh.
@@ -88,6 +94,7 @@ impl MeshBench {
             Method::PlainLoop | Method::NormalTiled => self.mesh.cast_local_ray_and_get_normal(ray, f32::MAX, true).is_some(),
             Method::DepthTiled => self.mesh.cast_local_ray(ray, f32::MAX, true).is_some(),
             Method::MeshBvhTiled => self.fast.cast(ray.origin, ray.dir, f32::INFINITY).is_some(),
+            Method::Packets => unreachable!("packets are cast a tile at a time"),
         }
     }
 
@@ -96,6 +103,22 @@ impl MeshBench {
         let (w, h) = (self.camera.width, self.camera.height);
         match method {
             Method::PlainLoop => (0..h).into_par_iter().map(|v| (0..w).filter(|&u| self.cast(method, &self.camera.ray(u as f32, v as f32))).count()).sum(),
+            Method::Packets => {
+                let tiles: Vec<(usize, usize)> = (0..h).step_by(8).flat_map(|v| (0..w).step_by(8).map(move |u| (u, v))).collect();
+                tiles
+                    .par_iter()
+                    .map(|&(u0, v0)| {
+                        let mut p = Packet::new(self.camera.eye);
+                        for v in v0..(v0 + 8).min(h) {
+                            for u in u0..(u0 + 8).min(w) {
+                                p.set((v - v0) * 8 + (u - u0), self.camera.ray(u as f32, v as f32).dir, f32::INFINITY);
+                            }
+                        }
+                        self.packets.cast(&mut p);
+                        p.hit[..LANES].iter().filter(|&&h| h != u32::MAX).count()
+                    })
+                    .sum()
+            }
             _ => {
                 let tiles: Vec<(usize, usize)> = (0..h).step_by(8).flat_map(|v| (0..w).step_by(8).map(move |u| (u, v))).collect();
                 tiles
@@ -150,16 +173,18 @@ pub fn report(threads: &[usize], mesh: Option<&std::path::Path>) -> Result<Strin
             .num_threads(n)
             .build()
             .map_err(|e| super::SceneError { reason: format!("thread pool ({e})"), path: mesh.map(|p| p.to_path_buf()).unwrap_or_default() })?;
-        let [base, depth, normal, fast] =
-            [Method::PlainLoop, Method::DepthTiled, Method::NormalTiled, Method::MeshBvhTiled].map(|m| pool.install(|| b.rays_per_second(m)));
+        let [base, depth, normal, fast, packets] =
+            [Method::PlainLoop, Method::DepthTiled, Method::NormalTiled, Method::MeshBvhTiled, Method::Packets].map(|m| pool.install(|| b.rays_per_second(m)));
         let _ = writeln!(
             out,
-            "{n:>2} thread(s): parry plain loop (TriMesh::cast_local_ray_and_get_normal) {:5.2} M rays/s | parry depth-only tiled {:5.2} | parry with normals tiled {:5.2} | MeshBvh (obvhs CWBVH) tiled {:5.2} M rays/s ({:.2}x the plain loop)",
+            "{n:>2} thread(s): parry plain loop (TriMesh::cast_local_ray_and_get_normal) {:5.2} M rays/s | parry depth-only tiled {:5.2} | parry with normals tiled {:5.2} | MeshBvh (obvhs CWBVH) tiled {:5.2} | 64-ray packets (PacketBvh) {:5.2} M rays/s ({:.2}x the plain loop, {:.2}x MeshBvh)",
             base / 1e6,
             depth / 1e6,
             normal / 1e6,
             fast / 1e6,
-            fast / base
+            packets / 1e6,
+            packets / base,
+            packets / fast
         );
     }
     Ok(out)

@@ -10,6 +10,7 @@ pub mod bench;
 pub mod boxrooms;
 pub mod furniture;
 pub mod mesh;
+pub mod packet;
 pub mod primitive;
 pub mod scene;
 pub mod shade;
