@@ -24,8 +24,14 @@ use rand::RngExt;
 use rayon::prelude::*;
 use serde_json::json;
 
+use packet::{Packet, LANES};
 pub use scene::{Scene, SceneError, SceneInstance};
 use shade::Lighting;
+use world::Hit;
+
+/// Side of the square tiles a view is cast in (one packet of rays each).
+const TILE: usize = 8;
+const _: () = assert!(TILE * TILE == LANES);
 pub use viewpoint::{Camera, CameraParams};
 
 /// One rendered frame.
@@ -89,48 +95,65 @@ pub fn render_view(
         seed,
         index,
     };
-    // One row into its slices of the four planes (no per-row buffers: fresh pages were a
-    // tenth of a render).
-    let row = |(v, (depth, normal, ids, rgb)): (usize, (&mut [f32], &mut [[f32; 3]], &mut [u32], &mut [[u8; 3]]))| {
-        for u in 0..w {
-            let ray = cam.ray(u as f32, v as f32);
-            let centre = inst.world.cast(&ray, far_m);
-            (depth[u], normal[u], ids[u]) = match centre {
-                Some(hit) => (hit.t, hit.normal.to_array(), hit.object),
-                None => (far_m, [0.0; 3], u32::MAX),
-            };
-            let mut c = [0.0f32; 3];
-            for s in 0..spp {
-                // Sample 0 is the centre ray already cast; the others are jittered.
-                let (r, hit) = if s == 0 {
-                    (ray, centre)
-                } else {
-                    let (ju, jv) = jitter(u, v, s);
-                    let r = cam.ray(u as f32 + ju, v as f32 + jv);
-                    (r, inst.world.cast(&r, far_m))
-                };
-                let col = match hit {
-                    Some(hit) => {
-                        let p = cam.eye + r.dir * hit.t;
-                        let m = &inst.materials[inst.world.objects[hit.object as usize].material as usize];
-                        lighting.shade(m.albedo_at(p), hit.normal)
-                    }
-                    None => Lighting::sky(ray.dir),
-                };
-                for k in 0..3 {
-                    c[k] += col[k] / spp as f32;
+    // A band of up to eight rows into its slices of the four planes (no per-row buffers:
+    // fresh pages were a tenth of a render), cast as 8x8 tiles: each tile's centre rays are
+    // one packet (the same hits as one ray at a time); jittered samples are cast one by one.
+    let band = |(b, (depth, normal, ids, rgb)): (usize, (&mut [f32], &mut [[f32; 3]], &mut [u32], &mut [[u8; 3]]))| {
+        let rows = depth.len() / w;
+        let mut normals = [Vector::ZERO; LANES];
+        for u0 in (0..w).step_by(TILE) {
+            let cols = TILE.min(w - u0);
+            let mut packet = Packet::new(cam.eye);
+            for dv in 0..rows {
+                for du in 0..cols {
+                    packet.set(dv * TILE + du, cam.ray((u0 + du) as f32, (b * TILE + dv) as f32).dir, far_m);
                 }
             }
-            rgb[u] = shade::to_srgb8(c);
+            inst.world.cast_packet(&mut packet, &mut normals);
+            for dv in 0..rows {
+                for du in 0..cols {
+                    let (u, v, lane, k) = (u0 + du, b * TILE + dv, dv * TILE + du, dv * w + u0 + du);
+                    let ray = cam.ray(u as f32, v as f32);
+                    let centre = (packet.hit[lane] != u32::MAX).then(|| Hit { t: packet.t[lane], normal: normals[lane], object: packet.hit[lane] });
+                    (depth[k], normal[k], ids[k]) = match centre {
+                        Some(hit) => (hit.t, hit.normal.to_array(), hit.object),
+                        None => (far_m, [0.0; 3], u32::MAX),
+                    };
+                    let mut c = [0.0f32; 3];
+                    for s in 0..spp {
+                        // Sample 0 is the centre ray already cast; the others are jittered.
+                        let (r, hit) = if s == 0 {
+                            (ray, centre)
+                        } else {
+                            let (ju, jv) = jitter(u, v, s);
+                            let r = cam.ray(u as f32 + ju, v as f32 + jv);
+                            (r, inst.world.cast(&r, far_m))
+                        };
+                        let col = match hit {
+                            Some(hit) => {
+                                let p = cam.eye + r.dir * hit.t;
+                                let m = &inst.materials[inst.world.objects[hit.object as usize].material as usize];
+                                lighting.shade(m.albedo_at(p), hit.normal)
+                            }
+                            None => Lighting::sky(ray.dir),
+                        };
+                        for k in 0..3 {
+                            c[k] += col[k] / spp as f32;
+                        }
+                    }
+                    rgb[k] = shade::to_srgb8(c);
+                }
+            }
         }
     };
     if w > 0 {
+        let n = w * TILE;
         if parallel {
-            let planes = (out.depth.par_chunks_mut(w), out.normal.par_chunks_mut(w), out.ids.par_chunks_mut(w), out.rgb.par_chunks_mut(w));
-            planes.into_par_iter().enumerate().for_each(row);
+            let planes = (out.depth.par_chunks_mut(n), out.normal.par_chunks_mut(n), out.ids.par_chunks_mut(n), out.rgb.par_chunks_mut(n));
+            planes.into_par_iter().enumerate().for_each(band);
         } else {
-            let (d, n, i, c) = (out.depth.chunks_mut(w), out.normal.chunks_mut(w), out.ids.chunks_mut(w), out.rgb.chunks_mut(w));
-            d.zip(n).zip(i).zip(c).map(|(((d, n), i), c)| (d, n, i, c)).enumerate().for_each(row);
+            let (d, n, i, c) = (out.depth.chunks_mut(n), out.normal.chunks_mut(n), out.ids.chunks_mut(n), out.rgb.chunks_mut(n));
+            d.zip(n).zip(i).zip(c).map(|(((d, n), i), c)| (d, n, i, c)).enumerate().for_each(band);
         }
     }
     out

@@ -46,7 +46,7 @@ impl Packet {
     }
 }
 
-/// A node of the binary BVH: leaves hold `count > 0` triangles from `first`; inner nodes
+/// A node of a binary BVH: leaves hold `count > 0` primitives from `first`; inner nodes
 /// have their children at `first` and `first + 1`.
 #[derive(Clone, Copy, Debug)]
 struct Node {
@@ -56,52 +56,25 @@ struct Node {
     count: u32,
 }
 
-/// A triangle as the intersection test uses it: the first vertex and the two edges from it.
-#[derive(Clone, Copy, Debug)]
-struct Tri {
-    v0: [f32; 3],
-    ab: [f32; 3],
-    ac: [f32; 3],
-}
-
-/// A triangle mesh's BVH (obvhs' PLOC build, leaves of up to 4 triangles) for packets.
-pub struct PacketBvh {
+/// A binary BVH (obvhs' PLOC build) walked by whole packets: the mesh's triangles here, the
+/// world's objects in `world`.
+pub(super) struct PacketTree {
     nodes: Vec<Node>,
-    /// Triangles in leaf order (a triangle split across leaves appears in each).
-    tris: Vec<Tri>,
-    original: Vec<u32>,
 }
 
-impl PacketBvh {
-    pub fn new(vertices: &[Vector], triangles: &[[u32; 3]]) -> Self {
-        let v = |i: u32| parry3d::math::Vec3A::from(vertices[i as usize]);
-        let input: Vec<obvhs::triangle::Triangle> = triangles.iter().map(|t| obvhs::triangle::Triangle { v0: v(t[0]), v1: v(t[1]), v2: v(t[2]) }).collect();
-        let params = obvhs::BvhBuildParams { max_prims_per_leaf: 4, collapse_traversal_cost: 1.0, ..obvhs::BvhBuildParams::slow_build() };
-        let bvh = obvhs::bvh2::builder::build_bvh2_from_tris(&input, params, &mut std::time::Duration::default());
+impl PacketTree {
+    /// The tree of an obvhs BVH2; leaf ranges index its `primitive_indices`.
+    pub(super) fn new(bvh: &obvhs::bvh2::Bvh2) -> Self {
         let nodes =
             bvh.nodes.iter().map(|n| Node { min: n.aabb.min.to_array(), max: n.aabb.max.to_array(), first: n.first_index, count: n.prim_count }).collect();
-        // The same subtractions as MeshBvh's test, so the edges are the same floats.
-        let tris = bvh
-            .primitive_indices
-            .iter()
-            .map(|&i| {
-                let t = &input[i as usize];
-                Tri { v0: t.v0.to_array(), ab: (t.v1 - t.v0).to_array(), ac: (t.v2 - t.v0).to_array() }
-            })
-            .collect();
-        Self { nodes, tris, original: bvh.primitive_indices }
+        Self { nodes }
     }
 
-    /// Finds every lane's nearest hit (see [`Packet`]).
-    pub fn cast(&self, p: &mut Packet) {
-        crate::util::simd::with_avx2(
-            #[inline(always)]
-            || self.traverse(p),
-        )
-    }
-
+    /// Visits, nearest first along the packet's mean direction, every leaf whose box some
+    /// active lane may meet before its `t`; `leaf(first, count, packet)` tests the lanes and
+    /// shortens their `t`.
     #[inline(always)]
-    fn traverse(&self, p: &mut Packet) {
+    pub(super) fn traverse(&self, p: &mut Packet, mut leaf: impl FnMut(u32, u32, &mut Packet)) {
         let o = p.origin.to_array();
         // Bounds of each axis' inverse direction over the active lanes; an axis whose
         // directions change sign (or reach zero) does not bound the packet.
@@ -140,7 +113,8 @@ impl PacketBvh {
                     exit = exit.min(c[0].max(c[1]).max(c[2]).max(c[3]));
                 }
             }
-            if enter > exit {
+            // (With a little slack: the leaves' own tests round differently at grazing hits.)
+            if enter > exit + 1e-5 * exit.abs() {
                 continue;
             }
             if node.count == 0 {
@@ -149,8 +123,8 @@ impl PacketBvh {
                 let along = (0..3).map(|k| (b.min[k] + b.max[k] - a.min[k] - a.max[k]) * mid[k]).sum::<f32>();
                 let (near, far) = if along >= 0.0 { (node.first, node.first + 1) } else { (node.first + 1, node.first) };
                 if top + 2 > stack.len() {
-                    // Deeper than any PLOC tree of a real mesh; stay correct anyway.
-                    self.traverse_from(far, p);
+                    // Deeper than any PLOC tree of a real scene; stay correct anyway.
+                    self.every_leaf(far, p, &mut leaf);
                     stack[top] = near;
                     top += 1;
                 } else {
@@ -159,31 +133,82 @@ impl PacketBvh {
                     top += 2;
                 }
             } else {
-                for k in node.first..node.first + node.count {
-                    self.intersect(k as usize, &o, p);
-                }
+                leaf(node.first, node.count, p);
                 t_far = p.t.iter().fold(0f32, |m, &t| m.max(t));
             }
         }
     }
 
-    /// The rare overflow path: the subtree at `node`, each lane on its own through leaves.
-    fn traverse_from(&self, node: u32, p: &mut Packet) {
-        let n = &self.nodes[node as usize];
+    /// The rare overflow path: every leaf of the subtree at `node`.
+    fn every_leaf(&self, node: u32, p: &mut Packet, leaf: &mut impl FnMut(u32, u32, &mut Packet)) {
+        let n = self.nodes[node as usize];
         if n.count == 0 {
-            self.traverse_from(n.first, p);
-            self.traverse_from(n.first + 1, p);
+            self.every_leaf(n.first, p, leaf);
+            self.every_leaf(n.first + 1, p, leaf);
         } else {
-            let o = p.origin.to_array();
-            for k in n.first..n.first + n.count {
-                self.intersect(k as usize, &o, p);
-            }
+            leaf(n.first, n.count, p);
         }
+    }
+}
+
+/// A triangle as the intersection test uses it: the first vertex and the two edges from it.
+#[derive(Clone, Copy, Debug)]
+struct Tri {
+    v0: [f32; 3],
+    ab: [f32; 3],
+    ac: [f32; 3],
+}
+
+/// A triangle mesh's BVH (leaves of up to 4 triangles) for packets.
+pub struct PacketBvh {
+    tree: PacketTree,
+    /// Triangles in leaf order (a triangle split across leaves appears in each).
+    tris: Vec<Tri>,
+    original: Vec<u32>,
+}
+
+impl PacketBvh {
+    pub fn new(vertices: &[Vector], triangles: &[[u32; 3]]) -> Self {
+        let v = |i: u32| parry3d::math::Vec3A::from(vertices[i as usize]);
+        let input: Vec<obvhs::triangle::Triangle> = triangles.iter().map(|t| obvhs::triangle::Triangle { v0: v(t[0]), v1: v(t[1]), v2: v(t[2]) }).collect();
+        let params = obvhs::BvhBuildParams { max_prims_per_leaf: 4, collapse_traversal_cost: 1.0, ..obvhs::BvhBuildParams::slow_build() };
+        let bvh = obvhs::bvh2::builder::build_bvh2_from_tris(&input, params, &mut std::time::Duration::default());
+        // The same subtractions as MeshBvh's test, so the edges are the same floats.
+        let tris = bvh
+            .primitive_indices
+            .iter()
+            .map(|&i| {
+                let t = &input[i as usize];
+                Tri { v0: t.v0.to_array(), ab: (t.v1 - t.v0).to_array(), ac: (t.v2 - t.v0).to_array() }
+            })
+            .collect();
+        Self { tree: PacketTree::new(&bvh), tris, original: bvh.primitive_indices }
+    }
+
+    /// Finds every lane's nearest hit (see [`Packet`]).
+    pub fn cast(&self, p: &mut Packet) {
+        crate::util::simd::with_avx2(
+            #[inline(always)]
+            || {
+                let o = p.origin.to_array();
+                self.tree.traverse(
+                    p,
+                    #[inline(always)]
+                    |first, count, p| {
+                        for k in first..first + count {
+                            self.intersect(k as usize, &o, p);
+                        }
+                    },
+                )
+            },
+        )
     }
 
     /// Moller-Trumbore for every lane against triangle `k`, with MeshBvh's operations and
     /// their order; the origin-only parts (s, q, ac . q) once.
     #[inline(always)]
+    // Non-short-circuit `&` over plain comparisons keeps the lane loop branch-free.
+    #[allow(clippy::manual_range_contains)]
     fn intersect(&self, k: usize, o: &[f32; 3], p: &mut Packet) {
         let Tri { v0, ab, ac } = self.tris[k];
         let s = [o[0] - v0[0], o[1] - v0[1], o[2] - v0[2]];

@@ -6,6 +6,7 @@ use parry3d::math::{Pose, Vector};
 use parry3d::query::Ray;
 use parry3d::shape::SharedShape;
 
+use super::packet::{Packet, PacketTree, LANES};
 use super::primitive::{Primitive, Undecided};
 
 /// One object of a scene.
@@ -33,6 +34,9 @@ pub struct World {
     aabbs: Vec<Aabb>,
     /// A compressed wide BVH (obvhs CWBVH) over the objects' world AABBs; none when empty.
     bvh: Option<obvhs::cwbvh::CwBvh>,
+    /// The same boxes in a binary BVH for packets of camera rays, with the object of each
+    /// leaf entry; none when empty.
+    tree: Option<(PacketTree, Vec<u32>)>,
 }
 
 impl World {
@@ -41,8 +45,13 @@ impl World {
         let boxes: Vec<obvhs::aabb::Aabb> = aabbs.iter().map(|a| obvhs::aabb::Aabb { min: a.mins.into(), max: a.maxs.into() }).collect();
         let bvh =
             (!boxes.is_empty()).then(|| obvhs::cwbvh::builder::build_cwbvh(&boxes, obvhs::BvhBuildParams::slow_build(), &mut std::time::Duration::default()));
+        let tree = (!boxes.is_empty()).then(|| {
+            let params = obvhs::BvhBuildParams { max_prims_per_leaf: 1, ..obvhs::BvhBuildParams::slow_build() };
+            let b = obvhs::bvh2::builder::build_bvh2(&boxes, params, &mut std::time::Duration::default());
+            (PacketTree::new(&b), b.primitive_indices)
+        });
         let prims = objects.iter().map(|o| Primitive::of(&o.shape)).collect();
-        Self { objects, prims, aabbs, bvh }
+        Self { objects, prims, aabbs, bvh, tree }
     }
 
     /// One object's nearest hit: (ray parameter, unoriented world normal).
@@ -68,7 +77,7 @@ impl World {
         bvh.ray_traverse(r, &mut hit, |r, k| {
             let i = bvh.primitive_indices[k];
             match self.cast_object(i, ray, r.tmax, want_normal) {
-                Some((t, n)) if t < r.tmax => {
+                Some((t, n)) if closer(t, i, r.tmax, best.map_or(u32::MAX, |b| b.0)) => {
                     best = Some((i, t, n));
                     t
                 }
@@ -86,6 +95,40 @@ impl World {
             normal = -normal;
         }
         Some(Hit { t, normal: normal.normalize_or_zero(), object })
+    }
+
+    /// [`World::cast`] for every lane of a packet of rays from one eye (a camera's tile):
+    /// the same hits to the bit. In: each lane's `max_t` in `p.t`; out: `p.t` and `p.hit`
+    /// (the object) where something is hit, and `normal`, facing the ray, unit (zero where
+    /// nothing is hit).
+    pub fn cast_packet(&self, p: &mut Packet, normal: &mut [Vector; LANES]) {
+        *normal = [Vector::ZERO; LANES];
+        let Some((tree, order)) = &self.tree else { return };
+        let o = p.origin;
+        tree.traverse(p, |first, count, p| {
+            for k in first..first + count {
+                let i = order[k as usize];
+                let a = &self.aabbs[i as usize];
+                for (l, nl) in normal.iter_mut().enumerate() {
+                    let d = Vector::new(p.dir[0][l], p.dir[1][l], p.dir[2][l]);
+                    // Only the lanes that meet the object's box before their nearest hit.
+                    if !(p.t[l] > 0.0) || !meets_box(a, o, d, p.t[l]) {
+                        continue;
+                    }
+                    if let Some((t, n)) = self.cast_object(i, &Ray::new(o, d), p.t[l], true) {
+                        if closer(t, i, p.t[l], p.hit[l]) {
+                            (p.t[l], p.hit[l], *nl) = (t, i, n);
+                        }
+                    }
+                }
+            }
+        });
+        for (l, n) in normal.iter_mut().enumerate() {
+            if p.hit[l] != u32::MAX {
+                let d = Vector::new(p.dir[0][l], p.dir[1][l], p.dir[2][l]);
+                *n = if n.dot(d) > 0.0 { -*n } else { *n }.normalize_or_zero();
+            }
+        }
     }
 
     /// Nearest hit distance only (no normal): the fast path for depth-only renders.
@@ -108,6 +151,27 @@ impl World {
     pub fn distance_to_surface(&self, p: Vector) -> f32 {
         self.objects.iter().map(|o| o.shape.project_point(&o.world_from_object, p, false).point.distance(p)).fold(f32::INFINITY, f32::min)
     }
+}
+
+/// Whether a hit of object `i` at `t` replaces the best so far (`best_t`, `best`, `u32::MAX`
+/// when none): nearer, or as near from an object of lower index, so that the result does not
+/// depend on the order in which a traversal meets the objects.
+#[inline]
+fn closer(t: f32, i: u32, best_t: f32, best: u32) -> bool {
+    t < best_t || (t == best_t && best != u32::MAX && i < best)
+}
+
+/// Whether the ray meets the box before `max_t` (a conservative slab test: true whenever the
+/// object inside could be hit).
+#[inline]
+fn meets_box(a: &Aabb, o: Vector, d: Vector, max_t: f32) -> bool {
+    let inv = d.recip();
+    let (t0, t1) = ((a.mins - o) * inv, (a.maxs - o) * inv);
+    let (near, far) = (t0.min(t1), t0.max(t1));
+    let (enter, exit) = (near.max_element().max(0.0), far.min_element().min(max_t));
+    // A little slack, since the shape's own test rounds differently at grazing hits; NaN (a
+    // zero direction component on a slab's plane) falls through as a meet.
+    !(enter > exit + 1e-5 * exit.abs())
 }
 
 /// A triangle mesh in a compressed wide BVH (obvhs CWBVH, SIMD node tests) for fast
@@ -192,27 +256,32 @@ mod tests {
     use parry3d::math::Rot3;
     use rand::{RngExt, SeedableRng};
 
-    /// The object BVH finds what a loop over every object finds: the same object at the
-    /// same parameter, for a few hundred shapes of every kind in random poses.
-    #[test]
-    fn the_object_bvh_finds_the_nearest_object() {
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+    /// A few hundred shapes of every kind in random poses.
+    fn random_world(rng: &mut rand_chacha::ChaCha8Rng) -> World {
         let mut objects = Vec::new();
         for i in 0..300 {
             let s = |rng: &mut rand_chacha::ChaCha8Rng| rng.random_range(0.05f32..0.4);
             let shape = match i % 5 {
-                0 => SharedShape::cuboid(s(&mut rng), s(&mut rng), s(&mut rng)),
-                1 => SharedShape::ball(s(&mut rng)),
-                2 => SharedShape::cylinder(s(&mut rng), s(&mut rng)),
-                3 => SharedShape::cone(s(&mut rng), s(&mut rng)),
-                _ => SharedShape::round_cuboid(s(&mut rng), s(&mut rng), s(&mut rng), 0.03),
+                0 => SharedShape::cuboid(s(rng), s(rng), s(rng)),
+                1 => SharedShape::ball(s(rng)),
+                2 => SharedShape::cylinder(s(rng), s(rng)),
+                3 => SharedShape::cone(s(rng), s(rng)),
+                _ => SharedShape::round_cuboid(s(rng), s(rng), s(rng), 0.03),
             };
             let at = Vector::new(rng.random_range(-4.0..4.0), rng.random_range(-4.0..4.0), rng.random_range(-4.0..4.0));
             let axis = Vector::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), 1.0).normalize();
             let rot = Rot3::from_axis_angle(axis, rng.random_range(0.0..6.0));
             objects.push(Object { shape, world_from_object: Pose::from_parts(at, rot), material: 0 });
         }
-        let world = World::new(objects);
+        World::new(objects)
+    }
+
+    /// The object BVH finds what a loop over every object finds: the same object at the
+    /// same parameter.
+    #[test]
+    fn the_object_bvh_finds_the_nearest_object() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let world = random_world(&mut rng);
         let mut hits = 0;
         for _ in 0..3000 {
             let origin = Vector::new(rng.random_range(-6.0..6.0), rng.random_range(-6.0..6.0), -6.0);
@@ -225,5 +294,52 @@ mod tests {
         }
         assert!(hits > 500, "{hits} hits");
         assert!(World::new(Vec::new()).cast(&Ray::new(Vector::ZERO, Vector::Z), 10.0).is_none());
+    }
+
+    /// Packets of rays from one eye find what single rays find: the same object, parameter
+    /// and normal to the bit, for tile-like and wide spreads of directions, shortened rays
+    /// and inactive lanes.
+    #[test]
+    fn packets_find_the_single_ray_hits() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
+        let world = random_world(&mut rng);
+        let (mut hits, mut misses) = (0, 0);
+        let mut normals = [Vector::ZERO; LANES];
+        for case in 0..300 {
+            let eye = Vector::new(rng.random_range(-6.0..6.0), rng.random_range(-6.0..6.0), rng.random_range(-7.0..-4.0));
+            let aim = Vector::new(rng.random_range(-0.6..0.6), rng.random_range(-0.6..0.6), 1.0);
+            let spread = if case % 4 == 0 { 0.4 } else { 0.01 };
+            let mut p = Packet::new(eye);
+            let mut want = Vec::new();
+            for l in 0..LANES {
+                if case % 5 == 1 && l % 9 == 4 {
+                    continue;
+                }
+                let d = aim + Vector::new(rng.random_range(-spread..spread), rng.random_range(-spread..spread), 0.0);
+                let max_t = if case % 3 == 2 { rng.random_range(2.0..12.0) } else { 20.0 };
+                p.set(l, d, max_t);
+                want.push((l, world.cast(&Ray::new(eye, d), max_t), max_t));
+            }
+            world.cast_packet(&mut p, &mut normals);
+            for (l, w, max_t) in want {
+                let got = (p.hit[l] != u32::MAX).then(|| Hit { t: p.t[l], normal: normals[l], object: p.hit[l] });
+                match w {
+                    Some(w) => {
+                        hits += 1;
+                        let g = got.unwrap_or_else(|| panic!("case {case} lane {l}: missed {w:?}"));
+                        assert_eq!(
+                            (g.object, g.t.to_bits(), g.normal.to_array().map(f32::to_bits)),
+                            (w.object, w.t.to_bits(), w.normal.to_array().map(f32::to_bits)),
+                            "case {case} lane {l}"
+                        );
+                    }
+                    None => {
+                        misses += 1;
+                        assert!(got.is_none() && p.t[l] == max_t, "case {case} lane {l}: {got:?}");
+                    }
+                }
+            }
+        }
+        assert!(hits > 3000 && misses > 3000, "{hits} hits, {misses} misses");
     }
 }
