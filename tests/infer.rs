@@ -13,7 +13,6 @@ use pcm_factory::sample::{network_map, NormMode, Normalisation, Task};
 use pcm_factory::sources::frame::Frame;
 use pcm_factory::sources::{decode, SourceConfig};
 use pcm_factory::train::{train, TrainOptions};
-use tch::Device;
 
 /// A trained shift and focal pair (1 epoch each on the box-room store), once per binary.
 fn models() -> (PathBuf, PathBuf) {
@@ -24,7 +23,7 @@ fn models() -> (PathBuf, PathBuf) {
         cfg.optim.epochs = 1;
         let run = |task: Task, name: &str| {
             let out = dir.path().join(name);
-            train(&TrainOptions { task, store: common::store(), config: cfg.clone(), out: out.clone(), resume: false, device: Device::Cpu, quiet: true })
+            train(&TrainOptions { task, store: common::store(), config: cfg.clone(), out: out.clone(), resume: false, device: common::device(), quiet: true })
                 .unwrap();
             out
         };
@@ -81,7 +80,7 @@ fn maps_read_from_png_exr_and_npy_as_depth_or_disparity() {
 #[test]
 fn inference_chains_focal_shift_focal_and_writes_a_consistent_cloud() {
     let (shift, focal) = models();
-    let pcm = Pcm::load(&shift, &focal, Device::Cpu).unwrap();
+    let pcm = Pcm::load(&shift, &focal, common::device()).unwrap();
     let tmp = tempfile::tempdir().unwrap();
     let frame = boxroom_frame(2);
     let depth = tmp.path().join("room-depth.exr");
@@ -119,7 +118,7 @@ fn inference_chains_focal_shift_focal_and_writes_a_consistent_cloud() {
     let again = infer_paths(&pcm, std::slice::from_ref(&depth), &opts).into_iter().next().unwrap().unwrap();
     assert_eq!(again.recovery.focal_px, r.focal_px);
     // Test-time views: two views (a second draw, mirrored) give another answer, still the chain.
-    let mut two = Pcm::load(&shift, &focal, Device::Cpu).unwrap();
+    let mut two = Pcm::load(&shift, &focal, common::device()).unwrap();
     two.views = 2;
     let o2 =
         infer_paths(&two, &[depth], &InferOptions { out: Some(tmp.path().join("out2/cloud.ply")), rgb: None, ..opts }).into_iter().next().unwrap().unwrap();
@@ -161,7 +160,7 @@ fn inference_chains_focal_shift_focal_and_writes_a_consistent_cloud() {
 #[test]
 fn recovery_repeats_passes_until_the_focal_settles_or_uses_the_plane_solver() {
     let (shift, focal) = models();
-    let pcm = Pcm::load(&shift, &focal, Device::Cpu).unwrap();
+    let pcm = Pcm::load(&shift, &focal, common::device()).unwrap();
     let mut solved = 0;
     for i in 0..8 {
         let frame = boxroom_frame(i);
@@ -216,7 +215,7 @@ fn pixels_pushed_behind_the_camera_are_left_out_not_zeroed() {
     // The reference edits depth in place, so pixels pushed to <= 0 become 0 (infinite
     // disparity). Here they are dropped from the cloud and counted.
     let (shift, focal) = models();
-    let pcm = Pcm::load(&shift, &focal, Device::Cpu).unwrap();
+    let pcm = Pcm::load(&shift, &focal, common::device()).unwrap();
     let plane = decode::Plane { width: 4, height: 1, data: vec![1.0, 2.0, 3.0, 4.0] };
     let p = pcm.prepare(&plane, Path::new("mem")).unwrap();
     let k = pcm_factory::geometry::camera::Intrinsics::centred(2.0, 2.0, 4, 1);
@@ -240,7 +239,7 @@ fn absrel_after_scale_alignment() {
 #[test]
 fn evaluation_goes_through_the_users_path_on_a_stores_held_out_frames() {
     let (shift, focal) = models();
-    let pcm = Pcm::load(&shift, &focal, Device::Cpu).unwrap();
+    let pcm = Pcm::load(&shift, &focal, common::device()).unwrap();
     let cfg = store_build_config(&common::store()).unwrap();
     let readers = frame_readers(&cfg, true, None).unwrap();
     let n = readers.len();
@@ -359,7 +358,7 @@ fn a_study_compares_its_variants_and_resumes_without_redoing_them() {
     let (b, _) = study.variant_configs(&study.variants[1]).unwrap();
     assert_eq!((b.shift.range, b.focal.range), ([0.0, 0.5], [0.8, 1.1]));
     let out = tmp.path().join("out");
-    let results = pcm_factory::apps::study::run(&study, &out, Device::Cpu, false).unwrap();
+    let results = pcm_factory::apps::study::run(&study, &out, common::device(), false).unwrap();
     assert_eq!(results.len(), 2);
     assert!(results.iter().all(|r| r.report.frames == 6 && r.report.overall().absrel_corrected.is_finite()));
     // The narrow variant's store really has the narrow ranges.
@@ -372,7 +371,7 @@ fn a_study_compares_its_variants_and_resumes_without_redoing_them() {
     let stamp = |p: &Path| std::fs::metadata(p).unwrap().modified().unwrap();
     let w = out.join("narrow/focal/best.safetensors");
     let before = stamp(&w);
-    let again = pcm_factory::apps::study::run(&study, &out, Device::Cpu, false).unwrap();
+    let again = pcm_factory::apps::study::run(&study, &out, common::device(), false).unwrap();
     assert_eq!(stamp(&w), before);
     assert_eq!(again[1].report.overall().absrel_corrected, results[1].report.overall().absrel_corrected);
     // A variant may not change the held-out set.
@@ -402,7 +401,7 @@ fn version_1_stores_and_checkpoints_are_refused_with_the_command_that_rebuilds_t
     // train and validate open the store through open_task; eval through its build config.
     one_line(pcm_factory::train::open_task(&store, Task::Shift).map(|_| ()).unwrap_err().to_string(), "pcmf build");
     let (shift, focal) = models();
-    one_line(pcm_factory::train::validate(&shift, &store, 1, None, Device::Cpu).map(|_| ()).unwrap_err().to_string(), "pcmf build");
+    one_line(pcm_factory::train::validate(&shift, &store, 1, None, common::device()).map(|_| ()).unwrap_err().to_string(), "pcmf build");
     one_line(store_build_config(&store).map(|_| ()).unwrap_err().to_string(), "pcmf build");
     // A version-1 checkpoint given to infer / eval (Pcm::load) or validate.
     let old = tmp.path().join("old-shift");
@@ -410,8 +409,8 @@ fn version_1_stores_and_checkpoints_are_refused_with_the_command_that_rebuilds_t
     let mut meta: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(shift.join("best.json")).unwrap()).unwrap();
     meta["format_version"] = 1.into();
     std::fs::write(old.join("best.json"), meta.to_string()).unwrap();
-    one_line(Pcm::load(&old, &focal, Device::Cpu).map(|_| ()).unwrap_err().to_string(), "pcmf train --task shift");
-    one_line(pcm_factory::train::validate(&old, &common::store(), 1, None, Device::Cpu).map(|_| ()).unwrap_err().to_string(), "pcmf train");
+    one_line(Pcm::load(&old, &focal, common::device()).map(|_| ()).unwrap_err().to_string(), "pcmf train --task shift");
+    one_line(pcm_factory::train::validate(&old, &common::store(), 1, None, common::device()).map(|_| ()).unwrap_err().to_string(), "pcmf train");
 }
 
 #[test]
@@ -432,11 +431,12 @@ fn a_small_shift_network_beats_the_constant_predictor_through_the_users_path() {
     tc.optim.epochs = 12;
     let run = |task: Task| {
         let out = tmp.path().join(task.name());
-        train(&TrainOptions { task, store: store.clone(), config: tc.clone(), out: out.clone(), resume: false, device: Device::Cpu, quiet: true }).unwrap();
+        train(&TrainOptions { task, store: store.clone(), config: tc.clone(), out: out.clone(), resume: false, device: common::device(), quiet: true })
+            .unwrap();
         out
     };
     let (shift, focal) = (run(Task::Shift), run(Task::Focal));
-    let pcm = Pcm::load(&shift, &focal, Device::Cpu).unwrap();
+    let pcm = Pcm::load(&shift, &focal, common::device()).unwrap();
     let mut opts = EvalOptions::new(tmp.path().join("eval"), 0, TestShift::Relative(pcm.shift_draws), false);
     opts.initial_fovs = vec![60.0];
     let rep = evaluate(&pcm, frame_readers(&store_build_config(&store).unwrap(), true, None).unwrap(), &opts).unwrap();

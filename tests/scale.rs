@@ -242,7 +242,7 @@ fn ddp_training_keeps_ranks_identical_matches_one_process_and_its_checkpoint_loa
     }
     // The checkpoint loads into pcmf: its held-out error through the Rust network and loader
     // is the one the Python run measured (the same draws; float differences only).
-    let v = pcm_factory::train::validate(&two, &store, 1, None, tch::Device::Cpu).unwrap();
+    let v = pcm_factory::train::validate(&two, &store, 1, None, common::device()).unwrap();
     let py = metrics[1]["val_l1"].as_f64().unwrap();
     assert!((v.l1 - py).abs() < 1e-4, "pcmf validate {} vs the Python run's {py}", v.l1);
     // Five SGD steps on 2 processes are five steps on 1 process with the same global batch

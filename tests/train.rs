@@ -13,23 +13,23 @@ use pcm_factory::store::loader::{make_batch, Augment};
 use pcm_factory::train::checkpoint::{self, CheckpointMeta};
 use pcm_factory::train::sgd::Sgd;
 use pcm_factory::train::{batch_tensors, open_task, predict, read_metrics, train, validate, TrainConfig, TrainOptions};
-use tch::{nn, Device, Kind, Tensor};
+use tch::{nn, Kind, Tensor};
 
 use common::{small, store};
 
 fn opts(task: Task, out: &Path, cfg: TrainConfig) -> TrainOptions {
-    TrainOptions { task, store: store(), config: cfg, out: out.to_path_buf(), resume: false, device: Device::Cpu, quiet: true }
+    TrainOptions { task, store: store(), config: cfg, out: out.to_path_buf(), resume: false, device: common::device(), quiet: true }
 }
 
 #[test]
 fn gradients_reach_every_parameter() {
     for task in [Task::Shift, Task::Focal] {
         tch::manual_seed(3);
-        let vs = nn::VarStore::new(Device::Cpu);
+        let vs = nn::VarStore::new(common::device());
         let mut cfg = small().model;
         cfg.squeeze_excitation = true;
         let model = Pvcnn::new(&vs.root(), task, &cfg).unwrap();
-        let xyz = Tensor::rand([4, 3, 200], (Kind::Float, Device::Cpu)) + 0.5;
+        let xyz = Tensor::rand([4, 3, 200], (Kind::Float, common::device())) + 0.5;
         let loss = (model.forward_t(&xyz, true) - 0.3).abs().mean(Kind::Float);
         loss.backward();
         let vars = vs.trainable_variables();
@@ -51,11 +51,11 @@ fn a_small_network_overfits_32_samples() {
     let ids = &train_ids[..32];
     // The same points every step: only the network can lower the loss.
     let batch = make_batch(&samples, ids, 0, 256, 0, 0, &Augment::NONE).unwrap();
-    let (xyz, target) = batch_tensors(&batch, Device::Cpu);
+    let (xyz, target) = batch_tensors(&batch, common::device());
     let mean = target.mean(Kind::Float);
     let baseline = (&target - &mean).abs().mean(Kind::Float).double_value(&[]);
     tch::manual_seed(0);
-    let vs = nn::VarStore::new(Device::Cpu);
+    let vs = nn::VarStore::new(common::device());
     let model = Pvcnn::new(&vs.root(), Task::Shift, &small().model).unwrap();
     let mut sgd = Sgd::new(&vs, 0.9, 0.0);
     // L1 gradients do not shrink near the optimum: decay the rate to settle.
@@ -80,25 +80,25 @@ fn checkpoints_reload_to_the_same_predictions_and_metrics() {
     let summary = train(&opts(Task::Focal, &run, small())).unwrap();
     assert_eq!(summary.metrics.len(), 2);
     assert!(run.join("curves.png").is_file() && run.join("metrics.jsonl").is_file());
-    let loaded = checkpoint::load(&run, Device::Cpu).unwrap();
+    let loaded = checkpoint::load(&run, common::device()).unwrap();
     assert_eq!(loaded.meta.metrics, summary.best);
     assert_eq!(loaded.meta.task, pcm_factory::sample::Task::Focal);
     // Recomputing the held-out error with the reloaded network gives the recorded figure.
     let (samples, _, val, _) = open_task(&store(), Task::Focal).unwrap();
-    let pred = predict(&loaded.model, &samples, &val, 256, 8, 0, 1, Device::Cpu).unwrap();
+    let pred = predict(&loaded.model, &samples, &val, 256, 8, 0, 1, common::device()).unwrap();
     let l1_of = |pred: &[f32]| pred.iter().zip(&val).map(|(p, &i)| (*p as f64 - samples.target[i as usize] as f64).abs()).sum::<f64>() / val.len() as f64;
     let l1 = l1_of(&pred);
     assert!((l1 - summary.best.val_l1).abs() < 1e-6, "{l1} vs {}", summary.best.val_l1);
     // `pcmf validate` with one view is the trainer's own validation figure.
-    let v = validate(&run, &store(), 1, None, Device::Cpu).unwrap();
+    let v = validate(&run, &store(), 1, None, common::device()).unwrap();
     assert!((v.l1 - summary.best.val_l1).abs() < 1e-6 && (v.ratio - summary.best.val_ratio).abs() < 1e-6, "{v:?}");
     // Two views: the mean of that draw and a second, mirrored one, so the prediction moves
     // by half the second view's difference, and differs from one view.
-    let two = predict(&loaded.model, &samples, &val, 256, 8, 0, 2, Device::Cpu).unwrap();
+    let two = predict(&loaded.model, &samples, &val, 256, 8, 0, 2, common::device()).unwrap();
     assert_ne!(two, pred);
     let second: Vec<f32> = two.iter().zip(&pred).map(|(t, p)| 2.0 * t - p).collect();
     assert!(second.iter().all(|x| x.is_finite()));
-    assert!((validate(&run, &store(), 2, None, Device::Cpu).unwrap().l1 - l1_of(&two)).abs() < 1e-6);
+    assert!((validate(&run, &store(), 2, None, common::device()).unwrap().l1 - l1_of(&two)).abs() < 1e-6);
     // The JSON carries the model, the training config and the store's build config.
     let meta: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(run.join("best.json")).unwrap()).unwrap();
     assert_eq!(meta["train"]["data"]["points"], 256);
@@ -108,12 +108,12 @@ fn checkpoints_reload_to_the_same_predictions_and_metrics() {
     // A checkpoint of another architecture is refused with a clear error.
     let mut other = small().model;
     other.head = vec![16];
-    let mut vs = nn::VarStore::new(Device::Cpu);
+    let mut vs = nn::VarStore::new(common::device());
     Pvcnn::new(&vs.root(), Task::Focal, &other).unwrap();
     let e = checkpoint::load_weights(&mut vs, &run.join("best.safetensors")).unwrap_err().to_string();
     assert!(e.contains("another architecture") && e.contains("best.safetensors"), "{e}");
     // And a shift checkpoint is not a focal one: the input width differs.
-    let mut vs = nn::VarStore::new(Device::Cpu);
+    let mut vs = nn::VarStore::new(common::device());
     Pvcnn::new(&vs.root(), Task::Shift, &small().model).unwrap();
     assert!(checkpoint::load_weights(&mut vs, &run.join("best.safetensors")).unwrap_err().to_string().contains("another architecture"));
 }
@@ -173,7 +173,7 @@ fn moving_average_is_validated_saved_and_resumed_exactly() {
     assert!(summary.metrics.iter().zip(&plain_metrics).all(|(e, p)| e.val_l1 != p.val_l1));
     // The recorded figure is the averaged network's: `pcmf validate` (which loads the
     // checkpoint's weights) recomputes it.
-    let v = validate(&a, &store(), 1, None, Device::Cpu).unwrap();
+    let v = validate(&a, &store(), 1, None, common::device()).unwrap();
     assert!((v.l1 - summary.best.val_l1).abs() < 1e-6, "{v:?} vs {:?}", summary.best);
     let last = CheckpointMeta::read(&a.join("last.json")).unwrap();
     assert_eq!(last.training_weights.as_deref(), Some("epoch-0002.train.safetensors"));
@@ -233,10 +233,10 @@ fn python_module_gives_the_same_predictions() {
     // Resolution 16 devoxelises by gather, 4 by the dense matrix: both paths, both languages.
     cfg.model.blocks = vec![[16, 1, 16], [32, 1, 4], [64, 1, 0]];
     train(&opts(Task::Focal, &run, cfg)).unwrap();
-    let loaded = checkpoint::load(&run, Device::Cpu).unwrap();
+    let loaded = checkpoint::load(&run, common::device()).unwrap();
     let (samples, _, val, _) = open_task(&store(), Task::Focal).unwrap();
     let batch = make_batch(&samples, &val[..8.min(val.len())], 0, 256, 5, 5, &Augment::NONE).unwrap();
-    let (xyz, _) = batch_tensors(&batch, Device::Cpu);
+    let (xyz, _) = batch_tensors(&batch, common::device());
     let pred = tch::no_grad(|| loaded.model.forward_t(&xyz, false));
     let file = tmp.path().join("batch.safetensors");
     Tensor::write_safetensors(&[("xyz", &xyz), ("pred", &pred)], &file).unwrap();

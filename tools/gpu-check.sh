@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
-# On a machine with a CUDA GPU: set-up and release build, then on CUDA a training-step
-# benchmark (pcmf bench-train, PyTorch beside it) and one epoch of the paper preset on a real
+# On a machine with a CUDA GPU: set-up and release build, the test suite's trainer and
+# recovery tests on CUDA (PCMF_TEST_DEVICE=cuda; failures are reported, not fatal, so the
+# figures below still come), then on CUDA a training-step benchmark (pcmf bench-train, PyTorch beside it) and one epoch of the paper preset on a real
 # store, printing step time, samples/s and the GPU's memory in use. Writes under OUT
 # (default out/gpu-check). The store is built from STORE_CONFIG (default configs/default.toml)
 # unless it exists.
@@ -15,6 +16,9 @@ pcmf=target/release/pcmf
 command -v nvidia-smi > /dev/null || { echo "gpu-check: no nvidia-smi: not a CUDA machine" >&2; exit 1; }
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv
 mkdir -p "$out"
+echo "== tests on CUDA (tests/train.rs, tests/infer.rs, tests/scale.rs)"
+if PCMF_TEST_DEVICE=cuda cargo test --release --test train --test infer --test scale 2>&1 | tee "$out/tests-cuda.log" | grep -E "^test |test result"; then :; fi
+grep -q "test result: FAILED" "$out/tests-cuda.log" && echo "gpu-check: some tests failed on CUDA (see $out/tests-cuda.log)" >&2
 echo "== training step, CUDA (median of 5)"
 "$pcmf" bench-train --device cuda --width 0.25,1 --points 4096,20000 --batch 40 --steps 5
 [ -d "$out/store.zarr" ] || "$pcmf" build --config "$config" --out "$out/store.zarr"

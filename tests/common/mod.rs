@@ -78,6 +78,21 @@ pub fn small() -> pcm_factory::train::TrainConfig {
     pcm_factory::train::TrainConfig::from_toml(SMALL, "test").unwrap()
 }
 
+/// The device the trainer's and the recovery's tests run on: the CPU, or the one that
+/// `PCMF_TEST_DEVICE` names (cpu, cuda, cuda:N), as tools/gpu-check.sh sets it on a CUDA
+/// machine.
+#[cfg(feature = "train")]
+pub fn device() -> tch::Device {
+    match std::env::var("PCMF_TEST_DEVICE") {
+        Ok(s) => {
+            let d = pcm_factory::train::parse_device(&s).unwrap_or_else(|e| panic!("PCMF_TEST_DEVICE: {e}"));
+            assert!(d == tch::Device::Cpu || tch::Cuda::is_available(), "PCMF_TEST_DEVICE={s} but CUDA is not available");
+            d
+        }
+        Err(_) => tch::Device::Cpu,
+    }
+}
+
 /// A box-room store with a held-out split (built once per test binary).
 #[cfg(feature = "train")]
 pub fn store() -> PathBuf {
