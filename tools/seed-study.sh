@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # One training run varies: to compare two training sets, train the demo's two networks on each
 # store with several seeds and evaluate every pair through the user's path (pcmf eval) on the
-# shared real frames, with the test perturbations fixed. Prints one line per seed and the mean.
+# shared real frames, with the test perturbations fixed. Prints one line per seed, the mean and
+# the standard deviation over the seeds.
 #
 #   tools/seed-study.sh STORE OUT SEED...
 #   e.g. tools/seed-study.sh out/demo/store.zarr out/seeds-default 0 1 2
@@ -61,5 +62,7 @@ for name, s, c, f in rows:
     print(f"{name:>8}: AbsRel {s[0]:5.2f} {s[1]:5.2f} {s[2]:5.2f} (constant {c[0]:5.2f} {c[1]:5.2f} {c[2]:5.2f}) | focal {f[0]:5.2f} {f[1]:5.2f} {f[2]:5.2f}")
 if rows:
     m = lambda i, k: statistics.mean(r[i][k] for r in rows)
+    sd = lambda i, k: statistics.stdev([r[i][k] for r in rows]) if len(rows) > 1 else float("nan")
     print(f"{'mean':>8}: AbsRel {m(1,0):5.2f} {m(1,1):5.2f} {m(1,2):5.2f} (constant {m(2,0):5.2f} {m(2,1):5.2f} {m(2,2):5.2f}) | focal {m(3,0):5.2f} {m(3,1):5.2f} {m(3,2):5.2f}   ({len(rows)} seeds)")
+    print(f"{'sd':>8}: AbsRel {sd(1,0):5.2f} {sd(1,1):5.2f} {sd(1,2):5.2f}                              | focal {sd(3,0):5.2f} {sd(3,1):5.2f} {sd(3,2):5.2f}")
 EOF
