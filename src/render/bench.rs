@@ -98,42 +98,44 @@ impl MeshBench {
         }
     }
 
+    /// Top-left corners of the view's 8x8 tiles.
+    fn tiles(&self) -> Vec<(usize, usize)> {
+        let (w, h) = (self.camera.width, self.camera.height);
+        (0..h).step_by(8).flat_map(|v| (0..w).step_by(8).map(move |u| (u, v))).collect()
+    }
+
     /// Casts one frame; returns the number of hits.
     pub fn frame(&self, method: Method) -> usize {
         let (w, h) = (self.camera.width, self.camera.height);
         match method {
             Method::PlainLoop => (0..h).into_par_iter().map(|v| (0..w).filter(|&u| self.cast(method, &self.camera.ray(u as f32, v as f32))).count()).sum(),
-            Method::Packets => {
-                let tiles: Vec<(usize, usize)> = (0..h).step_by(8).flat_map(|v| (0..w).step_by(8).map(move |u| (u, v))).collect();
-                tiles
-                    .par_iter()
-                    .map(|&(u0, v0)| {
-                        let mut p = Packet::new(self.camera.eye);
-                        for v in v0..(v0 + 8).min(h) {
-                            for u in u0..(u0 + 8).min(w) {
-                                p.set((v - v0) * 8 + (u - u0), self.camera.ray(u as f32, v as f32).dir, f32::INFINITY);
-                            }
+            Method::Packets => self
+                .tiles()
+                .par_iter()
+                .map(|&(u0, v0)| {
+                    let mut p = Packet::new(self.camera.eye);
+                    for v in v0..(v0 + 8).min(h) {
+                        for u in u0..(u0 + 8).min(w) {
+                            p.set((v - v0) * 8 + (u - u0), self.camera.ray(u as f32, v as f32).dir, f32::INFINITY);
                         }
-                        self.packets.cast(&mut p);
-                        p.hit[..LANES].iter().filter(|&&h| h != u32::MAX).count()
-                    })
-                    .sum()
-            }
-            _ => {
-                let tiles: Vec<(usize, usize)> = (0..h).step_by(8).flat_map(|v| (0..w).step_by(8).map(move |u| (u, v))).collect();
-                tiles
-                    .par_iter()
-                    .map(|&(u0, v0)| {
-                        let mut hits = 0;
-                        for v in v0..(v0 + 8).min(h) {
-                            for u in u0..(u0 + 8).min(w) {
-                                hits += self.cast(method, &self.camera.ray(u as f32, v as f32)) as usize;
-                            }
+                    }
+                    self.packets.cast(&mut p);
+                    p.hit[..LANES].iter().filter(|&&h| h != u32::MAX).count()
+                })
+                .sum(),
+            _ => self
+                .tiles()
+                .par_iter()
+                .map(|&(u0, v0)| {
+                    let mut hits = 0;
+                    for v in v0..(v0 + 8).min(h) {
+                        for u in u0..(u0 + 8).min(w) {
+                            hits += self.cast(method, &self.camera.ray(u as f32, v as f32)) as usize;
                         }
-                        hits
-                    })
-                    .sum()
-            }
+                    }
+                    hits
+                })
+                .sum(),
         }
     }
 

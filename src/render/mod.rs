@@ -113,7 +113,7 @@ pub fn render_view(
             for dv in 0..rows {
                 for du in 0..cols {
                     let (u, v, lane, k) = (u0 + du, b * TILE + dv, dv * TILE + du, dv * w + u0 + du);
-                    let ray = cam.ray(u as f32, v as f32);
+                    let ray = parry3d::query::Ray::new(cam.eye, Vector::new(packet.dir[0][lane], packet.dir[1][lane], packet.dir[2][lane]));
                     let centre = (packet.hit[lane] != u32::MAX).then(|| Hit { t: packet.t[lane], normal: normals[lane], object: packet.hit[lane] });
                     (depth[k], normal[k], ids[k]) = match centre {
                         Some(hit) => (hit.t, hit.normal.to_array(), hit.object),
