@@ -265,6 +265,10 @@ impl Source for SensorSource {
 pub fn apply(m: &SensorModel, f: &mut Frame, seed: u64) {
     let mut rng = Stream::new(seed, &[b"sensor", f.source.as_bytes(), f.id.as_bytes()]);
     let (w, h) = (f.width, f.height);
+    // The angle of incidence is a property of the surface, so it is judged on the clean
+    // depth: normals from laterally jittered neighbours are noise, and would miss slanted
+    // floors and walls far below the angle.
+    let grazing = (m.grazing_max_deg < 90.0).then(|| grazing_misses(f, m.grazing_max_deg, m.edge_step));
     if m.lateral_px > 0.0 {
         lateral_noise(f, m.lateral_px, &mut rng);
     }
@@ -297,32 +301,8 @@ pub fn apply(m: &SensorModel, f: &mut Frame, seed: u64) {
             }
         }
     }
-    if m.grazing_max_deg < 90.0 {
-        let cos_min = m.grazing_max_deg.to_radians().cos();
-        let k = f.intrinsics;
-        let p = |x: usize, y: usize| -> [f32; 3] {
-            let z = truth[y * w + x];
-            [((x as f64 - k.cx) / k.fx) as f32 * z, ((y as f64 - k.cy) / k.fy) as f32 * z, z]
-        };
-        for y in 1..h.saturating_sub(1) {
-            for x in 1..w.saturating_sub(1) {
-                let i = y * w + x;
-                let near = [i - 1, i + 1, i - w, i + w];
-                if !f.valid[i] || near.iter().any(|&j| !f.valid[j] || edges[j].is_some()) || edges[i].is_some() {
-                    continue;
-                }
-                let (a, b, c, d) = (p(x + 1, y), p(x - 1, y), p(x, y + 1), p(x, y - 1));
-                let du = [a[0] - b[0], a[1] - b[1], a[2] - b[2]];
-                let dv = [c[0] - d[0], c[1] - d[1], c[2] - d[2]];
-                let n = [du[1] * dv[2] - du[2] * dv[1], du[2] * dv[0] - du[0] * dv[2], du[0] * dv[1] - du[1] * dv[0]];
-                let q = p(x, y);
-                let dot = (n[0] * q[0] + n[1] * q[1] + n[2] * q[2]).abs();
-                let norm = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt() * (q[0] * q[0] + q[1] * q[1] + q[2] * q[2]).sqrt();
-                if norm > 0.0 && dot < cos_min * norm {
-                    hole[i] = true;
-                }
-            }
-        }
+    if let Some(g) = &grazing {
+        hole.iter_mut().zip(g).for_each(|(h, &g)| *h |= g);
     }
     if let Some(rgb) = f.rgb.as_ref().filter(|_| m.needs_rgb()) {
         for (i, c) in rgb.iter().enumerate() {
@@ -365,6 +345,39 @@ pub fn apply(m: &SensorModel, f: &mut Frame, seed: u64) {
         f.valid[i] = !gone;
         f.depth_m[i] = if gone { 0.0 } else { z };
     }
+}
+
+/// Pixels whose surface is seen at more than `max_deg` from its normal (normal from the
+/// 4-neighbours; pixels on or beside a depth edge or a hole are not judged).
+fn grazing_misses(f: &Frame, max_deg: f32, edge_step: f32) -> Vec<bool> {
+    let (w, h) = (f.width, f.height);
+    let (z, valid) = (&f.depth_m, &f.valid);
+    let edges = depth_edges(z, valid, w, h, edge_step);
+    let mut miss = vec![false; w * h];
+    let cos_min = max_deg.to_radians().cos();
+    let k = f.intrinsics;
+    let p = |x: usize, y: usize| -> [f32; 3] {
+        let z = z[y * w + x];
+        [((x as f64 - k.cx) / k.fx) as f32 * z, ((y as f64 - k.cy) / k.fy) as f32 * z, z]
+    };
+    for y in 1..h.saturating_sub(1) {
+        for x in 1..w.saturating_sub(1) {
+            let i = y * w + x;
+            let near = [i - 1, i + 1, i - w, i + w];
+            if !valid[i] || near.iter().any(|&j| !valid[j] || edges[j].is_some()) || edges[i].is_some() {
+                continue;
+            }
+            let (a, b, c, d) = (p(x + 1, y), p(x - 1, y), p(x, y + 1), p(x, y - 1));
+            let du = [a[0] - b[0], a[1] - b[1], a[2] - b[2]];
+            let dv = [c[0] - d[0], c[1] - d[1], c[2] - d[2]];
+            let n = [du[1] * dv[2] - du[2] * dv[1], du[2] * dv[0] - du[0] * dv[2], du[0] * dv[1] - du[1] * dv[0]];
+            let q = p(x, y);
+            let dot = (n[0] * q[0] + n[1] * q[1] + n[2] * q[2]).abs();
+            let norm = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt() * (q[0] * q[0] + q[1] * q[1] + q[2] * q[2]).sqrt();
+            miss[i] = norm > 0.0 && dot < cos_min * norm;
+        }
+    }
+    miss
 }
 
 /// Each pixel takes the depth (and validity) of the pixel a Gaussian step of `sigma` pixels
@@ -545,6 +558,20 @@ mod tests {
             apply(&only(|m| m.grazing_max_deg = 60.0), &mut f, 0);
             assert_eq!(f.valid[10 * 21 + 10], kept, "tilt {tilt_deg}");
         }
+    }
+
+    #[test]
+    fn lateral_noise_does_not_make_surfaces_grazing() {
+        // The 50-degree plane above, read through 0.8 px lateral noise: its angle is still 50
+        // degrees, so a 60-degree limit misses none of it (normals from the jittered depth
+        // would put most pixels past 60).
+        let (t, fx) = (50f32.to_radians().tan(), 400.0);
+        let mut f = frame(41, 41, |x, _| 2.0 / (1.0 - t * (x as f32 - 20.0) / fx as f32), fx);
+        apply(&only(|m| (m.grazing_max_deg, m.lateral_px) = (60.0, 0.8)), &mut f, 5);
+        assert_eq!(f.valid.iter().filter(|&&v| !v).count(), 0);
+        let mut g = frame(41, 41, |x, _| 2.0 / (1.0 - t * (x as f32 - 20.0) / fx as f32), fx);
+        apply(&only(|m| (m.grazing_max_deg, m.lateral_px) = (45.0, 0.8)), &mut g, 5);
+        assert!(g.valid[41 + 1..41 * 40 - 1].iter().filter(|&&v| v).count() < 41 * 3, "a 45-degree limit misses the plane");
     }
 
     #[test]
