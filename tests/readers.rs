@@ -46,6 +46,17 @@ fn taskonomy_real_frame_matches_its_provenance() {
 }
 
 #[test]
+fn omnidata_renders_take_the_fov_from_their_fixatedpose_file() {
+    // omnidata's Replica render names its pose JSON `fixatedpose`: field_of_view_rads =
+    // 1.0934502 over 512 px, so f = 256 / tan(fov / 2) = 420.63 px.
+    let f = read_only("taskonomy", &common::real().join("omnidata/replica"));
+    assert_eq!((f.width, f.height, f.id.as_str()), (512, 512, "point_47_view_25"));
+    assert!((f.intrinsics.fx - 420.63).abs() < 0.01 && f.intrinsics.fx == f.intrinsics.fy, "{}", f.intrinsics.fx);
+    let (min, _, max, valid) = stats(&f);
+    assert!(min > 0.1 && max < 20.0 && valid > 0.5, "{min} {max} {valid}");
+}
+
+#[test]
 fn taskonomy_three_layouts_read_the_same_frame() {
     let reference = read_only("taskonomy", &common::real().join("taskonomy"));
     let tmp = tempfile::tempdir().unwrap();

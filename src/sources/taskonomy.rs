@@ -109,7 +109,13 @@ impl Source for Taskonomy {
         let path = &frame.path;
         let name = path.file_name().and_then(|n| n.to_str()).unwrap_or_default();
         let domain = if is_depth_name(name, EUCLIDEAN) { EUCLIDEAN } else { ZBUFFER };
-        let info_path = sibling(path, domain, "point_info", "json");
+        // Omnidata's renders of other datasets (Replica, ...) name the same pose JSON
+        // `fixatedpose`; a missing file is reported under the Taskonomy name.
+        let mut info_path = sibling(path, domain, "point_info", "json");
+        let fixated = sibling(path, domain, "fixatedpose", "json");
+        if !info_path.is_file() && fixated.is_file() {
+            info_path = fixated;
+        }
         let info = decode::json(&decode::read_file(&info_path)?, &info_path)?;
         let fov_rad = decode::json_number(&info, "field_of_view_rads", &info_path)?;
         if fov_rad >= std::f64::consts::PI {
