@@ -37,18 +37,15 @@ echo "== loader on this machine's cores"
 "$pcmf" bench-loader --store "$out/store.zarr" --batches 20
 echo "== one epoch of the paper preset on $device"
 rm -rf "$out/paper-shift"
-watcher=
 if $gpu; then
     ( while sleep 5; do nvidia-smi --query-gpu=memory.used --format=csv,noheader; done ) > "$out/gpu-memory.log" &
     watcher=$!
-fi
-if $gpu; then
     "$pcmf" train --task shift --store "$out/store.zarr" --preset paper --epochs 1 --device "$device" --out "$out/paper-shift"
+    kill "$watcher" 2> /dev/null || true
 else
     # At batch 40 the paper preset's activations take more than 22 GB of host memory.
     printf 'preset = "paper"\n[data]\nbatch_size = 4\n' > "$out/paper-cpu.toml"
     "$pcmf" train --task shift --store "$out/store.zarr" --config "$out/paper-cpu.toml" --epochs 1 --device cpu --out "$out/paper-shift"
 fi
-[ -n "$watcher" ] && kill "$watcher" 2> /dev/null || true
 tail -1 "$out/paper-shift/metrics.jsonl"
 if $gpu; then echo "peak GPU memory used: $(sort -n "$out/gpu-memory.log" | tail -1 || echo '?')"; fi

@@ -268,12 +268,11 @@ pub fn apply(m: &SensorModel, f: &mut Frame, seed: u64) {
     // The angle of incidence is a property of the surface, so it is judged on the clean
     // depth: normals from laterally jittered neighbours are noise, and would miss slanted
     // floors and walls far below the angle.
-    let grazing = (m.grazing_max_deg < 90.0).then(|| grazing_misses(f, m.grazing_max_deg, m.edge_step));
+    let mut hole = if m.grazing_max_deg < 90.0 { grazing_misses(f, m.grazing_max_deg, m.edge_step) } else { vec![false; w * h] };
     if m.lateral_px > 0.0 {
         lateral_noise(f, m.lateral_px, &mut rng);
     }
     let truth = f.depth_m.clone();
-    let mut hole = vec![false; w * h];
     let edges = depth_edges(&truth, &f.valid, w, h, m.edge_step);
     if m.flying_pixels > 0.0 {
         for i in 0..w * h {
@@ -300,9 +299,6 @@ pub fn apply(m: &SensorModel, f: &mut Frame, seed: u64) {
                 }
             }
         }
-    }
-    if let Some(g) = &grazing {
-        hole.iter_mut().zip(g).for_each(|(h, &g)| *h |= g);
     }
     if let Some(rgb) = f.rgb.as_ref().filter(|_| m.needs_rgb()) {
         for (i, c) in rgb.iter().enumerate() {
