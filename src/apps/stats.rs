@@ -25,6 +25,9 @@ pub struct FrameStats {
     pub edges: f64,
     /// Share of the pixels without depth.
     pub holes: f64,
+    /// Share of the edge pixels with a hole among their 8 neighbours: how much of a sensor's
+    /// missing depth sits on the depth edges (NaN without edges).
+    pub edges_at_holes: f64,
     /// Share of the (subsampled) valid pixels on the largest plane the plane solver finds.
     pub largest_plane: f64,
     pub vfov_deg: f64,
@@ -35,7 +38,9 @@ pub fn frame_stats(f: &Frame) -> FrameStats {
     let (w, h) = (f.width, f.height);
     let depth: Vec<f32> = f.depth_m.iter().zip(&f.valid).map(|(&d, &ok)| if ok && d > 0.0 { d } else { 0.0 }).collect();
     let valid = depth.iter().filter(|&&d| d > 0.0).count();
-    let (mut edge, mut judged) = (0usize, 0usize);
+    let (mut edge, mut judged, mut at_hole) = (0usize, 0usize, 0usize);
+    let hole_near =
+        |x: usize, y: usize| (y.saturating_sub(1)..(y + 2).min(h)).any(|yy| (x.saturating_sub(1)..(x + 2).min(w)).any(|xx| depth[yy * w + xx] <= 0.0));
     for y in 0..h {
         for x in 0..w {
             let d = depth[y * w + x];
@@ -47,7 +52,10 @@ pub fn frame_stats(f: &Frame) -> FrameStats {
             let step = |n: f32| n > 0.0 && (n - d).abs() / d > EDGE_STEP;
             if right > 0.0 || below > 0.0 {
                 judged += 1;
-                edge += (step(right) || step(below)) as usize;
+                if step(right) || step(below) {
+                    edge += 1;
+                    at_hole += hole_near(x, y) as usize;
+                }
             }
         }
     }
@@ -61,6 +69,7 @@ pub fn frame_stats(f: &Frame) -> FrameStats {
         near_far,
         edges: edge as f64 / judged.max(1) as f64,
         holes: 1.0 - valid as f64 / (w * h).max(1) as f64,
+        edges_at_holes: if edge > 0 { at_hole as f64 / edge as f64 } else { f64::NAN },
         largest_plane,
         vfov_deg: crate::geometry::camera::fov_from_focal(f.intrinsics.fy, h),
     }
@@ -76,10 +85,11 @@ pub struct SourceStats {
 }
 
 /// The statistics, in display order.
-pub const STATISTICS: [(&str, fn(&FrameStats) -> f64); 5] = [
+pub const STATISTICS: [(&str, fn(&FrameStats) -> f64); 6] = [
     ("near/far depth ratio (p2 / p98)", |s| s.near_far),
     ("pixels on depth edges", |s| s.edges),
     ("pixels without depth (holes)", |s| s.holes),
+    ("edge pixels beside a hole", |s| s.edges_at_holes),
     ("largest planar region", |s| s.largest_plane),
     ("vertical FOV (deg)", |s| s.vfov_deg),
 ];
@@ -138,7 +148,7 @@ pub fn markdown(groups: &[SourceStats]) -> String {
         let _ = write!(t, "\n| {name} |");
         for g in groups {
             let [a, m, b] = g.quartiles(k);
-            let _ = if k == 4 { write!(t, " {m:.1} ({a:.1}-{b:.1}) |") } else { write!(t, " {m:.3} ({a:.3}-{b:.3}) |") };
+            let _ = if name.contains("(deg)") { write!(t, " {m:.1} ({a:.1}-{b:.1}) |") } else { write!(t, " {m:.3} ({a:.3}-{b:.3}) |") };
         }
     }
     t
@@ -191,6 +201,8 @@ mod tests {
         // neighbour right or below): 89; on the edge: column 4 of rows 0-8 (its right
         // neighbour is twice as deep).
         assert!((s.edges - 9.0 / 89.0).abs() < 1e-12, "{}", s.edges);
+        // Of those 9, the one in row 8 touches the empty last row.
+        assert!((s.edges_at_holes - 1.0 / 9.0).abs() < 1e-12, "{}", s.edges_at_holes);
         assert!((s.vfov_deg - 90.0).abs() < 1e-9, "{}", s.vfov_deg);
     }
 }

@@ -4,10 +4,11 @@
 //! the maps users will feed the networks. Every draw comes from (dataset seed, source,
 //! frame id), so a frame's corrupted depth is as reproducible as the frame.
 //!
-//! The effects, in the order they are applied (each off at its neutral value):
-//! flying pixels at depth edges (time of flight mixes the two surfaces), the projector's
-//! shadow (structured light and active stereo see only what the projector lights), a hole
-//! band along depth edges, grazing-angle misses, dark and bright (specular) misses, range
+//! The effects, in the order they are applied (each off at its neutral value): first what
+//! the true surfaces decide, grazing-angle misses and the projector's shadow (structured
+//! light and active stereo see only what the projector lights); then lateral noise, which
+//! moves depths and misses alike; flying pixels at depth edges (time of flight mixes the
+//! two surfaces), a hole band along depth edges, dark and bright (specular) misses, range
 //! limits, depth-dependent noise, disparity and linear quantisation, scan lines, dropout.
 //! The presets and the facts behind them are in docs/sensors.md.
 
@@ -269,8 +270,16 @@ pub fn apply(m: &SensorModel, f: &mut Frame, seed: u64) {
     // depth: normals from laterally jittered neighbours are noise, and would miss slanted
     // floors and walls far below the angle.
     let mut hole = if m.grazing_max_deg < 90.0 { grazing_misses(f, m.grazing_max_deg, m.edge_step) } else { vec![false; w * h] };
+    // The shadow is geometry too: what the projector cannot light follows from the true
+    // surfaces. Cast from jittered depth, every background pixel the jitter puts beside a
+    // foreground one is shadowed, and the unshadowed side of each edge turns into holes.
+    if m.projector_baseline_m != 0.0 {
+        projector_shadow(&f.depth_m, &f.valid, w, h, f.intrinsics.fx as f32, m.projector_baseline_m, &mut hole);
+    }
+    // The lateral noise is the sensor's: measurements, missing ones included, come from
+    // displaced pixels, so the holes' borders come out as ragged as the depth edges.
     if m.lateral_px > 0.0 {
-        lateral_noise(f, m.lateral_px, &mut rng);
+        lateral_noise(f, &mut hole, m.lateral_px, &mut rng);
     }
     let truth = f.depth_m.clone();
     let edges = depth_edges(&truth, &f.valid, w, h, m.edge_step);
@@ -283,9 +292,6 @@ pub fn apply(m: &SensorModel, f: &mut Frame, seed: u64) {
                 }
             }
         }
-    }
-    if m.projector_baseline_m != 0.0 {
-        projector_shadow(&truth, &f.valid, w, h, f.intrinsics.fx as f32, m.projector_baseline_m, &mut hole);
     }
     if m.edge_holes_px > 0 {
         let r = m.edge_holes_px as isize;
@@ -376,11 +382,11 @@ fn grazing_misses(f: &Frame, max_deg: f32, edge_step: f32) -> Vec<bool> {
     miss
 }
 
-/// Each pixel takes the depth (and validity) of the pixel a Gaussian step of `sigma` pixels
-/// away, inside the frame.
-fn lateral_noise(f: &mut Frame, sigma: f32, rng: &mut Stream) {
+/// Each pixel takes the depth, validity and hole mark of the pixel a Gaussian step of
+/// `sigma` pixels away, inside the frame.
+fn lateral_noise(f: &mut Frame, hole: &mut [bool], sigma: f32, rng: &mut Stream) {
     let (w, h) = (f.width as isize, f.height as isize);
-    let (z, valid) = (f.depth_m.clone(), f.valid.clone());
+    let (z, valid, missed) = (f.depth_m.clone(), f.valid.clone(), hole.to_vec());
     for y in 0..h {
         for x in 0..w {
             let sx = (x + (sigma * gaussian(rng)).round() as isize).clamp(0, w - 1);
@@ -388,6 +394,7 @@ fn lateral_noise(f: &mut Frame, sigma: f32, rng: &mut Stream) {
             let (i, j) = ((y * w + x) as usize, (sy * w + sx) as usize);
             f.depth_m[i] = z[j];
             f.valid[i] = valid[j];
+            hole[i] = missed[j];
         }
     }
 }
@@ -503,6 +510,26 @@ mod tests {
         let mut f = frame(300, 4, |x, _| if (100..150).contains(&x) { 1.0 } else { 3.0 }, 500.0);
         apply(&only(|m| m.projector_baseline_m = -0.075), &mut f, 0);
         assert_eq!((0..300).filter(|&x| !f.valid[x]).collect::<Vec<_>>(), (150..175).collect::<Vec<_>>());
+    }
+
+    #[test]
+    fn the_shadow_falls_on_one_side_of_an_edge_under_lateral_noise() {
+        // The strip above through 0.8 px lateral noise. The shadow is cast by the true
+        // surfaces and then read through the noise: still about 25 px a row, left of the
+        // strip, and the strip's right side keeps its step between two measured surfaces in
+        // every row, with no hole beside it. Cast from the jittered depth, it also shadowed
+        // background pixels the noise put beside the strip's right side (10 holes in 40 rows).
+        let (w, h) = (300, 40);
+        let mut f = frame(w, h, |x, _| if (100..150).contains(&x) { 1.0 } else { 3.0 }, 500.0);
+        apply(&only(|m| (m.projector_baseline_m, m.lateral_px) = (0.075, 0.8)), &mut f, 3);
+        let holes = |cols: std::ops::Range<usize>| (0..h).flat_map(|y| cols.clone().map(move |x| y * w + x)).filter(|&i| !f.valid[i]).count();
+        let per_row = holes(0..w) as f64 / h as f64;
+        assert!((per_row - 25.0).abs() < 1.0, "{per_row} holes a row");
+        assert_eq!(holes(110..w), 0);
+        let kept = (0..h)
+            .filter(|&y| (140..160).any(|x| f.valid[y * w + x] && f.valid[y * w + x + 1] && f.depth_m[y * w + x + 1] - f.depth_m[y * w + x] > 1.0))
+            .count();
+        assert_eq!(kept, h);
     }
 
     #[test]
