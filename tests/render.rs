@@ -404,3 +404,55 @@ fn the_scene_benchmark_reports_both_rounds_and_file_writing() {
     let e = pcm_factory::render::bench::scene_report(&[1], Path::new("nope.toml"), 1).err().unwrap().to_string();
     assert!(e.contains("cannot read scene") && e.ends_with("nope.toml"), "{e}");
 }
+
+#[test]
+fn aimed_views_look_straight_at_a_piece_of_furniture() {
+    let tmp = tempfile::tempdir().unwrap();
+    let base = "generator = \"room\"\n[room]\nfurniture = [6, 6]\nstyle = \"families\"\nlook_at_furniture = true\n[camera]\nwidth = 64\nheight = 48\nroll_deg = [0.0, 0.0]\naim_yaw_deg = [0.0, 0.0]\naim_pitch_deg = [0.0, 0.0]\n";
+    for (chance, aimed_all) in [(1.0, true), (0.0, false)] {
+        let scene = scene_file(tmp.path(), "aim.toml", &format!("{base}aim_chance = {chance}\n"));
+        let mut aimed = 0;
+        for i in 0..8usize {
+            let f = render_frame(&scene, 0, i, false).unwrap();
+            // The same instance the frame was rendered from.
+            let idx = (i as u64).to_le_bytes();
+            let inst = scene.instance(&mut pcm_factory::util::seed::rng(0, &[b"scene", scene.name.as_bytes(), &idx]));
+            assert!(!inst.look_targets.is_empty());
+            let axis = f.camera.world_from_camera.z_axis;
+            let best = inst.look_targets.iter().map(|t| (*t - f.camera.eye).normalize().dot(axis)).fold(-1.0f32, f32::max);
+            aimed += (best > 0.1f32.to_radians().cos()) as usize;
+        }
+        if aimed_all {
+            assert_eq!(aimed, 8);
+        } else {
+            assert!(aimed <= 1, "{aimed} free views point at a piece");
+        }
+    }
+}
+
+#[test]
+fn door_leaves_stand_open_into_the_room() {
+    let tmp = tempfile::tempdir().unwrap();
+    let text = "generator = \"room\"\n[room]\ndoors = [1, 1]\nwindows = [0, 0]\nfurniture = [8, 8]\nstyle = \"families\"\ndoor_leaf_chance = 1.0\n";
+    let scene = scene_file(tmp.path(), "door.toml", text);
+    for i in 0..6u64 {
+        let inst = scene.instance(&mut pcm_factory::util::seed::rng(i, &[b"door"]));
+        let (lo, hi) = inst.camera_region;
+        // The leaf: a 4 cm slab as tall as the opening less a centimetre (2.04 m).
+        let leaves: Vec<_> = inst
+            .world
+            .objects
+            .iter()
+            .filter(|o| o.shape.as_cuboid().is_some_and(|c| (c.half_extents.y - 1.02).abs() < 1e-4 && (c.half_extents.z - 0.02).abs() < 1e-4))
+            .collect();
+        assert_eq!(leaves.len(), 1, "instance {i}");
+        // Its middle is inside the room (walls at 0.3 m outside the camera region), opened
+        // at least 10 degrees about the hinge at the wall's face: half its width x sin 10
+        // less half its thickness x cos 10 from every wall (shut, it would be in the wall).
+        let c = leaves[0].world_from_object.translation;
+        let inside = [c.x - (lo.x - 0.3), hi.x + 0.3 - c.x, c.z - (lo.z - 0.3), hi.z + 0.3 - c.z].into_iter().fold(f32::INFINITY, f32::min);
+        let half = leaves[0].shape.as_cuboid().unwrap().half_extents.x;
+        let a = 10f32.to_radians();
+        assert!(inside > half * a.sin() - 0.02 * a.cos() - 1e-3, "instance {i}: {inside} m inside");
+    }
+}

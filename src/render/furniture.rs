@@ -20,44 +20,72 @@ pub(super) struct Floor {
     pub height: f32,
     /// Footprints taken so far (world x/z boxes).
     taken: Vec<[f32; 4]>,
+    /// Floor boxes under things hung on a wall, with the height of their underside: a
+    /// piece may stand there only if it is lower.
+    overhead: Vec<([f32; 4], f32)>,
+}
+
+/// Gap kept between footprints (metres).
+const GAP: f32 = 0.05;
+
+fn overlap(a: &[f32; 4], b: &[f32; 4]) -> bool {
+    a[0] < b[2] + GAP && b[0] < a[2] + GAP && a[1] < b[3] + GAP && b[1] < a[3] + GAP
 }
 
 impl Floor {
     pub fn new(lo: [f32; 2], hi: [f32; 2], height: f32) -> Self {
-        Self { lo, hi, height, taken: Vec::new() }
+        Self { lo, hi, height, taken: Vec::new(), overhead: Vec::new() }
     }
 
-    /// Marks a world x/z box as taken (an L-shaped room's solid corner).
+    /// Marks a world x/z box as taken (an L-shaped room's solid corner, a door's swing).
     pub fn block(&mut self, lo: [f32; 2], hi: [f32; 2]) {
         self.taken.push([lo[0], lo[1], hi[0], hi[1]]);
     }
 
-    /// Takes the footprint (half sizes `hx`, `hz` in the piece's frame) at pose `at` if it
-    /// is inside the floor and clear of every earlier one.
-    fn take(&mut self, at: &Pose, hx: f32, hz: f32) -> bool {
+    /// The world x/z box of a footprint with half sizes `hx`, `hz` at pose `at`.
+    fn footprint_box(at: &Pose, hx: f32, hz: f32) -> [f32; 4] {
         let (c, s) = (at.rotation * Vector::X, at.rotation * Vector::Z);
         let ex = (c.x * hx).abs() + (s.x * hz).abs();
         let ez = (c.z * hx).abs() + (s.z * hz).abs();
         let p = at.translation;
-        let b = [p.x - ex, p.z - ez, p.x + ex, p.z + ez];
-        if b[0] < self.lo[0] || b[1] < self.lo[1] || b[2] > self.hi[0] || b[3] > self.hi[1] {
-            return false;
-        }
-        const GAP: f32 = 0.05;
-        if self.taken.iter().any(|t| b[0] < t[2] + GAP && t[0] < b[2] + GAP && b[1] < t[3] + GAP && t[1] < b[3] + GAP) {
+        [p.x - ex, p.z - ez, p.x + ex, p.z + ez]
+    }
+
+    fn inside(&self, b: &[f32; 4]) -> bool {
+        b[0] >= self.lo[0] && b[1] >= self.lo[1] && b[2] <= self.hi[0] && b[3] <= self.hi[1]
+    }
+
+    /// Takes the footprint (half sizes `hx`, `hz` in the piece's frame) at pose `at` for a
+    /// piece `height` tall, if it is inside the floor, clear of every earlier footprint and
+    /// below everything hung above it.
+    pub(super) fn take(&mut self, at: &Pose, hx: f32, hz: f32, height: f32) -> bool {
+        let b = Self::footprint_box(at, hx, hz);
+        if !self.inside(&b) || self.taken.iter().any(|t| overlap(&b, t)) || self.overhead.iter().any(|(t, y)| height > *y && overlap(&b, t)) {
             return false;
         }
         self.taken.push(b);
         true
     }
+
+    /// Reserves the floor under something hung on a wall (pose and half sizes as in
+    /// [`Floor::take`]) whose underside is at `bottom`: refused where a footprint already
+    /// stands or another hung thing is.
+    pub(super) fn hang(&mut self, at: &Pose, hx: f32, hz: f32, bottom: f32) -> bool {
+        let b = Self::footprint_box(at, hx, hz);
+        if !self.inside(&b) || self.taken.iter().any(|t| overlap(&b, t)) || self.overhead.iter().any(|(t, _)| overlap(&b, t)) {
+            return false;
+        }
+        self.overhead.push((b, bottom));
+        true
+    }
 }
 
 /// A horizontal surface objects can be put on: its frame, half sizes, height.
-struct Surface {
-    at: Pose,
-    hx: f32,
-    hz: f32,
-    y: f32,
+pub(super) struct Surface {
+    pub at: Pose,
+    pub hx: f32,
+    pub hz: f32,
+    pub y: f32,
 }
 
 /// Kinds of furniture, with their chance in a room.
@@ -100,42 +128,69 @@ fn draw_kind(rng: &mut ChaCha8Rng) -> Kind {
     Kind::Chair
 }
 
-/// Footprint half sizes and whether the piece stands against a wall.
-fn footprint(kind: Kind, rng: &mut ChaCha8Rng) -> (f32, f32, bool) {
+/// Footprint half sizes, whether the piece stands against a wall, and the most it can
+/// reach up (metres; nothing hung on a wall may be lower above it).
+fn footprint(kind: Kind, rng: &mut ChaCha8Rng) -> (f32, f32, bool, f32) {
     match kind {
-        Kind::Chair => (0.24, 0.26, false),
-        Kind::Table => (r(rng, [0.35, 0.9]), r(rng, [0.3, 0.5]), false),
-        Kind::DiningSet => (r(rng, [0.45, 0.8]), r(rng, [0.4, 0.5]), false),
-        Kind::Sofa => (r(rng, [0.8, 1.2]), r(rng, [0.42, 0.5]), true),
-        Kind::Bed => (r(rng, [0.45, 0.95]), r(rng, [0.98, 1.08]), true),
-        Kind::Desk => (r(rng, [0.5, 0.8]), r(rng, [0.3, 0.4]), true),
-        Kind::Shelf => (r(rng, [0.3, 0.9]), r(rng, [0.14, 0.22]), true),
-        Kind::Wardrobe => (r(rng, [0.45, 1.0]), r(rng, [0.28, 0.32]), true),
-        Kind::Lamp => (0.2, 0.2, false),
-        Kind::Plant => (0.2, 0.2, false),
+        Kind::Chair => (0.24, 0.26, false, 1.0),
+        Kind::Table => (r(rng, [0.35, 0.9]), r(rng, [0.3, 0.5]), false, 0.8),
+        Kind::DiningSet => (r(rng, [0.45, 0.8]), r(rng, [0.4, 0.5]), false, 1.0),
+        Kind::Sofa => (r(rng, [0.8, 1.2]), r(rng, [0.42, 0.5]), true, 0.95),
+        Kind::Bed => (r(rng, [0.45, 0.95]), r(rng, [0.98, 1.08]), true, 1.3),
+        Kind::Desk => (r(rng, [0.5, 0.8]), r(rng, [0.3, 0.4]), true, 1.4),
+        Kind::Shelf => (r(rng, [0.3, 0.9]), r(rng, [0.14, 0.22]), true, 2.2),
+        Kind::Wardrobe => (r(rng, [0.45, 1.0]), r(rng, [0.28, 0.32]), true, 2.3),
+        Kind::Lamp => (0.2, 0.2, false, 1.8),
+        Kind::Plant => (0.2, 0.2, false, 1.0),
     }
 }
 
-/// Places `count` pieces on the floor (fewer when the room is full), with objects on their
-/// surfaces and the user's assets scattered as clutter.
-pub(super) fn furnish(b: &mut Builder, floor: &mut Floor, count: usize, objects_per_surface: [usize; 2], rng: &mut ChaCha8Rng) {
+/// What a room's furnishing draws from (the room file's keys).
+pub(super) struct Furnishing {
+    pub pieces: usize,
+    pub objects_per_surface: [usize; 2],
+    pub clutter: [usize; 2],
+    pub dark_chance: f32,
+    /// Each piece's middle is a look target for the cameras.
+    pub targets: bool,
+}
+
+/// Places the pieces on the floor (fewer when the room is full), with objects on their
+/// surfaces, then the clutter on the free floor.
+pub(super) fn furnish(b: &mut Builder, floor: &mut Floor, f: &Furnishing, rng: &mut ChaCha8Rng) {
     let mut surfaces = Vec::new();
-    for _ in 0..count {
+    for _ in 0..f.pieces {
         let kind = draw_kind(rng);
-        let (hx, hz, at_wall) = footprint(kind, rng);
-        let Some(at) = place(floor, hx, hz, at_wall, rng) else { continue };
-        build(b, kind, &at, hx, hz, floor.height, &mut surfaces, rng);
+        let (hx, hz, at_wall, height) = footprint(kind, rng);
+        let Some(at) = place(floor, hx, hz, at_wall, height, rng) else { continue };
+        if f.targets {
+            b.targets.push(at.translation + Vector::new(0.0, 0.5 * height.min(1.4), 0.0));
+        }
+        build(b, kind, &at, hx, hz, floor.height, f.dark_chance, &mut surfaces, rng);
     }
     for s in &surfaces {
-        for _ in 0..n(rng, objects_per_surface) {
+        for _ in 0..n(rng, f.objects_per_surface) {
             small_object(b, s, rng);
         }
     }
+    for _ in 0..n(rng, f.clutter) {
+        floor_clutter(b, floor, f.dark_chance, rng);
+    }
+}
+
+/// A piece's material: now and then near-black (leather, black plastic, a dark stain),
+/// which a structured-light sensor partly fails to see.
+pub(super) fn piece_material(b: &mut Builder, dark_chance: f32, rng: &mut ChaCha8Rng) -> u16 {
+    if dark_chance > 0.0 && rng.random_bool(dark_chance as f64) {
+        let v = r(rng, [0.015, 0.05]);
+        return b.material(super::shade::Material::new([v, v * r(rng, [0.9, 1.1]), v * r(rng, [0.9, 1.2])], super::shade::Pattern::Solid));
+    }
+    b.material(random_material(rng))
 }
 
 /// A free spot for a footprint: against a wall (back to it, facing the room) or anywhere,
 /// turned at random; None after a few tries.
-fn place(floor: &mut Floor, hx: f32, hz: f32, at_wall: bool, rng: &mut ChaCha8Rng) -> Option<Pose> {
+fn place(floor: &mut Floor, hx: f32, hz: f32, at_wall: bool, height: f32, rng: &mut ChaCha8Rng) -> Option<Pose> {
     let ([x0, z0], [x1, z1]) = (floor.lo, floor.hi);
     for _ in 0..30 {
         let at = if at_wall {
@@ -157,7 +212,7 @@ fn place(floor: &mut Floor, hx: f32, hz: f32, at_wall: bool, rng: &mut ChaCha8Rn
             let pos = Vector::new(r(rng, [x0, x1]), 0.0, r(rng, [z0, z1]));
             Pose::from_parts(pos, yaw(r(rng, [0.0, std::f32::consts::TAU])))
         };
-        if floor.take(&at, hx, hz) {
+        if floor.take(&at, hx, hz, height) {
             return Some(at);
         }
     }
@@ -165,11 +220,11 @@ fn place(floor: &mut Floor, hx: f32, hz: f32, at_wall: bool, rng: &mut ChaCha8Rn
 }
 
 // Part builders in a piece's frame.
-fn cuboid(b: &mut Builder, at: &Pose, lo: Vector, hi: Vector, m: u16) {
+pub(super) fn cuboid(b: &mut Builder, at: &Pose, lo: Vector, hi: Vector, m: u16) {
     b.cuboid_in(*at, lo, hi, m);
 }
 
-fn rounded(b: &mut Builder, at: &Pose, lo: Vector, hi: Vector, radius: f32, m: u16) {
+pub(super) fn rounded(b: &mut Builder, at: &Pose, lo: Vector, hi: Vector, radius: f32, m: u16) {
     let half = (hi - lo) * 0.5 - Vector::splat(radius);
     if half.min_element() <= 0.0 {
         return cuboid(b, at, lo, hi, m);
@@ -181,15 +236,15 @@ fn rounded(b: &mut Builder, at: &Pose, lo: Vector, hi: Vector, radius: f32, m: u
     });
 }
 
-fn cylinder(b: &mut Builder, at: &Pose, base: Vector, radius: f32, height: f32, m: u16) {
+pub(super) fn cylinder(b: &mut Builder, at: &Pose, base: Vector, radius: f32, height: f32, m: u16) {
     b.cylinder_in(*at, base, radius, height, m);
 }
 
-fn ball(b: &mut Builder, at: &Pose, centre: Vector, radius: f32, m: u16) {
+pub(super) fn ball(b: &mut Builder, at: &Pose, centre: Vector, radius: f32, m: u16) {
     b.objects.push(Object { shape: SharedShape::ball(radius), world_from_object: *at * Pose::from_translation(centre), material: m });
 }
 
-fn cone(b: &mut Builder, at: &Pose, base: Vector, radius: f32, height: f32, m: u16) {
+pub(super) fn cone(b: &mut Builder, at: &Pose, base: Vector, radius: f32, height: f32, m: u16) {
     b.objects.push(Object {
         shape: SharedShape::cone(height / 2.0, radius),
         world_from_object: *at * Pose::from_translation(base + Vector::new(0.0, height / 2.0, 0.0)),
@@ -209,8 +264,8 @@ fn legs(b: &mut Builder, at: &Pose, hx: f32, hz: f32, top: f32, round: bool, m: 
 }
 
 #[allow(clippy::too_many_arguments)]
-fn build(b: &mut Builder, kind: Kind, at: &Pose, hx: f32, hz: f32, room_h: f32, surfaces: &mut Vec<Surface>, rng: &mut ChaCha8Rng) {
-    let m = b.material(random_material(rng));
+fn build(b: &mut Builder, kind: Kind, at: &Pose, hx: f32, hz: f32, room_h: f32, dark_chance: f32, surfaces: &mut Vec<Surface>, rng: &mut ChaCha8Rng) {
+    let m = piece_material(b, dark_chance, rng);
     match kind {
         Kind::Chair => chair(b, at, m, rng),
         Kind::Table | Kind::DiningSet => {
@@ -229,7 +284,7 @@ fn build(b: &mut Builder, kind: Kind, at: &Pose, hx: f32, hz: f32, room_h: f32, 
             }
             if matches!(kind, Kind::DiningSet) {
                 // Chairs around, pulled out a little, facing the table.
-                let cm = b.material(random_material(rng));
+                let cm = piece_material(b, dark_chance, rng);
                 let places = [
                     (0.0, hz + 0.3, std::f32::consts::PI),
                     (0.0, -hz - 0.3, 0.0),
@@ -287,7 +342,7 @@ fn build(b: &mut Builder, kind: Kind, at: &Pose, hx: f32, hz: f32, room_h: f32, 
             }
             if rng.random_bool(0.7) {
                 // A monitor on a stand.
-                let dark = b.material(super::shade::Material::new([0.05, 0.05, 0.06], super::shade::Pattern::Solid));
+                let dark = b.material(super::shade::Material::new([0.03, 0.03, 0.035], super::shade::Pattern::Solid));
                 let (mw, mh) = (r(rng, [0.25, 0.35]), r(rng, [0.18, 0.25]));
                 cylinder(b, at, Vector::new(0.0, top, -hz + 0.15), 0.08, 0.01, dark);
                 cuboid(b, at, Vector::new(-0.02, top, -hz + 0.12), Vector::new(0.02, top + 0.15, -hz + 0.14), dark);
@@ -363,7 +418,7 @@ fn chair(b: &mut Builder, at: &Pose, m: u16, rng: &mut ChaCha8Rng) {
 }
 
 /// A row of books (and now and then a box) standing on a plank.
-fn books(b: &mut Builder, at: &Pose, hx: f32, hz: f32, y: f32, space: f32, rng: &mut ChaCha8Rng) {
+pub(super) fn books(b: &mut Builder, at: &Pose, hx: f32, hz: f32, y: f32, space: f32, rng: &mut ChaCha8Rng) {
     let mut x = -hx + r(rng, [0.0, 0.3]);
     let m = b.material(random_material(rng));
     while x < hx - 0.05 {
@@ -379,7 +434,7 @@ fn books(b: &mut Builder, at: &Pose, hx: f32, hz: f32, y: f32, space: f32, rng: 
 }
 
 /// A cup, bowl, bottle, book stack, box or ball on a surface.
-fn small_object(b: &mut Builder, s: &Surface, rng: &mut ChaCha8Rng) {
+pub(super) fn small_object(b: &mut Builder, s: &Surface, rng: &mut ChaCha8Rng) {
     let m = b.material(random_material(rng));
     let p = Vector::new(r(rng, [-s.hx, s.hx]), s.y, r(rng, [-s.hz, s.hz]));
     let at = s.at * Pose::from_parts(p, yaw(r(rng, [0.0, std::f32::consts::TAU])));
@@ -410,6 +465,60 @@ fn small_object(b: &mut Builder, s: &Surface, rng: &mut ChaCha8Rng) {
     }
 }
 
+/// Something standing on the free floor, against a wall or in the open: a cardboard box
+/// or a stack of them, a bin, a bag, a pair of shoes, a stool or a pouf.
+fn floor_clutter(b: &mut Builder, floor: &mut Floor, dark_chance: f32, rng: &mut ChaCha8Rng) {
+    let m = piece_material(b, dark_chance, rng);
+    let kind = rng.random_range(0..6);
+    let (hx, hz, height) = match kind {
+        0 => (r(rng, [0.12, 0.35]), r(rng, [0.12, 0.3]), 0.8),
+        1 => (0.18, 0.18, 0.5),
+        2 => (r(rng, [0.15, 0.25]), r(rng, [0.1, 0.15]), 0.5),
+        3 => (0.13, 0.16, 0.12),
+        4 => (0.2, 0.2, 0.75),
+        _ => (0.27, 0.27, 0.45),
+    };
+    let Some(at) = place(floor, hx, hz, rng.random_bool(0.5), height, rng) else { return };
+    match kind {
+        0 => {
+            // One to three boxes, each smaller than the one below and turned a little.
+            let mut y = 0.0;
+            let (mut x, mut z) = (hx, hz);
+            for _ in 0..rng.random_range(1..=3) {
+                let t = r(rng, [0.12, 0.35]).min(0.8 - y);
+                if t < 0.05 {
+                    break;
+                }
+                let top = at * Pose::from_parts(Vector::new(0.0, y, 0.0), yaw(r(rng, [-0.2, 0.2])));
+                cuboid(b, &top, Vector::new(-x, 0.0, -z), Vector::new(x, t, z), m);
+                y += t;
+                x *= r(rng, [0.6, 0.95]);
+                z *= r(rng, [0.6, 0.95]);
+            }
+        }
+        1 => {
+            let rad = r(rng, [0.1, 0.17]);
+            cylinder(b, &at, Vector::ZERO, rad, r(rng, [0.25, 0.5]), m);
+        }
+        2 => rounded(b, &at, Vector::new(-hx, 0.0, -hz), Vector::new(hx, r(rng, [0.2, 0.5]), hz), 0.05, m),
+        3 => {
+            for s in [-1.0, 1.0] {
+                let c = Vector::new(s * 0.06, 0.0, r(rng, [-0.02, 0.02]));
+                rounded(b, &at, c + Vector::new(-0.045, 0.0, -0.14), c + Vector::new(0.045, 0.09, 0.14), 0.03, m);
+            }
+        }
+        4 => {
+            let seat = r(rng, [0.45, 0.75]);
+            cylinder(b, &at, Vector::new(0.0, seat - 0.04, 0.0), 0.17, 0.04, m);
+            for k in 0..3 {
+                let a = k as f32 * std::f32::consts::TAU / 3.0;
+                cylinder(b, &at, Vector::new(0.12 * a.cos(), 0.0, 0.12 * a.sin()), 0.015, seat - 0.04, m);
+            }
+        }
+        _ => cylinder(b, &at, Vector::ZERO, r(rng, [0.2, 0.27]), r(rng, [0.3, 0.45]), m),
+    }
+}
+
 /// The user's OBJ/PLY assets scattered on the free floor as clutter.
 pub(super) fn scatter_assets(b: &mut Builder, floor: &mut Floor, items: &[MeshItem], meshes: &[Arc<super::mesh::Mesh>], rng: &mut ChaCha8Rng) {
     for (item, mesh) in items.iter().zip(meshes) {
@@ -419,7 +528,7 @@ pub(super) fn scatter_assets(b: &mut Builder, floor: &mut Floor, items: &[MeshIt
             let bb = shape.compute_local_aabb();
             // A square footprint that holds the asset at any turn.
             let e = (bb.maxs.x - bb.mins.x).hypot(bb.maxs.z - bb.mins.z) / 2.0;
-            let Some(at) = place(floor, e, e, false, rng) else { continue };
+            let Some(at) = place(floor, e, e, false, bb.maxs.y - bb.mins.y + item.lift_m[1], rng) else { continue };
             let at = Pose::from_parts(at.translation + Vector::new(0.0, r(rng, item.lift_m), 0.0), yaw(r(rng, item.yaw_deg).to_radians()));
             let m = b.material(random_material(rng));
             b.objects.push(Object { shape, world_from_object: at, material: m });
@@ -439,7 +548,7 @@ mod tests {
         let mut placed = 0;
         for k in 0..300 {
             let (hx, hz) = (r(&mut rng, [0.1, 0.9]), r(&mut rng, [0.1, 0.6]));
-            placed += place(&mut floor, hx, hz, k % 2 == 0, &mut rng).is_some() as usize;
+            placed += place(&mut floor, hx, hz, k % 2 == 0, 1.0, &mut rng).is_some() as usize;
         }
         assert!(placed > 10, "{placed}");
         let t = &floor.taken;
@@ -458,7 +567,7 @@ mod tests {
         let mut rng = crate::util::seed::rng(4, &[b"wall"]);
         for _ in 0..50 {
             let mut floor = Floor::new([0.0, 0.0], [4.0, 3.0], 2.6);
-            let at = place(&mut floor, 0.6, 0.3, true, &mut rng).unwrap();
+            let at = place(&mut floor, 0.6, 0.3, true, 1.0, &mut rng).unwrap();
             // The back (local -z) is 0.31 m behind the centre: on a wall to 1 cm.
             let back = at * Vector::new(0.0, 0.0, -0.3);
             let to_wall = [back.x, 4.0 - back.x, back.z, 3.0 - back.z].into_iter().fold(f32::INFINITY, f32::min);

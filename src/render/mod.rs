@@ -8,6 +8,7 @@
 
 pub mod bench;
 pub mod boxrooms;
+pub mod fittings;
 pub mod furniture;
 pub mod mesh;
 pub mod packet;

@@ -75,6 +75,25 @@ pub struct RoomParams {
     /// The user's OBJ/PLY meshes scattered on the floor as clutter (keys as in
     /// `[[meshes.items]]`; paths relative to the scene file).
     pub assets: Vec<MeshItem>,
+    /// Chance that a door opening holds its leaf, standing open 10-95 degrees into the
+    /// room. Above 0, the floor each door sweeps is also kept free of furniture.
+    pub door_leaf_chance: f32,
+    /// Frames, mullions and sills in the windows, and either curtains either side or now
+    /// and then a radiator below.
+    pub window_fittings: bool,
+    /// Things hung on the walls: shelves holding books or objects, cabinets, TVs, pictures.
+    pub wall_items: [usize; 2],
+    /// Lamps hanging from the ceiling on cords.
+    pub pendants: [usize; 2],
+    /// Boxes, bins, bags, shoes, stools and poufs on the free floor (`families` only).
+    pub floor_clutter: [usize; 2],
+    /// The pieces of furniture are look targets: with `camera.aim_chance`, views aim at
+    /// one, as people photograph things rather than walls (`families` only).
+    pub look_at_furniture: bool,
+    /// Chance that a piece of furniture, a wall shelf or cabinet or a piece of clutter is
+    /// near-black (albedo 1.5-5 %), which structured-light sensors partly miss
+    /// (`families` only).
+    pub dark_chance: f32,
 }
 
 impl Default for RoomParams {
@@ -92,6 +111,13 @@ impl Default for RoomParams {
             second_room_chance: 0.0,
             second_room_depth_m: [2.5, 5.0],
             assets: Vec::new(),
+            door_leaf_chance: 0.0,
+            window_fittings: false,
+            wall_items: [0, 0],
+            pendants: [0, 0],
+            floor_clutter: [0, 0],
+            look_at_furniture: false,
+            dark_chance: 0.0,
         }
     }
 }
@@ -296,7 +322,7 @@ pub(super) struct Builder {
     pub objects: Vec<Object>,
     materials: Vec<Material>,
     region: (Vector, Vector),
-    targets: Vec<Vector>,
+    pub targets: Vec<Vector>,
     /// The furnished room's floor (what is taken), for clutter placed after furnishing.
     floor: Option<super::furniture::Floor>,
 }
@@ -398,7 +424,8 @@ fn room(b: &mut Builder, p: &RoomParams, furnish: bool, rng: &mut ChaCha8Rng) {
     let walls = b.material(wall_material(rng));
     b.cuboid(Vector::new(-WALL, -WALL, -WALL), Vector::new(w + WALL, 0.0, d + WALL), floor);
     b.cuboid(Vector::new(-WALL, h, -WALL), Vector::new(w + WALL, h + WALL, d + WALL), ceiling);
-    // Four walls: each local frame has x along the wall, z pointing out of the room.
+    // Four walls: each local frame has x along the wall and z into the room; the slab fills
+    // z in [0, WALL], so the room side of the wall is at z = WALL.
     let sides = [
         (Pose::from_parts(Vector::new(0.0, 0.0, -WALL), yaw(0.0)), w),
         (Pose::from_parts(Vector::new(w, 0.0, d + WALL), yaw(std::f32::consts::PI)), w),
@@ -455,6 +482,22 @@ fn room(b: &mut Builder, p: &RoomParams, furnish: bool, rng: &mut ChaCha8Rng) {
         b.cuboid(Vector::new(x0, 0.0, z0), Vector::new(x0 + bw, h, z0 + bd), walls);
         floor.block([x0, z0], [x0 + bw, z0 + bd]);
     }
+    if furnish && (p.door_leaf_chance > 0.0 || p.window_fittings || p.wall_items[1] > 0 || p.pendants[1] > 0) {
+        let walls: Vec<_> = sides
+            .iter()
+            .zip(&openings)
+            .map(|((frame, len), o)| super::fittings::Wall { inner: *frame * Pose::from_translation(Vector::new(0.0, 0.0, WALL)), len: *len, openings: o })
+            .collect();
+        let f = super::fittings::Fittings {
+            door_leaf_chance: p.door_leaf_chance,
+            window_fittings: p.window_fittings,
+            wall_items: p.wall_items,
+            pendants: p.pendants,
+            dark_chance: p.dark_chance,
+        };
+        let over = (Vector::new(0.5, 0.0, 0.5), Vector::new(w - 0.5, 0.0, d - 0.5));
+        super::fittings::fit(b, &walls, h, over, &mut floor, &f, rng);
+    }
     if furnish {
         match p.style {
             FurnitureStyle::Boxes => {
@@ -462,7 +505,16 @@ fn room(b: &mut Builder, p: &RoomParams, furnish: bool, rng: &mut ChaCha8Rng) {
                     furniture(b, w, d, h, rng);
                 }
             }
-            FurnitureStyle::Families => super::furniture::furnish(b, &mut floor, n(rng, p.furniture), p.objects_per_surface, rng),
+            FurnitureStyle::Families => {
+                let f = super::furniture::Furnishing {
+                    pieces: n(rng, p.furniture),
+                    objects_per_surface: p.objects_per_surface,
+                    clutter: p.floor_clutter,
+                    dark_chance: p.dark_chance,
+                    targets: p.look_at_furniture,
+                };
+                super::furniture::furnish(b, &mut floor, &f, rng)
+            }
         }
     }
     b.floor = Some(floor);
@@ -480,8 +532,14 @@ fn second_room(b: &mut Builder, p: &RoomParams, w: f32, h: f32, walls: u16, rng:
     b.cuboid(Vector::new(-WALL, 0.0, z0), Vector::new(0.0, h, z1), walls);
     b.cuboid(Vector::new(w, 0.0, z0), Vector::new(w + WALL, h, z1), walls);
     let mut floor = super::furniture::Floor::new([0.0, z0], [w, z1 - 0.05], h);
-    let count = n(rng, p.furniture).div_ceil(2);
-    super::furniture::furnish(b, &mut floor, count, p.objects_per_surface, rng);
+    let f = super::furniture::Furnishing {
+        pieces: n(rng, p.furniture).div_ceil(2),
+        objects_per_surface: p.objects_per_surface,
+        clutter: [p.floor_clutter[0] / 2, p.floor_clutter[1] / 2],
+        dark_chance: p.dark_chance,
+        targets: false,
+    };
+    super::furniture::furnish(b, &mut floor, &f, rng);
 }
 
 /// One piece of furniture somewhere on the floor of a w x d x h room.

@@ -46,6 +46,15 @@ pub struct CameraParams {
     /// Reject views whose median depth lies outside this range (metres): how far people
     /// stand from what they photograph.
     pub median_depth_m: [f32; 2],
+    /// Where a scene has look targets (meshes, or furniture with `room.look_at_furniture`):
+    /// the chance that a view aims at one; the rest look along `yaw_deg` and `pitch_deg`.
+    pub aim_chance: f32,
+    /// Yaw and pitch offsets (degrees) from the direction to the target for aimed views;
+    /// absent: `yaw_deg` and `pitch_deg` are the offsets.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub aim_yaw_deg: Option<[f32; 2]>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub aim_pitch_deg: Option<[f32; 2]>,
     pub max_tries: usize,
 }
 
@@ -67,6 +76,9 @@ impl Default for CameraParams {
             clearance_m: 0.25,
             min_near_far_ratio: 0.0,
             median_depth_m: [0.0, 1.0e9],
+            aim_chance: 1.0,
+            aim_yaw_deg: None,
+            aim_pitch_deg: None,
             max_tries: 200,
         }
     }
@@ -82,6 +94,9 @@ impl CameraParams {
         }
         if self.width == 0 || self.height == 0 || self.width > 16384 || self.height > 16384 {
             return Err(format!("camera size {}x{} out of range", self.width, self.height));
+        }
+        if !(0.0..=1.0).contains(&self.aim_chance) {
+            return Err(format!("camera.aim_chance {} must lie in [0, 1]", self.aim_chance));
         }
         if self.max_tries == 0 {
             return Err("camera.max_tries must be positive".into());
@@ -174,8 +189,15 @@ pub(crate) fn sample_camera(inst: &SceneInstance, p: &CameraParams, far_m: f32, 
     for _ in 0..p.max_tries {
         let eye = Vector::new(r(rng, [lo.x, hi.x]), inst.floor_y + r(rng, p.height_m), r(rng, [lo.z, hi.z]));
         let (mut yaw, mut pitch) = (r(rng, p.yaw_deg), r(rng, p.pitch_deg));
-        if !inst.look_targets.is_empty() {
+        let aim = !inst.look_targets.is_empty() && (p.aim_chance >= 1.0 || rng.random_bool(p.aim_chance.max(0.0) as f64));
+        if aim {
             let d = inst.look_targets[rng.random_range(0..inst.look_targets.len())] - eye;
+            if let Some(y) = p.aim_yaw_deg {
+                yaw = r(rng, y);
+            }
+            if let Some(q) = p.aim_pitch_deg {
+                pitch = r(rng, q);
+            }
             yaw += d.x.atan2(d.z).to_degrees();
             pitch += d.y.atan2((d.x * d.x + d.z * d.z).sqrt()).to_degrees();
         }

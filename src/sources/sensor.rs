@@ -9,7 +9,8 @@
 //! light and active stereo see only what the projector lights); then lateral noise, which
 //! moves depths and misses alike; flying pixels at depth edges (time of flight mixes the
 //! two surfaces), a hole band along depth edges, dark and bright (specular) misses, range
-//! limits, depth-dependent noise, disparity and linear quantisation, scan lines, dropout.
+//! limits, depth-dependent noise, disparity and linear quantisation, scan lines, dropout,
+//! a dead band of columns at the right edge.
 //! The presets and the facts behind them are in docs/sensors.md.
 
 use serde::{Deserialize, Serialize};
@@ -43,14 +44,20 @@ pub struct SensorModel {
     /// Surfaces seen at a larger angle of incidence than this (degrees) are not measured
     /// (90 = every surface).
     pub grazing_max_deg: f32,
-    /// Pixels darker than this luminance (0-1) are missed with `dark_miss` chance (black
+    /// Pixels darker than this linear luminance (0-1, the 8-bit colour decoded with gamma
+    /// 2.2: reflected light is linear in it) are missed with `dark_miss` chance (black
     /// surfaces return too little light). Needs the colour image; 0 = off.
     pub dark_below: f32,
     pub dark_miss: f32,
-    /// Pixels brighter than this luminance (0-1) are missed with `bright_miss` chance
+    /// Pixels brighter than this linear luminance are missed with `bright_miss` chance
     /// (specular highlights saturate the sensor). 1 = off.
     pub bright_above: f32,
     pub bright_miss: f32,
+    /// Dark and bright misses come in patches about this many pixels across: one smooth
+    /// random field decides them, so a black surface loses whole patches where the matcher
+    /// found too little pattern, not every other pixel. 0 = each pixel on its own.
+    #[serde(default)]
+    pub miss_patch_px: u32,
     /// Axial noise sigma = c0 + c1 z + c2 z^2 metres (z in metres), Gaussian.
     pub noise_m: [f32; 3],
     /// Inverse depth is quantised to steps of this many 1/m, so depth steps grow with z^2
@@ -62,6 +69,11 @@ pub struct SensorModel {
     pub scan_lines: u32,
     /// Chance that any other pixel is missed.
     pub dropout: f32,
+    /// Columns at the image's right edge without depth, counted at a 640-pixel width and
+    /// scaled to the frame's (the Kinect v1 leaves its last 8 columns empty: the matching
+    /// window runs off the pattern there). 0 = none.
+    #[serde(default)]
+    pub dead_band_px: u32,
 }
 
 impl SensorModel {
@@ -80,11 +92,13 @@ impl SensorModel {
             dark_miss: 0.0,
             bright_above: 1.0,
             bright_miss: 0.0,
+            miss_patch_px: 0,
             noise_m: [0.0; 3],
             inverse_depth_step: 0.0,
             depth_step_m: 0.0,
             scan_lines: 0,
             dropout: 0.0,
+            dead_band_px: 0,
         }
     }
 
@@ -104,14 +118,16 @@ impl SensorModel {
                 projector_baseline_m: 0.075,
                 lateral_px: 0.8,
                 grazing_max_deg: 75.0,
-                dark_below: 0.04,
+                dark_below: 0.03,
                 dark_miss: 0.5,
-                bright_above: 0.98,
+                bright_above: 0.95,
                 bright_miss: 0.5,
+                miss_patch_px: 8,
                 noise_m: [0.001504, -0.00152, 0.0019],
                 inverse_depth_step: 0.002_873_563_2, // 0.125 / (580 * 0.075)
                 depth_step_m: 0.001,
                 dropout: 0.002,
+                dead_band_px: 8,
                 ..base
             },
             // Time of flight: 0.5-4.5 m, flying pixels at edges, misses on dark (low IR
@@ -120,7 +136,7 @@ impl SensorModel {
                 range_m: [0.5, 4.5],
                 flying_pixels: 0.5,
                 grazing_max_deg: 80.0,
-                dark_below: 0.06,
+                dark_below: 0.04,
                 dark_miss: 0.7,
                 noise_m: [0.0015, 0.0, 0.0005],
                 depth_step_m: 0.001,
@@ -307,14 +323,20 @@ pub fn apply(m: &SensorModel, f: &mut Frame, seed: u64) {
         }
     }
     if let Some(rgb) = f.rgb.as_ref().filter(|_| m.needs_rgb()) {
+        let patches = (m.miss_patch_px > 0).then(|| patch_field(w, h, m.miss_patch_px as usize, &mut rng));
+        let linear = srgb_to_linear_table();
         for (i, c) in rgb.iter().enumerate() {
-            let lum = (0.2126 * c[0] as f32 + 0.7152 * c[1] as f32 + 0.0722 * c[2] as f32) / 255.0;
-            let u = rng.next_unit() as f32;
+            let lum = 0.2126 * linear[c[0] as usize] + 0.7152 * linear[c[1] as usize] + 0.0722 * linear[c[2] as usize];
+            let u = match &patches {
+                Some(p) => p[i],
+                None => rng.next_unit() as f32,
+            };
             if (lum < m.dark_below && u < m.dark_miss) || (lum > m.bright_above && u < m.bright_miss) {
                 hole[i] = true;
             }
         }
     }
+    let first_dead = w - ((m.dead_band_px as usize * w + 320) / 640).min(w);
     let lines: Option<Vec<bool>> = (m.scan_lines > 0).then(|| {
         let mut keep = vec![false; h];
         for k in 0..m.scan_lines as usize {
@@ -327,7 +349,7 @@ pub fn apply(m: &SensorModel, f: &mut Frame, seed: u64) {
             continue;
         }
         let mut z = f.depth_m[i];
-        let mut gone = hole[i] || z < m.range_m[0] || z > m.range_m[1] || lines.as_ref().is_some_and(|l| !l[i / w]);
+        let mut gone = hole[i] || z < m.range_m[0] || z > m.range_m[1] || lines.as_ref().is_some_and(|l| !l[i / w]) || i % w >= first_dead;
         if m.dropout > 0.0 && rng.next_unit() < m.dropout as f64 {
             gone = true;
         }
@@ -400,6 +422,42 @@ fn lateral_noise(f: &mut Frame, hole: &mut [bool], sigma: f32, rng: &mut Stream)
 }
 
 /// A standard normal draw (Box-Muller on two uniforms).
+/// 8-bit gamma-2.2 codes to linear values.
+fn srgb_to_linear_table() -> [f32; 256] {
+    std::array::from_fn(|k| (k as f32 / 255.0).powf(2.2))
+}
+
+/// A random field, uniform in [0, 1) at every pixel and smooth over about `cell` pixels:
+/// Gaussian draws on a grid every `cell` pixels, interpolated bilinearly, divided by the
+/// interpolation's own standard deviation (so every pixel is standard normal again) and
+/// mapped through the normal CDF.
+fn patch_field(w: usize, h: usize, cell: usize, rng: &mut Stream) -> Vec<f32> {
+    let (gw, gh) = (w / cell + 2, h / cell + 2);
+    let grid: Vec<f32> = (0..gw * gh).map(|_| gaussian(rng)).collect();
+    let mut out = Vec::with_capacity(w * h);
+    for y in 0..h {
+        let (gy, ty) = (y / cell, (y % cell) as f32 / cell as f32);
+        for x in 0..w {
+            let (gx, tx) = (x / cell, (x % cell) as f32 / cell as f32);
+            let wts = [(1.0 - tx) * (1.0 - ty), tx * (1.0 - ty), (1.0 - tx) * ty, tx * ty];
+            let at = [gy * gw + gx, gy * gw + gx + 1, (gy + 1) * gw + gx, (gy + 1) * gw + gx + 1];
+            let g: f32 = wts.iter().zip(at).map(|(k, j)| k * grid[j]).sum();
+            let sd = wts.iter().map(|k| k * k).sum::<f32>().sqrt();
+            out.push(normal_cdf(g / sd));
+        }
+    }
+    out
+}
+
+/// The standard normal CDF, from erf (Abramowitz and Stegun 7.1.26, error below 1.5e-7).
+fn normal_cdf(x: f32) -> f32 {
+    let z = (x as f64).abs() / std::f64::consts::SQRT_2;
+    let t = 1.0 / (1.0 + 0.327_591_1 * z);
+    let poly = t * (0.254_829_592 + t * (-0.284_496_736 + t * (1.421_413_741 + t * (-1.453_152_027 + t * 1.061_405_429))));
+    let erf = 1.0 - poly * (-z * z).exp();
+    (0.5 * (1.0 + erf.copysign(x as f64))) as f32
+}
+
 fn gaussian(rng: &mut Stream) -> f32 {
     let u = 1.0 - rng.next_unit(); // (0, 1]
     let v = rng.next_unit();
@@ -640,6 +698,46 @@ mod tests {
         apply(&only(|m| (m.dark_below, m.dark_miss) = (0.05, 1.0)), &mut f, 0);
         assert_eq!(f.valid.iter().filter(|&&v| !v).count(), 50);
         assert!(f.valid[50..].iter().all(|&v| v));
+    }
+
+    #[test]
+    fn the_dead_band_is_eight_columns_at_640_pixels_and_scales_with_the_width() {
+        for (w, band) in [(640, 8), (320, 4), (512, 6)] {
+            let mut f = frame(w, 4, |_, _| 2.0, 60.0);
+            apply(&only(|m| m.dead_band_px = 8), &mut f, 0);
+            for y in 0..4 {
+                let row = &f.valid[y * w..(y + 1) * w];
+                assert!(row[..w - band].iter().all(|&v| v) && row[w - band..].iter().all(|&v| !v), "{w}");
+            }
+        }
+    }
+
+    #[test]
+    fn patchy_misses_keep_their_chance_and_come_in_patches() {
+        // A black 64 x 64 frame, half of it missed in 8 px patches.
+        let mut f = frame(64, 64, |_, _| 2.0, 10.0);
+        f.rgb = Some(vec![[10, 10, 10]; 64 * 64]);
+        apply(&only(|m| (m.dark_below, m.dark_miss, m.miss_patch_px) = (0.03, 0.5, 8)), &mut f, 3);
+        let missed = f.valid.iter().filter(|&&v| !v).count() as f64 / (64.0 * 64.0);
+        assert!((0.3..0.7).contains(&missed), "{missed}");
+        // Patches: a missed pixel's right neighbour is missed far more often than half the
+        // time (independent misses: 0.5).
+        let (mut pairs, mut both) = (0, 0);
+        for y in 0..64 {
+            for x in 0..63 {
+                if !f.valid[y * 64 + x] {
+                    pairs += 1;
+                    both += !f.valid[y * 64 + x + 1] as usize;
+                }
+            }
+        }
+        assert!(both as f64 / pairs as f64 > 0.85, "{both} / {pairs}");
+        // Over many pixels the field is uniform: a tenth of them lie below 0.1.
+        let mut rng = Stream::new(1, &[b"patch"]);
+        let p = patch_field(400, 400, 8, &mut rng);
+        let below = p.iter().filter(|&&u| u < 0.1).count() as f64 / p.len() as f64;
+        assert!((0.07..0.13).contains(&below), "{below}");
+        assert!((normal_cdf(1.959_964) - 0.975).abs() < 1e-6 && (normal_cdf(-1.0) - 0.158_655_25).abs() < 1e-6);
     }
 
     #[test]
