@@ -421,7 +421,6 @@ fn lateral_noise(f: &mut Frame, hole: &mut [bool], sigma: f32, rng: &mut Stream)
     }
 }
 
-/// A standard normal draw (Box-Muller on two uniforms).
 /// 8-bit gamma-2.2 codes to linear values.
 fn srgb_to_linear_table() -> [f32; 256] {
     std::array::from_fn(|k| (k as f32 / 255.0).powf(2.2))
@@ -458,6 +457,7 @@ fn normal_cdf(x: f32) -> f32 {
     (0.5 * (1.0 + erf.copysign(x as f64))) as f32
 }
 
+/// A standard normal draw (Box-Muller on two uniforms).
 fn gaussian(rng: &mut Stream) -> f32 {
     let u = 1.0 - rng.next_unit(); // (0, 1]
     let v = rng.next_unit();
