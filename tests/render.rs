@@ -189,6 +189,8 @@ fn bad_scene_files_give_one_line_errors_naming_the_file() {
         (write("gen.toml", "generator = \"castle\"\n"), "castle", "gen.toml"),
         (write("fov.toml", "generator = \"room\"\n[camera]\nfov_deg = [10.0, 200.0]\n"), "fov_deg", "fov.toml"),
         (write("mesh.toml", "generator = \"meshes\"\n[[meshes.items]]\npath = \"nope.obj\"\n"), "bad OBJ", "nope.obj"),
+        (write("dark.toml", "generator = \"room\"\n[room]\ndark_chance = 1.5\n"), "room.dark_chance 1.5 is not a probability", "dark.toml"),
+        (write("aim.toml", "generator = \"room\"\n[camera]\naim_chance = -0.1\n"), "aim_chance", "aim.toml"),
     ];
     for (path, reason, file) in cases {
         let e = Scene::load(&path).err().unwrap().to_string();

@@ -122,6 +122,21 @@ impl Default for RoomParams {
     }
 }
 
+impl RoomParams {
+    fn validate(&self) -> Result<(), String> {
+        let chances = [
+            ("l_shape_chance", self.l_shape_chance),
+            ("second_room_chance", self.second_room_chance),
+            ("door_leaf_chance", self.door_leaf_chance),
+            ("dark_chance", self.dark_chance),
+        ];
+        match chances.into_iter().find(|(_, c)| !(0.0..=1.0).contains(c)) {
+            Some((name, c)) => Err(format!("room.{name} {c} is not a probability")),
+            None => Ok(()),
+        }
+    }
+}
+
 /// How a room is furnished (see [`RoomParams::style`]).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -260,8 +275,9 @@ pub struct SceneInstance {
     pub camera_region: (Vector, Vector),
     /// Floor height under the camera region (camera height is measured from it).
     pub floor_y: f32,
-    /// Points the camera should look at (placed meshes); when present the camera's yaw
-    /// and pitch ranges are offsets from the direction to a random one of them.
+    /// Points the camera should look at (placed meshes, or furniture pieces with
+    /// `room.look_at_furniture`); with `camera.aim_chance` a view aims at a random one, its
+    /// yaw and pitch offsets from the direction to it.
     pub look_targets: Vec<Vector>,
 }
 
@@ -271,6 +287,7 @@ impl Scene {
         let text = std::fs::read_to_string(path).map_err(|e| err(format!("cannot read scene ({})", e.kind())))?;
         let file: SceneFile = toml::from_str(&text).map_err(|e| err(format!("bad scene ({})", e.message().trim())))?;
         file.camera.validate().map_err(&err)?;
+        file.room.validate().map_err(&err)?;
         let dir = path.parent().unwrap_or(Path::new("."));
         let mut meshes = Vec::new();
         if file.generator == Generator::Meshes {
