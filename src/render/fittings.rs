@@ -13,17 +13,8 @@ use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
 
 use super::furniture::{ball, books, cone, cuboid, cylinder, piece_material, rounded, small_object, Floor, Surface};
-use super::scene::{n, r, random_material, yaw, Builder};
+use super::scene::{n, r, random_material, yaw, Builder, RoomParams};
 use super::shade::{Material, Pattern};
-
-/// The room file's keys for fittings.
-pub(super) struct Fittings {
-    pub door_leaf_chance: f32,
-    pub window_fittings: bool,
-    pub wall_items: [usize; 2],
-    pub pendants: [usize; 2],
-    pub dark_chance: f32,
-}
 
 /// One wall: its inner frame, its length, and its openings (start, end, bottom, top).
 pub(super) struct Wall<'a> {
@@ -38,7 +29,7 @@ fn on_wall(w: &Wall, x: f32, z: f32) -> Pose {
 }
 
 /// Fits out the walls and ceiling of a `room_h` tall room whose floor is `floor`.
-pub(super) fn fit(b: &mut Builder, walls: &[Wall], room_h: f32, centre: (Vector, Vector), floor: &mut Floor, f: &Fittings, rng: &mut ChaCha8Rng) {
+pub(super) fn fit(b: &mut Builder, walls: &[Wall], room_h: f32, centre: (Vector, Vector), floor: &mut Floor, f: &RoomParams, rng: &mut ChaCha8Rng) {
     // Stretches of each wall taken along x (openings with room for curtains, then hung items).
     let mut taken: Vec<Vec<(f32, f32)>> = walls.iter().map(|w| w.openings.iter().map(|o| (o.0 - 0.45, o.1 + 0.45)).collect()).collect();
     for w in walls {
@@ -66,7 +57,7 @@ pub(super) fn fit(b: &mut Builder, walls: &[Wall], room_h: f32, centre: (Vector,
 /// A doorway: the floor it sweeps is kept free, and with `door_leaf_chance` its leaf stands
 /// open 10-95 degrees into the room, hinged on either side.
 #[allow(clippy::too_many_arguments)]
-fn door(b: &mut Builder, w: &Wall, s: f32, e: f32, top: f32, floor: &mut Floor, f: &Fittings, rng: &mut ChaCha8Rng) {
+fn door(b: &mut Builder, w: &Wall, s: f32, e: f32, top: f32, floor: &mut Floor, f: &RoomParams, rng: &mut ChaCha8Rng) {
     let width = e - s;
     let sweep = on_wall(w, (s + e) / 2.0, 0.01 + (width + 0.1) / 2.0);
     let lo = sweep * Vector::new(-width / 2.0 - 0.1, 0.0, -(width + 0.1) / 2.0);
@@ -165,7 +156,7 @@ fn curtains(b: &mut Builder, w: &Wall, s: f32, e: f32, bottom: f32, top: f32, ro
 
 /// One thing hung on a wall, at a free stretch of it: a shelf holding books or objects, a
 /// cabinet, a TV or a picture. False when the drawn spot is not free.
-fn wall_item(b: &mut Builder, w: &Wall, taken: &mut Vec<(f32, f32)>, room_h: f32, floor: &mut Floor, f: &Fittings, rng: &mut ChaCha8Rng) -> bool {
+fn wall_item(b: &mut Builder, w: &Wall, taken: &mut Vec<(f32, f32)>, room_h: f32, floor: &mut Floor, f: &RoomParams, rng: &mut ChaCha8Rng) -> bool {
     let kind = rng.random_range(0..7);
     // Width, depth, underside and height.
     let (width, depth, y0, height) = match kind {

@@ -505,15 +505,8 @@ fn room(b: &mut Builder, p: &RoomParams, furnish: bool, rng: &mut ChaCha8Rng) {
             .zip(&openings)
             .map(|((frame, len), o)| super::fittings::Wall { inner: *frame * Pose::from_translation(Vector::new(0.0, 0.0, WALL)), len: *len, openings: o })
             .collect();
-        let f = super::fittings::Fittings {
-            door_leaf_chance: p.door_leaf_chance,
-            window_fittings: p.window_fittings,
-            wall_items: p.wall_items,
-            pendants: p.pendants,
-            dark_chance: p.dark_chance,
-        };
         let over = (Vector::new(0.5, 0.0, 0.5), Vector::new(w - 0.5, 0.0, d - 0.5));
-        super::fittings::fit(b, &walls, h, over, &mut floor, &f, rng);
+        super::fittings::fit(b, &walls, h, over, &mut floor, p, rng);
     }
     if furnish {
         match p.style {
