@@ -1,7 +1,8 @@
 //! `pcmf stats`: the statistics of RGB-D frames that decide what the networks learn, per
 //! source and side by side, so that a user can see whether synthetic frames look like their
 //! real ones: the near/far depth ratio, the share of pixels on depth edges, the share without
-//! depth (holes), the share of the largest planar region, and the vertical FOV.
+//! depth (holes), how many edge pixels touch a hole and how many holes are single pixels,
+//! the share of the largest planar region, and the vertical FOV.
 
 use std::fmt::Write as _;
 use std::path::Path;
@@ -28,6 +29,9 @@ pub struct FrameStats {
     /// Share of the edge pixels with a hole among their 8 neighbours: how much of a sensor's
     /// missing depth sits on the depth edges (NaN without edges).
     pub edges_at_holes: f64,
+    /// Share of the pixels without depth whose 8 neighbours all have depth: random dropout,
+    /// which a window-matching sensor hardly has (its neighbouring windows overlap).
+    pub lone_holes: f64,
     /// Share of the (subsampled) valid pixels on the largest plane the plane solver finds.
     pub largest_plane: f64,
     pub vfov_deg: f64,
@@ -41,6 +45,9 @@ pub fn frame_stats(f: &Frame) -> FrameStats {
     let (mut edge, mut judged, mut at_hole) = (0usize, 0usize, 0usize);
     let hole_near =
         |x: usize, y: usize| (y.saturating_sub(1)..(y + 2).min(h)).any(|yy| (x.saturating_sub(1)..(x + 2).min(w)).any(|xx| depth[yy * w + xx] <= 0.0));
+    let hole_near_but = |x: usize, y: usize| {
+        (y.saturating_sub(1)..(y + 2).min(h)).any(|yy| (x.saturating_sub(1)..(x + 2).min(w)).any(|xx| (xx, yy) != (x, y) && depth[yy * w + xx] <= 0.0))
+    };
     for y in 0..h {
         for x in 0..w {
             let d = depth[y * w + x];
@@ -59,6 +66,7 @@ pub fn frame_stats(f: &Frame) -> FrameStats {
             }
         }
     }
+    let lone = (0..w * h).filter(|&i| depth[i] <= 0.0 && !hole_near_but(i % w, i / w)).count();
     let near_far = if valid > 0 { percentile(&depth, 0.02) / percentile(&depth, 0.98) } else { f64::NAN };
     let normalisation = Normalisation { mode: NormMode::P98, offset: 0.0 };
     let largest_plane = match network_map(&depth, w, h, &normalisation, 0.0) {
@@ -70,6 +78,7 @@ pub fn frame_stats(f: &Frame) -> FrameStats {
         edges: edge as f64 / judged.max(1) as f64,
         holes: 1.0 - valid as f64 / (w * h).max(1) as f64,
         edges_at_holes: if edge > 0 { at_hole as f64 / edge as f64 } else { f64::NAN },
+        lone_holes: lone as f64 / (w * h).max(1) as f64,
         largest_plane,
         vfov_deg: crate::geometry::camera::fov_from_focal(f.intrinsics.fy, h),
     }
@@ -84,14 +93,15 @@ pub struct SourceStats {
     pub skipped: Vec<String>,
 }
 
-/// The statistics, in display order.
-pub const STATISTICS: [(&str, fn(&FrameStats) -> f64); 6] = [
-    ("near/far depth ratio (p2 / p98)", |s| s.near_far),
-    ("pixels on depth edges", |s| s.edges),
-    ("pixels without depth (holes)", |s| s.holes),
-    ("edge pixels beside a hole", |s| s.edges_at_holes),
-    ("largest planar region", |s| s.largest_plane),
-    ("vertical FOV (deg)", |s| s.vfov_deg),
+/// The statistics, in display order, with the decimals the table gives them.
+pub const STATISTICS: [(&str, fn(&FrameStats) -> f64, usize); 7] = [
+    ("near/far depth ratio (p2 / p98)", |s| s.near_far, 3),
+    ("pixels on depth edges", |s| s.edges, 4),
+    ("pixels without depth (holes)", |s| s.holes, 3),
+    ("edge pixels beside a hole", |s| s.edges_at_holes, 3),
+    ("lone pixels without depth", |s| s.lone_holes, 5),
+    ("largest planar region", |s| s.largest_plane, 3),
+    ("vertical FOV (deg)", |s| s.vfov_deg, 1),
 ];
 
 impl SourceStats {
@@ -144,11 +154,11 @@ pub fn markdown(groups: &[SourceStats]) -> String {
     }
     t.push_str("\n|---|");
     t.push_str(&"---|".repeat(groups.len()));
-    for (k, (name, _)) in STATISTICS.iter().enumerate() {
+    for (k, &(name, _, d)) in STATISTICS.iter().enumerate() {
         let _ = write!(t, "\n| {name} |");
         for g in groups {
             let [a, m, b] = g.quartiles(k);
-            let _ = if name.contains("(deg)") { write!(t, " {m:.1} ({a:.1}-{b:.1}) |") } else { write!(t, " {m:.3} ({a:.3}-{b:.3}) |") };
+            let _ = write!(t, " {m:.d$} ({a:.d$}-{b:.d$}) |");
         }
     }
     t
@@ -157,7 +167,7 @@ pub fn markdown(groups: &[SourceStats]) -> String {
 /// One PNG histogram per statistic (`stats-<k>.png`, 20 bins over the range of every
 /// source's values, each source's share of frames per bin).
 pub fn write_histograms(groups: &[SourceStats], dir: &Path) -> Result<(), PlotError> {
-    for (k, (name, f)) in STATISTICS.iter().enumerate() {
+    for (k, (name, f, _)) in STATISTICS.iter().enumerate() {
         let all: Vec<f64> = groups.iter().flat_map(|g| g.frames.iter().map(f)).filter(|x| x.is_finite()).collect();
         let (lo, hi) = all.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| (a.min(x), b.max(x)));
         if !(hi >= lo) {
@@ -204,5 +214,19 @@ mod tests {
         // Of those 9, the one in row 8 touches the empty last row.
         assert!((s.edges_at_holes - 1.0 / 9.0).abs() < 1e-12, "{}", s.edges_at_holes);
         assert!((s.vfov_deg - 90.0).abs() < 1e-9, "{}", s.vfov_deg);
+        assert_eq!(s.lone_holes, 0.0);
+    }
+
+    #[test]
+    fn lone_holes_are_the_missing_pixels_with_every_neighbour_measured() {
+        // 6 x 5 at 1 m: (1, 1) missing alone, (4, 2) and (4, 3) missing as a pair, (0, 4)
+        // alone in the corner (its 3 neighbours measured).
+        let (w, h) = (6, 5);
+        let gone = [(1, 1), (4, 2), (4, 3), (0, 4)];
+        let valid: Vec<bool> = (0..w * h).map(|i| !gone.contains(&(i % w, i / w))).collect();
+        let k = Intrinsics { fx: 5.0, fy: 5.0, cx: 2.5, cy: 2.0 };
+        let f = Frame { source: "test".into(), id: "lone".into(), width: w, height: h, depth_m: vec![1.0; w * h], valid, intrinsics: k, rgb: None };
+        let s = frame_stats(&f);
+        assert!((s.holes - 4.0 / 30.0).abs() < 1e-12 && (s.lone_holes - 2.0 / 30.0).abs() < 1e-12, "{s:?}");
     }
 }

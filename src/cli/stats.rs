@@ -6,7 +6,7 @@ use super::args::{build_config, print_out};
 use pcm_factory::apps::stats::{markdown, source_stats, write_histograms};
 use pcm_factory::sources::SourceConfig;
 
-/// Statistics of RGB-D frames per source, side by side: near/far ratio, depth edges, holes, edges beside holes, largest plane, FOV (table and PNG histograms).
+/// Statistics of RGB-D frames per source, side by side: near/far ratio, depth edges, holes, edges beside holes, lone missing pixels, largest plane, FOV (table and PNG histograms).
 #[derive(clap::Args)]
 pub struct Args {
     /// A source, KIND:PATH; repeatable (each is a column).

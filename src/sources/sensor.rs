@@ -9,8 +9,9 @@
 //! light and active stereo see only what the projector lights); then lateral noise, which
 //! moves depths and misses alike; flying pixels at depth edges (time of flight mixes the
 //! two surfaces), a hole band along depth edges, dark and bright (specular) misses, range
-//! limits, depth-dependent noise, disparity and linear quantisation, scan lines, dropout,
-//! a dead band of columns at the right edge.
+//! limits, scan lines, a dead band of columns at the right edge; then the depth steps that
+//! touch a hole are cleared (a matcher's window over a step and a hole finds no match);
+//! last dropout, depth-dependent noise, disparity and linear quantisation.
 //! The presets and the facts behind them are in docs/sensors.md.
 
 use serde::{Deserialize, Serialize};
@@ -74,6 +75,12 @@ pub struct SensorModel {
     /// window runs off the pattern there). 0 = none.
     #[serde(default)]
     pub dead_band_px: u32,
+    /// Edge pixels touching a hole (8-neighbours) become holes, this many times over: a
+    /// matching window that spans a depth step beside an unlit or unmatched region finds no
+    /// match, so a structured-light sensor's holes end where the surfaces are smooth, not on
+    /// a step. 0 = off.
+    #[serde(default)]
+    pub hole_edge_passes: u32,
 }
 
 impl SensorModel {
@@ -99,6 +106,7 @@ impl SensorModel {
             scan_lines: 0,
             dropout: 0.0,
             dead_band_px: 0,
+            hole_edge_passes: 0,
         }
     }
 
@@ -344,12 +352,18 @@ pub fn apply(m: &SensorModel, f: &mut Frame, seed: u64) {
         }
         keep
     });
-    for i in 0..w * h {
+    for (i, (gone, &z)) in hole.iter_mut().zip(&f.depth_m).enumerate() {
+        *gone |= z < m.range_m[0] || z > m.range_m[1] || lines.as_ref().is_some_and(|l| !l[i / w]) || i % w >= first_dead;
+    }
+    if m.hole_edge_passes > 0 {
+        clear_hole_edges(&f.depth_m, &f.valid, w, h, m.edge_step, m.hole_edge_passes, &mut hole);
+    }
+    for (i, &missed) in hole.iter().enumerate() {
         if !f.valid[i] {
             continue;
         }
         let mut z = f.depth_m[i];
-        let mut gone = hole[i] || z < m.range_m[0] || z > m.range_m[1] || lines.as_ref().is_some_and(|l| !l[i / w]) || i % w >= first_dead;
+        let mut gone = missed;
         if m.dropout > 0.0 && rng.next_unit() < m.dropout as f64 {
             gone = true;
         }
@@ -501,6 +515,32 @@ fn depth_edges(z: &[f32], valid: &[bool], w: usize, h: usize, step: f32) -> Vec<
     out
 }
 
+/// Marks as holes, `passes` times over, the measured pixels on a depth edge (against a
+/// measured 4-neighbour) with a hole or an unmeasured pixel among their 8 neighbours.
+fn clear_hole_edges(z: &[f32], valid: &[bool], w: usize, h: usize, step: f32, passes: u32, hole: &mut [bool]) {
+    for _ in 0..passes {
+        let seen: Vec<bool> = valid.iter().zip(hole.iter()).map(|(&v, &o)| v && !o).collect();
+        let edges = depth_edges(z, &seen, w, h, step);
+        let mut cleared = false;
+        for y in 0..h {
+            for x in 0..w {
+                let i = y * w + x;
+                if edges[i].is_none() {
+                    continue;
+                }
+                let beside = (y.saturating_sub(1)..(y + 2).min(h)).any(|yy| (x.saturating_sub(1)..(x + 2).min(w)).any(|xx| !seen[yy * w + xx]));
+                if beside {
+                    hole[i] = true;
+                    cleared = true;
+                }
+            }
+        }
+        if !cleared {
+            break;
+        }
+    }
+}
+
 /// Marks what a projector `baseline` metres along the camera's +x axis cannot light. In a
 /// row, a point at column x and depth z is seen by the projector at column x - f b / z
 /// (rectified geometry, f in pixels); scanning from the projector's side, a point whose
@@ -568,6 +608,42 @@ mod tests {
         let mut f = frame(300, 4, |x, _| if (100..150).contains(&x) { 1.0 } else { 3.0 }, 500.0);
         apply(&only(|m| m.projector_baseline_m = -0.075), &mut f, 0);
         assert_eq!((0..300).filter(|&x| !f.valid[x]).collect::<Vec<_>>(), (150..175).collect::<Vec<_>>());
+    }
+
+    #[test]
+    fn hole_edge_passes_clear_the_steps_beside_holes_one_pixel_per_pass() {
+        // Background at 3 m, a block at 1 m over columns 4..8, and no depth in column 3 of
+        // rows 0..4. Above row 4 the block's left column faces the hole, not a step. Pass 1
+        // clears the step's two pixels in row 4 (they touch the hole, one diagonally); each
+        // further pass creeps one row down the step. The block's right edge, away from any
+        // hole, stays.
+        let depth = |x: usize, y: usize| {
+            if x == 3 && y < 4 {
+                0.0
+            } else if (4..8).contains(&x) {
+                1.0
+            } else {
+                3.0
+            }
+        };
+        let cleared = |passes: u32| {
+            let mut f = frame(12, 8, depth, 500.0);
+            let before = f.valid.clone();
+            apply(&only(|m| m.hole_edge_passes = passes), &mut f, 0);
+            let mut c: Vec<(usize, usize)> = (0..96).filter(|&i| before[i] && !f.valid[i]).map(|i| (i % 12, i / 12)).collect();
+            c.sort();
+            c
+        };
+        assert_eq!(cleared(1), vec![(3, 4), (4, 4)]);
+        assert_eq!(cleared(2), vec![(3, 4), (3, 5), (4, 4), (4, 5)]);
+        // Enough passes clear the whole left step and nothing else; the statistic the pass
+        // count is tuned by, edge pixels beside a hole, is then zero.
+        let all = cleared(20);
+        assert_eq!(all, (3..5).flat_map(|x| (4..8).map(move |y| (x, y))).collect::<Vec<_>>());
+        let mut f = frame(12, 8, depth, 500.0);
+        apply(&only(|m| m.hole_edge_passes = 20), &mut f, 0);
+        let s = crate::apps::stats::frame_stats(&f);
+        assert!(s.edges > 0.0 && s.edges_at_holes == 0.0, "{s:?}");
     }
 
     #[test]
