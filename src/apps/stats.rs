@@ -42,15 +42,13 @@ pub fn frame_stats(f: &Frame) -> FrameStats {
     let (w, h) = (f.width, f.height);
     let depth: Vec<f32> = f.depth_m.iter().zip(&f.valid).map(|(&d, &ok)| if ok && d > 0.0 { d } else { 0.0 }).collect();
     let valid = depth.iter().filter(|&&d| d > 0.0).count();
-    let (mut edge, mut judged, mut at_hole) = (0usize, 0usize, 0usize);
-    // Whether one of the (up to) 8 neighbours of (x, y) has no depth.
-    let hole_near = |x: usize, y: usize| {
-        (y.saturating_sub(1)..(y + 2).min(h)).any(|yy| (x.saturating_sub(1)..(x + 2).min(w)).any(|xx| (xx, yy) != (x, y) && depth[yy * w + xx] <= 0.0))
-    };
+    let (mut edge, mut judged, mut at_hole, mut lone) = (0usize, 0usize, 0usize, 0usize);
+    let hole_near = |x: usize, y: usize| crate::util::any_neighbour(w, h, x, y, |j| depth[j] <= 0.0);
     for y in 0..h {
         for x in 0..w {
             let d = depth[y * w + x];
             if d <= 0.0 {
+                lone += !hole_near(x, y) as usize;
                 continue;
             }
             let right = if x + 1 < w { depth[y * w + x + 1] } else { 0.0 };
@@ -65,7 +63,6 @@ pub fn frame_stats(f: &Frame) -> FrameStats {
             }
         }
     }
-    let lone = (0..w * h).filter(|&i| depth[i] <= 0.0 && !hole_near(i % w, i / w)).count();
     let near_far = if valid > 0 { percentile(&depth, 0.02) / percentile(&depth, 0.98) } else { f64::NAN };
     let normalisation = Normalisation { mode: NormMode::P98, offset: 0.0 };
     let largest_plane = match network_map(&depth, w, h, &normalisation, 0.0) {

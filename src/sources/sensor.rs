@@ -528,8 +528,7 @@ fn clear_hole_edges(z: &[f32], valid: &[bool], w: usize, h: usize, step: f32, pa
                 if edges[i].is_none() {
                     continue;
                 }
-                let beside = (y.saturating_sub(1)..(y + 2).min(h)).any(|yy| (x.saturating_sub(1)..(x + 2).min(w)).any(|xx| !seen[yy * w + xx]));
-                if beside {
+                if crate::util::any_neighbour(w, h, x, y, |j| !seen[j]) {
                     hole[i] = true;
                     cleared = true;
                 }

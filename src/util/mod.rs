@@ -1,9 +1,16 @@
 //! Small things every stage uses: seed derivation ([`seed`]), SIMD dispatch ([`simd`]),
-//! PNG plots ([`plot`]), the process's allocator settings and the project's tool paths.
+//! PNG plots ([`plot`]), pixel neighbourhoods, the process's allocator settings and the
+//! project's tool paths.
 
 pub mod plot;
 pub mod seed;
 pub mod simd;
+
+/// Whether `f` holds for one of the (up to 8) neighbours of pixel (x, y) of a `w` x `h`
+/// image, given as row-major indices; the pixel itself is not asked.
+pub fn any_neighbour(w: usize, h: usize, x: usize, y: usize, mut f: impl FnMut(usize) -> bool) -> bool {
+    (y.saturating_sub(1)..(y + 2).min(h)).any(|yy| (x.saturating_sub(1)..(x + 2).min(w)).any(|xx| (xx, yy) != (x, y) && f(yy * w + xx)))
+}
 
 /// Keeps freed tensor memory in the process for reuse. libtorch's CPU tensors come from
 /// malloc, and glibc serves blocks above its mmap threshold (at most 32 MB) with fresh
