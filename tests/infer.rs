@@ -173,7 +173,7 @@ fn recovery_repeats_passes_until_the_focal_settles_or_uses_the_plane_solver() {
         // Converging: focal and shift passes alternate, first and last a focal pass; the focal
         // is the initial one divided by every focal pass's ratio; it stops once a pass after a
         // shift pass moves the focal by less than the tolerance, or at the pass limit.
-        let o = RecoverOptions { max_passes: 6, ..RecoverOptions::default() };
+        let o = RecoverOptions { max_passes: 6, ..RecoverOptions::with_method(FocalMethod::Net) };
         let r = pcm.recover(&map, &k0, &o).unwrap();
         let names: Vec<&str> = r.steps.iter().map(|s| s.network).collect();
         assert!(names.iter().enumerate().all(|(j, n)| *n == if j % 2 == 0 { "focal" } else { "shift" }), "{names:?}");
@@ -202,12 +202,56 @@ fn recovery_repeats_passes_until_the_focal_settles_or_uses_the_plane_solver() {
             assert_eq!(rb.focal_px, rp.focal_px, "both: the solver's focal where its planes agree");
         } else {
             assert_eq!(rp.focal_px, f0);
-            let rc = pcm.recover(&map, &k0, &RecoverOptions::default()).unwrap();
+            let rc = pcm.recover(&map, &k0, &RecoverOptions::with_method(FocalMethod::Net)).unwrap();
             assert_eq!(rb.focal_px, rc.focal_px, "both: the networks elsewhere");
             assert_eq!(rb.steps.len(), rc.steps.len() + 1);
         }
     }
     assert!(solved >= 4, "the solver found {solved} of 8 box rooms");
+}
+
+#[test]
+fn the_default_recovery_leaves_a_right_map_alone_and_says_who_decided() {
+    let (shift, focal) = models();
+    let pcm = Pcm::load(&shift, &focal, common::device()).unwrap();
+    let (mut by_planes, mut focal_by_planes) = (0, 0);
+    for i in 0..8 {
+        // The true depth itself: a map that needs no correction.
+        let frame = boxroom_frame(i);
+        let map = pcm.prepare(&decode::Plane { width: frame.width, height: frame.height, data: frame.depth_m.clone() }, Path::new("x")).unwrap();
+        let f0 = pcm_factory::geometry::camera::focal_from_fov(60.0, frame.height);
+        let k0 = pcm_factory::geometry::camera::Intrinsics::centred(f0, f0, frame.width, frame.height);
+        let r = pcm.recover(&map, &k0, &RecoverOptions::default()).unwrap();
+        assert_eq!(r.method, FocalMethod::Auto);
+        let sol = r.planes.as_ref().expect("auto runs the solver");
+        assert_eq!((r.decision.focal_confidence, r.decision.shift_confidence), (sol.focal_confidence, sol.shift_confidence));
+        // The same recovery from a solution solved beforehand (as pcmf eval reuses it).
+        let again = pcm.recover_with(&map, &k0, &RecoverOptions::default(), Some(&pcm.solve_planes(&map, &k0, &Default::default()))).unwrap();
+        assert_eq!((again.shift, again.focal_px), (r.shift, r.focal_px));
+        if sol.shift_ok {
+            by_planes += 1;
+            assert_eq!(r.decision.shift, "planes");
+            assert!(r.shift.abs() < 1e-3, "room {i}: shift {} on a right map (bend {})", r.shift, sol.bend);
+        } else {
+            let (t, sd) = (r.decision.network_shift.unwrap(), r.decision.network_shift_spread.unwrap());
+            let t = pcm.clamp_shift(&map, t);
+            match r.decision.shift {
+                // Shrunk toward 0 by the views' spread, never past it.
+                "networks" => assert!(r.shift.abs() <= t.abs() + 1e-12 && r.shift * t >= 0.0, "{} vs {t} (sd {sd})", r.shift),
+                // Turned down by the planes: the map keeps its depth.
+                "planes" => assert_eq!(r.shift, 0.0),
+                other => panic!("shift decided by {other}"),
+            }
+        }
+        if sol.focal_ok && sol.focal_confidence >= RecoverOptions::default().trust_focal {
+            focal_by_planes += 1;
+            assert_eq!(r.decision.focal, "planes");
+            assert!((r.focal_px / frame.intrinsics.fy - 1.0).abs() < 1e-3, "room {i}: {} vs {}", r.focal_px, frame.intrinsics.fy);
+        } else {
+            assert_eq!(r.decision.focal, "networks");
+        }
+    }
+    assert!(by_planes >= 4 && focal_by_planes >= 4, "the planes decided the shift of {by_planes} and the focal of {focal_by_planes} of 8 rooms");
 }
 
 #[test]
@@ -282,12 +326,12 @@ fn evaluation_goes_through_the_users_path_on_a_stores_held_out_frames() {
     assert!((absrel_scale_aligned(&corrected, &gt) - first.absrel_corrected).abs() < 1e-9);
     let fy = frame.intrinsics.fy;
     assert!((first.focal_rel_error - (rec.focal_px - fy).abs() / fy).abs() < 1e-12);
-    assert_eq!(first.method("converge").sweep_rel_error[1], first.focal_rel_error, "the sweep's 60 degrees is the main recovery");
+    assert_eq!(first.method("auto").sweep_rel_error[1], first.focal_rel_error, "the sweep's 60 degrees is the main recovery");
     let reference = first.method("reference");
     let r1 = pcm.recover(&map, &pcm_factory::geometry::camera::Intrinsics::centred(f0, f0, frame.width, frame.height), &RecoverOptions::reference()).unwrap();
     assert_eq!((reference.target, reference.passes), (r1.shift, 3));
     // Every predictor has a focal row; the AUCs grow with the threshold.
-    for key in ["reference", "converge", "planes", "both", "guess", "constant"] {
+    for key in ["reference", "converge", "planes", "both", "auto", "guess", "constant"] {
         let row = rep.focal_row(key);
         assert!(row.auc[0] <= row.auc[1] && row.auc[1] <= row.auc[2] && row.auc[2] <= 1.0, "{key}: {:?}", row.auc);
     }
@@ -297,7 +341,7 @@ fn evaluation_goes_through_the_users_path_on_a_stores_held_out_frames() {
     let r0 = evaluate(&pcm, frame_readers(&cfg, true, Some(3)).unwrap(), &o0).unwrap();
     assert!(r0.per_frame.iter().all(|r| r.absrel_input < 1e-6 && r.absrel_true_target < 1e-6));
     rep.write(tmp.path()).unwrap();
-    for f in ["report.json", "report.md", "shift-absrel.png", "focal-initial-fov.png"] {
+    for f in ["report.json", "report.md", "shift-absrel.png", "focal-initial-fov.png", "reliability-focal.png", "reliability-shift.png"] {
         assert!(tmp.path().join(f).is_file(), "{f}");
     }
     let md = std::fs::read_to_string(tmp.path().join("report.md")).unwrap();
@@ -524,11 +568,21 @@ fn pcmf_infer_takes_the_recovery_method_and_order() {
     let r = &json("p.ply")["recovery"];
     assert_eq!((r["method"].as_str(), r["steps"][0]["network"].as_str()), (Some("planes"), Some("planes")));
     assert!(r["planes"]["planes"].as_array().is_some_and(|p| !p.is_empty()));
-    let o = run(&["--order", "reference"], "r.ply");
+    let o = run(&["--focal-method", "net", "--order", "reference"], "r.ply");
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let r = &json("r.ply")["recovery"];
     assert_eq!((r["order"].as_str(), r["steps"].as_array().map(Vec::len)), (Some("reference"), Some(3)));
-    for bad in [["--focal-method", "magic"], ["--order", "sideways"], ["--tolerance", "0"]] {
+    assert_eq!((r["decision"]["focal"].as_str(), r["decision"]["shift"].as_str()), (Some("networks"), Some("networks")));
+    // The default: auto, with who decided and the solver's confidences in the JSON.
+    let o = run(&[], "a.ply");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let r = &json("a.ply")["recovery"];
+    assert_eq!(r["method"].as_str(), Some("auto"));
+    let d = &r["decision"];
+    assert!(["planes", "networks"].contains(&d["focal"].as_str().unwrap()) && ["planes", "networks"].contains(&d["shift"].as_str().unwrap()), "{d}");
+    assert_eq!(d["focal_confidence"], r["planes"]["focal_confidence"]);
+    assert_eq!(d["shift_confidence"], r["planes"]["shift_confidence"]);
+    for bad in [["--focal-method", "magic"], ["--order", "sideways"], ["--tolerance", "0"], ["--trust-focal", "2"]] {
         let o = run(&bad, "x.ply");
         let e = String::from_utf8_lossy(&o.stderr);
         assert!(!o.status.success() && e.contains(bad[0].trim_start_matches("--").split('-').next().unwrap()) && e.trim().lines().count() == 1, "{bad:?}: {e}");

@@ -4,14 +4,20 @@
 #   2. the same frames with no shift (b = 0): the correction must not damage a right map;
 #   3. the real frames of ../shared/data/real (7-Scenes, Taskonomy, Ken Burns; crops 1, 0.7,
 #      0.5), which the networks never saw, with metric shifts b ~ U(0.5, 4) m, and with b = 0;
-#   4. the paper's hard cases (scenes/hard-cases.toml: one wall, steep down-looking views,
+#   4. the 18 real frames of five sensors in ../shared/data/real/validation (3DMatch-style
+#      sequences: Asus Xtion, Kinect v1, Replica scan renders, Redwood, TUM), crops 1, 0.7,
+#      0.5, b ~ U(0.5, 4) m and b = 0, with a row per sensor;
+#   5. the paper's hard cases (scenes/hard-cases.toml: one wall, steep down-looking views,
 #      FOVs 15-130 degrees), 40 renders, reported apart.
 # Every map goes through each recovery (networks in the reference's order and converged,
-# the plane solver, both). Prints each run's overall and crop rows (AbsRel of the input and
+# the plane solver, both, auto: the default). Prints each run's overall, crop and source rows
+# (AbsRel of the input and
 # of each recovery's correction, the constant predictor's, with the share of the input's
 # AbsRel removed), the focal rows from 60 degrees (errors and AUC at 1 / 5 / 10 degrees, with
 # the guess and the best constant FOV) and the sweep over initial FOVs 20-70 degrees.
-#   bash tools/bench-recovery.sh [RUN_DIR=out/demo]      (about 30 min on 2 cores)
+# and the reliability tables (error by the plane solver's confidence), then the targets of the
+# default recovery on the real frames.
+#   bash tools/bench-recovery.sh [RUN_DIR=out/demo]
 # RUN_DIR holds store.zarr, shift/ and focal/ (as `pcmf demo` leaves them).
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -22,22 +28,28 @@ if [ -n "${PCMF_BIN:-}" ]; then pcmf=("$PCMF_BIN"); else pcmf=(cargo run --relea
 out="$run/bench-recovery"
 nets=(--shift-model "$run/shift" --focal-model "$run/focal")
 sources=(--source "3dmatch:$real/7scenes" --source "taskonomy:$real/taskonomy" --source "kenburns:$real/kenburns")
+validation=()
+for s in sun3d nyu replica redwood tum; do validation+=(--source "3dmatch:$real/validation/$s"); done
 summary() {
+  # Every table row but the true-shift bins and the separators.
   echo "### $1"
-  grep -E '^\| (true shift|all|crop [0-9.]+|predictor|networks:?|plane|solver|the [0-9]+-degree|best constant|initial FOV|[0-9]+) ' "$2/report.md" | grep -vE '^\| -?[0-9.]+ \.\. ' || true
+  grep -E '^\| ' "$2/report.md" | grep -vE '^\|---|^\| -?[0-9.]+ \.\. -?[0-9.]+ \| [0-9]+ \| [0-9.]+ % \| [0-9.]+ % \(' || true
   echo
 }
 "${pcmf[@]}" eval --quiet --store "$run/store.zarr" "${nets[@]}" --out "$out/renders" > /dev/null
 "${pcmf[@]}" eval --quiet --store "$run/store.zarr" "${nets[@]}" --shift-m 0 --out "$out/renders-b0" > /dev/null
 "${pcmf[@]}" eval --quiet "${sources[@]}" "${nets[@]}" --crop 1,0.7,0.5 --shift-m 0.5,4 --out "$out/real" > /dev/null
 "${pcmf[@]}" eval --quiet "${sources[@]}" "${nets[@]}" --crop 1,0.7,0.5 --shift-m 0 --out "$out/real-b0" > /dev/null
+"${pcmf[@]}" eval --quiet "${validation[@]}" "${nets[@]}" --crop 1,0.7,0.5 --shift-m 0.5,4 --out "$out/validation" > /dev/null
+"${pcmf[@]}" eval --quiet "${validation[@]}" "${nets[@]}" --crop 1,0.7,0.5 --shift-m 0 --out "$out/validation-b0" > /dev/null
 "${pcmf[@]}" eval --quiet --source "scene:scenes/hard-cases.toml#40" "${nets[@]}" --out "$out/hard-cases" > /dev/null
-echo "targets: shift: a correction's change <= -40 % on renders and on real frames; b = 0 stays <= 3 % AbsRel"
-echo "         focal: median |FOV error| <= 3 deg from 60 deg with the best method; median focal error <= 10 % from every initial FOV"
-echo
 summary "held-out renders, D* from the training distribution" "$out/renders"
 summary "held-out renders, b = 0" "$out/renders-b0"
 summary "real frames (never seen), crops 1 / 0.7 / 0.5, b ~ U(0.5, 4) m" "$out/real"
 summary "real frames, crops 1 / 0.7 / 0.5, b = 0" "$out/real-b0"
+summary "validation frames of five sensors, crops 1 / 0.7 / 0.5, b ~ U(0.5, 4) m" "$out/validation"
+summary "validation frames of five sensors, crops 1 / 0.7 / 0.5, b = 0" "$out/validation-b0"
 summary "hard cases (scenes/hard-cases.toml), 40 renders, D* from the training distribution" "$out/hard-cases"
+echo "### targets of the default recovery (auto)"
+python3 tools/recovery_targets.py "$out"
 echo "reports: $out/*/report.md"

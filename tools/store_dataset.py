@@ -115,8 +115,14 @@ def draw_points(xyz, n, stream):
     return xyz[:, picks]
 
 
-def draw_at(task_config, u):
-    """src/sample/task.rs `TaskConfig::draw_at`: the store's [focal] distribution at quantile u."""
+def draw_at(task_config, u, identity=1.0):
+    """src/sample/task.rs `TaskConfig::draw_at`: the store's [focal] distribution at quantile u
+    (its `identity_share` at `identity`)."""
+    share = task_config.get("identity_share", 0.0)
+    if share > 0.0:
+        if u < share:
+            return identity
+        return draw_at({**task_config, "identity_share": 0.0}, (u - share) / (1.0 - share), identity)
     lo, hi = task_config["range"]
     if lo == hi:
         return lo

@@ -105,18 +105,19 @@ impl EvalOptions {
 
 /// The recoveries every map goes through, in table order: the keys of [`MethodResult`],
 /// with their labels and options. The reference's single round comes first; the default
-/// recovery (`pcmf infer` without options) is `converge`.
+/// recovery (`pcmf infer` without options) is `auto`, last.
 pub fn methods() -> Vec<(&'static str, &'static str, RecoverOptions)> {
     vec![
         ("reference", "networks: focal, shift, focal (the reference)", RecoverOptions::reference()),
-        ("converge", "networks: passes until the focal settles (default)", RecoverOptions::default()),
+        ("converge", "networks: passes until the focal settles", RecoverOptions::with_method(FocalMethod::Net)),
         ("planes", "plane solver (no training)", RecoverOptions::with_method(FocalMethod::Planes)),
         ("both", "solver where its planes agree, else the networks", RecoverOptions::with_method(FocalMethod::Both)),
+        ("auto", "auto: solver where it is sure, networks elsewhere (default)", RecoverOptions::default()),
     ]
 }
 
 /// The key of the default recovery in [`methods`].
-pub const MAIN: &str = "converge";
+pub const MAIN: &str = "auto";
 
 /// One recovery of one map.
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -136,6 +137,9 @@ pub struct MethodResult {
     /// From each initial FOV of the sweep.
     pub sweep_rel_error: Vec<f64>,
     pub sweep_fov_error_deg: Vec<f64>,
+    /// Who decided the focal and the shift (`planes`, `networks`, `guess` / `none`).
+    pub focal_by: String,
+    pub shift_by: String,
 }
 
 /// One evaluated map's figures.
@@ -170,6 +174,10 @@ pub struct FrameResult {
     pub recovered_fov_deg: f64,
     /// Every recovery of [`methods`], in order.
     pub methods: Vec<MethodResult>,
+    /// The plane solver's confidences for this map (see [`crate::apps::planes::Solution`]).
+    pub solver_focal_confidence: f64,
+    pub solver_shift_confidence: f64,
+    pub solver_bend: f64,
 }
 
 impl FrameResult {
@@ -246,10 +254,14 @@ pub fn eval_frame(pcm: &Pcm, frame: &Frame, crop: f64, opts: &EvalOptions) -> Re
     let fov_true = fov_from_focal(fy, h);
     let errors = |f: f64| ((f - fy).abs() / fy, (fov_from_focal(f, h) - fov_true).abs());
     let mut methods = Vec::new();
+    // The solver does not depend on the initial guess: solved once, reused by every method
+    // and every initial FOV of the sweep.
+    let f_main = focal_from_fov(opts.initial_fov, h);
+    let solution = pcm.solve_planes(&map, &Intrinsics::centred(f_main, f_main, w, h), &RecoverOptions::default().planes);
     for (key, _, o) in crate::apps::eval::methods() {
         let recover_from = |fov: f64| {
             let f0 = focal_from_fov(fov, h);
-            pcm.recover(&map, &Intrinsics::centred(f0, f0, w, h), &o)
+            pcm.recover_with(&map, &Intrinsics::centred(f0, f0, w, h), &o, Some(&solution))
         };
         let r = recover_from(opts.initial_fov)?;
         let (mut sweep_rel, mut sweep_fov) = (Vec::new(), Vec::new());
@@ -271,6 +283,8 @@ pub fn eval_frame(pcm: &Pcm, frame: &Frame, crop: f64, opts: &EvalOptions) -> Re
             converged: r.converged,
             sweep_rel_error: sweep_rel,
             sweep_fov_error_deg: sweep_fov,
+            focal_by: r.decision.focal.to_string(),
+            shift_by: r.decision.shift.to_string(),
         });
     }
     let main = methods.iter().find(|m| m.key == MAIN).expect("the default recovery is evaluated").clone();
@@ -297,6 +311,9 @@ pub fn eval_frame(pcm: &Pcm, frame: &Frame, crop: f64, opts: &EvalOptions) -> Re
         fov_error_deg: main.fov_error_deg,
         recovered_fov_deg: main.recovered_fov_deg,
         methods,
+        solver_focal_confidence: solution.focal_confidence,
+        solver_shift_confidence: solution.shift_confidence,
+        solver_bend: solution.bend,
     })
 }
 
@@ -308,8 +325,10 @@ pub struct ShiftRow {
     pub absrel_input: f64,
     /// The default recovery's.
     pub absrel_corrected: f64,
-    /// The other recoveries': the reference order, the plane solver, both.
+    /// The other recoveries': the reference order, the converged networks, the plane solver,
+    /// both.
     pub absrel_reference: f64,
+    pub absrel_converge: f64,
     pub absrel_planes: f64,
     pub absrel_both: f64,
     pub absrel_constant: f64,
@@ -327,6 +346,7 @@ impl ShiftRow {
             absrel_input: mean(rs.iter().map(|r| r.absrel_input)),
             absrel_corrected: mean(rs.iter().map(|r| r.absrel_corrected)),
             absrel_reference: mean(rs.iter().map(|r| r.method("reference").absrel)),
+            absrel_converge: mean(rs.iter().map(|r| r.method("converge").absrel)),
             absrel_planes: mean(rs.iter().map(|r| r.method("planes").absrel)),
             absrel_both: mean(rs.iter().map(|r| r.method("both").absrel)),
             absrel_constant: mean(rs.iter().map(|r| r.absrel_constant)),
@@ -382,6 +402,59 @@ impl FocalRow {
     }
 }
 
+/// One bin of the plane solver's confidence: how large the errors are on the maps where the
+/// solver is that sure. Focal table: median |vertical FOV error| (degrees) of the guess
+/// (`input`), the solver, the converged networks and the auto recovery. Shift table: mean
+/// scale-aligned AbsRel of the input and of the same three.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct ReliabilityRow {
+    pub lo: f64,
+    pub hi: f64,
+    pub n: usize,
+    pub input: f64,
+    pub solver: f64,
+    pub networks: f64,
+    pub auto: f64,
+}
+
+/// The confidence bins of the reliability tables (the last edge takes in 1).
+pub const CONFIDENCE_EDGES: [f64; 6] = [0.0, 0.01, 0.25, 0.5, 0.75, 1.0];
+
+/// The rows of one reliability table: the focal's (`initial_fov` given: the guess's error is
+/// the input's) or the shift's.
+fn reliability(results: &[FrameResult], confidence: fn(&FrameResult) -> f64, initial_fov: Option<f64>) -> Vec<ReliabilityRow> {
+    let focal = initial_fov.is_some();
+    CONFIDENCE_EDGES
+        .windows(2)
+        .enumerate()
+        .map(|(b, e)| {
+            let last = b + 2 == CONFIDENCE_EDGES.len();
+            let inside: Vec<&FrameResult> = results.iter().filter(|r| confidence(r) >= e[0] && (confidence(r) < e[1] || last && confidence(r) <= e[1])).collect();
+            let stat = |f: &dyn Fn(&FrameResult) -> f64| {
+                let mut v: Vec<f64> = inside.iter().map(|r| f(r)).collect();
+                if focal {
+                    median(&mut v)
+                } else {
+                    mean(v.into_iter())
+                }
+            };
+            ReliabilityRow {
+                lo: e[0],
+                hi: e[1],
+                n: inside.len(),
+                input: if focal {
+                    stat(&|r| (initial_fov.unwrap_or(60.0) - r.true_fov_deg).abs())
+                } else {
+                    stat(&|r| r.absrel_input)
+                },
+                solver: stat(&|r| if focal { r.method("planes").fov_error_deg } else { r.method("planes").absrel }),
+                networks: stat(&|r| if focal { r.method("converge").fov_error_deg } else { r.method("converge").absrel }),
+                auto: stat(&|r| if focal { r.method(MAIN).fov_error_deg } else { r.method(MAIN).absrel }),
+            }
+        })
+        .collect()
+}
+
 /// Every predictor's focal figures from one initial FOV.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct SweepRow {
@@ -414,6 +487,14 @@ pub struct Report {
     pub shift_rows: Vec<ShiftRow>,
     /// By crop (only when several crops are evaluated).
     pub crop_rows: Vec<ShiftRow>,
+    /// By source (only when several sources are evaluated): per sensor and scene set.
+    #[serde(default)]
+    pub source_rows: Vec<ShiftRow>,
+    /// Errors by the plane solver's focal and shift confidence.
+    #[serde(default)]
+    pub focal_reliability: Vec<ReliabilityRow>,
+    #[serde(default)]
+    pub shift_reliability: Vec<ReliabilityRow>,
     /// Every recovery of [`methods`] from `initial_fov`, then the initial guess itself and
     /// the best constant FOV.
     pub focal_rows: Vec<FocalRow>,
@@ -514,6 +595,19 @@ pub fn evaluate(pcm: &Pcm, frames: Vec<Box<dyn Fn() -> Result<Frame> + Send + Sy
     } else {
         Vec::new()
     };
+    let mut names: Vec<&str> = Vec::new();
+    for r in &results {
+        if !names.contains(&r.source.as_str()) {
+            names.push(&r.source);
+        }
+    }
+    let source_rows = if names.len() > 1 {
+        names.iter().map(|&n| ShiftRow::of(format!("source {n}"), &results.iter().filter(|r| r.source == n).collect::<Vec<_>>())).collect()
+    } else {
+        Vec::new()
+    };
+    let focal_reliability = reliability(&results, |r| r.solver_focal_confidence, Some(opts.initial_fov));
+    let shift_reliability = reliability(&results, |r| r.solver_shift_confidence, None);
     let guess_errors = |fov0: f64| {
         let rel: Vec<f64> = results
             .iter()
@@ -559,6 +653,9 @@ pub fn evaluate(pcm: &Pcm, frames: Vec<Box<dyn Fn() -> Result<Frame> + Send + Sy
         constant_target: constant,
         shift_rows,
         crop_rows,
+        source_rows,
+        focal_reliability,
+        shift_reliability,
         focal_rows,
         solver_share,
         best_constant_fov: best,
@@ -598,21 +695,22 @@ impl Report {
             };
             let _ = writeln!(
                 s,
-                "| {} | {} | {:.2} % | {} | {} | {} | {} | {} | {:.6} % | {:.4} | {:.4} |",
+                "| {} | {} | {:.2} % | {} | {} | {} | {} | {} | {} | {:.6} % | {:.4} | {:.4} |",
                 r.label,
                 r.n,
                 100.0 * r.absrel_input,
                 pc(r.absrel_reference),
-                pc(r.absrel_corrected),
+                pc(r.absrel_converge),
                 pc(r.absrel_planes),
                 pc(r.absrel_both),
+                pc(r.absrel_corrected),
                 pc(r.absrel_constant),
                 100.0 * r.absrel_true_target,
                 r.target_l1,
                 r.target_l1_constant
             );
         };
-        let head = "| maps | n | input | networks, reference | networks, converged | planes | both | constant T = {c} | true target | T L1 converged | T L1 constant |\n|---|---|---|---|---|---|---|---|---|---|---|";
+        let head = "| maps | n | input | networks, reference | networks, converged | planes | both | auto (default) | constant T = {c} | true target | T L1 auto | T L1 constant |\n|---|---|---|---|---|---|---|---|---|---|---|---|";
         let _ = writeln!(s, "{}", head.replace("{c}", &format!("{:.3}", self.constant_target)).replacen("maps", "true shift", 1));
         for r in &self.shift_rows {
             row(&mut s, r);
@@ -620,6 +718,12 @@ impl Report {
         if !self.crop_rows.is_empty() {
             let _ = writeln!(s, "\n{}", head.replace("{c}", &format!("{:.3}", self.constant_target)).replacen("maps", "crop", 1));
             for r in &self.crop_rows {
+                row(&mut s, r);
+            }
+        }
+        if !self.source_rows.is_empty() {
+            let _ = writeln!(s, "\n{}", head.replace("{c}", &format!("{:.3}", self.constant_target)).replacen("maps", "source", 1));
+            for r in &self.source_rows {
                 row(&mut s, r);
             }
         }
@@ -649,6 +753,19 @@ impl Report {
                 r.auc[1],
                 r.auc[2]
             );
+        }
+        if !self.focal_reliability.is_empty() {
+            let _ = writeln!(s, "\n## How sure the plane solver is, and how right\n");
+            let _ = writeln!(s, "Maps binned by the solver's focal confidence: median |vertical FOV error| (deg) of the {:.0}-degree guess, the solver, the converged networks and the auto recovery (default; it takes the solver's focal from confidence {:.2}).\n", self.initial_fov, crate::apps::infer::DEFAULT_TRUST_FOCAL);
+            let _ = writeln!(s, "| focal confidence | n | guess | solver | networks | auto |\n|---|---|---|---|---|---|");
+            for r in &self.focal_reliability {
+                let _ = writeln!(s, "| {:.2} .. {:.2} | {} | {:.2} | {:.2} | {:.2} | {:.2} |", r.lo, r.hi, r.n, r.input, r.solver, r.networks, r.auto);
+            }
+            let _ = writeln!(s, "\nMaps binned by the solver's shift confidence (0: the planes do not constrain the shift, or the map is as flat as given): mean scale-aligned AbsRel.\n");
+            let _ = writeln!(s, "| shift confidence | n | input | solver | networks | auto |\n|---|---|---|---|---|---|");
+            for r in &self.shift_reliability {
+                let _ = writeln!(s, "| {:.2} .. {:.2} | {} | {:.2} % | {:.2} % | {:.2} % | {:.2} % |", r.lo, r.hi, r.n, 100.0 * r.input, 100.0 * r.solver, 100.0 * r.networks, 100.0 * r.auto);
+            }
         }
         if let Some(first) = self.sweep.first() {
             let _ = writeln!(s, "\nFrom each initial FOV: median relative focal error / median |FOV error| (deg).\n");
@@ -688,8 +805,9 @@ impl Report {
                 y_label: "scale-aligned AbsRel (%)",
                 series: vec![
                     series("input", |r| r.absrel_input),
-                    series("networks, converged", |r| r.absrel_corrected),
+                    series("networks, converged", |r| r.absrel_converge),
                     series("planes", |r| r.absrel_planes),
+                    series("auto (default)", |r| r.absrel_corrected),
                     series("constant shift", |r| r.absrel_constant),
                 ],
                 log_y: false,
@@ -700,13 +818,32 @@ impl Report {
             title: "focal recovery from a fixed initial FOV",
             x_label: "initial vertical FOV (degrees)",
             y_label: "median |vertical FOV error| (degrees)",
-            series: ["reference", "converge", "planes", "both", "guess"]
+            series: ["reference", "converge", "planes", "both", "auto", "guess"]
                 .iter()
                 .map(|&k| Series::new(k, self.sweep.iter().map(|r| (r.initial_fov, r.row(k).fov_median)).collect()))
                 .collect(),
             log_y: false,
         }
         .write_png(&dir.join("focal-initial-fov.png"))?;
+        // The reliability diagrams: error against the solver's confidence (bin centres).
+        for (rows, file, title, y_label, scale) in [
+            (&self.focal_reliability, "reliability-focal.png", "focal error by the plane solver's confidence", "median |vertical FOV error| (degrees)", 1.0),
+            (&self.shift_reliability, "reliability-shift.png", "shift error by the plane solver's confidence", "mean scale-aligned AbsRel (%)", 100.0),
+        ] {
+            let filled: Vec<&ReliabilityRow> = rows.iter().filter(|r| r.n > 0).collect();
+            if filled.is_empty() {
+                continue;
+            }
+            let series = |name: &str, f: fn(&ReliabilityRow) -> f64| Series::new(name, filled.iter().map(|r| (0.5 * (r.lo + r.hi), scale * f(r))).collect());
+            LinePlot {
+                title,
+                x_label: "plane solver's confidence (bin centre)",
+                y_label,
+                series: vec![series("input / guess", |r| r.input), series("solver", |r| r.solver), series("networks", |r| r.networks), series("auto (default)", |r| r.auto)],
+                log_y: false,
+            }
+            .write_png(&dir.join(file))?;
+        }
         Ok(())
     }
 }
@@ -722,8 +859,19 @@ pub fn readers_for(store: Option<&Path>, config: Option<&Path>, sources: &[Strin
         Some(c) => BuildConfig::from_file(c)?,
         None => BuildConfig::defaults(),
     };
-    for s in sources {
-        cfg.sources.push(crate::sources::SourceConfig::parse_cli(s)?.into());
+    let parsed: Vec<crate::sources::SourceConfig> = sources.iter().map(|s| crate::sources::SourceConfig::parse_cli(s)).collect::<std::result::Result<_, _>>()?;
+    let threedmatch = parsed.iter().filter(|c| matches!(c, crate::sources::SourceConfig::ThreeDMatch(_))).count();
+    for mut c in parsed {
+        // Several 3DMatch-layout folders (one per sensor, as ../shared/data/real/validation):
+        // each keeps its folder's name, so the report has a row per sensor.
+        if let crate::sources::SourceConfig::ThreeDMatch(t) = &mut c {
+            if threedmatch > 1 {
+                if let Some(dir) = t.path.file_name().and_then(|n| n.to_str()) {
+                    t.name = format!("{}/{dir}", t.name);
+                }
+            }
+        }
+        cfg.sources.push(c.into());
     }
     if cfg.sources.is_empty() {
         return Err(AppError::Run("nothing to evaluate: give --store, --source or a --config with [[sources]]".into()));

@@ -26,6 +26,10 @@ use crate::train::checkpoint::{self, Loaded};
 
 pub use crate::apps::depth_map::{read_map, MapKind};
 
+/// The solver's focal confidence from which the auto recovery uses its focal
+/// (`docs/focal.md`, "Which method decides").
+pub const DEFAULT_TRUST_FOCAL: f64 = 0.5;
+
 /// The share of the nearest surface's normalised depth that a recovered shift keeps (the
 /// shift is capped at (1 - NEAREST_KEPT) min N(p), see [`Pcm::recover`]).
 pub const NEAREST_KEPT: f64 = 0.1;
@@ -69,6 +73,29 @@ pub struct Step {
     pub shift: f64,
     /// Points the network saw (voxels, before drawing its fixed number of points).
     pub voxels: usize,
+    /// The standard deviation of the output over the views (0 with one view).
+    pub spread: f64,
+}
+
+/// Who decided each unknown of a recovery, and how sure it was.
+#[derive(Clone, Debug, Serialize)]
+pub struct Decision {
+    /// `planes` (the solver's focal), `networks` (the focal passes) or `guess` (nothing
+    /// moved it: the initial focal).
+    pub focal: &'static str,
+    /// `planes` (the shift the planes justify, 0 for a map as flat as given, or 0 where they
+    /// turned the shift network's down), `networks` (the shift network's, shrunk by its
+    /// spread) or `none`.
+    pub shift: &'static str,
+    /// The solver's confidences ([`crate::apps::planes::Solution::focal_confidence`],
+    /// [`crate::apps::planes::Solution::shift_confidence`]); 0 where it did not run.
+    pub focal_confidence: f64,
+    pub shift_confidence: f64,
+    /// The last shift-network pass's output and its spread over views, where it ran.
+    pub network_shift: Option<f64>,
+    pub network_shift_spread: Option<f64>,
+    /// Why the networks were not asked (auto), e.g. a map too sparse for them.
+    pub declined: Option<String>,
 }
 
 /// What the PCM recovered for one map.
@@ -85,6 +112,8 @@ pub struct Recovery {
     pub initial_fov_deg: f64,
     /// Every pass, in order.
     pub steps: Vec<Step>,
+    /// Who decided the focal and the shift, and how sure it was.
+    pub decision: Decision,
     /// The plane solver's answer, when it ran.
     pub planes: Option<crate::apps::planes::Solution>,
     /// The recovered shift T in normalised-depth units (subtracted: d = N(p) - T).
@@ -157,8 +186,16 @@ impl Pcm {
         network_map(&depth.data, depth.width, depth.height, &self.normalisation, 0.0).map_err(|e| FrameError::new(path, e.to_string()))
     }
 
-    /// One network's output for the cloud of N(p) - `correction` seen with `k`.
+    /// One network's output for the cloud of N(p) - `correction` seen with `k` (the mean over
+    /// [`Pcm::views`]), with the points it saw.
     pub fn predict(&self, task: Task, p: &NetworkMap, correction: f32, k: &Intrinsics) -> Result<(f64, usize)> {
+        let (mean, _, n) = self.predict_views(task, p, correction, k, self.views)?;
+        Ok((mean, n))
+    }
+
+    /// [`Pcm::predict`] over `views` views: the mean, the standard deviation over the views,
+    /// and the points seen.
+    pub fn predict_views(&self, task: Task, p: &NetworkMap, correction: f32, k: &Intrinsics, views: usize) -> Result<(f64, f64, usize)> {
         let (voxel, points, net) = match task {
             Task::Shift => (self.shift_voxel, self.shift_points, &self.shift),
             Task::Focal => (self.focal_voxel, self.focal_points, &self.focal),
@@ -172,7 +209,7 @@ impl Pcm {
             return Err(AppError::Run(format!("no points left for the {} network", task.name())));
         }
         let xyz = cloud.xyz();
-        let views = self.views.max(1);
+        let views = views.max(1);
         let mut drawn = vec![0f32; views * 3 * points];
         for (v, view) in drawn.chunks_exact_mut(3 * points).enumerate() {
             draw_points(&xyz, points, &crate::util::seed::Stream::new(0, &[b"infer", task.name().as_bytes(), &(v as u64).to_le_bytes()]), view);
@@ -182,11 +219,19 @@ impl Pcm {
         }
         let t = Tensor::from_slice(&drawn).view([views as i64, 3, points as i64]).to_device(self.device);
         let net = net.lock().expect("network lock");
-        let out = tch::no_grad(|| net.model.forward_t(&t, false)).mean(tch::Kind::Double).double_value(&[]);
+        let outs: Vec<f64> = tch::no_grad(|| net.model.forward_t(&t, false)).to_kind(tch::Kind::Double).view([-1]).try_into().map_err(|e| AppError::Run(format!("network output ({e})")))?;
+        let out = outs.iter().sum::<f64>() / outs.len() as f64;
         if !out.is_finite() {
             return Err(AppError::Run(format!("the {} network's output is not finite ({out})", task.name())));
         }
-        Ok((out, cloud.len()))
+        let spread = (outs.iter().map(|o| (o - out).powi(2)).sum::<f64>() / outs.len() as f64).sqrt();
+        Ok((out, spread, cloud.len()))
+    }
+
+    /// The plane solver's answer for a map (seen from the initial focal `k0.fy`), searched
+    /// in the shifts the networks' cap admits.
+    pub fn solve_planes(&self, p: &NetworkMap, k0: &Intrinsics, o: &crate::apps::planes::PlaneOptions) -> crate::apps::planes::Solution {
+        crate::apps::planes::solve(p, k0, [-2.0, self.shift_cap(p)], o)
     }
 
     /// The largest shift a map admits: `NEAREST_KEPT` of its nearest normalised depth stays.
@@ -197,61 +242,118 @@ impl Pcm {
     /// Recovers the focal and shift of a map from the initial intrinsics `k0`, by the
     /// method and order of `o` (see [`RecoverOptions`]).
     pub fn recover(&self, p: &NetworkMap, k0: &Intrinsics, o: &RecoverOptions) -> Result<Recovery> {
+        self.recover_with(p, k0, o, None)
+    }
+
+    /// [`Pcm::recover`] with the plane solver's answer already known (`planes`, from
+    /// [`Pcm::solve_planes`] with `o.planes`, seen from any initial focal): the solver does
+    /// not depend on the initial guess, so an evaluation solves each map once.
+    pub fn recover_with(&self, p: &NetworkMap, k0: &Intrinsics, o: &RecoverOptions, planes: Option<&crate::apps::planes::Solution>) -> Result<Recovery> {
         let mut steps = Vec::new();
-        let mut planes = None;
+        let uses_solver = o.focal_method != FocalMethod::Net;
+        let sol = uses_solver.then(|| match planes {
+            Some(s) => s.seen_from(k0.fy),
+            None => self.solve_planes(p, k0, &o.planes),
+        });
         let (mut k, mut shift, mut converged) = (*k0, 0.0, false);
-        let solver = |steps: &mut Vec<Step>| {
-            let sol = crate::apps::planes::solve(p, k0, [-2.0, self.shift_cap(p)], &o.planes);
-            let k = if sol.focal_ok { scale_k(k0, sol.focal_ratio) } else { *k0 };
-            let shift = if sol.shift_ok { sol.shift.min(self.shift_cap(p)) } else { 0.0 };
+        let mut decision = Decision {
+            focal: "guess",
+            shift: "none",
+            focal_confidence: sol.as_ref().map_or(0.0, |s| s.focal_confidence),
+            shift_confidence: sol.as_ref().map_or(0.0, |s| s.shift_confidence),
+            network_shift: None,
+            network_shift_spread: None,
+            declined: None,
+        };
+        // What the solver settles before any network runs: (focal, shift) each when trusted.
+        let (mut focal_fixed, mut shift_fixed) = (false, false);
+        if let Some(sol) = &sol {
+            let (trust_focal, trust_shift, shift_value) = match o.focal_method {
+                FocalMethod::Net => unreachable!("the solver runs for the other methods"),
+                // Its answers as they are: the focal where a pair agrees, the shift where the
+                // planes constrain it (else the initial focal and no shift).
+                FocalMethod::Planes => (sol.focal_ok, true, if sol.shift_ok { sol.shift } else { 0.0 }),
+                FocalMethod::Both => (sol.focal_ok, sol.focal_ok && sol.shift_ok, sol.shift),
+                // The focal where the solver is sure enough; the shift wherever the planes
+                // can judge it, as much of it as they justify (none for a map as flat as given).
+                FocalMethod::Auto => (sol.focal_ok && sol.focal_confidence >= o.trust_focal, sol.shift_ok, sol.shift_justified),
+            };
+            if trust_focal {
+                k = scale_k(k0, sol.focal_ratio);
+                focal_fixed = true;
+                decision.focal = "planes";
+            }
+            if trust_shift {
+                shift = shift_value.min(self.shift_cap(p));
+                shift_fixed = true;
+                decision.shift = if shift_value != 0.0 || o.focal_method == FocalMethod::Auto { "planes" } else { "none" };
+            }
             steps.push(Step {
                 network: "planes",
                 output: sol.focal_ratio,
-                used: if sol.focal_ok { sol.focal_ratio } else { 1.0 },
+                used: if trust_focal { sol.focal_ratio } else { 1.0 },
                 focal_px: k.fy,
                 shift,
                 voxels: 0,
+                spread: 0.0,
             });
-            (sol, k, shift)
-        };
-        let use_network = match o.focal_method {
+            converged = o.focal_method == FocalMethod::Planes && sol.focal_ok || focal_fixed && o.focal_method != FocalMethod::Planes;
+        }
+        let mut networks = match o.focal_method {
+            FocalMethod::Planes => false,
             FocalMethod::Net => true,
-            FocalMethod::Planes => {
-                let (sol, k1, t) = solver(&mut steps);
-                (k, shift, converged) = (k1, t, sol.focal_ok);
-                planes = Some(sol);
-                false
-            }
-            FocalMethod::Both => {
-                let (sol, k1, t) = solver(&mut steps);
-                let trusted = sol.focal_ok;
-                if trusted {
-                    // The solver's focal; the shift network with it (its shift where the planes
-                    // do not bend enough to say).
-                    k = k1;
-                    let (d, n) = self.predict(Task::Shift, p, 0.0, &k)?;
-                    shift = if sol.shift_ok { t } else { self.clamp_shift(p, d) };
-                    steps.push(Step { network: "shift", output: d, used: shift, focal_px: k.fy, shift, voxels: n });
-                    converged = true;
-                }
-                planes = Some(sol);
-                !trusted
-            }
+            FocalMethod::Both | FocalMethod::Auto => !focal_fixed || !shift_fixed,
         };
-        if use_network {
+        // The networks learnt from maps with depth nearly everywhere; a map with depth on a
+        // small share of its pixels (a LiDAR scan) is not one they can judge.
+        let valid_share = p.valid_pixels as f64 / (p.width * p.height).max(1) as f64;
+        if networks && o.focal_method == FocalMethod::Auto && valid_share < o.min_network_valid {
+            networks = false;
+            decision.declined = Some(format!("depth on {:.1} % of the pixels, the networks want {:.0} %", 100.0 * valid_share, 100.0 * o.min_network_valid));
+        }
+        // The auto recovery judges the shift network by its spread over several views.
+        let shift_views = if o.focal_method == FocalMethod::Auto { self.views.max(o.shift_views) } else { self.views };
+        let shift_pass = |k: &Intrinsics, steps: &mut Vec<Step>, decision: &mut Decision| -> Result<f64> {
+            let (d, sd, n) = self.predict_views(Task::Shift, p, 0.0, k, shift_views)?;
+            let mut t = self.clamp_shift(p, d);
+            decision.shift = "networks";
+            if o.focal_method == FocalMethod::Auto {
+                // Shrink toward 0 (the map as given) as the views disagree: t^2 / (t^2 + sd^2).
+                t *= t * t / (t * t + sd * sd).max(1e-300);
+                decision.network_shift = Some(d);
+                decision.network_shift_spread = Some(sd);
+                // Where the map shows planes, they judge the proposal even if they cannot fix
+                // the shift themselves: a shift that does not flatten them clearly is not taken.
+                if let Some(sol) = &sol {
+                    if let (Some(f0), Some(ft)) = (sol.flatness_at(0.0), sol.flatness_at(t)) {
+                        if !(f0 >= o.min_gain * ft) {
+                            t = 0.0;
+                            decision.shift = "planes";
+                        }
+                    }
+                }
+            }
+            steps.push(Step { network: "shift", output: d, used: t, focal_px: k.fy, shift: t, voxels: n, spread: sd });
+            Ok(t)
+        };
+        if networks && focal_fixed {
+            // The solver's focal, the shift network's shift.
+            shift = shift_pass(&k, &mut steps, &mut decision)?;
+        } else if networks {
             // Focal, then shift, then focal again, ... (the reference stops after the second
             // focal pass); converged once a focal pass after a shift pass changes the focal by
-            // less than the tolerance.
+            // less than the tolerance. A shift the solver fixed stays.
             let passes = match o.order {
                 Order::Reference => 2,
                 Order::Converge => o.max_passes.max(2),
             };
+            decision.focal = "networks";
             for pass in 0..passes {
                 // Focal: the output is f_input / f_true, so it divides.
-                let (a, n) = self.predict(Task::Focal, p, shift as f32, &k)?;
+                let (a, sd, n) = self.predict_views(Task::Focal, p, shift as f32, &k, self.views)?;
                 let a_used = a.clamp(self.focal_range[0], self.focal_range[1]);
                 k = scale_k(&k, a_used);
-                steps.push(Step { network: "focal", output: a, used: a_used, focal_px: k.fy, shift, voxels: n });
+                steps.push(Step { network: "focal", output: a, used: a_used, focal_px: k.fy, shift, voxels: n, spread: sd });
                 if pass > 0 && (a_used - 1.0).abs() < o.tolerance {
                     converged = true;
                     break;
@@ -260,10 +362,13 @@ impl Pcm {
                     converged = o.order == Order::Reference;
                     break;
                 }
+                if shift_fixed {
+                    // Only the focal is left to settle; a second pass with the same shift is
+                    // a plain repeat, so pass on to the next focal pass.
+                    continue;
+                }
                 // Shift: the network sees the uncorrected map under the current focal.
-                let (d, n) = self.predict(Task::Shift, p, 0.0, &k)?;
-                shift = self.clamp_shift(p, d);
-                steps.push(Step { network: "shift", output: d, used: shift, focal_px: k.fy, shift, voxels: n });
+                shift = shift_pass(&k, &mut steps, &mut decision)?;
             }
         }
         let dropped = p.dn.iter().filter(|&&z| z.is_finite() && z - (shift as f32) <= 0.0).count();
@@ -276,7 +381,8 @@ impl Pcm {
             initial_focal_px: k0.fy,
             initial_fov_deg: fov_from_focal(k0.fy, p.height),
             steps,
-            planes,
+            decision,
+            planes: sol,
             shift,
             shift_input_units: shift * p.norm.scale + p.norm.offset,
             focal_px: k.fy,
@@ -314,6 +420,12 @@ pub enum FocalMethod {
     /// The solver's focal where it finds agreeing planes (with its shift, or the shift
     /// network's where the planes do not fix it), the networks elsewhere.
     Both,
+    /// The default: each unknown from whoever can answer it. The focal from the solver where
+    /// its confidence reaches `--trust-focal`, else the networks' passes; the shift from the
+    /// planes wherever they constrain it, as much of it as their bend justifies (a map that
+    /// is as flat as given keeps its depth), else the shift network's, shrunk toward 0 as its
+    /// views disagree.
+    Auto,
 }
 
 /// The order of the network passes.
@@ -336,7 +448,7 @@ fn parse_choice<T: serde::de::DeserializeOwned>(s: &str, what: &str, choices: &s
 impl std::str::FromStr for FocalMethod {
     type Err = AppError;
     fn from_str(s: &str) -> Result<Self> {
-        parse_choice(s, "focal method", "net, planes or both")
+        parse_choice(s, "focal method", "auto, net, planes or both")
     }
 }
 
@@ -357,20 +469,42 @@ pub struct RecoverOptions {
     /// Focal passes at most (`Order::Converge`).
     pub max_passes: usize,
     pub planes: crate::apps::planes::PlaneOptions,
+    /// `Auto`: the solver's focal is used from this confidence up.
+    pub trust_focal: f64,
+    /// `Auto`: views the shift network's spread is measured over (at least).
+    pub shift_views: usize,
+    /// `Auto`: the networks are asked only about maps with depth on at least this share of
+    /// the pixels (the training frames have it nearly everywhere; the rest is left to the
+    /// solver, or left as given).
+    pub min_network_valid: f64,
+    /// `Auto`: where the map shows planes, the shift network's shift is taken only if it
+    /// makes them this much flatter than the map as given (flatness unshifted over flatness
+    /// at the shift); else the map keeps its depth.
+    pub min_gain: f64,
 }
 
 impl Default for RecoverOptions {
-    /// The networks, converging to 1 % or 10 focal passes (enough to go from 20 to 70
-    /// degrees with a* clamped to 1.25 per pass).
+    /// The auto recovery; its network passes converge to 1 % or 10 focal passes (enough to
+    /// go from 20 to 70 degrees with a* clamped to 1.25 per pass).
     fn default() -> Self {
-        Self { focal_method: FocalMethod::Net, order: Order::Converge, tolerance: 0.01, max_passes: 10, planes: Default::default() }
+        Self {
+            focal_method: FocalMethod::Auto,
+            order: Order::Converge,
+            tolerance: 0.01,
+            max_passes: 10,
+            planes: Default::default(),
+            trust_focal: DEFAULT_TRUST_FOCAL,
+            shift_views: 4,
+            min_network_valid: 0.3,
+            min_gain: 1.0,
+        }
     }
 }
 
 impl RecoverOptions {
-    /// The reference's focal, shift, focal.
+    /// The networks alone, focal, shift, focal: the reference's.
     pub fn reference() -> Self {
-        Self { order: Order::Reference, ..Self::default() }
+        Self { focal_method: FocalMethod::Net, order: Order::Reference, ..Self::default() }
     }
 
     pub fn with_method(method: FocalMethod) -> Self {

@@ -56,6 +56,15 @@ pub struct PlaneOptions {
     pub min_pairs: usize,
     /// Seed of the RANSAC draws (the same map gives the same answer).
     pub seed: u64,
+    /// Inliers lie within this many standard deviations of the map's own depth noise at
+    /// their depth (estimated from the map, [`Noise`]), when that is wider than the relative
+    /// tolerance: a sensor's noise grows with depth (Kinect-class: with its square), so a
+    /// fixed relative floor breaks far planes into fragments.
+    pub noise_sigmas: f64,
+    /// The bend ratio (flatness of the planes unshifted over their flatness at the found
+    /// shift) at which the found shift is applied in full; at 1 (the map is as flat as
+    /// given) none of it is, in between a share (see [`Solution::shift_confidence`]).
+    pub full_bend: f64,
 }
 
 impl Default for PlaneOptions {
@@ -72,6 +81,8 @@ impl Default for PlaneOptions {
             min_sensitivity_deg: 1.0,
             min_pairs: 1,
             seed: 0,
+            noise_sigmas: 3.0,
+            full_bend: 2.0,
         }
     }
 }
@@ -107,7 +118,36 @@ pub struct Solution {
     /// Pairs of plane orientations that agree on the chosen focal, and how many voted at all.
     pub agreeing_pairs: usize,
     pub voting_pairs: usize,
+    /// The focal found, in pixels of the map (the ratio to any initial focal f0 is
+    /// f0 / focal_px); the reference cloud's focal when `focal_ok` is false.
+    pub focal_px: f64,
+    /// How sure the solver is of its focal, in [0, 1]: the product of the share of the voting
+    /// weight that agrees (`agreement`), the margin over the best rival focal more than 15 %
+    /// away (`margin`), the agreeing planes' area (`agreeing_area`, saturating at a quarter of
+    /// the map) and the independent confirmations (1 - 2^-pairs: one pair always agrees with
+    /// itself). 0 when no pair agrees.
+    pub focal_confidence: f64,
+    pub agreement: f64,
+    pub margin: f64,
+    pub agreeing_area: f64,
+    /// How much flatter the planes are at the found shift than unshifted (flatness at 0 over
+    /// flatness at `shift`; 1: the map is as flat as given).
+    pub bend: f64,
+    /// How sure the solver is that the map needs its shift, in [0, 1]: 0 where the shift is
+    /// not constrained (`shift_ok` false) or the map is as flat as given, rising linearly
+    /// with the bend ratio to 1 at [`PlaneOptions::full_bend`].
+    pub shift_confidence: f64,
+    /// The shift the planes justify: `shift` times `shift_confidence` (a map whose planes are
+    /// as flat unshifted keeps its depth).
+    pub shift_justified: f64,
+    /// The map's relative depth noise (sd over depth) at its median depth, as estimated.
+    pub noise_rel: f64,
     pub planes: Vec<FoundPlane>,
+    /// The final planes' flatness over the searched shifts, (shift, flatness) in increasing
+    /// shift: how any proposed shift (a network's) bends or flattens them. Empty without
+    /// planes.
+    #[serde(skip)]
+    pub profile: Vec<[f64; 2]>,
 }
 
 /// The subsampled map: each sample's ray (with the initial focal) and normalised depth.
@@ -120,13 +160,108 @@ struct Samples {
     grid: Vec<u32>,
     gw: i32,
     gh: i32,
+    /// Each sample's depth noise (sd, normalised-depth units), from the map's [`Noise`].
+    sigma: Vec<f64>,
+    noise: Noise,
+}
+
+/// The depth noise of a map as a function of its depth, estimated from the map itself: the
+/// median absolute second difference of depth over `h` pixels (rows and columns; zero on a
+/// plane up to its tiny perspective curvature, sqrt(6) sigma for independent noise), in four
+/// depth quartiles, interpolated between them. Medians ignore the depth edges. Any sensor's
+/// own noise model (Kinect-class ~ z^2, stereo, LiDAR) is read off the data, not assumed.
+#[derive(Clone, Debug, Default)]
+pub struct Noise {
+    /// Bin centres (median normalised depth) and the sd there.
+    depth: Vec<f64>,
+    sigma: Vec<f64>,
+}
+
+impl Noise {
+    pub fn of(map: &NetworkMap, h: usize) -> Self {
+        let (w, hgt) = (map.width, map.height);
+        let h = h.max(1);
+        if w <= 2 * h || hgt <= 2 * h {
+            return Self::default();
+        }
+        let at = |u: usize, v: usize| map.dn[v * w + u] as f64;
+        // (depth, |second difference|) on a sparse lattice: enough for medians, cheap.
+        let stride = (w.max(hgt) / 160).max(1);
+        let mut obs: Vec<(f64, f64)> = Vec::new();
+        for v in (h..hgt - h).step_by(stride) {
+            for u in (h..w - h).step_by(stride) {
+                let z = at(u, v);
+                if !z.is_finite() {
+                    continue;
+                }
+                for (a, b) in [(at(u - h, v), at(u + h, v)), (at(u, v - h), at(u, v + h))] {
+                    if a.is_finite() && b.is_finite() {
+                        obs.push((z, (a - 2.0 * z + b).abs()));
+                    }
+                }
+            }
+        }
+        if obs.len() < 40 {
+            return Self::default();
+        }
+        obs.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let bins = 4;
+        let (mut depth, mut sigma) = (Vec::new(), Vec::new());
+        for b in 0..bins {
+            let part = &obs[b * obs.len() / bins..(b + 1) * obs.len() / bins];
+            let mut d: Vec<f64> = part.iter().map(|o| o.1).collect();
+            d.sort_by(f64::total_cmp);
+            depth.push(part[part.len() / 2].0);
+            // median |N(0, 6 sigma^2)| = 0.6745 sqrt(6) sigma.
+            sigma.push(d[d.len() / 2] / (0.6745 * 6f64.sqrt()));
+        }
+        Self { depth, sigma }
+    }
+
+    /// The noise sd at normalised depth `z` (0 when unknown).
+    pub fn at(&self, z: f64) -> f64 {
+        let (d, s) = (&self.depth, &self.sigma);
+        if d.is_empty() {
+            return 0.0;
+        }
+        if z <= d[0] {
+            return s[0];
+        }
+        for i in 1..d.len() {
+            if z <= d[i] {
+                let f = if d[i] > d[i - 1] { (z - d[i - 1]) / (d[i] - d[i - 1]) } else { 1.0 };
+                return s[i - 1] + f * (s[i] - s[i - 1]);
+            }
+        }
+        s[s.len() - 1]
+    }
+
+    /// Relative noise (sd / depth) at the median depth.
+    pub fn relative(&self) -> f64 {
+        if self.depth.len() < 2 {
+            return 0.0;
+        }
+        let m = self.depth.len() / 2;
+        self.sigma[m] / self.depth[m].abs().max(1e-12)
+    }
 }
 
 impl Samples {
     fn of(map: &NetworkMap, k0: &Intrinsics, grid: usize) -> Self {
         let step = (map.width.max(map.height) / grid.max(1)).max(1);
         let (gw, gh) = (map.width.div_ceil(step) as i32, map.height.div_ceil(step) as i32);
-        let mut s = Samples { rays: Vec::new(), dn: Vec::new(), cell: Vec::new(), grid: vec![u32::MAX; (gw * gh) as usize], gw, gh };
+        // Noise at half the sample spacing: the scale the plane fits see.
+        let noise = Noise::of(map, step.div_ceil(2));
+        let mut s = Samples {
+            rays: Vec::new(),
+            dn: Vec::new(),
+            cell: Vec::new(),
+            grid: vec![u32::MAX; (gw * gh) as usize],
+            gw,
+            gh,
+            sigma: Vec::new(),
+            noise: Noise::default(),
+        };
         for gy in 0..gh {
             for gx in 0..gw {
                 let (u, v) = (gx as usize * step, gy as usize * step);
@@ -135,11 +270,20 @@ impl Samples {
                     s.grid[(gy * gw + gx) as usize] = s.rays.len() as u32;
                     s.rays.push(Vector3::new((u as f64 - k0.cx) / k0.fx, (v as f64 - k0.cy) / k0.fy, 1.0));
                     s.dn.push(z as f64);
+                    s.sigma.push(noise.at(z as f64));
                     s.cell.push((gx, gy));
                 }
             }
         }
+        s.noise = noise;
         s
+    }
+
+    /// Whether sample `i`'s point `q` lies on the plane (normal, d): within the relative
+    /// tolerance of its depth, or within `sigmas` of its depth noise seen along the normal.
+    fn on_plane(&self, i: usize, q: &Vector3<f64>, normal: &Vector3<f64>, d: f64, tol: f64, sigmas: f64) -> bool {
+        let noise = sigmas * self.sigma[i] * normal.dot(&self.rays[i]).abs();
+        (normal.dot(q) - d).abs() < (tol * q.z).max(noise)
     }
 
     fn point(&self, i: usize, t: f64) -> Vector3<f64> {
@@ -180,7 +324,7 @@ fn find_planes(s: &Samples, t: f64, o: &PlaneOptions, rng: &mut impl rand::Rng) 
     let min_count = ((o.min_share * n as f64).ceil() as usize).max(12);
     let reach = (s.gw.max(s.gh) / 12).max(3);
     let inliers = |normal: &Vector3<f64>, d: f64, free: &[bool], tol: f64| -> Vec<u32> {
-        (0..n).filter(|&i| free[i] && (normal.dot(&pts[i]) - d).abs() < tol * pts[i].z).map(|i| i as u32).collect()
+        (0..n).filter(|&i| free[i] && s.on_plane(i, &pts[i], normal, d, tol, o.noise_sigmas)).map(|i| i as u32).collect()
     };
     let mut planes = Vec::new();
     for _ in 0..o.max_planes {
@@ -212,7 +356,7 @@ fn find_planes(s: &Samples, t: f64, o: &PlaneOptions, rng: &mut impl rand::Rng) 
             }
             let normal = normal / len;
             let d = normal.dot(&pts[a]);
-            let count = (0..n).filter(|&i| free[i] && (normal.dot(&pts[i]) - d).abs() < o.tolerance * pts[i].z).count();
+            let count = (0..n).filter(|&i| free[i] && s.on_plane(i, &pts[i], &normal, d, o.tolerance, o.noise_sigmas)).count();
             if best.as_ref().is_none_or(|b| count > b.0) {
                 best = Some((count, normal, d));
             }
@@ -348,9 +492,21 @@ fn orientation_groups(planes: &[FoundPlane], angle_deg: f64) -> Vec<([f64; 3], f
         .collect()
 }
 
-/// The focal ratio k on which the most orientation pairs agree, with (agreeing, voting)
-/// counts.
-fn orthogonal_focal(planes: &[FoundPlane], o: &PlaneOptions) -> Option<(f64, usize, usize)> {
+/// What the orientation pairs say about the focal ratio.
+struct FocalVote {
+    k: f64,
+    agreeing: usize,
+    voting: usize,
+    /// Agreeing weight over voting weight.
+    agreement: f64,
+    /// 1 - (the best rival's weight, k more than 15 % away) / (the winner's weight).
+    margin: f64,
+    /// Share of the samples on the orientation groups of the agreeing pairs.
+    area: f64,
+}
+
+/// The focal ratio k on which the most orientation pairs agree, with how strongly.
+fn orthogonal_focal(planes: &[FoundPlane], o: &PlaneOptions) -> Option<FocalVote> {
     let groups = orientation_groups(planes, 2.0 * o.angle_tolerance_deg);
     // (k, weight, pair) for every well-conditioned pair with a solution.
     let mut votes = Vec::new();
@@ -388,7 +544,20 @@ fn orthogonal_focal(planes: &[FoundPlane], o: &PlaneOptions) -> Option<(f64, usi
     // The weighted mean of log k over the agreeing pairs.
     let inl = agreeing(best);
     let (sw, swl) = inl.iter().fold((0.0, 0.0), |(sw, swl), &v| (sw + votes[v].1, swl + votes[v].1 * votes[v].0.ln()));
-    Some(((swl / sw).exp(), inl.len(), votes.len()))
+    let k = (swl / sw).exp();
+    let total: f64 = votes.iter().map(|v| v.1).sum();
+    let rival = votes.iter().map(|v| v.0).filter(|r| (r / k).ln().abs() > 1.15f64.ln()).map(score).fold(0.0, f64::max);
+    let mut on: Vec<usize> = inl.iter().flat_map(|&v| [votes[v].2 .0, votes[v].2 .1]).collect();
+    on.sort_unstable();
+    on.dedup();
+    Some(FocalVote {
+        k,
+        agreeing: inl.len(),
+        voting: votes.len(),
+        agreement: sw / total,
+        margin: (1.0 - rival / sw).max(0.0),
+        area: on.iter().map(|&g| groups[g].1).sum(),
+    })
 }
 
 /// Solves a map's shift and focal ratio from its planes, seen with the initial intrinsics
@@ -404,7 +573,32 @@ pub fn solve(map: &NetworkMap, k0: &Intrinsics, shift_bounds: [f64; 2], o: &Plan
     let k_ref = Intrinsics { fx: f * k0.fx / k0.fy, fy: f, ..*k0 };
     let sol = solve_once(map, &k_ref, shift_bounds, o);
     // Found focal: f / a_ref; its ratio to k0's: k0.fy / (f / a_ref).
-    Solution { focal_ratio: if sol.focal_ok { sol.focal_ratio * k0.fy / f } else { 1.0 }, ..sol }
+    let focal_px = f / sol.focal_ratio;
+    Solution { focal_ratio: if sol.focal_ok { k0.fy / focal_px } else { 1.0 }, focal_px, ..sol }
+}
+
+impl Solution {
+    /// The planes' flatness at shift `t` (interpolated in [`Solution::profile`]; None without
+    /// planes or outside the searched shifts).
+    pub fn flatness_at(&self, t: f64) -> Option<f64> {
+        let i = self.profile.partition_point(|q| q[0] < t);
+        if i == self.profile.len() {
+            return None;
+        }
+        let b = self.profile[i];
+        if b[0] == t || i == 0 {
+            return (b[0] == t).then_some(b[1]);
+        }
+        let a = self.profile[i - 1];
+        let f = (t - a[0]) / (b[0] - a[0]);
+        Some(if a[1].is_finite() && b[1].is_finite() { a[1] + f * (b[1] - a[1]) } else { f64::INFINITY })
+    }
+
+    /// The same answer seen from another initial focal `f0` (pixels): the solver works in
+    /// its reference cloud, so only the ratio changes.
+    pub fn seen_from(&self, f0: f64) -> Solution {
+        Solution { focal_ratio: if self.focal_ok { f0 / self.focal_px } else { 1.0 }, ..self.clone() }
+    }
 }
 
 /// The vertical FOV of the cloud the solver searches (see [`solve`]).
@@ -441,9 +635,49 @@ fn solve_once(map: &NetworkMap, k0: &Intrinsics, shift_bounds: [f64; 2], o: &Pla
             break;
         }
     }
-    let focal = orthogonal_focal(&planes, o);
-    let (focal_ratio, agreeing, voting) = focal.unwrap_or((1.0, 0, 0));
-    Solution { shift: t, focal_ratio, focal_ok: agreeing >= o.min_pairs, shift_ok, agreeing_pairs: agreeing, voting_pairs: voting, planes }
+    let vote = orthogonal_focal(&planes, o).unwrap_or(FocalVote { k: 1.0, agreeing: 0, voting: 0, agreement: 0.0, margin: 0.0, area: 0.0 });
+    let focal_ok = vote.agreeing >= o.min_pairs;
+    let focal_confidence =
+        if focal_ok { vote.agreement * vote.margin * (vote.area / 0.25).min(1.0) * (1.0 - 0.5f64.powi(vote.agreeing as i32)) } else { 0.0 };
+    // Do no harm: how much flatter the shift makes the planes than the map as given.
+    let bend = if (lo..=hi).contains(&0.0) && !planes.is_empty() {
+        // A floor far below any sensor's noise (thickness 3e-5 of the planes' depth spread)
+        // keeps rounding on noise-free planes from reading as a bend.
+        const FLOOR: f64 = 1e-9;
+        let (f0, ft) = (flatness(&s, &planes, 0.0), flatness(&s, &planes, t));
+        ((f0 + FLOOR) / (ft + FLOOR)).max(1.0)
+    } else {
+        f64::INFINITY
+    };
+    let shift_confidence = if shift_ok { ((bend - 1.0) / (o.full_bend - 1.0).max(1e-9)).clamp(0.0, 1.0) } else { 0.0 };
+    let mut profile: Vec<[f64; 2]> = Vec::new();
+    if !planes.is_empty() {
+        const STEPS: usize = 96;
+        let mut ts: Vec<f64> = (0..=STEPS).map(|i| lo + (hi - lo) * i as f64 / STEPS as f64).collect();
+        ts.extend([t, 0.0f64.clamp(lo, hi)]);
+        ts.sort_by(f64::total_cmp);
+        ts.dedup();
+        profile = ts.into_iter().map(|t| [t, flatness(&s, &planes, t)]).collect();
+    }
+    Solution {
+        shift: t,
+        focal_ratio: vote.k,
+        focal_ok,
+        shift_ok,
+        agreeing_pairs: vote.agreeing,
+        voting_pairs: vote.voting,
+        focal_px: k0.fy,
+        focal_confidence,
+        agreement: vote.agreement,
+        margin: vote.margin,
+        agreeing_area: vote.area,
+        bend,
+        shift_confidence,
+        shift_justified: t * shift_confidence,
+        noise_rel: s.noise.relative(),
+        planes,
+        profile,
+    }
 }
 
 #[cfg(test)]
@@ -476,8 +710,58 @@ mod tests {
             solved += 1;
             assert!((sol.shift - truth).abs() < 1e-3, "room {index}: shift {} vs {truth}", sol.shift);
             assert!((sol.focal_ratio / k - 1.0).abs() < 1e-3, "room {index}: k {} vs {k} ({} planes)", sol.focal_ratio, sol.planes.len());
+            assert!(sol.focal_confidence > 0.0 && sol.focal_confidence <= 1.0, "room {index}: {}", sol.focal_confidence);
+            // The same answer from another initial focal: only the ratio moves.
+            let other = sol.seen_from(2.0 * sol.focal_px);
+            assert!((other.focal_ratio - 2.0).abs() < 1e-12);
         }
         assert!(solved >= 3, "only {solved} of 4 rooms solved");
+    }
+
+    #[test]
+    fn a_map_that_needs_no_shift_keeps_its_depth() {
+        // Unshifted, the planes are as flat as given: no confidence in a shift, none applied.
+        // Shifted, the bend is large: the whole shift is justified.
+        let mut judged = 0;
+        for index in [3, 11, 19] {
+            let (sol, truth, _) = case(index, 0.0, 1.0);
+            assert!(sol.bend < 1.05, "room {index}: bend {} at b = 0", sol.bend);
+            assert!(sol.shift_justified.abs() < 1e-3, "room {index}: {} (truth {truth})", sol.shift_justified);
+            let (sol, truth, _) = case(index, 1.5, 1.0);
+            if sol.shift_ok {
+                judged += 1;
+                assert_eq!(sol.shift_confidence, 1.0, "room {index}: bend {}", sol.bend);
+                assert!((sol.shift_justified - truth).abs() < 1e-3, "room {index}: {} vs {truth}", sol.shift_justified);
+            }
+        }
+        assert!(judged >= 2, "the planes constrained the shift in {judged} of 3 rooms");
+    }
+
+    #[test]
+    fn noise_is_read_off_the_map_and_grows_with_depth() {
+        // A fronto-parallel ramp of depths 1..3 with noise of sd 0.002 z^2 (Kinect-like):
+        // the estimate follows the square law within 20 % at each quartile.
+        let (w, h) = (200, 200);
+        let mut rng = crate::util::seed::rng(7, &[b"noise"]);
+        let mut dn = Vec::with_capacity(w * h);
+        for v in 0..h {
+            for _ in 0..w {
+                let z = 1.0 + 2.0 * v as f64 / h as f64;
+                // A sum of 12 uniforms: close to normal, sd 1.
+                let g: f64 = (0..12).map(|_| rng.random::<f64>()).sum::<f64>() - 6.0;
+                dn.push((z + 0.002 * z * z * g) as f32);
+            }
+        }
+        let map = NetworkMap { width: w, height: h, dn, range: (1.0, 3.0), ..Default::default() };
+        let noise = Noise::of(&map, 2);
+        for z in [1.3, 2.0, 2.7] {
+            let (got, want) = (noise.at(z), 0.002 * z * z);
+            assert!((got / want - 1.0).abs() < 0.2, "sd at {z}: {got} vs {want}");
+        }
+        assert!((noise.relative() / (0.002 * noise.depth[2]) - 1.0).abs() < 0.2, "{}", noise.relative());
+        // A noise-free plane has none.
+        let flat = NetworkMap { width: w, height: h, dn: vec![2.0; w * h], range: (2.0, 2.0), ..Default::default() };
+        assert_eq!(Noise::of(&flat, 2).at(2.0), 0.0);
     }
 
     #[test]
@@ -485,7 +769,7 @@ mod tests {
         // Room 7's view holds one wall and box faces parallel to it: no pair constrains k.
         let (sol, truth, _) = case(7, -0.4, 0.7);
         assert!(!sol.focal_ok && sol.agreeing_pairs == 0, "{sol:?}");
-        assert_eq!(sol.focal_ratio, 1.0);
+        assert_eq!((sol.focal_ratio, sol.focal_confidence), (1.0, 0.0));
         // The shift still follows from the bent planes.
         assert!((sol.shift - truth).abs() < 1e-3, "{} vs {truth}", sol.shift);
     }
@@ -501,9 +785,11 @@ mod tests {
         };
         let s = std::f64::consts::FRAC_1_SQRT_2;
         let planes = vec![wrong([s, 0.0, -s]), wrong([-s, 0.0, -s]), wrong([0.0, -1.0, 0.0])];
-        let (found, agreeing, _) = orthogonal_focal(&planes, &PlaneOptions::default()).unwrap();
-        assert!((found - k).abs() < 1e-9, "{found}");
-        assert_eq!(agreeing, 1, "the floor pairs do not depend on k");
+        let vote = orthogonal_focal(&planes, &PlaneOptions::default()).unwrap();
+        assert!((vote.k - k).abs() < 1e-9, "{}", vote.k);
+        assert_eq!(vote.agreeing, 1, "the floor pairs do not depend on k");
+        assert_eq!((vote.agreement, vote.margin), (1.0, 1.0), "one voting pair, no rival");
+        assert!((vote.area - 0.8).abs() < 1e-12, "the two walls: {}", vote.area);
         assert!((true_angle(&planes[0].normal, &planes[1].normal, k) - 90.0).abs() < 1e-9);
     }
 }

@@ -46,8 +46,8 @@ pub struct Args {
 /// How `pcmf infer` recovers the focal and shift.
 #[derive(clap::Args)]
 pub struct RecoverArgs {
-    /// net (the networks), planes (the plane solver, no training) or both (the solver where its planes agree, the networks elsewhere).
-    #[arg(long, value_enum, default_value = "net")]
+    /// auto (each unknown from whoever can answer it: the plane solver's focal where its confidence reaches --trust-focal, its shift where the planes constrain it and as far as they bend, the networks elsewhere), net (the networks), planes (the plane solver, no training) or both (the solver where its planes agree, the networks elsewhere).
+    #[arg(long, value_enum, default_value = "auto")]
     focal_method: FocalMethod,
     /// converge (focal and shift passes until the focal settles) or reference (focal, shift, focal).
     #[arg(long, value_enum, default_value = "converge")]
@@ -58,6 +58,9 @@ pub struct RecoverArgs {
     /// Focal passes at most (converge).
     #[arg(long, default_value_t = 10)]
     max_passes: usize,
+    /// auto: the plane solver's focal confidence (0-1) from which its focal is used.
+    #[arg(long, default_value_t = pcm_factory::apps::infer::DEFAULT_TRUST_FOCAL)]
+    trust_focal: f64,
 }
 
 impl RecoverArgs {
@@ -65,12 +68,16 @@ impl RecoverArgs {
         if !(self.tolerance > 0.0) || self.max_passes == 0 {
             bail!("--tolerance must be positive and --max-passes at least 1");
         }
+        if !(0.0..=1.0).contains(&self.trust_focal) {
+            bail!("--trust-focal {} is not a confidence in [0, 1]", self.trust_focal);
+        }
         Ok(RecoverOptions {
             focal_method: self.focal_method,
             order: self.order,
             tolerance: self.tolerance,
             max_passes: self.max_passes,
-            planes: Default::default(),
+            trust_focal: self.trust_focal,
+            ..RecoverOptions::default()
         })
     }
 }

@@ -174,7 +174,7 @@ fn make_samples_in(frame: &Frame, cfg: &BuildConfig, scratch: &mut Scratch) -> R
         for index in 0..tc.per_frame() {
             let mut rng =
                 crate::util::seed::rng(cfg.seed, &[frame.source.as_bytes(), frame.id.as_bytes(), task.name().as_bytes(), &(index as u64).to_le_bytes()]);
-            let draw = tc.draw(&mut rng);
+            let draw = tc.draw_sample(if task == Task::Shift { 0.0 } else { 1.0 }, &mut rng);
             let voxel_err = |err| SampleError::Voxel { task: task.name(), index, err };
             let jitter = tc.draw_jitter(&mut rng);
             let (target, k, correction) = match task {

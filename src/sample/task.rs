@@ -43,6 +43,15 @@ pub struct TaskConfig {
     /// scale-free truth before N (the first focal pass sees a still-shifted map; [0, 0] =
     /// the true shape).
     pub jitter: [f64; 2],
+    /// The share of the samples drawn as the identity instead: D* = 0 for the shift task (a
+    /// map that needs no correction, so the network learns to leave such maps alone), a* = 1
+    /// for the focal task. 0 (the default, the paper's) draws every sample from `range`.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub identity_share: f64,
+}
+
+fn is_zero(x: &f64) -> bool {
+    *x == 0.0
 }
 
 impl TaskConfig {
@@ -60,6 +69,9 @@ impl TaskConfig {
         let [a, b] = self.jitter;
         if !(a.is_finite() && b.is_finite() && a <= b) {
             return Err(format!("{name}.jitter {:?} is not an interval", self.jitter));
+        }
+        if !(0.0..1.0).contains(&self.identity_share) {
+            return Err(format!("{name}.identity_share {} is not a share in [0, 1)", self.identity_share));
         }
         if self.enabled && self.samples_per_frame == 0 {
             return Err(format!("{name}.samples_per_frame must be positive"));
@@ -87,9 +99,17 @@ impl TaskConfig {
         }
     }
 
-    /// The distribution's value at quantile u in [0, 1) (inverse CDF): how the training
-    /// loader redraws focal targets from a portable uniform draw.
-    pub fn draw_at(&self, u: f64) -> f64 {
+    /// The distribution's value at quantile u in [0, 1) (inverse CDF, `identity_share` of it
+    /// at `identity`): how the training loader redraws focal targets from a portable uniform
+    /// draw.
+    pub fn draw_at(&self, u: f64, identity: f64) -> f64 {
+        let share = self.identity_share;
+        if share > 0.0 {
+            if u < share {
+                return identity;
+            }
+            return self.draw_at((u - share) / (1.0 - share), identity);
+        }
         let [lo, hi] = self.range;
         if lo == hi {
             return lo;
@@ -100,6 +120,16 @@ impl TaskConfig {
         }
     }
 
+    /// A sample's draw: `identity` for `identity_share` of the samples, else [`Self::draw`]
+    /// (without a share no extra random number is taken, so such configs keep their stream).
+    pub fn draw_sample(&self, identity: f64, rng: &mut impl rand::Rng) -> f64 {
+        if self.identity_share > 0.0 && rng.random::<f64>() < self.identity_share {
+            return identity;
+        }
+        self.draw(rng)
+    }
+
+    /// A draw from `range` by `distribution`.
     pub fn draw(&self, rng: &mut impl rand::Rng) -> f64 {
         let [lo, hi] = self.range;
         if lo == hi {
@@ -109,5 +139,43 @@ impl TaskConfig {
             Distribution::Uniform => rng.random_range(lo..hi),
             Distribution::LogUniform => rng.random_range(lo.ln()..hi.ln()).exp(),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn shift(share: f64) -> TaskConfig {
+        TaskConfig {
+            enabled: true,
+            samples_per_frame: 1,
+            distribution: Distribution::Uniform,
+            range: [-0.25, 0.8],
+            voxel_size: 0.01,
+            jitter: [1.0, 1.0],
+            identity_share: share,
+        }
+    }
+
+    #[test]
+    fn an_identity_share_draws_exactly_the_identity_that_often() {
+        let mut rng = crate::util::seed::rng(3, &[b"identity"]);
+        let c = shift(0.25);
+        let draws: Vec<f64> = (0..20_000).map(|_| c.draw_sample(0.0, &mut rng)).collect();
+        let zeros = draws.iter().filter(|&&d| d == 0.0).count() as f64 / draws.len() as f64;
+        assert!((zeros - 0.25).abs() < 0.01, "{zeros}");
+        assert!(draws.iter().all(|d| (-0.25..0.8).contains(d)));
+        // The others stay uniform over the range: their mean is the range's centre.
+        let rest: Vec<f64> = draws.iter().copied().filter(|&d| d != 0.0).collect();
+        assert!((rest.iter().sum::<f64>() / rest.len() as f64 - 0.275).abs() < 0.01);
+        // Without a share, the draws are the plain ones, number for number.
+        let (mut a, mut b) = (crate::util::seed::rng(5, &[b"x"]), crate::util::seed::rng(5, &[b"x"]));
+        assert!((0..100).all(|_| shift(0.0).draw_sample(0.0, &mut a) == shift(0.0).draw(&mut b)));
+        // The inverse CDF: the share's quantiles give the identity, the rest map onto the range.
+        assert_eq!(c.draw_at(0.1, 1.0), 1.0);
+        assert!((c.draw_at(0.25, 1.0) + 0.25).abs() < 1e-12 && (c.draw_at(0.625, 1.0) - 0.275).abs() < 1e-12);
+        assert_eq!(shift(0.0).draw_at(0.5, 1.0), 0.275);
+        assert!(shift(1.0).validate("shift").unwrap_err().contains("identity_share"));
     }
 }
