@@ -252,6 +252,18 @@ fn the_default_recovery_leaves_a_right_map_alone_and_says_who_decided() {
         }
     }
     assert!(by_planes >= 4 && focal_by_planes >= 4, "the planes decided the shift of {by_planes} and the focal of {focal_by_planes} of 8 rooms");
+    // A sparse map (depth on one pixel in nine, as a LiDAR scan) is not given to the networks.
+    let frame = boxroom_frame(3);
+    let sparse: Vec<f32> =
+        frame.depth_m.iter().enumerate().map(|(i, &d)| if (i % frame.width) % 3 == 0 && (i / frame.width) % 3 == 0 { d + 0.5 } else { 0.0 }).collect();
+    let map = pcm.prepare(&decode::Plane { width: frame.width, height: frame.height, data: sparse }, Path::new("x")).unwrap();
+    let f0 = pcm_factory::geometry::camera::focal_from_fov(60.0, frame.height);
+    // (The solver's focal is never trusted here, so the networks would be asked for it.)
+    let never = RecoverOptions { trust_focal: 2.0, ..RecoverOptions::default() };
+    let r = pcm.recover(&map, &pcm_factory::geometry::camera::Intrinsics::centred(f0, f0, frame.width, frame.height), &never).unwrap();
+    assert!(r.decision.declined.as_deref().is_some_and(|d| d.contains("11.")), "{:?}", r.decision);
+    assert_eq!(r.steps.iter().map(|s| s.network).collect::<Vec<_>>(), ["planes"]);
+    assert_eq!((r.decision.focal, r.focal_px), ("guess", f0), "the initial focal stays");
 }
 
 #[test]
@@ -346,7 +358,8 @@ fn evaluation_goes_through_the_users_path_on_a_stores_held_out_frames() {
     }
     let md = std::fs::read_to_string(tmp.path().join("report.md")).unwrap();
     assert!(
-        md.contains("| true shift | n | input | networks, reference | networks, converged | planes | both | constant T =")
+        md.contains("| true shift | n | input | networks, reference | networks, converged | planes | both | auto (default) | constant T =")
+            && md.contains("| focal confidence | n | guess | solver | networks | auto |")
             && md.contains("best constant FOV")
             && md.contains("| 20 |"),
         "{md}"

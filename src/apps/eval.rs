@@ -429,7 +429,8 @@ fn reliability(results: &[FrameResult], confidence: fn(&FrameResult) -> f64, ini
         .enumerate()
         .map(|(b, e)| {
             let last = b + 2 == CONFIDENCE_EDGES.len();
-            let inside: Vec<&FrameResult> = results.iter().filter(|r| confidence(r) >= e[0] && (confidence(r) < e[1] || last && confidence(r) <= e[1])).collect();
+            let inside: Vec<&FrameResult> =
+                results.iter().filter(|r| confidence(r) >= e[0] && (confidence(r) < e[1] || last && confidence(r) <= e[1])).collect();
             let stat = |f: &dyn Fn(&FrameResult) -> f64| {
                 let mut v: Vec<f64> = inside.iter().map(|r| f(r)).collect();
                 if focal {
@@ -442,11 +443,7 @@ fn reliability(results: &[FrameResult], confidence: fn(&FrameResult) -> f64, ini
                 lo: e[0],
                 hi: e[1],
                 n: inside.len(),
-                input: if focal {
-                    stat(&|r| (initial_fov.unwrap_or(60.0) - r.true_fov_deg).abs())
-                } else {
-                    stat(&|r| r.absrel_input)
-                },
+                input: if focal { stat(&|r| (initial_fov.unwrap_or(60.0) - r.true_fov_deg).abs()) } else { stat(&|r| r.absrel_input) },
                 solver: stat(&|r| if focal { r.method("planes").fov_error_deg } else { r.method("planes").absrel }),
                 networks: stat(&|r| if focal { r.method("converge").fov_error_deg } else { r.method("converge").absrel }),
                 auto: stat(&|r| if focal { r.method(MAIN).fov_error_deg } else { r.method(MAIN).absrel }),
@@ -686,7 +683,7 @@ impl Report {
             self.crops,
             self.initial_fov
         );
-        let _ = writeln!(s, "Scale-aligned AbsRel against the truth; in brackets the share of the input's AbsRel removed. Networks: the reference's focal, shift, focal, and passes until the focal settles (the default); planes: the plane solver alone; both: the solver where its planes agree, the networks elsewhere.\n");
+        let _ = writeln!(s, "Scale-aligned AbsRel against the truth; in brackets the share of the input's AbsRel removed. Networks: the reference's focal, shift, focal, and passes until the focal settles; planes: the plane solver alone; both: the solver where its planes agree, the networks elsewhere; auto (the default of pcmf infer): the solver where it is sure, the networks elsewhere, their shift turned down where it bends the planes.\n");
         let row = |s: &mut String, r: &ShiftRow| {
             // The change relative to the input means nothing when the input is already right.
             let pc = |a: f64| {
@@ -764,7 +761,17 @@ impl Report {
             let _ = writeln!(s, "\nMaps binned by the solver's shift confidence (0: the planes do not constrain the shift, or the map is as flat as given): mean scale-aligned AbsRel.\n");
             let _ = writeln!(s, "| shift confidence | n | input | solver | networks | auto |\n|---|---|---|---|---|---|");
             for r in &self.shift_reliability {
-                let _ = writeln!(s, "| {:.2} .. {:.2} | {} | {:.2} % | {:.2} % | {:.2} % | {:.2} % |", r.lo, r.hi, r.n, 100.0 * r.input, 100.0 * r.solver, 100.0 * r.networks, 100.0 * r.auto);
+                let _ = writeln!(
+                    s,
+                    "| {:.2} .. {:.2} | {} | {:.2} % | {:.2} % | {:.2} % | {:.2} % |",
+                    r.lo,
+                    r.hi,
+                    r.n,
+                    100.0 * r.input,
+                    100.0 * r.solver,
+                    100.0 * r.networks,
+                    100.0 * r.auto
+                );
             }
         }
         if let Some(first) = self.sweep.first() {
@@ -839,7 +846,12 @@ impl Report {
                 title,
                 x_label: "plane solver's confidence (bin centre)",
                 y_label,
-                series: vec![series("input / guess", |r| r.input), series("solver", |r| r.solver), series("networks", |r| r.networks), series("auto (default)", |r| r.auto)],
+                series: vec![
+                    series("input / guess", |r| r.input),
+                    series("solver", |r| r.solver),
+                    series("networks", |r| r.networks),
+                    series("auto (default)", |r| r.auto),
+                ],
                 log_y: false,
             }
             .write_png(&dir.join(file))?;
@@ -859,7 +871,8 @@ pub fn readers_for(store: Option<&Path>, config: Option<&Path>, sources: &[Strin
         Some(c) => BuildConfig::from_file(c)?,
         None => BuildConfig::defaults(),
     };
-    let parsed: Vec<crate::sources::SourceConfig> = sources.iter().map(|s| crate::sources::SourceConfig::parse_cli(s)).collect::<std::result::Result<_, _>>()?;
+    let parsed: Vec<crate::sources::SourceConfig> =
+        sources.iter().map(|s| crate::sources::SourceConfig::parse_cli(s)).collect::<std::result::Result<_, _>>()?;
     let threedmatch = parsed.iter().filter(|c| matches!(c, crate::sources::SourceConfig::ThreeDMatch(_))).count();
     for mut c in parsed {
         // Several 3DMatch-layout folders (one per sensor, as ../shared/data/real/validation):

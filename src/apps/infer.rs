@@ -219,7 +219,11 @@ impl Pcm {
         }
         let t = Tensor::from_slice(&drawn).view([views as i64, 3, points as i64]).to_device(self.device);
         let net = net.lock().expect("network lock");
-        let outs: Vec<f64> = tch::no_grad(|| net.model.forward_t(&t, false)).to_kind(tch::Kind::Double).view([-1]).try_into().map_err(|e| AppError::Run(format!("network output ({e})")))?;
+        let outs: Vec<f64> = tch::no_grad(|| net.model.forward_t(&t, false))
+            .to_kind(tch::Kind::Double)
+            .view([-1])
+            .try_into()
+            .map_err(|e| AppError::Run(format!("network output ({e})")))?;
         let out = outs.iter().sum::<f64>() / outs.len() as f64;
         if !out.is_finite() {
             return Err(AppError::Run(format!("the {} network's output is not finite ({out})", task.name())));

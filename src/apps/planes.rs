@@ -637,8 +637,7 @@ fn solve_once(map: &NetworkMap, k0: &Intrinsics, shift_bounds: [f64; 2], o: &Pla
     }
     let vote = orthogonal_focal(&planes, o).unwrap_or(FocalVote { k: 1.0, agreeing: 0, voting: 0, agreement: 0.0, margin: 0.0, area: 0.0 });
     let focal_ok = vote.agreeing >= o.min_pairs;
-    let focal_confidence =
-        if focal_ok { vote.agreement * vote.margin * (vote.area / 0.25).min(1.0) * (1.0 - 0.5f64.powi(vote.agreeing as i32)) } else { 0.0 };
+    let focal_confidence = if focal_ok { vote.agreement * vote.margin * (vote.area / 0.25).min(1.0) * (1.0 - 0.5f64.powi(vote.agreeing as i32)) } else { 0.0 };
     // Do no harm: how much flatter the shift makes the planes than the map as given.
     let bend = if (lo..=hi).contains(&0.0) && !planes.is_empty() {
         // A floor far below any sensor's noise (thickness 3e-5 of the planes' depth spread)

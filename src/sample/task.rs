@@ -104,12 +104,11 @@ impl TaskConfig {
     /// draw.
     pub fn draw_at(&self, u: f64, identity: f64) -> f64 {
         let share = self.identity_share;
-        if share > 0.0 {
-            if u < share {
-                return identity;
-            }
-            return self.draw_at((u - share) / (1.0 - share), identity);
+        if u < share {
+            return identity;
         }
+        // The quantiles above the share spread over the whole range.
+        let u = if share > 0.0 { (u - share) / (1.0 - share) } else { u };
         let [lo, hi] = self.range;
         if lo == hi {
             return lo;

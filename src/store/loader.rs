@@ -371,8 +371,15 @@ mod tests {
         use crate::sample::Distribution;
         // A cloud unprojected with focal 0.8 f: x_true = 0.8 x, y_true = 0.8 y.
         let pts: Vec<f32> = vec![1.0, -2.0, /* y */ 0.5, 3.0, /* z */ 4.0, 5.0];
-        let task =
-            TaskConfig { enabled: true, samples_per_frame: 1, distribution: Distribution::Uniform, range: [0.6, 1.25], voxel_size: 0.005, jitter: [0.0, 0.0], identity_share: 0.0 };
+        let task = TaskConfig {
+            enabled: true,
+            samples_per_frame: 1,
+            distribution: Distribution::Uniform,
+            range: [0.6, 1.25],
+            voxel_size: 0.005,
+            jitter: [0.0, 0.0],
+            identity_share: 0.0,
+        };
         let aug = Augment { focal_redraw: Some(task), ..Augment::NONE };
         let mut seen = Vec::new();
         for k in 0..50u64 {
