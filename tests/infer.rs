@@ -254,8 +254,12 @@ fn the_default_recovery_leaves_a_right_map_alone_and_says_who_decided() {
     assert!(by_planes >= 4 && focal_by_planes >= 4, "the planes decided the shift of {by_planes} and the focal of {focal_by_planes} of 8 rooms");
     // A sparse map (depth on one pixel in nine, as a LiDAR scan) is not given to the networks.
     let frame = boxroom_frame(3);
-    let sparse: Vec<f32> =
-        frame.depth_m.iter().enumerate().map(|(i, &d)| if (i % frame.width) % 3 == 0 && (i / frame.width) % 3 == 0 { d + 0.5 } else { 0.0 }).collect();
+    let sparse: Vec<f32> = frame
+        .depth_m
+        .iter()
+        .enumerate()
+        .map(|(i, &d)| if (i % frame.width).is_multiple_of(3) && (i / frame.width).is_multiple_of(3) { d + 0.5 } else { 0.0 })
+        .collect();
     let map = pcm.prepare(&decode::Plane { width: frame.width, height: frame.height, data: sparse }, Path::new("x")).unwrap();
     let f0 = pcm_factory::geometry::camera::focal_from_fov(60.0, frame.height);
     // (The solver's focal is never trusted here, so the networks would be asked for it.)
