@@ -23,7 +23,7 @@ threads=()
 [ -n "${THREADS:-}" ] && threads=(--threads "$THREADS")
 sources=(--source "3dmatch:$real/7scenes" --source "taskonomy:$real/taskonomy" --source "kenburns:$real/kenburns" --crop 1,0.7,0.5)
 
-# The demo's epochs (pcmf demo --shift-epochs 24 --focal-epochs 11), tiny preset.
+# 24 shift and 11 focal epochs, tiny preset: the budget the render-set comparisons of docs/sensors.md were measured with.
 train() { # task epochs dir seed
     local dir=$1/$2
     if [ -f "$dir/last.json" ] && grep -Eq "\"epoch\": *$3,?$" "$dir/last.json"; then return; fi
