@@ -14,9 +14,9 @@ pub struct Args {
     out: PathBuf,
     #[arg(long, default_value_t = 24)]
     shift_epochs: u64,
-    /// Focal epochs: 5 scored better through the user's path than 11 or 22, on the held-out
-    /// renders and on real frames (docs/training.md, "What more training buys").
-    #[arg(long, default_value_t = 5)]
+    /// Focal epochs (docs/training.md, "What more training buys": 5 gives a better focal
+    /// through the user's path but bends correct maps more).
+    #[arg(long, default_value_t = 11)]
     focal_epochs: u64,
     /// Held-out frames evaluated (all when absent).
     #[arg(long)]
