@@ -905,3 +905,45 @@ pub fn frame_readers(cfg: &BuildConfig, held_out_only: bool, max_frames: Option<
 pub fn store_build_config(store: &Path) -> Result<BuildConfig> {
     Ok(crate::factory::store_build_config(store)?)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A map whose recoveries left these |FOV errors| and AbsRels (planes, converge, auto).
+    fn map(focal_confidence: f64, shift_confidence: f64, fov: [f64; 3], absrel: [f64; 3]) -> FrameResult {
+        let method = |key: &str, i: usize| {
+            serde_json::json!({"key": key, "target": 0.0, "absrel": absrel[i], "focal_rel_error": 0.0, "fov_error_deg": fov[i],
+                "recovered_fov_deg": 50.0, "passes": 1, "converged": true, "sweep_rel_error": [], "sweep_fov_error_deg": [], "focal_by": "planes", "shift_by": "planes"})
+        };
+        serde_json::from_value(serde_json::json!({
+            "source": "s", "id": "x", "crop": 1.0, "width": 64, "height": 48, "true_fov_deg": 50.0, "shift_draw": 0.0, "scale": 1.0,
+            "true_target": 0.0, "predicted_target": 0.0, "constant_target": 0.0, "absrel_input": 0.1, "absrel_corrected": absrel[2],
+            "absrel_true_target": 0.0, "absrel_constant": 0.0, "lost_pixels": 0, "focal_rel_error": 0.0, "fov_error_deg": fov[2],
+            "recovered_fov_deg": 50.0, "methods": [method("planes", 0), method("converge", 1), method(MAIN, 2)],
+            "solver_focal_confidence": focal_confidence, "solver_shift_confidence": shift_confidence, "solver_bend": 1.0
+        }))
+        .unwrap()
+    }
+
+    #[test]
+    fn reliability_tables_bin_maps_by_the_solvers_confidence() {
+        let maps = vec![
+            map(0.0, 0.0, [30.0, 8.0, 8.0], [0.1, 0.05, 0.05]),
+            map(0.9, 1.0, [1.0, 12.0, 1.0], [0.02, 0.04, 0.02]),
+            map(1.0, 0.8, [3.0, 10.0, 3.0], [0.04, 0.06, 0.04]),
+            map(0.6, 0.3, [2.0, 5.0, 2.0], [0.0, 0.1, 0.0]),
+        ];
+        // Focal: medians per bin; the guess's error is |60 - 50| for every map.
+        let f = reliability(&maps, |r| r.solver_focal_confidence, Some(60.0));
+        assert_eq!(f.iter().map(|r| r.n).collect::<Vec<_>>(), [1, 0, 0, 1, 2], "1.0 falls in the last bin");
+        let last = &f[4];
+        assert_eq!((last.input, last.solver, last.networks, last.auto), (10.0, 2.0, 11.0, 2.0));
+        assert_eq!((f[0].solver, f[0].networks), (30.0, 8.0));
+        assert!(f[1].solver.is_nan(), "an empty bin has no figure");
+        // Shift: means per bin.
+        let s = reliability(&maps, |r| r.solver_shift_confidence, None);
+        assert_eq!(s.iter().map(|r| r.n).collect::<Vec<_>>(), [1, 0, 1, 0, 2]);
+        assert!((s[4].solver - 0.03).abs() < 1e-12 && (s[4].networks - 0.05).abs() < 1e-12 && (s[4].input - 0.1).abs() < 1e-12);
+    }
+}
