@@ -424,6 +424,7 @@ pub const CONFIDENCE_EDGES: [f64; 6] = [0.0, 0.01, 0.25, 0.5, 0.75, 1.0];
 /// the input's) or the shift's.
 fn reliability(results: &[FrameResult], confidence: fn(&FrameResult) -> f64, initial_fov: Option<f64>) -> Vec<ReliabilityRow> {
     let focal = initial_fov.is_some();
+    let error = |m: &MethodResult| if focal { m.fov_error_deg } else { m.absrel };
     CONFIDENCE_EDGES
         .windows(2)
         .enumerate()
@@ -443,10 +444,13 @@ fn reliability(results: &[FrameResult], confidence: fn(&FrameResult) -> f64, ini
                 lo: e[0],
                 hi: e[1],
                 n: inside.len(),
-                input: if focal { stat(&|r| (initial_fov.unwrap_or(60.0) - r.true_fov_deg).abs()) } else { stat(&|r| r.absrel_input) },
-                solver: stat(&|r| if focal { r.method("planes").fov_error_deg } else { r.method("planes").absrel }),
-                networks: stat(&|r| if focal { r.method("converge").fov_error_deg } else { r.method("converge").absrel }),
-                auto: stat(&|r| if focal { r.method(MAIN).fov_error_deg } else { r.method(MAIN).absrel }),
+                input: stat(&|r| match initial_fov {
+                    Some(fov) => (fov - r.true_fov_deg).abs(),
+                    None => r.absrel_input,
+                }),
+                solver: stat(&|r| error(r.method("planes"))),
+                networks: stat(&|r| error(r.method("converge"))),
+                auto: stat(&|r| error(r.method(MAIN))),
             }
         })
         .collect()

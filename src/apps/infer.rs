@@ -290,7 +290,7 @@ impl Pcm {
             if trust_shift {
                 shift = shift_value.min(self.shift_cap(p));
                 shift_fixed = true;
-                decision.shift = if shift_value != 0.0 || o.focal_method == FocalMethod::Auto { "planes" } else { "none" };
+                decision.shift = if sol.shift_ok { "planes" } else { "none" };
             }
             steps.push(Step {
                 network: "planes",
@@ -301,7 +301,8 @@ impl Pcm {
                 voxels: 0,
                 spread: 0.0,
             });
-            converged = o.focal_method == FocalMethod::Planes && sol.focal_ok || focal_fixed && o.focal_method != FocalMethod::Planes;
+            // The solver's answer counts as converged where its focal is used.
+            converged = focal_fixed;
         }
         let mut networks = match o.focal_method {
             FocalMethod::Planes => false,

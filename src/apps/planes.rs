@@ -581,17 +581,7 @@ impl Solution {
     /// The planes' flatness at shift `t` (interpolated in [`Solution::profile`]; None without
     /// planes or outside the searched shifts).
     pub fn flatness_at(&self, t: f64) -> Option<f64> {
-        let i = self.profile.partition_point(|q| q[0] < t);
-        if i == self.profile.len() {
-            return None;
-        }
-        let b = self.profile[i];
-        if b[0] == t || i == 0 {
-            return (b[0] == t).then_some(b[1]);
-        }
-        let a = self.profile[i - 1];
-        let f = (t - a[0]) / (b[0] - a[0]);
-        Some(if a[1].is_finite() && b[1].is_finite() { a[1] + f * (b[1] - a[1]) } else { f64::INFINITY })
+        profile_at(&self.profile, t)
     }
 
     /// The same answer seen from another initial focal `f0` (pixels): the solver works in
@@ -599,6 +589,22 @@ impl Solution {
     pub fn seen_from(&self, f0: f64) -> Solution {
         Solution { focal_ratio: if self.focal_ok { f0 / self.focal_px } else { 1.0 }, ..self.clone() }
     }
+}
+
+/// A flatness profile's value at `t`: exact at its points, linear between them; None without
+/// points or outside them.
+fn profile_at(profile: &[[f64; 2]], t: f64) -> Option<f64> {
+    let i = profile.partition_point(|q| q[0] < t);
+    if i == profile.len() {
+        return None;
+    }
+    let b = profile[i];
+    if b[0] == t || i == 0 {
+        return (b[0] == t).then_some(b[1]);
+    }
+    let a = profile[i - 1];
+    let f = (t - a[0]) / (b[0] - a[0]);
+    Some(if a[1].is_finite() && b[1].is_finite() { a[1] + f * (b[1] - a[1]) } else { f64::INFINITY })
 }
 
 /// The vertical FOV of the cloud the solver searches (see [`solve`]).
@@ -638,17 +644,7 @@ fn solve_once(map: &NetworkMap, k0: &Intrinsics, shift_bounds: [f64; 2], o: &Pla
     let vote = orthogonal_focal(&planes, o).unwrap_or(FocalVote { k: 1.0, agreeing: 0, voting: 0, agreement: 0.0, margin: 0.0, area: 0.0 });
     let focal_ok = vote.agreeing >= o.min_pairs;
     let focal_confidence = if focal_ok { vote.agreement * vote.margin * (vote.area / 0.25).min(1.0) * (1.0 - 0.5f64.powi(vote.agreeing as i32)) } else { 0.0 };
-    // Do no harm: how much flatter the shift makes the planes than the map as given.
-    let bend = if (lo..=hi).contains(&0.0) && !planes.is_empty() {
-        // A floor far below any sensor's noise (thickness 3e-5 of the planes' depth spread)
-        // keeps rounding on noise-free planes from reading as a bend.
-        const FLOOR: f64 = 1e-9;
-        let (f0, ft) = (flatness(&s, &planes, 0.0), flatness(&s, &planes, t));
-        ((f0 + FLOOR) / (ft + FLOOR)).max(1.0)
-    } else {
-        f64::INFINITY
-    };
-    let shift_confidence = if shift_ok { ((bend - 1.0) / (o.full_bend - 1.0).max(1e-9)).clamp(0.0, 1.0) } else { 0.0 };
+    // The final planes' flatness over the searched shifts, the found shift and 0 included.
     let mut profile: Vec<[f64; 2]> = Vec::new();
     if !planes.is_empty() {
         const STEPS: usize = 96;
@@ -658,6 +654,14 @@ fn solve_once(map: &NetworkMap, k0: &Intrinsics, shift_bounds: [f64; 2], o: &Pla
         ts.dedup();
         profile = ts.into_iter().map(|t| [t, flatness(&s, &planes, t)]).collect();
     }
+    // Do no harm: how much flatter the shift makes the planes than the map as given.
+    let bend = match (profile_at(&profile, 0.0), profile_at(&profile, t)) {
+        // A floor far below any sensor's noise (thickness 3e-5 of the planes' depth spread)
+        // keeps rounding on noise-free planes from reading as a bend.
+        (Some(f0), Some(ft)) => ((f0 + 1e-9) / (ft + 1e-9)).max(1.0),
+        _ => f64::INFINITY,
+    };
+    let shift_confidence = if shift_ok { ((bend - 1.0) / (o.full_bend - 1.0).max(1e-9)).clamp(0.0, 1.0) } else { 0.0 };
     Solution {
         shift: t,
         focal_ratio: vote.k,
