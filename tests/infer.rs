@@ -393,7 +393,8 @@ fn evaluation_scores_an_analytic_plane_by_hand() {
 }
 
 #[test]
-fn a_study_compares_its_variants_and_resumes_without_redoing_them() {
+fn a_study_trains_every_variant_per_seed_reports_intervals_and_resumes_without_redoing_them() {
+    use pcm_factory::apps::study::intervals::{Interval, Verdict};
     let tmp = tempfile::tempdir().unwrap();
     let base = tmp.path().join("base.toml");
     std::fs::write(
@@ -409,9 +410,11 @@ fn a_study_compares_its_variants_and_resumes_without_redoing_them() {
     std::fs::write(
         &study_file,
         format!(
-            "name = \"x\"\nbase = \"base.toml\"\nepochs = 1\n[eval]\nmax_frames = 6\nseed = 0\nshift_range = [-0.25, 0.8]\n{}{}",
+            "name = \"x\"\nbase = \"base.toml\"\nepochs = {{ shift = 1, focal = 1 }}\nseeds = [3, 4]\njobs = 2\n\
+             [[eval.sets]]\nname = \"shifted\"\nmax_frames = 6\nshift_range = [-0.25, 0.8]\n\
+             [[eval.sets]]\nname = \"b0\"\nmax_frames = 6\ncrops = [1.0, 0.5]\nshift_m = 0.0\n{}{}",
             variant("paper", ""),
-            variant("narrow", "[variants.build.shift]\nrange = [0.0, 0.5]\n[variants.build.focal]\nrange = [0.8, 1.1]")
+            variant("narrow", "[variants.build.shift]\nrange = [0.0, 0.5]\n[variants.build.focal]\nrange = [0.8, 1.1]\n[variants.sources]\ncrop = [0.7, 1.0]")
         ),
     )
     .unwrap();
@@ -421,24 +424,60 @@ fn a_study_compares_its_variants_and_resumes_without_redoing_them() {
     let out = tmp.path().join("out");
     let results = pcm_factory::apps::study::run(&study, &out, common::device(), false).unwrap();
     assert_eq!(results.len(), 2);
-    assert!(results.iter().all(|r| r.report.frames == 6 && r.report.overall().absrel_corrected.is_finite()));
-    // The narrow variant's store really has the narrow ranges.
+    for r in &results {
+        assert_eq!(r.seeds.iter().map(|s| s.seed).collect::<Vec<_>>(), [3, 4]);
+        for s in &r.seeds {
+            assert_eq!((s.reports[0].frames, s.reports[1].frames), (6, 12), "the b0 set has two crops");
+            assert!(s.reports[0].overall().absrel_corrected.is_finite());
+            // Maps that need no correction: the input is the truth up to scale.
+            assert!(s.reports[1].overall().absrel_input < 1e-6);
+        }
+    }
+    // One store per variant, one training per seed: the seeds' weights differ.
+    let w = |seed: u64| std::fs::read(out.join(format!("paper/seed-{seed}/shift/best.safetensors"))).unwrap();
+    assert_ne!(w(3), w(4));
+    // The narrow variant's store really has the narrow ranges and every source the crop.
     let t: Vec<f32> = pcm_factory::store::StoreReader::open(&out.join("narrow/store.zarr")).unwrap().read_all("/shift/draw").unwrap();
     assert!(t.iter().all(|&d| (0.0..=0.5).contains(&d)));
+    let cfg = pcm_factory::apps::eval::store_build_config(&out.join("narrow/store.zarr")).unwrap();
+    assert_eq!(cfg.sources[0].select.crop, Some([0.7, 1.0]));
+    // The comparison's figures are the reports' figures; intervals and verdicts follow them.
+    let c: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("comparison.json")).unwrap()).unwrap();
+    assert_eq!(c["baseline"], "paper");
+    let absrel = &c["sets"][0]["figures"][0];
+    assert_eq!(absrel["key"], "absrel");
+    let values = |k: usize| -> Vec<f64> { results[k].seeds.iter().map(|s| 100.0 * s.reports[0].overall().absrel_corrected).collect() };
+    let narrow = &absrel["variants"][1];
+    let got: Vec<f64> = narrow["values"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+    assert_eq!(got, values(1));
+    let d = Interval::paired(&values(1), &values(0));
+    assert!((narrow["difference"]["mean"].as_f64().unwrap() - d.mean).abs() < 1e-9);
+    assert!((narrow["difference"]["lo"].as_f64().unwrap() - d.lo).abs() < 1e-9);
+    assert_eq!(narrow["verdict"], serde_json::to_value(Verdict::of(&d, true)).unwrap());
+    assert_eq!(absrel["variants"][0]["verdict"], "baseline");
+    assert!(c["sets"][1]["figures"][0]["label"].as_str().unwrap().contains("need no correction"));
     let md = std::fs::read_to_string(out.join("comparison.md")).unwrap();
-    assert!(md.contains("| paper |") && md.contains("| narrow |"));
-    assert!(out.join("focal-initial-fov.png").is_file());
-    // A rerun redoes nothing: the checkpoints stay as they were.
+    assert!(md.contains("### shifted") && md.contains("### b0") && md.contains("| narrow |") && md.contains("95 %"), "{md}");
+    for f in ["shifted-absrel.png", "b0-fov-error.png", "shifted-auc.png"] {
+        assert!(out.join(f).is_file(), "{f}");
+    }
+    // A rerun redoes nothing: the checkpoints and figures stay as they were.
     let stamp = |p: &Path| std::fs::metadata(p).unwrap().modified().unwrap();
-    let w = out.join("narrow/focal/best.safetensors");
-    let before = stamp(&w);
+    let weights = out.join("narrow/seed-4/focal/best.safetensors");
+    let before = stamp(&weights);
     let again = pcm_factory::apps::study::run(&study, &out, common::device(), false).unwrap();
-    assert_eq!(stamp(&w), before);
-    assert_eq!(again[1].report.overall().absrel_corrected, results[1].report.overall().absrel_corrected);
-    // A variant may not change the held-out set.
-    std::fs::write(&study_file, "name = \"x\"\nbase = \"base.toml\"\n[[variants]]\nname = \"bad\"\n[variants.build]\nseed = 3\n").unwrap();
-    let e = pcm_factory::apps::study::StudyConfig::from_file(&study_file).unwrap_err().to_string();
-    assert!(e.contains("seed") && e.contains("study-x.toml"), "{e}");
+    assert_eq!(stamp(&weights), before);
+    assert_eq!(again[1].seeds[1].reports[0].overall().absrel_corrected, results[1].seeds[1].reports[0].overall().absrel_corrected);
+    // A variant may not change the held-out set; sets need plain, distinct names.
+    for (bad, what) in [
+        ("[[variants]]\nname = \"bad\"\n[variants.build]\nseed = 3\n", "seed"),
+        ("[[eval.sets]]\nname = \"a\"\n[[eval.sets]]\nname = \"a\"\n[[variants]]\nname = \"v\"\n", "eval set name"),
+        ("[[eval.sets]]\nname = \"a\"\nshift_m = 0.0\nshift_range = [0.0, 1.0]\n[[variants]]\nname = \"v\"\n", "both"),
+    ] {
+        std::fs::write(&study_file, format!("name = \"x\"\nbase = \"base.toml\"\n{bad}")).unwrap();
+        let e = pcm_factory::apps::study::StudyConfig::from_file(&study_file).unwrap_err().to_string();
+        assert!(e.contains(what) && e.contains("study-x.toml"), "{e}");
+    }
 }
 
 #[test]

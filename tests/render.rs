@@ -177,6 +177,37 @@ fn a_scene_source_builds_a_store_without_writing_images() {
 }
 
 #[test]
+fn a_scene_sources_fov_overrides_replace_the_scene_files_camera_fovs() {
+    let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/plaza.toml");
+    let table =
+        |extra: &str| -> SourceConfig { toml::from_str(&format!("kind = \"scene\"\npath = {:?}\ncount = 4\n{extra}", scene.display().to_string())).unwrap() };
+    // Horizontal FOV of each frame, from its intrinsics.
+    let fovs = |c: &SourceConfig| -> Vec<f64> {
+        let src = c.open();
+        src.list()
+            .unwrap()
+            .iter()
+            .map(|r| {
+                let f = src.read(r, false).unwrap();
+                (2.0 * (f.width as f64 / (2.0 * f.intrinsics.fx)).atan()).to_degrees()
+            })
+            .collect()
+    };
+    for f in fovs(&table("fov_list_deg = [42.0, 77.0]")) {
+        assert!((f - 42.0).abs() < 0.1 || (f - 77.0).abs() < 0.1, "{f}");
+    }
+    for f in fovs(&table("fov_deg = [30.0, 31.0]\nfov_distribution = \"log-uniform\"")) {
+        assert!((29.9..31.1).contains(&f), "{f}");
+    }
+    // Without overrides the config serialises as before (stores keep their bytes).
+    assert!(!toml::to_string(&table("")).unwrap().contains("fov"));
+    // An override the camera cannot take is refused with the scene file named.
+    let src = table("fov_deg = [10.0, 200.0]").open();
+    let e = src.list().err().unwrap().to_string();
+    assert!(e.contains("fov_deg") && e.contains("plaza.toml"), "{e}");
+}
+
+#[test]
 fn bad_scene_files_give_one_line_errors_naming_the_file() {
     let tmp = tempfile::tempdir().unwrap();
     let write = |name: &str, text: &str| {

@@ -59,7 +59,7 @@ impl TestShift {
         }
     }
 
-    fn describe(&self) -> String {
+    pub fn describe(&self) -> String {
         match self {
             TestShift::Relative(t) => format!("D* ~ {:?}({}, {}) on the scale-free truth", t.distribution, t.range[0], t.range[1]),
             TestShift::Metric([lo, hi]) if lo == hi => format!("a metric shift of {lo} m"),

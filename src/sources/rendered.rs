@@ -23,6 +23,15 @@ pub struct SceneSourceConfig {
     /// Name in reports and the store (default: the scene file's stem).
     #[serde(default)]
     pub name: Option<String>,
+    /// Overrides of the scene file's `[camera]` FOV (horizontal, degrees): its range, how it
+    /// is drawn (`uniform` or `log-uniform`) and a list of FOVs to draw from instead. A knob
+    /// for augmentation studies; absent keys keep the scene file's values.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fov_deg: Option<[f32; 2]>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fov_distribution: Option<crate::render::viewpoint::FovDistribution>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fov_list_deg: Option<Vec<f32>>,
 }
 
 fn default_count() -> usize {
@@ -43,7 +52,24 @@ impl SceneSource {
     }
 
     fn scene(&self) -> Result<&Scene, String> {
-        self.scene.get_or_init(|| Scene::load(&self.cfg.path).map_err(|e| e.to_string())).as_ref().map_err(Clone::clone)
+        self.scene
+            .get_or_init(|| {
+                let mut scene = Scene::load(&self.cfg.path).map_err(|e| e.to_string())?;
+                let c = &mut scene.file.camera;
+                if let Some(r) = self.cfg.fov_deg {
+                    c.fov_deg = r;
+                }
+                if let Some(d) = self.cfg.fov_distribution {
+                    c.fov_distribution = d;
+                }
+                if let Some(l) = &self.cfg.fov_list_deg {
+                    c.fov_list_deg = l.clone();
+                }
+                c.validate().map_err(|e| format!("{e} (with the source's FOV overrides): {}", self.cfg.path.display()))?;
+                Ok(scene)
+            })
+            .as_ref()
+            .map_err(Clone::clone)
     }
 }
 

@@ -248,9 +248,16 @@ pub fn train_until(opts: &TrainOptions, stop_after: u64) -> Result<TrainSummary>
     }
     std::fs::create_dir_all(&ckpt_dir).map_err(|e| TrainError::Run(format!("cannot create output folder ({e}): {}", ckpt_dir.display())))?;
 
-    tch::manual_seed(cfg.seed as i64);
-    let mut vs = nn::VarStore::new(opts.device);
-    let model = Pvcnn::new(&vs.root(), opts.task, &cfg.model).map_err(|e| TrainError::Run(e.0))?;
+    // The initial weights come from libtorch's one global generator: trainings running at
+    // once in one process (a study's jobs) take turns here, so each gets its seed's weights.
+    static INIT: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    let (mut vs, model) = {
+        let _turn = INIT.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+        tch::manual_seed(cfg.seed as i64);
+        let vs = nn::VarStore::new(opts.device);
+        let model = Pvcnn::new(&vs.root(), opts.task, &cfg.model).map_err(|e| TrainError::Run(e.0))?;
+        (vs, model)
+    };
     let parameters = parameter_count(&vs);
     let mut sgd = Sgd::new(&vs, cfg.optim.momentum, cfg.optim.weight_decay);
     let mut metrics: Vec<EpochMetrics> = Vec::new();

@@ -122,6 +122,93 @@ impl LinePlot<'_> {
     }
 }
 
+/// One column of a [`StripPlot`]: a group's values (one point each) and the interval drawn
+/// over them (mean, lo, hi; NaN bounds: the mean alone).
+pub struct Strip {
+    pub name: String,
+    pub values: Vec<f64>,
+    pub interval: (f64, f64, f64),
+}
+
+/// Groups side by side, each value a point and each group's mean and interval a bar: the
+/// seeds of every variant of a study, for one figure.
+pub struct StripPlot<'a> {
+    pub title: &'a str,
+    pub y_label: &'a str,
+    pub strips: Vec<Strip>,
+}
+
+impl StripPlot<'_> {
+    /// Writes the plot as an 900x560 PNG (to a temporary name, then renamed into place).
+    pub fn write_png(&self, path: &Path) -> Result<(), PlotError> {
+        self.draw_png(path).map_err(|e| PlotError { reason: crate::sources::frame::one_line(&e.to_string()), path: path.to_path_buf() })
+    }
+
+    fn draw_png(&self, path: &Path) -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
+        register_font();
+        let ys = self.strips.iter().flat_map(|s| s.values.iter().copied().chain([s.interval.1, s.interval.2])).filter(|y| y.is_finite());
+        let (mut y0, mut y1) = ys.fold((f64::MAX, f64::MIN), |(a, b), y| (a.min(y), b.max(y)));
+        if y0 > y1 {
+            (y0, y1) = (0.0, 1.0);
+        }
+        if y1 - y0 < 1e-12 {
+            (y0, y1) = (y0 - 0.5 * y0.abs().max(1e-3), y1 + 0.5 * y1.abs().max(1e-3));
+        }
+        let pad = 0.08 * (y1 - y0);
+        let n = self.strips.len().max(1);
+        let tmp = path.with_extension("tmp.png");
+        {
+            let root = BitMapBackend::new(&tmp, (900, 560)).into_drawing_area();
+            root.fill(&WHITE)?;
+            let mut chart = ChartBuilder::on(&root)
+                .caption(self.title, ("sans-serif", 24))
+                .margin(16)
+                .x_label_area_size(44)
+                .y_label_area_size(80)
+                .build_cartesian_2d(-0.5..n as f64 - 0.5, y0 - pad..y1 + pad)?;
+            // Ticks at the columns only, labelled with the group names.
+            let name = |v: &f64| {
+                let i = v.round();
+                if (v - i).abs() < 1e-6 && i >= 0.0 {
+                    self.strips.get(i as usize).map_or(String::new(), |s| s.name.clone())
+                } else {
+                    String::new()
+                }
+            };
+            chart
+                .configure_mesh()
+                .disable_x_mesh()
+                .x_labels(2 * n + 1)
+                .x_label_formatter(&name)
+                .y_desc(self.y_label)
+                .y_label_formatter(&|v| format_tick(*v))
+                .light_line_style(WHITE.mix(0.0))
+                .label_style(("sans-serif", 15))
+                .draw()?;
+            for (k, s) in self.strips.iter().enumerate() {
+                let (c, x) = (COLOURS[k % COLOURS.len()], k as f64);
+                let m = s.values.len().max(1);
+                // Seeds spread across the column so equal values stay visible.
+                let points = s.values.iter().enumerate().filter(|(_, v)| v.is_finite()).map(|(i, &v)| (x - 0.2 + 0.4 * (i as f64 + 0.5) / m as f64, v));
+                chart.draw_series(points.map(|p| Circle::new(p, 5, c.filled())))?;
+                let (mean, lo, hi) = s.interval;
+                if mean.is_finite() {
+                    chart.draw_series(std::iter::once(PathElement::new(vec![(x - 0.3, mean), (x + 0.3, mean)], BLACK.stroke_width(3))))?;
+                }
+                if lo.is_finite() && hi.is_finite() {
+                    chart.draw_series(std::iter::once(PathElement::new(vec![(x, lo), (x, hi)], BLACK.stroke_width(2))))?;
+                    for y in [lo, hi] {
+                        chart.draw_series(std::iter::once(PathElement::new(vec![(x - 0.08, y), (x + 0.08, y)], BLACK.stroke_width(2))))?;
+                    }
+                }
+            }
+            root.present()?;
+        }
+        std::fs::rename(&tmp, path)?;
+        Ok(())
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -145,5 +232,21 @@ mod tests {
         let has = |c: [u8; 3]| img.pixels().any(|p| p.0 == c);
         assert!(has([31, 119, 180]) && has([255, 127, 14]));
         assert!(img.pixels().filter(|p| p.0.iter().all(|&v| v < 60)).count() > 500);
+    }
+
+    #[test]
+    fn strip_plots_draw_every_group_in_its_colour() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("strips.png");
+        let strip = |name: &str, v: Vec<f64>| {
+            let mean = v.iter().sum::<f64>() / v.len() as f64;
+            Strip { name: name.into(), values: v, interval: (mean, mean - 0.5, mean + 0.5) }
+        };
+        StripPlot { title: "AbsRel", y_label: "%", strips: vec![strip("paper", vec![5.0, 5.5, 6.0]), strip("narrow", vec![7.0, 6.5, 7.2])] }
+            .write_png(&path)
+            .unwrap();
+        let img = image::open(&path).unwrap().to_rgb8();
+        let has = |c: [u8; 3]| img.pixels().any(|p| p.0 == c);
+        assert!(has([31, 119, 180]) && has([255, 127, 14]));
     }
 }
