@@ -468,6 +468,12 @@ fn a_study_trains_every_variant_per_seed_reports_intervals_and_resumes_without_r
     let again = pcm_factory::apps::study::run(&study, &out, common::device(), false).unwrap();
     assert_eq!(stamp(&weights), before);
     assert_eq!(again[1].seeds[1].reports[0].overall().absrel_corrected, results[1].seeds[1].reports[0].overall().absrel_corrected);
+    // A set whose protocol changed is evaluated again; the trainings are kept.
+    let mut changed = study.clone();
+    changed.eval.sets[1].crops = vec![1.0];
+    let third = pcm_factory::apps::study::run(&changed, &out, common::device(), false).unwrap();
+    assert_eq!((third[0].seeds[0].reports[1].frames, third[0].seeds[0].reports[0].frames), (6, 6));
+    assert_eq!(stamp(&weights), before);
     // A variant may not change the held-out set; sets need plain, distinct names.
     for (bad, what) in [
         ("[[variants]]\nname = \"bad\"\n[variants.build]\nseed = 3\n", "seed"),

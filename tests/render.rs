@@ -208,6 +208,33 @@ fn a_scene_sources_fov_overrides_replace_the_scene_files_camera_fovs() {
 }
 
 #[test]
+fn rendering_through_a_sensor_writes_the_holes_a_build_with_that_sensor_sees() {
+    use pcm_factory::sources::sensor::SensorModel;
+    let tmp = tempfile::tempdir().unwrap();
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/furnished-room.toml");
+    let scene = Scene::load(&path).unwrap();
+    let kinect = SensorModel::preset("kinect-v1").unwrap();
+    pcm_factory::render::render_to_folder_with(&scene, 0, 0, 2, tmp.path(), Some(2), false, &kinect).unwrap();
+    // The build's scene source with the same sensor and seeds.
+    let entry: pcm_factory::factory::select::SourceEntry =
+        toml::from_str(&format!("kind = \"scene\"\npath = {:?}\ncount = 2\nsensor = \"kinect-v1\"", path.display().to_string())).unwrap();
+    let built = entry.open_with_sensor(0);
+    let written = SourceConfig::parse_cli(&format!("kenburns:{}", tmp.path().display())).unwrap().open();
+    let (refs_b, refs_w) = (built.list().unwrap(), written.list().unwrap());
+    assert_eq!(refs_w.len(), 2);
+    for (rb, rw) in refs_b.iter().zip(&refs_w) {
+        let (b, w) = (built.read(rb, false).unwrap(), written.read(rw, false).unwrap());
+        let holes = b.valid.iter().filter(|v| !**v).count();
+        assert!(holes > b.valid.len() / 100, "the sensor made holes ({holes})");
+        assert_eq!(b.valid, w.valid, "the written frame has the build's holes");
+        let worst = b.depth_m.iter().zip(&w.depth_m).map(|(x, y)| (x - y).abs() / x.max(1e-3)).fold(0.0f32, f32::max);
+        assert!(worst < 1e-3, "depth differs by {worst}");
+    }
+    let meta: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(tmp.path().join("00000-meta.json")).unwrap()).unwrap();
+    assert_eq!(meta["sensor"], "kinect-v1");
+}
+
+#[test]
 fn bad_scene_files_give_one_line_errors_naming_the_file() {
     let tmp = tempfile::tempdir().unwrap();
     let write = |name: &str, text: &str| {

@@ -801,8 +801,8 @@ impl Report {
     /// report.json, report.md and the plots, in `dir`.
     pub fn write(&self, dir: &Path) -> Result<()> {
         std::fs::create_dir_all(dir).map_err(|e| AppError::Run(format!("cannot create ({e}): {}", dir.display())))?;
-        crate::store::write_atomic(&dir.join("report.json"), serde_json::to_string_pretty(self)?.as_bytes())?;
-        crate::store::write_atomic(&dir.join("report.md"), self.markdown().as_bytes())?;
+        crate::util::atomic::write_bytes(&dir.join("report.json"), serde_json::to_string_pretty(self)?.as_bytes())?;
+        crate::util::atomic::write_bytes(&dir.join("report.md"), self.markdown().as_bytes())?;
         let bins: Vec<&ShiftRow> = self.shift_rows.iter().skip(1).filter(|r| r.n > 0).collect();
         if !bins.is_empty() {
             let centre = |r: &ShiftRow| {

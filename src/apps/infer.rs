@@ -538,10 +538,8 @@ pub fn corrected_points(p: &NetworkMap, r: &Recovery, k0: &Intrinsics) -> Vec<([
 /// Writes a binary little-endian PLY (x, y, z float; red, green, blue uchar when colours
 /// are given), through a temporary name.
 pub fn write_ply(path: &Path, points: &[([f32; 3], usize)], rgb: Option<&[[u8; 3]]>) -> Result<()> {
-    let tmp = path.with_extension("tmp.ply");
-    {
-        let f = std::fs::File::create(&tmp).map_err(|e| AppError::Run(format!("cannot create ({e}): {}", tmp.display())))?;
-        let mut w = std::io::BufWriter::new(f);
+    crate::util::atomic::write_via(path, |tmp| -> std::io::Result<()> {
+        let mut w = std::io::BufWriter::new(std::fs::File::create(tmp)?);
         write!(w, "ply\nformat binary_little_endian 1.0\ncomment pcm-factory: PCM-corrected point cloud\nelement vertex {}\n", points.len())?;
         write!(w, "property float x\nproperty float y\nproperty float z\n")?;
         if rgb.is_some() {
@@ -557,9 +555,9 @@ pub fn write_ply(path: &Path, points: &[([f32; 3], usize)], rgb: Option<&[[u8; 3
                 w.write_all(&rgb[*i])?;
             }
         }
-        w.flush()?;
-    }
-    std::fs::rename(&tmp, path).map_err(|e| AppError::Run(format!("cannot rename into place ({e}): {}", path.display())))
+        w.flush()
+    })?;
+    Ok(())
 }
 
 /// How `pcmf infer` reads its inputs and where it writes.
@@ -686,7 +684,7 @@ pub fn infer_paths(pcm: &Pcm, inputs: &[std::path::PathBuf], opts: &InferOptions
                 write_ply(&ply, &points, colours.as_deref())?;
                 let json = ply.with_extension("json");
                 let doc = serde_json::json!({"input": input.display().to_string(), "ply": ply.display().to_string(), "kind": opts.kind, "recovery": recovery});
-                crate::store::write_atomic(&json, (serde_json::to_string_pretty(&doc)? + "\n").as_bytes())?;
+                crate::util::atomic::write_bytes(&json, (serde_json::to_string_pretty(&doc)? + "\n").as_bytes())?;
                 Ok(InferOutput { input: input.clone(), json, ply, recovery })
             })();
             pb.inc(1);

@@ -32,6 +32,8 @@ pub enum AppError {
     Frame(#[from] crate::sources::frame::FrameError),
     #[error(transparent)]
     Plot(#[from] crate::util::plot::PlotError),
+    #[error(transparent)]
+    Write(#[from] crate::util::atomic::WriteError),
     #[error("libtorch: {0}")]
     Torch(#[from] tch::TchError),
     #[error("{0}")]

@@ -51,6 +51,8 @@ pub struct Rendered {
     pub scene: String,
     pub seed: u64,
     pub index: usize,
+    /// The sensor model the depth was seen through ([`Rendered::see_through`]), if any.
+    pub sensor: Option<String>,
 }
 
 /// Renders member `index` of a scene family for `seed`. `parallel` splits the rows over
@@ -95,6 +97,7 @@ pub fn render_view(
         scene: scene.to_string(),
         seed,
         index,
+        sensor: None,
     };
     // A band of up to eight rows into its slices of the four planes (no per-row buffers:
     // fresh pages were a tenth of a render), cast as 8x8 tiles: each tile's centre rays are
@@ -173,6 +176,25 @@ fn jitter(u: usize, v: usize, s: usize) -> (f32, f32) {
 
 impl Rendered {
     /// The Ken Burns-style meta JSON (plus what the renderer knows).
+    /// The depth as a depth sensor would have measured it: holes become 0 (no data in the
+    /// Ken Burns layout), the sky stays at `far_m`; `meta.json` names the sensor.
+    pub fn see_through(&mut self, sensor: &crate::sources::sensor::SensorModel, seed: u64) -> Result<(), SceneError> {
+        let (w, h) = (self.camera.width, self.camera.height);
+        let id = format!("{:05}", self.index);
+        let path = Path::new(&self.scene);
+        let mut f = crate::sources::frame::Frame::from_depth(&self.scene, &id, w, h, self.depth.clone(), self.camera.intrinsics, 0.0, self.far_m, path)
+            .map_err(|e| SceneError { reason: e.reason, path: e.path })?;
+        f.rgb = Some(self.rgb.clone());
+        crate::sources::sensor::apply(sensor, &mut f, seed);
+        for ((d, &z), &ok) in self.depth.iter_mut().zip(&f.depth_m).zip(&f.valid) {
+            if *d < self.far_m {
+                *d = if ok { z } else { 0.0 };
+            }
+        }
+        self.sensor = Some(sensor.preset.clone());
+        Ok(())
+    }
+
     pub fn meta(&self) -> serde_json::Value {
         let k = &self.camera.intrinsics;
         let r = self.camera.world_from_camera;
@@ -183,7 +205,7 @@ impl Rendered {
             [r.x_axis.z, r.y_axis.z, r.z_axis.z, e.z],
             [0.0, 0.0, 0.0, 1.0],
         ];
-        json!({
+        let mut meta = json!({
             "intSample": self.index,
             "fltFov": self.camera.fov_deg,
             "fx": k.fx, "fy": k.fy, "cx": k.cx, "cy": k.cy,
@@ -196,7 +218,11 @@ impl Rendered {
             "scene": self.scene,
             "seed": self.seed,
             "index": self.index,
-        })
+        });
+        if let Some(sensor) = &self.sensor {
+            meta["sensor"] = sensor.as_str().into();
+        }
+        meta
     }
 }
 
@@ -226,6 +252,23 @@ pub fn write_frame(dir: &Path, f: &Rendered, normals: bool, ids: bool) -> Result
 /// [`write_frame`]) on `threads` threads (all cores when None), with a progress bar when
 /// `progress`. Returns the seconds it took.
 pub fn render_to_folder(scene: &Scene, seed: u64, start: usize, count: usize, out: &Path, threads: Option<usize>, progress: bool) -> Result<f64, SceneError> {
+    render_to_folder_with(scene, seed, start, count, out, threads, progress, &crate::sources::sensor::SensorModel::none())
+}
+
+/// [`render_to_folder`], every frame's depth seen through a sensor model first (holes,
+/// noise, steps; `SensorModel::none()`: the exact depth), drawn from (seed, scene name,
+/// frame index) exactly as a build's scene source with that sensor and dataset seed draws it.
+#[allow(clippy::too_many_arguments)]
+pub fn render_to_folder_with(
+    scene: &Scene,
+    seed: u64,
+    start: usize,
+    count: usize,
+    out: &Path,
+    threads: Option<usize>,
+    progress: bool,
+    sensor: &crate::sources::sensor::SensorModel,
+) -> Result<f64, SceneError> {
     use indicatif::{ProgressBar, ProgressStyle};
     let err = |reason: String| SceneError { reason, path: out.to_path_buf() };
     let pool = rayon::ThreadPoolBuilder::new().num_threads(threads.unwrap_or(0)).build().map_err(|e| err(format!("thread pool: {e}")))?;
@@ -238,7 +281,10 @@ pub fn render_to_folder(scene: &Scene, seed: u64, start: usize, count: usize, ou
     let (normals, ids) = (scene.file.render.write_normals, scene.file.render.write_ids);
     pool.install(|| {
         (start..start + count).into_par_iter().try_for_each(|i| -> Result<(), SceneError> {
-            let f = render_frame(scene, seed, i, false)?;
+            let mut f = render_frame(scene, seed, i, false)?;
+            if !sensor.is_none() {
+                f.see_through(sensor, seed)?;
+            }
             write_frame(out, &f, normals, ids)?;
             bar.inc(1);
             Ok(())

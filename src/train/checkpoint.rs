@@ -160,15 +160,11 @@ pub fn load_weights(vs: &mut nn::VarStore, weights: &Path) -> Result<()> {
     Ok(())
 }
 
-/// Writes bytes through a temporary name in the same folder, then renames into place.
+/// Writes the weights through a temporary name in the same folder (`util::atomic`).
 pub fn save_weights(vs: &nn::VarStore, dest: &Path) -> Result<()> {
-    let tmp = dest.with_extension("tmp.safetensors");
-    vs.save(&tmp).map_err(|e| TrainError::Run(format!("cannot write weights ({e}): {}", tmp.display())))?;
-    std::fs::rename(&tmp, dest).map_err(|e| TrainError::Run(format!("cannot rename into place ({e}): {}", dest.display())))
+    Ok(crate::util::atomic::write_via(dest, |tmp| vs.save(tmp))?)
 }
 
 pub fn write_json(dest: &Path, value: &impl Serialize) -> Result<()> {
-    let tmp = dest.with_extension("json.tmp");
-    std::fs::write(&tmp, serde_json::to_string_pretty(value)? + "\n").map_err(|e| TrainError::Run(format!("cannot write ({e}): {}", tmp.display())))?;
-    std::fs::rename(&tmp, dest).map_err(|e| TrainError::Run(format!("cannot rename into place ({e}): {}", dest.display())))
+    Ok(crate::util::atomic::write_bytes(dest, (serde_json::to_string_pretty(value)? + "\n").as_bytes())?)
 }

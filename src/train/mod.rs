@@ -64,6 +64,8 @@ pub enum TrainError {
     Config(#[from] crate::factory::config::ConfigError),
     #[error(transparent)]
     Plot(#[from] crate::util::plot::PlotError),
+    #[error(transparent)]
+    Write(#[from] crate::util::atomic::WriteError),
     #[error("libtorch: {0}")]
     Torch(#[from] tch::TchError),
     #[error("{0}")]
@@ -443,15 +445,12 @@ fn save_epoch(
     };
     checkpoint::save_weights(vs, &dir.join(&meta.weights))?;
     let optim = dir.join(meta.optimizer.as_ref().unwrap());
-    let tmp = optim.with_extension("tmp.safetensors");
-    sgd.save(&tmp).map_err(|e| TrainError::Run(format!("cannot write optimizer state ({e}): {}", tmp.display())))?;
-    std::fs::rename(&tmp, &optim)?;
+    crate::util::atomic::write_via(&optim, |tmp| sgd.save(tmp)).map_err(|e| TrainError::Run(format!("optimizer state: {e}")))?;
     checkpoint::write_json(&dir.join(format!("{stem}.json")), &meta)?;
 
     if best_of(metrics).epoch == m.epoch {
         let best = CheckpointMeta { weights: "best.safetensors".into(), optimizer: None, training_weights: None, ..meta.clone() };
-        std::fs::copy(dir.join(&meta.weights), opts.out.join("best.tmp.safetensors"))?;
-        std::fs::rename(opts.out.join("best.tmp.safetensors"), opts.out.join("best.safetensors"))?;
+        crate::util::atomic::write_via(&opts.out.join("best.safetensors"), |tmp| std::fs::copy(dir.join(&meta.weights), tmp).map(|_| ()))?;
         checkpoint::write_json(&opts.out.join("best.json"), &best)?;
     }
     let last = CheckpointMeta { weights: meta.weights.clone(), ..meta };
@@ -459,7 +458,7 @@ fn save_epoch(
 
     // Metrics and curves are rewritten whole, so a resumed run never duplicates a line.
     let lines: String = metrics.iter().map(|m| serde_json::to_string(m).unwrap() + "\n").collect();
-    crate::store::write_atomic(&opts.out.join("metrics.jsonl"), lines.as_bytes())?;
+    crate::util::atomic::write_bytes(&opts.out.join("metrics.jsonl"), lines.as_bytes())?;
     plot_curves(&opts.out.join("curves.png"), opts.task, metrics)?;
 
     // Older epochs beyond keep_last go (the best is kept under best.*).

@@ -1,7 +1,8 @@
 //! Small things every stage uses: seed derivation ([`seed`]), SIMD dispatch ([`simd`]),
-//! PNG plots ([`plot`]), pixel neighbourhoods, the process's allocator settings and the
+//! PNG plots ([`plot`]), atomic output writes ([`atomic`]), pixel neighbourhoods, the process's allocator settings and the
 //! project's tool paths.
 
+pub mod atomic;
 pub mod plot;
 pub mod seed;
 pub mod simd;

@@ -57,9 +57,9 @@ const COLOURS: [RGBColor; 6] =
     [RGBColor(31, 119, 180), RGBColor(255, 127, 14), RGBColor(44, 160, 44), RGBColor(214, 39, 40), RGBColor(148, 103, 189), RGBColor(140, 86, 75)];
 
 impl LinePlot<'_> {
-    /// Writes the plot as an 900x560 PNG (to a temporary name, then renamed into place).
+    /// Writes the plot as an 900x560 PNG (through a temporary name, `util::atomic`).
     pub fn write_png(&self, path: &Path) -> Result<(), PlotError> {
-        self.draw_png(path).map_err(|e| PlotError { reason: crate::sources::frame::one_line(&e.to_string()), path: path.to_path_buf() })
+        crate::util::atomic::write_via(path, |tmp| self.draw_png(tmp)).map_err(|e| PlotError { reason: e.reason, path: e.path })
     }
 
     fn draw_png(&self, path: &Path) -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
@@ -78,9 +78,8 @@ impl LinePlot<'_> {
         if y1 - y0 < 1e-12 {
             (y0, y1) = (y0 - 0.5 * y0.abs().max(1e-3), y1 + 0.5 * y1.abs().max(1e-3));
         }
-        let tmp = path.with_extension("tmp.png");
         {
-            let root = BitMapBackend::new(&tmp, (900, 560)).into_drawing_area();
+            let root = BitMapBackend::new(path, (900, 560)).into_drawing_area();
             root.fill(&WHITE)?;
             let mut b = ChartBuilder::on(&root);
             b.caption(self.title, ("sans-serif", 24)).margin(16).x_label_area_size(44).y_label_area_size(80);
@@ -117,7 +116,6 @@ impl LinePlot<'_> {
             }
             root.present()?;
         }
-        std::fs::rename(&tmp, path)?;
         Ok(())
     }
 }
@@ -139,9 +137,9 @@ pub struct StripPlot<'a> {
 }
 
 impl StripPlot<'_> {
-    /// Writes the plot as an 900x560 PNG (to a temporary name, then renamed into place).
+    /// Writes the plot as an 900x560 PNG (through a temporary name, `util::atomic`).
     pub fn write_png(&self, path: &Path) -> Result<(), PlotError> {
-        self.draw_png(path).map_err(|e| PlotError { reason: crate::sources::frame::one_line(&e.to_string()), path: path.to_path_buf() })
+        crate::util::atomic::write_via(path, |tmp| self.draw_png(tmp)).map_err(|e| PlotError { reason: e.reason, path: e.path })
     }
 
     fn draw_png(&self, path: &Path) -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
@@ -156,9 +154,8 @@ impl StripPlot<'_> {
         }
         let pad = 0.08 * (y1 - y0);
         let n = self.strips.len().max(1);
-        let tmp = path.with_extension("tmp.png");
         {
-            let root = BitMapBackend::new(&tmp, (900, 560)).into_drawing_area();
+            let root = BitMapBackend::new(path, (900, 560)).into_drawing_area();
             root.fill(&WHITE)?;
             let mut chart = ChartBuilder::on(&root)
                 .caption(self.title, ("sans-serif", 24))
@@ -204,7 +201,6 @@ impl StripPlot<'_> {
             }
             root.present()?;
         }
-        std::fs::rename(&tmp, path)?;
         Ok(())
     }
 }

@@ -168,6 +168,14 @@ impl EvalSet {
         o
     }
 
+    /// Whether `report` was made by this set's protocol (shift, crops, initial FOVs).
+    fn made(&self, report: &Report, eval: &StudyEval) -> bool {
+        report.shift == self.shift()
+            && report.crops == self.crops
+            && report.initial_fov == eval.initial_fov
+            && report.sweep.iter().map(|w| w.initial_fov).eq(eval.initial_fovs.iter().copied())
+    }
+
     /// The frames of the set: the base's held-out frames and the listed sources.
     pub fn readers(&self, base: &BuildConfig) -> Result<Vec<Reader>> {
         let mut readers = Vec::new();
@@ -462,8 +470,9 @@ pub fn run(study: &StudyConfig, out: &Path, device: tch::Device, progress: bool)
             for set in &study.eval.sets {
                 let edir = dir.join(format!("eval-{}", set.name));
                 let report = match load_report(&edir.join("report.json")) {
-                    Ok(r) => r,
-                    Err(_) => {
+                    // A report of the set as it is now (a changed set is evaluated again).
+                    Ok(r) if set.made(&r, &study.eval) => r,
+                    _ => {
                         if progress {
                             eprintln!("evaluating {} seed {seed} on {}", v.name, set.name);
                         }

@@ -221,8 +221,8 @@ pub fn comparison_markdown(c: &Comparison) -> String {
 /// Writes `comparison.md`, `comparison.json` and `<set>-<figure>.png` into `out`.
 pub fn write(study: &StudyConfig, out: &Path, results: &[VariantResult]) -> Result<()> {
     let c = Comparison::of(study, results);
-    crate::store::write_atomic(&out.join("comparison.md"), comparison_markdown(&c).as_bytes())?;
-    crate::store::write_atomic(&out.join("comparison.json"), serde_json::to_string_pretty(&c)?.as_bytes())?;
+    crate::util::atomic::write_bytes(&out.join("comparison.md"), comparison_markdown(&c).as_bytes())?;
+    crate::util::atomic::write_bytes(&out.join("comparison.json"), serde_json::to_string_pretty(&c)?.as_bytes())?;
     for set in &c.sets {
         for f in &set.figures {
             let unit = if f.unit.is_empty() { String::new() } else { format!(" ({})", f.unit) };

@@ -1,0 +1,72 @@
+//! The one way outputs are written: into a temporary file beside the destination, of a name
+//! unique to the process and thread (tempfile's random names, so two runs writing one folder
+//! never share one), then renamed over it. A reader sees the old file or the new one, never
+//! half of one; a write that fails leaves no temporary behind.
+
+use std::path::{Path, PathBuf};
+
+/// An output that could not be written.
+#[derive(Debug, thiserror::Error)]
+#[error("cannot write ({reason}): {}", path.display())]
+pub struct WriteError {
+    pub reason: String,
+    pub path: PathBuf,
+}
+
+impl WriteError {
+    fn new(path: &Path, reason: impl std::fmt::Display) -> Self {
+        Self { reason: crate::sources::frame::one_line(&reason.to_string()), path: path.to_path_buf() }
+    }
+}
+
+/// Writes `dest` through `write`, which is given the temporary file's path (it keeps the
+/// destination's extension, for writers that choose a format by it) and may replace it.
+pub fn write_via<E: std::fmt::Display>(dest: &Path, write: impl FnOnce(&Path) -> Result<(), E>) -> Result<(), WriteError> {
+    let dir = match dest.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    std::fs::create_dir_all(dir).map_err(|e| WriteError::new(dest, format!("cannot create folder: {e}")))?;
+    let name = dest.file_name().map_or("out".into(), |n| n.to_string_lossy().to_string());
+    let suffix = dest.extension().map_or(String::new(), |x| format!(".{}", x.to_string_lossy()));
+    let tmp = tempfile::Builder::new().prefix(&format!(".{name}.")).suffix(&suffix).tempfile_in(dir).map_err(|e| WriteError::new(dest, e))?;
+    write(tmp.path()).map_err(|e| WriteError::new(dest, e))?;
+    tmp.persist(dest).map_err(|e| WriteError::new(dest, e.error))?;
+    Ok(())
+}
+
+/// Writes `bytes` to `dest`.
+pub fn write_bytes(dest: &Path, bytes: &[u8]) -> Result<(), WriteError> {
+    write_via(dest, |p| std::fs::write(p, bytes))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn writes_replace_whole_files_and_failures_leave_nothing() {
+        let dir = tempfile::tempdir().unwrap();
+        let dest = dir.path().join("sub/a.json");
+        write_bytes(&dest, b"one").unwrap();
+        write_bytes(&dest, b"two").unwrap();
+        assert_eq!(std::fs::read(&dest).unwrap(), b"two");
+        // The writer sees a temporary path with the destination's extension.
+        write_via(&dir.path().join("b.png"), |p| {
+            assert!(p.extension().is_some_and(|x| x == "png") && p != dir.path().join("b.png"));
+            std::fs::write(p, b"png")
+        })
+        .unwrap();
+        // A failing writer: the old file stays, no temporary is left, the error names the file.
+        let e = write_via(&dest, |p| {
+            std::fs::write(p, b"half").unwrap();
+            Err("disk full")
+        })
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("disk full") && e.ends_with("a.json"), "{e}");
+        assert_eq!(std::fs::read(&dest).unwrap(), b"two");
+        let names: Vec<String> = std::fs::read_dir(dest.parent().unwrap()).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().to_string()).collect();
+        assert_eq!(names, ["a.json"]);
+    }
+}
