@@ -312,3 +312,39 @@ fn the_cluster_scripts_build_the_single_process_store() {
     }
     common::assert_same_files(&reference, &out);
 }
+
+/// The Python tools are a package: built from `tools/pyproject.toml` (copied away, so the
+/// checkout gets no build folders) and imported from elsewhere with no path edits.
+#[test]
+fn the_python_tools_install_as_a_package_and_import_without_path_edits() {
+    let tmp = tempfile::tempdir().unwrap();
+    let src = tmp.path().join("src");
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("tools");
+    std::fs::create_dir_all(src.join("pcmf_tools")).unwrap();
+    std::fs::copy(root.join("pyproject.toml"), src.join("pyproject.toml")).unwrap();
+    for e in std::fs::read_dir(root.join("pcmf_tools")).unwrap() {
+        let p = e.unwrap().path();
+        if p.extension().is_some_and(|x| x == "py") {
+            std::fs::copy(&p, src.join("pcmf_tools").join(p.file_name().unwrap())).unwrap();
+        }
+    }
+    let target = tmp.path().join("site");
+    let o = std::process::Command::new(common::python())
+        .args(["-m", "pip", "install", "--quiet", "--no-deps", "--no-build-isolation", "--disable-pip-version-check", "--target"])
+        .arg(&target)
+        .arg(&src)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    // From a folder outside the checkout: only the installed package can be found.
+    let o = std::process::Command::new(common::python())
+        .current_dir(tmp.path())
+        .env("PYTHONPATH", &target)
+        .args(["-c", "import pcmf_tools.train_ddp as t, pcmf_tools.store_dataset as d; print(t.__file__); print(d.open_store.__module__)"])
+        .output()
+        .unwrap();
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(out.lines().next().unwrap().starts_with(&target.display().to_string()), "{out}");
+    assert_eq!(out.lines().nth(1), Some("pcmf_tools.read_store"));
+}
