@@ -1,0 +1,65 @@
+//! The figures of one map and of a set of maps: scale-aligned AbsRel, the focal AUC, means,
+//! medians and the best constant FOV.
+
+use super::run::FrameResult;
+use crate::sample::NetworkMap;
+
+/// AbsRel of `pred` after the least-squares scale s = <pred, gt> / <pred, pred>.
+pub fn absrel_scale_aligned(pred: &[f64], gt: &[f64]) -> f64 {
+    let (pg, pp) = pred.iter().zip(gt).fold((0.0, 0.0), |(pg, pp), (p, g)| (pg + p * g, pp + p * p));
+    let s = if pp > 0.0 { pg / pp } else { 0.0 };
+    pred.iter().zip(gt).map(|(p, g)| (s * p - g).abs() / g).sum::<f64>() / gt.len().max(1) as f64
+}
+
+/// Scale-aligned AbsRel of the corrected map N(p) - `t` against `truth`, over the pixels
+/// where both the map `p` and the truth have data. N(p) is recomputed in f64 from `p`
+/// and the map's normalisation, so the true target scores 0 to rounding.
+pub fn absrel_of_correction(p: &[f32], map: &NetworkMap, t: f64, truth: &[f32]) -> f64 {
+    let (o, s) = (map.norm.offset, map.norm.scale);
+    let (pred, gt): (Vec<f64>, Vec<f64>) = p.iter().zip(truth).filter(|(&p, &g)| p > 0.0 && g > 0.0).map(|(&p, &g)| ((p as f64 - o) / s - t, g as f64)).unzip();
+    absrel_scale_aligned(&pred, &gt)
+}
+
+/// Scale-aligned AbsRel of the map `p` itself.
+pub fn absrel_of_map(p: &[f32], truth: &[f32]) -> f64 {
+    let (pred, gt): (Vec<f64>, Vec<f64>) = p.iter().zip(truth).filter(|(&p, &g)| p > 0.0 && g > 0.0).map(|(&p, &g)| (p as f64, g as f64)).unzip();
+    absrel_scale_aligned(&pred, &gt)
+}
+
+/// AUC of the error curve up to `t`: the mean of max(0, 1 - e / t).
+pub fn auc(errors: &[f64], t: f64) -> f64 {
+    mean(errors.iter().map(|e| (1.0 - e / t).max(0.0)))
+}
+
+pub(crate) fn median(v: &mut [f64]) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    }
+}
+
+pub(crate) fn mean(v: impl Iterator<Item = f64>) -> f64 {
+    let (s, n) = v.fold((0.0, 0usize), |(s, n), x| (s + x, n + 1));
+    if n == 0 {
+        f64::NAN
+    } else {
+        s / n as f64
+    }
+}
+
+/// The constant vertical FOV (0.25-degree steps, 5-150) with the lowest mean |FOV error|.
+pub(crate) fn best_constant_fov(results: &[FrameResult]) -> f64 {
+    (20..=600)
+        .map(|i| i as f64 * 0.25)
+        .min_by(|a, b| {
+            let cost = |c: f64| mean(results.iter().map(|r| (c - r.true_fov_deg).abs()));
+            cost(*a).total_cmp(&cost(*b))
+        })
+        .unwrap_or(60.0)
+}

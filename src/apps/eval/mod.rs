@@ -1,0 +1,170 @@
+//! `pcmf eval`: the trained PCM measured through the user's path (contract v2, I5;
+//! `docs/contract.md`, "Evaluation").
+//!
+//! Each ground-truth frame (optionally centre-cropped to a narrower FOV) is perturbed the
+//! way a depth model errs: a random scale and an unknown shift, either drawn from the
+//! shift network's training distribution on the scale-free truth (as the factory draws
+//! D*) or a metric shift in metres. The perturbed map goes through the very recovery
+//! `pcmf infer` runs ([`crate::apps::infer::Pcm::prepare`] and [`crate::apps::infer::Pcm::recover`]: normalise, focal, shift,
+//! focal, from a fixed initial FOV that knows nothing of the frame), and the corrected
+//! depth is scored against the truth after a scale-only fit (paper, Table 2). Beside the
+//! network: the input itself, the true-target correction (0 by construction) and a
+//! constant-shift predictor (the mean training target); for the focal, the initial guess
+//! itself and the best constant FOV.
+//!
+//! `run` perturbs, recovers and scores the maps, `metrics` holds the figures, `report` the
+//! tables, markdown, JSON and plots.
+
+mod metrics;
+mod report;
+mod run;
+
+pub use metrics::{absrel_of_correction, absrel_of_map, absrel_scale_aligned, auc};
+pub use report::{FocalRow, ReliabilityRow, Report, ShiftRow, SweepRow, CONFIDENCE_EDGES};
+pub use run::{crop_centre, eval_frame, evaluate, perturbed_map, FrameResult, MethodResult};
+
+use std::path::{Path, PathBuf};
+
+use super::{AppError, Result};
+use serde::{Deserialize, Serialize};
+
+use crate::apps::infer::{FocalMethod, RecoverOptions};
+use crate::factory::config::BuildConfig;
+use crate::sample::TaskConfig;
+use crate::sources::frame::Frame;
+
+/// How the unknown shift of a test map is made.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum TestShift {
+    /// p = scale * (d* / s + D*), D* from this distribution and s the truth's scale
+    /// statistic: the factory's perturbation (the store's `[shift]` config).
+    Relative(TaskConfig),
+    /// p = scale * (d* + b), b ~ U(lo, hi) metres (lo = hi: a fixed shift).
+    Metric([f64; 2]),
+}
+
+impl TestShift {
+    /// `--shift-m`: one value (a fixed metric shift) or LO,HI; without it, `trained` (the
+    /// distribution the shift network was trained on).
+    pub fn from_metres(shift_m: Option<&[f64]>, trained: TaskConfig) -> Result<Self> {
+        Ok(match shift_m {
+            Some([b]) => TestShift::Metric([*b, *b]),
+            Some([lo, hi]) if lo <= hi => TestShift::Metric([*lo, *hi]),
+            Some(v) => return Err(AppError::Run(format!("--shift-m {v:?} is not LO,HI"))),
+            None => TestShift::Relative(trained),
+        })
+    }
+
+    fn range(&self) -> [f64; 2] {
+        match self {
+            TestShift::Relative(t) => t.range,
+            TestShift::Metric(r) => *r,
+        }
+    }
+
+    pub fn describe(&self) -> String {
+        match self {
+            TestShift::Relative(t) => format!("D* ~ {:?}({}, {}) on the scale-free truth", t.distribution, t.range[0], t.range[1]),
+            TestShift::Metric([lo, hi]) if lo == hi => format!("a metric shift of {lo} m"),
+            TestShift::Metric([lo, hi]) => format!("a metric shift b ~ U({lo}, {hi}) m"),
+        }
+    }
+}
+
+pub struct EvalOptions {
+    pub out: PathBuf,
+    pub seed: u64,
+    pub shift: TestShift,
+    /// The test map's unknown scale: log-uniform over this range.
+    pub scale_range: [f64; 2],
+    /// The initial vertical FOV of the recovery (degrees; the reference's 60).
+    pub initial_fov: f64,
+    /// Initial FOVs (degrees) of the robustness sweep, each a whole recovery.
+    pub initial_fovs: Vec<f64>,
+    /// Centre crops, as fractions of width and height (1 = the frame as it is): frames of
+    /// narrower FOV from the same data.
+    pub crops: Vec<f64>,
+    pub bins: usize,
+    pub progress: bool,
+}
+
+impl EvalOptions {
+    /// The standard evaluation: from 60 degrees, a sweep over 20, 30, .., 70 degrees, the
+    /// frames uncropped, scales log-uniform in [0.5, 2], five bins.
+    pub fn new(out: PathBuf, seed: u64, shift: TestShift, progress: bool) -> Self {
+        Self {
+            out,
+            seed,
+            shift,
+            scale_range: [0.5, 2.0],
+            initial_fov: 60.0,
+            initial_fovs: (0..=5).map(|i| 20.0 + 10.0 * i as f64).collect(),
+            crops: vec![1.0],
+            bins: 5,
+            progress,
+        }
+    }
+}
+
+/// The recoveries every map goes through, in table order: the keys of [`MethodResult`],
+/// with their labels and options. The reference's single round comes first; the default
+/// recovery (`pcmf infer` without options) is `auto`, last.
+pub fn methods() -> Vec<(&'static str, &'static str, RecoverOptions)> {
+    vec![
+        ("reference", "networks: focal, shift, focal (the reference)", RecoverOptions::reference()),
+        ("converge", "networks: passes until the focal settles", RecoverOptions::with_method(FocalMethod::Net)),
+        ("planes", "plane solver (no training)", RecoverOptions::with_method(FocalMethod::Planes)),
+        ("both", "solver where its planes agree, else the networks", RecoverOptions::with_method(FocalMethod::Both)),
+        ("auto", "auto: solver where it is sure, networks elsewhere (default)", RecoverOptions::default()),
+    ]
+}
+
+/// The key of the default recovery in [`methods`].
+pub const MAIN: &str = "auto";
+
+/// The frames `pcmf eval` scores: a store's held-out frames (re-read from its recorded
+/// sources), else every frame of a build config (`config`, or the defaults) plus `sources`
+/// (`KIND:PATH`); at most `max_frames`.
+pub fn readers_for(store: Option<&Path>, config: Option<&Path>, sources: &[String], max_frames: Option<usize>) -> Result<Vec<Reader>> {
+    if let Some(s) = store {
+        return frame_readers(&store_build_config(s)?, true, max_frames);
+    }
+    let mut cfg = match config {
+        Some(c) => BuildConfig::from_file(c)?,
+        None => BuildConfig::defaults(),
+    };
+    let parsed: Vec<crate::sources::SourceConfig> =
+        sources.iter().map(|s| crate::sources::SourceConfig::parse_cli(s)).collect::<std::result::Result<_, _>>()?;
+    let threedmatch = parsed.iter().filter(|c| matches!(c, crate::sources::SourceConfig::ThreeDMatch(_))).count();
+    for mut c in parsed {
+        // Several 3DMatch-layout folders (one per sensor, as ../shared/data/real/validation):
+        // each keeps its folder's name, so the report has a row per sensor.
+        if let crate::sources::SourceConfig::ThreeDMatch(t) = &mut c {
+            if threedmatch > 1 {
+                if let Some(dir) = t.path.file_name().and_then(|n| n.to_str()) {
+                    t.name = format!("{}/{dir}", t.name);
+                }
+            }
+        }
+        cfg.sources.push(c.into());
+    }
+    if cfg.sources.is_empty() {
+        return Err(AppError::Run("nothing to evaluate: give --store, --source or a --config with [[sources]]".into()));
+    }
+    frame_readers(&cfg, false, max_frames)
+}
+
+/// A reader of one frame to evaluate.
+pub type Reader = Box<dyn Fn() -> Result<Frame> + Send + Sync>;
+
+/// Readers for the frames of a build config (see [`crate::factory::frame_readers`]).
+pub fn frame_readers(cfg: &BuildConfig, held_out_only: bool, max_frames: Option<usize>) -> Result<Vec<Reader>> {
+    let readers = crate::factory::frame_readers(cfg, held_out_only, max_frames)?;
+    Ok(readers.into_iter().map(|r| Box::new(move || Ok(r()?)) as Reader).collect())
+}
+
+/// The build config a store was made with (see [`crate::factory::store_build_config`]).
+pub fn store_build_config(store: &Path) -> Result<BuildConfig> {
+    Ok(crate::factory::store_build_config(store)?)
+}

@@ -1,0 +1,321 @@
+//! Running the evaluation: each map perturbed, recovered by every method (the plane solver
+//! solved once per map) and scored; the maps in parallel, gathered into a [`Report`].
+
+use std::path::Path;
+
+use indicatif::{ProgressBar, ProgressStyle};
+use rand::RngExt;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use super::metrics::{absrel_of_correction, absrel_of_map, best_constant_fov, mean};
+use super::report::{reliability, FocalRow, Report, ShiftRow, SweepRow};
+use super::{methods, EvalOptions, TestShift, MAIN};
+use crate::apps::infer::{Pcm, RecoverOptions};
+use crate::apps::{AppError, Result};
+use crate::geometry::camera::{focal_from_fov, fov_from_focal, Intrinsics};
+use crate::sample::percentile;
+use crate::sources::decode::Plane;
+use crate::sources::frame::Frame;
+
+/// One recovery of one map.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct MethodResult {
+    pub key: String,
+    /// The recovered shift T (normalised units) and the scale-aligned AbsRel it leaves.
+    pub target: f64,
+    pub absrel: f64,
+    /// From `initial_fov`: relative focal error, |vertical FOV error| (deg), the FOV found.
+    pub focal_rel_error: f64,
+    pub fov_error_deg: f64,
+    pub recovered_fov_deg: f64,
+    /// Passes run (network and solver) and whether the recovery converged (see
+    /// [`crate::apps::infer::Recovery::converged`]).
+    pub passes: usize,
+    pub converged: bool,
+    /// From each initial FOV of the sweep.
+    pub sweep_rel_error: Vec<f64>,
+    pub sweep_fov_error_deg: Vec<f64>,
+    /// Who decided the focal and the shift (`planes`, `networks`, `guess` / `none`).
+    pub focal_by: String,
+    pub shift_by: String,
+}
+
+/// One evaluated map's figures.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct FrameResult {
+    pub source: String,
+    pub id: String,
+    pub crop: f64,
+    pub width: usize,
+    pub height: usize,
+    pub true_fov_deg: f64,
+    /// D* (relative) or b in metres (metric).
+    pub shift_draw: f64,
+    pub scale: f64,
+    /// The true target T of the map after the inference normalisation, and the default
+    /// recovery's.
+    pub true_target: f64,
+    pub predicted_target: f64,
+    /// The constant predictor's T for this map (the mean training target, capped).
+    pub constant_target: f64,
+    /// Scale-aligned AbsRel against the truth: the input map, the default recovery's
+    /// correction, the true-target correction and the constant predictor's.
+    pub absrel_input: f64,
+    pub absrel_corrected: f64,
+    pub absrel_true_target: f64,
+    pub absrel_constant: f64,
+    /// Pixels with true depth that the perturbation left without data (p <= 0).
+    pub lost_pixels: usize,
+    /// The default recovery from `initial_fov`: relative error and |vertical FOV error| (deg).
+    pub focal_rel_error: f64,
+    pub fov_error_deg: f64,
+    pub recovered_fov_deg: f64,
+    /// Every recovery of [`methods`], in order.
+    pub methods: Vec<MethodResult>,
+    /// The plane solver's confidences for this map (see [`crate::apps::planes::Solution`]).
+    pub solver_focal_confidence: f64,
+    pub solver_shift_confidence: f64,
+    pub solver_bend: f64,
+}
+
+impl FrameResult {
+    pub fn method(&self, key: &str) -> &MethodResult {
+        self.methods.iter().find(|m| m.key == key).expect("every method is evaluated")
+    }
+}
+
+/// The centre `fraction` of a frame (width and height), with its intrinsics: the same
+/// focal over a smaller image, so a narrower FOV.
+pub fn crop_centre(frame: &Frame, fraction: f64) -> Frame {
+    if fraction >= 1.0 {
+        return frame.clone();
+    }
+    let (w, h) = (((frame.width as f64 * fraction).round() as usize).max(1), ((frame.height as f64 * fraction).round() as usize).max(1));
+    frame.cropped((frame.width - w) / 2, (frame.height - h) / 2, w, h)
+}
+
+/// The test map of a frame: its perturbed depth and the shift in the map's units.
+pub fn perturbed_map(pcm: &Pcm, frame: &Frame, shift: &TestShift, scale: f64, rng: &mut impl rand::Rng) -> (Vec<f32>, f64, f64) {
+    let mode = pcm.normalisation.mode;
+    let (s0, draw) = match shift {
+        TestShift::Relative(t) => (percentile(&frame.depth_m, mode.truth_quantile()), t.draw(rng)),
+        TestShift::Metric([lo, hi]) => (1.0, if lo == hi { *lo } else { rng.random_range(*lo..*hi) }),
+    };
+    let p = frame.depth_m.iter().map(|&d| {
+        let v = scale * (d as f64 / s0 + draw);
+        if d > 0.0 && v > 0.0 {
+            v as f32
+        } else {
+            0.0
+        }
+    });
+    (p.collect(), draw, scale * draw)
+}
+
+/// Evaluates one (cropped) frame through the user's path.
+pub fn eval_frame(pcm: &Pcm, frame: &Frame, crop: f64, opts: &EvalOptions) -> Result<FrameResult> {
+    let path = Path::new(&frame.id);
+    let mut rng = crate::util::seed::rng(opts.seed, &[b"eval", frame.source.as_bytes(), frame.id.as_bytes(), &crop.to_le_bytes()]);
+    let [lo, hi] = opts.scale_range;
+    let scale = if lo == hi { lo } else { rng.random_range(lo.ln()..hi.ln()).exp() };
+    let (p, shift_draw, shift_p) = perturbed_map(pcm, frame, &opts.shift, scale, &mut rng);
+    let plane = Plane { width: frame.width, height: frame.height, data: p };
+    let map = pcm.prepare(&plane, path)?;
+    let p = &plane.data;
+    let true_target = map.norm.target_for(shift_p);
+
+    let (w, h) = (frame.width, frame.height);
+    let truth = &frame.depth_m;
+    let fy = frame.intrinsics.fy;
+    let fov_true = fov_from_focal(fy, h);
+    let errors = |f: f64| ((f - fy).abs() / fy, (fov_from_focal(f, h) - fov_true).abs());
+    let mut methods = Vec::new();
+    // The solver does not depend on the initial guess: solved once, reused by every method
+    // and every initial FOV of the sweep.
+    let f_main = focal_from_fov(opts.initial_fov, h);
+    let solution = pcm.solve_planes(&map, &Intrinsics::centred(f_main, f_main, w, h), &RecoverOptions::default().planes);
+    for (key, _, o) in crate::apps::eval::methods() {
+        let recover_from = |fov: f64| {
+            let f0 = focal_from_fov(fov, h);
+            pcm.recover_with(&map, &Intrinsics::centred(f0, f0, w, h), &o, Some(&solution))
+        };
+        let r = recover_from(opts.initial_fov)?;
+        let (mut sweep_rel, mut sweep_fov) = (Vec::new(), Vec::new());
+        for &fov0 in &opts.initial_fovs {
+            let f = if fov0 == opts.initial_fov { r.focal_px } else { recover_from(fov0)?.focal_px };
+            let (rel, fov) = errors(f);
+            sweep_rel.push(rel);
+            sweep_fov.push(fov);
+        }
+        let (focal_rel_error, fov_error_deg) = errors(r.focal_px);
+        methods.push(MethodResult {
+            key: key.to_string(),
+            target: r.shift,
+            absrel: absrel_of_correction(p, &map, r.shift, truth),
+            focal_rel_error,
+            fov_error_deg,
+            recovered_fov_deg: r.fov_vertical_deg,
+            passes: r.steps.len(),
+            converged: r.converged,
+            sweep_rel_error: sweep_rel,
+            sweep_fov_error_deg: sweep_fov,
+            focal_by: r.decision.focal.to_string(),
+            shift_by: r.decision.shift.to_string(),
+        });
+    }
+    let main = methods.iter().find(|m| m.key == MAIN).expect("the default recovery is evaluated").clone();
+    // The constant predictor replaces the shift network inside the same recovery, cap included.
+    let constant = pcm.shift_mean.clamp(pcm.shift_range[0], pcm.shift_range[1]).min(pcm.shift_cap(&map));
+    Ok(FrameResult {
+        source: frame.source.clone(),
+        id: frame.id.clone(),
+        crop,
+        width: w,
+        height: h,
+        true_fov_deg: fov_true,
+        shift_draw,
+        scale,
+        true_target,
+        predicted_target: main.target,
+        constant_target: constant,
+        absrel_input: absrel_of_map(p, truth),
+        absrel_corrected: main.absrel,
+        absrel_true_target: absrel_of_correction(p, &map, true_target, truth),
+        absrel_constant: absrel_of_correction(p, &map, constant, truth),
+        lost_pixels: truth.iter().zip(p).filter(|(&d, &q)| d > 0.0 && q <= 0.0).count(),
+        focal_rel_error: main.focal_rel_error,
+        fov_error_deg: main.fov_error_deg,
+        recovered_fov_deg: main.recovered_fov_deg,
+        methods,
+        solver_focal_confidence: solution.focal_confidence,
+        solver_shift_confidence: solution.shift_confidence,
+        solver_bend: solution.bend,
+    })
+}
+
+/// Evaluates frames in parallel (decoding and clouds; the networks run one at a time).
+pub fn evaluate(pcm: &Pcm, frames: Vec<Box<dyn Fn() -> Result<Frame> + Send + Sync + '_>>, opts: &EvalOptions) -> Result<Report> {
+    let pb = if opts.progress { ProgressBar::new((frames.len() * opts.crops.len()) as u64) } else { ProgressBar::hidden() };
+    pb.set_style(ProgressStyle::with_template("eval [{bar:30}] {pos}/{len} maps ({per_sec}, eta {eta})").expect("template").progress_chars("=> "));
+    let outcomes: Vec<Vec<Result<FrameResult>>> = frames
+        .par_iter()
+        .map(|read| match read() {
+            Ok(f) => opts
+                .crops
+                .iter()
+                .map(|&c| {
+                    let r = eval_frame(pcm, &crop_centre(&f, c), c, opts);
+                    pb.inc(1);
+                    r
+                })
+                .collect(),
+            Err(e) => {
+                pb.inc(opts.crops.len() as u64);
+                vec![Err(e)]
+            }
+        })
+        .collect();
+    pb.finish_and_clear();
+    let mut results = Vec::new();
+    let mut skipped = 0;
+    for o in outcomes.into_iter().flatten() {
+        match o {
+            Ok(r) => results.push(r),
+            Err(e) => {
+                skipped += 1;
+                if opts.progress {
+                    eprintln!("skipped: {e:#}");
+                }
+            }
+        }
+    }
+    if results.is_empty() {
+        return Err(AppError::Run(format!("no frame could be evaluated ({skipped} skipped)")));
+    }
+    let constant = pcm.shift_mean.clamp(pcm.shift_range[0], pcm.shift_range[1]);
+    let all: Vec<&FrameResult> = results.iter().collect();
+    let mut shift_rows = vec![ShiftRow::of("all".into(), &all)];
+    let [lo, hi] = opts.shift.range();
+    if hi > lo {
+        let w = (hi - lo) / opts.bins as f64;
+        for b in 0..opts.bins {
+            let (a, z) = (lo + b as f64 * w, lo + (b + 1) as f64 * w);
+            let inside: Vec<&FrameResult> =
+                results.iter().filter(|r| r.shift_draw >= a && (r.shift_draw < z || (b == opts.bins - 1 && r.shift_draw <= z))).collect();
+            shift_rows.push(ShiftRow::of(format!("{a:.2} .. {z:.2}"), &inside));
+        }
+    }
+    let crop_rows = if opts.crops.len() > 1 {
+        opts.crops.iter().map(|&c| ShiftRow::of(format!("crop {c}"), &results.iter().filter(|r| r.crop == c).collect::<Vec<_>>())).collect()
+    } else {
+        Vec::new()
+    };
+    let mut names: Vec<&str> = Vec::new();
+    for r in &results {
+        if !names.contains(&r.source.as_str()) {
+            names.push(&r.source);
+        }
+    }
+    let source_rows = if names.len() > 1 {
+        names.iter().map(|&n| ShiftRow::of(format!("source {n}"), &results.iter().filter(|r| r.source == n).collect::<Vec<_>>())).collect()
+    } else {
+        Vec::new()
+    };
+    let focal_reliability = reliability(&results, |r| r.solver_focal_confidence, Some(opts.initial_fov));
+    let shift_reliability = reliability(&results, |r| r.solver_shift_confidence, None);
+    let guess_errors = |fov0: f64| {
+        let rel: Vec<f64> = results
+            .iter()
+            .map(|r| {
+                let (f, ft) = (focal_from_fov(fov0, r.height), focal_from_fov(r.true_fov_deg, r.height));
+                (f - ft).abs() / ft
+            })
+            .collect();
+        let fov: Vec<f64> = results.iter().map(|r| (fov0 - r.true_fov_deg).abs()).collect();
+        (rel, fov)
+    };
+    let best = best_constant_fov(&results);
+    let rows_from = |fov0: f64, sweep: Option<usize>| {
+        let mut rows: Vec<FocalRow> = methods()
+            .into_iter()
+            .map(|(key, label, _)| {
+                let pick = |r: &FrameResult| {
+                    let m = r.method(key);
+                    match sweep {
+                        Some(i) => (m.sweep_rel_error[i], m.sweep_fov_error_deg[i]),
+                        None => (m.focal_rel_error, m.fov_error_deg),
+                    }
+                };
+                FocalRow::of(key, label.to_string(), results.iter().map(|r| pick(r).0), results.iter().map(|r| pick(r).1))
+            })
+            .collect();
+        let (g_rel, g_fov) = guess_errors(fov0);
+        rows.push(FocalRow::of("guess", format!("the {fov0:.0}-degree guess itself"), g_rel.into_iter(), g_fov.into_iter()));
+        rows
+    };
+    let mut focal_rows = rows_from(opts.initial_fov, None);
+    let (b_rel, b_fov) = guess_errors(best);
+    focal_rows.push(FocalRow::of("constant", format!("best constant FOV ({best:.2} deg, chosen on these frames)"), b_rel.into_iter(), b_fov.into_iter()));
+    let sweep = opts.initial_fovs.iter().enumerate().map(|(i, &fov0)| SweepRow { initial_fov: fov0, rows: rows_from(fov0, Some(i)) }).collect();
+    let solver_share = mean(results.iter().map(|r| r.method("planes").converged as u8 as f64));
+    Ok(Report {
+        frames: results.len(),
+        skipped,
+        shift: opts.shift.clone(),
+        scale_range: opts.scale_range,
+        crops: opts.crops.clone(),
+        initial_fov: opts.initial_fov,
+        constant_target: constant,
+        shift_rows,
+        crop_rows,
+        source_rows,
+        focal_reliability,
+        shift_reliability,
+        focal_rows,
+        solver_share,
+        best_constant_fov: best,
+        sweep,
+        per_frame: results,
+    })
+}
