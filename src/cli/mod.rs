@@ -91,5 +91,5 @@ fn one_line(e: &clap::Error) -> String {
     let text = e.render().to_string();
     let text = text.trim().trim_start_matches("error:").trim();
     let text = text.split("\n\nFor more information").next().unwrap_or(text);
-    pcm_factory::sources::frame::one_line(text)
+    pcm_factory::util::one_line(text)
 }

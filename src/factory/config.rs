@@ -153,6 +153,19 @@ impl BuildConfig {
     }
 }
 
+impl<'a> From<&'a BuildConfig> for crate::sample::SampleSettings<'a> {
+    fn from(c: &'a BuildConfig) -> Self {
+        Self {
+            seed: c.seed,
+            normalisation: &c.normalisation,
+            min_valid_fraction: c.min_valid_fraction,
+            max_voxels: c.max_voxels,
+            shift: &c.shift,
+            focal: &c.focal,
+        }
+    }
+}
+
 pub(crate) fn merge(base: &mut toml::Table, over: toml::Table) {
     for (k, v) in over {
         match (base.get_mut(&k), v) {

@@ -535,7 +535,7 @@ pub fn store_build_config(store: &std::path::Path) -> Result<BuildConfig, BuildE
     cfg.as_object_mut().ok_or_else(|| other("store config is not a table"))?.insert("sources".into(), sources.into());
     drop_nulls(&mut cfg);
     let text = toml::to_string(&cfg).map_err(|e| other(&format!("store config cannot be re-read ({e})")))?;
-    BuildConfig::from_toml(&text, &store.display().to_string()).map_err(|e| BuildError::Other(crate::sources::frame::one_line(&e.to_string())))
+    BuildConfig::from_toml(&text, &store.display().to_string()).map_err(|e| BuildError::Other(crate::util::one_line(&e.to_string())))
 }
 
 /// Removes JSON nulls (unset optional keys), which TOML cannot hold.

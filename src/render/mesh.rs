@@ -21,7 +21,7 @@ pub struct Mesh {
 
 impl Mesh {
     pub fn load(path: &Path) -> Result<Self, MeshError> {
-        let err = |reason: String| MeshError { reason: crate::sources::frame::one_line(&reason), path: path.to_path_buf() };
+        let err = |reason: String| MeshError { reason: crate::util::one_line(&reason), path: path.to_path_buf() };
         let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
         let (vertices, triangles) = match ext.as_str() {
             "obj" => load_obj(path).map_err(err)?,

@@ -10,7 +10,6 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::factory::config::BuildConfig;
 use crate::geometry::camera::Intrinsics;
 use crate::geometry::voxel::{voxelise_image, Grid, ImageCloud, VoxelCloud, VoxelError};
 use crate::sources::frame::Frame;
@@ -140,8 +139,24 @@ pub enum SampleError {
 /// Makes all samples of one frame (contract v2, `docs/contract.md`). Draws come from
 /// seeds of (dataset seed, source, frame id, task, sample index), so they do not depend on
 /// which thread runs or in what order.
-pub fn make_samples(frame: &Frame, cfg: &BuildConfig) -> Result<FrameSamples, SampleError> {
-    SCRATCH.with(|s| make_samples_in(frame, cfg, &mut s.borrow_mut()))
+pub fn make_samples<'a>(frame: &Frame, settings: impl Into<SampleSettings<'a>>) -> Result<FrameSamples, SampleError> {
+    let cfg = settings.into();
+    SCRATCH.with(|s| make_samples_in(frame, &cfg, &mut s.borrow_mut()))
+}
+
+/// What making a frame's samples reads of a build config: the sample contract, without the
+/// rest of the build (sources, split, store). A `&BuildConfig` converts into it.
+#[derive(Clone, Copy, Debug)]
+pub struct SampleSettings<'a> {
+    /// The dataset seed every draw is derived from.
+    pub seed: u64,
+    pub normalisation: &'a Normalisation,
+    /// Frames with a smaller share of valid pixels are skipped.
+    pub min_valid_fraction: f64,
+    /// Voxels kept per cloud.
+    pub max_voxels: usize,
+    pub shift: &'a TaskConfig,
+    pub focal: &'a TaskConfig,
 }
 
 /// Per-thread buffers reused from frame to frame.
@@ -158,7 +173,7 @@ thread_local! {
     static SCRATCH: std::cell::RefCell<Scratch> = std::cell::RefCell::new(Scratch::default());
 }
 
-fn make_samples_in(frame: &Frame, cfg: &BuildConfig, scratch: &mut Scratch) -> Result<FrameSamples, SampleError> {
+fn make_samples_in(frame: &Frame, cfg: &SampleSettings, scratch: &mut Scratch) -> Result<FrameSamples, SampleError> {
     let (w, h) = (frame.width, frame.height);
     let Scratch { select, truth, perturbed, map, keys } = scratch;
     // 1. The scale-free truth d*_n = d* / s (0 where invalid).
@@ -168,8 +183,8 @@ fn make_samples_in(frame: &Frame, cfg: &BuildConfig, scratch: &mut Scratch) -> R
     let mut samples = Vec::new();
     for task in Task::ALL {
         let tc = match task {
-            Task::Shift => &cfg.shift,
-            Task::Focal => &cfg.focal,
+            Task::Shift => cfg.shift,
+            Task::Focal => cfg.focal,
         };
         for index in 0..tc.per_frame() {
             let mut rng =
@@ -181,7 +196,7 @@ fn make_samples_in(frame: &Frame, cfg: &BuildConfig, scratch: &mut Scratch) -> R
                 // 2. p = d*_n + D* (a depth model's kind of error), then N(p), as at inference.
                 Task::Shift => {
                     perturb_into(truth, draw as f32, perturbed);
-                    network_map_into(perturbed, w, h, &cfg.normalisation, 0.0, select, map)?;
+                    network_map_into(perturbed, w, h, cfg.normalisation, 0.0, select, map)?;
                     (map.norm.target_for(draw), frame.intrinsics.with_focal_scaled(jitter), 0.0)
                 }
                 // 3. N(d*_n) with its true correction (the true shape, as the second focal
@@ -190,11 +205,11 @@ fn make_samples_in(frame: &Frame, cfg: &BuildConfig, scratch: &mut Scratch) -> R
                 Task::Focal => {
                     let k = frame.intrinsics.with_focal_scaled(draw);
                     if jitter == 0.0 {
-                        network_map_into(truth, w, h, &cfg.normalisation, 0.0, select, map)?;
+                        network_map_into(truth, w, h, cfg.normalisation, 0.0, select, map)?;
                         (draw, k, map.norm.target_for(0.0) as f32)
                     } else {
                         perturb_into(truth, jitter as f32, perturbed);
-                        network_map_into(perturbed, w, h, &cfg.normalisation, 0.0, select, map)?;
+                        network_map_into(perturbed, w, h, cfg.normalisation, 0.0, select, map)?;
                         (draw, k, 0.0)
                     }
                 }
@@ -354,6 +369,7 @@ fn cloud_of(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::factory::config::BuildConfig;
     use crate::geometry::camera::Intrinsics;
 
     fn plane_frame(z: f32, w: usize, h: usize) -> Frame {

@@ -37,14 +37,7 @@ impl FrameError {
     }
 }
 
-/// `text` with every run of whitespace that holds a line break replaced by one space: error
-/// messages stay one line however a library formats its own.
-pub fn one_line(text: &str) -> String {
-    if !text.contains(['\n', '\r']) {
-        return text.to_string();
-    }
-    text.split_whitespace().collect::<Vec<_>>().join(" ")
-}
+pub use crate::util::one_line;
 
 impl Frame {
     /// Builds a frame from raw metric depth: pixels that are not finite-positive or lie

@@ -15,7 +15,7 @@ pub struct WriteError {
 
 impl WriteError {
     fn new(path: &Path, reason: impl std::fmt::Display) -> Self {
-        Self { reason: crate::sources::frame::one_line(&reason.to_string()), path: path.to_path_buf() }
+        Self { reason: crate::util::one_line(&reason.to_string()), path: path.to_path_buf() }
     }
 }
 

@@ -1,11 +1,21 @@
 //! Small things every stage uses: seed derivation ([`seed`]), SIMD dispatch ([`simd`]),
-//! PNG plots ([`plot`]), atomic output writes ([`atomic`]), pixel neighbourhoods, the process's allocator settings and the
-//! project's tool paths.
+//! PNG plots ([`plot`]), atomic output writes ([`atomic`]), one-line error text, pixel
+//! neighbourhoods, the process's allocator settings and the project's tool paths. It
+//! imports no other stage.
 
 pub mod atomic;
 pub mod plot;
 pub mod seed;
 pub mod simd;
+
+/// `text` with every run of whitespace that holds a line break replaced by one space: error
+/// messages stay one line however a library formats its own.
+pub fn one_line(text: &str) -> String {
+    if !text.contains(['\n', '\r']) {
+        return text.to_string();
+    }
+    text.split_whitespace().collect::<Vec<_>>().join(" ")
+}
 
 /// Whether `f` holds for one of the (up to 8) neighbours of pixel (x, y) of a `w` x `h`
 /// image, given as row-major indices; the pixel itself is not asked.
