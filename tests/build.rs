@@ -8,9 +8,9 @@ use std::process::Command;
 use std::time::{Duration, Instant};
 
 use pcm_factory::factory::config::BuildConfig;
+use pcm_factory::factory::SourceConfig;
 use pcm_factory::factory::{build, BuildOptions};
 use pcm_factory::sample::{make_samples, Task};
-use pcm_factory::sources::SourceConfig;
 use pcm_factory::store::inspect;
 use pcm_factory::store::StoreReader;
 

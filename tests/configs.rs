@@ -87,10 +87,10 @@ fn reference_config_lists_every_key_at_its_default() {
             continue; // has required keys without defaults (depth_glob)
         }
         let defaults = if kind == "boxrooms" {
-            pcm_factory::sources::SourceConfig::parse_cli("boxrooms:200").unwrap()
+            pcm_factory::factory::SourceConfig::parse_cli("boxrooms:200").unwrap()
         } else {
             let path = toml::Table::try_from(&s.config).unwrap()["path"].as_str().unwrap().to_string();
-            pcm_factory::sources::SourceConfig::parse_cli(&format!("{kind}:{path}")).unwrap()
+            pcm_factory::factory::SourceConfig::parse_cli(&format!("{kind}:{path}")).unwrap()
         };
         assert_eq!(&s.config, &defaults, "{kind} example is not at its defaults");
     }

@@ -9,9 +9,10 @@ use std::sync::OnceLock;
 
 use pcm_factory::apps::eval::{absrel_of_correction, absrel_of_map, absrel_scale_aligned, evaluate, frame_readers, store_build_config, EvalOptions, TestShift};
 use pcm_factory::apps::infer::{corrected_points, infer_paths, read_map, FocalMethod, InferOptions, MapKind, Pcm, RecoverOptions};
+use pcm_factory::factory::SourceConfig;
 use pcm_factory::sample::{network_map, NormMode, Normalisation, Task};
+use pcm_factory::sources::decode;
 use pcm_factory::sources::frame::Frame;
-use pcm_factory::sources::{decode, SourceConfig};
 use pcm_factory::train::{train, TrainOptions};
 
 /// A trained shift and focal pair (1 epoch each on the box-room store), once per binary.

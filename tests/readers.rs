@@ -4,8 +4,9 @@ mod common;
 
 use std::path::{Path, PathBuf};
 
+use pcm_factory::factory::SourceConfig;
 use pcm_factory::sources::frame::Frame;
-use pcm_factory::sources::{Source, SourceConfig};
+use pcm_factory::sources::Source;
 
 fn open(kind: &str, path: &Path) -> Box<dyn Source> {
     SourceConfig::parse_cli(&format!("{kind}:{}", path.display())).unwrap().open()

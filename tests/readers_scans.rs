@@ -6,8 +6,9 @@ mod common;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
+use pcm_factory::factory::SourceConfig;
 use pcm_factory::sources::frame::Frame;
-use pcm_factory::sources::{Source, SourceConfig};
+use pcm_factory::sources::Source;
 
 fn seven() -> PathBuf {
     common::real().join("7scenes")

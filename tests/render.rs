@@ -7,10 +7,10 @@ use std::path::Path;
 
 use parry3d::math::{Pose, Rot3, Vector};
 use parry3d::shape::SharedShape;
+use pcm_factory::factory::SourceConfig;
 use pcm_factory::render::shade::{Lighting, Material, Pattern};
 use pcm_factory::render::world::{Object, World};
 use pcm_factory::render::{render_frame, render_view, write_frame, Camera, Scene, SceneInstance};
-use pcm_factory::sources::SourceConfig;
 
 fn instance(objects: Vec<Object>) -> SceneInstance {
     SceneInstance {

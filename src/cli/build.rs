@@ -3,8 +3,8 @@ use std::path::PathBuf;
 use anyhow::Result;
 
 use super::args::{build_config, parse_part, print_out};
+use pcm_factory::factory::SourceConfig;
 use pcm_factory::factory::{build, dry_run, BuildOptions};
-use pcm_factory::sources::SourceConfig;
 
 /// Build a sample store from RGB-D sources.
 #[derive(clap::Args)]

@@ -8,7 +8,8 @@ use std::time::Instant;
 
 use super::{build_listed, BuildError, BuildOptions, Listed};
 use crate::factory::config::BuildConfig;
-use crate::sources::{FrameRef, Source, SourceConfig};
+use crate::factory::SourceConfig;
+use crate::sources::{FrameRef, Source};
 use crate::store::StoreReader;
 
 /// The speed target per frame and core, and the PNG decode time it was set against (both

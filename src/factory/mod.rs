@@ -6,6 +6,9 @@
 pub mod bench;
 pub mod config;
 pub mod select;
+pub mod sources;
+
+pub use sources::SourceConfig;
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;

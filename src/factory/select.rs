@@ -8,8 +8,9 @@ use std::path::PathBuf;
 
 use serde::{Deserialize, Serialize};
 
+use crate::factory::SourceConfig;
 use crate::sources::sensor::SensorSpec;
-use crate::sources::{FrameRef, SourceConfig};
+use crate::sources::FrameRef;
 
 /// Per-source selection keys, written in the same `[[sources]]` table as the source.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -15,6 +15,7 @@ pub mod packet;
 pub mod primitive;
 pub mod scene;
 pub mod shade;
+pub mod source;
 pub mod viewpoint;
 pub mod world;
 

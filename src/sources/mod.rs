@@ -8,15 +8,12 @@ pub mod decode;
 pub mod frame;
 pub mod kenburns;
 pub mod png16;
-pub mod rendered;
 pub mod scannet;
 pub mod sensor;
 pub mod taskonomy;
 pub mod threedmatch;
 
 use std::path::{Path, PathBuf};
-
-use serde::{Deserialize, Serialize};
 
 use crate::sources::frame::{Frame, FrameError};
 
@@ -58,60 +55,6 @@ pub enum SourceError {
     Config(String),
     #[error("source '{source_name}' lists no frames: no {names} under {} (links followed)", path.display())]
     Empty { source_name: String, path: PathBuf, names: String },
-}
-
-/// A source as written in a build config (`[[sources]]` tables) or on the command line
-/// (`--source KIND:PATH`, every other key at its default).
-#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
-#[serde(tag = "kind", rename_all = "lowercase")]
-pub enum SourceConfig {
-    Taskonomy(taskonomy::TaskonomyConfig),
-    Kenburns(kenburns::KenBurnsConfig),
-    Boxrooms(crate::render::boxrooms::BoxRoomsConfig),
-    /// A scene file rendered in memory.
-    Scene(rendered::SceneSourceConfig),
-    /// ScanNet: a SensReader export folder, a .sens file, or a folder of either.
-    Scannet(scannet::ScanNetConfig),
-    /// 3DMatch / 7-Scenes / SUN3D `frame-XXXXXX.*` layout.
-    #[serde(rename = "3dmatch")]
-    ThreeDMatch(threedmatch::ThreeDMatchConfig),
-    /// A layout described in the config (globs, scale, intrinsics).
-    Custom(custom::CustomConfig),
-}
-
-impl SourceConfig {
-    /// Parses `KIND:PATH` (for `boxrooms`, PATH is the frame count; for `scene`, a scene
-    /// file with an optional `#COUNT`, e.g. `scene:scenes/indoor-room.toml#500`).
-    pub fn parse_cli(spec: &str) -> Result<Self, SourceError> {
-        let (kind, path) = spec.split_once(':').ok_or_else(|| SourceError::Config(format!("--source wants KIND:PATH, got '{spec}'")))?;
-        let mut table = toml::Table::new();
-        table.insert("kind".into(), kind.into());
-        if kind == "boxrooms" {
-            let count: i64 = path.parse().map_err(|_| SourceError::Config(format!("--source boxrooms:N wants a frame count, got '{path}'")))?;
-            table.insert("count".into(), count.into());
-        } else if kind == "scene" {
-            let (file, count) = path.split_once('#').unwrap_or((path, "100"));
-            let count: i64 = count.parse().map_err(|_| SourceError::Config(format!("--source scene:FILE#N wants a frame count, got '{count}'")))?;
-            table.insert("path".into(), file.into());
-            table.insert("count".into(), count.into());
-        } else {
-            table.insert("path".into(), path.into());
-        }
-        toml::Value::Table(table).try_into().map_err(|e: toml::de::Error| SourceError::Config(format!("--source {spec}: {}", e.message())))
-    }
-
-    /// Opens the reader this config describes.
-    pub fn open(&self) -> Box<dyn Source> {
-        match self {
-            SourceConfig::Taskonomy(c) => Box::new(taskonomy::Taskonomy::new(c.clone())),
-            SourceConfig::Kenburns(c) => Box::new(kenburns::KenBurns::new(c.clone())),
-            SourceConfig::Boxrooms(c) => Box::new(crate::render::boxrooms::BoxRooms::new(c.clone())),
-            SourceConfig::Scene(c) => Box::new(rendered::SceneSource::new(c.clone())),
-            SourceConfig::Scannet(c) => Box::new(scannet::ScanNet::new(c.clone())),
-            SourceConfig::ThreeDMatch(c) => Box::new(threedmatch::ThreeDMatch::new(c.clone())),
-            SourceConfig::Custom(c) => Box::new(custom::Custom::new(c.clone())),
-        }
-    }
 }
 
 /// Files seen by listings so far in this process (for progress displays while listing).

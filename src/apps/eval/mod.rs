@@ -134,13 +134,13 @@ pub fn readers_for(store: Option<&Path>, config: Option<&Path>, sources: &[Strin
         Some(c) => BuildConfig::from_file(c)?,
         None => BuildConfig::defaults(),
     };
-    let parsed: Vec<crate::sources::SourceConfig> =
-        sources.iter().map(|s| crate::sources::SourceConfig::parse_cli(s)).collect::<std::result::Result<_, _>>()?;
-    let threedmatch = parsed.iter().filter(|c| matches!(c, crate::sources::SourceConfig::ThreeDMatch(_))).count();
+    let parsed: Vec<crate::factory::SourceConfig> =
+        sources.iter().map(|s| crate::factory::SourceConfig::parse_cli(s)).collect::<std::result::Result<_, _>>()?;
+    let threedmatch = parsed.iter().filter(|c| matches!(c, crate::factory::SourceConfig::ThreeDMatch(_))).count();
     for mut c in parsed {
         // Several 3DMatch-layout folders (one per sensor, as ../shared/data/real/validation):
         // each keeps its folder's name, so the report has a row per sensor.
-        if let crate::sources::SourceConfig::ThreeDMatch(t) = &mut c {
+        if let crate::factory::SourceConfig::ThreeDMatch(t) = &mut c {
             if threedmatch > 1 {
                 if let Some(dir) = t.path.file_name().and_then(|n| n.to_str()) {
                     t.name = format!("{}/{dir}", t.name);

@@ -6,9 +6,9 @@ use std::sync::OnceLock;
 
 use serde::{Deserialize, Serialize};
 
-use super::{FrameRef, Source, SourceError};
 use crate::render::{render_frame, Scene};
 use crate::sources::frame::{Frame, FrameError};
+use crate::sources::{FrameRef, Source, SourceError};
 
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
