@@ -8,14 +8,14 @@
 //!   training samples (with [`geometry`]: the camera and the voxeliser);
 //! - [`store`]: the sharded zarr v3 store, its summary ([`store::inspect`]) and the training
 //!   batches read back from it ([`store::loader`]);
-//! - [`factory`]: the build config, the frame selection and the parallel, resumable pipeline
-//!   from sources to a store;
+//! - [`factory`]: the build config with the source kinds it names, the frame selection and
+//!   the parallel, resumable pipeline from sources to a store;
 //! - with the `train` feature (libtorch): [`model`], the PVCNN, and [`train`], its trainer;
 //! - [`apps`]: what users run on top: inference ([`apps::infer`], with the plane solver
 //!   [`apps::planes`]), evaluation, studies and the demo;
-//! - [`util`]: seeds, SIMD dispatch, plots and the project's tool paths.
+//! - [`util`]: seeds, SIMD dispatch, plots, atomic writes and the project's tool paths.
 //!
-//! The `pcmf` binary (`src/main.rs`, `src/cli/`) is a thin layer over these.
+//! Each stage imports only the stages below it (`docs/architecture.md`). The `pcmf` binary (`src/main.rs`, `src/cli/`) is a thin layer over these.
 
 pub mod apps;
 pub mod factory;
