@@ -644,7 +644,7 @@ fn colour_for(input: &Path, rgb: Option<&Path>, single: bool) -> Option<std::pat
 pub fn infer_paths(pcm: &Pcm, inputs: &[std::path::PathBuf], opts: &InferOptions) -> Vec<Result<InferOutput>> {
     use rayon::prelude::*;
     let single = inputs.len() == 1;
-    let pb = if opts.progress && !single { indicatif::ProgressBar::new(inputs.len() as u64) } else { indicatif::ProgressBar::hidden() };
+    let pb = crate::util::progress::bar(inputs.len() as u64, opts.progress && !single);
     pb.set_style(indicatif::ProgressStyle::with_template("infer [{bar:30}] {pos}/{len} maps ({per_sec}, eta {eta})").unwrap().progress_chars("=> "));
     let results = inputs
         .par_iter()

@@ -120,7 +120,7 @@ pub fn source_stats(cfg: &BuildConfig, max_frames: Option<usize>, progress: bool
     let mut out = Vec::new();
     for (i, s) in sources.iter().enumerate() {
         let mine: Vec<_> = listed.iter().filter(|l| l.source as usize == i).take(max_frames.unwrap_or(usize::MAX)).collect();
-        let bar = if progress { indicatif::ProgressBar::new(mine.len() as u64) } else { indicatif::ProgressBar::hidden() };
+        let bar = crate::util::progress::bar(mine.len() as u64, progress);
         let read: Vec<Result<FrameStats, FrameError>> = mine
             .par_iter()
             .map(|l| {

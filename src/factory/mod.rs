@@ -344,7 +344,7 @@ pub fn build_listed(cfg: &BuildConfig, sources: &[Box<dyn Source>], listed: &[Li
     let mine: Vec<u64> = (0..layout.n_shards()).filter(|g| g % parts == part).collect();
     let todo = shards_to_build(&writer, &mine, opts.retry_skipped)?;
     let frames_todo: u64 = todo.iter().map(|&g| layout.shard_frames(g).count() as u64).sum();
-    let bar = if opts.progress { ProgressBar::new(frames_todo) } else { ProgressBar::hidden() };
+    let bar = crate::util::progress::bar(frames_todo, opts.progress);
     bar.set_style(
         ProgressStyle::with_template("{spinner} [{elapsed_precise}] {bar:40} {pos}/{len} frames {per_sec} ETA {eta} {msg}")
             .expect("template")

@@ -270,11 +270,11 @@ pub fn render_to_folder_with(
     progress: bool,
     sensor: &crate::sources::sensor::SensorModel,
 ) -> Result<f64, SceneError> {
-    use indicatif::{ProgressBar, ProgressStyle};
+    use indicatif::ProgressStyle;
     let err = |reason: String| SceneError { reason, path: out.to_path_buf() };
     let pool = rayon::ThreadPoolBuilder::new().num_threads(threads.unwrap_or(0)).build().map_err(|e| err(format!("thread pool: {e}")))?;
     std::fs::create_dir_all(out).map_err(|e| err(format!("cannot create the output folder ({})", e.kind())))?;
-    let bar = if progress { ProgressBar::new(count as u64) } else { ProgressBar::hidden() };
+    let bar = crate::util::progress::bar(count as u64, progress);
     bar.set_style(
         ProgressStyle::with_template("{spinner} [{elapsed_precise}] {bar:40} {pos}/{len} frames {per_sec} ETA {eta}").expect("template").progress_chars("=> "),
     );

@@ -498,10 +498,7 @@ pub fn plot_curves(path: &Path, task: Task, metrics: &[EpochMetrics]) -> Result<
 }
 
 fn progress(quiet: bool, n: u64, prefix: &str) -> ProgressBar {
-    if quiet {
-        return ProgressBar::hidden();
-    }
-    let pb = ProgressBar::new(n);
+    let pb = crate::util::progress::bar(n, !quiet);
     pb.set_style(ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} batches, {msg} (eta {eta})").unwrap().progress_chars("=> "));
     pb.set_prefix(prefix.to_string());
     pb

@@ -5,6 +5,7 @@
 
 pub mod atomic;
 pub mod plot;
+pub mod progress;
 pub mod seed;
 pub mod simd;
 

@@ -3,7 +3,7 @@
 
 use std::path::Path;
 
-use indicatif::{ProgressBar, ProgressStyle};
+use indicatif::ProgressStyle;
 use rand::RngExt;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -196,7 +196,7 @@ pub fn eval_frame(pcm: &Pcm, frame: &Frame, crop: f64, opts: &EvalOptions) -> Re
 
 /// Evaluates frames in parallel (decoding and clouds; the networks run one at a time).
 pub fn evaluate(pcm: &Pcm, frames: Vec<Box<dyn Fn() -> Result<Frame> + Send + Sync + '_>>, opts: &EvalOptions) -> Result<Report> {
-    let pb = if opts.progress { ProgressBar::new((frames.len() * opts.crops.len()) as u64) } else { ProgressBar::hidden() };
+    let pb = crate::util::progress::bar((frames.len() * opts.crops.len()) as u64, opts.progress);
     pb.set_style(ProgressStyle::with_template("eval [{bar:30}] {pos}/{len} maps ({per_sec}, eta {eta})").expect("template").progress_chars("=> "));
     let outcomes: Vec<Vec<Result<FrameResult>>> = frames
         .par_iter()

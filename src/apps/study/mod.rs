@@ -16,7 +16,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 
 use super::{AppError, Result};
-use indicatif::{ProgressBar, ProgressStyle};
+use indicatif::ProgressStyle;
 use serde::Deserialize;
 
 use crate::apps::eval::{evaluate, frame_readers, readers_for, EvalOptions, Reader, Report, TestShift};
@@ -363,7 +363,7 @@ struct Job {
 
 /// Runs the trainings, `jobs` at a time, each on cores / jobs threads; the first error wins.
 fn run_trainings(queue: Vec<Job>, jobs: usize, device: tch::Device, progress: bool) -> Result<()> {
-    let pb = if progress { ProgressBar::new(queue.len() as u64) } else { ProgressBar::hidden() };
+    let pb = crate::util::progress::bar(queue.len() as u64, progress);
     pb.set_style(ProgressStyle::with_template("trainings [{bar:30}] {pos}/{len} ({elapsed}, eta {eta}) {msg}").expect("template").progress_chars("=> "));
     let queue = Mutex::new(VecDeque::from(queue));
     let failed: Mutex<Option<AppError>> = Mutex::new(None);
@@ -389,19 +389,7 @@ fn run_trainings(queue: Vec<Job>, jobs: usize, device: tch::Device, progress: bo
                 quiet: true,
             });
             match r {
-                Ok(_) => {
-                    pb.inc(1);
-                    // Where no bar is drawn (a log file), a line per finished training.
-                    if progress && pb.is_hidden() {
-                        eprintln!(
-                            "trained {} ({}/{}, {:.0} s into the trainings)",
-                            job.label,
-                            pb.position(),
-                            pb.length().unwrap_or(0),
-                            pb.elapsed().as_secs_f64()
-                        );
-                    }
-                }
+                Ok(_) => pb.inc(1),
                 Err(e) => {
                     failed.lock().expect("lock").get_or_insert(AppError::Run(format!("{}: {e}", job.label)));
                 }
