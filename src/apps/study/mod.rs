@@ -420,7 +420,7 @@ pub fn run(study: &StudyConfig, out: &Path, device: tch::Device, progress: bool)
     let base = BuildConfig::from_file(&study.base)?;
     // Stores first (each build uses every core), then the trainings, then the evaluations.
     let mut queue = Vec::new();
-    let mut configs = Vec::new();
+    let mut seeds_of = Vec::new();
     for v in &study.variants {
         let (bc, tc) = study.variant_configs(v)?;
         let store = out.join(&v.name).join("store.zarr");
@@ -445,11 +445,11 @@ pub fn run(study: &StudyConfig, out: &Path, device: tch::Device, progress: bool)
                 }
             }
         }
-        configs.push(seeds);
+        seeds_of.push(seeds);
     }
     run_trainings(queue, study.jobs, device, progress)?;
     let mut results = Vec::new();
-    for (v, seeds) in study.variants.iter().zip(configs) {
+    for (v, seeds) in study.variants.iter().zip(seeds_of) {
         let mut per_seed = Vec::new();
         for seed in seeds {
             let dir = run_dir(out, &v.name, seed);
