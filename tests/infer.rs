@@ -212,6 +212,49 @@ fn recovery_repeats_passes_until_the_focal_settles_or_uses_the_plane_solver() {
 }
 
 #[test]
+fn batched_recoveries_of_many_maps_match_lone_ones_and_repeat_bit_for_bit() {
+    use pcm_factory::geometry::camera::{focal_from_fov, Intrinsics};
+    let (shift, focal) = models();
+    let pcm = Pcm::load(&shift, &focal, common::device()).unwrap();
+    let maps: Vec<_> = (0..3)
+        .map(|i| {
+            let frame = boxroom_frame(i);
+            let p: Vec<f32> = frame.depth_m.iter().map(|&d| if d > 0.0 { d + 0.3 * i as f32 } else { 0.0 }).collect();
+            let map = pcm.prepare(&decode::Plane { width: frame.width, height: frame.height, data: p }, Path::new("x")).unwrap();
+            (map, frame.width, frame.height)
+        })
+        .collect();
+    let options = [RecoverOptions::reference(), RecoverOptions::with_method(FocalMethod::Net), RecoverOptions::default()];
+    let fovs = [30.0, 60.0];
+    let per_map = options.len() * fovs.len();
+    let k0 = |i: usize| {
+        let (_, w, h) = &maps[i / per_map];
+        let f0 = focal_from_fov(fovs[i % fovs.len()], *h);
+        Intrinsics::centred(f0, f0, *w, *h)
+    };
+    let refs: Vec<_> = maps.iter().map(|(m, _, _)| m).collect();
+    let jobs: Vec<usize> = (0..maps.len() * per_map).map(|i| i / per_map).collect();
+    let run = || {
+        pcm_factory::apps::passes::recover_batched(&pcm, &refs, &jobs, |i, passes| {
+            let o = &options[(i % per_map) / fovs.len()];
+            pcm.recover_using(refs[jobs[i]], &k0(i), o, None, passes).unwrap()
+        })
+    };
+    let (first, second) = (run(), run());
+    for (i, (a, b)) in first.iter().zip(&second).enumerate() {
+        // The same requests share the same forwards every time.
+        assert_eq!((a.focal_px.to_bits(), a.shift.to_bits(), a.steps.len()), (b.focal_px.to_bits(), b.shift.to_bits(), b.steps.len()), "job {i}");
+        // A lone recovery's first pass sees the same cloud: a batched forward may differ in
+        // the last bits of an output, never more. (Later passes may part: a focal 1e-7 away
+        // moves points across voxel borders and the fixed-size point draw changes.)
+        let lone = pcm.recover(refs[jobs[i]], &k0(i), &options[(i % per_map) / fovs.len()]).unwrap();
+        let (s, t) = (&a.steps[0], &lone.steps[0]);
+        assert_eq!(s.network, t.network);
+        assert!((s.output - t.output).abs() <= 1e-5 * t.output.abs().max(1.0), "job {i}: {} vs {}", s.output, t.output);
+    }
+}
+
+#[test]
 fn the_default_recovery_leaves_a_right_map_alone_and_says_who_decided() {
     let (shift, focal) = models();
     let pcm = Pcm::load(&shift, &focal, common::device()).unwrap();

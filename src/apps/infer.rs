@@ -196,9 +196,19 @@ impl Pcm {
     /// [`Pcm::predict`] over `views` views: the mean, the standard deviation over the views,
     /// and the points seen.
     pub fn predict_views(&self, task: Task, p: &NetworkMap, correction: f32, k: &Intrinsics, views: usize) -> Result<(f64, f64, usize)> {
-        let (voxel, points, net) = match task {
-            Task::Shift => (self.shift_voxel, self.shift_points, &self.shift),
-            Task::Focal => (self.focal_voxel, self.focal_points, &self.focal),
+        let (rows, n) = self.pass_points(task, p, correction, k, views)?;
+        let outs = self.forward_rows(task, &rows)?;
+        let (mean, spread) = summarise(task, &outs)?;
+        Ok((mean, spread, n))
+    }
+
+    /// What one network pass sees: `views` draws of the network's fixed number of points
+    /// (odd ones mirrored) from the cloud of N(p) - `correction` seen with `k`, as
+    /// [views, 3, points] flattened, and the cloud's size (voxels).
+    pub(crate) fn pass_points(&self, task: Task, p: &NetworkMap, correction: f32, k: &Intrinsics, views: usize) -> Result<(Vec<f32>, usize)> {
+        let (voxel, points) = match task {
+            Task::Shift => (self.shift_voxel, self.shift_points),
+            Task::Focal => (self.focal_voxel, self.focal_points),
         };
         // Fixed seeds: the same map always gives the same answer.
         let mut rng = crate::util::seed::rng(0, &[b"infer", task.name().as_bytes()]);
@@ -217,19 +227,23 @@ impl Pcm {
                 crate::store::loader::mirror_x(view);
             }
         }
-        let t = Tensor::from_slice(&drawn).view([views as i64, 3, points as i64]).to_device(self.device);
+        Ok((drawn, cloud.len()))
+    }
+
+    /// The network's output for each row of `rows` ([rows, 3, points] flattened), in one
+    /// forward pass (batch norm in inference mode: rows do not see each other).
+    pub(crate) fn forward_rows(&self, task: Task, rows: &[f32]) -> Result<Vec<f64>> {
+        let (points, net) = match task {
+            Task::Shift => (self.shift_points, &self.shift),
+            Task::Focal => (self.focal_points, &self.focal),
+        };
+        let t = Tensor::from_slice(rows).view([-1, 3, points as i64]).to_device(self.device);
         let net = net.lock().expect("network lock");
-        let outs: Vec<f64> = tch::no_grad(|| net.model.forward_t(&t, false))
+        tch::no_grad(|| net.model.forward_t(&t, false))
             .to_kind(tch::Kind::Double)
             .view([-1])
             .try_into()
-            .map_err(|e| AppError::Run(format!("network output ({e})")))?;
-        let out = outs.iter().sum::<f64>() / outs.len() as f64;
-        if !out.is_finite() {
-            return Err(AppError::Run(format!("the {} network's output is not finite ({out})", task.name())));
-        }
-        let spread = (outs.iter().map(|o| (o - out).powi(2)).sum::<f64>() / outs.len() as f64).sqrt();
-        Ok((out, spread, cloud.len()))
+            .map_err(|e| AppError::Run(format!("network output ({e})")))
     }
 
     /// The plane solver's answer for a map (seen from the initial focal `k0.fy`), searched
@@ -253,6 +267,20 @@ impl Pcm {
     /// [`Pcm::solve_planes`] with `o.planes`, seen from any initial focal): the solver does
     /// not depend on the initial guess, so an evaluation solves each map once.
     pub fn recover_with(&self, p: &NetworkMap, k0: &Intrinsics, o: &RecoverOptions, planes: Option<&crate::apps::planes::Solution>) -> Result<Recovery> {
+        self.recover_using(p, k0, o, planes, &|task, correction, k, views| self.predict_views(task, p, correction, k, views))
+    }
+
+    /// [`Pcm::recover_with`] with the network passes answered by `passes` (task, correction,
+    /// focal, views -> mean, spread, points): [`Pcm::predict_views`] on this map, or a
+    /// [`crate::apps::passes`] round that batches the passes of many recoveries.
+    pub fn recover_using(
+        &self,
+        p: &NetworkMap,
+        k0: &Intrinsics,
+        o: &RecoverOptions,
+        planes: Option<&crate::apps::planes::Solution>,
+        passes: &PassFn<'_>,
+    ) -> Result<Recovery> {
         let mut steps = Vec::new();
         let uses_solver = o.focal_method != FocalMethod::Net;
         let sol = uses_solver.then(|| match planes {
@@ -319,7 +347,7 @@ impl Pcm {
         // The auto recovery judges the shift network by its spread over several views.
         let shift_views = if o.focal_method == FocalMethod::Auto { self.views.max(o.shift_views) } else { self.views };
         let shift_pass = |k: &Intrinsics, steps: &mut Vec<Step>, decision: &mut Decision| -> Result<f64> {
-            let (d, sd, n) = self.predict_views(Task::Shift, p, 0.0, k, shift_views)?;
+            let (d, sd, n) = passes(Task::Shift, 0.0, k, shift_views)?;
             let mut t = self.clamp_shift(p, d);
             decision.shift = "networks";
             if o.focal_method == FocalMethod::Auto {
@@ -348,14 +376,14 @@ impl Pcm {
             // Focal, then shift, then focal again, ... (the reference stops after the second
             // focal pass); converged once a focal pass after a shift pass changes the focal by
             // less than the tolerance. A shift the solver fixed stays.
-            let passes = match o.order {
+            let focal_passes = match o.order {
                 Order::Reference => 2,
                 Order::Converge => o.max_passes.max(2),
             };
             decision.focal = "networks";
-            for pass in 0..passes {
+            for pass in 0..focal_passes {
                 // Focal: the output is f_input / f_true, so it divides.
-                let (a, sd, n) = self.predict_views(Task::Focal, p, shift as f32, &k, self.views)?;
+                let (a, sd, n) = passes(Task::Focal, shift as f32, &k, self.views)?;
                 let a_used = a.clamp(self.focal_range[0], self.focal_range[1]);
                 k = scale_k(&k, a_used);
                 steps.push(Step { network: "focal", output: a, used: a_used, focal_px: k.fy, shift, voxels: n, spread: sd });
@@ -363,7 +391,7 @@ impl Pcm {
                     converged = true;
                     break;
                 }
-                if pass + 1 == passes {
+                if pass + 1 == focal_passes {
                     converged = o.order == Order::Reference;
                     break;
                 }
@@ -407,6 +435,21 @@ impl Pcm {
         d.clamp(self.shift_range[0], self.shift_range[1]).min(self.shift_cap(p))
     }
 }
+
+/// The mean and the standard deviation of a pass's outputs over its views; a non-finite
+/// mean is an error (a broken network).
+pub(crate) fn summarise(task: Task, outs: &[f64]) -> Result<(f64, f64)> {
+    let mean = outs.iter().sum::<f64>() / outs.len() as f64;
+    if !mean.is_finite() {
+        return Err(AppError::Run(format!("the {} network's output is not finite ({mean})", task.name())));
+    }
+    let spread = (outs.iter().map(|o| (o - mean).powi(2)).sum::<f64>() / outs.len() as f64).sqrt();
+    Ok((mean, spread))
+}
+
+/// A recovery's network passes: (task, correction, focal, views) -> (mean output, spread
+/// over the views, points seen), as [`Pcm::predict_views`] answers them for one map.
+pub type PassFn<'a> = dyn Fn(Task, f32, &Intrinsics, usize) -> Result<(f64, f64, usize)> + Sync + 'a;
 
 /// Both focal lengths divided by the focal ratio a = f_input / f_true.
 fn scale_k(k: &Intrinsics, a: f64) -> Intrinsics {

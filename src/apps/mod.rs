@@ -10,6 +10,8 @@ pub mod depth_map;
 pub mod eval;
 #[cfg(feature = "train")]
 pub mod infer;
+#[cfg(feature = "train")]
+pub mod passes;
 pub mod planes;
 pub mod stats;
 

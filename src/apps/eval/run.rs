@@ -11,10 +11,11 @@ use serde::{Deserialize, Serialize};
 use super::metrics::{absrel_of_correction, absrel_of_map, best_constant_fov, mean};
 use super::report::{reliability, FocalRow, Report, ShiftRow, SweepRow};
 use super::{methods, EvalOptions, TestShift, MAIN};
-use crate::apps::infer::{Pcm, RecoverOptions};
+use crate::apps::infer::{Pcm, RecoverOptions, Recovery};
+use crate::apps::planes::Solution;
 use crate::apps::{AppError, Result};
 use crate::geometry::camera::{focal_from_fov, fov_from_focal, Intrinsics};
-use crate::sample::percentile;
+use crate::sample::{percentile, NetworkMap};
 use crate::sources::decode::Plane;
 use crate::sources::frame::Frame;
 
@@ -113,38 +114,91 @@ pub fn perturbed_map(pcm: &Pcm, frame: &Frame, shift: &TestShift, scale: f64, rn
     (p.collect(), draw, scale * draw)
 }
 
-/// Evaluates one (cropped) frame through the user's path.
-pub fn eval_frame(pcm: &Pcm, frame: &Frame, crop: f64, opts: &EvalOptions) -> Result<FrameResult> {
+/// Maps recovered together (their network passes batched): more fill the batches, each
+/// holds its frame in memory meanwhile.
+const MAPS_PER_ROUND: usize = 12;
+
+/// A test map made from a (cropped) frame, solved by the plane solver, ready to recover.
+pub struct TestMap {
+    frame: Frame,
+    crop: f64,
+    scale: f64,
+    shift_draw: f64,
+    true_target: f64,
+    p: Vec<f32>,
+    map: NetworkMap,
+    /// The solver does not depend on the initial guess: solved once, reused by every
+    /// method and every initial FOV of the sweep.
+    solution: Solution,
+}
+
+/// The initial FOVs each method recovers a map from: the main one, then the sweep's others.
+fn initial_fovs(opts: &EvalOptions) -> Vec<f64> {
+    let mut fovs = vec![opts.initial_fov];
+    fovs.extend(opts.initial_fovs.iter().copied().filter(|&f| f != opts.initial_fov));
+    fovs
+}
+
+/// Perturbs a (cropped) frame into its test map and solves its planes.
+pub fn test_map(pcm: &Pcm, frame: Frame, crop: f64, opts: &EvalOptions) -> Result<TestMap> {
     let path = Path::new(&frame.id);
     let mut rng = crate::util::seed::rng(opts.seed, &[b"eval", frame.source.as_bytes(), frame.id.as_bytes(), &crop.to_le_bytes()]);
     let [lo, hi] = opts.scale_range;
     let scale = if lo == hi { lo } else { rng.random_range(lo.ln()..hi.ln()).exp() };
-    let (p, shift_draw, shift_p) = perturbed_map(pcm, frame, &opts.shift, scale, &mut rng);
+    let (p, shift_draw, shift_p) = perturbed_map(pcm, &frame, &opts.shift, scale, &mut rng);
     let plane = Plane { width: frame.width, height: frame.height, data: p };
     let map = pcm.prepare(&plane, path)?;
-    let p = &plane.data;
     let true_target = map.norm.target_for(shift_p);
+    let (w, h) = (frame.width, frame.height);
+    let f_main = focal_from_fov(opts.initial_fov, h);
+    let solution = pcm.solve_planes(&map, &Intrinsics::centred(f_main, f_main, w, h), &RecoverOptions::default().planes);
+    Ok(TestMap { frame, crop, scale, shift_draw, true_target, p: plane.data, map, solution })
+}
 
+/// Recovers test maps by every method from every initial FOV (`initial_fovs`), all their
+/// network passes batched (`crate::apps::passes`): per map, per method, per FOV.
+fn recover_all(pcm: &Pcm, maps: &[TestMap], opts: &EvalOptions) -> Vec<Vec<Vec<Result<Recovery>>>> {
+    let choices = methods();
+    let fovs = initial_fovs(opts);
+    let per_map = choices.len() * fovs.len();
+    let jobs: Vec<usize> = (0..maps.len() * per_map).map(|i| i / per_map).collect();
+    let networks: Vec<&NetworkMap> = maps.iter().map(|m| &m.map).collect();
+    let mut out = crate::apps::passes::recover_batched(pcm, &networks, &jobs, |i, passes| {
+        let t = &maps[i / per_map];
+        let (o, fov) = (&choices[(i % per_map) / fovs.len()].2, fovs[i % fovs.len()]);
+        let (w, h) = (t.frame.width, t.frame.height);
+        let f0 = focal_from_fov(fov, h);
+        pcm.recover_using(&t.map, &Intrinsics::centred(f0, f0, w, h), o, Some(&t.solution), passes)
+    })
+    .into_iter();
+    maps.iter().map(|_| choices.iter().map(|_| out.by_ref().take(fovs.len()).collect()).collect()).collect()
+}
+
+/// Evaluates one (cropped) frame through the user's path.
+pub fn eval_frame(pcm: &Pcm, frame: &Frame, crop: f64, opts: &EvalOptions) -> Result<FrameResult> {
+    let t = test_map(pcm, frame.clone(), crop, opts)?;
+    let recoveries = recover_all(pcm, std::slice::from_ref(&t), opts).pop().expect("one map");
+    score(pcm, t, recoveries, opts)
+}
+
+/// Scores a test map's recoveries (per method, per FOV of `initial_fovs`) against its truth.
+fn score(pcm: &Pcm, t: TestMap, recoveries: Vec<Vec<Result<Recovery>>>, opts: &EvalOptions) -> Result<FrameResult> {
+    let TestMap { frame, crop, scale, shift_draw, true_target, p, map, solution } = t;
+    let p = &p;
     let (w, h) = (frame.width, frame.height);
     let truth = &frame.depth_m;
     let fy = frame.intrinsics.fy;
     let fov_true = fov_from_focal(fy, h);
     let errors = |f: f64| ((f - fy).abs() / fy, (fov_from_focal(f, h) - fov_true).abs());
+    let fovs = initial_fovs(opts);
     let mut methods = Vec::new();
-    // The solver does not depend on the initial guess: solved once, reused by every method
-    // and every initial FOV of the sweep.
-    let f_main = focal_from_fov(opts.initial_fov, h);
-    let solution = pcm.solve_planes(&map, &Intrinsics::centred(f_main, f_main, w, h), &RecoverOptions::default().planes);
-    for (key, _, o) in crate::apps::eval::methods() {
-        let recover_from = |fov: f64| {
-            let f0 = focal_from_fov(fov, h);
-            pcm.recover_with(&map, &Intrinsics::centred(f0, f0, w, h), &o, Some(&solution))
-        };
-        let r = recover_from(opts.initial_fov)?;
+    for ((key, _, _), from) in super::methods().iter().zip(recoveries) {
+        let from: Vec<Recovery> = from.into_iter().collect::<Result<_>>()?;
+        let r = &from[0];
         let (mut sweep_rel, mut sweep_fov) = (Vec::new(), Vec::new());
         for &fov0 in &opts.initial_fovs {
-            let f = if fov0 == opts.initial_fov { r.focal_px } else { recover_from(fov0)?.focal_px };
-            let (rel, fov) = errors(f);
+            let at = fovs.iter().position(|&f| f == fov0).expect("every sweep FOV is recovered");
+            let (rel, fov) = errors(from[at].focal_px);
             sweep_rel.push(rel);
             sweep_fov.push(fov);
         }
@@ -198,28 +252,35 @@ pub fn eval_frame(pcm: &Pcm, frame: &Frame, crop: f64, opts: &EvalOptions) -> Re
 pub fn evaluate(pcm: &Pcm, frames: Vec<Box<dyn Fn() -> Result<Frame> + Send + Sync + '_>>, opts: &EvalOptions) -> Result<Report> {
     let pb = crate::util::progress::bar((frames.len() * opts.crops.len()) as u64, opts.progress);
     pb.set_style(ProgressStyle::with_template("eval [{bar:30}] {pos}/{len} maps ({per_sec}, eta {eta})").expect("template").progress_chars("=> "));
-    let outcomes: Vec<Vec<Result<FrameResult>>> = frames
-        .par_iter()
-        .map(|read| match read() {
-            Ok(f) => opts
-                .crops
-                .iter()
-                .map(|&c| {
-                    let r = eval_frame(pcm, &crop_centre(&f, c), c, opts);
-                    pb.inc(1);
-                    r
-                })
-                .collect(),
-            Err(e) => {
-                pb.inc(opts.crops.len() as u64);
-                vec![Err(e)]
-            }
-        })
-        .collect();
+    // A few frames at a time: read, perturbed and solved in parallel, then all their
+    // recoveries at once so that the network passes of many maps share a forward.
+    let per_round = MAPS_PER_ROUND.div_ceil(opts.crops.len()).max(1);
+    let mut outcomes: Vec<Result<FrameResult>> = Vec::new();
+    for chunk in frames.chunks(per_round) {
+        let made: Vec<Result<TestMap>> = chunk
+            .par_iter()
+            .map(|read| match read() {
+                Ok(f) => opts.crops.iter().map(|&c| test_map(pcm, crop_centre(&f, c), c, opts)).collect(),
+                Err(e) => vec![Err(e)],
+            })
+            .collect::<Vec<Vec<_>>>()
+            .into_iter()
+            .flatten()
+            .collect();
+        let (maps, failed): (Vec<_>, Vec<_>) = made.into_iter().enumerate().partition(|(_, m)| m.is_ok());
+        let (at, tests): (Vec<usize>, Vec<TestMap>) = maps.into_iter().map(|(i, m)| (i, m.expect("partitioned"))).unzip();
+        let recovered = recover_all(pcm, &tests, opts);
+        let mut scored: Vec<(usize, Result<FrameResult>)> =
+            at.into_par_iter().zip(tests).zip(recovered).map(|((i, t), r)| (i, score(pcm, t, r, opts))).collect();
+        scored.extend(failed.into_iter().map(|(i, m)| (i, Err(m.err().expect("partitioned")))));
+        scored.sort_by_key(|(i, _)| *i);
+        pb.inc(scored.len() as u64);
+        outcomes.extend(scored.into_iter().map(|(_, r)| r));
+    }
     pb.finish_and_clear();
     let mut results = Vec::new();
     let mut skipped = 0;
-    for o in outcomes.into_iter().flatten() {
+    for o in outcomes {
         match o {
             Ok(r) => results.push(r),
             Err(e) => {
