@@ -16,4 +16,10 @@ config="${1:?usage: slurm-build.sh CONFIG OUT}"
 out="${2:?usage: slurm-build.sh CONFIG OUT}"
 part="${SLURM_ARRAY_TASK_ID:?not in a Slurm array job (submit with sbatch --array=0-(N-1))}"
 parts="${PCMF_PARTS:-${SLURM_ARRAY_TASK_COUNT:?}}"
-exec "$(dirname "$0")/build-part.sh" "$config" "$out" "$part" "$parts" "${SLURM_CPUS_PER_TASK:-}"
+here="$(dirname "$0")"
+if [ ! -f "$here/build-part.sh" ]; then
+  # Slurm runs a copy of this script from its spool folder: the original is the job's command.
+  cmd="$(scontrol show job "${SLURM_JOB_ID:?}" -o 2> /dev/null | grep -o 'Command=[^ ]*' | head -n 1 | cut -d= -f2-)"
+  here="$(dirname "${cmd:-${SLURM_SUBMIT_DIR:-.}/tools/cluster/slurm-build.sh}")"
+fi
+exec bash "$here/build-part.sh" "$config" "$out" "$part" "$parts" "${SLURM_CPUS_PER_TASK:-}"
