@@ -43,8 +43,9 @@ if $gpu; then
     "$pcmf" train --task shift --store "$out/store.zarr" --preset paper --epochs 1 --device "$device" --out "$out/paper-shift"
     kill "$watcher" 2> /dev/null || true
 else
-    # At batch 40 the paper preset's activations take more than 22 GB of host memory.
-    printf 'preset = "paper"\n[data]\nbatch_size = 4\n' > "$out/paper-cpu.toml"
+    # The preset's batch of 40 in 4 micro-batches peaks at 13.6 GB of host memory and takes a
+    # minute a step here; the rehearsal runs 8 in 2.
+    printf 'preset = "paper"\n[data]\nbatch_size = 8\naccumulate = 2\n' > "$out/paper-cpu.toml"
     "$pcmf" train --task shift --store "$out/store.zarr" --config "$out/paper-cpu.toml" --epochs 1 --device cpu --out "$out/paper-shift"
 fi
 tail -1 "$out/paper-shift/metrics.jsonl"

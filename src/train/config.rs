@@ -30,6 +30,12 @@ head = [128, 64]
 # Points drawn per sample and epoch (with replacement when a sample has fewer).
 points = 2048
 batch_size = 16
+# Micro-batches per SGD step: a batch goes through the network in this many parts, their
+# gradients summed before the step, so a step needs the activations of one part only. Batch
+# norm then normalises each part by its own statistics (as in data-parallel training without
+# synchronised batch norm) and updates its running statistics once per part. 1: the whole
+# batch at once.
+accumulate = 1
 # Background threads that read and draw batches, and how many batches each prepares ahead.
 loader_threads = 1
 prefetch_batches = 4
@@ -75,6 +81,7 @@ head = [512, 256]
 [data]
 points = 20000
 batch_size = 40
+accumulate = 4
 loader_threads = 4
 [optim]
 epochs = 50
@@ -131,6 +138,10 @@ pub struct TrainConfig {
 pub struct DataConfig {
     pub points: usize,
     pub batch_size: usize,
+    /// Micro-batches per SGD step (gradient accumulation); default 1 keeps older
+    /// checkpoints readable.
+    #[serde(default = "one")]
+    pub accumulate: usize,
     pub loader_threads: usize,
     pub prefetch_batches: usize,
     // Defaults keep checkpoints written before these keys existed readable (no augmentation).
@@ -140,6 +151,10 @@ pub struct DataConfig {
     pub augment_mirror: bool,
     #[serde(default)]
     pub augment_focal_redraw: bool,
+}
+
+fn one() -> usize {
+    1
 }
 
 impl DataConfig {
@@ -208,6 +223,13 @@ impl TrainConfig {
         let d = &self.data;
         if d.points == 0 || d.batch_size < 2 || d.loader_threads == 0 {
             return Err("data.points and data.loader_threads must be positive and data.batch_size at least 2 (batch norm)".into());
+        }
+        if d.accumulate == 0 || d.batch_size < 2 * d.accumulate {
+            return Err(format!(
+                "data.accumulate = {} needs data.batch_size >= {} (at least 2 samples a micro-batch, for batch norm)",
+                d.accumulate,
+                2 * d.accumulate.max(1)
+            ));
         }
         let o = &self.optim;
         if o.epochs == 0 || !(o.lr > 0.0) || !(0.0..1.0).contains(&o.momentum) || o.weight_decay < 0.0 {

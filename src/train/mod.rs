@@ -391,10 +391,7 @@ fn train_epoch(
         let batch = batch?;
         lr = cfg.lr_at(epoch as f64 + i as f64 / n_batches as f64);
         let (xyz, target) = batch_tensors(&batch, opts.device);
-        let loss = (model.forward_t(&xyz, true) - target).abs().mean(Kind::Float);
-        sgd.zero_grad();
-        loss.backward();
-        sgd.step(lr);
+        let loss = accumulated_step(model, sgd, &xyz, &target, cfg.data.accumulate, lr);
         if let Some(ema) = ema.as_deref_mut() {
             ema.update(epoch * n_batches as u64 + i as u64);
         }
@@ -409,6 +406,27 @@ fn train_epoch(
     }
     pb.finish_and_clear();
     Ok((loss_sum, seen, lr, wait))
+}
+
+/// One SGD step on a batch in `parts` micro-batches (fewer where the batch is too small to
+/// give each at least 2 samples): each part's L1 loss, weighted by its share of the batch, is
+/// backpropagated on its own, the gradients add up to the whole batch's mean-loss gradient,
+/// and one step follows. Returns the batch's mean loss (a scalar tensor).
+fn accumulated_step(model: &Pvcnn, sgd: &mut Sgd, xyz: &Tensor, target: &Tensor, parts: usize, lr: f64) -> Tensor {
+    let n = xyz.size()[0];
+    let parts = (parts as i64).min(n / 2).max(1);
+    sgd.zero_grad();
+    let mut total = Tensor::zeros([], (Kind::Float, xyz.device()));
+    // Balanced sizes (7 in 3: 3, 2, 2), never a part of one.
+    let sizes: Vec<i64> = (0..parts).map(|i| n / parts + i64::from(i < n % parts)).collect();
+    for (x, t) in xyz.split_with_sizes(&sizes, 0).iter().zip(target.split_with_sizes(&sizes, 0).iter()) {
+        let share = x.size()[0] as f64 / n as f64;
+        let loss = (model.forward_t(x, true) - t).abs().mean(Kind::Float) * share;
+        loss.backward();
+        total += loss.detach();
+    }
+    sgd.step(lr);
+    total
 }
 
 fn best_of(metrics: &[EpochMetrics]) -> &EpochMetrics {
@@ -502,4 +520,71 @@ fn progress(quiet: bool, n: u64, prefix: &str) -> ProgressBar {
     pb.set_style(ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} batches, {msg} (eta {eta})").unwrap().progress_chars("=> "));
     pb.set_prefix(prefix.to_string());
     pb
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::{ModelConfig, Pool};
+    use tch::nn;
+
+    fn model_and_sgd(seed: i64) -> (nn::VarStore, Pvcnn, Sgd) {
+        tch::manual_seed(seed);
+        let vs = nn::VarStore::new(Device::Cpu);
+        let cfg = ModelConfig {
+            blocks: vec![[8, 1, 4], [16, 1, 0]],
+            width: 1.0,
+            resolution_multiplier: 1.0,
+            squeeze_excitation: false,
+            pool: Pool::Max,
+            head: vec![8],
+        };
+        let model = Pvcnn::new(&vs.root(), Task::Shift, &cfg).unwrap();
+        let sgd = Sgd::new(&vs, 0.9, 1e-4);
+        (vs, model, sgd)
+    }
+
+    #[test]
+    fn micro_batches_of_copies_step_as_the_whole_batch() {
+        // A batch made of k copies of one part: every part's batch-norm statistics are the
+        // whole batch's, so the summed gradients, and the step, are the whole batch's.
+        tch::manual_seed(7);
+        let part = Tensor::rand([3, 3, 64], (Kind::Float, Device::Cpu)) + Tensor::from_slice(&[0f32, 0.0, 1.0]).view([1, 3, 1]);
+        let target = Tensor::rand([3], (Kind::Float, Device::Cpu));
+        let (xyz, t) = (Tensor::cat(&[&part, &part, &part], 0), Tensor::cat(&[&target, &target, &target], 0));
+        let (vs1, m1, mut s1) = model_and_sgd(1);
+        let (mut vs3, m3, mut s3) = model_and_sgd(1);
+        // The same weights (other tests may draw from libtorch's generator meanwhile).
+        vs3.copy(&vs1).unwrap();
+        let l1 = accumulated_step(&m1, &mut s1, &xyz, &t, 1, 0.1).double_value(&[]);
+        let l3 = accumulated_step(&m3, &mut s3, &xyz, &t, 3, 0.1).double_value(&[]);
+        assert!((l1 - l3).abs() < 1e-6 * l1.abs().max(1.0), "loss {l1} vs {l3}");
+        let (a, b) = (vs1.variables(), vs3.variables());
+        for (name, w) in &a {
+            if !w.requires_grad() {
+                continue; // running statistics: updated once per part
+            }
+            let d = (w - &b[name]).abs().max().double_value(&[]);
+            assert!(d < 1e-5, "{name} differs by {d}");
+        }
+        // Different parts give a different step than the whole batch (the statistics differ).
+        let other = Tensor::cat(&[&part, &(&part * 2.0), &(&part + 0.5)], 0);
+        let (vs_a, ma, mut sa) = model_and_sgd(1);
+        let (mut vs_b, mb, mut sb) = model_and_sgd(1);
+        vs_b.copy(&vs_a).unwrap();
+        let _ = accumulated_step(&ma, &mut sa, &other, &t, 1, 0.1);
+        let _ = accumulated_step(&mb, &mut sb, &other, &t, 3, 0.1);
+        let moved = vs_a.variables().iter().filter(|(_, w)| w.requires_grad()).any(|(n, w)| (w - &vs_b.variables()[n]).abs().max().double_value(&[]) > 1e-6);
+        assert!(moved, "parts with their own statistics should step differently");
+    }
+
+    #[test]
+    fn a_batch_too_small_for_its_parts_is_split_into_fewer_never_one_sample() {
+        let (_vs, m, mut s) = model_and_sgd(2);
+        let xyz = Tensor::rand([5, 3, 32], (Kind::Float, Device::Cpu)) + 0.5;
+        let t = Tensor::rand([5], (Kind::Float, Device::Cpu));
+        // 4 parts asked of 5 samples: 2 parts (3 + 2), each fine for batch norm.
+        let l = accumulated_step(&m, &mut s, &xyz, &t, 4, 0.1).double_value(&[]);
+        assert!(l.is_finite());
+    }
 }
