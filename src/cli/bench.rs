@@ -42,6 +42,14 @@ pub struct LoaderArgs {
     /// Batches per measurement (at most one epoch).
     #[arg(long, default_value_t = 40)]
     batches: usize,
+    /// Also time each preset's training step on this device (cpu, cuda, cuda:N; auto: CUDA
+    /// when present) and print what it consumes beside what the loader delivers; none: skip.
+    /// The paper preset's step takes about a minute on 2 CPU cores.
+    #[arg(long, default_value = "auto")]
+    step_device: String,
+    /// Training steps timed per preset (after one unmeasured).
+    #[arg(long, default_value_t = 2)]
+    steps: usize,
 }
 
 pub fn run_loader(a: LoaderArgs) -> Result<()> {
@@ -52,10 +60,35 @@ pub fn run_loader(a: LoaderArgs) -> Result<()> {
     print_out(&format!("{} {} training samples; roll and mirror on", ids.len(), a.task.name()))?;
     // Unmeasured: the first pass pays for cold pages and allocator growth.
     measure_speed(samples.clone(), &ids, 2048, 16, 1, a.batches, augment)?;
+    let mut delivered = Vec::new();
     for (preset, points, batch) in [("tiny", 2048, 16), ("paper", 20_000, 40)] {
         for &t in &a.threads {
             let s = measure_speed(samples.clone(), &ids, points, batch, t, a.batches, augment)?;
             print_out(&format!("{preset:<5} {s}"))?;
+            delivered.push((preset, t, s.samples_per_s));
+        }
+    }
+    #[cfg(not(feature = "train"))]
+    let _ = (&a.step_device, a.steps); // the training step needs the trainer
+    #[cfg(feature = "train")]
+    if a.step_device != "none" {
+        use pcm_factory::train::Preset;
+        let device = pcm_factory::train::parse_device(&a.step_device)?;
+        for preset in [Preset::Tiny, Preset::Paper] {
+            let s = pcm_factory::train::bench::preset_step(preset, device, a.steps)?;
+            let rss = s.peak_rss_mib.map_or("?".into(), |m| format!("{:.1} GB", m / 1024.0));
+            print_out(&format!(
+                "{:<5} training step on {device:?}: batch {} in {} micro-batch(es) of {} points, {:.2} s a step, consumes {:.1} samples/s, peak RSS {rss}",
+                preset.name(),
+                s.batch_size,
+                s.accumulate,
+                s.points,
+                s.seconds,
+                s.samples_per_s
+            ))?;
+            for (_, t, d) in delivered.iter().filter(|(p, _, _)| *p == preset.name()) {
+                print_out(&format!("      the loader on {t} thread(s) delivers {d:.1} samples/s: {:.1} times what the step consumes", d / s.samples_per_s))?;
+            }
         }
     }
     Ok(())

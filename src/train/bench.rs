@@ -55,6 +55,53 @@ pub fn rust_step_seconds(spec: &BenchSpec, device: Device) -> (f64, i64) {
     (times[times.len() / 2], parameter_count(&vs))
 }
 
+/// One training step of a preset as `pcmf train` takes it.
+pub struct PresetStep {
+    pub batch_size: usize,
+    pub accumulate: usize,
+    pub points: usize,
+    /// Median seconds per step (forward and backward of every micro-batch, one SGD step).
+    pub seconds: f64,
+    /// Samples a second the step consumes: what the loader must deliver to keep up.
+    pub samples_per_s: f64,
+    /// Peak resident memory of the process during the steps (VmHWM, reset first), MiB; on
+    /// CUDA this is host memory only.
+    pub peak_rss_mib: Option<f64>,
+}
+
+/// Times `steps` training steps (after one unmeasured) of a preset's network, at its points,
+/// batch and micro-batches, on random clouds, with the trainer's own step.
+pub fn preset_step(preset: crate::train::Preset, device: Device, steps: usize) -> Result<PresetStep> {
+    let cfg = crate::train::TrainConfig::from_toml(&format!("preset = \"{}\"", preset.name()), "preset").map_err(|e| TrainError::Run(e.to_string()))?;
+    tch::manual_seed(0);
+    let vs = nn::VarStore::new(device);
+    let model = Pvcnn::new(&vs.root(), Task::Shift, &cfg.model).map_err(|e| TrainError::Run(e.to_string()))?;
+    let mut sgd = Sgd::new(&vs, cfg.optim.momentum, cfg.optim.weight_decay);
+    let (b, n) = (cfg.data.batch_size as i64, cfg.data.points as i64);
+    let xyz = (Tensor::rand([b, 3, n], (Kind::Float, device)) * 2.0 + Tensor::from_slice(&[0f32, 0.0, 0.5]).view([1, 3, 1]).to_device(device)).detach();
+    let target = Tensor::rand([b], (Kind::Float, device));
+    crate::util::reset_peak_rss();
+    let mut times = Vec::new();
+    for i in 0..steps.max(1) + 1 {
+        let t0 = Instant::now();
+        let loss = super::accumulated_step(&model, &mut sgd, &xyz, &target, cfg.data.accumulate, 0.01);
+        let _ = loss.double_value(&[]); // waits for the device
+        if i > 0 {
+            times.push(t0.elapsed().as_secs_f64());
+        }
+    }
+    times.sort_by(f64::total_cmp);
+    let seconds = times[times.len() / 2];
+    Ok(PresetStep {
+        batch_size: cfg.data.batch_size,
+        accumulate: cfg.data.accumulate,
+        points: cfg.data.points,
+        seconds,
+        samples_per_s: cfg.data.batch_size as f64 / seconds,
+        peak_rss_mib: crate::util::peak_rss_mib(),
+    })
+}
+
 /// The same measurement with the PyTorch module; None when Python cannot be run.
 pub fn python_step_seconds(python: &Path, spec: &BenchSpec, threads: usize) -> Result<(f64, i64)> {
     let script = crate::util::tool_script("pvcnn.py").map_err(|e| TrainError::Run(e.to_string()))?;

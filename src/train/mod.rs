@@ -412,7 +412,7 @@ fn train_epoch(
 /// give each at least 2 samples): each part's L1 loss, weighted by its share of the batch, is
 /// backpropagated on its own, the gradients add up to the whole batch's mean-loss gradient,
 /// and one step follows. Returns the batch's mean loss (a scalar tensor).
-fn accumulated_step(model: &Pvcnn, sgd: &mut Sgd, xyz: &Tensor, target: &Tensor, parts: usize, lr: f64) -> Tensor {
+pub(crate) fn accumulated_step(model: &Pvcnn, sgd: &mut Sgd, xyz: &Tensor, target: &Tensor, parts: usize, lr: f64) -> Tensor {
     let n = xyz.size()[0];
     let parts = (parts as i64).min(n / 2).max(1);
     sgd.zero_grad();
