@@ -457,7 +457,7 @@ fn scale_k(k: &Intrinsics, a: f64) -> Intrinsics {
 }
 
 /// What recovers the focal (`pcmf infer --focal-method`).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum FocalMethod {
     /// The networks (focal and shift passes, see [`Order`]).
@@ -477,7 +477,7 @@ pub enum FocalMethod {
 }
 
 /// The order of the network passes.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Order {
     /// Focal, shift, focal: the reference's single round.

@@ -20,6 +20,84 @@ pub struct DeviceArg {
     pub device: tch::Device,
 }
 
+/// `--task`: which network ([`pcm_factory::sample::Task`]).
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+pub enum TaskArg {
+    /// The depth-shift network.
+    Shift,
+    /// The focal-length network.
+    Focal,
+}
+
+impl From<TaskArg> for pcm_factory::sample::Task {
+    fn from(t: TaskArg) -> Self {
+        match t {
+            TaskArg::Shift => Self::Shift,
+            TaskArg::Focal => Self::Focal,
+        }
+    }
+}
+
+/// `--preset` of `pcmf train` ([`pcm_factory::train::Preset`]).
+#[cfg(feature = "train")]
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+pub enum PresetArg {
+    /// 2 CPU cores, minutes.
+    Tiny,
+    /// The paper's network (about 5.3 M parameters) and optimiser.
+    Paper,
+}
+
+#[cfg(feature = "train")]
+impl From<PresetArg> for pcm_factory::train::Preset {
+    fn from(p: PresetArg) -> Self {
+        match p {
+            PresetArg::Tiny => Self::Tiny,
+            PresetArg::Paper => Self::Paper,
+        }
+    }
+}
+
+/// `--focal-method` of `pcmf infer` ([`pcm_factory::apps::infer::FocalMethod`]).
+#[cfg(feature = "train")]
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+pub enum FocalMethodArg {
+    Auto,
+    Net,
+    Planes,
+    Both,
+}
+
+#[cfg(feature = "train")]
+impl From<FocalMethodArg> for pcm_factory::apps::infer::FocalMethod {
+    fn from(m: FocalMethodArg) -> Self {
+        match m {
+            FocalMethodArg::Auto => Self::Auto,
+            FocalMethodArg::Net => Self::Net,
+            FocalMethodArg::Planes => Self::Planes,
+            FocalMethodArg::Both => Self::Both,
+        }
+    }
+}
+
+/// `--order` of `pcmf infer` ([`pcm_factory::apps::infer::Order`]).
+#[cfg(feature = "train")]
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+pub enum OrderArg {
+    Converge,
+    Reference,
+}
+
+#[cfg(feature = "train")]
+impl From<OrderArg> for pcm_factory::apps::infer::Order {
+    fn from(o: OrderArg) -> Self {
+        match o {
+            OrderArg::Converge => Self::Converge,
+            OrderArg::Reference => Self::Reference,
+        }
+    }
+}
+
 /// Prints to stdout; a closed pipe (`| head`) ends the output quietly instead of panicking.
 pub fn print_out(text: &str) -> Result<()> {
     use std::io::Write;

@@ -35,7 +35,7 @@ pub struct LoaderArgs {
     #[arg(long)]
     store: PathBuf,
     #[arg(long, value_enum, default_value = "shift")]
-    task: pcm_factory::sample::Task,
+    task: super::args::TaskArg,
     /// Loader threads to measure.
     #[arg(long, value_delimiter = ',', default_value = "1,2")]
     threads: Vec<usize>,
@@ -54,10 +54,11 @@ pub struct LoaderArgs {
 
 pub fn run_loader(a: LoaderArgs) -> Result<()> {
     use pcm_factory::store::loader::{measure_speed, Augment};
-    let samples = std::sync::Arc::new(pcm_factory::store::StoreReader::open(&a.store)?.task_samples(a.task)?);
+    let task = pcm_factory::sample::Task::from(a.task);
+    let samples = std::sync::Arc::new(pcm_factory::store::StoreReader::open(&a.store)?.task_samples(task)?);
     let ids = samples.ids(false);
     let augment = Augment { roll_deg: 15.0, mirror: true, focal_redraw: None };
-    print_out(&format!("{} {} training samples; roll and mirror on", ids.len(), a.task.name()))?;
+    print_out(&format!("{} {} training samples; roll and mirror on", ids.len(), task.name()))?;
     // Unmeasured: the first pass pays for cold pages and allocator growth.
     measure_speed(samples.clone(), &ids, 2048, 16, 1, a.batches, augment)?;
     let mut delivered = Vec::new();

@@ -48,10 +48,10 @@ pub struct Args {
 pub struct RecoverArgs {
     /// auto (each unknown from whoever can answer it: the plane solver's focal where its confidence reaches --trust-focal, its shift where the planes constrain it and as far as they bend, the networks elsewhere), net (the networks), planes (the plane solver, no training) or both (the solver where its planes agree, the networks elsewhere).
     #[arg(long, value_enum, default_value = "auto")]
-    focal_method: FocalMethod,
+    focal_method: super::args::FocalMethodArg,
     /// converge (focal and shift passes until the focal settles) or reference (focal, shift, focal).
     #[arg(long, value_enum, default_value = "converge")]
-    order: Order,
+    order: super::args::OrderArg,
     /// Converged when a focal pass changes the focal by less than this fraction.
     #[arg(long, default_value_t = 0.01)]
     tolerance: f64,
@@ -72,8 +72,8 @@ impl RecoverArgs {
             bail!("--trust-focal {} is not a confidence in [0, 1]", self.trust_focal);
         }
         Ok(RecoverOptions {
-            focal_method: self.focal_method,
-            order: self.order,
+            focal_method: FocalMethod::from(self.focal_method),
+            order: Order::from(self.order),
             tolerance: self.tolerance,
             max_passes: self.max_passes,
             trust_focal: self.trust_focal,

@@ -10,12 +10,12 @@ use pcm_factory::train::{self, Preset, TrainConfig, TrainOptions};
 #[derive(clap::Args)]
 pub struct Args {
     #[arg(long, value_enum, required_unless_present = "print_config")]
-    task: Option<Task>,
+    task: Option<super::args::TaskArg>,
     #[arg(long, required_unless_present = "print_config")]
     store: Option<PathBuf>,
     /// Built-in preset: tiny (2 CPU cores, minutes) or paper (about 5.3 M parameters).
     #[arg(long, value_enum, conflicts_with = "config")]
-    preset: Option<Preset>,
+    preset: Option<super::args::PresetArg>,
     /// Training config (TOML) merged over its preset; configs/train/reference.toml lists every key.
     #[arg(long)]
     config: Option<PathBuf>,
@@ -43,7 +43,7 @@ pub fn run(a: Args) -> Result<()> {
     pcm_factory::util::keep_freed_memory();
     let mut cfg = match &a.config {
         Some(path) => TrainConfig::from_file(path)?,
-        None => TrainConfig::preset(a.preset.unwrap_or(Preset::Tiny))?,
+        None => TrainConfig::preset(a.preset.map_or(Preset::Tiny, Preset::from))?,
     };
     if let Some(e) = a.epochs {
         cfg.optim.epochs = e;
@@ -52,7 +52,7 @@ pub fn run(a: Args) -> Result<()> {
         print!("{}", toml::to_string(&cfg)?);
         return Ok(());
     }
-    let (Some(task), Some(store), Some(out)) = (a.task, a.store, a.out) else { unreachable!("clap requires --task, --store and --out") };
+    let (Some(task), Some(store), Some(out)) = (a.task.map(Task::from), a.store, a.out) else { unreachable!("clap requires --task, --store and --out") };
     if let Some(t) = a.threads {
         tch::set_num_threads(t as i32);
     }

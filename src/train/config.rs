@@ -93,7 +93,7 @@ warmup_epochs = 2
 "#;
 
 /// A built-in starting point of a training config.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Preset {
     /// [`TINY`]: 2 CPU cores, minutes.
