@@ -31,7 +31,7 @@ const FORWARD_ROWS: usize = 32;
 struct Key {
     /// The map's place in the round.
     map: usize,
-    task: u8,
+    task: Task,
     correction: u32,
     k: [u64; 4],
     views: usize,
@@ -39,19 +39,7 @@ struct Key {
 
 impl Key {
     fn new(map: usize, task: Task, correction: f32, k: &Intrinsics, views: usize) -> Self {
-        let task = match task {
-            Task::Shift => 0,
-            Task::Focal => 1,
-        };
         Self { map, task, correction: correction.to_bits(), k: [k.fx, k.fy, k.cx, k.cy].map(f64::to_bits), views: views.max(1) }
-    }
-
-    fn task(&self) -> Task {
-        if self.task == 0 {
-            Task::Shift
-        } else {
-            Task::Focal
-        }
     }
 }
 
@@ -205,7 +193,7 @@ impl<'a> Round<'a> {
             return;
         }
         for task in [Task::Shift, Task::Focal] {
-            let keys: Vec<Key> = st.entries.iter().filter(|(k, e)| e.answer.is_none() && k.task() == task).map(|(k, _)| *k).collect();
+            let keys: Vec<Key> = st.entries.iter().filter(|(k, e)| e.answer.is_none() && k.task == task).map(|(k, _)| *k).collect();
             if keys.is_empty() {
                 continue;
             }

@@ -35,24 +35,30 @@ pub fn rust_step_seconds(spec: &BenchSpec, device: Device) -> (f64, i64) {
     };
     let model = Pvcnn::new(&vs.root(), Task::Shift, &cfg).expect("valid bench model");
     let mut sgd = Sgd::new(&vs, 0.9, 1e-4);
-    let xyz = (Tensor::rand([spec.batch, 3, spec.points], (Kind::Float, device)) * 2.0
-        + Tensor::from_slice(&[0f32, 0.0, 0.5]).view([1, 3, 1]).to_device(device))
-    .detach();
-    let target = Tensor::rand([spec.batch], (Kind::Float, device));
+    let (xyz, target) = random_batch(spec.batch, spec.points, device);
+    let seconds = median_step_seconds(spec.warmup, spec.steps, || super::accumulated_step(&model, &mut sgd, &xyz, &target, 1, 0.01));
+    (seconds, parameter_count(&vs))
+}
+
+/// A batch of random clouds in front of the camera ([b, 3, n]) and random targets ([b]).
+fn random_batch(b: i64, n: i64, device: Device) -> (Tensor, Tensor) {
+    let xyz = (Tensor::rand([b, 3, n], (Kind::Float, device)) * 2.0 + Tensor::from_slice(&[0f32, 0.0, 0.5]).view([1, 3, 1]).to_device(device)).detach();
+    (xyz, Tensor::rand([b], (Kind::Float, device)))
+}
+
+/// The median seconds of `steps` calls of `step` (its loss read back, which waits for the
+/// device) after `warmup` unmeasured ones.
+fn median_step_seconds(warmup: usize, steps: usize, mut step: impl FnMut() -> Tensor) -> f64 {
     let mut times = Vec::new();
-    for i in 0..spec.warmup + spec.steps {
+    for i in 0..warmup + steps.max(1) {
         let t0 = Instant::now();
-        let loss = (model.forward_t(&xyz, true) - &target).abs().mean(Kind::Float);
-        sgd.zero_grad();
-        loss.backward();
-        sgd.step(0.01);
-        let _ = loss.double_value(&[]); // waits for the device
-        if i >= spec.warmup {
+        let _ = step().double_value(&[]);
+        if i >= warmup {
             times.push(t0.elapsed().as_secs_f64());
         }
     }
     times.sort_by(f64::total_cmp);
-    (times[times.len() / 2], parameter_count(&vs))
+    times[times.len() / 2]
 }
 
 /// One training step of a preset as `pcmf train` takes it.
@@ -77,21 +83,9 @@ pub fn preset_step(preset: crate::train::Preset, device: Device, steps: usize) -
     let vs = nn::VarStore::new(device);
     let model = Pvcnn::new(&vs.root(), Task::Shift, &cfg.model).map_err(|e| TrainError::Run(e.to_string()))?;
     let mut sgd = Sgd::new(&vs, cfg.optim.momentum, cfg.optim.weight_decay);
-    let (b, n) = (cfg.data.batch_size as i64, cfg.data.points as i64);
-    let xyz = (Tensor::rand([b, 3, n], (Kind::Float, device)) * 2.0 + Tensor::from_slice(&[0f32, 0.0, 0.5]).view([1, 3, 1]).to_device(device)).detach();
-    let target = Tensor::rand([b], (Kind::Float, device));
+    let (xyz, target) = random_batch(cfg.data.batch_size as i64, cfg.data.points as i64, device);
     crate::util::reset_peak_rss();
-    let mut times = Vec::new();
-    for i in 0..steps.max(1) + 1 {
-        let t0 = Instant::now();
-        let loss = super::accumulated_step(&model, &mut sgd, &xyz, &target, cfg.data.accumulate, 0.01);
-        let _ = loss.double_value(&[]); // waits for the device
-        if i > 0 {
-            times.push(t0.elapsed().as_secs_f64());
-        }
-    }
-    times.sort_by(f64::total_cmp);
-    let seconds = times[times.len() / 2];
+    let seconds = median_step_seconds(1, steps, || super::accumulated_step(&model, &mut sgd, &xyz, &target, cfg.data.accumulate, 0.01));
     Ok(PresetStep {
         batch_size: cfg.data.batch_size,
         accumulate: cfg.data.accumulate,
