@@ -20,18 +20,24 @@ fn models() -> (PathBuf, PathBuf) {
     static ONCE: OnceLock<(tempfile::TempDir, PathBuf, PathBuf)> = OnceLock::new();
     let (_, s, f) = ONCE.get_or_init(|| {
         let dir = tempfile::tempdir().unwrap();
-        let mut cfg = common::small();
-        cfg.optim.epochs = 1;
-        let run = |task: Task, name: &str| {
-            let out = dir.path().join(name);
-            train(&TrainOptions { task, store: common::store(), config: cfg.clone(), out: out.clone(), resume: false, device: common::device(), quiet: true })
-                .unwrap();
-            out
-        };
-        let (s, f) = (run(Task::Shift, "shift"), run(Task::Focal, "focal"));
+        let (s, f) = train_pair(&common::store(), 1, dir.path());
         (dir, s, f)
     });
     (s.clone(), f.clone())
+}
+
+/// A shift and a focal network of the small config trained on `store` for `epochs`, into
+/// `dir`/shift and `dir`/focal.
+fn train_pair(store: &Path, epochs: u64, dir: &Path) -> (PathBuf, PathBuf) {
+    let mut tc = common::small();
+    tc.optim.epochs = epochs;
+    let run = |task: Task| {
+        let out = dir.join(task.name());
+        train(&TrainOptions { task, store: store.to_path_buf(), config: tc.clone(), out: out.clone(), resume: false, device: common::device(), quiet: true })
+            .unwrap();
+        out
+    };
+    (run(Task::Shift), run(Task::Focal))
 }
 
 fn boxroom_frame(i: usize) -> Frame {
@@ -41,20 +47,18 @@ fn boxroom_frame(i: usize) -> Frame {
 }
 
 #[test]
-fn maps_read_from_png_exr_and_npy_as_depth_or_disparity() {
+fn maps_read_from_png_exr_and_npy_with_their_values_scaled() {
     let tmp = tempfile::tempdir().unwrap();
     // 16-bit PNG, millimetres: 0 is invalid.
     let png = tmp.path().join("d.png");
     image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_raw(3, 2, vec![1000, 2000, 0, 4000, 500, 250]).unwrap().save(&png).unwrap();
-    let m = read_map(&png, MapKind::Depth, 0.001).unwrap();
+    let m = read_map(&png, 0.001).unwrap();
     assert_eq!((m.width, m.height), (3, 2));
     assert_eq!(m.data, vec![1.0, 2.0, 0.0, 4.0, 0.5, 0.25]);
-    let m = read_map(&png, MapKind::Disparity, 0.001).unwrap();
-    assert_eq!(m.data, vec![1.0, 0.5, 0.0, 0.25, 2.0, 4.0]);
     // EXR (float32, NaN and negative invalid).
     let exr = tmp.path().join("d.exr");
     decode::write_depth_exr(&exr, 2, 2, &[1.5, f32::NAN, -1.0, 3.0]).unwrap();
-    assert_eq!(read_map(&exr, MapKind::Depth, 2.0).unwrap().data, vec![3.0, 0.0, 0.0, 6.0]);
+    assert_eq!(read_map(&exr, 2.0).unwrap().data, vec![3.0, 0.0, 0.0, 6.0]);
     // .npy written by numpy: float32 and float64, (H, W) and (H, W, 1).
     let py = tmp.path().join("w.py");
     std::fs::write(
@@ -68,14 +72,14 @@ fn maps_read_from_png_exr_and_npy_as_depth_or_disparity() {
     let st = std::process::Command::new(common::python()).arg(&py).arg(tmp.path()).status().unwrap();
     assert!(st.success());
     for f in ["a.npy", "b.npy"] {
-        let m = read_map(&tmp.path().join(f), MapKind::Disparity, 1.0).unwrap();
-        assert_eq!((m.width, m.height, m.data.clone()), (2, 2, vec![0.5, 0.25, 0.0, 0.125]), "{f}");
+        let m = read_map(&tmp.path().join(f), 1.0).unwrap();
+        assert_eq!((m.width, m.height, m.data.clone()), (2, 2, vec![2.0, 4.0, 0.0, 8.0]), "{f}");
     }
-    let e = read_map(&tmp.path().join("c.npy"), MapKind::Depth, 1.0).unwrap_err().to_string();
+    let e = read_map(&tmp.path().join("c.npy"), 1.0).unwrap_err().to_string();
     assert!(e.contains("shape") && e.contains("c.npy"), "{e}");
     let bad = tmp.path().join("x.npy");
     std::fs::write(&bad, b"not numpy").unwrap();
-    assert!(read_map(&bad, MapKind::Depth, 1.0).unwrap_err().to_string().contains("x.npy"));
+    assert!(read_map(&bad, 1.0).unwrap_err().to_string().contains("x.npy"));
 }
 
 #[test]
@@ -422,9 +426,9 @@ fn evaluation_scores_an_analytic_plane_by_hand() {
     let (w, h) = (8, 4);
     let truth: Vec<f32> = (0..w * h).map(|i| if i % w < w / 2 { 1.0 } else { 2.0 }).collect();
     let p: Vec<f32> = truth.iter().map(|d| d + 1.0).collect();
-    assert!((absrel_of_map(&p, &truth) - 2.0 / 13.0).abs() < 1e-12);
+    assert!((absrel_of_map(&p, MapKind::Depth, &truth) - 2.0 / 13.0).abs() < 1e-12);
     for mode in [NormMode::P98, NormMode::Reference, NormMode::Minmax, NormMode::Max, NormMode::Median] {
-        let map = network_map(&p, w, h, &Normalisation { mode, offset: 0.5 }, 0.0).unwrap();
+        let map = network_map(&p, w, h, &Normalisation { mode, offset: 0.5, map: MapKind::Depth }, 0.0).unwrap();
         // The true target (shift 1 in p's units) reconstructs the truth exactly.
         let t = map.norm.target_for(1.0);
         assert!(absrel_of_correction(&p, &map, t, &truth) < 1e-12, "{mode:?}");
@@ -577,15 +581,7 @@ fn a_small_shift_network_beats_the_constant_predictor_through_the_users_path() {
     cfg.shift.jitter = [0.7, 1.4];
     let store = tmp.path().join("rooms.zarr");
     pcm_factory::factory::build(&cfg, &pcm_factory::factory::BuildOptions::new(&store)).unwrap();
-    let mut tc = common::small();
-    tc.optim.epochs = 12;
-    let run = |task: Task| {
-        let out = tmp.path().join(task.name());
-        train(&TrainOptions { task, store: store.clone(), config: tc.clone(), out: out.clone(), resume: false, device: common::device(), quiet: true })
-            .unwrap();
-        out
-    };
-    let (shift, focal) = (run(Task::Shift), run(Task::Focal));
+    let (shift, focal) = train_pair(&store, 12, tmp.path());
     let pcm = Pcm::load(&shift, &focal, common::device()).unwrap();
     let mut opts = EvalOptions::new(tmp.path().join("eval"), 0, TestShift::Relative(pcm.shift_draws), false);
     opts.initial_fovs = vec![60.0];
@@ -644,6 +640,104 @@ fn pcmf_eval_takes_a_configs_sources_metric_shifts_and_crops() {
     let o = run(&["--crop", "1.5"]);
     let e = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success() && e.contains("--crop") && e.trim().lines().count() == 1, "{e}");
+}
+
+/// A disparity store of box rooms (samples from the truth's disparity) and a shift and
+/// focal pair trained on it for one epoch, once per binary.
+fn disparity_models() -> (PathBuf, PathBuf, PathBuf) {
+    static ONCE: OnceLock<(tempfile::TempDir, PathBuf, PathBuf, PathBuf)> = OnceLock::new();
+    let (_, store, s, f) = ONCE.get_or_init(|| {
+        let dir = tempfile::tempdir().unwrap();
+        let mut cfg = common::boxroom_config(48, 16);
+        cfg.split.held_out_fraction = 0.25;
+        cfg.normalisation = Normalisation { mode: NormMode::Median, offset: 0.0, map: MapKind::Disparity };
+        cfg.shift.range = [-0.25, 1.0];
+        let store = dir.path().join("disparity.zarr");
+        pcm_factory::factory::build(&cfg, &pcm_factory::factory::BuildOptions::new(&store)).unwrap();
+        let (s, f) = train_pair(&store, 1, dir.path());
+        (dir, store, s, f)
+    });
+    (store.clone(), s.clone(), f.clone())
+}
+
+#[test]
+fn disparity_maps_go_through_the_factory_the_trainer_infer_and_eval() {
+    let (store, shift, focal) = disparity_models();
+    // The store and the checkpoints record the kind.
+    assert_eq!(store_build_config(&store).unwrap().normalisation.map, MapKind::Disparity);
+    let pcm = Pcm::load(&shift, &focal, common::device()).unwrap();
+    assert_eq!(pcm.map_kind(), MapKind::Disparity);
+    // Evaluation: q = a / d + c with c a share of the median disparity; the true correction
+    // scores 0, the plain inversion of a shifted map does not, that of an unshifted one does.
+    let tmp = tempfile::tempdir().unwrap();
+    let readers = || frame_readers(&store_build_config(&store).unwrap(), true, Some(4)).unwrap();
+    let mut opts = EvalOptions::new(tmp.path().join("e"), 0, TestShift::Share([0.05, 1.0]), false);
+    opts.initial_fovs = vec![60.0];
+    let rep = evaluate(&pcm, readers(), &opts).unwrap();
+    assert!(rep.frames >= 3);
+    for f in &rep.per_frame {
+        assert!(f.absrel_true_target < 1e-6 && f.absrel_input > 1e-3, "{} {}: {} {}", f.id, f.shift_draw, f.absrel_true_target, f.absrel_input);
+    }
+    opts.shift = TestShift::Share([0.0, 0.0]);
+    let rep = evaluate(&pcm, readers(), &opts).unwrap();
+    assert!(rep.per_frame.iter().all(|f| f.absrel_input < 1e-6 && f.true_target == 0.0));
+    // pcmf infer --disparity: the JSON says the kind, and its shift in the input's units
+    // corrects the map without the tool: depth = 1 / (q - shift_input_units), the PLY's z.
+    let frame = boxroom_frame(2);
+    let median = pcm_factory::sample::percentile(&MapKind::Disparity.of_depth(&frame.depth_m), 0.5);
+    let q: Vec<f32> = frame.depth_m.iter().map(|&d| if d > 0.0 { (3.0 * (1.0 / d as f64 + 0.4 * median)) as f32 } else { 0.0 }).collect();
+    let input = tmp.path().join("room-disparity.exr");
+    decode::write_depth_exr(&input, frame.width, frame.height, &q).unwrap();
+    let run = |extra: &[&str]| {
+        std::process::Command::new(env!("CARGO_BIN_EXE_pcmf"))
+            .args(["infer", "--quiet", "--depth"])
+            .arg(&input)
+            .arg("--shift-model")
+            .arg(&shift)
+            .arg("--focal-model")
+            .arg(&focal)
+            .arg("--out")
+            .arg(tmp.path().join("room.ply"))
+            .args(extra)
+            .output()
+            .unwrap()
+    };
+    let o = run(&["--disparity"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let doc: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(tmp.path().join("room.json")).unwrap()).unwrap();
+    let r = &doc["recovery"];
+    assert_eq!(r["map"], "disparity");
+    let siu = r["shift_input_units"].as_f64().unwrap();
+    let map = pcm.prepare(&read_map(&input, 1.0).unwrap(), &input).unwrap();
+    let k0 = {
+        let f0 = pcm_factory::geometry::camera::focal_from_fov(60.0, frame.height);
+        pcm_factory::geometry::camera::Intrinsics::centred(f0, f0, frame.width, frame.height)
+    };
+    let rec = pcm.recover(&map, &k0, &RecoverOptions::default()).unwrap();
+    assert!((rec.shift_input_units - siu).abs() < 1e-9, "the CLI and the library agree");
+    for (p, i) in corrected_points(&map, &rec, &k0).iter().step_by(97) {
+        let want = 1.0 / (q[*i] as f64 - siu);
+        assert!((p[2] as f64 - want).abs() < 1e-4 * want, "pixel {i}: z {} vs 1 / (q - shift) {want}", p[2]);
+    }
+    // The other kind is refused in one line naming both kinds and the checkpoint.
+    let o = run(&[]);
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && e.contains("disparity maps") && e.contains("depth maps") && e.contains("shift") && e.trim().lines().count() == 1, "{e}");
+    let (depth_shift, depth_focal) = models();
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_pcmf"))
+        .args(["infer", "--quiet", "--disparity", "--depth"])
+        .arg(&input)
+        .arg("--shift-model")
+        .arg(&depth_shift)
+        .arg("--focal-model")
+        .arg(&depth_focal)
+        .output()
+        .unwrap();
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && e.contains("trained on depth maps") && e.contains("are disparity maps") && e.trim().lines().count() == 1, "{e}");
+    // A disparity network and a depth network are not a pair.
+    let e = Pcm::load(&shift, &depth_focal, common::device()).map(|_| ()).unwrap_err().to_string();
+    assert!(e.contains("disparity") && e.contains("depth") && !e.contains('\n'), "{e}");
 }
 
 #[test]

@@ -3,32 +3,21 @@
 
 use std::path::Path;
 
-use serde::Serialize;
-
 use crate::sources::decode::{self, Plane};
 use crate::sources::frame::FrameError;
 
-/// What the values of an input map are.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "lowercase")]
-pub enum MapKind {
-    /// Depth (any unit; the shift and the scale are what the PCM recovers).
-    Depth,
-    /// Inverse depth, as most monocular depth models output; turned into depth as 1 / v.
-    Disparity,
-}
-
-/// Reads a depth or disparity map: 16-bit PNG, EXR (channel Y or the first), or .npy
-/// (2-D, float32/float64/uint16/uint8). Values are multiplied by `scale`; values that are
-/// not finite and positive after that are invalid (0 in the result).
-pub fn read_map(path: &Path, kind: MapKind, scale: f64) -> Result<Plane<f32>, FrameError> {
+/// Reads a depth or disparity map ([`crate::sample::MapKind`] says which; the values are
+/// read as they are either way): 16-bit PNG, EXR (channel Y or the first), or .npy (2-D,
+/// float32/float64/uint16/uint8). Values are multiplied by `scale`; values that are not
+/// finite and positive after that are invalid (0 in the result).
+pub fn read_map(path: &Path, scale: f64) -> Result<Plane<f32>, FrameError> {
     let bytes = decode::read_file(path)?;
-    map_from_bytes(&bytes, path, kind, scale)
+    map_from_bytes(&bytes, path, scale)
 }
 
 /// [`read_map`] on a file's bytes; `path` names the file in errors and its extension says
 /// the format.
-pub fn map_from_bytes(bytes: &[u8], path: &Path, kind: MapKind, scale: f64) -> Result<Plane<f32>, FrameError> {
+pub fn map_from_bytes(bytes: &[u8], path: &Path, scale: f64) -> Result<Plane<f32>, FrameError> {
     let ext = path.extension().and_then(|e| e.to_str()).map(|e| e.to_ascii_lowercase()).unwrap_or_default();
     let raw: Plane<f32> = match ext.as_str() {
         "png" => {
@@ -44,12 +33,8 @@ pub fn map_from_bytes(bytes: &[u8], path: &Path, kind: MapKind, scale: f64) -> R
         .iter()
         .map(|&v| {
             let v = v as f64 * scale;
-            let d = match kind {
-                MapKind::Depth => v,
-                MapKind::Disparity => 1.0 / v,
-            };
-            if v > 0.0 && d.is_finite() && d > 0.0 {
-                d as f32
+            if v > 0.0 && v.is_finite() && (v as f32) > 0.0 {
+                v as f32
             } else {
                 0.0
             }

@@ -24,7 +24,8 @@ use crate::sources::frame::FrameError;
 use crate::store::loader::draw_points;
 use crate::train::checkpoint::{self, Loaded};
 
-pub use crate::apps::depth_map::{read_map, MapKind};
+pub use crate::apps::depth_map::read_map;
+pub use crate::sample::MapKind;
 
 /// The solver's focal confidence from which the auto recovery uses its focal
 /// (`docs/focal.md`, "Which method decides").
@@ -101,6 +102,8 @@ pub struct Decision {
 /// What the PCM recovered for one map.
 #[derive(Clone, Debug, Serialize)]
 pub struct Recovery {
+    /// The kind of map: depth (the shift is a depth shift) or disparity (a disparity shift).
+    pub map: MapKind,
     pub width: usize,
     pub height: usize,
     pub method: FocalMethod,
@@ -116,9 +119,11 @@ pub struct Recovery {
     pub decision: Decision,
     /// The plane solver's answer, when it ran.
     pub planes: Option<crate::apps::planes::Solution>,
-    /// The recovered shift T in normalised-depth units (subtracted: d = N(p) - T).
+    /// The recovered shift T in normalised units (subtracted: N(p) - T; for a disparity
+    /// map a disparity shift).
     pub shift: f64,
-    /// The same shift in the input's units (d = p - shift_input_units).
+    /// The same shift in the input's units: depth d = p - shift_input_units, or for a
+    /// disparity map corrected q = q - shift_input_units and depth = 1 / corrected q.
     pub shift_input_units: f64,
     pub focal_px: f64,
     pub fov_vertical_deg: f64,
@@ -152,6 +157,15 @@ impl Pcm {
         let (sc, fc) = (build_config_of(&shift, shift_ckpt)?, build_config_of(&focal, focal_ckpt)?);
         let (shift_range, focal_range) = (shift.meta.store.target_range, focal.meta.store.target_range);
         let (shift_mean, focal_mean) = (shift.meta.store.target_mean, focal.meta.store.target_mean);
+        if sc.normalisation.map != fc.normalisation.map {
+            return Err(AppError::Run(format!(
+                "the shift network was trained on {} maps, the focal network on {} maps: {} and {}",
+                sc.normalisation.map,
+                fc.normalisation.map,
+                shift_ckpt.display(),
+                focal_ckpt.display()
+            )));
+        }
         if sc.normalisation != fc.normalisation {
             return Err(AppError::Run(format!(
                 "the networks were trained on differently normalised depth ({:?} vs {:?}): {} and {}",
@@ -178,6 +192,20 @@ impl Pcm {
             shift_draws: sc.shift,
             views: 1,
         })
+    }
+
+    /// The kind of map the networks were trained on: depth or disparity.
+    pub fn map_kind(&self) -> MapKind {
+        self.normalisation.map
+    }
+
+    /// Refuses maps of another kind than the networks': a depth shift cannot undo a
+    /// disparity shift, nor the other way round.
+    pub fn accepts(&self, kind: MapKind) -> Result<()> {
+        if kind == self.map_kind() {
+            return Ok(());
+        }
+        Err(AppError::Run(format!("the networks were trained on {} maps and the input maps are {} maps", self.map_kind(), kind)))
     }
 
     /// The networks' view of a map: the inference normalisation the training samples went
@@ -249,12 +277,22 @@ impl Pcm {
     /// The plane solver's answer for a map (seen from the initial focal `k0.fy`), searched
     /// in the shifts the networks' cap admits.
     pub fn solve_planes(&self, p: &NetworkMap, k0: &Intrinsics, o: &crate::apps::planes::PlaneOptions) -> crate::apps::planes::Solution {
-        crate::apps::planes::solve(p, k0, [-2.0, self.shift_cap(p)], o)
+        // Disparity shifts beyond -1 (median units) would leave half the map without depth.
+        let lowest = match p.kind {
+            MapKind::Depth => -2.0,
+            MapKind::Disparity => -1.0,
+        };
+        crate::apps::planes::solve(p, k0, [lowest, self.shift_cap(p)], o)
     }
 
-    /// The largest shift a map admits: `NEAREST_KEPT` of its nearest normalised depth stays.
+    /// The largest shift a map admits: `NEAREST_KEPT` of its nearest normalised depth stays
+    /// (disparity maps: of the disparity of its farthest 2 %, so that a shift leaves
+    /// the far surfaces at a finite depth).
     pub fn shift_cap(&self, p: &NetworkMap) -> f64 {
-        (1.0 - NEAREST_KEPT) * p.range.0 as f64
+        match p.kind {
+            MapKind::Depth => (1.0 - NEAREST_KEPT) * p.range.0 as f64,
+            MapKind::Disparity => (1.0 - NEAREST_KEPT) * p.low as f64,
+        }
     }
 
     /// Recovers the focal and shift of a map from the initial intrinsics `k0`, by the
@@ -406,6 +444,7 @@ impl Pcm {
         }
         let dropped = p.dn.iter().filter(|&&z| z.is_finite() && z - (shift as f32) <= 0.0).count();
         Ok(Recovery {
+            map: p.kind,
             width: p.width,
             height: p.height,
             method: o.focal_method,
@@ -560,16 +599,22 @@ impl RecoverOptions {
     }
 }
 
-/// The corrected cloud: depth (N(p) - T) * scale = p - (T scale + offset), unprojected
-/// with the recovered focal; pixels without positive corrected depth are left out.
+/// The corrected cloud: depth (N(p) - T) * scale = p - (T scale + offset) (for a disparity
+/// map the depth 1 / (q - T scale) it implies, up to [`crate::sample::FARTHEST_IMPLIED`]
+/// times its median), unprojected with the recovered focal; pixels without positive
+/// corrected depth are left out.
 pub fn corrected_points(p: &NetworkMap, r: &Recovery, k0: &Intrinsics) -> Vec<([f32; 3], usize)> {
     let k = Intrinsics { fx: r.focal_px * k0.fx / k0.fy, fy: r.focal_px, ..*k0 };
+    let far = match p.kind {
+        MapKind::Depth => f64::INFINITY,
+        MapKind::Disparity => crate::sample::FARTHEST_IMPLIED as f64 / ((p.median as f64 - r.shift) * p.norm.scale),
+    };
     let mut out = Vec::new();
     for v in 0..p.height {
         for u in 0..p.width {
             let i = v * p.width + u;
-            let z = (p.dn[i] as f64 - r.shift) * p.norm.scale;
-            if z.is_finite() && z > 0.0 {
+            let z = p.corrected_depth(i, r.shift);
+            if z.is_finite() && z > 0.0 && z <= far {
                 let q = k.unproject(u as f64, v as f64, z);
                 out.push(([q[0] as f32, q[1] as f32, q[2] as f32], i));
             }
@@ -693,7 +738,8 @@ pub fn infer_paths(pcm: &Pcm, inputs: &[std::path::PathBuf], opts: &InferOptions
         .par_iter()
         .map(|input| {
             let r = (|| -> Result<InferOutput> {
-                let depth = read_map(input, opts.kind, opts.scale)?;
+                pcm.accepts(opts.kind)?;
+                let depth = read_map(input, opts.scale)?;
                 let p = pcm.prepare(&depth, input)?;
                 let f0 = opts.focal_px.unwrap_or_else(|| crate::geometry::camera::focal_from_fov(opts.fov_deg, depth.height));
                 let k0 = Intrinsics::centred(f0, f0, depth.width, depth.height);

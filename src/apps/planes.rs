@@ -26,7 +26,7 @@ use rand::RngExt;
 use serde::Serialize;
 
 use crate::geometry::camera::Intrinsics;
-use crate::sample::NetworkMap;
+use crate::sample::{MapKind, NetworkMap};
 
 /// Settings of the solver; the defaults suit maps of any size (they are subsampled).
 #[derive(Clone, Debug)]
@@ -160,9 +160,13 @@ struct Samples {
     grid: Vec<u32>,
     gw: i32,
     gh: i32,
-    /// Each sample's depth noise (sd, normalised-depth units), from the map's [`Noise`].
+    /// Each sample's noise (sd, in the map's normalised units), from the map's [`Noise`].
     sigma: Vec<f64>,
     noise: Noise,
+    /// For a disparity map, its median N(q): a sample's point at shift t is its ray times
+    /// the depth (median - t) / (N(q) - t) that the shifted disparity implies, as the
+    /// networks' clouds (`crate::sample::network_cloud`). None for a depth map.
+    disparity_median: Option<f64>,
 }
 
 /// The depth noise of a map as a function of its depth, estimated from the map itself: the
@@ -261,12 +265,16 @@ impl Samples {
             gh,
             sigma: Vec::new(),
             noise: Noise::default(),
+            disparity_median: (map.kind == MapKind::Disparity).then_some(map.median as f64),
         };
+        // A disparity map's farthest 2 % are left out: the shifts searched (up to 0.9 of
+        // their disparity, `Pcm::shift_cap`) keep every other sample at a finite depth.
+        let nearest_kept = if map.kind == MapKind::Disparity { map.low } else { f32::NEG_INFINITY };
         for gy in 0..gh {
             for gx in 0..gw {
                 let (u, v) = (gx as usize * step, gy as usize * step);
                 let z = map.dn[v * map.width + u];
-                if z.is_finite() {
+                if z.is_finite() && z >= nearest_kept {
                     s.grid[(gy * gw + gx) as usize] = s.rays.len() as u32;
                     s.rays.push(Vector3::new((u as f64 - k0.cx) / k0.fx, (v as f64 - k0.cy) / k0.fy, 1.0));
                     s.dn.push(z as f64);
@@ -281,13 +289,25 @@ impl Samples {
 
     /// Whether sample `i`'s point `q` lies on the plane (normal, d): within the relative
     /// tolerance of its depth, or within `sigmas` of its depth noise seen along the normal.
-    fn on_plane(&self, i: usize, q: &Vector3<f64>, normal: &Vector3<f64>, d: f64, tol: f64, sigmas: f64) -> bool {
-        let noise = sigmas * self.sigma[i] * normal.dot(&self.rays[i]).abs();
+    fn on_plane(&self, i: usize, q: &Vector3<f64>, normal: &Vector3<f64>, d: f64, tol: f64, sigmas: f64, t: f64) -> bool {
+        let noise = sigmas * self.depth_sigma(i, t, q.z) * normal.dot(&self.rays[i]).abs();
         (normal.dot(q) - d).abs() < (tol * q.z).max(noise)
     }
 
+    /// Sample `i`'s depth noise at shift `t`, its point's depth being `z`: the map's own for
+    /// depth; for disparity, carried through z = (m - t) / (q - t): dz = z dq / (q - t).
+    fn depth_sigma(&self, i: usize, t: f64, z: f64) -> f64 {
+        match self.disparity_median {
+            None => self.sigma[i],
+            Some(_) => self.sigma[i] * z / (self.dn[i] - t),
+        }
+    }
+
     fn point(&self, i: usize, t: f64) -> Vector3<f64> {
-        self.rays[i] * (self.dn[i] - t)
+        match self.disparity_median {
+            None => self.rays[i] * (self.dn[i] - t),
+            Some(m) => self.rays[i] * ((m - t) / (self.dn[i] - t)),
+        }
     }
 }
 
@@ -324,7 +344,7 @@ fn find_planes(s: &Samples, t: f64, o: &PlaneOptions, rng: &mut impl rand::Rng) 
     let min_count = ((o.min_share * n as f64).ceil() as usize).max(12);
     let reach = (s.gw.max(s.gh) / 12).max(3);
     let inliers = |normal: &Vector3<f64>, d: f64, free: &[bool], tol: f64| -> Vec<u32> {
-        (0..n).filter(|&i| free[i] && s.on_plane(i, &pts[i], normal, d, tol, o.noise_sigmas)).map(|i| i as u32).collect()
+        (0..n).filter(|&i| free[i] && s.on_plane(i, &pts[i], normal, d, tol, o.noise_sigmas, t)).map(|i| i as u32).collect()
     };
     let mut planes = Vec::new();
     for _ in 0..o.max_planes {
@@ -356,7 +376,7 @@ fn find_planes(s: &Samples, t: f64, o: &PlaneOptions, rng: &mut impl rand::Rng) 
             }
             let normal = normal / len;
             let d = normal.dot(&pts[a]);
-            let count = (0..n).filter(|&i| free[i] && s.on_plane(i, &pts[i], &normal, d, o.tolerance, o.noise_sigmas)).count();
+            let count = (0..n).filter(|&i| free[i] && s.on_plane(i, &pts[i], &normal, d, o.tolerance, o.noise_sigmas, t)).count();
             if best.as_ref().is_none_or(|b| count > b.0) {
                 best = Some((count, normal, d));
             }
@@ -424,7 +444,17 @@ fn flatness(s: &Samples, planes: &[FoundPlane], t: f64) -> f64 {
             return f64::INFINITY;
         }
         let Some((_, _, msd, _)) = fit_plane(p.members.iter().map(|&i| s.point(i as usize, t))) else { continue };
-        total += p.share * msd / p.depth_variance;
+        // A depth map's normalised depths do not move with t; a disparity map's implied
+        // depths do (all tend to one depth as t -> -inf), so theirs is taken at t.
+        let variance = match s.disparity_median {
+            None => p.depth_variance,
+            Some(_) => {
+                let z: Vec<f64> = p.members.iter().map(|&i| s.point(i as usize, t).z).collect();
+                let mean = z.iter().sum::<f64>() / z.len() as f64;
+                z.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / z.len() as f64 + 1e-12 * mean * mean
+            }
+        };
+        total += p.share * msd / variance;
     }
     total
 }
@@ -435,23 +465,27 @@ fn flattest_shift(s: &Samples, planes: &[FoundPlane], lo: f64, hi: f64) -> f64 {
     const STEPS: usize = 48;
     let at = |i: usize| lo + (hi - lo) * i as f64 / STEPS as f64;
     let best = (0..=STEPS).min_by(|&a, &b| flatness(s, planes, at(a)).total_cmp(&flatness(s, planes, at(b)))).unwrap_or(0);
-    let (mut a, mut b) = (at(best.saturating_sub(1)), at((best + 1).min(STEPS)));
+    golden_min(&|t| flatness(s, planes, t), at(best.saturating_sub(1)), at((best + 1).min(STEPS)))
+}
+
+/// The minimum of `f` in [a, b] by golden-section search (60 steps).
+fn golden_min(f: &dyn Fn(f64) -> f64, mut a: f64, mut b: f64) -> f64 {
     let g = (5f64.sqrt() - 1.0) / 2.0;
     let (mut c, mut d) = (b - g * (b - a), a + g * (b - a));
-    let (mut fc, mut fd) = (flatness(s, planes, c), flatness(s, planes, d));
+    let (mut fc, mut fd) = (f(c), f(d));
     for _ in 0..60 {
         if fc < fd {
             b = d;
             d = c;
             fd = fc;
             c = b - g * (b - a);
-            fc = flatness(s, planes, c);
+            fc = f(c);
         } else {
             a = c;
             c = d;
             fc = fd;
             d = a + g * (b - a);
-            fd = flatness(s, planes, d);
+            fd = f(d);
         }
     }
     0.5 * (a + b)
@@ -607,15 +641,12 @@ fn profile_at(profile: &[[f64; 2]], t: f64) -> Option<f64> {
     Some(if a[1].is_finite() && b[1].is_finite() { a[1] + f * (b[1] - a[1]) } else { f64::INFINITY })
 }
 
-/// The vertical FOV of the cloud the solver searches (see [`solve`]).
-pub const REFERENCE_FOV_DEG: f64 = 60.0;
-
-fn solve_once(map: &NetworkMap, k0: &Intrinsics, shift_bounds: [f64; 2], o: &PlaneOptions) -> Solution {
-    let s = Samples::of(map, k0, o.grid);
-    let mut rng = crate::util::seed::rng(o.seed, &[b"planes"]);
-    let [lo, hi] = shift_bounds;
+/// A depth map's shift: the one that makes its planes flattest (planes found again at the
+/// new shift with a tightening tolerance, a few rounds); with the final planes, whether
+/// the shift is constrained, and their flatness over the searched shifts.
+fn flattest_planes(s: &Samples, [lo, hi]: [f64; 2], o: &PlaneOptions, rng: &mut impl rand::Rng) -> (f64, Vec<FoundPlane>, bool, Vec<[f64; 2]>) {
     let mut t = 0.0f64.clamp(lo, hi);
-    let mut planes = find_planes(&s, t, o, &mut rng);
+    let mut planes = find_planes(s, t, o, rng);
     let mut shift_ok = false;
     for round in 0..o.rounds {
         if planes.is_empty() {
@@ -623,16 +654,16 @@ fn solve_once(map: &NetworkMap, k0: &Intrinsics, shift_bounds: [f64; 2], o: &Pla
         }
         // The tolerance tightens as the shift settles (bent planes need a loose one).
         let tol = PlaneOptions { tolerance: (o.tolerance * 0.5f64.powi(round as i32 + 1)).max(o.min_tolerance), ..o.clone() };
-        let t_new = flattest_shift(&s, &planes, lo, hi);
+        let t_new = flattest_shift(s, &planes, lo, hi);
         // The shift is constrained when moving it by 0.1 (a tenth of the normalised depth
         // scale) makes the planes clearly less flat (on the sides inside the bounds).
-        let f = flatness(&s, &planes, t_new);
-        let side = |t: f64| if (lo..=hi).contains(&t) { flatness(&s, &planes, t) } else { f64::INFINITY };
+        let f = flatness(s, &planes, t_new);
+        let side = |t: f64| if (lo..=hi).contains(&t) { flatness(s, &planes, t) } else { f64::INFINITY };
         let near = side(t_new - 0.1).min(side(t_new + 0.1));
         shift_ok = near.is_finite() && near > 2.0 * f + 1e-12;
         let moved = (t_new - t).abs();
         t = t_new;
-        let refit = find_planes(&s, t, &tol, &mut rng);
+        let refit = find_planes(s, t, &tol, rng);
         if refit.len() < 2 && planes.len() >= 2 {
             break;
         }
@@ -641,19 +672,116 @@ fn solve_once(map: &NetworkMap, k0: &Intrinsics, shift_bounds: [f64; 2], o: &Pla
             break;
         }
     }
+    // The final planes' flatness over the searched shifts, the found shift and 0 included.
+    let profile = profile_of(&planes, lo, hi, t, |t| flatness(s, &planes, t));
+    (t, planes, shift_ok, profile)
+}
+
+/// `cost` at 97 shifts over [lo, hi], the found shift `t` and 0 (empty without planes).
+fn profile_of(planes: &[FoundPlane], lo: f64, hi: f64, t: f64, cost: impl Fn(f64) -> f64) -> Vec<[f64; 2]> {
+    if planes.is_empty() {
+        return Vec::new();
+    }
+    const STEPS: usize = 96;
+    let mut ts: Vec<f64> = (0..=STEPS).map(|i| lo + (hi - lo) * i as f64 / STEPS as f64).collect();
+    ts.extend([t, 0.0f64.clamp(lo, hi)]);
+    ts.sort_by(f64::total_cmp);
+    ts.dedup();
+    ts.into_iter().map(|t| [t, cost(t)]).collect()
+}
+
+/// The planes refit to their members' points at shift `t`.
+fn planes_at(s: &Samples, planes: &[FoundPlane], t: f64) -> Vec<FoundPlane> {
+    planes
+        .iter()
+        .filter_map(|p| {
+            let (normal, offset, msd, zmean) = fit_plane(p.members.iter().map(|&i| s.point(i as usize, t)))?;
+            Some(FoundPlane { normal: [normal.x, normal.y, normal.z], offset, thickness: msd.sqrt() / zmean.abs().max(1e-12), ..p.clone() })
+        })
+        .collect()
+}
+
+/// How far planes are from a Manhattan world seen with focal ratio k: per pair of planes
+/// (weighted by the smaller share), the squared angle to the nearer of parallel and
+/// orthogonal, at most `cap_deg` (pairs at other angles then cost the same whatever the
+/// shift), over the summed weight.
+fn manhattan_cost(planes: &[FoundPlane], k: f64, cap_deg: f64) -> f64 {
+    let (mut cost, mut weight) = (0.0, 0.0);
+    for i in 0..planes.len() {
+        for j in i + 1..planes.len() {
+            let angle = true_angle(&planes[i].normal, &planes[j].normal, k);
+            let folded = if angle > 90.0 { 180.0 - angle } else { angle };
+            let w = planes[i].share.min(planes[j].share);
+            cost += w * folded.min(90.0 - folded).min(cap_deg).powi(2);
+            weight += w;
+        }
+    }
+    if weight > 0.0 {
+        cost / weight
+    } else {
+        f64::INFINITY
+    }
+}
+
+/// The lowest [`manhattan_cost`] over focal ratios 0.4-2.5 (a log grid, then a finer one
+/// around its best point).
+fn manhattan_at(planes: &[FoundPlane]) -> f64 {
+    const CAP_DEG: f64 = 10.0;
+    const STEPS: i32 = 48;
+    let (lo, hi) = (0.4f64.ln(), 2.5f64.ln());
+    let k = |i: f64| (lo + (hi - lo) * i / STEPS as f64).exp();
+    let best = (0..=STEPS).min_by(|&a, &b| manhattan_cost(planes, k(a as f64), CAP_DEG).total_cmp(&manhattan_cost(planes, k(b as f64), CAP_DEG))).unwrap_or(0);
+    (0..=40).map(|i| k(best as f64 - 1.0 + i as f64 / 20.0)).map(|k| manhattan_cost(planes, k, CAP_DEG)).fold(f64::INFINITY, f64::min)
+}
+
+/// A disparity map's shift. A disparity shift keeps every plane a plane (a plane's inverse
+/// depth is affine in the image, and so is the shifted one: the shift is a projective map
+/// of space), so flatness cannot see it; it tilts each plane by an amount that grows with
+/// its distance, which breaks right angles and parallels. The planes are found once and
+/// the shift is the one at which they are closest to a Manhattan world (pairs parallel or
+/// orthogonal for some focal: [`manhattan_at`]): a grid, then a finer grid around its best
+/// point. Constrained when a shift 0.1 away on either side costs clearly more; the
+/// profile holds that cost (lower is better, as flatness).
+fn squarest_planes(s: &Samples, [lo, hi]: [f64; 2], o: &PlaneOptions, rng: &mut impl rand::Rng) -> (f64, Vec<FoundPlane>, bool, Vec<[f64; 2]>) {
+    let t0 = 0.0f64.clamp(lo, hi);
+    let mut planes = find_planes(s, t0, o, rng);
+    for round in 0..o.rounds.min(2) {
+        let tol = PlaneOptions { tolerance: (o.tolerance * 0.25f64.powi(round as i32 + 1)).max(o.min_tolerance), ..o.clone() };
+        let refit = find_planes(s, t0, &tol, rng);
+        if refit.len() < 2 && planes.len() >= 2 {
+            break;
+        }
+        planes = refit;
+    }
+    if planes.len() < 2 {
+        return (t0, planes, false, Vec::new());
+    }
+    let cost = |t: f64| manhattan_at(&planes_at(s, &planes, t));
+    const STEPS: usize = 64;
+    let at = |i: usize| lo + (hi - lo) * i as f64 / STEPS as f64;
+    let best = (0..=STEPS).min_by(|&a, &b| cost(at(a)).total_cmp(&cost(at(b)))).unwrap_or(0);
+    let t = golden_min(&cost, at(best.saturating_sub(1)), at((best + 1).min(STEPS)));
+    let c = cost(t);
+    let side = |x: f64| if (lo..=hi).contains(&x) { cost(x) } else { f64::INFINITY };
+    let near = side(t - 0.1).min(side(t + 0.1));
+    let shift_ok = near.is_finite() && near > 2.0 * c + 1e-6;
+    let profile = profile_of(&planes, lo, hi, t, cost);
+    (t, planes_at(s, &planes, t), shift_ok, profile)
+}
+
+/// The vertical FOV of the cloud the solver searches (see [`solve`]).
+pub const REFERENCE_FOV_DEG: f64 = 60.0;
+
+fn solve_once(map: &NetworkMap, k0: &Intrinsics, shift_bounds: [f64; 2], o: &PlaneOptions) -> Solution {
+    let s = Samples::of(map, k0, o.grid);
+    let mut rng = crate::util::seed::rng(o.seed, &[b"planes"]);
+    let (t, planes, shift_ok, profile) = match s.disparity_median {
+        None => flattest_planes(&s, shift_bounds, o, &mut rng),
+        Some(_) => squarest_planes(&s, shift_bounds, o, &mut rng),
+    };
     let vote = orthogonal_focal(&planes, o).unwrap_or(FocalVote { k: 1.0, agreeing: 0, voting: 0, agreement: 0.0, margin: 0.0, area: 0.0 });
     let focal_ok = vote.agreeing >= o.min_pairs;
     let focal_confidence = if focal_ok { vote.agreement * vote.margin * (vote.area / 0.25).min(1.0) * (1.0 - 0.5f64.powi(vote.agreeing as i32)) } else { 0.0 };
-    // The final planes' flatness over the searched shifts, the found shift and 0 included.
-    let mut profile: Vec<[f64; 2]> = Vec::new();
-    if !planes.is_empty() {
-        const STEPS: usize = 96;
-        let mut ts: Vec<f64> = (0..=STEPS).map(|i| lo + (hi - lo) * i as f64 / STEPS as f64).collect();
-        ts.extend([t, 0.0f64.clamp(lo, hi)]);
-        ts.sort_by(f64::total_cmp);
-        ts.dedup();
-        profile = ts.into_iter().map(|t| [t, flatness(&s, &planes, t)]).collect();
-    }
     // Do no harm: how much flatter the shift makes the planes than the map as given.
     let bend = match (profile_at(&profile, 0.0), profile_at(&profile, t)) {
         // A floor far below any sensor's noise (thickness 3e-5 of the planes' depth spread)
@@ -719,6 +847,34 @@ mod tests {
             assert!((other.focal_ratio - 2.0).abs() < 1e-12);
         }
         assert!(solved >= 3, "only {solved} of 4 rooms solved");
+    }
+
+    #[test]
+    fn recovers_a_box_rooms_focal_and_disparity_shift() {
+        // The room's disparity q = 1 / d + c, seen with the focal scaled by k: the solver
+        // searches the depth the shifted disparity implies and finds c and k.
+        let mut normalisation = crate::factory::config::BuildConfig::defaults().normalisation;
+        (normalisation.map, normalisation.mode) = (MapKind::Disparity, crate::sample::NormMode::Median);
+        let mut solved = 0;
+        for (index, share, k) in [(3, 0.5, 1.3), (7, -0.2, 0.7), (11, 0.9, 1.0), (19, 0.3, 1.2), (5, 0.6, 0.8), (11, 0.0, 1.1)] {
+            let view = RoomView::generate(&BoxRoomsConfig::default(), index);
+            let q: Vec<f32> = view.render_depth().iter().map(|&d| if d > 0.0 { 1.0 / d } else { 0.0 }).collect();
+            let c = share * crate::sample::percentile(&q, 0.5);
+            let q: Vec<f32> = q.iter().map(|&v| if v > 0.0 && v as f64 + c > 0.0 { (v as f64 + c) as f32 } else { 0.0 }).collect();
+            let map = network_map(&q, view.width, view.height, &normalisation, 0.0).unwrap();
+            let truth = map.norm.target_for(c);
+            let sol = solve(&map, &view.intrinsics.with_focal_scaled(k), [-1.0, 0.9 * map.low as f64], &PlaneOptions::default());
+            if !sol.shift_ok {
+                assert!(sol.shift_justified == 0.0, "room {index}: an unconstrained shift is not applied");
+                continue;
+            }
+            solved += 1;
+            assert!((sol.shift - truth).abs() < 1e-3, "room {index}: shift {} vs {truth}", sol.shift);
+            assert!(sol.shift_confidence > 0.9, "room {index}: bend {}", sol.bend);
+            // The focal follows the found shift, whose small error the tilt amplifies.
+            assert!(sol.focal_ok && (sol.focal_ratio / k - 1.0).abs() < 5e-3, "room {index}: k {} vs {k}", sol.focal_ratio);
+        }
+        assert!(solved >= 4, "only {solved} of 6 rooms solved");
     }
 
     #[test]

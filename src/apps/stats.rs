@@ -9,7 +9,7 @@ use std::path::Path;
 
 use crate::apps::planes::{solve, PlaneOptions};
 use crate::factory::config::BuildConfig;
-use crate::sample::{network_map, percentile, NormMode, Normalisation};
+use crate::sample::{network_map, percentile, MapKind, NormMode, Normalisation};
 use crate::sources::frame::{Frame, FrameError};
 use crate::util::plot::{LinePlot, PlotError, Series};
 
@@ -64,7 +64,7 @@ pub fn frame_stats(f: &Frame) -> FrameStats {
         }
     }
     let near_far = if valid > 0 { percentile(&depth, 0.02) / percentile(&depth, 0.98) } else { f64::NAN };
-    let normalisation = Normalisation { mode: NormMode::P98, offset: 0.0 };
+    let normalisation = Normalisation { mode: NormMode::P98, offset: 0.0, map: MapKind::Depth };
     let largest_plane = match network_map(&depth, w, h, &normalisation, 0.0) {
         Ok(map) => solve(&map, &f.intrinsics, [-0.01, 0.01], &PlaneOptions::default()).planes.iter().map(|p| p.share).fold(0.0, f64::max),
         Err(_) => 0.0,

@@ -38,6 +38,24 @@ impl From<TaskArg> for pcm_factory::sample::Task {
     }
 }
 
+/// `--map`: the kind of map ([`pcm_factory::sample::MapKind`]).
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+pub enum MapArg {
+    /// Depth up to scale and shift.
+    Depth,
+    /// Inverse depth up to scale and shift (affine-invariant disparity).
+    Disparity,
+}
+
+impl From<MapArg> for pcm_factory::sample::MapKind {
+    fn from(m: MapArg) -> Self {
+        match m {
+            MapArg::Depth => Self::Depth,
+            MapArg::Disparity => Self::Disparity,
+        }
+    }
+}
+
 /// `--preset` of `pcmf train` ([`pcm_factory::train::Preset`]).
 #[cfg(feature = "train")]
 #[derive(Clone, Copy, Debug, clap::ValueEnum)]

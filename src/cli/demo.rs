@@ -2,16 +2,21 @@ use std::path::PathBuf;
 
 use anyhow::Result;
 
-use super::args::{print_out, DeviceArg};
+use super::args::{print_out, DeviceArg, MapArg};
 use pcm_factory::apps::demo::{demo, DemoOptions};
 
 /// End to end on the built-in scenes: render + build, train both networks (tiny), evaluate.
 #[derive(clap::Args)]
 pub struct Args {
-    #[arg(long, default_value = "configs/default.toml")]
-    config: PathBuf,
-    #[arg(long, default_value = "out/demo")]
-    out: PathBuf,
+    /// The kind of maps the networks are trained for: depth (configs/default.toml, into
+    /// out/demo) or disparity (configs/disparity.toml, into out/demo-disparity).
+    #[arg(long, value_enum, default_value = "depth")]
+    map: MapArg,
+    /// The build config (instead of the map kind's).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    #[arg(long)]
+    out: Option<PathBuf>,
     #[arg(long, default_value_t = 24)]
     shift_epochs: u64,
     /// Focal epochs (docs/training.md, "What more training buys": 5 gives a better focal
@@ -28,14 +33,19 @@ pub struct Args {
 pub fn run(a: Args) -> Result<()> {
     pcm_factory::util::keep_freed_memory();
     let t0 = std::time::Instant::now();
+    let (config, out) = match a.map {
+        MapArg::Depth => ("configs/default.toml", "out/demo"),
+        MapArg::Disparity => ("configs/disparity.toml", "out/demo-disparity"),
+    };
+    let out = a.out.unwrap_or_else(|| out.into());
     let o = DemoOptions {
-        config: a.config,
-        out: a.out.clone(),
+        config: a.config.unwrap_or_else(|| config.into()),
+        out: out.clone(),
         shift_epochs: a.shift_epochs,
         focal_epochs: a.focal_epochs,
         max_eval_frames: a.max_eval_frames,
         device: a.device.device,
     };
     let report = demo(&o)?;
-    print_out(&format!("{}\ntotal {:.1} min; report, plots and checkpoints under {}", report.markdown(), t0.elapsed().as_secs_f64() / 60.0, a.out.display()))
+    print_out(&format!("{}\ntotal {:.1} min; report, plots and checkpoints under {}", report.markdown(), t0.elapsed().as_secs_f64() / 60.0, out.display()))
 }

@@ -2,7 +2,7 @@ use std::path::PathBuf;
 
 use anyhow::{bail, Result};
 
-use super::args::{print_out, DeviceArg, ViewsArg};
+use super::args::{print_out, DeviceArg, MapArg, ViewsArg};
 use pcm_factory::apps::eval::{evaluate, readers_for, EvalOptions, TestShift};
 use pcm_factory::apps::infer::Pcm;
 
@@ -33,6 +33,13 @@ pub struct Args {
     /// instead of D* drawn from the shift network's training distribution.
     #[arg(long, value_delimiter = ',', num_args = 1..=2, value_name = "M")]
     shift_m: Option<Vec<f64>>,
+    /// A shift as a share of the map's median instead (LO,HI or one value): for disparity
+    /// networks the disparity shift c = K median(1 / d) (0: the map is right).
+    #[arg(long, value_delimiter = ',', num_args = 1..=2, value_name = "K")]
+    shift_share: Option<Vec<f64>>,
+    /// The kind of test maps: the networks' own by default; naming the other is refused.
+    #[arg(long, value_enum)]
+    map: Option<MapArg>,
     /// Centre crops to evaluate, as fractions of the frame (e.g. 1,0.7,0.5): narrower FOVs.
     #[arg(long, value_delimiter = ',', default_value = "1")]
     crop: Vec<f64>,
@@ -55,7 +62,14 @@ pub fn run(a: Args) -> Result<()> {
     if a.crop.iter().any(|&c| !(c > 0.0 && c <= 1.0)) {
         bail!("--crop {:?}: each crop is a fraction in (0, 1]", a.crop);
     }
-    let mut opts = EvalOptions::new(a.out.clone(), a.seed, TestShift::from_metres(a.shift_m.as_deref(), pcm.shift_draws)?, !a.quiet);
+    if let Some(m) = a.map {
+        pcm.accepts(m.into()).map_err(|e| anyhow::anyhow!("{e}: {}", a.shift_model.display()))?;
+    }
+    let shift = TestShift::from_cli(a.shift_m.as_deref(), a.shift_share.as_deref(), pcm.shift_draws)?;
+    if matches!(shift, TestShift::Metric(_)) && pcm.map_kind() == pcm_factory::sample::MapKind::Disparity {
+        bail!("--shift-m is a depth shift in metres; the networks take disparity maps: give --shift-share K (a share of the median disparity)");
+    }
+    let mut opts = EvalOptions::new(a.out.clone(), a.seed, shift, !a.quiet);
     opts.crops = a.crop;
     opts.initial_fov = a.fov;
     let report = evaluate(&pcm, readers, &opts)?;

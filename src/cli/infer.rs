@@ -11,7 +11,8 @@ pub struct Args {
     /// Depth or disparity maps (16-bit PNG, EXR, .npy), folders of them, or .txt lists.
     #[arg(long = "depth", required = true, num_args = 1..)]
     depth: Vec<PathBuf>,
-    /// The maps hold inverse depth (disparity), as most monocular depth models output.
+    /// The maps hold affine-invariant inverse depth (disparity), as MiDaS, DPT and Depth
+    /// Anything output; needs networks trained on disparity maps (`[normalisation] map`).
     #[arg(long)]
     disparity: bool,
     /// Multiplies the stored values (e.g. 0.001 for millimetre PNGs).
@@ -86,8 +87,9 @@ pub fn run(a: Args) -> Result<()> {
     pcm_factory::util::keep_freed_memory();
     let mut pcm = Pcm::load(&a.shift_model, &a.focal_model, a.device.device)?;
     pcm.views = a.views.n;
-    let inputs = expand_inputs(&a.depth)?;
     let kind = if a.disparity { MapKind::Disparity } else { MapKind::Depth };
+    pcm.accepts(kind).map_err(|e| anyhow::anyhow!("{e} (--disparity says they are disparity): {}", a.shift_model.display()))?;
+    let inputs = expand_inputs(&a.depth)?;
     let opts =
         InferOptions { kind, scale: a.scale, fov_deg: a.fov, focal_px: a.focal, rgb: a.rgb, out: a.out, recover: a.recover.options()?, progress: !a.quiet };
     let results = infer_paths(&pcm, &inputs, &opts);

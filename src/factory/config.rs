@@ -37,6 +37,12 @@ held_out_fraction = 0.0
 mode = "p98"
 # Added after subtracting the minimum in `reference` mode (the reference uses 0.5).
 offset = 0.5
+# What the maps are: "depth" (p = a (d + t), LeReS or Marigold outputs, sensors) or
+# "disparity" (q = a / d + c, the affine-invariant inverse depth of MiDaS, DPT, Depth
+# Anything). For disparity the samples are made from the truth's disparity, the shift is a
+# disparity shift and the networks see the depth the corrected disparity implies
+# (docs/contract.md, "Disparity maps"); it needs a scale-only mode (median, p98 or max).
+map = "depth"
 
 [shift]
 enabled = true
@@ -141,6 +147,12 @@ impl BuildConfig {
         if !self.shift.enabled && !self.focal.enabled {
             return Err("both tasks are disabled".into());
         }
+        if self.normalisation.map == crate::sample::MapKind::Disparity && !self.normalisation.mode.is_scale_only() {
+            return Err(format!(
+                "normalisation.map = \"disparity\" needs a scale-only normalisation.mode (median, p98 or max), not {:?}: subtracting the minimum would remove the disparity shift",
+                self.normalisation.mode
+            ));
+        }
         self.shift.validate("shift")?;
         self.focal.validate("focal")?;
         if self.focal.enabled && self.focal.range[0] <= 0.0 {
@@ -199,5 +211,11 @@ mod tests {
         assert!(e.contains("rnage") && e.ends_with("x.toml"), "{e}");
         let e = BuildConfig::from_toml("[focal]\nrange = [-1.0, 0.5]\n", "y.toml").unwrap_err().to_string();
         assert!(e.contains("focal.range"), "{e}");
+        // Maps are depth unless a config says otherwise; disparity needs a scale-only mode.
+        assert_eq!(BuildConfig::defaults().normalisation.map, crate::sample::MapKind::Depth);
+        let c = BuildConfig::from_toml("[normalisation]\nmap = \"disparity\"\nmode = \"median\"\n", "d.toml").unwrap();
+        assert_eq!(c.normalisation.map, crate::sample::MapKind::Disparity);
+        let e = BuildConfig::from_toml("[normalisation]\nmap = \"disparity\"\nmode = \"minmax\"\n", "d.toml").unwrap_err().to_string();
+        assert!(e.contains("scale-only") && e.ends_with("d.toml"), "{e}");
     }
 }

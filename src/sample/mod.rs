@@ -7,6 +7,11 @@
 //! - focal: input F(a* f*, N(d*_n) - T0) (the true shape), target a*.
 //!
 //! Points whose depth is not positive cannot be unprojected; they are dropped and counted.
+//!
+//! A map is depth or disparity ([`MapKind`], `[normalisation] map`): for disparity maps
+//! (q = a / d + c, as affine-invariant depth models give) the same steps run on the truth's
+//! disparity, the correction is a disparity shift, and the networks see the cloud of the
+//! depth the corrected disparity implies (`docs/contract.md`, "Disparity maps").
 
 use serde::{Deserialize, Serialize};
 
@@ -19,6 +24,55 @@ pub mod task;
 
 pub use stats::{percentile, percentile_in, positive_stats, PositiveStats};
 pub use task::{Distribution, Task, TaskConfig};
+
+/// What the values of a map are.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum MapKind {
+    /// Depth up to a scale and a shift: p = a (d + t) (LeReS, Marigold; sensors).
+    #[default]
+    Depth,
+    /// Inverse depth up to a scale and a shift: q = a / d + c (MiDaS, DPT, Depth Anything).
+    Disparity,
+}
+
+/// The farthest implied depth a disparity cloud keeps, in units of the map's median depth:
+/// corrected disparities below 1/20 of the median (a sky, a far window) imply depths that
+/// say nothing of the scene's shape and would stretch the cloud without bound.
+pub const FARTHEST_IMPLIED: f32 = 20.0;
+
+impl MapKind {
+    pub fn name(self) -> &'static str {
+        match self {
+            MapKind::Depth => "depth",
+            MapKind::Disparity => "disparity",
+        }
+    }
+
+    /// The depth (up to scale) that a map value `v` implies once corrected by `t`: v - t for
+    /// depth, 1 / (v - t) for disparity. Not positive (or not finite) where it has none.
+    pub fn depth_of(self, v: f64, t: f64) -> f64 {
+        match self {
+            MapKind::Depth => v - t,
+            MapKind::Disparity if v - t > 0.0 => 1.0 / (v - t),
+            MapKind::Disparity => f64::NEG_INFINITY,
+        }
+    }
+
+    /// The map of this kind that a true depth map shows (disparity: 1 / d; 0 = no data).
+    pub fn of_depth(self, depth: &[f32]) -> Vec<f32> {
+        match self {
+            MapKind::Depth => depth.to_vec(),
+            MapKind::Disparity => depth.iter().map(|&d| if d > 0.0 && d.is_finite() { 1.0 / d } else { 0.0 }).collect(),
+        }
+    }
+}
+
+impl std::fmt::Display for MapKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
 
 /// The inference normalisation N (contract v2, `docs/contract.md`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -39,6 +93,10 @@ pub struct Normalisation {
     pub mode: NormMode,
     /// Added after subtracting the minimum in `reference` mode (the reference uses 0.5).
     pub offset: f64,
+    /// What the maps are: depth (the default) or disparity. Stores and checkpoints of
+    /// before this key are depth.
+    #[serde(default)]
+    pub map: MapKind,
 }
 
 /// d_n = (d - offset) / scale.
@@ -176,8 +234,15 @@ thread_local! {
 fn make_samples_in(frame: &Frame, cfg: &SampleSettings, scratch: &mut Scratch) -> Result<FrameSamples, SampleError> {
     let (w, h) = (frame.width, frame.height);
     let Scratch { select, truth, perturbed, map, keys } = scratch;
-    // 1. The scale-free truth d*_n = d* / s (0 where invalid).
-    let truth_norm = scale_free_truth(&frame.depth_m, cfg.normalisation.mode, cfg.min_valid_fraction, select, truth)?;
+    // 1. The scale-free truth d*_n = d* / s (0 where invalid); for disparity maps the truth's
+    // disparity 1 / d* made scale-free the same way.
+    let truth_norm = match cfg.normalisation.map {
+        MapKind::Depth => scale_free_truth(&frame.depth_m, cfg.normalisation.mode, cfg.min_valid_fraction, select, truth)?,
+        MapKind::Disparity => {
+            let disparity = MapKind::Disparity.of_depth(&frame.depth_m);
+            scale_free_truth(&disparity, cfg.normalisation.mode, cfg.min_valid_fraction, select, truth)?
+        }
+    };
     let valid = truth_norm.1;
 
     let mut samples = Vec::new();
@@ -264,6 +329,8 @@ pub fn perturb_into(truth: &[f32], shift: f32, out: &mut Vec<f32>) {
 /// `pcmf infer` and for every perturbed ground-truth map in the factory (one code path).
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct NetworkMap {
+    /// Depth or disparity: what `dn` holds and what a correction of it means.
+    pub kind: MapKind,
     pub width: usize,
     pub height: usize,
     /// N(p), -inf where p has no data, so that one `z > 0` test both skips those pixels
@@ -274,6 +341,51 @@ pub struct NetworkMap {
     /// N(p) = (p - offset) / scale.
     pub norm: NormParams,
     pub valid_pixels: usize,
+    /// The median and the 2nd percentile of N(p) (disparity maps: the median sets the
+    /// implied depth's scale, the 2nd percentile bounds a correction; 0 for depth maps).
+    pub median: f32,
+    pub low: f32,
+}
+
+impl NetworkMap {
+    /// The depth (up to scale) of pixel `i` once corrected by `t`, in the map's own terms:
+    /// (N(p) - t) scale for depth maps (the input's units), 1 / ((N(q) - t) scale) for
+    /// disparity maps (the depth the corrected input disparity q - t scale implies). Not
+    /// positive where the pixel has none.
+    pub fn corrected_depth(&self, i: usize, t: f64) -> f64 {
+        let v = self.dn[i] as f64;
+        if !v.is_finite() {
+            return f64::NEG_INFINITY;
+        }
+        match self.kind {
+            MapKind::Depth => (v - t) * self.norm.scale,
+            MapKind::Disparity => MapKind::Disparity.depth_of(v * self.norm.scale, t * self.norm.scale),
+        }
+    }
+
+    /// The depth a disparity map's cloud is made of at correction `t`, per pixel (-inf
+    /// without one): (median N(q) - t) / (N(q) - t), the implied depth with the median
+    /// pixel at 1, kept up to [`FARTHEST_IMPLIED`]; with the smallest and largest kept.
+    fn implied_depth(&self, t: f32, out: &mut Vec<f32>) -> (f32, f32) {
+        let m = self.median - t;
+        let (mut lo, mut hi) = (f32::INFINITY, 0.0f32);
+        out.clear();
+        out.extend(self.dn.iter().map(|&q| {
+            let z = m / (q - t);
+            if q - t > 0.0 && m > 0.0 && z <= FARTHEST_IMPLIED {
+                lo = lo.min(z);
+                hi = hi.max(z);
+                z
+            } else {
+                f32::NEG_INFINITY
+            }
+        }));
+        if hi < lo {
+            (0.0, 0.0)
+        } else {
+            (lo, hi)
+        }
+    }
 }
 
 /// The inference normalisation of a map p (any unit; not positive = no data): the one
@@ -308,18 +420,27 @@ pub fn network_map_into(
     let offset = norm.offset as f32;
     out.dn.clear();
     out.dn.extend(p.iter().map(|&d| if d > 0.0 { (d - offset) * inv_scale } else { f32::NEG_INFINITY }));
+    out.kind = normalisation.map;
     out.width = width;
     out.height = height;
     out.range = ((st.min - offset) * inv_scale, (st.max - offset) * inv_scale);
     out.norm = norm;
     out.valid_pixels = st.n;
+    (out.median, out.low) = match normalisation.map {
+        MapKind::Depth => (0.0, 0.0),
+        MapKind::Disparity => {
+            let mut at = |q: f64| ((percentile_in(p, &st, q, scratch) as f32) - offset) * inv_scale;
+            (at(0.5), at(0.02))
+        }
+    };
     Ok(())
 }
 
 /// The cloud a network sees: N(p) - `correction` unprojected with `k` and voxelised (at
-/// most `cap` voxels, one point per voxel). The factory's samples and every pass of
-/// `pcmf infer` are made by this function. Returns the cloud and the pixels without a
-/// point (no data, or not positive once corrected).
+/// most `cap` voxels, one point per voxel); for a disparity map, the depth that N(q) -
+/// `correction` implies, its median at 1 (see `NetworkMap::implied_depth`). The factory's
+/// samples and every pass of `pcmf infer` are made by this function. Returns the cloud and
+/// the pixels without a point (no data, or no positive depth once corrected).
 pub fn network_cloud(
     map: &NetworkMap,
     correction: f32,
@@ -329,7 +450,14 @@ pub fn network_cloud(
     rng: &mut rand_chacha::ChaCha8Rng,
     keys: &mut crate::geometry::voxel::KeyBuffers,
 ) -> Result<(VoxelCloud, u64), VoxelError> {
-    cloud_of(&map.dn, map.range, map.width, map.height, -correction, k, voxel_size, cap, rng, keys)
+    match map.kind {
+        MapKind::Depth => cloud_of(&map.dn, map.range, map.width, map.height, -correction, k, voxel_size, cap, rng, keys),
+        MapKind::Disparity => {
+            let mut z = Vec::new();
+            let range = map.implied_depth(correction, &mut z);
+            cloud_of(&z, range, map.width, map.height, 0.0, k, voxel_size, cap, rng, keys)
+        }
+    }
 }
 
 /// Unprojects a normalised depth map (shifted by `shift`) with intrinsics `k` and voxelises
@@ -382,7 +510,7 @@ mod tests {
     /// The defaults with `max` normalisation (N(p) = p / max p: exact expected depths).
     fn max_mode_config() -> BuildConfig {
         let mut cfg = BuildConfig::defaults();
-        cfg.normalisation = Normalisation { mode: NormMode::Max, offset: 0.0 };
+        cfg.normalisation = Normalisation { mode: NormMode::Max, offset: 0.0, map: MapKind::Depth };
         cfg
     }
 
@@ -444,13 +572,13 @@ mod tests {
         let st = positive_stats(&v);
         assert_eq!(st, PositiveStats { n: 3, min: 2.0, max: 6.0 });
         let buf = &mut Vec::new();
-        let n = Normalisation { mode: NormMode::Minmax, offset: 0.5 }.params(&v, &st, buf);
+        let n = Normalisation { mode: NormMode::Minmax, offset: 0.5, map: MapKind::Depth }.params(&v, &st, buf);
         assert_eq!((n.offset, n.scale), (2.0, 4.0));
-        let n = Normalisation { mode: NormMode::Max, offset: 0.5 }.params(&v, &st, buf);
+        let n = Normalisation { mode: NormMode::Max, offset: 0.5, map: MapKind::Depth }.params(&v, &st, buf);
         assert_eq!((n.offset, n.scale), (0.0, 6.0));
-        let n = Normalisation { mode: NormMode::Median, offset: 0.5 }.params(&v, &st, buf);
+        let n = Normalisation { mode: NormMode::Median, offset: 0.5, map: MapKind::Depth }.params(&v, &st, buf);
         assert_eq!((n.offset, n.scale), (0.0, 4.0));
-        let n = Normalisation { mode: NormMode::Reference, offset: 0.5 }.params(&v, &st, buf);
+        let n = Normalisation { mode: NormMode::Reference, offset: 0.5, map: MapKind::Depth }.params(&v, &st, buf);
         // (d - 2 + 0.5) / p98(d - 2 + 0.5): p98 of [2,4,6] = 5.92, so scale = 5.92 - 1.5.
         assert!((n.offset - 1.5).abs() < 1e-9 && (n.scale - (5.92 - 1.5)).abs() < 1e-5);
     }
@@ -504,7 +632,7 @@ mod tests {
         let frame = slanted_frame(40, 30);
         for mode in [NormMode::P98, NormMode::Reference, NormMode::Minmax, NormMode::Max, NormMode::Median] {
             let mut cfg = BuildConfig::defaults();
-            cfg.normalisation = Normalisation { mode, offset: 0.5 };
+            cfg.normalisation = Normalisation { mode, offset: 0.5, map: MapKind::Depth };
             cfg.shift.samples_per_frame = 6;
             let s = make_samples(&frame, &cfg).unwrap();
             for smp in s.samples.iter().filter(|x| x.task == Task::Shift) {
@@ -522,13 +650,54 @@ mod tests {
     }
 
     #[test]
+    fn disparity_samples_reconstruct_the_truth_and_show_no_size_cue() {
+        // q = 1 / d*_n + C*: N(q) - T is proportional to the true disparity (I2), the median
+        // of N(q) is 1 whatever C* was (I3), the cloud is the depth the uncorrected N(q)
+        // implies, its median pixel at 1, and its shape changes with C* (I4).
+        let frame = slanted_frame(40, 30);
+        let mut cfg = BuildConfig::defaults();
+        cfg.normalisation = Normalisation { mode: NormMode::Median, offset: 0.0, map: MapKind::Disparity };
+        cfg.shift.samples_per_frame = 8;
+        cfg.shift.range = [-0.25, 1.0];
+        cfg.focal.enabled = false;
+        let s = make_samples(&frame, &cfg).unwrap();
+        let disparity = MapKind::Disparity.of_depth(&frame.depth_m);
+        assert!((s.norm.scale - percentile(&disparity, 0.5)).abs() < 1e-12, "the truth is scale-free in disparity");
+        let mut near_far = Vec::new();
+        for smp in &s.samples {
+            let truth: Vec<f32> = disparity.iter().map(|&q| (q as f64 / s.norm.scale) as f32).collect();
+            let mut q = Vec::new();
+            perturb_into(&truth, smp.draw, &mut q);
+            let map = network_map(&q, frame.width, frame.height, &cfg.normalisation, 0.0).unwrap();
+            assert_eq!((map.kind, map.norm), (MapKind::Disparity, smp.norm));
+            assert!((percentile(&map.dn, 0.5) - 1.0).abs() < 1e-6 && (map.median - 1.0).abs() < 1e-6);
+            // The true target gives back the truth's depth up to one scale, every pixel.
+            let ratios: Vec<f64> = (0..map.dn.len()).map(|i| map.corrected_depth(i, smp.target as f64) / frame.depth_m[i] as f64).collect();
+            assert!(ratios.iter().all(|r| ((r - ratios[0]) / ratios[0]).abs() < 1e-4), "C* {}: ratios vary", smp.draw);
+            // Every cloud point's depth is one of the implied depths 1 / N(q) (median 1),
+            // to a voxel.
+            let vs = cfg.shift.voxel_size;
+            let implied: Vec<f32> = map.dn.iter().map(|&v| 1.0 / v).collect();
+            for i in 0..smp.cloud.len() {
+                let z = smp.cloud.point(i)[2];
+                assert!(implied.iter().any(|w| (w - z).abs() <= vs), "z {z}");
+            }
+            near_far.push(map.range.0 / map.range.1);
+        }
+        let spread = near_far.iter().copied().fold(f32::NEG_INFINITY, f32::max) - near_far.iter().copied().fold(f32::INFINITY, f32::min);
+        assert!(spread > 0.05, "the disparity shift is visible in the shape, spread {spread}");
+        // A correction that leaves a pixel's disparity at or below 0 leaves it without depth.
+        assert!(MapKind::Disparity.depth_of(0.3, 0.3) < 0.0 && MapKind::Disparity.depth_of(0.5, 0.25) == 4.0);
+    }
+
+    #[test]
     fn shift_samples_carry_no_size_cue_of_the_shift() {
         // (b) Under a scale-only N, the scale statistic of N(p) is 1 whatever D* was drawn
         // (contract v1 left p98 = 1 + D*), while the shape still changes with D* (I4).
         let frame = slanted_frame(40, 30);
         for (mode, q) in [(NormMode::P98, 0.98), (NormMode::Max, 1.0), (NormMode::Median, 0.5)] {
             let mut cfg = BuildConfig::defaults();
-            cfg.normalisation = Normalisation { mode, offset: 0.0 };
+            cfg.normalisation = Normalisation { mode, offset: 0.0, map: MapKind::Depth };
             cfg.shift.samples_per_frame = 8;
             cfg.focal.enabled = false;
             let s = make_samples(&frame, &cfg).unwrap();

@@ -2,7 +2,7 @@
 //! medians and the best constant FOV.
 
 use super::run::FrameResult;
-use crate::sample::NetworkMap;
+use crate::sample::{MapKind, NetworkMap};
 
 /// AbsRel of `pred` after the least-squares scale s = <pred, gt> / <pred, pred>.
 pub fn absrel_scale_aligned(pred: &[f64], gt: &[f64]) -> f64 {
@@ -13,17 +13,46 @@ pub fn absrel_scale_aligned(pred: &[f64], gt: &[f64]) -> f64 {
 
 /// Scale-aligned AbsRel of the corrected map N(p) - `t` against `truth`, over the pixels
 /// where both the map `p` and the truth have data. N(p) is recomputed in f64 from `p`
-/// and the map's normalisation, so the true target scores 0 to rounding.
+/// and the map's normalisation, so the true target scores 0 to rounding. For a disparity
+/// map the depth 1 / (N(q) - t) is scored; a pixel the correction sends to infinite or
+/// negative depth scores 1 (as a depth of 0) and stays out of the scale fit.
 pub fn absrel_of_correction(p: &[f32], map: &NetworkMap, t: f64, truth: &[f32]) -> f64 {
     let (o, s) = (map.norm.offset, map.norm.scale);
-    let (pred, gt): (Vec<f64>, Vec<f64>) = p.iter().zip(truth).filter(|(&p, &g)| p > 0.0 && g > 0.0).map(|(&p, &g)| ((p as f64 - o) / s - t, g as f64)).unzip();
-    absrel_scale_aligned(&pred, &gt)
+    absrel_of_depth(p, truth, map.kind, |v| (v - o) / s - t)
 }
 
-/// Scale-aligned AbsRel of the map `p` itself.
-pub fn absrel_of_map(p: &[f32], truth: &[f32]) -> f64 {
-    let (pred, gt): (Vec<f64>, Vec<f64>) = p.iter().zip(truth).filter(|(&p, &g)| p > 0.0 && g > 0.0).map(|(&p, &g)| (p as f64, g as f64)).unzip();
-    absrel_scale_aligned(&pred, &gt)
+/// Scale-aligned AbsRel of the map `p` itself: as a depth map, or for a disparity map its
+/// plain inversion 1 / q.
+pub fn absrel_of_map(p: &[f32], kind: MapKind, truth: &[f32]) -> f64 {
+    absrel_of_depth(p, truth, kind, |v| v)
+}
+
+/// AbsRel of the depth that `kind` reads off `value(p)` at each pixel with data.
+fn absrel_of_depth(p: &[f32], truth: &[f32], kind: MapKind, value: impl Fn(f64) -> f64) -> f64 {
+    let (mut pred, mut gt, mut lost) = (Vec::new(), Vec::new(), 0usize);
+    for (&p, &g) in p.iter().zip(truth).filter(|(&p, &g)| p > 0.0 && g > 0.0) {
+        match kind {
+            // Depth maps as they always were: a corrected depth below 0 is scored as it is.
+            MapKind::Depth => {
+                pred.push(value(p as f64));
+                gt.push(g as f64);
+            }
+            MapKind::Disparity => {
+                let z = kind.depth_of(value(p as f64), 0.0);
+                if z.is_finite() && z > 0.0 {
+                    pred.push(z);
+                    gt.push(g as f64);
+                } else {
+                    lost += 1;
+                }
+            }
+        }
+    }
+    let n = pred.len() + lost;
+    if n == 0 {
+        return 0.0;
+    }
+    (absrel_scale_aligned(&pred, &gt) * pred.len() as f64 + lost as f64) / n as f64
 }
 
 /// AUC of the error curve up to `t`: the mean of max(0, 1 - e / t).

@@ -40,26 +40,42 @@ pub enum TestShift {
     /// p = scale * (d* / s + D*), D* from this distribution and s the truth's scale
     /// statistic: the factory's perturbation (the store's `[shift]` config).
     Relative(TaskConfig),
-    /// p = scale * (d* + b), b ~ U(lo, hi) metres (lo = hi: a fixed shift).
+    /// p = scale * (d* + b), b ~ U(lo, hi) metres (lo = hi: a fixed shift). Depth maps only.
     Metric([f64; 2]),
+    /// p = scale * (m / median(m) + k), k ~ U(lo, hi), with m the truth as the networks'
+    /// kind of map shows it (depth, or disparity 1 / d*): a shift as a share of the map's
+    /// median, e.g. a disparity shift c = k median(1 / d*) (lo = hi: a fixed share; 0: the
+    /// map is right).
+    Share([f64; 2]),
 }
 
 impl TestShift {
     /// `--shift-m`: one value (a fixed metric shift) or LO,HI; without it, `trained` (the
     /// distribution the shift network was trained on).
     pub fn from_metres(shift_m: Option<&[f64]>, trained: TaskConfig) -> Result<Self> {
-        Ok(match shift_m {
-            Some([b]) => TestShift::Metric([*b, *b]),
-            Some([lo, hi]) if lo <= hi => TestShift::Metric([*lo, *hi]),
-            Some(v) => return Err(AppError::Run(format!("--shift-m {v:?} is not LO,HI"))),
-            None => TestShift::Relative(trained),
+        Self::from_cli(shift_m, None, trained)
+    }
+
+    /// `--shift-m` (metres, depth maps) or `--shift-share` (a share of the map's median),
+    /// each one value or LO,HI; neither: `trained`.
+    pub fn from_cli(shift_m: Option<&[f64]>, share: Option<&[f64]>, trained: TaskConfig) -> Result<Self> {
+        let range = |v: &[f64], flag: &str| match v {
+            [b] => Ok([*b, *b]),
+            [lo, hi] if lo <= hi => Ok([*lo, *hi]),
+            v => Err(AppError::Run(format!("{flag} {v:?} is not LO,HI"))),
+        };
+        Ok(match (shift_m, share) {
+            (Some(_), Some(_)) => return Err(AppError::Run("give --shift-m or --shift-share, not both".into())),
+            (Some(v), None) => TestShift::Metric(range(v, "--shift-m")?),
+            (None, Some(v)) => TestShift::Share(range(v, "--shift-share")?),
+            (None, None) => TestShift::Relative(trained),
         })
     }
 
     fn range(&self) -> [f64; 2] {
         match self {
             TestShift::Relative(t) => t.range,
-            TestShift::Metric(r) => *r,
+            TestShift::Metric(r) | TestShift::Share(r) => *r,
         }
     }
 
@@ -68,6 +84,8 @@ impl TestShift {
             TestShift::Relative(t) => format!("D* ~ {:?}({}, {}) on the scale-free truth", t.distribution, t.range[0], t.range[1]),
             TestShift::Metric([lo, hi]) if lo == hi => format!("a metric shift of {lo} m"),
             TestShift::Metric([lo, hi]) => format!("a metric shift b ~ U({lo}, {hi}) m"),
+            TestShift::Share([lo, hi]) if lo == hi => format!("a shift of {lo} times the map's median"),
+            TestShift::Share([lo, hi]) => format!("a shift k ~ U({lo}, {hi}) times the map's median"),
         }
     }
 }

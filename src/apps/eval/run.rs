@@ -96,14 +96,17 @@ pub fn crop_centre(frame: &Frame, fraction: f64) -> Frame {
     frame.cropped((frame.width - w) / 2, (frame.height - h) / 2, w, h)
 }
 
-/// The test map of a frame: its perturbed depth and the shift in the map's units.
+/// The test map of a frame: its perturbed map (of the networks' kind: depth, or disparity
+/// 1 / d*) and the shift in the map's units.
 pub fn perturbed_map(pcm: &Pcm, frame: &Frame, shift: &TestShift, scale: f64, rng: &mut impl rand::Rng) -> (Vec<f32>, f64, f64) {
     let mode = pcm.normalisation.mode;
+    let truth = pcm.map_kind().of_depth(&frame.depth_m);
     let (s0, draw) = match shift {
-        TestShift::Relative(t) => (percentile(&frame.depth_m, mode.truth_quantile()), t.draw(rng)),
+        TestShift::Relative(t) => (percentile(&truth, mode.truth_quantile()), t.draw(rng)),
         TestShift::Metric([lo, hi]) => (1.0, if lo == hi { *lo } else { rng.random_range(*lo..*hi) }),
+        TestShift::Share([lo, hi]) => (percentile(&truth, 0.5), if lo == hi { *lo } else { rng.random_range(*lo..*hi) }),
     };
-    let p = frame.depth_m.iter().map(|&d| {
+    let p = truth.iter().map(|&d| {
         let v = scale * (d as f64 / s0 + draw);
         if d > 0.0 && v > 0.0 {
             v as f32
@@ -233,7 +236,7 @@ fn score(pcm: &Pcm, t: TestMap, recoveries: Vec<Vec<Result<Recovery>>>, opts: &E
         true_target,
         predicted_target: main.target,
         constant_target: constant,
-        absrel_input: absrel_of_map(p, truth),
+        absrel_input: absrel_of_map(p, map.kind, truth),
         absrel_corrected: main.absrel,
         absrel_true_target: absrel_of_correction(p, &map, true_target, truth),
         absrel_constant: absrel_of_correction(p, &map, constant, truth),
