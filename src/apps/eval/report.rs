@@ -166,6 +166,10 @@ impl SweepRow {
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct Report {
+    /// The kind of the test maps (the networks'): depth, or disparity (the input is then
+    /// scored as its plain inversion 1 / q).
+    #[serde(default)]
+    pub map: crate::sample::MapKind,
     pub frames: usize,
     pub skipped: usize,
     pub shift: TestShift,
@@ -211,14 +215,18 @@ impl Report {
         let mut s = String::new();
         let _ = writeln!(
             s,
-            "## Shift recovery through the user's path ({} maps, {}, scale ~ logU({}, {}), crops {:?}, from {:.0} deg)\n",
+            "## Shift recovery through the user's path ({} {} maps, {}, scale ~ logU({}, {}), crops {:?}, from {:.0} deg)\n",
             self.frames,
+            self.map,
             self.shift.describe(),
             self.scale_range[0],
             self.scale_range[1],
             self.crops,
             self.initial_fov
         );
+        if self.map == crate::sample::MapKind::Disparity {
+            let _ = writeln!(s, "Disparity maps q = a / d + c: the recovered depth 1 / (q - shift) is scored; \"input\" is the plain inversion 1 / q.\n");
+        }
         let _ = writeln!(s, "Scale-aligned AbsRel against the truth; in brackets the share of the input's AbsRel removed. Networks: the reference's focal, shift, focal, and passes until the focal settles; planes: the plane solver alone; both: the solver where its planes agree, the networks elsewhere; auto (the default of pcmf infer): the solver where it is sure, the networks elsewhere, their shift turned down where it bends the planes.\n");
         let row = |s: &mut String, r: &ShiftRow| {
             // The change relative to the input means nothing when the input is already right.

@@ -364,6 +364,7 @@ pub fn evaluate(pcm: &Pcm, frames: Vec<Box<dyn Fn() -> Result<Frame> + Send + Sy
     let sweep = opts.initial_fovs.iter().enumerate().map(|(i, &fov0)| SweepRow { initial_fov: fov0, rows: rows_from(fov0, Some(i)) }).collect();
     let solver_share = mean(results.iter().map(|r| r.method("planes").converged as u8 as f64));
     Ok(Report {
+        map: pcm.map_kind(),
         frames: results.len(),
         skipped,
         shift: opts.shift.clone(),

@@ -118,8 +118,12 @@ pub struct EvalSet {
     pub crops: Vec<f64>,
     /// Shifts D* ~ U(lo, hi) on the scale-free truth (the default: the paper's range) ...
     pub shift_range: Option<[f64; 2]>,
-    /// ... or metric shifts: b ~ U(lo, hi) metres, or one fixed b (0: maps that need no correction).
+    /// ... or metric shifts: b ~ U(lo, hi) metres, or one fixed b (0: maps that need no correction) ...
     pub shift_m: Option<MetricShift>,
+    /// ... or shifts as a share of the map's median, k ~ U(lo, hi) or one fixed k: for a
+    /// disparity study (`[normalisation] map = "disparity"`) the disparity shift
+    /// c = k median(1 / d) (0: maps that need no correction).
+    pub shift_share: Option<MetricShift>,
 }
 
 fn held_out() -> Vec<String> {
@@ -142,22 +146,28 @@ pub enum MetricShift {
 
 impl EvalSet {
     fn default_set() -> Self {
-        Self { name: HELD_OUT.into(), sources: held_out(), max_frames: None, seed: 0, crops: whole(), shift_range: None, shift_m: None }
+        Self { name: HELD_OUT.into(), sources: held_out(), max_frames: None, seed: 0, crops: whole(), shift_range: None, shift_m: None, shift_share: None }
     }
 
     /// The set's test shift.
     pub fn shift(&self) -> TestShift {
+        let range = |m: MetricShift| match m {
+            MetricShift::Fixed(b) => [b, b],
+            MetricShift::Range(r) => r,
+        };
+        if let Some(k) = self.shift_share {
+            return TestShift::Share(range(k));
+        }
         match (self.shift_m, self.shift_range) {
-            (Some(MetricShift::Fixed(b)), _) => TestShift::Metric([b, b]),
-            (Some(MetricShift::Range(r)), _) => TestShift::Metric(r),
+            (Some(m), _) => TestShift::Metric(range(m)),
             // The default [shift] distribution (uniform) over the range.
             (None, r) => TestShift::Relative(crate::sample::TaskConfig { range: r.unwrap_or([-0.25, 0.8]), ..BuildConfig::defaults().shift }),
         }
     }
 
-    /// Whether the set's maps need no correction (a fixed metric shift of 0).
+    /// Whether the set's maps need no correction (a fixed metric shift, or share, of 0).
     pub fn unshifted(&self) -> bool {
-        self.shift() == TestShift::Metric([0.0, 0.0])
+        matches!(self.shift(), TestShift::Metric([0.0, 0.0]) | TestShift::Share([0.0, 0.0]))
     }
 
     fn options(&self, eval: &StudyEval, out: PathBuf, progress: bool) -> EvalOptions {
@@ -265,8 +275,8 @@ impl StudyConfig {
             if !plain_name(&e.name) || s.eval.sets[..i].iter().any(|f| f.name == e.name) {
                 return bad(format!("eval set name '{}' must be a plain folder name, used once", e.name));
             }
-            if e.shift_m.is_some() && e.shift_range.is_some() {
-                return bad(format!("eval set '{}' gives both shift_m and shift_range", e.name));
+            if [e.shift_m.is_some(), e.shift_range.is_some(), e.shift_share.is_some()].iter().filter(|&&x| x).count() > 1 {
+                return bad(format!("eval set '{}' gives more than one of shift_m, shift_range and shift_share", e.name));
             }
             if e.sources.is_empty() || e.crops.is_empty() || e.crops.iter().any(|c| !(*c > 0.0 && *c <= 1.0)) {
                 return bad(format!("eval set '{}' needs sources and crops in (0, 1]", e.name));
@@ -456,6 +466,12 @@ pub fn run(study: &StudyConfig, out: &Path, device: tch::Device, progress: bool)
             let pcm = Pcm::load(&dir.join("shift"), &dir.join("focal"), device)?;
             let mut reports = Vec::new();
             for set in &study.eval.sets {
+                if pcm.map_kind() == crate::sample::MapKind::Disparity && matches!(set.shift(), TestShift::Metric(_)) {
+                    return Err(AppError::Run(format!(
+                        "eval set '{}' gives metric shifts (depth, in metres) to disparity networks: give shift_share (a share of the median disparity)",
+                        set.name
+                    )));
+                }
                 let edir = dir.join(format!("eval-{}", set.name));
                 let report = match load_report(&edir.join("report.json")) {
                     // A report of the set as it is now (a changed set is evaluated again).
