@@ -198,15 +198,12 @@ fn a_build_killed_with_sigkill_resumes_to_the_same_store() {
 
 #[test]
 fn a_disk_that_fills_midway_stops_the_build_cleanly_and_a_rerun_completes_it() {
-    a_write_fault_midway_stops_the_build_cleanly_and_a_rerun_completes_it(pcm_factory::store::FAULT_DISK_FULL_ENV, "cannot write (no storage space)");
+    a_write_fault_midway_stops_the_build_cleanly_and_a_rerun_completes_it(pcm_factory::store::FAULT_DISK_FULL_ENV, "cannot write (no space left on device)");
 }
 
 #[test]
 fn an_output_folder_that_turns_read_only_midway_stops_the_build_cleanly_and_a_rerun_completes_it() {
-    a_write_fault_midway_stops_the_build_cleanly_and_a_rerun_completes_it(
-        pcm_factory::store::FAULT_READ_ONLY_ENV,
-        "cannot write (read-only filesystem or storage medium)",
-    );
+    a_write_fault_midway_stops_the_build_cleanly_and_a_rerun_completes_it(pcm_factory::store::FAULT_READ_ONLY_ENV, "cannot write (read-only file system)");
 }
 
 /// A build whose writes start failing (the fault hook `env`, set to half the store's bytes)

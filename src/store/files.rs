@@ -6,23 +6,14 @@ use std::path::Path;
 use super::locks::*;
 use super::{serr, StoreError};
 
-/// Writes `bytes` to `dest` through a temporary file in the same folder and a rename.
+/// Writes `bytes` to `dest` the one way outputs are written ([`crate::util::atomic`]:
+/// through a temporary file beside it and a rename; a failed write leaves nothing behind),
+/// through the fault-injection hooks below. The temporary carries this process's PID and
+/// host, so that a rerun can remove those of a killed writer
+/// (`locks::remove_stale_temporaries`).
 pub fn write_atomic(dest: &Path, bytes: &[u8]) -> Result<(), StoreError> {
-    let dir = dest.parent().unwrap_or(Path::new("."));
-    std::fs::create_dir_all(dir).map_err(|e| serr(dir, format!("cannot create folder ({})", e.kind())))?;
-    let tmp = dir.join(format!(
-        ".{}.tmp-{}-{}-{:?}",
-        dest.file_name().and_then(|n| n.to_str()).unwrap_or("x"),
-        std::process::id(),
-        host_tag(),
-        std::thread::current().id()
-    ));
-    if let Err(e) = write_checked(&tmp, bytes) {
-        // A half-written temporary is removed: nothing half-written is left behind.
-        let _ = std::fs::remove_file(&tmp);
-        return Err(serr(dest, format!("cannot write ({})", e.kind())));
-    }
-    std::fs::rename(&tmp, dest).map_err(|e| serr(dest, format!("cannot rename into place ({})", e.kind())))
+    let tag = format!("{}-{}-{:?}", std::process::id(), host_tag(), std::thread::current().id());
+    crate::util::atomic::write_via_tagged(dest, &tag, |tmp| write_checked(tmp, bytes)).map_err(|e| serr(dest, format!("cannot write ({})", e.reason)))
 }
 
 /// The environment variable that makes this process's store writes fail once they have

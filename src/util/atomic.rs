@@ -35,6 +35,28 @@ pub fn write_via<E: std::fmt::Display>(dest: &Path, write: impl FnOnce(&Path) ->
     Ok(())
 }
 
+/// [`write_via`] with the temporary named `.NAME.tmp-TAG` instead of a random name: the
+/// store's writers put their PID and host in `TAG`, so that a later run can tell the
+/// temporaries of a killed writer (which cannot remove its own) from those of a live one.
+pub fn write_via_tagged<E: std::fmt::Display>(dest: &Path, tag: &str, write: impl FnOnce(&Path) -> Result<(), E>) -> Result<(), WriteError> {
+    let dir = match dest.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    std::fs::create_dir_all(dir).map_err(|e| WriteError::new(dest, format!("cannot create folder: {e}")))?;
+    let name = dest.file_name().map_or("out".into(), |n| n.to_string_lossy().to_string());
+    let tmp = dir.join(format!(".{name}.tmp-{tag}"));
+    if let Err(e) = write(&tmp) {
+        // A half-written temporary is removed: nothing half-written is left behind.
+        let _ = std::fs::remove_file(&tmp);
+        return Err(WriteError::new(dest, e));
+    }
+    std::fs::rename(&tmp, dest).map_err(|e| {
+        let _ = std::fs::remove_file(&tmp);
+        WriteError::new(dest, format!("cannot rename into place: {e}"))
+    })
+}
+
 /// Writes `bytes` to `dest`.
 pub fn write_bytes(dest: &Path, bytes: &[u8]) -> Result<(), WriteError> {
     write_via(dest, |p| std::fs::write(p, bytes))
