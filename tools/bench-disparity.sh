@@ -4,7 +4,8 @@
 # fit of the recovered depth beside the plain inversion 1 / q (the "input" column), the
 # constant predictor and the true correction:
 #   1. the store's held-out renders, crops 1 / 0.7 / 0.5, k ~ U(0.05, 1) and k = 0;
-#   2. the 18 real frames of five sensors in ../shared/data/real/validation, the same.
+#   2. the 18 real frames of five sensors in ../shared/data/real/validation, the same, and
+#      uncropped at fixed k = 0.1, 0.3, 1.
 # Then the targets (tools/disparity_targets.py), the depth networks' median vFOV error on the
 # same frames taken from DEPTH_RUN/bench-recovery when it is there (tools/bench-recovery.sh).
 #   bash tools/bench-disparity.sh [RUN_DIR=out/demo-disparity] [DEPTH_RUN=out/demo]
@@ -22,6 +23,10 @@ for s in sun3d nyu replica redwood tum; do validation+=(--source "3dmatch:$real/
 "${pcmf[@]}" eval --quiet --store "$run/store.zarr" "${nets[@]}" --crop 1,0.7,0.5 --shift-share 0 --out "$out/renders-c0" > /dev/null
 "${pcmf[@]}" eval --quiet "${validation[@]}" "${nets[@]}" --crop 1,0.7,0.5 --shift-share 0.05,1 --out "$out/validation" > /dev/null
 "${pcmf[@]}" eval --quiet "${validation[@]}" "${nets[@]}" --crop 1,0.7,0.5 --shift-share 0 --out "$out/validation-c0" > /dev/null
+# The validation frames as they are (crop 1) at fixed disparity shifts k.
+for k in 0.1 0.3 1; do
+  "${pcmf[@]}" eval --quiet "${validation[@]}" "${nets[@]}" --shift-share "$k" --out "$out/validation-k$k" > /dev/null
+done
 for d in renders renders-c0 validation validation-c0; do
   echo "### $d"
   grep -E '^\| ' "$out/$d/report.md" | grep -vE '^\|---|^\| -?[0-9.]+ \.\. -?[0-9.]+ \| [0-9]+ \| [0-9.]+ % \| [0-9.]+ % \(' || true

@@ -4,7 +4,8 @@ that tools/bench-disparity.sh leaves: the recovered depth's mean AbsRel against 
 inversion 1 / q of the shifted maps (target: at most half), the AbsRel left on maps with
 c = 0 (<= 2 %), and the median |vertical FOV error| from 60 degrees beside the depth
 networks' on the same frames (no worse), when DEPTH_BENCH (tools/bench-recovery.sh's output)
-has them.
+has them; then the uncropped validation frames at fixed shifts k, every recovery beside
+the plain inversion.
 
     python3 tools/disparity_targets.py OUT/bench-disparity [DEPTH_RUN/bench-recovery]
 """
@@ -44,5 +45,22 @@ def main():
         )
 
 
+def fixed_shifts(out):
+    """The validation frames (crop 1) at fixed k: plain inversion against every recovery."""
+    runs = [(k, load(out / f"validation-k{k}")) for k in ["0.1", "0.3", "1"]]
+    runs = [(k, r) for k, r in runs if r is not None]
+    if not runs:
+        return
+    keys = [("reference", "absrel_reference"), ("converge", "absrel_converge"), ("planes", "absrel_planes"), ("auto", "absrel_corrected")]
+    print()
+    print("| disparity shift k | plain inversion 1/q | " + " | ".join(k for k, _ in keys) + " | constant |")
+    print("|---" * (len(keys) + 3) + "|")
+    for k, r in runs:
+        o = r["shift_rows"][0]
+        cells = " | ".join(f"{100 * o[f]:.2f} %" for _, f in keys)
+        print(f"| {k} | {100 * o['absrel_input']:.2f} % | {cells} | {100 * o['absrel_constant']:.2f} % |")
+
+
 if __name__ == "__main__":
     main()
+    fixed_shifts(Path(sys.argv[1] if len(sys.argv) > 1 else "out/demo-disparity/bench-disparity"))

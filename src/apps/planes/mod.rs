@@ -76,6 +76,12 @@ pub struct PlaneOptions {
     /// shift) at which the found shift is applied in full; at 1 (the map is as flat as
     /// given) none of it is, in between a share (see [`Solution::shift_confidence`]).
     pub full_bend: f64,
+    /// For a disparity map the ratio is the planes' Manhattan cost (`shift`) as given over
+    /// at the found shift; the shift confidence is 0 up to this gain and 1 from twice it.
+    /// Measured on held-out renders and real frames of five sensors together
+    /// (`docs/disparity.md`): found shifts that were right gained 10-1000x, those found in maps
+    /// that needed none 3-4x.
+    pub disparity_gain: f64,
 }
 
 impl Default for PlaneOptions {
@@ -94,6 +100,7 @@ impl Default for PlaneOptions {
             seed: 0,
             noise_sigmas: 3.0,
             full_bend: 2.0,
+            disparity_gain: 4.0,
         }
     }
 }
@@ -146,7 +153,8 @@ pub struct Solution {
     pub bend: f64,
     /// How sure the solver is that the map needs its shift, in [0, 1]: 0 where the shift is
     /// not constrained (`shift_ok` false) or the map is as flat as given, rising linearly
-    /// with the bend ratio to 1 at [`PlaneOptions::full_bend`].
+    /// with the bend ratio to 1 at [`PlaneOptions::full_bend`] (disparity maps: from 0 at
+    /// [`PlaneOptions::disparity_gain`] to 1 at twice it).
     pub shift_confidence: f64,
     /// The shift the planes justify: `shift` times `shift_confidence` (a map whose planes are
     /// as flat unshifted keeps its depth).
@@ -228,7 +236,11 @@ fn solve_once(map: &NetworkMap, k0: &Intrinsics, shift_bounds: [f64; 2], o: &Pla
         (Some(f0), Some(ft)) => ((f0 + 1e-9) / (ft + 1e-9)).max(1.0),
         _ => f64::INFINITY,
     };
-    let shift_confidence = if shift_ok { ((bend - 1.0) / (o.full_bend - 1.0).max(1e-9)).clamp(0.0, 1.0) } else { 0.0 };
+    let shift_confidence = match (shift_ok, s.disparity_median) {
+        (false, _) => 0.0,
+        (true, None) => ((bend - 1.0) / (o.full_bend - 1.0).max(1e-9)).clamp(0.0, 1.0),
+        (true, Some(_)) => (bend / o.disparity_gain.max(1e-9) - 1.0).clamp(0.0, 1.0),
+    };
     Solution {
         shift: t,
         focal_ratio: vote.k,

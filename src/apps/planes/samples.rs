@@ -65,7 +65,7 @@ impl Samples {
 
     /// Whether sample `i`'s point `q` lies on the plane (normal, d): within the relative
     /// tolerance of its depth, or within `sigmas` of its depth noise seen along the normal.
-    pub(super) fn on_plane(&self, i: usize, q: &Vector3<f64>, normal: &Vector3<f64>, d: f64, tol: f64, sigmas: f64, t: f64) -> bool {
+    pub(super) fn on_plane(&self, i: usize, q: &Vector3<f64>, (normal, d): (&Vector3<f64>, f64), tol: f64, sigmas: f64, t: f64) -> bool {
         let noise = sigmas * self.depth_sigma(i, t, q.z) * normal.dot(&self.rays[i]).abs();
         (normal.dot(q) - d).abs() < (tol * q.z).max(noise)
     }
@@ -120,7 +120,7 @@ pub(super) fn find_planes(s: &Samples, t: f64, o: &PlaneOptions, rng: &mut impl 
     let min_count = ((o.min_share * n as f64).ceil() as usize).max(12);
     let reach = (s.gw.max(s.gh) / 12).max(3);
     let inliers = |normal: &Vector3<f64>, d: f64, free: &[bool], tol: f64| -> Vec<u32> {
-        (0..n).filter(|&i| free[i] && s.on_plane(i, &pts[i], normal, d, tol, o.noise_sigmas, t)).map(|i| i as u32).collect()
+        (0..n).filter(|&i| free[i] && s.on_plane(i, &pts[i], (normal, d), tol, o.noise_sigmas, t)).map(|i| i as u32).collect()
     };
     let mut planes = Vec::new();
     for _ in 0..o.max_planes {
@@ -152,7 +152,7 @@ pub(super) fn find_planes(s: &Samples, t: f64, o: &PlaneOptions, rng: &mut impl 
             }
             let normal = normal / len;
             let d = normal.dot(&pts[a]);
-            let count = (0..n).filter(|&i| free[i] && s.on_plane(i, &pts[i], &normal, d, o.tolerance, o.noise_sigmas, t)).count();
+            let count = (0..n).filter(|&i| free[i] && s.on_plane(i, &pts[i], (&normal, d), o.tolerance, o.noise_sigmas, t)).count();
             if best.as_ref().is_none_or(|b| count > b.0) {
                 best = Some((count, normal, d));
             }
