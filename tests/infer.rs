@@ -526,7 +526,8 @@ fn a_study_trains_every_variant_per_seed_reports_intervals_and_resumes_without_r
     for (bad, what) in [
         ("[[variants]]\nname = \"bad\"\n[variants.build]\nseed = 3\n", "seed"),
         ("[[eval.sets]]\nname = \"a\"\n[[eval.sets]]\nname = \"a\"\n[[variants]]\nname = \"v\"\n", "eval set name"),
-        ("[[eval.sets]]\nname = \"a\"\nshift_m = 0.0\nshift_range = [0.0, 1.0]\n[[variants]]\nname = \"v\"\n", "both"),
+        ("[[eval.sets]]\nname = \"a\"\nshift_m = 0.0\nshift_range = [0.0, 1.0]\n[[variants]]\nname = \"v\"\n", "more than one"),
+        ("[[eval.sets]]\nname = \"a\"\nshift_share = 0.0\nshift_range = [0.0, 1.0]\n[[variants]]\nname = \"v\"\n", "more than one"),
     ] {
         std::fs::write(&study_file, format!("name = \"x\"\nbase = \"base.toml\"\n{bad}")).unwrap();
         let e = pcm_factory::apps::study::StudyConfig::from_file(&study_file).unwrap_err().to_string();
