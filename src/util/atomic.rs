@@ -91,4 +91,26 @@ mod tests {
         let names: Vec<String> = std::fs::read_dir(dest.parent().unwrap()).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().to_string()).collect();
         assert_eq!(names, ["a.json"]);
     }
+
+    #[test]
+    fn tagged_temporaries_carry_the_tag_and_failures_leave_none() {
+        let dir = tempfile::tempdir().unwrap();
+        let dest = dir.path().join("c.bin");
+        write_via_tagged(&dest, "123-abc", |p| {
+            assert_eq!(p.file_name().unwrap(), ".c.bin.tmp-123-abc");
+            std::fs::write(p, b"one")
+        })
+        .unwrap();
+        assert_eq!(std::fs::read(&dest).unwrap(), b"one");
+        let e = write_via_tagged(&dest, "123-abc", |p| {
+            std::fs::write(p, b"half").unwrap();
+            Err("no space left on device")
+        })
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("no space left on device") && e.ends_with("c.bin"), "{e}");
+        assert_eq!(std::fs::read(&dest).unwrap(), b"one");
+        let names: Vec<String> = std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().to_string()).collect();
+        assert_eq!(names, ["c.bin"]);
+    }
 }
