@@ -79,8 +79,8 @@ pub struct PlaneOptions {
     /// For a disparity map the ratio is the planes' Manhattan cost (`shift`) as given over
     /// at the found shift; the shift confidence is 0 up to this gain and 1 from twice it.
     /// Measured on held-out renders and real frames of five sensors together
-    /// (`docs/disparity.md`): found shifts that were right gained 10-1000x, those found in maps
-    /// that needed none 3-4x.
+    /// (`docs/disparity.md`): right shifts gained a median of 300x, those found in maps that
+    /// needed none mostly 2-7x.
     pub disparity_gain: f64,
 }
 
