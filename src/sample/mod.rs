@@ -59,10 +59,11 @@ impl MapKind {
         }
     }
 
-    /// The map of this kind that a true depth map shows (disparity: 1 / d; 0 = no data).
-    pub fn of_depth(self, depth: &[f32]) -> Vec<f32> {
+    /// The map of this kind that a true depth map shows (disparity: 1 / d; 0 = no data); a
+    /// depth map is borrowed as it is.
+    pub fn of_depth(self, depth: &[f32]) -> std::borrow::Cow<'_, [f32]> {
         match self {
-            MapKind::Depth => depth.to_vec(),
+            MapKind::Depth => std::borrow::Cow::Borrowed(depth),
             MapKind::Disparity => depth.iter().map(|&d| if d > 0.0 && d.is_finite() { 1.0 / d } else { 0.0 }).collect(),
         }
     }
@@ -236,13 +237,8 @@ fn make_samples_in(frame: &Frame, cfg: &SampleSettings, scratch: &mut Scratch) -
     let Scratch { select, truth, perturbed, map, keys } = scratch;
     // 1. The scale-free truth d*_n = d* / s (0 where invalid); for disparity maps the truth's
     // disparity 1 / d* made scale-free the same way.
-    let truth_norm = match cfg.normalisation.map {
-        MapKind::Depth => scale_free_truth(&frame.depth_m, cfg.normalisation.mode, cfg.min_valid_fraction, select, truth)?,
-        MapKind::Disparity => {
-            let disparity = MapKind::Disparity.of_depth(&frame.depth_m);
-            scale_free_truth(&disparity, cfg.normalisation.mode, cfg.min_valid_fraction, select, truth)?
-        }
-    };
+    let seen = cfg.normalisation.map.of_depth(&frame.depth_m);
+    let truth_norm = scale_free_truth(&seen, cfg.normalisation.mode, cfg.min_valid_fraction, select, truth)?;
     let valid = truth_norm.1;
 
     let mut samples = Vec::new();

@@ -19,15 +19,20 @@ impl WriteError {
     }
 }
 
-/// Writes `dest` through `write`, which is given the temporary file's path (it keeps the
-/// destination's extension, for writers that choose a format by it) and may replace it.
-pub fn write_via<E: std::fmt::Display>(dest: &Path, write: impl FnOnce(&Path) -> Result<(), E>) -> Result<(), WriteError> {
+/// The destination's folder (created) and file name.
+fn folder_and_name(dest: &Path) -> Result<(&Path, String), WriteError> {
     let dir = match dest.parent() {
         Some(d) if !d.as_os_str().is_empty() => d,
         _ => Path::new("."),
     };
     std::fs::create_dir_all(dir).map_err(|e| WriteError::new(dest, format!("cannot create folder: {e}")))?;
-    let name = dest.file_name().map_or("out".into(), |n| n.to_string_lossy().to_string());
+    Ok((dir, dest.file_name().map_or("out".into(), |n| n.to_string_lossy().to_string())))
+}
+
+/// Writes `dest` through `write`, which is given the temporary file's path (it keeps the
+/// destination's extension, for writers that choose a format by it) and may replace it.
+pub fn write_via<E: std::fmt::Display>(dest: &Path, write: impl FnOnce(&Path) -> Result<(), E>) -> Result<(), WriteError> {
+    let (dir, name) = folder_and_name(dest)?;
     let suffix = dest.extension().map_or(String::new(), |x| format!(".{}", x.to_string_lossy()));
     let tmp = tempfile::Builder::new().prefix(&format!(".{name}.")).suffix(&suffix).tempfile_in(dir).map_err(|e| WriteError::new(dest, e))?;
     write(tmp.path()).map_err(|e| WriteError::new(dest, e))?;
@@ -39,12 +44,7 @@ pub fn write_via<E: std::fmt::Display>(dest: &Path, write: impl FnOnce(&Path) ->
 /// store's writers put their PID and host in `TAG`, so that a later run can tell the
 /// temporaries of a killed writer (which cannot remove its own) from those of a live one.
 pub fn write_via_tagged<E: std::fmt::Display>(dest: &Path, tag: &str, write: impl FnOnce(&Path) -> Result<(), E>) -> Result<(), WriteError> {
-    let dir = match dest.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d,
-        _ => Path::new("."),
-    };
-    std::fs::create_dir_all(dir).map_err(|e| WriteError::new(dest, format!("cannot create folder: {e}")))?;
-    let name = dest.file_name().map_or("out".into(), |n| n.to_string_lossy().to_string());
+    let (dir, name) = folder_and_name(dest)?;
     let tmp = dir.join(format!(".{name}.tmp-{tag}"));
     if let Err(e) = write(&tmp) {
         // A half-written temporary is removed: nothing half-written is left behind.

@@ -50,12 +50,6 @@ pub enum TestShift {
 }
 
 impl TestShift {
-    /// `--shift-m`: one value (a fixed metric shift) or LO,HI; without it, `trained` (the
-    /// distribution the shift network was trained on).
-    pub fn from_metres(shift_m: Option<&[f64]>, trained: TaskConfig) -> Result<Self> {
-        Self::from_cli(shift_m, None, trained)
-    }
-
     /// `--shift-m` (metres, depth maps) or `--shift-share` (a share of the map's median),
     /// each one value or LO,HI; neither: `trained`.
     pub fn from_cli(shift_m: Option<&[f64]>, share: Option<&[f64]>, trained: TaskConfig) -> Result<Self> {

@@ -9,7 +9,7 @@ use super::{FoundPlane, PlaneOptions};
 /// thickness over the variance of its samples' normalised depth (which does not depend on
 /// `t`), weighted by its size; infinite when a member falls behind the camera. Thickness
 /// relative to the depth itself would not do: every region flattens onto z = const as
-/// t -> -inf.
+/// t -> -inf. Depth maps only: a disparity shift keeps planes flat ([`squarest_planes`]).
 pub(super) fn flatness(s: &Samples, planes: &[FoundPlane], t: f64) -> f64 {
     let mut total = 0.0;
     for p in planes {
@@ -17,17 +17,7 @@ pub(super) fn flatness(s: &Samples, planes: &[FoundPlane], t: f64) -> f64 {
             return f64::INFINITY;
         }
         let Some((_, _, msd, _)) = fit_plane(p.members.iter().map(|&i| s.point(i as usize, t))) else { continue };
-        // A depth map's normalised depths do not move with t; a disparity map's implied
-        // depths do (all tend to one depth as t -> -inf), so theirs is taken at t.
-        let variance = match s.disparity_median {
-            None => p.depth_variance,
-            Some(_) => {
-                let z: Vec<f64> = p.members.iter().map(|&i| s.point(i as usize, t).z).collect();
-                let mean = z.iter().sum::<f64>() / z.len() as f64;
-                z.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / z.len() as f64 + 1e-12 * mean * mean
-            }
-        };
-        total += p.share * msd / variance;
+        total += p.share * msd / p.depth_variance;
     }
     total
 }
