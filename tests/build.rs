@@ -198,36 +198,34 @@ fn a_build_killed_with_sigkill_resumes_to_the_same_store() {
 
 #[test]
 fn a_disk_that_fills_midway_stops_the_build_cleanly_and_a_rerun_completes_it() {
-    a_write_fault_midway_stops_the_build_cleanly_and_a_rerun_completes_it(pcm_factory::store::FAULT_DISK_FULL_ENV, "cannot write (no space left on device)");
+    a_write_fault_midway_stops_the_build_cleanly_and_a_rerun_completes_it(std::io::ErrorKind::StorageFull, "cannot write (no space left on device)");
 }
 
 #[test]
 fn an_output_folder_that_turns_read_only_midway_stops_the_build_cleanly_and_a_rerun_completes_it() {
-    a_write_fault_midway_stops_the_build_cleanly_and_a_rerun_completes_it(pcm_factory::store::FAULT_READ_ONLY_ENV, "cannot write (read-only file system)");
+    a_write_fault_midway_stops_the_build_cleanly_and_a_rerun_completes_it(std::io::ErrorKind::ReadOnlyFilesystem, "cannot write (read-only file system)");
 }
 
-/// A build whose writes start failing (the fault hook `env`, set to half the store's bytes)
-/// fails with one line containing `message`, leaves only complete shards marked done and no
-/// temporaries, and a rerun without the fault gives the bytes of an uninterrupted build.
-fn a_write_fault_midway_stops_the_build_cleanly_and_a_rerun_completes_it(env: &str, message: &str) {
+/// A build whose writes start failing (a [`common::FailingDisk`] of kind `fault` under the
+/// store, failing past half the store's bytes) fails with one line containing `message`,
+/// leaves only complete shards marked done and no temporaries, and a rerun without the fault
+/// gives the bytes of an uninterrupted build.
+fn a_write_fault_midway_stops_the_build_cleanly_and_a_rerun_completes_it(fault: std::io::ErrorKind, message: &str) {
     let tmp = tempfile::tempdir().unwrap();
     let cfg_path = tmp.path().join("c.toml");
     std::fs::write(&cfg_path, "frames_per_shard = 4\n[[sources]]\nkind = \"boxrooms\"\ncount = 40\nwidth = 64\nheight = 48\n").unwrap();
+    let cfg = BuildConfig::from_file(&cfg_path).unwrap();
     let run = |out: &Path, fault_after: Option<u64>| {
-        let mut c = Command::new(env!("CARGO_BIN_EXE_pcmf"));
-        c.args(["build", "--quiet", "--threads", "2", "--config"]).arg(&cfg_path).arg("--out").arg(out);
-        if let Some(n) = fault_after {
-            c.env(env, n.to_string());
-        }
-        c.output().unwrap()
+        let mut o = BuildOptions::new(out);
+        o.threads = Some(2);
+        o.storage = fault_after.map(|n| std::sync::Arc::new(common::FailingDisk::new(out, fault, n)) as _);
+        pcm_factory::factory::build(&cfg, &o)
     };
     let reference = tmp.path().join("ref");
-    assert!(run(&reference, None).status.success());
+    run(&reference, None).unwrap();
     let total: u64 = common::files(&reference).values().map(|v| v.len() as u64).sum();
     let out = tmp.path().join("faulty");
-    let o = run(&out, Some(total / 2));
-    let e = String::from_utf8_lossy(&o.stderr);
-    assert!(!o.status.success(), "the build must fail when its writes fail");
+    let e = run(&out, Some(total / 2)).expect_err("the build must fail when its writes fail").to_string();
     assert!(e.trim().lines().count() == 1 && e.contains(message), "{e}");
     // Some shards were done, not all; every shard marked done is identical to the reference's,
     // and no temporary or half-written file is left.
@@ -246,7 +244,7 @@ fn a_write_fault_midway_stops_the_build_cleanly_and_a_rerun_completes_it(env: &s
         }
     }
     // With the fault gone, a rerun finishes the store: the bytes of an uninterrupted build.
-    assert!(run(&out, None).status.success());
+    run(&out, None).unwrap();
     common::assert_same_files(&reference, &out);
 }
 

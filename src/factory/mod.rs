@@ -25,7 +25,7 @@ use crate::sources::{FrameRef, Source};
 use crate::store::points::EncodedCloud;
 use crate::store::{Layout, ShardData, StoreError, StoreReader, StoreWriter, FORMAT, FORMAT_VERSION, STATUS_OK, STATUS_SKIPPED};
 
-#[derive(Clone, Debug)]
+#[derive(Clone)]
 pub struct BuildOptions {
     pub out: PathBuf,
     /// Worker threads (None: all cores).
@@ -37,11 +37,14 @@ pub struct BuildOptions {
     /// Rebuild finished shards that hold skipped frames (after their files were mended).
     pub retry_skipped: bool,
     pub progress: bool,
+    /// Where the store's keys are written: files under `out` (None), or a
+    /// [`crate::store::Storage`] around them (the fault tests' failing disks).
+    pub storage: Option<std::sync::Arc<dyn crate::store::Storage>>,
 }
 
 impl BuildOptions {
     pub fn new(out: impl Into<PathBuf>) -> Self {
-        Self { out: out.into(), threads: None, part: (0, 1), strict: false, retry_skipped: false, progress: false }
+        Self { out: out.into(), threads: None, part: (0, 1), strict: false, retry_skipped: false, progress: false, storage: None }
     }
 }
 
@@ -339,7 +342,8 @@ pub fn build_listed(cfg: &BuildConfig, sources: &[Box<dyn Source>], listed: &[Li
         return Err(BuildError::Other(format!("--part {part}/{parts}: want I/N with 0 <= I < N")));
     }
     let layout = layout_of(cfg, listed.len() as u64);
-    let writer = StoreWriter::create_or_open(&opts.out, layout.clone(), root_attributes(cfg, sources, listed, &layout))?;
+    let storage = opts.storage.clone().unwrap_or_else(|| std::sync::Arc::new(crate::store::FileStorage::new(&opts.out)));
+    let writer = StoreWriter::create_or_open(&opts.out, layout.clone(), root_attributes(cfg, sources, listed, &layout), storage)?;
     let _lock = crate::store::PartLock::acquire(&opts.out, part, parts)?;
     let mine: Vec<u64> = (0..layout.n_shards()).filter(|g| g % parts == part).collect();
     let todo = shards_to_build(&writer, &mine, opts.retry_skipped)?;

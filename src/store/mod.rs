@@ -8,7 +8,7 @@
 //! takes a half-written shard for a finished one.
 //!
 //! `schema` holds the shape and a shard's data, `writer` and `reader` the two directions,
-//! `locks` the claim and part-lock protocol, `files` the store's own small files.
+//! `locks` the claim and part-lock protocol, `storage` where the keys are written.
 
 use std::path::{Path, PathBuf};
 
@@ -16,16 +16,16 @@ pub mod inspect;
 pub mod loader;
 pub mod points;
 
-mod files;
 mod locks;
 mod reader;
 mod schema;
+mod storage;
 mod writer;
 
-pub use files::{write_atomic, FAULT_DISK_FULL_ENV, FAULT_READ_ONLY_ENV};
 pub use locks::PartLock;
 pub use reader::{StoreReader, StoredSample, TaskSamples};
 pub use schema::{Layout, ShardData, TaskShard, STATUS_OK, STATUS_PENDING, STATUS_SKIPPED};
+pub use storage::{FileStorage, Storage};
 pub use writer::StoreWriter;
 
 /// Written in the root attributes; a reader refuses other formats and versions.

@@ -13,23 +13,27 @@ use zarrs::storage::{ListableStorageTraits, ReadableStorageTraits};
 
 use super::points;
 
-use super::{files::*, locks::*, schema::*};
+use super::{locks::*, schema::*, Storage};
 use super::{serr, StoreError};
 
-/// Writes a store. Cheap to share between threads.
+/// Writes a store: reads what is there through zarrs' file system store, writes every key
+/// through a [`Storage`]. Cheap to share between threads.
 pub struct StoreWriter {
     root: PathBuf,
     layout: Layout,
     fs: Arc<FilesystemStore>,
+    storage: Arc<dyn Storage>,
 }
 
 impl StoreWriter {
     /// Creates the store, or opens an existing one built with the same `attrs` (config,
     /// sources, layout) to resume it. Another build's store is an error, never overwritten.
-    pub fn create_or_open(root: &Path, layout: Layout, attrs: serde_json::Map<String, Value>) -> Result<Self, StoreError> {
+    /// Its keys are written through `storage` (a [`super::FileStorage`] of `root`, or an
+    /// adapter around one).
+    pub fn create_or_open(root: &Path, layout: Layout, attrs: serde_json::Map<String, Value>, storage: Arc<dyn Storage>) -> Result<Self, StoreError> {
         std::fs::create_dir_all(root).map_err(|e| serr(root, format!("cannot create store ({})", e.kind())))?;
         let fs = Arc::new(FilesystemStore::new(root).map_err(|e| serr(root, e))?);
-        let writer = Self { root: root.to_path_buf(), layout, fs };
+        let writer = Self { root: root.to_path_buf(), layout, fs, storage };
         remove_stale_temporaries(root);
         // Two builds started together on one new folder: the one that creates the claim file
         // writes the skeleton; the other waits for it and then checks it like any existing store.
@@ -98,11 +102,10 @@ impl StoreWriter {
 
     /// Whether shard g was completely written (by this or an earlier run or part).
     pub fn is_done(&self, g: u64) -> Result<bool, StoreError> {
-        let key = self.root.join(format!("shards/done/c/{g}"));
-        if !key.is_file() {
+        let arr = Array::open(self.fs.clone(), "/shards/done").map_err(|e| serr(&self.root, e))?;
+        if !self.root.join(arr.chunk_key(&[g]).as_str()).is_file() {
             return Ok(false);
         }
-        let arr = Array::open(self.fs.clone(), "/shards/done").map_err(|e| serr(&self.root, e))?;
         // A marker that cannot be decoded counts as not done: the shard is rewritten.
         Ok(arr.retrieve_chunk::<Vec<u8>>(&[g]).map(|v| v.first() == Some(&1)).unwrap_or(false))
     }
@@ -116,11 +119,8 @@ impl StoreWriter {
 
     /// Marks shard g as not done (it will be rewritten).
     pub fn unmark_done(&self, g: u64) -> Result<(), StoreError> {
-        let key = self.root.join(format!("shards/done/c/{g}"));
-        match std::fs::remove_file(&key) {
-            Err(e) if e.kind() != std::io::ErrorKind::NotFound => Err(serr(&key, format!("cannot remove ({})", e.kind()))),
-            _ => Ok(()),
-        }
+        let arr = Array::open(self.fs.clone(), "/shards/done").map_err(|e| serr(&self.root, e))?;
+        self.storage.remove(arr.chunk_key(&[g]).as_str())
     }
 
     /// Encodes and writes shard g, then marks it done.
@@ -167,15 +167,12 @@ impl StoreWriter {
         self.commit(&mem, |_| true)?;
         // A chunk left all fill values is not written at all; one on disk from an earlier
         // write of this shard (a retry of skipped frames) is stale and goes.
-        for (path, a) in arrays.iter().filter(|(p, _)| p.as_str() != "/shards/done") {
-            let key = format!("{}/c/{g}{}", path.trim_start_matches('/'), "/0".repeat(a.dimensionality() - 1));
-            let stored = mem.get(&zarrs::storage::StoreKey::new(key.clone()).map_err(|e| serr(root, e))?).map_err(|e| serr(root, e))?;
-            if stored.is_none() {
-                let stale = self.root.join(&key);
-                match std::fs::remove_file(&stale) {
-                    Err(e) if e.kind() != std::io::ErrorKind::NotFound => return Err(serr(&stale, format!("cannot remove ({})", e.kind()))),
-                    _ => {}
-                }
+        for (_, a) in arrays.iter().filter(|(p, _)| p.as_str() != "/shards/done") {
+            let mut idx = vec![0u64; a.dimensionality()];
+            idx[0] = g;
+            let key = a.chunk_key(&idx);
+            if mem.get(&key).map_err(|e| serr(root, e))?.is_none() {
+                self.storage.remove(key.as_str())?;
             }
         }
         // The marker is written only once everything else is in place.
@@ -185,8 +182,8 @@ impl StoreWriter {
         self.commit(&done, |_| true)
     }
 
-    /// Copies every chunk/metadata key of `mem` that `keep` accepts to disk, each by
-    /// write-to-temporary then rename (atomic on POSIX file systems).
+    /// Copies every chunk/metadata key of `mem` that `keep` accepts to the storage, each
+    /// whole or not at all.
     fn commit(&self, mem: &MemoryStore, keep: impl Fn(&str) -> bool) -> Result<(), StoreError> {
         let keys = mem.list().map_err(|e| serr(&self.root, e))?;
         for key in keys {
@@ -194,8 +191,7 @@ impl StoreWriter {
                 continue;
             }
             let bytes = mem.get(&key).map_err(|e| serr(&self.root, e))?.unwrap_or_default();
-            let dest = self.root.join(key.as_str());
-            write_atomic(&dest, &bytes)?;
+            self.storage.put(key.as_str(), &bytes)?;
         }
         Ok(())
     }

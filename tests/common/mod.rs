@@ -108,3 +108,46 @@ pub fn store() -> PathBuf {
     .1
     .clone()
 }
+
+/// A store's files that start failing once more than `limit` bytes have been written through
+/// them, the way a disk fails: `StorageFull` writes half the temporary, then reports "no space
+/// left on device"; `ReadOnlyFilesystem` refuses every write and removal past the limit.
+pub struct FailingDisk {
+    pub files: pcm_factory::store::FileStorage,
+    pub fault: std::io::ErrorKind,
+    pub limit: u64,
+    pub written: std::sync::atomic::AtomicU64,
+}
+
+impl FailingDisk {
+    pub fn new(root: &Path, fault: std::io::ErrorKind, limit: u64) -> Self {
+        Self { files: pcm_factory::store::FileStorage::new(root), fault, limit, written: Default::default() }
+    }
+
+    fn failing(&self, more: u64) -> bool {
+        self.written.fetch_add(more, std::sync::atomic::Ordering::SeqCst) + more > self.limit
+    }
+}
+
+impl pcm_factory::store::Storage for FailingDisk {
+    fn put(&self, key: &str, bytes: &[u8]) -> Result<(), pcm_factory::store::StoreError> {
+        if !self.failing(bytes.len() as u64) {
+            return self.files.put(key, bytes);
+        }
+        let fault = self.fault;
+        self.files.put_through(key, |tmp| match fault {
+            std::io::ErrorKind::StorageFull => {
+                std::fs::write(tmp, &bytes[..bytes.len() / 2])?;
+                Err(std::io::Error::new(fault, "no space left on device"))
+            }
+            _ => Err(std::io::Error::new(fault, "read-only file system")),
+        })
+    }
+
+    fn remove(&self, key: &str) -> Result<(), pcm_factory::store::StoreError> {
+        if self.fault == std::io::ErrorKind::ReadOnlyFilesystem && self.failing(0) {
+            return Err(pcm_factory::store::StoreError { reason: "cannot remove (read-only file system)".into(), path: key.into() });
+        }
+        self.files.remove(key)
+    }
+}
