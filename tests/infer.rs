@@ -319,6 +319,34 @@ fn the_default_recovery_leaves_a_right_map_alone_and_says_who_decided() {
 }
 
 #[test]
+fn the_default_recovery_averages_its_network_passes_over_views() {
+    // Every pass is answered by a stand-in that records the views asked for: the auto
+    // recovery asks both networks for at least four, the networks alone for `Pcm::views`.
+    let (shift, focal) = models();
+    let pcm = Pcm::load(&shift, &focal, common::device()).unwrap();
+    let frame = boxroom_frame(2);
+    let map = pcm.prepare(&decode::Plane { width: frame.width, height: frame.height, data: frame.depth_m.clone() }, Path::new("x")).unwrap();
+    let f0 = pcm_factory::geometry::camera::focal_from_fov(60.0, frame.height);
+    let k0 = pcm_factory::geometry::camera::Intrinsics::centred(f0, f0, frame.width, frame.height);
+    let asked = |o: &RecoverOptions| {
+        let seen = std::sync::Mutex::new(Vec::new());
+        // Focal output 0.9 (never settles at once), shift output 0.
+        let answer = |task: Task, _: f32, _: &pcm_factory::geometry::camera::Intrinsics, views: usize| {
+            seen.lock().unwrap().push((task, views));
+            Ok((if task == Task::Focal { 0.9 } else { 0.0 }, 0.0, 100))
+        };
+        pcm.recover_using(&map, &k0, o, None, &answer).unwrap();
+        seen.into_inner().unwrap()
+    };
+    // (The solver's focal is never trusted, so the focal network is asked.)
+    let auto = asked(&RecoverOptions { trust_focal: 2.0, ..RecoverOptions::default() });
+    assert!(auto.iter().any(|(t, _)| *t == Task::Focal), "{auto:?}");
+    assert!(auto.iter().all(|(_, v)| *v == 4), "{auto:?}");
+    let net = asked(&RecoverOptions::with_method(FocalMethod::Net));
+    assert!(net.iter().any(|(t, _)| *t == Task::Shift) && net.iter().all(|(_, v)| *v == 1), "{net:?}");
+}
+
+#[test]
 fn pixels_pushed_behind_the_camera_are_left_out_not_zeroed() {
     // The reference edits depth in place, so pixels pushed to <= 0 become 0 (infinite
     // disparity). Here they are dropped from the cloud and counted.

@@ -382,13 +382,16 @@ impl Pcm {
             networks = false;
             decision.declined = Some(format!("depth on {:.1} % of the pixels, the networks want {:.0} %", 100.0 * valid_share, 100.0 * o.min_network_valid));
         }
-        // The auto recovery judges the shift network by its spread over several views.
-        let shift_views = if o.focal_method == FocalMethod::Auto { self.views.max(o.shift_views) } else { self.views };
+        // The auto recovery judges the shift network by its spread over several views, and
+        // averages the focal network's over several (one draw's points leave the focal noisy).
+        let auto = o.focal_method == FocalMethod::Auto;
+        let shift_views = if auto { self.views.max(o.shift_views) } else { self.views };
+        let focal_views = if auto { self.views.max(o.focal_views) } else { self.views };
         let shift_pass = |k: &Intrinsics, steps: &mut Vec<Step>, decision: &mut Decision| -> Result<f64> {
             let (d, sd, n) = passes(Task::Shift, 0.0, k, shift_views)?;
             let mut t = self.clamp_shift(p, d);
             decision.shift = "networks";
-            if o.focal_method == FocalMethod::Auto {
+            if auto {
                 // Shrink toward 0 (the map as given) as the views disagree: t^2 / (t^2 + sd^2).
                 t *= t * t / (t * t + sd * sd).max(1e-300);
                 decision.network_shift = Some(d);
@@ -421,7 +424,7 @@ impl Pcm {
             decision.focal = "networks";
             for pass in 0..focal_passes {
                 // Focal: the output is f_input / f_true, so it divides.
-                let (a, sd, n) = passes(Task::Focal, shift as f32, &k, self.views)?;
+                let (a, sd, n) = passes(Task::Focal, shift as f32, &k, focal_views)?;
                 let a_used = a.clamp(self.focal_range[0], self.focal_range[1]);
                 k = scale_k(&k, a_used);
                 steps.push(Step { network: "focal", output: a, used: a_used, focal_px: k.fy, shift, voxels: n, spread: sd });
@@ -560,6 +563,8 @@ pub struct RecoverOptions {
     pub trust_focal: f64,
     /// `Auto`: views the shift network's spread is measured over (at least).
     pub shift_views: usize,
+    /// `Auto`: views each focal pass averages over (at least).
+    pub focal_views: usize,
     /// `Auto`: the networks are asked only about maps with depth on at least this share of
     /// the pixels (the training frames have it nearly everywhere; the rest is left to the
     /// solver, or left as given).
@@ -582,6 +587,7 @@ impl Default for RecoverOptions {
             planes: Default::default(),
             trust_focal: DEFAULT_TRUST_FOCAL,
             shift_views: 4,
+            focal_views: 4,
             min_network_valid: 0.3,
             min_gain: 1.0,
         }
