@@ -25,13 +25,12 @@ pub enum AppError {
     #[error(transparent)]
     Build(#[from] crate::factory::BuildError),
     #[error(transparent)]
-    Store(#[from] crate::store::StoreError),
-    #[error(transparent)]
     Config(#[from] crate::factory::config::ConfigError),
     #[error(transparent)]
     Source(#[from] crate::sources::SourceError),
+    /// A file that cannot be used: a frame, the store, a scene.
     #[error(transparent)]
-    Frame(#[from] crate::sources::frame::FrameError),
+    Path(#[from] crate::util::PathError),
     #[error(transparent)]
     Plot(#[from] crate::util::plot::PlotError),
     #[error(transparent)]

@@ -159,7 +159,7 @@ pub fn report(threads: &[usize], mesh: Option<&std::path::Path>) -> Result<Strin
     use std::fmt::Write as _;
     let (b, what) = match mesh {
         Some(p) => {
-            let b = MeshBench::from_mesh(p).map_err(|e| super::SceneError { reason: e.reason, path: e.path })?;
+            let b = MeshBench::from_mesh(p)?;
             let what = format!("mesh {}: {} triangles; 512x512 rays, 60 deg FOV, {:.1} % of the rays hit", p.display(), b.triangles(), 100.0 * b.hit_share());
             (b, what)
         }

@@ -12,8 +12,9 @@ use parry3d::math::{Pose, Vector};
 use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
 
+use super::builder::{n, r, random_material, yaw, Builder};
 use super::furniture::{ball, books, cone, cuboid, cylinder, piece_material, rounded, small_object, Floor, Surface};
-use super::scene::{n, r, random_material, yaw, Builder, RoomParams};
+use super::scene::RoomParams;
 use super::shade::{Material, Pattern};
 
 /// One wall: its inner frame, its length, and its openings (start, end, bottom, top).

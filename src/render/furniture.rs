@@ -10,7 +10,8 @@ use parry3d::shape::SharedShape;
 use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
 
-use super::scene::{n, r, random_material, yaw, Builder, MeshItem};
+use super::builder::{n, r, random_material, yaw, Builder};
+use super::scene::MeshItem;
 use super::world::Object;
 
 /// The floor rectangle furniture may stand on (world x and z), and what already stands.

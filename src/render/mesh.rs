@@ -1,17 +1,13 @@
 //! Triangle meshes from OBJ (tobj) and PLY (ply-rs-bw) files, normalised to rest on y = 0,
 //! centred in x and z.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use parry3d::math::Vector;
 use parry3d::shape::SharedShape;
 
-#[derive(Debug, Clone, thiserror::Error)]
-#[error("{reason}: {}", path.display())]
-pub struct MeshError {
-    pub reason: String,
-    pub path: PathBuf,
-}
+/// A mesh file that cannot be used (one line: `reason: path`).
+pub type MeshError = crate::util::PathError;
 
 #[derive(Clone, Debug)]
 pub struct Mesh {

@@ -8,6 +8,7 @@
 
 pub mod bench;
 pub mod boxrooms;
+mod builder;
 pub mod fittings;
 pub mod furniture;
 pub mod mesh;
@@ -16,6 +17,7 @@ pub mod primitive;
 pub mod scene;
 pub mod shade;
 pub mod source;
+mod street;
 pub mod viewpoint;
 pub mod world;
 
@@ -183,8 +185,7 @@ impl Rendered {
         let (w, h) = (self.camera.width, self.camera.height);
         let id = format!("{:05}", self.index);
         let path = Path::new(&self.scene);
-        let mut f = crate::sources::frame::Frame::from_depth(&self.scene, &id, w, h, self.depth.clone(), self.camera.intrinsics, 0.0, self.far_m, path)
-            .map_err(|e| SceneError { reason: e.reason, path: e.path })?;
+        let mut f = crate::sources::frame::Frame::from_depth(&self.scene, &id, w, h, self.depth.clone(), self.camera.intrinsics, 0.0, self.far_m, path)?;
         f.rgb = Some(self.rgb.clone());
         crate::sources::sensor::apply(sensor, &mut f, seed);
         for ((d, &z), &ok) in self.depth.iter_mut().zip(&f.depth_m).zip(&f.valid) {
@@ -236,7 +237,7 @@ pub fn write_frame(dir: &Path, f: &Rendered, normals: bool, ids: bool) -> Result
     let failed = |file: &str, e: &dyn std::fmt::Display| SceneError { reason: format!("cannot write ({e})"), path: name(file) };
     let rgb: Vec<u8> = f.rgb.iter().flatten().copied().collect();
     image::save_buffer(name("image.png"), &rgb, w, h, image::ColorType::Rgb8).map_err(|e| failed("image.png", &e))?;
-    crate::sources::decode::write_depth_exr(&name("depth.exr"), w as usize, h as usize, &f.depth).map_err(|e| SceneError { reason: e.reason, path: e.path })?;
+    crate::sources::decode::write_depth_exr(&name("depth.exr"), w as usize, h as usize, &f.depth)?;
     if normals {
         let n: Vec<u8> = f.normal.iter().flat_map(|n| n.map(|c| ((c * 0.5 + 0.5) * 255.0).round() as u8)).collect();
         image::save_buffer(name("normal.png"), &n, w, h, image::ColorType::Rgb8).map_err(|e| failed("normal.png", &e))?;

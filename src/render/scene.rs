@@ -6,12 +6,12 @@
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use parry3d::math::{Pose, Rot3, Vector};
-use parry3d::shape::SharedShape;
+use parry3d::math::{Pose, Vector};
 use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
+use super::builder::{n, r, random_material, yaw, Builder};
 use super::shade::{Material, Pattern, RenderParams};
 use super::viewpoint::CameraParams;
 use super::world::{Object, World};
@@ -250,12 +250,8 @@ fn full_turn() -> R2 {
     [0.0, 360.0]
 }
 
-#[derive(Debug, thiserror::Error)]
-#[error("{reason}: {}", path.display())]
-pub struct SceneError {
-    pub reason: String,
-    pub path: PathBuf,
-}
+/// A scene file (or a mesh it names) that cannot be used (one line: `reason: path`).
+pub type SceneError = crate::util::PathError;
 
 /// A loaded scene file, with its meshes read once.
 pub struct Scene {
@@ -295,12 +291,12 @@ impl Scene {
                 return Err(err("meshes generator without [[meshes.items]]".into()));
             }
             for item in &file.meshes.items {
-                meshes.push(Arc::new(super::mesh::Mesh::load(&dir.join(&item.path)).map_err(|e| SceneError { reason: e.reason, path: e.path })?));
+                meshes.push(Arc::new(super::mesh::Mesh::load(&dir.join(&item.path))?));
             }
         }
         let mut assets = Vec::new();
         for item in &file.room.assets {
-            assets.push(Arc::new(super::mesh::Mesh::load(&dir.join(&item.path)).map_err(|e| SceneError { reason: e.reason, path: e.path })?));
+            assets.push(Arc::new(super::mesh::Mesh::load(&dir.join(&item.path))?));
         }
         let name = path.file_stem().map_or("scene".into(), |s| s.to_string_lossy().to_string());
         Ok(Self { file, path: path.to_path_buf(), name, meshes, assets })
@@ -312,16 +308,14 @@ impl Scene {
         let f = &self.file;
         match f.generator {
             Generator::Room => {
-                room(&mut b, &f.room, true, rng);
-                if let Some(mut floor) = b.floor.take() {
-                    super::furniture::scatter_assets(&mut b, &mut floor, &f.room.assets, &self.assets, rng);
-                }
+                let mut floor = room(&mut b, &f.room, true, rng);
+                super::furniture::scatter_assets(&mut b, &mut floor, &f.room.assets, &self.assets, rng);
             }
             Generator::Corridor => corridor(&mut b, &f.corridor, rng),
-            Generator::Street => street(&mut b, &f.street, rng),
+            Generator::Street => super::street::street(&mut b, &f.street, rng),
             Generator::Meshes => {
                 if f.meshes.base == "ground" {
-                    ground(&mut b, 60.0, rng);
+                    super::street::ground(&mut b, 60.0, rng);
                     b.region = (Vector::new(-8.0, 0.0, -8.0), Vector::new(8.0, 0.0, 8.0));
                 } else {
                     room(&mut b, &RoomParams { furniture: [0, 0], ..f.room.clone() }, false, rng);
@@ -331,71 +325,6 @@ impl Scene {
         }
         SceneInstance { world: World::new(b.objects), materials: b.materials, camera_region: b.region, floor_y: 0.0, look_targets: b.targets }
     }
-}
-
-/// Collects objects and materials while a generator runs.
-#[derive(Default)]
-pub(super) struct Builder {
-    pub objects: Vec<Object>,
-    materials: Vec<Material>,
-    region: (Vector, Vector),
-    pub targets: Vec<Vector>,
-    /// The furnished room's floor (what is taken), for clutter placed after furnishing.
-    floor: Option<super::furniture::Floor>,
-}
-
-impl Builder {
-    pub(super) fn material(&mut self, m: Material) -> u16 {
-        self.materials.push(m);
-        (self.materials.len() - 1) as u16
-    }
-
-    /// An axis-aligned box from its corners, in the frame `world_from_local`.
-    pub(super) fn cuboid_in(&mut self, world_from_local: Pose, lo: Vector, hi: Vector, material: u16) {
-        let half = (hi - lo) * 0.5;
-        if half.min_element() <= 0.0 {
-            return;
-        }
-        let centre = (lo + hi) * 0.5;
-        self.objects.push(Object {
-            shape: SharedShape::cuboid(half.x, half.y, half.z),
-            world_from_object: world_from_local * Pose::from_translation(centre),
-            material,
-        });
-    }
-
-    fn cuboid(&mut self, lo: Vector, hi: Vector, material: u16) {
-        self.cuboid_in(Pose::IDENTITY, lo, hi, material);
-    }
-
-    /// A Y-aligned cylinder standing on `base` (local frame).
-    pub(super) fn cylinder_in(&mut self, world_from_local: Pose, base: Vector, radius: f32, height: f32, material: u16) {
-        self.objects.push(Object {
-            shape: SharedShape::cylinder(height / 2.0, radius),
-            world_from_object: world_from_local * Pose::from_translation(base + Vector::new(0.0, height / 2.0, 0.0)),
-            material,
-        });
-    }
-}
-
-pub(super) fn r(rng: &mut ChaCha8Rng, range: R2) -> f32 {
-    if range[0] >= range[1] {
-        range[0]
-    } else {
-        rng.random_range(range[0]..range[1])
-    }
-}
-
-pub(super) fn n(rng: &mut ChaCha8Rng, range: [usize; 2]) -> usize {
-    if range[0] >= range[1] {
-        range[0]
-    } else {
-        rng.random_range(range[0]..=range[1])
-    }
-}
-
-pub(super) fn yaw(rad: f32) -> Rot3 {
-    Rot3::from_rotation_y(rad)
 }
 
 const WALL: f32 = 0.12;
@@ -421,20 +350,10 @@ fn wall_material(rng: &mut ChaCha8Rng) -> Material {
     Material::new(tint, if rng.random_bool(0.3) { Pattern::Stripes { period_m: r(rng, [0.1, 0.5]) } } else { Pattern::Noise { scale_m: 0.5 } })
 }
 
-pub(super) fn random_material(rng: &mut ChaCha8Rng) -> Material {
-    let c = [r(rng, [0.1, 0.9]), r(rng, [0.1, 0.9]), r(rng, [0.1, 0.9])];
-    let pattern = match rng.random_range(0..4) {
-        0 => Pattern::Solid,
-        1 => Pattern::Checker { period_m: r(rng, [0.1, 0.6]) },
-        2 => Pattern::Stripes { period_m: r(rng, [0.05, 0.4]) },
-        _ => Pattern::Noise { scale_m: r(rng, [0.1, 1.0]) },
-    };
-    Material::new(c, pattern)
-}
-
 /// A box room with its corner at the origin: floor, ceiling, four walls with openings, a
-/// far enclosure behind the openings, and (optionally) furniture.
-fn room(b: &mut Builder, p: &RoomParams, furnish: bool, rng: &mut ChaCha8Rng) {
+/// far enclosure behind the openings, and (optionally) furniture. Returns its floor (what
+/// stands on it), for what is placed after furnishing.
+fn room(b: &mut Builder, p: &RoomParams, furnish: bool, rng: &mut ChaCha8Rng) -> super::furniture::Floor {
     let (w, d, h) = (r(rng, p.width_m), r(rng, p.depth_m), r(rng, p.height_m));
     let floor = b.material(Material::new([r(rng, [0.3, 0.7]), r(rng, [0.25, 0.5]), r(rng, [0.15, 0.4])], Pattern::Checker { period_m: r(rng, [0.3, 1.0]) }));
     let ceiling = b.material(Material::new([0.9, 0.9, 0.88], Pattern::Solid));
@@ -527,8 +446,8 @@ fn room(b: &mut Builder, p: &RoomParams, furnish: bool, rng: &mut ChaCha8Rng) {
             }
         }
     }
-    b.floor = Some(floor);
     b.region = (Vector::new(0.3, 0.0, 0.3), Vector::new(w - 0.3, 0.0, d - 0.3));
+    floor
 }
 
 /// A furnished room of the same width behind the back wall (world z < -WALL).
@@ -621,66 +540,6 @@ fn corridor(b: &mut Builder, p: &CorridorParams, rng: &mut ChaCha8Rng) {
         b.cuboid(Vector::new(side, 0.0, z), Vector::new(side + sx, sy, z + sz), m);
     }
     b.region = (Vector::new(0.3, 0.0, 0.3), Vector::new(w - 0.3, 0.0, (start - 0.5).max(0.4)));
-}
-
-fn ground(b: &mut Builder, half: f32, rng: &mut ChaCha8Rng) {
-    let m = b.material(Material::new([r(rng, [0.3, 0.5]), r(rng, [0.3, 0.45]), r(rng, [0.25, 0.4])], Pattern::Noise { scale_m: 2.0 }));
-    b.cuboid(Vector::new(-half, -0.5, -half), Vector::new(half, 0.0, half), m);
-}
-
-fn car(b: &mut Builder, at: Pose, rng: &mut ChaCha8Rng) {
-    let body = b.material(Material::new([r(rng, [0.05, 0.9]), r(rng, [0.05, 0.9]), r(rng, [0.05, 0.9])], Pattern::Solid));
-    let dark = b.material(Material::new([0.08, 0.08, 0.1], Pattern::Solid));
-    let (l, w) = (r(rng, [3.8, 4.8]), r(rng, [1.6, 1.9]));
-    b.cuboid_in(at, Vector::new(-w / 2.0, 0.3, -l / 2.0), Vector::new(w / 2.0, 1.0, l / 2.0), body);
-    b.cuboid_in(at, Vector::new(-w / 2.0 + 0.1, 1.0, -l / 4.0), Vector::new(w / 2.0 - 0.1, r(rng, [1.4, 1.6]), l / 4.0), dark);
-    // Wheels: Y-aligned cylinders turned onto the x axis.
-    let wheel = at * Pose::from_rotation(Rot3::from_rotation_z(std::f32::consts::FRAC_PI_2));
-    for (x, z) in [(-1.0, -1.0), (-1.0, 1.0), (1.0, -1.0), (1.0, 1.0)] {
-        let c = Vector::new(0.35, -x * (w / 2.0 - 0.1), z * (l / 2.0 - 0.7));
-        b.objects.push(Object { shape: SharedShape::cylinder(0.12, 0.33), world_from_object: wheel * Pose::from_translation(c), material: dark });
-    }
-}
-
-fn street(b: &mut Builder, p: &StreetParams, rng: &mut ChaCha8Rng) {
-    ground(b, 400.0, rng);
-    let road = r(rng, p.road_width_m);
-    let asphalt = b.material(Material::new([0.2, 0.2, 0.22], Pattern::Stripes { period_m: 3.0 }));
-    let plaza = p.layout == StreetLayout::Plaza;
-    let extent = if plaza { road * 1.5 } else { 150.0 };
-    b.cuboid(Vector::new(-road / 2.0, 0.0, -extent), Vector::new(road / 2.0, 0.01, extent), asphalt);
-    let sides: Vec<(Pose, f32)> = if plaza {
-        (0..4).map(|k| (Pose::from_parts(Vector::ZERO, yaw(k as f32 * std::f32::consts::FRAC_PI_2)), road * 1.5)).collect()
-    } else {
-        vec![(Pose::IDENTITY, road / 2.0 + 2.5), (Pose::from_rotation(yaw(std::f32::consts::PI)), road / 2.0 + 2.5)]
-    };
-    for (frame, offset) in &sides {
-        let mut z = -extent;
-        for _ in 0..n(rng, p.buildings_per_side) * if plaza { 1 } else { 3 } {
-            let (wz, dx, hy) = (r(rng, [6.0, 25.0]), r(rng, [8.0, 20.0]), r(rng, p.building_height_m));
-            let gap = r(rng, [0.0, 6.0]);
-            if z + wz > extent {
-                break;
-            }
-            let m = b.material(random_material(rng));
-            let x0 = offset + r(rng, [0.0, 3.0]);
-            b.cuboid_in(*frame, Vector::new(x0, 0.0, z), Vector::new(x0 + dx, hy, z + wz), m);
-            z += wz + gap;
-        }
-    }
-    let pole = b.material(Material::new([0.35, 0.35, 0.38], Pattern::Solid));
-    for _ in 0..n(rng, p.poles) {
-        let x = if rng.random_bool(0.5) { road / 2.0 + 0.5 } else { -road / 2.0 - 0.5 };
-        let z = r(rng, [-40.0, 40.0]);
-        b.cylinder_in(Pose::IDENTITY, Vector::new(x, 0.0, z), 0.08, r(rng, [3.0, 8.0]), pole);
-    }
-    for _ in 0..n(rng, p.cars) {
-        let x = r(rng, [-road / 2.0 + 1.2, road / 2.0 - 1.2]);
-        let z = r(rng, [-40.0, 40.0]);
-        let heading = if rng.random_bool(0.8) { 0.0 } else { r(rng, [0.0, std::f32::consts::TAU]) };
-        car(b, Pose::from_parts(Vector::new(x, 0.0, z), yaw(heading)), rng);
-    }
-    b.region = (Vector::new(-road / 2.0 + 0.5, 0.0, -30.0), Vector::new(road / 2.0 - 0.5, 0.0, 30.0));
 }
 
 fn place_meshes(b: &mut Builder, items: &[MeshItem], meshes: &[Arc<super::mesh::Mesh>], rng: &mut ChaCha8Rng) {

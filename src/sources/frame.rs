@@ -1,7 +1,7 @@
 //! A ground-truth RGB-D frame: metric planar depth with a validity mask and its intrinsics.
 //! Every source reader produces this; the sample maker consumes it.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use crate::geometry::camera::Intrinsics;
 
@@ -21,21 +21,8 @@ pub struct Frame {
     pub rgb: Option<Vec<[u8; 3]>>,
 }
 
-/// A frame that cannot be used, with the file to blame. Displays as one line:
-/// `reason: path`.
-#[derive(Debug, Clone, thiserror::Error)]
-#[error("{reason}: {}", path.display())]
-pub struct FrameError {
-    pub reason: String,
-    pub path: PathBuf,
-}
-
-impl FrameError {
-    /// The reason is put on one line (decoders' messages can span several).
-    pub fn new(path: impl AsRef<Path>, reason: impl Into<String>) -> Self {
-        Self { reason: one_line(&reason.into()), path: path.as_ref().to_path_buf() }
-    }
-}
+/// A frame that cannot be used, with the file to blame (one line: `reason: path`).
+pub type FrameError = crate::util::PathError;
 
 pub use crate::util::one_line;
 

@@ -10,7 +10,7 @@
 //! `schema` holds the shape and a shard's data, `writer` and `reader` the two directions,
 //! `locks` the claim and part-lock protocol, `storage` where the keys are written.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 pub mod inspect;
 pub mod loader;
@@ -39,12 +39,8 @@ pub const FORMAT_VERSION: u64 = 2;
 /// The sample contract the store's samples follow, recorded in the root attributes.
 pub const CONTRACT_VERSION: u64 = 2;
 
-#[derive(Debug, thiserror::Error)]
-#[error("{reason}: {}", path.display())]
-pub struct StoreError {
-    pub reason: String,
-    pub path: PathBuf,
-}
+/// A store that cannot be read or written (one line: `reason: path`).
+pub type StoreError = crate::util::PathError;
 
 fn serr(path: &Path, reason: impl std::fmt::Display) -> StoreError {
     StoreError { reason: reason.to_string(), path: path.to_path_buf() }

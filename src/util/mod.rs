@@ -9,6 +9,22 @@ pub mod progress;
 pub mod seed;
 pub mod simd;
 
+/// What is wrong and the file (or folder) to blame, on one line: `reason: path`. The error of
+/// every stage whose failures are all of that form (frames, scenes, meshes, the store).
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{reason}: {}", path.display())]
+pub struct PathError {
+    pub reason: String,
+    pub path: std::path::PathBuf,
+}
+
+impl PathError {
+    /// The reason is put on one line (libraries' messages can span several).
+    pub fn new(path: impl AsRef<std::path::Path>, reason: impl std::fmt::Display) -> Self {
+        Self { reason: one_line(&reason.to_string()), path: path.as_ref().to_path_buf() }
+    }
+}
+
 /// `text` with every run of whitespace that holds a line break replaced by one space: error
 /// messages stay one line however a library formats its own.
 pub fn one_line(text: &str) -> String {

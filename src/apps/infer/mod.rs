@@ -1,0 +1,246 @@
+//! Using the trained PCM: read a depth (or inverse-depth) map, recover its focal length and
+//! depth shift with the two networks (focal and shift passes until the focal settles, or the
+//! reference's single focal, shift, focal), the plane solver ([`crate::apps::planes`]) or both, and
+//! write the corrected point cloud.
+//!
+//! The clouds the networks see are made by the functions the factory makes training samples
+//! with ([`crate::sample::network_map`], [`crate::sample::network_cloud`]; contract v2,
+//! `docs/contract.md`), with the normalisation, voxel sizes and voxel cap recorded in the
+//! checkpoints, so inference sees what training saw.
+
+use std::path::Path;
+use std::sync::Mutex;
+
+use super::{AppError, Result};
+use tch::{Device, Tensor};
+
+use crate::factory::config::BuildConfig;
+use crate::geometry::camera::Intrinsics;
+use crate::sample::{network_cloud, network_map, NetworkMap, Normalisation, Task};
+use crate::sources::decode::Plane;
+use crate::sources::frame::FrameError;
+use crate::store::loader::draw_points;
+use crate::train::checkpoint::{self, Loaded};
+
+pub use crate::apps::depth_map::read_map;
+pub use crate::sample::MapKind;
+
+mod output;
+mod recover;
+
+pub use output::{corrected_points, expand_inputs, infer_paths, write_ply, InferOptions, InferOutput};
+pub use recover::{Decision, FocalMethod, Order, PassFn, RecoverOptions, Recovery, Step};
+
+/// The solver's focal confidence from which the auto recovery uses its focal
+/// (`docs/focal.md`, "Which method decides").
+pub const DEFAULT_TRUST_FOCAL: f64 = 0.5;
+
+/// The share of the nearest surface's normalised depth that a recovered shift keeps (the
+/// shift is capped at (1 - NEAREST_KEPT) min N(p), see [`Pcm::recover`]).
+pub const NEAREST_KEPT: f64 = 0.1;
+
+/// The two trained networks and the sample settings they were trained with.
+pub struct Pcm {
+    shift: Mutex<Loaded>,
+    focal: Mutex<Loaded>,
+    device: Device,
+    pub normalisation: Normalisation,
+    shift_voxel: f32,
+    focal_voxel: f32,
+    max_voxels: usize,
+    shift_points: usize,
+    focal_points: usize,
+    /// The ranges of the targets the networks were trained on; their outputs are clamped
+    /// to them (a network says nothing reliable outside its training range, and a focal
+    /// ratio <= 0 from a poorly trained network would be meaningless).
+    pub shift_range: [f64; 2],
+    pub focal_range: [f64; 2],
+    /// The mean training targets: the constant predictors of the evaluation.
+    pub shift_mean: f64,
+    pub focal_mean: f64,
+    /// The shift distribution of the shift network's store (D*, before normalisation).
+    pub shift_draws: crate::sample::TaskConfig,
+    /// Views averaged per prediction (test-time augmentation): view v draws its own points
+    /// and is mirrored when v is odd. 1 (the default) is a single draw, as in training.
+    pub views: usize,
+}
+
+fn build_config_of(l: &Loaded, path: &Path) -> Result<BuildConfig> {
+    let mut v = l.meta.store.build_config.clone();
+    if let Some(o) = v.as_object_mut() {
+        o.remove("sources");
+    }
+    let text = toml::to_string(&v).map_err(|e| AppError::Run(format!("checkpoint's build config is not TOML-shaped ({e}): {}", path.display())))?;
+    BuildConfig::from_toml(&text, &path.display().to_string()).map_err(AppError::from)
+}
+
+impl Pcm {
+    pub fn load(shift_ckpt: &Path, focal_ckpt: &Path, device: Device) -> Result<Self> {
+        let shift = checkpoint::load(shift_ckpt, device)?;
+        let focal = checkpoint::load(focal_ckpt, device)?;
+        if shift.meta.task != Task::Shift {
+            return Err(AppError::Run(format!("--shift-model is a {} network: {}", shift.meta.task.name(), shift_ckpt.display())));
+        }
+        if focal.meta.task != Task::Focal {
+            return Err(AppError::Run(format!("--focal-model is a {} network: {}", focal.meta.task.name(), focal_ckpt.display())));
+        }
+        let (sc, fc) = (build_config_of(&shift, shift_ckpt)?, build_config_of(&focal, focal_ckpt)?);
+        let (shift_range, focal_range) = (shift.meta.store.target_range, focal.meta.store.target_range);
+        let (shift_mean, focal_mean) = (shift.meta.store.target_mean, focal.meta.store.target_mean);
+        if sc.normalisation.map != fc.normalisation.map {
+            return Err(AppError::Run(format!(
+                "the shift network was trained on {} maps, the focal network on {} maps: {} and {}",
+                sc.normalisation.map,
+                fc.normalisation.map,
+                shift_ckpt.display(),
+                focal_ckpt.display()
+            )));
+        }
+        if sc.normalisation != fc.normalisation {
+            return Err(AppError::Run(format!(
+                "the networks were trained on differently normalised depth ({:?} vs {:?}): {} and {}",
+                sc.normalisation,
+                fc.normalisation,
+                shift_ckpt.display(),
+                focal_ckpt.display()
+            )));
+        }
+        Ok(Self {
+            shift_points: shift.meta.train.data.points,
+            focal_points: focal.meta.train.data.points,
+            shift: Mutex::new(shift),
+            focal: Mutex::new(focal),
+            device,
+            normalisation: sc.normalisation,
+            shift_voxel: sc.shift.voxel_size,
+            focal_voxel: fc.focal.voxel_size,
+            max_voxels: sc.max_voxels.max(fc.max_voxels),
+            shift_range,
+            focal_range,
+            shift_mean,
+            focal_mean,
+            shift_draws: sc.shift,
+            views: 1,
+        })
+    }
+
+    /// The kind of map the networks were trained on: depth or disparity.
+    pub fn map_kind(&self) -> MapKind {
+        self.normalisation.map
+    }
+
+    /// Refuses maps of another kind than the networks': a depth shift cannot undo a
+    /// disparity shift, nor the other way round.
+    pub fn accepts(&self, kind: MapKind) -> Result<()> {
+        if kind == self.map_kind() {
+            return Ok(());
+        }
+        Err(AppError::Run(format!("the networks were trained on {} maps and the input maps are {} maps", self.map_kind(), kind)))
+    }
+
+    /// The networks' view of a map: the inference normalisation the training samples went
+    /// through ([`network_map`]).
+    pub fn prepare(&self, depth: &Plane<f32>, path: &Path) -> Result<NetworkMap, FrameError> {
+        network_map(&depth.data, depth.width, depth.height, &self.normalisation, 0.0).map_err(|e| FrameError::new(path, e.to_string()))
+    }
+
+    /// One network's output for the cloud of N(p) - `correction` seen with `k` (the mean over
+    /// [`Pcm::views`]), with the points it saw.
+    pub fn predict(&self, task: Task, p: &NetworkMap, correction: f32, k: &Intrinsics) -> Result<(f64, usize)> {
+        let (mean, _, n) = self.predict_views(task, p, correction, k, self.views)?;
+        Ok((mean, n))
+    }
+
+    /// [`Pcm::predict`] over `views` views: the mean, the standard deviation over the views,
+    /// and the points seen.
+    pub fn predict_views(&self, task: Task, p: &NetworkMap, correction: f32, k: &Intrinsics, views: usize) -> Result<(f64, f64, usize)> {
+        let (rows, n) = self.pass_points(task, p, correction, k, views)?;
+        let outs = self.forward_rows(task, &rows)?;
+        let (mean, spread) = summarise(task, &outs)?;
+        Ok((mean, spread, n))
+    }
+
+    /// What one network pass sees: `views` draws of the network's fixed number of points
+    /// (odd ones mirrored) from the cloud of N(p) - `correction` seen with `k`, as
+    /// [views, 3, points] flattened, and the cloud's size (voxels).
+    pub(crate) fn pass_points(&self, task: Task, p: &NetworkMap, correction: f32, k: &Intrinsics, views: usize) -> Result<(Vec<f32>, usize)> {
+        let (voxel, points) = match task {
+            Task::Shift => (self.shift_voxel, self.shift_points),
+            Task::Focal => (self.focal_voxel, self.focal_points),
+        };
+        // Fixed seeds: the same map always gives the same answer.
+        let mut rng = crate::util::seed::rng(0, &[b"infer", task.name().as_bytes()]);
+        let mut keys = crate::geometry::voxel::KeyBuffers::default();
+        let (cloud, _) = network_cloud(p, correction, k, voxel, self.max_voxels, &mut rng, &mut keys)
+            .map_err(|e| AppError::Run(format!("cannot make the {} cloud ({e})", task.name())))?;
+        if cloud.is_empty() {
+            return Err(AppError::Run(format!("no points left for the {} network", task.name())));
+        }
+        let xyz = cloud.xyz();
+        let views = views.max(1);
+        let mut drawn = vec![0f32; views * 3 * points];
+        for (v, view) in drawn.chunks_exact_mut(3 * points).enumerate() {
+            draw_points(&xyz, points, &crate::util::seed::Stream::new(0, &[b"infer", task.name().as_bytes(), &(v as u64).to_le_bytes()]), view);
+            if v % 2 == 1 {
+                crate::store::loader::mirror_x(view);
+            }
+        }
+        Ok((drawn, cloud.len()))
+    }
+
+    /// The network's output for each row of `rows` ([rows, 3, points] flattened), in one
+    /// forward pass (batch norm in inference mode: rows do not see each other).
+    pub(crate) fn forward_rows(&self, task: Task, rows: &[f32]) -> Result<Vec<f64>> {
+        let (points, net) = match task {
+            Task::Shift => (self.shift_points, &self.shift),
+            Task::Focal => (self.focal_points, &self.focal),
+        };
+        let t = Tensor::from_slice(rows).view([-1, 3, points as i64]).to_device(self.device);
+        let net = net.lock().expect("network lock");
+        tch::no_grad(|| net.model.forward_t(&t, false))
+            .to_kind(tch::Kind::Double)
+            .view([-1])
+            .try_into()
+            .map_err(|e| AppError::Run(format!("network output ({e})")))
+    }
+
+    /// The plane solver's answer for a map (seen from the initial focal `k0.fy`), searched
+    /// in the shifts the networks' cap admits.
+    pub fn solve_planes(&self, p: &NetworkMap, k0: &Intrinsics, o: &crate::apps::planes::PlaneOptions) -> crate::apps::planes::Solution {
+        // Disparity shifts beyond -1 (median units) would leave half the map without depth.
+        let lowest = match p.kind {
+            MapKind::Depth => -2.0,
+            MapKind::Disparity => -1.0,
+        };
+        crate::apps::planes::solve(p, k0, [lowest, self.shift_cap(p)], o)
+    }
+
+    /// The largest shift a map admits: `NEAREST_KEPT` of its nearest normalised depth stays
+    /// (disparity maps: of the disparity of its farthest 2 %, so that a shift leaves
+    /// the far surfaces at a finite depth).
+    pub fn shift_cap(&self, p: &NetworkMap) -> f64 {
+        match p.kind {
+            MapKind::Depth => (1.0 - NEAREST_KEPT) * p.range.0 as f64,
+            MapKind::Disparity => (1.0 - NEAREST_KEPT) * p.low as f64,
+        }
+    }
+
+    /// A shift output as used: clamped to the range the network was trained on, and below
+    /// the nearest surface: the true correction keeps every valid depth positive (N(p) - T
+    /// is proportional to the true depth, so T < min N(p)), and a larger output would only
+    /// push the nearest surfaces behind the camera.
+    pub fn clamp_shift(&self, p: &NetworkMap, d: f64) -> f64 {
+        d.clamp(self.shift_range[0], self.shift_range[1]).min(self.shift_cap(p))
+    }
+}
+
+/// The mean and the standard deviation of a pass's outputs over its views; a non-finite
+/// mean is an error (a broken network).
+pub(crate) fn summarise(task: Task, outs: &[f64]) -> Result<(f64, f64)> {
+    let mean = outs.iter().sum::<f64>() / outs.len() as f64;
+    if !mean.is_finite() {
+        return Err(AppError::Run(format!("the {} network's output is not finite ({mean})", task.name())));
+    }
+    let spread = (outs.iter().map(|o| (o - mean).powi(2)).sum::<f64>() / outs.len() as f64).sqrt();
+    Ok((mean, spread))
+}

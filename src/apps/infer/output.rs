@@ -1,0 +1,195 @@
+//! What `pcmf infer` writes: the corrected cloud (PLY) and a JSON per input, read from
+//! files, folders and lists of paths.
+
+use std::io::Write;
+use std::path::Path;
+
+use super::{read_map, AppError, MapKind, Pcm, RecoverOptions, Recovery, Result};
+use crate::geometry::camera::Intrinsics;
+use crate::sample::NetworkMap;
+use crate::sources::decode;
+
+/// The corrected cloud: depth (N(p) - T) * scale = p - (T scale + offset) (for a disparity
+/// map the depth 1 / (q - T scale) it implies, up to [`crate::sample::FARTHEST_IMPLIED`]
+/// times its median), unprojected with the recovered focal; pixels without positive
+/// corrected depth are left out.
+pub fn corrected_points(p: &NetworkMap, r: &Recovery, k0: &Intrinsics) -> Vec<([f32; 3], usize)> {
+    let k = Intrinsics { fx: r.focal_px * k0.fx / k0.fy, fy: r.focal_px, ..*k0 };
+    let far = match p.kind {
+        MapKind::Depth => f64::INFINITY,
+        MapKind::Disparity => crate::sample::FARTHEST_IMPLIED as f64 / ((p.median as f64 - r.shift) * p.norm.scale),
+    };
+    let mut out = Vec::new();
+    for v in 0..p.height {
+        for u in 0..p.width {
+            let i = v * p.width + u;
+            let z = p.corrected_depth(i, r.shift);
+            if z.is_finite() && z > 0.0 && z <= far {
+                let q = k.unproject(u as f64, v as f64, z);
+                out.push(([q[0] as f32, q[1] as f32, q[2] as f32], i));
+            }
+        }
+    }
+    out
+}
+
+/// Writes a binary little-endian PLY (x, y, z float; red, green, blue uchar when colours
+/// are given), through a temporary name.
+pub fn write_ply(path: &Path, points: &[([f32; 3], usize)], rgb: Option<&[[u8; 3]]>) -> Result<()> {
+    crate::util::atomic::write_via(path, |tmp| -> std::io::Result<()> {
+        let mut w = std::io::BufWriter::new(std::fs::File::create(tmp)?);
+        write!(w, "ply\nformat binary_little_endian 1.0\ncomment pcm-factory: PCM-corrected point cloud\nelement vertex {}\n", points.len())?;
+        write!(w, "property float x\nproperty float y\nproperty float z\n")?;
+        if rgb.is_some() {
+            write!(w, "property uchar red\nproperty uchar green\nproperty uchar blue\n")?;
+        }
+        writeln!(w, "end_header")?;
+        for (p, i) in points {
+            // Camera frame (x right, y down, z forward) to the viewers' y-up: flip y and z.
+            for c in [p[0], -p[1], -p[2]] {
+                w.write_all(&c.to_le_bytes())?;
+            }
+            if let Some(rgb) = rgb {
+                w.write_all(&rgb[*i])?;
+            }
+        }
+        w.flush()
+    })?;
+    Ok(())
+}
+
+/// How `pcmf infer` reads its inputs and where it writes.
+pub struct InferOptions {
+    pub kind: MapKind,
+    /// Multiplies the stored values (e.g. 0.001 for millimetre PNGs; any scale works).
+    pub scale: f64,
+    /// Initial vertical FOV in degrees (the reference's 60 by default) or focal in pixels.
+    pub fov_deg: f64,
+    pub focal_px: Option<f64>,
+    /// Colour image (one input) or a folder of colour images named like the inputs.
+    pub rgb: Option<std::path::PathBuf>,
+    /// One input: the PLY path (the JSON goes beside it). Several: a folder.
+    pub out: Option<std::path::PathBuf>,
+    pub recover: RecoverOptions,
+    pub progress: bool,
+}
+
+/// Expands the inputs: files as given, folders to their .png/.exr/.npy files (sorted), and
+/// .txt files to the paths they list (one per line, relative to the list).
+pub fn expand_inputs(inputs: &[std::path::PathBuf]) -> Result<Vec<std::path::PathBuf>> {
+    let mut out = Vec::new();
+    for p in inputs {
+        if p.is_dir() {
+            let mut v: Vec<_> = std::fs::read_dir(p)
+                .map_err(|e| AppError::Run(format!("cannot list ({e}): {}", p.display())))?
+                .filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|f| f.extension().and_then(|e| e.to_str()).is_some_and(|e| ["png", "exr", "npy"].contains(&e.to_ascii_lowercase().as_str())))
+                .filter(|f| !f.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.contains("-image.")))
+                .collect();
+            v.sort();
+            out.extend(v);
+        } else if p.extension().is_some_and(|e| e == "txt") {
+            let text = std::fs::read_to_string(p).map_err(|e| AppError::Run(format!("cannot read list ({e}): {}", p.display())))?;
+            let base = p.parent().unwrap_or(Path::new("."));
+            out.extend(text.lines().map(str::trim).filter(|l| !l.is_empty() && !l.starts_with('#')).map(|l| base.join(l)));
+        } else {
+            out.push(p.clone());
+        }
+    }
+    if out.is_empty() {
+        return Err(AppError::Run("no input maps found".to_string()));
+    }
+    Ok(out)
+}
+
+/// One input's result: where its JSON and PLY went.
+pub struct InferOutput {
+    pub input: std::path::PathBuf,
+    pub json: std::path::PathBuf,
+    pub ply: std::path::PathBuf,
+    pub recovery: Recovery,
+}
+
+impl std::fmt::Display for InferOutput {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let r = &self.recovery;
+        write!(
+            f,
+            "{}: shift {:.4} (normalised; {:.4} in input units), focal {:.1} px, FOV {:.1} deg vertical / {:.1} horizontal -> {}",
+            self.input.display(),
+            r.shift,
+            r.shift_input_units,
+            r.focal_px,
+            r.fov_vertical_deg,
+            r.fov_horizontal_deg,
+            self.ply.display()
+        )
+    }
+}
+
+fn colour_for(input: &Path, rgb: Option<&Path>, single: bool) -> Option<std::path::PathBuf> {
+    let rgb = rgb?;
+    if single && rgb.is_file() {
+        return Some(rgb.to_path_buf());
+    }
+    let stem = input.file_stem()?.to_str()?;
+    let stem = stem.strip_suffix("-depth").unwrap_or(stem);
+    ["png", "jpg", "jpeg"].iter().flat_map(|e| [rgb.join(format!("{stem}.{e}")), rgb.join(format!("{stem}-image.{e}"))]).find(|p| p.is_file())
+}
+
+/// Runs the PCM on every input (in parallel; the networks one pass at a time) and writes
+/// `<stem>.json` and `<stem>.ply` for each. A bad input fails alone, with its reason.
+pub fn infer_paths(pcm: &Pcm, inputs: &[std::path::PathBuf], opts: &InferOptions) -> Vec<Result<InferOutput>> {
+    use rayon::prelude::*;
+    let single = inputs.len() == 1;
+    let pb = crate::util::progress::bar(inputs.len() as u64, opts.progress && !single);
+    pb.set_style(indicatif::ProgressStyle::with_template("infer [{bar:30}] {pos}/{len} maps ({per_sec}, eta {eta})").unwrap().progress_chars("=> "));
+    let results = inputs
+        .par_iter()
+        .map(|input| {
+            let r = (|| -> Result<InferOutput> {
+                pcm.accepts(opts.kind)?;
+                let depth = read_map(input, opts.scale)?;
+                let p = pcm.prepare(&depth, input)?;
+                let f0 = opts.focal_px.unwrap_or_else(|| crate::geometry::camera::focal_from_fov(opts.fov_deg, depth.height));
+                let k0 = Intrinsics::centred(f0, f0, depth.width, depth.height);
+                let recovery = pcm.recover(&p, &k0, &opts.recover).map_err(|e| AppError::Run(format!("{e}: {}", input.display())))?;
+                let ply = match &opts.out {
+                    Some(o) if single && o.extension().is_some_and(|e| e == "ply") => o.clone(),
+                    Some(dir) => dir.join(format!("{}.ply", input.file_stem().and_then(|s| s.to_str()).unwrap_or("cloud"))),
+                    None => input.with_extension("pcm.ply"),
+                };
+                if let Some(d) = ply.parent() {
+                    std::fs::create_dir_all(d).map_err(|e| AppError::Run(format!("cannot create ({e}): {}", d.display())))?;
+                }
+                let colours = match colour_for(input, opts.rgb.as_deref(), single) {
+                    Some(c) => {
+                        let img = decode::rgb8(&c)?;
+                        if (img.width, img.height) != (depth.width, depth.height) {
+                            return Err(AppError::Run(format!(
+                                "colour image is {}x{}, the depth map {}x{}: {}",
+                                img.width,
+                                img.height,
+                                depth.width,
+                                depth.height,
+                                c.display()
+                            )));
+                        }
+                        Some(img.data)
+                    }
+                    None => None,
+                };
+                let points = corrected_points(&p, &recovery, &k0);
+                write_ply(&ply, &points, colours.as_deref())?;
+                let json = ply.with_extension("json");
+                let doc = serde_json::json!({"input": input.display().to_string(), "ply": ply.display().to_string(), "kind": opts.kind, "recovery": recovery});
+                crate::util::atomic::write_bytes(&json, (serde_json::to_string_pretty(&doc)? + "\n").as_bytes())?;
+                Ok(InferOutput { input: input.clone(), json, ply, recovery })
+            })();
+            pb.inc(1);
+            r
+        })
+        .collect();
+    pb.finish_and_clear();
+    results
+}
