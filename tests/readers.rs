@@ -342,3 +342,18 @@ fn pcmf_stats_sets_renders_and_real_frames_side_by_side() {
         assert!(tmp.path().join(format!("stats-{k}.png")).is_file(), "stats-{k}.png");
     }
 }
+
+#[test]
+fn a_listing_counts_every_entry_it_walks_past() {
+    // The progress counter is the caller's: it counts the folder's entries (files, and the
+    // folder itself), not only the frames the listing keeps.
+    let tmp = tempfile::tempdir().unwrap();
+    std::fs::create_dir(tmp.path().join("seq")).unwrap();
+    for name in ["frame-000000.depth.png", "frame-000000.color.png", "notes.txt"] {
+        std::fs::write(tmp.path().join("seq").join(name), b"").unwrap();
+    }
+    let seen = std::sync::atomic::AtomicU64::new(0);
+    let frames = open("3dmatch", tmp.path()).list_counting(&seen).unwrap();
+    assert_eq!(frames.len(), 1);
+    assert_eq!(seen.load(std::sync::atomic::Ordering::Relaxed), 5, "the root, seq/ and its three files");
+}

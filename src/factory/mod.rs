@@ -154,17 +154,16 @@ pub fn list_sources(cfg: &BuildConfig, progress: bool) -> Result<Listing, BuildE
     for entry in &cfg.sources {
         let s = entry.open_with_sensor(cfg.seed);
         // A watcher shows the files seen so far while a big folder is walked.
-        let done = std::sync::atomic::AtomicBool::new(false);
+        let (done, seen) = (std::sync::atomic::AtomicBool::new(false), std::sync::atomic::AtomicU64::new(0));
         let frames = std::thread::scope(|scope| {
             scope.spawn(|| {
-                let start = crate::sources::FILES_SEEN.load(std::sync::atomic::Ordering::Relaxed);
                 while !done.load(std::sync::atomic::Ordering::Relaxed) {
-                    let n = crate::sources::FILES_SEEN.load(std::sync::atomic::Ordering::Relaxed) - start;
+                    let n = seen.load(std::sync::atomic::Ordering::Relaxed);
                     spinner.set_message(format!("listing {}: {n} files seen", s.name()));
                     std::thread::sleep(std::time::Duration::from_millis(100));
                 }
             });
-            let r = s.list();
+            let r = s.list_counting(&seen);
             done.store(true, std::sync::atomic::Ordering::Relaxed);
             r
         })?;

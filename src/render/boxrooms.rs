@@ -203,7 +203,7 @@ impl Source for BoxRooms {
         &self.cfg.name
     }
 
-    fn list(&self) -> Result<Vec<FrameRef>, SourceError> {
+    fn list_counting(&self, _seen: &std::sync::atomic::AtomicU64) -> Result<Vec<FrameRef>, SourceError> {
         if self.cfg.fov_deg[0] <= 0.0 || self.cfg.fov_deg[1] >= 180.0 || self.cfg.fov_deg[0] > self.cfg.fov_deg[1] {
             return Err(SourceError::Config(format!("boxrooms: bad fov_deg {:?}", self.cfg.fov_deg)));
         }

@@ -78,7 +78,7 @@ impl Source for SceneSource {
         &self.name
     }
 
-    fn list(&self) -> Result<Vec<FrameRef>, SourceError> {
+    fn list_counting(&self, _seen: &std::sync::atomic::AtomicU64) -> Result<Vec<FrameRef>, SourceError> {
         self.scene().map_err(SourceError::Config)?;
         Ok((0..self.cfg.count).map(|i| FrameRef { id: format!("{i:05}"), path: self.cfg.path.clone(), offset: 0 }).collect())
     }

@@ -120,7 +120,7 @@ impl Source for Custom {
         Some((self.cfg.path.clone(), format!("files matching depth_glob '{}'", self.cfg.depth_glob)))
     }
 
-    fn list(&self) -> Result<Vec<FrameRef>, SourceError> {
+    fn list_counting(&self, seen: &std::sync::atomic::AtomicU64) -> Result<Vec<FrameRef>, SourceError> {
         let c = &self.cfg;
         let given = [c.intrinsics.is_some(), c.fov_deg.is_some(), c.intrinsics_file.is_some()].iter().filter(|&&b| b).count();
         if given != 1 {
@@ -134,6 +134,7 @@ impl Source for Custom {
         let mut frames = Vec::new();
         for p in paths {
             let p = p.map_err(|e| SourceError::Io { path: c.path.clone(), reason: e.to_string() })?;
+            seen.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
             if p.is_file() {
                 let id = super::relative_id(&c.path, &p);
                 let id = id.rsplit_once('.').map_or(id.clone(), |(a, _)| a.to_string());

@@ -90,9 +90,9 @@ impl Source for KenBurns {
         Some((self.cfg.path.clone(), "files named *-depth.exr".into()))
     }
 
-    fn list(&self) -> Result<Vec<FrameRef>, SourceError> {
+    fn list_counting(&self, seen: &std::sync::atomic::AtomicU64) -> Result<Vec<FrameRef>, SourceError> {
         let root = &self.cfg.path;
-        let files = super::walk_sorted(root, |n| parse_depth_name(n).is_some())?;
+        let files = super::walk_sorted(root, seen, |n| parse_depth_name(n).is_some())?;
         let mut frames: Vec<FrameRef> = files
             .into_iter()
             .map(|path| {

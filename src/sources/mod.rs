@@ -34,7 +34,12 @@ pub trait Source: Send + Sync {
     /// The source's name in reports and in the store (its kind unless configured).
     fn name(&self) -> &str;
     /// All frames, sorted by id.
-    fn list(&self) -> Result<Vec<FrameRef>, SourceError>;
+    fn list(&self) -> Result<Vec<FrameRef>, SourceError> {
+        self.list_counting(&std::sync::atomic::AtomicU64::new(0))
+    }
+    /// [`Source::list`], adding every file the listing walks past to `seen` as it goes (a
+    /// progress display reads it from another thread while a big folder is walked).
+    fn list_counting(&self, seen: &std::sync::atomic::AtomicU64) -> Result<Vec<FrameRef>, SourceError>;
     /// Decodes one frame; `with_rgb` also loads its colour image when it has one.
     fn read(&self, frame: &FrameRef, with_rgb: bool) -> Result<Frame, FrameError>;
     /// For sources that read files: the folder and the file names a listing looks for (what
@@ -57,13 +62,10 @@ pub enum SourceError {
     Empty { source_name: String, path: PathBuf, names: String },
 }
 
-/// Files seen by listings so far in this process (for progress displays while listing).
-pub static FILES_SEEN: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
-
 /// Files under `root` (recursively, following links: datasets laid out by git-annex, DataLad
 /// or DVC are links; a link back up the tree is skipped) whose name satisfies `keep`, sorted
-/// by path. Only names are read, never contents.
-pub(crate) fn walk_sorted(root: &Path, keep: impl Fn(&str) -> bool) -> Result<Vec<PathBuf>, SourceError> {
+/// by path. Only names are read, never contents; every entry walked past is counted in `seen`.
+pub(crate) fn walk_sorted(root: &Path, seen: &std::sync::atomic::AtomicU64, keep: impl Fn(&str) -> bool) -> Result<Vec<PathBuf>, SourceError> {
     if !root.is_dir() {
         return Err(SourceError::Missing(root.to_path_buf()));
     }
@@ -74,7 +76,7 @@ pub(crate) fn walk_sorted(root: &Path, keep: impl Fn(&str) -> bool) -> Result<Ve
             Err(e) if e.loop_ancestor().is_some() => continue,
             Err(e) => return Err(SourceError::Io { path: e.path().unwrap_or(root).to_path_buf(), reason: crate::sources::frame::one_line(&e.to_string()) }),
         };
-        FILES_SEEN.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        seen.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         if entry.file_type().is_file() && entry.file_name().to_str().is_some_and(&keep) {
             out.push(entry.into_path());
         }

@@ -264,10 +264,10 @@ impl Source for ScanNet {
         Some((self.cfg.path.clone(), "files named *.sens (or frames in them)".into()))
     }
 
-    fn list(&self) -> Result<Vec<FrameRef>, SourceError> {
+    fn list_counting(&self, seen: &std::sync::atomic::AtomicU64) -> Result<Vec<FrameRef>, SourceError> {
         let root = &self.cfg.path;
         let bad = |e: FrameError| SourceError::Config(e.to_string());
-        let sens_files: Vec<PathBuf> = if root.is_file() { vec![root.clone()] } else { super::walk_sorted(root, |n| n.ends_with(".sens"))? };
+        let sens_files: Vec<PathBuf> = if root.is_file() { vec![root.clone()] } else { super::walk_sorted(root, seen, |n| n.ends_with(".sens"))? };
         let mut frames = Vec::new();
         for sens in &sens_files {
             let (h, offsets) = list_sens(sens).map_err(bad)?;
@@ -278,7 +278,7 @@ impl Source for ScanNet {
             frames.extend(offsets.into_iter().enumerate().map(|(i, offset)| FrameRef { id: format!("{base}/{i}"), path: sens.clone(), offset }));
         }
         if root.is_dir() {
-            let exported = super::walk_sorted(root, |n| n.ends_with(".png"))?;
+            let exported = super::walk_sorted(root, seen, |n| n.ends_with(".png"))?;
             for path in exported {
                 let in_depth = path.parent().and_then(|p| p.file_name()).is_some_and(|n| n == "depth");
                 let numeric = path.file_stem().and_then(|s| s.to_str()).is_some_and(|s| !s.is_empty() && s.bytes().all(|b| b.is_ascii_digit()));

@@ -87,9 +87,9 @@ impl Source for Taskonomy {
         Some((self.cfg.path.clone(), format!("files named *_domain_{ZBUFFER}.png or *_domain_{EUCLIDEAN}.png")))
     }
 
-    fn list(&self) -> Result<Vec<FrameRef>, SourceError> {
+    fn list_counting(&self, seen: &std::sync::atomic::AtomicU64) -> Result<Vec<FrameRef>, SourceError> {
         let root = &self.cfg.path;
-        let files = super::walk_sorted(root, |n| is_depth_name(n, ZBUFFER) || is_depth_name(n, EUCLIDEAN))?;
+        let files = super::walk_sorted(root, seen, |n| is_depth_name(n, ZBUFFER) || is_depth_name(n, EUCLIDEAN))?;
         let mut frames = Vec::new();
         for path in files {
             let name = path.file_name().and_then(|n| n.to_str()).unwrap_or_default();

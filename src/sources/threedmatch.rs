@@ -73,9 +73,9 @@ impl Source for ThreeDMatch {
         Some((self.cfg.path.clone(), "files named frame-*.depth.png".into()))
     }
 
-    fn list(&self) -> Result<Vec<FrameRef>, SourceError> {
+    fn list_counting(&self, seen: &std::sync::atomic::AtomicU64) -> Result<Vec<FrameRef>, SourceError> {
         let root = &self.cfg.path;
-        let files = super::walk_sorted(root, |n| n.starts_with("frame-") && n.ends_with(".depth.png"))?;
+        let files = super::walk_sorted(root, seen, |n| n.starts_with("frame-") && n.ends_with(".depth.png"))?;
         let mut frames: Vec<FrameRef> = files
             .into_iter()
             .map(|path| {

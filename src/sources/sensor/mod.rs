@@ -268,8 +268,8 @@ impl Source for SensorSource {
     fn name(&self) -> &str {
         self.inner.name()
     }
-    fn list(&self) -> Result<Vec<FrameRef>, SourceError> {
-        self.inner.list()
+    fn list_counting(&self, seen: &std::sync::atomic::AtomicU64) -> Result<Vec<FrameRef>, SourceError> {
+        self.inner.list_counting(seen)
     }
     fn looks_for(&self) -> Option<(std::path::PathBuf, String)> {
         self.inner.looks_for()
