@@ -17,16 +17,18 @@
 # the guess and the best constant FOV) and the sweep over initial FOVs 20-70 degrees.
 # and the reliability tables (error by the plane solver's confidence), then the targets of the
 # default recovery on the real frames.
-#   bash tools/bench-recovery.sh [RUN_DIR=out/demo]
-# RUN_DIR holds store.zarr, shift/ and focal/ (as `pcmf demo` leaves them).
+#   bash tools/bench-recovery.sh [RUN_DIR=out/demo] [EVAL_ARGS...]
+# RUN_DIR holds store.zarr, shift/ and focal/ (as `pcmf demo` leaves them); EVAL_ARGS go to
+# every `pcmf eval` (e.g. --focal-views 1); BENCH_OUT=DIR writes the reports there instead of
+# RUN_DIR/bench-recovery.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 run="${1:-out/demo}"
 real="../shared/data/real"
 # PCMF_BIN=path runs a built pcmf instead of cargo run (e.g. a copy, while the tree changes).
 if [ -n "${PCMF_BIN:-}" ]; then pcmf=("$PCMF_BIN"); else pcmf=(cargo run --release --quiet --); fi
-out="$run/bench-recovery"
-nets=(--shift-model "$run/shift" --focal-model "$run/focal")
+out="${BENCH_OUT:-$run/bench-recovery}"
+nets=(--shift-model "$run/shift" --focal-model "$run/focal" "${@:2}")
 sources=(--source "3dmatch:$real/7scenes" --source "taskonomy:$real/taskonomy" --source "kenburns:$real/kenburns")
 validation=()
 for s in sun3d nyu replica redwood tum; do validation+=(--source "3dmatch:$real/validation/$s"); done

@@ -46,6 +46,9 @@ pub struct Args {
     /// Initial vertical FOV of the recovery, degrees.
     #[arg(long, default_value_t = 60.0)]
     fov: f64,
+    /// The auto recovery: point draws each focal pass averages over (as `pcmf infer --focal-views`).
+    #[arg(long, default_value_t = pcm_factory::apps::infer::RecoverOptions::default().focal_views)]
+    focal_views: usize,
     #[command(flatten)]
     views: ViewsArg,
     #[command(flatten)]
@@ -72,6 +75,7 @@ pub fn run(a: Args) -> Result<()> {
     let mut opts = EvalOptions::new(a.out.clone(), a.seed, shift, !a.quiet);
     opts.crops = a.crop;
     opts.initial_fov = a.fov;
+    opts.auto.focal_views = a.focal_views.max(1);
     let report = evaluate(&pcm, readers, &opts)?;
     report.write(&a.out)?;
     print_out(&format!("{}\nreport: {}", report.markdown(), a.out.join("report.md").display()))

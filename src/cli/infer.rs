@@ -62,6 +62,9 @@ pub struct RecoverArgs {
     /// auto: the plane solver's focal confidence (0-1) from which its focal is used.
     #[arg(long, default_value_t = pcm_factory::apps::infer::DEFAULT_TRUST_FOCAL)]
     trust_focal: f64,
+    /// auto: point draws each focal pass averages over (at least; 1 is a single draw).
+    #[arg(long, default_value_t = RecoverOptions::default().focal_views)]
+    focal_views: usize,
 }
 
 impl RecoverArgs {
@@ -78,6 +81,7 @@ impl RecoverArgs {
             tolerance: self.tolerance,
             max_passes: self.max_passes,
             trust_focal: self.trust_focal,
+            focal_views: self.focal_views.max(1),
             ..RecoverOptions::default()
         })
     }

@@ -99,6 +99,8 @@ pub struct EvalOptions {
     pub crops: Vec<f64>,
     pub bins: usize,
     pub progress: bool,
+    /// The options of the `auto` recovery (default: `pcmf infer`'s).
+    pub auto: RecoverOptions,
 }
 
 impl EvalOptions {
@@ -115,20 +117,22 @@ impl EvalOptions {
             crops: vec![1.0],
             bins: 5,
             progress,
+            auto: RecoverOptions::default(),
         }
     }
 }
 
 /// The recoveries every map goes through, in table order: the keys of [`MethodResult`],
 /// with their labels and options. The reference's single round comes first; the default
-/// recovery (`pcmf infer` without options) is `auto`, last.
-pub fn methods() -> Vec<(&'static str, &'static str, RecoverOptions)> {
+/// recovery (`pcmf infer` without options) is `auto`, last, with the options `auto` (the
+/// defaults, or as `pcmf eval --focal-views` sets them).
+pub fn methods(auto: &RecoverOptions) -> Vec<(&'static str, &'static str, RecoverOptions)> {
     vec![
         ("reference", "networks: focal, shift, focal (the reference)", RecoverOptions::reference()),
         ("converge", "networks: passes until the focal settles", RecoverOptions::with_method(FocalMethod::Net)),
         ("planes", "plane solver (no training)", RecoverOptions::with_method(FocalMethod::Planes)),
         ("both", "solver where its planes agree, else the networks", RecoverOptions::with_method(FocalMethod::Both)),
-        ("auto", "auto: solver where it is sure, networks elsewhere (default)", RecoverOptions::default()),
+        ("auto", "auto: solver where it is sure, networks elsewhere (default)", auto.clone()),
     ]
 }
 

@@ -161,7 +161,7 @@ pub fn test_map(pcm: &Pcm, frame: Frame, crop: f64, opts: &EvalOptions) -> Resul
 /// Recovers test maps by every method from every initial FOV (`initial_fovs`), all their
 /// network passes batched (`crate::apps::passes`): per map, per method, per FOV.
 fn recover_all(pcm: &Pcm, maps: &[TestMap], opts: &EvalOptions) -> Vec<Vec<Vec<Result<Recovery>>>> {
-    let choices = methods();
+    let choices = methods(&opts.auto);
     let fovs = initial_fovs(opts);
     let per_map = choices.len() * fovs.len();
     let jobs: Vec<usize> = (0..maps.len() * per_map).map(|i| i / per_map).collect();
@@ -195,7 +195,7 @@ fn score(pcm: &Pcm, t: TestMap, recoveries: Vec<Vec<Result<Recovery>>>, opts: &E
     let errors = |f: f64| ((f - fy).abs() / fy, (fov_from_focal(f, h) - fov_true).abs());
     let fovs = initial_fovs(opts);
     let mut methods = Vec::new();
-    for ((key, _, _), from) in super::methods().iter().zip(recoveries) {
+    for ((key, _, _), from) in super::methods(&opts.auto).iter().zip(recoveries) {
         let from: Vec<Recovery> = from.into_iter().collect::<Result<_>>()?;
         let r = &from[0];
         let (mut sweep_rel, mut sweep_fov) = (Vec::new(), Vec::new());
@@ -341,7 +341,7 @@ pub fn evaluate(pcm: &Pcm, frames: Vec<Box<dyn Fn() -> Result<Frame> + Send + Sy
     };
     let best = best_constant_fov(&results);
     let rows_from = |fov0: f64, sweep: Option<usize>| {
-        let mut rows: Vec<FocalRow> = methods()
+        let mut rows: Vec<FocalRow> = methods(&opts.auto)
             .into_iter()
             .map(|(key, label, _)| {
                 let pick = |r: &FrameResult| {
