@@ -12,7 +12,7 @@ pub struct Args {
     /// Build config (TOML); every key not given keeps its default.
     #[arg(long)]
     config: Option<PathBuf>,
-    /// Output store folder (default: out/<config name>.zarr).
+    /// Output store folder (default: `out/<config name>.zarr`).
     #[arg(long)]
     out: Option<PathBuf>,
     /// Worker threads (default: all cores).

@@ -21,7 +21,7 @@ pub struct Args {
     /// Frames read per source at most (in listing order).
     #[arg(long, default_value_t = 200)]
     max_frames: usize,
-    /// Folder for stats.json and the histograms (stats-<k>.png).
+    /// Folder for stats.json and the histograms (`stats-<k>.png`).
     #[arg(long)]
     out: Option<PathBuf>,
     #[arg(long)]

@@ -9,10 +9,10 @@ use pcm_factory::apps::study::{comparison_markdown, run as run_study, Comparison
 /// every trained pair on the study's sets; compare with intervals and verdicts.
 #[derive(clap::Args)]
 pub struct Args {
-    /// Study file (configs/study-<name>.toml).
+    /// Study file (`configs/study-<name>.toml`).
     #[arg(long)]
     config: PathBuf,
-    /// Output folder (default: out/<study file name>).
+    /// Output folder (default: `out/<study file name>`).
     #[arg(long)]
     out: Option<PathBuf>,
     /// Training seeds, replacing the study file's `seeds` (e.g. 0,1,2).

@@ -229,7 +229,7 @@ impl Grid {
 }
 
 /// An image-shaped cloud: planar depth per pixel (not positive = no point) and per-column /
-/// per-row factors, in voxel units: point = (a[u] z, b[v] z, z / voxel_size).
+/// per-row factors, in voxel units: point = `(a[u] z, b[v] z, z / voxel_size)`.
 pub struct ImageCloud<'a> {
     pub depth: &'a [f32],
     pub shift: f32,

@@ -78,7 +78,7 @@ struct HeadLayer {
     bn: nn::BatchNorm,
 }
 
-/// PVCNN regressor: xyz [B, 3, N] -> prediction [B].
+/// PVCNN regressor: xyz `[B, 3, N]` -> prediction `[B]`.
 pub struct Pvcnn {
     pub task: Task,
     pub config: ModelConfig,

@@ -22,7 +22,7 @@ pub enum Method {
     NormalTiled,
     /// Depth-only casts in 8x8 tiles through [`MeshBvh`] (obvhs CWBVH).
     MeshBvhTiled,
-    /// Each 8x8 tile as one 64-ray packet through [`PacketBvh`].
+    /// Each 8x8 tile as one 64-ray packet through the packet BVH.
     Packets,
 }
 

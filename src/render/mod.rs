@@ -1,24 +1,24 @@
 //! The synthetic data generators: scene files -> RGB-D frames in the 3D Ken Burns layout, and
 //! analytic box rooms ([`boxrooms`], a source of exact frames that needs no files).
 //!
-//! [`scene`] turns a scene file into a member of its family, [`viewpoint`] samples a view,
+//! [`scene`] turns a scene file into a member of its family, `viewpoint` samples a view,
 //! [`world`] casts rays (parry3d shapes in a BVH, tested in
-//! closed form by [`primitive`]), [`shade`] colours hits, and
+//! closed form by `primitive`), [`shade`] colours hits, and
 //! [`write_frame`] writes `<n>-image.png`, `<n>-depth.exr`, `<n>-meta.json`.
 
 pub mod bench;
 pub mod boxrooms;
 mod builder;
-pub mod fittings;
-pub mod furniture;
+mod fittings;
+mod furniture;
 pub mod mesh;
-pub mod packet;
-pub mod primitive;
+mod packet;
+mod primitive;
 pub mod scene;
 pub mod shade;
 pub mod source;
 mod street;
-pub mod viewpoint;
+mod viewpoint;
 pub mod world;
 
 use std::path::Path;

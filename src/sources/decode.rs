@@ -23,7 +23,7 @@ pub(super) const MAX_SIDE: usize = 16384;
 const MAX_SAMPLES: u64 = 4 * 16384 * 16384;
 
 /// A 16-bit single-channel PNG (depth). 8-bit or colour PNGs are rejected by name.
-/// Non-interlaced files take the fast path of [`super::png16`]; anything it leaves (and
+/// Non-interlaced files take the fast path of `sources::png16`; anything it leaves (and
 /// every error) goes through the general decoder.
 pub fn depth_png16(bytes: &[u8], path: &Path) -> Result<Plane<u16>, FrameError> {
     if let Some(plane) = super::png16::decode_gray16(bytes) {

@@ -7,7 +7,7 @@ pub mod custom;
 pub mod decode;
 pub mod frame;
 pub mod kenburns;
-pub mod png16;
+mod png16;
 pub mod scannet;
 pub mod sensor;
 pub mod taskonomy;

@@ -25,7 +25,7 @@ pub struct Batch {
     pub samples: Vec<u64>,
     /// Points, [B, 3, N] row-major (x row, y row, z row per sample).
     pub xyz: Vec<f32>,
-    /// Targets, [B].
+    /// Targets, `[B]`.
     pub target: Vec<f32>,
     pub points: usize,
 }
@@ -52,7 +52,7 @@ pub fn shuffle_ids(ids: &mut [u64], s: &mut Stream) {
     }
 }
 
-/// Writes n points of a cloud ([3][count]) into out ([3][n], x row then y then z): a random
+/// Writes n points of a cloud (`[3][count]`) into out (`[3][n]`, x row then y then z): a random
 /// subset without replacement when the cloud has at least n points; otherwise every point
 /// once and the rest drawn with replacement, in random order. With key k = `s.at(k)`:
 /// - count >= n: the n points with the smallest keys (point i has key i), in key order;
@@ -103,7 +103,7 @@ pub struct Augment {
 impl Augment {
     pub const NONE: Augment = Augment { roll_deg: 0.0, mirror: false, focal_redraw: None };
 
-    /// Applies a drawn roll and mirror to one sample's points ([3][n]) in place: the roll
+    /// Applies a drawn roll and mirror to one sample's points (`[3][n]`) in place: the roll
     /// is `-r + 2 r unit(s.at(0))` degrees, the mirror is taken when the top bit of
     /// `s.at(1)` is set; x' = flip (cos t x - sin t y), y' = sin t x + cos t y in f32.
     pub fn apply(&self, s: &Stream, xyz: &mut [f32]) {
@@ -124,7 +124,7 @@ impl Augment {
     }
 }
 
-/// Mirrors a sample's points ([3][n]) left-right in place: neither target changes, so a
+/// Mirrors a sample's points (`[3][n]`) left-right in place: neither target changes, so a
 /// mirrored copy is a second view of the same sample (test-time averaging uses it).
 pub fn mirror_x(xyz: &mut [f32]) {
     let n = xyz.len() / 3;

@@ -26,11 +26,11 @@ pub struct StoredSample {
     pub norm: [f32; 2],
     pub before_cap: u32,
     pub dropped: u32,
-    /// Points (voxel centres) in normalised-depth units, [3][n].
+    /// Points (voxel centres) in normalised-depth units, `[3][n]`.
     pub xyz: [Vec<f32>; 3],
 }
 
-/// Reads a store written by [`StoreWriter`].
+/// Reads a store written by [`super::StoreWriter`].
 pub struct StoreReader {
     root: PathBuf,
     fs: Arc<FilesystemStore>,
@@ -190,7 +190,7 @@ impl TaskSamples {
         (0..self.len()).filter(|&i| self.count[i] > 0 && self.held_out[i] == held_out).map(|i| i as u64).collect()
     }
 
-    /// Sample i's points (voxel centres, normalised-depth units) as [3][count].
+    /// Sample i's points (voxel centres, normalised-depth units) as `[3][count]`.
     pub fn xyz(&self, i: u64) -> Result<[Vec<f32>; 3], StoreError> {
         let n = self.count[i as usize] as u64;
         let subset = ArraySubset::new_with_ranges(&[i..i + 1, 0..3, 0..n]);

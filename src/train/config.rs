@@ -158,7 +158,7 @@ fn one() -> usize {
 }
 
 impl DataConfig {
-    /// The augmentations for a task; `focal` is the store's [focal] build config, which
+    /// The augmentations for a task; `focal` is the store's `[focal]` build config, which
     /// `augment_focal_redraw` draws from.
     pub fn augment(&self, focal: Option<crate::sample::TaskConfig>) -> crate::store::loader::Augment {
         crate::store::loader::Augment {

@@ -12,7 +12,7 @@
 pub mod bench;
 pub mod checkpoint;
 pub mod config;
-pub mod ema;
+mod ema;
 pub mod sgd;
 
 use std::path::{Path, PathBuf};
@@ -91,7 +91,7 @@ pub fn parse_device(s: &str) -> Result<Device> {
     })
 }
 
-/// A batch as tensors on a device: xyz [B, 3, N], target [B].
+/// A batch as tensors on a device: xyz `[B, 3, N]`, target `[B]`.
 pub fn batch_tensors(b: &Batch, device: Device) -> (Tensor, Tensor) {
     let n = b.samples.len() as i64;
     let xyz = Tensor::from_slice(&b.xyz).view([n, 3, b.points as i64]).to_device(device);

@@ -67,7 +67,7 @@ impl ShiftRow {
 /// and 10 degrees (1 = every map exact; a common summary of focal estimators).
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct FocalRow {
-    /// `reference`, `converge`, `planes`, `both` (see [`methods`]), `guess` or `constant`.
+    /// `reference`, `converge`, `planes`, `both` (see [`super::methods`]), `guess` or `constant`.
     pub key: String,
     pub label: String,
     pub rel_mean: f64,
@@ -191,7 +191,7 @@ pub struct Report {
     pub focal_reliability: Vec<ReliabilityRow>,
     #[serde(default)]
     pub shift_reliability: Vec<ReliabilityRow>,
-    /// Every recovery of [`methods`] from `initial_fov`, then the initial guess itself and
+    /// Every recovery of [`super::methods`] from `initial_fov`, then the initial guess itself and
     /// the best constant FOV.
     pub focal_rows: Vec<FocalRow>,
     /// Share of maps where the plane solver's planes agreed on a focal.
