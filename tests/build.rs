@@ -494,3 +494,18 @@ fn a_sensor_model_reaches_the_store_and_what_evaluation_reads() {
     let e = BuildConfig::from_toml(&toml.replace("lidar", "sonar"), "s.toml").unwrap_err().to_string();
     assert!(e.contains("unknown sensor preset 'sonar'") && e.ends_with("s.toml"), "{e}");
 }
+
+#[test]
+fn build_errors_can_be_told_apart_by_kind() {
+    let tmp = tempfile::tempdir().unwrap();
+    let mut cfg = common::boxroom_config(4, 2);
+    let mut o = BuildOptions::new(tmp.path().join("a"));
+    o.part = (3, 2);
+    assert!(matches!(build(&cfg, &o), Err(pcm_factory::factory::BuildError::Part { part: 3, parts: 2 })));
+    cfg.sources.clear();
+    let e = build(&cfg, &BuildOptions::new(tmp.path().join("b"))).unwrap_err();
+    assert!(matches!(e, pcm_factory::factory::BuildError::NoSources), "{e}");
+    assert!(e.to_string().starts_with("no sources"), "{e}");
+    // Nothing was written for either.
+    assert!(!tmp.path().join("a").exists() && !tmp.path().join("b").exists());
+}

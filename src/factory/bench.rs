@@ -38,21 +38,15 @@ pub struct FactoryBench {
 impl FactoryBench {
     /// Runs the measurements; `cfg`'s sources are replaced by the Taskonomy folder `dir`.
     pub fn run(mut cfg: BuildConfig, dir: &Path, frames: usize, threads: &[usize], repeat: usize) -> Result<Self, BuildError> {
-        let SourceConfig::Taskonomy(src_cfg) =
-            SourceConfig::parse_cli(&format!("taskonomy:{}", dir.display())).map_err(|e| BuildError::Other(e.to_string()))?
-        else {
-            unreachable!("parsed as taskonomy")
-        };
+        let SourceConfig::Taskonomy(src_cfg) = SourceConfig::parse_cli(&format!("taskonomy:{}", dir.display()))? else { unreachable!("parsed as taskonomy") };
         cfg.sources = vec![SourceConfig::Taskonomy(src_cfg).into()];
         let source: Box<dyn Source> = cfg.sources[0].open();
-        let first = source
-            .list()
-            .map_err(|e| BuildError::Other(e.to_string()))?
-            .into_iter()
-            .next()
-            .ok_or_else(|| BuildError::Other(format!("no Taskonomy frame in {}", dir.display())))?;
-        let other = |e: &dyn std::fmt::Display| BuildError::Other(e.to_string());
-        let frame = source.read(&first, false).map_err(|e| other(&e))?;
+        let first = source.list()?.into_iter().next().ok_or_else(|| crate::sources::SourceError::Empty {
+            source_name: "taskonomy".into(),
+            path: dir.to_path_buf(),
+            names: "depth_zbuffer PNGs".into(),
+        })?;
+        let frame = source.read(&first, false)?;
         let listed: Vec<Listed> = (0..frames)
             .map(|i| Listed {
                 source: 0,
@@ -64,30 +58,30 @@ impl FactoryBench {
         let small = frames.min(64);
         let (mut decode_ms, mut samples_ms) = (f64::INFINITY, f64::INFINITY);
         let (mut png_fast_ms, mut png_general_ms) = (f64::INFINITY, f64::INFINITY);
-        let png = crate::sources::decode::read_file(&first.path).map_err(|e| other(&e))?;
+        let png = crate::sources::decode::read_file(&first.path)?;
         let mut whole_ms: Vec<(usize, f64)> = threads.iter().map(|&n| (n, f64::INFINITY)).collect();
         let mut bytes_per_frame = 0.0;
         for _ in 0..repeat.max(1) {
             // Decode only: read + validate, one thread.
             let t = Instant::now();
             for _ in 0..small {
-                std::hint::black_box(sources[0].read(&first, false).map_err(|e| other(&e))?);
+                std::hint::black_box(sources[0].read(&first, false)?);
             }
             decode_ms = decode_ms.min(t.elapsed().as_secs_f64() * 1e3 / small as f64);
             let t = Instant::now();
             for _ in 0..small {
-                std::hint::black_box(crate::sources::decode::depth_png16(&png, &first.path).map_err(|e| other(&e))?);
+                std::hint::black_box(crate::sources::decode::depth_png16(&png, &first.path)?);
             }
             png_fast_ms = png_fast_ms.min(t.elapsed().as_secs_f64() * 1e3 / small as f64);
             let t = Instant::now();
             for _ in 0..small {
-                std::hint::black_box(crate::sources::decode::depth_png16_general(&png, &first.path).map_err(|e| other(&e))?);
+                std::hint::black_box(crate::sources::decode::depth_png16_general(&png, &first.path)?);
             }
             png_general_ms = png_general_ms.min(t.elapsed().as_secs_f64() * 1e3 / small as f64);
             // The sample maker only (normalise, both tasks' clouds), one thread.
             let t = Instant::now();
             for _ in 0..small {
-                std::hint::black_box(crate::sample::make_samples(&frame, &cfg).map_err(|e| other(&e))?);
+                std::hint::black_box(crate::sample::make_samples(&frame, &cfg)?);
             }
             samples_ms = samples_ms.min(t.elapsed().as_secs_f64() * 1e3 / small as f64);
             for (n, best) in whole_ms.iter_mut() {

@@ -112,7 +112,7 @@ pub struct ConfigError {
 impl BuildConfig {
     /// Parses TOML text merged over the defaults; `origin` names the file in errors.
     pub fn from_toml(text: &str, origin: &str) -> Result<Self, ConfigError> {
-        let err = |reason: String| ConfigError { reason, path: origin.to_string() };
+        let err = |reason: String| ConfigError { reason: crate::util::one_line(&reason), path: origin.to_string() };
         let mut base: toml::Table = DEFAULTS.parse().expect("built-in defaults parse");
         let user: toml::Table = text.parse().map_err(|e: toml::de::Error| err(format!("bad TOML ({})", e.message().trim())))?;
         merge(&mut base, user);

@@ -52,12 +52,29 @@ impl BuildOptions {
 pub enum BuildError {
     #[error(transparent)]
     Source(#[from] crate::sources::SourceError),
+    /// A file that cannot be read or written: the store's, or a frame's.
     #[error(transparent)]
-    Store(#[from] StoreError),
+    File(#[from] StoreError),
     #[error("bad frame (--strict): {0}")]
     Strict(String),
+    /// A frame whose samples could not be encoded (the build stops: it is not the frame's fault).
     #[error("{0}")]
-    Other(String),
+    Encode(String),
+    #[error(transparent)]
+    Sample(#[from] crate::sample::SampleError),
+    #[error(transparent)]
+    Config(#[from] crate::factory::config::ConfigError),
+    #[error("no sources: add [[sources]] to the config or pass --source KIND:PATH")]
+    NoSources,
+    #[error("too many sources ({0}; at most 65535)")]
+    TooManySources(usize),
+    /// A source's frame selection (list, step, fraction, cap) that cannot be applied.
+    #[error("{0}")]
+    Selection(String),
+    #[error("--part {part}/{parts}: want I/N with 0 <= I < N")]
+    Part { part: u64, parts: u64 },
+    #[error("thread pool: {0}")]
+    ThreadPool(String),
 }
 
 /// What a build did (this process only; `pcmf inspect` reports the whole store).
@@ -142,10 +159,10 @@ pub type Listing = (Vec<Box<dyn Source>>, Vec<Listed>);
 /// (list, step, fraction, cap), the mix and the held-out split.
 pub fn list_sources(cfg: &BuildConfig, progress: bool) -> Result<Listing, BuildError> {
     if cfg.sources.is_empty() {
-        return Err(BuildError::Other("no sources: add [[sources]] to the config or pass --source KIND:PATH".into()));
+        return Err(BuildError::NoSources);
     }
     if cfg.sources.len() > u16::MAX as usize {
-        return Err(BuildError::Other("too many sources".into()));
+        return Err(BuildError::TooManySources(cfg.sources.len()));
     }
     let spinner = if progress { ProgressBar::new_spinner() } else { ProgressBar::hidden() };
     spinner.enable_steady_tick(std::time::Duration::from_millis(120));
@@ -173,7 +190,7 @@ pub fn list_sources(cfg: &BuildConfig, progress: bool) -> Result<Listing, BuildE
             }
         }
         let listed = frames.len();
-        let frames = crate::factory::select::select(frames, &entry.select, cfg.seed, s.name()).map_err(BuildError::Other)?;
+        let frames = crate::factory::select::select(frames, &entry.select, cfg.seed, s.name()).map_err(BuildError::Selection)?;
         spinner.println(format!("{}: {listed} frames listed, {} selected", s.name(), frames.len()));
         per_source.push(frames);
         sources.push(s);
@@ -338,7 +355,7 @@ pub fn build_listed(cfg: &BuildConfig, sources: &[Box<dyn Source>], listed: &[Li
     let t0 = Instant::now();
     let (part, parts) = opts.part;
     if parts == 0 || part >= parts {
-        return Err(BuildError::Other(format!("--part {part}/{parts}: want I/N with 0 <= I < N")));
+        return Err(BuildError::Part { part, parts });
     }
     let layout = layout_of(cfg, listed.len() as u64);
     let storage = opts.storage.clone().unwrap_or_else(|| std::sync::Arc::new(crate::store::FileStorage::new(&opts.out)));
@@ -360,7 +377,7 @@ pub fn build_listed(cfg: &BuildConfig, sources: &[Box<dyn Source>], listed: &[Li
         shards_already_done: (mine.len() - todo.len()) as u64,
         ..Default::default()
     });
-    let pool = rayon::ThreadPoolBuilder::new().num_threads(opts.threads.unwrap_or(0)).build().map_err(|e| BuildError::Other(format!("thread pool: {e}")))?;
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(opts.threads.unwrap_or(0)).build().map_err(|e| BuildError::ThreadPool(e.to_string()))?;
     pool.install(|| {
         todo.par_iter().try_for_each(|&g| -> Result<(), BuildError> {
             let counted = build_shard(g, cfg, sources, listed, &layout, &writer, opts.strict, &bar)?;
@@ -414,7 +431,7 @@ fn build_shard(
         })
         .collect();
     if let Some(FrameOutcome::Failed(e)) = outcomes.iter().find(|o| matches!(o, FrameOutcome::Failed(_))) {
-        return Err(BuildError::Other(e.clone()));
+        return Err(BuildError::Encode(e.clone()));
     }
     if strict {
         if let Some(FrameOutcome::Skipped { line, .. }) = outcomes.iter().find(|o| matches!(o, FrameOutcome::Skipped { .. })) {
@@ -534,14 +551,14 @@ fn assemble(layout: &Layout, first_frame: u64, listed: &[Listed], outcomes: Vec<
 pub fn store_build_config(store: &std::path::Path) -> Result<BuildConfig, BuildError> {
     let r = StoreReader::open(store)?;
     let attrs = r.attributes();
-    let other = |why: &str| BuildError::Store(StoreError { reason: why.to_string(), path: store.join("zarr.json") });
+    let other = |why: &str| BuildError::File(StoreError { reason: why.to_string(), path: store.join("zarr.json") });
     let mut cfg = attrs.get("config").cloned().ok_or_else(|| other("store has no recorded config"))?;
     let sources: Vec<Value> =
         attrs.get("sources").and_then(|s| s.as_array()).map(|a| a.iter().filter_map(|s| s.get("config").cloned()).collect()).unwrap_or_default();
     cfg.as_object_mut().ok_or_else(|| other("store config is not a table"))?.insert("sources".into(), sources.into());
     drop_nulls(&mut cfg);
     let text = toml::to_string(&cfg).map_err(|e| other(&format!("store config cannot be re-read ({e})")))?;
-    BuildConfig::from_toml(&text, &store.display().to_string()).map_err(|e| BuildError::Other(crate::util::one_line(&e.to_string())))
+    Ok(BuildConfig::from_toml(&text, &store.display().to_string())?)
 }
 
 /// Removes JSON nulls (unset optional keys), which TOML cannot hold.
