@@ -23,6 +23,8 @@ pub struct StoreWriter {
     layout: Layout,
     fs: Arc<FilesystemStore>,
     storage: Arc<dyn Storage>,
+    /// `shards/done`, opened once (every shard of a resumed build asks it).
+    done: std::sync::OnceLock<Array<FilesystemStore>>,
 }
 
 impl StoreWriter {
@@ -33,7 +35,7 @@ impl StoreWriter {
     pub fn create_or_open(root: &Path, layout: Layout, attrs: serde_json::Map<String, Value>, storage: Arc<dyn Storage>) -> Result<Self, StoreError> {
         std::fs::create_dir_all(root).map_err(|e| serr(root, format!("cannot create store ({})", e.kind())))?;
         let fs = Arc::new(FilesystemStore::new(root).map_err(|e| serr(root, e))?);
-        let writer = Self { root: root.to_path_buf(), layout, fs, storage };
+        let writer = Self { root: root.to_path_buf(), layout, fs, storage, done: std::sync::OnceLock::new() };
         remove_stale_temporaries(root);
         // Two builds started together on one new folder: the one that creates the claim file
         // writes the skeleton; the other waits for it and then checks it like any existing store.
@@ -102,7 +104,7 @@ impl StoreWriter {
 
     /// Whether shard g was completely written (by this or an earlier run or part).
     pub fn is_done(&self, g: u64) -> Result<bool, StoreError> {
-        let arr = Array::open(self.fs.clone(), "/shards/done").map_err(|e| serr(&self.root, e))?;
+        let arr = self.done_array()?;
         if !self.root.join(arr.chunk_key(&[g]).as_str()).is_file() {
             return Ok(false);
         }
@@ -119,8 +121,15 @@ impl StoreWriter {
 
     /// Marks shard g as not done (it will be rewritten).
     pub fn unmark_done(&self, g: u64) -> Result<(), StoreError> {
-        let arr = Array::open(self.fs.clone(), "/shards/done").map_err(|e| serr(&self.root, e))?;
-        self.storage.remove(arr.chunk_key(&[g]).as_str())
+        self.storage.remove(self.done_array()?.chunk_key(&[g]).as_str())
+    }
+
+    fn done_array(&self) -> Result<&Array<FilesystemStore>, StoreError> {
+        if let Some(a) = self.done.get() {
+            return Ok(a);
+        }
+        let a = Array::open(self.fs.clone(), "/shards/done").map_err(|e| serr(&self.root, e))?;
+        Ok(self.done.get_or_init(|| a))
     }
 
     /// Encodes and writes shard g, then marks it done.
