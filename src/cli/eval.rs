@@ -75,7 +75,7 @@ pub fn run(a: Args) -> Result<()> {
     let mut opts = EvalOptions::new(a.out.clone(), a.seed, shift, !a.quiet);
     opts.crops = a.crop;
     opts.initial_fov = a.fov;
-    opts.auto.focal_views = a.focal_views.max(1);
+    opts.auto.focal_views = a.focal_views;
     let report = evaluate(&pcm, readers, &opts)?;
     report.write(&a.out)?;
     print_out(&format!("{}\nreport: {}", report.markdown(), a.out.join("report.md").display()))

@@ -81,7 +81,7 @@ impl RecoverArgs {
             tolerance: self.tolerance,
             max_passes: self.max_passes,
             trust_focal: self.trust_focal,
-            focal_views: self.focal_views.max(1),
+            focal_views: self.focal_views,
             ..RecoverOptions::default()
         })
     }

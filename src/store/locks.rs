@@ -19,7 +19,7 @@ pub(super) fn remove_stale_temporaries(root: &Path) {
         if e.file_type().is_file() && name.starts_with('.') && name.contains(".tmp-") {
             let mut fields = name.rsplit_once(".tmp-").map(|(_, rest)| rest.split('-')).into_iter().flatten();
             let pid = fields.next().and_then(|p| p.parse::<i32>().ok());
-            let same_host = fields.next() == Some(host.as_str());
+            let same_host = fields.next() == Some(host);
             if same_host && !pid.is_some_and(process_alive) {
                 let _ = std::fs::remove_file(e.path());
             }
@@ -28,7 +28,7 @@ pub(super) fn remove_stale_temporaries(root: &Path) {
 }
 
 /// This host, as 8 hex digits of a hash of its name (temporaries carry it beside the PID).
-pub(super) fn host_tag() -> String {
+pub(super) fn host_tag() -> &'static str {
     static TAG: std::sync::OnceLock<String> = std::sync::OnceLock::new();
     TAG.get_or_init(|| {
         let mut buf = [0u8; 256];
@@ -36,7 +36,6 @@ pub(super) fn host_tag() -> String {
         let n = if unsafe { libc::gethostname(buf.as_mut_ptr().cast(), buf.len()) } == 0 { buf.iter().position(|&b| b == 0).unwrap_or(buf.len()) } else { 0 };
         format!("{:08x}", crate::util::seed::derive(0, &[&buf[..n]]) as u32)
     })
-    .clone()
 }
 
 /// Held while a process builds one part (`--part I/N`) of a store: an advisory lock
