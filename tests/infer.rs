@@ -592,7 +592,15 @@ fn version_1_stores_and_checkpoints_are_refused_with_the_command_that_rebuilds_t
     let mut meta: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(shift.join("best.json")).unwrap()).unwrap();
     meta["format_version"] = 1.into();
     std::fs::write(old.join("best.json"), meta.to_string()).unwrap();
-    one_line(Pcm::load(&old, &focal, common::device()).map(|_| ()).unwrap_err().to_string(), "pcmf train --task shift");
+    let err = Pcm::load(&old, &focal, common::device()).map(|_| ()).unwrap_err();
+    assert!(
+        matches!(
+            err,
+            pcm_factory::apps::AppError::Train(pcm_factory::train::TrainError::Checkpoint(pcm_factory::train::checkpoint::CheckpointError::Version { version: 1, .. }))
+        ),
+        "{err:?}"
+    );
+    one_line(err.to_string(), "pcmf train --task shift");
     one_line(pcm_factory::train::validate(&old, &common::store(), 1, None, common::device()).map(|_| ()).unwrap_err().to_string(), "pcmf train");
 }
 

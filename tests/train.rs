@@ -10,9 +10,9 @@ use pcm_factory::factory::{build, BuildOptions};
 use pcm_factory::model::Pvcnn;
 use pcm_factory::sample::Task;
 use pcm_factory::store::loader::{make_batch, Augment};
-use pcm_factory::train::checkpoint::{self, CheckpointMeta};
+use pcm_factory::train::checkpoint::{self, CheckpointError, CheckpointMeta};
 use pcm_factory::train::sgd::Sgd;
-use pcm_factory::train::{batch_tensors, open_task, predict, read_metrics, train, validate, TrainConfig, TrainOptions};
+use pcm_factory::train::{batch_tensors, open_task, predict, read_metrics, train, validate, TrainConfig, TrainError, TrainOptions};
 use tch::{nn, Kind, Tensor};
 
 use common::{small, store};
@@ -110,7 +110,9 @@ fn checkpoints_reload_to_the_same_predictions_and_metrics() {
     other.head = vec![16];
     let mut vs = nn::VarStore::new(common::device());
     Pvcnn::new(&vs.root(), Task::Focal, &other).unwrap();
-    let e = checkpoint::load_weights(&mut vs, &run.join("best.safetensors")).unwrap_err().to_string();
+    let err = checkpoint::load_weights(&mut vs, &run.join("best.safetensors")).unwrap_err();
+    assert!(matches!(err, TrainError::Checkpoint(CheckpointError::Architecture { .. })), "{err:?}");
+    let e = err.to_string();
     assert!(e.contains("another architecture") && e.contains("best.safetensors"), "{e}");
     // And a shift checkpoint is not a focal one: the input width differs.
     let mut vs = nn::VarStore::new(common::device());
@@ -252,4 +254,35 @@ fn python_module_gives_the_same_predictions() {
     // Not trivially equal: predictions vary across the batch.
     let p = Vec::<f32>::try_from(pred).unwrap();
     assert!(p.iter().any(|&v| (v - p[0]).abs() > 1e-4));
+}
+
+#[test]
+fn checkpoint_errors_can_be_told_apart_by_kind() {
+    let tmp = tempfile::tempdir().unwrap();
+    // Missing: nothing to read.
+    let missing = tmp.path().join("missing.json");
+    match checkpoint::load(&missing, tch::Device::Cpu).map(|_| ()).unwrap_err() {
+        TrainError::Checkpoint(CheckpointError::Unreadable { what: "checkpoint", path, .. }) => assert_eq!(path, missing),
+        e => panic!("{e:?}"),
+    }
+    // Not a checkpoint: JSON of something else.
+    let other = tmp.path().join("other.json");
+    std::fs::write(&other, "{\"hello\": 1}").unwrap();
+    match checkpoint::load(&other, tch::Device::Cpu).map(|_| ()).unwrap_err() {
+        TrainError::Checkpoint(CheckpointError::Format { path, .. }) => assert_eq!(path, other),
+        e => panic!("{e:?}"),
+    }
+    // Another version: the version read and the file.
+    let newer = tmp.path().join("newer.json");
+    std::fs::write(&newer, format!("{{\"format\": \"{}\", \"format_version\": 7}}", checkpoint::FORMAT)).unwrap();
+    let err = checkpoint::load(&newer, tch::Device::Cpu).map(|_| ()).unwrap_err();
+    match &err {
+        TrainError::Checkpoint(CheckpointError::Version { version: 7, path, .. }) => assert_eq!(path, &newer),
+        e => panic!("{e:?}"),
+    }
+    let e = err.to_string();
+    assert!(e.contains("v7") && e.contains(&format!("v{}", checkpoint::FORMAT_VERSION)) && e.ends_with("newer.json"), "{e}");
+    // A device that names none.
+    assert!(matches!(pcm_factory::train::parse_device("gpu"), Err(TrainError::Device(d)) if d == "gpu"));
+    assert!(matches!(pcm_factory::train::parse_device("cuda:x"), Err(TrainError::Device(_))));
 }

@@ -3,7 +3,7 @@
 
 use std::path::PathBuf;
 
-use super::{AppError, Result};
+use super::Result;
 
 use crate::apps::eval::{evaluate, frame_readers, EvalOptions, Report, TestShift};
 use crate::apps::infer::Pcm;
@@ -29,7 +29,7 @@ pub fn demo(o: &DemoOptions) -> Result<Report> {
     let t0 = std::time::Instant::now();
     let cfg = BuildConfig::from_file(&o.config)?;
     if cfg.split.held_out_fraction <= 0.0 {
-        return Err(AppError::Run(format!("the demo needs held-out frames ([split] held_out_fraction > 0): {}", o.config.display())));
+        return Err(crate::util::PathError::new(&o.config, "the demo needs held-out frames ([split] held_out_fraction > 0)").into());
     }
     let store = o.out.join("store.zarr");
     eprintln!("[1/4] rendering and building {} ...", store.display());

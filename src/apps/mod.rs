@@ -25,14 +25,10 @@ pub enum AppError {
     #[error(transparent)]
     Build(#[from] crate::factory::BuildError),
     #[error(transparent)]
-    Config(#[from] crate::factory::config::ConfigError),
-    #[error(transparent)]
     Source(#[from] crate::sources::SourceError),
     /// A file that cannot be used: a frame, the store, a scene.
     #[error(transparent)]
     Path(#[from] crate::util::PathError),
-    #[error(transparent)]
-    Plot(#[from] crate::util::plot::PlotError),
     #[error(transparent)]
     Write(#[from] crate::util::atomic::WriteError),
     #[error("libtorch: {0}")]
@@ -43,9 +39,28 @@ pub enum AppError {
     Json(#[from] serde_json::Error),
     #[error("{0}")]
     Toml(#[from] toml::ser::Error),
-    /// An input, setting or result that cannot be used; the message names it.
+    /// A network pass that gave no answer.
+    #[error(transparent)]
+    Pass(#[from] infer::PassError),
+    /// Networks that do not belong together or do not fit the maps (task, map kind,
+    /// normalisation); the message names the checkpoints.
     #[error("{0}")]
-    Run(String),
+    Networks(String),
+    /// Options (or a study's settings) that cannot be used together; the message names them.
+    #[error("{0}")]
+    Usage(String),
+    /// The inputs named hold no depth map.
+    #[error("no input maps found")]
+    NoMaps,
+    /// Every frame of an evaluation was skipped.
+    #[error("no frame could be evaluated ({skipped} skipped)")]
+    NothingEvaluated { skipped: usize },
+    /// The recovery of one input map failed: the reason and the map.
+    #[error("{source}: {}", path.display())]
+    Map { path: std::path::PathBuf, source: Box<AppError> },
+    /// One job of a study failed: its label and why.
+    #[error("{label}: {source}")]
+    Job { label: String, source: Box<AppError> },
 }
 
 #[cfg(feature = "train")]

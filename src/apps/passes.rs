@@ -17,8 +17,8 @@
 use std::collections::BTreeMap;
 use std::sync::{Condvar, Mutex, MutexGuard};
 
-use super::infer::{summarise, PassFn, Pcm};
-use super::{AppError, Result};
+use super::infer::{summarise, PassError, PassFn, Pcm};
+use super::Result;
 use crate::geometry::camera::Intrinsics;
 use crate::sample::{NetworkMap, Task};
 
@@ -48,7 +48,7 @@ impl Key {
 struct Entry {
     rows: Vec<f32>,
     voxels: usize,
-    answer: Option<std::result::Result<(f64, f64, usize), String>>,
+    answer: Option<std::result::Result<(f64, f64, usize), PassError>>,
     waiters: usize,
 }
 
@@ -78,7 +78,7 @@ struct Round<'a> {
 }
 
 /// A forward asked of the forward thread: the network, its rows, where the outputs go.
-type Forward = (Task, Vec<f32>, std::sync::mpsc::Sender<Result<Vec<f64>>>);
+type Forward = (Task, Vec<f32>, std::sync::mpsc::Sender<Result<Vec<f64>, PassError>>);
 
 /// A counting semaphore.
 struct Permits {
@@ -139,7 +139,7 @@ impl<'a> Round<'a> {
                         None
                     }
                     Err(err) => {
-                        e.answer = Some(Err(err.to_string()));
+                        e.answer = Some(Err(err));
                         Some(e.waiters)
                     }
                 }
@@ -161,17 +161,17 @@ impl<'a> Round<'a> {
         }
         match st.entries[&key].answer.as_ref().expect("answered") {
             Ok(a) => Ok(*a),
-            Err(e) => Err(AppError::Run(e.clone())),
+            Err(e) => Err(e.clone().into()),
         }
     }
 
     /// One forward on the forward thread.
-    fn forward(&self, task: Task, rows: Vec<f32>) -> Result<Vec<f64>> {
+    fn forward(&self, task: Task, rows: Vec<f32>) -> Result<Vec<f64>, PassError> {
         let (reply, answer) = std::sync::mpsc::channel();
         let sent = self.forwards.lock().expect("forward lock").as_ref().map(|f| f.send((task, rows, reply)).is_ok());
         match sent {
-            Some(true) => answer.recv().unwrap_or_else(|_| Err(AppError::Run("the forward pass stopped".into()))),
-            _ => Err(AppError::Run("the forward pass stopped".into())),
+            Some(true) => answer.recv().unwrap_or(Err(PassError::Stopped)),
+            _ => Err(PassError::Stopped),
         }
     }
 
@@ -213,8 +213,8 @@ impl<'a> Round<'a> {
                 for key in part {
                     let e = st.entries.get_mut(key).expect("entry");
                     e.answer = Some(match &outs {
-                        Ok(o) => summarise(task, &o[row..row + key.views]).map(|(m, sd)| (m, sd, e.voxels)).map_err(|err| err.to_string()),
-                        Err(err) => Err(err.to_string()),
+                        Ok(o) => summarise(task, &o[row..row + key.views]).map(|(m, sd)| (m, sd, e.voxels)),
+                        Err(err) => Err(err.clone()),
                     });
                     row += key.views;
                     e.rows = Vec::new();

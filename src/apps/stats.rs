@@ -11,7 +11,8 @@ use crate::apps::planes::{solve, PlaneOptions};
 use crate::factory::config::BuildConfig;
 use crate::sample::{network_map, percentile, MapKind, NormMode, Normalisation};
 use crate::sources::frame::{Frame, FrameError};
-use crate::util::plot::{LinePlot, PlotError, Series};
+use crate::util::atomic::WriteError;
+use crate::util::plot::{LinePlot, Series};
 
 /// Relative depth step between neighbouring pixels above which a pixel is on a depth edge.
 pub const EDGE_STEP: f32 = 0.05;
@@ -162,7 +163,7 @@ pub fn markdown(groups: &[SourceStats]) -> String {
 
 /// One PNG histogram per statistic (`stats-<k>.png`, 20 bins over the range of every
 /// source's values, each source's share of frames per bin).
-pub fn write_histograms(groups: &[SourceStats], dir: &Path) -> Result<(), PlotError> {
+pub fn write_histograms(groups: &[SourceStats], dir: &Path) -> Result<(), WriteError> {
     for (k, (name, f, _)) in STATISTICS.iter().enumerate() {
         let all: Vec<f64> = groups.iter().flat_map(|g| g.frames.iter().map(f)).filter(|x| x.is_finite()).collect();
         let (lo, hi) = all.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| (a.min(x), b.max(x)));

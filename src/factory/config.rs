@@ -102,17 +102,14 @@ pub struct StoreConfig {
     pub points_per_chunk: usize,
 }
 
-#[derive(Debug, thiserror::Error)]
-#[error("{reason}: {path}")]
-pub struct ConfigError {
-    pub reason: String,
-    pub path: String,
-}
+/// A config that cannot be used: the reason names the key, the path the file (or the
+/// built-in preset).
+pub type ConfigError = crate::util::PathError;
 
 impl BuildConfig {
     /// Parses TOML text merged over the defaults; `origin` names the file in errors.
     pub fn from_toml(text: &str, origin: &str) -> Result<Self, ConfigError> {
-        let err = |reason: String| ConfigError { reason: crate::util::one_line(&reason), path: origin.to_string() };
+        let err = |reason: String| ConfigError::new(origin, reason);
         let mut base: toml::Table = DEFAULTS.parse().expect("built-in defaults parse");
         let user: toml::Table = text.parse().map_err(|e: toml::de::Error| err(format!("bad TOML ({})", e.message().trim())))?;
         merge(&mut base, user);
@@ -122,8 +119,7 @@ impl BuildConfig {
     }
 
     pub fn from_file(path: &Path) -> Result<Self, ConfigError> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| ConfigError { reason: format!("cannot read config ({})", e.kind()), path: path.display().to_string() })?;
+        let text = std::fs::read_to_string(path).map_err(|e| ConfigError::new(path, format!("cannot read config ({})", e.kind())))?;
         Self::from_toml(&text, &path.display().to_string())
     }
 

@@ -52,7 +52,7 @@ impl BuildOptions {
 pub enum BuildError {
     #[error(transparent)]
     Source(#[from] crate::sources::SourceError),
-    /// A file that cannot be read or written: the store's, or a frame's.
+    /// A file that cannot be read or written: the store's, a frame's, the config.
     #[error(transparent)]
     File(#[from] StoreError),
     #[error("bad frame (--strict): {0}")]
@@ -62,8 +62,6 @@ pub enum BuildError {
     Encode(String),
     #[error(transparent)]
     Sample(#[from] crate::sample::SampleError),
-    #[error(transparent)]
-    Config(#[from] crate::factory::config::ConfigError),
     #[error("no sources: add [[sources]] to the config or pass --source KIND:PATH")]
     NoSources,
     #[error("too many sources ({0}; at most 65535)")]

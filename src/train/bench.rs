@@ -78,10 +78,10 @@ pub struct PresetStep {
 /// Times `steps` training steps (after one unmeasured) of a preset's network, at its points,
 /// batch and micro-batches, on random clouds, with the trainer's own step.
 pub fn preset_step(preset: crate::train::Preset, device: Device, steps: usize) -> Result<PresetStep> {
-    let cfg = crate::train::TrainConfig::from_toml(&format!("preset = \"{}\"", preset.name()), "preset").map_err(|e| TrainError::Run(e.to_string()))?;
+    let cfg = crate::train::TrainConfig::from_toml(&format!("preset = \"{}\"", preset.name()), "preset")?;
     tch::manual_seed(0);
     let vs = nn::VarStore::new(device);
-    let model = Pvcnn::new(&vs.root(), Task::Shift, &cfg.model).map_err(|e| TrainError::Run(e.to_string()))?;
+    let model = Pvcnn::new(&vs.root(), Task::Shift, &cfg.model)?;
     let mut sgd = Sgd::new(&vs, cfg.optim.momentum, cfg.optim.weight_decay);
     let (xyz, target) = random_batch(cfg.data.batch_size as i64, cfg.data.points as i64, device);
     crate::util::reset_peak_rss();
@@ -98,7 +98,7 @@ pub fn preset_step(preset: crate::train::Preset, device: Device, steps: usize) -
 
 /// The same measurement with the PyTorch module; None when Python cannot be run.
 pub fn python_step_seconds(python: &Path, spec: &BenchSpec, threads: usize) -> Result<(f64, i64)> {
-    let script = crate::util::tool_script("pvcnn.py").map_err(|e| TrainError::Run(e.to_string()))?;
+    let script = crate::util::tool_script("pvcnn.py").map_err(|e| TrainError::Twin(e.to_string()))?;
     let blocks: Vec<String> = spec.blocks.iter().map(|b| format!("{},{},{}", b[0], b[1], b[2])).collect();
     let out = std::process::Command::new(python)
         .arg(&script)
@@ -108,11 +108,11 @@ pub fn python_step_seconds(python: &Path, spec: &BenchSpec, threads: usize) -> R
         .args(["--width", &spec.width.to_string(), "--points", &spec.points.to_string(), "--batch", &spec.batch.to_string()])
         .args(["--steps", &spec.steps.to_string(), "--warmup", &spec.warmup.to_string(), "--threads", &threads.to_string()])
         .output()
-        .map_err(|e| TrainError::Run(format!("cannot run ({e}): {}", python.display())))?;
+        .map_err(|e| TrainError::Twin(format!("cannot run ({e}): {}", python.display())))?;
     if !(out.status.success()) {
-        return Err(TrainError::Run(format!("tools/pvcnn.py bench failed: {}", String::from_utf8_lossy(&out.stderr).trim())));
+        return Err(TrainError::Twin(format!("tools/pvcnn.py bench failed: {}", String::from_utf8_lossy(&out.stderr).trim())));
     }
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).map_err(|e| TrainError::Run(format!("tools/pvcnn.py bench printed no JSON ({e})")))?;
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).map_err(|e| TrainError::Twin(format!("tools/pvcnn.py bench printed no JSON ({e})")))?;
     Ok((v["step_seconds"].as_f64().unwrap_or(f64::NAN), v["parameters"].as_i64().unwrap_or(0)))
 }
 
@@ -126,7 +126,7 @@ pub fn report(blocks: &[[i64; 3]], widths: &[f64], points: &[i64], batch: i64, s
         for &n in points {
             let spec = BenchSpec { blocks: blocks.to_vec(), width: w, points: n, batch, steps, warmup: 1 };
             let (rust, params) = rust_step_seconds(&spec, device);
-            let py = if device == tch::Device::Cpu { python_step_seconds(python, &spec, threads) } else { Err(TrainError::Run("CPU only".to_string())) };
+            let py = if device == tch::Device::Cpu { python_step_seconds(python, &spec, threads) } else { Err(TrainError::Twin("CPU only".to_string())) };
             let _ = match py {
                 Ok((py, py_params)) => writeln!(
                     out,

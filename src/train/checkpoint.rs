@@ -4,7 +4,7 @@
 
 use std::path::{Path, PathBuf};
 
-use super::{Result, TrainError};
+use super::Result;
 use serde::{Deserialize, Serialize};
 use tch::{nn, Device};
 
@@ -16,6 +16,37 @@ pub const FORMAT: &str = "pcm-factory-checkpoint";
 /// Version 2: trained on a contract-v2 store (`docs/contract.md`). Version 1 checkpoints
 /// learnt targets that inference cannot reproduce and are refused.
 pub const FORMAT_VERSION: u64 = 2;
+
+/// Why a checkpoint cannot be loaded, by kind; each message names the file.
+#[derive(Debug, thiserror::Error)]
+pub enum CheckpointError {
+    /// The file is missing or cannot be read (`what`: checkpoint, weights, optimizer state).
+    #[error("cannot read {what} ({reason}): {}", path.display())]
+    Unreadable { what: &'static str, path: PathBuf, reason: String },
+    /// Not a pcm-factory checkpoint's JSON.
+    #[error("not a checkpoint ({reason}): {}", path.display())]
+    Format { path: PathBuf, reason: String },
+    /// A checkpoint of another format version; version 1 (contract v1) says how to rebuild.
+    #[error("{}: {}", version_text(format, *version, task.as_deref()), path.display())]
+    Version { path: PathBuf, format: String, version: u64, task: Option<String> },
+    /// Weights (or optimizer state) of another network than the config builds.
+    #[error("{reason}: {}", path.display())]
+    Architecture { path: PathBuf, reason: String },
+    /// A checkpoint to resume from that was saved without its optimizer state.
+    #[error("checkpoint has no optimizer state: {}", path.display())]
+    NoOptimizer { path: PathBuf },
+}
+
+fn version_text(format: &str, version: u64, task: Option<&str>) -> String {
+    if format == FORMAT && version == 1 {
+        format!(
+            "checkpoint format version 1 (trained on a contract-v1 store), this tool reads version {FORMAT_VERSION}; rebuild the store with `pcmf build` and retrain with `pcmf train --task {} --store <new store> --out <new folder>`",
+            task.unwrap_or("shift|focal")
+        )
+    } else {
+        format!("checkpoint format {format} v{version}, this tool reads {FORMAT} v{FORMAT_VERSION}")
+    }
+}
 
 /// One epoch's figures (a line of metrics.jsonl).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -75,24 +106,19 @@ pub struct CheckpointMeta {
 
 impl CheckpointMeta {
     pub fn read(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|e| TrainError::Run(format!("cannot read checkpoint ({e}): {}", path.display())))?;
-        let head: serde_json::Value = serde_json::from_str(&text).map_err(|e| TrainError::Run(format!("not a checkpoint ({e}): {}", path.display())))?;
-        if head.get("format").and_then(|v| v.as_str()) == Some(FORMAT) && head.get("format_version").and_then(|v| v.as_u64()) == Some(1) {
-            return Err(TrainError::Run(format!(
-                "checkpoint format version 1 (trained on a contract-v1 store), this tool reads version {FORMAT_VERSION}; rebuild the store with `pcmf build` and retrain with `pcmf train --task {} --store <new store> --out <new folder>`: {}",
-                head.get("task").and_then(|v| v.as_str()).unwrap_or("shift|focal"),
-                path.display()
-            )));
+        let text =
+            std::fs::read_to_string(path).map_err(|e| CheckpointError::Unreadable { what: "checkpoint", path: path.to_path_buf(), reason: e.to_string() })?;
+        let format_error = |e: serde_json::Error| CheckpointError::Format { path: path.to_path_buf(), reason: e.to_string() };
+        let head: serde_json::Value = serde_json::from_str(&text).map_err(format_error)?;
+        // The version before the fields: another version's fields may differ.
+        let (format, version) = (head.get("format").and_then(|v| v.as_str()), head.get("format_version").and_then(|v| v.as_u64()));
+        if let (Some(format), Some(version)) = (format, version) {
+            if format != FORMAT || version != FORMAT_VERSION {
+                let task = head.get("task").and_then(|v| v.as_str()).map(str::to_string);
+                return Err(CheckpointError::Version { path: path.to_path_buf(), format: format.to_string(), version, task }.into());
+            }
         }
-        let meta: CheckpointMeta = serde_json::from_value(head).map_err(|e| TrainError::Run(format!("not a checkpoint ({e}): {}", path.display())))?;
-        if meta.format != FORMAT || meta.format_version != FORMAT_VERSION {
-            return Err(TrainError::Run(format!(
-                "checkpoint format {} v{}, this tool reads {FORMAT} v{FORMAT_VERSION}: {}",
-                meta.format,
-                meta.format_version,
-                path.display()
-            )));
-        }
+        let meta: CheckpointMeta = serde_json::from_value(head).map_err(format_error)?;
         Ok(meta)
     }
 }
@@ -120,7 +146,7 @@ pub fn load(path: &Path, device: Device) -> Result<Loaded> {
     let json = resolve(path);
     let meta = CheckpointMeta::read(&json)?;
     let mut vs = nn::VarStore::new(device);
-    let model = Pvcnn::new(&vs.root(), meta.task, &meta.model).map_err(|e| TrainError::Run(format!("{e}: {}", json.display())))?;
+    let model = Pvcnn::new(&vs.root(), meta.task, &meta.model).map_err(|e| CheckpointError::Architecture { path: json.clone(), reason: e.to_string() })?;
     let weights = json.with_file_name(&meta.weights);
     load_weights(&mut vs, &weights)?;
     Ok(Loaded { meta, model, vs })
@@ -128,7 +154,12 @@ pub fn load(path: &Path, device: Device) -> Result<Loaded> {
 
 /// Loads weights into a var store, with a clear error when the architecture differs.
 pub fn load_weights(vs: &mut nn::VarStore, weights: &Path) -> Result<()> {
-    let tensors = tch::Tensor::read_safetensors(weights).map_err(|e| TrainError::Run(format!("cannot read weights ({e}): {}", weights.display())))?;
+    let tensors = tch::Tensor::read_safetensors(weights).map_err(|e| CheckpointError::Unreadable {
+        what: "weights",
+        path: weights.to_path_buf(),
+        reason: crate::util::one_line(&e.to_string()),
+    })?;
+    let architecture = |reason: String| CheckpointError::Architecture { path: weights.to_path_buf(), reason };
     let have: std::collections::HashMap<String, tch::Tensor> = tensors.into_iter().collect();
     let vars = vs.variables();
     let mut names: Vec<&String> = vars.keys().collect();
@@ -136,26 +167,16 @@ pub fn load_weights(vs: &mut nn::VarStore, weights: &Path) -> Result<()> {
     for name in names {
         let dst = &vars[name];
         let Some(src) = have.get(name) else {
-            return Err(TrainError::Run(format!("checkpoint of another architecture (no '{name}'): {}", weights.display())));
+            return Err(architecture(format!("checkpoint of another architecture (no '{name}')")).into());
         };
         if src.size() != dst.size() {
-            return Err(TrainError::Run(format!(
-                "checkpoint of another architecture ('{name}' is {:?}, the model has {:?}): {}",
-                src.size(),
-                dst.size(),
-                weights.display()
-            )));
+            return Err(architecture(format!("checkpoint of another architecture ('{name}' is {:?}, the model has {:?})", src.size(), dst.size())).into());
         }
         let _no_grad = tch::no_grad_guard();
         dst.shallow_clone().copy_(src);
     }
     if have.len() != vars.len() {
-        return Err(TrainError::Run(format!(
-            "checkpoint of another architecture ({} tensors, the model has {}): {}",
-            have.len(),
-            vars.len(),
-            weights.display()
-        )));
+        return Err(architecture(format!("checkpoint of another architecture ({} tensors, the model has {})", have.len(), vars.len())).into());
     }
     Ok(())
 }

@@ -198,7 +198,7 @@ impl TrainConfig {
 
     /// Parses TOML merged over its preset; `origin` names the file in errors.
     pub fn from_toml(text: &str, origin: &str) -> Result<Self, ConfigError> {
-        let err = |reason: String| ConfigError { reason, path: origin.to_string() };
+        let err = |reason: String| ConfigError::new(origin, reason);
         let user: toml::Table = text.parse().map_err(|e: toml::de::Error| err(format!("bad TOML ({})", e.message().trim())))?;
         let mut base: toml::Table = TINY.parse().expect("built-in preset parses");
         match user.get("preset").and_then(|p| p.as_str()).unwrap_or("tiny") {
@@ -213,8 +213,7 @@ impl TrainConfig {
     }
 
     pub fn from_file(path: &Path) -> Result<Self, ConfigError> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| ConfigError { reason: format!("cannot read config ({})", e.kind()), path: path.display().to_string() })?;
+        let text = std::fs::read_to_string(path).map_err(|e| ConfigError::new(path, format!("cannot read config ({})", e.kind())))?;
         Self::from_toml(&text, &path.display().to_string())
     }
 

@@ -27,6 +27,7 @@ use crate::sample::Task;
 use crate::store::loader::{epoch_batches, make_batch, mirror_x, Augment, Batch, Prefetcher};
 use crate::store::{StoreReader, TaskSamples};
 use crate::util::plot::{LinePlot, Series};
+use crate::util::PathError;
 use checkpoint::{CheckpointMeta, EpochMetrics, StoreInfo};
 pub use config::{Preset, Schedule, TrainConfig};
 use ema::Ema;
@@ -58,12 +59,28 @@ const VALIDATION_EPOCH: u64 = u64::MAX;
 /// naming the file or setting at fault.
 #[derive(Debug, thiserror::Error)]
 pub enum TrainError {
+    /// A store, config or run folder that cannot be used: what is wrong and the file.
     #[error(transparent)]
-    Store(#[from] crate::store::StoreError),
+    File(#[from] crate::util::PathError),
+    /// A checkpoint that cannot be loaded; its kind tells a missing file, a bad format, an
+    /// old version and another architecture apart.
     #[error(transparent)]
-    Config(#[from] crate::factory::config::ConfigError),
+    Checkpoint(#[from] checkpoint::CheckpointError),
+    /// A model config that cannot be built.
     #[error(transparent)]
-    Plot(#[from] crate::util::plot::PlotError),
+    Model(#[from] crate::model::pvcnn::ModelError),
+    /// A `--device` that names no device.
+    #[error("unknown device '{0}' (auto, cpu, cuda, cuda:N)")]
+    Device(String),
+    /// Settings that cannot train together, or a store too small for them; the message
+    /// names the setting.
+    #[error("{0}")]
+    Setting(String),
+    #[error("training diverged at epoch {epoch} batch {batch} (loss {loss}); lower optim.lr")]
+    Diverged { epoch: u64, batch: usize, loss: f64 },
+    /// The PyTorch twin of `pcmf bench-train` could not be run or gave no figures.
+    #[error("{0}")]
+    Twin(String),
     #[error(transparent)]
     Write(#[from] crate::util::atomic::WriteError),
     #[error("libtorch: {0}")]
@@ -72,10 +89,6 @@ pub enum TrainError {
     Io(#[from] std::io::Error),
     #[error("{0}")]
     Json(#[from] serde_json::Error),
-    /// A checkpoint, store or setting that cannot be used, or a run that cannot go on; the
-    /// message names the file.
-    #[error("{0}")]
-    Run(String),
 }
 
 pub type Result<T, E = TrainError> = std::result::Result<T, E>;
@@ -86,8 +99,8 @@ pub fn parse_device(s: &str) -> Result<Device> {
         "auto" => Device::cuda_if_available(),
         "cpu" => Device::Cpu,
         "cuda" => Device::Cuda(0),
-        s if s.starts_with("cuda:") => Device::Cuda(s[5..].parse().map_err(|e| TrainError::Run(format!("bad device '{s}' ({e})")))?),
-        s => return Err(TrainError::Run(format!("unknown device '{s}' (auto, cpu, cuda, cuda:N)"))),
+        s if s.starts_with("cuda:") => Device::Cuda(s[5..].parse().map_err(|_| TrainError::Device(s.to_string()))?),
+        s => return Err(TrainError::Device(s.to_string())),
     })
 }
 
@@ -196,14 +209,10 @@ pub fn open_task(store: &Path, task: Task) -> Result<OpenTask> {
     let samples = reader.task_samples(task)?;
     let (train, val) = (samples.ids(false), samples.ids(true));
     if train.is_empty() {
-        return Err(TrainError::Run(format!("store has no {} training samples: {}", task.name(), store.display())));
+        return Err(PathError::new(store, format!("store has no {} training samples", task.name())).into());
     }
     if val.is_empty() {
-        return Err(TrainError::Run(format!(
-            "store has no held-out {} samples (build it with [split] held_out_fraction > 0): {}",
-            task.name(),
-            store.display()
-        )));
+        return Err(PathError::new(store, format!("store has no held-out {} samples (build it with [split] held_out_fraction > 0)", task.name())).into());
     }
     let build_config = reader.attributes().get("config").cloned().unwrap_or_default();
     Ok((Arc::new(samples), train, val, build_config))
@@ -215,11 +224,11 @@ fn focal_redraw(cfg: &TrainConfig, task: Task, build_config: &serde_json::Value,
         return Ok(None);
     }
     if task != Task::Focal {
-        return Err(TrainError::Run(format!("data.augment_focal_redraw applies to the focal network only (this run trains {})", task.name())));
+        return Err(TrainError::Setting(format!("data.augment_focal_redraw applies to the focal network only (this run trains {})", task.name())));
     }
-    let focal = build_config.get("focal").cloned().ok_or_else(|| TrainError::Run(format!("store config has no [focal] section: {}", store.display())))?;
+    let focal = build_config.get("focal").cloned().ok_or_else(|| PathError::new(store, "store config has no [focal] section"))?;
     let focal: crate::sample::TaskConfig =
-        serde_json::from_value(focal).map_err(|e| TrainError::Run(format!("store's [focal] config is malformed ({e}): {}", store.display())))?;
+        serde_json::from_value(focal).map_err(|e| PathError::new(store, format!("store's [focal] config is malformed ({e})")))?;
     Ok(Some(focal))
 }
 
@@ -246,9 +255,9 @@ pub fn train_until(opts: &TrainOptions, stop_after: u64) -> Result<TrainSummary>
     let ckpt_dir = opts.out.join("checkpoints");
     let last_json = opts.out.join("last.json");
     if last_json.exists() && !opts.resume {
-        return Err(TrainError::Run(format!("a training run is already here (use --resume to continue it, or another --out): {}", opts.out.display())));
+        return Err(PathError::new(&opts.out, "a training run is already here (use --resume to continue it, or another --out)").into());
     }
-    std::fs::create_dir_all(&ckpt_dir).map_err(|e| TrainError::Run(format!("cannot create output folder ({e}): {}", ckpt_dir.display())))?;
+    std::fs::create_dir_all(&ckpt_dir).map_err(|e| PathError::new(&ckpt_dir, format!("cannot create output folder ({e})")))?;
 
     // The initial weights come from libtorch's one global generator: trainings running at
     // once in one process (a study's jobs) take turns here, so each gets its seed's weights.
@@ -257,7 +266,7 @@ pub fn train_until(opts: &TrainOptions, stop_after: u64) -> Result<TrainSummary>
         let _turn = INIT.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
         tch::manual_seed(cfg.seed as i64);
         let vs = nn::VarStore::new(opts.device);
-        let model = Pvcnn::new(&vs.root(), opts.task, &cfg.model).map_err(|e| TrainError::Run(e.0))?;
+        let model = Pvcnn::new(&vs.root(), opts.task, &cfg.model)?;
         (vs, model)
     };
     let parameters = parameter_count(&vs);
@@ -288,7 +297,7 @@ pub fn train_until(opts: &TrainOptions, stop_after: u64) -> Result<TrainSummary>
         let t0 = Instant::now();
         let batches = epoch_batches(&train_ids, cfg.data.batch_size, cfg.seed, epoch, true, true);
         if batches.is_empty() {
-            return Err(TrainError::Run(format!("fewer training samples ({}) than one batch ({})", train_ids.len(), cfg.data.batch_size)));
+            return Err(TrainError::Setting(format!("fewer training samples ({}) than one batch ({})", train_ids.len(), cfg.data.batch_size)));
         }
         let (loss_sum, seen, lr, data_wait_s) = train_epoch(opts, &model, &mut sgd, ema.as_mut(), &samples, batches, epoch, augment)?;
         let train_seconds = t0.elapsed().as_secs_f64();
@@ -348,7 +357,7 @@ fn resume(opts: &TrainOptions, store_info: &StoreInfo, vs: &mut nn::VarStore, sg
     let mut saved = meta.train.clone();
     saved.optim.epochs = cfg.optim.epochs; // extending a run is allowed; nothing else may change
     if meta.task != opts.task || saved != *cfg || meta.store.build_config != store_info.build_config {
-        return Err(TrainError::Run(format!("cannot resume: the task, the training config or the store differ from the run's: {}", last_json.display())));
+        return Err(PathError::new(&last_json, "cannot resume: the task, the training config or the store differ from the run's").into());
     }
     let mut ema = None;
     if cfg.optim.ema_decay > 0.0 {
@@ -358,7 +367,7 @@ fn resume(opts: &TrainOptions, store_info: &StoreInfo, vs: &mut nn::VarStore, sg
         ema = Some(Ema::new(vs, cfg.optim.ema_decay));
     }
     checkpoint::load_weights(vs, &ckpt_dir.join(meta.training_weights.as_ref().unwrap_or(&meta.weights)))?;
-    let optim = meta.optimizer.as_deref().ok_or_else(|| TrainError::Run("checkpoint has no optimizer state".into()))?;
+    let optim = meta.optimizer.as_deref().ok_or_else(|| checkpoint::CheckpointError::NoOptimizer { path: last_json.clone() })?;
     sgd.load(&ckpt_dir.join(optim))?;
     let metrics = read_metrics(&opts.out.join("metrics.jsonl"))?.into_iter().filter(|m| m.epoch <= meta.metrics.epoch).collect();
     Ok((metrics, ema))
@@ -397,7 +406,7 @@ fn train_epoch(
         }
         let l = loss.double_value(&[]);
         if !l.is_finite() {
-            return Err(TrainError::Run(format!("training diverged at epoch {} batch {i} (loss {l}); lower optim.lr", epoch + 1)));
+            return Err(TrainError::Diverged { epoch: epoch + 1, batch: i, loss: l });
         }
         loss_sum += l * batch.samples.len() as f64;
         seen += batch.samples.len();
@@ -463,7 +472,7 @@ fn save_epoch(
     };
     checkpoint::save_weights(vs, &dir.join(&meta.weights))?;
     let optim = dir.join(meta.optimizer.as_ref().unwrap());
-    crate::util::atomic::write_via(&optim, |tmp| sgd.save(tmp)).map_err(|e| TrainError::Run(format!("optimizer state: {e}")))?;
+    crate::util::atomic::write_via(&optim, |tmp| sgd.save(tmp))?;
     checkpoint::write_json(&dir.join(format!("{stem}.json")), &meta)?;
 
     if best_of(metrics).epoch == m.epoch {
@@ -494,7 +503,7 @@ pub fn read_metrics(path: &Path) -> Result<Vec<EpochMetrics>> {
     let Ok(text) = std::fs::read_to_string(path) else { return Ok(Vec::new()) };
     text.lines()
         .filter(|l| !l.trim().is_empty())
-        .map(|l| serde_json::from_str(l).map_err(|e| TrainError::Run(format!("bad metrics line ({e}): {}", path.display()))))
+        .map(|l| serde_json::from_str(l).map_err(|e| PathError::new(path, format!("bad metrics line ({e})")).into()))
         .collect()
 }
 

@@ -5,6 +5,8 @@ use std::path::Path;
 
 use tch::{nn, Tensor};
 
+use super::checkpoint::CheckpointError;
+
 pub struct Sgd {
     /// (name, parameter, momentum buffer), sorted by name.
     params: Vec<(String, Tensor, Tensor)>,
@@ -52,17 +54,18 @@ impl Sgd {
         Tensor::write_safetensors(&named, path)
     }
 
-    pub fn load(&mut self, path: &Path) -> Result<(), super::TrainError> {
-        self.load_buffers(path).map_err(|e| super::TrainError::Run(format!("{e}: {}", path.display())))
-    }
-
-    fn load_buffers(&mut self, path: &Path) -> Result<(), String> {
-        let loaded = Tensor::read_safetensors(path).map_err(|e| format!("cannot read optimizer state ({e})"))?;
+    pub fn load(&mut self, path: &Path) -> Result<(), CheckpointError> {
+        let architecture = |reason: String| CheckpointError::Architecture { path: path.to_path_buf(), reason };
+        let loaded = Tensor::read_safetensors(path).map_err(|e| CheckpointError::Unreadable {
+            what: "optimizer state",
+            path: path.to_path_buf(),
+            reason: crate::util::one_line(&e.to_string()),
+        })?;
         let loaded: std::collections::HashMap<String, Tensor> = loaded.into_iter().collect();
         for (n, _, buf) in &mut self.params {
-            let t = loaded.get(n).ok_or_else(|| format!("optimizer state has no '{n}'"))?;
+            let t = loaded.get(n).ok_or_else(|| architecture(format!("optimizer state has no '{n}'")))?;
             if t.size() != buf.size() {
-                return Err(format!("optimizer state '{n}' has shape {:?}, the model {:?}", t.size(), buf.size()));
+                return Err(architecture(format!("optimizer state '{n}' has shape {:?}, the model {:?}", t.size(), buf.size())));
             }
             let _no_grad = tch::no_grad_guard();
             buf.copy_(t);

@@ -1,6 +1,7 @@
 //! PNG line plots (plotters) for results people would rather see than read: loss and
 //! validation curves, error curves. The font is compiled in (no system fonts needed).
 
+use crate::util::atomic::WriteError;
 use std::path::Path;
 use std::sync::Once;
 
@@ -45,21 +46,13 @@ fn register_font() {
     });
 }
 
-/// A plot that could not be drawn or written.
-#[derive(Debug, thiserror::Error)]
-#[error("cannot write plot ({reason}): {}", path.display())]
-pub struct PlotError {
-    pub reason: String,
-    pub path: std::path::PathBuf,
-}
-
 const COLOURS: [RGBColor; 6] =
     [RGBColor(31, 119, 180), RGBColor(255, 127, 14), RGBColor(44, 160, 44), RGBColor(214, 39, 40), RGBColor(148, 103, 189), RGBColor(140, 86, 75)];
 
 impl LinePlot<'_> {
     /// Writes the plot as an 900x560 PNG (through a temporary name, `util::atomic`).
-    pub fn write_png(&self, path: &Path) -> Result<(), PlotError> {
-        crate::util::atomic::write_via(path, |tmp| self.draw_png(tmp)).map_err(|e| PlotError { reason: e.reason, path: e.path })
+    pub fn write_png(&self, path: &Path) -> Result<(), WriteError> {
+        crate::util::atomic::write_via(path, |tmp| self.draw_png(tmp))
     }
 
     fn draw_png(&self, path: &Path) -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
@@ -138,8 +131,8 @@ pub struct StripPlot<'a> {
 
 impl StripPlot<'_> {
     /// Writes the plot as an 900x560 PNG (through a temporary name, `util::atomic`).
-    pub fn write_png(&self, path: &Path) -> Result<(), PlotError> {
-        crate::util::atomic::write_via(path, |tmp| self.draw_png(tmp)).map_err(|e| PlotError { reason: e.reason, path: e.path })
+    pub fn write_png(&self, path: &Path) -> Result<(), WriteError> {
+        crate::util::atomic::write_via(path, |tmp| self.draw_png(tmp))
     }
 
     fn draw_png(&self, path: &Path) -> Result<(), Box<dyn std::error::Error + Send + Sync>> {

@@ -56,10 +56,10 @@ impl TestShift {
         let range = |v: &[f64], flag: &str| match v {
             [b] => Ok([*b, *b]),
             [lo, hi] if lo <= hi => Ok([*lo, *hi]),
-            v => Err(AppError::Run(format!("{flag} {v:?} is not LO,HI"))),
+            v => Err(AppError::Usage(format!("{flag} {v:?} is not LO,HI"))),
         };
         Ok(match (shift_m, share) {
-            (Some(_), Some(_)) => return Err(AppError::Run("give --shift-m or --shift-share, not both".into())),
+            (Some(_), Some(_)) => return Err(AppError::Usage("give --shift-m or --shift-share, not both".into())),
             (Some(v), None) => TestShift::Metric(range(v, "--shift-m")?),
             (None, Some(v)) => TestShift::Share(range(v, "--shift-share")?),
             (None, None) => TestShift::Relative(trained),
@@ -166,7 +166,7 @@ pub fn readers_for(store: Option<&Path>, config: Option<&Path>, sources: &[Strin
         cfg.sources.push(c.into());
     }
     if cfg.sources.is_empty() {
-        return Err(AppError::Run("nothing to evaluate: give --store, --source or a --config with [[sources]]".into()));
+        return Err(AppError::Usage("nothing to evaluate: give --store, --source or a --config with [[sources]]".into()));
     }
     frame_readers(&cfg, false, max_frames)
 }

@@ -10,7 +10,7 @@ use serde::{Deserialize, Serialize};
 use super::metrics::{auc, mean, median};
 use super::run::{FrameResult, MethodResult};
 use super::{TestShift, MAIN};
-use crate::apps::{AppError, Result};
+use crate::apps::Result;
 use crate::util::plot::{LinePlot, Series};
 
 /// Shift figures of a group of maps (all, a true-shift bin, a crop).
@@ -340,7 +340,7 @@ impl Report {
 
     /// report.json, report.md and the plots, in `dir`.
     pub fn write(&self, dir: &Path) -> Result<()> {
-        std::fs::create_dir_all(dir).map_err(|e| AppError::Run(format!("cannot create ({e}): {}", dir.display())))?;
+        std::fs::create_dir_all(dir).map_err(|e| crate::util::PathError::new(dir, format!("cannot create ({e})")))?;
         crate::util::atomic::write_bytes(&dir.join("report.json"), serde_json::to_string_pretty(self)?.as_bytes())?;
         crate::util::atomic::write_bytes(&dir.join("report.md"), self.markdown().as_bytes())?;
         let bins: Vec<&ShiftRow> = self.shift_rows.iter().skip(1).filter(|r| r.n > 0).collect();

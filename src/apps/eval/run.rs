@@ -295,7 +295,7 @@ pub fn evaluate(pcm: &Pcm, frames: Vec<Box<dyn Fn() -> Result<Frame> + Send + Sy
         }
     }
     if results.is_empty() {
-        return Err(AppError::Run(format!("no frame could be evaluated ({skipped} skipped)")));
+        return Err(AppError::NothingEvaluated { skipped });
     }
     let constant = pcm.shift_mean.clamp(pcm.shift_range[0], pcm.shift_range[1]);
     let all: Vec<&FrameResult> = results.iter().collect();

@@ -70,7 +70,7 @@ fn build_config_of(l: &Loaded, path: &Path) -> Result<BuildConfig> {
     if let Some(o) = v.as_object_mut() {
         o.remove("sources");
     }
-    let text = toml::to_string(&v).map_err(|e| AppError::Run(format!("checkpoint's build config is not TOML-shaped ({e}): {}", path.display())))?;
+    let text = toml::to_string(&v).map_err(|e| crate::util::PathError::new(path, format!("checkpoint's build config is not TOML-shaped ({e})")))?;
     BuildConfig::from_toml(&text, &path.display().to_string()).map_err(AppError::from)
 }
 
@@ -79,16 +79,16 @@ impl Pcm {
         let shift = checkpoint::load(shift_ckpt, device)?;
         let focal = checkpoint::load(focal_ckpt, device)?;
         if shift.meta.task != Task::Shift {
-            return Err(AppError::Run(format!("--shift-model is a {} network: {}", shift.meta.task.name(), shift_ckpt.display())));
+            return Err(AppError::Networks(format!("--shift-model is a {} network: {}", shift.meta.task.name(), shift_ckpt.display())));
         }
         if focal.meta.task != Task::Focal {
-            return Err(AppError::Run(format!("--focal-model is a {} network: {}", focal.meta.task.name(), focal_ckpt.display())));
+            return Err(AppError::Networks(format!("--focal-model is a {} network: {}", focal.meta.task.name(), focal_ckpt.display())));
         }
         let (sc, fc) = (build_config_of(&shift, shift_ckpt)?, build_config_of(&focal, focal_ckpt)?);
         let (shift_range, focal_range) = (shift.meta.store.target_range, focal.meta.store.target_range);
         let (shift_mean, focal_mean) = (shift.meta.store.target_mean, focal.meta.store.target_mean);
         if sc.normalisation.map != fc.normalisation.map {
-            return Err(AppError::Run(format!(
+            return Err(AppError::Networks(format!(
                 "the shift network was trained on {} maps, the focal network on {} maps: {} and {}",
                 sc.normalisation.map,
                 fc.normalisation.map,
@@ -97,7 +97,7 @@ impl Pcm {
             )));
         }
         if sc.normalisation != fc.normalisation {
-            return Err(AppError::Run(format!(
+            return Err(AppError::Networks(format!(
                 "the networks were trained on differently normalised depth ({:?} vs {:?}): {} and {}",
                 sc.normalisation,
                 fc.normalisation,
@@ -135,7 +135,7 @@ impl Pcm {
         if kind == self.map_kind() {
             return Ok(());
         }
-        Err(AppError::Run(format!("the networks were trained on {} maps and the input maps are {} maps", self.map_kind(), kind)))
+        Err(AppError::Networks(format!("the networks were trained on {} maps and the input maps are {} maps", self.map_kind(), kind)))
     }
 
     /// The networks' view of a map: the inference normalisation the training samples went
@@ -163,7 +163,7 @@ impl Pcm {
     /// What one network pass sees: `views` draws of the network's fixed number of points
     /// (odd ones mirrored) from the cloud of N(p) - `correction` seen with `k`, as
     /// [views, 3, points] flattened, and the cloud's size (voxels).
-    pub(crate) fn pass_points(&self, task: Task, p: &NetworkMap, correction: f32, k: &Intrinsics, views: usize) -> Result<(Vec<f32>, usize)> {
+    pub(crate) fn pass_points(&self, task: Task, p: &NetworkMap, correction: f32, k: &Intrinsics, views: usize) -> Result<(Vec<f32>, usize), PassError> {
         let (voxel, points) = match task {
             Task::Shift => (self.shift_voxel, self.shift_points),
             Task::Focal => (self.focal_voxel, self.focal_points),
@@ -172,9 +172,9 @@ impl Pcm {
         let mut rng = crate::util::seed::rng(0, &[b"infer", task.name().as_bytes()]);
         let mut keys = crate::geometry::voxel::KeyBuffers::default();
         let (cloud, _) = network_cloud(p, correction, k, voxel, self.max_voxels, &mut rng, &mut keys)
-            .map_err(|e| AppError::Run(format!("cannot make the {} cloud ({e})", task.name())))?;
+            .map_err(|e| PassError::Cloud { task: task.name(), reason: e.to_string() })?;
         if cloud.is_empty() {
-            return Err(AppError::Run(format!("no points left for the {} network", task.name())));
+            return Err(PassError::NoPoints { task: task.name() });
         }
         let xyz = cloud.xyz();
         let views = views.max(1);
@@ -190,7 +190,7 @@ impl Pcm {
 
     /// The network's output for each row of `rows` ([rows, 3, points] flattened), in one
     /// forward pass (batch norm in inference mode: rows do not see each other).
-    pub(crate) fn forward_rows(&self, task: Task, rows: &[f32]) -> Result<Vec<f64>> {
+    pub(crate) fn forward_rows(&self, task: Task, rows: &[f32]) -> Result<Vec<f64>, PassError> {
         let (points, net) = match task {
             Task::Shift => (self.shift_points, &self.shift),
             Task::Focal => (self.focal_points, &self.focal),
@@ -201,7 +201,7 @@ impl Pcm {
             .to_kind(tch::Kind::Double)
             .view([-1])
             .try_into()
-            .map_err(|e| AppError::Run(format!("network output ({e})")))
+            .map_err(|e: tch::TchError| PassError::Output { task: task.name(), reason: e.to_string() })
     }
 
     /// The plane solver's answer for a map (seen from the initial focal `k0.fy`), searched
@@ -234,12 +234,30 @@ impl Pcm {
     }
 }
 
+/// Why a network pass gave no answer (cloneable: a pass shared by several recoveries
+/// answers each of them).
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum PassError {
+    #[error("cannot make the {task} cloud ({reason})")]
+    Cloud { task: &'static str, reason: String },
+    #[error("no points left for the {task} network")]
+    NoPoints { task: &'static str },
+    #[error("the {task} network's output ({reason})")]
+    Output { task: &'static str, reason: String },
+    /// A broken network.
+    #[error("the {task} network's output is not finite ({value})")]
+    NotFinite { task: &'static str, value: f64 },
+    /// The forward thread of a batched evaluation is gone.
+    #[error("the forward pass stopped")]
+    Stopped,
+}
+
 /// The mean and the standard deviation of a pass's outputs over its views; a non-finite
 /// mean is an error (a broken network).
-pub(crate) fn summarise(task: Task, outs: &[f64]) -> Result<(f64, f64)> {
+pub(crate) fn summarise(task: Task, outs: &[f64]) -> Result<(f64, f64), PassError> {
     let mean = outs.iter().sum::<f64>() / outs.len() as f64;
     if !mean.is_finite() {
-        return Err(AppError::Run(format!("the {} network's output is not finite ({mean})", task.name())));
+        return Err(PassError::NotFinite { task: task.name(), value: mean });
     }
     let spread = (outs.iter().map(|o| (o - mean).powi(2)).sum::<f64>() / outs.len() as f64).sqrt();
     Ok((mean, spread))

@@ -8,6 +8,7 @@ use super::{read_map, AppError, MapKind, Pcm, RecoverOptions, Recovery, Result};
 use crate::geometry::camera::Intrinsics;
 use crate::sample::NetworkMap;
 use crate::sources::decode;
+use crate::util::PathError;
 
 /// The corrected cloud: depth (N(p) - T) * scale = p - (T scale + offset) (for a disparity
 /// map the depth 1 / (q - T scale) it implies, up to [`crate::sample::FARTHEST_IMPLIED`]
@@ -81,7 +82,7 @@ pub fn expand_inputs(inputs: &[std::path::PathBuf]) -> Result<Vec<std::path::Pat
     for p in inputs {
         if p.is_dir() {
             let mut v: Vec<_> = std::fs::read_dir(p)
-                .map_err(|e| AppError::Run(format!("cannot list ({e}): {}", p.display())))?
+                .map_err(|e| PathError::new(p, format!("cannot list ({e})")))?
                 .filter_map(|e| e.ok().map(|e| e.path()))
                 .filter(|f| f.extension().and_then(|e| e.to_str()).is_some_and(|e| ["png", "exr", "npy"].contains(&e.to_ascii_lowercase().as_str())))
                 .filter(|f| !f.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.contains("-image.")))
@@ -89,7 +90,7 @@ pub fn expand_inputs(inputs: &[std::path::PathBuf]) -> Result<Vec<std::path::Pat
             v.sort();
             out.extend(v);
         } else if p.extension().is_some_and(|e| e == "txt") {
-            let text = std::fs::read_to_string(p).map_err(|e| AppError::Run(format!("cannot read list ({e}): {}", p.display())))?;
+            let text = std::fs::read_to_string(p).map_err(|e| PathError::new(p, format!("cannot read list ({e})")))?;
             let base = p.parent().unwrap_or(Path::new("."));
             out.extend(text.lines().map(str::trim).filter(|l| !l.is_empty() && !l.starts_with('#')).map(|l| base.join(l)));
         } else {
@@ -97,7 +98,7 @@ pub fn expand_inputs(inputs: &[std::path::PathBuf]) -> Result<Vec<std::path::Pat
         }
     }
     if out.is_empty() {
-        return Err(AppError::Run("no input maps found".to_string()));
+        return Err(AppError::NoMaps);
     }
     Ok(out)
 }
@@ -153,27 +154,21 @@ pub fn infer_paths(pcm: &Pcm, inputs: &[std::path::PathBuf], opts: &InferOptions
                 let p = pcm.prepare(&depth, input)?;
                 let f0 = opts.focal_px.unwrap_or_else(|| crate::geometry::camera::focal_from_fov(opts.fov_deg, depth.height));
                 let k0 = Intrinsics::centred(f0, f0, depth.width, depth.height);
-                let recovery = pcm.recover(&p, &k0, &opts.recover).map_err(|e| AppError::Run(format!("{e}: {}", input.display())))?;
+                let recovery = pcm.recover(&p, &k0, &opts.recover).map_err(|e| AppError::Map { path: input.clone(), source: Box::new(e) })?;
                 let ply = match &opts.out {
                     Some(o) if single && o.extension().is_some_and(|e| e == "ply") => o.clone(),
                     Some(dir) => dir.join(format!("{}.ply", input.file_stem().and_then(|s| s.to_str()).unwrap_or("cloud"))),
                     None => input.with_extension("pcm.ply"),
                 };
                 if let Some(d) = ply.parent() {
-                    std::fs::create_dir_all(d).map_err(|e| AppError::Run(format!("cannot create ({e}): {}", d.display())))?;
+                    std::fs::create_dir_all(d).map_err(|e| PathError::new(d, format!("cannot create ({e})")))?;
                 }
                 let colours = match colour_for(input, opts.rgb.as_deref(), single) {
                     Some(c) => {
                         let img = decode::rgb8(&c)?;
                         if (img.width, img.height) != (depth.width, depth.height) {
-                            return Err(AppError::Run(format!(
-                                "colour image is {}x{}, the depth map {}x{}: {}",
-                                img.width,
-                                img.height,
-                                depth.width,
-                                depth.height,
-                                c.display()
-                            )));
+                            let reason = format!("colour image is {}x{}, the depth map {}x{}", img.width, img.height, depth.width, depth.height);
+                            return Err(PathError::new(&c, reason).into());
                         }
                         Some(img.data)
                     }

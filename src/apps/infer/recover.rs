@@ -299,7 +299,7 @@ pub enum Order {
 
 /// A lower-case choice by its serde name, or a one-line error listing the choices.
 fn parse_choice<T: serde::de::DeserializeOwned>(s: &str, what: &str, choices: &str) -> Result<T> {
-    serde_json::from_value(serde_json::Value::String(s.into())).map_err(|_| AppError::Run(format!("{what} '{s}': want {choices}")))
+    serde_json::from_value(serde_json::Value::String(s.into())).map_err(|_| AppError::Usage(format!("{what} '{s}': want {choices}")))
 }
 
 impl std::str::FromStr for FocalMethod {

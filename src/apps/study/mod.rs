@@ -26,6 +26,7 @@ use crate::factory::{build, BuildOptions};
 use crate::sample::Task;
 use crate::train::checkpoint::CheckpointMeta;
 use crate::train::{train, TrainConfig, TrainOptions};
+use crate::util::PathError;
 
 pub use report::{comparison_markdown, Comparison};
 
@@ -197,15 +198,15 @@ impl EvalSet {
             match s.strip_suffix("/*") {
                 Some(prefix) => {
                     let (kind, dir) =
-                        prefix.split_once(':').ok_or_else(|| AppError::Run(format!("eval set '{}': source '{s}' is not KIND:PATH", self.name)))?;
+                        prefix.split_once(':').ok_or_else(|| AppError::Usage(format!("eval set '{}': source '{s}' is not KIND:PATH", self.name)))?;
                     let mut dirs: Vec<PathBuf> = std::fs::read_dir(dir)
-                        .map_err(|e| AppError::Run(format!("eval set '{}': cannot list ({e}): {dir}", self.name)))?
+                        .map_err(|e| PathError::new(dir, format!("eval set '{}': cannot list ({e})", self.name)))?
                         .filter_map(|e| e.ok().map(|e| e.path()))
                         .filter(|p| p.is_dir())
                         .collect();
                     dirs.sort();
                     if dirs.is_empty() {
-                        return Err(AppError::Run(format!("eval set '{}': no folders in {dir}", self.name)));
+                        return Err(PathError::new(dir, format!("eval set '{}': no folders", self.name)).into());
                     }
                     sources.extend(dirs.iter().map(|d| format!("{kind}:{}", d.display())));
                 }
@@ -242,10 +243,10 @@ fn plain_name(name: &str) -> bool {
 
 impl StudyConfig {
     pub fn from_file(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|e| AppError::Run(format!("cannot read study ({e}): {}", path.display())))?;
-        let mut s: StudyConfig = toml::from_str(&text).map_err(|e| AppError::Run(format!("bad study ({}): {}", e.message().trim(), path.display())))?;
+        let text = std::fs::read_to_string(path).map_err(|e| PathError::new(path, format!("cannot read study ({e})")))?;
+        let mut s: StudyConfig = toml::from_str(&text).map_err(|e| PathError::new(path, format!("bad study ({})", e.message().trim())))?;
         s.base = path.parent().unwrap_or(Path::new(".")).join(&s.base);
-        let bad = |why: String| Err(AppError::Run(format!("{why}: {}", path.display())));
+        let bad = |why: String| Err(PathError::new(path, why).into());
         if s.variants.is_empty() {
             return bad("study has no [[variants]]".into());
         }
@@ -295,19 +296,18 @@ impl StudyConfig {
 
     /// A variant's build and training configs (the training seed: the config's own).
     pub fn variant_configs(&self, v: &Variant) -> Result<(BuildConfig, TrainConfig)> {
-        let base_text = std::fs::read_to_string(&self.base).map_err(|e| AppError::Run(format!("cannot read base config ({e}): {}", self.base.display())))?;
-        let mut t: toml::Table =
-            base_text.parse().map_err(|e: toml::de::Error| AppError::Run(format!("bad TOML ({}): {}", e.message().trim(), self.base.display())))?;
+        let base_text = std::fs::read_to_string(&self.base).map_err(|e| PathError::new(&self.base, format!("cannot read base config ({e})")))?;
+        let mut t: toml::Table = base_text.parse().map_err(|e: toml::de::Error| PathError::new(&self.base, format!("bad TOML ({})", e.message().trim())))?;
         crate::factory::config::merge(&mut t, v.build.clone());
         let origin = format!("{} (variant {})", self.base.display(), v.name);
         if !v.sources.is_empty() {
             let mut over = v.sources.clone();
             let kinds: Option<Vec<String>> = match over.remove("kinds") {
-                Some(k) => Some(k.try_into().map_err(|_| AppError::Run(format!("variant '{}': sources.kinds must be a list of kinds: {origin}", v.name)))?),
+                Some(k) => Some(k.try_into().map_err(|_| PathError::new(&origin, format!("variant '{}': sources.kinds must be a list of kinds", v.name)))?),
                 None => None,
             };
             let Some(toml::Value::Array(sources)) = t.get_mut("sources") else {
-                return Err(AppError::Run(format!("variant '{}' changes [variants.sources] but the base has no [[sources]]: {origin}", v.name)));
+                return Err(PathError::new(&origin, format!("variant '{}' changes [variants.sources] but the base has no [[sources]]", v.name)).into());
             };
             let mut changed = 0;
             for src in sources.iter_mut().filter_map(toml::Value::as_table_mut) {
@@ -318,7 +318,7 @@ impl StudyConfig {
                 }
             }
             if changed == 0 {
-                return Err(AppError::Run(format!("variant '{}': no source of kinds {kinds:?} in the base: {origin}", v.name)));
+                return Err(PathError::new(&origin, format!("variant '{}': no source of kinds {kinds:?} in the base", v.name)).into());
             }
         }
         // Source paths in the base are relative to where the study runs (as for `pcmf build`).
@@ -401,7 +401,7 @@ fn run_trainings(queue: Vec<Job>, jobs: usize, device: tch::Device, progress: bo
             match r {
                 Ok(_) => pb.inc(1),
                 Err(e) => {
-                    failed.lock().expect("lock").get_or_insert(AppError::Run(format!("{}: {e}", job.label)));
+                    failed.lock().expect("lock").get_or_insert(AppError::Job { label: job.label.clone(), source: Box::new(e.into()) });
                 }
             }
         }
@@ -426,7 +426,7 @@ fn run_trainings(queue: Vec<Job>, jobs: usize, device: tch::Device, progress: bo
 /// per seed) and their evaluations; writes the comparison (`comparison.md`, `.json`, one
 /// PNG per set and figure) and returns the per-variant results.
 pub fn run(study: &StudyConfig, out: &Path, device: tch::Device, progress: bool) -> Result<Vec<VariantResult>> {
-    std::fs::create_dir_all(out).map_err(|e| AppError::Run(format!("cannot create ({e}): {}", out.display())))?;
+    std::fs::create_dir_all(out).map_err(|e| PathError::new(out, format!("cannot create ({e})")))?;
     let base = BuildConfig::from_file(&study.base)?;
     // Stores first (each build uses every core), then the trainings, then the evaluations.
     let mut queue = Vec::new();
@@ -467,7 +467,7 @@ pub fn run(study: &StudyConfig, out: &Path, device: tch::Device, progress: bool)
             let mut reports = Vec::new();
             for set in &study.eval.sets {
                 if pcm.map_kind() == crate::sample::MapKind::Disparity && matches!(set.shift(), TestShift::Metric(_)) {
-                    return Err(AppError::Run(format!(
+                    return Err(AppError::Usage(format!(
                         "eval set '{}' gives metric shifts (depth, in metres) to disparity networks: give shift_share (a share of the median disparity)",
                         set.name
                     )));
@@ -497,5 +497,5 @@ pub fn run(study: &StudyConfig, out: &Path, device: tch::Device, progress: bool)
 
 fn load_report(path: &Path) -> Result<Report> {
     let text = std::fs::read_to_string(path)?;
-    serde_json::from_str(&text).map_err(|e| AppError::Run(format!("bad report ({e}): {}", path.display())))
+    Ok(serde_json::from_str(&text).map_err(|e| PathError::new(path, format!("bad report ({e})")))?)
 }
