@@ -11,15 +11,17 @@
 //! - [`factory`]: the build config with the source kinds it names, the frame selection and
 //!   the parallel, resumable pipeline from sources to a store;
 //! - with the `train` feature (libtorch): [`model`], the PVCNN, and [`train`], its trainer;
-//! - [`apps`]: what users run on top: inference ([`apps::infer`], with the plane solver
-//!   [`apps::planes`]), evaluation, studies and the demo;
+//! - [`infer`]: what a user's map goes through: the networks and the plane solver
+//!   ([`infer::planes`]) recovering its focal and shift, the corrected cloud;
+//! - [`workflows`]: whole runs on top: evaluation, augmentation-range studies, the demo and
+//!   frame statistics;
 //! - [`util`]: seeds, SIMD dispatch, plots, atomic writes and the project's tool paths.
 //!
 //! Each stage imports only the stages below it (`docs/architecture.md`). The `pcmf` binary (`src/main.rs`, `src/cli/`) is a thin layer over these.
 
-pub mod apps;
 pub mod factory;
 pub mod geometry;
+pub mod infer;
 #[cfg(feature = "train")]
 pub mod model;
 pub mod render;
@@ -29,3 +31,4 @@ pub mod store;
 #[cfg(feature = "train")]
 pub mod train;
 pub mod util;
+pub mod workflows;

@@ -42,7 +42,7 @@ fn every_config_parses() {
     assert!(files.len() >= 3);
     #[cfg(feature = "train")]
     for p in files.iter().filter(|p| is_study(p)) {
-        let s = pcm_factory::apps::study::StudyConfig::from_file(p).unwrap_or_else(|e| panic!("{e}"));
+        let s = pcm_factory::workflows::study::StudyConfig::from_file(p).unwrap_or_else(|e| panic!("{e}"));
         for v in &s.variants {
             s.variant_configs(v).unwrap_or_else(|e| panic!("{e}"));
         }

@@ -7,13 +7,15 @@ mod common;
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
-use pcm_factory::apps::eval::{absrel_of_correction, absrel_of_map, absrel_scale_aligned, evaluate, frame_readers, store_build_config, EvalOptions, TestShift};
-use pcm_factory::apps::infer::{corrected_points, infer_paths, read_map, FocalMethod, InferOptions, MapKind, Pcm, RecoverOptions};
 use pcm_factory::factory::SourceConfig;
+use pcm_factory::infer::{corrected_points, infer_paths, read_map, FocalMethod, InferOptions, MapKind, Pcm, RecoverOptions};
 use pcm_factory::sample::{network_map, NormMode, Normalisation, Task};
 use pcm_factory::sources::decode;
 use pcm_factory::sources::frame::Frame;
 use pcm_factory::train::{train, TrainOptions};
+use pcm_factory::workflows::eval::{
+    absrel_of_correction, absrel_of_map, absrel_scale_aligned, evaluate, frame_readers, store_build_config, EvalOptions, TestShift,
+};
 
 /// A trained shift and focal pair (1 epoch each on the box-room store), once per binary.
 fn models() -> (PathBuf, PathBuf) {
@@ -239,7 +241,7 @@ fn batched_recoveries_of_many_maps_match_lone_ones_and_repeat_bit_for_bit() {
     let refs: Vec<_> = maps.iter().map(|(m, _, _)| m).collect();
     let jobs: Vec<usize> = (0..maps.len() * per_map).map(|i| i / per_map).collect();
     let run = || {
-        pcm_factory::apps::passes::recover_batched(&pcm, &refs, &jobs, |i, passes| {
+        pcm_factory::infer::passes::recover_batched(&pcm, &refs, &jobs, |i, passes| {
             let o = &options[(i % per_map) / fovs.len()];
             pcm.recover_using(refs[jobs[i]], &k0(i), o, None, passes).unwrap()
         })
@@ -470,7 +472,7 @@ fn evaluation_scores_an_analytic_plane_by_hand() {
 
 #[test]
 fn a_study_trains_every_variant_per_seed_reports_intervals_and_resumes_without_redoing_them() {
-    use pcm_factory::apps::study::intervals::{Interval, Verdict};
+    use pcm_factory::workflows::study::intervals::{Interval, Verdict};
     let tmp = tempfile::tempdir().unwrap();
     let base = tmp.path().join("base.toml");
     std::fs::write(
@@ -494,11 +496,11 @@ fn a_study_trains_every_variant_per_seed_reports_intervals_and_resumes_without_r
         ),
     )
     .unwrap();
-    let study = pcm_factory::apps::study::StudyConfig::from_file(&study_file).unwrap();
+    let study = pcm_factory::workflows::study::StudyConfig::from_file(&study_file).unwrap();
     let (b, _) = study.variant_configs(&study.variants[1]).unwrap();
     assert_eq!((b.shift.range, b.focal.range), ([0.0, 0.5], [0.8, 1.1]));
     let out = tmp.path().join("out");
-    let results = pcm_factory::apps::study::run(&study, &out, common::device(), false).unwrap();
+    let results = pcm_factory::workflows::study::run(&study, &out, common::device(), false).unwrap();
     assert_eq!(results.len(), 2);
     for r in &results {
         assert_eq!(r.seeds.iter().map(|s| s.seed).collect::<Vec<_>>(), [3, 4]);
@@ -515,7 +517,7 @@ fn a_study_trains_every_variant_per_seed_reports_intervals_and_resumes_without_r
     // The narrow variant's store really has the narrow ranges and every source the crop.
     let t: Vec<f32> = pcm_factory::store::StoreReader::open(&out.join("narrow/store.zarr")).unwrap().read_all("/shift/draw").unwrap();
     assert!(t.iter().all(|&d| (0.0..=0.5).contains(&d)));
-    let cfg = pcm_factory::apps::eval::store_build_config(&out.join("narrow/store.zarr")).unwrap();
+    let cfg = pcm_factory::workflows::eval::store_build_config(&out.join("narrow/store.zarr")).unwrap();
     assert_eq!(cfg.sources[0].select.crop, Some([0.7, 1.0]));
     // The comparison's figures are the reports' figures; intervals and verdicts follow them.
     let c: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("comparison.json")).unwrap()).unwrap();
@@ -541,13 +543,13 @@ fn a_study_trains_every_variant_per_seed_reports_intervals_and_resumes_without_r
     let stamp = |p: &Path| std::fs::metadata(p).unwrap().modified().unwrap();
     let weights = out.join("narrow/seed-4/focal/best.safetensors");
     let before = stamp(&weights);
-    let again = pcm_factory::apps::study::run(&study, &out, common::device(), false).unwrap();
+    let again = pcm_factory::workflows::study::run(&study, &out, common::device(), false).unwrap();
     assert_eq!(stamp(&weights), before);
     assert_eq!(again[1].seeds[1].reports[0].overall().absrel_corrected, results[1].seeds[1].reports[0].overall().absrel_corrected);
     // A set whose protocol changed is evaluated again; the trainings are kept.
     let mut changed = study.clone();
     changed.eval.sets[1].crops = vec![1.0];
-    let third = pcm_factory::apps::study::run(&changed, &out, common::device(), false).unwrap();
+    let third = pcm_factory::workflows::study::run(&changed, &out, common::device(), false).unwrap();
     assert_eq!((third[0].seeds[0].reports[1].frames, third[0].seeds[0].reports[0].frames), (6, 6));
     assert_eq!(stamp(&weights), before);
     // A variant may not change the held-out set; sets need plain, distinct names.
@@ -558,7 +560,7 @@ fn a_study_trains_every_variant_per_seed_reports_intervals_and_resumes_without_r
         ("[[eval.sets]]\nname = \"a\"\nshift_share = 0.0\nshift_range = [0.0, 1.0]\n[[variants]]\nname = \"v\"\n", "more than one"),
     ] {
         std::fs::write(&study_file, format!("name = \"x\"\nbase = \"base.toml\"\n{bad}")).unwrap();
-        let e = pcm_factory::apps::study::StudyConfig::from_file(&study_file).unwrap_err().to_string();
+        let e = pcm_factory::workflows::study::StudyConfig::from_file(&study_file).unwrap_err().to_string();
         assert!(e.contains(what) && e.contains("study-x.toml"), "{e}");
     }
 }
@@ -596,7 +598,10 @@ fn version_1_stores_and_checkpoints_are_refused_with_the_command_that_rebuilds_t
     assert!(
         matches!(
             err,
-            pcm_factory::apps::AppError::Train(pcm_factory::train::TrainError::Checkpoint(pcm_factory::train::checkpoint::CheckpointError::Version { version: 1, .. }))
+            pcm_factory::infer::InferError::Train(pcm_factory::train::TrainError::Checkpoint(pcm_factory::train::checkpoint::CheckpointError::Version {
+                version: 1,
+                ..
+            }))
         ),
         "{err:?}"
     );

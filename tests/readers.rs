@@ -257,7 +257,7 @@ fn fuzz_found_inputs_are_errors() {
         let r: Result<(), String> = match kind {
             "exr" => Err(pcm_factory::sources::decode::depth_exr(&bytes, &p).map(|_| ()).expect_err(&name).to_string()),
             "png" => Err(pcm_factory::sources::decode::depth_png16(&bytes, &p).map(|_| ()).expect_err(&name).to_string()),
-            "map" => pcm_factory::apps::depth_map::read_map(&p, 1.0).map(|_| ()).map_err(|e| e.to_string()),
+            "map" => pcm_factory::infer::depth_map::read_map(&p, 1.0).map(|_| ()).map_err(|e| e.to_string()),
             "config" => pcm_factory::factory::config::BuildConfig::from_file(&p).map(|_| ()).map_err(|e| e.to_string()),
             "scene" => pcm_factory::render::scene::Scene::load(&p).map(|_| ()).map_err(|e| e.to_string()),
             "mesh" => pcm_factory::render::mesh::Mesh::load(&p).map(|_| ()).map_err(|e| e.to_string()),

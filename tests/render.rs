@@ -309,7 +309,7 @@ fn every_scene_file_loads_and_renders() {
 #[test]
 fn mesh_bvh_agrees_with_parry_on_a_mesh() {
     use pcm_factory::render::mesh::Mesh;
-    use pcm_factory::render::world::MeshBvh;
+    use pcm_factory::render::MeshBvh;
     let cornell = Mesh::load(&common::real().join("meshes/cornell_box/CornellBox-Original.obj")).unwrap();
     let fast = MeshBvh::new(&cornell.vertices, &cornell.triangles);
     let parry = cornell.scaled_shape(1.0);

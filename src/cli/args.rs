@@ -76,7 +76,7 @@ impl From<PresetArg> for pcm_factory::train::Preset {
     }
 }
 
-/// `--focal-method` of `pcmf infer` ([`pcm_factory::apps::infer::FocalMethod`]).
+/// `--focal-method` of `pcmf infer` ([`pcm_factory::infer::FocalMethod`]).
 #[cfg(feature = "train")]
 #[derive(Clone, Copy, Debug, clap::ValueEnum)]
 pub enum FocalMethodArg {
@@ -87,7 +87,7 @@ pub enum FocalMethodArg {
 }
 
 #[cfg(feature = "train")]
-impl From<FocalMethodArg> for pcm_factory::apps::infer::FocalMethod {
+impl From<FocalMethodArg> for pcm_factory::infer::FocalMethod {
     fn from(m: FocalMethodArg) -> Self {
         match m {
             FocalMethodArg::Auto => Self::Auto,
@@ -98,7 +98,7 @@ impl From<FocalMethodArg> for pcm_factory::apps::infer::FocalMethod {
     }
 }
 
-/// `--order` of `pcmf infer` ([`pcm_factory::apps::infer::Order`]).
+/// `--order` of `pcmf infer` ([`pcm_factory::infer::Order`]).
 #[cfg(feature = "train")]
 #[derive(Clone, Copy, Debug, clap::ValueEnum)]
 pub enum OrderArg {
@@ -107,7 +107,7 @@ pub enum OrderArg {
 }
 
 #[cfg(feature = "train")]
-impl From<OrderArg> for pcm_factory::apps::infer::Order {
+impl From<OrderArg> for pcm_factory::infer::Order {
     fn from(o: OrderArg) -> Self {
         match o {
             OrderArg::Converge => Self::Converge,

@@ -3,7 +3,7 @@ use std::path::PathBuf;
 use anyhow::Result;
 
 use super::args::{print_out, DeviceArg, MapArg};
-use pcm_factory::apps::demo::{demo, DemoOptions};
+use pcm_factory::workflows::demo::{demo, DemoOptions};
 
 /// End to end on the built-in scenes: render + build, train both networks (tiny), evaluate.
 #[derive(clap::Args)]

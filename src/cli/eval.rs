@@ -3,8 +3,8 @@ use std::path::PathBuf;
 use anyhow::{bail, Result};
 
 use super::args::{print_out, DeviceArg, MapArg, ViewsArg};
-use pcm_factory::apps::eval::{evaluate, readers_for, EvalOptions, TestShift};
-use pcm_factory::apps::infer::Pcm;
+use pcm_factory::infer::Pcm;
+use pcm_factory::workflows::eval::{evaluate, readers_for, EvalOptions, TestShift};
 
 /// Evaluate trained networks: shift recovery (AbsRel), focal recovery, initial-FOV robustness.
 #[derive(clap::Args)]
@@ -47,7 +47,7 @@ pub struct Args {
     #[arg(long, default_value_t = 60.0)]
     fov: f64,
     /// The auto recovery: point draws each focal pass averages over (as `pcmf infer --focal-views`).
-    #[arg(long, default_value_t = pcm_factory::apps::infer::RecoverOptions::default().focal_views)]
+    #[arg(long, default_value_t = pcm_factory::infer::RecoverOptions::default().focal_views)]
     focal_views: usize,
     #[command(flatten)]
     views: ViewsArg,

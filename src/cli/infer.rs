@@ -3,7 +3,7 @@ use std::path::PathBuf;
 use anyhow::{bail, Result};
 
 use super::args::{print_out, DeviceArg, ViewsArg};
-use pcm_factory::apps::infer::{expand_inputs, infer_paths, FocalMethod, InferOptions, MapKind, Order, Pcm, RecoverOptions};
+use pcm_factory::infer::{expand_inputs, infer_paths, FocalMethod, InferOptions, MapKind, Order, Pcm, RecoverOptions};
 
 /// Recover the focal length and depth shift of depth maps with trained networks; write JSON and a PLY cloud.
 #[derive(clap::Args)]
@@ -60,7 +60,7 @@ pub struct RecoverArgs {
     #[arg(long, default_value_t = 10)]
     max_passes: usize,
     /// auto: the plane solver's focal confidence (0-1) from which its focal is used.
-    #[arg(long, default_value_t = pcm_factory::apps::infer::DEFAULT_TRUST_FOCAL)]
+    #[arg(long, default_value_t = pcm_factory::infer::DEFAULT_TRUST_FOCAL)]
     trust_focal: f64,
     /// auto: point draws each focal pass averages over (at least; 1 is a single draw).
     #[arg(long, default_value_t = RecoverOptions::default().focal_views)]

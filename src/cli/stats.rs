@@ -3,8 +3,8 @@ use std::path::PathBuf;
 use anyhow::Result;
 
 use super::args::{build_config, print_out};
-use pcm_factory::apps::stats::{markdown, source_stats, write_histograms};
 use pcm_factory::factory::SourceConfig;
+use pcm_factory::workflows::stats::{markdown, source_stats, write_histograms};
 
 /// Statistics of RGB-D frames per source, side by side: near/far ratio, depth edges, holes, edges beside holes, lone missing pixels, largest plane, FOV (table and PNG histograms).
 #[derive(clap::Args)]

@@ -3,7 +3,7 @@ use std::path::PathBuf;
 use anyhow::Result;
 
 use super::args::{print_out, DeviceArg};
-use pcm_factory::apps::study::{comparison_markdown, run as run_study, Comparison, StudyConfig};
+use pcm_factory::workflows::study::{comparison_markdown, run as run_study, Comparison, StudyConfig};
 
 /// Augmentation-range study: build each variant's store, train it once per seed, evaluate
 /// every trained pair on the study's sets; compare with intervals and verdicts.

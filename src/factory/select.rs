@@ -8,7 +8,7 @@ use std::path::PathBuf;
 
 use serde::{Deserialize, Serialize};
 
-use crate::factory::SourceConfig;
+use super::sources::SourceConfig;
 use crate::sources::sensor::SensorSpec;
 use crate::sources::FrameRef;
 

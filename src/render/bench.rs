@@ -9,8 +9,8 @@ use parry3d::shape::TriMesh;
 use rayon::prelude::*;
 
 use super::packet::{Packet, PacketBvh, LANES};
+use super::primitive::MeshBvh;
 use super::viewpoint::Camera;
-use super::world::MeshBvh;
 
 #[derive(Clone, Copy, Debug)]
 pub enum Method {

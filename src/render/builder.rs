@@ -8,7 +8,7 @@ use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
 
 use super::shade::{Material, Pattern};
-use super::world::Object;
+use super::world::{Object, World};
 
 type R2 = [f32; 2];
 
@@ -85,4 +85,18 @@ pub(super) fn random_material(rng: &mut ChaCha8Rng) -> Material {
         _ => Pattern::Noise { scale_m: r(rng, [0.1, 1.0]) },
     };
     Material::new(c, pattern)
+}
+
+/// One generated member of a scene family.
+pub struct SceneInstance {
+    pub world: World,
+    pub materials: Vec<Material>,
+    /// Where cameras may stand (eye positions are drawn inside, then checked for clearance).
+    pub camera_region: (Vector, Vector),
+    /// Floor height under the camera region (camera height is measured from it).
+    pub floor_y: f32,
+    /// Points the camera should look at (placed meshes, or furniture pieces with
+    /// `room.look_at_furniture`); with `camera.aim_chance` a view aims at a random one, its
+    /// yaw and pitch offsets from the direction to it.
+    pub look_targets: Vec<Vector>,
 }

@@ -14,7 +14,7 @@ use rand_chacha::ChaCha8Rng;
 
 use super::builder::{n, r, random_material, yaw, Builder};
 use super::furniture::{ball, books, cone, cuboid, cylinder, piece_material, rounded, small_object, Floor, Surface};
-use super::scene::RoomParams;
+use super::scene_file::RoomParams;
 use super::shade::{Material, Pattern};
 
 /// One wall: its inner frame, its length, and its openings (start, end, bottom, top).

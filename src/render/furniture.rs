@@ -11,7 +11,7 @@ use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
 
 use super::builder::{n, r, random_material, yaw, Builder};
-use super::scene::MeshItem;
+use super::scene_file::MeshItem;
 use super::world::Object;
 
 /// The floor rectangle furniture may stand on (world x and z), and what already stands.

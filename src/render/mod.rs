@@ -15,6 +15,7 @@ pub mod mesh;
 mod packet;
 mod primitive;
 pub mod scene;
+mod scene_file;
 pub mod shade;
 pub mod source;
 mod street;
@@ -29,6 +30,7 @@ use rayon::prelude::*;
 use serde_json::json;
 
 use packet::{Packet, LANES};
+pub use primitive::MeshBvh;
 pub use scene::{Scene, SceneError, SceneInstance};
 use shade::Lighting;
 use world::Hit;

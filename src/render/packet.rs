@@ -7,7 +7,7 @@
 //! lanes, which the compiler turns into 8-wide vector instructions (AVX2, chosen at run time).
 //! Because the rays share the origin, the parts of the Moller-Trumbore test that depend only on
 //! the origin and the triangle are computed once per triangle. Every lane computes the same
-//! operations in the same order as [`super::world::MeshBvh::cast`], so the hits are the same
+//! operations in the same order as [`super::primitive::MeshBvh::cast`], so the hits are the same
 //! to the bit.
 
 use parry3d::math::Vector;
@@ -236,7 +236,7 @@ impl PacketBvh {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::render::world::MeshBvh;
+    use crate::render::primitive::MeshBvh;
     use rand::{RngExt, SeedableRng};
 
     /// A bumpy grid with holes (every 7th quad left out), so packets see hits, misses and

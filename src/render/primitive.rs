@@ -10,8 +10,6 @@
 use parry3d::math::Vector;
 use parry3d::shape::SharedShape;
 
-use super::world::MeshBvh;
-
 /// What a cast tests against, chosen once per object.
 pub enum Primitive {
     Cuboid {
@@ -261,6 +259,82 @@ impl Primitive {
             Self::Mesh(m) => m.cast(o, d, max_t).map(|(tri, t)| (t, m.normal(tri))),
             Self::Other => return Err(Undecided),
         })
+    }
+}
+
+/// A triangle mesh in a compressed wide BVH (obvhs CWBVH, SIMD node tests) for fast
+/// casts; parry's TriMesh cast is about a third as fast from this crate (see `pcmf
+/// bench-render`). Local frame, both faces.
+pub struct MeshBvh {
+    /// Triangles in BVH primitive order (no index indirection while casting).
+    tris: Vec<obvhs::triangle::Triangle>,
+    /// Original triangle index of each entry of `tris`, and the inverse permutation.
+    original: Vec<u32>,
+    position: Vec<u32>,
+    bvh: obvhs::cwbvh::CwBvh,
+}
+
+impl MeshBvh {
+    pub fn new(vertices: &[Vector], triangles: &[[u32; 3]]) -> Self {
+        let v = |i: u32| parry3d::math::Vec3A::from(vertices[i as usize]);
+        let tris: Vec<obvhs::triangle::Triangle> = triangles.iter().map(|t| obvhs::triangle::Triangle { v0: v(t[0]), v1: v(t[1]), v2: v(t[2]) }).collect();
+        let bvh = obvhs::cwbvh::builder::build_cwbvh_from_tris(&tris, obvhs::BvhBuildParams::slow_build(), &mut std::time::Duration::default());
+        let original = bvh.primitive_indices.clone();
+        let mut position = vec![0u32; tris.len()];
+        for (k, &o) in original.iter().enumerate() {
+            position[o as usize] = k as u32;
+        }
+        let tris = original.iter().map(|&i| tris[i as usize]).collect();
+        Self { tris, original, position, bvh }
+    }
+
+    /// Nearest hit (original triangle index, ray parameter) within `max_t`.
+    #[inline]
+    pub fn cast(&self, origin: Vector, dir: Vector, max_t: f32) -> Option<(u32, f32)> {
+        let ray = obvhs::ray::Ray::new(origin.into(), dir.into(), 0.0, max_t);
+        let mut hit = obvhs::ray::RayHit::none();
+        if self.bvh.ray_traverse(ray, &mut hit, |r, i| moller_trumbore(&self.tris[i], r)) {
+            Some((self.original[hit.primitive_id as usize], hit.t))
+        } else {
+            None
+        }
+    }
+
+    /// Unit normal of an original triangle (not oriented).
+    pub fn normal(&self, original: u32) -> Vector {
+        let t = &self.tris[self.position[original as usize] as usize];
+        Vector::from((t.v1 - t.v0).cross(t.v2 - t.v0).normalize_or_zero())
+    }
+}
+
+/// Ray-triangle intersection (Moller & Trumbore 1997), both faces: the ray parameter in
+/// (tmin, tmax), or infinity. A little slack on the barycentric bounds closes the cracks
+/// along shared edges (obvhs' own test lets about 0.2 % of rays through a 50K-triangle grid).
+#[inline]
+fn moller_trumbore(tri: &obvhs::triangle::Triangle, ray: &obvhs::ray::Ray) -> f32 {
+    const EPS: f32 = 1e-5;
+    let (ab, ac) = (tri.v1 - tri.v0, tri.v2 - tri.v0);
+    let p = ray.direction.cross(ac);
+    let det = ab.dot(p);
+    if det.abs() < 1e-12 {
+        return f32::INFINITY;
+    }
+    let inv = 1.0 / det;
+    let s = ray.origin - tri.v0;
+    let u = s.dot(p) * inv;
+    if !(-EPS..=1.0 + EPS).contains(&u) {
+        return f32::INFINITY;
+    }
+    let q = s.cross(ab);
+    let v = ray.direction.dot(q) * inv;
+    if v < -EPS || u + v > 1.0 + EPS {
+        return f32::INFINITY;
+    }
+    let t = ac.dot(q) * inv;
+    if t > ray.tmin && t < ray.tmax {
+        t
+    } else {
+        f32::INFINITY
     }
 }
 

@@ -6,7 +6,7 @@ use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
 
 use super::builder::{n, r, random_material, yaw, Builder};
-use super::scene::{StreetLayout, StreetParams};
+use super::scene_file::{StreetLayout, StreetParams};
 use super::shade::{Material, Pattern};
 use super::world::Object;
 

@@ -8,7 +8,7 @@ use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use super::scene::SceneInstance;
+use super::builder::SceneInstance;
 use crate::geometry::camera::Intrinsics;
 
 #[derive(Clone, Debug, Serialize, Deserialize)]

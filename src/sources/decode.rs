@@ -6,20 +6,14 @@ use std::path::Path;
 
 use crate::sources::frame::FrameError;
 
-/// A decoded single-channel image, row-major.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Plane<T> {
-    pub width: usize,
-    pub height: usize,
-    pub data: Vec<T>,
-}
+pub use super::plane::Plane;
+use super::plane::MAX_SIDE;
 
 pub fn read_file(path: &Path) -> Result<Vec<u8>, FrameError> {
     std::fs::read(path).map_err(|e| FrameError::new(path, format!("cannot read ({})", e.kind())))
 }
 
-/// Largest image side and sample count a depth decoder accepts (16K x 16K, 4 channels).
-pub(super) const MAX_SIDE: usize = 16384;
+/// Largest sample count a depth decoder accepts (16K x 16K, 4 channels).
 const MAX_SAMPLES: u64 = 4 * 16384 * 16384;
 
 /// A 16-bit single-channel PNG (depth). 8-bit or colour PNGs are rejected by name.

@@ -7,6 +7,7 @@ pub mod custom;
 pub mod decode;
 pub mod frame;
 pub mod kenburns;
+mod plane;
 mod png16;
 pub mod scannet;
 pub mod sensor;

@@ -14,7 +14,7 @@
 
 use std::cell::RefCell;
 
-use super::decode::{Plane, MAX_SIDE};
+use super::plane::{Plane, MAX_SIDE};
 
 /// Paeth rows unfiltered together (a multiple of 4: one SSE2 vector per 4 rows). On the
 /// Taskonomy frame, in one process: 0.49-0.50 ms with 8, 0.52-0.53 ms with 4, 0.57 ms with 4

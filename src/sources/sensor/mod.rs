@@ -353,7 +353,7 @@ mod tests {
         assert_eq!(all, (3..5).flat_map(|x| (4..8).map(move |y| (x, y))).collect::<Vec<_>>());
         let mut f = frame(12, 8, depth, 500.0);
         apply(&only(|m| m.hole_edge_passes = 20), &mut f, 0);
-        let s = crate::apps::stats::frame_stats(&f);
+        let s = crate::workflows::stats::frame_stats(&f);
         assert!(s.edges > 0.0 && s.edges_at_holes == 0.0, "{s:?}");
     }
 

@@ -1,7 +1,7 @@
 //! The figures of one map and of a set of maps: scale-aligned AbsRel, the focal AUC, means,
 //! medians and the best constant FOV.
 
-use super::run::FrameResult;
+use super::results::FrameResult;
 use crate::sample::{MapKind, NetworkMap};
 
 /// AbsRel of `pred` after the least-squares scale s = <pred, gt> / <pred, pred>.

@@ -3,7 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::{AppError, MapKind, Pcm, Result, DEFAULT_TRUST_FOCAL};
+use super::{InferError, MapKind, Pcm, Result, DEFAULT_TRUST_FOCAL};
 use crate::geometry::camera::{fov_from_focal, Intrinsics};
 use crate::sample::{NetworkMap, Task};
 
@@ -34,8 +34,8 @@ pub struct Decision {
     /// turned the shift network's down), `networks` (the shift network's, shrunk by its
     /// spread) or `none`.
     pub shift: &'static str,
-    /// The solver's confidences ([`crate::apps::planes::Solution::focal_confidence`],
-    /// [`crate::apps::planes::Solution::shift_confidence`]); 0 where it did not run.
+    /// The solver's confidences ([`crate::infer::planes::Solution::focal_confidence`],
+    /// [`crate::infer::planes::Solution::shift_confidence`]); 0 where it did not run.
     pub focal_confidence: f64,
     pub shift_confidence: f64,
     /// The last shift-network pass's output and its spread over views, where it ran.
@@ -64,7 +64,7 @@ pub struct Recovery {
     /// Who decided the focal and the shift, and how sure it was.
     pub decision: Decision,
     /// The plane solver's answer, when it ran.
-    pub planes: Option<crate::apps::planes::Solution>,
+    pub planes: Option<crate::infer::planes::Solution>,
     /// The recovered shift T in normalised units (subtracted: N(p) - T; for a disparity
     /// map a disparity shift).
     pub shift: f64,
@@ -90,19 +90,19 @@ impl Pcm {
     /// [`Pcm::recover`] with the plane solver's answer already known (`planes`, from
     /// [`Pcm::solve_planes`] with `o.planes`, seen from any initial focal): the solver does
     /// not depend on the initial guess, so an evaluation solves each map once.
-    pub fn recover_with(&self, p: &NetworkMap, k0: &Intrinsics, o: &RecoverOptions, planes: Option<&crate::apps::planes::Solution>) -> Result<Recovery> {
+    pub fn recover_with(&self, p: &NetworkMap, k0: &Intrinsics, o: &RecoverOptions, planes: Option<&crate::infer::planes::Solution>) -> Result<Recovery> {
         self.recover_using(p, k0, o, planes, &|task, correction, k, views| self.predict_views(task, p, correction, k, views))
     }
 
     /// [`Pcm::recover_with`] with the network passes answered by `passes` (task, correction,
     /// focal, views -> mean, spread, points): [`Pcm::predict_views`] on this map, or a
-    /// [`crate::apps::passes`] round that batches the passes of many recoveries.
+    /// [`crate::infer::passes`] round that batches the passes of many recoveries.
     pub fn recover_using(
         &self,
         p: &NetworkMap,
         k0: &Intrinsics,
         o: &RecoverOptions,
-        planes: Option<&crate::apps::planes::Solution>,
+        planes: Option<&crate::infer::planes::Solution>,
         passes: &PassFn<'_>,
     ) -> Result<Recovery> {
         let mut steps = Vec::new();
@@ -271,7 +271,7 @@ fn scale_k(k: &Intrinsics, a: f64) -> Intrinsics {
 pub enum FocalMethod {
     /// The networks (focal and shift passes, see [`Order`]).
     Net,
-    /// The plane solver ([`crate::apps::planes`]): focal and shift from the geometry alone; where
+    /// The plane solver ([`crate::infer::planes`]): focal and shift from the geometry alone; where
     /// it finds no agreeing orthogonal planes the initial focal stays.
     Planes,
     /// The solver's focal where it finds agreeing planes (with its shift, or the shift
@@ -299,18 +299,18 @@ pub enum Order {
 
 /// A lower-case choice by its serde name, or a one-line error listing the choices.
 fn parse_choice<T: serde::de::DeserializeOwned>(s: &str, what: &str, choices: &str) -> Result<T> {
-    serde_json::from_value(serde_json::Value::String(s.into())).map_err(|_| AppError::Usage(format!("{what} '{s}': want {choices}")))
+    serde_json::from_value(serde_json::Value::String(s.into())).map_err(|_| InferError::Usage(format!("{what} '{s}': want {choices}")))
 }
 
 impl std::str::FromStr for FocalMethod {
-    type Err = AppError;
+    type Err = InferError;
     fn from_str(s: &str) -> Result<Self> {
         parse_choice(s, "focal method", "auto, net, planes or both")
     }
 }
 
 impl std::str::FromStr for Order {
-    type Err = AppError;
+    type Err = InferError;
     fn from_str(s: &str) -> Result<Self> {
         parse_choice(s, "order", "reference or converge")
     }
@@ -325,7 +325,7 @@ pub struct RecoverOptions {
     pub tolerance: f64,
     /// Focal passes at most (`Order::Converge`).
     pub max_passes: usize,
-    pub planes: crate::apps::planes::PlaneOptions,
+    pub planes: crate::infer::planes::PlaneOptions,
     /// `Auto`: the solver's focal is used from this confidence up.
     pub trust_focal: f64,
     /// `Auto`: views the shift network's spread is measured over (at least).

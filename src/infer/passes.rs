@@ -4,7 +4,7 @@
 //! recovery is a short chain of network passes whose next pass depends on the last output,
 //! and a forward of one cloud costs two to three times its share of a batched forward on a
 //! CPU. So [`recover_batched`] runs each recovery of a few maps on its own thread, through
-//! [`crate::apps::infer::Pcm::recover_using`] (the code `pcmf infer` runs), and answers their passes from
+//! [`crate::infer::Pcm::recover_using`] (the code `pcmf infer` runs), and answers their passes from
 //! a shared round: a recovery that asks makes its own cloud and waits; once every recovery
 //! still running is waiting, the last to arrive runs one forward per network over all the
 //! distinct requests. Which requests share a forward, and in which rows, depends only on the
@@ -17,8 +17,8 @@
 use std::collections::BTreeMap;
 use std::sync::{Condvar, Mutex, MutexGuard};
 
-use super::infer::{summarise, PassError, PassFn, Pcm};
 use super::Result;
+use super::{summarise, PassError, PassFn, Pcm};
 use crate::geometry::camera::Intrinsics;
 use crate::sample::{NetworkMap, Task};
 

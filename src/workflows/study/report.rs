@@ -10,9 +10,9 @@ use serde::Serialize;
 
 use super::intervals::{Interval, Verdict};
 use super::{StudyConfig, VariantResult};
-use crate::apps::eval::{Report, MAIN};
-use crate::apps::Result;
 use crate::util::plot::{Strip, StripPlot};
+use crate::workflows::eval::{Report, MAIN};
+use crate::workflows::Result;
 
 /// A figure read off one evaluation report.
 struct Figure {

@@ -6,85 +6,18 @@ use std::path::Path;
 use indicatif::ProgressStyle;
 use rand::RngExt;
 use rayon::prelude::*;
-use serde::{Deserialize, Serialize};
 
 use super::metrics::{absrel_of_correction, absrel_of_map, best_constant_fov, mean};
 use super::report::{reliability, FocalRow, Report, ShiftRow, SweepRow};
+use super::results::{FrameResult, MethodResult};
 use super::{methods, EvalOptions, TestShift, MAIN};
-use crate::apps::infer::{Pcm, RecoverOptions, Recovery};
-use crate::apps::planes::Solution;
-use crate::apps::{AppError, Result};
 use crate::geometry::camera::{focal_from_fov, fov_from_focal, Intrinsics};
+use crate::infer::planes::Solution;
+use crate::infer::{Pcm, RecoverOptions, Recovery};
 use crate::sample::{percentile, NetworkMap};
 use crate::sources::decode::Plane;
 use crate::sources::frame::Frame;
-
-/// One recovery of one map.
-#[derive(Clone, Debug, Serialize, Deserialize)]
-pub struct MethodResult {
-    pub key: String,
-    /// The recovered shift T (normalised units) and the scale-aligned AbsRel it leaves.
-    pub target: f64,
-    pub absrel: f64,
-    /// From `initial_fov`: relative focal error, |vertical FOV error| (deg), the FOV found.
-    pub focal_rel_error: f64,
-    pub fov_error_deg: f64,
-    pub recovered_fov_deg: f64,
-    /// Passes run (network and solver) and whether the recovery converged (see
-    /// [`crate::apps::infer::Recovery::converged`]).
-    pub passes: usize,
-    pub converged: bool,
-    /// From each initial FOV of the sweep.
-    pub sweep_rel_error: Vec<f64>,
-    pub sweep_fov_error_deg: Vec<f64>,
-    /// Who decided the focal and the shift (`planes`, `networks`, `guess` / `none`).
-    pub focal_by: String,
-    pub shift_by: String,
-}
-
-/// One evaluated map's figures.
-#[derive(Clone, Debug, Serialize, Deserialize)]
-pub struct FrameResult {
-    pub source: String,
-    pub id: String,
-    pub crop: f64,
-    pub width: usize,
-    pub height: usize,
-    pub true_fov_deg: f64,
-    /// D* (relative) or b in metres (metric).
-    pub shift_draw: f64,
-    pub scale: f64,
-    /// The true target T of the map after the inference normalisation, and the default
-    /// recovery's.
-    pub true_target: f64,
-    pub predicted_target: f64,
-    /// The constant predictor's T for this map (the mean training target, capped).
-    pub constant_target: f64,
-    /// Scale-aligned AbsRel against the truth: the input map, the default recovery's
-    /// correction, the true-target correction and the constant predictor's.
-    pub absrel_input: f64,
-    pub absrel_corrected: f64,
-    pub absrel_true_target: f64,
-    pub absrel_constant: f64,
-    /// Pixels with true depth that the perturbation left without data (p <= 0).
-    pub lost_pixels: usize,
-    /// The default recovery from `initial_fov`: relative error and |vertical FOV error| (deg).
-    pub focal_rel_error: f64,
-    pub fov_error_deg: f64,
-    pub recovered_fov_deg: f64,
-    /// Every recovery of [`methods`], in order.
-    pub methods: Vec<MethodResult>,
-    /// The plane solver's confidences for this map (see [`crate::apps::planes::Solution`]).
-    pub solver_focal_confidence: f64,
-    pub solver_shift_confidence: f64,
-    pub solver_bend: f64,
-}
-
-impl FrameResult {
-    pub fn method(&self, key: &str) -> &MethodResult {
-        self.methods.iter().find(|m| m.key == key).expect("every method is evaluated")
-    }
-}
+use crate::workflows::{Result, WorkflowError};
 
 /// The centre `fraction` of a frame (width and height), with its intrinsics: the same
 /// focal over a smaller image, so a narrower FOV.
@@ -159,14 +92,14 @@ pub fn test_map(pcm: &Pcm, frame: Frame, crop: f64, opts: &EvalOptions) -> Resul
 }
 
 /// Recovers test maps by every method from every initial FOV (`initial_fovs`), all their
-/// network passes batched (`crate::apps::passes`): per map, per method, per FOV.
+/// network passes batched (`crate::infer::passes`): per map, per method, per FOV.
 fn recover_all(pcm: &Pcm, maps: &[TestMap], opts: &EvalOptions) -> Vec<Vec<Vec<Result<Recovery>>>> {
     let choices = methods(&opts.auto);
     let fovs = initial_fovs(opts);
     let per_map = choices.len() * fovs.len();
     let jobs: Vec<usize> = (0..maps.len() * per_map).map(|i| i / per_map).collect();
     let networks: Vec<&NetworkMap> = maps.iter().map(|m| &m.map).collect();
-    let mut out = crate::apps::passes::recover_batched(pcm, &networks, &jobs, |i, passes| {
+    let mut out = crate::infer::passes::recover_batched(pcm, &networks, &jobs, |i, passes| {
         let t = &maps[i / per_map];
         let (o, fov) = (&choices[(i % per_map) / fovs.len()].2, fovs[i % fovs.len()]);
         let (w, h) = (t.frame.width, t.frame.height);
@@ -174,7 +107,7 @@ fn recover_all(pcm: &Pcm, maps: &[TestMap], opts: &EvalOptions) -> Vec<Vec<Vec<R
         pcm.recover_using(&t.map, &Intrinsics::centred(f0, f0, w, h), o, Some(&t.solution), passes)
     })
     .into_iter();
-    maps.iter().map(|_| choices.iter().map(|_| out.by_ref().take(fovs.len()).collect()).collect()).collect()
+    maps.iter().map(|_| choices.iter().map(|_| out.by_ref().take(fovs.len()).map(|r| r.map_err(Into::into)).collect()).collect()).collect()
 }
 
 /// Evaluates one (cropped) frame through the user's path.
@@ -295,7 +228,7 @@ pub fn evaluate(pcm: &Pcm, frames: Vec<Box<dyn Fn() -> Result<Frame> + Send + Sy
         }
     }
     if results.is_empty() {
-        return Err(AppError::NothingEvaluated { skipped });
+        return Err(WorkflowError::NothingEvaluated { skipped });
     }
     let constant = pcm.shift_mean.clamp(pcm.shift_range[0], pcm.shift_range[1]);
     let all: Vec<&FrameResult> = results.iter().collect();

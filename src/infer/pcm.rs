@@ -1,17 +1,10 @@
-//! Using the trained PCM: read a depth (or inverse-depth) map, recover its focal length and
-//! depth shift with the two networks (focal and shift passes until the focal settles, or the
-//! reference's single focal, shift, focal), the plane solver ([`crate::apps::planes`]) or both, and
-//! write the corrected point cloud.
-//!
-//! The clouds the networks see are made by the functions the factory makes training samples
-//! with ([`crate::sample::network_map`], [`crate::sample::network_cloud`]; contract v2,
-//! `docs/contract.md`), with the normalisation, voxel sizes and voxel cap recorded in the
-//! checkpoints, so inference sees what training saw.
+//! The two networks loaded as one PCM ([`Pcm`]): the checkpoints, the clouds their passes
+//! see and the passes themselves.
 
 use std::path::Path;
 use std::sync::Mutex;
 
-use super::{AppError, Result};
+use super::{InferError, Result};
 use tch::{Device, Tensor};
 
 use crate::factory::config::BuildConfig;
@@ -22,14 +15,7 @@ use crate::sources::frame::FrameError;
 use crate::store::loader::draw_points;
 use crate::train::checkpoint::{self, Loaded};
 
-pub use crate::apps::depth_map::read_map;
-pub use crate::sample::MapKind;
-
-mod output;
-mod recover;
-
-pub use output::{corrected_points, expand_inputs, infer_paths, write_ply, InferOptions, InferOutput};
-pub use recover::{Decision, FocalMethod, Order, PassFn, RecoverOptions, Recovery, Step};
+use crate::sample::MapKind;
 
 /// The solver's focal confidence from which the auto recovery uses its focal
 /// (`docs/focal.md`, "Which method decides").
@@ -71,7 +57,7 @@ fn build_config_of(l: &Loaded, path: &Path) -> Result<BuildConfig> {
         o.remove("sources");
     }
     let text = toml::to_string(&v).map_err(|e| crate::util::PathError::new(path, format!("checkpoint's build config is not TOML-shaped ({e})")))?;
-    BuildConfig::from_toml(&text, &path.display().to_string()).map_err(AppError::from)
+    BuildConfig::from_toml(&text, &path.display().to_string()).map_err(InferError::from)
 }
 
 impl Pcm {
@@ -79,16 +65,16 @@ impl Pcm {
         let shift = checkpoint::load(shift_ckpt, device)?;
         let focal = checkpoint::load(focal_ckpt, device)?;
         if shift.meta.task != Task::Shift {
-            return Err(AppError::Networks(format!("--shift-model is a {} network: {}", shift.meta.task.name(), shift_ckpt.display())));
+            return Err(InferError::Networks(format!("--shift-model is a {} network: {}", shift.meta.task.name(), shift_ckpt.display())));
         }
         if focal.meta.task != Task::Focal {
-            return Err(AppError::Networks(format!("--focal-model is a {} network: {}", focal.meta.task.name(), focal_ckpt.display())));
+            return Err(InferError::Networks(format!("--focal-model is a {} network: {}", focal.meta.task.name(), focal_ckpt.display())));
         }
         let (sc, fc) = (build_config_of(&shift, shift_ckpt)?, build_config_of(&focal, focal_ckpt)?);
         let (shift_range, focal_range) = (shift.meta.store.target_range, focal.meta.store.target_range);
         let (shift_mean, focal_mean) = (shift.meta.store.target_mean, focal.meta.store.target_mean);
         if sc.normalisation.map != fc.normalisation.map {
-            return Err(AppError::Networks(format!(
+            return Err(InferError::Networks(format!(
                 "the shift network was trained on {} maps, the focal network on {} maps: {} and {}",
                 sc.normalisation.map,
                 fc.normalisation.map,
@@ -97,7 +83,7 @@ impl Pcm {
             )));
         }
         if sc.normalisation != fc.normalisation {
-            return Err(AppError::Networks(format!(
+            return Err(InferError::Networks(format!(
                 "the networks were trained on differently normalised depth ({:?} vs {:?}): {} and {}",
                 sc.normalisation,
                 fc.normalisation,
@@ -135,7 +121,7 @@ impl Pcm {
         if kind == self.map_kind() {
             return Ok(());
         }
-        Err(AppError::Networks(format!("the networks were trained on {} maps and the input maps are {} maps", self.map_kind(), kind)))
+        Err(InferError::Networks(format!("the networks were trained on {} maps and the input maps are {} maps", self.map_kind(), kind)))
     }
 
     /// The networks' view of a map: the inference normalisation the training samples went
@@ -206,13 +192,13 @@ impl Pcm {
 
     /// The plane solver's answer for a map (seen from the initial focal `k0.fy`), searched
     /// in the shifts the networks' cap admits.
-    pub fn solve_planes(&self, p: &NetworkMap, k0: &Intrinsics, o: &crate::apps::planes::PlaneOptions) -> crate::apps::planes::Solution {
+    pub fn solve_planes(&self, p: &NetworkMap, k0: &Intrinsics, o: &crate::infer::planes::PlaneOptions) -> crate::infer::planes::Solution {
         // Disparity shifts beyond -1 (median units) would leave half the map without depth.
         let lowest = match p.kind {
             MapKind::Depth => -2.0,
             MapKind::Disparity => -1.0,
         };
-        crate::apps::planes::solve(p, k0, [lowest, self.shift_cap(p)], o)
+        crate::infer::planes::solve(p, k0, [lowest, self.shift_cap(p)], o)
     }
 
     /// The largest shift a map admits: `NEAREST_KEPT` of its nearest normalised depth stays

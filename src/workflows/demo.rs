@@ -5,13 +5,13 @@ use std::path::PathBuf;
 
 use super::Result;
 
-use crate::apps::eval::{evaluate, frame_readers, EvalOptions, Report, TestShift};
-use crate::apps::infer::Pcm;
-use crate::apps::study::trained;
 use crate::factory::config::BuildConfig;
 use crate::factory::{build, BuildOptions};
+use crate::infer::Pcm;
 use crate::sample::Task;
 use crate::train::{train, TrainConfig, TrainOptions};
+use crate::workflows::eval::{evaluate, frame_readers, EvalOptions, Report, TestShift};
+use crate::workflows::study::trained;
 
 /// Settings of the end-to-end demo (`pcmf demo`).
 pub struct DemoOptions {

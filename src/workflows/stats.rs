@@ -7,8 +7,8 @@
 use std::fmt::Write as _;
 use std::path::Path;
 
-use crate::apps::planes::{solve, PlaneOptions};
 use crate::factory::config::BuildConfig;
+use crate::infer::planes::{solve, PlaneOptions};
 use crate::sample::{network_map, percentile, MapKind, NormMode, Normalisation};
 use crate::sources::frame::{Frame, FrameError};
 use crate::util::atomic::WriteError;

@@ -15,18 +15,18 @@ use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 
-use super::{AppError, Result};
+use super::{Result, WorkflowError};
 use indicatif::ProgressStyle;
 use serde::Deserialize;
 
-use crate::apps::eval::{evaluate, frame_readers, readers_for, EvalOptions, Reader, Report, TestShift};
-use crate::apps::infer::Pcm;
 use crate::factory::config::BuildConfig;
 use crate::factory::{build, BuildOptions};
+use crate::infer::Pcm;
 use crate::sample::Task;
 use crate::train::checkpoint::CheckpointMeta;
 use crate::train::{train, TrainConfig, TrainOptions};
 use crate::util::PathError;
+use crate::workflows::eval::{evaluate, frame_readers, readers_for, EvalOptions, Reader, Report, TestShift};
 
 pub use report::{comparison_markdown, Comparison};
 
@@ -198,7 +198,7 @@ impl EvalSet {
             match s.strip_suffix("/*") {
                 Some(prefix) => {
                     let (kind, dir) =
-                        prefix.split_once(':').ok_or_else(|| AppError::Usage(format!("eval set '{}': source '{s}' is not KIND:PATH", self.name)))?;
+                        prefix.split_once(':').ok_or_else(|| WorkflowError::Usage(format!("eval set '{}': source '{s}' is not KIND:PATH", self.name)))?;
                     let mut dirs: Vec<PathBuf> = std::fs::read_dir(dir)
                         .map_err(|e| PathError::new(dir, format!("eval set '{}': cannot list ({e})", self.name)))?
                         .filter_map(|e| e.ok().map(|e| e.path()))
@@ -376,7 +376,7 @@ fn run_trainings(queue: Vec<Job>, jobs: usize, device: tch::Device, progress: bo
     let pb = crate::util::progress::bar(queue.len() as u64, progress);
     pb.set_style(ProgressStyle::with_template("trainings [{bar:30}] {pos}/{len} ({elapsed}, eta {eta}) {msg}").expect("template").progress_chars("=> "));
     let queue = Mutex::new(VecDeque::from(queue));
-    let failed: Mutex<Option<AppError>> = Mutex::new(None);
+    let failed: Mutex<Option<WorkflowError>> = Mutex::new(None);
     let threads = (std::thread::available_parallelism().map_or(1, |n| n.get()) / jobs).max(1);
     let work = || {
         if jobs > 1 {
@@ -401,7 +401,7 @@ fn run_trainings(queue: Vec<Job>, jobs: usize, device: tch::Device, progress: bo
             match r {
                 Ok(_) => pb.inc(1),
                 Err(e) => {
-                    failed.lock().expect("lock").get_or_insert(AppError::Job { label: job.label.clone(), source: Box::new(e.into()) });
+                    failed.lock().expect("lock").get_or_insert(WorkflowError::Job { label: job.label.clone(), source: Box::new(e.into()) });
                 }
             }
         }
@@ -467,7 +467,7 @@ pub fn run(study: &StudyConfig, out: &Path, device: tch::Device, progress: bool)
             let mut reports = Vec::new();
             for set in &study.eval.sets {
                 if pcm.map_kind() == crate::sample::MapKind::Disparity && matches!(set.shift(), TestShift::Metric(_)) {
-                    return Err(AppError::Usage(format!(
+                    return Err(WorkflowError::Usage(format!(
                         "eval set '{}' gives metric shifts (depth, in metres) to disparity networks: give shift_share (a share of the median disparity)",
                         set.name
                     )));

@@ -4,7 +4,7 @@
 use std::io::Write;
 use std::path::Path;
 
-use super::{read_map, AppError, MapKind, Pcm, RecoverOptions, Recovery, Result};
+use super::{read_map, InferError, MapKind, Pcm, RecoverOptions, Recovery, Result};
 use crate::geometry::camera::Intrinsics;
 use crate::sample::NetworkMap;
 use crate::sources::decode;
@@ -98,7 +98,7 @@ pub fn expand_inputs(inputs: &[std::path::PathBuf]) -> Result<Vec<std::path::Pat
         }
     }
     if out.is_empty() {
-        return Err(AppError::NoMaps);
+        return Err(InferError::NoMaps);
     }
     Ok(out)
 }
@@ -154,7 +154,7 @@ pub fn infer_paths(pcm: &Pcm, inputs: &[std::path::PathBuf], opts: &InferOptions
                 let p = pcm.prepare(&depth, input)?;
                 let f0 = opts.focal_px.unwrap_or_else(|| crate::geometry::camera::focal_from_fov(opts.fov_deg, depth.height));
                 let k0 = Intrinsics::centred(f0, f0, depth.width, depth.height);
-                let recovery = pcm.recover(&p, &k0, &opts.recover).map_err(|e| AppError::Map { path: input.clone(), source: Box::new(e) })?;
+                let recovery = pcm.recover(&p, &k0, &opts.recover).map_err(|e| InferError::Map { path: input.clone(), source: Box::new(e) })?;
                 let ply = match &opts.out {
                     Some(o) if single && o.extension().is_some_and(|e| e == "ply") => o.clone(),
                     Some(dir) => dir.join(format!("{}.ply", input.file_stem().and_then(|s| s.to_str()).unwrap_or("cloud"))),

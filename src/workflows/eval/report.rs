@@ -8,10 +8,10 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 
 use super::metrics::{auc, mean, median};
-use super::run::{FrameResult, MethodResult};
+use super::results::{FrameResult, MethodResult};
 use super::{TestShift, MAIN};
-use crate::apps::Result;
 use crate::util::plot::{LinePlot, Series};
+use crate::workflows::Result;
 
 /// Shift figures of a group of maps (all, a true-shift bin, a crop).
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -297,7 +297,7 @@ impl Report {
         }
         if !self.focal_reliability.is_empty() {
             let _ = writeln!(s, "\n## How sure the plane solver is, and how right\n");
-            let _ = writeln!(s, "Maps binned by the solver's focal confidence: median |vertical FOV error| (deg) of the {:.0}-degree guess, the solver, the converged networks and the auto recovery (default; it takes the solver's focal from confidence {:.2}).\n", self.initial_fov, crate::apps::infer::DEFAULT_TRUST_FOCAL);
+            let _ = writeln!(s, "Maps binned by the solver's focal confidence: median |vertical FOV error| (deg) of the {:.0}-degree guess, the solver, the converged networks and the auto recovery (default; it takes the solver's focal from confidence {:.2}).\n", self.initial_fov, crate::infer::DEFAULT_TRUST_FOCAL);
             let _ = writeln!(s, "| focal confidence | n | guess | solver | networks | auto |\n|---|---|---|---|---|---|");
             for r in &self.focal_reliability {
                 let _ = writeln!(s, "| {:.2} .. {:.2} | {} | {:.2} | {:.2} | {:.2} | {:.2} |", r.lo, r.hi, r.n, r.input, r.solver, r.networks, r.auto);

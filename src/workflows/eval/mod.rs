@@ -5,7 +5,7 @@
 //! way a depth model errs: a random scale and an unknown shift, either drawn from the
 //! shift network's training distribution on the scale-free truth (as the factory draws
 //! D*) or a metric shift in metres. The perturbed map goes through the very recovery
-//! `pcmf infer` runs ([`crate::apps::infer::Pcm::prepare`] and [`crate::apps::infer::Pcm::recover`]: normalise, focal, shift,
+//! `pcmf infer` runs ([`crate::infer::Pcm::prepare`] and [`crate::infer::Pcm::recover`]: normalise, focal, shift,
 //! focal, from a fixed initial FOV that knows nothing of the frame), and the corrected
 //! depth is scored against the truth after a scale-only fit (paper, Table 2). Beside the
 //! network: the input itself, the true-target correction (0 by construction) and a
@@ -17,19 +17,21 @@
 
 mod metrics;
 mod report;
+mod results;
 mod run;
 
 pub use metrics::{absrel_of_correction, absrel_of_map, absrel_scale_aligned, auc};
 pub use report::{FocalRow, ReliabilityRow, Report, ShiftRow, SweepRow, CONFIDENCE_EDGES};
-pub use run::{crop_centre, eval_frame, evaluate, perturbed_map, FrameResult, MethodResult};
+pub use results::{FrameResult, MethodResult};
+pub use run::{crop_centre, eval_frame, evaluate, perturbed_map};
 
 use std::path::{Path, PathBuf};
 
-use super::{AppError, Result};
+use super::{Result, WorkflowError};
 use serde::{Deserialize, Serialize};
 
-use crate::apps::infer::{FocalMethod, RecoverOptions};
 use crate::factory::config::BuildConfig;
+use crate::infer::{FocalMethod, RecoverOptions};
 use crate::sample::TaskConfig;
 use crate::sources::frame::Frame;
 
@@ -56,10 +58,10 @@ impl TestShift {
         let range = |v: &[f64], flag: &str| match v {
             [b] => Ok([*b, *b]),
             [lo, hi] if lo <= hi => Ok([*lo, *hi]),
-            v => Err(AppError::Usage(format!("{flag} {v:?} is not LO,HI"))),
+            v => Err(WorkflowError::Usage(format!("{flag} {v:?} is not LO,HI"))),
         };
         Ok(match (shift_m, share) {
-            (Some(_), Some(_)) => return Err(AppError::Usage("give --shift-m or --shift-share, not both".into())),
+            (Some(_), Some(_)) => return Err(WorkflowError::Usage("give --shift-m or --shift-share, not both".into())),
             (Some(v), None) => TestShift::Metric(range(v, "--shift-m")?),
             (None, Some(v)) => TestShift::Share(range(v, "--shift-share")?),
             (None, None) => TestShift::Relative(trained),
@@ -166,7 +168,7 @@ pub fn readers_for(store: Option<&Path>, config: Option<&Path>, sources: &[Strin
         cfg.sources.push(c.into());
     }
     if cfg.sources.is_empty() {
-        return Err(AppError::Usage("nothing to evaluate: give --store, --source or a --config with [[sources]]".into()));
+        return Err(WorkflowError::Usage("nothing to evaluate: give --store, --source or a --config with [[sources]]".into()));
     }
     frame_readers(&cfg, false, max_frames)
 }
