@@ -7,7 +7,6 @@
 //! with ([`crate::sample::network_map`], [`crate::sample::network_cloud`]; contract v2,
 //! `docs/contract.md`), with the normalisation, voxel sizes and voxel cap recorded in the
 //! checkpoints, so inference sees what training saw.
-
 //!
 //! - [`depth_map`]: reading a user's map (PNG, EXR, NPY);
 //! - [`planes`]: the plane solver (focal and shift from the geometry alone);
