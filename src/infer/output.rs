@@ -188,3 +188,33 @@ pub fn infer_paths(pcm: &Pcm, inputs: &[std::path::PathBuf], opts: &InferOptions
     pb.finish_and_clear();
     results
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::infer::InferError;
+
+    #[test]
+    fn inputs_expand_to_the_maps_of_folders_and_lists_and_none_is_an_error() {
+        let tmp = tempfile::tempdir().unwrap();
+        let dir = tmp.path().join("maps");
+        std::fs::create_dir(&dir).unwrap();
+        // Nothing but a colour image: no map.
+        std::fs::write(dir.join("a-image.png"), b"").unwrap();
+        assert!(matches!(expand_inputs(std::slice::from_ref(&dir)), Err(InferError::NoMaps)));
+        // Maps in name order, the colour image left out; a list's lines relative to it.
+        for f in ["b.npy", "a.png", "c.exr"] {
+            std::fs::write(dir.join(f), b"").unwrap();
+        }
+        let list = tmp.path().join("list.txt");
+        std::fs::write(&list, "# a comment\nmaps/c.exr\n\n").unwrap();
+        let got = expand_inputs(&[dir.clone(), list]).unwrap();
+        assert_eq!(got, vec![dir.join("a.png"), dir.join("b.npy"), dir.join("c.exr"), tmp.path().join("maps/c.exr")]);
+        // A list that cannot be read names itself.
+        let missing = tmp.path().join("missing.txt");
+        match expand_inputs(std::slice::from_ref(&missing)) {
+            Err(InferError::Path(e)) => assert!(e.path == missing && e.reason.starts_with("cannot read list"), "{e}"),
+            r => panic!("{r:?}"),
+        }
+    }
+}
