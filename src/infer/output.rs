@@ -160,9 +160,6 @@ pub fn infer_paths(pcm: &Pcm, inputs: &[std::path::PathBuf], opts: &InferOptions
                     Some(dir) => dir.join(format!("{}.ply", input.file_stem().and_then(|s| s.to_str()).unwrap_or("cloud"))),
                     None => input.with_extension("pcm.ply"),
                 };
-                if let Some(d) = ply.parent() {
-                    std::fs::create_dir_all(d).map_err(|e| PathError::new(d, format!("cannot create ({e})")))?;
-                }
                 let colours = match colour_for(input, opts.rgb.as_deref(), single) {
                     Some(c) => {
                         let img = decode::rgb8(&c)?;

@@ -338,9 +338,8 @@ impl Report {
         self.per_frame.iter().map(|r| r.true_fov_deg).fold(f64::NEG_INFINITY, f64::max)
     }
 
-    /// report.json, report.md and the plots, in `dir`.
+    /// report.json, report.md and the plots, in `dir` (created by the atomic writer).
     pub fn write(&self, dir: &Path) -> Result<()> {
-        std::fs::create_dir_all(dir).map_err(|e| crate::util::PathError::new(dir, format!("cannot create ({e})")))?;
         crate::util::atomic::write_bytes(&dir.join("report.json"), serde_json::to_string_pretty(self)?.as_bytes())?;
         crate::util::atomic::write_bytes(&dir.join("report.md"), self.markdown().as_bytes())?;
         let bins: Vec<&ShiftRow> = self.shift_rows.iter().skip(1).filter(|r| r.n > 0).collect();
