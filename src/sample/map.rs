@@ -4,6 +4,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use super::stats::RankPair;
 use super::{percentile_in, positive_stats, PositiveStats, SampleError};
 
 /// What the values of a map are.
@@ -244,4 +245,63 @@ pub fn network_map_into(
         }
     };
     Ok(())
+}
+
+/// What a frame's scale-free truth d*_n tells every map made from it by a shift: its
+/// positive values' count and range, and the order statistics of the normalisation's
+/// percentile.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct TruthOrder {
+    pub st: PositiveStats,
+    pub quantile: RankPair,
+}
+
+impl Normalisation {
+    /// The quantile of a scale-only percentile normalisation of depth maps (p98, median),
+    /// which a shifted map's [`TruthOrder`] gives without selecting; `None` for the others.
+    pub(crate) fn shiftable_quantile(&self) -> Option<f64> {
+        match (self.map, self.mode) {
+            (MapKind::Depth, NormMode::P98) => Some(0.98),
+            (MapKind::Depth, NormMode::Median) => Some(0.5),
+            _ => None,
+        }
+    }
+}
+
+/// [`network_map_into`] of the map p = d*_n + `shift` that [`super::perturb_into`] makes,
+/// without making p, its statistics or its percentile: where every valid pixel stays
+/// positive (fl(min + shift) > 0; rounding is monotone, so then none is dropped), p's
+/// count is the truth's, its range and its percentile's order statistics are the truth's
+/// plus the shift, and one pass writes N(p). The same bits as the long way (a test checks
+/// it). Returns false, with nothing written, where it does not apply (a shift that drops
+/// pixels, a normalisation without [`Normalisation::shiftable_quantile`]).
+pub(crate) fn shifted_network_map_into(
+    truth: &[f32],
+    order: &TruthOrder,
+    shift: f32,
+    width: usize,
+    height: usize,
+    normalisation: &Normalisation,
+    out: &mut NetworkMap,
+) -> bool {
+    let st = PositiveStats { n: order.st.n, min: order.st.min + shift, max: order.st.max + shift };
+    if normalisation.shiftable_quantile().is_none() || st.n == 0 || !(st.min > 0.0) || truth.len() != width * height {
+        return false;
+    }
+    let scale = order.quantile.mapped(|v| v + shift).value();
+    if !(scale > 0.0 && scale.is_finite()) {
+        return false;
+    }
+    let inv_scale = (1.0 / scale) as f32;
+    // As network_map_into: (p - offset) * inv_scale with offset 0.
+    out.dn.clear();
+    out.dn.extend(truth.iter().map(|&d| if d > 0.0 { ((d + shift) - 0.0) * inv_scale } else { f32::NEG_INFINITY }));
+    out.kind = normalisation.map;
+    out.width = width;
+    out.height = height;
+    out.range = ((st.min - 0.0) * inv_scale, (st.max - 0.0) * inv_scale);
+    out.norm = NormParams { offset: 0.0, scale };
+    out.valid_pixels = st.n;
+    (out.median, out.low) = (0.0, 0.0);
+    true
 }

@@ -18,6 +18,7 @@ use crate::geometry::voxel::{voxelise_image, Grid, ImageCloud, VoxelCloud, Voxel
 use crate::sources::frame::Frame;
 
 mod map;
+use map::{shifted_network_map_into, TruthOrder};
 pub mod stats;
 pub mod task;
 
@@ -109,8 +110,18 @@ fn make_samples_in(frame: &Frame, cfg: &SampleSettings, scratch: &mut Scratch) -
     // 1. The scale-free truth d*_n = d* / s (0 where invalid); for disparity maps the truth's
     // disparity 1 / d* made scale-free the same way.
     let seen = cfg.normalisation.map.of_depth(&frame.depth_m);
-    let truth_norm = scale_free_truth(&seen, cfg.normalisation.mode, cfg.min_valid_fraction, select, truth)?;
+    let (truth_norm, order) = scale_free_truth_in(&seen, cfg.normalisation, cfg.min_valid_fraction, select, truth)?;
     let valid = truth_norm.1;
+    // N(d*_n + D) the long way: p, its statistics and its percentile, as inference makes it.
+    let mut long_way = |shift: f32, perturbed: &mut Vec<f32>, map: &mut NetworkMap| -> Result<(), SampleError> {
+        if let Some(order) = &order {
+            if shifted_network_map_into(truth, order, shift, w, h, cfg.normalisation, map) {
+                return Ok(());
+            }
+        }
+        perturb_into(truth, shift, perturbed);
+        network_map_into(perturbed, w, h, cfg.normalisation, 0.0, select, map)
+    };
 
     let mut samples = Vec::new();
     for task in Task::ALL {
@@ -127,8 +138,7 @@ fn make_samples_in(frame: &Frame, cfg: &SampleSettings, scratch: &mut Scratch) -
             let (target, k, correction) = match task {
                 // 2. p = d*_n + D* (a depth model's kind of error), then N(p), as at inference.
                 Task::Shift => {
-                    perturb_into(truth, draw as f32, perturbed);
-                    network_map_into(perturbed, w, h, cfg.normalisation, 0.0, select, map)?;
+                    long_way(draw as f32, perturbed, map)?;
                     (map.norm.target_for(draw), frame.intrinsics.with_focal_scaled(jitter), 0.0)
                 }
                 // 3. N(d*_n) with its true correction (the true shape, as the second focal
@@ -137,11 +147,11 @@ fn make_samples_in(frame: &Frame, cfg: &SampleSettings, scratch: &mut Scratch) -
                 Task::Focal => {
                     let k = frame.intrinsics.with_focal_scaled(draw);
                     if jitter == 0.0 {
-                        network_map_into(truth, w, h, cfg.normalisation, 0.0, select, map)?;
+                        // The truth itself (d + 0 is d, so the shifted path gives its bits).
+                        long_way(0.0, perturbed, map)?;
                         (draw, k, map.norm.target_for(0.0) as f32)
                     } else {
-                        perturb_into(truth, jitter as f32, perturbed);
-                        network_map_into(perturbed, w, h, cfg.normalisation, 0.0, select, map)?;
+                        long_way(jitter as f32, perturbed, map)?;
                         (draw, k, 0.0)
                     }
                 }
@@ -163,19 +173,40 @@ pub fn scale_free_truth(
     select: &mut Vec<f32>,
     out: &mut Vec<f32>,
 ) -> Result<(NormParams, usize), SampleError> {
+    let normalisation = Normalisation { mode, offset: 0.0, map: MapKind::Depth };
+    Ok(scale_free_truth_in(depth, &normalisation, min_valid_fraction, select, out)?.0)
+}
+
+/// [`scale_free_truth`], with the truth's [`TruthOrder`] where the normalisation's
+/// percentile is the truth's own quantile: the order statistics of d*_n are those of d*
+/// times 1 / s (a positive scale keeps the order), so no map made from the truth by a
+/// shift needs a selection of its own.
+fn scale_free_truth_in(
+    depth: &[f32],
+    normalisation: &Normalisation,
+    min_valid_fraction: f64,
+    select: &mut Vec<f32>,
+    out: &mut Vec<f32>,
+) -> Result<((NormParams, usize), Option<TruthOrder>), SampleError> {
+    let mode = normalisation.mode;
     let st = positive_stats(depth);
     let frac = st.n as f64 / depth.len().max(1) as f64;
     if st.n == 0 || frac < min_valid_fraction {
         return Err(SampleError::TooFewValid(100.0 * frac));
     }
-    let s = percentile_in(depth, &st, mode.truth_quantile(), select);
+    let q = stats::quantile_in(depth, &st, mode.truth_quantile(), select).ok_or(SampleError::Flat)?;
+    let s = q.value();
     if !(s > 0.0 && s.is_finite()) {
         return Err(SampleError::Flat);
     }
     let inv = (1.0 / s) as f32;
     out.clear();
     out.extend(depth.iter().map(|&d| if d > 0.0 { d * inv } else { 0.0 }));
-    Ok((NormParams { offset: 0.0, scale: s }, st.n))
+    let scaled = PositiveStats { n: st.n, min: st.min * inv, max: st.max * inv };
+    // (A positive value scaled to 0 would leave the truth's count; then the long way.)
+    let order = (normalisation.shiftable_quantile() == Some(mode.truth_quantile()) && scaled.min > 0.0)
+        .then(|| TruthOrder { st: scaled, quantile: q.mapped(|v| v * inv) });
+    Ok(((NormParams { offset: 0.0, scale: s }, st.n), order))
 }
 
 /// `out` = `truth` + `shift` where the truth is valid; pixels that end up not positive
@@ -495,6 +526,52 @@ mod tests {
         assert!((zmin - 0.8 / 1.3).abs() <= cfg.focal.voxel_size, "{zmin}");
         let zmin_clean = extent(&clean.samples[1].cloud, 2).0;
         assert!((zmin_clean - 0.5).abs() <= cfg.focal.voxel_size, "{zmin_clean}");
+    }
+
+    /// The shifted fast path writes the bits of the long way (perturb, statistics,
+    /// percentile, normalise) for every shift that drops nothing, declines the others, and
+    /// is not offered for a normalisation whose percentile is not the truth's.
+    #[test]
+    fn a_shifted_map_without_selection_has_the_long_ways_bits() {
+        let mut rng = crate::util::seed::rng(7, &[b"shifted fast path"]);
+        let (w, h) = (97, 61);
+        let depth: Vec<f32> = (0..w * h)
+            .map(|i| {
+                if i % 13 == 0 {
+                    0.0
+                } else if i % 29 == 0 {
+                    f32::NAN
+                } else {
+                    rand::RngExt::random_range(&mut rng, 0.3f32..9.0)
+                }
+            })
+            .collect();
+        let (mut select, mut truth, mut perturbed) = (Vec::new(), Vec::new(), Vec::new());
+        for mode in [NormMode::P98, NormMode::Median] {
+            let norm = Normalisation { mode, offset: 0.0, map: MapKind::Depth };
+            let (_, order) = scale_free_truth_in(&depth, &norm, 0.0, &mut select, &mut truth).unwrap();
+            let order = order.expect("p98 and median depth maps have a truth order");
+            let (mut fast, mut slow) = (NetworkMap::default(), NetworkMap::default());
+            let mut taken = 0;
+            for shift in [0.0f32, 1e-7, 0.013, 0.25, 0.8, -0.01, -0.03, -0.2, -0.25] {
+                perturb_into(&truth, shift, &mut perturbed);
+                network_map_into(&perturbed, w, h, &norm, 0.0, &mut select, &mut slow).unwrap();
+                if shifted_network_map_into(&truth, &order, shift, w, h, &norm, &mut fast) {
+                    taken += 1;
+                    assert_eq!(fast.norm, slow.norm, "{mode:?} shift {shift}");
+                    assert_eq!((fast.range, fast.valid_pixels, fast.kind), (slow.range, slow.valid_pixels, slow.kind), "{mode:?} shift {shift}");
+                    assert!(fast.dn.iter().zip(&slow.dn).all(|(a, b)| a.to_bits() == b.to_bits()), "{mode:?} shift {shift}");
+                } else {
+                    // Declined only where the shift pushes the nearest pixel to 0 or below.
+                    assert!(order.st.min + shift <= 0.0, "{mode:?} shift {shift} declined");
+                }
+            }
+            assert!(taken >= 6, "{mode:?}: {taken}");
+        }
+        let minmax = Normalisation { mode: NormMode::Minmax, offset: 0.0, map: MapKind::Depth };
+        assert!(scale_free_truth_in(&depth, &minmax, 0.0, &mut select, &mut truth).unwrap().1.is_none());
+        let disparity = Normalisation { mode: NormMode::P98, offset: 0.0, map: MapKind::Disparity };
+        assert!(scale_free_truth_in(&depth, &disparity, 0.0, &mut select, &mut truth).unwrap().1.is_none());
     }
 
     #[test]

@@ -51,17 +51,46 @@ pub fn percentile(values: &[f32], q: f64) -> f64 {
 
 /// [`percentile`] given the values' stats, with a scratch buffer.
 pub fn percentile_in(values: &[f32], st: &PositiveStats, q: f64, buf: &mut Vec<f32>) -> f64 {
+    quantile_in(values, st, q, buf).map_or(f64::NAN, |r| r.value())
+}
+
+/// The two order statistics a percentile interpolates between, and where between them.
+/// A monotone map of every value (a positive scale, a shift that keeps every value
+/// positive) maps them to the order statistics of the mapped values, so the percentile of
+/// the mapped values follows without selecting again ([`RankPair::mapped`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RankPair {
+    /// The lower one, rank floor(q (n - 1)), and the next.
+    pub a: f32,
+    pub b: f32,
+    pub frac: f64,
+}
+
+impl RankPair {
+    /// The linear-interpolated percentile, as [`percentile_in`] returns it.
+    pub fn value(&self) -> f64 {
+        if self.frac == 0.0 {
+            return self.a as f64;
+        }
+        self.a as f64 + self.frac * (self.b as f64 - self.a as f64)
+    }
+
+    /// The pair of the values mapped by a non-decreasing `f`.
+    pub fn mapped(&self, f: impl Fn(f32) -> f32) -> Self {
+        Self { a: f(self.a), b: f(self.b), frac: self.frac }
+    }
+}
+
+/// The [`RankPair`] of the `q` percentile of the positive values; `None` when there are none.
+pub fn quantile_in(values: &[f32], st: &PositiveStats, q: f64, buf: &mut Vec<f32>) -> Option<RankPair> {
     if st.n == 0 {
-        return f64::NAN;
+        return None;
     }
     let pos = q * (st.n - 1) as f64;
     let lo = pos.floor() as usize;
     let frac = pos - lo as f64;
     let (a, b) = select_rank_pair(values, st, lo, buf);
-    if frac == 0.0 {
-        return a as f64;
-    }
-    a as f64 + frac * (b as f64 - a as f64)
+    Some(RankPair { a, b, frac })
 }
 
 /// The positive elements of rank k and k + 1 (0-based, ascending; k + 1 clamped to the
