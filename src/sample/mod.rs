@@ -112,8 +112,9 @@ fn make_samples_in(frame: &Frame, cfg: &SampleSettings, scratch: &mut Scratch) -
     let seen = cfg.normalisation.map.of_depth(&frame.depth_m);
     let (truth_norm, order) = scale_free_truth_in(&seen, cfg.normalisation, cfg.min_valid_fraction, select, truth)?;
     let valid = truth_norm.1;
-    // N(d*_n + D) the long way: p, its statistics and its percentile, as inference makes it.
-    let mut long_way = |shift: f32, perturbed: &mut Vec<f32>, map: &mut NetworkMap| -> Result<(), SampleError> {
+    // N(d*_n + D): from the truth's order statistics where no pixel is dropped, else the
+    // long way (p, its statistics, its percentile), as inference makes it; the same bits.
+    let mut shifted_map = |shift: f32, perturbed: &mut Vec<f32>, map: &mut NetworkMap| -> Result<(), SampleError> {
         if let Some(order) = &order {
             if shifted_network_map_into(truth, order, shift, w, h, cfg.normalisation, map) {
                 return Ok(());
@@ -138,7 +139,7 @@ fn make_samples_in(frame: &Frame, cfg: &SampleSettings, scratch: &mut Scratch) -
             let (target, k, correction) = match task {
                 // 2. p = d*_n + D* (a depth model's kind of error), then N(p), as at inference.
                 Task::Shift => {
-                    long_way(draw as f32, perturbed, map)?;
+                    shifted_map(draw as f32, perturbed, map)?;
                     (map.norm.target_for(draw), frame.intrinsics.with_focal_scaled(jitter), 0.0)
                 }
                 // 3. N(d*_n) with its true correction (the true shape, as the second focal
@@ -148,10 +149,10 @@ fn make_samples_in(frame: &Frame, cfg: &SampleSettings, scratch: &mut Scratch) -
                     let k = frame.intrinsics.with_focal_scaled(draw);
                     if jitter == 0.0 {
                         // The truth itself (d + 0 is d, so the shifted path gives its bits).
-                        long_way(0.0, perturbed, map)?;
+                        shifted_map(0.0, perturbed, map)?;
                         (draw, k, map.norm.target_for(0.0) as f32)
                     } else {
-                        long_way(jitter as f32, perturbed, map)?;
+                        shifted_map(jitter as f32, perturbed, map)?;
                         (draw, k, 0.0)
                     }
                 }
