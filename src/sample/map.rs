@@ -227,24 +227,29 @@ pub fn network_map_into(
     if !(norm.scale > 0.0 && norm.scale.is_finite()) {
         return Err(SampleError::Flat);
     }
+    write_normalised(p.iter().copied(), &st, norm, width, height, normalisation.map, out);
+    if normalisation.map == MapKind::Disparity {
+        let (offset, inv_scale) = (norm.offset as f32, (1.0 / norm.scale) as f32);
+        let mut at = |q: f64| ((percentile_in(p, &st, q, scratch) as f32) - offset) * inv_scale;
+        (out.median, out.low) = (at(0.5), at(0.02));
+    }
+    Ok(())
+}
+
+/// N(p) = (p - offset) / scale of a map p (not positive = no data, -inf in N) whose
+/// positive values' statistics are `st`, into `out` (a depth map's median and low at 0).
+fn write_normalised(p: impl Iterator<Item = f32>, st: &PositiveStats, norm: NormParams, width: usize, height: usize, kind: MapKind, out: &mut NetworkMap) {
     let inv_scale = (1.0 / norm.scale) as f32;
     let offset = norm.offset as f32;
     out.dn.clear();
-    out.dn.extend(p.iter().map(|&d| if d > 0.0 { (d - offset) * inv_scale } else { f32::NEG_INFINITY }));
-    out.kind = normalisation.map;
+    out.dn.extend(p.map(|d| if d > 0.0 { (d - offset) * inv_scale } else { f32::NEG_INFINITY }));
+    out.kind = kind;
     out.width = width;
     out.height = height;
     out.range = ((st.min - offset) * inv_scale, (st.max - offset) * inv_scale);
     out.norm = norm;
     out.valid_pixels = st.n;
-    (out.median, out.low) = match normalisation.map {
-        MapKind::Depth => (0.0, 0.0),
-        MapKind::Disparity => {
-            let mut at = |q: f64| ((percentile_in(p, &st, q, scratch) as f32) - offset) * inv_scale;
-            (at(0.5), at(0.02))
-        }
-    };
-    Ok(())
+    (out.median, out.low) = (0.0, 0.0);
 }
 
 /// What a frame's scale-free truth d*_n tells every map made from it by a shift: its
@@ -272,7 +277,7 @@ impl Normalisation {
 /// without making p, its statistics or its percentile: where every valid pixel stays
 /// positive (fl(min + shift) > 0; rounding is monotone, so then none is dropped), p's
 /// count is the truth's, its range and its percentile's order statistics are the truth's
-/// plus the shift, and one pass writes N(p). The same bits as the long way (a test checks
+/// plus the shift, and one pass writes N(p) as [`network_map_into`] writes it. The same bits as the long way (a test checks
 /// it). Returns false, with nothing written, where it does not apply (a shift that drops
 /// pixels, a normalisation without [`Normalisation::shiftable_quantile`]).
 pub(crate) fn shifted_network_map_into(
@@ -292,16 +297,7 @@ pub(crate) fn shifted_network_map_into(
     if !(scale > 0.0 && scale.is_finite()) {
         return false;
     }
-    let inv_scale = (1.0 / scale) as f32;
-    // As network_map_into: (p - offset) * inv_scale with offset 0.
-    out.dn.clear();
-    out.dn.extend(truth.iter().map(|&d| if d > 0.0 { ((d + shift) - 0.0) * inv_scale } else { f32::NEG_INFINITY }));
-    out.kind = normalisation.map;
-    out.width = width;
-    out.height = height;
-    out.range = ((st.min - 0.0) * inv_scale, (st.max - 0.0) * inv_scale);
-    out.norm = NormParams { offset: 0.0, scale };
-    out.valid_pixels = st.n;
-    (out.median, out.low) = (0.0, 0.0);
+    let p = truth.iter().map(|&d| super::perturbed(d, shift));
+    write_normalised(p, &st, NormParams { offset: 0.0, scale }, width, height, normalisation.map, out);
     true
 }

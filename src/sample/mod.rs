@@ -214,14 +214,18 @@ fn scale_free_truth_in(
 /// are no data (0), as in a user's map.
 pub fn perturb_into(truth: &[f32], shift: f32, out: &mut Vec<f32>) {
     out.clear();
-    out.extend(truth.iter().map(|&d| {
-        let p = d + shift;
-        if d > 0.0 && p > 0.0 {
-            p
-        } else {
-            0.0
-        }
-    }));
+    out.extend(truth.iter().map(|&d| perturbed(d, shift)));
+}
+
+/// One pixel of [`perturb_into`]'s map.
+#[inline(always)]
+fn perturbed(d: f32, shift: f32) -> f32 {
+    let p = d + shift;
+    if d > 0.0 && p > 0.0 {
+        p
+    } else {
+        0.0
+    }
 }
 
 /// The cloud a network sees: N(p) - `correction` unprojected with `k` and voxelised (at
