@@ -290,6 +290,12 @@ fn the_default_recovery_leaves_a_right_map_alone_and_says_who_decided() {
                 "networks" => assert!(r.shift.abs() <= t.abs() + 1e-12 && r.shift * t >= 0.0, "{} vs {t} (sd {sd})", r.shift),
                 // Turned down by the planes: the map keeps its depth.
                 "planes" => assert_eq!(r.shift, 0.0),
+                // Moved by the planes to their flattest shift between 0 and the proposal.
+                "networks+planes" => {
+                    assert!(r.shift * t > 0.0 && r.shift.abs() < t.abs(), "{} vs {t}", r.shift);
+                    let (f, f0) = (sol.flatness_at(r.shift).unwrap(), sol.flatness_at(0.0).unwrap());
+                    assert!(f < f0 / (1.0 + RecoverOptions::default().flat_tie), "flatness {f} at {} vs {f0} as given", r.shift);
+                }
                 other => panic!("shift decided by {other}"),
             }
         }
@@ -346,6 +352,42 @@ fn the_default_recovery_averages_its_network_passes_over_views() {
     assert!(auto.iter().all(|(_, v)| *v == 4), "{auto:?}");
     let net = asked(&RecoverOptions::with_method(FocalMethod::Net));
     assert!(net.iter().any(|(t, _)| *t == Task::Shift) && net.iter().all(|(_, v)| *v == 1), "{net:?}");
+}
+
+#[test]
+fn an_ensemble_answers_the_mean_of_its_members_and_refuses_members_that_see_other_clouds() {
+    let (shift, focal) = models();
+    // A second focal network: the same store and config, another seed.
+    let tmp = tempfile::tempdir().unwrap();
+    let mut tc = common::small();
+    tc.optim.epochs = 1;
+    tc.seed = 7;
+    let other = tmp.path().join("focal-7");
+    train(&TrainOptions { task: Task::Focal, store: common::store(), config: tc, out: other.clone(), resume: false, device: common::device(), quiet: true })
+        .unwrap();
+    let one = |f: &Path| Pcm::load(&shift, f, common::device()).unwrap();
+    let (a, b) = (one(&focal), one(&other));
+    let both = Pcm::load_ensembles(std::slice::from_ref(&shift), &[focal.clone(), other.clone()], common::device()).unwrap();
+    let twice = Pcm::load_ensembles(std::slice::from_ref(&shift), &[focal.clone(), focal.clone()], common::device()).unwrap();
+    assert_eq!((both.members(Task::Focal), both.members(Task::Shift)), (2, 1));
+    let frame = boxroom_frame(3);
+    let map = a.prepare(&decode::Plane { width: frame.width, height: frame.height, data: frame.depth_m.clone() }, Path::new("x")).unwrap();
+    let f0 = pcm_factory::geometry::camera::focal_from_fov(60.0, frame.height);
+    let k0 = pcm_factory::geometry::camera::Intrinsics::centred(f0, f0, frame.width, frame.height);
+    let (ya, yb) = (a.predict(Task::Focal, &map, 0.0, &k0).unwrap().0, b.predict(Task::Focal, &map, 0.0, &k0).unwrap().0);
+    assert!((ya - yb).abs() > 1e-6, "two seeds answer alike ({ya} {yb}): the mean below would prove nothing");
+    let y = both.predict(Task::Focal, &map, 0.0, &k0).unwrap().0;
+    assert!((y - 0.5 * (ya + yb)).abs() < 1e-6, "ensemble {y}, members {ya} and {yb}");
+    // The same member twice is the member, bit for bit; the shift network is untouched.
+    assert_eq!(twice.predict(Task::Focal, &map, 0.0, &k0).unwrap().0, ya);
+    assert_eq!(both.predict(Task::Shift, &map, 0.0, &k0).unwrap().0, a.predict(Task::Shift, &map, 0.0, &k0).unwrap().0);
+    // A shift network among focal members, and members trained on other maps, are refused.
+    let e = Pcm::load_ensembles(std::slice::from_ref(&shift), &[focal.clone(), shift.clone()], common::device()).map(|_| ()).unwrap_err().to_string();
+    assert!(e.contains("--focal-model is a shift network") && e.contains(&shift.display().to_string()), "{e}");
+    let (_, _, disparity_focal) = disparity_models();
+    let e = Pcm::load_ensembles(std::slice::from_ref(&shift), &[focal.clone(), disparity_focal.clone()], common::device()).map(|_| ()).unwrap_err().to_string();
+    assert!(e.contains("must see the same clouds") && e.contains(&disparity_focal.display().to_string()), "{e}");
+    assert!(!e.contains('\n'), "one line: {e}");
 }
 
 #[test]

@@ -15,10 +15,13 @@ pub struct Args {
     /// Frames of any source instead, KIND:PATH; repeatable.
     #[arg(long = "source", value_name = "KIND:PATH")]
     sources: Vec<String>,
-    #[arg(long)]
-    shift_model: PathBuf,
-    #[arg(long)]
-    focal_model: PathBuf,
+    /// The shift network's checkpoint (a run folder or its .json); several, comma-separated
+    /// or repeated, make an ensemble whose outputs are averaged.
+    #[arg(long, value_delimiter = ',', required = true)]
+    shift_model: Vec<PathBuf>,
+    /// The focal network's checkpoint; several make an ensemble, as for --shift-model.
+    #[arg(long, value_delimiter = ',', required = true)]
+    focal_model: Vec<PathBuf>,
     #[arg(long)]
     out: PathBuf,
     /// A build config whose sources are evaluated (every frame), e.g. a `custom` layout.
@@ -59,14 +62,14 @@ pub struct Args {
 
 pub fn run(a: Args) -> Result<()> {
     pcm_factory::util::keep_freed_memory();
-    let mut pcm = Pcm::load(&a.shift_model, &a.focal_model, a.device.device)?;
+    let mut pcm = Pcm::load_ensembles(&a.shift_model, &a.focal_model, a.device.device)?;
     pcm.views = a.views.n;
     let readers = readers_for(a.store.as_deref(), a.config.as_deref(), &a.sources, a.max_frames)?;
     if a.crop.iter().any(|&c| !(c > 0.0 && c <= 1.0)) {
         bail!("--crop {:?}: each crop is a fraction in (0, 1]", a.crop);
     }
     if let Some(m) = a.map {
-        pcm.accepts(m.into()).map_err(|e| anyhow::anyhow!("{e}: {}", a.shift_model.display()))?;
+        pcm.accepts(m.into()).map_err(|e| anyhow::anyhow!("{e}: {}", a.shift_model[0].display()))?;
     }
     let shift = TestShift::from_cli(a.shift_m.as_deref(), a.shift_share.as_deref(), pcm.shift_draws)?;
     if matches!(shift, TestShift::Metric(_)) && pcm.map_kind() == pcm_factory::sample::MapKind::Disparity {

@@ -27,10 +27,13 @@ pub struct Args {
     /// Initial focal length in pixels instead of a FOV.
     #[arg(long)]
     focal: Option<f64>,
-    #[arg(long)]
-    shift_model: PathBuf,
-    #[arg(long)]
-    focal_model: PathBuf,
+    /// The shift network's checkpoint (a run folder or its .json); several, comma-separated
+    /// or repeated, make an ensemble whose outputs are averaged.
+    #[arg(long, value_delimiter = ',', required = true)]
+    shift_model: Vec<PathBuf>,
+    /// The focal network's checkpoint; several make an ensemble, as for --shift-model.
+    #[arg(long, value_delimiter = ',', required = true)]
+    focal_model: Vec<PathBuf>,
     /// One input: the PLY to write (JSON beside). Several: a folder. Default: beside each input.
     #[arg(long)]
     out: Option<PathBuf>,
@@ -89,10 +92,10 @@ impl RecoverArgs {
 
 pub fn run(a: Args) -> Result<()> {
     pcm_factory::util::keep_freed_memory();
-    let mut pcm = Pcm::load(&a.shift_model, &a.focal_model, a.device.device)?;
+    let mut pcm = Pcm::load_ensembles(&a.shift_model, &a.focal_model, a.device.device)?;
     pcm.views = a.views.n;
     let kind = if a.disparity { MapKind::Disparity } else { MapKind::Depth };
-    pcm.accepts(kind).map_err(|e| anyhow::anyhow!("{e} (--disparity says they are disparity): {}", a.shift_model.display()))?;
+    pcm.accepts(kind).map_err(|e| anyhow::anyhow!("{e} (--disparity says they are disparity): {}", a.shift_model[0].display()))?;
     let inputs = expand_inputs(&a.depth)?;
     let opts =
         InferOptions { kind, scale: a.scale, fov_deg: a.fov, focal_px: a.focal, rgb: a.rgb, out: a.out, recover: a.recover.options()?, progress: !a.quiet };

@@ -1,7 +1,7 @@
 //! The two networks loaded as one PCM ([`Pcm`]): the checkpoints, the clouds their passes
 //! see and the passes themselves.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 
 use super::{InferError, Result};
@@ -25,10 +25,13 @@ pub const DEFAULT_TRUST_FOCAL: f64 = 0.5;
 /// shift is capped at (1 - NEAREST_KEPT) min N(p), see [`Pcm::recover`]).
 pub const NEAREST_KEPT: f64 = 0.1;
 
-/// The two trained networks and the sample settings they were trained with.
+/// The two trained networks and the sample settings they were trained with. Each network
+/// may be an ensemble: several trainings of one task (e.g. other seeds) whose outputs are
+/// averaged row by row, which removes the part of a network's error that is one
+/// training's luck (`docs/focal.md`, "An ensemble of focal networks").
 pub struct Pcm {
-    shift: Mutex<Loaded>,
-    focal: Mutex<Loaded>,
+    shift: Vec<Mutex<Loaded>>,
+    focal: Vec<Mutex<Loaded>>,
     device: Device,
     pub normalisation: Normalisation,
     shift_voxel: f32,
@@ -51,6 +54,42 @@ pub struct Pcm {
     pub views: usize,
 }
 
+/// The members of one task's ensemble and the first one's build config; every member must
+/// be a network of `task` made on the same samples' settings.
+fn load_members(task: Task, flag: &str, paths: &[PathBuf], device: Device) -> Result<(Vec<Mutex<Loaded>>, BuildConfig)> {
+    let Some(first) = paths.first() else {
+        return Err(InferError::Networks(format!("{flag} names no checkpoint")));
+    };
+    let mut members = Vec::with_capacity(paths.len());
+    let mut config: Option<(BuildConfig, usize)> = None;
+    for path in paths {
+        let l = checkpoint::load(path, device)?;
+        if l.meta.task != task {
+            return Err(InferError::Networks(format!("{flag} is a {} network: {}", l.meta.task.name(), path.display())));
+        }
+        let c = build_config_of(&l, path)?;
+        let points = l.meta.train.data.points;
+        if let Some((c0, p0)) = &config {
+            let voxel = |c: &BuildConfig| match task {
+                Task::Shift => c.shift.voxel_size,
+                Task::Focal => c.focal.voxel_size,
+            };
+            if c.normalisation != c0.normalisation || voxel(&c) != voxel(c0) || points != *p0 {
+                return Err(InferError::Networks(format!(
+                    "the {} networks of an ensemble must see the same clouds (normalisation, voxel size, points): {} and {}",
+                    task.name(),
+                    first.display(),
+                    path.display()
+                )));
+            }
+        } else {
+            config = Some((c, points));
+        }
+        members.push(Mutex::new(l));
+    }
+    Ok((members, config.expect("one member at least").0))
+}
+
 fn build_config_of(l: &Loaded, path: &Path) -> Result<BuildConfig> {
     let mut v = l.meta.store.build_config.clone();
     if let Some(o) = v.as_object_mut() {
@@ -61,18 +100,23 @@ fn build_config_of(l: &Loaded, path: &Path) -> Result<BuildConfig> {
 }
 
 impl Pcm {
+    /// One shift and one focal network.
     pub fn load(shift_ckpt: &Path, focal_ckpt: &Path, device: Device) -> Result<Self> {
-        let shift = checkpoint::load(shift_ckpt, device)?;
-        let focal = checkpoint::load(focal_ckpt, device)?;
-        if shift.meta.task != Task::Shift {
-            return Err(InferError::Networks(format!("--shift-model is a {} network: {}", shift.meta.task.name(), shift_ckpt.display())));
-        }
-        if focal.meta.task != Task::Focal {
-            return Err(InferError::Networks(format!("--focal-model is a {} network: {}", focal.meta.task.name(), focal_ckpt.display())));
-        }
-        let (sc, fc) = (build_config_of(&shift, shift_ckpt)?, build_config_of(&focal, focal_ckpt)?);
-        let (shift_range, focal_range) = (shift.meta.store.target_range, focal.meta.store.target_range);
-        let (shift_mean, focal_mean) = (shift.meta.store.target_mean, focal.meta.store.target_mean);
+        Self::load_ensembles(&[shift_ckpt.to_path_buf()], &[focal_ckpt.to_path_buf()], device)
+    }
+
+    /// Ensembles of shift and focal networks (one or more checkpoints each). The members of
+    /// one task must have been trained on the same samples' settings (normalisation, voxel
+    /// size, points); their training ranges and mean targets are the first member's.
+    pub fn load_ensembles(shift_ckpts: &[PathBuf], focal_ckpts: &[PathBuf], device: Device) -> Result<Self> {
+        let (shift, sc) = load_members(Task::Shift, "--shift-model", shift_ckpts, device)?;
+        let (focal, fc) = load_members(Task::Focal, "--focal-model", focal_ckpts, device)?;
+        let (shift_ckpt, focal_ckpt) = (&shift_ckpts[0], &focal_ckpts[0]);
+        let (s0, f0) = (shift[0].lock().expect("network lock"), focal[0].lock().expect("network lock"));
+        let (shift_range, focal_range) = (s0.meta.store.target_range, f0.meta.store.target_range);
+        let (shift_mean, focal_mean) = (s0.meta.store.target_mean, f0.meta.store.target_mean);
+        let (shift_points, focal_points) = (s0.meta.train.data.points, f0.meta.train.data.points);
+        drop((s0, f0));
         if sc.normalisation.map != fc.normalisation.map {
             return Err(InferError::Networks(format!(
                 "the shift network was trained on {} maps, the focal network on {} maps: {} and {}",
@@ -92,10 +136,10 @@ impl Pcm {
             )));
         }
         Ok(Self {
-            shift_points: shift.meta.train.data.points,
-            focal_points: focal.meta.train.data.points,
-            shift: Mutex::new(shift),
-            focal: Mutex::new(focal),
+            shift_points,
+            focal_points,
+            shift,
+            focal,
             device,
             normalisation: sc.normalisation,
             shift_voxel: sc.shift.voxel_size,
@@ -108,6 +152,14 @@ impl Pcm {
             shift_draws: sc.shift,
             views: 1,
         })
+    }
+
+    /// How many networks answer each task's passes.
+    pub fn members(&self, task: Task) -> usize {
+        match task {
+            Task::Shift => self.shift.len(),
+            Task::Focal => self.focal.len(),
+        }
     }
 
     /// The kind of map the networks were trained on: depth or disparity.
@@ -175,19 +227,33 @@ impl Pcm {
     }
 
     /// The network's output for each row of `rows` ([rows, 3, points] flattened), in one
-    /// forward pass (batch norm in inference mode: rows do not see each other).
+    /// forward pass per member (batch norm in inference mode: rows do not see each other);
+    /// an ensemble's is the mean of its members' outputs, summed in member order.
     pub(crate) fn forward_rows(&self, task: Task, rows: &[f32]) -> Result<Vec<f64>, PassError> {
-        let (points, net) = match task {
+        let (points, nets) = match task {
             Task::Shift => (self.shift_points, &self.shift),
             Task::Focal => (self.focal_points, &self.focal),
         };
         let t = Tensor::from_slice(rows).view([-1, 3, points as i64]).to_device(self.device);
-        let net = net.lock().expect("network lock");
-        tch::no_grad(|| net.model.forward_t(&t, false))
-            .to_kind(tch::Kind::Double)
-            .view([-1])
-            .try_into()
-            .map_err(|e: tch::TchError| PassError::Output { task: task.name(), reason: e.to_string() })
+        let mut sum: Vec<f64> = Vec::new();
+        for net in nets {
+            let net = net.lock().expect("network lock");
+            let out: Vec<f64> = tch::no_grad(|| net.model.forward_t(&t, false))
+                .to_kind(tch::Kind::Double)
+                .view([-1])
+                .try_into()
+                .map_err(|e: tch::TchError| PassError::Output { task: task.name(), reason: e.to_string() })?;
+            if sum.is_empty() {
+                sum = out;
+            } else {
+                sum.iter_mut().zip(&out).for_each(|(s, o)| *s += o);
+            }
+        }
+        if nets.len() > 1 {
+            let n = nets.len() as f64;
+            sum.iter_mut().for_each(|s| *s /= n);
+        }
+        Ok(sum)
     }
 
     /// The plane solver's answer for a map (seen from the initial focal `k0.fy`), searched

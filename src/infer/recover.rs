@@ -32,7 +32,8 @@ pub struct Decision {
     pub focal: &'static str,
     /// `planes` (the shift the planes justify, 0 for a map as flat as given, or 0 where they
     /// turned the shift network's down), `networks` (the shift network's, shrunk by its
-    /// spread) or `none`.
+    /// spread), `networks+planes` (the shift between 0 and the network's that leaves the
+    /// planes flattest) or `none`.
     pub shift: &'static str,
     /// The solver's confidences ([`crate::infer::planes::Solution::focal_confidence`],
     /// [`crate::infer::planes::Solution::shift_confidence`]); 0 where it did not run.
@@ -173,32 +174,58 @@ impl Pcm {
         let auto = o.focal_method == FocalMethod::Auto;
         let shift_views = if auto { self.views.max(o.shift_views) } else { self.views };
         let focal_views = if auto { self.views.max(o.focal_views) } else { self.views };
-        let shift_pass = |k: &Intrinsics, steps: &mut Vec<Step>, decision: &mut Decision| -> Result<f64> {
+        // A shift pass gives two shifts: the one the next focal pass sees, and the one the
+        // map is given if this pass is the last.
+        let shift_pass = |k: &Intrinsics, steps: &mut Vec<Step>, decision: &mut Decision| -> Result<(f64, f64)> {
             let (d, sd, n) = passes(Task::Shift, 0.0, k, shift_views)?;
             let mut t = self.clamp_shift(p, d);
+            let mut settled = t;
             decision.shift = "networks";
             if auto {
                 // Shrink toward 0 (the map as given) as the views disagree: t^2 / (t^2 + sd^2).
                 t *= t * t / (t * t + sd * sd).max(1e-300);
+                settled = t;
                 decision.network_shift = Some(d);
                 decision.network_shift_spread = Some(sd);
                 // Where the map shows planes, they judge the proposal even if they cannot fix
-                // the shift themselves: a shift that does not flatten them clearly is not taken.
-                if let Some(sol) = &sol {
-                    if let (Some(f0), Some(ft)) = (sol.flatness_at(0.0), sol.flatness_at(t)) {
-                        if !(f0 >= o.min_gain * ft) {
-                            t = 0.0;
+                // the shift themselves.
+                if let (Some(sol), Some(f0)) = (&sol, sol.as_ref().and_then(|s| s.flatness_at(0.0))) {
+                    // The focal passes see the proposal unless it leaves the planes less flat
+                    // than as given (then the map as given).
+                    let vetoed = sol.flatness_at(t).is_some_and(|ft| !(f0 >= ft));
+                    if vetoed {
+                        t = 0.0;
+                    }
+                    // The map is given the shift between 0 and the proposal that leaves the
+                    // planes flattest, and keeps its depth wherever it is within `flat_tie`
+                    // of that (`docs/focal.md`: one rule for both measured worse focals).
+                    // Disparity maps, whose planes' cost is another measure and for which
+                    // this was not measured, keep what the focal passes see.
+                    if p.kind == MapKind::Disparity {
+                        settled = t;
+                        if vetoed {
                             decision.shift = "planes";
+                        }
+                    }
+                    if let Some((best, at)) = sol.flattest_between(settled).filter(|_| p.kind == MapKind::Depth) {
+                        if f0 <= (1.0 + o.flat_tie) * best {
+                            settled = 0.0;
+                            decision.shift = "planes";
+                        } else if at != settled {
+                            settled = at;
+                            decision.shift = "networks+planes";
                         }
                     }
                 }
             }
             steps.push(Step { network: "shift", output: d, used: t, focal_px: k.fy, shift: t, voxels: n, spread: sd });
-            Ok(t)
+            Ok((t, settled))
         };
+        // The shift the map is given after the last shift pass.
+        let mut settled = None;
         if networks && focal_fixed {
             // The solver's focal, the shift network's shift.
-            shift = shift_pass(&k, &mut steps, &mut decision)?;
+            settled = Some(shift_pass(&k, &mut steps, &mut decision)?.1);
         } else if networks {
             // Focal, then shift, then focal again, ... (the reference stops after the second
             // focal pass); converged once a focal pass after a shift pass changes the focal by
@@ -228,8 +255,13 @@ impl Pcm {
                     continue;
                 }
                 // Shift: the network sees the uncorrected map under the current focal.
-                shift = shift_pass(&k, &mut steps, &mut decision)?;
+                let (seen, given) = shift_pass(&k, &mut steps, &mut decision)?;
+                shift = seen;
+                settled = Some(given);
             }
+        }
+        if let Some(s) = settled {
+            shift = s;
         }
         let dropped = p.dn.iter().filter(|&&z| z.is_finite() && z - (shift as f32) <= 0.0).count();
         Ok(Recovery {
@@ -336,10 +368,10 @@ pub struct RecoverOptions {
     /// the pixels (the training frames have it nearly everywhere; the rest is left to the
     /// solver, or left as given).
     pub min_network_valid: f64,
-    /// `Auto`: where the map shows planes, the shift network's shift is taken only if it
-    /// makes them this much flatter than the map as given (flatness unshifted over flatness
-    /// at the shift); else the map keeps its depth.
-    pub min_gain: f64,
+    /// `Auto`: where the map shows planes, the shift network's proposal t is replaced by the
+    /// shift of [0, t] that leaves them flattest, and by 0 (the map as given) where the map's
+    /// planes as given are within this share of that flatness (a tie goes to the map as given).
+    pub flat_tie: f64,
 }
 
 impl Default for RecoverOptions {
@@ -356,7 +388,7 @@ impl Default for RecoverOptions {
             shift_views: 4,
             focal_views: 4,
             min_network_valid: 0.3,
-            min_gain: 1.0,
+            flat_tie: 0.02,
         }
     }
 }

@@ -193,11 +193,35 @@ impl Solution {
         profile_at(&self.profile, t)
     }
 
+    /// The flattest the planes get between the map as given (shift 0) and a shift `t`, and
+    /// where (see [`flattest_in`]).
+    pub fn flattest_between(&self, t: f64) -> Option<(f64, f64)> {
+        flattest_in(&self.profile, t)
+    }
+
     /// The same answer seen from another initial focal `f0` (pixels): the solver works in
     /// its reference cloud, so only the ratio changes.
     pub fn seen_from(&self, f0: f64) -> Solution {
         Solution { focal_ratio: if self.focal_ok { f0 / self.focal_px } else { 1.0 }, ..self.clone() }
     }
+}
+
+/// The minimum of a flatness profile over its points between 0 and `t` and at `t` itself
+/// (interpolated), with its shift; of equal values the one nearest 0. None where the profile
+/// does not reach `t`.
+fn flattest_in(profile: &[[f64; 2]], t: f64) -> Option<(f64, f64)> {
+    let (lo, hi) = (t.min(0.0), t.max(0.0));
+    let mut best: Option<(f64, f64)> = None;
+    let mut consider = |f: f64, at: f64| {
+        if f.is_finite() && best.is_none_or(|(b, a): (f64, f64)| f < b || (f == b && at.abs() < a.abs())) {
+            best = Some((f, at));
+        }
+    };
+    for &[at, f] in profile.iter().filter(|q| q[0] >= lo && q[0] <= hi) {
+        consider(f, at);
+    }
+    consider(profile_at(profile, t)?, t);
+    best
 }
 
 /// A flatness profile's value at `t`: exact at its points, linear between them; None without
@@ -271,6 +295,22 @@ mod tests {
     use crate::sample::MapKind;
     use nalgebra::Vector3;
     use rand::RngExt;
+
+    #[test]
+    fn the_flattest_shift_between_0_and_a_proposal_is_the_profiles_minimum_there() {
+        // Flattest at 0.3: a proposal beyond it stops there, one short of it stays, and a
+        // proposal on the other side of 0 is left as given (0).
+        let profile: Vec<[f64; 2]> = (0..=20).map(|i| -0.5 + 0.05 * i as f64).map(|t| [t, 1.0 + (t - 0.3).powi(2)]).collect();
+        let (f, at) = flattest_in(&profile, 0.5).unwrap();
+        assert!((at - 0.3).abs() < 1e-12 && (f - 1.0).abs() < 1e-12, "{at} {f}");
+        let (f, at) = flattest_in(&profile, 0.12).unwrap();
+        assert!((at - 0.12).abs() < 1e-12 && (f - (1.0 + 0.18f64.powi(2))).abs() < 1e-3, "{at} {f}");
+        assert_eq!(flattest_in(&profile, -0.2).unwrap().1, 0.0);
+        // Flat everywhere: the tie goes to the map as given; beyond the profile: no answer.
+        let flat: Vec<[f64; 2]> = (0..=4).map(|i| [-0.2 + 0.1 * i as f64, 2.0]).collect();
+        assert_eq!(flattest_in(&flat, 0.15), Some((2.0, 0.0)));
+        assert_eq!(flattest_in(&flat, 0.5), None);
+    }
 
     /// A box room, its depth shifted by `shift` and seen with the focal scaled by k.
     fn case(index: usize, shift: f64, k: f64) -> (Solution, f64, f64) {

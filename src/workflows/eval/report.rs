@@ -227,7 +227,7 @@ impl Report {
         if self.map == crate::sample::MapKind::Disparity {
             let _ = writeln!(s, "Disparity maps q = a / d + c: the recovered depth 1 / (q - shift) is scored; \"input\" is the plain inversion 1 / q.\n");
         }
-        let _ = writeln!(s, "Scale-aligned AbsRel against the truth; in brackets the share of the input's AbsRel removed. Networks: the reference's focal, shift, focal, and passes until the focal settles; planes: the plane solver alone; both: the solver where its planes agree, the networks elsewhere; auto (the default of pcmf infer): the solver where it is sure, the networks elsewhere, their shift turned down where it bends the planes.\n");
+        let _ = writeln!(s, "Scale-aligned AbsRel against the truth; in brackets the share of the input's AbsRel removed. Networks: the reference's focal, shift, focal, and passes until the focal settles; planes: the plane solver alone; both: the solver where its planes agree, the networks elsewhere; auto (the default of pcmf infer): the solver where it is sure, the networks elsewhere, their shift replaced by the one between 0 and theirs that leaves the planes flattest.\n");
         let row = |s: &mut String, r: &ShiftRow| {
             // The change relative to the input means nothing when the input is already right.
             let pc = |a: f64| {

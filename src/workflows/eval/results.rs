@@ -62,6 +62,23 @@ pub struct FrameResult {
     pub solver_focal_confidence: f64,
     pub solver_shift_confidence: f64,
     pub solver_bend: f64,
+    /// What the default recovery's shift decision saw, to study other rules offline.
+    #[serde(default)]
+    pub shift_evidence: ShiftEvidence,
+}
+
+/// The evidence behind the default recovery's shift for one map: the shift network's last
+/// proposal and its spread over views, the planes' flatness profile over shifts, and the
+/// scale-aligned AbsRel any shift on a grid would leave (the AbsRel of a correction does not
+/// depend on the focal, so a rule can be replayed on these numbers alone).
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+pub struct ShiftEvidence {
+    pub network_shift: Option<f64>,
+    pub network_spread: Option<f64>,
+    /// [shift, flatness] (`crate::infer::planes::Solution::profile`).
+    pub flatness: Vec<[f64; 2]>,
+    /// [shift, AbsRel] for shifts from -0.3 to the map's cap in steps of 0.02.
+    pub absrel_at: Vec<[f64; 2]>,
 }
 
 impl FrameResult {

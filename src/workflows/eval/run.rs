@@ -9,7 +9,7 @@ use rayon::prelude::*;
 
 use super::metrics::{absrel_of_correction, absrel_of_map, best_constant_fov, mean};
 use super::report::{reliability, FocalRow, Report, ShiftRow, SweepRow};
-use super::results::{FrameResult, MethodResult};
+use super::results::{FrameResult, MethodResult, ShiftEvidence};
 use super::{methods, EvalOptions, TestShift, MAIN};
 use crate::geometry::camera::{focal_from_fov, fov_from_focal, Intrinsics};
 use crate::infer::planes::Solution;
@@ -128,9 +128,13 @@ fn score(pcm: &Pcm, t: TestMap, recoveries: Vec<Vec<Result<Recovery>>>, opts: &E
     let errors = |f: f64| ((f - fy).abs() / fy, (fov_from_focal(f, h) - fov_true).abs());
     let fovs = initial_fovs(opts);
     let mut methods = Vec::new();
+    let mut main_decision = None;
     for ((key, _, _), from) in super::methods(&opts.auto).iter().zip(recoveries) {
         let from: Vec<Recovery> = from.into_iter().collect::<Result<_>>()?;
         let r = &from[0];
+        if *key == MAIN {
+            main_decision = Some(r.decision.clone());
+        }
         let (mut sweep_rel, mut sweep_fov) = (Vec::new(), Vec::new());
         for &fov0 in &opts.initial_fovs {
             let at = fovs.iter().position(|&f| f == fov0).expect("every sweep FOV is recovered");
@@ -155,6 +159,14 @@ fn score(pcm: &Pcm, t: TestMap, recoveries: Vec<Vec<Result<Recovery>>>, opts: &E
         });
     }
     let main = methods.iter().find(|m| m.key == MAIN).expect("the default recovery is evaluated").clone();
+    let decision = &main_decision.expect("the default recovery is evaluated");
+    let cap = pcm.shift_cap(&map);
+    let shift_evidence = ShiftEvidence {
+        network_shift: decision.network_shift,
+        network_spread: decision.network_shift_spread,
+        flatness: solution.profile.clone(),
+        absrel_at: (0..).map(|i| -0.3 + 0.02 * i as f64).take_while(|&t| t <= cap).map(|t| [t, absrel_of_correction(p, &map, t, truth)]).collect(),
+    };
     // The constant predictor replaces the shift network inside the same recovery, cap included.
     let constant = pcm.shift_mean.clamp(pcm.shift_range[0], pcm.shift_range[1]).min(pcm.shift_cap(&map));
     Ok(FrameResult {
@@ -181,6 +193,7 @@ fn score(pcm: &Pcm, t: TestMap, recoveries: Vec<Vec<Result<Recovery>>>, opts: &E
         solver_focal_confidence: solution.focal_confidence,
         solver_shift_confidence: solution.shift_confidence,
         solver_bend: solution.bend,
+        shift_evidence,
     })
 }
 
