@@ -460,6 +460,18 @@ fn evaluation_goes_through_the_users_path_on_a_stores_held_out_frames() {
     assert!((map.norm.target_for(first.scale * first.shift_draw) - first.true_target).abs() < 1e-12);
     let corrected: Vec<f64> = p.iter().zip(&frame.depth_m).filter(|(&q, &d)| q > 0.0 && d > 0.0).map(|(&q, _)| q as f64 / map.norm.scale - rec.shift).collect();
     assert!((absrel_scale_aligned(&corrected, &gt) - first.absrel_corrected).abs() < 1e-9);
+    // The shift evidence: the last proposal as the recovery saw it, and the AbsRel of every
+    // grid shift, which vanishes at the true target (the grid's nearest point within a step).
+    let e = &first.shift_evidence;
+    assert_eq!((e.network_shift, e.network_spread), (rec.decision.network_shift, rec.decision.network_shift_spread));
+    for r in &rep.per_frame {
+        let grid = &r.shift_evidence.absrel_at;
+        assert!(grid.windows(2).all(|w| (w[1][0] - w[0][0] - 0.02).abs() < 1e-9) && grid[0][0] == -0.3, "{grid:?}");
+        let best = grid.iter().min_by(|a, b| a[1].total_cmp(&b[1])).unwrap();
+        if (grid[0][0]..=grid[grid.len() - 1][0]).contains(&r.true_target) {
+            assert!((best[0] - r.true_target).abs() <= 0.02 + 1e-9, "{} crop {}: least AbsRel at {} for T = {}", r.id, r.crop, best[0], r.true_target);
+        }
+    }
     let fy = frame.intrinsics.fy;
     assert!((first.focal_rel_error - (rec.focal_px - fy).abs() / fy).abs() < 1e-12);
     assert_eq!(first.method("auto").sweep_rel_error[1], first.focal_rel_error, "the sweep's 60 degrees is the main recovery");
