@@ -27,8 +27,8 @@ pub const NEAREST_KEPT: f64 = 0.1;
 
 /// The two trained networks and the sample settings they were trained with. Each network
 /// may be an ensemble: several trainings of one task (e.g. other seeds) whose outputs are
-/// averaged row by row, which removes the part of a network's error that is one
-/// training's luck (`docs/focal.md`, "An ensemble of focal networks").
+/// averaged row by row, which averages out what differs between trainings
+/// (`docs/focal.md`, "An ensemble of focal networks", measures what that buys).
 pub struct Pcm {
     shift: Vec<Mutex<Loaded>>,
     focal: Vec<Mutex<Loaded>>,

@@ -192,22 +192,14 @@ impl Pcm {
                 if let (Some(sol), Some(f0)) = (&sol, sol.as_ref().and_then(|s| s.flatness_at(0.0))) {
                     // The focal passes see the proposal unless it leaves the planes less flat
                     // than as given (then the map as given).
-                    let vetoed = sol.flatness_at(t).is_some_and(|ft| !(f0 >= ft));
-                    if vetoed {
+                    if sol.flatness_at(t).is_some_and(|ft| !(f0 >= ft)) {
                         t = 0.0;
                     }
                     // The map is given the shift between 0 and the proposal that leaves the
                     // planes flattest, and keeps its depth wherever it is within `flat_tie`
-                    // of that (`docs/focal.md`: one rule for both measured worse focals).
-                    // Disparity maps, whose planes' cost is another measure and for which
-                    // this was not measured, keep what the focal passes see.
-                    if p.kind == MapKind::Disparity {
-                        settled = t;
-                        if vetoed {
-                            decision.shift = "planes";
-                        }
-                    }
-                    if let Some((best, at)) = sol.flattest_between(settled).filter(|_| p.kind == MapKind::Depth) {
+                    // of that (given to the focal passes too, this moved the focal of some
+                    // real maps far: `docs/focal.md`).
+                    if let Some((best, at)) = sol.flattest_between(settled) {
                         if f0 <= (1.0 + o.flat_tie) * best {
                             settled = 0.0;
                             decision.shift = "planes";
