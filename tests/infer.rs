@@ -464,6 +464,9 @@ fn evaluation_goes_through_the_users_path_on_a_stores_held_out_frames() {
     // grid shift, which vanishes at the true target (the grid's nearest point within a step).
     let e = &first.shift_evidence;
     assert_eq!((e.network_shift, e.network_spread), (rec.decision.network_shift, rec.decision.network_shift_spread));
+    for &[t, a] in &e.absrel_at {
+        assert_eq!(a, absrel_of_correction(&p, &map, t, &frame.depth_m), "the grid's AbsRel at {t} is the correction's, bit for bit");
+    }
     for r in &rep.per_frame {
         let grid = &r.shift_evidence.absrel_at;
         assert!(grid.windows(2).all(|w| (w[1][0] - w[0][0] - 0.02).abs() < 1e-9) && grid[0][0] == -0.3, "{grid:?}");

@@ -21,6 +21,26 @@ pub fn absrel_of_correction(p: &[f32], map: &NetworkMap, t: f64, truth: &[f32]) 
     absrel_of_depth(p, truth, map.kind, |v| (v - o) / s - t)
 }
 
+/// [`absrel_of_correction`] for each shift of `ts`, as [shift, AbsRel]: a depth map's pixels
+/// with data are picked and normalised once for all shifts (the same values, so the same
+/// bits); a disparity map goes the way of [`absrel_of_correction`] for each.
+pub fn absrel_of_corrections(p: &[f32], map: &NetworkMap, ts: impl Iterator<Item = f64>, truth: &[f32]) -> Vec<[f64; 2]> {
+    if map.kind != MapKind::Depth {
+        return ts.map(|t| [t, absrel_of_correction(p, map, t, truth)]).collect();
+    }
+    let (o, s) = (map.norm.offset, map.norm.scale);
+    let (base, gt): (Vec<f64>, Vec<f64>) = p.iter().zip(truth).filter(|(&p, &g)| p > 0.0 && g > 0.0).map(|(&p, &g)| ((p as f64 - o) / s, g as f64)).unzip();
+    let mut pred = vec![0.0; base.len()];
+    ts.map(|t| {
+        if base.is_empty() {
+            return [t, 0.0];
+        }
+        pred.iter_mut().zip(&base).for_each(|(q, b)| *q = b - t);
+        [t, absrel_scale_aligned(&pred, &gt)]
+    })
+    .collect()
+}
+
 /// Scale-aligned AbsRel of the map `p` itself: as a depth map, or for a disparity map its
 /// plain inversion 1 / q.
 pub fn absrel_of_map(p: &[f32], kind: MapKind, truth: &[f32]) -> f64 {

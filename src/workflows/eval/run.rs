@@ -7,7 +7,7 @@ use indicatif::ProgressStyle;
 use rand::RngExt;
 use rayon::prelude::*;
 
-use super::metrics::{absrel_of_correction, absrel_of_map, best_constant_fov, mean};
+use super::metrics::{absrel_of_correction, absrel_of_corrections, absrel_of_map, best_constant_fov, mean};
 use super::report::{reliability, FocalRow, Report, ShiftRow, SweepRow};
 use super::results::{FrameResult, MethodResult, ShiftEvidence};
 use super::{methods, EvalOptions, TestShift, MAIN};
@@ -165,7 +165,7 @@ fn score(pcm: &Pcm, t: TestMap, recoveries: Vec<Vec<Result<Recovery>>>, opts: &E
         network_shift: decision.network_shift,
         network_spread: decision.network_shift_spread,
         flatness: solution.profile.clone(),
-        absrel_at: (0..).map(|i| -0.3 + 0.02 * i as f64).take_while(|&t| t <= cap).map(|t| [t, absrel_of_correction(p, &map, t, truth)]).collect(),
+        absrel_at: absrel_of_corrections(p, &map, (0..).map(|i| -0.3 + 0.02 * i as f64).take_while(|&t| t <= cap), truth),
     };
     // The constant predictor replaces the shift network inside the same recovery, cap included.
     let constant = pcm.shift_mean.clamp(pcm.shift_range[0], pcm.shift_range[1]).min(pcm.shift_cap(&map));
