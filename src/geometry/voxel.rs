@@ -78,6 +78,59 @@ pub trait Key: Copy + Eq + radsort::Key + Default + std::ops::Shl<u32, Output = 
     fn compact_row(row: &[Self], up: &[Self], keep: &mut [u8], dst: &mut [Self]) -> usize {
         compact_row_scalar(row, up, keep, dst)
     }
+
+    /// Sorts keys ascending; `tmp` is scratch kept between clouds.
+    fn sort(keys: &mut [Self], _tmp: &mut Vec<u32>) {
+        radsort::sort(keys);
+    }
+}
+
+/// Sorts u32 keys ascending: LSD radix sort with three 11-bit digits whose histograms are
+/// counted in one read, a digit that every key shares skipped (the high one, for the usual
+/// grids of under 23 bits), and the scratch buffer kept by the caller (a fresh one per
+/// cloud cost page faults on every sample).
+fn radix_sort_u32(keys: &mut [u32], tmp: &mut Vec<u32>) {
+    const BITS: u32 = 11;
+    const BUCKETS: usize = 1 << BITS;
+    const MASK: u32 = BUCKETS as u32 - 1;
+    let n = keys.len();
+    if n < 2 {
+        return;
+    }
+    let mut hist = [[0u32; BUCKETS]; 3];
+    for &k in keys.iter() {
+        hist[0][(k & MASK) as usize] += 1;
+        hist[1][((k >> BITS) & MASK) as usize] += 1;
+        hist[2][(k >> (2 * BITS)) as usize] += 1;
+    }
+    if tmp.len() < n {
+        tmp.resize(n, 0);
+    }
+    let tmp = &mut tmp[..n];
+    // Whether the keys now lie in `tmp`.
+    let mut in_tmp = false;
+    for (pass, h) in hist.iter_mut().enumerate() {
+        if h.iter().any(|&c| c as usize == n) {
+            continue;
+        }
+        let mut sum = 0u32;
+        for c in h.iter_mut() {
+            (*c, sum) = (sum, sum + *c);
+        }
+        let shift = pass as u32 * BITS;
+        let (src, dst): (&[u32], &mut [u32]) = if in_tmp { (tmp, keys) } else { (keys, tmp) };
+        for &k in src {
+            let b = &mut h[((k >> shift) & MASK) as usize];
+            // SAFETY: the offsets of a digit's buckets partition 0..n, and each key takes
+            // the next slot of its bucket, so every index written is below n = dst.len().
+            unsafe { *dst.get_unchecked_mut(*b as usize) = k };
+            *b += 1;
+        }
+        in_tmp = !in_tmp;
+    }
+    if in_tmp {
+        keys.copy_from_slice(tmp);
+    }
 }
 
 /// Moves the distinct values of a sorted slice to its front, branch-free (a slice: the
@@ -127,13 +180,16 @@ unsafe fn compact_row_avx512(row: &[u32], up: &[u32], dst: &mut [u32]) -> usize 
     dst[0] = row[0];
     let mut i = 1usize;
     while i + 16 <= w {
-        // SAFETY: i - 1 >= 0 and i + 16 <= w bound every load; the compress store writes
-        // popcount(m) <= 16 keys at j, and j <= i (kept keys never outrun the column).
+        // SAFETY: i - 1 >= 0 and i + 16 <= w bound every load; the store writes 16 keys at
+        // j, and j <= i (kept keys never outrun the column), so j + 16 <= w <= dst.len().
         let k = _mm512_loadu_si512(row.as_ptr().add(i) as *const _);
         let left = _mm512_loadu_si512(row.as_ptr().add(i - 1) as *const _);
         let u = _mm512_loadu_si512(up.as_ptr().add(i) as *const _);
         let m = _mm512_cmpneq_epu32_mask(k, left) & _mm512_cmpneq_epu32_mask(k, u) & _mm512_cmpneq_epu32_mask(k, sentinel);
-        _mm512_mask_compressstoreu_epi32(dst.as_mut_ptr().add(j) as *mut _, m, k);
+        // Compress in a register, then one full store: a compressing store to memory is
+        // microcoded and slow on some CPUs (AMD Zen 4); the lanes past the kept ones are
+        // overwritten by the next step or lie past the returned count.
+        _mm512_storeu_si512(dst.as_mut_ptr().add(j) as *mut _, _mm512_maskz_compress_epi32(m, k));
         j += m.count_ones() as usize;
         i += 16;
     }
@@ -156,6 +212,9 @@ impl Key for u32 {
             return unsafe { compact_row_avx512(row, up, dst) };
         }
         compact_row_scalar(row, up, keep, dst)
+    }
+    fn sort(keys: &mut [Self], tmp: &mut Vec<u32>) {
+        radix_sort_u32(keys, tmp);
     }
     fn from_u32(v: u32) -> Self {
         v
@@ -247,11 +306,12 @@ pub struct KeyBuffers {
     scratch: Scratch,
 }
 
-/// Scratch of [`finish`]: the cap's indices and marks.
+/// Scratch of [`finish`]: the sort's buffer, the cap's indices and marks.
 #[derive(Default)]
 struct Scratch {
     picks: Vec<u32>,
     chosen: Vec<bool>,
+    sort: Vec<u32>,
 }
 
 /// Voxelises an image-shaped cloud. Returns the cloud and the number of pixels whose
@@ -322,7 +382,7 @@ fn image_keys<K: Key>(grid: &Grid, img: &ImageCloud, keys: &mut [K]) -> (usize, 
 /// Unique voxels, sorted by (z, y, x); at most `cap` of them, chosen uniformly without
 /// replacement.
 fn finish<K: Key>(grid: &Grid, keys: &mut [K], voxel_size: f32, cap: usize, rng: &mut ChaCha8Rng, scratch: &mut Scratch) -> Result<VoxelCloud, VoxelError> {
-    radsort::sort(keys);
+    K::sort(keys, &mut scratch.sort);
     let n = dedup_in_place(keys);
     let mut keys = &mut keys[..n];
     if keys.is_empty() {
@@ -423,6 +483,21 @@ mod tests {
                 let want: Vec<u32> = (0..w).filter(|&i| row[i] != u32::MAX && row[i] != up[i] && (i == 0 || row[i] != row[i - 1])).map(|i| row[i]).collect();
                 assert_eq!(&a[..na], &want[..]);
             }
+        }
+    }
+
+    #[test]
+    fn the_radix_sort_sorts_keys_of_every_width() {
+        let mut rng = crate::util::seed::rng(13, &[]);
+        let mut tmp = Vec::new();
+        // Widths that leave one, two or no digit shared; lengths below and above the scratch's.
+        for (bits, n) in [(4u32, 1000usize), (11, 3), (12, 5000), (22, 20_000), (23, 777), (32, 9000), (26, 0), (26, 1)] {
+            let keys: Vec<u32> = (0..n).map(|_| if bits == 32 { rng.random() } else { rng.random_range(0..1u32 << bits) }).collect();
+            let mut got = keys.clone();
+            radix_sort_u32(&mut got, &mut tmp);
+            let mut want = keys;
+            want.sort_unstable();
+            assert_eq!(got, want, "{bits} bits, {n} keys");
         }
     }
 
