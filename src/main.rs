@@ -5,6 +5,9 @@ mod cli;
 
 // mimalloc keeps freed pages for reuse: the factory allocates megabyte-sized buffers per
 // frame, and with the system allocator each one is fresh memory (page faults on every frame).
+// Built without transparent huge pages (`no_thp`): each fresh 2 MiB page was zeroed whole
+// for a few pages' use (the factory 15 % slower, an evaluation's peak RSS 2.5 GB against 1.5;
+// docs/performance.md).
 #[global_allocator]
 static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
