@@ -44,16 +44,17 @@ def no_planes(t, sd, flat):
     return shrink(t, sd)
 
 
-def flattest(tie):
-    """The shift of [0, t] that leaves the planes flattest; 0 within `tie` of that."""
+def flattest(tie, reach=1.0):
+    """The shift of [0, reach t] that leaves the planes flattest; 0 within `tie` of that."""
 
     def rule(t, sd, flat):
         t = shrink(t, sd)
-        lo, hi = min(0.0, t), max(0.0, t)
-        f0, ft = at(flat, 0.0), at(flat, t)
-        if f0 is None or ft is None:
+        u = reach * t
+        lo, hi = min(0.0, u), max(0.0, u)
+        f0, fu = at(flat, 0.0), at(flat, u)
+        if f0 is None or fu is None:
             return t
-        best = min([(f, abs(s), s) for s, f in flat if lo <= s <= hi] + [(ft, abs(t), t)])
+        best = min([(f, abs(s), s) for s, f in flat if lo <= s <= hi] + [(fu, abs(u), u)])
         return 0.0 if f0 <= (1 + tie) * best[0] else best[2]
 
     return rule
@@ -79,7 +80,9 @@ RULES = [
     ("as recorded", None),
     ("planes' veto (0 where less flat)", veto),
     ("no judgement by the planes", no_planes),
-] + [(f"flattest of [0, t], tie {tie:g}", flattest(tie)) for tie in (0.0, 0.01, 0.02, 0.03, 0.05)]
+] + [(f"flattest of [0, t], tie {tie:g}", flattest(tie)) for tie in (0.0, 0.01, 0.02, 0.03, 0.05)] + [
+    (f"flattest of [0, {reach:g} t], tie 0.02", flattest(0.02, reach)) for reach in (1.25, 1.5, 2.0)
+]
 
 
 def main():
