@@ -6,8 +6,8 @@ mod cli;
 // mimalloc keeps freed pages for reuse: the factory allocates megabyte-sized buffers per
 // frame, and with the system allocator each one is fresh memory (page faults on every frame).
 // Built without transparent huge pages (`no_thp`): each fresh 2 MiB page was zeroed whole
-// for a few pages' use (the factory 15 % slower, an evaluation's peak RSS 2.5 GB against 1.5;
-// docs/performance.md).
+// for a few pages' use (in alternated runs the factory up to 15 % slower with them, an
+// evaluation's peak RSS 2.6 GB against 1.6; docs/performance.md).
 #[global_allocator]
 static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 

@@ -81,7 +81,7 @@ RULES = [
     ("planes' veto (0 where less flat)", veto),
     ("no judgement by the planes", no_planes),
 ] + [(f"flattest of [0, t], tie {tie:g}", flattest(tie)) for tie in (0.0, 0.01, 0.02, 0.03, 0.05)] + [
-    (f"flattest of [0, {reach:g} t], tie 0.02", flattest(0.02, reach)) for reach in (1.25, 1.5, 2.0)
+    (f"flattest of [0, {reach:g} t], tie 0.02", flattest(0.02, reach)) for reach in (0.8, 0.9, 1.1, 1.25, 1.5)
 ]
 
 
