@@ -297,10 +297,10 @@ pub struct ImageCloud<'a> {
     pub inv_voxel: f32,
 }
 
-/// Key buffers kept between frames (a fresh megabyte-sized buffer per sample costs page
-/// faults on every frame).
+/// Key buffers kept between clouds, one set per thread (a fresh megabyte-sized buffer per
+/// cloud costs page faults on every factory sample and every inference pass).
 #[derive(Default)]
-pub struct KeyBuffers {
+struct KeyBuffers {
     k32: Vec<u32>,
     k64: Vec<u64>,
     scratch: Scratch,
@@ -314,21 +314,21 @@ struct Scratch {
     sort: Vec<u32>,
 }
 
+thread_local! {
+    static BUFFERS: std::cell::RefCell<KeyBuffers> = std::cell::RefCell::new(KeyBuffers::default());
+}
+
 /// Voxelises an image-shaped cloud. Returns the cloud and the number of pixels whose
 /// shifted depth was not positive (invalid pixels included).
-pub fn voxelise_image(
-    grid: &Grid,
-    img: &ImageCloud,
-    voxel_size: f32,
-    cap: usize,
-    rng: &mut ChaCha8Rng,
-    buffers: &mut KeyBuffers,
-) -> Result<(VoxelCloud, u64), VoxelError> {
-    if grid.fits::<u32>() {
-        voxelise_image_with::<u32>(grid, img, voxel_size, cap, rng, &mut buffers.k32, &mut buffers.scratch)
-    } else {
-        voxelise_image_with::<u64>(grid, img, voxel_size, cap, rng, &mut buffers.k64, &mut buffers.scratch)
-    }
+pub fn voxelise_image(grid: &Grid, img: &ImageCloud, voxel_size: f32, cap: usize, rng: &mut ChaCha8Rng) -> Result<(VoxelCloud, u64), VoxelError> {
+    BUFFERS.with(|b| {
+        let buffers = &mut *b.borrow_mut();
+        if grid.fits::<u32>() {
+            voxelise_image_with::<u32>(grid, img, voxel_size, cap, rng, &mut buffers.k32, &mut buffers.scratch)
+        } else {
+            voxelise_image_with::<u64>(grid, img, voxel_size, cap, rng, &mut buffers.k64, &mut buffers.scratch)
+        }
+    })
 }
 
 fn voxelise_image_with<K: Key>(
@@ -563,7 +563,7 @@ mod tests {
             )
             .unwrap();
             widths.insert(grid.fits::<u32>());
-            let (cloud, non_positive) = voxelise_image(&grid, &img, vs, usize::MAX, &mut crate::util::seed::rng(1, &[]), &mut KeyBuffers::default()).unwrap();
+            let (cloud, non_positive) = voxelise_image(&grid, &img, vs, usize::MAX, &mut crate::util::seed::rng(1, &[])).unwrap();
             assert_eq!(non_positive as usize, w * h - vox.len(), "voxel size {vs}");
             let got: Vec<(i64, i64, i64)> = (0..cloud.len())
                 .map(|i| {

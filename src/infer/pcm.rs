@@ -208,9 +208,8 @@ impl Pcm {
         };
         // Fixed seeds: the same map always gives the same answer.
         let mut rng = crate::util::seed::rng(0, &[b"infer", task.name().as_bytes()]);
-        let (cloud, _) = PASS_KEYS
-            .with(|keys| network_cloud(p, correction, k, voxel, self.max_voxels, &mut rng, &mut keys.borrow_mut()))
-            .map_err(|e| PassError::Cloud { task: task.name(), reason: e.to_string() })?;
+        let (cloud, _) =
+            network_cloud(p, correction, k, voxel, self.max_voxels, &mut rng).map_err(|e| PassError::Cloud { task: task.name(), reason: e.to_string() })?;
         if cloud.is_empty() {
             return Err(PassError::NoPoints { task: task.name() });
         }
@@ -302,12 +301,6 @@ pub enum PassError {
     /// The forward thread of a batched evaluation is gone.
     #[error("the forward pass stopped")]
     Stopped,
-}
-
-thread_local! {
-    /// The voxel keys' buffers of a thread's passes, kept from pass to pass (fresh ones the
-    /// size of the map cost page faults on every pass).
-    static PASS_KEYS: std::cell::RefCell<crate::geometry::voxel::KeyBuffers> = std::cell::RefCell::new(Default::default());
 }
 
 /// The mean and the standard deviation of a pass's outputs over its views; a non-finite

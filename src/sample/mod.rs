@@ -97,7 +97,6 @@ struct Scratch {
     truth: Vec<f32>,
     perturbed: Vec<f32>,
     map: NetworkMap,
-    keys: crate::geometry::voxel::KeyBuffers,
 }
 
 thread_local! {
@@ -106,7 +105,7 @@ thread_local! {
 
 fn make_samples_in(frame: &Frame, cfg: &SampleSettings, scratch: &mut Scratch) -> Result<FrameSamples, SampleError> {
     let (w, h) = (frame.width, frame.height);
-    let Scratch { select, truth, perturbed, map, keys } = scratch;
+    let Scratch { select, truth, perturbed, map } = scratch;
     // 1. The scale-free truth d*_n = d* / s (0 where invalid); for disparity maps the truth's
     // disparity 1 / d* made scale-free the same way.
     let seen = cfg.normalisation.map.of_depth(&frame.depth_m);
@@ -157,7 +156,7 @@ fn make_samples_in(frame: &Frame, cfg: &SampleSettings, scratch: &mut Scratch) -
                     }
                 }
             };
-            let (cloud, _) = network_cloud(map, correction, &k, tc.voxel_size, cfg.max_voxels, &mut rng, keys).map_err(voxel_err)?;
+            let (cloud, _) = network_cloud(map, correction, &k, tc.voxel_size, cfg.max_voxels, &mut rng).map_err(voxel_err)?;
             let dropped = (valid - map.valid_pixels) as u32;
             samples.push(Sample { task, index, draw: draw as f32, target: target as f32, norm: map.norm, intrinsics: k, cloud, dropped });
         }
@@ -240,14 +239,13 @@ pub fn network_cloud(
     voxel_size: f32,
     cap: usize,
     rng: &mut rand_chacha::ChaCha8Rng,
-    keys: &mut crate::geometry::voxel::KeyBuffers,
 ) -> Result<(VoxelCloud, u64), VoxelError> {
     match map.kind {
-        MapKind::Depth => cloud_of(&map.dn, map.range, map.width, map.height, -correction, k, voxel_size, cap, rng, keys),
+        MapKind::Depth => cloud_of(&map.dn, map.range, map.width, map.height, -correction, k, voxel_size, cap, rng),
         MapKind::Disparity => {
             let mut z = Vec::new();
             let range = map.implied_depth(correction, &mut z);
-            cloud_of(&z, range, map.width, map.height, 0.0, k, voxel_size, cap, rng, keys)
+            cloud_of(&z, range, map.width, map.height, 0.0, k, voxel_size, cap, rng)
         }
     }
 }
@@ -266,7 +264,6 @@ fn cloud_of(
     voxel_size: f32,
     cap: usize,
     rng: &mut rand_chacha::ChaCha8Rng,
-    keys: &mut crate::geometry::voxel::KeyBuffers,
 ) -> Result<(VoxelCloud, u64), VoxelError> {
     let vs = voxel_size;
     let inv_vs = 1.0 / vs;
@@ -283,7 +280,7 @@ fn cloud_of(
     let (y0, y1) = span(b[0], b[h - 1]);
     let grid = Grid::new([x0, y0, z_lo * inv_vs], [x1, y1, z_hi * inv_vs])?;
     let img = ImageCloud { depth: dn, shift, a: &a, b: &b, inv_voxel: inv_vs };
-    voxelise_image(&grid, &img, vs, cap, rng, keys)
+    voxelise_image(&grid, &img, vs, cap, rng)
 }
 
 #[cfg(test)]
