@@ -69,19 +69,71 @@ pub fn draw_points(xyz: &[Vec<f32>; 3], n: usize, s: &Stream, out: &mut [f32]) {
             keyed.select_nth_unstable(n - 1);
         }
         keyed.truncate(n);
-        keyed.sort_unstable();
+        sort_by_key_then_rest(&mut keyed, |k| k.0);
         keyed.into_iter().map(|(_, i)| i).collect()
     } else {
         let extra = n - count;
         let all = (0..count).chain((0..extra).map(|j| ((unit(s.at(j as u64)) * count as f64) as usize).min(count - 1)));
         let mut keyed: Vec<(u64, usize, usize)> = all.enumerate().map(|(p, i)| (s.at((extra + p) as u64), p, i)).collect();
-        keyed.sort_unstable();
+        sort_by_key_then_rest(&mut keyed, |k| k.0);
         keyed.into_iter().map(|(_, _, i)| i).collect()
     };
     for a in 0..3 {
         let (row, src) = (&mut out[a * n..(a + 1) * n], &xyz[a]);
         for (o, &i) in row.iter_mut().zip(&picks) {
             *o = src[i];
+        }
+    }
+}
+
+/// Sorts as `sort_unstable` does (by the whole tuple), in the time of a three-pass radix
+/// sort: the draw's u64 keys are random, so their top 33 bits already order all but about
+/// one pair in 20,000 draws of 20,000 points; runs that share them are then sorted whole.
+/// (Comparison sorting was a third of the loader's time at 20,000 points, radsort's eight
+/// byte passes a fifth.)
+fn sort_by_key_then_rest<T: Ord + Copy>(items: &mut [T], key: impl Fn(&T) -> u64) {
+    const BITS: u32 = 11;
+    const BUCKETS: usize = 1 << BITS;
+    const MASK: u64 = BUCKETS as u64 - 1;
+    // The digits: bits 31-41, 42-52, 53-63.
+    const LOW: u32 = 64 - 3 * BITS;
+    let n = items.len();
+    if n < 2 {
+        return;
+    }
+    let mut hist = vec![[0usize; BUCKETS]; 3];
+    for t in items.iter() {
+        let k = key(t) >> LOW;
+        for (d, h) in hist.iter_mut().enumerate() {
+            h[((k >> (d as u32 * BITS)) & MASK) as usize] += 1;
+        }
+    }
+    let mut tmp: Vec<T> = items.to_vec();
+    // Whether the items now lie in `tmp`.
+    let mut in_tmp = false;
+    for (d, h) in hist.iter_mut().enumerate() {
+        if h.contains(&n) {
+            continue;
+        }
+        let mut sum = 0;
+        for c in h.iter_mut() {
+            (*c, sum) = (sum, sum + *c);
+        }
+        let shift = LOW + d as u32 * BITS;
+        let (src, dst): (&[T], &mut [T]) = if in_tmp { (&tmp, items) } else { (items, &mut tmp) };
+        for t in src {
+            let b = &mut h[((key(t) >> shift) & MASK) as usize];
+            dst[*b] = *t;
+            *b += 1;
+        }
+        in_tmp = !in_tmp;
+    }
+    if in_tmp {
+        items.copy_from_slice(&tmp);
+    }
+    for run in items.chunk_by_mut(|a, b| key(a) >> LOW == key(b) >> LOW) {
+        if run.len() > 1 {
+            run.sort_unstable();
         }
     }
 }
@@ -329,6 +381,26 @@ mod tests {
         xs.sort();
         xs.dedup();
         assert_eq!(xs.len(), 10, "every point at least once");
+    }
+
+    #[test]
+    fn the_radix_sort_of_the_draw_orders_as_sort_unstable_even_on_equal_keys() {
+        let s = Stream::new(7, &[b"ties"]);
+        // Keys equal in their top bits, or whole (the rest of the tuple decides), and random.
+        let kinds: [(&str, fn(u64, u64) -> u64); 4] = [
+            ("three values", |a, _| a % 3),
+            ("random top 12 bits only", |a, _| a & (0xFFF << 52)),
+            ("equal top bits, distinct low ones", |a, b| (a & (0xFF << 56)) | (b >> 40)),
+            ("random", |a, _| a),
+        ];
+        for (what, kind) in kinds {
+            let mut items: Vec<(u64, usize, usize)> =
+                (0..5000).map(|i| (kind(s.at(i), s.at(i + 5000)), (s.at(i + 10_000) % 50) as usize, i as usize)).collect();
+            let mut want = items.clone();
+            want.sort_unstable();
+            sort_by_key_then_rest(&mut items, |t| t.0);
+            assert_eq!(items, want, "{what}");
+        }
     }
 
     #[test]
