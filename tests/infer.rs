@@ -327,6 +327,43 @@ fn the_default_recovery_leaves_a_right_map_alone_and_says_who_decided() {
 }
 
 #[test]
+fn the_planes_keep_a_map_as_given_only_where_their_flatness_has_a_minimum_there() {
+    // A stand-in network proposes a shift of 0.2 (no spread) and keeps the focal; the
+    // solver's profile is set by hand, its own shift and focal left out.
+    let (shift, focal) = models();
+    let pcm = Pcm::load(&shift, &focal, common::device()).unwrap();
+    let frame = boxroom_frame(2);
+    let map = pcm.prepare(&decode::Plane { width: frame.width, height: frame.height, data: frame.depth_m.clone() }, Path::new("x")).unwrap();
+    let f0 = pcm_factory::geometry::camera::focal_from_fov(60.0, frame.height);
+    let k0 = pcm_factory::geometry::camera::Intrinsics::centred(f0, f0, frame.width, frame.height);
+    let answer = |task: Task, _: f32, _: &pcm_factory::geometry::camera::Intrinsics, _: usize| Ok((if task == Task::Focal { 1.0 } else { 0.2 }, 0.0, 100));
+    let mut sol = pcm.solve_planes(&map, &k0, &Default::default());
+    (sol.shift_ok, sol.focal_ok, sol.focal_confidence) = (false, false, 0.0);
+    let recover = |profile: Vec<[f64; 2]>, judge_at_bound: bool| {
+        let sol = pcm_factory::infer::planes::Solution { profile, ..sol.clone() };
+        let o = RecoverOptions { judge_at_bound, ..RecoverOptions::default() };
+        let r = pcm.recover_using(&map, &k0, &o, Some(&sol), &answer).unwrap();
+        (r.decision.shift, r.shift)
+    };
+    let grid = |f: fn(f64) -> f64| (0..=40).map(|i| -1.0 + 0.05 * i as f64).map(|t| [t, f(t)]).collect::<Vec<_>>();
+    let t = pcm.clamp_shift(&map, 0.2);
+    // Flatter and flatter past 0 toward the lowest shift searched: 0 is the flattest of
+    // [0, 0.2] only because the interval ends there; the planes cannot judge and the
+    // proposal stands (the previous rule turned it down).
+    let (by, at) = recover(grid(|t| 2.0 + t), false);
+    assert!(by == "networks" && (at - t).abs() < 1e-12, "{by} {at} vs {t}");
+    assert_eq!(recover(grid(|t| 2.0 + t), true), ("planes", 0.0));
+    // A minimum at 0.1 between 0 and the proposal: the planes move the proposal there,
+    // either way, and also where they are flatter still at the lowest shift searched.
+    for judge_at_bound in [false, true] {
+        for profile in [grid(|t| 1.0 + 10.0 * (t - 0.1).powi(2)), grid(|t| if t < -0.9 { 0.5 } else { 1.0 + 10.0 * (t - 0.1).powi(2) })] {
+            let (by, at) = recover(profile, judge_at_bound);
+            assert!(by == "networks+planes" && (at - 0.1).abs() < 1e-9, "{by} {at}");
+        }
+    }
+}
+
+#[test]
 fn the_default_recovery_averages_its_network_passes_over_views() {
     // Every pass is answered by a stand-in that records the views asked for: the auto
     // recovery asks both networks for at least four, the networks alone for `Pcm::views`.

@@ -44,8 +44,19 @@ def no_planes(t, sd, flat):
     return shrink(t, sd)
 
 
-def flattest(tie, reach=1.0):
-    """The shift of [0, reach t] that leaves the planes flattest; 0 within `tie` of that."""
+def flattest_at_lowest(flat):
+    """Whether the profile's minimum is at its lowest shift (two first shifts may differ in
+    their last bits): the planes only get flatter toward the search's bound."""
+    lowest = flat[0][0]
+    best = min(flat, key=lambda q: q[1])
+    return best[0] - lowest <= 1e-9 * (1 + abs(lowest))
+
+
+def flattest(tie, reach=1.0, judge_at_bound=True):
+    """The shift of [0, reach t] that leaves the planes flattest; 0 within `tie` of that.
+    With judge_at_bound False, the proposal stands where that 0 is only the end of the
+    interval: the planes get flatter still past it, down to the lowest shift searched (the
+    default recovery's rule)."""
 
     def rule(t, sd, flat):
         t = shrink(t, sd)
@@ -55,7 +66,9 @@ def flattest(tie, reach=1.0):
         if f0 is None or fu is None:
             return t
         best = min([(f, abs(s), s) for s, f in flat if lo <= s <= hi] + [(fu, abs(u), u)])
-        return 0.0 if f0 <= (1 + tie) * best[0] else best[2]
+        if f0 <= (1 + tie) * best[0]:
+            return t if not judge_at_bound and flattest_at_lowest(flat) else 0.0
+        return best[2]
 
     return rule
 
@@ -81,6 +94,8 @@ RULES = [
     ("planes' veto (0 where less flat)", veto),
     ("no judgement by the planes", no_planes),
 ] + [(f"flattest of [0, t], tie {tie:g}", flattest(tie)) for tie in (0.0, 0.01, 0.02, 0.03, 0.05)] + [
+    ("flattest of [0, t], tie 0.02, the proposal where 0 is flattest but the lowest shift flatter still", flattest(0.02, judge_at_bound=False)),
+] + [
     (f"flattest of [0, {reach:g} t], tie 0.02", flattest(0.02, reach)) for reach in (0.8, 0.9, 1.1, 1.25, 1.5)
 ]
 

@@ -191,7 +191,9 @@ impl Pcm {
                 // the shift themselves.
                 if let (Some(sol), Some(f0)) = (&sol, sol.as_ref().and_then(|s| s.flatness_at(0.0))) {
                     // The focal passes see the proposal unless it leaves the planes less flat
-                    // than as given (then the map as given).
+                    // than as given (then the map as given; letting the proposal stand here
+                    // too where the planes cannot judge it, below, moved the focal of maps
+                    // that needed no correction: `docs/disparity.md`).
                     if sol.flatness_at(t).is_some_and(|ft| !(f0 >= ft)) {
                         t = 0.0;
                     }
@@ -200,10 +202,14 @@ impl Pcm {
                     // of that (given to the focal passes too, this moved the focal of some
                     // real maps far: `docs/focal.md`).
                     if let Some((best, at)) = sol.flattest_between(settled) {
-                        if f0 <= (1.0 + o.flat_tie) * best {
+                        // Flattest at 0 of [0, t], but planes that only get flatter past 0
+                        // toward the search's lowest shift say nothing about the proposal:
+                        // it stands.
+                        let flattest_at_0 = f0 <= (1.0 + o.flat_tie) * best;
+                        if flattest_at_0 && (o.judge_at_bound || !sol.flattest_at_lowest_shift()) {
                             settled = 0.0;
                             decision.shift = "planes";
-                        } else if at != settled {
+                        } else if !flattest_at_0 && at != settled {
                             settled = at;
                             decision.shift = "networks+planes";
                         }
@@ -364,6 +370,10 @@ pub struct RecoverOptions {
     /// shift of [0, t] that leaves them flattest, and by 0 (the map as given) where the map's
     /// planes as given are within this share of that flatness (a tie goes to the map as given).
     pub flat_tie: f64,
+    /// `Auto`: the planes keep the map as given where it is the flattest of [0, t] even if
+    /// they get flatter still past 0, all the way to the lowest shift searched (false: there
+    /// they cannot judge and the proposal stands; true: the previous rule).
+    pub judge_at_bound: bool,
 }
 
 impl Default for RecoverOptions {
@@ -381,6 +391,7 @@ impl Default for RecoverOptions {
             focal_views: 4,
             min_network_valid: 0.3,
             flat_tie: 0.02,
+            judge_at_bound: false,
         }
     }
 }

@@ -199,6 +199,14 @@ impl Solution {
         flattest_in(&self.profile, t)
     }
 
+    /// Whether the planes are flattest at the lowest shift searched: where the map as given
+    /// is also the flattest between 0 and a proposal, the planes only get flatter past 0
+    /// toward the search's bound and have no minimum to judge the proposal by (on real maps
+    /// mostly narrow crops, where a few planes fill the view).
+    pub fn flattest_at_lowest_shift(&self) -> bool {
+        flattest_at_lowest(&self.profile)
+    }
+
     /// The same answer seen from another initial focal `f0` (pixels): the solver works in
     /// its reference cloud, so only the ratio changes.
     pub fn seen_from(&self, f0: f64) -> Solution {
@@ -222,6 +230,16 @@ fn flattest_in(profile: &[[f64; 2]], t: f64) -> Option<(f64, f64)> {
     }
     consider(profile_at(profile, t)?, t);
     best
+}
+
+/// Whether a flatness profile's minimum is at its lowest shift (see
+/// [`Solution::flattest_at_lowest_shift`]); false without points.
+fn flattest_at_lowest(profile: &[[f64; 2]]) -> bool {
+    let Some(lowest) = profile.first().map(|q| q[0]) else { return false };
+    let best = profile.iter().min_by(|a, b| a[1].total_cmp(&b[1])).expect("a profile with points");
+    // Two searched shifts can differ in their last bits only (the grid's end and the
+    // golden-section search's).
+    best[0] - lowest <= 1e-9 * (1.0 + lowest.abs())
 }
 
 /// A flatness profile's value at `t`: exact at its points, linear between them; None without
@@ -310,6 +328,20 @@ mod tests {
         let flat: Vec<[f64; 2]> = (0..=4).map(|i| [-0.2 + 0.1 * i as f64, 2.0]).collect();
         assert_eq!(flattest_in(&flat, 0.15), Some((2.0, 0.0)));
         assert_eq!(flattest_in(&flat, 0.5), None);
+    }
+
+    #[test]
+    fn planes_flattest_at_the_lowest_shift_searched_are_told_apart() {
+        // Flatter and flatter toward -1, with the search's two nearly equal first shifts.
+        let mut falling: Vec<[f64; 2]> = vec![[-1.0, 1.0], [-1.0 + 6e-12, 1.0 + 1e-12]];
+        falling.extend((1..=20).map(|i| -1.0 + 0.075 * i as f64).map(|t| [t, 2.0 + t]));
+        assert!(flattest_at_lowest(&falling));
+        // A minimum inside the range, or at its top: the planes judge.
+        let inside: Vec<[f64; 2]> = (0..=20).map(|i| -1.0 + 0.075 * i as f64).map(|t| [t, 1.0 + (t - 0.3).powi(2)]).collect();
+        assert!(!flattest_at_lowest(&inside));
+        let rising: Vec<[f64; 2]> = (0..=20).map(|i| -1.0 + 0.075 * i as f64).map(|t| [t, 1.0 - t]).collect();
+        assert!(!flattest_at_lowest(&rising));
+        assert!(!flattest_at_lowest(&[]));
     }
 
     /// A box room, its depth shifted by `shift` and seen with the focal scaled by k.
