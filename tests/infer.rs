@@ -48,6 +48,17 @@ fn boxroom_frame(i: usize) -> Frame {
     src.read(&refs[i], true).unwrap()
 }
 
+/// The test networks, and box room `i`'s true depth as their map (one that needs no
+/// correction) with a 60-degree initial focal.
+fn loaded_with_boxroom_map(i: usize) -> (Pcm, pcm_factory::sample::NetworkMap, pcm_factory::geometry::camera::Intrinsics) {
+    let (shift, focal) = models();
+    let pcm = Pcm::load(&shift, &focal, common::device()).unwrap();
+    let frame = boxroom_frame(i);
+    let map = pcm.prepare(&decode::Plane { width: frame.width, height: frame.height, data: frame.depth_m.clone() }, Path::new("x")).unwrap();
+    let f0 = pcm_factory::geometry::camera::focal_from_fov(60.0, frame.height);
+    (pcm, map, pcm_factory::geometry::camera::Intrinsics::centred(f0, f0, frame.width, frame.height))
+}
+
 #[test]
 fn maps_read_from_png_exr_and_npy_with_their_values_scaled() {
     let tmp = tempfile::tempdir().unwrap();
@@ -330,12 +341,7 @@ fn the_default_recovery_leaves_a_right_map_alone_and_says_who_decided() {
 fn the_planes_keep_a_map_as_given_only_where_their_flatness_has_a_minimum_there() {
     // A stand-in network proposes a shift of 0.2 (no spread) and keeps the focal; the
     // solver's profile is set by hand, its own shift and focal left out.
-    let (shift, focal) = models();
-    let pcm = Pcm::load(&shift, &focal, common::device()).unwrap();
-    let frame = boxroom_frame(2);
-    let map = pcm.prepare(&decode::Plane { width: frame.width, height: frame.height, data: frame.depth_m.clone() }, Path::new("x")).unwrap();
-    let f0 = pcm_factory::geometry::camera::focal_from_fov(60.0, frame.height);
-    let k0 = pcm_factory::geometry::camera::Intrinsics::centred(f0, f0, frame.width, frame.height);
+    let (pcm, map, k0) = loaded_with_boxroom_map(2);
     let answer = |task: Task, _: f32, _: &pcm_factory::geometry::camera::Intrinsics, _: usize| Ok((if task == Task::Focal { 1.0 } else { 0.2 }, 0.0, 100));
     let mut sol = pcm.solve_planes(&map, &k0, &Default::default());
     (sol.shift_ok, sol.focal_ok, sol.focal_confidence) = (false, false, 0.0);
@@ -367,12 +373,7 @@ fn the_planes_keep_a_map_as_given_only_where_their_flatness_has_a_minimum_there(
 fn the_default_recovery_averages_its_network_passes_over_views() {
     // Every pass is answered by a stand-in that records the views asked for: the auto
     // recovery asks both networks for at least four, the networks alone for `Pcm::views`.
-    let (shift, focal) = models();
-    let pcm = Pcm::load(&shift, &focal, common::device()).unwrap();
-    let frame = boxroom_frame(2);
-    let map = pcm.prepare(&decode::Plane { width: frame.width, height: frame.height, data: frame.depth_m.clone() }, Path::new("x")).unwrap();
-    let f0 = pcm_factory::geometry::camera::focal_from_fov(60.0, frame.height);
-    let k0 = pcm_factory::geometry::camera::Intrinsics::centred(f0, f0, frame.width, frame.height);
+    let (pcm, map, k0) = loaded_with_boxroom_map(2);
     let asked = |o: &RecoverOptions| {
         let seen = std::sync::Mutex::new(Vec::new());
         // Focal output 0.9 (never settles at once), shift output 0.
