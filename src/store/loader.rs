@@ -88,7 +88,8 @@ pub fn draw_points(xyz: &[Vec<f32>; 3], n: usize, s: &Stream, out: &mut [f32]) {
 
 /// Sorts as `sort_unstable` does (by the whole tuple), in the time of a three-pass radix
 /// sort: the draw's u64 keys are random, so their top 33 bits already order all but about
-/// one pair in 20,000 draws of 20,000 points; runs that share them are then sorted whole.
+/// one pair in 40 draws of 20,000 points (20,000^2 / 2 pairs over 2^33 values); runs that
+/// share them are then sorted whole.
 /// (Comparison sorting was a third of the loader's time at 20,000 points, radsort's eight
 /// byte passes a fifth.)
 fn sort_by_key_then_rest<T: Ord + Copy>(items: &mut [T], key: impl Fn(&T) -> u64) {
