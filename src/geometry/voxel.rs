@@ -85,54 +85,6 @@ pub trait Key: Copy + Eq + radsort::Key + Default + std::ops::Shl<u32, Output = 
     }
 }
 
-/// Sorts u32 keys ascending: LSD radix sort with three 11-bit digits whose histograms are
-/// counted in one read, a digit that every key shares skipped (the high one, for the usual
-/// grids of under 23 bits), and the scratch buffer kept by the caller (a fresh one per
-/// cloud cost page faults on every sample).
-fn radix_sort_u32(keys: &mut [u32], tmp: &mut Vec<u32>) {
-    const BITS: u32 = 11;
-    const BUCKETS: usize = 1 << BITS;
-    const MASK: u32 = BUCKETS as u32 - 1;
-    let n = keys.len();
-    if n < 2 {
-        return;
-    }
-    let mut hist = [[0u32; BUCKETS]; 3];
-    for &k in keys.iter() {
-        hist[0][(k & MASK) as usize] += 1;
-        hist[1][((k >> BITS) & MASK) as usize] += 1;
-        hist[2][(k >> (2 * BITS)) as usize] += 1;
-    }
-    if tmp.len() < n {
-        tmp.resize(n, 0);
-    }
-    let tmp = &mut tmp[..n];
-    // Whether the keys now lie in `tmp`.
-    let mut in_tmp = false;
-    for (pass, h) in hist.iter_mut().enumerate() {
-        if h.iter().any(|&c| c as usize == n) {
-            continue;
-        }
-        let mut sum = 0u32;
-        for c in h.iter_mut() {
-            (*c, sum) = (sum, sum + *c);
-        }
-        let shift = pass as u32 * BITS;
-        let (src, dst): (&[u32], &mut [u32]) = if in_tmp { (tmp, keys) } else { (keys, tmp) };
-        for &k in src {
-            let b = &mut h[((k >> shift) & MASK) as usize];
-            // SAFETY: the offsets of a digit's buckets partition 0..n, and each key takes
-            // the next slot of its bucket, so every index written is below n = dst.len().
-            unsafe { *dst.get_unchecked_mut(*b as usize) = k };
-            *b += 1;
-        }
-        in_tmp = !in_tmp;
-    }
-    if in_tmp {
-        keys.copy_from_slice(tmp);
-    }
-}
-
 /// Moves the distinct values of a sorted slice to its front, branch-free (a slice: the
 /// caller's buffer keeps its length); returns how many.
 #[inline(always)]
@@ -214,7 +166,7 @@ impl Key for u32 {
         compact_row_scalar(row, up, keep, dst)
     }
     fn sort(keys: &mut [Self], tmp: &mut Vec<u32>) {
-        radix_sort_u32(keys, tmp);
+        crate::util::radix::sort_by_33_bits(keys, tmp, |&k| k as u64);
     }
     fn from_u32(v: u32) -> Self {
         v
@@ -483,21 +435,6 @@ mod tests {
                 let want: Vec<u32> = (0..w).filter(|&i| row[i] != u32::MAX && row[i] != up[i] && (i == 0 || row[i] != row[i - 1])).map(|i| row[i]).collect();
                 assert_eq!(&a[..na], &want[..]);
             }
-        }
-    }
-
-    #[test]
-    fn the_radix_sort_sorts_keys_of_every_width() {
-        let mut rng = crate::util::seed::rng(13, &[]);
-        let mut tmp = Vec::new();
-        // Widths that leave one, two or no digit shared; lengths below and above the scratch's.
-        for (bits, n) in [(4u32, 1000usize), (11, 3), (12, 5000), (22, 20_000), (23, 777), (32, 9000), (26, 0), (26, 1)] {
-            let keys: Vec<u32> = (0..n).map(|_| if bits == 32 { rng.random() } else { rng.random_range(0..1u32 << bits) }).collect();
-            let mut got = keys.clone();
-            radix_sort_u32(&mut got, &mut tmp);
-            let mut want = keys;
-            want.sort_unstable();
-            assert_eq!(got, want, "{bits} bits, {n} keys");
         }
     }
 

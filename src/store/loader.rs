@@ -87,51 +87,14 @@ pub fn draw_points(xyz: &[Vec<f32>; 3], n: usize, s: &Stream, out: &mut [f32]) {
 }
 
 /// Sorts as `sort_unstable` does (by the whole tuple), in the time of a three-pass radix
-/// sort: the draw's u64 keys are random, so their top 33 bits already order all but about
-/// one pair in 40 draws of 20,000 points (20,000^2 / 2 pairs over 2^33 values); runs that
-/// share them are then sorted whole.
+/// sort on the top 33 bits of the u64 key ([`crate::util::radix`]): the draw's keys are
+/// random, so those bits already order all but about one pair in 40 draws of 20,000 points
+/// (20,000^2 / 2 pairs over 2^33 values); runs that share them are then sorted whole.
 /// (Comparison sorting was a third of the loader's time at 20,000 points, radsort's eight
 /// byte passes a fifth.)
-fn sort_by_key_then_rest<T: Ord + Copy>(items: &mut [T], key: impl Fn(&T) -> u64) {
-    const BITS: u32 = 11;
-    const BUCKETS: usize = 1 << BITS;
-    const MASK: u64 = BUCKETS as u64 - 1;
-    // The digits: bits 31-41, 42-52, 53-63.
-    const LOW: u32 = 64 - 3 * BITS;
-    let n = items.len();
-    if n < 2 {
-        return;
-    }
-    let mut hist = vec![[0usize; BUCKETS]; 3];
-    for t in items.iter() {
-        let k = key(t) >> LOW;
-        for (d, h) in hist.iter_mut().enumerate() {
-            h[((k >> (d as u32 * BITS)) & MASK) as usize] += 1;
-        }
-    }
-    let mut tmp: Vec<T> = items.to_vec();
-    // Whether the items now lie in `tmp`.
-    let mut in_tmp = false;
-    for (d, h) in hist.iter_mut().enumerate() {
-        if h.contains(&n) {
-            continue;
-        }
-        let mut sum = 0;
-        for c in h.iter_mut() {
-            (*c, sum) = (sum, sum + *c);
-        }
-        let shift = LOW + d as u32 * BITS;
-        let (src, dst): (&[T], &mut [T]) = if in_tmp { (&tmp, items) } else { (items, &mut tmp) };
-        for t in src {
-            let b = &mut h[((key(t) >> shift) & MASK) as usize];
-            dst[*b] = *t;
-            *b += 1;
-        }
-        in_tmp = !in_tmp;
-    }
-    if in_tmp {
-        items.copy_from_slice(&tmp);
-    }
+fn sort_by_key_then_rest<T: Ord + Copy + Default>(items: &mut [T], key: impl Fn(&T) -> u64) {
+    const LOW: u32 = 64 - 33;
+    crate::util::radix::sort_by_33_bits(items, &mut Vec::new(), |t| key(t) >> LOW);
     for run in items.chunk_by_mut(|a, b| key(a) >> LOW == key(b) >> LOW) {
         if run.len() > 1 {
             run.sort_unstable();

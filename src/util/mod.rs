@@ -1,4 +1,4 @@
-//! Small things every stage uses: seed derivation ([`seed`]), SIMD dispatch ([`simd`]),
+//! Small things every stage uses: seed derivation ([`seed`]), SIMD dispatch ([`simd`]), a radix sort ([`radix`]),
 //! PNG plots ([`plot`]), atomic output writes ([`atomic`]), one-line error text, pixel
 //! neighbourhoods, the process's allocator settings and the project's tool paths. It
 //! imports no other stage.
@@ -6,6 +6,7 @@
 pub mod atomic;
 pub mod plot;
 pub mod progress;
+pub mod radix;
 pub mod seed;
 pub mod simd;
 
