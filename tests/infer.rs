@@ -116,7 +116,7 @@ fn inference_chains_focal_shift_focal_and_writes_a_consistent_cloud() {
         recover: RecoverOptions::reference(),
         progress: false,
     };
-    let res = infer_paths(&pcm, std::slice::from_ref(&depth), &opts);
+    let res = infer_paths(&pcm, std::slice::from_ref(&depth), &opts).unwrap();
     let o = res.into_iter().next().unwrap().unwrap();
     let r = &o.recovery;
     // The chain: f1 = f0 / a1, f2 = f1 / a2, with f0 from a 60 degree vertical FOV.
@@ -133,13 +133,17 @@ fn inference_chains_focal_shift_focal_and_writes_a_consistent_cloud() {
     assert_eq!(r.shift, r.steps[1].output.clamp(pcm.shift_range[0], pcm.shift_range[1]).min(pcm.shift_cap(&map)));
     assert!(r.shift < map.range.0 as f64, "the nearest surface stays in front of the camera");
     // The same input gives the same answer.
-    let again = infer_paths(&pcm, std::slice::from_ref(&depth), &opts).into_iter().next().unwrap().unwrap();
+    let again = infer_paths(&pcm, std::slice::from_ref(&depth), &opts).unwrap().into_iter().next().unwrap().unwrap();
     assert_eq!(again.recovery.focal_px, r.focal_px);
     // Test-time views: two views (a second draw, mirrored) give another answer, still the chain.
     let mut two = Pcm::load(&shift, &focal, common::device()).unwrap();
     two.views = 2;
-    let o2 =
-        infer_paths(&two, &[depth], &InferOptions { out: Some(tmp.path().join("out2/cloud.ply")), rgb: None, ..opts }).into_iter().next().unwrap().unwrap();
+    let o2 = infer_paths(&two, &[depth], &InferOptions { out: Some(tmp.path().join("out2/cloud.ply")), rgb: None, ..opts })
+        .unwrap()
+        .into_iter()
+        .next()
+        .unwrap()
+        .unwrap();
     let r2 = &o2.recovery;
     assert_ne!(r2.steps[0].output, r.steps[0].output);
     assert!(r2.steps.iter().all(|s| s.output.is_finite()));

@@ -99,7 +99,7 @@ pub fn run(a: Args) -> Result<()> {
     let inputs = expand_inputs(&a.depth)?;
     let opts =
         InferOptions { kind, scale: a.scale, fov_deg: a.fov, focal_px: a.focal, rgb: a.rgb, out: a.out, recover: a.recover.options()?, progress: !a.quiet };
-    let results = infer_paths(&pcm, &inputs, &opts);
+    let results = infer_paths(&pcm, &inputs, &opts)?;
     let mut failed = 0;
     for r in &results {
         match r {

@@ -76,9 +76,12 @@ pub struct InferOptions {
 }
 
 /// Expands the inputs: files as given, folders to their .png/.exr/.npy files (sorted), and
-/// .txt files to the paths they list (one per line, relative to the list).
+/// .txt files to the paths they list (one per line, relative to the list). A folder whose
+/// file names say which are depth (`frame-000000.depth.png` beside `frame-000000.color.png`,
+/// as 7-Scenes, 3DMatch, ScanNet exports and Taskonomy name them) gives those only.
 pub fn expand_inputs(inputs: &[std::path::PathBuf]) -> Result<Vec<std::path::PathBuf>> {
     let mut out = Vec::new();
+    let names_depth = |f: &Path| f.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.to_ascii_lowercase().contains("depth"));
     for p in inputs {
         if p.is_dir() {
             let mut v: Vec<_> = std::fs::read_dir(p)
@@ -87,6 +90,9 @@ pub fn expand_inputs(inputs: &[std::path::PathBuf]) -> Result<Vec<std::path::Pat
                 .filter(|f| f.extension().and_then(|e| e.to_str()).is_some_and(|e| ["png", "exr", "npy"].contains(&e.to_ascii_lowercase().as_str())))
                 .filter(|f| !f.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.contains("-image.")))
                 .collect();
+            if v.iter().any(|f| names_depth(f)) {
+                v.retain(|f| names_depth(f));
+            }
             v.sort();
             out.extend(v);
         } else if p.extension().is_some_and(|e| e == "txt") {
@@ -138,16 +144,43 @@ fn colour_for(input: &Path, rgb: Option<&Path>, single: bool) -> Option<std::pat
     ["png", "jpg", "jpeg"].iter().flat_map(|e| [rgb.join(format!("{stem}.{e}")), rgb.join(format!("{stem}-image.{e}"))]).find(|p| p.is_file())
 }
 
+/// Where each input's PLY goes (its JSON beside it): `out` itself for one input given a
+/// `.ply`, `out/<stem>.ply` for several, else `<input>.pcm.ply` beside the input. Two inputs
+/// that would write the same files (maps of the same name from two folders into one `out`)
+/// are refused before anything is written, naming both.
+pub fn output_paths(inputs: &[std::path::PathBuf], out: Option<&Path>) -> Result<Vec<std::path::PathBuf>> {
+    let single = inputs.len() == 1;
+    let plys: Vec<std::path::PathBuf> = inputs
+        .iter()
+        .map(|input| match out {
+            Some(o) if single && o.extension().is_some_and(|e| e == "ply") => o.to_path_buf(),
+            Some(dir) => dir.join(format!("{}.ply", input.file_stem().and_then(|s| s.to_str()).unwrap_or("cloud"))),
+            None => input.with_extension("pcm.ply"),
+        })
+        .collect();
+    let mut seen = std::collections::HashMap::new();
+    for (ply, input) in plys.iter().zip(inputs) {
+        if let Some(first) = seen.insert(ply, input) {
+            let reason = format!("would be written for two inputs, {} and {} (give them separate --out folders)", first.display(), input.display());
+            return Err(PathError::new(ply, reason).into());
+        }
+    }
+    Ok(plys)
+}
+
 /// Runs the PCM on every input (in parallel; the networks one pass at a time) and writes
-/// `<stem>.json` and `<stem>.ply` for each. A bad input fails alone, with its reason.
-pub fn infer_paths(pcm: &Pcm, inputs: &[std::path::PathBuf], opts: &InferOptions) -> Vec<Result<InferOutput>> {
+/// `<stem>.json` and `<stem>.ply` for each ([`output_paths`]; an error there stops
+/// everything before anything is written). A bad input fails alone, with its reason.
+pub fn infer_paths(pcm: &Pcm, inputs: &[std::path::PathBuf], opts: &InferOptions) -> Result<Vec<Result<InferOutput>>> {
     use rayon::prelude::*;
     let single = inputs.len() == 1;
+    let plys = output_paths(inputs, opts.out.as_deref())?;
     let pb = crate::util::progress::bar(inputs.len() as u64, opts.progress && !single);
     pb.set_style(indicatif::ProgressStyle::with_template("infer [{bar:30}] {pos}/{len} maps ({per_sec}, eta {eta})").unwrap().progress_chars("=> "));
     let results = inputs
         .par_iter()
-        .map(|input| {
+        .zip(&plys)
+        .map(|(input, ply)| {
             let r = (|| -> Result<InferOutput> {
                 pcm.accepts(opts.kind)?;
                 let depth = read_map(input, opts.scale)?;
@@ -155,11 +188,7 @@ pub fn infer_paths(pcm: &Pcm, inputs: &[std::path::PathBuf], opts: &InferOptions
                 let f0 = opts.focal_px.unwrap_or_else(|| crate::geometry::camera::focal_from_fov(opts.fov_deg, depth.height));
                 let k0 = Intrinsics::centred(f0, f0, depth.width, depth.height);
                 let recovery = pcm.recover(&p, &k0, &opts.recover).map_err(|e| InferError::Map { path: input.clone(), source: Box::new(e) })?;
-                let ply = match &opts.out {
-                    Some(o) if single && o.extension().is_some_and(|e| e == "ply") => o.clone(),
-                    Some(dir) => dir.join(format!("{}.ply", input.file_stem().and_then(|s| s.to_str()).unwrap_or("cloud"))),
-                    None => input.with_extension("pcm.ply"),
-                };
+                let ply = ply.clone();
                 let colours = match colour_for(input, opts.rgb.as_deref(), single) {
                     Some(c) => {
                         let img = decode::rgb8(&c)?;
@@ -183,7 +212,7 @@ pub fn infer_paths(pcm: &Pcm, inputs: &[std::path::PathBuf], opts: &InferOptions
         })
         .collect();
     pb.finish_and_clear();
-    results
+    Ok(results)
 }
 
 #[cfg(test)]
@@ -207,10 +236,37 @@ mod tests {
         std::fs::write(&list, "# a comment\nmaps/c.exr\n\n").unwrap();
         let got = expand_inputs(&[dir.clone(), list]).unwrap();
         assert_eq!(got, vec![dir.join("a.png"), dir.join("b.npy"), dir.join("c.exr"), tmp.path().join("maps/c.exr")]);
+        // A folder of RGB-D frames: the names that say depth are the maps.
+        let frames = tmp.path().join("frames");
+        std::fs::create_dir(&frames).unwrap();
+        for f in ["frame-000001.color.png", "frame-000000.depth.png", "frame-000000.color.png", "frame-000001.depth.png"] {
+            std::fs::write(frames.join(f), b"").unwrap();
+        }
+        assert_eq!(expand_inputs(std::slice::from_ref(&frames)).unwrap(), vec![frames.join("frame-000000.depth.png"), frames.join("frame-000001.depth.png")]);
         // A list that cannot be read names itself.
         let missing = tmp.path().join("missing.txt");
         match expand_inputs(std::slice::from_ref(&missing)) {
             Err(InferError::Path(e)) => assert!(e.path == missing && e.reason.starts_with("cannot read list"), "{e}"),
+            r => panic!("{r:?}"),
+        }
+    }
+
+    #[test]
+    fn two_inputs_that_would_write_the_same_files_are_refused_before_any_is_written() {
+        let (a, b) = (std::path::PathBuf::from("seq-a/frame-000000.depth.png"), std::path::PathBuf::from("seq-b/frame-000000.depth.png"));
+        let out = Path::new("results");
+        // Beside each input, or one `out/<stem>.ply` per input where the stems differ.
+        assert_eq!(output_paths(&[a.clone(), b.clone()], None).unwrap(), vec![a.with_extension("pcm.ply"), b.with_extension("pcm.ply")]);
+        let c = std::path::PathBuf::from("seq-a/frame-000001.depth.png");
+        assert_eq!(output_paths(&[a.clone(), c], Some(out)).unwrap(), vec![out.join("frame-000000.depth.ply"), out.join("frame-000001.depth.ply")]);
+        // One input and a .ply: that file.
+        assert_eq!(output_paths(std::slice::from_ref(&a), Some(Path::new("x/cloud.ply"))).unwrap(), vec![Path::new("x/cloud.ply").to_path_buf()]);
+        // Two maps of one name into one folder: the error names the file and both inputs.
+        match output_paths(&[a.clone(), b.clone()], Some(out)) {
+            Err(InferError::Path(e)) => {
+                assert_eq!(e.path, out.join("frame-000000.depth.ply"));
+                assert!(e.reason.contains("seq-a/frame-000000.depth.png") && e.reason.contains("seq-b/frame-000000.depth.png"), "{e}");
+            }
             r => panic!("{r:?}"),
         }
     }
