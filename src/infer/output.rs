@@ -78,7 +78,7 @@ pub struct InferOptions {
 /// Expands the inputs: files as given, folders to their .png/.exr/.npy files (sorted), and
 /// .txt files to the paths they list (one per line, relative to the list). A folder whose
 /// file names say which are depth (`frame-000000.depth.png` beside `frame-000000.color.png`,
-/// as 7-Scenes, 3DMatch, ScanNet exports and Taskonomy name them) gives those only.
+/// as 7-Scenes, 3DMatch and ScanNet exports name them) gives those only.
 pub fn expand_inputs(inputs: &[std::path::PathBuf]) -> Result<Vec<std::path::PathBuf>> {
     let mut out = Vec::new();
     let names_depth = |f: &Path| f.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.to_ascii_lowercase().contains("depth"));
