@@ -78,7 +78,9 @@ pub struct InferOptions {
 /// Expands the inputs: files as given, folders to their .png/.exr/.npy files (sorted), and
 /// .txt files to the paths they list (one per line, relative to the list). A folder whose
 /// file names say which are depth (`frame-000000.depth.png` beside `frame-000000.color.png`,
-/// as 7-Scenes, 3DMatch and ScanNet exports name them) gives those only.
+/// as 7-Scenes, 3DMatch and ScanNet exports name them) gives those only; a folder's
+/// `euclidean` maps (distance along the ray, as Taskonomy's `depth_euclidean` beside its
+/// `depth_zbuffer`) are not z-depth and are left out.
 pub fn expand_inputs(inputs: &[std::path::PathBuf]) -> Result<Vec<std::path::PathBuf>> {
     let mut out = Vec::new();
     let names_depth = |f: &Path| f.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.to_ascii_lowercase().contains("depth"));
@@ -88,7 +90,7 @@ pub fn expand_inputs(inputs: &[std::path::PathBuf]) -> Result<Vec<std::path::Pat
                 .map_err(|e| PathError::new(p, format!("cannot list ({e})")))?
                 .filter_map(|e| e.ok().map(|e| e.path()))
                 .filter(|f| f.extension().and_then(|e| e.to_str()).is_some_and(|e| ["png", "exr", "npy"].contains(&e.to_ascii_lowercase().as_str())))
-                .filter(|f| !f.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.contains("-image.")))
+                .filter(|f| !f.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.contains("-image.") || n.to_ascii_lowercase().contains("euclidean")))
                 .collect();
             if v.iter().any(|f| names_depth(f)) {
                 v.retain(|f| names_depth(f));
@@ -243,6 +245,13 @@ mod tests {
             std::fs::write(frames.join(f), b"").unwrap();
         }
         assert_eq!(expand_inputs(std::slice::from_ref(&frames)).unwrap(), vec![frames.join("frame-000000.depth.png"), frames.join("frame-000001.depth.png")]);
+        // Taskonomy's: the z-buffer map, not the distances along the rays.
+        let views = tmp.path().join("views");
+        std::fs::create_dir(&views).unwrap();
+        for f in ["point_1_view_2_domain_rgb.png", "point_1_view_2_domain_depth_euclidean.png", "point_1_view_2_domain_depth_zbuffer.png"] {
+            std::fs::write(views.join(f), b"").unwrap();
+        }
+        assert_eq!(expand_inputs(std::slice::from_ref(&views)).unwrap(), vec![views.join("point_1_view_2_domain_depth_zbuffer.png")]);
         // A list that cannot be read names itself.
         let missing = tmp.path().join("missing.txt");
         match expand_inputs(std::slice::from_ref(&missing)) {
