@@ -48,15 +48,21 @@ fn boxroom_frame(i: usize) -> Frame {
     src.read(&refs[i], true).unwrap()
 }
 
-/// The test networks, and box room `i`'s true depth as their map (one that needs no
-/// correction) with a 60-degree initial focal.
-fn loaded_with_boxroom_map(i: usize) -> (Pcm, pcm_factory::sample::NetworkMap, pcm_factory::geometry::camera::Intrinsics) {
-    let (shift, focal) = models();
-    let pcm = Pcm::load(&shift, &focal, common::device()).unwrap();
+/// Box room `i`'s true depth as `pcm`'s map (one that needs no correction), with a
+/// 60-degree initial focal.
+fn boxroom_map(pcm: &Pcm, i: usize) -> (pcm_factory::sample::NetworkMap, pcm_factory::geometry::camera::Intrinsics) {
     let frame = boxroom_frame(i);
     let map = pcm.prepare(&decode::Plane { width: frame.width, height: frame.height, data: frame.depth_m.clone() }, Path::new("x")).unwrap();
     let f0 = pcm_factory::geometry::camera::focal_from_fov(60.0, frame.height);
-    (pcm, map, pcm_factory::geometry::camera::Intrinsics::centred(f0, f0, frame.width, frame.height))
+    (map, pcm_factory::geometry::camera::Intrinsics::centred(f0, f0, frame.width, frame.height))
+}
+
+/// The test networks and [`boxroom_map`] `i`.
+fn loaded_with_boxroom_map(i: usize) -> (Pcm, pcm_factory::sample::NetworkMap, pcm_factory::geometry::camera::Intrinsics) {
+    let (shift, focal) = models();
+    let pcm = Pcm::load(&shift, &focal, common::device()).unwrap();
+    let (map, k0) = boxroom_map(&pcm, i);
+    (pcm, map, k0)
 }
 
 #[test]
@@ -412,10 +418,7 @@ fn an_ensemble_answers_the_mean_of_its_members_and_refuses_members_that_see_othe
     let both = Pcm::load_ensembles(std::slice::from_ref(&shift), &[focal.clone(), other.clone()], common::device()).unwrap();
     let twice = Pcm::load_ensembles(std::slice::from_ref(&shift), &[focal.clone(), focal.clone()], common::device()).unwrap();
     assert_eq!((both.members(Task::Focal), both.members(Task::Shift)), (2, 1));
-    let frame = boxroom_frame(3);
-    let map = a.prepare(&decode::Plane { width: frame.width, height: frame.height, data: frame.depth_m.clone() }, Path::new("x")).unwrap();
-    let f0 = pcm_factory::geometry::camera::focal_from_fov(60.0, frame.height);
-    let k0 = pcm_factory::geometry::camera::Intrinsics::centred(f0, f0, frame.width, frame.height);
+    let (map, k0) = boxroom_map(&a, 3);
     let (ya, yb) = (a.predict(Task::Focal, &map, 0.0, &k0).unwrap().0, b.predict(Task::Focal, &map, 0.0, &k0).unwrap().0);
     assert!((ya - yb).abs() > 1e-6, "two seeds answer alike ({ya} {yb}): the mean below would prove nothing");
     let y = both.predict(Task::Focal, &map, 0.0, &k0).unwrap().0;
