@@ -380,6 +380,24 @@ fn the_planes_keep_a_map_as_given_only_where_their_flatness_has_a_minimum_there(
 }
 
 #[test]
+fn a_finished_training_is_reused_only_for_the_same_config() {
+    // The run `models()` trained: the small config, 1 epoch (what `pcmf demo` and `pcmf
+    // study` ask before training again).
+    let (_, focal) = models();
+    let mut tc = common::small();
+    tc.optim.epochs = 1;
+    assert!(pcm_factory::workflows::study::trained(&focal, &tc));
+    // More epochs than it ran, or another network (finer voxel grids), is not this training.
+    let mut longer = tc.clone();
+    longer.optim.epochs = 2;
+    let mut finer = tc.clone();
+    finer.model.resolution_multiplier *= 2.0;
+    assert!(!pcm_factory::workflows::study::trained(&focal, &longer));
+    assert!(!pcm_factory::workflows::study::trained(&focal, &finer));
+    assert!(!pcm_factory::workflows::study::trained(&focal.join("nothing-here"), &tc));
+}
+
+#[test]
 fn the_default_recovery_averages_its_network_passes_over_views() {
     // Every pass is answered by a stand-in that records the views asked for: the auto
     // recovery asks both networks for at least four, the networks alone for `Pcm::views`.

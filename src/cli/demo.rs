@@ -23,6 +23,11 @@ pub struct Args {
     /// through the user's path but bends correct maps more).
     #[arg(long, default_value_t = 11)]
     focal_epochs: u64,
+    /// The focal network's voxel resolution multiplier (the tiny preset's 0.5; 1.0, the paper's
+    /// grids, gives the validation sensors a better focal at about twice the time: docs/training.md,
+    /// "Finer voxel grids for the focal network").
+    #[arg(long)]
+    focal_resolution: Option<f64>,
     /// Held-out frames evaluated (all when absent).
     #[arg(long)]
     max_eval_frames: Option<usize>,
@@ -33,6 +38,9 @@ pub struct Args {
 pub fn run(a: Args) -> Result<()> {
     pcm_factory::util::keep_freed_memory();
     let t0 = std::time::Instant::now();
+    if let Some(r) = a.focal_resolution.filter(|r| !(*r > 0.0 && r.is_finite())) {
+        anyhow::bail!("--focal-resolution {r} is not a positive multiplier");
+    }
     let (config, out) = match a.map {
         MapArg::Depth => ("configs/default.toml", "out/demo"),
         MapArg::Disparity => ("configs/disparity.toml", "out/demo-disparity"),
@@ -43,6 +51,7 @@ pub fn run(a: Args) -> Result<()> {
         out: out.clone(),
         shift_epochs: a.shift_epochs,
         focal_epochs: a.focal_epochs,
+        focal_resolution: a.focal_resolution,
         max_eval_frames: a.max_eval_frames,
         device: a.device.device,
     };

@@ -19,6 +19,12 @@ pub struct DemoOptions {
     pub out: PathBuf,
     pub shift_epochs: u64,
     pub focal_epochs: u64,
+    /// The focal network's voxel resolution multiplier instead of the tiny preset's (0.5:
+    /// grids of 16 / 8 / 4 voxels). 1.0, the paper's grids, brings the focal of the
+    /// validation sensors closer, costs the 7-Scenes frames theirs, and takes the demo's
+    /// training and evaluation past its 20 minutes (`docs/training.md`, "Finer voxel grids
+    /// for the focal network").
+    pub focal_resolution: Option<f64>,
     pub max_eval_frames: Option<usize>,
     pub device: tch::Device,
 }
@@ -39,10 +45,21 @@ pub fn demo(o: &DemoOptions) -> Result<Report> {
     eprintln!("      {} frames, {:.0} s", s.frames_total, t0.elapsed().as_secs_f64());
     for (step, task, epochs) in [(2, Task::Shift, o.shift_epochs), (3, Task::Focal, o.focal_epochs)] {
         let dir = o.out.join(task.name());
-        eprintln!("[{step}/4] training the {} network (tiny preset, {epochs} epochs) into {} ...", task.name(), dir.display());
         let mut tc = TrainConfig::preset(crate::train::Preset::Tiny)?;
         tc.optim.epochs = epochs;
-        if !trained(&dir, epochs) {
+        if let (Task::Focal, Some(r)) = (task, o.focal_resolution) {
+            tc.model.resolution_multiplier = r;
+        }
+        let grids = tc
+            .model
+            .blocks
+            .iter()
+            .filter(|b| b[2] > 0)
+            .map(|b| ((b[2] as f64 * tc.model.resolution_multiplier) as i64).to_string())
+            .collect::<Vec<_>>()
+            .join(" / ");
+        eprintln!("[{step}/4] training the {} network (tiny preset, voxel grids {grids}, {epochs} epochs) into {} ...", task.name(), dir.display());
+        if !trained(&dir, &tc) {
             train(&TrainOptions { task, store: store.clone(), config: tc, out: dir.clone(), resume: true, device: o.device, quiet: false })?;
         }
         eprintln!("      done at {:.0} s", t0.elapsed().as_secs_f64());

@@ -353,8 +353,14 @@ pub struct VariantResult {
 }
 
 /// Whether a training run in `dir` has finished `epochs` epochs.
-pub(crate) fn trained(dir: &Path, epochs: u64) -> bool {
-    CheckpointMeta::read(&dir.join("last.json")).is_ok_and(|m| m.metrics.epoch >= epochs)
+pub fn trained(dir: &Path, config: &crate::train::TrainConfig) -> bool {
+    CheckpointMeta::read(&dir.join("last.json")).is_ok_and(|m| {
+        // A run of another config (a changed default) is not this training: resuming it
+        // refuses, in one line naming its checkpoint.
+        let mut saved = m.train.clone();
+        saved.optim.epochs = config.optim.epochs;
+        m.metrics.epoch >= config.optim.epochs && saved == *config
+    })
 }
 
 /// Where one variant's training with one seed lives.
@@ -450,7 +456,7 @@ pub fn run(study: &StudyConfig, out: &Path, device: tch::Device, progress: bool)
                     config.optim.epochs = e.of(task);
                 }
                 let dir = run_dir(out, &v.name, seed).join(task.name());
-                if !trained(&dir, config.optim.epochs) {
+                if !trained(&dir, &config) {
                     queue.push(Job { task, store: store.clone(), label: format!("{} seed {seed} {}", v.name, task.name()), config, out: dir });
                 }
             }
