@@ -24,8 +24,9 @@ pub struct Args {
     #[arg(long, default_value_t = 11)]
     focal_epochs: u64,
     /// The focal network's voxel resolution multiplier (the tiny preset's 0.5; 1.0, the paper's
-    /// grids, gives the validation sensors a better focal at about twice the time: docs/training.md,
-    /// "Finer voxel grids for the focal network").
+    /// grids, gives the validation sensors a better focal and 7-Scenes a worse one, at several
+    /// times the training and evaluation time: docs/training.md, "Finer voxel grids for the focal
+    /// network").
     #[arg(long)]
     focal_resolution: Option<f64>,
     /// Held-out frames evaluated (all when absent).

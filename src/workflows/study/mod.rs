@@ -352,7 +352,8 @@ pub struct VariantResult {
     pub seeds: Vec<SeedResult>,
 }
 
-/// Whether a training run in `dir` has finished `epochs` epochs.
+/// Whether `dir` holds a finished training of `config`: at least its epochs, and the same
+/// config otherwise.
 pub fn trained(dir: &Path, config: &crate::train::TrainConfig) -> bool {
     CheckpointMeta::read(&dir.join("last.json")).is_ok_and(|m| {
         // A run of another config (a changed default) is not this training: resuming it
