@@ -94,13 +94,12 @@ impl Pvcnn {
         let mut layers = Vec::new();
         let mut c = in_channels(task);
         let root = vs / "layers";
-        for &[out, n, res] in &config.blocks {
+        for (&[out, n, _], res) in config.blocks.iter().zip(config.voxel_grids()) {
             let out = ((out as f64 * config.width) as i64).max(1);
-            let res = (res as f64 * config.resolution_multiplier) as i64;
             for _ in 0..n {
                 let p = &root / layers.len();
                 layers.push(if res > 0 {
-                    Layer::Pv(Box::new(PvConv::new(&p, c, out, res.max(2), config.squeeze_excitation)))
+                    Layer::Pv(Box::new(PvConv::new(&p, c, out, res, config.squeeze_excitation)))
                 } else {
                     Layer::Mlp(Box::new(SharedMlp::new(&p, c, out)))
                 });
@@ -144,6 +143,15 @@ impl Pvcnn {
 }
 
 impl ModelConfig {
+    /// Each stage's voxel grid (voxels a side) once the multiplier is applied, at least 2;
+    /// 0 for a point-only stage.
+    pub fn voxel_grids(&self) -> impl Iterator<Item = i64> + '_ {
+        self.blocks.iter().map(|b| match (b[2] as f64 * self.resolution_multiplier) as i64 {
+            r if r > 0 => r.max(2),
+            _ => 0,
+        })
+    }
+
     pub fn validate(&self) -> Result<(), ModelError> {
         self.check().map_err(ModelError)
     }

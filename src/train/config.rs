@@ -192,6 +192,14 @@ pub struct CheckpointConfig {
 }
 
 impl TrainConfig {
+    /// Whether a run saved with `saved` is a training of this config: the same in everything
+    /// but the planned epochs (extending a run is allowed; nothing else may change).
+    pub fn continues(&self, saved: &TrainConfig) -> bool {
+        let mut saved = saved.clone();
+        saved.optim.epochs = self.optim.epochs;
+        saved == *self
+    }
+
     pub fn preset(preset: Preset) -> Result<Self, ConfigError> {
         Self::from_toml(&format!("preset = {:?}", preset.name()), &format!("<preset {}>", preset.name()))
     }

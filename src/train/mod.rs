@@ -354,9 +354,7 @@ pub fn train_until(opts: &TrainOptions, stop_after: u64) -> Result<TrainSummary>
 fn resume(opts: &TrainOptions, store_info: &StoreInfo, vs: &mut nn::VarStore, sgd: &mut Sgd) -> Result<(Vec<EpochMetrics>, Option<Ema>)> {
     let (cfg, ckpt_dir, last_json) = (&opts.config, opts.out.join("checkpoints"), opts.out.join("last.json"));
     let meta = CheckpointMeta::read(&last_json)?;
-    let mut saved = meta.train.clone();
-    saved.optim.epochs = cfg.optim.epochs; // extending a run is allowed; nothing else may change
-    if meta.task != opts.task || saved != *cfg || meta.store.build_config != store_info.build_config {
+    if meta.task != opts.task || !cfg.continues(&meta.train) || meta.store.build_config != store_info.build_config {
         return Err(PathError::new(&last_json, "cannot resume: the task, the training config or the store differ from the run's").into());
     }
     let mut ema = None;

@@ -50,14 +50,7 @@ pub fn demo(o: &DemoOptions) -> Result<Report> {
         if let (Task::Focal, Some(r)) = (task, o.focal_resolution) {
             tc.model.resolution_multiplier = r;
         }
-        let grids = tc
-            .model
-            .blocks
-            .iter()
-            .filter(|b| b[2] > 0)
-            .map(|b| ((b[2] as f64 * tc.model.resolution_multiplier) as i64).to_string())
-            .collect::<Vec<_>>()
-            .join(" / ");
+        let grids = tc.model.voxel_grids().filter(|&r| r > 0).map(|r| r.to_string()).collect::<Vec<_>>().join(" / ");
         eprintln!("[{step}/4] training the {} network (tiny preset, voxel grids {grids}, {epochs} epochs) into {} ...", task.name(), dir.display());
         if !trained(&dir, &tc) {
             train(&TrainOptions { task, store: store.clone(), config: tc, out: dir.clone(), resume: true, device: o.device, quiet: false })?;

@@ -355,13 +355,9 @@ pub struct VariantResult {
 /// Whether `dir` holds a finished training of `config`: at least its epochs, and the same
 /// config otherwise.
 pub fn trained(dir: &Path, config: &crate::train::TrainConfig) -> bool {
-    CheckpointMeta::read(&dir.join("last.json")).is_ok_and(|m| {
-        // A run of another config (a changed default) is not this training: resuming it
-        // refuses, in one line naming its checkpoint.
-        let mut saved = m.train.clone();
-        saved.optim.epochs = config.optim.epochs;
-        m.metrics.epoch >= config.optim.epochs && saved == *config
-    })
+    // A run of another config (a changed default) is not this training: resuming it
+    // refuses, in one line naming its checkpoint.
+    CheckpointMeta::read(&dir.join("last.json")).is_ok_and(|m| m.metrics.epoch >= config.optim.epochs && config.continues(&m.train))
 }
 
 /// Where one variant's training with one seed lives.
