@@ -1,7 +1,7 @@
 //! Point <-> voxel transfers of PVConv with plain libtorch ops (`docs/network.md`), so
 //! the same code runs on CPU and CUDA without the reference's CUDA-only extensions.
 
-use tch::{Kind, Tensor};
+use tch::{Device, Kind, Tensor};
 
 /// Keeps the normalisation finite for a cloud of identical points (radius 0).
 pub const NORM_EPS: f64 = 1e-8;
@@ -113,6 +113,9 @@ fn trilinear_corners(coords: &Tensor, r: i64) -> (Tensor, Tensor) {
 pub fn avg_voxelize(features: &Tensor, idx: &VoxelIndex) -> Tensor {
     let (b, c, n) = features.size3().expect("features are [B, C, N]");
     let r = idx.resolution;
+    if super::fused::applies(features) && idx.count.device() == Device::Cpu {
+        return super::fused::voxelize(features, &idx.flat, &idx.count).view([b, c, r, r, r]);
+    }
     let index = idx.flat.unsqueeze(1).expand([b, c, n], false);
     let sums = Tensor::zeros([b, c, r * r * r], (features.kind(), features.device())).scatter_add(2, &index, features);
     (sums / &idx.count).view([b, c, r, r, r])
@@ -127,6 +130,11 @@ pub fn trilinear_devoxelize(voxels: &Tensor, idx: &VoxelIndex) -> Tensor {
     match &idx.devox {
         Devoxelizer::Dense { matrix } => flat.bmm(matrix), // [B, C, r^3] x [B, r^3, N]
         Devoxelizer::Gather { index, weight } => {
+            if super::fused::applies(&flat) {
+                if let Some(out) = super::fused::devoxelize(&flat, index, weight) {
+                    return out;
+                }
+            }
             let n = weight.size()[3];
             let corners = flat.gather(2, &index.expand([b, c, 8 * n], false), false).view([b, c, 8, n]);
             (corners * weight).sum_dim_intlist(2, false, Kind::Float) // [B, C, N]
@@ -247,6 +255,33 @@ mod tests {
                 let want = c[0] * (r * r) as f64 + c[1] * r as f64 + c[2];
                 assert_eq!(out.double_value(&[0, 0, p as i64]), want, "{m:?} point {p}");
             }
+        }
+    }
+
+    fn bits(t: &Tensor) -> Vec<u32> {
+        Vec::<f32>::try_from(t.flatten(0, -1)).unwrap().iter().map(|x| x.to_bits()).collect()
+    }
+
+    /// Inference on the CPU takes the fused transfers (their inputs need no gradient); the
+    /// autograd ops run when they do. Both give the same bits, so a forward's prediction does
+    /// not depend on which ran: random features with exact zeros and negative values, grids
+    /// whose border corners have zero weight, shapes of the `tiny` and `paper` networks.
+    #[test]
+    fn the_fused_transfers_give_the_autograd_ops_bits() {
+        for (seed, (b, n, c, r)) in [(3, 700, 5, 6), (1, 2048, 16, 16), (4, 2048, 32, 8), (2, 20000, 64, 32), (5, 50, 1, 2)].into_iter().enumerate() {
+            let xyz = cloud(b, n, 10 + seed as i64);
+            let idx = VoxelIndex::with_method(&xyz, r, DevoxMethod::Gather);
+            let feats = Tensor::randn([b, c, n], (Kind::Float, tch::Device::Cpu)).relu() - 0.3;
+            let fused = avg_voxelize(&feats, &idx);
+            let autograd = avg_voxelize(&feats.copy().set_requires_grad(true), &idx);
+            assert!(autograd.requires_grad() && !fused.requires_grad());
+            assert!(bits(&fused) == bits(&autograd), "voxelisation, shape {:?}", (b, n, c, r));
+            let vox = Tensor::randn([b, c, r, r, r], (Kind::Float, tch::Device::Cpu)).relu() - 0.5;
+            let fused = trilinear_devoxelize(&vox, &idx);
+            let autograd = trilinear_devoxelize(&vox.copy().set_requires_grad(true), &idx);
+            assert!(autograd.requires_grad() && !fused.requires_grad());
+            let differ = bits(&fused).iter().zip(bits(&autograd)).filter(|(f, a)| *f != a).count();
+            assert_eq!(differ, 0, "devoxelisation, shape {:?}: values that differ", (b, n, c, r));
         }
     }
 
