@@ -384,17 +384,27 @@ fn a_finished_training_is_reused_only_for_the_same_config() {
     // The run `models()` trained: the small config, 1 epoch (what `pcmf demo` and `pcmf
     // study` ask before training again).
     let (_, focal) = models();
+    let store = common::store();
     let mut tc = common::small();
     tc.optim.epochs = 1;
-    assert!(pcm_factory::workflows::study::trained(&focal, &tc));
+    let trained = pcm_factory::workflows::study::trained;
+    assert!(trained(&focal, &tc, &store));
     // More epochs than it ran, or another network (finer voxel grids), is not this training.
     let mut longer = tc.clone();
     longer.optim.epochs = 2;
     let mut finer = tc.clone();
     finer.model.resolution_multiplier *= 2.0;
-    assert!(!pcm_factory::workflows::study::trained(&focal, &longer));
-    assert!(!pcm_factory::workflows::study::trained(&focal, &finer));
-    assert!(!pcm_factory::workflows::study::trained(&focal.join("nothing-here"), &tc));
+    assert!(!trained(&focal, &longer, &store));
+    assert!(!trained(&focal, &finer, &store));
+    assert!(!trained(&focal.join("nothing-here"), &tc, &store));
+    // The same config on a store built from another build config (a rebuilt store in the
+    // same folder, say), or on no store, is not this training either.
+    let other = tempfile::tempdir().unwrap();
+    let mut cfg = common::boxroom_config(8, 8);
+    cfg.split.held_out_fraction = 0.25;
+    pcm_factory::factory::build(&cfg, &pcm_factory::factory::BuildOptions::new(other.path().join("s.zarr"))).unwrap();
+    assert!(!trained(&focal, &tc, &other.path().join("s.zarr")));
+    assert!(!trained(&focal, &tc, &other.path().join("none.zarr")));
 }
 
 #[test]
