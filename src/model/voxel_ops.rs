@@ -258,8 +258,12 @@ mod tests {
         }
     }
 
-    fn bits(t: &Tensor) -> Vec<u32> {
-        Vec::<f32>::try_from(t.flatten(0, -1)).unwrap().iter().map(|x| x.to_bits()).collect()
+    /// How many values of `a` and `b` differ in any bit.
+    fn differing(a: &Tensor, b: &Tensor) -> usize {
+        let bits = |t: &Tensor| Vec::<f32>::try_from(t.flatten(0, -1)).unwrap().into_iter().map(f32::to_bits).collect::<Vec<_>>();
+        let (a, b) = (bits(a), bits(b));
+        assert_eq!(a.len(), b.len());
+        a.iter().zip(&b).filter(|(x, y)| x != y).count()
     }
 
     /// Inference on the CPU takes the fused transfers (their inputs need no gradient); the
@@ -275,13 +279,17 @@ mod tests {
             let fused = avg_voxelize(&feats, &idx);
             let autograd = avg_voxelize(&feats.copy().set_requires_grad(true), &idx);
             assert!(autograd.requires_grad() && !fused.requires_grad());
-            assert!(bits(&fused) == bits(&autograd), "voxelisation, shape {:?}", (b, n, c, r));
+            let direct = super::super::fused::voxelize(&feats, &idx.flat, &idx.count).view([b, c, r, r, r]);
+            assert_eq!(differing(&fused, &direct), 0, "avg_voxelize took the fused path");
+            assert_eq!(differing(&fused, &autograd), 0, "voxelisation, shape {:?}: values that differ", (b, n, c, r));
             let vox = Tensor::randn([b, c, r, r, r], (Kind::Float, tch::Device::Cpu)).relu() - 0.5;
             let fused = trilinear_devoxelize(&vox, &idx);
             let autograd = trilinear_devoxelize(&vox.copy().set_requires_grad(true), &idx);
             assert!(autograd.requires_grad() && !fused.requires_grad());
-            let differ = bits(&fused).iter().zip(bits(&autograd)).filter(|(f, a)| *f != a).count();
-            assert_eq!(differ, 0, "devoxelisation, shape {:?}: values that differ", (b, n, c, r));
+            let Devoxelizer::Gather { index, weight } = &idx.devox else { unreachable!("built with the gather") };
+            let direct = super::super::fused::devoxelize(&vox.reshape([b, c, r * r * r]), index, weight).expect("the fused path applies to this shape");
+            assert_eq!(differing(&fused, &direct), 0, "trilinear_devoxelize took the fused path");
+            assert_eq!(differing(&fused, &autograd), 0, "devoxelisation, shape {:?}: values that differ", (b, n, c, r));
         }
     }
 
