@@ -387,7 +387,7 @@ fn a_finished_training_is_reused_only_for_the_same_config() {
     let store = common::store();
     let mut tc = common::small();
     tc.optim.epochs = 1;
-    let trained = pcm_factory::workflows::study::trained;
+    let trained = |dir: &Path, tc: &pcm_factory::train::TrainConfig, store: &Path| pcm_factory::workflows::study::trained(dir, Task::Focal, tc, store);
     assert!(trained(&focal, &tc, &store));
     // More epochs than it ran, or another network (finer voxel grids), is not this training.
     let mut longer = tc.clone();
@@ -397,6 +397,8 @@ fn a_finished_training_is_reused_only_for_the_same_config() {
     assert!(!trained(&focal, &longer, &store));
     assert!(!trained(&focal, &finer, &store));
     assert!(!trained(&focal.join("nothing-here"), &tc, &store));
+    // The shift network's training is not the focal one's.
+    assert!(!pcm_factory::workflows::study::trained(&focal, Task::Shift, &tc, &store));
     // The same config on a store built from another build config (a rebuilt store in the
     // same folder, say), or on no store, is not this training either.
     let other = tempfile::tempdir().unwrap();

@@ -10,6 +10,9 @@
 //! outputs are the autograd ops' bits (tested in `voxel_ops`), and a forward through either
 //! gives the same prediction (`examples/bench_forward.rs` checks it and times both).
 
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::LazyLock;
+
 use tch::{Device, Kind, Tensor};
 
 /// Whether `t` can take the fused path: a float tensor on the CPU that needs no gradient,
@@ -18,20 +21,16 @@ pub fn applies(t: &Tensor) -> bool {
     enabled() && t.device() == Device::Cpu && t.kind() == Kind::Float && !t.requires_grad()
 }
 
-static ENABLED: std::sync::OnceLock<std::sync::atomic::AtomicBool> = std::sync::OnceLock::new();
-
-fn switch() -> &'static std::sync::atomic::AtomicBool {
-    ENABLED.get_or_init(|| std::sync::atomic::AtomicBool::new(std::env::var("PCMF_FUSED_TRANSFERS").map_or(true, |v| v != "0")))
-}
+static ENABLED: LazyLock<AtomicBool> = LazyLock::new(|| AtomicBool::new(std::env::var("PCMF_FUSED_TRANSFERS").map_or(true, |v| v != "0")));
 
 /// Whether the fused transfers are on (`PCMF_FUSED_TRANSFERS=0` turns them off).
 pub fn enabled() -> bool {
-    switch().load(std::sync::atomic::Ordering::Relaxed)
+    ENABLED.load(Ordering::Relaxed)
 }
 
 /// Turns the fused transfers on or off for the whole process (benchmarks compare the two).
 pub fn set_enabled(on: bool) {
-    switch().store(on, std::sync::atomic::Ordering::Relaxed);
+    ENABLED.store(on, Ordering::Relaxed);
 }
 
 /// The values of a contiguous CPU tensor of kind `T` (see [`Tensor::contiguous`]).

@@ -1,7 +1,7 @@
 //! Point <-> voxel transfers of PVConv with plain libtorch ops (`docs/network.md`), so
 //! the same code runs on CPU and CUDA without the reference's CUDA-only extensions.
 
-use tch::{Device, Kind, Tensor};
+use tch::{Kind, Tensor};
 
 /// Keeps the normalisation finite for a cloud of identical points (radius 0).
 pub const NORM_EPS: f64 = 1e-8;
@@ -113,7 +113,7 @@ fn trilinear_corners(coords: &Tensor, r: i64) -> (Tensor, Tensor) {
 pub fn avg_voxelize(features: &Tensor, idx: &VoxelIndex) -> Tensor {
     let (b, c, n) = features.size3().expect("features are [B, C, N]");
     let r = idx.resolution;
-    if super::fused::applies(features) && idx.count.device() == Device::Cpu {
+    if super::fused::applies(features) {
         return super::fused::voxelize(features, &idx.flat, &idx.count).view([b, c, r, r, r]);
     }
     let index = idx.flat.unsqueeze(1).expand([b, c, n], false);

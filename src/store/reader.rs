@@ -71,6 +71,11 @@ impl StoreReader {
         &self.attrs
     }
 
+    /// The build config the store was made from (its `config` attribute; null if absent).
+    pub fn build_config(&self) -> Value {
+        self.attrs.get("config").cloned().unwrap_or_default()
+    }
+
     pub fn has_task(&self, task: Task) -> bool {
         self.root.join(task.name()).join("zarr.json").is_file()
     }

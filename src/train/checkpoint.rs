@@ -105,6 +105,13 @@ pub struct CheckpointMeta {
 }
 
 impl CheckpointMeta {
+    /// Whether training `task` with `config` on a store built from `build_config` continues
+    /// this run: the same task, the same config but for the planned epochs, the same store
+    /// build (what `train --resume` accepts, and what `pcmf demo` and `pcmf study` reuse).
+    pub fn continued_by(&self, task: Task, config: &TrainConfig, build_config: &serde_json::Value) -> bool {
+        self.task == task && config.continues(&self.train) && self.store.build_config == *build_config
+    }
+
     pub fn read(path: &Path) -> Result<Self> {
         let text =
             std::fs::read_to_string(path).map_err(|e| CheckpointError::Unreadable { what: "checkpoint", path: path.to_path_buf(), reason: e.to_string() })?;

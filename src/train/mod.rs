@@ -214,8 +214,7 @@ pub fn open_task(store: &Path, task: Task) -> Result<OpenTask> {
     if val.is_empty() {
         return Err(PathError::new(store, format!("store has no held-out {} samples (build it with [split] held_out_fraction > 0)", task.name())).into());
     }
-    let build_config = reader.attributes().get("config").cloned().unwrap_or_default();
-    Ok((Arc::new(samples), train, val, build_config))
+    Ok((Arc::new(samples), train, val, reader.build_config()))
 }
 
 /// The focal distribution `augment_focal_redraw` draws from: the store's own [focal] config.
@@ -354,7 +353,7 @@ pub fn train_until(opts: &TrainOptions, stop_after: u64) -> Result<TrainSummary>
 fn resume(opts: &TrainOptions, store_info: &StoreInfo, vs: &mut nn::VarStore, sgd: &mut Sgd) -> Result<(Vec<EpochMetrics>, Option<Ema>)> {
     let (cfg, ckpt_dir, last_json) = (&opts.config, opts.out.join("checkpoints"), opts.out.join("last.json"));
     let meta = CheckpointMeta::read(&last_json)?;
-    if meta.task != opts.task || !cfg.continues(&meta.train) || meta.store.build_config != store_info.build_config {
+    if !meta.continued_by(opts.task, cfg, &store_info.build_config) {
         return Err(PathError::new(&last_json, "cannot resume: the task, the training config or the store differ from the run's").into());
     }
     let mut ema = None;

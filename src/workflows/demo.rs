@@ -52,7 +52,7 @@ pub fn demo(o: &DemoOptions) -> Result<Report> {
         }
         let grids = tc.model.voxel_grids().filter(|&r| r > 0).map(|r| r.to_string()).collect::<Vec<_>>().join(" / ");
         eprintln!("[{step}/4] training the {} network (tiny preset, voxel grids {grids}, {epochs} epochs) into {} ...", task.name(), dir.display());
-        if !trained(&dir, &tc, &store) {
+        if !trained(&dir, task, &tc, &store) {
             train(&TrainOptions { task, store: store.clone(), config: tc, out: dir.clone(), resume: true, device: o.device, quiet: false })?;
         }
         eprintln!("      done at {:.0} s", t0.elapsed().as_secs_f64());

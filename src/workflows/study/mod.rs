@@ -352,17 +352,14 @@ pub struct VariantResult {
     pub seeds: Vec<SeedResult>,
 }
 
-/// Whether `dir` holds a finished training of `config` on `store`: at least its epochs, the
-/// same config otherwise, and the store built from the same build config as the one it
-/// trained on (as `train --resume` checks).
-pub fn trained(dir: &Path, config: &crate::train::TrainConfig, store: &Path) -> bool {
+/// Whether `dir` holds a finished training of `task` with `config` on `store`: a run that
+/// `train --resume` would continue ([`CheckpointMeta::continued_by`]), with all its epochs.
+pub fn trained(dir: &Path, task: Task, config: &crate::train::TrainConfig, store: &Path) -> bool {
     // A run of another config (a changed default) or on a store rebuilt in the same folder
     // from another build config is not this training: resuming it refuses, in one line
     // naming its checkpoint.
-    let Ok(m) = CheckpointMeta::read(&dir.join("last.json")) else { return false };
-    let Ok(reader) = crate::store::StoreReader::open(store) else { return false };
-    let built = reader.attributes().get("config").cloned().unwrap_or_default();
-    m.metrics.epoch >= config.optim.epochs && config.continues(&m.train) && m.store.build_config == built
+    let (Ok(m), Ok(reader)) = (CheckpointMeta::read(&dir.join("last.json")), crate::store::StoreReader::open(store)) else { return false };
+    m.metrics.epoch >= config.optim.epochs && m.continued_by(task, config, &reader.build_config())
 }
 
 /// Where one variant's training with one seed lives.
@@ -458,7 +455,7 @@ pub fn run(study: &StudyConfig, out: &Path, device: tch::Device, progress: bool)
                     config.optim.epochs = e.of(task);
                 }
                 let dir = run_dir(out, &v.name, seed).join(task.name());
-                if !trained(&dir, &config, &store) {
+                if !trained(&dir, task, &config, &store) {
                     queue.push(Job { task, store: store.clone(), label: format!("{} seed {seed} {}", v.name, task.name()), config, out: dir });
                 }
             }
