@@ -65,7 +65,7 @@ fn reference_config_lists_every_key_at_its_default() {
         key_paths(&format!("sources[{kind}]"), &t, &mut want);
     }
     // The selection keys appear in at least one source example.
-    for k in ["step", "list", "max_frames", "fraction", "weight"] {
+    for k in ["step", "list", "max_frames", "fraction", "weight", "repeat", "held_out_scenes", "held_out_only"] {
         assert!(have.iter().any(|p| p.starts_with("sources[") && p.ends_with(&format!("].{k}"))), "no source example shows '{k}'");
     }
     // So does every sensor parameter, at the value of the preset it names.
@@ -114,4 +114,56 @@ fn training_configs_parse_and_the_reference_lists_every_key() {
     // At its defaults: the reference file is the tiny preset.
     assert_eq!(TrainConfig::from_file(&dir.join("reference.toml")).unwrap(), TrainConfig::preset(pcm_factory::train::Preset::Tiny).unwrap());
     assert_eq!(TrainConfig::from_file(&dir.join("paper.toml")).unwrap(), TrainConfig::preset(pcm_factory::train::Preset::Paper).unwrap());
+}
+
+/// The real-mix job holds out whole scene groups of the real frames, uses each training frame
+/// three times, and the sources study's variants keep the same held-out frames while they
+/// drop the real or the rendered training frames.
+#[cfg(feature = "train")]
+#[test]
+fn the_real_mix_holds_out_whole_groups_and_its_study_keeps_the_held_out_set() {
+    use std::collections::{BTreeMap, BTreeSet};
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let s = pcm_factory::workflows::study::StudyConfig::from_file(&root.join("configs/study-real-sources.toml")).unwrap();
+    let mut held_sets = Vec::new();
+    for v in &s.variants {
+        let (b, _) = s.variant_configs(v).unwrap();
+        let (sources, listed) = pcm_factory::factory::list_sources(&b, false).unwrap();
+        let name = |l: &pcm_factory::factory::Listed| sources[l.source as usize].name().to_string();
+        let held: BTreeSet<(String, String)> = listed.iter().filter(|l| l.held_out).map(|l| (name(l), l.frame.id.clone())).collect();
+        // Train frames by kind (real or rendered), and each real group's side of the split.
+        let mut train = BTreeMap::<bool, usize>::new();
+        let mut side = BTreeMap::<String, BTreeSet<bool>>::new();
+        for l in &listed {
+            let real = name(l) == "real";
+            if !l.held_out {
+                *train.entry(real).or_default() += 1;
+            }
+            if real {
+                side.entry(l.frame.id.split('/').next().unwrap().to_string()).or_default().insert(l.held_out);
+            }
+        }
+        assert!(side.values().all(|s| s.len() == 1), "{}: a real group on both sides: {side:?}", v.name);
+        let held_groups: BTreeSet<&str> = side.iter().filter(|(_, s)| s.contains(&true)).map(|(g, _)| g.as_str()).collect();
+        assert_eq!(
+            held_groups,
+            BTreeSet::from(["eth3d-playground", "gqcnn-phoxi", "graspnet-example", "tri-dgp-scene02", "tum-fr1xyz", "uoc-tabletopdemo"]),
+            "{}",
+            v.name
+        );
+        let real_train = train.get(&true).copied().unwrap_or(0);
+        let render_train = train.get(&false).copied().unwrap_or(0);
+        match v.name.as_str() {
+            // 313 frames, 76 of them in the held-out groups (37 + 9 + 10 + 1 + 1 + 18), three copies each.
+            "renders-real" => assert_eq!((real_train, render_train > 800), (3 * (313 - 76), true)),
+            "renders-only" => assert_eq!((real_train, render_train > 800), (0, true)),
+            "real-only" => assert_eq!((real_train, render_train), (3 * (313 - 76), 0)),
+            other => panic!("unexpected variant {other}"),
+        }
+        held_sets.push(held);
+    }
+    assert!(held_sets.windows(2).all(|w| w[0] == w[1]), "the variants' held-out frames differ");
+    // Held-out copies are listed (the trainer validates on them) but scored once.
+    let copies = held_sets[0].iter().filter(|(_, id)| pcm_factory::factory::select::is_copy(id)).count();
+    assert_eq!(copies, 2 * 76);
 }

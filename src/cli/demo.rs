@@ -12,7 +12,9 @@ pub struct Args {
     /// out/demo) or disparity (configs/disparity.toml, into out/demo-disparity).
     #[arg(long, value_enum, default_value = "depth")]
     map: MapArg,
-    /// The build config (instead of the map kind's).
+    /// The build config (instead of the map kind's; a depth config with `--map disparity`
+    /// gets the disparity job's normalisation and shift range). Its run goes to
+    /// out/demo-<config name> (out/demo-disparity-<config name>) unless --out is given.
     #[arg(long)]
     config: Option<PathBuf>,
     #[arg(long)]
@@ -46,8 +48,14 @@ pub fn run(a: Args) -> Result<()> {
         MapArg::Depth => ("configs/default.toml", "out/demo"),
         MapArg::Disparity => ("configs/disparity.toml", "out/demo-disparity"),
     };
-    let out = a.out.unwrap_or_else(|| out.into());
+    // Another job's demo goes beside the default one (out/demo-real-mix for
+    // configs/real-mix.toml), so neither run's store and networks replace the other's.
+    let out = a.out.unwrap_or_else(|| match a.config.as_deref().and_then(|c| c.file_stem()).and_then(|s| s.to_str()) {
+        Some(stem) if Some(stem) != std::path::Path::new(config).file_stem().and_then(|s| s.to_str()) => format!("{out}-{stem}").into(),
+        _ => out.into(),
+    });
     let o = DemoOptions {
+        map: a.map.into(),
         config: a.config.unwrap_or_else(|| config.into()),
         out: out.clone(),
         shift_epochs: a.shift_epochs,
@@ -56,6 +64,8 @@ pub fn run(a: Args) -> Result<()> {
         max_eval_frames: a.max_eval_frames,
         device: a.device.device,
     };
-    let report = demo(&o)?;
-    print_out(&format!("{}\ntotal {:.1} min; report, plots and checkpoints under {}", report.markdown(), t0.elapsed().as_secs_f64() / 60.0, out.display()))
+    let reports = demo(&o)?;
+    let titled = reports.len() > 1;
+    let text: Vec<String> = reports.iter().map(|(name, r)| if titled { format!("# Held-out {name}\n\n{}", r.markdown()) } else { r.markdown() }).collect();
+    print_out(&format!("{}\ntotal {:.1} min; report, plots and checkpoints under {}", text.join("\n"), t0.elapsed().as_secs_f64() / 60.0, out.display()))
 }

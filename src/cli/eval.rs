@@ -4,7 +4,16 @@ use anyhow::{bail, Result};
 
 use super::args::{print_out, DeviceArg, MapArg, ViewsArg};
 use pcm_factory::infer::Pcm;
-use pcm_factory::workflows::eval::{evaluate, readers_for, EvalOptions, TestShift};
+use pcm_factory::workflows::eval::{evaluate, frame_readers, readers_for, sources_of_kind, store_build_config, EvalOptions, TestShift};
+
+/// Which of a store's sources `--only` keeps.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+enum KindArg {
+    /// Scene files and box rooms.
+    Rendered,
+    /// Every source read from recorded frames.
+    Recorded,
+}
 
 /// Evaluate trained networks: shift recovery (AbsRel), focal recovery, initial-FOV robustness.
 #[derive(clap::Args)]
@@ -12,6 +21,10 @@ pub struct Args {
     /// A store: its held-out frames, re-read from its recorded sources.
     #[arg(long, conflicts_with = "sources")]
     store: Option<PathBuf>,
+    /// With --store: only the held-out frames of its rendered sources (scene files, box
+    /// rooms), or only those of its recorded ones.
+    #[arg(long, value_enum, requires = "store")]
+    only: Option<KindArg>,
     /// Frames of any source instead, KIND:PATH; repeatable.
     #[arg(long = "source", value_name = "KIND:PATH")]
     sources: Vec<String>,
@@ -64,7 +77,10 @@ pub fn run(a: Args) -> Result<()> {
     pcm_factory::util::keep_freed_memory();
     let mut pcm = Pcm::load_ensembles(&a.shift_model, &a.focal_model, a.device.device)?;
     pcm.views = a.views.n;
-    let readers = readers_for(a.store.as_deref(), a.config.as_deref(), &a.sources, a.max_frames)?;
+    let readers = match (&a.store, a.only) {
+        (Some(store), Some(only)) => frame_readers(&sources_of_kind(&store_build_config(store)?, only == KindArg::Rendered)?, true, a.max_frames)?,
+        _ => readers_for(a.store.as_deref(), a.config.as_deref(), &a.sources, a.max_frames)?,
+    };
     if a.crop.iter().any(|&c| !(c > 0.0 && c <= 1.0)) {
         bail!("--crop {:?}: each crop is a fraction in (0, 1]", a.crop);
     }

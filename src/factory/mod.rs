@@ -138,11 +138,27 @@ pub fn list_sources(cfg: &BuildConfig, progress: bool) -> Result<Listing, BuildE
     let mut listed = Vec::new();
     for (i, frames) in per_source.into_iter().enumerate() {
         let name = sources[i].name().to_string();
-        listed.extend(frames.into_iter().map(|frame| Listed {
-            source: i as u16,
-            held_out: crate::factory::select::is_held_out(cfg.seed, &name, &frame.id, cfg.split.held_out_fraction),
-            frame,
-        }));
+        let sel = &cfg.sources[i].select;
+        let frames = crate::factory::select::repeat(frames, sel.repeat);
+        let before = listed.len();
+        listed.extend(
+            frames
+                .into_iter()
+                .map(|frame| Listed {
+                    source: i as u16,
+                    held_out: crate::factory::select::held_out_by(sel, cfg.seed, &name, &frame.id, cfg.split.held_out_fraction),
+                    frame,
+                })
+                .filter(|l| l.held_out || !sel.held_out_only),
+        );
+        if let Some(scenes) = &sel.held_out_scenes {
+            // A named scene that matches nothing is a typo, not an empty validation set.
+            for s in scenes {
+                if !listed[before..].iter().any(|l| crate::factory::select::in_scene(&l.frame.id, s)) {
+                    return Err(BuildError::Selection(format!("source '{name}': held_out_scenes names '{s}', which holds no selected frame")));
+                }
+            }
+        }
     }
     Ok((sources, listed))
 }
@@ -516,7 +532,8 @@ pub fn frame_readers(cfg: &BuildConfig, held_out_only: bool, max_frames: Option<
     let (sources, listed) = list_sources(cfg, false)?;
     let sources: std::sync::Arc<Vec<Box<dyn Source>>> = std::sync::Arc::new(sources);
     let mut out: Vec<FrameReader> = Vec::new();
-    for l in listed.into_iter().filter(|l| !held_out_only || l.held_out) {
+    // Copies of a frame (`repeat`, a mix's repeats) are the same depth: scored once.
+    for l in listed.into_iter().filter(|l| (!held_out_only || l.held_out) && !crate::factory::select::is_copy(&l.frame.id)) {
         if max_frames.is_some_and(|m| out.len() >= m) {
             break;
         }

@@ -40,6 +40,21 @@ pub struct Selection {
     /// principal point moves with it).
     #[serde(default, skip_serializing_if = "CropPosition::is_centre")]
     pub crop_position: CropPosition,
+    /// Each selected frame is used this many times, every copy with its own perturbations
+    /// and crop (ids `<id>#d<k>`): a small source of real frames is not drowned by a large
+    /// rendered one. Copies of a frame are always on the same side of the split.
+    #[serde(default = "one", skip_serializing_if = "is_one")]
+    pub repeat: usize,
+    /// The scenes of this source held out for validation, by name: a frame is held out when
+    /// its id lies in one of these folders (`tum-fr1xyz` holds out `tum-fr1xyz/seq-01/...`).
+    /// Replaces the random split of `[split] held_out_fraction` for this source, so a
+    /// benchmark names the sensors and sequences it never trains on.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub held_out_scenes: Option<Vec<String>>,
+    /// Keep only this source's held-out frames: it is evaluated and validated on but never
+    /// trained on (a study's "without this source" variant keeps the same held-out set).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub held_out_only: bool,
 }
 
 /// Where a crop window lies in its frame.
@@ -86,17 +101,31 @@ impl Selection {
 fn one() -> usize {
     1
 }
+fn is_one(n: &usize) -> bool {
+    *n == 1
+}
 fn unit() -> f64 {
     1.0
 }
 
 impl Default for Selection {
     fn default() -> Self {
-        Self { step: 1, list: None, max_frames: None, fraction: None, weight: 1.0, crop: None, crop_position: CropPosition::Centre }
+        Self {
+            step: 1,
+            list: None,
+            max_frames: None,
+            fraction: None,
+            weight: 1.0,
+            crop: None,
+            crop_position: CropPosition::Centre,
+            repeat: 1,
+            held_out_scenes: None,
+            held_out_only: false,
+        }
     }
 }
 
-const SELECTION_KEYS: [&str; 7] = ["step", "list", "max_frames", "fraction", "weight", "crop", "crop_position"];
+const SELECTION_KEYS: [&str; 10] = ["step", "list", "max_frames", "fraction", "weight", "crop", "crop_position", "repeat", "held_out_scenes", "held_out_only"];
 
 /// A `[[sources]]` table: the source, how to select its frames and the sensor they are
 /// seen through (`sensor`, default none).
@@ -180,6 +209,14 @@ impl Selection {
                 return Err(format!("source '{source}': crop {:?} must satisfy 0 < lo <= hi <= 1 (fractions of the frame's sides)", [lo, hi]));
             }
         }
+        if self.repeat == 0 {
+            return Err(format!("source '{source}': repeat must be at least 1"));
+        }
+        if let Some(scenes) = &self.held_out_scenes {
+            if let Some(bad) = scenes.iter().find(|s| s.is_empty() || s.contains('#') || s.starts_with('/') || s.ends_with('/')) {
+                return Err(format!("source '{source}': held_out_scenes entry '{bad}' must be a folder of frame ids (no leading or trailing '/', no '#')"));
+            }
+        }
         if !(self.weight >= 0.0 && self.weight.is_finite()) {
             return Err(format!("source '{source}': weight {} must be a non-negative number", self.weight));
         }
@@ -257,6 +294,42 @@ pub fn mix(per_source: Vec<Vec<FrameRef>>, weights: &[f64], total: usize, seed: 
         .collect()
 }
 
+/// Every frame `repeat` times in a row, the copies with ids `<id>#d<k>` (k >= 1), so their
+/// perturbations and crops differ.
+pub fn repeat(frames: Vec<FrameRef>, repeat: usize) -> Vec<FrameRef> {
+    if repeat <= 1 {
+        return frames;
+    }
+    let mut out = Vec::with_capacity(frames.len() * repeat);
+    for f in frames {
+        let copies: Vec<FrameRef> = (1..repeat).map(|k| FrameRef { id: format!("{}#d{k}", f.id), ..f.clone() }).collect();
+        out.push(f);
+        out.extend(copies);
+    }
+    out
+}
+
+/// Whether a frame id is a copy of another (a mix's repeat `#r<k>` or a `repeat` copy
+/// `#d<k>`): the same depth read again, which an evaluation scores once.
+pub fn is_copy(id: &str) -> bool {
+    id.contains('#')
+}
+
+/// Whether a frame is held out under this source's selection: in one of its
+/// `held_out_scenes`, or else by the random split of scenes.
+pub fn held_out_by(sel: &Selection, seed: u64, source: &str, id: &str, fraction: f64) -> bool {
+    match &sel.held_out_scenes {
+        Some(scenes) => scenes.iter().any(|s| in_scene(id, s)),
+        None => is_held_out(seed, source, id, fraction),
+    }
+}
+
+/// Whether frame `id` (a copy's too) lies in the folder `scene` of its source.
+pub fn in_scene(id: &str, scene: &str) -> bool {
+    let id = id.split_once('#').map_or(id, |(a, _)| a);
+    id.strip_prefix(scene).is_some_and(|rest| rest.starts_with('/'))
+}
+
 /// The scene a frame belongs to, for splitting: its id's folder (Taskonomy building,
 /// ScanNet scene, Ken Burns scene folder), or the id itself when it has no folder
 /// (generated sources, where every frame is its own scene).
@@ -321,6 +394,31 @@ mod tests {
         assert_eq!(m[1].len(), 10);
         let ids: HashSet<&str> = m[1].iter().map(|f| f.id.as_str()).collect();
         assert_eq!(ids.len(), 10, "repeats have distinct ids");
+    }
+
+    #[test]
+    fn repeats_are_distinct_copies_on_one_side_of_the_split() {
+        let r = repeat(frames(3), 3);
+        let ids: Vec<&str> = r.iter().map(|f| f.id.as_str()).collect();
+        assert_eq!(ids, ["scene0/0", "scene0/0#d1", "scene0/0#d2", "scene0/1", "scene0/1#d1", "scene0/1#d2", "scene0/2", "scene0/2#d1", "scene0/2#d2"]);
+        assert_eq!(repeat(frames(3), 1), frames(3));
+        assert_eq!(ids.iter().filter(|i| !is_copy(i)).count(), 3);
+        // A copy goes where its frame goes, by the random split and by name.
+        let named = Selection { held_out_scenes: Some(vec!["tum-fr1xyz".into()]), ..Default::default() };
+        for id in ["tum-fr1xyz/seq-01/frame-000001", "tum-fr1xyz/seq-01/frame-000001#d2"] {
+            assert!(held_out_by(&named, 0, "s", id, 0.0), "{id}");
+        }
+        for id in ["tum-fr1xyz2/seq-01/frame-000001", "tum-fr1xyz", "d435/seq-01/frame-000001"] {
+            assert!(!held_out_by(&named, 0, "s", id, 0.9), "{id}");
+        }
+        assert!(in_scene("a/seq-02/f#d1", "a/seq-02") && !in_scene("a/seq-02/f", "a/seq-0"));
+        for f in frames(200) {
+            let copy = format!("{}#d1", f.id);
+            assert_eq!(held_out_by(&Selection::default(), 7, "s", &f.id, 0.3), held_out_by(&Selection::default(), 7, "s", &copy, 0.3));
+        }
+        let bad = |sel: Selection| sel.validate("s").unwrap_err();
+        assert!(bad(Selection { repeat: 0, ..Default::default() }).contains("repeat"));
+        assert!(bad(Selection { held_out_scenes: Some(vec!["tum/".into()]), ..Default::default() }).contains("held_out_scenes"));
     }
 
     #[test]

@@ -46,6 +46,12 @@ impl SourceConfig {
         toml::Value::Table(table).try_into().map_err(|e: toml::de::Error| SourceError::Config(format!("--source {spec}: {}", e.message())))
     }
 
+    /// Whether the source renders its frames (scene files, box rooms) rather than reading
+    /// recorded ones.
+    pub fn is_rendered(&self) -> bool {
+        matches!(self, SourceConfig::Scene(_) | SourceConfig::Boxrooms(_))
+    }
+
     /// Opens the reader this config describes.
     pub fn open(&self) -> Box<dyn Source> {
         match self {

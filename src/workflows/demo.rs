@@ -8,14 +8,17 @@ use super::Result;
 use crate::factory::config::BuildConfig;
 use crate::factory::{build, BuildOptions};
 use crate::infer::Pcm;
-use crate::sample::Task;
+use crate::sample::{MapKind, Task};
 use crate::train::{train, TrainConfig, TrainOptions};
-use crate::workflows::eval::{evaluate, frame_readers, EvalOptions, Report, TestShift};
+use crate::workflows::eval::{evaluate, frame_readers, sources_of_kind, EvalOptions, Report, TestShift};
 use crate::workflows::study::trained;
 
 /// Settings of the end-to-end demo (`pcmf demo`).
 pub struct DemoOptions {
     pub config: PathBuf,
+    /// The kind of maps to train for; a config made for the other kind is turned into this
+    /// one's (see [`for_map`]).
+    pub map: MapKind,
     pub out: PathBuf,
     pub shift_epochs: u64,
     pub focal_epochs: u64,
@@ -30,12 +33,13 @@ pub struct DemoOptions {
 }
 
 /// Render + build (the config's sources), train both networks with the tiny preset,
-/// evaluate them on the store's held-out frames; every step is kept and reused on a rerun.
-pub fn demo(o: &DemoOptions) -> Result<Report> {
+/// evaluate them on the store's held-out frames (rendered and recorded ones apart, when the
+/// config has both); every step is kept and reused on a rerun.
+pub fn demo(o: &DemoOptions) -> Result<Vec<(String, Report)>> {
     let t0 = std::time::Instant::now();
-    let cfg = BuildConfig::from_file(&o.config)?;
-    if cfg.split.held_out_fraction <= 0.0 {
-        return Err(crate::util::PathError::new(&o.config, "the demo needs held-out frames ([split] held_out_fraction > 0)").into());
+    let cfg = for_map(BuildConfig::from_file(&o.config)?, o.map);
+    if cfg.split.held_out_fraction <= 0.0 && cfg.sources.iter().all(|s| s.select.held_out_scenes.is_none()) {
+        return Err(crate::util::PathError::new(&o.config, "the demo needs held-out frames ([split] held_out_fraction > 0, or held_out_scenes)").into());
     }
     let store = o.out.join("store.zarr");
     eprintln!("[1/4] rendering and building {} ...", store.display());
@@ -43,6 +47,9 @@ pub fn demo(o: &DemoOptions) -> Result<Report> {
     bo.progress = true;
     let s = build(&cfg, &bo)?;
     eprintln!("      {} frames, {:.0} s", s.frames_total, t0.elapsed().as_secs_f64());
+    for (reason, n) in &s.skip_reasons {
+        eprintln!("      skipped {n} x {reason}");
+    }
     for (step, task, epochs) in [(2, Task::Shift, o.shift_epochs), (3, Task::Focal, o.focal_epochs)] {
         let dir = o.out.join(task.name());
         let mut tc = TrainConfig::preset(crate::train::Preset::Tiny)?;
@@ -57,12 +64,55 @@ pub fn demo(o: &DemoOptions) -> Result<Report> {
         }
         eprintln!("      done at {:.0} s", t0.elapsed().as_secs_f64());
     }
-    eprintln!("[4/4] evaluating on the held-out renders ...");
     let pcm = Pcm::load(&o.out.join("shift"), &o.out.join("focal"), o.device)?;
-    let readers = frame_readers(&cfg, true, o.max_eval_frames)?;
-    let opts = EvalOptions::new(o.out.join("eval"), 0, TestShift::Relative(cfg.shift), true);
-    let report = evaluate(&pcm, readers, &opts)?;
-    report.write(&opts.out)?;
-    eprintln!("      done at {:.0} s", t0.elapsed().as_secs_f64());
-    Ok(report)
+    let sets = eval_sets(&cfg)?;
+    let mut reports = Vec::new();
+    for (name, set) in &sets {
+        eprintln!("[4/4] evaluating on the held-out {name} ...");
+        let readers = frame_readers(set, true, o.max_eval_frames)?;
+        let dir = if sets.len() == 1 { o.out.join("eval") } else { o.out.join("eval").join(name) };
+        let opts = EvalOptions::new(dir, 0, TestShift::Relative(cfg.shift), true);
+        let report = evaluate(&pcm, readers, &opts)?;
+        report.write(&opts.out)?;
+        eprintln!("      done at {:.0} s; report in {}", t0.elapsed().as_secs_f64(), opts.out.join("report.md").display());
+        reports.push((name.to_string(), report));
+    }
+    Ok(reports)
 }
+
+/// The demo's evaluation sets: the held-out renders and the held-out recorded frames apart,
+/// when the config has both (a mixed build: the sets then show whether what the networks
+/// learn carries to held-out real sequences), else all held-out frames as one set.
+pub fn eval_sets(cfg: &BuildConfig) -> Result<Vec<(&'static str, BuildConfig)>> {
+    let rendered = cfg.sources.iter().filter(|s| s.config.is_rendered()).count();
+    if cfg.mix_frames > 0 || rendered == 0 || rendered == cfg.sources.len() {
+        return Ok(vec![(if rendered == 0 { "frames" } else { "renders" }, cfg.clone())]);
+    }
+    Ok(vec![("renders", sources_of_kind(cfg, true)?), ("real frames", sources_of_kind(cfg, false)?)])
+}
+
+/// A build config turned to maps of `map`: a depth config given for disparity networks gets
+/// the disparity job's normalisation (the median, a scale-only mode) and shift range
+/// (`configs/disparity.toml`), so `pcmf demo --map disparity --config C` trains C's frames
+/// as disparity maps; a config already of that kind is kept as it is.
+pub fn for_map(mut cfg: BuildConfig, map: MapKind) -> BuildConfig {
+    if cfg.normalisation.map == map {
+        return cfg;
+    }
+    cfg.normalisation.map = map;
+    match map {
+        MapKind::Disparity => {
+            cfg.normalisation.mode = crate::sample::NormMode::Median;
+            cfg.shift.range = DISPARITY_SHIFT_RANGE;
+        }
+        MapKind::Depth => {
+            let d = BuildConfig::defaults();
+            cfg.normalisation.mode = d.normalisation.mode;
+            cfg.shift.range = d.shift.range;
+        }
+    }
+    cfg
+}
+
+/// The disparity job's shift range (`configs/disparity.toml`, docs/disparity.md).
+pub const DISPARITY_SHIFT_RANGE: [f64; 2] = [-0.25, 1.0];

@@ -173,6 +173,22 @@ pub fn readers_for(store: Option<&Path>, config: Option<&Path>, sources: &[Strin
     frame_readers(&cfg, false, max_frames)
 }
 
+/// The build config with only its rendered (scene files, box rooms) or only its recorded
+/// sources: the held-out frames of one kind. A source's held-out frames do not depend on
+/// the others' unless `mix_frames` shares frames between them, which is refused.
+pub fn sources_of_kind(cfg: &BuildConfig, rendered: bool) -> Result<BuildConfig> {
+    if cfg.mix_frames > 0 {
+        return Err(WorkflowError::Usage(
+            "a mixed build (mix_frames > 0) shares its frames between sources: its held-out frames cannot be split by kind".into(),
+        ));
+    }
+    let sources: Vec<_> = cfg.sources.iter().filter(|s| s.config.is_rendered() == rendered).cloned().collect();
+    if sources.is_empty() {
+        return Err(WorkflowError::Usage(format!("the build has no {} sources", if rendered { "rendered" } else { "recorded" })));
+    }
+    Ok(BuildConfig { sources, ..cfg.clone() })
+}
+
 /// A reader of one frame to evaluate.
 pub type Reader = Box<dyn Fn() -> Result<Frame> + Send + Sync>;
 

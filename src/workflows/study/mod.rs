@@ -271,6 +271,12 @@ impl StudyConfig {
             if v.sources.contains_key("kind") || v.sources.contains_key("path") {
                 return bad(format!("variant '{}': [variants.sources] may not change a source's kind or path", v.name));
             }
+            // held_out_only keeps a source's held-out frames; these would change which they are.
+            for k in ["held_out_scenes", "step", "list", "max_frames", "fraction", "weight"] {
+                if v.sources.contains_key(k) {
+                    return bad(format!("variant '{}' changes sources.{k}: the held-out set must be the same for every variant", v.name));
+                }
+            }
         }
         for (i, e) in s.eval.sets.iter().enumerate() {
             if !plain_name(&e.name) || s.eval.sets[..i].iter().any(|f| f.name == e.name) {

@@ -1,0 +1,36 @@
+#!/usr/bin/env bash
+# The focal (and shift) targets of a trained pair through the user's path (pcmf eval, the code
+# pcmf infer runs), on maps no training here has seen, each with the constants beside it:
+#   1. the shared validation frames of four sensors without SUN3D (NYU's Kinect v1, Replica,
+#      Redwood, TUM; configs/real-mix.toml trains on SUN3D's room), crops 1 / 0.7 / 0.5, metric
+#      shifts b ~ U(0.5, 4) m and b = 0, a row per sensor;
+#   2. the real scene groups configs/real-mix.toml holds out (Kinect v1, a RealSense-class
+#      tabletop camera, PhoXi, Azure Kinect, ETH3D outdoors), the same protocol;
+#   3. the run's held-out renders (its store's held-out frames of the rendered sources), D*
+#      from the training distribution, and b = 0.
+# Every map is recovered from 60 degrees and from every initial FOV 20-70 (the sweep); then
+# tools/focal_targets.py prints the networks alone (--focal-method net: passes until the focal
+# settles) against the best constant FOV, the default recovery's vFOV and focal errors, and
+# the shift targets.
+#   bash tools/bench-focal.sh [RUN_DIR=out/demo-real-mix] [EVAL_ARGS...]
+# RUN_DIR holds store.zarr, shift/ and focal/ (as `pcmf demo` leaves them); BENCH_OUT=DIR writes
+# the reports there instead of RUN_DIR/bench-focal; PCMF_BIN=path runs a built pcmf.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+run="${1:-out/demo-real-mix}"
+real="../shared/data/real"
+if [ -n "${PCMF_BIN:-}" ]; then pcmf=("$PCMF_BIN"); else pcmf=(cargo run --release --quiet --); fi
+out="${BENCH_OUT:-$run/bench-focal}"
+nets=(--shift-model "$run/shift" --focal-model "$run/focal" "${@:2}")
+validation=()
+for s in nyu replica redwood tum; do validation+=(--source "3dmatch:$real/validation/$s"); done
+held=()
+for s in tum-fr1xyz uoc-tabletopdemo gqcnn-phoxi graspnet-example eth3d-playground; do held+=(--source "3dmatch:$real/train/$s"); done
+"${pcmf[@]}" eval --quiet "${validation[@]}" "${nets[@]}" --crop 1,0.7,0.5 --shift-m 0.5,4 --out "$out/validation" > /dev/null
+"${pcmf[@]}" eval --quiet "${validation[@]}" "${nets[@]}" --crop 1,0.7,0.5 --shift-m 0 --out "$out/validation-b0" > /dev/null
+"${pcmf[@]}" eval --quiet "${held[@]}" "${nets[@]}" --crop 1,0.7,0.5 --shift-m 0.5,4 --out "$out/held-out-real" > /dev/null
+"${pcmf[@]}" eval --quiet "${held[@]}" "${nets[@]}" --crop 1,0.7,0.5 --shift-m 0 --out "$out/held-out-real-b0" > /dev/null
+"${pcmf[@]}" eval --quiet --store "$run/store.zarr" --only rendered "${nets[@]}" --out "$out/renders" > /dev/null
+"${pcmf[@]}" eval --quiet --store "$run/store.zarr" --only rendered "${nets[@]}" --shift-m 0 --out "$out/renders-b0" > /dev/null
+python3 tools/focal_targets.py "$out"
+echo "reports: $out/*/report.md"
