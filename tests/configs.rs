@@ -167,3 +167,28 @@ fn the_real_mix_holds_out_whole_groups_and_its_study_keeps_the_held_out_set() {
     let copies = held_sets[0].iter().filter(|(_, id)| pcm_factory::factory::select::is_copy(id)).count();
     assert_eq!(copies, 2 * 76);
 }
+
+/// The demo evaluates a mixed job's held-out renders and real frames apart, and trains a depth
+/// job's frames as disparity maps under `--map disparity` (the disparity job's normalisation
+/// and shift range, the same sources).
+#[cfg(feature = "train")]
+#[test]
+fn the_demo_splits_a_mixed_jobs_evaluation_and_turns_a_depth_job_to_disparity() {
+    use pcm_factory::sample::{MapKind, NormMode};
+    use pcm_factory::workflows::demo::{eval_sets, for_map};
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let mix = BuildConfig::from_file(&root.join("configs/real-mix.toml")).unwrap();
+    let sets = eval_sets(&mix).unwrap();
+    assert_eq!(sets.iter().map(|(n, _)| *n).collect::<Vec<_>>(), ["renders", "real-frames"]);
+    assert_eq!(sets[0].1.sources.len(), 5);
+    assert!(sets[0].1.sources.iter().all(|s| s.config.is_rendered()));
+    assert!(sets[1].1.sources.len() == 1 && !sets[1].1.sources[0].config.is_rendered());
+    let renders = BuildConfig::from_file(&root.join("configs/default.toml")).unwrap();
+    assert_eq!(eval_sets(&renders).unwrap().len(), 1);
+    let d = for_map(mix.clone(), MapKind::Disparity);
+    let job = BuildConfig::from_file(&root.join("configs/disparity.toml")).unwrap();
+    assert_eq!((d.normalisation.map, d.normalisation.mode, d.shift.range), (MapKind::Disparity, NormMode::Median, job.shift.range));
+    assert_eq!((job.normalisation.mode, d.sources.clone()), (NormMode::Median, mix.sources.clone()));
+    assert_eq!(for_map(job.clone(), MapKind::Disparity), job);
+    assert_eq!(for_map(mix.clone(), MapKind::Depth), mix);
+}

@@ -185,6 +185,52 @@ fn inference_chains_focal_shift_focal_and_writes_a_consistent_cloud() {
     assert!((z - (p.dn[i0] as f64 - r.shift) * p.norm.scale).abs() < 1e-4 * z.max(1.0));
 }
 
+/// Maps too small to say anything about their focal or shift are refused with one line that
+/// names the file (and nothing is written); a sparse map passes with a warning in its JSON.
+#[test]
+fn maps_too_small_are_refused_and_weak_ones_warned() {
+    let (shift, focal) = models();
+    let pcm = Pcm::load(&shift, &focal, common::device()).unwrap();
+    let tmp = tempfile::tempdir().unwrap();
+    let opts = InferOptions {
+        kind: MapKind::Depth,
+        scale: 1.0,
+        fov_deg: 60.0,
+        focal_px: None,
+        rgb: None,
+        out: Some(tmp.path().join("out")),
+        recover: RecoverOptions::default(),
+        progress: false,
+    };
+    let write = |name: &str, w: usize, h: usize, valid: &dyn Fn(usize, usize) -> bool| {
+        let path = tmp.path().join(name);
+        let data: Vec<f32> = (0..w * h).map(|i| if valid(i % w, i / w) { 1.0 + 0.01 * (i % w) as f32 } else { 0.0 }).collect();
+        decode::write_depth_exr(&path, w, h, &data).unwrap();
+        path
+    };
+    let one = write("one.exr", 1, 1, &|_, _| true);
+    let four = write("four.exr", 4, 4, &|_, _| true);
+    let few = write("few.exr", 40, 40, &|u, v| u < 20 && v < 40);
+    let res = infer_paths(&pcm, &[one.clone(), four.clone(), few.clone()], &opts).unwrap();
+    for (r, (path, why)) in res.iter().zip([(&one, "map is 1x1"), (&four, "map is 4x4"), (&few, "map has 800 valid pixels")]) {
+        let e = format!("{:#}", r.as_ref().err().expect("refused"));
+        assert!(e.contains(why) && e.contains(&path.display().to_string()) && !e.contains('\n'), "{e}");
+    }
+    assert!(!tmp.path().join("out").exists() || std::fs::read_dir(tmp.path().join("out")).unwrap().next().is_none(), "nothing written for refused maps");
+    // A sparse box room (every sixth row and column kept: 2.8 % valid) is recovered, with a warning.
+    let frame = boxroom_frame(2);
+    let sparse: Vec<f32> =
+        frame.depth_m.iter().enumerate().map(|(i, &d)| if (i % frame.width) % 6 == 0 && (i / frame.width) % 6 == 0 { d } else { 0.0 }).collect();
+    let valid = sparse.iter().filter(|&&d| d > 0.0).count();
+    assert!(valid >= pcm_factory::infer::depth_map::MIN_VALID_PIXELS, "{valid} pixels of a {}x{} room", frame.width, frame.height);
+    let path = tmp.path().join("sparse.exr");
+    decode::write_depth_exr(&path, frame.width, frame.height, &sparse).unwrap();
+    let o = infer_paths(&pcm, &[path], &InferOptions { out: Some(tmp.path().join("sparse.ply")), ..opts }).unwrap().remove(0).unwrap();
+    let doc: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&o.json).unwrap()).unwrap();
+    let w = doc["warnings"].as_array().unwrap();
+    assert!(w.iter().any(|w| w.as_str().unwrap().starts_with("sparse: 2.")), "{w:?}");
+}
+
 #[test]
 fn recovery_repeats_passes_until_the_focal_settles_or_uses_the_plane_solver() {
     let (shift, focal) = models();

@@ -4,11 +4,12 @@
 #   1. the shared validation frames of four sensors without SUN3D (NYU's Kinect v1, Replica,
 #      Redwood, TUM; configs/real-mix.toml trains on SUN3D's room), crops 1 / 0.7 / 0.5, metric
 #      shifts b ~ U(0.5, 4) m and b = 0, a row per sensor;
-#   2. the real scene groups configs/real-mix.toml holds out (Kinect v1, a RealSense-class
-#      tabletop camera, PhoXi, Azure Kinect, ETH3D outdoors), the same protocol;
+#   2. the dense real scene groups configs/real-mix.toml holds out (Kinect v1, a RealSense-class
+#      tabletop camera, PhoXi, Azure Kinect, ETH3D outdoors), the same crops and shifts;
 #   3. the run's held-out renders (its store's held-out frames of the rendered sources), D*
 #      from the training distribution, and b = 0.
-# Every map is recovered from 60 degrees and from every initial FOV 20-70 (the sweep); then
+# Every map is recovered from 60 degrees, the validation frames also from every initial FOV
+# 20-70 (the sweep); then
 # tools/focal_targets.py prints the networks alone (--focal-method net: passes until the focal
 # settles) against the best constant FOV, the default recovery's vFOV and focal errors, and
 # the shift targets.
@@ -28,9 +29,10 @@ held=()
 for s in tum-fr1xyz uoc-tabletopdemo gqcnn-phoxi graspnet-example eth3d-playground; do held+=(--source "3dmatch:$real/train/$s"); done
 "${pcmf[@]}" eval --quiet "${validation[@]}" "${nets[@]}" --crop 1,0.7,0.5 --shift-m 0.5,4 --out "$out/validation" > /dev/null
 "${pcmf[@]}" eval --quiet "${validation[@]}" "${nets[@]}" --crop 1,0.7,0.5 --shift-m 0 --out "$out/validation-b0" > /dev/null
-"${pcmf[@]}" eval --quiet "${held[@]}" "${nets[@]}" --crop 1,0.7,0.5 --shift-m 0.5,4 --out "$out/held-out-real" > /dev/null
-"${pcmf[@]}" eval --quiet "${held[@]}" "${nets[@]}" --crop 1,0.7,0.5 --shift-m 0 --out "$out/held-out-real-b0" > /dev/null
-"${pcmf[@]}" eval --quiet --store "$run/store.zarr" --only rendered "${nets[@]}" --out "$out/renders" > /dev/null
-"${pcmf[@]}" eval --quiet --store "$run/store.zarr" --only rendered "${nets[@]}" --shift-m 0 --out "$out/renders-b0" > /dev/null
+# The larger sets from 60 degrees only (no sweep: a sixth of the time).
+"${pcmf[@]}" eval --quiet --no-sweep "${held[@]}" "${nets[@]}" --crop 1,0.7,0.5 --shift-m 0.5,4 --out "$out/held-out-real" > /dev/null
+"${pcmf[@]}" eval --quiet --no-sweep "${held[@]}" "${nets[@]}" --crop 1,0.7,0.5 --shift-m 0 --out "$out/held-out-real-b0" > /dev/null
+"${pcmf[@]}" eval --quiet --no-sweep --store "$run/store.zarr" --only rendered "${nets[@]}" --out "$out/renders" > /dev/null
+"${pcmf[@]}" eval --quiet --no-sweep --store "$run/store.zarr" --only rendered "${nets[@]}" --shift-m 0 --out "$out/renders-b0" > /dev/null
 python3 tools/focal_targets.py "$out"
 echo "reports: $out/*/report.md"

@@ -49,15 +49,15 @@ def main():
             continue
         net, const, auto = (row(s["focal_rows"], k) for k in ("converge", "constant", "auto"))
         ratio = net["rel_median"] / const["rel_median"]
-        sweep = max(row(w["rows"], "auto")["rel_median"] for w in s["sweep"] + z["sweep"])
+        sweeps = [row(w["rows"], "auto")["rel_median"] for w in s["sweep"] + z["sweep"]]
         o, o0 = s["shift_rows"][0], z["shift_rows"][0]
         cut = 1 - o["absrel_corrected"] / o["absrel_input"]
         worse = [r["label"].removeprefix("source ") for r in s.get("source_rows", []) if r["absrel_corrected"] > r["absrel_input"]]
         print(
             f"| {label} | {s['frames']} | {100 * net['rel_median']:.1f} % | {100 * const['rel_median']:.1f} % ({s['best_constant_fov']:.1f} deg) "
             f"| {ratio:.2f} ({ok(ratio <= 0.5)}) | {auto['fov_median']:.2f} ({ok(auto['fov_median'] <= 5)}) | {100 * auto['rel_median']:.1f} % "
-            f"| {100 * sweep:.1f} % ({ok(sweep <= 0.10)}) "
-            f"| {100 * o['absrel_input']:.2f} % -> {100 * o['absrel_corrected']:.2f} % ({100 * cut:.0f} %, {ok(cut >= 0.5)}) "
+            + (f"| {100 * max(sweeps):.1f} % ({ok(max(sweeps) <= 0.10)}) " if sweeps else "| - (no sweep) ")
+            + f"| {100 * o['absrel_input']:.2f} % -> {100 * o['absrel_corrected']:.2f} % ({100 * cut:.0f} %, {ok(cut >= 0.5)}) "
             f"| {100 * o0['absrel_corrected']:.2f} % ({ok(o0['absrel_corrected'] <= 0.02)}) | {', '.join(worse) or 'none'} |"
         )
     # Per sensor: the networks alone against the constant, from the per-frame results.

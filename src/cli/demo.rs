@@ -66,6 +66,7 @@ pub fn run(a: Args) -> Result<()> {
     };
     let reports = demo(&o)?;
     let titled = reports.len() > 1;
-    let text: Vec<String> = reports.iter().map(|(name, r)| if titled { format!("# Held-out {name}\n\n{}", r.markdown()) } else { r.markdown() }).collect();
+    let text: Vec<String> =
+        reports.iter().map(|(name, r)| if titled { format!("# Held-out {}\n\n{}", name.replace('-', " "), r.markdown()) } else { r.markdown() }).collect();
     print_out(&format!("{}\ntotal {:.1} min; report, plots and checkpoints under {}", text.join("\n"), t0.elapsed().as_secs_f64() / 60.0, out.display()))
 }

@@ -62,6 +62,10 @@ pub struct Args {
     /// Initial vertical FOV of the recovery, degrees.
     #[arg(long, default_value_t = 60.0)]
     fov: f64,
+    /// No robustness sweep over initial FOVs 20-70 (each sweep point is a whole recovery of
+    /// every map, six in all): the report's figures from --fov alone, in a sixth of the time.
+    #[arg(long)]
+    no_sweep: bool,
     /// The auto recovery: point draws each focal pass averages over (as `pcmf infer --focal-views`).
     #[arg(long, default_value_t = pcm_factory::infer::RecoverOptions::default().focal_views)]
     focal_views: usize,
@@ -94,6 +98,9 @@ pub fn run(a: Args) -> Result<()> {
     let mut opts = EvalOptions::new(a.out.clone(), a.seed, shift, !a.quiet);
     opts.crops = a.crop;
     opts.initial_fov = a.fov;
+    if a.no_sweep {
+        opts.initial_fovs.clear();
+    }
     opts.auto.focal_views = a.focal_views;
     let report = evaluate(&pcm, readers, &opts)?;
     report.write(&a.out)?;

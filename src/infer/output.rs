@@ -186,6 +186,7 @@ pub fn infer_paths(pcm: &Pcm, inputs: &[std::path::PathBuf], opts: &InferOptions
             let r = (|| -> Result<InferOutput> {
                 pcm.accepts(opts.kind)?;
                 let depth = read_map(input, opts.scale)?;
+                let mut warnings = crate::infer::depth_map::check_size(&depth, input)?;
                 let p = pcm.prepare(&depth, input)?;
                 let f0 = opts.focal_px.unwrap_or_else(|| crate::geometry::camera::focal_from_fov(opts.fov_deg, depth.height));
                 let k0 = Intrinsics::centred(f0, f0, depth.width, depth.height);
@@ -205,7 +206,18 @@ pub fn infer_paths(pcm: &Pcm, inputs: &[std::path::PathBuf], opts: &InferOptions
                 let points = corrected_points(&p, &recovery, &k0);
                 write_ply(&ply, &points, colours.as_deref())?;
                 let json = ply.with_extension("json");
-                let doc = serde_json::json!({"input": input.display().to_string(), "ply": ply.display().to_string(), "kind": opts.kind, "recovery": recovery});
+                // A pass's cloud of fewer voxels than the valid-pixel minimum: the networks saw each
+                // point several times over (voxels merge the pixels of a far, small or flat scene).
+                if let Some(n) = recovery.steps.iter().filter(|s| s.network != "planes").map(|s| s.voxels).min().filter(|&n| n < crate::infer::depth_map::MIN_VALID_PIXELS) {
+                    warnings.push(format!("few voxels: a network pass saw a cloud of {n} voxels (fewer than {})", crate::infer::depth_map::MIN_VALID_PIXELS));
+                }
+                if recovery.planes.as_ref().is_some_and(|s| s.voting_pairs == 0) {
+                    warnings.push("one plane or none: the plane solver found no two plane orientations to judge the focal by".to_string());
+                }
+                for w in &warnings {
+                    eprintln!("warning: {w}: {}", input.display());
+                }
+                let doc = serde_json::json!({"input": input.display().to_string(), "ply": ply.display().to_string(), "kind": opts.kind, "warnings": warnings, "recovery": recovery});
                 crate::util::atomic::write_bytes(&json, (serde_json::to_string_pretty(&doc)? + "\n").as_bytes())?;
                 Ok(InferOutput { input: input.clone(), json, ply, recovery })
             })();

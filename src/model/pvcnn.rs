@@ -41,22 +41,38 @@ pub struct ModelConfig {
     pub pool: Pool,
     /// Hidden sizes of the MLP head (Linear -> BatchNorm1d -> ReLU each), then Linear to 1.
     pub head: Vec<i64>,
+    /// k > 0: each point's surface normal, from its k nearest drawn points, joins its
+    /// features (3 channels; [`normals`]); 0: none, as in the paper. Angles between surfaces
+    /// are what a wrong focal distorts, and a point network otherwise has to learn them.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub normals: i64,
 }
 
-/// Input channels of each task's network (`docs/network.md`): shift xyz; focal xyz, x/z, y/z.
-pub fn in_channels(task: Task) -> i64 {
-    match task {
+fn is_zero(k: &i64) -> bool {
+    *k == 0
+}
+
+/// Input channels of each task's network (`docs/network.md`): shift xyz; focal xyz, x/z, y/z;
+/// either with the normals (3 more) when `normals` > 0.
+pub fn in_channels(task: Task, normals: i64) -> i64 {
+    let base = match task {
         Task::Shift => 3,
         Task::Focal => 5,
+    };
+    if normals > 0 {
+        base + 3
+    } else {
+        base
     }
 }
 
 /// Smallest depth the focal network divides by (normalised-depth units).
 pub const MIN_Z: f64 = 1e-3;
 
-/// The features a task's network sees: xyz [B, 3, N] -> [B, C, N].
-pub fn input_features(task: Task, xyz: &Tensor) -> Tensor {
-    match task {
+/// The features a task's network sees: xyz [B, 3, N] -> [B, C, N] (then the normals from
+/// `normals` neighbours, when > 0).
+pub fn input_features(task: Task, xyz: &Tensor, normals: i64) -> Tensor {
+    let f = match task {
         Task::Shift => xyz.shallow_clone(),
         Task::Focal => {
             // Voxel centres can sit at z = 0 (a point within half a voxel of the camera,
@@ -64,7 +80,82 @@ pub fn input_features(task: Task, xyz: &Tensor) -> Tensor {
             let z = xyz.narrow(1, 2, 1).clamp_min(MIN_Z);
             Tensor::cat(&[xyz.shallow_clone(), xyz.narrow(1, 0, 2) / z], 1)
         }
+    };
+    if normals > 0 {
+        Tensor::cat(&[f, self::normals(xyz, normals)], 1)
+    } else {
+        f
     }
+}
+
+/// The unit eigenvector of the smallest eigenvalue of each symmetric 3x3 matrix [R, 3, 3] ->
+/// [R, 3], in closed form (the trigonometric solution of the characteristic cubic, then the
+/// longest cross product of two rows of C - lambda I): elementwise tensor work, where
+/// LAPACK's batched eigh costs several times a whole tiny training step. An isotropic
+/// neighbourhood (no direction of least spread) gives the optical axis (0, 0, 1).
+pub fn least_spread_direction(cov: &Tensor) -> Tensor {
+    let e = |i: i64, j: i64| cov.select(1, i).select(1, j); // [R]
+    let (c00, c11, c22, c01, c02, c12) = (e(0, 0), e(1, 1), e(2, 2), e(0, 1), e(0, 2), e(1, 2));
+    let q = (&c00 + &c11 + &c22) / 3.0;
+    let p1 = c01.square() + c02.square() + c12.square();
+    let p2 = (&c00 - &q).square() + (&c11 - &q).square() + (&c22 - &q).square() + &p1 * 2.0;
+    let p = (p2 / 6.0).sqrt().clamp_min(1e-30);
+    // B = (C - q I) / p; r = det(B) / 2 in [-1, 1].
+    let (b00, b11, b22, b01, b02, b12) = ((&c00 - &q) / &p, (&c11 - &q) / &p, (&c22 - &q) / &p, &c01 / &p, &c02 / &p, &c12 / &p);
+    let det = &b00 * (&b11 * &b22 - b12.square()) - &b01 * (&b01 * &b22 - &b12 * &b02) + &b02 * (&b01 * &b12 - &b11 * &b02);
+    let phi = (det / 2.0).clamp(-1.0, 1.0).acos() / 3.0;
+    let lambda = &q + &p * 2.0 * (phi + 2.0 * std::f64::consts::PI / 3.0).cos(); // the smallest
+    let eye = Tensor::eye(3, (Kind::Float, cov.device()));
+    let m = cov - lambda.view([-1, 1, 1]) * eye; // [R, 3, 3], rank <= 2
+    let rows = |i: i64| m.select(1, i); // [R, 3]
+    let crosses = Tensor::stack(&[rows(0).cross(&rows(1), 1), rows(0).cross(&rows(2), 1), rows(1).cross(&rows(2), 1)], 1); // [R, 3, 3]
+    let norms = crosses.square().sum_dim_intlist(2, false, Kind::Float); // [R, 3]
+    let best = norms.argmax(1, true); // [R, 1]
+    let v = crosses.gather(1, &best.unsqueeze(2).expand([-1, 1, 3], false), false).squeeze_dim(1); // [R, 3]
+    let len = v.square().sum_dim_intlist(1, true, Kind::Float).sqrt();
+    let axis = Tensor::from_slice(&[0f32, 0.0, 1.0]).to_device(cov.device()).view([1, 3]).expand_as(&v);
+    // The cross products scale as the square of C: shorter than 1e-8 trace^2 is no direction.
+    let ok = len.gt_tensor(&((&q * 3.0).square().view([-1, 1]) * 1e-8 + 1e-30)); // [R, 1]
+    (v / len.clamp_min(1e-30)).where_self(&ok, &axis)
+}
+
+/// Rows of the distance matrix computed at once (bounds the memory of a 20,000-point cloud).
+const NORMAL_ROWS: i64 = 2048;
+
+/// Each point's unit surface normal [B, 3, N] from xyz [B, 3, N]: the direction of least
+/// spread of its k nearest points (itself included), turned towards the camera (n . p <= 0).
+/// Computed from the drawn points themselves, after any augmentation, so training and
+/// inference make them by the same code from what the network sees; no gradient flows.
+pub fn normals(xyz: &Tensor, k: i64) -> Tensor {
+    tch::no_grad(|| {
+        let (b, n) = (xyz.size()[0], xyz.size()[2]);
+        let k = k.min(n);
+        let p = xyz.transpose(1, 2).contiguous(); // [B, N, 3]
+        let mut out = Vec::with_capacity(b as usize);
+        for i in 0..b {
+            let pi = p.get(i); // [N, 3]
+            let mut rows = Vec::new();
+            let mut start = 0;
+            while start < n {
+                let len = NORMAL_ROWS.min(n - start);
+                let q = pi.narrow(0, start, len); // [R, 3]
+                                                  // Squared distances |q|^2 + |p|^2 - 2 q.p, [R, N]; the k smallest.
+                let d2 = q.square().sum_dim_intlist(1, true, Kind::Float) + pi.square().sum_dim_intlist(1, true, Kind::Float).transpose(0, 1)
+                    - q.matmul(&pi.transpose(0, 1)) * 2.0;
+                let (_, idx) = d2.topk(k, 1, false, false); // [R, k]
+                let nb = pi.index_select(0, &idx.reshape([-1])).reshape([len, k, 3]); // [R, k, 3]
+                let c = &nb - nb.mean_dim(1, true, Kind::Float);
+                let cov = c.transpose(1, 2).matmul(&c); // [R, 3, 3]
+                let nrm = least_spread_direction(&cov); // [R, 3]
+                let facing = (&nrm * &q).sum_dim_intlist(1, true, Kind::Float).gt(0.0); // [R, 1]
+                let sign = facing.to_kind(Kind::Float) * -2.0 + 1.0;
+                rows.push(nrm * sign);
+                start += len;
+            }
+            out.push(Tensor::cat(&rows, 0)); // [N, 3]
+        }
+        Tensor::stack(&out, 0).transpose(1, 2).contiguous() // [B, 3, N]
+    })
 }
 
 enum Layer {
@@ -92,7 +183,7 @@ impl Pvcnn {
     pub fn new(vs: &nn::Path, task: Task, config: &ModelConfig) -> Result<Self, ModelError> {
         config.validate()?;
         let mut layers = Vec::new();
-        let mut c = in_channels(task);
+        let mut c = in_channels(task, config.normals);
         let root = vs / "layers";
         for (&[out, n, _], res) in config.blocks.iter().zip(config.voxel_grids()) {
             let out = ((out as f64 * config.width) as i64).max(1);
@@ -120,7 +211,7 @@ impl Pvcnn {
     }
 
     pub fn forward_t(&self, xyz: &Tensor, train: bool) -> Tensor {
-        let mut x = input_features(self.task, xyz); // [B, C_in, N]
+        let mut x = input_features(self.task, xyz, self.config.normals); // [B, C_in, N]
         let mut grids: BTreeMap<i64, VoxelIndex> = BTreeMap::new();
         for layer in &self.layers {
             x = match layer {
@@ -171,6 +262,9 @@ impl ModelConfig {
         if self.head.iter().any(|&h| h <= 0) {
             return Err("model.head sizes must be positive".into());
         }
+        if self.normals == 1 || self.normals == 2 || self.normals < 0 {
+            return Err(format!("model.normals {}: a normal needs at least 3 neighbours (0 turns them off)", self.normals));
+        }
         Ok(())
     }
 }
@@ -178,4 +272,91 @@ impl ModelConfig {
 /// Trainable parameters in a var store.
 pub fn parameter_count(vs: &nn::VarStore) -> i64 {
     vs.trainable_variables().iter().map(|t| t.numel() as i64).sum()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The closed form finds the smallest eigenvalue's direction of any symmetric 3x3 matrix:
+    /// checked against matrices R diag(l) R^T built with a known direction, and an isotropic one.
+    #[test]
+    fn the_least_spread_direction_is_the_smallest_eigenvectors() {
+        let mut mats = Vec::new();
+        let mut want = Vec::new();
+        for (i, l) in [[3.0f64, 1.0, 2.0], [1e-4, 5e-3, 2e-3], [1.0, 1.0, 0.5], [2.0, 0.0, 2.0]].iter().enumerate() {
+            // A rotation about an axis through (1, 2, 3) by angle i.
+            let r = nalgebra::Rotation3::from_axis_angle(&nalgebra::Unit::new_normalize(nalgebra::Vector3::new(1.0, 2.0, 3.0)), 0.7 * i as f64);
+            let c = r.matrix() * nalgebra::Matrix3::from_diagonal(&nalgebra::Vector3::from(*l)) * r.matrix().transpose();
+            mats.extend(c.transpose().iter().map(|&v| v as f32)); // row-major
+            let k = (0..3).min_by(|&a, &b| l[a].total_cmp(&l[b])).unwrap();
+            want.push(r.matrix().column(k).into_owned());
+        }
+        let got = least_spread_direction(&Tensor::from_slice(&mats).view([-1, 3, 3]));
+        let g: Vec<f32> = Vec::try_from(got.reshape([-1])).unwrap();
+        for (i, w) in want.iter().enumerate() {
+            let dot: f64 = (0..3).map(|a| g[3 * i + a] as f64 * w[a]).sum();
+            assert!(dot.abs() > 0.9999, "matrix {i}: {:?} against {w:?}", &g[3 * i..3 * i + 3]);
+        }
+        let iso = least_spread_direction(&(Tensor::eye(3, (Kind::Float, tch::Device::Cpu)) * 2.0).view([1, 3, 3]));
+        assert_eq!(Vec::<f32>::try_from(iso.reshape([-1])).unwrap(), [0.0, 0.0, 1.0]);
+    }
+
+    /// Points on a floor (y = -1) and a back wall (z = 3): away from the edge, each normal is
+    /// the plane's, turned towards the camera at the origin, and a rotated cloud gives rotated
+    /// normals.
+    #[test]
+    fn normals_are_the_planes_turned_to_the_camera() {
+        let mut pts: Vec<[f32; 3]> = Vec::new();
+        for i in 0..20 {
+            for j in 0..20 {
+                let (a, b) = (-1.0 + 0.1 * i as f32, 0.1 * j as f32);
+                pts.push([a, -1.0, 1.0 + b]); // floor, z in 1 .. 2.9
+                pts.push([a, -1.0 + 0.1 + b, 3.0]); // wall, y in -0.9 .. 1
+            }
+        }
+        let n = pts.len() as i64;
+        let flat: Vec<f32> = (0..3).flat_map(|a| pts.iter().map(move |p| p[a])).collect();
+        let xyz = Tensor::from_slice(&flat).view([1, 3, n]);
+        let nrm = normals(&xyz, 8);
+        assert_eq!(nrm.size(), [1, 3, n]);
+        let v: Vec<f32> = Vec::try_from(nrm.reshape([-1])).unwrap();
+        let at = |i: usize| [v[i], v[n as usize + i], v[2 * n as usize + i]];
+        let mut inner_points = Vec::new();
+        for (i, p) in pts.iter().enumerate() {
+            // Two points' spacing away from the edge (y = -1, z = 3) and from the sides.
+            let inner = p[0].abs() < 0.75 && if p[1] == -1.0 { p[2] < 2.6 && p[2] > 1.2 } else { p[1] > -0.6 && p[1] < 0.8 };
+            if !inner {
+                continue;
+            }
+            let want = if p[1] == -1.0 { [0.0, 1.0, 0.0] } else { [0.0, 0.0, -1.0] };
+            let got = at(i);
+            let dot: f32 = (0..3).map(|a| got[a] * want[a]).sum();
+            assert!(dot > 0.999, "point {p:?}: normal {got:?}, want {want:?}");
+            inner_points.push(i as i64);
+        }
+        assert!(inner_points.len() > 300, "{}", inner_points.len());
+        // A roll of 90 degrees about z (x -> y, y -> -x) rolls the normals with it.
+        let rolled = Tensor::cat(&[xyz.narrow(1, 1, 1) * -1.0, xyz.narrow(1, 0, 1), xyz.narrow(1, 2, 1)], 1);
+        let r = normals(&rolled, 8);
+        let want = Tensor::cat(&[nrm.narrow(1, 1, 1) * -1.0, nrm.narrow(1, 0, 1), nrm.narrow(1, 2, 1)], 1);
+        // (On the edge, equidistant neighbours can be picked otherwise after the rounding of
+        // the rotation; inside, every neighbour lies on the point's own plane.)
+        let inner = Tensor::from_slice(&inner_points);
+        let diff = (r - want).index_select(2, &inner).abs().max().double_value(&[]);
+        assert!(diff < 1e-4, "{diff}");
+        // The features: focal xyz, x/z, y/z and the normals; the model takes them.
+        assert_eq!(input_features(Task::Focal, &xyz, 8).size(), [1, 8, n]);
+        assert_eq!(in_channels(Task::Focal, 8), 8);
+        let cfg = ModelConfig {
+            blocks: vec![[8, 1, 4]],
+            width: 1.0,
+            resolution_multiplier: 1.0,
+            squeeze_excitation: false,
+            pool: Pool::Max,
+            head: vec![],
+            normals: 8,
+        };
+        assert!(cfg.validate().is_ok() && ModelConfig { normals: 2, ..cfg }.validate().is_err());
+    }
 }

@@ -32,6 +32,7 @@ pub fn rust_step_seconds(spec: &BenchSpec, device: Device) -> (f64, i64) {
         squeeze_excitation: false,
         pool: crate::model::Pool::Max,
         head: vec![],
+        normals: 0,
     };
     let model = Pvcnn::new(&vs.root(), Task::Shift, &cfg).expect("valid bench model");
     let mut sgd = Sgd::new(&vs, 0.9, 1e-4);

@@ -25,6 +25,9 @@ squeeze_excitation = false
 pool = "max-mean"
 # Hidden sizes of the MLP head (Linear -> BatchNorm1d -> ReLU), then Linear to one scalar.
 head = [128, 64]
+# k > 0: each point's surface normal from its k nearest drawn points joins its features
+# (3 more input channels); 0: none (the paper's).
+normals = 0
 
 [data]
 # Points drawn per sample and epoch (with replacement when a sample has fewer).

@@ -544,6 +544,7 @@ mod tests {
             squeeze_excitation: false,
             pool: Pool::Max,
             head: vec![8],
+            normals: 0,
         };
         let model = Pvcnn::new(&vs.root(), Task::Shift, &cfg).unwrap();
         let sgd = Sgd::new(&vs, 0.9, 1e-4);

@@ -68,7 +68,7 @@ pub fn demo(o: &DemoOptions) -> Result<Vec<(String, Report)>> {
     let sets = eval_sets(&cfg)?;
     let mut reports = Vec::new();
     for (name, set) in &sets {
-        eprintln!("[4/4] evaluating on the held-out {name} ...");
+        eprintln!("[4/4] evaluating on the held-out {} ...", name.replace('-', " "));
         let readers = frame_readers(set, true, o.max_eval_frames)?;
         let dir = if sets.len() == 1 { o.out.join("eval") } else { o.out.join("eval").join(name) };
         let opts = EvalOptions::new(dir, 0, TestShift::Relative(cfg.shift), true);
@@ -88,7 +88,7 @@ pub fn eval_sets(cfg: &BuildConfig) -> Result<Vec<(&'static str, BuildConfig)>> 
     if cfg.mix_frames > 0 || rendered == 0 || rendered == cfg.sources.len() {
         return Ok(vec![(if rendered == 0 { "frames" } else { "renders" }, cfg.clone())]);
     }
-    Ok(vec![("renders", sources_of_kind(cfg, true)?), ("real frames", sources_of_kind(cfg, false)?)])
+    Ok(vec![("renders", sources_of_kind(cfg, true)?), ("real-frames", sources_of_kind(cfg, false)?)])
 }
 
 /// A build config turned to maps of `map`: a depth config given for disparity networks gets
