@@ -219,8 +219,12 @@ fn maps_too_small_are_refused_and_weak_ones_warned() {
     assert!(!tmp.path().join("out").exists() || std::fs::read_dir(tmp.path().join("out")).unwrap().next().is_none(), "nothing written for refused maps");
     // A sparse box room (every sixth row and column kept: 2.8 % valid) is recovered, with a warning.
     let frame = boxroom_frame(2);
-    let sparse: Vec<f32> =
-        frame.depth_m.iter().enumerate().map(|(i, &d)| if (i % frame.width) % 6 == 0 && (i / frame.width) % 6 == 0 { d } else { 0.0 }).collect();
+    let sparse: Vec<f32> = frame
+        .depth_m
+        .iter()
+        .enumerate()
+        .map(|(i, &d)| if (i % frame.width).is_multiple_of(6) && (i / frame.width).is_multiple_of(6) { d } else { 0.0 })
+        .collect();
     let valid = sparse.iter().filter(|&&d| d > 0.0).count();
     assert!(valid >= pcm_factory::infer::depth_map::MIN_VALID_PIXELS, "{valid} pixels of a {}x{} room", frame.width, frame.height);
     let path = tmp.path().join("sparse.exr");
