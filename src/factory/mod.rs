@@ -542,11 +542,7 @@ pub fn frame_readers(cfg: &BuildConfig, held_out_only: bool, max_frames: Option<
         out.push(Box::new(move || {
             let f = sources[l.source as usize].read(&l.frame, false)?;
             // A frame the build skips (a sparse LiDAR projection, say) is no test map either.
-            let share = f.valid.iter().filter(|&&v| v).count() as f64 / f.valid.len().max(1) as f64;
-            if share < min_valid {
-                let reason = format!("only {:.1} % of depth pixels are valid (min_valid_fraction {min_valid})", 100.0 * share);
-                return Err(crate::sources::frame::FrameError::new(&l.frame.path, reason));
-            }
+            crate::sample::valid_stats(&f.depth_m, min_valid).map_err(|e| crate::sources::frame::FrameError::new(&l.frame.path, e.to_string()))?;
             Ok(f)
         }));
     }

@@ -309,6 +309,11 @@ pub fn repeat(frames: Vec<FrameRef>, repeat: usize) -> Vec<FrameRef> {
     out
 }
 
+/// The id of the frame a copy was made of (the id itself for an original).
+fn original_id(id: &str) -> &str {
+    id.split_once('#').map_or(id, |(a, _)| a)
+}
+
 /// Whether a frame id is a copy of another (a mix's repeat `#r<k>` or a `repeat` copy
 /// `#d<k>`): the same depth read again, which an evaluation scores once.
 pub fn is_copy(id: &str) -> bool {
@@ -326,15 +331,14 @@ pub fn held_out_by(sel: &Selection, seed: u64, source: &str, id: &str, fraction:
 
 /// Whether frame `id` (a copy's too) lies in the folder `scene` of its source.
 pub fn in_scene(id: &str, scene: &str) -> bool {
-    let id = id.split_once('#').map_or(id, |(a, _)| a);
-    id.strip_prefix(scene).is_some_and(|rest| rest.starts_with('/'))
+    original_id(id).strip_prefix(scene).is_some_and(|rest| rest.starts_with('/'))
 }
 
 /// The scene a frame belongs to, for splitting: its id's folder (Taskonomy building,
 /// ScanNet scene, Ken Burns scene folder), or the id itself when it has no folder
 /// (generated sources, where every frame is its own scene).
 pub fn scene_of(id: &str) -> &str {
-    let id = id.split_once('#').map_or(id, |(a, _)| a);
+    let id = original_id(id);
     id.rsplit_once('/').map_or(id, |(dir, _)| dir)
 }
 

@@ -5,7 +5,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::stats::RankPair;
-use super::{percentile_in, positive_stats, PositiveStats, SampleError};
+use super::{percentile_in, PositiveStats, SampleError};
 
 /// What the values of a map are.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -218,11 +218,7 @@ pub fn network_map_into(
     out: &mut NetworkMap,
 ) -> Result<(), SampleError> {
     assert_eq!(p.len(), width * height, "map size");
-    let st = positive_stats(p);
-    let frac = st.n as f64 / p.len().max(1) as f64;
-    if st.n == 0 || frac < min_valid_fraction {
-        return Err(SampleError::TooFewValid(100.0 * frac));
-    }
+    let st = super::valid_stats(p, min_valid_fraction)?;
     let norm = normalisation.params(p, &st, scratch);
     if !(norm.scale > 0.0 && norm.scale.is_finite()) {
         return Err(SampleError::Flat);

@@ -67,6 +67,18 @@ pub enum SampleError {
     Voxel { task: &'static str, index: usize, err: VoxelError },
 }
 
+/// The statistics of a map's valid (positive) values, or why it has too few: the rule by
+/// which the factory skips a frame, inference refuses a map and an evaluation skips a test
+/// frame (`min_valid_fraction` of the pixels, and at least one).
+pub fn valid_stats(depth: &[f32], min_valid_fraction: f64) -> Result<PositiveStats, SampleError> {
+    let st = positive_stats(depth);
+    let frac = st.n as f64 / depth.len().max(1) as f64;
+    if st.n == 0 || frac < min_valid_fraction {
+        return Err(SampleError::TooFewValid(100.0 * frac));
+    }
+    Ok(st)
+}
+
 /// Makes all samples of one frame (contract v2, `docs/contract.md`). Draws come from
 /// seeds of (dataset seed, source, frame id, task, sample index), so they do not depend on
 /// which thread runs or in what order.
@@ -189,11 +201,7 @@ fn scale_free_truth_in(
     out: &mut Vec<f32>,
 ) -> Result<((NormParams, usize), Option<TruthOrder>), SampleError> {
     let mode = normalisation.mode;
-    let st = positive_stats(depth);
-    let frac = st.n as f64 / depth.len().max(1) as f64;
-    if st.n == 0 || frac < min_valid_fraction {
-        return Err(SampleError::TooFewValid(100.0 * frac));
-    }
+    let st = valid_stats(depth, min_valid_fraction)?;
     let q = stats::quantile_in(depth, &st, mode.truth_quantile(), select).ok_or(SampleError::Flat)?;
     let s = q.value();
     if !(s > 0.0 && s.is_finite()) {
