@@ -17,6 +17,21 @@ use pcm_factory::workflows::eval::{
     absrel_of_correction, absrel_of_map, absrel_scale_aligned, evaluate, frame_readers, store_build_config, EvalOptions, TestShift,
 };
 
+/// `pcmf infer`'s defaults for depth maps from 60 degrees, quiet, written beside the input.
+fn infer_options() -> InferOptions {
+    InferOptions {
+        kind: MapKind::Depth,
+        scale: 1.0,
+        fov_deg: 60.0,
+        focal_px: None,
+        rgb: None,
+        out: None,
+        recover: RecoverOptions::default(),
+        preview: false,
+        progress: false,
+    }
+}
+
 /// A trained shift and focal pair (1 epoch each on the box-room store), once per binary.
 fn models() -> (PathBuf, PathBuf) {
     static ONCE: OnceLock<(tempfile::TempDir, PathBuf, PathBuf)> = OnceLock::new();
@@ -112,16 +127,7 @@ fn inference_chains_focal_shift_focal_and_writes_a_consistent_cloud() {
     let rgb = tmp.path().join("room.png");
     image::RgbImage::from_fn(frame.width as u32, frame.height as u32, |u, v| image::Rgb([u as u8, v as u8, 7])).save(&rgb).unwrap();
     let out = tmp.path().join("out/cloud.ply");
-    let opts = InferOptions {
-        kind: MapKind::Depth,
-        scale: 1.0,
-        fov_deg: 60.0,
-        focal_px: None,
-        rgb: Some(rgb),
-        out: Some(out.clone()),
-        recover: RecoverOptions::reference(),
-        progress: false,
-    };
+    let opts = InferOptions { rgb: Some(rgb), out: Some(out.clone()), recover: RecoverOptions::reference(), ..infer_options() };
     let res = infer_paths(&pcm, std::slice::from_ref(&depth), &opts).unwrap();
     let o = res.into_iter().next().unwrap().unwrap();
     let r = &o.recovery;
@@ -192,16 +198,7 @@ fn maps_too_small_are_refused_and_weak_ones_warned() {
     let (shift, focal) = models();
     let pcm = Pcm::load(&shift, &focal, common::device()).unwrap();
     let tmp = tempfile::tempdir().unwrap();
-    let opts = InferOptions {
-        kind: MapKind::Depth,
-        scale: 1.0,
-        fov_deg: 60.0,
-        focal_px: None,
-        rgb: None,
-        out: Some(tmp.path().join("out")),
-        recover: RecoverOptions::default(),
-        progress: false,
-    };
+    let opts = InferOptions { out: Some(tmp.path().join("out")), ..infer_options() };
     let write = |name: &str, w: usize, h: usize, valid: &dyn Fn(usize, usize) -> bool| {
         let path = tmp.path().join(name);
         let data: Vec<f32> = (0..w * h).map(|i| if valid(i % w, i / w) { 1.0 + 0.01 * (i % w) as f32 } else { 0.0 }).collect();
@@ -233,6 +230,66 @@ fn maps_too_small_are_refused_and_weak_ones_warned() {
     let doc: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&o.json).unwrap()).unwrap();
     let w = doc["warnings"].as_array().unwrap();
     assert!(w.iter().any(|w| w.as_str().unwrap().starts_with("sparse: 2.")), "{w:?}");
+}
+
+/// `--preview`: the picture of a shifted box room before and after recovery. Each panel fits
+/// its cloud by percentiles, so a cloud right up to scale lands on the truth's pixels: the
+/// recovered room's panels match the truth's (whose walls are straight), the shifted one's
+/// are bent away from them.
+#[test]
+fn the_preview_draws_the_recovered_room_where_the_truth_lies_and_the_shifted_one_bent() {
+    use pcm_factory::geometry::camera::{focal_from_fov, Intrinsics};
+    use pcm_factory::infer::preview::{Fit, View};
+    let (shift, focal) = models();
+    let pcm = Pcm::load(&shift, &focal, common::device()).unwrap();
+    let tmp = tempfile::tempdir().unwrap();
+    let mut checked = 0;
+    for i in 0..8 {
+        let frame = boxroom_frame(i);
+        let p: Vec<f32> = frame.depth_m.iter().map(|&d| if d > 0.0 { d + 1.5 } else { 0.0 }).collect();
+        let path = tmp.path().join(format!("room{i}.exr"));
+        decode::write_depth_exr(&path, frame.width, frame.height, &p).unwrap();
+        let opts = InferOptions { out: Some(tmp.path().join(format!("room{i}.ply"))), preview: true, ..infer_options() };
+        let o = infer_paths(&pcm, &[path], &opts).unwrap().remove(0).unwrap();
+        let png = o.preview.clone().expect("a preview");
+        assert_eq!(png, tmp.path().join(format!("room{i}.preview.png")));
+        let img = image::open(&png).unwrap().to_rgb8();
+        assert_eq!(img.dimensions(), pcm_factory::infer::preview::size(2), "two clouds, two views each");
+        // The solver's answer on the rooms it is sure of (the networks' on the others are
+        // not the truth).
+        let r = &o.recovery;
+        if r.decision.focal != "planes" || (r.fov_vertical_deg - pcm_factory::geometry::camera::fov_from_focal(frame.intrinsics.fy, frame.height)).abs() > 1.0 {
+            continue;
+        }
+        let map = pcm.prepare(&decode::Plane { width: frame.width, height: frame.height, data: p.clone() }, Path::new("x")).unwrap();
+        let f0 = focal_from_fov(60.0, frame.height);
+        let k0 = Intrinsics::centred(f0, f0, frame.width, frame.height);
+        let after = pcm_factory::infer::corrected_points(&map, r, &k0);
+        let before = pcm_factory::infer::points_at(&map, map.norm.target_for(0.0), f0, &k0);
+        let truth = |i: usize| {
+            let q = frame.intrinsics.unproject((i % frame.width) as f64, (i / frame.width) as f64, frame.depth_m[i] as f64);
+            [q[0] as f32, q[1] as f32, q[2] as f32]
+        };
+        // Median pixel distance to the truth's pixel over the points both clouds hold.
+        let off = |cloud: &[([f32; 3], usize)], view: View| {
+            let (fc, ft) = (Fit::of(&cloud.iter().map(|c| c.0).collect::<Vec<_>>()), Fit::of(&cloud.iter().map(|c| truth(c.1)).collect::<Vec<_>>()));
+            let mut d: Vec<f64> = cloud
+                .iter()
+                .map(|(q, i)| {
+                    let (a, b) = (fc.pixel(view, *q), ft.pixel(view, truth(*i)));
+                    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt()
+                })
+                .collect();
+            d.sort_by(f64::total_cmp);
+            d[d.len() / 2]
+        };
+        for view in [View::Above, View::Side] {
+            let (a, b) = (off(&after, view), off(&before, view));
+            assert!(a < 2.0 && b > 4.0 * a.max(0.5), "room {i} {view:?}: after {a:.2} px, before {b:.2} px");
+        }
+        checked += 1;
+    }
+    assert!(checked >= 2, "the solver settled {checked} rooms");
 }
 
 #[test]
@@ -602,8 +659,8 @@ fn evaluation_goes_through_the_users_path_on_a_stores_held_out_frames() {
     }
     let fy = frame.intrinsics.fy;
     assert!((first.focal_rel_error - (rec.focal_px - fy).abs() / fy).abs() < 1e-12);
-    assert_eq!(first.method("auto").sweep_rel_error[1], first.focal_rel_error, "the sweep's 60 degrees is the main recovery");
-    let reference = first.method("reference");
+    assert_eq!(first.method("auto").unwrap().sweep_rel_error[1], first.focal_rel_error, "the sweep's 60 degrees is the main recovery");
+    let reference = first.method("reference").unwrap();
     let r1 = pcm.recover(&map, &pcm_factory::geometry::camera::Intrinsics::centred(f0, f0, frame.width, frame.height), &RecoverOptions::reference()).unwrap();
     assert_eq!((reference.target, reference.passes), (r1.shift, 3));
     // Every predictor has a focal row; the AUCs grow with the threshold.
@@ -620,6 +677,51 @@ fn evaluation_goes_through_the_users_path_on_a_stores_held_out_frames() {
     for f in ["report.json", "report.md", "shift-absrel.png", "focal-initial-fov.png", "reliability-focal.png", "reliability-shift.png"] {
         assert!(tmp.path().join(f).is_file(), "{f}");
     }
+    // The gallery: the best, median and worst map by AbsRel, each input, recovered and truth.
+    assert_eq!(rep.gallery.iter().map(|g| g.rank.as_str()).collect::<Vec<_>>(), ["best", "median", "worst"]);
+    let absrels: Vec<f64> = rep.per_frame.iter().map(|r| r.absrel_corrected).collect();
+    let best = absrels.iter().copied().fold(f64::MAX, f64::min);
+    assert!((rep.gallery[0].absrel_input - rep.per_frame.iter().find(|r| r.absrel_corrected == best).unwrap().absrel_input).abs() < 1e-12);
+    for g in &rep.gallery {
+        let img = image::open(tmp.path().join(&g.file)).unwrap();
+        assert_eq!((img.width(), img.height()), pcm_factory::infer::preview::size(3), "{}", g.file);
+    }
+    // The report reads back as written, its empty bins (NaN, null in the JSON) included.
+    let back: pcm_factory::workflows::eval::Report = serde_json::from_str(&std::fs::read_to_string(tmp.path().join("report.json")).unwrap()).unwrap();
+    assert_eq!(back.markdown(), rep.markdown());
+    // Only the default recovery: its figures are those of the full evaluation, bit for bit;
+    // the others are left out of the tables.
+    let only = EvalOptions { out: tmp.path().join("auto"), ..EvalOptions::new(tmp.path().to_path_buf(), 1, TestShift::Relative(pcm.shift_draws), false) }
+        .with_methods(&[])
+        .unwrap();
+    let only = EvalOptions { initial_fovs: opts.initial_fovs.clone(), crops: opts.crops.clone(), bins: opts.bins, gallery: false, ..only };
+    let auto = evaluate(&pcm, frame_readers(&cfg, true, None).unwrap(), &only).unwrap();
+    assert_eq!(auto.per_frame.len(), rep.per_frame.len());
+    for (a, r) in auto.per_frame.iter().zip(&rep.per_frame) {
+        assert_eq!(a.methods.len(), 1);
+        let (m, full) = (a.main(), r.main());
+        assert_eq!(
+            (m.target.to_bits(), m.absrel.to_bits(), m.focal_rel_error.to_bits(), m.sweep_fov_error_deg.iter().map(|x| x.to_bits()).collect::<Vec<_>>()),
+            (
+                full.target.to_bits(),
+                full.absrel.to_bits(),
+                full.focal_rel_error.to_bits(),
+                full.sweep_fov_error_deg.iter().map(|x| x.to_bits()).collect::<Vec<_>>()
+            ),
+            "{} crop {}",
+            a.id,
+            a.crop
+        );
+    }
+    for key in ["auto", "guess", "constant"] {
+        assert_eq!(auto.focal_row(key).rel_median.to_bits(), rep.focal_row(key).rel_median.to_bits(), "{key}");
+    }
+    assert_eq!(auto.overall().absrel_corrected.to_bits(), rep.overall().absrel_corrected.to_bits());
+    assert!(auto.overall().absrel_converge.is_nan() && auto.gallery.is_empty());
+    assert!(auto.markdown().contains("| - | - | - | - |"), "{}", auto.markdown());
+    assert!(auto.focal_rows.iter().all(|r| !["reference", "converge", "planes", "both"].contains(&r.key.as_str())));
+    let e = EvalOptions::new(tmp.path().to_path_buf(), 1, TestShift::Relative(pcm.shift_draws), false).with_methods(&["fast".into()]).err().unwrap();
+    assert!(e.to_string().contains("unknown recovery method 'fast'"), "{e}");
     let md = std::fs::read_to_string(tmp.path().join("report.md")).unwrap();
     assert!(
         md.contains("| true shift | n | input | networks, reference | networks, converged | planes | both | auto (default) | constant T =")

@@ -64,9 +64,15 @@ pub fn run(a: Args) -> Result<()> {
         max_eval_frames: a.max_eval_frames,
         device: a.device.device,
     };
-    let reports = demo(&o)?;
+    let (reports, times) = demo(&o)?;
     let titled = reports.len() > 1;
     let text: Vec<String> =
         reports.iter().map(|(name, r)| if titled { format!("# Held-out {}\n\n{}", name.replace('-', " "), r.markdown()) } else { r.markdown() }).collect();
-    print_out(&format!("{}\ntotal {:.1} min; report, plots and checkpoints under {}", text.join("\n"), t0.elapsed().as_secs_f64() / 60.0, out.display()))
+    print_out(&format!(
+        "{}\ndemo: {}\ntotal {:.1} min; report, plots, gallery/ pictures and checkpoints under {} (times in timings.json)",
+        text.join("\n"),
+        times.summary(),
+        t0.elapsed().as_secs_f64() / 60.0,
+        out.display()
+    ))
 }

@@ -66,6 +66,14 @@ pub struct Args {
     /// every map, six in all): the report's figures from --fov alone, in a sixth of the time.
     #[arg(long)]
     no_sweep: bool,
+    /// Only these recoveries (and their sweeps), comma-separated: reference, converge,
+    /// planes, both, auto. auto, the default recovery, always runs; the figures of those
+    /// that run are the same as in a full evaluation.
+    #[arg(long, value_delimiter = ',', value_name = "METHOD")]
+    methods: Option<Vec<String>>,
+    /// No gallery (pictures of the best, median and worst map in gallery/).
+    #[arg(long)]
+    no_gallery: bool,
     /// The auto recovery: point draws each focal pass averages over (as `pcmf infer --focal-views`).
     #[arg(long, default_value_t = pcm_factory::infer::RecoverOptions::default().focal_views)]
     focal_views: usize,
@@ -96,6 +104,10 @@ pub fn run(a: Args) -> Result<()> {
         bail!("--shift-m is a depth shift in metres; the networks take disparity maps: give --shift-share K (a share of the median disparity)");
     }
     let mut opts = EvalOptions::new(a.out.clone(), a.seed, shift, !a.quiet);
+    if let Some(m) = &a.methods {
+        opts = opts.with_methods(m)?;
+    }
+    opts.gallery = !a.no_gallery;
     opts.crops = a.crop;
     opts.initial_fov = a.fov;
     if a.no_sweep {
@@ -104,5 +116,6 @@ pub fn run(a: Args) -> Result<()> {
     opts.auto.focal_views = a.focal_views;
     let report = evaluate(&pcm, readers, &opts)?;
     report.write(&a.out)?;
-    print_out(&format!("{}\nreport: {}", report.markdown(), a.out.join("report.md").display()))
+    let gallery = if report.gallery.is_empty() { String::new() } else { format!("\ngallery: {}", a.out.join("gallery").display()) };
+    print_out(&format!("{}\nreport: {}{gallery}", report.markdown(), a.out.join("report.md").display()))
 }

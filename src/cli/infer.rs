@@ -37,6 +37,10 @@ pub struct Args {
     /// One input: the PLY to write (JSON beside). Several: a folder. Default: beside each input.
     #[arg(long)]
     out: Option<PathBuf>,
+    /// Also write <stem>.preview.png beside the PLY: the cloud as given and as recovered, from
+    /// above and from the side (coloured by --rgb, else by depth).
+    #[arg(long)]
+    preview: bool,
     #[command(flatten)]
     recover: RecoverArgs,
     #[command(flatten)]
@@ -97,8 +101,17 @@ pub fn run(a: Args) -> Result<()> {
     let kind = if a.disparity { MapKind::Disparity } else { MapKind::Depth };
     pcm.accepts(kind).map_err(|e| anyhow::anyhow!("{e} (--disparity says they are disparity): {}", a.shift_model[0].display()))?;
     let inputs = expand_inputs(&a.depth)?;
-    let opts =
-        InferOptions { kind, scale: a.scale, fov_deg: a.fov, focal_px: a.focal, rgb: a.rgb, out: a.out, recover: a.recover.options()?, progress: !a.quiet };
+    let opts = InferOptions {
+        kind,
+        scale: a.scale,
+        fov_deg: a.fov,
+        focal_px: a.focal,
+        rgb: a.rgb,
+        out: a.out,
+        recover: a.recover.options()?,
+        preview: a.preview,
+        progress: !a.quiet,
+    };
     let results = infer_paths(&pcm, &inputs, &opts)?;
     let mut failed = 0;
     for r in &results {

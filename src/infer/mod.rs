@@ -12,10 +12,12 @@
 //! - [`planes`]: the plane solver (focal and shift from the geometry alone);
 //! - `pcm`: the networks ([`Pcm`]), `recover`: who decides ([`Pcm::recover`]), `output`:
 //!   the corrected cloud, PLY and JSON (`pcmf infer`);
+//! - [`preview`]: pictures of a cloud before and after recovery;
 //! - [`passes`]: many recoveries at once with their network passes batched (`pcmf eval`).
 
 pub mod depth_map;
 pub mod planes;
+pub mod preview;
 
 #[cfg(feature = "train")]
 mod output;
@@ -29,7 +31,7 @@ mod recover;
 pub use crate::sample::MapKind;
 pub use depth_map::read_map;
 #[cfg(feature = "train")]
-pub use output::{corrected_points, expand_inputs, infer_paths, output_paths, write_ply, InferOptions, InferOutput};
+pub use output::{corrected_points, expand_inputs, infer_paths, output_paths, points_at, preview_cloud, write_ply, InferOptions, InferOutput};
 #[cfg(feature = "train")]
 pub(crate) use pcm::summarise;
 #[cfg(feature = "train")]

@@ -15,16 +15,23 @@ use crate::util::PathError;
 /// times its median), unprojected with the recovered focal; pixels without positive
 /// corrected depth are left out.
 pub fn corrected_points(p: &NetworkMap, r: &Recovery, k0: &Intrinsics) -> Vec<([f32; 3], usize)> {
-    let k = Intrinsics { fx: r.focal_px * k0.fx / k0.fy, fy: r.focal_px, ..*k0 };
+    points_at(p, r.shift, r.focal_px, k0)
+}
+
+/// The cloud of `p` corrected by the shift `t` (normalised units) and unprojected with the
+/// vertical focal `focal_px` (k0's aspect and centre), each point with its pixel index. The
+/// map as given: `t = p.norm.target_for(0.0)` and k0's focal.
+pub fn points_at(p: &NetworkMap, t: f64, focal_px: f64, k0: &Intrinsics) -> Vec<([f32; 3], usize)> {
+    let k = Intrinsics { fx: focal_px * k0.fx / k0.fy, fy: focal_px, ..*k0 };
     let far = match p.kind {
         MapKind::Depth => f64::INFINITY,
-        MapKind::Disparity => crate::sample::FARTHEST_IMPLIED as f64 / ((p.median as f64 - r.shift) * p.norm.scale),
+        MapKind::Disparity => crate::sample::FARTHEST_IMPLIED as f64 / ((p.median as f64 - t) * p.norm.scale),
     };
     let mut out = Vec::new();
     for v in 0..p.height {
         for u in 0..p.width {
             let i = v * p.width + u;
-            let z = p.corrected_depth(i, r.shift);
+            let z = p.corrected_depth(i, t);
             if z.is_finite() && z > 0.0 && z <= far {
                 let q = k.unproject(u as f64, v as f64, z);
                 out.push(([q[0] as f32, q[1] as f32, q[2] as f32], i));
@@ -59,6 +66,12 @@ pub fn write_ply(path: &Path, points: &[([f32; 3], usize)], rgb: Option<&[[u8; 3
     Ok(())
 }
 
+/// A cloud of [`points_at`] for [`crate::infer::preview`], coloured by `rgb` (per pixel) when given.
+pub fn preview_cloud(label: String, points: &[([f32; 3], usize)], rgb: Option<&[[u8; 3]]>) -> crate::infer::preview::Cloud {
+    let colours = rgb.map(|c| points.iter().map(|(_, i)| c[*i]).collect());
+    crate::infer::preview::Cloud::new(label, points.iter().map(|(q, _)| *q).collect(), colours)
+}
+
 /// How `pcmf infer` reads its inputs and where it writes.
 pub struct InferOptions {
     pub kind: MapKind,
@@ -72,6 +85,9 @@ pub struct InferOptions {
     /// One input: the PLY path (the JSON goes beside it). Several: a folder.
     pub out: Option<std::path::PathBuf>,
     pub recover: RecoverOptions,
+    /// Also write `<stem>.preview.png`: the cloud before and after recovery, from above and
+    /// from the side ([`crate::infer::preview`]).
+    pub preview: bool,
     pub progress: bool,
 }
 
@@ -111,11 +127,12 @@ pub fn expand_inputs(inputs: &[std::path::PathBuf]) -> Result<Vec<std::path::Pat
     Ok(out)
 }
 
-/// One input's result: where its JSON and PLY went.
+/// One input's result: where its JSON, PLY and preview went.
 pub struct InferOutput {
     pub input: std::path::PathBuf,
     pub json: std::path::PathBuf,
     pub ply: std::path::PathBuf,
+    pub preview: Option<std::path::PathBuf>,
     pub recovery: Recovery,
 }
 
@@ -132,7 +149,11 @@ impl std::fmt::Display for InferOutput {
             r.fov_vertical_deg,
             r.fov_horizontal_deg,
             self.ply.display()
-        )
+        )?;
+        if let Some(p) = &self.preview {
+            write!(f, ", {}", p.display())?;
+        }
+        Ok(())
     }
 }
 
@@ -206,6 +227,16 @@ pub fn infer_paths(pcm: &Pcm, inputs: &[std::path::PathBuf], opts: &InferOptions
                 let points = corrected_points(&p, &recovery, &k0);
                 write_ply(&ply, &points, colours.as_deref())?;
                 let json = ply.with_extension("json");
+                let preview = if opts.preview {
+                    let path = ply.with_extension("preview.png");
+                    let before = points_at(&p, p.norm.target_for(0.0), k0.fy, &k0);
+                    let title = format!("{}: before and after recovery", input.file_name().and_then(|n| n.to_str()).unwrap_or("map"));
+                    let clouds = [preview_cloud(format!("as given ({:.1} deg)", crate::geometry::camera::fov_from_focal(k0.fy, depth.height)), &before, colours.as_deref()), preview_cloud(format!("recovered ({:.1} deg, shift {:.3})", recovery.fov_vertical_deg, recovery.shift), &points, colours.as_deref())];
+                    crate::infer::preview::write_png(&path, &clouds, &title)?;
+                    Some(path)
+                } else {
+                    None
+                };
                 // A pass's cloud of fewer voxels than the valid-pixel minimum: the networks saw each
                 // point several times over (voxels merge the pixels of a far, small or flat scene).
                 if let Some(n) = recovery.steps.iter().filter(|s| s.network != "planes").map(|s| s.voxels).min().filter(|&n| n < crate::infer::depth_map::MIN_VALID_PIXELS) {
@@ -219,7 +250,7 @@ pub fn infer_paths(pcm: &Pcm, inputs: &[std::path::PathBuf], opts: &InferOptions
                 }
                 let doc = serde_json::json!({"input": input.display().to_string(), "ply": ply.display().to_string(), "kind": opts.kind, "warnings": warnings, "recovery": recovery});
                 crate::util::atomic::write_bytes(&json, (serde_json::to_string_pretty(&doc)? + "\n").as_bytes())?;
-                Ok(InferOutput { input: input.clone(), json, ply, recovery })
+                Ok(InferOutput { input: input.clone(), json, ply, preview, recovery })
             })();
             pb.inc(1);
             r

@@ -11,8 +11,10 @@
 //! recoveries (the requests are sorted), never on timing: the answers are reproducible.
 //! Identical requests (two methods starting with the same pass) are computed once.
 //!
-//! A batched forward may differ from a lone one in the last bit of an output (libtorch picks
-//! kernels by shape); nothing printed changes.
+//! Every forward has the same number of rows (padded), so a request's answer does not
+//! depend on which others share its forward: a recovery gives the same bits whichever other
+//! recoveries run beside it. A batched forward may still differ from a lone one (`pcmf
+//! infer`, one map's views) in the last bit of an output (libtorch picks kernels by shape).
 
 use std::collections::BTreeMap;
 use std::sync::{Condvar, Mutex, MutexGuard};
@@ -207,7 +209,15 @@ impl<'a> Round<'a> {
                     end += 1;
                 }
                 let part = &keys[at..end];
-                let rows: Vec<f32> = part.iter().flat_map(|k| st.entries[k].rows.iter().copied()).collect();
+                let mut rows: Vec<f32> = part.iter().flat_map(|k| st.entries[k].rows.iter().copied()).collect();
+                // Every forward has FORWARD_ROWS rows (the first repeated): libtorch picks its
+                // kernels by shape, so at one shape a request's answer does not depend on
+                // what it shares the forward with, and an evaluation of some recoveries gives
+                // their figures in a full one bit for bit.
+                let row_len = rows.len() / count.max(1);
+                while rows.len() < FORWARD_ROWS * row_len {
+                    rows.extend_from_within(..row_len);
+                }
                 let outs = self.forward(task, rows);
                 let mut row = 0;
                 for key in part {

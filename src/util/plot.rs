@@ -38,7 +38,7 @@ fn format_tick(v: f64) -> String {
     }
 }
 
-fn register_font() {
+pub(crate) fn register_font() {
     static ONCE: Once = Once::new();
     ONCE.call_once(|| {
         // A compiled-in, valid TTF: registration cannot fail.

@@ -32,11 +32,51 @@ pub struct DemoOptions {
     pub device: tch::Device,
 }
 
+/// How long each phase of a demo took, and on what: written to `timings.json` and printed,
+/// so a README can quote a run's own times. A phase reused from an earlier run (its store or
+/// training already done) takes about nothing and says so.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct Timings {
+    /// The CPU model (`/proc/cpuinfo`), the cores this process may use and libtorch's
+    /// intra-op threads.
+    pub cpu: String,
+    pub cores: usize,
+    pub torch_threads: i32,
+    /// (phase, seconds, reused).
+    pub phases: Vec<(String, f64, bool)>,
+    pub total_s: f64,
+}
+
+impl Timings {
+    fn new() -> Self {
+        let cpu = std::fs::read_to_string("/proc/cpuinfo")
+            .ok()
+            .and_then(|t| t.lines().find(|l| l.starts_with("model name")).and_then(|l| l.split(':').nth(1)).map(|m| m.trim().to_string()))
+            .unwrap_or_else(|| "unknown CPU".into());
+        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+        Self { cpu, cores, torch_threads: tch::get_num_threads(), phases: Vec::new(), total_s: 0.0 }
+    }
+
+    /// One line per phase and the total, in minutes.
+    pub fn summary(&self) -> String {
+        let phases: Vec<String> =
+            self.phases.iter().map(|(name, s, reused)| format!("{name} {:.1}{}", s / 60.0, if *reused { " (reused)" } else { "" })).collect();
+        format!("{:.1} min on {} cores ({}, libtorch {} threads): {}", self.total_s / 60.0, self.cores, self.cpu, self.torch_threads, phases.join(", "))
+    }
+}
+
 /// Render + build (the config's sources), train both networks with the tiny preset,
 /// evaluate them on the store's held-out frames (rendered and recorded ones apart, when the
-/// config has both); every step is kept and reused on a rerun.
-pub fn demo(o: &DemoOptions) -> Result<Vec<(String, Report)>> {
+/// config has both); every step is kept and reused on a rerun. The phases' times go to
+/// `timings.json` in the run's folder.
+pub fn demo(o: &DemoOptions) -> Result<(Vec<(String, Report)>, Timings)> {
     let t0 = std::time::Instant::now();
+    let mut times = Timings::new();
+    let mut lap = std::time::Instant::now();
+    let mut phase = |times: &mut Timings, name: String, reused: bool| {
+        times.phases.push((name, lap.elapsed().as_secs_f64(), reused));
+        lap = std::time::Instant::now();
+    };
     let cfg = for_map(BuildConfig::from_file(&o.config)?, o.map);
     if cfg.split.held_out_fraction <= 0.0 && cfg.sources.iter().all(|s| s.select.held_out_scenes.is_none()) {
         return Err(crate::util::PathError::new(&o.config, "the demo needs held-out frames ([split] held_out_fraction > 0, or held_out_scenes)").into());
@@ -46,6 +86,7 @@ pub fn demo(o: &DemoOptions) -> Result<Vec<(String, Report)>> {
     let mut bo = BuildOptions::new(&store);
     bo.progress = true;
     let s = build(&cfg, &bo)?;
+    phase(&mut times, "rendering and building".into(), s.shards_written == 0);
     eprintln!("      {} frames, {:.0} s", s.frames_total, t0.elapsed().as_secs_f64());
     for (reason, n) in &s.skip_reasons {
         eprintln!("      skipped {n} x {reason}");
@@ -59,9 +100,11 @@ pub fn demo(o: &DemoOptions) -> Result<Vec<(String, Report)>> {
         }
         let grids = tc.model.voxel_grids().filter(|&r| r > 0).map(|r| r.to_string()).collect::<Vec<_>>().join(" / ");
         eprintln!("[{step}/4] training the {} network (tiny preset, voxel grids {grids}, {epochs} epochs) into {} ...", task.name(), dir.display());
-        if !trained(&dir, task, &tc, &store) {
+        let reused = trained(&dir, task, &tc, &store);
+        if !reused {
             train(&TrainOptions { task, store: store.clone(), config: tc, out: dir.clone(), resume: true, device: o.device, quiet: false })?;
         }
+        phase(&mut times, format!("{} training", task.name()), reused);
         eprintln!("      done at {:.0} s", t0.elapsed().as_secs_f64());
     }
     let pcm = Pcm::load(&o.out.join("shift"), &o.out.join("focal"), o.device)?;
@@ -74,10 +117,18 @@ pub fn demo(o: &DemoOptions) -> Result<Vec<(String, Report)>> {
         let opts = EvalOptions::new(dir, 0, TestShift::Relative(cfg.shift), true);
         let report = evaluate(&pcm, readers, &opts)?;
         report.write(&opts.out)?;
-        eprintln!("      done at {:.0} s; report in {}", t0.elapsed().as_secs_f64(), opts.out.join("report.md").display());
+        phase(&mut times, format!("evaluation ({})", name.replace('-', " ")), false);
+        eprintln!(
+            "      done at {:.0} s; report in {}, pictures in {}",
+            t0.elapsed().as_secs_f64(),
+            opts.out.join("report.md").display(),
+            opts.out.join("gallery").display()
+        );
         reports.push((name.to_string(), report));
     }
-    Ok(reports)
+    times.total_s = t0.elapsed().as_secs_f64();
+    crate::util::atomic::write_bytes(&o.out.join("timings.json"), (serde_json::to_string_pretty(&times)? + "\n").as_bytes())?;
+    Ok((reports, times))
 }
 
 /// The demo's evaluation sets: the held-out renders and the held-out recorded frames apart,

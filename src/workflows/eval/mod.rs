@@ -21,7 +21,7 @@ mod results;
 mod run;
 
 pub use metrics::{absrel_of_correction, absrel_of_map, absrel_scale_aligned, auc};
-pub use report::{FocalRow, ReliabilityRow, Report, ShiftRow, SweepRow, CONFIDENCE_EDGES};
+pub use report::{FocalRow, GalleryEntry, ReliabilityRow, Report, ShiftRow, SweepRow, CONFIDENCE_EDGES};
 pub use results::{FrameResult, MethodResult};
 pub use run::{crop_centre, eval_frame, evaluate, perturbed_map};
 
@@ -103,6 +103,13 @@ pub struct EvalOptions {
     pub progress: bool,
     /// The options of the `auto` recovery (default: `pcmf infer`'s).
     pub auto: RecoverOptions,
+    /// The recoveries to run, keys of [`methods`] (default: all; `auto`, the default
+    /// recovery whose figures head the report, always runs). The others' figures are left
+    /// out of the tables (NaN in the JSON's rows, null once written).
+    pub methods: Vec<&'static str>,
+    /// Pictures of the best, median and worst map by the default recovery's AbsRel, before,
+    /// after and the truth (`gallery/` beside the report).
+    pub gallery: bool,
 }
 
 impl EvalOptions {
@@ -120,7 +127,31 @@ impl EvalOptions {
             bins: 5,
             progress,
             auto: RecoverOptions::default(),
+            methods: METHOD_KEYS.to_vec(),
+            gallery: true,
         }
+    }
+
+    /// Runs only the recoveries named (keys of [`methods`]; `auto` is added): the figures of
+    /// those that run are the same, bit for bit, as in an evaluation of all of them.
+    pub fn with_methods(mut self, keys: &[String]) -> Result<Self> {
+        let mut chosen = vec![MAIN];
+        for k in keys {
+            let key = METHOD_KEYS
+                .iter()
+                .find(|m| **m == k.as_str())
+                .ok_or_else(|| WorkflowError::Usage(format!("unknown recovery method '{k}' (known: {})", METHOD_KEYS.join(", "))))?;
+            if !chosen.contains(key) {
+                chosen.push(key);
+            }
+        }
+        self.methods = METHOD_KEYS.iter().copied().filter(|k| chosen.contains(k)).collect();
+        Ok(self)
+    }
+
+    /// The recoveries this evaluation runs, in table order (see [`methods`]).
+    pub fn chosen_methods(&self) -> Vec<(&'static str, &'static str, RecoverOptions)> {
+        methods(&self.auto).into_iter().filter(|(k, _, _)| *k == MAIN || self.methods.contains(k)).collect()
     }
 }
 
@@ -140,6 +171,9 @@ pub fn methods(auto: &RecoverOptions) -> Vec<(&'static str, &'static str, Recove
 
 /// The key of the default recovery in [`methods`].
 pub const MAIN: &str = "auto";
+
+/// The keys of [`methods`], in table order.
+pub const METHOD_KEYS: [&str; 5] = ["reference", "converge", "planes", "both", MAIN];
 
 /// The frames `pcmf eval` scores: a store's held-out frames (re-read from its recorded
 /// sources), else every frame of a build config (`config`, or the defaults) plus `sources`

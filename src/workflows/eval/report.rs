@@ -9,28 +9,44 @@ use serde::{Deserialize, Serialize};
 
 use super::metrics::{auc, mean, median};
 use super::results::{FrameResult, MethodResult};
-use super::{TestShift, MAIN};
+use super::TestShift;
 use crate::util::plot::{LinePlot, Series};
 use crate::workflows::Result;
+
+/// A figure that may be NaN (a recovery that did not run, an empty bin): written as null
+/// by serde_json, read back as NaN, so a report reads back as it was written.
+fn nan_or<'de, D: serde::Deserializer<'de>>(d: D) -> std::result::Result<f64, D::Error> {
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+}
 
 /// Shift figures of a group of maps (all, a true-shift bin, a crop).
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct ShiftRow {
     pub label: String,
     pub n: usize,
+    #[serde(deserialize_with = "nan_or")]
     pub absrel_input: f64,
     /// The default recovery's.
+    #[serde(deserialize_with = "nan_or")]
     pub absrel_corrected: f64,
     /// The other recoveries': the reference order, the converged networks, the plane solver,
     /// both.
+    #[serde(deserialize_with = "nan_or")]
     pub absrel_reference: f64,
+    #[serde(deserialize_with = "nan_or")]
     pub absrel_converge: f64,
+    #[serde(deserialize_with = "nan_or")]
     pub absrel_planes: f64,
+    #[serde(deserialize_with = "nan_or")]
     pub absrel_both: f64,
+    #[serde(deserialize_with = "nan_or")]
     pub absrel_constant: f64,
+    #[serde(deserialize_with = "nan_or")]
     pub absrel_true_target: f64,
     /// Mean |T_hat - T| of the default recovery and of the constant predictor.
+    #[serde(deserialize_with = "nan_or")]
     pub target_l1: f64,
+    #[serde(deserialize_with = "nan_or")]
     pub target_l1_constant: f64,
 }
 
@@ -41,10 +57,10 @@ impl ShiftRow {
             n: rs.len(),
             absrel_input: mean(rs.iter().map(|r| r.absrel_input)),
             absrel_corrected: mean(rs.iter().map(|r| r.absrel_corrected)),
-            absrel_reference: mean(rs.iter().map(|r| r.method("reference").absrel)),
-            absrel_converge: mean(rs.iter().map(|r| r.method("converge").absrel)),
-            absrel_planes: mean(rs.iter().map(|r| r.method("planes").absrel)),
-            absrel_both: mean(rs.iter().map(|r| r.method("both").absrel)),
+            absrel_reference: mean(rs.iter().filter_map(|r| r.method("reference")).map(|m| m.absrel)),
+            absrel_converge: mean(rs.iter().filter_map(|r| r.method("converge")).map(|m| m.absrel)),
+            absrel_planes: mean(rs.iter().filter_map(|r| r.method("planes")).map(|m| m.absrel)),
+            absrel_both: mean(rs.iter().filter_map(|r| r.method("both")).map(|m| m.absrel)),
             absrel_constant: mean(rs.iter().map(|r| r.absrel_constant)),
             absrel_true_target: mean(rs.iter().map(|r| r.absrel_true_target)),
             target_l1: mean(rs.iter().map(|r| (r.predicted_target - r.true_target).abs())),
@@ -70,9 +86,13 @@ pub struct FocalRow {
     /// `reference`, `converge`, `planes`, `both` (see [`super::methods`]), `guess` or `constant`.
     pub key: String,
     pub label: String,
+    #[serde(deserialize_with = "nan_or")]
     pub rel_mean: f64,
+    #[serde(deserialize_with = "nan_or")]
     pub rel_median: f64,
+    #[serde(deserialize_with = "nan_or")]
     pub fov_mean: f64,
+    #[serde(deserialize_with = "nan_or")]
     pub fov_median: f64,
     pub auc: [f64; 3],
 }
@@ -99,12 +119,18 @@ impl FocalRow {
 /// scale-aligned AbsRel of the input and of the same three.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct ReliabilityRow {
+    #[serde(deserialize_with = "nan_or")]
     pub lo: f64,
+    #[serde(deserialize_with = "nan_or")]
     pub hi: f64,
     pub n: usize,
+    #[serde(deserialize_with = "nan_or")]
     pub input: f64,
+    #[serde(deserialize_with = "nan_or")]
     pub solver: f64,
+    #[serde(deserialize_with = "nan_or")]
     pub networks: f64,
+    #[serde(deserialize_with = "nan_or")]
     pub auto: f64,
 }
 
@@ -123,8 +149,9 @@ pub(crate) fn reliability(results: &[FrameResult], confidence: fn(&FrameResult) 
             let last = b + 2 == CONFIDENCE_EDGES.len();
             let inside: Vec<&FrameResult> =
                 results.iter().filter(|r| confidence(r) >= e[0] && (confidence(r) < e[1] || last && confidence(r) <= e[1])).collect();
-            let stat = |f: &dyn Fn(&FrameResult) -> f64| {
-                let mut v: Vec<f64> = inside.iter().map(|r| f(r)).collect();
+            // A recovery that did not run gives no values, so NaN.
+            let stat = |f: &dyn Fn(&FrameResult) -> Option<f64>| {
+                let mut v: Vec<f64> = inside.iter().filter_map(|r| f(r)).collect();
                 if focal {
                     median(&mut v)
                 } else {
@@ -135,13 +162,15 @@ pub(crate) fn reliability(results: &[FrameResult], confidence: fn(&FrameResult) 
                 lo: e[0],
                 hi: e[1],
                 n: inside.len(),
-                input: stat(&|r| match initial_fov {
-                    Some(fov) => (fov - r.true_fov_deg).abs(),
-                    None => r.absrel_input,
+                input: stat(&|r| {
+                    Some(match initial_fov {
+                        Some(fov) => (fov - r.true_fov_deg).abs(),
+                        None => r.absrel_input,
+                    })
                 }),
-                solver: stat(&|r| error(r.method("planes"))),
-                networks: stat(&|r| error(r.method("converge"))),
-                auto: stat(&|r| error(r.method(MAIN))),
+                solver: stat(&|r| r.method("planes").map(error)),
+                networks: stat(&|r| r.method("converge").map(error)),
+                auto: stat(&|r| Some(error(r.main()))),
             }
         })
         .collect()
@@ -198,7 +227,45 @@ pub struct Report {
     pub solver_share: f64,
     pub best_constant_fov: f64,
     pub sweep: Vec<SweepRow>,
+    /// Pictures of a few maps (best, median, worst by AbsRel), written to `gallery/`.
+    #[serde(default)]
+    pub gallery: Vec<GalleryEntry>,
+    /// The gallery's pictures, in `gallery`'s order (not in the JSON).
+    #[serde(skip)]
+    pub gallery_images: Vec<image::RgbImage>,
     pub per_frame: Vec<FrameResult>,
+}
+
+/// One map of the gallery: which, its figures as drawn, and its picture's file.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct GalleryEntry {
+    /// `best`, `median` or `worst` by the default recovery's AbsRel.
+    pub rank: String,
+    pub source: String,
+    pub id: String,
+    pub crop: f64,
+    pub absrel_input: f64,
+    pub absrel_corrected: f64,
+    pub fov_error_deg: f64,
+    /// Relative to the report.
+    pub file: String,
+}
+
+/// A table cell: `x * scale` to two decimals with its unit, or "-" where there is no figure.
+fn cell(x: f64, scale: f64, unit: &str) -> String {
+    if x.is_nan() {
+        "-".into()
+    } else {
+        format!("{:.2}{unit}", scale * x)
+    }
+}
+
+/// The rows of a reliability table, each figure times `scale` with its unit.
+fn reliability_rows(s: &mut String, rows: &[ReliabilityRow], scale: f64, unit: &str) {
+    for r in rows {
+        let cells = [r.input, r.solver, r.networks, r.auto].map(|x| cell(x, scale, unit));
+        let _ = writeln!(s, "| {:.2} .. {:.2} | {} | {} |", r.lo, r.hi, r.n, cells.join(" | "));
+    }
 }
 
 impl Report {
@@ -231,6 +298,9 @@ impl Report {
         let row = |s: &mut String, r: &ShiftRow| {
             // The change relative to the input means nothing when the input is already right.
             let pc = |a: f64| {
+                if a.is_nan() {
+                    return "-".to_string();
+                }
                 let change = if r.absrel_input > 1e-6 { format!(" ({:+.0} %)", -100.0 * (1.0 - a / r.absrel_input)) } else { String::new() };
                 format!("{:.2} %{change}", 100.0 * a)
             };
@@ -282,6 +352,9 @@ impl Report {
             "| predictor | focal error mean | median | FOV error mean (deg) | median | AUC 1 deg | AUC 5 deg | AUC 10 deg |\n|---|---|---|---|---|---|---|---|"
         );
         for r in &self.focal_rows {
+            if r.rel_median.is_nan() {
+                continue;
+            }
             let _ = writeln!(
                 s,
                 "| {} | {:.2} % | {:.2} % | {:.2} | {:.2} | {:.3} | {:.3} | {:.3} |",
@@ -299,24 +372,10 @@ impl Report {
             let _ = writeln!(s, "\n## How sure the plane solver is, and how right\n");
             let _ = writeln!(s, "Maps binned by the solver's focal confidence: median |vertical FOV error| (deg) of the {:.0}-degree guess, the solver, the converged networks and the auto recovery (default; it takes the solver's focal from confidence {:.2}).\n", self.initial_fov, crate::infer::DEFAULT_TRUST_FOCAL);
             let _ = writeln!(s, "| focal confidence | n | guess | solver | networks | auto |\n|---|---|---|---|---|---|");
-            for r in &self.focal_reliability {
-                let _ = writeln!(s, "| {:.2} .. {:.2} | {} | {:.2} | {:.2} | {:.2} | {:.2} |", r.lo, r.hi, r.n, r.input, r.solver, r.networks, r.auto);
-            }
+            reliability_rows(&mut s, &self.focal_reliability, 1.0, "");
             let _ = writeln!(s, "\nMaps binned by the solver's shift confidence (0: the planes do not constrain the shift, or the map is as flat as given): mean scale-aligned AbsRel.\n");
             let _ = writeln!(s, "| shift confidence | n | input | solver | networks | auto |\n|---|---|---|---|---|---|");
-            for r in &self.shift_reliability {
-                let _ = writeln!(
-                    s,
-                    "| {:.2} .. {:.2} | {} | {:.2} % | {:.2} % | {:.2} % | {:.2} % |",
-                    r.lo,
-                    r.hi,
-                    r.n,
-                    100.0 * r.input,
-                    100.0 * r.solver,
-                    100.0 * r.networks,
-                    100.0 * r.auto
-                );
-            }
+            reliability_rows(&mut s, &self.shift_reliability, 100.0, " %");
         }
         if let Some(first) = self.sweep.first() {
             let _ = writeln!(s, "\nFrom each initial FOV: median relative focal error / median |FOV error| (deg).\n");
@@ -325,6 +384,24 @@ impl Report {
             for w in &self.sweep {
                 let cells: Vec<String> = w.rows.iter().map(|r| format!("{:.1} % / {:.2}", 100.0 * r.rel_median, r.fov_median)).collect();
                 let _ = writeln!(s, "| {:.0} | {} |", w.initial_fov, cells.join(" | "));
+            }
+        }
+        if !self.gallery.is_empty() {
+            let _ = writeln!(s, "\n## Gallery\n\nThe best, median and worst map by the default recovery's AbsRel: the input, the recovered cloud and the truth, from above and from the side (orthographic; each cloud at its own scale).\n");
+            for g in &self.gallery {
+                let _ = writeln!(
+                    s,
+                    "- {}: {} {} (crop {}), AbsRel {:.2} % -> {:.2} %, vFOV error {:.2} deg: [{}]({})",
+                    g.rank,
+                    g.source,
+                    g.id,
+                    g.crop,
+                    100.0 * g.absrel_input,
+                    100.0 * g.absrel_corrected,
+                    g.fov_error_deg,
+                    g.file,
+                    g.file
+                );
             }
         }
         s
@@ -342,13 +419,21 @@ impl Report {
     pub fn write(&self, dir: &Path) -> Result<()> {
         crate::util::atomic::write_bytes(&dir.join("report.json"), serde_json::to_string_pretty(self)?.as_bytes())?;
         crate::util::atomic::write_bytes(&dir.join("report.md"), self.markdown().as_bytes())?;
+        for (g, img) in self.gallery.iter().zip(&self.gallery_images) {
+            let path = dir.join(&g.file);
+            if let Some(parent) = path.parent() {
+                std::fs::create_dir_all(parent)?;
+            }
+            crate::infer::preview::save_png(&path, img)?;
+        }
         let bins: Vec<&ShiftRow> = self.shift_rows.iter().skip(1).filter(|r| r.n > 0).collect();
         if !bins.is_empty() {
             let centre = |r: &ShiftRow| {
                 let v: Vec<f64> = r.label.split(" .. ").filter_map(|x| x.parse().ok()).collect();
                 0.5 * (v[0] + v[1])
             };
-            let series = |name: &str, f: fn(&ShiftRow) -> f64| Series::new(name, bins.iter().map(|r| (centre(r), 100.0 * f(r))).collect());
+            let series =
+                |name: &str, f: fn(&ShiftRow) -> f64| Series::new(name, bins.iter().map(|r| (centre(r), 100.0 * f(r))).filter(|p| p.1.is_finite()).collect());
             LinePlot {
                 title: "shift recovery through the user's path: AbsRel by true shift",
                 x_label: "true shift",
@@ -359,7 +444,10 @@ impl Report {
                     series("planes", |r| r.absrel_planes),
                     series("auto (default)", |r| r.absrel_corrected),
                     series("constant shift", |r| r.absrel_constant),
-                ],
+                ]
+                .into_iter()
+                .filter(|s| !s.points.is_empty())
+                .collect(),
                 log_y: false,
             }
             .write_png(&dir.join("shift-absrel.png"))?;
@@ -370,6 +458,7 @@ impl Report {
             y_label: "median |vertical FOV error| (degrees)",
             series: ["reference", "converge", "planes", "both", "auto", "guess"]
                 .iter()
+                .filter(|&&k| self.sweep.iter().all(|r| r.rows.iter().any(|row| row.key == k)))
                 .map(|&k| Series::new(k, self.sweep.iter().map(|r| (r.initial_fov, r.row(k).fov_median)).collect()))
                 .collect(),
             log_y: false,
@@ -384,7 +473,9 @@ impl Report {
             if filled.is_empty() {
                 continue;
             }
-            let series = |name: &str, f: fn(&ReliabilityRow) -> f64| Series::new(name, filled.iter().map(|r| (0.5 * (r.lo + r.hi), scale * f(r))).collect());
+            let series = |name: &str, f: fn(&ReliabilityRow) -> f64| {
+                Series::new(name, filled.iter().map(|r| (0.5 * (r.lo + r.hi), scale * f(r))).filter(|p| p.1.is_finite()).collect())
+            };
             LinePlot {
                 title,
                 x_label: "plane solver's confidence (bin centre)",
@@ -417,7 +508,7 @@ mod tests {
             "source": "s", "id": "x", "crop": 1.0, "width": 64, "height": 48, "true_fov_deg": 50.0, "shift_draw": 0.0, "scale": 1.0,
             "true_target": 0.0, "predicted_target": 0.0, "constant_target": 0.0, "absrel_input": 0.1, "absrel_corrected": absrel[2],
             "absrel_true_target": 0.0, "absrel_constant": 0.0, "lost_pixels": 0, "focal_rel_error": 0.0, "fov_error_deg": fov[2],
-            "recovered_fov_deg": 50.0, "methods": [method("planes", 0), method("converge", 1), method(MAIN, 2)],
+            "recovered_fov_deg": 50.0, "methods": [method("planes", 0), method("converge", 1), method(super::super::MAIN, 2)],
             "solver_focal_confidence": focal_confidence, "solver_shift_confidence": shift_confidence, "solver_bend": 1.0
         }))
         .unwrap()

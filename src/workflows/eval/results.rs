@@ -62,6 +62,9 @@ pub struct FrameResult {
     pub solver_focal_confidence: f64,
     pub solver_shift_confidence: f64,
     pub solver_bend: f64,
+    /// Whether the solver's planes agreed on a focal (whichever recoveries ran).
+    #[serde(default)]
+    pub solver_focal_ok: bool,
     /// What the default recovery's shift decision saw, to study other rules offline.
     #[serde(default)]
     pub shift_evidence: ShiftEvidence,
@@ -82,7 +85,13 @@ pub struct ShiftEvidence {
 }
 
 impl FrameResult {
-    pub fn method(&self, key: &str) -> &MethodResult {
-        self.methods.iter().find(|m| m.key == key).expect("every method is evaluated")
+    /// The recovery `key` of this map, if the evaluation ran it (`EvalOptions::methods`).
+    pub fn method(&self, key: &str) -> Option<&MethodResult> {
+        self.methods.iter().find(|m| m.key == key)
+    }
+
+    /// The default recovery, which every evaluation runs.
+    pub fn main(&self) -> &MethodResult {
+        self.method(super::MAIN).expect("every evaluation runs the default recovery")
     }
 }

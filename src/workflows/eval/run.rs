@@ -8,9 +8,9 @@ use rand::RngExt;
 use rayon::prelude::*;
 
 use super::metrics::{absrel_of_correction, absrel_of_corrections, absrel_of_map, best_constant_fov, mean};
-use super::report::{reliability, FocalRow, Report, ShiftRow, SweepRow};
+use super::report::{reliability, FocalRow, GalleryEntry, Report, ShiftRow, SweepRow};
 use super::results::{FrameResult, MethodResult, ShiftEvidence};
-use super::{methods, EvalOptions, TestShift, MAIN};
+use super::{EvalOptions, TestShift, MAIN};
 use crate::geometry::camera::{focal_from_fov, fov_from_focal, Intrinsics};
 use crate::infer::planes::Solution;
 use crate::infer::{Pcm, RecoverOptions, Recovery};
@@ -94,7 +94,7 @@ pub fn test_map(pcm: &Pcm, frame: Frame, crop: f64, opts: &EvalOptions) -> Resul
 /// Recovers test maps by every method from every initial FOV (`initial_fovs`), all their
 /// network passes batched (`crate::infer::passes`): per map, per method, per FOV.
 fn recover_all(pcm: &Pcm, maps: &[TestMap], opts: &EvalOptions) -> Vec<Vec<Vec<Result<Recovery>>>> {
-    let choices = methods(&opts.auto);
+    let choices = opts.chosen_methods();
     let fovs = initial_fovs(opts);
     let per_map = choices.len() * fovs.len();
     let jobs: Vec<usize> = (0..maps.len() * per_map).map(|i| i / per_map).collect();
@@ -129,7 +129,7 @@ fn score(pcm: &Pcm, t: TestMap, recoveries: Vec<Vec<Result<Recovery>>>, opts: &E
     let fovs = initial_fovs(opts);
     let mut methods = Vec::new();
     let mut main_decision = None;
-    for ((key, _, _), from) in super::methods(&opts.auto).iter().zip(recoveries) {
+    for ((key, _, _), from) in opts.chosen_methods().iter().zip(recoveries) {
         let from: Vec<Recovery> = from.into_iter().collect::<Result<_>>()?;
         let r = &from[0];
         if *key == MAIN {
@@ -193,6 +193,7 @@ fn score(pcm: &Pcm, t: TestMap, recoveries: Vec<Vec<Result<Recovery>>>, opts: &E
         solver_focal_confidence: solution.focal_confidence,
         solver_shift_confidence: solution.shift_confidence,
         solver_bend: solution.bend,
+        solver_focal_ok: solution.focal_ok,
         shift_evidence,
     })
 }
@@ -205,17 +206,25 @@ pub fn evaluate(pcm: &Pcm, frames: Vec<Box<dyn Fn() -> Result<Frame> + Send + Sy
     // recoveries at once so that the network passes of many maps share a forward.
     let per_round = MAPS_PER_ROUND.div_ceil(opts.crops.len()).max(1);
     let mut outcomes: Vec<Result<FrameResult>> = Vec::new();
-    for chunk in frames.chunks(per_round) {
-        let made: Vec<Result<TestMap>> = chunk
+    // Which frame (reader) each outcome came from, for the gallery.
+    let mut frame_of: Vec<usize> = Vec::new();
+    for (c, chunk) in frames.chunks(per_round).enumerate() {
+        let made: Vec<(usize, Result<TestMap>)> = chunk
             .par_iter()
-            .map(|read| match read() {
-                Ok(f) => opts.crops.iter().map(|&c| test_map(pcm, crop_centre(&f, c), c, opts)).collect(),
-                Err(e) => vec![Err(e)],
+            .enumerate()
+            .map(|(j, read)| {
+                let at = c * per_round + j;
+                match read() {
+                    Ok(f) => opts.crops.iter().map(|&c| (at, test_map(pcm, crop_centre(&f, c), c, opts))).collect(),
+                    Err(e) => vec![(at, Err(e))],
+                }
             })
             .collect::<Vec<Vec<_>>>()
             .into_iter()
             .flatten()
             .collect();
+        frame_of.extend(made.iter().map(|(at, _)| *at));
+        let made: Vec<Result<TestMap>> = made.into_iter().map(|(_, m)| m).collect();
         let (maps, failed): (Vec<_>, Vec<_>) = made.into_iter().enumerate().partition(|(_, m)| m.is_ok());
         let (at, tests): (Vec<usize>, Vec<TestMap>) = maps.into_iter().map(|(i, m)| (i, m.expect("partitioned"))).unzip();
         let recovered = recover_all(pcm, &tests, opts);
@@ -228,10 +237,14 @@ pub fn evaluate(pcm: &Pcm, frames: Vec<Box<dyn Fn() -> Result<Frame> + Send + Sy
     }
     pb.finish_and_clear();
     let mut results = Vec::new();
+    let mut read_from = Vec::new();
     let mut skipped = 0;
-    for o in outcomes {
+    for (o, at) in outcomes.into_iter().zip(frame_of) {
         match o {
-            Ok(r) => results.push(r),
+            Ok(r) => {
+                results.push(r);
+                read_from.push(at);
+            }
             Err(e) => {
                 skipped += 1;
                 if opts.progress {
@@ -287,11 +300,12 @@ pub fn evaluate(pcm: &Pcm, frames: Vec<Box<dyn Fn() -> Result<Frame> + Send + Sy
     };
     let best = best_constant_fov(&results);
     let rows_from = |fov0: f64, sweep: Option<usize>| {
-        let mut rows: Vec<FocalRow> = methods(&opts.auto)
+        let mut rows: Vec<FocalRow> = opts
+            .chosen_methods()
             .into_iter()
             .map(|(key, label, _)| {
                 let pick = |r: &FrameResult| {
-                    let m = r.method(key);
+                    let m = r.method(key).expect("a chosen recovery ran on every map");
                     match sweep {
                         Some(i) => (m.sweep_rel_error[i], m.sweep_fov_error_deg[i]),
                         None => (m.focal_rel_error, m.fov_error_deg),
@@ -308,7 +322,8 @@ pub fn evaluate(pcm: &Pcm, frames: Vec<Box<dyn Fn() -> Result<Frame> + Send + Sy
     let (b_rel, b_fov) = guess_errors(best);
     focal_rows.push(FocalRow::of("constant", format!("best constant FOV ({best:.2} deg, chosen on these frames)"), b_rel.into_iter(), b_fov.into_iter()));
     let sweep = opts.initial_fovs.iter().enumerate().map(|(i, &fov0)| SweepRow { initial_fov: fov0, rows: rows_from(fov0, Some(i)) }).collect();
-    let solver_share = mean(results.iter().map(|r| r.method("planes").converged as u8 as f64));
+    let solver_share = mean(results.iter().map(|r| r.solver_focal_ok as u8 as f64));
+    let (gallery, gallery_images) = if opts.gallery { gallery(pcm, &frames, &results, &read_from, opts)? } else { (Vec::new(), Vec::new()) };
     Ok(Report {
         map: pcm.map_kind(),
         frames: results.len(),
@@ -327,6 +342,76 @@ pub fn evaluate(pcm: &Pcm, frames: Vec<Box<dyn Fn() -> Result<Frame> + Send + Sy
         solver_share,
         best_constant_fov: best,
         sweep,
+        gallery,
+        gallery_images,
         per_frame: results,
     })
+}
+
+/// The gallery's maps: the best, median and worst by the default recovery's AbsRel (as many
+/// as there are distinct maps), each drawn before recovery, after it and as the truth.
+/// Each map is made again from its frame (the same seed gives the same test map) and
+/// recovered alone by `pcmf infer`'s default; the pictures and their captions are of that
+/// recovery (a lone recovery may differ from a batched one in the last bits).
+fn gallery(
+    pcm: &Pcm,
+    frames: &[Box<dyn Fn() -> Result<Frame> + Send + Sync + '_>],
+    results: &[FrameResult],
+    read_from: &[usize],
+    opts: &EvalOptions,
+) -> Result<(Vec<GalleryEntry>, Vec<image::RgbImage>)> {
+    let mut order: Vec<usize> = (0..results.len()).collect();
+    order.sort_by(|&a, &b| results[a].absrel_corrected.total_cmp(&results[b].absrel_corrected));
+    let mut picks: Vec<(&'static str, usize)> = Vec::new();
+    for (rank, at) in [("best", 0), ("median", order.len() / 2), ("worst", order.len() - 1)] {
+        if !picks.iter().any(|(_, i)| *i == order[at]) {
+            picks.push((rank, order[at]));
+        }
+    }
+    let drawn: Vec<Result<(GalleryEntry, image::RgbImage)>> = picks
+        .par_iter()
+        .map(|&(rank, i)| {
+            let r = &results[i];
+            let frame = crop_centre(&frames[read_from[i]]()?, r.crop);
+            let t = test_map(pcm, frame, r.crop, opts)?;
+            let (w, h) = (t.frame.width, t.frame.height);
+            let f0 = focal_from_fov(opts.initial_fov, h);
+            let k0 = Intrinsics::centred(f0, f0, w, h);
+            let rec = pcm.recover_with(&t.map, &k0, &opts.auto, Some(&t.solution))?;
+            let absrel = absrel_of_correction(&t.p, &t.map, rec.shift, &t.frame.depth_m);
+            let rgb = t.frame.rgb.as_deref();
+            let before = crate::infer::points_at(&t.map, t.map.norm.target_for(0.0), f0, &k0);
+            let after = crate::infer::corrected_points(&t.map, &rec, &k0);
+            let truth: Vec<([f32; 3], usize)> = t
+                .frame
+                .depth_m
+                .iter()
+                .enumerate()
+                .filter(|(_, &d)| d > 0.0)
+                .map(|(i, &d)| {
+                    let q = t.frame.intrinsics.unproject((i % w) as f64, (i / w) as f64, d as f64);
+                    ([q[0] as f32, q[1] as f32, q[2] as f32], i)
+                })
+                .collect();
+            let clouds = [
+                crate::infer::preview_cloud(format!("input (AbsRel {:.1} %, {:.0} deg)", 100.0 * r.absrel_input, opts.initial_fov), &before, rgb),
+                crate::infer::preview_cloud(format!("recovered (AbsRel {:.1} %, {:.1} deg)", 100.0 * absrel, rec.fov_vertical_deg), &after, rgb),
+                crate::infer::preview_cloud(format!("truth ({:.1} deg)", r.true_fov_deg), &truth, rgb),
+            ];
+            let title = format!("{rank} of {} maps by AbsRel: {} {} (crop {})", results.len(), r.source, r.id, r.crop);
+            let img = crate::infer::preview::draw(&clouds, &title).map_err(|e| WorkflowError::Usage(format!("gallery picture: {e}")))?;
+            let entry = GalleryEntry {
+                rank: rank.to_string(),
+                source: r.source.clone(),
+                id: r.id.clone(),
+                crop: r.crop,
+                absrel_input: r.absrel_input,
+                absrel_corrected: absrel,
+                fov_error_deg: (rec.fov_vertical_deg - r.true_fov_deg).abs(),
+                file: format!("gallery/{rank}.png"),
+            };
+            Ok((entry, img))
+        })
+        .collect();
+    Ok(drawn.into_iter().collect::<Result<Vec<_>>>()?.into_iter().unzip())
 }

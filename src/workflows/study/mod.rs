@@ -176,6 +176,9 @@ impl EvalSet {
         o.crops = self.crops.clone();
         o.initial_fov = eval.initial_fov;
         o.initial_fovs = eval.initial_fovs.clone();
+        // The study's report reads the default recovery and the constants only.
+        o.methods = vec![crate::workflows::eval::MAIN];
+        o.gallery = false;
         o
     }
 
