@@ -2,8 +2,8 @@
 """The focal targets of a trained pair, read from the reports tools/bench-focal.sh leaves.
 
 For each pair of shifted / unshifted (b = 0) runs:
-- the networks alone (`converge`: focal and shift passes until the focal settles) against the
-  best constant FOV for the same maps: median relative focal error from 60 degrees (target:
+- the networks alone (`converge`: focal and shift passes until the focal settles; beside it
+  the reference's single round, focal, shift, focal) against the best constant FOV for the same maps: median relative focal error from 60 degrees (target:
   at most half the constant's);
 - the default recovery (`auto`): median |vFOV error| from 60 degrees (<= 5 deg) and the
   largest median focal error over the initial FOVs 20-70 (<= 10 %);
@@ -41,20 +41,20 @@ def ok(c):
 
 def main():
     out = Path(sys.argv[1] if len(sys.argv) > 1 else "out/demo-real-mix/bench-focal")
-    print("| maps | n | networks alone: median focal error | best constant FOV | ratio (<= 0.5) | auto: median vFOV error (<= 5 deg) | auto: median focal error | worst median focal error of auto, FOV 20-70 (<= 10 %) | shifted: input -> auto (cut >= 50 %) | b = 0: auto (<= 2 %) | sources made worse |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    print("| maps | n | networks alone: median focal error | one round (focal, shift, focal) | best constant FOV | ratio (<= 0.5) | auto: median vFOV error (<= 5 deg) | auto: median focal error | worst median focal error of auto, FOV 20-70 (<= 10 %) | shifted: input -> auto (cut >= 50 %) | b = 0: auto (<= 2 %) | sources made worse |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for label, shifted, unshifted in PAIRS:
         s, z = load(out / shifted), load(out / unshifted)
         if s is None or z is None:
             continue
-        net, const, auto = (row(s["focal_rows"], k) for k in ("converge", "constant", "auto"))
+        net, one, const, auto = (row(s["focal_rows"], k) for k in ("converge", "reference", "constant", "auto"))
         ratio = net["rel_median"] / const["rel_median"]
         sweeps = [row(w["rows"], "auto")["rel_median"] for w in s["sweep"] + z["sweep"]]
         o, o0 = s["shift_rows"][0], z["shift_rows"][0]
         cut = 1 - o["absrel_corrected"] / o["absrel_input"]
         worse = [r["label"].removeprefix("source ") for r in s.get("source_rows", []) if r["absrel_corrected"] > r["absrel_input"]]
         print(
-            f"| {label} | {s['frames']} | {100 * net['rel_median']:.1f} % | {100 * const['rel_median']:.1f} % ({s['best_constant_fov']:.1f} deg) "
+            f"| {label} | {s['frames']} | {100 * net['rel_median']:.1f} % | {100 * one['rel_median']:.1f} % | {100 * const['rel_median']:.1f} % ({s['best_constant_fov']:.1f} deg) "
             f"| {ratio:.2f} ({ok(ratio <= 0.5)}) | {auto['fov_median']:.2f} ({ok(auto['fov_median'] <= 5)}) | {100 * auto['rel_median']:.1f} % "
             + (f"| {100 * max(sweeps):.1f} % ({ok(max(sweeps) <= 0.10)}) " if sweeps else "| - (no sweep) ")
             + f"| {100 * o['absrel_input']:.2f} % -> {100 * o['absrel_corrected']:.2f} % ({100 * cut:.0f} %, {ok(cut >= 0.5)}) "

@@ -50,9 +50,11 @@ pub fn perturbed_map(pcm: &Pcm, frame: &Frame, shift: &TestShift, scale: f64, rn
     (p.collect(), draw, scale * draw)
 }
 
-/// Maps recovered together (their network passes batched): more fill the batches, each
-/// holds its frame in memory meanwhile.
-const MAPS_PER_ROUND: usize = 12;
+/// Recoveries run together (their network passes batched): more fill the batches (every
+/// forward has one shape, so a round's last, thin passes cost as much as full ones), each
+/// holding its map in memory meanwhile. An evaluation of fewer methods takes more maps a
+/// round: 24 maps of all five methods, 120 of the default alone.
+const RECOVERIES_PER_ROUND: usize = 120;
 
 /// A test map made from a (cropped) frame, solved by the plane solver, ready to recover.
 pub struct TestMap {
@@ -204,7 +206,8 @@ pub fn evaluate(pcm: &Pcm, frames: Vec<Box<dyn Fn() -> Result<Frame> + Send + Sy
     pb.set_style(ProgressStyle::with_template("eval [{bar:30}] {pos}/{len} maps ({per_sec}, eta {eta})").expect("template").progress_chars("=> "));
     // A few frames at a time: read, perturbed and solved in parallel, then all their
     // recoveries at once so that the network passes of many maps share a forward.
-    let per_round = MAPS_PER_ROUND.div_ceil(opts.crops.len()).max(1);
+    let maps_per_round = RECOVERIES_PER_ROUND.div_ceil(opts.chosen_methods().len());
+    let per_round = maps_per_round.div_ceil(opts.crops.len()).max(1);
     let mut outcomes: Vec<Result<FrameResult>> = Vec::new();
     // Which frame (reader) each outcome came from, for the gallery.
     let mut frame_of: Vec<usize> = Vec::new();
