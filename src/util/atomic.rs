@@ -34,7 +34,14 @@ fn folder_and_name(dest: &Path) -> Result<(&Path, String), WriteError> {
 pub fn write_via<E: std::fmt::Display>(dest: &Path, write: impl FnOnce(&Path) -> Result<(), E>) -> Result<(), WriteError> {
     let (dir, name) = folder_and_name(dest)?;
     let suffix = dest.extension().map_or(String::new(), |x| format!(".{}", x.to_string_lossy()));
-    let tmp = tempfile::Builder::new().prefix(&format!(".{name}.")).suffix(&suffix).tempfile_in(dir).map_err(|e| WriteError::new(dest, e))?;
+    let prefix = format!(".{name}.");
+    let mut builder = tempfile::Builder::new();
+    builder.prefix(&prefix).suffix(&suffix);
+    // An output is a file like any other (0666 less the umask, as File::create makes it), not
+    // a temporary's owner-only 0600: others on a shared machine can read the clouds and reports.
+    #[cfg(unix)]
+    builder.permissions(std::os::unix::fs::PermissionsExt::from_mode(0o666));
+    let tmp = builder.tempfile_in(dir).map_err(|e| WriteError::new(dest, e))?;
     write(tmp.path()).map_err(|e| WriteError::new(dest, e))?;
     tmp.persist(dest).map_err(|e| WriteError::new(dest, e.error))?;
     Ok(())
@@ -90,6 +97,23 @@ mod tests {
         assert_eq!(std::fs::read(&dest).unwrap(), b"two");
         let names: Vec<String> = std::fs::read_dir(dest.parent().unwrap()).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().to_string()).collect();
         assert_eq!(names, ["a.json"]);
+    }
+
+    /// An output gets the mode a plain `File::create` gives (0666 less the umask), as the
+    /// tagged writer's `std::fs::write` does, not a temporary's 0600.
+    #[cfg(unix)]
+    #[test]
+    fn outputs_get_the_mode_of_a_created_file() {
+        use std::os::unix::fs::PermissionsExt;
+        let dir = tempfile::tempdir().unwrap();
+        let plain = dir.path().join("plain");
+        std::fs::write(&plain, b"x").unwrap();
+        let mode = |p: &Path| std::fs::metadata(p).unwrap().permissions().mode() & 0o777;
+        for dest in ["a.json", "b.ply"].map(|n| dir.path().join(n)) {
+            write_bytes(&dest, b"x").unwrap();
+            assert_eq!(mode(&dest), mode(&plain), "{}", dest.display());
+        }
+        assert_ne!(mode(&plain), 0o600, "this test needs a umask that leaves more than the owner's bits (here {:o})", mode(&plain));
     }
 
     #[test]
