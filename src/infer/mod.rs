@@ -31,7 +31,7 @@ mod recover;
 pub use crate::sample::MapKind;
 pub use depth_map::read_map;
 #[cfg(feature = "train")]
-pub use output::{corrected_points, expand_inputs, infer_paths, output_paths, points_at, preview_cloud, write_ply, InferOptions, InferOutput};
+pub use output::{cloud_of, corrected_points, expand_inputs, infer_paths, output_paths, points_at, preview_cloud, write_ply, InferOptions, InferOutput};
 #[cfg(feature = "train")]
 pub(crate) use pcm::summarise;
 #[cfg(feature = "train")]

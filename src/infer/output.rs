@@ -27,12 +27,18 @@ pub fn points_at(p: &NetworkMap, t: f64, focal_px: f64, k0: &Intrinsics) -> Vec<
         MapKind::Depth => f64::INFINITY,
         MapKind::Disparity => crate::sample::FARTHEST_IMPLIED as f64 / ((p.median as f64 - t) * p.norm.scale),
     };
+    cloud_of(p.width, p.height, &k, |i| Some(p.corrected_depth(i, t)).filter(|&z| z.is_finite() && z > 0.0 && z <= far))
+}
+
+/// The pixels of a `width` x `height` map that have a depth (`depth(i)`, row-major index),
+/// unprojected with `k`, each with its pixel index: the one loop behind the PLY, the previews
+/// and the gallery's truth.
+pub fn cloud_of(width: usize, height: usize, k: &Intrinsics, depth: impl Fn(usize) -> Option<f64>) -> Vec<([f32; 3], usize)> {
     let mut out = Vec::new();
-    for v in 0..p.height {
-        for u in 0..p.width {
-            let i = v * p.width + u;
-            let z = p.corrected_depth(i, t);
-            if z.is_finite() && z > 0.0 && z <= far {
+    for v in 0..height {
+        for u in 0..width {
+            let i = v * width + u;
+            if let Some(z) = depth(i) {
                 let q = k.unproject(u as f64, v as f64, z);
                 out.push(([q[0] as f32, q[1] as f32, q[2] as f32], i));
             }

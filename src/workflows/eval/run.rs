@@ -385,17 +385,8 @@ fn gallery(
             let rgb = t.frame.rgb.as_deref();
             let before = crate::infer::points_at(&t.map, t.map.norm.target_for(0.0), f0, &k0);
             let after = crate::infer::corrected_points(&t.map, &rec, &k0);
-            let truth: Vec<([f32; 3], usize)> = t
-                .frame
-                .depth_m
-                .iter()
-                .enumerate()
-                .filter(|(_, &d)| d > 0.0)
-                .map(|(i, &d)| {
-                    let q = t.frame.intrinsics.unproject((i % w) as f64, (i / w) as f64, d as f64);
-                    ([q[0] as f32, q[1] as f32, q[2] as f32], i)
-                })
-                .collect();
+            let depth = &t.frame.depth_m;
+            let truth = crate::infer::cloud_of(w, h, &t.frame.intrinsics, |i| Some(depth[i] as f64).filter(|&d| d > 0.0));
             let clouds = [
                 crate::infer::preview_cloud(format!("input (AbsRel {:.1} %, {:.0} deg)", 100.0 * r.absrel_input, opts.initial_fov), &before, rgb),
                 crate::infer::preview_cloud(format!("recovered (AbsRel {:.1} %, {:.1} deg)", 100.0 * absrel, rec.fov_vertical_deg), &after, rgb),
