@@ -818,6 +818,14 @@ fn a_study_trains_every_variant_per_seed_reports_intervals_and_resumes_without_r
     assert_eq!(narrow["verdict"], serde_json::to_value(Verdict::of(&d, true)).unwrap());
     assert_eq!(absrel["variants"][0]["verdict"], "baseline");
     assert!(c["sets"][1]["figures"][0]["label"].as_str().unwrap().contains("need no correction"));
+    // The networks alone are a figure of their own, read against the best constant FOV.
+    let nets = c["sets"][0]["figures"].as_array().unwrap().iter().find(|f| f["key"] == "focal-error-networks").unwrap();
+    let nets_of = |k: usize| -> Vec<f64> { results[k].seeds.iter().map(|s| 100.0 * s.reports[0].focal_row("converge").rel_median).collect() };
+    assert!(nets_of(0).iter().all(|x| x.is_finite()));
+    let got: Vec<f64> = nets["variants"][0]["values"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+    assert_eq!(got, nets_of(0));
+    let constant = 100.0 * results[0].seeds[0].reports[0].focal_row("constant").rel_median;
+    assert!(constant.is_finite() && (c["sets"][0]["focal_error_constant"].as_f64().unwrap() - constant).abs() < 1e-9);
     let md = std::fs::read_to_string(out.join("comparison.md")).unwrap();
     assert!(md.contains("### shifted") && md.contains("### b0") && md.contains("| narrow |") && md.contains("95 %"), "{md}");
     for f in ["shifted-absrel.png", "b0-fov-error.png", "shifted-auc.png"] {
@@ -830,6 +838,15 @@ fn a_study_trains_every_variant_per_seed_reports_intervals_and_resumes_without_r
     let again = pcm_factory::workflows::study::run(&study, &out, common::device(), false).unwrap();
     assert_eq!(stamp(&weights), before);
     assert_eq!(again[1].seeds[1].reports[0].overall().absrel_corrected, results[1].seeds[1].reports[0].overall().absrel_corrected);
+    // A report without the networks alone (an evaluation of the default recovery only) is
+    // evaluated again.
+    let edir = out.join("paper/seed-3/eval-shifted");
+    let mut stale = again[0].seeds[0].reports[0].clone();
+    stale.focal_rows.iter_mut().filter(|r| r.key == "converge").for_each(|r| r.rel_median = f64::NAN);
+    stale.write(&edir).unwrap();
+    let redone = pcm_factory::workflows::study::run(&study, &out, common::device(), false).unwrap();
+    assert_eq!(redone[0].seeds[0].reports[0].focal_row("converge").rel_median, results[0].seeds[0].reports[0].focal_row("converge").rel_median);
+    assert_eq!(stamp(&weights), before);
     // A set whose protocol changed is evaluated again; the trainings are kept.
     let mut changed = study.clone();
     changed.eval.sets[1].crops = vec![1.0];

@@ -135,6 +135,11 @@ fn whole() -> Vec<f64> {
     vec![1.0]
 }
 
+/// The recoveries a study's report reads (beside the constants): the default, and the
+/// networks alone (passes until the focal settles), so that what a variant does to the
+/// focal network shows apart from the plane solver. In `METHOD_KEYS` order.
+pub const STUDY_METHODS: [&str; 2] = ["converge", crate::workflows::eval::MAIN];
+
 /// The name of the base config's held-out frames in a set's `sources`.
 pub const HELD_OUT: &str = "held-out";
 
@@ -176,15 +181,17 @@ impl EvalSet {
         o.crops = self.crops.clone();
         o.initial_fov = eval.initial_fov;
         o.initial_fovs = eval.initial_fovs.clone();
-        // The study's report reads the default recovery and the constants only.
-        o.methods = vec![crate::workflows::eval::MAIN];
+        o.methods = STUDY_METHODS.to_vec();
         o.gallery = false;
         o
     }
 
-    /// Whether `report` was made by this set's protocol (shift, crops, initial FOVs).
+    /// Whether `report` was made by this set's protocol (shift, crops, initial FOVs) and
+    /// holds every recovery the study reads.
     fn made(&self, report: &Report, eval: &StudyEval) -> bool {
-        report.shift == self.shift()
+        let has = |key: &str| report.focal_rows.iter().any(|r| r.key == key && (report.frames == 0 || r.rel_median.is_finite()));
+        STUDY_METHODS.iter().all(|&k| has(k))
+            && report.shift == self.shift()
             && report.crops == self.crops
             && report.initial_fov == eval.initial_fov
             && report.sweep.iter().map(|w| w.initial_fov).eq(eval.initial_fovs.iter().copied())

@@ -23,7 +23,7 @@ struct Figure {
     value: fn(&Report) -> f64,
 }
 
-const FIGURES: [Figure; 5] = [
+const FIGURES: [Figure; 6] = [
     Figure { key: "absrel", label: "AbsRel, default recovery", unit: "%", lower_is_better: true, value: |r| 100.0 * r.overall().absrel_corrected },
     Figure {
         key: "absrel-constant",
@@ -38,6 +38,13 @@ const FIGURES: [Figure; 5] = [
         unit: "%",
         lower_is_better: true,
         value: |r| 100.0 * r.focal_row(MAIN).rel_median,
+    },
+    Figure {
+        key: "focal-error-networks",
+        label: "median focal error, networks alone (passes until the focal settles)",
+        unit: "%",
+        lower_is_better: true,
+        value: |r| 100.0 * r.focal_row("converge").rel_median,
     },
     Figure {
         key: "fov-error",
@@ -82,6 +89,9 @@ pub struct SetComparison {
     /// Median |vertical FOV error| of the initial guess and of the best constant FOV (deg).
     pub fov_error_guess: f64,
     pub fov_error_constant: f64,
+    /// Median relative focal error of the best constant FOV (%), the figure the networks
+    /// alone are read against.
+    pub focal_error_constant: f64,
     pub figures: Vec<FigureComparison>,
 }
 
@@ -136,6 +146,7 @@ impl Comparison {
                     absrel_input: first.map_or(f64::NAN, |r| 100.0 * r.overall().absrel_input),
                     fov_error_guess: first.map_or(f64::NAN, |r| r.focal_row("guess").fov_median),
                     fov_error_constant: first.map_or(f64::NAN, |r| r.focal_row("constant").fov_median),
+                    focal_error_constant: first.map_or(f64::NAN, |r| 100.0 * r.focal_row("constant").rel_median),
                     figures,
                 }
             })
@@ -190,11 +201,12 @@ pub fn comparison_markdown(c: &Comparison) -> String {
         let _ = writeln!(s, "### {}: {} maps (crops {crops}), {}\n", set.name, set.maps, set.shift);
         let _ = writeln!(
             s,
-            "Constant predictors on these maps: AbsRel as given {} %; median |vFOV error| of the {}-degree guess {} deg, of the best constant FOV {} deg.\n",
+            "Constant predictors on these maps: AbsRel as given {} %; median |vFOV error| of the {}-degree guess {} deg, of the best constant FOV {} deg (median focal error {} %).\n",
             number(set.absrel_input),
             c.initial_fov,
             number(set.fov_error_guess),
-            number(set.fov_error_constant)
+            number(set.fov_error_constant),
+            number(set.focal_error_constant)
         );
         let _ = writeln!(s, "| figure | variant | mean [95 % interval] | per seed | against {} [95 % interval] | verdict |", c.baseline);
         let _ = writeln!(s, "|---|---|---|---|---|---|");
