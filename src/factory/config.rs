@@ -64,6 +64,9 @@ voxel_size = 0.005
 # Shift D, uniform, added to the scale-free truth of the focal samples (not corrected):
 # the first focal pass at inference sees a still-shifted map. [0, 0] = the true shape.
 jitter = [0.0, 0.0]
+# Share of the focal samples given that shift; the others are made from the true shape (as
+# the passes after a right shift see it). 1 = every sample.
+jitter_share = 1.0
 
 [store]
 # zstd level of the point chunks (1 fast .. 19 small).

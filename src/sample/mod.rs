@@ -146,7 +146,7 @@ fn make_samples_in(frame: &Frame, cfg: &SampleSettings, scratch: &mut Scratch) -
                 crate::util::seed::rng(cfg.seed, &[frame.source.as_bytes(), frame.id.as_bytes(), task.name().as_bytes(), &(index as u64).to_le_bytes()]);
             let draw = tc.draw_sample(if task == Task::Shift { 0.0 } else { 1.0 }, &mut rng);
             let voxel_err = |err| SampleError::Voxel { task: task.name(), index, err };
-            let jitter = tc.draw_jitter(&mut rng);
+            let jitter = tc.draw_jitter(if task == Task::Shift { 1.0 } else { 0.0 }, &mut rng);
             let (target, k, correction) = match task {
                 // 2. p = d*_n + D* (a depth model's kind of error), then N(p), as at inference.
                 Task::Shift => {

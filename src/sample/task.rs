@@ -43,6 +43,12 @@ pub struct TaskConfig {
     /// scale-free truth before N (the first focal pass sees a still-shifted map; [0, 0] =
     /// the true shape).
     pub jitter: [f64; 2],
+    /// The share of the samples given a jitter from `jitter`; the others get the identity
+    /// (the true focal for shift samples, the true shape for focal samples), so one network
+    /// learns both the first pass's still-shifted map and the later passes' corrected one.
+    /// 1 (the default): every sample.
+    #[serde(default = "one", skip_serializing_if = "is_one")]
+    pub jitter_share: f64,
     /// The share of the samples drawn as the identity instead: D* = 0 for the shift task (a
     /// map that needs no correction, so the network learns to leave such maps alone), a* = 1
     /// for the focal task. 0 (the default, the paper's) draws every sample from `range`.
@@ -52,6 +58,14 @@ pub struct TaskConfig {
 
 fn is_zero(x: &f64) -> bool {
     *x == 0.0
+}
+
+fn one() -> f64 {
+    1.0
+}
+
+fn is_one(x: &f64) -> bool {
+    *x == 1.0
 }
 
 impl TaskConfig {
@@ -69,6 +83,9 @@ impl TaskConfig {
         let [a, b] = self.jitter;
         if !(a.is_finite() && b.is_finite() && a <= b) {
             return Err(format!("{name}.jitter {:?} is not an interval", self.jitter));
+        }
+        if !(self.jitter_share > 0.0 && self.jitter_share <= 1.0) {
+            return Err(format!("{name}.jitter_share {} is not a share in (0, 1]", self.jitter_share));
         }
         if !(0.0..1.0).contains(&self.identity_share) {
             return Err(format!("{name}.identity_share {} is not a share in [0, 1)", self.identity_share));
@@ -88,9 +105,13 @@ impl TaskConfig {
         }
     }
 
-    /// A jitter value (no draw when the interval is a point, so such configs keep the
-    /// random stream of the main draws).
-    pub fn draw_jitter(&self, rng: &mut impl rand::Rng) -> f64 {
+    /// A jitter value: `identity` for the samples `jitter_share` leaves out, else a draw from
+    /// `jitter` (no draw when the interval is a point and every sample is jittered, so such
+    /// configs keep the random stream of the main draws).
+    pub fn draw_jitter(&self, identity: f64, rng: &mut impl rand::Rng) -> f64 {
+        if self.jitter_share < 1.0 && rng.random::<f64>() >= self.jitter_share {
+            return identity;
+        }
         let [lo, hi] = self.jitter;
         if lo == hi {
             lo
@@ -153,7 +174,35 @@ mod tests {
             range: [-0.25, 0.8],
             voxel_size: 0.01,
             jitter: [1.0, 1.0],
+            jitter_share: 1.0,
             identity_share: share,
+        }
+    }
+
+    #[test]
+    fn a_jitter_share_gives_the_identity_to_the_others_and_keeps_the_stream_at_one() {
+        let mut c = shift(0.0);
+        c.jitter = [-0.25, 0.8];
+        c.jitter_share = 0.5;
+        let mut rng = crate::util::seed::rng(4, &[b"jitter share"]);
+        let draws: Vec<f64> = (0..20_000).map(|_| c.draw_jitter(0.0, &mut rng)).collect();
+        let plain = draws.iter().filter(|&&d| d == 0.0).count() as f64 / draws.len() as f64;
+        assert!((plain - 0.5).abs() < 0.015, "{plain}");
+        let rest: Vec<f64> = draws.iter().copied().filter(|&d| d != 0.0).collect();
+        assert!(rest.iter().all(|d| (-0.25..0.8).contains(d)));
+        assert!((rest.iter().sum::<f64>() / rest.len() as f64 - 0.275).abs() < 0.015);
+        // At share 1 the draws are those of the jitter alone, number for number, and a point
+        // jitter takes no random number at all.
+        c.jitter_share = 1.0;
+        let (mut a, mut b) = (crate::util::seed::rng(5, &[b"x"]), crate::util::seed::rng(5, &[b"x"]));
+        assert!((0..100).all(|_| c.draw_jitter(0.0, &mut a) == b.random_range(-0.25..0.8)));
+        c.jitter = [1.0, 1.0];
+        let (mut a, mut b) = (crate::util::seed::rng(6, &[b"y"]), crate::util::seed::rng(6, &[b"y"]));
+        assert_eq!(c.draw_jitter(0.0, &mut a), 1.0);
+        assert_eq!(a.random::<u64>(), b.random::<u64>());
+        for bad in [0.0, 1.5, f64::NAN] {
+            c.jitter_share = bad;
+            assert!(c.validate("focal").unwrap_err().contains("jitter_share"), "{bad}");
         }
     }
 

@@ -414,6 +414,7 @@ mod tests {
             range: [0.6, 1.25],
             voxel_size: 0.005,
             jitter: [0.0, 0.0],
+            jitter_share: 1.0,
             identity_share: 0.0,
         };
         let aug = Augment { focal_redraw: Some(task), ..Augment::NONE };
