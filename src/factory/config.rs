@@ -54,6 +54,9 @@ voxel_size = 0.01
 # Focal scale the shift samples are unprojected with, uniform: the shift network at
 # inference sees the first focal pass's estimate, not the true focal. [1, 1] = the truth.
 jitter = [1.0, 1.0]
+# Share of the shift samples given that focal scale; the others are unprojected with the
+# true focal. 1 = every sample.
+jitter_share = 1.0
 
 [focal]
 enabled = true
