@@ -192,3 +192,38 @@ fn the_demo_splits_a_mixed_jobs_evaluation_and_turns_a_depth_job_to_disparity() 
     assert_eq!(for_map(job.clone(), MapKind::Disparity), job);
     assert_eq!(for_map(mix.clone(), MapKind::Depth), mix);
 }
+
+/// A study variant's `[variants.train.focal]` changes the focal network's config only: the
+/// grids study's two variants train the same shift network on the same store, and focal
+/// networks whose grids differ by the paper's factor; a network's own seed is refused.
+#[cfg(feature = "train")]
+#[test]
+fn a_variant_can_change_one_networks_training_only() {
+    use pcm_factory::workflows::study::StudyConfig;
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let path = root.join("configs/study-focal-grids.toml");
+    let s = StudyConfig::from_file(&path).unwrap();
+    let [(b16, t16), (b32, t32)] = [0, 1].map(|i| s.variant_configs(&s.variants[i]).unwrap());
+    assert_eq!(b16, b32);
+    assert_eq!(b16.focal.jitter_share, 0.5);
+    assert_eq!(t16.shift, t32.shift);
+    assert_eq!((t16.shift.model.resolution_multiplier, t16.focal.model.resolution_multiplier, t32.focal.model.resolution_multiplier), (0.5, 0.5, 1.0));
+    let grids = |t: &pcm_factory::train::TrainConfig| t.model.voxel_grids().filter(|&r| r > 0).collect::<Vec<_>>();
+    assert_eq!((grids(&t16.focal), grids(&t32.focal)), (vec![16, 8, 4], vec![32, 16, 8]));
+    // Everything else of the focal network is the preset's.
+    let mut same = t32.focal.clone();
+    same.model.resolution_multiplier = 0.5;
+    assert_eq!(same, t16.focal);
+
+    let dir = tempfile::tempdir().unwrap();
+    let study = std::fs::read_to_string(&path).unwrap().replace("base = \"real-mix.toml\"", &format!("base = {:?}", root.join("configs/real-mix.toml")));
+    for (extra, why) in
+        [("[variants.train.focal]\nseed = 3\n", "train.focal sets seed or preset"), ("[variants.train]\nshift = 1\n", "train.shift must be a table")]
+    {
+        let p = dir.path().join("study.toml");
+        std::fs::write(&p, format!("{study}\n[[variants]]\nname = \"bad\"\n{extra}")).unwrap();
+        let s = StudyConfig::from_file(&p).unwrap();
+        let e = s.variant_configs(&s.variants[2]).unwrap_err().to_string();
+        assert!(e.contains(why) && e.contains("variant bad"), "{e}");
+    }
+}

@@ -242,9 +242,27 @@ pub struct Variant {
     /// over the sources of those kinds only.
     #[serde(default)]
     pub sources: toml::Table,
-    /// Training-config keys merged over the preset.
+    /// Training-config keys merged over the preset, for both networks; a `shift` or `focal`
+    /// table inside it (`[variants.train.focal.model]`) changes that network's config only,
+    /// e.g. the focal network's voxel grids.
     #[serde(default)]
     pub train: toml::Table,
+}
+
+/// A variant's training configs, one per network.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TrainConfigs {
+    pub shift: TrainConfig,
+    pub focal: TrainConfig,
+}
+
+impl TrainConfigs {
+    pub fn of(&self, task: Task) -> &TrainConfig {
+        match task {
+            Task::Shift => &self.shift,
+            Task::Focal => &self.focal,
+        }
+    }
 }
 
 fn plain_name(name: &str) -> bool {
@@ -310,8 +328,9 @@ impl StudyConfig {
         Ok(s)
     }
 
-    /// A variant's build and training configs (the training seed: the config's own).
-    pub fn variant_configs(&self, v: &Variant) -> Result<(BuildConfig, TrainConfig)> {
+    /// A variant's build config and its networks' training configs (the training seed: the
+    /// config's own).
+    pub fn variant_configs(&self, v: &Variant) -> Result<(BuildConfig, TrainConfigs)> {
         let base_text = std::fs::read_to_string(&self.base).map_err(|e| PathError::new(&self.base, format!("cannot read base config ({e})")))?;
         let mut t: toml::Table = base_text.parse().map_err(|e: toml::de::Error| PathError::new(&self.base, format!("bad TOML ({})", e.message().trim())))?;
         crate::factory::config::merge(&mut t, v.build.clone());
@@ -339,11 +358,30 @@ impl StudyConfig {
         }
         // Source paths in the base are relative to where the study runs (as for `pcmf build`).
         let b = BuildConfig::from_toml(&toml::to_string(&t)?, &origin)?;
-        let mut tt: toml::Table = toml::Table::new();
-        tt.insert("preset".into(), self.preset.name().into());
-        crate::factory::config::merge(&mut tt, v.train.clone());
-        let tc = TrainConfig::from_toml(&toml::to_string(&tt)?, &format!("study {} variant {}", self.name, v.name))?;
-        Ok((b, tc))
+        // Keys for both networks, then each network's own table over them.
+        let mut both = v.train.clone();
+        let mut own = [Task::Shift, Task::Focal].map(|task| both.remove(task.name()));
+        let config = |task: Task, own: Option<toml::Value>| -> Result<TrainConfig> {
+            let own = match own {
+                None => toml::Table::new(),
+                Some(toml::Value::Table(t)) => t,
+                Some(_) => return Err(PathError::new(&origin, format!("variant '{}': train.{} must be a table", v.name, task.name())).into()),
+            };
+            // Both networks of a variant train with the study's seeds and preset.
+            if own.contains_key("seed") || own.contains_key("preset") {
+                return Err(
+                    PathError::new(&origin, format!("variant '{}': train.{} sets seed or preset, which both networks share", v.name, task.name())).into()
+                );
+            }
+            let mut tt: toml::Table = toml::Table::new();
+            tt.insert("preset".into(), self.preset.name().into());
+            crate::factory::config::merge(&mut tt, both.clone());
+            crate::factory::config::merge(&mut tt, own);
+            Ok(TrainConfig::from_toml(&toml::to_string(&tt)?, &format!("study {} variant {} ({} network)", self.name, v.name, task.name()))?)
+        };
+        let shift = config(Task::Shift, own[0].take())?;
+        let focal = config(Task::Focal, own[1].take())?;
+        Ok((b, TrainConfigs { shift, focal }))
     }
 
     /// The seeds every variant is trained with.
@@ -453,7 +491,7 @@ pub fn run(study: &StudyConfig, out: &Path, device: tch::Device, progress: bool)
     let mut queue = Vec::new();
     let mut seeds_of = Vec::new();
     for v in &study.variants {
-        let (bc, tc) = study.variant_configs(v)?;
+        let (bc, tcs) = study.variant_configs(v)?;
         let store = out.join(&v.name).join("store.zarr");
         if progress {
             eprintln!("variant {}: store {}", v.name, store.display());
@@ -462,10 +500,10 @@ pub fn run(study: &StudyConfig, out: &Path, device: tch::Device, progress: bool)
         let mut bo = BuildOptions::new(&store);
         bo.progress = progress;
         build(&bc, &bo)?;
-        let seeds = study.seeds_or(tc.seed);
+        let seeds = study.seeds_or(tcs.shift.seed);
         for &seed in &seeds {
             for task in [Task::Shift, Task::Focal] {
-                let mut config = tc.clone();
+                let mut config = tcs.of(task).clone();
                 config.seed = seed;
                 if let Some(e) = study.epochs {
                     config.optim.epochs = e.of(task);
