@@ -359,12 +359,12 @@ impl StudyConfig {
         // Source paths in the base are relative to where the study runs (as for `pcmf build`).
         let b = BuildConfig::from_toml(&toml::to_string(&t)?, &origin)?;
         // Keys for both networks, then each network's own table over them.
-        let mut both = v.train.clone();
-        let mut own = [Task::Shift, Task::Focal].map(|task| both.remove(task.name()));
-        let config = |task: Task, own: Option<toml::Value>| -> Result<TrainConfig> {
-            let own = match own {
+        let is_task = |k: &str| k == Task::Shift.name() || k == Task::Focal.name();
+        let both: toml::Table = v.train.iter().filter(|(k, _)| !is_task(k)).map(|(k, x)| (k.clone(), x.clone())).collect();
+        let config = |task: Task| -> Result<TrainConfig> {
+            let own = match v.train.get(task.name()) {
                 None => toml::Table::new(),
-                Some(toml::Value::Table(t)) => t,
+                Some(toml::Value::Table(t)) => t.clone(),
                 Some(_) => return Err(PathError::new(&origin, format!("variant '{}': train.{} must be a table", v.name, task.name())).into()),
             };
             // Both networks of a variant train with the study's seeds and preset.
@@ -379,8 +379,7 @@ impl StudyConfig {
             crate::factory::config::merge(&mut tt, own);
             Ok(TrainConfig::from_toml(&toml::to_string(&tt)?, &format!("study {} variant {} ({} network)", self.name, v.name, task.name()))?)
         };
-        let shift = config(Task::Shift, own[0].take())?;
-        let focal = config(Task::Focal, own[1].take())?;
+        let (shift, focal) = (config(Task::Shift)?, config(Task::Focal)?);
         Ok((b, TrainConfigs { shift, focal }))
     }
 
