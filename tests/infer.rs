@@ -9,10 +9,11 @@ use std::sync::OnceLock;
 
 use pcm_factory::factory::SourceConfig;
 use pcm_factory::infer::{corrected_points, infer_paths, read_map, FocalMethod, InferOptions, MapKind, Pcm, RecoverOptions};
+use pcm_factory::model::FocalOutput;
 use pcm_factory::sample::{network_map, NormMode, Normalisation, Task};
 use pcm_factory::sources::decode;
 use pcm_factory::sources::frame::Frame;
-use pcm_factory::train::{train, TrainOptions};
+use pcm_factory::train::{checkpoint, train, TrainOptions};
 use pcm_factory::workflows::eval::{
     absrel_of_correction, absrel_of_map, absrel_scale_aligned, evaluate, frame_readers, store_build_config, EvalOptions, TestShift,
 };
@@ -55,6 +56,24 @@ fn train_pair(store: &Path, epochs: u64, dir: &Path) -> (PathBuf, PathBuf) {
         out
     };
     (run(Task::Shift), run(Task::Focal))
+}
+
+/// A focal network of the small config, changed by `change`, trained 1 epoch on the box-room
+/// store into `out`.
+fn train_focal(out: &Path, change: impl FnOnce(&mut pcm_factory::train::TrainConfig)) {
+    let mut tc = common::small();
+    tc.optim.epochs = 1;
+    change(&mut tc);
+    train(&TrainOptions {
+        task: Task::Focal,
+        store: common::store(),
+        config: tc,
+        out: out.to_path_buf(),
+        resume: false,
+        device: common::device(),
+        quiet: true,
+    })
+    .unwrap();
 }
 
 fn boxroom_frame(i: usize) -> Frame {
@@ -540,16 +559,50 @@ fn the_default_recovery_averages_its_network_passes_over_views() {
 }
 
 #[test]
+fn a_true_fov_focal_network_answers_its_fov_over_the_input_view_and_settles_there_from_any_guess() {
+    let (shift, _) = models();
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("focal-fov");
+    train_focal(&out, |tc| tc.model.focal_output = FocalOutput::TrueFov);
+    // The trainer reports the constant FOV's held-out error beside the mean predictor's.
+    let m = &pcm_factory::train::read_metrics(&out.join("metrics.jsonl")).unwrap()[0];
+    assert!(m.val_constant_fov.is_some_and(|c| c > 0.0 && c.is_finite()), "{m:?}");
+    // Made a constant network (output weights 0, bias ln tan 25 deg: a 50-degree FOV), it
+    // answers tan(25) / tan(fov_input / 2) from every input view.
+    let l = checkpoint::load(&out, common::device()).unwrap();
+    assert_eq!(l.meta.model.focal_output, FocalOutput::TrueFov);
+    {
+        let vars = l.vs.variables();
+        let _g = tch::no_grad_guard();
+        let _ = vars["out.weight"].shallow_clone().zero_();
+        let _ = vars["out.bias"].shallow_clone().fill_(25f64.to_radians().tan().ln());
+    }
+    checkpoint::save_weights(&l.vs, &checkpoint::resolve(&out).with_file_name(&l.meta.weights)).unwrap();
+    let pcm = Pcm::load(&shift, &out, common::device()).unwrap();
+    let frame = boxroom_frame(1);
+    let map = pcm.prepare(&decode::Plane { width: frame.width, height: frame.height, data: frame.depth_m.clone() }, Path::new("x")).unwrap();
+    let k_at = |fov: f64| {
+        let f = pcm_factory::geometry::camera::focal_from_fov(fov, frame.height);
+        pcm_factory::geometry::camera::Intrinsics::centred(f, f, frame.width, frame.height)
+    };
+    for fov in [45.0f64, 50.0, 60.0] {
+        let a = pcm.predict(Task::Focal, &map, 0.0, &k_at(fov)).unwrap().0;
+        let want = 25f64.to_radians().tan() / (fov / 2.0).to_radians().tan();
+        assert!((a - want).abs() < 1e-5, "from {fov} deg: {a} against {want}");
+        // The networks alone: one focal pass lands on 50 degrees, the next says 1 and stops.
+        let r = pcm.recover(&map, &k_at(fov), &RecoverOptions::with_method(FocalMethod::Net)).unwrap();
+        assert!((r.focal_px / k_at(50.0).fy - 1.0).abs() < 1e-5, "from {fov} deg: {} px against {}", r.focal_px, k_at(50.0).fy);
+        assert!(r.converged);
+    }
+}
+
+#[test]
 fn an_ensemble_answers_the_mean_of_its_members_and_refuses_members_that_see_other_clouds() {
     let (shift, focal) = models();
     // A second focal network: the same store and config, another seed.
     let tmp = tempfile::tempdir().unwrap();
-    let mut tc = common::small();
-    tc.optim.epochs = 1;
-    tc.seed = 7;
     let other = tmp.path().join("focal-7");
-    train(&TrainOptions { task: Task::Focal, store: common::store(), config: tc, out: other.clone(), resume: false, device: common::device(), quiet: true })
-        .unwrap();
+    train_focal(&other, |tc| tc.seed = 7);
     let one = |f: &Path| Pcm::load(&shift, f, common::device()).unwrap();
     let (a, b) = (one(&focal), one(&other));
     let both = Pcm::load_ensembles(std::slice::from_ref(&shift), &[focal.clone(), other.clone()], common::device()).unwrap();

@@ -51,7 +51,7 @@ fn a_small_network_overfits_32_samples() {
     let ids = &train_ids[..32];
     // The same points every step: only the network can lower the loss.
     let batch = make_batch(&samples, ids, 0, 256, 0, 0, &Augment::NONE).unwrap();
-    let (xyz, target) = batch_tensors(&batch, common::device());
+    let (xyz, target, _) = batch_tensors(&batch, common::device());
     let mean = target.mean(Kind::Float);
     let baseline = (&target - &mean).abs().mean(Kind::Float).double_value(&[]);
     tch::manual_seed(0);
@@ -238,7 +238,7 @@ fn python_module_gives_the_same_predictions() {
     let loaded = checkpoint::load(&run, common::device()).unwrap();
     let (samples, _, val, _) = open_task(&store(), Task::Focal).unwrap();
     let batch = make_batch(&samples, &val[..8.min(val.len())], 0, 256, 5, 5, &Augment::NONE).unwrap();
-    let (xyz, _) = batch_tensors(&batch, common::device());
+    let (xyz, _, _) = batch_tensors(&batch, common::device());
     let pred = tch::no_grad(|| loaded.model.forward_t(&xyz, false));
     let file = tmp.path().join("batch.safetensors");
     Tensor::write_safetensors(&[("xyz", &xyz), ("pred", &pred)], &file).unwrap();
@@ -285,4 +285,44 @@ fn checkpoint_errors_can_be_told_apart_by_kind() {
     // A device that names none.
     assert!(matches!(pcm_factory::train::parse_device("gpu"), Err(TrainError::Device(d)) if d == "gpu"));
     assert!(matches!(pcm_factory::train::parse_device("cuda:x"), Err(TrainError::Device(_))));
+}
+
+#[test]
+fn each_focal_sample_knows_the_view_it_was_unprojected_with() {
+    // The view's tan(vfov / 2) times a* is the frame's true one: (height / 2) / fy*.
+    let (samples, train_ids, val_ids, _) = open_task(&store(), Task::Focal).unwrap();
+    let reader = pcm_factory::store::StoreReader::open(&store()).unwrap();
+    let (size, k): (Vec<u16>, Vec<f32>) = (reader.read_all("/frames/size").unwrap(), reader.read_all("/frames/intrinsics").unwrap());
+    for &i in train_ids.iter().chain(&val_ids) {
+        let (i, f) = (i as usize, samples.frame[i as usize] as usize);
+        let truth = 0.5 * size[2 * f + 1] as f64 / k[4 * f + 1] as f64;
+        let seen = samples.view[i] as f64 * samples.target[i] as f64;
+        assert!((seen / truth - 1.0).abs() < 1e-5, "sample {i}: {seen} against {truth}");
+    }
+    // A batch carries each sample's view, and a true-FOV network's answer is exp(y) / view.
+    let batch = make_batch(&samples, &val_ids[..4], 0, 64, 0, 0, &Augment::NONE).unwrap();
+    assert_eq!(batch.view, val_ids[..4].iter().map(|&i| samples.view[i as usize]).collect::<Vec<_>>());
+    let (y, view) = (Tensor::from_slice(&[0.0f32, (0.5f32).ln()]), Tensor::from_slice(&[0.5f32, 0.4]));
+    let a = Vec::<f32>::try_from(pcm_factory::model::focal_ratio(pcm_factory::model::FocalOutput::TrueFov, &y, &view)).unwrap();
+    assert!((a[0] - 2.0).abs() < 1e-6 && (a[1] - 1.25).abs() < 1e-6, "{a:?}");
+    assert_eq!(pcm_factory::model::focal_ratio_of(pcm_factory::model::FocalOutput::Ratio, 0.9, 0.4), 0.9);
+}
+
+#[test]
+fn a_log_loss_needs_a_focal_output_that_cannot_be_negative() {
+    let tmp = tempfile::tempdir().unwrap();
+    let mut cfg = small();
+    cfg.optim.epochs = 1;
+    cfg.optim.loss = pcm_factory::train::Loss::LogL1;
+    for task in [Task::Shift, Task::Focal] {
+        let e = train(&opts(task, &tmp.path().join(task.name()), cfg.clone())).map(|_| ()).unwrap_err().to_string();
+        assert!(e.contains("log-l1") && e.contains(task.name()) && !e.contains('\n'), "{e}");
+    }
+    // With ln a as the output it trains, starts at the mean target and validates in L1 of a.
+    cfg.model.focal_output = pcm_factory::model::FocalOutput::LogRatio;
+    let run = tmp.path().join("log");
+    train(&opts(Task::Focal, &run, cfg)).unwrap();
+    let m = &read_metrics(&run.join("metrics.jsonl")).unwrap()[0];
+    assert!(m.train_loss.is_finite() && m.val_l1.is_finite() && m.val_l1 < 1.0, "{m:?}");
+    assert_eq!(checkpoint::load(&run, common::device()).unwrap().meta.train.optim.loss, pcm_factory::train::Loss::LogL1);
 }

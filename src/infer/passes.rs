@@ -22,6 +22,7 @@ use std::sync::{Condvar, Mutex, MutexGuard};
 use super::Result;
 use super::{summarise, PassError, PassFn, Pcm};
 use crate::geometry::camera::Intrinsics;
+use crate::model::view_tangent;
 use crate::sample::{NetworkMap, Task};
 
 /// Rows of one forward at most: a CPU forward costs least per row at 16-32 rows (the
@@ -79,8 +80,9 @@ struct Round<'a> {
     forwards: Mutex<Option<std::sync::mpsc::Sender<Forward>>>,
 }
 
-/// A forward asked of the forward thread: the network, its rows, where the outputs go.
-type Forward = (Task, Vec<f32>, std::sync::mpsc::Sender<Result<Vec<f64>, PassError>>);
+/// A forward asked of the forward thread: the network, its rows, each row's tan(vfov / 2), where the
+/// answers go.
+type Forward = (Task, Vec<f32>, Vec<f64>, std::sync::mpsc::Sender<Result<Vec<f64>, PassError>>);
 
 /// A counting semaphore.
 struct Permits {
@@ -168,9 +170,9 @@ impl<'a> Round<'a> {
     }
 
     /// One forward on the forward thread.
-    fn forward(&self, task: Task, rows: Vec<f32>) -> Result<Vec<f64>, PassError> {
+    fn forward(&self, task: Task, rows: Vec<f32>, views: Vec<f64>) -> Result<Vec<f64>, PassError> {
         let (reply, answer) = std::sync::mpsc::channel();
-        let sent = self.forwards.lock().expect("forward lock").as_ref().map(|f| f.send((task, rows, reply)).is_ok());
+        let sent = self.forwards.lock().expect("forward lock").as_ref().map(|f| f.send((task, rows, views, reply)).is_ok());
         match sent {
             Some(true) => answer.recv().unwrap_or(Err(PassError::Stopped)),
             _ => Err(PassError::Stopped),
@@ -210,6 +212,9 @@ impl<'a> Round<'a> {
                 }
                 let part = &keys[at..end];
                 let mut rows: Vec<f32> = part.iter().flat_map(|k| st.entries[k].rows.iter().copied()).collect();
+                // Each row's view: tan(vfov / 2) of the map seen with the pass's focal.
+                let mut views: Vec<f64> =
+                    part.iter().flat_map(|k| std::iter::repeat_n(view_tangent(self.maps[k.map].height as f64, f64::from_bits(k.k[1])), k.views)).collect();
                 // Every forward has FORWARD_ROWS rows (the first repeated): libtorch picks its
                 // kernels by shape, so at one shape a request's answer does not depend on
                 // what it shares the forward with, and an evaluation of some recoveries gives
@@ -217,8 +222,9 @@ impl<'a> Round<'a> {
                 let row_len = rows.len() / count.max(1);
                 while rows.len() < FORWARD_ROWS * row_len {
                     rows.extend_from_within(..row_len);
+                    views.push(views[0]);
                 }
-                let outs = self.forward(task, rows);
+                let outs = self.forward(task, rows, views);
                 let mut row = 0;
                 for key in part {
                     let e = st.entries.get_mut(key).expect("entry");
@@ -272,8 +278,8 @@ pub fn recover_batched<R: Send>(pcm: &Pcm, maps: &[&NetworkMap], jobs: &[usize],
             })
             .collect();
         // This thread runs the forwards until the last recovery leaves.
-        for (task, rows, reply) in forwards {
-            let _ = reply.send(pcm.forward_rows(task, &rows));
+        for (task, rows, views, reply) in forwards {
+            let _ = reply.send(pcm.forward_rows(task, &rows, &views));
         }
         handles.into_iter().map(|h| h.join().unwrap_or_else(|p| std::panic::resume_unwind(p))).collect()
     })

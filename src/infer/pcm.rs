@@ -193,7 +193,8 @@ impl Pcm {
     /// and the points seen.
     pub fn predict_views(&self, task: Task, p: &NetworkMap, correction: f32, k: &Intrinsics, views: usize) -> Result<(f64, f64, usize)> {
         let (rows, n) = self.pass_points(task, p, correction, k, views)?;
-        let outs = self.forward_rows(task, &rows)?;
+        let view = crate::model::view_tangent(p.height as f64, k.fy);
+        let outs = self.forward_rows(task, &rows, &vec![view; rows.len() / (3 * self.points(task))])?;
         let (mean, spread) = summarise(task, &outs)?;
         Ok((mean, spread, n))
     }
@@ -225,10 +226,19 @@ impl Pcm {
         Ok((drawn, cloud.len()))
     }
 
-    /// The network's output for each row of `rows` ([rows, 3, points] flattened), in one
+    /// Points a pass of the task's networks sees.
+    fn points(&self, task: Task) -> usize {
+        match task {
+            Task::Shift => self.shift_points,
+            Task::Focal => self.focal_points,
+        }
+    }
+
+    /// The networks' answer (the shift, or the focal ratio) for each row of `rows` ([rows, 3,
+    /// points] flattened), seen with views of tan(vfov / 2) `views` (one per row), in one
     /// forward pass per member (batch norm in inference mode: rows do not see each other);
-    /// an ensemble's is the mean of its members' outputs, summed in member order.
-    pub(crate) fn forward_rows(&self, task: Task, rows: &[f32]) -> Result<Vec<f64>, PassError> {
+    /// an ensemble's is the mean of its members' answers, summed in member order.
+    pub(crate) fn forward_rows(&self, task: Task, rows: &[f32], views: &[f64]) -> Result<Vec<f64>, PassError> {
         let (points, nets) = match task {
             Task::Shift => (self.shift_points, &self.shift),
             Task::Focal => (self.focal_points, &self.focal),
@@ -237,11 +247,13 @@ impl Pcm {
         let mut sum: Vec<f64> = Vec::new();
         for net in nets {
             let net = net.lock().expect("network lock");
-            let out: Vec<f64> = tch::no_grad(|| net.model.forward_t(&t, false))
+            let raw: Vec<f64> = tch::no_grad(|| net.model.forward_t(&t, false))
                 .to_kind(tch::Kind::Double)
                 .view([-1])
                 .try_into()
                 .map_err(|e: tch::TchError| PassError::Output { task: task.name(), reason: e.to_string() })?;
+            let output = net.model.output();
+            let out: Vec<f64> = raw.iter().zip(views).map(|(&y, &v)| crate::model::focal_ratio_of(output, y, v)).collect();
             if sum.is_empty() {
                 sum = out;
             } else {

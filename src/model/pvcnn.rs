@@ -46,10 +46,66 @@ pub struct ModelConfig {
     /// are what a wrong focal distorts, and a point network otherwise has to learn them.
     #[serde(default, skip_serializing_if = "is_zero")]
     pub normals: i64,
+    /// What the focal network's scalar means ([`FocalOutput`]); the shift network's is its
+    /// shift either way.
+    #[serde(default, skip_serializing_if = "FocalOutput::is_ratio")]
+    pub focal_output: FocalOutput,
 }
 
 fn is_zero(k: &i64) -> bool {
     *k == 0
+}
+
+/// What the focal network's scalar y means. Either way the network is trained against, and
+/// answers, the focal ratio a = f_input / f_true; what differs is who knows the input focal.
+///
+/// A cloud shows the FOV it was unprojected with (its x/z and y/z span tan(fov_input / 2)),
+/// and in training that FOV is the true one divided by a*, so a network that outputs a can
+/// lower its loss by reading a* off that span through the training set's prior of true FOVs:
+/// on the mixed job's focal samples the input FOV alone predicts a* with 0.82 of the mean
+/// predictor's held-out error (`docs/training.md`). At inference that part is a constant FOV.
+/// `TrueFov` hands the network the input FOV exactly, so its output is about the scene alone.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum FocalOutput {
+    /// y = a (the paper's).
+    #[default]
+    Ratio,
+    /// y = ln a: a is never negative, and a log loss is defined from the start.
+    LogRatio,
+    /// y = ln tan(vfov_true / 2), and a = exp(y) / tan(vfov_input / 2) ([`focal_ratio`]): the
+    /// network estimates the true FOV from the scene's shape, a constant output is a constant FOV.
+    TrueFov,
+}
+
+impl FocalOutput {
+    fn is_ratio(&self) -> bool {
+        *self == FocalOutput::Ratio
+    }
+}
+
+/// The half-height tangent of a view: tan(vfov / 2) = (height / 2) / fy.
+pub fn view_tangent(height: f64, fy: f64) -> f64 {
+    0.5 * height / fy
+}
+
+/// The focal ratio a from the focal network's outputs y `[B]` and the tangents tan(vfov_input / 2)
+/// of the views the clouds were unprojected with `[B]` ([`FocalOutput`]).
+pub fn focal_ratio(output: FocalOutput, y: &Tensor, view: &Tensor) -> Tensor {
+    match output {
+        FocalOutput::Ratio => y.shallow_clone(),
+        FocalOutput::LogRatio => y.exp(),
+        FocalOutput::TrueFov => y.exp() / view,
+    }
+}
+
+/// [`focal_ratio`] for one output (inference).
+pub fn focal_ratio_of(output: FocalOutput, y: f64, view: f64) -> f64 {
+    match output {
+        FocalOutput::Ratio => y,
+        FocalOutput::LogRatio => y.exp(),
+        FocalOutput::TrueFov => y.exp() / view,
+    }
 }
 
 /// Input channels of each task's network (`docs/network.md`): shift xyz; focal xyz, x/z, y/z;
@@ -210,6 +266,29 @@ impl Pvcnn {
         Ok(Self { task, config: config.clone(), layers, head, out, max_mean })
     }
 
+    /// What the scalar means: the focal network's [`FocalOutput`]; the shift network's is
+    /// always the shift (`Ratio`, the identity).
+    pub fn output(&self) -> FocalOutput {
+        match self.task {
+            Task::Shift => FocalOutput::Ratio,
+            Task::Focal => self.config.focal_output,
+        }
+    }
+
+    /// Sets the output layer's bias to `y`, so that a fresh network starts at that output
+    /// (for `TrueFov`, a constant FOV) instead of at 0.
+    pub fn start_at(&self, y: f64) {
+        if let Some(b) = &self.out.bs {
+            let _ = tch::no_grad(|| b.shallow_clone().fill_(y));
+        }
+    }
+
+    /// The target's prediction `[B]`: the shift, or the focal ratio from [`Pvcnn::forward_t`]'s
+    /// output and the tangents tan(vfov_input / 2) of the clouds' views `[B]`.
+    pub fn predict_t(&self, xyz: &Tensor, view: &Tensor, train: bool) -> Tensor {
+        focal_ratio(self.output(), &self.forward_t(xyz, train), view)
+    }
+
     pub fn forward_t(&self, xyz: &Tensor, train: bool) -> Tensor {
         let mut x = input_features(self.task, xyz, self.config.normals); // [B, C_in, N]
         let mut grids: BTreeMap<i64, VoxelIndex> = BTreeMap::new();
@@ -356,6 +435,7 @@ mod tests {
             pool: Pool::Max,
             head: vec![],
             normals: 8,
+            focal_output: Default::default(),
         };
         assert!(cfg.validate().is_ok() && ModelConfig { normals: 2, ..cfg }.validate().is_err());
     }

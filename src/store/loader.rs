@@ -27,6 +27,9 @@ pub struct Batch {
     pub xyz: Vec<f32>,
     /// Targets, `[B]`.
     pub target: Vec<f32>,
+    /// tan(vfov / 2) of the view each cloud was unprojected with, `[B]` (after the focal
+    /// redraw; [`crate::model::FocalOutput`]).
+    pub view: Vec<f32>,
     pub points: usize,
 }
 
@@ -155,39 +158,43 @@ impl Augment {
     /// t f, whose target is t. Each epoch then shows every view with a new focal error instead
     /// of the one drawn at build time (the voxel grid becomes slightly anisotropic, far below
     /// what the network's coarse voxels resolve). The new target is the store's focal
-    /// distribution at `unit(s.at(2))` ([`TaskConfig::draw_at`]). Returns it.
-    pub fn redraw_focal(&self, s: &Stream, target: f32, xyz: &mut [f32]) -> f32 {
-        let Some(task) = &self.focal_redraw else { return target };
+    /// distribution at `unit(s.at(2))` ([`TaskConfig::draw_at`]). Returns it and the view's
+    /// new tan(vfov / 2) (`view` scaled as x and y are).
+    pub fn redraw_focal(&self, s: &Stream, target: f32, view: f32, xyz: &mut [f32]) -> (f32, f32) {
+        let Some(task) = &self.focal_redraw else { return (target, view) };
         let t = task.draw_at(unit(s.at(2)), 1.0) as f32;
         let s = target / t;
         let n = xyz.len() / 3;
         for v in &mut xyz[..2 * n] {
             *v *= s;
         }
-        t
+        (t, view * s)
     }
 }
 
 /// One sample's points and target for an epoch: the draw ([`draw_points`], stream
 /// (seed, "points", epoch, id)), then roll and mirror ([`Augment::apply`]) and the focal
 /// redraw, both with stream (seed, "augment", epoch, id). Epoch and id are little-endian u64.
-pub fn draw_sample(samples: &TaskSamples, id: u64, points: usize, seed: u64, epoch: u64, augment: &Augment, out: &mut [f32]) -> Result<f32, StoreError> {
+/// Returns the target and the view's tan(vfov / 2).
+pub fn draw_sample(samples: &TaskSamples, id: u64, points: usize, seed: u64, epoch: u64, augment: &Augment, out: &mut [f32]) -> Result<(f32, f32), StoreError> {
     let cloud = samples.xyz(id)?;
     let (e, i) = (epoch.to_le_bytes(), id.to_le_bytes());
     draw_points(&cloud, points, &Stream::new(seed, &[b"points", &e, &i]), out);
     let aug = Stream::new(seed, &[b"augment", &e, &i]);
     augment.apply(&aug, out);
-    Ok(augment.redraw_focal(&aug, samples.target[id as usize], out))
+    Ok(augment.redraw_focal(&aug, samples.target[id as usize], samples.view[id as usize], out))
 }
 
 /// Reads and samples one batch (the work a loader thread does).
 pub fn make_batch(samples: &TaskSamples, ids: &[u64], index: usize, points: usize, seed: u64, epoch: u64, augment: &Augment) -> Result<Batch, StoreError> {
     let mut xyz = vec![0f32; ids.len() * 3 * points];
-    let mut target = Vec::with_capacity(ids.len());
+    let (mut target, mut view) = (Vec::with_capacity(ids.len()), Vec::with_capacity(ids.len()));
     for (k, &id) in ids.iter().enumerate() {
-        target.push(draw_sample(samples, id, points, seed, epoch, augment, &mut xyz[k * 3 * points..(k + 1) * 3 * points])?);
+        let (t, v) = draw_sample(samples, id, points, seed, epoch, augment, &mut xyz[k * 3 * points..(k + 1) * 3 * points])?;
+        target.push(t);
+        view.push(v);
     }
-    Ok(Batch { index, samples: ids.to_vec(), xyz, target, points })
+    Ok(Batch { index, samples: ids.to_vec(), xyz, target, view, points })
 }
 
 /// Batches of one epoch, prepared ahead on `workers` threads, `depth` batches each at most.
@@ -421,8 +428,10 @@ mod tests {
         let mut seen = Vec::new();
         for k in 0..50u64 {
             let mut p = pts.clone();
-            let t = aug.redraw_focal(&Stream::new(k, &[]), 0.8, &mut p);
+            let (t, view) = aug.redraw_focal(&Stream::new(k, &[]), 0.8, 0.5, &mut p);
             assert!((0.6..1.25).contains(&t), "{t}");
+            // The true view's tangent is the input's times a: 0.5 * 0.8 before, view * t after.
+            assert!((view * t - 0.4).abs() < 1e-6, "{view} at {t}");
             assert_eq!(&p[4..], &pts[4..], "depth untouched");
             // Unprojected with focal t f: x * t is the true x again.
             for i in 0..4 {
@@ -433,7 +442,7 @@ mod tests {
         seen.sort_by(f32::total_cmp);
         assert!(seen[0] < 0.7 && seen[49] > 1.15, "draws cover the range: {:?}", (seen[0], seen[49]));
         let mut p = pts.clone();
-        assert_eq!(Augment::NONE.redraw_focal(&Stream::new(0, &[]), 0.8, &mut p), 0.8);
+        assert_eq!(Augment::NONE.redraw_focal(&Stream::new(0, &[]), 0.8, 0.5, &mut p), (0.8, 0.5));
         assert_eq!(p, pts);
     }
 

@@ -147,12 +147,22 @@ impl StoreReader {
         let frame: Vec<u32> = self.read_all(&format!("/{t}/frame"))?;
         let split: Vec<u8> = self.read_all("/frames/split")?;
         let held_out = frame.iter().map(|&f| split.get(f as usize).copied().unwrap_or(0) == 1).collect();
+        let (size, k): (Vec<u16>, Vec<f32>) = (self.read_all("/frames/size")?, self.read_all(&format!("/{t}/intrinsics"))?);
+        let view = frame
+            .iter()
+            .enumerate()
+            .map(|(i, &f)| match size.get(2 * f as usize + 1) {
+                Some(&h) if k[4 * i + 1] > 0.0 => crate::model::view_tangent(h as f64, k[4 * i + 1] as f64) as f32,
+                _ => 0.0,
+            })
+            .collect();
         Ok(TaskSamples {
             task,
             count: self.read_all(&format!("/{t}/count"))?,
             target: self.read_all(&format!("/{t}/target"))?,
             frame,
             held_out,
+            view,
             origin: self.read_all(&format!("/{t}/origin"))?,
             voxel_size: self.read_all(&format!("/{t}/voxel_size"))?,
             points: self.array(&format!("/{t}/points"))?,
@@ -175,6 +185,9 @@ pub struct TaskSamples {
     pub frame: Vec<u32>,
     /// 1 when the sample's frame is held out for validation.
     pub held_out: Vec<bool>,
+    /// tan(vfov / 2) of the view the sample's cloud was unprojected with: (height / 2) / fy
+    /// of `<task>/intrinsics` and the frame's `frames/size` (0 for an empty slot).
+    pub view: Vec<f32>,
     origin: Vec<i32>,
     voxel_size: Vec<f32>,
     points: Array<FilesystemStore>,

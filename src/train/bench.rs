@@ -33,11 +33,14 @@ pub fn rust_step_seconds(spec: &BenchSpec, device: Device) -> (f64, i64) {
         pool: crate::model::Pool::Max,
         head: vec![],
         normals: 0,
+        focal_output: Default::default(),
     };
     let model = Pvcnn::new(&vs.root(), Task::Shift, &cfg).expect("valid bench model");
     let mut sgd = Sgd::new(&vs, 0.9, 1e-4);
     let (xyz, target) = random_batch(spec.batch, spec.points, device);
-    let seconds = median_step_seconds(spec.warmup, spec.steps, || super::accumulated_step(&model, &mut sgd, &xyz, &target, 1, 0.01));
+    let seconds = median_step_seconds(spec.warmup, spec.steps, || {
+        super::accumulated_step(&model, &mut sgd, &xyz, &target, &target.ones_like(), super::config::Loss::L1, 1, 0.01)
+    });
     (seconds, parameter_count(&vs))
 }
 
@@ -86,7 +89,9 @@ pub fn preset_step(preset: crate::train::Preset, device: Device, steps: usize) -
     let mut sgd = Sgd::new(&vs, cfg.optim.momentum, cfg.optim.weight_decay);
     let (xyz, target) = random_batch(cfg.data.batch_size as i64, cfg.data.points as i64, device);
     crate::util::reset_peak_rss();
-    let seconds = median_step_seconds(1, steps, || super::accumulated_step(&model, &mut sgd, &xyz, &target, cfg.data.accumulate, 0.01));
+    let seconds = median_step_seconds(1, steps, || {
+        super::accumulated_step(&model, &mut sgd, &xyz, &target, &target.ones_like(), super::config::Loss::L1, cfg.data.accumulate, 0.01)
+    });
     Ok(PresetStep {
         batch_size: cfg.data.batch_size,
         accumulate: cfg.data.accumulate,

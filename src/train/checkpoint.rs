@@ -60,6 +60,10 @@ pub struct EpochMetrics {
     pub val_baseline: f64,
     /// val_l1 / val_baseline (below 1 = better than the mean).
     pub val_ratio: f64,
+    /// Focal: held-out mean |a_c - target| of the best constant FOV of the training samples
+    /// (a_c = tan(c / 2) / tan(vfov_input / 2)): the constant a focal network must beat.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub val_constant_fov: Option<f64>,
     pub lr: f64,
     pub seconds: f64,
     pub samples_per_s: f64,

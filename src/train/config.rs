@@ -28,6 +28,11 @@ head = [128, 64]
 # k > 0: each point's surface normal from its k nearest drawn points joins its features
 # (3 more input channels); 0: none (the paper's).
 normals = 0
+# The focal network's scalar: "ratio" (a = f_input / f_true itself, the paper's), "log-ratio"
+# (ln a) or "true-fov" (ln tan(vfov_true / 2), turned into a with the input view's FOV, which
+# the network is handed instead of reading it off the cloud; docs/network.md). Either way the
+# network answers the ratio. The shift network ignores it.
+focal_output = "ratio"
 
 [data]
 # Points drawn per sample and epoch (with replacement when a sample has fewer).
@@ -65,6 +70,9 @@ warmup_epochs = 1
 # Validate and checkpoint an exponential moving average of the weights and batch-norm
 # statistics (decay per SGD step, e.g. 0.998: about the last 500 steps); 0 = the raw weights.
 ema_decay = 0.0
+# "l1" (the paper's) or "log-l1": |ln prediction - ln target|, for the focal network with
+# [model] focal_output = "log-ratio" or "true-fov" (docs/network.md).
+loss = "l1"
 
 [checkpoints]
 # Per-epoch checkpoints kept besides the best one (by validation error).
@@ -186,6 +194,28 @@ pub struct OptimConfig {
     // Default keeps checkpoints written before this key existed readable (no averaging).
     #[serde(default)]
     pub ema_decay: f64,
+    /// The training loss ([`Loss`]); held-out errors are the L1 of the target either way.
+    #[serde(default, skip_serializing_if = "Loss::is_l1")]
+    pub loss: Loss,
+}
+
+/// The training loss of a batch.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Loss {
+    /// mean |prediction - target| (the paper's).
+    #[default]
+    L1,
+    /// mean |ln prediction - ln target|: a focal ratio too high by a factor costs what one too
+    /// low by that factor does. Focal network only, with an output that cannot be negative
+    /// (`[model] focal_output = "log-ratio"` or `"true-fov"`).
+    LogL1,
+}
+
+impl Loss {
+    fn is_l1(&self) -> bool {
+        *self == Loss::L1
+    }
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

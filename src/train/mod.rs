@@ -22,14 +22,14 @@ use std::time::Instant;
 use indicatif::{ProgressBar, ProgressStyle};
 use tch::{nn, Device, Kind, Tensor};
 
-use crate::model::{parameter_count, Pvcnn};
+use crate::model::{parameter_count, FocalOutput, Pvcnn};
 use crate::sample::Task;
 use crate::store::loader::{epoch_batches, make_batch, mirror_x, Augment, Batch, Prefetcher};
 use crate::store::{StoreReader, TaskSamples};
 use crate::util::plot::{LinePlot, Series};
 use crate::util::PathError;
 use checkpoint::{CheckpointMeta, EpochMetrics, StoreInfo};
-pub use config::{Preset, Schedule, TrainConfig};
+pub use config::{Loss, Preset, Schedule, TrainConfig};
 use ema::Ema;
 use sgd::Sgd;
 
@@ -104,11 +104,11 @@ pub fn parse_device(s: &str) -> Result<Device> {
     })
 }
 
-/// A batch as tensors on a device: xyz `[B, 3, N]`, target `[B]`.
-pub fn batch_tensors(b: &Batch, device: Device) -> (Tensor, Tensor) {
+/// A batch as tensors on a device: xyz `[B, 3, N]`, target `[B]`, the views' tan(vfov / 2) `[B]`.
+pub fn batch_tensors(b: &Batch, device: Device) -> (Tensor, Tensor, Tensor) {
     let n = b.samples.len() as i64;
     let xyz = Tensor::from_slice(&b.xyz).view([n, 3, b.points as i64]).to_device(device);
-    (xyz, Tensor::from_slice(&b.target).to_device(device))
+    (xyz, Tensor::from_slice(&b.target).to_device(device), Tensor::from_slice(&b.view).to_device(device))
 }
 
 /// Predictions for samples (in eval mode), the mean over `views` views of each: view v
@@ -135,8 +135,8 @@ pub fn predict(
             if v % 2 == 1 {
                 b.xyz.chunks_exact_mut(3 * points).for_each(mirror_x);
             }
-            let (xyz, _) = batch_tensors(&b, device);
-            let pred = Vec::<f32>::try_from(model.forward_t(&xyz, false).to_device(Device::Cpu))?;
+            let (xyz, _, view) = batch_tensors(&b, device);
+            let pred = Vec::<f32>::try_from(model.predict_t(&xyz, &view, false).to_device(Device::Cpu))?;
             sum.iter_mut().zip(pred).for_each(|(s, p)| *s += p as f64);
         }
         out.extend(sum.into_iter().map(|s| (s / views as f64) as f32));
@@ -151,6 +151,31 @@ fn held_out_targets(samples: &TaskSamples, train_ids: &[u64], val_ids: &[u64]) -
     let targets: Vec<f32> = val_ids.iter().map(|&i| samples.target[i as usize]).collect();
     let baseline = mean_abs(&targets, |_| target_mean);
     (target_mean, targets, baseline)
+}
+
+/// The best constant true FOV of the training samples, as tan(vfov / 2): the median of the
+/// true views' tangents a* tan(vfov_input / 2) (the constant ln tan with the least L1 in log
+/// space). Focal samples only.
+pub fn constant_fov(samples: &TaskSamples, train_ids: &[u64]) -> f64 {
+    let mut t: Vec<f64> = train_ids.iter().map(|&i| samples.target[i as usize] as f64 * samples.view[i as usize] as f64).collect();
+    t.sort_by(f64::total_cmp);
+    if t.is_empty() {
+        return 1.0;
+    }
+    t[t.len() / 2]
+}
+
+/// The held-out error of the focal ratio a constant FOV gives: exp(c) / tan(vfov_input / 2)
+/// with c from [`constant_fov`] (None for the shift). It is what a focal network that reads
+/// only the cloud's span, the input FOV, can reach (`docs/training.md`, "The input FOV as a
+/// shortcut"), and what a network must beat to have learnt anything of the scene.
+fn constant_fov_baseline(samples: &TaskSamples, train_ids: &[u64], val_ids: &[u64]) -> Option<f64> {
+    if samples.task != Task::Focal {
+        return None;
+    }
+    let c = constant_fov(samples, train_ids);
+    let err: Vec<f32> = val_ids.iter().map(|&i| (c / samples.view[i as usize] as f64) as f32).collect();
+    Some(mean_abs(&err, |k| samples.target[val_ids[k] as usize] as f64))
 }
 
 /// The smallest and largest training target: `pcmf infer` clamps the network's output to
@@ -170,6 +195,9 @@ pub struct Validation {
     /// The error of always predicting the mean training target.
     pub baseline: f64,
     pub ratio: f64,
+    /// Focal: the error of the best constant FOV of the training samples.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub constant_fov: Option<f64>,
 }
 
 impl std::fmt::Display for Validation {
@@ -178,7 +206,11 @@ impl std::fmt::Display for Validation {
             f,
             "{} network on {} held-out samples ({} view(s) of {} points): L1 {:.4}, mean predictor {:.4}, ratio {:.4}",
             self.task, self.samples, self.views, self.points, self.l1, self.baseline, self.ratio
-        )
+        )?;
+        if let Some(c) = self.constant_fov {
+            write!(f, "; constant FOV {c:.4}, ratio {:.4}", self.l1 / c.max(1e-12))?;
+        }
+        Ok(())
     }
 }
 
@@ -193,7 +225,8 @@ pub fn validate(checkpoint: &Path, store: &Path, views: usize, points: Option<us
     let points = points.unwrap_or(t.data.points);
     let pred = predict(&loaded.model, &samples, &val_ids, points, t.data.batch_size, t.seed, views, device)?;
     let l1 = mean_abs(&pred, |i| targets[i] as f64);
-    Ok(Validation { task: task.name().into(), samples: val_ids.len(), views: views.max(1), points, l1, baseline, ratio: l1 / baseline })
+    let constant_fov = constant_fov_baseline(&samples, &train_ids, &val_ids);
+    Ok(Validation { task: task.name().into(), samples: val_ids.len(), views: views.max(1), points, l1, baseline, ratio: l1 / baseline, constant_fov })
 }
 
 fn mean_abs(a: &[f32], b: impl Fn(usize) -> f64) -> f64 {
@@ -241,6 +274,14 @@ pub fn train_until(opts: &TrainOptions, stop_after: u64) -> Result<TrainSummary>
     let cfg = &opts.config;
     let (samples, train_ids, val_ids, build_config) = open_task(&opts.store, opts.task)?;
     let (target_mean, val_targets, val_baseline) = held_out_targets(&samples, &train_ids, &val_ids);
+    if cfg.optim.loss == Loss::LogL1 && (opts.task != Task::Focal || cfg.model.focal_output == FocalOutput::Ratio) {
+        return Err(TrainError::Setting(format!(
+            "optim.loss = \"log-l1\" needs a focal network whose output cannot be negative ([model] focal_output = \"log-ratio\" or \"true-fov\"; this run trains the {} network{})",
+            opts.task.name(),
+            if opts.task == Task::Focal { " with \"ratio\"" } else { "" }
+        )));
+    }
+    let val_constant_fov = constant_fov_baseline(&samples, &train_ids, &val_ids);
     let store_info = StoreInfo {
         path: opts.store.display().to_string(),
         build_config,
@@ -266,6 +307,12 @@ pub fn train_until(opts: &TrainOptions, stop_after: u64) -> Result<TrainSummary>
         tch::manual_seed(cfg.seed as i64);
         let vs = nn::VarStore::new(opts.device);
         let model = Pvcnn::new(&vs.root(), opts.task, &cfg.model)?;
+        match model.output() {
+            // Start at the constant FOV, which the network is to learn to beat.
+            FocalOutput::TrueFov => model.start_at(constant_fov(&samples, &train_ids).ln()),
+            FocalOutput::LogRatio => model.start_at(target_mean.ln()),
+            FocalOutput::Ratio => {}
+        }
         (vs, model)
     };
     let parameters = parameter_count(&vs);
@@ -319,14 +366,16 @@ pub fn train_until(opts: &TrainOptions, stop_after: u64) -> Result<TrainSummary>
             val_l1,
             val_baseline,
             val_ratio: val_l1 / val_baseline.max(1e-12),
+            val_constant_fov,
             lr,
             seconds: t0.elapsed().as_secs_f64(),
             samples_per_s: seen as f64 / train_seconds,
             data_wait_s,
         };
         if !opts.quiet {
+            let fov = m.val_constant_fov.map(|c| format!("; constant FOV {c:.4}, ratio {:.3}", m.val_l1 / c.max(1e-12))).unwrap_or_default();
             eprintln!(
-                "{} epoch {:>3}: train L1 {:.4}  val L1 {:.4}  (mean predictor {:.4}, ratio {:.3})  {:.0} samples/s  {:.1} s ({:.1} s waiting for data)",
+                "{} epoch {:>3}: train L1 {:.4}  val L1 {:.4}  (mean predictor {:.4}, ratio {:.3}{fov})  {:.0} samples/s  {:.1} s ({:.1} s waiting for data)",
                 opts.task.name(),
                 m.epoch,
                 m.train_loss,
@@ -396,8 +445,8 @@ fn train_epoch(
         wait += waiting.elapsed().as_secs_f64();
         let batch = batch?;
         lr = cfg.lr_at(epoch as f64 + i as f64 / n_batches as f64);
-        let (xyz, target) = batch_tensors(&batch, opts.device);
-        let loss = accumulated_step(model, sgd, &xyz, &target, cfg.data.accumulate, lr);
+        let (xyz, target, view) = batch_tensors(&batch, opts.device);
+        let loss = accumulated_step(model, sgd, &xyz, &target, &view, cfg.optim.loss, cfg.data.accumulate, lr);
         if let Some(ema) = ema.as_deref_mut() {
             ema.update(epoch * n_batches as u64 + i as u64);
         }
@@ -415,19 +464,26 @@ fn train_epoch(
 }
 
 /// One SGD step on a batch in `parts` micro-batches (fewer where the batch is too small to
-/// give each at least 2 samples): each part's L1 loss, weighted by its share of the batch, is
+/// give each at least 2 samples): each part's loss ([`Loss`]), weighted by its share of the batch, is
 /// backpropagated on its own, the gradients add up to the whole batch's mean-loss gradient,
 /// and one step follows. Returns the batch's mean loss (a scalar tensor).
-pub(crate) fn accumulated_step(model: &Pvcnn, sgd: &mut Sgd, xyz: &Tensor, target: &Tensor, parts: usize, lr: f64) -> Tensor {
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn accumulated_step(model: &Pvcnn, sgd: &mut Sgd, xyz: &Tensor, target: &Tensor, view: &Tensor, loss: Loss, parts: usize, lr: f64) -> Tensor {
     let n = xyz.size()[0];
     let parts = (parts as i64).min(n / 2).max(1);
     sgd.zero_grad();
     let mut total = Tensor::zeros([], (Kind::Float, xyz.device()));
     // Balanced sizes (7 in 3: 3, 2, 2), never a part of one.
     let sizes: Vec<i64> = (0..parts).map(|i| n / parts + i64::from(i < n % parts)).collect();
-    for (x, t) in xyz.split_with_sizes(&sizes, 0).iter().zip(target.split_with_sizes(&sizes, 0).iter()) {
+    let (targets, views) = (target.split_with_sizes(&sizes, 0), view.split_with_sizes(&sizes, 0));
+    for ((x, t), v) in xyz.split_with_sizes(&sizes, 0).iter().zip(&targets).zip(&views) {
         let share = x.size()[0] as f64 / n as f64;
-        let loss = (model.forward_t(x, true) - t).abs().mean(Kind::Float) * share;
+        let pred = model.predict_t(x, v, true);
+        let err = match loss {
+            Loss::L1 => pred - t,
+            Loss::LogL1 => pred.log() - t.log(),
+        };
+        let loss = err.abs().mean(Kind::Float) * share;
         loss.backward();
         total += loss.detach();
     }
@@ -545,6 +601,7 @@ mod tests {
             pool: Pool::Max,
             head: vec![8],
             normals: 0,
+            focal_output: Default::default(),
         };
         let model = Pvcnn::new(&vs.root(), Task::Shift, &cfg).unwrap();
         let sgd = Sgd::new(&vs, 0.9, 1e-4);
@@ -563,8 +620,8 @@ mod tests {
         let (mut vs3, m3, mut s3) = model_and_sgd(1);
         // The same weights (other tests may draw from libtorch's generator meanwhile).
         vs3.copy(&vs1).unwrap();
-        let l1 = accumulated_step(&m1, &mut s1, &xyz, &t, 1, 0.1).double_value(&[]);
-        let l3 = accumulated_step(&m3, &mut s3, &xyz, &t, 3, 0.1).double_value(&[]);
+        let l1 = accumulated_step(&m1, &mut s1, &xyz, &t, &t.ones_like(), Loss::L1, 1, 0.1).double_value(&[]);
+        let l3 = accumulated_step(&m3, &mut s3, &xyz, &t, &t.ones_like(), Loss::L1, 3, 0.1).double_value(&[]);
         assert!((l1 - l3).abs() < 1e-6 * l1.abs().max(1.0), "loss {l1} vs {l3}");
         let (a, b) = (vs1.variables(), vs3.variables());
         for (name, w) in &a {
@@ -579,8 +636,8 @@ mod tests {
         let (vs_a, ma, mut sa) = model_and_sgd(1);
         let (mut vs_b, mb, mut sb) = model_and_sgd(1);
         vs_b.copy(&vs_a).unwrap();
-        let _ = accumulated_step(&ma, &mut sa, &other, &t, 1, 0.1);
-        let _ = accumulated_step(&mb, &mut sb, &other, &t, 3, 0.1);
+        let _ = accumulated_step(&ma, &mut sa, &other, &t, &t.ones_like(), Loss::L1, 1, 0.1);
+        let _ = accumulated_step(&mb, &mut sb, &other, &t, &t.ones_like(), Loss::L1, 3, 0.1);
         let moved = vs_a.variables().iter().filter(|(_, w)| w.requires_grad()).any(|(n, w)| (w - &vs_b.variables()[n]).abs().max().double_value(&[]) > 1e-6);
         assert!(moved, "parts with their own statistics should step differently");
     }
@@ -591,7 +648,7 @@ mod tests {
         let xyz = Tensor::rand([5, 3, 32], (Kind::Float, Device::Cpu)) + 0.5;
         let t = Tensor::rand([5], (Kind::Float, Device::Cpu));
         // 4 parts asked of 5 samples: 2 parts (3 + 2), each fine for batch norm.
-        let l = accumulated_step(&m, &mut s, &xyz, &t, 4, 0.1).double_value(&[]);
+        let l = accumulated_step(&m, &mut s, &xyz, &t, &t.ones_like(), Loss::L1, 4, 0.1).double_value(&[]);
         assert!(l.is_finite());
     }
 }
