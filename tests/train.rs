@@ -326,3 +326,25 @@ fn a_log_loss_needs_a_focal_output_that_cannot_be_negative() {
     assert!(m.train_loss.is_finite() && m.val_l1.is_finite() && m.val_l1 < 1.0, "{m:?}");
     assert_eq!(checkpoint::load(&run, common::device()).unwrap().meta.train.optim.loss, pcm_factory::train::Loss::LogL1);
 }
+
+#[test]
+fn balanced_fov_weights_train_the_focal_network_only_and_not_beside_the_focal_redraw() {
+    let tmp = tempfile::tempdir().unwrap();
+    let mut cfg = small();
+    cfg.optim.epochs = 1;
+    cfg.data.balance_fov = true;
+    let e = train(&opts(Task::Shift, &tmp.path().join("shift"), cfg.clone())).map(|_| ()).unwrap_err().to_string();
+    assert!(e.contains("balance_fov") && e.contains("shift"), "{e}");
+    let mut redraw = cfg.clone();
+    redraw.data.augment_focal_redraw = true;
+    let e = train(&opts(Task::Focal, &tmp.path().join("redraw"), redraw)).map(|_| ()).unwrap_err().to_string();
+    assert!(e.contains("balance_fov") && e.contains("augment_focal_redraw"), "{e}");
+    // Weighted, the step differs from the unweighted one; the held-out error is the plain L1.
+    let (a, b) = (tmp.path().join("a"), tmp.path().join("b"));
+    train(&opts(Task::Focal, &a, cfg.clone())).unwrap();
+    cfg.data.balance_fov = false;
+    train(&opts(Task::Focal, &b, cfg)).unwrap();
+    let (ma, mb) = (&read_metrics(&a.join("metrics.jsonl")).unwrap()[0], &read_metrics(&b.join("metrics.jsonl")).unwrap()[0]);
+    assert!(ma.train_loss.is_finite() && ma.train_loss != mb.train_loss, "{ma:?} {mb:?}");
+    assert_eq!(ma.val_baseline, mb.val_baseline);
+}

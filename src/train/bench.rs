@@ -39,7 +39,7 @@ pub fn rust_step_seconds(spec: &BenchSpec, device: Device) -> (f64, i64) {
     let mut sgd = Sgd::new(&vs, 0.9, 1e-4);
     let (xyz, target) = random_batch(spec.batch, spec.points, device);
     let seconds = median_step_seconds(spec.warmup, spec.steps, || {
-        super::accumulated_step(&model, &mut sgd, &xyz, &target, &target.ones_like(), super::config::Loss::L1, 1, 0.01)
+        super::accumulated_step(&model, &mut sgd, &xyz, &target, &target.ones_like(), None, super::config::Loss::L1, 1, 0.01)
     });
     (seconds, parameter_count(&vs))
 }
@@ -90,7 +90,7 @@ pub fn preset_step(preset: crate::train::Preset, device: Device, steps: usize) -
     let (xyz, target) = random_batch(cfg.data.batch_size as i64, cfg.data.points as i64, device);
     crate::util::reset_peak_rss();
     let seconds = median_step_seconds(1, steps, || {
-        super::accumulated_step(&model, &mut sgd, &xyz, &target, &target.ones_like(), super::config::Loss::L1, cfg.data.accumulate, 0.01)
+        super::accumulated_step(&model, &mut sgd, &xyz, &target, &target.ones_like(), None, super::config::Loss::L1, cfg.data.accumulate, 0.01)
     });
     Ok(PresetStep {
         batch_size: cfg.data.batch_size,

@@ -54,6 +54,10 @@ augment_mirror = true
 # Focal network only: draw a fresh focal scale for every sample and epoch from the store's
 # [focal] distribution and rescale the cloud's x and y to it (every view, a new focal error).
 augment_focal_redraw = false
+# Focal network only: weight each training sample's loss so that, over the weighted set, a*
+# is independent of the FOV the cloud shows (which otherwise predicts it through the training
+# set's prior of true FOVs; docs/training.md, "The input FOV as a shortcut").
+balance_fov = false
 
 [optim]
 epochs = 40
@@ -162,6 +166,9 @@ pub struct DataConfig {
     pub augment_mirror: bool,
     #[serde(default)]
     pub augment_focal_redraw: bool,
+    /// Focal only: loss weights that make a* independent of the input FOV ([`super::balance`]).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub balance_fov: bool,
 }
 
 fn one() -> usize {

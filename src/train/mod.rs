@@ -9,6 +9,7 @@
 //! - `last.json`: a copy of the newest epoch's JSON (where `--resume` continues);
 //! - `metrics.jsonl` (one line per epoch) and `curves.png` (loss and validation curves).
 
+pub mod balance;
 pub mod bench;
 pub mod checkpoint;
 pub mod config;
@@ -178,6 +179,38 @@ fn constant_fov_baseline(samples: &TaskSamples, train_ids: &[u64], val_ids: &[u6
     Some(mean_abs(&err, |k| samples.target[val_ids[k] as usize] as f64))
 }
 
+/// `data.balance_fov`'s loss weight of every sample (by id; training samples only), from
+/// [`balance::independence_weights`] over (ln tan(vfov_input / 2), ln a*) in 8 x 8 bins, each
+/// weight at most 8; None when off.
+fn fov_balance(cfg: &TrainConfig, opts: &TrainOptions, samples: &TaskSamples, train_ids: &[u64]) -> Result<Option<Vec<f32>>> {
+    if !cfg.data.balance_fov {
+        return Ok(None);
+    }
+    if opts.task != Task::Focal {
+        return Err(TrainError::Setting(format!("data.balance_fov applies to the focal network only (this run trains {})", opts.task.name())));
+    }
+    if cfg.data.augment_focal_redraw {
+        return Err(TrainError::Setting("data.balance_fov weighs the stored focal draws; data.augment_focal_redraw replaces them every epoch: use one".into()));
+    }
+    let ln = |v: f32| (v as f64).max(1e-12).ln();
+    let x: Vec<f64> = train_ids.iter().map(|&i| ln(samples.view[i as usize])).collect();
+    let r: Vec<f64> = train_ids.iter().map(|&i| ln(samples.target[i as usize])).collect();
+    let w = balance::independence_weights(&x, &r, 8, 8.0);
+    if !opts.quiet {
+        eprintln!(
+            "focal loss weights (balance_fov): {:.0} effective samples of {}, largest weight {:.2}",
+            balance::effective_samples(&w),
+            w.len(),
+            w.iter().cloned().fold(0.0, f64::max)
+        );
+    }
+    let mut out = vec![0f32; samples.len()];
+    for (&i, &v) in train_ids.iter().zip(&w) {
+        out[i as usize] = v as f32;
+    }
+    Ok(Some(out))
+}
+
 /// The smallest and largest training target: `pcmf infer` clamps the network's output to
 /// them (under contract v2 the shift targets are no longer the drawn D* range).
 fn target_range(samples: &TaskSamples, train_ids: &[u64]) -> [f64; 2] {
@@ -282,6 +315,7 @@ pub fn train_until(opts: &TrainOptions, stop_after: u64) -> Result<TrainSummary>
         )));
     }
     let val_constant_fov = constant_fov_baseline(&samples, &train_ids, &val_ids);
+    let weights = fov_balance(cfg, opts, &samples, &train_ids)?;
     let store_info = StoreInfo {
         path: opts.store.display().to_string(),
         build_config,
@@ -345,7 +379,7 @@ pub fn train_until(opts: &TrainOptions, stop_after: u64) -> Result<TrainSummary>
         if batches.is_empty() {
             return Err(TrainError::Setting(format!("fewer training samples ({}) than one batch ({})", train_ids.len(), cfg.data.batch_size)));
         }
-        let (loss_sum, seen, lr, data_wait_s) = train_epoch(opts, &model, &mut sgd, ema.as_mut(), &samples, batches, epoch, augment)?;
+        let (loss_sum, seen, lr, data_wait_s) = train_epoch(opts, &model, &mut sgd, ema.as_mut(), &samples, batches, epoch, augment, weights.as_deref())?;
         let train_seconds = t0.elapsed().as_secs_f64();
         // With averaging, the raw weights are saved for --resume, and the averaged ones are
         // validated and saved as the epoch's weights.
@@ -432,6 +466,7 @@ fn train_epoch(
     batches: Vec<Vec<u64>>,
     epoch: u64,
     augment: crate::store::loader::Augment,
+    weights: Option<&[f32]>,
 ) -> Result<(f64, usize, f64, f64)> {
     let (cfg, t0) = (&opts.config, Instant::now());
     let n_batches = batches.len();
@@ -446,7 +481,8 @@ fn train_epoch(
         let batch = batch?;
         lr = cfg.lr_at(epoch as f64 + i as f64 / n_batches as f64);
         let (xyz, target, view) = batch_tensors(&batch, opts.device);
-        let loss = accumulated_step(model, sgd, &xyz, &target, &view, cfg.optim.loss, cfg.data.accumulate, lr);
+        let weight = weights.map(|w| Tensor::from_slice(&batch.samples.iter().map(|&i| w[i as usize]).collect::<Vec<f32>>()).to_device(opts.device));
+        let loss = accumulated_step(model, sgd, &xyz, &target, &view, weight.as_ref(), cfg.optim.loss, cfg.data.accumulate, lr);
         if let Some(ema) = ema.as_deref_mut() {
             ema.update(epoch * n_batches as u64 + i as u64);
         }
@@ -468,7 +504,17 @@ fn train_epoch(
 /// backpropagated on its own, the gradients add up to the whole batch's mean-loss gradient,
 /// and one step follows. Returns the batch's mean loss (a scalar tensor).
 #[allow(clippy::too_many_arguments)]
-pub(crate) fn accumulated_step(model: &Pvcnn, sgd: &mut Sgd, xyz: &Tensor, target: &Tensor, view: &Tensor, loss: Loss, parts: usize, lr: f64) -> Tensor {
+pub(crate) fn accumulated_step(
+    model: &Pvcnn,
+    sgd: &mut Sgd,
+    xyz: &Tensor,
+    target: &Tensor,
+    view: &Tensor,
+    weight: Option<&Tensor>,
+    loss: Loss,
+    parts: usize,
+    lr: f64,
+) -> Tensor {
     let n = xyz.size()[0];
     let parts = (parts as i64).min(n / 2).max(1);
     sgd.zero_grad();
@@ -476,14 +522,19 @@ pub(crate) fn accumulated_step(model: &Pvcnn, sgd: &mut Sgd, xyz: &Tensor, targe
     // Balanced sizes (7 in 3: 3, 2, 2), never a part of one.
     let sizes: Vec<i64> = (0..parts).map(|i| n / parts + i64::from(i < n % parts)).collect();
     let (targets, views) = (target.split_with_sizes(&sizes, 0), view.split_with_sizes(&sizes, 0));
-    for ((x, t), v) in xyz.split_with_sizes(&sizes, 0).iter().zip(&targets).zip(&views) {
+    let weights = weight.map(|w| w.split_with_sizes(&sizes, 0));
+    for (p, ((x, t), v)) in xyz.split_with_sizes(&sizes, 0).iter().zip(&targets).zip(&views).enumerate() {
         let share = x.size()[0] as f64 / n as f64;
         let pred = model.predict_t(x, v, true);
         let err = match loss {
             Loss::L1 => pred - t,
             Loss::LogL1 => pred.log() - t.log(),
         };
-        let loss = err.abs().mean(Kind::Float) * share;
+        let err = match &weights {
+            Some(w) => err.abs() * &w[p],
+            None => err.abs(),
+        };
+        let loss = err.mean(Kind::Float) * share;
         loss.backward();
         total += loss.detach();
     }
@@ -620,8 +671,8 @@ mod tests {
         let (mut vs3, m3, mut s3) = model_and_sgd(1);
         // The same weights (other tests may draw from libtorch's generator meanwhile).
         vs3.copy(&vs1).unwrap();
-        let l1 = accumulated_step(&m1, &mut s1, &xyz, &t, &t.ones_like(), Loss::L1, 1, 0.1).double_value(&[]);
-        let l3 = accumulated_step(&m3, &mut s3, &xyz, &t, &t.ones_like(), Loss::L1, 3, 0.1).double_value(&[]);
+        let l1 = accumulated_step(&m1, &mut s1, &xyz, &t, &t.ones_like(), None, Loss::L1, 1, 0.1).double_value(&[]);
+        let l3 = accumulated_step(&m3, &mut s3, &xyz, &t, &t.ones_like(), None, Loss::L1, 3, 0.1).double_value(&[]);
         assert!((l1 - l3).abs() < 1e-6 * l1.abs().max(1.0), "loss {l1} vs {l3}");
         let (a, b) = (vs1.variables(), vs3.variables());
         for (name, w) in &a {
@@ -636,8 +687,8 @@ mod tests {
         let (vs_a, ma, mut sa) = model_and_sgd(1);
         let (mut vs_b, mb, mut sb) = model_and_sgd(1);
         vs_b.copy(&vs_a).unwrap();
-        let _ = accumulated_step(&ma, &mut sa, &other, &t, &t.ones_like(), Loss::L1, 1, 0.1);
-        let _ = accumulated_step(&mb, &mut sb, &other, &t, &t.ones_like(), Loss::L1, 3, 0.1);
+        let _ = accumulated_step(&ma, &mut sa, &other, &t, &t.ones_like(), None, Loss::L1, 1, 0.1);
+        let _ = accumulated_step(&mb, &mut sb, &other, &t, &t.ones_like(), None, Loss::L1, 3, 0.1);
         let moved = vs_a.variables().iter().filter(|(_, w)| w.requires_grad()).any(|(n, w)| (w - &vs_b.variables()[n]).abs().max().double_value(&[]) > 1e-6);
         assert!(moved, "parts with their own statistics should step differently");
     }
@@ -648,7 +699,7 @@ mod tests {
         let xyz = Tensor::rand([5, 3, 32], (Kind::Float, Device::Cpu)) + 0.5;
         let t = Tensor::rand([5], (Kind::Float, Device::Cpu));
         // 4 parts asked of 5 samples: 2 parts (3 + 2), each fine for batch norm.
-        let l = accumulated_step(&m, &mut s, &xyz, &t, &t.ones_like(), Loss::L1, 4, 0.1).double_value(&[]);
+        let l = accumulated_step(&m, &mut s, &xyz, &t, &t.ones_like(), None, Loss::L1, 4, 0.1).double_value(&[]);
         assert!(l.is_finite());
     }
 }

@@ -155,7 +155,8 @@ def input_features(task, xyz):
 
 
 class Pvcnn(nn.Module):
-    """xyz (B, 3, N) -> (B,): the shift D or the focal ratio a."""
+    """xyz (B, 3, N) -> (B,): the shift D, or the focal network's output (the ratio a, or what
+    `focal_ratio` turns into it)."""
 
     def __init__(self, task, model):
         super().__init__()
@@ -186,6 +187,20 @@ class Pvcnn(nn.Module):
         for layer in self.head:
             h = layer(h)
         return self.out(h).squeeze(1)
+
+
+def focal_ratio(model, y, view):
+    """The focal ratio a from the network's outputs y (B,) and the views' tan(vfov_input / 2)
+    (B,), (height / 2) / fy, by `model["focal_output"]` (docs/network.md): the shift network's
+    and a "ratio" network's outputs are the answer itself."""
+    kind = model.get("focal_output", "ratio")
+    if kind == "ratio":
+        return y
+    if kind == "log-ratio":
+        return torch.exp(y)
+    if kind == "true-fov":
+        return torch.exp(y) / view
+    raise ValueError(f"unknown model.focal_output {kind!r}")
 
 
 def resolve(path):

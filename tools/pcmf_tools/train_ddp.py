@@ -164,6 +164,10 @@ def main(argv=None):
     cfg = train_config(a)
     if cfg["optim"]["ema_decay"] > 0:
         raise SystemExit("optim.ema_decay > 0: weight averaging is `pcmf train`'s only; set it to 0 here")
+    if a.task == "focal" and cfg["model"].get("focal_output", "ratio") != "ratio":
+        raise SystemExit(f"model.focal_output = {cfg['model']['focal_output']!r}: only `pcmf train` turns that output into the focal ratio; use \"ratio\" here")
+    if cfg["optim"].get("loss", "l1") != "l1":
+        raise SystemExit(f"optim.loss = {cfg['optim']['loss']!r}: only `pcmf train` has it; use \"l1\" here")
     data, optim = cfg["data"], cfg["optim"]
 
     root = open_store(a.store)
