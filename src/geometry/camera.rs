@@ -50,6 +50,11 @@ pub fn focal_from_fov(fov_deg: f64, side_px: usize) -> f64 {
     0.5 * side_px as f64 / (fov_deg.to_radians() / 2.0).tan()
 }
 
+/// The half-height tangent of a view: tan(vfov / 2) = (height / 2) / fy.
+pub fn view_tangent(height: f64, fy: f64) -> f64 {
+    0.5 * height / fy
+}
+
 /// Full field of view in degrees across `side_px` pixels for focal `focal_px`.
 pub fn fov_from_focal(focal_px: f64, side_px: usize) -> f64 {
     2.0 * (0.5 * side_px as f64 / focal_px).atan().to_degrees()

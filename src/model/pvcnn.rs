@@ -84,10 +84,7 @@ impl FocalOutput {
     }
 }
 
-/// The half-height tangent of a view: tan(vfov / 2) = (height / 2) / fy.
-pub fn view_tangent(height: f64, fy: f64) -> f64 {
-    0.5 * height / fy
-}
+pub use crate::geometry::camera::view_tangent;
 
 /// The focal ratio a from the focal network's outputs y `[B]` and the tangents tan(vfov_input / 2)
 /// of the views the clouds were unprojected with `[B]` ([`FocalOutput`]).

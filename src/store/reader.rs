@@ -152,7 +152,7 @@ impl StoreReader {
             .iter()
             .enumerate()
             .map(|(i, &f)| match size.get(2 * f as usize + 1) {
-                Some(&h) if k[4 * i + 1] > 0.0 => crate::model::view_tangent(h as f64, k[4 * i + 1] as f64) as f32,
+                Some(&h) if k[4 * i + 1] > 0.0 => crate::geometry::camera::view_tangent(h as f64, k[4 * i + 1] as f64) as f32,
                 _ => 0.0,
             })
             .collect();
