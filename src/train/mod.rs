@@ -409,7 +409,7 @@ pub fn train_until(opts: &TrainOptions, stop_after: u64) -> Result<TrainSummary>
         if !opts.quiet {
             let fov = m.val_constant_fov.map(|c| format!("; constant FOV {c:.4}, ratio {:.3}", m.val_l1 / c.max(1e-12))).unwrap_or_default();
             eprintln!(
-                "{} epoch {:>3}: train L1 {:.4}  val L1 {:.4}  (mean predictor {:.4}, ratio {:.3}{fov})  {:.0} samples/s  {:.1} s ({:.1} s waiting for data)",
+                "{} epoch {:>3}: train loss {:.4}  val L1 {:.4}  (mean predictor {:.4}, ratio {:.3}{fov})  {:.0} samples/s  {:.1} s ({:.1} s waiting for data)",
                 opts.task.name(),
                 m.epoch,
                 m.train_loss,
