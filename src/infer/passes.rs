@@ -21,8 +21,8 @@ use std::sync::{Condvar, Mutex, MutexGuard};
 
 use super::Result;
 use super::{summarise, PassError, PassFn, Pcm};
+use crate::geometry::camera::view_tangent;
 use crate::geometry::camera::Intrinsics;
-use crate::model::view_tangent;
 use crate::sample::{NetworkMap, Task};
 
 /// Rows of one forward at most: a CPU forward costs least per row at 16-32 rows (the

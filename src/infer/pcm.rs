@@ -193,8 +193,9 @@ impl Pcm {
     /// and the points seen.
     pub fn predict_views(&self, task: Task, p: &NetworkMap, correction: f32, k: &Intrinsics, views: usize) -> Result<(f64, f64, usize)> {
         let (rows, n) = self.pass_points(task, p, correction, k, views)?;
-        let view = crate::model::view_tangent(p.height as f64, k.fy);
-        let outs = self.forward_rows(task, &rows, &vec![view; rows.len() / (3 * self.points(task))])?;
+        let view = crate::geometry::camera::view_tangent(p.height as f64, k.fy);
+        // pass_points draws max(views, 1) rows, all of the same view.
+        let outs = self.forward_rows(task, &rows, &vec![view; views.max(1)])?;
         let (mean, spread) = summarise(task, &outs)?;
         Ok((mean, spread, n))
     }
@@ -224,14 +225,6 @@ impl Pcm {
             }
         }
         Ok((drawn, cloud.len()))
-    }
-
-    /// Points a pass of the task's networks sees.
-    fn points(&self, task: Task) -> usize {
-        match task {
-            Task::Shift => self.shift_points,
-            Task::Focal => self.focal_points,
-        }
     }
 
     /// The networks' answer (the shift, or the focal ratio) for each row of `rows` ([rows, 3,

@@ -10,4 +10,4 @@ pub mod layers;
 pub mod pvcnn;
 pub mod voxel_ops;
 
-pub use pvcnn::{focal_ratio, focal_ratio_of, in_channels, input_features, parameter_count, view_tangent, FocalOutput, ModelConfig, ModelError, Pool, Pvcnn};
+pub use pvcnn::{focal_ratio, focal_ratio_of, in_channels, input_features, parameter_count, FocalOutput, ModelConfig, ModelError, Pool, Pvcnn};

@@ -84,8 +84,6 @@ impl FocalOutput {
     }
 }
 
-pub use crate::geometry::camera::view_tangent;
-
 /// The focal ratio a from the focal network's outputs y `[B]` and the tangents tan(vfov_input / 2)
 /// of the views the clouds were unprojected with `[B]` ([`FocalOutput`]).
 pub fn focal_ratio(output: FocalOutput, y: &Tensor, view: &Tensor) -> Tensor {
