@@ -166,7 +166,7 @@ pub fn constant_fov(samples: &TaskSamples, train_ids: &[u64]) -> f64 {
     t[t.len() / 2]
 }
 
-/// The held-out error of the focal ratio a constant FOV gives: exp(c) / tan(vfov_input / 2)
+/// The held-out error of the focal ratio a constant FOV gives: c / tan(vfov_input / 2)
 /// with c from [`constant_fov`] (None for the shift). It is what a focal network that reads
 /// only the cloud's span, the input FOV, can reach (`docs/training.md`, "The input FOV as a
 /// shortcut"), and what a network must beat to have learnt anything of the scene.
