@@ -167,9 +167,9 @@ pub fn constant_fov(samples: &TaskSamples, train_ids: &[u64]) -> f64 {
 }
 
 /// The held-out error of the focal ratio a constant FOV gives: c / tan(vfov_input / 2)
-/// with c from [`constant_fov`] (None for the shift). It is what a focal network that reads
-/// only the cloud's span, the input FOV, can reach (`docs/training.md`, "The input FOV as a
-/// shortcut"), and what a network must beat to have learnt anything of the scene.
+/// with c from [`constant_fov`] (None for the shift): the focal's constant predictor, the one
+/// the user's path scores every focal network against (`docs/training.md`, "The input FOV as a
+/// shortcut").
 fn constant_fov_baseline(samples: &TaskSamples, train_ids: &[u64], val_ids: &[u64]) -> Option<f64> {
     if samples.task != Task::Focal {
         return None;
