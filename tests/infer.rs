@@ -1184,3 +1184,41 @@ fn pcmf_infer_takes_the_recovery_method_and_order() {
         assert!(!o.status.success() && e.contains(bad[0].trim_start_matches("--").split('-').next().unwrap()) && e.trim().lines().count() == 1, "{bad:?}: {e}");
     }
 }
+
+#[test]
+fn a_voxel_normal_focal_network_sees_the_normals_of_the_cloud_it_is_shown() {
+    use pcm_factory::geometry::normals::{voxel_normals, VoxelIndex};
+    use pcm_factory::sample::network_cloud;
+    use pcm_factory::store::loader::{draw_picks, gather};
+    use pcm_factory::util::seed::{rng, Stream};
+    let (shift, focal) = models();
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("focal-normals");
+    train_focal(&out, |tc| tc.model.voxel_normals = 6);
+    let pcm = Pcm::load(&shift, &out, common::device()).unwrap();
+    let (map, k0) = boxroom_map(&pcm, 2);
+    let got = pcm.predict(Task::Focal, &map, 0.0, &k0).unwrap().0;
+    // The same answer by hand: the pass's cloud and draw (fixed seeds), its points' normals as
+    // rows 3-5, through the network.
+    let l = checkpoint::load(&out, common::device()).unwrap();
+    let bc = &l.meta.store.build_config;
+    let (voxel, cap) = (bc["focal"]["voxel_size"].as_f64().unwrap() as f32, bc["max_voxels"].as_u64().unwrap() as usize);
+    let n = l.meta.train.data.points;
+    let (cloud, _) = network_cloud(&map, 0.0, &k0, voxel, cap, &mut rng(0, &[b"infer", b"focal"])).unwrap();
+    let picks = draw_picks(cloud.len(), n, &Stream::new(0, &[b"infer", b"focal", &0u64.to_le_bytes()]));
+    let mut rows = vec![0f32; 6 * n];
+    gather(&cloud.xyz(), &picks, &mut rows[..3 * n]);
+    voxel_normals(&cloud, &VoxelIndex::new(&cloud), &picks, 6, &mut rows[3 * n..]);
+    let answer = |rows: &[f32]| {
+        let t = tch::Tensor::from_slice(rows).view([1, 6, n as i64]).to_device(common::device());
+        tch::no_grad(|| l.model.forward_t(&t, false)).double_value(&[0])
+    };
+    assert!((answer(&rows) - got).abs() < 1e-6, "by hand {} against the pass's {got}", answer(&rows));
+    // The normals count: the same points without them give another answer.
+    let mut bare = rows.clone();
+    bare[3 * n..].iter_mut().for_each(|v| *v = 0.0);
+    assert!((answer(&bare) - got).abs() > 1e-6);
+    // An ensemble's members must see the same clouds, normals included.
+    let e = Pcm::load_ensembles(std::slice::from_ref(&shift), &[focal, out.clone()], common::device()).map(|_| ()).unwrap_err().to_string();
+    assert!(e.contains("voxel normals"), "{e}");
+}

@@ -12,7 +12,7 @@ use std::time::{Duration, Instant};
 #[cfg(feature = "train")]
 use pcm_factory::sample::{Task, TaskConfig};
 #[cfg(feature = "train")]
-use pcm_factory::store::loader::{epoch_batches, make_batch, Augment};
+use pcm_factory::store::loader::{epoch_batches, make_batch, Augment, PointDraw};
 #[cfg(feature = "train")]
 use pcm_factory::store::StoreReader;
 
@@ -62,7 +62,7 @@ fn the_pytorch_dataset_draws_the_rust_loaders_batches_bit_for_bit() {
         let rust: Vec<(u64, Vec<u64>, Vec<f32>, Vec<f32>)> = (0..epochs)
             .flat_map(|e| epoch_batches(&train, batch, seed, e, true, true).into_iter().enumerate().map(move |(i, ids)| (e, i, ids)).collect::<Vec<_>>())
             .map(|(e, i, ids)| {
-                let b = make_batch(&samples, &ids, i, points, seed, e, &augment).unwrap();
+                let b = make_batch(&samples, &ids, i, PointDraw::points(points), seed, e, &augment).unwrap();
                 (e, ids, b.target, b.xyz)
             })
             .collect();

@@ -9,7 +9,7 @@ use std::path::Path;
 use pcm_factory::factory::{build, BuildOptions};
 use pcm_factory::model::Pvcnn;
 use pcm_factory::sample::Task;
-use pcm_factory::store::loader::{make_batch, Augment};
+use pcm_factory::store::loader::{make_batch, Augment, PointDraw};
 use pcm_factory::train::checkpoint::{self, CheckpointError, CheckpointMeta};
 use pcm_factory::train::sgd::Sgd;
 use pcm_factory::train::{batch_tensors, open_task, predict, read_metrics, train, validate, TrainConfig, TrainError, TrainOptions};
@@ -50,7 +50,7 @@ fn a_small_network_overfits_32_samples() {
     let (samples, train_ids, _, _) = open_task(&store(), Task::Shift).unwrap();
     let ids = &train_ids[..32];
     // The same points every step: only the network can lower the loss.
-    let batch = make_batch(&samples, ids, 0, 256, 0, 0, &Augment::NONE).unwrap();
+    let batch = make_batch(&samples, ids, 0, PointDraw::points(256), 0, 0, &Augment::NONE).unwrap();
     let (xyz, target, _) = batch_tensors(&batch, common::device());
     let mean = target.mean(Kind::Float);
     let baseline = (&target - &mean).abs().mean(Kind::Float).double_value(&[]);
@@ -237,7 +237,7 @@ fn python_module_gives_the_same_predictions() {
     train(&opts(Task::Focal, &run, cfg)).unwrap();
     let loaded = checkpoint::load(&run, common::device()).unwrap();
     let (samples, _, val, _) = open_task(&store(), Task::Focal).unwrap();
-    let batch = make_batch(&samples, &val[..8.min(val.len())], 0, 256, 5, 5, &Augment::NONE).unwrap();
+    let batch = make_batch(&samples, &val[..8.min(val.len())], 0, PointDraw::points(256), 5, 5, &Augment::NONE).unwrap();
     let (xyz, _, _) = batch_tensors(&batch, common::device());
     let pred = tch::no_grad(|| loaded.model.forward_t(&xyz, false));
     let file = tmp.path().join("batch.safetensors");
@@ -300,7 +300,7 @@ fn each_focal_sample_knows_the_view_it_was_unprojected_with() {
         assert!((seen / truth - 1.0).abs() < 1e-5, "sample {i}: {seen} against {truth}");
     }
     // A batch carries each sample's view, and a true-FOV network's answer is exp(y) / view.
-    let batch = make_batch(&samples, &val_ids[..4], 0, 64, 0, 0, &Augment::NONE).unwrap();
+    let batch = make_batch(&samples, &val_ids[..4], 0, PointDraw::points(64), 0, 0, &Augment::NONE).unwrap();
     assert_eq!(batch.view, val_ids[..4].iter().map(|&i| samples.view[i as usize]).collect::<Vec<_>>());
     let (y, view) = (Tensor::from_slice(&[0.0f32, (0.5f32).ln()]), Tensor::from_slice(&[0.5f32, 0.4]));
     let a = Vec::<f32>::try_from(pcm_factory::model::focal_ratio(pcm_factory::model::FocalOutput::TrueFov, &y, &view)).unwrap();
@@ -347,4 +347,66 @@ fn balanced_fov_weights_train_the_focal_network_only_and_not_beside_the_focal_re
     let (ma, mb) = (&read_metrics(&a.join("metrics.jsonl")).unwrap()[0], &read_metrics(&b.join("metrics.jsonl")).unwrap()[0]);
     assert!(ma.train_loss.is_finite() && ma.train_loss != mb.train_loss, "{ma:?} {mb:?}");
     assert_eq!(ma.val_baseline, mb.val_baseline);
+}
+
+#[test]
+fn voxel_normals_are_those_of_the_stored_cloud_at_the_drawn_points_and_turn_with_the_roll() {
+    use pcm_factory::geometry::normals::{voxel_normals, VoxelIndex};
+    use pcm_factory::store::loader::draw_picks;
+    use pcm_factory::util::seed::Stream;
+    let (samples, train_ids, _, _) = open_task(&store(), Task::Focal).unwrap();
+    let ids = &train_ids[..4];
+    // (The test frames are 64 x 48: their clouds are sparse at the focal voxel size, so a wide ball.)
+    let (n, draw) = (256usize, PointDraw { points: 256, normal_radius: 6 });
+    let plain = make_batch(&samples, ids, 0, draw, 9, 2, &Augment::NONE).unwrap();
+    assert_eq!((plain.xyz.len(), plain.normals.len()), (4 * 3 * n, 4 * 3 * n));
+    assert!(make_batch(&samples, ids, 0, PointDraw::points(n), 9, 2, &Augment::NONE).unwrap().normals.is_empty());
+    let mut unit = 0;
+    for (k, &id) in ids.iter().enumerate() {
+        // The same normals from the stored cloud at the points the draw picked.
+        let cloud = samples.cloud(id).unwrap();
+        let picks = draw_picks(cloud.len(), n, &Stream::new(9, &[b"points", &2u64.to_le_bytes(), &id.to_le_bytes()]));
+        let mut want = vec![0f32; 3 * n];
+        voxel_normals(&cloud, &VoxelIndex::new(&cloud), &picks, 6, &mut want);
+        assert_eq!(&plain.normals[k * 3 * n..(k + 1) * 3 * n], &want[..], "sample {id}");
+        for j in 0..n {
+            let g: Vec<f32> = (0..3).map(|a| want[a * n + j]).collect();
+            let p: Vec<f32> = (0..3).map(|a| plain.xyz[k * 3 * n + a * n + j]).collect();
+            let len = g.iter().map(|v| v * v).sum::<f32>().sqrt();
+            assert!(len == 0.0 || (len - 1.0).abs() < 1e-5, "{g:?}");
+            assert!(g.iter().zip(&p).map(|(a, b)| a * b).sum::<f32>() <= 1e-6, "faces the camera: {g:?} at {p:?}");
+            unit += (len > 0.0) as usize;
+        }
+    }
+    assert!(unit > 4 * n / 4, "many drawn points lie on a surface: {unit} of {}", 4 * n);
+    // A roll and mirror turn the normals as they turn the points: z and the angle to the
+    // point stay, and the batch's tensors carry them as rows 3-5.
+    let rolled = make_batch(&samples, ids, 0, draw, 9, 2, &Augment { roll_deg: 40.0, mirror: true, focal_redraw: None }).unwrap();
+    for k in 0..4 {
+        for j in 0..n {
+            let at = |b: &Vec<f32>, a: usize| b[k * 3 * n + a * n + j];
+            assert!((at(&rolled.normals, 2) - at(&plain.normals, 2)).abs() < 1e-6);
+            let dot = |b: &pcm_factory::store::loader::Batch| (0..3).map(|a| at(&b.normals, a) * at(&b.xyz, a)).sum::<f32>();
+            assert!((dot(&rolled) - dot(&plain)).abs() < 1e-4);
+        }
+    }
+    assert_ne!(rolled.normals, plain.normals);
+    let (input, _, _) = batch_tensors(&rolled, common::device());
+    assert_eq!(input.size(), [4, 6, n as i64]);
+    let row3: Vec<f32> = Vec::try_from(input.get(1).get(3).to_device(tch::Device::Cpu)).unwrap();
+    assert_eq!(&row3[..], &rolled.normals[3 * n..4 * n]);
+}
+
+#[test]
+fn voxel_normals_refuse_the_focal_redraw_and_the_other_normals() {
+    let tmp = tempfile::tempdir().unwrap();
+    let mut cfg = small();
+    cfg.model.voxel_normals = 3;
+    cfg.data.augment_focal_redraw = true;
+    let e = train(&opts(Task::Focal, &tmp.path().join("a"), cfg.clone())).unwrap_err().to_string();
+    assert!(e.contains("augment_focal_redraw") && e.contains("voxel_normals"), "{e}");
+    cfg.data.augment_focal_redraw = false;
+    cfg.model.normals = 8;
+    let e = train(&opts(Task::Focal, &tmp.path().join("b"), cfg)).unwrap_err().to_string();
+    assert!(e.contains("use one"), "{e}");
 }

@@ -53,21 +53,27 @@ pub struct LoaderArgs {
 }
 
 pub fn run_loader(a: LoaderArgs) -> Result<()> {
-    use pcm_factory::store::loader::{measure_speed, Augment};
+    use pcm_factory::store::loader::{measure_speed, Augment, PointDraw};
     let task = pcm_factory::sample::Task::from(a.task);
     let samples = std::sync::Arc::new(pcm_factory::store::StoreReader::open(&a.store)?.task_samples(task)?);
     let ids = samples.ids(false);
     let augment = Augment { roll_deg: 15.0, mirror: true, focal_redraw: None };
     print_out(&format!("{} {} training samples; roll and mirror on", ids.len(), task.name()))?;
     // Unmeasured: the first pass pays for cold pages and allocator growth.
-    measure_speed(samples.clone(), &ids, 2048, 16, 1, a.batches, augment)?;
+    measure_speed(samples.clone(), &ids, PointDraw::points(2048), 16, 1, a.batches, augment)?;
     let mut delivered = Vec::new();
     for (preset, points, batch) in [("tiny", 2048, 16), ("paper", 20_000, 40)] {
         for &t in &a.threads {
-            let s = measure_speed(samples.clone(), &ids, points, batch, t, a.batches, augment)?;
+            let s = measure_speed(samples.clone(), &ids, PointDraw::points(points), batch, t, a.batches, augment)?;
             print_out(&format!("{preset:<5} {s}"))?;
             delivered.push((preset, t, s.samples_per_s));
         }
+    }
+    // What `[model] voxel_normals` adds to the loader's work (the normals of the drawn points
+    // from each sample's whole cloud), in the same run.
+    for &t in &a.threads {
+        let s = measure_speed(samples.clone(), &ids, PointDraw { points: 2048, normal_radius: 3 }, 16, t, a.batches, augment)?;
+        print_out(&format!("tiny  {s}"))?;
     }
     #[cfg(not(feature = "train"))]
     let _ = (&a.step_device, a.steps); // the training step needs the trainer

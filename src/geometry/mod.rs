@@ -1,5 +1,6 @@
-//! Geometry in plain, typed functions: the pinhole camera ([`camera`]) and the voxeliser
-//! ([`voxel`]).
+//! Geometry in plain, typed functions: the pinhole camera ([`camera`]), the voxeliser
+//! ([`voxel`]) and the surface normals of a voxelised cloud ([`normals`]).
 
 pub mod camera;
+pub mod normals;
 pub mod voxel;

@@ -12,7 +12,7 @@ use crate::geometry::camera::Intrinsics;
 use crate::sample::{network_cloud, network_map, NetworkMap, Normalisation, Task};
 use crate::sources::decode::Plane;
 use crate::sources::frame::FrameError;
-use crate::store::loader::draw_points;
+use crate::store::loader::{draw_picks, gather};
 use crate::train::checkpoint::{self, Loaded};
 
 use crate::sample::MapKind;
@@ -39,6 +39,9 @@ pub struct Pcm {
     max_voxels: usize,
     shift_points: usize,
     focal_points: usize,
+    /// The radius of each task's voxel normals ([`crate::model::ModelConfig::voxel_normals`]; 0: none).
+    shift_normals: usize,
+    focal_normals: usize,
     /// The ranges of the targets the networks were trained on; their outputs are clamped
     /// to them (a network says nothing reliable outside its training range, and a focal
     /// ratio <= 0 from a poorly trained network would be meaningless).
@@ -61,7 +64,7 @@ fn load_members(task: Task, flag: &str, paths: &[PathBuf], device: Device) -> Re
         return Err(InferError::Networks(format!("{flag} names no checkpoint")));
     };
     let mut members = Vec::with_capacity(paths.len());
-    let mut config: Option<(BuildConfig, usize)> = None;
+    let mut config: Option<(BuildConfig, usize, i64)> = None;
     for path in paths {
         let l = checkpoint::load(path, device)?;
         if l.meta.task != task {
@@ -69,21 +72,22 @@ fn load_members(task: Task, flag: &str, paths: &[PathBuf], device: Device) -> Re
         }
         let c = build_config_of(&l, path)?;
         let points = l.meta.train.data.points;
-        if let Some((c0, p0)) = &config {
+        let normals = l.model.config.voxel_normals;
+        if let Some((c0, p0, n0)) = &config {
             let voxel = |c: &BuildConfig| match task {
                 Task::Shift => c.shift.voxel_size,
                 Task::Focal => c.focal.voxel_size,
             };
-            if c.normalisation != c0.normalisation || voxel(&c) != voxel(c0) || points != *p0 {
+            if c.normalisation != c0.normalisation || voxel(&c) != voxel(c0) || points != *p0 || normals != *n0 {
                 return Err(InferError::Networks(format!(
-                    "the {} networks of an ensemble must see the same clouds (normalisation, voxel size, points): {} and {}",
+                    "the {} networks of an ensemble must see the same clouds (normalisation, voxel size, points, voxel normals): {} and {}",
                     task.name(),
                     first.display(),
                     path.display()
                 )));
             }
         } else {
-            config = Some((c, points));
+            config = Some((c, points, normals));
         }
         members.push(Mutex::new(l));
     }
@@ -116,6 +120,7 @@ impl Pcm {
         let (shift_range, focal_range) = (s0.meta.store.target_range, f0.meta.store.target_range);
         let (shift_mean, focal_mean) = (s0.meta.store.target_mean, f0.meta.store.target_mean);
         let (shift_points, focal_points) = (s0.meta.train.data.points, f0.meta.train.data.points);
+        let (shift_normals, focal_normals) = (s0.model.config.voxel_normals as usize, f0.model.config.voxel_normals as usize);
         drop((s0, f0));
         if sc.normalisation.map != fc.normalisation.map {
             return Err(InferError::Networks(format!(
@@ -138,6 +143,8 @@ impl Pcm {
         Ok(Self {
             shift_points,
             focal_points,
+            shift_normals,
+            focal_normals,
             shift,
             focal,
             device,
@@ -202,11 +209,13 @@ impl Pcm {
 
     /// What one network pass sees: `views` draws of the network's fixed number of points
     /// (odd ones mirrored) from the cloud of N(p) - `correction` seen with `k`, as
-    /// [views, 3, points] flattened, and the cloud's size (voxels).
+    /// [views, 3, points] flattened ([views, 6, points] with the points' voxel normals when
+    /// the network takes them, as the trainer's loader draws them), and the cloud's size
+    /// (voxels).
     pub(crate) fn pass_points(&self, task: Task, p: &NetworkMap, correction: f32, k: &Intrinsics, views: usize) -> Result<(Vec<f32>, usize), PassError> {
-        let (voxel, points) = match task {
-            Task::Shift => (self.shift_voxel, self.shift_points),
-            Task::Focal => (self.focal_voxel, self.focal_points),
+        let (voxel, points, radius) = match task {
+            Task::Shift => (self.shift_voxel, self.shift_points, self.shift_normals),
+            Task::Focal => (self.focal_voxel, self.focal_points, self.focal_normals),
         };
         // Fixed seeds: the same map always gives the same answer.
         let mut rng = crate::util::seed::rng(0, &[b"infer", task.name().as_bytes()]);
@@ -217,11 +226,21 @@ impl Pcm {
         }
         let xyz = cloud.xyz();
         let views = views.max(1);
-        let mut drawn = vec![0f32; views * 3 * points];
-        for (v, view) in drawn.chunks_exact_mut(3 * points).enumerate() {
-            draw_points(&xyz, points, &crate::util::seed::Stream::new(0, &[b"infer", task.name().as_bytes(), &(v as u64).to_le_bytes()]), view);
+        let index = (radius > 0).then(|| crate::geometry::normals::VoxelIndex::new(&cloud));
+        let rows = if radius > 0 { 6 } else { 3 };
+        let mut drawn = vec![0f32; views * rows * points];
+        for (v, view) in drawn.chunks_exact_mut(rows * points).enumerate() {
+            let picks = draw_picks(cloud.len(), points, &crate::util::seed::Stream::new(0, &[b"infer", task.name().as_bytes(), &(v as u64).to_le_bytes()]));
+            let (at, normals) = view.split_at_mut(3 * points);
+            gather(&xyz, &picks, at);
+            if let Some(index) = &index {
+                crate::geometry::normals::voxel_normals(&cloud, index, &picks, radius, normals);
+            }
             if v % 2 == 1 {
-                crate::store::loader::mirror_x(view);
+                crate::store::loader::mirror_x(at);
+                if radius > 0 {
+                    crate::store::loader::mirror_x(normals);
+                }
             }
         }
         Ok((drawn, cloud.len()))
@@ -232,11 +251,12 @@ impl Pcm {
     /// forward pass per member (batch norm in inference mode: rows do not see each other);
     /// an ensemble's is the mean of its members' answers, summed in member order.
     pub(crate) fn forward_rows(&self, task: Task, rows: &[f32], views: &[f64]) -> Result<Vec<f64>, PassError> {
-        let (points, nets) = match task {
-            Task::Shift => (self.shift_points, &self.shift),
-            Task::Focal => (self.focal_points, &self.focal),
+        let (points, nets, radius) = match task {
+            Task::Shift => (self.shift_points, &self.shift, self.shift_normals),
+            Task::Focal => (self.focal_points, &self.focal, self.focal_normals),
         };
-        let t = Tensor::from_slice(rows).view([-1, 3, points as i64]).to_device(self.device);
+        let channels = if radius > 0 { 6 } else { 3 };
+        let t = Tensor::from_slice(rows).view([-1, channels, points as i64]).to_device(self.device);
         let mut sum: Vec<f64> = Vec::new();
         for net in nets {
             let net = net.lock().expect("network lock");

@@ -46,6 +46,13 @@ pub struct ModelConfig {
     /// are what a wrong focal distorts, and a point network otherwise has to learn them.
     #[serde(default, skip_serializing_if = "is_zero")]
     pub normals: i64,
+    /// r > 0: each point's surface normal from the occupied voxels within r voxels of it in
+    /// the whole cloud it was drawn from ([`crate::geometry::normals`]), handed in by the
+    /// loader and the inference passes as rows 3-5 of the input (`[B, 6, N]`), joins its
+    /// features (3 channels); 0: none. Finer than `normals`, whose neighbours are the few
+    /// drawn points.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub voxel_normals: i64,
     /// What the focal network's scalar means ([`FocalOutput`]); the shift network's is its
     /// shift either way.
     #[serde(default, skip_serializing_if = "FocalOutput::is_ratio")]
@@ -104,16 +111,27 @@ pub fn focal_ratio_of(output: FocalOutput, y: f64, view: f64) -> f64 {
 }
 
 /// Input channels of each task's network (`docs/network.md`): shift xyz; focal xyz, x/z, y/z;
-/// either with the normals (3 more) when `normals` > 0.
-pub fn in_channels(task: Task, normals: i64) -> i64 {
+/// either with the normals (3 more) when `normals` or `voxel_normals` is > 0.
+pub fn in_channels(task: Task, config: &ModelConfig) -> i64 {
     let base = match task {
         Task::Shift => 3,
         Task::Focal => 5,
     };
-    if normals > 0 {
+    if config.normals > 0 || config.voxel_normals > 0 {
         base + 3
     } else {
         base
+    }
+}
+
+impl ModelConfig {
+    /// Rows of the network's input per point: xyz, then the voxel normals when it takes them.
+    pub fn input_rows(&self) -> usize {
+        if self.voxel_normals > 0 {
+            6
+        } else {
+            3
+        }
     }
 }
 
@@ -234,7 +252,7 @@ impl Pvcnn {
     pub fn new(vs: &nn::Path, task: Task, config: &ModelConfig) -> Result<Self, ModelError> {
         config.validate()?;
         let mut layers = Vec::new();
-        let mut c = in_channels(task, config.normals);
+        let mut c = in_channels(task, config);
         let root = vs / "layers";
         for (&[out, n, _], res) in config.blocks.iter().zip(config.voxel_grids()) {
             let out = ((out as f64 * config.width) as i64).max(1);
@@ -284,8 +302,14 @@ impl Pvcnn {
         focal_ratio(self.output(), &self.forward_t(xyz, train), view)
     }
 
-    pub fn forward_t(&self, xyz: &Tensor, train: bool) -> Tensor {
+    /// input `[B, 3, N]` (xyz), or `[B, 6, N]` (xyz, then the voxel normals) when the config
+    /// has `voxel_normals` -> `[B]`.
+    pub fn forward_t(&self, input: &Tensor, train: bool) -> Tensor {
+        let xyz = &input.narrow(1, 0, 3); // [B, 3, N]
         let mut x = input_features(self.task, xyz, self.config.normals); // [B, C_in, N]
+        if self.config.voxel_normals > 0 {
+            x = Tensor::cat(&[x, input.narrow(1, 3, 3)], 1);
+        }
         let mut grids: BTreeMap<i64, VoxelIndex> = BTreeMap::new();
         for layer in &self.layers {
             x = match layer {
@@ -338,6 +362,13 @@ impl ModelConfig {
         }
         if self.normals == 1 || self.normals == 2 || self.normals < 0 {
             return Err(format!("model.normals {}: a normal needs at least 3 neighbours (0 turns them off)", self.normals));
+        }
+        let most = crate::geometry::normals::MAX_RADIUS as i64;
+        if !(0..=most).contains(&self.voxel_normals) {
+            return Err(format!("model.voxel_normals {}: a radius in voxels from 1 to {most} (0 turns them off)", self.voxel_normals));
+        }
+        if self.normals > 0 && self.voxel_normals > 0 {
+            return Err("model.normals and model.voxel_normals are two kinds of normal: use one".into());
         }
         Ok(())
     }
@@ -421,7 +452,6 @@ mod tests {
         assert!(diff < 1e-4, "{diff}");
         // The features: focal xyz, x/z, y/z and the normals; the model takes them.
         assert_eq!(input_features(Task::Focal, &xyz, 8).size(), [1, 8, n]);
-        assert_eq!(in_channels(Task::Focal, 8), 8);
         let cfg = ModelConfig {
             blocks: vec![[8, 1, 4]],
             width: 1.0,
@@ -430,8 +460,14 @@ mod tests {
             pool: Pool::Max,
             head: vec![],
             normals: 8,
+            voxel_normals: 0,
             focal_output: Default::default(),
         };
-        assert!(cfg.validate().is_ok() && ModelConfig { normals: 2, ..cfg }.validate().is_err());
+        assert!(cfg.validate().is_ok() && ModelConfig { normals: 2, ..cfg.clone() }.validate().is_err());
+        assert_eq!(in_channels(Task::Focal, &cfg), 8);
+        let voxel = ModelConfig { normals: 0, voxel_normals: 3, ..cfg.clone() };
+        assert!(voxel.validate().is_ok() && voxel.input_rows() == 6 && in_channels(Task::Shift, &voxel) == 6);
+        assert!(ModelConfig { voxel_normals: 3, ..cfg.clone() }.validate().unwrap_err().0.contains("use one"));
+        assert!(ModelConfig { normals: 0, voxel_normals: 7, ..cfg }.validate().unwrap_err().0.contains("voxel_normals 7"));
     }
 }

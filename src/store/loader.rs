@@ -30,7 +30,26 @@ pub struct Batch {
     /// tan(vfov / 2) of the view each cloud was unprojected with, `[B]` (after the focal
     /// redraw; [`crate::model::FocalOutput`]).
     pub view: Vec<f32>,
+    /// The drawn points' surface normals, [B, 3, N] as `xyz` ([`PointDraw::normal_radius`]);
+    /// empty when not asked for.
+    pub normals: Vec<f32>,
     pub points: usize,
+}
+
+/// What the loader draws of each sample: `points` points, and with `normal_radius` > 0 the
+/// surface normal of each from the sample's whole stored cloud
+/// ([`crate::geometry::normals::voxel_normals`], within that many voxels).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct PointDraw {
+    pub points: usize,
+    pub normal_radius: usize,
+}
+
+impl PointDraw {
+    /// Points only.
+    pub fn points(points: usize) -> Self {
+        Self { points, normal_radius: 0 }
+    }
 }
 
 /// Cuts an epoch's sample ids into batches: shuffled with (seed, epoch) for training, in
@@ -64,9 +83,14 @@ pub fn shuffle_ids(ids: &mut [u64], s: &mut Stream) {
 ///
 /// Ties between keys (one in 2^64) go to the lower index.
 pub fn draw_points(xyz: &[Vec<f32>; 3], n: usize, s: &Stream, out: &mut [f32]) {
-    let count = xyz[0].len();
-    assert!(count > 0 && out.len() == 3 * n);
-    let picks: Vec<usize> = if count >= n {
+    let picks = draw_picks(xyz[0].len(), n, s);
+    gather(xyz, &picks, out);
+}
+
+/// The indices [`draw_points`] draws of a cloud of `count` points.
+pub fn draw_picks(count: usize, n: usize, s: &Stream) -> Vec<usize> {
+    assert!(count > 0);
+    if count >= n {
         let mut keyed: Vec<(u64, usize)> = (0..count).map(|i| (s.at(i as u64), i)).collect();
         if n > 0 && n < count {
             keyed.select_nth_unstable(n - 1);
@@ -80,10 +104,16 @@ pub fn draw_points(xyz: &[Vec<f32>; 3], n: usize, s: &Stream, out: &mut [f32]) {
         let mut keyed: Vec<(u64, usize, usize)> = all.enumerate().map(|(p, i)| (s.at((extra + p) as u64), p, i)).collect();
         sort_by_key_then_rest(&mut keyed, |k| k.0);
         keyed.into_iter().map(|(_, _, i)| i).collect()
-    };
+    }
+}
+
+/// Writes the rows of `rows` (`[3][count]`) at `picks` into out (`[3][picks.len()]`).
+pub fn gather(rows: &[Vec<f32>; 3], picks: &[usize], out: &mut [f32]) {
+    let n = picks.len();
+    assert_eq!(out.len(), 3 * n);
     for a in 0..3 {
-        let (row, src) = (&mut out[a * n..(a + 1) * n], &xyz[a]);
-        for (o, &i) in row.iter_mut().zip(&picks) {
+        let (row, src) = (&mut out[a * n..(a + 1) * n], &rows[a]);
+        for (o, &i) in row.iter_mut().zip(picks) {
             *o = src[i];
         }
     }
@@ -175,26 +205,45 @@ impl Augment {
 /// One sample's points and target for an epoch: the draw ([`draw_points`], stream
 /// (seed, "points", epoch, id)), then roll and mirror ([`Augment::apply`]) and the focal
 /// redraw, both with stream (seed, "augment", epoch, id). Epoch and id are little-endian u64.
-/// Returns the target and the view's tan(vfov / 2).
-pub fn draw_sample(samples: &TaskSamples, id: u64, points: usize, seed: u64, epoch: u64, augment: &Augment, out: &mut [f32]) -> Result<(f32, f32), StoreError> {
-    let cloud = samples.xyz(id)?;
+/// With `draw.normal_radius` > 0 the drawn points' normals go to `normals` (`[3][n]`), rolled
+/// and mirrored with them. Returns the target and the view's tan(vfov / 2).
+pub fn draw_sample(
+    samples: &TaskSamples,
+    id: u64,
+    draw: PointDraw,
+    (seed, epoch): (u64, u64),
+    augment: &Augment,
+    out: &mut [f32],
+    normals: &mut [f32],
+) -> Result<(f32, f32), StoreError> {
+    let cloud = samples.cloud(id)?;
     let (e, i) = (epoch.to_le_bytes(), id.to_le_bytes());
-    draw_points(&cloud, points, &Stream::new(seed, &[b"points", &e, &i]), out);
+    let picks = draw_picks(cloud.len(), draw.points, &Stream::new(seed, &[b"points", &e, &i]));
+    gather(&cloud.xyz(), &picks, out);
     let aug = Stream::new(seed, &[b"augment", &e, &i]);
     augment.apply(&aug, out);
+    if draw.normal_radius > 0 {
+        let index = crate::geometry::normals::VoxelIndex::new(&cloud);
+        crate::geometry::normals::voxel_normals(&cloud, &index, &picks, draw.normal_radius, normals);
+        // The same roll and mirror: directions turn as the points do about the optical axis.
+        augment.apply(&aug, normals);
+    }
     Ok(augment.redraw_focal(&aug, samples.target[id as usize], samples.view[id as usize], out))
 }
 
 /// Reads and samples one batch (the work a loader thread does).
-pub fn make_batch(samples: &TaskSamples, ids: &[u64], index: usize, points: usize, seed: u64, epoch: u64, augment: &Augment) -> Result<Batch, StoreError> {
+pub fn make_batch(samples: &TaskSamples, ids: &[u64], index: usize, draw: PointDraw, seed: u64, epoch: u64, augment: &Augment) -> Result<Batch, StoreError> {
+    let points = draw.points;
     let mut xyz = vec![0f32; ids.len() * 3 * points];
+    let mut normals = vec![0f32; if draw.normal_radius > 0 { ids.len() * 3 * points } else { 0 }];
     let (mut target, mut view) = (Vec::with_capacity(ids.len()), Vec::with_capacity(ids.len()));
     for (k, &id) in ids.iter().enumerate() {
-        let (t, v) = draw_sample(samples, id, points, seed, epoch, augment, &mut xyz[k * 3 * points..(k + 1) * 3 * points])?;
+        let nrm = if normals.is_empty() { &mut [][..] } else { &mut normals[k * 3 * points..(k + 1) * 3 * points] };
+        let (t, v) = draw_sample(samples, id, draw, (seed, epoch), augment, &mut xyz[k * 3 * points..(k + 1) * 3 * points], nrm)?;
         target.push(t);
         view.push(v);
     }
-    Ok(Batch { index, samples: ids.to_vec(), xyz, target, view, points })
+    Ok(Batch { index, samples: ids.to_vec(), xyz, target, view, normals, points })
 }
 
 /// Batches of one epoch, prepared ahead on `workers` threads, `depth` batches each at most.
@@ -209,7 +258,7 @@ impl Prefetcher {
     pub fn start(
         samples: Arc<TaskSamples>,
         batches: Vec<Vec<u64>>,
-        points: usize,
+        draw: PointDraw,
         seed: u64,
         epoch: u64,
         augment: Augment,
@@ -225,7 +274,7 @@ impl Prefetcher {
                 let (samples, batches) = (samples.clone(), batches.clone());
                 std::thread::spawn(move || {
                     for i in (w..batches.len()).step_by(workers) {
-                        let b = make_batch(&samples, &batches[i], i, points, seed, epoch, &augment);
+                        let b = make_batch(&samples, &batches[i], i, draw, seed, epoch, &augment);
                         let failed = b.is_err();
                         // The receiver is gone when the trainer stopped early: just stop.
                         if tx.send(b).is_err() || failed {
@@ -266,6 +315,8 @@ impl Iterator for Prefetcher {
 #[derive(Clone, Debug)]
 pub struct LoaderSpeed {
     pub points: usize,
+    /// The radius of the voxel normals drawn with the points (0: none).
+    pub normal_radius: usize,
     pub batch_size: usize,
     pub threads: usize,
     pub batches: usize,
@@ -280,8 +331,9 @@ impl std::fmt::Display for LoaderSpeed {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(
             f,
-            "{:>6} points, batch {:>3}, {} thread(s): {:>8.1} samples/s, {:>7.2} batches/s ({} batches in {:.2} s), peak RSS {}",
+            "{:>6} points{}, batch {:>3}, {} thread(s): {:>8.1} samples/s, {:>7.2} batches/s ({} batches in {:.2} s), peak RSS {}",
             self.points,
+            if self.normal_radius > 0 { format!(" with voxel normals (r = {})", self.normal_radius) } else { String::new() },
             self.batch_size,
             self.threads,
             self.samples_per_s,
@@ -298,7 +350,7 @@ impl std::fmt::Display for LoaderSpeed {
 pub fn measure_speed(
     samples: Arc<TaskSamples>,
     ids: &[u64],
-    points: usize,
+    draw: PointDraw,
     batch_size: usize,
     threads: usize,
     max_batches: usize,
@@ -310,12 +362,13 @@ pub fn measure_speed(
     reset_peak_rss();
     let t0 = std::time::Instant::now();
     let mut delivered = 0usize;
-    for b in Prefetcher::start(samples, batches, points, 0, 0, augment, threads, 4) {
+    for b in Prefetcher::start(samples, batches, draw, 0, 0, augment, threads, 4) {
         delivered += b?.samples.len();
     }
     let seconds = t0.elapsed().as_secs_f64();
     Ok(LoaderSpeed {
-        points,
+        points: draw.points,
+        normal_radius: draw.normal_radius,
         batch_size,
         threads,
         batches: n,

@@ -8,6 +8,7 @@ use zarrs::array::{Array, ArraySubset};
 use zarrs::filesystem::FilesystemStore;
 use zarrs::group::Group;
 
+use crate::geometry::voxel::VoxelCloud;
 use crate::sample::Task;
 
 use super::{serr, StoreError, FORMAT, FORMAT_VERSION};
@@ -208,14 +209,24 @@ impl TaskSamples {
         (0..self.len()).filter(|&i| self.count[i] > 0 && self.held_out[i] == held_out).map(|i| i as u64).collect()
     }
 
-    /// Sample i's points (voxel centres, normalised-depth units) as `[3][count]`.
-    pub fn xyz(&self, i: u64) -> Result<[Vec<f32>; 3], StoreError> {
+    /// Sample i's voxelised cloud as stored (voxel indices, grid corner and voxel edge).
+    pub fn cloud(&self, i: u64) -> Result<VoxelCloud, StoreError> {
         let n = self.count[i as usize] as u64;
         let subset = ArraySubset::new_with_ranges(&[i..i + 1, 0..3, 0..n]);
         let pts: Vec<u16> =
             self.points.retrieve_array_subset::<Vec<u16>>(&subset).map_err(|e| serr(&self.root, format!("{}/points sample {i}: {e}", self.task.name())))?;
-        let (o, vs) = (&self.origin[i as usize * 3..i as usize * 3 + 3], self.voxel_size[i as usize]);
+        let o = &self.origin[i as usize * 3..i as usize * 3 + 3];
         let n = n as usize;
-        Ok(std::array::from_fn(|a| pts[a * n..(a + 1) * n].iter().map(|&c| (o[a] as f32 + c as f32) * vs).collect()))
+        Ok(VoxelCloud {
+            voxel_size: self.voxel_size[i as usize],
+            origin: [o[0], o[1], o[2]],
+            coords: std::array::from_fn(|a| pts[a * n..(a + 1) * n].to_vec()),
+            before_cap: n,
+        })
+    }
+
+    /// Sample i's points (voxel centres, normalised-depth units) as `[3][count]`.
+    pub fn xyz(&self, i: u64) -> Result<[Vec<f32>; 3], StoreError> {
+        Ok(self.cloud(i)?.xyz())
     }
 }

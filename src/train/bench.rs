@@ -33,6 +33,7 @@ pub fn rust_step_seconds(spec: &BenchSpec, device: Device) -> (f64, i64) {
         pool: crate::model::Pool::Max,
         head: vec![],
         normals: 0,
+        voxel_normals: 0,
         focal_output: Default::default(),
     };
     let model = Pvcnn::new(&vs.root(), Task::Shift, &cfg).expect("valid bench model");

@@ -28,6 +28,10 @@ head = [128, 64]
 # k > 0: each point's surface normal from its k nearest drawn points joins its features
 # (3 more input channels); 0: none (the paper's).
 normals = 0
+# r > 0: each point's surface normal from the occupied voxels within r voxels of it in the
+# sample's whole cloud (not the drawn points), the same at inference; 3 more input channels.
+# 0: none. Use one of normals and voxel_normals.
+voxel_normals = 0
 # The focal network's scalar: "ratio" (a = f_input / f_true itself, the paper's), "log-ratio"
 # (ln a) or "true-fov" (ln tan(vfov_true / 2), turned into a with the input view's FOV, which
 # the network is handed instead of reading it off the cloud; docs/network.md). Either way the

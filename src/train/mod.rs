@@ -25,7 +25,7 @@ use tch::{nn, Device, Kind, Tensor};
 
 use crate::model::{parameter_count, FocalOutput, Pvcnn};
 use crate::sample::Task;
-use crate::store::loader::{epoch_batches, make_batch, mirror_x, Augment, Batch, Prefetcher};
+use crate::store::loader::{epoch_batches, make_batch, mirror_x, Augment, Batch, PointDraw, Prefetcher};
 use crate::store::{StoreReader, TaskSamples};
 use crate::util::plot::{LinePlot, Series};
 use crate::util::PathError;
@@ -105,10 +105,15 @@ pub fn parse_device(s: &str) -> Result<Device> {
     })
 }
 
-/// A batch as tensors on a device: xyz `[B, 3, N]`, target `[B]`, the views' tan(vfov / 2) `[B]`.
+/// A batch as tensors on a device: the network's input, xyz `[B, 3, N]` (with the voxel
+/// normals when the batch has them, `[B, 6, N]`), target `[B]`, the views' tan(vfov / 2) `[B]`.
 pub fn batch_tensors(b: &Batch, device: Device) -> (Tensor, Tensor, Tensor) {
     let n = b.samples.len() as i64;
-    let xyz = Tensor::from_slice(&b.xyz).view([n, 3, b.points as i64]).to_device(device);
+    let mut xyz = Tensor::from_slice(&b.xyz).view([n, 3, b.points as i64]);
+    if !b.normals.is_empty() {
+        xyz = Tensor::cat(&[xyz, Tensor::from_slice(&b.normals).view([n, 3, b.points as i64])], 1);
+    }
+    let xyz = xyz.to_device(device);
     (xyz, Tensor::from_slice(&b.target).to_device(device), Tensor::from_slice(&b.view).to_device(device))
 }
 
@@ -128,13 +133,15 @@ pub fn predict(
 ) -> Result<Vec<f32>> {
     let _no_grad = tch::no_grad_guard();
     let views = views.max(1);
+    let draw = PointDraw { points, normal_radius: model.config.voxel_normals as usize };
     let mut out = Vec::with_capacity(ids.len());
     for (i, chunk) in ids.chunks(batch_size.max(1)).enumerate() {
         let mut sum = vec![0f64; chunk.len()];
         for v in 0..views {
-            let mut b = make_batch(samples, chunk, i, points, seed, VALIDATION_EPOCH - v as u64, &Augment::NONE)?;
+            let mut b = make_batch(samples, chunk, i, draw, seed, VALIDATION_EPOCH - v as u64, &Augment::NONE)?;
             if v % 2 == 1 {
                 b.xyz.chunks_exact_mut(3 * points).for_each(mirror_x);
+                b.normals.chunks_exact_mut(3 * points).for_each(mirror_x);
             }
             let (xyz, _, view) = batch_tensors(&b, device);
             let pred = Vec::<f32>::try_from(model.predict_t(&xyz, &view, false).to_device(Device::Cpu))?;
@@ -290,6 +297,10 @@ fn focal_redraw(cfg: &TrainConfig, task: Task, build_config: &serde_json::Value,
     }
     if task != Task::Focal {
         return Err(TrainError::Setting(format!("data.augment_focal_redraw applies to the focal network only (this run trains {})", task.name())));
+    }
+    if cfg.model.voxel_normals > 0 {
+        // The redraw rescales x and y after the draw; the normals were made from the stored cloud.
+        return Err(TrainError::Setting("data.augment_focal_redraw rescales the drawn points, model.voxel_normals are of the stored cloud: use one".into()));
     }
     let focal = build_config.get("focal").cloned().ok_or_else(|| PathError::new(store, "store config has no [focal] section"))?;
     let focal: crate::sample::TaskConfig =
@@ -471,7 +482,16 @@ fn train_epoch(
     let (cfg, t0) = (&opts.config, Instant::now());
     let n_batches = batches.len();
     let pb = progress(opts.quiet, n_batches as u64, &format!("{} epoch {}/{}", opts.task.name(), epoch + 1, cfg.optim.epochs));
-    let loader = Prefetcher::start(samples.clone(), batches, cfg.data.points, cfg.seed, epoch, augment, cfg.data.loader_threads, cfg.data.prefetch_batches);
+    let loader = Prefetcher::start(
+        samples.clone(),
+        batches,
+        PointDraw { points: cfg.data.points, normal_radius: cfg.model.voxel_normals as usize },
+        cfg.seed,
+        epoch,
+        augment,
+        cfg.data.loader_threads,
+        cfg.data.prefetch_batches,
+    );
     let (mut loss_sum, mut seen, mut lr, mut wait) = (0.0, 0usize, 0.0, 0.0);
     let mut batches = loader.enumerate();
     loop {
@@ -652,6 +672,7 @@ mod tests {
             pool: Pool::Max,
             head: vec![8],
             normals: 0,
+            voxel_normals: 0,
             focal_output: Default::default(),
         };
         let model = Pvcnn::new(&vs.root(), Task::Shift, &cfg).unwrap();

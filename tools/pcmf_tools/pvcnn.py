@@ -160,6 +160,8 @@ class Pvcnn(nn.Module):
 
     def __init__(self, task, model):
         super().__init__()
+        if model.get("normals", 0) or model.get("voxel_normals", 0):
+            raise ValueError("model.normals / model.voxel_normals: this module takes xyz only (the normals are `pcmf`'s)")
         self.task = task
         self.max_mean = model["pool"] == "max-mean"
         self.layers = nn.ModuleList()

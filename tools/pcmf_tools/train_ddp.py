@@ -166,6 +166,8 @@ def main(argv=None):
         raise SystemExit("optim.ema_decay > 0: weight averaging is `pcmf train`'s only; set it to 0 here")
     if a.task == "focal" and cfg["model"].get("focal_output", "ratio") != "ratio":
         raise SystemExit(f"model.focal_output = {cfg['model']['focal_output']!r}: only `pcmf train` turns that output into the focal ratio; use \"ratio\" here")
+    if cfg["model"].get("voxel_normals", 0) or cfg["model"].get("normals", 0):
+        raise SystemExit("model.normals / model.voxel_normals: only `pcmf train` draws the points' normals; set them to 0 here")
     if cfg["optim"].get("loss", "l1") != "l1":
         raise SystemExit(f"optim.loss = {cfg['optim']['loss']!r}: only `pcmf train` has it; use \"l1\" here")
     data, optim = cfg["data"], cfg["optim"]
