@@ -669,6 +669,9 @@ fn evaluation_goes_through_the_users_path_on_a_stores_held_out_frames() {
     assert_eq!(rep.frames, 2 * n, "every frame at both crops");
     assert_eq!(rep.shift_rows[1..].iter().map(|b| b.n).sum::<usize>(), rep.frames);
     assert_eq!(rep.crop_rows.iter().map(|b| b.n).sum::<usize>(), rep.frames);
+    // The report names the range the shift network's outputs are clamped to.
+    assert_eq!(rep.shift_range, pcm.shift_range);
+    assert!(rep.shift_range[0] < 0.0 && rep.shift_range[1] > 0.0, "{:?}", rep.shift_range);
     // The true target's correction reconstructs the truth up to scale.
     for r in &rep.per_frame {
         assert!(r.absrel_true_target < 1e-6, "{} crop {}: {}", r.id, r.crop, r.absrel_true_target);

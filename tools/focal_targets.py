@@ -8,7 +8,9 @@ For each pair of shifted / unshifted (b = 0) runs:
 - the default recovery (`auto`): median |vFOV error| from 60 degrees (<= 5 deg) and the
   largest median focal error over the initial FOVs 20-70 (<= 10 %);
 - the shift: the share of the input's AbsRel removed (>= 50 %), AbsRel left at b = 0 (<= 2 %),
-  and the sources whose shifted maps the correction made worse (none).
+  and the sources whose shifted maps the correction made worse (none);
+- the networks alone split by whether the map's true shift lies within the shift network's
+  training range (beyond it the passes see a cloud still bent), and at b = 0.
 
     python3 tools/focal_targets.py OUT/bench-focal
 """
@@ -75,9 +77,39 @@ def main():
         for src, frames in sorted(by.items()):
             net = median([method(f, "converge")["focal_rel_error"] for f in frames])
             auto = median([method(f, "auto")["focal_rel_error"] for f in frames])
-            # f = 0.5 h / tan(fov / 2): the constant's focal over the true one.
-            const = median([abs(math.tan(math.radians(f["true_fov_deg"]) / 2) / math.tan(math.radians(best) / 2) - 1) for f in frames])
+            const = constant_error(frames, best)
             print(f"| {label} | {src} | {len(frames)} | {100 * net:.1f} % | {100 * auto:.1f} % | {100 * const:.1f} % |")
+    # The networks alone by whether the shift network can reach the map's true shift (its
+    # outputs are clamped to its training range), and on the maps that need no correction;
+    # beside each, the set's best constant FOV on those maps.
+    print()
+    print("| maps | shift range | networks alone (converged / one round), true T within the range | constant | n | beyond it | constant | n | b = 0 | constant |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for label, shifted, unshifted in PAIRS:
+        s, z = load(out / shifted), load(out / unshifted)
+        if s is None or z is None or "shift_range" not in s:
+            continue
+        lo, hi = s["shift_range"]
+        parts = [[f for f in s["per_frame"] if (lo <= f["true_target"] <= hi) == inside] for inside in (True, False)]
+        best = s["best_constant_fov"]
+        cells = [nets_and_constant(frames, best) + f" | {len(frames)}" for frames in parts] + [nets_and_constant(z["per_frame"], best)]
+        print(f"| {label} | [{lo:.2f}, {hi:.2f}] | {' | '.join(cells)} |")
+
+
+def nets_and_constant(frames, best):
+    """Table cells: the networks alone (converged / one round) and the constant FOV `best`."""
+    if not frames:
+        return "- | -"
+    conv = median([method(f, "converge")["focal_rel_error"] for f in frames])
+    one = median([method(f, "reference")["focal_rel_error"] for f in frames])
+    return f"{100 * conv:.1f} / {100 * one:.1f} % | {100 * constant_error(frames, best):.1f} %"
+
+
+def constant_error(frames, best):
+    """The median focal error of the constant FOV `best` on `frames`: f = 0.5 h / tan(fov / 2),
+    so the constant's focal over the true one is tan(true / 2) / tan(best / 2)."""
+    return median([abs(math.tan(math.radians(f["true_fov_deg"]) / 2) / math.tan(math.radians(best) / 2) - 1) for f in frames])
+
 
 if __name__ == "__main__":
     main()

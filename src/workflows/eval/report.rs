@@ -208,6 +208,10 @@ pub struct Report {
     /// The constant-shift predictor's T (the mean training target; per map at most the
     /// shift cap, as the network's output).
     pub constant_target: f64,
+    /// The shift network's training target range, which its outputs are clamped to: maps
+    /// whose true T lies beyond it cannot be corrected by the networks alone.
+    #[serde(default)]
+    pub shift_range: [f64; 2],
     /// All maps first, then by true-shift bin.
     pub shift_rows: Vec<ShiftRow>,
     /// By crop (only when several crops are evaluated).

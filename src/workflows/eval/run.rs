@@ -336,6 +336,7 @@ pub fn evaluate(pcm: &Pcm, frames: Vec<Box<dyn Fn() -> Result<Frame> + Send + Sy
         crops: opts.crops.clone(),
         initial_fov: opts.initial_fov,
         constant_target: constant,
+        shift_range: pcm.shift_range,
         shift_rows,
         crop_rows,
         source_rows,
