@@ -1190,7 +1190,7 @@ fn pcmf_infer_takes_the_recovery_method_and_order() {
 
 #[test]
 fn a_voxel_normal_focal_network_sees_the_normals_of_the_cloud_it_is_shown() {
-    use pcm_factory::geometry::normals::{voxel_normals, VoxelIndex};
+    use pcm_factory::geometry::normals::{voxel_normals, VoxelKeys};
     use pcm_factory::sample::network_cloud;
     use pcm_factory::store::loader::{draw_picks, gather};
     use pcm_factory::util::seed::{rng, Stream};
@@ -1211,7 +1211,7 @@ fn a_voxel_normal_focal_network_sees_the_normals_of_the_cloud_it_is_shown() {
     let picks = draw_picks(cloud.len(), n, &Stream::new(0, &[b"infer", b"focal", &0u64.to_le_bytes()]));
     let mut rows = vec![0f32; 6 * n];
     gather(&cloud.xyz(), &picks, &mut rows[..3 * n]);
-    voxel_normals(&cloud, &VoxelIndex::new(&cloud), &picks, 6, &mut rows[3 * n..]);
+    voxel_normals(&cloud, &VoxelKeys::new(&cloud), &picks, 6, &mut rows[3 * n..]);
     let answer = |rows: &[f32]| {
         let t = tch::Tensor::from_slice(rows).view([1, 6, n as i64]).to_device(common::device());
         tch::no_grad(|| l.model.forward_t(&t, false)).double_value(&[0])

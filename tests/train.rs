@@ -351,7 +351,7 @@ fn balanced_fov_weights_train_the_focal_network_only_and_not_beside_the_focal_re
 
 #[test]
 fn voxel_normals_are_those_of_the_stored_cloud_at_the_drawn_points_and_turn_with_the_roll() {
-    use pcm_factory::geometry::normals::{voxel_normals, VoxelIndex};
+    use pcm_factory::geometry::normals::{voxel_normals, VoxelKeys};
     use pcm_factory::store::loader::draw_picks;
     use pcm_factory::util::seed::Stream;
     let (samples, train_ids, _, _) = open_task(&store(), Task::Focal).unwrap();
@@ -367,7 +367,7 @@ fn voxel_normals_are_those_of_the_stored_cloud_at_the_drawn_points_and_turn_with
         let cloud = samples.cloud(id).unwrap();
         let picks = draw_picks(cloud.len(), n, &Stream::new(9, &[b"points", &2u64.to_le_bytes(), &id.to_le_bytes()]));
         let mut want = vec![0f32; 3 * n];
-        voxel_normals(&cloud, &VoxelIndex::new(&cloud), &picks, 6, &mut want);
+        voxel_normals(&cloud, &VoxelKeys::new(&cloud), &picks, 6, &mut want);
         assert_eq!(&plain.normals[k * 3 * n..(k + 1) * 3 * n], &want[..], "sample {id}");
         for j in 0..n {
             let g: Vec<f32> = (0..3).map(|a| want[a * n + j]).collect();

@@ -17,7 +17,7 @@ pub const MAX_RADIUS: usize = 6;
 
 /// A cloud's voxels as sorted keys z << 32 | y << 16 | x (the order [`VoxelCloud`] keeps them
 /// in), for range look-ups along x.
-pub struct VoxelIndex {
+pub struct VoxelKeys {
     keys: Vec<u64>,
 }
 
@@ -25,7 +25,7 @@ fn key(x: u64, y: u64, z: u64) -> u64 {
     (z << 32) | (y << 16) | x
 }
 
-impl VoxelIndex {
+impl VoxelKeys {
     pub fn new(cloud: &VoxelCloud) -> Self {
         let [x, y, z] = &cloud.coords;
         let mut keys: Vec<u64> = (0..cloud.len()).map(|i| key(x[i] as u64, y[i] as u64, z[i] as u64)).collect();
@@ -52,7 +52,7 @@ impl VoxelIndex {
 /// (n . p <= 0 for the voxel centre p; the camera sits at the origin). A voxel whose
 /// neighbourhood is no surface (fewer than 3 voxels, or all on a line) gets (0, 0, 0): no
 /// direction, which the network can tell apart from every unit normal.
-pub fn voxel_normals(cloud: &VoxelCloud, index: &VoxelIndex, picks: &[usize], radius: usize, out: &mut [f32]) {
+pub fn voxel_normals(cloud: &VoxelCloud, index: &VoxelKeys, picks: &[usize], radius: usize, out: &mut [f32]) {
     let (r, m) = (radius.min(MAX_RADIUS) as i64, picks.len());
     assert_eq!(out.len(), 3 * m);
     for (j, &i) in picks.iter().enumerate() {
@@ -75,7 +75,7 @@ pub fn voxel_normals(cloud: &VoxelCloud, index: &VoxelIndex, picks: &[usize], ra
 
 /// The direction of least spread of the occupied voxels within `r` of `c`, if they span a
 /// surface.
-fn normal_at(index: &VoxelIndex, c: [i64; 3], r: i64) -> Option<Vector3<f64>> {
+fn normal_at(index: &VoxelKeys, c: [i64; 3], r: i64) -> Option<Vector3<f64>> {
     let (mut n, mut s1, mut s2) = (0u32, [0i64; 3], [[0i64; 3]; 3]);
     for dz in -r..=r {
         for dy in -r..=r {
@@ -142,7 +142,7 @@ mod tests {
     /// The cloud of `pts` and every voxel's normal.
     fn normals_of(pts: &[[f32; 3]], voxel: f32, radius: usize) -> (VoxelCloud, Vec<[f32; 3]>) {
         let cloud = voxelise(pts, voxel, usize::MAX, &mut rand_chacha::ChaCha8Rng::seed_from_u64(0)).unwrap();
-        let idx = VoxelIndex::new(&cloud);
+        let idx = VoxelKeys::new(&cloud);
         let picks: Vec<usize> = (0..cloud.len()).collect();
         let mut n = vec![0f32; 3 * picks.len()];
         voxel_normals(&cloud, &idx, &picks, radius, &mut n);

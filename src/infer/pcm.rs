@@ -226,7 +226,7 @@ impl Pcm {
         }
         let xyz = cloud.xyz();
         let views = views.max(1);
-        let index = (radius > 0).then(|| crate::geometry::normals::VoxelIndex::new(&cloud));
+        let index = (radius > 0).then(|| crate::geometry::normals::VoxelKeys::new(&cloud));
         let rows = if radius > 0 { 6 } else { 3 };
         let mut drawn = vec![0f32; views * rows * points];
         for (v, view) in drawn.chunks_exact_mut(rows * points).enumerate() {

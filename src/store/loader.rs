@@ -223,7 +223,7 @@ pub fn draw_sample(
     let aug = Stream::new(seed, &[b"augment", &e, &i]);
     augment.apply(&aug, out);
     if draw.normal_radius > 0 {
-        let index = crate::geometry::normals::VoxelIndex::new(&cloud);
+        let index = crate::geometry::normals::VoxelKeys::new(&cloud);
         crate::geometry::normals::voxel_normals(&cloud, &index, &picks, draw.normal_radius, normals);
         // The same roll and mirror: directions turn as the points do about the optical axis.
         augment.apply(&aug, normals);
