@@ -42,6 +42,9 @@ pub struct Pcm {
     /// The radius of each task's voxel normals ([`crate::model::ModelConfig::voxel_normals`]; 0: none).
     shift_normals: usize,
     focal_normals: usize,
+    /// Rows of each task's network input per point ([`crate::model::ModelConfig::input_rows`]).
+    shift_rows: usize,
+    focal_rows: usize,
     /// The ranges of the targets the networks were trained on; their outputs are clamped
     /// to them (a network says nothing reliable outside its training range, and a focal
     /// ratio <= 0 from a poorly trained network would be meaningless).
@@ -121,6 +124,7 @@ impl Pcm {
         let (shift_mean, focal_mean) = (s0.meta.store.target_mean, f0.meta.store.target_mean);
         let (shift_points, focal_points) = (s0.meta.train.data.points, f0.meta.train.data.points);
         let (shift_normals, focal_normals) = (s0.model.config.voxel_normals as usize, f0.model.config.voxel_normals as usize);
+        let (shift_rows, focal_rows) = (s0.model.config.input_rows(), f0.model.config.input_rows());
         drop((s0, f0));
         if sc.normalisation.map != fc.normalisation.map {
             return Err(InferError::Networks(format!(
@@ -145,6 +149,8 @@ impl Pcm {
             focal_points,
             shift_normals,
             focal_normals,
+            shift_rows,
+            focal_rows,
             shift,
             focal,
             device,
@@ -213,9 +219,9 @@ impl Pcm {
     /// the network takes them, as the trainer's loader draws them), and the cloud's size
     /// (voxels).
     pub(crate) fn pass_points(&self, task: Task, p: &NetworkMap, correction: f32, k: &Intrinsics, views: usize) -> Result<(Vec<f32>, usize), PassError> {
-        let (voxel, points, radius) = match task {
-            Task::Shift => (self.shift_voxel, self.shift_points, self.shift_normals),
-            Task::Focal => (self.focal_voxel, self.focal_points, self.focal_normals),
+        let (voxel, points, radius, rows) = match task {
+            Task::Shift => (self.shift_voxel, self.shift_points, self.shift_normals, self.shift_rows),
+            Task::Focal => (self.focal_voxel, self.focal_points, self.focal_normals, self.focal_rows),
         };
         // Fixed seeds: the same map always gives the same answer.
         let mut rng = crate::util::seed::rng(0, &[b"infer", task.name().as_bytes()]);
@@ -227,7 +233,6 @@ impl Pcm {
         let xyz = cloud.xyz();
         let views = views.max(1);
         let index = (radius > 0).then(|| crate::geometry::normals::VoxelKeys::new(&cloud));
-        let rows = if radius > 0 { 6 } else { 3 };
         let mut drawn = vec![0f32; views * rows * points];
         for (v, view) in drawn.chunks_exact_mut(rows * points).enumerate() {
             let picks = draw_picks(cloud.len(), points, &crate::util::seed::Stream::new(0, &[b"infer", task.name().as_bytes(), &(v as u64).to_le_bytes()]));
@@ -251,12 +256,11 @@ impl Pcm {
     /// forward pass per member (batch norm in inference mode: rows do not see each other);
     /// an ensemble's is the mean of its members' answers, summed in member order.
     pub(crate) fn forward_rows(&self, task: Task, rows: &[f32], views: &[f64]) -> Result<Vec<f64>, PassError> {
-        let (points, nets, radius) = match task {
-            Task::Shift => (self.shift_points, &self.shift, self.shift_normals),
-            Task::Focal => (self.focal_points, &self.focal, self.focal_normals),
+        let (points, nets, channels) = match task {
+            Task::Shift => (self.shift_points, &self.shift, self.shift_rows),
+            Task::Focal => (self.focal_points, &self.focal, self.focal_rows),
         };
-        let channels = if radius > 0 { 6 } else { 3 };
-        let t = Tensor::from_slice(rows).view([-1, channels, points as i64]).to_device(self.device);
+        let t = Tensor::from_slice(rows).view([-1, channels as i64, points as i64]).to_device(self.device);
         let mut sum: Vec<f64> = Vec::new();
         for net in nets {
             let net = net.lock().expect("network lock");
