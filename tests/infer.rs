@@ -1035,10 +1035,22 @@ fn pcmf_eval_takes_a_configs_sources_metric_shifts_and_crops() {
     let (fw, fh) = (whole["true_fov_deg"].as_f64().unwrap(), half["true_fov_deg"].as_f64().unwrap());
     // Same focal over half the height: tan(fov / 2) halves.
     assert!(((fh / 2.0).to_radians().tan() - 0.5 * (fw / 2.0).to_radians().tan()).abs() < 1e-9, "{fw} -> {fh}");
+    // D* over a range of the user's instead of the shift network's own: the same test maps
+    // for networks trained on other ranges; the rest of the network's distribution stays.
+    let o = run(&["--shift-draw", "-0.2"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let rep: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    let trained = Pcm::load(&shift, &focal, common::device()).unwrap().shift_draws;
+    assert_eq!(rep["shift"]["relative"]["range"], serde_json::json!([-0.2, -0.2]));
+    assert_eq!(rep["shift"]["relative"]["identity_share"].as_f64().unwrap_or(0.0), trained.identity_share);
+    let draws: Vec<f64> = rep["per_frame"].as_array().unwrap().iter().map(|f| f["shift_draw"].as_f64().unwrap()).collect();
+    assert!(draws.iter().all(|d| (*d as f32 == -0.2) || (trained.identity_share > 0.0 && *d == 0.0)) && draws.contains(&-0.2), "{draws:?}");
     // Bad options: one line, naming the problem.
-    let o = run(&["--crop", "1.5"]);
-    let e = String::from_utf8_lossy(&o.stderr);
-    assert!(!o.status.success() && e.contains("--crop") && e.trim().lines().count() == 1, "{e}");
+    for (bad, named) in [(&["--crop", "1.5"][..], "--crop"), (&["--shift-m", "1", "--shift-draw", "0.5"][..], "--shift-draw")] {
+        let o = run(bad);
+        let e = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success() && e.contains(named) && e.trim().lines().count() == 1, "{bad:?}: {e}");
+    }
 }
 
 /// A disparity store of box rooms (samples from the truth's disparity) and a shift and

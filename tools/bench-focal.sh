@@ -7,7 +7,8 @@
 #   2. the dense real scene groups configs/real-mix.toml holds out (Kinect v1, a RealSense-class
 #      tabletop camera, PhoXi, Azure Kinect, ETH3D outdoors), the same crops and shifts;
 #   3. the run's held-out renders (its store's held-out frames of the rendered sources), D*
-#      from the training distribution, and b = 0.
+#      over the paper's U(-0.25, 0.8) whatever range the shift network was trained on (the
+#      same maps for every pair), and b = 0.
 # Every map is recovered from 60 degrees, the validation frames also from every initial FOV
 # 20-70 (the sweep); then
 # tools/focal_targets.py prints the networks alone (--focal-method net: passes until the focal
@@ -33,7 +34,7 @@ for s in tum-fr1xyz uoc-tabletopdemo gqcnn-phoxi graspnet-example eth3d-playgrou
 # The larger sets from 60 degrees only (no sweep: a sixth of the time).
 "${pcmf[@]}" eval --quiet --no-sweep "${held[@]}" "${nets[@]}" --crop 1,0.7,0.5 --shift-m 0.5,4 --out "$out/held-out-real" > /dev/null
 "${pcmf[@]}" eval --quiet --no-sweep "${held[@]}" "${nets[@]}" --crop 1,0.7,0.5 --shift-m 0 --out "$out/held-out-real-b0" > /dev/null
-"${pcmf[@]}" eval --quiet --no-sweep --store "$run/store.zarr" --only rendered "${nets[@]}" --out "$out/renders" > /dev/null
+"${pcmf[@]}" eval --quiet --no-sweep --store "$run/store.zarr" --only rendered "${nets[@]}" --shift-draw=-0.25,0.8 --out "$out/renders" > /dev/null
 "${pcmf[@]}" eval --quiet --no-sweep --store "$run/store.zarr" --only rendered "${nets[@]}" --shift-m 0 --out "$out/renders-b0" > /dev/null
 python3 tools/focal_targets.py "$out"
 echo "reports: $out/*/report.md"

@@ -53,6 +53,10 @@ pub struct Args {
     /// networks the disparity shift c = K median(1 / d) (0: the map is right).
     #[arg(long, value_delimiter = ',', num_args = 1..=2, value_name = "K")]
     shift_share: Option<Vec<f64>>,
+    /// D* over this range instead (LO,HI or one value), drawn as the shift network's training
+    /// distribution draws it: the same test maps for shift networks trained on other ranges.
+    #[arg(long, value_delimiter = ',', num_args = 1..=2, value_name = "D", allow_negative_numbers = true)]
+    shift_draw: Option<Vec<f64>>,
     /// The kind of test maps: the networks' own by default; naming the other is refused.
     #[arg(long, value_enum)]
     map: Option<MapArg>,
@@ -99,7 +103,7 @@ pub fn run(a: Args) -> Result<()> {
     if let Some(m) = a.map {
         pcm.accepts(m.into()).map_err(|e| anyhow::anyhow!("{e}: {}", a.shift_model[0].display()))?;
     }
-    let shift = TestShift::from_cli(a.shift_m.as_deref(), a.shift_share.as_deref(), pcm.shift_draws)?;
+    let shift = TestShift::from_cli(a.shift_m.as_deref(), a.shift_share.as_deref(), a.shift_draw.as_deref(), pcm.shift_draws)?;
     if matches!(shift, TestShift::Metric(_)) && pcm.map_kind() == pcm_factory::sample::MapKind::Disparity {
         bail!("--shift-m is a depth shift in metres; the networks take disparity maps: give --shift-share K (a share of the median disparity)");
     }

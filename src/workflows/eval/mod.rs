@@ -52,19 +52,22 @@ pub enum TestShift {
 }
 
 impl TestShift {
-    /// `--shift-m` (metres, depth maps) or `--shift-share` (a share of the map's median),
-    /// each one value or LO,HI; neither: `trained`.
-    pub fn from_cli(shift_m: Option<&[f64]>, share: Option<&[f64]>, trained: TaskConfig) -> Result<Self> {
+    /// `--shift-m` (metres, depth maps), `--shift-share` (a share of the map's median) or
+    /// `--shift-draw` (D* over another range, drawn as `trained` draws it), each one value or
+    /// LO,HI; none: `trained`, the shift network's own training distribution. A fixed
+    /// `--shift-draw` lets networks trained on different ranges be scored on the same maps.
+    pub fn from_cli(shift_m: Option<&[f64]>, share: Option<&[f64]>, draw: Option<&[f64]>, trained: TaskConfig) -> Result<Self> {
         let range = |v: &[f64], flag: &str| match v {
             [b] => Ok([*b, *b]),
             [lo, hi] if lo <= hi => Ok([*lo, *hi]),
             v => Err(WorkflowError::Usage(format!("{flag} {v:?} is not LO,HI"))),
         };
-        Ok(match (shift_m, share) {
-            (Some(_), Some(_)) => return Err(WorkflowError::Usage("give --shift-m or --shift-share, not both".into())),
-            (Some(v), None) => TestShift::Metric(range(v, "--shift-m")?),
-            (None, Some(v)) => TestShift::Share(range(v, "--shift-share")?),
-            (None, None) => TestShift::Relative(trained),
+        Ok(match (shift_m, share, draw) {
+            (Some(v), None, None) => TestShift::Metric(range(v, "--shift-m")?),
+            (None, Some(v), None) => TestShift::Share(range(v, "--shift-share")?),
+            (None, None, Some(v)) => TestShift::Relative(TaskConfig { range: range(v, "--shift-draw")?, ..trained }),
+            (None, None, None) => TestShift::Relative(trained),
+            _ => return Err(WorkflowError::Usage("give one of --shift-m, --shift-share, --shift-draw".into())),
         })
     }
 
