@@ -10,7 +10,10 @@ For each pair of shifted / unshifted (b = 0) runs:
 - the shift: the share of the input's AbsRel removed (>= 50 %), AbsRel left at b = 0 (<= 2 %),
   and the sources whose shifted maps the correction made worse (none);
 - the networks alone split by whether the map's true shift lies within the shift network's
-  training range (beyond it the passes see a cloud still bent), and at b = 0.
+  training range (beyond it the passes see a cloud still bent), and at b = 0;
+- the networks alone split by whether their passes settled (a focal pass within the tolerance
+  of 1) before the last pass: a settled recovery that is far off is a biased fixed point, an
+  unsettled one a chain that wanders.
 
     python3 tools/focal_targets.py OUT/bench-focal
 """
@@ -94,6 +97,16 @@ def main():
         best = s["best_constant_fov"]
         cells = [nets_and_constant(frames, best) + f" | {len(frames)}" for frames in parts] + [nets_and_constant(z["per_frame"], best)]
         print(f"| {label} | [{lo:.2f}, {hi:.2f}] | {' | '.join(cells)} |")
+    print()
+    print("| maps | networks alone (converged / one round), passes settled | constant | n | not settled | constant | n |")
+    print("|---|---|---|---|---|---|---|")
+    for label, shifted, _ in PAIRS:
+        s = load(out / shifted)
+        if s is None:
+            continue
+        parts = [[f for f in s["per_frame"] if method(f, "converge")["converged"] == settled] for settled in (True, False)]
+        best = s["best_constant_fov"]
+        print(f"| {label} | {' | '.join(nets_and_constant(frames, best) + f' | {len(frames)}' for frames in parts)} |")
 
 
 def nets_and_constant(frames, best):
