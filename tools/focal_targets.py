@@ -69,10 +69,7 @@ def main():
     print()
     print("| maps | source | n | networks alone: median focal error | auto | best constant FOV of the set |")
     print("|---|---|---|---|---|---|")
-    for label, shifted, _ in PAIRS:
-        s = load(out / shifted)
-        if s is None:
-            continue
+    for label, s, _ in sets(out):
         by = {}
         for f in s["per_frame"]:
             by.setdefault(f["source"], []).append(f)
@@ -88,9 +85,8 @@ def main():
     print()
     print("| maps | shift range | networks alone (converged / one round), true T within the range | constant | n | beyond it | constant | n | b = 0 | constant |")
     print("|---|---|---|---|---|---|---|---|---|---|")
-    for label, shifted, unshifted in PAIRS:
-        s, z = load(out / shifted), load(out / unshifted)
-        if s is None or z is None or "shift_range" not in s:
+    for label, s, z in sets(out):
+        if z is None or "shift_range" not in s:
             continue
         lo, hi = s["shift_range"]
         parts = [[f for f in s["per_frame"] if (lo <= f["true_target"] <= hi) == inside] for inside in (True, False)]
@@ -100,13 +96,18 @@ def main():
     print()
     print("| maps | networks alone (converged / one round), passes settled | constant | n | not settled | constant | n |")
     print("|---|---|---|---|---|---|---|")
-    for label, shifted, _ in PAIRS:
-        s = load(out / shifted)
-        if s is None:
-            continue
+    for label, s, _ in sets(out):
         parts = [[f for f in s["per_frame"] if method(f, "converge")["converged"] == settled] for settled in (True, False)]
         best = s["best_constant_fov"]
         print(f"| {label} | {' | '.join(nets_and_constant(frames, best) + f' | {len(frames)}' for frames in parts)} |")
+
+
+def sets(out):
+    """(label, shifted report, b = 0 report or None) of each set whose shifted run is there."""
+    for label, shifted, unshifted in PAIRS:
+        s = load(out / shifted)
+        if s is not None:
+            yield label, s, load(out / unshifted)
 
 
 def nets_and_constant(frames, best):
