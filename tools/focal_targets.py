@@ -13,7 +13,8 @@ For each pair of shifted / unshifted (b = 0) runs:
   training range (beyond it the passes see a cloud still bent), and at b = 0;
 - the networks alone split by whether their passes settled (a focal pass within the tolerance
   of 1) before the last pass: a settled recovery that is far off is a biased fixed point, an
-  unsettled one a chain that wanders.
+  unsettled one a chain that wanders; and the median over all maps of a rule that takes the
+  single round's answer where the passes did not settle.
 
     python3 tools/focal_targets.py OUT/bench-focal
 """
@@ -94,12 +95,13 @@ def main():
         cells = [nets_and_constant(frames, best) + f" | {len(frames)}" for frames in parts] + [nets_and_constant(z["per_frame"], best)]
         print(f"| {label} | [{lo:.2f}, {hi:.2f}] | {' | '.join(cells)} |")
     print()
-    print("| maps | networks alone (converged / one round), passes settled | constant | n | not settled | constant | n |")
-    print("|---|---|---|---|---|---|---|")
+    print("| maps | networks alone (converged / one round), passes settled | constant | n | not settled | constant | n | all maps: the single round where the passes did not settle |")
+    print("|---|---|---|---|---|---|---|---|")
     for label, s, _ in sets(out):
         parts = [[f for f in s["per_frame"] if method(f, "converge")["converged"] == settled] for settled in (True, False)]
         best = s["best_constant_fov"]
-        print(f"| {label} | {' | '.join(nets_and_constant(frames, best) + f' | {len(frames)}' for frames in parts)} |")
+        fallback = median([method(f, "converge" if method(f, "converge")["converged"] else "reference")["focal_rel_error"] for f in s["per_frame"]])
+        print(f"| {label} | {' | '.join(nets_and_constant(frames, best) + f' | {len(frames)}' for frames in parts)} | {100 * fallback:.1f} % |")
 
 
 def sets(out):
