@@ -1028,16 +1028,16 @@ fn pcmf_eval_takes_a_configs_sources_metric_shifts_and_crops() {
     for f in rep["per_frame"].as_array().unwrap() {
         assert_eq!(f["shift_draw"], 1.0);
         assert!(f["absrel_input"].as_f64().unwrap() > 0.01 && f["absrel_true_target"].as_f64().unwrap() < 1e-6);
-        // The networks' focal error after each focal pass: the reference's round has two,
+        // The FOV after each of the networks' focal passes: the reference's round has two,
         // the converged order up to its most, and the last is the recovery's own.
         let method = |key: &str| f["methods"].as_array().unwrap().iter().find(|m| m["key"] == key).unwrap().clone();
         for (key, most) in [("reference", 2), ("converge", RecoverOptions::default().max_passes)] {
             let m = method(key);
-            let path: Vec<f64> = m["focal_passes_rel_error"].as_array().unwrap().iter().map(|e| e.as_f64().unwrap()).collect();
+            let path: Vec<f64> = m["focal_passes_fov_deg"].as_array().unwrap().iter().map(|e| e.as_f64().unwrap()).collect();
             assert!(path.len() >= 2 && path.len() <= most, "{key}: {path:?}");
-            assert_eq!(*path.last().unwrap(), m["focal_rel_error"].as_f64().unwrap(), "{key}");
+            assert_eq!(*path.last().unwrap(), m["recovered_fov_deg"].as_f64().unwrap(), "{key}");
         }
-        assert!(method("planes")["focal_passes_rel_error"].as_array().unwrap().is_empty());
+        assert!(method("planes")["focal_passes_fov_deg"].as_array().unwrap().is_empty());
     }
     let half = rep["per_frame"].as_array().unwrap().iter().find(|f| f["crop"] == 0.5).unwrap();
     assert_eq!((half["width"].as_u64(), half["height"].as_u64()), (Some(32), Some(24)));

@@ -18,11 +18,12 @@ pub struct MethodResult {
     /// [`crate::infer::Recovery::converged`]).
     pub passes: usize,
     pub converged: bool,
-    /// The relative focal error after each focal pass of the networks (empty where no
-    /// network set the focal), so rules over the passes (stop when they wander, keep the
-    /// first round) can be scored from a report without running it again.
+    /// The vertical FOV (deg) after each focal pass of the networks (empty where no network
+    /// set the focal): with `initial_fov` and `true_fov_deg`, each pass's correction and
+    /// error, so rules over the passes (stop when they wander, keep the first round) can be
+    /// scored from a report without running it again.
     #[serde(default)]
-    pub focal_passes_rel_error: Vec<f64>,
+    pub focal_passes_fov_deg: Vec<f64>,
     /// From each initial FOV of the sweep.
     pub sweep_rel_error: Vec<f64>,
     pub sweep_fov_error_deg: Vec<f64>,

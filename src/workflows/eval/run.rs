@@ -154,7 +154,7 @@ fn score(pcm: &Pcm, t: TestMap, recoveries: Vec<Vec<Result<Recovery>>>, opts: &E
             recovered_fov_deg: r.fov_vertical_deg,
             passes: r.steps.len(),
             converged: r.converged,
-            focal_passes_rel_error: r.steps.iter().filter(|s| s.network == "focal").map(|s| errors(s.focal_px).0).collect(),
+            focal_passes_fov_deg: r.steps.iter().filter(|s| s.network == "focal").map(|s| fov_from_focal(s.focal_px, h)).collect(),
             sweep_rel_error: sweep_rel,
             sweep_fov_error_deg: sweep_fov,
             focal_by: r.decision.focal.to_string(),
