@@ -100,7 +100,7 @@ def main():
     for label, s, _ in sets(out):
         parts = [[f for f in s["per_frame"] if method(f, "converge")["converged"] == settled] for settled in (True, False)]
         best = s["best_constant_fov"]
-        fallback = median([method(f, "converge" if method(f, "converge")["converged"] else "reference")["focal_rel_error"] for f in s["per_frame"]])
+        fallback = median([method(f, "converge")["focal_rel_error"] for f in parts[0]] + [method(f, "reference")["focal_rel_error"] for f in parts[1]])
         print(f"| {label} | {' | '.join(nets_and_constant(frames, best) + f' | {len(frames)}' for frames in parts)} | {100 * fallback:.1f} % |")
 
 
