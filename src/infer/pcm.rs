@@ -30,21 +30,11 @@ pub const NEAREST_KEPT: f64 = 0.1;
 /// averaged row by row, which averages out what differs between trainings
 /// (`docs/focal.md`, "An ensemble of focal networks", measures what that buys).
 pub struct Pcm {
-    shift: Vec<Mutex<Loaded>>,
-    focal: Vec<Mutex<Loaded>>,
+    shift: TaskNet,
+    focal: TaskNet,
     device: Device,
     pub normalisation: Normalisation,
-    shift_voxel: f32,
-    focal_voxel: f32,
     max_voxels: usize,
-    shift_points: usize,
-    focal_points: usize,
-    /// The radius of each task's voxel normals ([`crate::model::ModelConfig::voxel_normals`]; 0: none).
-    shift_normals: usize,
-    focal_normals: usize,
-    /// Rows of each task's network input per point ([`crate::model::ModelConfig::input_rows`]).
-    shift_rows: usize,
-    focal_rows: usize,
     /// The ranges of the targets the networks were trained on; their outputs are clamped
     /// to them (a network says nothing reliable outside its training range, and a focal
     /// ratio <= 0 from a poorly trained network would be meaningless).
@@ -60,11 +50,29 @@ pub struct Pcm {
     pub views: usize,
 }
 
+/// One task's networks (an ensemble of one or more) and the cloud they were trained on:
+/// every member sees the same cloud, so one draw answers them all.
+struct TaskNet {
+    members: Vec<Mutex<Loaded>>,
+    /// The store's voxel size for the task's clouds.
+    voxel: f32,
+    /// Points drawn per pass.
+    points: usize,
+    /// The radius of the points' voxel normals ([`crate::model::ModelConfig::voxel_normals`]; 0: none).
+    normals: usize,
+    /// Rows of the network input per point ([`crate::model::ModelConfig::input_rows`]).
+    rows: usize,
+}
+
 /// The members of one task's ensemble and the first one's build config; every member must
 /// be a network of `task` made on the same samples' settings.
-fn load_members(task: Task, flag: &str, paths: &[PathBuf], device: Device) -> Result<(Vec<Mutex<Loaded>>, BuildConfig)> {
+fn load_members(task: Task, flag: &str, paths: &[PathBuf], device: Device) -> Result<(TaskNet, BuildConfig)> {
     let Some(first) = paths.first() else {
         return Err(InferError::Networks(format!("{flag} names no checkpoint")));
+    };
+    let voxel = |c: &BuildConfig| match task {
+        Task::Shift => c.shift.voxel_size,
+        Task::Focal => c.focal.voxel_size,
     };
     let mut members = Vec::with_capacity(paths.len());
     let mut config: Option<(BuildConfig, usize, i64)> = None;
@@ -77,10 +85,6 @@ fn load_members(task: Task, flag: &str, paths: &[PathBuf], device: Device) -> Re
         let points = l.meta.train.data.points;
         let normals = l.model.config.voxel_normals;
         if let Some((c0, p0, n0)) = &config {
-            let voxel = |c: &BuildConfig| match task {
-                Task::Shift => c.shift.voxel_size,
-                Task::Focal => c.focal.voxel_size,
-            };
             if c.normalisation != c0.normalisation || voxel(&c) != voxel(c0) || points != *p0 || normals != *n0 {
                 return Err(InferError::Networks(format!(
                     "the {} networks of an ensemble must see the same clouds (normalisation, voxel size, points, voxel normals): {} and {}",
@@ -94,7 +98,11 @@ fn load_members(task: Task, flag: &str, paths: &[PathBuf], device: Device) -> Re
         }
         members.push(Mutex::new(l));
     }
-    Ok((members, config.expect("one member at least").0))
+    let (c, points, normals) = config.expect("one member at least");
+    // The rows follow from the model config, which the members share in what sets them
+    // (voxel normals checked above).
+    let rows = members[0].lock().expect("network lock").model.config.input_rows();
+    Ok((TaskNet { members, voxel: voxel(&c), points, normals: normals as usize, rows }, c))
 }
 
 fn build_config_of(l: &Loaded, path: &Path) -> Result<BuildConfig> {
@@ -119,12 +127,9 @@ impl Pcm {
         let (shift, sc) = load_members(Task::Shift, "--shift-model", shift_ckpts, device)?;
         let (focal, fc) = load_members(Task::Focal, "--focal-model", focal_ckpts, device)?;
         let (shift_ckpt, focal_ckpt) = (&shift_ckpts[0], &focal_ckpts[0]);
-        let (s0, f0) = (shift[0].lock().expect("network lock"), focal[0].lock().expect("network lock"));
+        let (s0, f0) = (shift.members[0].lock().expect("network lock"), focal.members[0].lock().expect("network lock"));
         let (shift_range, focal_range) = (s0.meta.store.target_range, f0.meta.store.target_range);
         let (shift_mean, focal_mean) = (s0.meta.store.target_mean, f0.meta.store.target_mean);
-        let (shift_points, focal_points) = (s0.meta.train.data.points, f0.meta.train.data.points);
-        let (shift_normals, focal_normals) = (s0.model.config.voxel_normals as usize, f0.model.config.voxel_normals as usize);
-        let (shift_rows, focal_rows) = (s0.model.config.input_rows(), f0.model.config.input_rows());
         drop((s0, f0));
         if sc.normalisation.map != fc.normalisation.map {
             return Err(InferError::Networks(format!(
@@ -145,18 +150,10 @@ impl Pcm {
             )));
         }
         Ok(Self {
-            shift_points,
-            focal_points,
-            shift_normals,
-            focal_normals,
-            shift_rows,
-            focal_rows,
             shift,
             focal,
             device,
             normalisation: sc.normalisation,
-            shift_voxel: sc.shift.voxel_size,
-            focal_voxel: fc.focal.voxel_size,
             max_voxels: sc.max_voxels.max(fc.max_voxels),
             shift_range,
             focal_range,
@@ -169,9 +166,13 @@ impl Pcm {
 
     /// How many networks answer each task's passes.
     pub fn members(&self, task: Task) -> usize {
+        self.net(task).members.len()
+    }
+
+    fn net(&self, task: Task) -> &TaskNet {
         match task {
-            Task::Shift => self.shift.len(),
-            Task::Focal => self.focal.len(),
+            Task::Shift => &self.shift,
+            Task::Focal => &self.focal,
         }
     }
 
@@ -219,10 +220,7 @@ impl Pcm {
     /// the network takes them, as the trainer's loader draws them), and the cloud's size
     /// (voxels).
     pub(crate) fn pass_points(&self, task: Task, p: &NetworkMap, correction: f32, k: &Intrinsics, views: usize) -> Result<(Vec<f32>, usize), PassError> {
-        let (voxel, points, radius, rows) = match task {
-            Task::Shift => (self.shift_voxel, self.shift_points, self.shift_normals, self.shift_rows),
-            Task::Focal => (self.focal_voxel, self.focal_points, self.focal_normals, self.focal_rows),
-        };
+        let &TaskNet { voxel, points, normals: radius, rows, .. } = self.net(task);
         // Fixed seeds: the same map always gives the same answer.
         let mut rng = crate::util::seed::rng(0, &[b"infer", task.name().as_bytes()]);
         let (cloud, _) =
@@ -256,11 +254,8 @@ impl Pcm {
     /// forward pass per member (batch norm in inference mode: rows do not see each other);
     /// an ensemble's is the mean of its members' answers, summed in member order.
     pub(crate) fn forward_rows(&self, task: Task, rows: &[f32], views: &[f64]) -> Result<Vec<f64>, PassError> {
-        let (points, nets, channels) = match task {
-            Task::Shift => (self.shift_points, &self.shift, self.shift_rows),
-            Task::Focal => (self.focal_points, &self.focal, self.focal_rows),
-        };
-        let t = Tensor::from_slice(rows).view([-1, channels as i64, points as i64]).to_device(self.device);
+        let TaskNet { points, members: nets, rows: channels, .. } = self.net(task);
+        let t = Tensor::from_slice(rows).view([-1, *channels as i64, *points as i64]).to_device(self.device);
         let mut sum: Vec<f64> = Vec::new();
         for net in nets {
             let net = net.lock().expect("network lock");
