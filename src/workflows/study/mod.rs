@@ -166,8 +166,12 @@ impl EvalSet {
         }
         match (self.shift_m, self.shift_range) {
             (Some(m), _) => TestShift::Metric(range(m)),
-            // The default [shift] distribution (uniform) over the range.
-            (None, r) => TestShift::Relative(crate::sample::TaskConfig { range: r.unwrap_or([-0.25, 0.8]), ..BuildConfig::defaults().shift }),
+            // The default [shift] distribution (uniform, the paper's range) or its shape over
+            // the range given.
+            (None, r) => {
+                let shift = BuildConfig::defaults().shift;
+                TestShift::Relative(crate::sample::TaskConfig { range: r.unwrap_or(shift.range), ..shift })
+            }
         }
     }
 
