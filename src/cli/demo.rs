@@ -21,10 +21,17 @@ pub struct Args {
     out: Option<PathBuf>,
     #[arg(long, default_value_t = 24)]
     shift_epochs: u64,
-    /// Focal epochs (docs/training.md, "What more training buys": 5 gives a better focal
-    /// through the user's path but bends correct maps more).
-    #[arg(long, default_value_t = 11)]
-    focal_epochs: u64,
+    /// Focal epochs: 11 with the tiny preset, the config's own with --focal-config, unless given
+    /// (docs/training.md, "What more training buys": 5 gives a better focal through the user's
+    /// path but bends correct maps more).
+    #[arg(long)]
+    focal_epochs: Option<u64>,
+    /// A training config for the focal network instead of the tiny preset:
+    /// configs/train/focal-redraw.toml trains 60 epochs of fresh focal draws, about half an hour
+    /// more, and its networks alone beat the tiny one's through the user's path on held-out
+    /// renders and real sequences (docs/training.md, "Sixty epochs of fresh focal draws").
+    #[arg(long)]
+    focal_config: Option<PathBuf>,
     /// The focal network's voxel resolution multiplier (the tiny preset's 0.5; 1.0, the paper's
     /// grids, gives the validation sensors a better focal and 7-Scenes a worse one, at several
     /// times the training and evaluation time: docs/training.md, "Finer voxel grids for the focal
@@ -60,6 +67,7 @@ pub fn run(a: Args) -> Result<()> {
         out: out.clone(),
         shift_epochs: a.shift_epochs,
         focal_epochs: a.focal_epochs,
+        focal_config: a.focal_config,
         focal_resolution: a.focal_resolution,
         max_eval_frames: a.max_eval_frames,
         device: a.device.device,

@@ -21,7 +21,12 @@ pub struct DemoOptions {
     pub map: MapKind,
     pub out: PathBuf,
     pub shift_epochs: u64,
-    pub focal_epochs: u64,
+    /// Focal epochs: 11 with the tiny preset, the config's own with `focal_config`, when absent.
+    pub focal_epochs: Option<u64>,
+    /// A training config for the focal network instead of the tiny preset (for instance
+    /// `configs/train/focal-redraw.toml`: docs/training.md, "Sixty epochs of fresh focal
+    /// draws").
+    pub focal_config: Option<PathBuf>,
     /// The focal network's voxel resolution multiplier instead of the tiny preset's (0.5:
     /// grids of 16 / 8 / 4 voxels). 1.0, the paper's grids, brings the focal of the
     /// validation sensors closer, costs the 7-Scenes frames theirs, and takes the demo's
@@ -91,15 +96,11 @@ pub fn demo(o: &DemoOptions) -> Result<(Vec<(String, Report)>, Timings)> {
     for (reason, n) in &s.skip_reasons {
         eprintln!("      skipped {n} x {reason}");
     }
-    for (step, task, epochs) in [(2, Task::Shift, o.shift_epochs), (3, Task::Focal, o.focal_epochs)] {
+    for (step, task) in [(2, Task::Shift), (3, Task::Focal)] {
         let dir = o.out.join(task.name());
-        let mut tc = TrainConfig::preset(crate::train::Preset::Tiny)?;
-        tc.optim.epochs = epochs;
-        if let (Task::Focal, Some(r)) = (task, o.focal_resolution) {
-            tc.model.resolution_multiplier = r;
-        }
+        let (tc, origin) = network_config(o, task)?;
         let grids = tc.model.voxel_grids().filter(|&r| r > 0).map(|r| r.to_string()).collect::<Vec<_>>().join(" / ");
-        eprintln!("[{step}/4] training the {} network (tiny preset, voxel grids {grids}, {epochs} epochs) into {} ...", task.name(), dir.display());
+        eprintln!("[{step}/4] training the {} network ({origin}, voxel grids {grids}, {} epochs) into {} ...", task.name(), tc.optim.epochs, dir.display());
         let reused = trained(&dir, task, &tc, &store);
         if !reused {
             train(&TrainOptions { task, store: store.clone(), config: tc, out: dir.clone(), resume: true, device: o.device, quiet: false })?;
@@ -129,6 +130,25 @@ pub fn demo(o: &DemoOptions) -> Result<(Vec<(String, Report)>, Timings)> {
     times.total_s = t0.elapsed().as_secs_f64();
     crate::util::atomic::write_bytes(&o.out.join("timings.json"), (serde_json::to_string_pretty(&times)? + "\n").as_bytes())?;
     Ok((reports, times))
+}
+
+/// The training config of one network and where it came from: the tiny preset with the
+/// demo's epochs, or for the focal network `focal_config` (its epochs unless `focal_epochs`
+/// is given); `focal_resolution` applies to either.
+pub fn network_config(o: &DemoOptions, task: Task) -> Result<(TrainConfig, String)> {
+    const TINY_FOCAL_EPOCHS: u64 = 11;
+    let (mut tc, origin, epochs) = match (task, &o.focal_config) {
+        (Task::Focal, Some(path)) => (TrainConfig::from_file(path)?, path.display().to_string(), o.focal_epochs),
+        (Task::Focal, None) => (TrainConfig::preset(crate::train::Preset::Tiny)?, "tiny preset".into(), Some(o.focal_epochs.unwrap_or(TINY_FOCAL_EPOCHS))),
+        (Task::Shift, _) => (TrainConfig::preset(crate::train::Preset::Tiny)?, "tiny preset".into(), Some(o.shift_epochs)),
+    };
+    if let Some(e) = epochs {
+        tc.optim.epochs = e;
+    }
+    if let (Task::Focal, Some(r)) = (task, o.focal_resolution) {
+        tc.model.resolution_multiplier = r;
+    }
+    Ok((tc, origin))
 }
 
 /// The demo's evaluation sets: the held-out renders and the held-out recorded frames apart,
@@ -167,3 +187,44 @@ pub fn for_map(mut cfg: BuildConfig, map: MapKind) -> BuildConfig {
 
 /// The disparity job's shift range (`configs/disparity.toml`, docs/disparity.md).
 pub const DISPARITY_SHIFT_RANGE: [f64; 2] = [-0.25, 1.0];
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn options(focal_config: Option<&str>, focal_epochs: Option<u64>) -> DemoOptions {
+        DemoOptions {
+            config: "configs/real-mix.toml".into(),
+            map: MapKind::Depth,
+            out: "unused".into(),
+            shift_epochs: 24,
+            focal_epochs,
+            focal_config: focal_config.map(|c| concat!(env!("CARGO_MANIFEST_DIR"), "/").to_string() + c).map(PathBuf::from),
+            focal_resolution: None,
+            max_eval_frames: None,
+            device: tch::Device::Cpu,
+        }
+    }
+
+    #[test]
+    fn focal_config_replaces_the_tiny_preset_for_the_focal_network_only() {
+        let tiny = TrainConfig::preset(crate::train::Preset::Tiny).unwrap();
+        let (f, _) = network_config(&options(None, None), Task::Focal).unwrap();
+        assert_eq!((f.optim.epochs, f.data.points, f.data.augment_focal_redraw), (11, tiny.data.points, false));
+        let o = options(Some("configs/train/focal-redraw.toml"), None);
+        let (f, origin) = network_config(&o, Task::Focal).unwrap();
+        assert_eq!((f.optim.epochs, f.data.points, f.data.augment_focal_redraw), (60, 1024, true));
+        assert!(origin.ends_with("focal-redraw.toml"), "{origin}");
+        let (s, _) = network_config(&o, Task::Shift).unwrap();
+        assert_eq!((s.optim.epochs, s.data.points, s.data.augment_focal_redraw), (24, tiny.data.points, false));
+        // --focal-epochs still wins over the file's.
+        let (f, _) = network_config(&options(Some("configs/train/focal-redraw.toml"), Some(5)), Task::Focal).unwrap();
+        assert_eq!((f.optim.epochs, f.data.points), (5, 1024));
+    }
+
+    #[test]
+    fn a_missing_focal_config_is_one_line_naming_the_file() {
+        let e = network_config(&options(Some("configs/train/no-such.toml"), None), Task::Focal).unwrap_err().to_string();
+        assert!(e.contains("no-such.toml") && !e.contains('\n'), "{e}");
+    }
+}
