@@ -38,6 +38,12 @@ pub struct Args {
     /// network").
     #[arg(long)]
     focal_resolution: Option<f64>,
+    /// Focal networks to train (consecutive seeds of the focal config; the second and later into
+    /// focal-seed-K beside focal/), evaluated as one ensemble: three of
+    /// configs/train/focal-redraw.toml meet the focal targets on the validation sensors where one
+    /// does not (docs/training.md, "The mixed demo's own store").
+    #[arg(long, default_value_t = 1)]
+    focal_seeds: u64,
     /// Held-out frames evaluated (all when absent).
     #[arg(long)]
     max_eval_frames: Option<usize>,
@@ -50,6 +56,9 @@ pub fn run(a: Args) -> Result<()> {
     let t0 = std::time::Instant::now();
     if let Some(r) = a.focal_resolution.filter(|r| !(*r > 0.0 && r.is_finite())) {
         anyhow::bail!("--focal-resolution {r} is not a positive multiplier");
+    }
+    if a.focal_seeds == 0 {
+        anyhow::bail!("--focal-seeds 0: the demo trains at least one focal network");
     }
     let (config, out) = match a.map {
         MapArg::Depth => ("configs/default.toml", "out/demo"),
@@ -69,6 +78,7 @@ pub fn run(a: Args) -> Result<()> {
         focal_epochs: a.focal_epochs,
         focal_config: a.focal_config,
         focal_resolution: a.focal_resolution,
+        focal_seeds: a.focal_seeds,
         max_eval_frames: a.max_eval_frames,
         device: a.device.device,
     };

@@ -33,6 +33,11 @@ pub struct DemoOptions {
     /// training and evaluation past its 20 minutes (`docs/training.md`, "Finer voxel grids
     /// for the focal network").
     pub focal_resolution: Option<f64>,
+    /// Focal networks trained, seeds `seed`, `seed + 1`, ... of the focal config, and
+    /// evaluated as one ensemble (outputs averaged): one seed's figures through the user's path
+    /// are one training's luck, three of `configs/train/focal-redraw.toml` meet the focal
+    /// targets on the validation sensors (docs/training.md, "The mixed demo's own store").
+    pub focal_seeds: u64,
     pub max_eval_frames: Option<usize>,
     pub device: tch::Device,
 }
@@ -96,19 +101,31 @@ pub fn demo(o: &DemoOptions) -> Result<(Vec<(String, Report)>, Timings)> {
     for (reason, n) in &s.skip_reasons {
         eprintln!("      skipped {n} x {reason}");
     }
+    let mut focal_dirs = Vec::new();
     for (step, task) in [(2, Task::Shift), (3, Task::Focal)] {
-        let dir = o.out.join(task.name());
         let (tc, origin) = network_config(o, task)?;
-        let grids = tc.model.voxel_grids().filter(|&r| r > 0).map(|r| r.to_string()).collect::<Vec<_>>().join(" / ");
-        eprintln!("[{step}/4] training the {} network ({origin}, voxel grids {grids}, {} epochs) into {} ...", task.name(), tc.optim.epochs, dir.display());
-        let reused = trained(&dir, task, &tc, &store);
-        if !reused {
-            train(&TrainOptions { task, store: store.clone(), config: tc, out: dir.clone(), resume: true, device: o.device, quiet: false })?;
+        let runs = if task == Task::Focal { seed_runs(&o.out, &tc, o.focal_seeds) } else { vec![(o.out.join(task.name()), tc)] };
+        for (dir, tc) in runs {
+            let grids = tc.model.voxel_grids().filter(|&r| r > 0).map(|r| r.to_string()).collect::<Vec<_>>().join(" / ");
+            eprintln!(
+                "[{step}/4] training the {} network ({origin}, seed {}, voxel grids {grids}, {} epochs) into {} ...",
+                task.name(),
+                tc.seed,
+                tc.optim.epochs,
+                dir.display()
+            );
+            let reused = trained(&dir, task, &tc, &store);
+            if !reused {
+                train(&TrainOptions { task, store: store.clone(), config: tc, out: dir.clone(), resume: true, device: o.device, quiet: false })?;
+            }
+            phase(&mut times, format!("{} training", dir.file_name().and_then(|n| n.to_str()).unwrap_or(task.name())), reused);
+            eprintln!("      done at {:.0} s", t0.elapsed().as_secs_f64());
+            if task == Task::Focal {
+                focal_dirs.push(dir);
+            }
         }
-        phase(&mut times, format!("{} training", task.name()), reused);
-        eprintln!("      done at {:.0} s", t0.elapsed().as_secs_f64());
     }
-    let pcm = Pcm::load(&o.out.join("shift"), &o.out.join("focal"), o.device)?;
+    let pcm = Pcm::load_ensembles(&[o.out.join("shift")], &focal_dirs, o.device)?;
     let sets = eval_sets(&cfg)?;
     let mut reports = Vec::new();
     for (name, set) in &sets {
@@ -149,6 +166,19 @@ pub fn network_config(o: &DemoOptions, task: Task) -> Result<(TrainConfig, Strin
         tc.model.resolution_multiplier = r;
     }
     Ok((tc, origin))
+}
+
+/// The focal trainings of an ensemble of `seeds` networks: the config's own seed into
+/// `out/focal` (where a one-network demo puts it, so a rerun with more seeds keeps it), each
+/// further seed k into `out/focal-seed-k`.
+pub fn seed_runs(out: &std::path::Path, tc: &TrainConfig, seeds: u64) -> Vec<(PathBuf, TrainConfig)> {
+    (0..seeds.max(1))
+        .map(|k| {
+            let mut c = tc.clone();
+            c.seed = tc.seed + k;
+            (if k == 0 { out.join("focal") } else { out.join(format!("focal-seed-{}", c.seed)) }, c)
+        })
+        .collect()
 }
 
 /// The demo's evaluation sets: the held-out renders and the held-out recorded frames apart,
@@ -201,6 +231,7 @@ mod tests {
             focal_epochs,
             focal_config: focal_config.map(|c| concat!(env!("CARGO_MANIFEST_DIR"), "/").to_string() + c).map(PathBuf::from),
             focal_resolution: None,
+            focal_seeds: 1,
             max_eval_frames: None,
             device: tch::Device::Cpu,
         }
@@ -220,6 +251,20 @@ mod tests {
         // --focal-epochs still wins over the file's.
         let (f, _) = network_config(&options(Some("configs/train/focal-redraw.toml"), Some(5)), Task::Focal).unwrap();
         assert_eq!((f.optim.epochs, f.data.points), (5, 1024));
+    }
+
+    #[test]
+    fn focal_seeds_train_consecutive_seeds_into_their_own_folders() {
+        let (f, _) = network_config(&options(Some("configs/train/focal-redraw.toml"), None), Task::Focal).unwrap();
+        let runs = seed_runs(std::path::Path::new("run"), &f, 3);
+        let got: Vec<(String, u64)> = runs.iter().map(|(d, c)| (d.display().to_string(), c.seed)).collect();
+        assert_eq!(got, [("run/focal".to_string(), 0), ("run/focal-seed-1".into(), 1), ("run/focal-seed-2".into(), 2)]);
+        // Nothing but the seed differs, so each is the training `pcmf train` gives that seed.
+        let mut c = runs[2].1.clone();
+        c.seed = f.seed;
+        assert_eq!(c, f);
+        // One network (or 0, read as 1) is the plain demo's.
+        assert_eq!(seed_runs(std::path::Path::new("run"), &f, 0).len(), 1);
     }
 
     #[test]
