@@ -101,10 +101,12 @@ pub fn demo(o: &DemoOptions) -> Result<(Vec<(String, Report)>, Timings)> {
     for (reason, n) in &s.skip_reasons {
         eprintln!("      skipped {n} x {reason}");
     }
-    let mut focal_dirs = Vec::new();
-    for (step, task) in [(2, Task::Shift), (3, Task::Focal)] {
-        let (tc, origin) = network_config(o, task)?;
-        let runs = if task == Task::Focal { seed_runs(&o.out, &tc, o.focal_seeds) } else { vec![(o.out.join(task.name()), tc)] };
+    let (shift_tc, shift_origin) = network_config(o, Task::Shift)?;
+    let (focal_tc, focal_origin) = network_config(o, Task::Focal)?;
+    let focal_runs = seed_runs(&o.out, &focal_tc, o.focal_seeds);
+    let focal_dirs: Vec<PathBuf> = focal_runs.iter().map(|(dir, _)| dir.clone()).collect();
+    let steps = [(2, Task::Shift, shift_origin, vec![(o.out.join(Task::Shift.name()), shift_tc)]), (3, Task::Focal, focal_origin, focal_runs)];
+    for (step, task, origin, runs) in steps {
         for (dir, tc) in runs {
             let grids = tc.model.voxel_grids().filter(|&r| r > 0).map(|r| r.to_string()).collect::<Vec<_>>().join(" / ");
             eprintln!(
@@ -120,9 +122,6 @@ pub fn demo(o: &DemoOptions) -> Result<(Vec<(String, Report)>, Timings)> {
             }
             phase(&mut times, format!("{} training", dir.file_name().and_then(|n| n.to_str()).unwrap_or(task.name())), reused);
             eprintln!("      done at {:.0} s", t0.elapsed().as_secs_f64());
-            if task == Task::Focal {
-                focal_dirs.push(dir);
-            }
         }
     }
     let pcm = Pcm::load_ensembles(&[o.out.join("shift")], &focal_dirs, o.device)?;
