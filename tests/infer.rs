@@ -1168,20 +1168,18 @@ fn pcmf_infer_takes_the_recovery_method_and_order() {
     let frame = boxroom_frame(3);
     let depth = tmp.path().join("room-depth.exr");
     decode::write_depth_exr(&depth, frame.width, frame.height, &frame.depth_m).unwrap();
-    let run = |extra: &[&str], out: &str| {
+    let infer = |nets: &[&std::ffi::OsStr], extra: &[&str], out: &str| {
         std::process::Command::new(env!("CARGO_BIN_EXE_pcmf"))
             .args(["infer", "--quiet", "--depth"])
             .arg(&depth)
-            .arg("--shift-model")
-            .arg(&shift)
-            .arg("--focal-model")
-            .arg(&focal)
+            .args(nets)
             .arg("--out")
             .arg(tmp.path().join(out))
             .args(extra)
             .output()
             .unwrap()
     };
+    let run = |extra: &[&str], out: &str| infer(&["--shift-model".as_ref(), shift.as_os_str(), "--focal-model".as_ref(), focal.as_os_str()], extra, out);
     let json =
         |out: &str| -> serde_json::Value { serde_json::from_str(&std::fs::read_to_string(tmp.path().join(out).with_extension("json")).unwrap()).unwrap() };
     let o = run(&["--focal-method", "planes"], "p.ply");
@@ -1203,6 +1201,20 @@ fn pcmf_infer_takes_the_recovery_method_and_order() {
     assert!(["planes", "networks"].contains(&d["focal"].as_str().unwrap()) && ["planes", "networks"].contains(&d["shift"].as_str().unwrap()), "{d}");
     assert_eq!(d["focal_confidence"], r["planes"]["focal_confidence"]);
     assert_eq!(d["shift_confidence"], r["planes"]["shift_confidence"]);
+    // --run: the networks a run folder's models.json names, the same recovery bit for bit.
+    let folder = tmp.path().join("run");
+    std::fs::create_dir(&folder).unwrap();
+    pcm_factory::infer::ModelSet { shift: vec![shift.clone()], focal: vec![focal.clone()] }.write(&folder).unwrap();
+    let by_run = |extra: &[&str], out: &str| infer(&["--run".as_ref(), folder.as_os_str()], extra, out);
+    let o = by_run(&[], "b.ply");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(json("b.ply")["recovery"], json("a.ply")["recovery"]);
+    let o = by_run(&["--focal-model", focal.to_str().unwrap()], "x.ply");
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("--focal-model"), "--run with --focal-model accepted");
+    std::fs::remove_file(folder.join(pcm_factory::infer::MODELS_FILE)).unwrap();
+    let o = by_run(&[], "x.ply");
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && e.contains("models.json") && e.contains("missing") && e.trim().lines().count() == 1, "{e}");
     for bad in [["--focal-method", "magic"], ["--order", "sideways"], ["--tolerance", "0"], ["--trust-focal", "2"]] {
         let o = run(&bad, "x.ply");
         let e = String::from_utf8_lossy(&o.stderr);

@@ -15,19 +15,25 @@
 # settles) against the best constant FOV, the default recovery's vFOV and focal errors, and
 # the shift targets.
 #   bash tools/bench-focal.sh [RUN_DIR=out/demo-real-mix] [EVAL_ARGS...]
-# RUN_DIR holds store.zarr, shift/ and focal/ (as `pcmf demo` leaves them); BENCH_OUT=DIR writes
-# the reports there instead of RUN_DIR/bench-focal; PCMF_BIN=path runs a built pcmf;
-# FOCAL_MODEL=A,B,... scores those focal networks (an ensemble) instead of RUN_DIR/focal and
-# the RUN_DIR/focal-seed-K that `pcmf demo --focal-seeds N` trains beside it (one ensemble).
+# RUN_DIR holds store.zarr and the networks: those its models.json names (as `pcmf demo` leaves
+# it, every focal seed of `--focal-seeds N` among them), else shift/ and focal/; BENCH_OUT=DIR
+# writes the reports there instead of RUN_DIR/bench-focal; PCMF_BIN=path runs a built pcmf;
+# FOCAL_MODEL=A,B,... scores those focal networks (an ensemble) instead, with the run's shift
+# network.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 run="${1:-out/demo-real-mix}"
 real="../shared/data/real"
 if [ -n "${PCMF_BIN:-}" ]; then pcmf=("$PCMF_BIN"); else pcmf=(cargo run --release --quiet --); fi
 out="${BENCH_OUT:-$run/bench-focal}"
-focal="$run/focal"
-for d in "$run"/focal-seed-*; do [ -d "$d" ] && focal+=",$d"; done
-nets=(--shift-model "$run/shift" --focal-model "${FOCAL_MODEL:-$focal}" "${@:2}")
+if [ -n "${FOCAL_MODEL:-}" ]; then
+  nets=(--shift-model "$run/shift" --focal-model "$FOCAL_MODEL")
+elif [ -f "$run/models.json" ]; then
+  nets=(--run "$run")   # the networks the demo evaluated, no others
+else
+  nets=(--shift-model "$run/shift" --focal-model "$run/focal")
+fi
+nets+=("${@:2}")
 validation=()
 for s in nyu replica redwood tum; do validation+=(--source "3dmatch:$real/validation/$s"); done
 held=()

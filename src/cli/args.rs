@@ -20,6 +20,35 @@ pub struct DeviceArg {
     pub device: tch::Device,
 }
 
+/// The networks of `pcmf infer` and `pcmf eval`: a run folder's `models.json` (`--run`, as
+/// `pcmf demo` leaves it) or the checkpoints named one by one.
+#[cfg(feature = "train")]
+#[derive(clap::Args)]
+pub struct ModelsArg {
+    /// A run folder whose models.json names its networks (pcmf demo writes one: the shift
+    /// network and every focal seed of the ensemble it evaluated).
+    #[arg(long, value_name = "DIR", conflicts_with_all = ["shift_model", "focal_model"])]
+    pub run: Option<std::path::PathBuf>,
+    /// The shift network's checkpoint (a run folder or its .json); several, comma-separated
+    /// or repeated, make an ensemble whose outputs are averaged.
+    #[arg(long, value_delimiter = ',', required_unless_present = "run")]
+    pub shift_model: Vec<std::path::PathBuf>,
+    /// The focal network's checkpoint; several make an ensemble, as for --shift-model.
+    #[arg(long, value_delimiter = ',', required_unless_present = "run")]
+    pub focal_model: Vec<std::path::PathBuf>,
+}
+
+#[cfg(feature = "train")]
+impl ModelsArg {
+    /// The shift and focal checkpoints, read from `--run`'s record when given.
+    pub fn paths(&self) -> Result<pcm_factory::infer::ModelSet> {
+        match &self.run {
+            Some(run) => Ok(pcm_factory::infer::ModelSet::read(run)?),
+            None => Ok(pcm_factory::infer::ModelSet { shift: self.shift_model.clone(), focal: self.focal_model.clone() }),
+        }
+    }
+}
+
 /// `--task`: which network ([`pcm_factory::sample::Task`]).
 #[derive(Clone, Copy, Debug, clap::ValueEnum)]
 pub enum TaskArg {

@@ -2,7 +2,7 @@ use std::path::PathBuf;
 
 use anyhow::{bail, Result};
 
-use super::args::{print_out, DeviceArg, MapArg, ViewsArg};
+use super::args::{print_out, DeviceArg, MapArg, ModelsArg, ViewsArg};
 use pcm_factory::infer::Pcm;
 use pcm_factory::workflows::eval::{evaluate, frame_readers, readers_for, sources_of_kind, store_build_config, EvalOptions, TestShift};
 
@@ -28,13 +28,8 @@ pub struct Args {
     /// Frames of any source instead, KIND:PATH; repeatable.
     #[arg(long = "source", value_name = "KIND:PATH")]
     sources: Vec<String>,
-    /// The shift network's checkpoint (a run folder or its .json); several, comma-separated
-    /// or repeated, make an ensemble whose outputs are averaged.
-    #[arg(long, value_delimiter = ',', required = true)]
-    shift_model: Vec<PathBuf>,
-    /// The focal network's checkpoint; several make an ensemble, as for --shift-model.
-    #[arg(long, value_delimiter = ',', required = true)]
-    focal_model: Vec<PathBuf>,
+    #[command(flatten)]
+    models: ModelsArg,
     #[arg(long)]
     out: PathBuf,
     /// A build config whose sources are evaluated (every frame), e.g. a `custom` layout.
@@ -91,7 +86,8 @@ pub struct Args {
 
 pub fn run(a: Args) -> Result<()> {
     pcm_factory::util::keep_freed_memory();
-    let mut pcm = Pcm::load_ensembles(&a.shift_model, &a.focal_model, a.device.device)?;
+    let models = a.models.paths()?;
+    let mut pcm = Pcm::load_ensembles(&models.shift, &models.focal, a.device.device)?;
     pcm.views = a.views.n;
     let readers = match (&a.store, a.only) {
         (Some(store), Some(only)) => frame_readers(&sources_of_kind(&store_build_config(store)?, only == KindArg::Rendered)?, true, a.max_frames)?,
@@ -101,7 +97,7 @@ pub fn run(a: Args) -> Result<()> {
         bail!("--crop {:?}: each crop is a fraction in (0, 1]", a.crop);
     }
     if let Some(m) = a.map {
-        pcm.accepts(m.into()).map_err(|e| anyhow::anyhow!("{e}: {}", a.shift_model[0].display()))?;
+        pcm.accepts(m.into()).map_err(|e| anyhow::anyhow!("{e}: {}", models.shift[0].display()))?;
     }
     let shift = TestShift::from_cli(a.shift_m.as_deref(), a.shift_share.as_deref(), a.shift_draw.as_deref(), pcm.shift_draws)?;
     if matches!(shift, TestShift::Metric(_)) && pcm.map_kind() == pcm_factory::sample::MapKind::Disparity {

@@ -2,7 +2,7 @@ use std::path::PathBuf;
 
 use anyhow::{bail, Result};
 
-use super::args::{print_out, DeviceArg, ViewsArg};
+use super::args::{print_out, DeviceArg, ModelsArg, ViewsArg};
 use pcm_factory::infer::{expand_inputs, infer_paths, FocalMethod, InferOptions, MapKind, Order, Pcm, RecoverOptions};
 
 /// Recover the focal length and depth shift of depth maps with trained networks; write JSON and a PLY cloud.
@@ -27,13 +27,8 @@ pub struct Args {
     /// Initial focal length in pixels instead of a FOV.
     #[arg(long)]
     focal: Option<f64>,
-    /// The shift network's checkpoint (a run folder or its .json); several, comma-separated
-    /// or repeated, make an ensemble whose outputs are averaged.
-    #[arg(long, value_delimiter = ',', required = true)]
-    shift_model: Vec<PathBuf>,
-    /// The focal network's checkpoint; several make an ensemble, as for --shift-model.
-    #[arg(long, value_delimiter = ',', required = true)]
-    focal_model: Vec<PathBuf>,
+    #[command(flatten)]
+    models: ModelsArg,
     /// One input: the PLY to write (JSON beside). Several: a folder. Default: beside each input.
     #[arg(long)]
     out: Option<PathBuf>,
@@ -96,10 +91,11 @@ impl RecoverArgs {
 
 pub fn run(a: Args) -> Result<()> {
     pcm_factory::util::keep_freed_memory();
-    let mut pcm = Pcm::load_ensembles(&a.shift_model, &a.focal_model, a.device.device)?;
+    let models = a.models.paths()?;
+    let mut pcm = Pcm::load_ensembles(&models.shift, &models.focal, a.device.device)?;
     pcm.views = a.views.n;
     let kind = if a.disparity { MapKind::Disparity } else { MapKind::Depth };
-    pcm.accepts(kind).map_err(|e| anyhow::anyhow!("{e} (--disparity says they are disparity): {}", a.shift_model[0].display()))?;
+    pcm.accepts(kind).map_err(|e| anyhow::anyhow!("{e} (--disparity says they are disparity): {}", models.shift[0].display()))?;
     let inputs = expand_inputs(&a.depth)?;
     let opts = InferOptions {
         kind,

@@ -10,12 +10,14 @@
 //!
 //! - [`depth_map`]: reading a user's map (PNG, EXR, NPY);
 //! - [`planes`]: the plane solver (focal and shift from the geometry alone);
+//! - [`models`]: which networks a run folder's PCM is made of (`models.json`);
 //! - `pcm`: the networks ([`Pcm`]), `recover`: who decides ([`Pcm::recover`]), `output`:
 //!   the corrected cloud, PLY and JSON (`pcmf infer`);
 //! - [`preview`]: pictures of a cloud before and after recovery;
 //! - [`passes`]: many recoveries at once with their network passes batched (`pcmf eval`).
 
 pub mod depth_map;
+pub mod models;
 pub mod planes;
 pub mod preview;
 
@@ -30,6 +32,7 @@ mod recover;
 
 pub use crate::sample::MapKind;
 pub use depth_map::read_map;
+pub use models::{ModelSet, MODELS_FILE};
 #[cfg(feature = "train")]
 pub use output::{cloud_of, corrected_points, expand_inputs, infer_paths, output_paths, points_at, preview_cloud, write_ply, InferOptions, InferOutput};
 #[cfg(feature = "train")]

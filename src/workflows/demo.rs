@@ -7,7 +7,7 @@ use super::Result;
 
 use crate::factory::config::BuildConfig;
 use crate::factory::{build, BuildOptions};
-use crate::infer::Pcm;
+use crate::infer::{ModelSet, Pcm};
 use crate::sample::{MapKind, Task};
 use crate::train::{train, TrainConfig, TrainOptions};
 use crate::workflows::eval::{evaluate, frame_readers, sources_of_kind, EvalOptions, Report, TestShift};
@@ -124,7 +124,10 @@ pub fn demo(o: &DemoOptions) -> Result<(Vec<(String, Report)>, Timings)> {
             eprintln!("      done at {:.0} s", t0.elapsed().as_secs_f64());
         }
     }
-    let pcm = Pcm::load_ensembles(&[o.out.join("shift")], &focal_dirs, o.device)?;
+    // What the evaluation below scores, named once for `pcmf infer --run` and the benches.
+    let models = ModelSet { shift: vec![o.out.join(Task::Shift.name())], focal: focal_dirs };
+    models.write(&o.out)?;
+    let pcm = Pcm::load_ensembles(&models.shift, &models.focal, o.device)?;
     let sets = eval_sets(&cfg)?;
     let mut reports = Vec::new();
     for (name, set) in &sets {
