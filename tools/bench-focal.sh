@@ -19,7 +19,8 @@
 # it, every focal seed of `--focal-seeds N` among them), else shift/ and focal/; BENCH_OUT=DIR
 # writes the reports there instead of RUN_DIR/bench-focal; PCMF_BIN=path runs a built pcmf;
 # FOCAL_MODEL=A,B,... scores those focal networks (an ensemble) instead, with the run's shift
-# network.
+# network; SWEEP_ALL=1 runs the sweep on the held-out real groups and the renders too (about
+# six times their time).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 run="${1:-out/demo-real-mix}"
@@ -34,16 +35,18 @@ else
   nets=(--shift-model "$run/shift" --focal-model "$run/focal")
 fi
 nets+=("${@:2}")
+quick=(--no-sweep)
+[ "${SWEEP_ALL:-}" = 1 ] && quick=()
 validation=()
 for s in nyu replica redwood tum; do validation+=(--source "3dmatch:$real/validation/$s"); done
 held=()
 for s in tum-fr1xyz uoc-tabletopdemo gqcnn-phoxi graspnet-example eth3d-playground; do held+=(--source "3dmatch:$real/train/$s"); done
 "${pcmf[@]}" eval --quiet "${validation[@]}" "${nets[@]}" --crop 1,0.7,0.5 --shift-m 0.5,4 --out "$out/validation" > /dev/null
 "${pcmf[@]}" eval --quiet "${validation[@]}" "${nets[@]}" --crop 1,0.7,0.5 --shift-m 0 --out "$out/validation-b0" > /dev/null
-# The larger sets from 60 degrees only (no sweep: a sixth of the time).
-"${pcmf[@]}" eval --quiet --no-sweep "${held[@]}" "${nets[@]}" --crop 1,0.7,0.5 --shift-m 0.5,4 --out "$out/held-out-real" > /dev/null
-"${pcmf[@]}" eval --quiet --no-sweep "${held[@]}" "${nets[@]}" --crop 1,0.7,0.5 --shift-m 0 --out "$out/held-out-real-b0" > /dev/null
-"${pcmf[@]}" eval --quiet --no-sweep --store "$run/store.zarr" --only rendered "${nets[@]}" --shift-draw=-0.25,0.8 --out "$out/renders" > /dev/null
-"${pcmf[@]}" eval --quiet --no-sweep --store "$run/store.zarr" --only rendered "${nets[@]}" --shift-m 0 --out "$out/renders-b0" > /dev/null
+# The larger sets from 60 degrees only unless SWEEP_ALL=1 (no sweep: a sixth of the time).
+"${pcmf[@]}" eval --quiet "${quick[@]}" "${held[@]}" "${nets[@]}" --crop 1,0.7,0.5 --shift-m 0.5,4 --out "$out/held-out-real" > /dev/null
+"${pcmf[@]}" eval --quiet "${quick[@]}" "${held[@]}" "${nets[@]}" --crop 1,0.7,0.5 --shift-m 0 --out "$out/held-out-real-b0" > /dev/null
+"${pcmf[@]}" eval --quiet "${quick[@]}" --store "$run/store.zarr" --only rendered "${nets[@]}" --shift-draw=-0.25,0.8 --out "$out/renders" > /dev/null
+"${pcmf[@]}" eval --quiet "${quick[@]}" --store "$run/store.zarr" --only rendered "${nets[@]}" --shift-m 0 --out "$out/renders-b0" > /dev/null
 python3 tools/focal_targets.py "$out"
 echo "reports: $out/*/report.md"
