@@ -1,5 +1,6 @@
 //! Which networks a run folder's PCM is made of: `models.json`, written by `pcmf demo` beside
-//! the trainings, read by `pcmf infer --run` and `pcmf eval --run` (and tools/bench-focal.sh),
+//! the trainings, read by `pcmf infer --run` and `pcmf eval --run` (and tools/bench-focal.sh;
+//! `Pcm::load_ensembles` loads the set),
 //! so an ensemble is named once, by the job that trained it, instead of being worked out from
 //! whatever folders happen to lie there.
 //!

@@ -120,12 +120,6 @@ impl Pcm {
         Self::load_ensembles(&[shift_ckpt.to_path_buf()], &[focal_ckpt.to_path_buf()], device)
     }
 
-    /// The networks a run folder's `models.json` names ([`crate::infer::ModelSet`]).
-    pub fn load_run(run: &Path, device: Device) -> Result<Self> {
-        let set = crate::infer::ModelSet::read(run)?;
-        Self::load_ensembles(&set.shift, &set.focal, device)
-    }
-
     /// Ensembles of shift and focal networks (one or more checkpoints each). The members of
     /// one task must have been trained on the same samples' settings (normalisation, voxel
     /// size, points); their training ranges and mean targets are the first member's.
