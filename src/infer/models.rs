@@ -31,8 +31,11 @@ impl ModelSet {
     pub fn write(&self, run: &Path) -> Result<(), crate::util::atomic::WriteError> {
         let rel = |ps: &[PathBuf]| ps.iter().map(|p| p.strip_prefix(run).map_or_else(|_| p.clone(), Path::to_path_buf)).collect();
         let record = ModelSet { shift: rel(&self.shift), focal: rel(&self.focal) };
-        let text = serde_json::to_string_pretty(&record).expect("paths serialise") + "\n";
-        crate::util::atomic::write_bytes(&run.join(MODELS_FILE), text.as_bytes())
+        // A path that is not UTF-8 cannot be stored in JSON: an error naming the file, not a panic.
+        crate::util::atomic::write_via(&run.join(MODELS_FILE), |tmp| match serde_json::to_string_pretty(&record) {
+            Ok(text) => std::fs::write(tmp, text + "\n").map_err(|e| e.to_string()),
+            Err(e) => Err(format!("a network's path cannot be stored as JSON: {e}")),
+        })
     }
 
     /// Reads `run/models.json`, its relative paths resolved against `run`. A missing or
@@ -94,6 +97,16 @@ mod tests {
             std::fs::write(&file, text).unwrap();
             let e = ModelSet::read(tmp.path()).unwrap_err().to_string();
             assert!(e.contains(why) && e.contains(&file.display().to_string()) && !e.contains('\n'), "{text}: {e}");
+        }
+        // A path JSON cannot hold is refused naming the record, and the old record stays.
+        #[cfg(unix)]
+        {
+            use std::os::unix::ffi::OsStrExt;
+            let before = std::fs::read(&file).unwrap();
+            let odd = PathBuf::from(std::ffi::OsStr::from_bytes(b"focal-\xff"));
+            let e = ModelSet { shift: vec!["shift".into()], focal: vec![odd] }.write(tmp.path()).unwrap_err().to_string();
+            assert!(e.contains("cannot be stored as JSON") && e.contains(&file.display().to_string()), "{e}");
+            assert_eq!(std::fs::read(&file).unwrap(), before);
         }
     }
 }
