@@ -140,6 +140,15 @@ fn a_store_of_another_build_is_not_overwritten() {
     // Rerunning the same build is a no-op that finds every shard done.
     let again = build_to(&cfg, &out, 1, (0, 1));
     assert_eq!((again.shards_already_done, again.shards_written), (1, 0));
+    // What the demo trains on the store is not part of it: another [demo] is the same build,
+    // and the store does not record it.
+    let mut demo = cfg.clone();
+    demo.demo.focal_config = "configs/train/focal-redraw.toml".into();
+    demo.demo.focal_seeds = 3;
+    let same = build_to(&demo, &out, 1, (0, 1));
+    assert_eq!((same.shards_already_done, same.shards_written), (1, 0));
+    assert!(StoreReader::open(&out).unwrap().build_config().get("demo").is_none());
+    assert_eq!(pcm_factory::factory::store_build_config(&out).unwrap().demo, BuildConfig::defaults().demo);
 }
 
 fn done_shards(store: &Path) -> Vec<String> {

@@ -26,10 +26,11 @@ pub struct Args {
     /// path but bends correct maps more).
     #[arg(long)]
     focal_epochs: Option<u64>,
-    /// A training config for the focal network instead of the tiny preset:
-    /// configs/train/focal-redraw.toml trains 60 epochs of fresh focal draws, about half an hour
-    /// more, and its networks alone beat the tiny one's through the user's path on held-out
-    /// renders and real sequences (docs/training.md, "Sixty epochs of fresh focal draws").
+    /// A training config for the focal network instead of the job's `[demo] focal_config` (the
+    /// tiny preset for configs/default.toml; configs/real-mix.toml names
+    /// configs/train/focal-redraw.toml, 60 epochs of fresh focal draws, whose networks alone
+    /// beat the tiny one's through the user's path: docs/training.md, "Sixty epochs of fresh
+    /// focal draws").
     #[arg(long)]
     focal_config: Option<PathBuf>,
     /// The focal network's voxel resolution multiplier (the tiny preset's 0.5; 1.0, the paper's
@@ -41,9 +42,10 @@ pub struct Args {
     /// Focal networks to train (consecutive seeds of the focal config; the second and later into
     /// focal-seed-K beside focal/), evaluated as one ensemble: three of
     /// configs/train/focal-redraw.toml meet the focal targets on the validation sensors where one
-    /// does not (docs/training.md, "The mixed demo's own store").
-    #[arg(long, default_value_t = 1)]
-    focal_seeds: u64,
+    /// does not (docs/training.md, "The mixed demo's own store"). Default: the job's `[demo]
+    /// focal_seeds` (1 for configs/default.toml, 3 for configs/real-mix.toml).
+    #[arg(long)]
+    focal_seeds: Option<u64>,
     /// Held-out frames evaluated (all when absent).
     #[arg(long)]
     max_eval_frames: Option<usize>,
@@ -57,7 +59,7 @@ pub fn run(a: Args) -> Result<()> {
     if let Some(r) = a.focal_resolution.filter(|r| !(*r > 0.0 && r.is_finite())) {
         anyhow::bail!("--focal-resolution {r} is not a positive multiplier");
     }
-    if a.focal_seeds == 0 {
+    if a.focal_seeds == Some(0) {
         anyhow::bail!("--focal-seeds 0: the demo trains at least one focal network");
     }
     let (config, out) = match a.map {

@@ -76,6 +76,16 @@ jitter_share = 1.0
 zstd_level = 3
 # Points per inner chunk: the read granularity within a shard.
 points_per_chunk = 16384
+
+[demo]
+# What `pcmf demo --config` trains on this job's store besides the tiny shift network (its
+# flags override these; not part of the store, so changing them keeps the store). A job
+# turned into the other map kind (`pcmf demo --map`) gets these defaults back.
+# The focal network's training config (a path from where pcmf runs), "" = the tiny preset
+# with 11 epochs.
+focal_config = ""
+# Focal networks trained (consecutive seeds of that config) and evaluated as one ensemble.
+focal_seeds = 1
 "#;
 
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
@@ -91,6 +101,7 @@ pub struct BuildConfig {
     pub shift: TaskConfig,
     pub focal: TaskConfig,
     pub store: StoreConfig,
+    pub demo: DemoConfig,
     #[serde(default)]
     pub sources: Vec<SourceEntry>,
 }
@@ -106,6 +117,24 @@ pub struct SplitConfig {
 pub struct StoreConfig {
     pub zstd_level: i32,
     pub points_per_chunk: usize,
+}
+
+/// What `pcmf demo` trains on the job's store (`[demo]`): the networks a job was measured
+/// with, so `pcmf demo --config JOB` gives them without flags. Not recorded in the store.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct DemoConfig {
+    /// The focal network's training config; empty for the tiny preset.
+    pub focal_config: String,
+    /// Focal networks (consecutive seeds), evaluated as one ensemble.
+    pub focal_seeds: u64,
+}
+
+impl DemoConfig {
+    /// The focal training config, when the job names one.
+    pub fn focal_config(&self) -> Option<std::path::PathBuf> {
+        (!self.focal_config.is_empty()).then(|| self.focal_config.clone().into())
+    }
 }
 
 /// A config that cannot be used: the reason names the key, the path the file (or the
@@ -159,6 +188,9 @@ impl BuildConfig {
         self.focal.validate("focal")?;
         if self.focal.enabled && self.focal.range[0] <= 0.0 {
             return Err(format!("focal.range {:?} must be positive (it scales the focal length)", self.focal.range));
+        }
+        if self.demo.focal_seeds == 0 {
+            return Err("demo.focal_seeds 0: the demo trains at least one focal network".into());
         }
         if !(-7..=22).contains(&self.store.zstd_level) {
             return Err(format!("store.zstd_level {} is not in -7..=22", self.store.zstd_level));

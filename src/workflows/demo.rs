@@ -5,7 +5,7 @@ use std::path::PathBuf;
 
 use super::Result;
 
-use crate::factory::config::BuildConfig;
+use crate::factory::config::{BuildConfig, DemoConfig};
 use crate::factory::{build, BuildOptions};
 use crate::infer::{ModelSet, Pcm};
 use crate::sample::{MapKind, Task};
@@ -25,7 +25,7 @@ pub struct DemoOptions {
     pub focal_epochs: Option<u64>,
     /// A training config for the focal network instead of the tiny preset (for instance
     /// `configs/train/focal-redraw.toml`: docs/training.md, "Sixty epochs of fresh focal
-    /// draws").
+    /// draws"); when absent, the job's `[demo] focal_config` (see [`DemoOptions::for_job`]).
     pub focal_config: Option<PathBuf>,
     /// The focal network's voxel resolution multiplier instead of the tiny preset's (0.5:
     /// grids of 16 / 8 / 4 voxels). 1.0, the paper's grids, brings the focal of the
@@ -37,9 +37,30 @@ pub struct DemoOptions {
     /// evaluated as one ensemble (outputs averaged): one seed's figures through the user's path
     /// are one training's luck, three of `configs/train/focal-redraw.toml` meet the focal
     /// targets on the validation sensors (docs/training.md, "The mixed demo's own store").
-    pub focal_seeds: u64,
+    /// When absent, the job's `[demo] focal_seeds`.
+    pub focal_seeds: Option<u64>,
     pub max_eval_frames: Option<usize>,
     pub device: tch::Device,
+}
+
+impl DemoOptions {
+    /// These options with what they leave open taken from the job's `[demo]` table: a job
+    /// such as `configs/real-mix.toml` names the focal networks it was measured with, and
+    /// the flags still win.
+    pub fn for_job(&self, job: &DemoConfig) -> DemoOptions {
+        DemoOptions {
+            config: self.config.clone(),
+            map: self.map,
+            out: self.out.clone(),
+            shift_epochs: self.shift_epochs,
+            focal_epochs: self.focal_epochs,
+            focal_config: self.focal_config.clone().or_else(|| job.focal_config()),
+            focal_resolution: self.focal_resolution,
+            focal_seeds: Some(self.focal_seeds.unwrap_or(job.focal_seeds)),
+            max_eval_frames: self.max_eval_frames,
+            device: self.device,
+        }
+    }
 }
 
 /// How long each phase of a demo took, and on what: written to `timings.json` and printed,
@@ -88,6 +109,7 @@ pub fn demo(o: &DemoOptions) -> Result<(Vec<(String, Report)>, Timings)> {
         lap = std::time::Instant::now();
     };
     let cfg = for_map(BuildConfig::from_file(&o.config)?, o.map);
+    let o = &o.for_job(&cfg.demo);
     if cfg.split.held_out_fraction <= 0.0 && cfg.sources.iter().all(|s| s.select.held_out_scenes.is_none()) {
         return Err(crate::util::PathError::new(&o.config, "the demo needs held-out frames ([split] held_out_fraction > 0, or held_out_scenes)").into());
     }
@@ -103,7 +125,7 @@ pub fn demo(o: &DemoOptions) -> Result<(Vec<(String, Report)>, Timings)> {
     }
     let (shift_tc, shift_origin) = network_config(o, Task::Shift)?;
     let (focal_tc, focal_origin) = network_config(o, Task::Focal)?;
-    let focal_runs = seed_runs(&o.out, &focal_tc, o.focal_seeds);
+    let focal_runs = seed_runs(&o.out, &focal_tc, o.focal_seeds.unwrap_or(1));
     let focal_dirs: Vec<PathBuf> = focal_runs.iter().map(|(dir, _)| dir.clone()).collect();
     let steps = [(2, Task::Shift, shift_origin, vec![(o.out.join(Task::Shift.name()), shift_tc)]), (3, Task::Focal, focal_origin, focal_runs)];
     for (step, task, origin, runs) in steps {
@@ -197,12 +219,15 @@ pub fn eval_sets(cfg: &BuildConfig) -> Result<Vec<(&'static str, BuildConfig)>> 
 /// A build config turned to maps of `map`: a depth config given for disparity networks gets
 /// the disparity job's normalisation (the median, a scale-only mode) and shift range
 /// (`configs/disparity.toml`), so `pcmf demo --map disparity --config C` trains C's frames
-/// as disparity maps; a config already of that kind is kept as it is.
+/// as disparity maps; a config already of that kind is kept as it is. A turned config's
+/// `[demo]` goes back to the defaults: the networks it names were chosen for the job's own
+/// kind of maps.
 pub fn for_map(mut cfg: BuildConfig, map: MapKind) -> BuildConfig {
     if cfg.normalisation.map == map {
         return cfg;
     }
     cfg.normalisation.map = map;
+    cfg.demo = BuildConfig::defaults().demo;
     match map {
         MapKind::Disparity => {
             cfg.normalisation.mode = crate::sample::NormMode::Median;
@@ -233,7 +258,7 @@ mod tests {
             focal_epochs,
             focal_config: focal_config.map(|c| concat!(env!("CARGO_MANIFEST_DIR"), "/").to_string() + c).map(PathBuf::from),
             focal_resolution: None,
-            focal_seeds: 1,
+            focal_seeds: None,
             max_eval_frames: None,
             device: tch::Device::Cpu,
         }
@@ -267,6 +292,31 @@ mod tests {
         assert_eq!(c, f);
         // One network (or 0, read as 1) is the plain demo's.
         assert_eq!(seed_runs(std::path::Path::new("run"), &f, 0).len(), 1);
+    }
+
+    #[test]
+    fn a_jobs_demo_table_names_its_focal_networks_and_the_flags_win() {
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+        let mix = BuildConfig::from_file(&root.join("configs/real-mix.toml")).unwrap();
+        let o = options(None, None).for_job(&mix.demo);
+        assert_eq!((o.focal_config.as_deref(), o.focal_seeds), (Some(std::path::Path::new("configs/train/focal-redraw.toml")), Some(3)));
+        let (f, origin) = network_config(&o, Task::Focal).unwrap();
+        assert_eq!((f.optim.epochs, f.data.augment_focal_redraw, origin.as_str()), (60, true, "configs/train/focal-redraw.toml"));
+        // Flags win over the job's table.
+        let mut flagged = options(Some("configs/train/focal-normals.toml"), None);
+        flagged.focal_seeds = Some(1);
+        let o = flagged.for_job(&mix.demo);
+        assert!(o.focal_config.unwrap().ends_with("configs/train/focal-normals.toml"));
+        assert_eq!(o.focal_seeds, Some(1));
+        // The default job trains one tiny focal network.
+        let default = BuildConfig::from_file(&root.join("configs/default.toml")).unwrap();
+        let o = options(None, None).for_job(&default.demo);
+        assert_eq!((o.focal_config, o.focal_seeds), (None, Some(1)));
+        // Turned into disparity maps the job trains the tiny pair, as docs/disparity.md measured.
+        assert_eq!(for_map(mix.clone(), MapKind::Disparity).demo, BuildConfig::defaults().demo);
+        assert_eq!(for_map(mix.clone(), MapKind::Depth).demo, mix.demo);
+        let e = BuildConfig::from_toml("[demo]\nfocal_seeds = 0\n", "job.toml").unwrap_err().to_string();
+        assert!(e.contains("job.toml") && e.contains("demo.focal_seeds 0") && !e.contains('\n'), "{e}");
     }
 
     #[test]
