@@ -30,7 +30,7 @@ pub struct Args {
     /// tiny preset for configs/default.toml; configs/real-mix.toml names
     /// configs/train/focal-redraw.toml, 60 epochs of fresh focal draws, whose networks alone
     /// beat the tiny one's through the user's path: docs/training.md, "Sixty epochs of fresh
-    /// focal draws").
+    /// focal draws"). `tiny` is the tiny preset with 11 epochs.
     #[arg(long)]
     focal_config: Option<PathBuf>,
     /// The focal network's voxel resolution multiplier (the tiny preset's 0.5; 1.0, the paper's
@@ -89,10 +89,11 @@ pub fn run(a: Args) -> Result<()> {
     let text: Vec<String> =
         reports.iter().map(|(name, r)| if titled { format!("# Held-out {}\n\n{}", name.replace('-', " "), r.markdown()) } else { r.markdown() }).collect();
     print_out(&format!(
-        "{}\ndemo: {}\ntotal {:.1} min; report, plots, gallery/ pictures and checkpoints under {} (times in timings.json)",
+        "{}\ndemo: {}\ntotal {:.1} min; report, plots, gallery/ pictures and checkpoints under {dir} (times in timings.json)\n\
+         recover a map with these networks: pcmf infer --depth MAP --run {dir}",
         text.join("\n"),
         times.summary(),
         t0.elapsed().as_secs_f64() / 60.0,
-        out.display()
+        dir = out.display()
     ))
 }

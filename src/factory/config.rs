@@ -81,9 +81,9 @@ points_per_chunk = 16384
 # What `pcmf demo --config` trains on this job's store besides the tiny shift network (its
 # flags override these; not part of the store, so changing them keeps the store). A job
 # turned into the other map kind (`pcmf demo --map`) gets these defaults back.
-# The focal network's training config (a path from where pcmf runs), "" = the tiny preset
-# with 11 epochs.
-focal_config = ""
+# The focal network's training config (a path from where pcmf runs), or "tiny": the tiny
+# preset with 11 epochs.
+focal_config = "tiny"
 # Focal networks trained (consecutive seeds of that config) and evaluated as one ensemble.
 focal_seeds = 1
 "#;
@@ -124,18 +124,14 @@ pub struct StoreConfig {
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct DemoConfig {
-    /// The focal network's training config; empty for the tiny preset.
+    /// The focal network's training config, or [`TINY`] for the tiny preset.
     pub focal_config: String,
     /// Focal networks (consecutive seeds), evaluated as one ensemble.
     pub focal_seeds: u64,
 }
 
-impl DemoConfig {
-    /// The focal training config, when the job names one.
-    pub fn focal_config(&self) -> Option<std::path::PathBuf> {
-        (!self.focal_config.is_empty()).then(|| self.focal_config.clone().into())
-    }
-}
+/// The name of the tiny preset where a demo takes a focal training config.
+pub const TINY: &str = "tiny";
 
 /// A config that cannot be used: the reason names the key, the path the file (or the
 /// built-in preset).

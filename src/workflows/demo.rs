@@ -5,7 +5,7 @@ use std::path::PathBuf;
 
 use super::Result;
 
-use crate::factory::config::{BuildConfig, DemoConfig};
+use crate::factory::config::{BuildConfig, DemoConfig, TINY};
 use crate::factory::{build, BuildOptions};
 use crate::infer::{ModelSet, Pcm};
 use crate::sample::{MapKind, Task};
@@ -25,7 +25,8 @@ pub struct DemoOptions {
     pub focal_epochs: Option<u64>,
     /// A training config for the focal network instead of the tiny preset (for instance
     /// `configs/train/focal-redraw.toml`: docs/training.md, "Sixty epochs of fresh focal
-    /// draws"); when absent, the job's `[demo] focal_config` (see [`DemoOptions::for_job`]).
+    /// draws"), or `tiny`; when absent, the job's `[demo] focal_config` (see
+    /// [`DemoOptions::for_job`]).
     pub focal_config: Option<PathBuf>,
     /// The focal network's voxel resolution multiplier instead of the tiny preset's (0.5:
     /// grids of 16 / 8 / 4 voxels). 1.0, the paper's grids, brings the focal of the
@@ -54,7 +55,7 @@ impl DemoOptions {
             out: self.out.clone(),
             shift_epochs: self.shift_epochs,
             focal_epochs: self.focal_epochs,
-            focal_config: self.focal_config.clone().or_else(|| job.focal_config()),
+            focal_config: Some(self.focal_config.clone().unwrap_or_else(|| job.focal_config.clone().into())),
             focal_resolution: self.focal_resolution,
             focal_seeds: Some(self.focal_seeds.unwrap_or(job.focal_seeds)),
             max_eval_frames: self.max_eval_frames,
@@ -96,8 +97,9 @@ impl Timings {
     }
 }
 
-/// Render + build (the config's sources), train both networks with the tiny preset,
-/// evaluate them on the store's held-out frames (rendered and recorded ones apart, when the
+/// Render + build (the config's sources), train the shift network with the tiny preset and
+/// the focal network(s) the options or the job's `[demo]` name (the tiny preset when neither
+/// does), evaluate them on the store's held-out frames (rendered and recorded ones apart, when the
 /// config has both); every step is kept and reused on a rerun. The phases' times go to
 /// `timings.json` in the run's folder.
 pub fn demo(o: &DemoOptions) -> Result<(Vec<(String, Report)>, Timings)> {
@@ -178,7 +180,7 @@ pub fn demo(o: &DemoOptions) -> Result<(Vec<(String, Report)>, Timings)> {
 /// is given); `focal_resolution` applies to either.
 pub fn network_config(o: &DemoOptions, task: Task) -> Result<(TrainConfig, String)> {
     const TINY_FOCAL_EPOCHS: u64 = 11;
-    let (mut tc, origin, epochs) = match (task, &o.focal_config) {
+    let (mut tc, origin, epochs) = match (task, o.focal_config.as_ref().filter(|p| p.as_os_str() != TINY)) {
         (Task::Focal, Some(path)) => (TrainConfig::from_file(path)?, path.display().to_string(), o.focal_epochs),
         (Task::Focal, None) => (TrainConfig::preset(crate::train::Preset::Tiny)?, "tiny preset".into(), Some(o.focal_epochs.unwrap_or(TINY_FOCAL_EPOCHS))),
         (Task::Shift, _) => (TrainConfig::preset(crate::train::Preset::Tiny)?, "tiny preset".into(), Some(o.shift_epochs)),
@@ -311,7 +313,15 @@ mod tests {
         // The default job trains one tiny focal network.
         let default = BuildConfig::from_file(&root.join("configs/default.toml")).unwrap();
         let o = options(None, None).for_job(&default.demo);
-        assert_eq!((o.focal_config, o.focal_seeds), (None, Some(1)));
+        assert_eq!((o.focal_config.as_deref(), o.focal_seeds), (Some(std::path::Path::new("tiny")), Some(1)));
+        let tiny = TrainConfig::preset(crate::train::Preset::Tiny).unwrap();
+        let (f, origin) = network_config(&o, Task::Focal).unwrap();
+        assert_eq!((f.optim.epochs, f.data.points, origin.as_str()), (11, tiny.data.points, "tiny preset"));
+        // --focal-config tiny takes the tiny preset back for a job that names another.
+        let mut back = options(None, None);
+        back.focal_config = Some("tiny".into());
+        let (f, _) = network_config(&back.for_job(&mix.demo), Task::Focal).unwrap();
+        assert_eq!(f.optim.epochs, 11);
         // Turned into disparity maps the job trains the tiny pair, as docs/disparity.md measured.
         assert_eq!(for_map(mix.clone(), MapKind::Disparity).demo, BuildConfig::defaults().demo);
         assert_eq!(for_map(mix.clone(), MapKind::Depth).demo, mix.demo);
