@@ -224,8 +224,9 @@ fn root_attributes(cfg: &BuildConfig, sources: &[Box<dyn Source>], listed: &[Lis
     let mut config = serde_json::to_value(cfg).expect("config serialises");
     // The sources are recorded one by one below; what the demo trains on the store is not
     // the store's business (a job's [demo] can change and keep its store).
-    config.as_object_mut().expect("object").remove("sources");
-    config.as_object_mut().expect("object").remove("demo");
+    let recorded = config.as_object_mut().expect("object");
+    recorded.remove("sources");
+    recorded.remove("demo");
     let tasks: serde_json::Map<String, Value> =
         layout.tasks().into_iter().map(|t| (t.name().to_string(), json!({"samples_per_frame": layout.k(t), "n_samples": layout.n_samples(t)}))).collect();
     let (sub, cap) = layout.point_chunking();

@@ -14,6 +14,7 @@ use crate::workflows::eval::{evaluate, frame_readers, sources_of_kind, EvalOptio
 use crate::workflows::study::trained;
 
 /// Settings of the end-to-end demo (`pcmf demo`).
+#[derive(Clone)]
 pub struct DemoOptions {
     pub config: PathBuf,
     /// The kind of maps to train for; a config made for the other kind is turned into this
@@ -50,16 +51,9 @@ impl DemoOptions {
     /// the flags still win.
     pub fn for_job(&self, job: &DemoConfig) -> DemoOptions {
         DemoOptions {
-            config: self.config.clone(),
-            map: self.map,
-            out: self.out.clone(),
-            shift_epochs: self.shift_epochs,
-            focal_epochs: self.focal_epochs,
             focal_config: Some(self.focal_config.clone().unwrap_or_else(|| job.focal_config.clone().into())),
-            focal_resolution: self.focal_resolution,
             focal_seeds: Some(self.focal_seeds.unwrap_or(job.focal_seeds)),
-            max_eval_frames: self.max_eval_frames,
-            device: self.device,
+            ..self.clone()
         }
     }
 }
@@ -228,17 +222,17 @@ pub fn for_map(mut cfg: BuildConfig, map: MapKind) -> BuildConfig {
     if cfg.normalisation.map == map {
         return cfg;
     }
+    let defaults = BuildConfig::defaults();
     cfg.normalisation.map = map;
-    cfg.demo = BuildConfig::defaults().demo;
+    cfg.demo = defaults.demo;
     match map {
         MapKind::Disparity => {
             cfg.normalisation.mode = crate::sample::NormMode::Median;
             cfg.shift.range = DISPARITY_SHIFT_RANGE;
         }
         MapKind::Depth => {
-            let d = BuildConfig::defaults();
-            cfg.normalisation.mode = d.normalisation.mode;
-            cfg.shift.range = d.shift.range;
+            cfg.normalisation.mode = defaults.normalisation.mode;
+            cfg.shift.range = defaults.shift.range;
         }
     }
     cfg
